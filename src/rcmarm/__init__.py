@@ -1,0 +1,23 @@
+"""rcmarm: kinematics, control and simulation of surgical robot arms with a remote center of
+motion (RCM).
+
+>>> import rcmarm
+>>> robot = rcmarm.load_robot()          # the bundled Arm V1.0
+>>> X = robot.pose(robot.home, "Link13")  # 4×4 pose in the base frame
+"""
+
+from .exceptions import ArmDescriptionError as ArmDescriptionError
+from .exceptions import ConfigurationError as ConfigurationError
+from .exceptions import ControlError as ControlError
+from .exceptions import CouplingError as CouplingError
+from .exceptions import FrameNotFoundError as FrameNotFoundError
+from .exceptions import JointNotFoundError as JointNotFoundError
+from .exceptions import RcmarmError as RcmarmError
+from .exceptions import UnsupportedJointError as UnsupportedJointError
+from .exceptions import URDFError as URDFError
+from .model import ArmDescription as ArmDescription
+from .model import RcmarmWarning as RcmarmWarning
+from .model import Robot as Robot
+from .model import load_robot as load_robot
+
+__version__ = "0.1.0"

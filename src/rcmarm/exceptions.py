@@ -1,0 +1,62 @@
+"""One exception tree for rcmarm.
+
+Every error rcmarm raises derives from :class:`RcmarmError`; the subclasses also inherit the
+matching builtin (``ValueError``, ``KeyError``, ...) so that generic handlers keep working.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+
+class RcmarmError(Exception):
+    """Base class of every rcmarm error."""
+
+
+class URDFError(RcmarmError, ValueError):
+    """A URDF file is malformed or describes something rcmarm cannot model."""
+
+
+class UnsupportedJointError(URDFError):
+    """A joint type that rcmarm does not model (floating, planar)."""
+
+
+class CouplingError(RcmarmError, ValueError):
+    """A joint coupling (mimic) is inconsistent: unknown source joint, cycle, bad numbers."""
+
+
+class ArmDescriptionError(RcmarmError, ValueError):
+    """An arm description (TOML) is malformed or names parts the robot lacks."""
+
+
+class ConfigurationError(RcmarmError, ValueError):
+    """A joint vector q has the wrong shape or holds NaN/inf."""
+
+
+class FrameNotFoundError(RcmarmError, KeyError):
+    """A frame (link) name that the robot does not have; lists the valid names."""
+
+    def __init__(self, name: str, valid: Iterable[str]):
+        self.name = name
+        self.valid = list(valid)
+        super().__init__(name)
+
+    def __str__(self) -> str:
+        shown = ", ".join(self.valid[:40]) + (" ..." if len(self.valid) > 40 else "")
+        return f"unknown frame {self.name!r}; valid frames: {shown}"
+
+
+class JointNotFoundError(RcmarmError, KeyError):
+    """A joint name that the robot does not have; lists the valid names."""
+
+    def __init__(self, name: str, valid: Iterable[str]):
+        self.name = name
+        self.valid = list(valid)
+        super().__init__(name)
+
+    def __str__(self) -> str:
+        return f"unknown joint {self.name!r}; valid joints: {', '.join(self.valid)}"
+
+
+class ControlError(RcmarmError, ValueError):
+    """Bad controller parameters or a bad target (NaN, target at the RCM...)."""

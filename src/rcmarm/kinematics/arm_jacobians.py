@@ -1,0 +1,115 @@
+"""The design document's named Jacobians J_car5, J_car6, J_rcm, J_all (eqs. 7–14).
+
+``geometric`` is the FK-consistent form (what rcmarm uses); ``literal`` evaluates the draft's
+equations as written, kept to show the deviations (docs/kinematics.md):
+
+* eqs. 7–8 use ``[z × (p_car − p_i); z]`` for every joint; for a prismatic joint the column
+  is ``[z; 0]``.
+* eq. 10 writes the pitch rate as ``q7 ẑ7``; the coupled joints contribute
+  ``Σ A[k,7] ẑ_k``, equal to ``ẑ7`` only when the parallelogram axes point the same way.
+* eqs. 11–13 build ``B = [(p_rcm − p_wr)×][ẑ6 ẑ7 ẑ11]`` at the wrist origin ``p_wr`` but use
+  it as the velocity of ``p_eef``; with a wrist offset the point must be ``p_eef``:
+  ``B = [(p_rcm − p_eef)×][ẑ6 ẑ7 ẑ11]``.
+* eq. 14 places J_car5, a Jacobian at ``p_car``, beside J_rcm at ``p_eef``; the Cartesian
+  columns must be shifted to the end effector: ``v_eef = v_car + ω × (p_eef − p_car)``.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .jacobian import jacobian_urdf
+
+if TYPE_CHECKING:
+    from ..model.robot import Robot
+
+__all__ = ["arm_jacobian"]
+
+
+def _coupled_axes(robot: Robot, X: NDArray[np.float64], eef: int):
+    """For each actuated joint: its summed coupled axis ``Σ A[k,a] ẑ_k`` over the URDF joints on
+    the chain to ``eef``, and the base-frame origin and type of its first URDF joint there."""
+    tree, c = robot.tree, robot.coupling
+    n = robot.n
+    w = np.zeros((n, 3))
+    origin = np.zeros((n, 3))
+    first_axis = np.zeros((n, 3))
+    seen = np.zeros(n, dtype=bool)
+    for f in tree.chain(eef):
+        k = tree.qidx[f]
+        if k < 0:
+            continue
+        a = c.source[k]
+        z = X[f, :3, :3] @ tree.axis[f]
+        w[a] += c.multiplier[k] * z
+        if not seen[a]:
+            seen[a] = True
+            origin[a] = X[f, :3, 3]
+            first_axis[a] = z
+    return w, origin, first_axis
+
+
+def _shift(J: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Move the reference point of a [v; ω] Jacobian by r: v' = v + ω × r."""
+    out = J.copy()
+    out[:3] += np.cross(J[3:].T, r).T
+    return out
+
+
+def arm_jacobian(robot: Robot, X: NDArray[np.float64], which: str, method: str
+                 ) -> NDArray[np.float64]:
+    """See :meth:`rcmarm.Robot.arm_jacobian`. ``X``: poses of all frames (n_frames, 4, 4)."""
+    arm = robot.arm
+    idx = arm.indices(which)  # validates `which`
+    if method not in ("geometric", "literal"):
+        raise ValueError(f"unknown method {method!r}; valid: geometric, literal")
+    p_car = X[arm.car_frame, :3, 3]
+    p_eef = X[arm.eef_frame, :3, 3]
+    p_rcm = X[arm.rcm_frame, :3, 3]
+    tree = robot.tree
+
+    def car(cols: tuple[int, ...]) -> NDArray[np.float64]:
+        if method == "geometric":  # eqs. 7–8 with prismatic columns [z; 0]
+            J = jacobian_urdf(tree, X, arm.car_frame, p_car) @ robot.coupling.A
+            return J[:, list(cols)]
+        _, origin, z = _coupled_axes(robot, X, arm.car_frame)
+        J = np.zeros((6, len(cols)))
+        for c_, a in enumerate(cols):  # eq. 7 as written: every column as if revolute
+            J[:3, c_] = np.cross(z[a], p_car - origin[a])
+            J[3:, c_] = z[a]
+        return J
+
+    if which in ("car5", "car6"):
+        return car(idx)
+
+    w, origin, first = _coupled_axes(robot, X, arm.eef_frame)
+    if method == "literal":
+        w = w.copy()
+        w[arm.pitch] = first[arm.pitch]  # eq. 10: q7 ẑ7
+        p_wr = origin[arm.wrist[0]] if arm.wrist else p_eef
+        lever = p_rcm - p_wr  # eq. 11 evaluated at the wrist origin
+    else:
+        lever = p_rcm - p_eef
+    J = np.zeros((6, len(arm.spherical)))
+    for c_, a in enumerate(arm.spherical):
+        if a == arm.insertion:
+            J[:3, c_] = w[a]  # eq. 10: v_rcm = q̇_ins ẑ10
+        elif a in (arm.roll, arm.pitch, arm.instrument_roll):
+            J[:3, c_] = np.cross(lever, w[a])  # B = [(p_rcm − p)×] ẑ (eq. 11)
+            J[3:, c_] = w[a]
+        else:  # wrist joints, eq. 12
+            if robot.joint_types[a] == "prismatic":
+                J[:3, c_] = w[a]
+            else:
+                J[:3, c_] = np.cross(w[a], p_eef - origin[a])
+                J[3:, c_] = w[a]
+    if which == "rcm":
+        return J
+    Jc = car(arm.cartesian)
+    if method == "geometric":
+        Jc = _shift(Jc, p_eef - p_car)
+    return np.hstack([Jc, J])
+

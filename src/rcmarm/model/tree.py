@@ -1,0 +1,105 @@
+"""The kinematic tree compiled into flat arrays (what the FK and Jacobian kernels read)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .urdf import UrdfModel
+
+__all__ = ["KinematicTree", "FIXED", "REVOLUTE", "PRISMATIC"]
+
+FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
+_TYPE_CODE = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE,
+              "prismatic": PRISMATIC}
+
+
+@dataclass(frozen=True)
+class KinematicTree:
+    """Frames in tree (depth-first) order; frame 0 is the root link.
+
+    For frame ``i > 0`` the joint into it has type ``jtype[i]``, fixed placement
+    ``X0[i] = X_parent_joint`` (4×4, at q = 0), unit ``axis[i]`` in the joint frame, and reads
+    ``q_urdf[qidx[i]]`` (−1 for fixed joints). The joint frame is the child frame (URDF).
+    """
+
+    frame_names: tuple[str, ...]
+    joint_names: tuple[str | None, ...]  # joint into each frame (None for the root)
+    parent: NDArray[np.intp]  # (n_frames,), -1 for the root
+    jtype: NDArray[np.int8]  # (n_frames,)
+    X0: NDArray[np.float64]  # (n_frames, 4, 4)
+    axis: NDArray[np.float64]  # (n_frames, 3)
+    qidx: NDArray[np.intp]  # (n_frames,)
+    moving_joint_names: tuple[str, ...]  # the q_urdf order
+    moving_frame: NDArray[np.intp]  # (n_urdf,) frame whose joint reads q_urdf[k]
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.frame_names)
+
+    def chain(self, frame: int) -> NDArray[np.intp]:
+        """Frames from the root to ``frame`` inclusive, root first."""
+        out = []
+        while frame >= 0:
+            out.append(frame)
+            frame = int(self.parent[frame])
+        return np.array(out[::-1], dtype=np.intp)
+
+    @classmethod
+    def from_urdf(cls, urdf: UrdfModel,
+                  extra_frames: tuple[tuple[str, str, NDArray[np.float64]], ...] = ()
+                  ) -> KinematicTree:
+        """Compile a parsed URDF, plus fixed ``(name, parent_frame, X_parent_frame)`` frames."""
+        by_parent: dict[str, list] = {}
+        for j in urdf.joints:
+            by_parent.setdefault(j.parent, []).append(j)
+        for name, parent, X in extra_frames:
+            by_parent.setdefault(parent, []).append((name, X))
+        names, jnames, parent_idx, jtype, X0, axis, qidx, moving, moving_frame = (
+            [], [], [], [], [], [], [], [], [])
+
+        stack = [(urdf.root, -1, None)]
+        while stack:
+            link, pidx, j = stack.pop()
+            idx = len(names)
+            names.append(link)
+            parent_idx.append(pidx)
+            if j is None:
+                jnames.append(None)
+                jtype.append(FIXED)
+                X0.append(np.eye(4))
+                axis.append(np.array([1.0, 0.0, 0.0]))
+                qidx.append(-1)
+            elif isinstance(j, tuple):  # extra fixed frame
+                jnames.append(None)
+                jtype.append(FIXED)
+                X0.append(np.asarray(j[1], dtype=float))
+                axis.append(np.array([1.0, 0.0, 0.0]))
+                qidx.append(-1)
+            else:
+                jnames.append(j.name)
+                code = _TYPE_CODE[j.type]
+                jtype.append(code)
+                X0.append(j.origin)
+                axis.append(j.axis)
+                if code == FIXED:
+                    qidx.append(-1)
+                else:
+                    qidx.append(len(moving))
+                    moving.append(j.name)
+                    moving_frame.append(idx)
+            # Depth-first, children in file order: push reversed so the first pops first.
+            for c in reversed(by_parent.get(link, [])):
+                if isinstance(c, tuple):
+                    stack.append((c[0], idx, c))
+                else:
+                    stack.append((c.child, idx, c))
+        arrays = dict(parent=np.array(parent_idx, dtype=np.intp),
+                      jtype=np.array(jtype, dtype=np.int8), X0=np.array(X0),
+                      axis=np.array(axis), qidx=np.array(qidx, dtype=np.intp),
+                      moving_frame=np.array(moving_frame, dtype=np.intp))
+        for a in arrays.values():
+            a.setflags(write=False)
+        return cls(tuple(names), tuple(jnames), moving_joint_names=tuple(moving), **arrays)
