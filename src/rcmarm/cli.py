@@ -66,7 +66,6 @@ def _print_matrix(a: np.ndarray, indent: str = "  ") -> None:
 def cmd_info(args: argparse.Namespace) -> int:
     robot = _load(args)
     c = robot.coupling
-    joints = {j.name: j for j in robot.urdf.joints}
     check = robot.check_rcm() if robot.arm is not None else None
     if args.json:
         out = {
@@ -183,8 +182,8 @@ def cmd_jacobian(args: argparse.Namespace) -> int:
         cols = [robot.actuated_joint_names[i] for i in robot.arm.indices(which)]
         what = {"which": which}
     if args.json:
-        print(json.dumps({"joint_names": list(robot.actuated_joint_names), "q": [float(v) for v in q],
-                          **what, "columns": cols, "jacobian": _matrix(J)}))
+        print(json.dumps({"joint_names": list(robot.actuated_joint_names),
+                          "q": [float(v) for v in q], **what, "columns": cols, "jacobian": _matrix(J)}))
         return 0
     label = ", ".join(f"{k} {v}" for k, v in what.items())
     print(f"Jacobian ({label}), 6x{J.shape[1]}, rows [vx vy vz wx wy wz], columns "

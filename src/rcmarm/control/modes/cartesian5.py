@@ -1,0 +1,57 @@
+"""``cartesian5``: joints 1–5 move the RCM point and the roll-axis direction (J_car5, eq. 7).
+
+Five joints give five task coordinates: the RCM position (3) and the direction of the roll
+axis (2; a rotation about the axis itself is not controlled). The target is an RCM pose;
+the roll-axis direction it asks for is the axis as the target frame would carry it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...kinematics.arm_jacobians import arm_jacobian
+from ..twist import angular_velocity, linear_velocity
+from .base import ControlMode, ModeTask
+
+
+def _perp_basis(z: np.ndarray) -> np.ndarray:
+    """(2, 3): two unit vectors orthogonal to the unit vector z and to each other."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(z, a)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(z, e1)])
+
+
+class Cartesian5(ControlMode):
+    name = "cartesian5"
+    description = "J_car5, joints 1-5 move the RCM point and the roll-axis direction"
+
+    def joints(self, robot):
+        return self._arm(robot).cartesian
+
+    def frame(self, robot):
+        return self._arm(robot).rcm_frame
+
+    def task(self, robot, X, X_ref, prm):
+        arm = self._arm(robot)
+        X_rcm, X_car = X[arm.rcm_frame], X[arm.car_frame]
+        z = X_car[:3, :3] @ robot.tree.axis[arm.car_frame]  # roll axis, base frame
+        z_ref = X_ref[:3, :3] @ (X_rcm[:3, :3].T @ z)  # the same axis carried by the target
+        c = np.cross(z, z_ref)
+        theta = float(np.arctan2(np.linalg.norm(c), z @ z_ref))
+        nc = float(np.linalg.norm(c))
+        if nc > 1e-12:
+            rv = theta * c / nc
+        elif theta > 1.0:  # opposite directions: any axis orthogonal to z
+            rv = theta * _perp_basis(z)[0]
+        else:
+            rv = np.zeros(3)
+        p_e = X_ref[:3, 3] - X_rcm[:3, 3]
+        v, w = linear_velocity(p_e, prm), angular_velocity(rv, prm)
+        J = arm_jacobian(robot, X, "car5", "geometric")
+        r = X_rcm[:3, 3] - X_car[:3, 3]
+        E = _perp_basis(z)
+        Jv = J[:3] + np.cross(J[3:].T, r).T  # velocity of the RCM point
+        Jw = E @ J[3:]  # rotation rates that tilt the roll axis
+        return ModeTask(np.vstack([Jv, Jw]), np.concatenate([v, E @ w]),
+                        float(np.linalg.norm(p_e)), theta)

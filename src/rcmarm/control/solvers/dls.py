@@ -1,0 +1,45 @@
+"""Damped least squares with damping that grows as σ_min falls."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .base import Solution, Solver
+
+
+class DampedLeastSquares(Solver):
+    """``q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ t`` with ``λ² = λ_max² (1 − (σ_min/σ₀)²)`` below σ₀, else 0.
+
+    The damping law (Nakamura & Hanafusa 1986; Chiaverini 1997) leaves the solution exact away
+    from singularities and bounds ``|q̇| ≤ |t| / (2λ)`` at and near them. Computed from the SVD
+    so any J shape works: ``q̇ = Σ σᵢ/(σᵢ² + λ²) vᵢ uᵢᵀ t``.
+    """
+
+    name = "dls"
+
+    def __init__(self, sigma0: float = 0.02, lambda_max: float = 0.02):
+        if sigma0 <= 0 or lambda_max < 0:
+            raise ValueError("sigma0 must be > 0 and lambda_max >= 0")
+        self.sigma0 = sigma0
+        self.lambda_max = lambda_max
+
+    def damping(self, sigma_min: float) -> float:
+        if sigma_min >= self.sigma0:
+            return 0.0
+        return self.lambda_max * np.sqrt(1.0 - (sigma_min / self.sigma0) ** 2)
+
+    def solve(self, J: NDArray[np.float64], t: NDArray[np.float64]) -> Solution:
+        U, s, Vt = np.linalg.svd(J, full_matrices=False)
+        m, k = J.shape
+        # A rank-deficient shape (k < m) has min singular value of the k columns; with k >= m
+        # the task's smallest singular value is s[m-1].
+        smin = float(s[-1]) if s.size else 0.0
+        lam = self.damping(smin)
+        denom = s * s + lam * lam
+        inv = np.where(denom > 1e-300, s / np.where(denom > 1e-300, denom, 1.0), 0.0)
+        qd = Vt.T @ (inv * (U.T @ t))
+        return Solution(qd, smin, float(lam))
+
+    def __repr__(self) -> str:
+        return f"DampedLeastSquares(sigma0={self.sigma0}, lambda_max={self.lambda_max})"

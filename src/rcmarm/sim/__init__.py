@@ -1,0 +1,6 @@
+"""Simulation: the arm reaching a target under resolved-rates control, and its logs."""
+
+from .log import load_run as load_run
+from .log import save_run as save_run
+from .simulate import SimResult as SimResult
+from .simulate import simulate as simulate

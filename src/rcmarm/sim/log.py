@@ -1,0 +1,107 @@
+"""Writing a simulation run: a per-step CSV log and a JSON summary, each written whole."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import RcmarmError
+from .simulate import SimResult
+
+__all__ = ["atomic_write", "save_run", "load_run", "log_columns"]
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
+    """Write a file whole or not at all (a temporary file in the same folder, then rename)."""
+    p = Path(path)
+    raw = data.encode() if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(raw)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return p
+
+
+def log_columns(result: SimResult) -> list[str]:
+    """CSV columns: ``t``, one per actuated joint (named after it), their rates ``qd_<joint>``,
+    end-effector position, errors, commanded twist, σ_min, RCM point, waypoint, status."""
+    names = list(result.joint_names)
+    m = result.twist.shape[1]
+    tw = ["v_x", "v_y", "v_z", "w_x", "w_y", "w_z"] if m == 6 else [f"t_{i}" for i in range(m)]
+    return (["t", *names, *[f"qd_{n}" for n in names], "eef_x", "eef_y", "eef_z",
+             "position_error", "orientation_error", *tw, "sigma_min", "rcm_x", "rcm_y", "rcm_z",
+             "waypoint", "step_status"])
+
+
+def _csv_text(result: SimResult) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(log_columns(result))
+    num = np.column_stack([result.t, result.q, result.qd, result.eef[:, :3, 3],
+                           result.position_error, result.orientation_error, result.twist,
+                           result.sigma_min, result.rcm])
+    for i, row in enumerate(num):
+        w.writerow([repr(float(v)) for v in row] + [int(result.waypoint[i]),
+                                                     result.step_status[i]])
+    return buf.getvalue()
+
+
+def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
+    """Write ``log.csv`` and ``summary.json`` (and ``run.npz`` with the full arrays) into
+    ``out_dir`` (created if needed). Returns the summary, with ``log`` the CSV path."""
+    d = Path(out_dir)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise RcmarmError(f"cannot create output folder {d}: {e}") from None
+    log = d / "log.csv"
+    atomic_write(log, _csv_text(result))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, t=result.t, q=result.q, qd=result.qd, eef=result.eef,
+                        frame_pose=result.frame_pose, target=result.target,
+                        position_error=result.position_error,
+                        orientation_error=result.orientation_error, twist=result.twist,
+                        sigma_min=result.sigma_min, rcm=result.rcm, waypoint=result.waypoint)
+    atomic_write(d / "run.npz", buf.getvalue())
+    summary = {**result.summary(), "log": str(log.resolve())}
+    atomic_write(d / "summary.json", json.dumps(summary, indent=2))
+    return summary
+
+
+def load_run(run_dir: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray]]:
+    """Read a saved run: its summary and its arrays. Raises RcmarmError naming what is missing."""
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise RcmarmError(f"run folder not found: {d}")
+    try:
+        summary = json.loads((d / "summary.json").read_text())
+    except FileNotFoundError:
+        raise RcmarmError(f"{d} is not a rcmarm run: summary.json missing") from None
+    except json.JSONDecodeError as e:
+        raise RcmarmError(f"{d / 'summary.json'}: malformed JSON: {e}") from None
+    try:
+        with np.load(d / "run.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise RcmarmError(f"{d} is not a complete rcmarm run: run.npz missing") from None
+    except (OSError, ValueError) as e:
+        raise RcmarmError(f"{d / 'run.npz'}: unreadable: {e}") from None
+    for k in ("t", "q", "eef", "target", "rcm"):
+        if k not in arrays:
+            raise RcmarmError(f"{d / 'run.npz'}: array {k!r} missing")
+    return summary, arrays

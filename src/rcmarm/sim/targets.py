@@ -1,0 +1,52 @@
+"""Simulation targets: one pose, waypoints, or a trajectory given as a function of time."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..exceptions import ControlError
+
+__all__ = ["Target", "as_target"]
+
+
+@dataclass(frozen=True)
+class Target:
+    """``kind`` is ``pose`` (one pose), ``waypoints`` (reached in turn) or ``trajectory``
+    (``fn(t) -> (4, 4)`` tracked for the whole run)."""
+
+    kind: str
+    poses: tuple[NDArray[np.float64], ...] = ()
+    fn: Callable[[float], NDArray[np.float64]] | None = None
+
+    def at(self, t: float, index: int) -> NDArray[np.float64]:
+        if self.kind == "trajectory":
+            X = np.asarray(self.fn(t), dtype=float)
+            if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+                raise ControlError(f"trajectory returned a bad pose at t = {t:g} s (expected a "
+                                   "finite 4x4 matrix)")
+            return X
+        return self.poses[index]
+
+
+def as_target(target) -> Target:
+    """Accept a 4×4 pose, a sequence of poses (N, 4, 4) or a callable ``t -> 4×4``."""
+    if isinstance(target, Target):
+        return target
+    if callable(target):
+        return Target("trajectory", fn=target)
+    try:
+        a = np.asarray(target, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.ndim not in (2, 3) or a.shape[-2:] != (4, 4) or a.size == 0:
+        raise ControlError("target must be a 4x4 pose, a sequence of 4x4 poses or a function "
+                           "of time returning a 4x4 pose")
+    if not np.all(np.isfinite(a)):
+        raise ControlError("target pose holds NaN or inf")
+    if a.ndim == 2:
+        return Target("pose", poses=(a,))
+    return Target("waypoints", poses=tuple(a))
