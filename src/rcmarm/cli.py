@@ -183,7 +183,8 @@ def cmd_jacobian(args: argparse.Namespace) -> int:
         what = {"which": which}
     if args.json:
         print(json.dumps({"joint_names": list(robot.actuated_joint_names),
-                          "q": [float(v) for v in q], **what, "columns": cols, "jacobian": _matrix(J)}))
+                          "q": [float(v) for v in q], **what, "columns": cols,
+                          "jacobian": _matrix(J)}))
         return 0
     label = ", ".join(f"{k} {v}" for k, v in what.items())
     print(f"Jacobian ({label}), 6x{J.shape[1]}, rows [vx vy vz wx wy wz], columns "
