@@ -41,6 +41,7 @@ class StepResult:
         damping: λ used by the solver.
         scale: factor (0..1] applied to the whole step by the limits.
         blocked: names of joints removed from the solve because they sit at a limit.
+        tasks: per-task reports of a task-priority controller (empty here).
     """
 
     q: NDArray[np.float64]
@@ -53,6 +54,7 @@ class StepResult:
     damping: float = 0.0
     scale: float = 1.0
     blocked: tuple[str, ...] = field(default=())
+    tasks: tuple = field(default=())
 
 
 class ResolvedRates:

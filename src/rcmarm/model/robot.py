@@ -319,7 +319,10 @@ class Robot:
 
     def check_Q(self, Q: ArrayLike) -> NDArray[np.float64]:
         """A batch of configurations as a float array (N, n), or :class:`ConfigurationError`."""
-        a = np.asarray(Q, dtype=float)
+        try:
+            a = np.asarray(Q, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigurationError(f"Q must be an (N, {self.n}) array of numbers") from None
         if a.ndim != 2 or a.shape[1] != self.n:
             raise ConfigurationError(f"expected Q of shape (N, {self.n}); got {a.shape}")
         if not np.all(np.isfinite(a)):
@@ -368,7 +371,10 @@ class Robot:
         X = self.fk(q)
         p = X[f, :3, 3]
         if point is not None:
-            pt = np.asarray(point, dtype=float)
+            try:
+                pt = np.asarray(point, dtype=float)
+            except (TypeError, ValueError):
+                raise ConfigurationError(f"point must be 3 finite numbers, got {point!r}") from None
             if pt.shape != (3,) or not np.all(np.isfinite(pt)):
                 raise ConfigurationError(f"point must be 3 finite numbers, got {point!r}")
             p = X[f, :3, :3] @ pt + p
