@@ -193,6 +193,120 @@ def cmd_jacobian(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- simulate
+def _controller_params(args: argparse.Namespace):
+    from .arm_io import read_toml_table
+    from .control import ResolvedRatesParams
+
+    d: dict = {}
+    if args.params is not None:
+        d.update(read_toml_table(args.params, "controller parameters"))
+    for name in ("dt", "v_max", "w_max", "p_eps", "theta_eps", "n_t", "n_r"):
+        v = getattr(args, name)
+        if v is not None:
+            d[name] = v
+    return ResolvedRatesParams.from_dict(d)
+
+
+def _target_pose(robot, args, q0: np.ndarray, frame: int) -> np.ndarray:
+    from .kinematics.so3 import rpy_to_matrix
+
+    X0 = robot.fk(q0)[frame]
+    vals = args.target if args.target is not None else args.offset
+    if len(vals) not in (3, 6):
+        flag = "--target" if args.target is not None else "--offset"
+        raise UsageError(f"rcmarm simulate: {flag} takes 3 numbers (x y z) or 6 (x y z r p y), "
+                         f"got {len(vals)}")
+    if not all(math.isfinite(v) for v in vals):
+        raise UsageError("rcmarm simulate: the target holds NaN or inf")
+    X = X0.copy()
+    if args.target is not None:
+        X[:3, 3] = vals[:3]
+        if len(vals) == 6:
+            X[:3, :3] = rpy_to_matrix(vals[3:])
+    else:
+        X[:3, 3] = X0[:3, 3] + np.asarray(vals[:3])
+        if len(vals) == 6:  # a rotation about base-frame axes, applied to the start orientation
+            X[:3, :3] = rpy_to_matrix(vals[3:]) @ X0[:3, :3]
+    return X
+
+
+class _Progress:
+    """A one-line progress bar on stderr, only when stderr is a terminal."""
+
+    def __init__(self) -> None:
+        self.on = sys.stderr.isatty()
+
+    def __call__(self, frac: float) -> None:
+        if self.on:
+            n = int(30 * frac)
+            print(f"\rsimulating [{'#' * n}{'.' * (30 - n)}] {100 * frac:3.0f}%", end="",
+                  file=sys.stderr, flush=True)
+            if frac >= 1.0:
+                print(file=sys.stderr)
+
+
+@command("simulate")
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .control import ResolvedRates
+    from .sim import save_run, simulate
+
+    if (args.target is None) == (args.offset is None):
+        raise UsageError("rcmarm simulate: give exactly one of --target or --offset")
+    robot = _load(args)
+    if robot.arm is None:
+        raise UsageError("rcmarm simulate: the model needs an arm description (an arm .toml)")
+    q0 = robot.home if args.q0 is None else robot.check_q(args.q0)
+    params = _controller_params(args)
+    if args.mode == "full" and (args.stack is not None or args.algorithm is not None):
+        from .control.task_priority import TaskPriority
+
+        ctrl = TaskPriority.from_spec(args.stack, algorithm=args.algorithm, params=params)
+    else:
+        ctrl = ResolvedRates(args.mode, params=params, solver=args.solver)
+    X_ref = _target_pose(robot, args, q0, ctrl.mode.frame(robot))
+    result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
+                      servo_tau=args.servo_tau, progress=_Progress())
+    out = Path(args.out)
+    summary = save_run(result, out)
+    if result.status == "refused":
+        raise RcmarmError(result.reason)
+    files = [summary["log"], str((out / "summary.json").resolve())]
+    if not args.no_plots:
+        from .viz import plot_run
+
+        files += [str(p) for p in plot_run(result, robot, out).values()]
+    if args.animate:
+        from .viz import animate_run
+
+        files.append(str(animate_run(result, robot, out / "animation.gif")))
+    summary["files"] = files
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    print(f"{result.status}: {result.reason}")
+    print(f"  mode {result.mode}, {result.steps} steps ({result.t[-1]:.3f} s at "
+          f"dt = {params.dt:g} s)")
+    print(f"  final position error {result.final_position_error * 1e3:.4f} mm, orientation "
+          f"error {math.degrees(result.final_orientation_error):.4f} deg, RCM drift "
+          f"{result.rcm_drift * 1e3:.3g} mm")
+    print("  wrote " + ", ".join(files))
+    return 0
+
+
+@command("figure")
+def cmd_figure(args: argparse.Namespace) -> int:
+    from .viz import figure_home
+
+    robot = _load(args)
+    q = _q(robot, args)
+    path = figure_home(robot, args.out, q=q)
+    print(f"wrote {path}")
+    return 0
+
+
 def _model_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="?", default=None,
                    help="URDF or arm description (.toml); default: the bundled Arm V1.0")
@@ -230,6 +344,45 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the document's named Jacobian (default: all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
+    p = sub.add_parser("simulate", help="simulate the arm reaching a target; write log and plots")
+    _model_arg(p)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--target", nargs="+", type=float, metavar="V",
+                   help="X Y Z [R P Y]: target of the driven frame in the base frame [m, rad; "
+                        "fixed-axis roll-pitch-yaw as in URDF]; without R P Y the start "
+                        "orientation is kept")
+    g.add_argument("--offset", nargs="+", type=float, metavar="V",
+                   help="DX DY DZ [DR DP DY]: target relative to the start pose (translation "
+                        "in the base frame; rotation about base axes)")
+    p.add_argument("--mode", default="spherical",
+                   choices=["spherical", "cartesian5", "cartesian6", "full"],
+                   help="control mode (default: spherical)")
+    p.add_argument("--out", default="rcmarm_run", help="output folder (default: rcmarm_run)")
+    p.add_argument("--q0", nargs="+", type=float, metavar="Q",
+                   help="start configuration (default: the arm's home)")
+    p.add_argument("--max-time", type=float, default=10.0, help="simulated time limit [s]")
+    p.add_argument("--servo-tau", type=float, default=None,
+                   help="first-order joint servo time constant [s] (default: kinematic)")
+    p.add_argument("--solver", default="dls", choices=["dls", "pinv"],
+                   help="joint-rate solver (default: dls)")
+    p.add_argument("--params", help="TOML file of controller parameters")
+    for name, unit in (("dt", "s"), ("v_max", "m/s"), ("w_max", "rad/s"), ("p_eps", "m"),
+                       ("theta_eps", "rad"), ("n_t", "cycles"), ("n_r", "cycles")):
+        p.add_argument("--" + name.replace("_", "-"), dest=name, type=float,
+                       help=f"controller parameter {name} [{unit}]")
+    p.add_argument("--stack", help="mode full: task stack, e.g. 'rcm,pose,posture' or a TOML "
+                                   "file")
+    p.add_argument("--algorithm", help="mode full: task-priority algorithm")
+    p.add_argument("--animate", action="store_true", help="also write animation.gif")
+    p.add_argument("--no-plots", action="store_true", help="write the log only")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+    p = sub.add_parser("figure", help="figures of the arm")
+    p.add_argument("kind", choices=["home"], help="home: the home configuration with the "
+                                                  "base, p_car, RCM and end-effector frames")
+    _model_arg(p)
+    _q_arg(p)
+    p.add_argument("--out", default="home.png", help="PNG file to write (default: home.png)")
     return parser
 
 

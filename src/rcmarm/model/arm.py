@@ -19,20 +19,15 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..arm_io import read_toml_table
 from ..exceptions import ArmDescriptionError
 from .urdf import Mimic
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["ArmDescription", "read_arm_toml"]
 
@@ -81,13 +76,7 @@ def _names(d: dict, key: str, path: Path) -> tuple[str, ...] | None:
 def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
     """Read an arm description; returns it and the resolved URDF path."""
     p = Path(path)
-    try:
-        with p.open("rb") as f:
-            d = tomllib.load(f)
-    except FileNotFoundError:
-        raise ArmDescriptionError(f"arm description not found: {p}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ArmDescriptionError(f"{p}: malformed TOML: {e}") from None
+    d = read_toml_table(p, "arm description", ArmDescriptionError)
     unknown = set(d) - _KEYS
     if unknown:
         raise ArmDescriptionError(f"{p}: unknown keys {sorted(unknown)} "
