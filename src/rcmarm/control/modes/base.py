@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...exceptions import ArmDescriptionError
+from ...kinematics.jacobian import jacobian_urdf
 from ..params import ResolvedRatesParams
 
 if TYPE_CHECKING:
@@ -51,6 +52,18 @@ class ControlMode(ABC):
     def task(self, robot: Robot, X: NDArray[np.float64], X_ref: NDArray[np.float64],
              prm: ResolvedRatesParams) -> ModeTask:
         """The task at poses ``X`` (n_frames, 4, 4) for the target pose ``X_ref`` (4, 4)."""
+
+    @staticmethod
+    def frame_jacobian(robot: Robot, X: NDArray[np.float64], frame: int,
+                       joints: tuple[int, ...]) -> NDArray[np.float64]:
+        """(6, k) geometric Jacobian of ``frame``'s origin over ``joints`` at poses X.
+
+        The exact (FK) Jacobian ``J_urdf A``; for a true RCM arm it equals the document's
+        geometric J_rcm / J_car (eqs. 7–14, tested to 1e-12) and it stays exact for arms whose
+        RCM is only approximate.
+        """
+        J = jacobian_urdf(robot.tree, X, frame, X[frame, :3, 3]) @ robot.coupling.A
+        return J[:, list(joints)]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"

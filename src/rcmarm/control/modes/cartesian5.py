@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...kinematics.arm_jacobians import arm_jacobian
 from ..twist import angular_velocity, linear_velocity
 from .base import ControlMode, ModeTask
 
@@ -48,10 +47,9 @@ class Cartesian5(ControlMode):
             rv = np.zeros(3)
         p_e = X_ref[:3, 3] - X_rcm[:3, 3]
         v, w = linear_velocity(p_e, prm), angular_velocity(rv, prm)
-        J = arm_jacobian(robot, X, "car5", "geometric")
-        r = X_rcm[:3, 3] - X_car[:3, 3]
+        # J_car5 (eq. 7) moved from p_car to the RCM point; the angular rows projected on the
+        # plane normal to the roll axis (the rates that tilt it).
+        J = self.frame_jacobian(robot, X, arm.rcm_frame, self.joints(robot))
         E = _perp_basis(z)
-        Jv = J[:3] + np.cross(J[3:].T, r).T  # velocity of the RCM point
-        Jw = E @ J[3:]  # rotation rates that tilt the roll axis
-        return ModeTask(np.vstack([Jv, Jw]), np.concatenate([v, E @ w]),
+        return ModeTask(np.vstack([J[:3], E @ J[3:]]), np.concatenate([v, E @ w]),
                         float(np.linalg.norm(p_e)), theta)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from ...kinematics.arm_jacobians import arm_jacobian
 from ..twist import twist_from_poses
 from .base import ControlMode, ModeTask
 
@@ -18,6 +17,7 @@ class Spherical(ControlMode):
         return self._arm(robot).eef_frame
 
     def task(self, robot, X, X_ref, prm):
-        t, p_e, rv = twist_from_poses(X_ref, X[self.frame(robot)], prm)
-        J = arm_jacobian(robot, X, "rcm", "geometric")
+        f = self.frame(robot)
+        t, p_e, rv = twist_from_poses(X_ref, X[f], prm)
+        J = self.frame_jacobian(robot, X, f, self.joints(robot))  # J_rcm (eq. 13)
         return ModeTask(J, t, float(p_e @ p_e) ** 0.5, float(rv @ rv) ** 0.5)
