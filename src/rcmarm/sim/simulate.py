@@ -214,7 +214,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         if servo_tau is None:
             q = st.q
         else:
-            q_des = st.q
+            # A position-controlled drive: the controller integrates its command stream
+            # q_des (eq. 23) from rates computed at the measured q; the servo follows q_des.
+            q_des = np.clip(q_des + (st.q - q), robot.lower, robot.upper)
             q = q + (q_des - q) * (1.0 - math.exp(-prm.dt / servo_tau))
         if progress is not None:
             pct = int(100 * k / n_steps)
