@@ -14,7 +14,14 @@ import numpy as np
 from ..exceptions import RcmarmError
 from .simulate import SimResult
 
-__all__ = ["atomic_write", "save_run", "load_run", "log_columns"]
+__all__ = ["atomic_write", "set_default_mode", "save_run", "load_run", "log_columns"]
+
+
+def set_default_mode(path: str | os.PathLike) -> None:
+    """Give a file made by mkstemp (private, 0600) the mode a plain ``open`` would (umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, 0o666 & ~umask)
 
 
 def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
@@ -23,6 +30,7 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
     raw = data.encode() if isinstance(data, str) else data
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
+        set_default_mode(tmp)
         with os.fdopen(fd, "wb") as f:
             f.write(raw)
             f.flush()
@@ -39,13 +47,14 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
 
 def log_columns(result: SimResult) -> list[str]:
     """CSV columns: ``t``, one per actuated joint (named after it), their rates ``qd_<joint>``,
-    end-effector position, errors, commanded twist, σ_min, RCM point, waypoint, status."""
+    end-effector position, errors, commanded twist, σ_min, RCM point, the residual of each
+    task of a task-priority controller ``task_<name>``, waypoint, status."""
     names = list(result.joint_names)
     m = result.twist.shape[1]
     tw = ["v_x", "v_y", "v_z", "w_x", "w_y", "w_z"] if m == 6 else [f"t_{i}" for i in range(m)]
     return (["t", *names, *[f"qd_{n}" for n in names], "eef_x", "eef_y", "eef_z",
              "position_error", "orientation_error", *tw, "sigma_min", "rcm_x", "rcm_y", "rcm_z",
-             "waypoint", "step_status"])
+             *[f"task_{k}" for k in result.task_errors], "waypoint", "step_status"])
 
 
 def _csv_text(result: SimResult) -> str:
@@ -54,7 +63,7 @@ def _csv_text(result: SimResult) -> str:
     w.writerow(log_columns(result))
     num = np.column_stack([result.t, result.q, result.qd, result.eef[:, :3, 3],
                            result.position_error, result.orientation_error, result.twist,
-                           result.sigma_min, result.rcm])
+                           result.sigma_min, result.rcm, *result.task_errors.values()])
     for i, row in enumerate(num):
         w.writerow([repr(float(v)) for v in row] + [int(result.waypoint[i]),
                                                      result.step_status[i]])
@@ -76,7 +85,8 @@ def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
                         frame_pose=result.frame_pose, target=result.target,
                         position_error=result.position_error,
                         orientation_error=result.orientation_error, twist=result.twist,
-                        sigma_min=result.sigma_min, rcm=result.rcm, waypoint=result.waypoint)
+                        sigma_min=result.sigma_min, rcm=result.rcm, waypoint=result.waypoint,
+                        **{f"task_{k}": v for k, v in result.task_errors.items()})
     atomic_write(d / "run.npz", buf.getvalue())
     summary = {**result.summary(), "log": str(log.resolve())}
     atomic_write(d / "summary.json", json.dumps(summary, indent=2))

@@ -1,0 +1,772 @@
+"""Matplotlib figures of an RCM arm and of simulation runs (Agg, no pyplot state).
+
+Figures are created as :class:`matplotlib.figure.Figure` objects (not through pyplot), so
+nothing is kept in a global figure list and nothing needs a display. Positions are in the
+robot's base frame [m]; poses are 4×4 ``X_base_frame``.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+import weakref
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from matplotlib.artist import Artist
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
+from mpl_toolkits.mplot3d import art3d
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import RcmarmError
+from ..sim.log import atomic_write
+from .meshes import link_geometry
+
+if TYPE_CHECKING:
+    from mpl_toolkits.mplot3d.axes3d import Axes3D
+
+    from ..model.robot import Robot
+    from ..sim.simulate import SimResult
+
+__all__ = ["draw_arm", "draw_frame", "figure_home", "home_figure", "plot_run", "run_figures",
+           "set_equal_aspect", "instrument_line", "skeleton_segments", "auto_view",
+           "instrument_axis_distance", "DEFAULT_FRAMES", "FRAME_LABELS", "RUN_FIGURES"]
+
+#: The four coordinate systems of the design document's Figure 1.
+DEFAULT_FRAMES = ("base", "car", "rcm", "eef")
+#: Labels of the named frames (any other frame is labelled with its name).
+FRAME_LABELS = {"base": "base", "car": r"$p_{car}$", "rcm": "RCM", "eef": "end effector",
+                "tip": "tip"}
+AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # x red, y green, z blue
+PATH_COLOR = "#e377c2"
+TARGET_COLOR = "#ff7f0e"
+RCM_COLOR = "#9400d3"
+SKELETON_COLOR = "0.15"
+_DEFAULT_RGB = (0.7, 0.7, 0.72)
+_DPI = 120
+
+# Draw order (the 3D axes' computed z-order is switched off so that frames and the RCM stay
+# visible in front of the meshes instead of being sorted behind them).
+_Z_MESH, _Z_SKELETON, _Z_AXIS, _Z_FRAME, _Z_MARK, _Z_TEXT = 1, 2, 3, 4, 5, 6
+
+# Data bounds drawn so far per 3D axes, so that several draw_arm calls share one equal aspect.
+_BOUNDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+# ----------------------------------------------------------------------------- geometry helpers
+def _frame_index(robot: Robot, key: str | int) -> int | None:
+    """Frame index of a DEFAULT_FRAMES key (or of a frame name); None if the robot lacks it."""
+    arm = robot.arm
+    if key == "base":
+        return 0
+    if key in ("car", "rcm", "eef", "tip"):
+        if arm is None:
+            return None
+        return {"car": arm.car_frame, "rcm": arm.rcm_frame, "eef": arm.eef_frame,
+                "tip": arm.tip_frame}[key]
+    return robot.frame_id(key)
+
+
+def instrument_line(robot: Robot, X: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The instrument (insertion) axis as (RCM point (3,) [m], unit direction (3,)), base frame.
+
+    ``X`` are the poses of every frame (n_frames, 4, 4) from ``robot.fk(q)``. The direction is
+    the insertion joint's axis (positive: deeper). None for a robot without an arm description.
+    """
+    arm = robot.arm
+    if arm is None:
+        return None
+    f = robot.tree.joint_names.index(robot.actuated_joint_names[arm.insertion])
+    d = X[f, :3, :3] @ robot.tree.axis[f]
+    return X[arm.rcm_frame, :3, 3].copy(), d / np.linalg.norm(d)
+
+
+def _clip_segments(P0: NDArray[np.float64], P1: NDArray[np.float64], lo: NDArray[np.float64],
+                   hi: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Segments (S, 2, 3) clipped to the box [lo, hi] (Liang–Barsky); empty ones dropped."""
+    d = P1 - P0
+    t0, t1 = np.zeros(len(P0)), np.ones(len(P0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in range(3):
+            for bound, sgn in ((lo[k], -1.0), (hi[k], 1.0)):
+                p, q = sgn * d[:, k], sgn * (bound - P0[:, k])
+                par = np.abs(p) < 1e-15
+                t = q / np.where(par, 1.0, p)
+                t1 = np.where(~par & (p > 0), np.minimum(t1, t), t1)
+                t0 = np.where(~par & (p < 0), np.maximum(t0, t), t0)
+                t1 = np.where(par & (q < 0), -1.0, t1)  # parallel and outside: drop
+    keep = t1 >= t0
+    return np.stack([P0 + t0[:, None] * d, P0 + t1[:, None] * d], axis=1)[keep]
+
+
+def _clip_triangles(tris: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                    max_edge: float, extra: NDArray | None = None):
+    """Triangles inside the box [lo, hi]: the ones crossing its faces are split (longest edge
+    first) down to ``max_edge`` [m] and the pieces outside dropped. ``extra`` (F, ...) rows
+    follow their triangle."""
+    extra = np.zeros((len(tris), 0)) if extra is None else extra
+    for _ in range(16):
+        tmin, tmax = tris.min(axis=1), tris.max(axis=1)
+        touch = np.all(tmax >= lo, axis=1) & np.all(tmin <= hi, axis=1)
+        tris, extra, tmin, tmax = tris[touch], extra[touch], tmin[touch], tmax[touch]
+        inside = np.all(tmin >= lo, axis=1) & np.all(tmax <= hi, axis=1)
+        e = np.linalg.norm(tris - np.roll(tris, -1, axis=1), axis=2)  # (F, 3): edge k = v_k v_k+1
+        split = ~inside & (e.max(axis=1) > max_edge)
+        if not split.any():
+            break
+        s, k = tris[split], np.argmax(e[split], axis=1)
+        i = np.arange(len(s))
+        a, b, c = s[i, k], s[i, (k + 1) % 3], s[i, (k + 2) % 3]
+        m = 0.5 * (a + b)
+        halves = np.concatenate([np.stack([a, m, c], 1), np.stack([m, b, c], 1)])
+        tris = np.concatenate([tris[~split], halves])
+        extra = np.concatenate([extra[~split], extra[split], extra[split]])
+    tmin, tmax = tris.min(axis=1), tris.max(axis=1)
+    inside = np.all(tmin >= lo - 1e-9, axis=1) & np.all(tmax <= hi + 1e-9, axis=1)
+    return tris[inside], extra[inside]
+
+
+def _view_light(ax: Axes3D) -> NDArray[np.float64]:
+    """A head light: the viewing direction, raised a little (unit vector, base frame)."""
+    el, az = math.radians(ax.elev), math.radians(ax.azim)
+    v = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    v = v + np.array([0.0, 0.0, 0.6])
+    return v / np.linalg.norm(v)
+
+
+def _shade(tris: NDArray[np.float64], rgb: NDArray[np.float64], light: NDArray[np.float64]
+           ) -> NDArray[np.float64]:
+    """Lambert shading, two-sided (STL normals are not trusted): RGB (F, 3) in [0, 1]."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    k = 0.45 + 0.55 * np.abs(n @ light)
+    return np.clip(rgb * k[:, None], 0.0, 1.0)
+
+
+def set_equal_aspect(ax: Axes3D, lo: ArrayLike, hi: ArrayLike, margin: float = 0.04) -> None:
+    """Set the limits of a 3D axes to the box [lo, hi] [m] (plus ``margin`` of its largest
+    side) with equal scale on x, y and z (``set_box_aspect`` from the data ranges)."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    span = float(np.max(hi - lo)) or 0.1
+    pad = margin * span
+    # Flat directions still get some depth, so that the box aspect stays well defined.
+    half = np.maximum((hi - lo) / 2 + pad, 0.12 * span)
+    c = (lo + hi) / 2
+    ax.set_xlim(c[0] - half[0], c[0] + half[0])
+    ax.set_ylim(c[1] - half[1], c[1] + half[1])
+    ax.set_zlim(c[2] - half[2], c[2] + half[2])
+    ax.set_box_aspect(tuple(half))
+    # Fewer ticks on short axes, so that their labels do not run into each other.
+    for axis, h in zip((ax.xaxis, ax.yaxis, ax.zaxis), half, strict=True):
+        nb = max(3, int(round(7 * h / half.max())))
+        axis.set_major_locator(MaxNLocator(nbins=nb, steps=[1, 2, 2.5, 5, 10]))
+
+
+def _zoom(ax: Axes3D, zoom: float) -> None:
+    """Enlarge the 3D box within its axes (matplotlib leaves wide margins around it)."""
+    ranges = [abs(b - a) for a, b in (ax.get_xlim(), ax.get_ylim(), ax.get_zlim())]
+    ax.set_box_aspect(tuple(ranges), zoom=zoom)
+
+
+def _update_bounds(ax: Axes3D, pts: NDArray[np.float64]) -> None:
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    old = _BOUNDS.get(ax)
+    if old is not None:
+        lo, hi = np.minimum(lo, old[0]), np.maximum(hi, old[1])
+    _BOUNDS[ax] = (lo, hi)
+    set_equal_aspect(ax, lo, hi)
+
+
+def _style_3d(ax: Axes3D, elev: float, azim: float) -> None:
+    ax.view_init(elev=elev, azim=azim)
+    ax.computed_zorder = False
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.zaxis.set_rotate_label(False)  # reads bottom-up on either side of the box
+    ax.set_zlabel("z [m]", rotation=90)
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_pane_color((0.96, 0.96, 0.97, 1.0))
+        axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
+    ax.tick_params(labelsize=8, pad=1)
+
+
+# ----------------------------------------------------------------------------- drawing
+def draw_frame(ax: Axes3D, X: ArrayLike, *, scale: float = 0.05, label: str | None = None,
+               alpha: float = 1.0, linewidth: float = 2.0, linestyle: str = "-",
+               label_offset: ArrayLike | None = None, label_color: str = "black",
+               clip: tuple[NDArray, NDArray] | None = None) -> list[Artist]:
+    """Draw a coordinate triad: x red, y green, z blue, each ``scale`` [m] long.
+
+    ``X`` is the frame's pose (4, 4) in the base frame; ``label`` is written near its origin
+    (``label_offset`` (3,) [m] from it). With ``clip`` (lo, hi), nothing is drawn for a frame
+    whose origin lies outside that box. Returns the artists.
+    """
+    X = np.asarray(X, dtype=float)
+    p = X[:3, 3]
+    if clip is not None and (np.any(p < clip[0]) or np.any(p > clip[1])):
+        return []
+    arts: list[Artist] = []
+    for k in range(3):
+        e = p + scale * X[:3, k]
+        (ln,) = ax.plot(*np.stack([p, e], axis=1), color=AXIS_COLORS[k], lw=linewidth,
+                        ls=linestyle, alpha=alpha, zorder=_Z_FRAME, solid_capstyle="round")
+        arts.append(ln)
+    if label:
+        off = np.array([0.25, 0.0, 0.25]) * scale if label_offset is None else label_offset
+        off = np.asarray(off, dtype=float)
+        q = p + off
+        # Text grows away from the triad: to the left when the offset points left on screen.
+        right = _screen_axes(ax)[0]
+        ha = "right" if off @ right < -1e-12 else "left"
+        arts.append(ax.text(*q, label, fontsize=9, color=label_color,
+                            alpha=1.0 if alpha >= 0.4 else alpha,
+                            zorder=_Z_TEXT, ha=ha, va="center",
+                            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none",
+                                      alpha=0.7 if alpha >= 0.4 else 0.7 * alpha)))
+    return arts
+
+
+def skeleton_segments(robot: Robot, X: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Segments (S, 2, 3) [m] from every frame's parent origin to its origin, base frame, for
+    the poses ``X`` (n_frames, 4, 4) of ``robot.fk``; zero-length ones left out."""
+    par = robot.tree.parent
+    child = np.flatnonzero(par >= 0)
+    P0, P1 = X[par[child], :3, 3], X[child, :3, 3]
+    keep = np.linalg.norm(P1 - P0, axis=1) > 1e-9
+    return np.stack([P0[keep], P1[keep]], axis=1)
+
+
+def _world_triangles(robot: Robot, X: NDArray[np.float64]):
+    """World triangles (F, 3, 3) of every link and their RGBA (F, 4)."""
+    geom = link_geometry(robot)
+    tris, cols = [], []
+    visuals = {robot.frame_id(lk.name): lk.visuals for lk in robot.urdf.links}
+    for f, t in geom.items():
+        tris.append(t @ X[f, :3, :3].T + X[f, :3, 3])
+        rgba = next((v.rgba for v in visuals.get(f, ()) if v.rgba is not None), None)
+        rgba = (*_DEFAULT_RGB, 1.0) if rgba is None else rgba
+        cols.append(np.broadcast_to(np.asarray(rgba, dtype=float), (len(t), 4)))
+    if not tris:
+        return np.zeros((0, 3, 3)), np.zeros((0, 4))
+    return np.concatenate(tris), np.concatenate(cols)
+
+
+def draw_arm(ax: Axes3D, robot: Robot, q: ArrayLike, *, meshes: bool = True,
+             skeleton: bool = True, frames: Sequence[str | int] = DEFAULT_FRAMES,
+             frame_scale: float = 0.05, alpha: float = 1.0, labels: bool = True,
+             instrument_axis: bool = True, rcm: bool = True,
+             label_offsets: dict[str, ArrayLike] | None = None,
+             clip: tuple[ArrayLike, ArrayLike] | None = None, autoscale: bool = True
+             ) -> dict[str, list[Artist]]:
+    """Draw the robot at configuration ``q`` (n,) [rad or m] on a 3D axes, base frame [m].
+
+    Draws the link meshes (one shaded :class:`Poly3DCollection`, colours from the URDF
+    ``rgba``), the skeleton (a line from every frame's parent origin to its origin, dots at the
+    joints), coordinate triads of ``frames`` (x red, y green, z blue; keys ``base``, ``car``
+    (p_car), ``rcm``, ``eef``, ``tip`` or frame names), the RCM point and the instrument axis
+    (dashed, through the RCM). ``alpha`` fades everything (e.g. 0.3 for a start pose).
+
+    ``clip`` (lo (3,), hi (3,)) [m] draws only what lies in that box (meshes are split at its
+    faces) and sets the axes to it: a close-up. Otherwise, with ``autoscale``, the axes limits
+    grow to everything drawn on this axes so far, with equal scale on x, y and z.
+
+    Returns the artists by kind: ``meshes``, ``skeleton``, ``instrument``, ``rcm``, ``frames``.
+    """
+    q = robot.check_q(q)
+    X = robot.fk(q)  # (n_frames, 4, 4)
+    ax.computed_zorder = False
+    box = None if clip is None else (np.asarray(clip[0], float), np.asarray(clip[1], float))
+    arts: dict[str, list[Artist]] = {"meshes": [], "skeleton": [], "instrument": [], "rcm": [],
+                                     "frames": []}
+    pts = [X[:, :3, 3]]
+
+    if meshes:
+        tris, rgba = _world_triangles(robot, X)
+        if box is not None and len(tris):
+            max_edge = float(np.max(box[1] - box[0])) / 25
+            tris, rgba = _clip_triangles(tris, box[0], box[1], max_edge, rgba)
+        if len(tris):
+            face = np.column_stack([_shade(tris, rgba[:, :3], _view_light(ax)),
+                                    rgba[:, 3] * alpha])
+            # Edges in the face colour hide the hairline seams between triangles; not when
+            # transparent, where the overlap would show as darker lines.
+            pc = art3d.Poly3DCollection(tris, facecolors=face,
+                                        edgecolors=face if alpha >= 1 else "none",
+                                        linewidths=0.25 if alpha >= 1 else 0.0, zorder=_Z_MESH)
+            ax.add_collection3d(pc)
+            arts["meshes"].append(pc)
+            pts.append(tris.reshape(-1, 3))
+
+    if skeleton:
+        segs = skeleton_segments(robot, X)
+        if box is not None:
+            segs = _clip_segments(segs[:, 0], segs[:, 1], *box)
+        if len(segs):
+            # Thicker when there are no meshes: the skeleton is then the drawing.
+            lw = 1.4 if arts["meshes"] else 2.4
+            lc = art3d.Line3DCollection(segs, colors=SKELETON_COLOR, linewidths=lw,
+                                        alpha=0.9 * alpha, zorder=_Z_SKELETON)
+            ax.add_collection3d(lc)
+            arts["skeleton"].append(lc)
+        joints = X[robot.tree.moving_frame, :3, 3]
+        if box is not None:
+            joints = joints[np.all((joints >= box[0]) & (joints <= box[1]), axis=1)]
+        if len(joints):
+            arts["skeleton"].append(ax.scatter(*joints.T, s=10, color=SKELETON_COLOR,
+                                               alpha=alpha, depthshade=False,
+                                               zorder=_Z_SKELETON))
+
+    line = instrument_line(robot, X)
+    if line is not None and instrument_axis:
+        p_rcm, d = line
+        ins = robot.tree.joint_names.index(robot.actuated_joint_names[robot.arm.insertion])
+        s = [(X[f, :3, 3] - p_rcm) @ d for f in (ins, robot.arm.eef_frame)]
+        # From above the instrument adaptor to past the end effector, through the RCM.
+        s0, s1 = min(*s, 0.0) - 0.6 * frame_scale, max(*s, 0.0) + 1.2 * frame_scale
+        seg = np.array([[p_rcm + s0 * d, p_rcm + s1 * d]])
+        if box is not None:
+            seg = _clip_segments(seg[:, 0], seg[:, 1], *box)
+        if len(seg):
+            (ln,) = ax.plot(*seg[0].T, color=RCM_COLOR, ls=(0, (5, 3)), lw=1.2, alpha=alpha,
+                            zorder=_Z_AXIS)
+            arts["instrument"].append(ln)
+    if line is not None and rcm:
+        p_rcm = line[0]
+        if box is None or (np.all(p_rcm >= box[0]) and np.all(p_rcm <= box[1])):
+            arts["rcm"].append(ax.scatter(*p_rcm, s=70, facecolors="none",
+                                          edgecolors=RCM_COLOR, linewidths=2.0, alpha=alpha,
+                                          depthshade=False, zorder=_Z_MARK))
+
+    offsets = label_offsets or {}
+    for key in frames:
+        f = _frame_index(robot, key)
+        if f is None:
+            continue
+        name = FRAME_LABELS.get(key, robot.frame_names[f]) if isinstance(key, str) else \
+            robot.frame_names[f]
+        arts["frames"] += draw_frame(ax, X[f], scale=frame_scale, alpha=alpha,
+                                     label=name if labels else None,
+                                     label_offset=offsets.get(key), clip=box)
+        pts.append(X[f, :3, 3] + frame_scale * X[f, :3, :3].T)
+
+    if box is not None:
+        set_equal_aspect(ax, box[0], box[1], margin=0.0)
+    elif autoscale:
+        _update_bounds(ax, np.concatenate(pts))
+    return arts
+
+
+def _legend_handles(target: bool = False, path: bool = False, start: bool = False,
+                    driven: str | None = None) -> list[Line2D]:
+    h = [Line2D([], [], color=c, lw=2, label=f"{a} axis")
+         for a, c in zip("xyz", AXIS_COLORS, strict=True)]
+    h += [Line2D([], [], color=SKELETON_COLOR, lw=1.4, marker="o", ms=3, label="skeleton"),
+          Line2D([], [], color=RCM_COLOR, ls=(0, (5, 3)), lw=1.2, label="instrument axis"),
+          Line2D([], [], ls="none", marker="o", ms=8, mfc="none", mec=RCM_COLOR, mew=2,
+                 label="RCM")]
+    if path:
+        h.append(Line2D([], [], color=PATH_COLOR, lw=2.2, label="end-effector path"))
+    if driven:
+        h.append(Line2D([], [], color=PATH_COLOR, lw=1.6, ls=":", label=driven))
+    if target:
+        h.append(Line2D([], [], color=TARGET_COLOR, lw=3, alpha=0.6, label="target frame"))
+    if start:
+        h.append(Line2D([], [], color="0.6", lw=6, alpha=0.4, label="start pose"))
+    return h
+
+
+def _save(fig: Figure, path: str | os.PathLike, dpi: float | None = None) -> Path:
+    """Render to PNG in memory, then write the file whole (atomic_write)."""
+    p = Path(path)
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise RcmarmError(f"cannot create folder {p.parent}: {e}") from None
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi or fig.dpi)
+    return atomic_write(p, buf.getvalue())
+
+
+def home_figure(robot: Robot, q: ArrayLike | None = None, *, title: str | None = None,
+                size_px: tuple[int, int] = (1000, 800), dpi: int = _DPI,
+                view: tuple[float, float] | None = None) -> Figure:
+    """The Figure of :func:`figure_home` (not saved); ``view`` (elev, azim) [deg]."""
+    q = robot.home if q is None else robot.check_q(q)
+    fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
+    ax = fig.add_axes((0.0, 0.03, 0.80, 0.89), projection="3d")
+    _style_3d(ax, *(view or auto_view(robot, q)))
+    scale = _frame_scale(robot, q)
+    draw_arm(ax, robot, q, frame_scale=scale, label_offsets=_label_offsets(ax, scale))
+    _annotate_parts(ax, robot, q, scale)
+    fig.suptitle(title or f"{robot.name}: home configuration", fontsize=13, y=0.975)
+    fig.text(0.5, 0.925, "coordinate systems: base, $p_{car}$ (spherical-arm roll joint), "
+             "RCM, end effector", ha="center", fontsize=10, color="0.25")
+    fig.legend(handles=_legend_handles(), loc="center right", fontsize=9, frameon=False,
+               bbox_to_anchor=(0.995, 0.5))
+    return fig
+
+
+def _annotate_parts(ax: Axes3D, robot: Robot, q: NDArray[np.float64], scale: float) -> None:
+    """Name the arm's parts beside them: Cartesian stages, spherical arm, instrument."""
+    arm = robot.arm
+    if arm is None:
+        return
+    X = robot.fk(q)
+    names = robot.actuated_joint_names
+
+    def origin(joint: int) -> NDArray[np.float64]:
+        return X[robot.tree.joint_names.index(names[joint]), :3, 3]
+
+    right, up = _screen_axes(ax)
+    p_rcm = X[arm.rcm_frame, :3, 3]
+    parts = []
+    if arm.cartesian:
+        pts = np.array([origin(j) for j in arm.cartesian])
+        parts.append(("Cartesian stages", pts.mean(axis=0), (-3.0, 0.0)))
+    # The spherical arm: the moving links after the roll joint, before the insertion joint
+    # (on the PSM, its parallelogram links are side branches of the tree).
+    tree = robot.tree
+    ins = tree.joint_names.index(names[arm.insertion])
+    links = [f for f in range(tree.n_frames) if f != arm.car_frame and tree.jtype[f] != 0
+             and arm.car_frame in tree.chain(f) and ins not in tree.chain(f)]
+    if links:
+        _, d = instrument_line(robot, X)
+        a, b = X[tree.parent[links], :3, 3], X[links, :3, 3]
+        r = b - p_rcm
+        # The longest of them that lies off the instrument axis.
+        off = np.linalg.norm(r - np.outer(r @ d, d), axis=1) > 0.1 * scale
+        length = np.where(off, np.linalg.norm(b - a, axis=1), -1.0)
+        k = int(np.argmax(length))
+        parts.append(("spherical arm", 0.5 * (a[k] + b[k]), (0.6, 2.0)))
+    parts.append(("instrument", p_rcm + 0.4 * (origin(arm.insertion) - p_rcm), (-1.5, 0.0)))
+    for text, p, (a, b) in parts:
+        # Off by a few triad lengths (screen right a, up b), beyond the links, with a leader.
+        q_txt = p + scale * (a * right + b * up)
+        ax.plot(*np.stack([p, q_txt], axis=1), color="0.45", lw=0.8, zorder=_Z_TEXT)
+        ax.text(*q_txt, " " + text + " ", fontsize=9, style="italic", color="0.25",
+                zorder=_Z_TEXT, ha="left" if a >= 0 else "right",
+                va="bottom" if b > 0 else "center")
+
+
+def figure_home(robot: Robot, path: str | os.PathLike, q: ArrayLike | None = None, *,
+                title: str | None = None, size_px: tuple[int, int] = (1000, 800),
+                dpi: int = _DPI) -> Path:
+    """Write the design document's Figure 1: the arm at home with its coordinate systems.
+
+    The arm at ``q`` (default ``robot.home``) with the triads of the base, p_car (roll joint
+    origin), RCM and end-effector frames, the RCM point and the instrument axis; axes in m.
+    A PNG of ``size_px`` pixels (width, height) at ``dpi``. Returns the path.
+    """
+    fig = home_figure(robot, q, title=title, size_px=size_px, dpi=dpi)
+    return _save(fig, path, dpi)
+
+
+def _frame_scale(robot: Robot, q: NDArray[np.float64]) -> float:
+    """Triad length: ~6 % of the robot's extent, so triads read at any robot size."""
+    X = robot.fk(q)
+    pts = X[:, :3, 3]
+    geom = link_geometry(robot)
+    if geom:
+        pts = np.concatenate([pts, *(t.reshape(-1, 3) @ X[f, :3, :3].T + X[f, :3, 3]
+                                     for f, t in geom.items())])
+    ext = float(np.max(pts.max(axis=0) - pts.min(axis=0))) or 0.5
+    return round(0.06 * ext, 3)
+
+
+def _screen_axes(ax: Axes3D) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Base-frame unit vectors that point right and up on the screen for the axes' view."""
+    el, az = math.radians(ax.elev), math.radians(ax.azim)
+    right = np.array([-math.sin(az), math.cos(az), 0.0])
+    up = np.array([-math.cos(az) * math.sin(el), -math.sin(az) * math.sin(el), math.cos(el)])
+    return right, up
+
+
+def _label_offsets(ax: Axes3D, scale: float) -> dict[str, NDArray[np.float64]]:
+    """Label offsets [m] of the DEFAULT_FRAMES labels: on different sides of their triads (on
+    the dVRK PSM, base, p_car and RCM share one point) and beside the Arm V1.0 links."""
+    r, u = _screen_axes(ax)
+    rel = {"base": (-0.3, 0.6), "car": (-0.6, -0.1), "rcm": (0.6, 0.35), "eef": (-0.8, -0.3)}
+    return {k: scale * (a * r + b * u) for k, (a, b) in rel.items()}
+
+
+def auto_view(robot: Robot, q: ArrayLike, offset: float = 28.0, elev: float = 16.0
+              ) -> tuple[float, float]:
+    """A view (elev, azim) [deg] that looks at the arm's main plane ``offset`` degrees off its
+    normal, so that the links spread on screen (the Arm V1.0 lies in base x–z, the PSM in y–z).
+    """
+    P = robot.fk(q)[:, :3, 3]
+    P = P - P.mean(axis=0)
+    n = np.linalg.svd(P, full_matrices=False)[2][-1]  # normal of the best-fit plane
+    if abs(n[2]) > 0.9 or not np.all(np.isfinite(n)):
+        return elev, -62.0
+    if n[1] > 1e-6 or (abs(n[1]) <= 1e-6 and n[0] < 0):
+        n = -n  # one side of the plane, so that the choice is reproducible
+    return elev, math.degrees(math.atan2(n[1], n[0])) + offset
+
+
+# ----------------------------------------------------------------------------- run figures
+def _check_result(result: SimResult, robot: Robot) -> None:
+    if result.q.ndim != 2 or result.q.shape[1] != robot.n or len(result.t) == 0:
+        raise RcmarmError(f"the result has q of shape {result.q.shape}; expected (N, {robot.n}) "
+                          f"for {robot.name!r}")
+
+
+def _targets(result: SimResult) -> NDArray[np.float64]:
+    """The distinct target poses of a run (K, 4, 4), in order (one per waypoint)."""
+    if result.target_kind == "trajectory":
+        return result.target[-1:]
+    keep = np.r_[True, np.diff(result.waypoint) != 0]
+    return result.target[keep]
+
+
+def _closeup_box(robot: Robot, result: SimResult) -> tuple[NDArray, NDArray]:
+    """A cube around the instrument near the RCM: the RCM, the end-effector and target paths."""
+    # Part of the instrument above the RCM too, so that the pivoting at the RCM shows.
+    above = [result.rcm[i] + 0.4 * (result.rcm[i] - result.eef[i, :3, 3]) for i in (0, -1)]
+    P = np.concatenate([result.eef[:, :3, 3], result.frame_pose[:, :3, 3],
+                        result.target[:, :3, 3], result.rcm, np.array(above)])
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    half = max(float(np.max(hi - lo)) / 2 * 1.15, 0.04)
+    c = (lo + hi) / 2
+    return c - half, c + half
+
+
+def _arm_3d_figure(result: SimResult, robot: Robot, size_px=(1400, 720), dpi=_DPI,
+                   view: tuple[float, float] | None = None) -> Figure:
+    fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
+    q0, q1 = result.q[0], result.q[-1]
+    scale = _frame_scale(robot, q1)
+    p_eef = result.eef[:, :3, 3]
+    p_drv = result.frame_pose[:, :3, 3]
+    drives_eef = np.allclose(p_eef, p_drv)
+    # The Cartesian modes drive the RCM frame: name its path so.
+    driven = None if drives_eef else (
+        "RCM path" if np.allclose(p_drv, result.rcm) else "driven-frame path")
+    targets = _targets(result)
+    box = _closeup_box(robot, result)
+    close_scale = round(float(np.max(box[1] - box[0])) * 0.12, 4)
+
+    axes = [fig.add_axes((0.0, 0.09, 0.5, 0.80), projection="3d"),
+            fig.add_axes((0.48, 0.09, 0.48, 0.80), projection="3d")]
+    view = view or auto_view(robot, q1)
+    for i, ax in enumerate(axes):
+        _style_3d(ax, *view)
+        clip = None if i == 0 else box
+        sc = scale if i == 0 else close_scale
+        draw_arm(ax, robot, q0, alpha=0.28, frames=(), clip=clip, frame_scale=sc)
+        offs = _label_offsets(ax, sc)
+        frames = DEFAULT_FRAMES if i == 0 else ("rcm", "eef")
+        draw_arm(ax, robot, q1, frames=frames, clip=clip, frame_scale=sc, label_offsets=offs)
+        (ln,) = ax.plot(*p_eef.T, color=PATH_COLOR, lw=2.2, zorder=_Z_MARK)
+        ln.set_label("end-effector path")
+        ax.scatter(*p_eef[0], s=25, color=PATH_COLOR, depthshade=False, zorder=_Z_MARK)
+        if not drives_eef:
+            (ln2,) = ax.plot(*p_drv.T, color=PATH_COLOR, lw=1.6, ls=":", zorder=_Z_MARK)
+            ln2.set_label(driven)
+        if result.target_kind == "trajectory":
+            ax.plot(*result.target[:, :3, 3].T, color=TARGET_COLOR, lw=1.2, ls="--",
+                    zorder=_Z_MARK, label="target path")
+        right, up = _screen_axes(ax)
+        for k, T in enumerate(targets):
+            lbl = "target" if len(targets) == 1 else f"target {k + 1}"
+            draw_frame(ax, T, scale=sc * 1.5, linewidth=4.5, alpha=0.45, label=lbl,
+                       label_offset=sc * (0.6 * right - 1.2 * up), label_color=TARGET_COLOR)
+    _zoom(axes[1], 1.08)
+    fig.text(0.25, 0.89, "whole arm: start (faded) and end", ha="center", fontsize=10)
+    fig.text(0.75, 0.89, "close-up: instrument about the RCM", ha="center", fontsize=10)
+    status = f"{result.status}" + (f" ({result.reason})" if result.status != "converged" else "")
+    fig.suptitle(f"{robot.name}, {result.mode} mode: {status} after {result.t[-1]:.3f} s; "
+                 f"final error {result.final_position_error * 1e3:.3f} mm, "
+                 f"{math.degrees(result.final_orientation_error):.3f}°", fontsize=11, y=0.97)
+    fig.legend(handles=_legend_handles(target=True, path=True, start=True, driven=driven),
+               loc="lower center", ncol=9, fontsize=9, frameon=False,
+               bbox_to_anchor=(0.5, 0.005), handlelength=1.6, columnspacing=1.2)
+    return fig
+
+
+def _semilog_or_linear(ax, y: NDArray[np.float64]) -> None:
+    # A log axis needs positive data: a run that starts on target has zero errors.
+    if np.any(y > 0):
+        ax.set_yscale("log")
+
+
+def _errors_figure(result: SimResult) -> Figure:
+    fig = Figure(figsize=(8.0, 5.6), dpi=_DPI, layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
+    pe = result.position_error * 1e3  # [mm]
+    oe = np.degrees(result.orientation_error)  # [deg]
+    # The tolerances (dashed) when the controller has them (resolved rates always does).
+    p_eps, th_eps = result.params.get("p_eps"), result.params.get("theta_eps")
+    ax1.plot(result.t, pe, color="C0", lw=1.6, label="position error |p_e|")
+    ax2.plot(result.t, oe, color="C1", lw=1.6, label=r"orientation error $\theta_e$")
+    if p_eps is not None:
+        p_eps *= 1e3
+        ax1.axhline(p_eps, color="k", ls="--", lw=1.0, label=f"$p_{{eps}}$ = {p_eps:g} mm")
+    if th_eps is not None:
+        th_eps = math.degrees(th_eps)
+        ax2.axhline(th_eps, color="k", ls="--", lw=1.0,
+                    label=rf"$\theta_{{eps}}$ = {th_eps:.3g}°")
+    ax1.set_ylabel("position error [mm]")
+    ax2.set_ylabel("orientation error [deg]")
+    ax2.set_xlabel("time [s]")
+    for ax, y, eps in ((ax1, pe, p_eps), (ax2, oe, th_eps)):
+        _semilog_or_linear(ax, y if eps is None else np.r_[y, eps])
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="upper right", fontsize=9)
+    ax1.set_title(f"{result.robot_name}, {result.mode} mode: errors of the driven frame "
+                  f"({result.status})", fontsize=11)
+    return fig
+
+
+def _joints_figure(result: SimResult, robot: Robot) -> Figure:
+    n = robot.n
+    ncols = min(4, n)
+    nrows = math.ceil(n / ncols)
+    w, h = 3.3 * ncols + 0.4, 3.0 * nrows + 0.7
+    fig = Figure(figsize=(w, h), dpi=100)
+    # A fixed grid (in inches), not constrained layout: that took ~1 s for 22 axes.
+    gs = fig.add_gridspec(nrows, ncols, left=0.75 / w, right=1 - 0.15 / w, bottom=0.5 / h,
+                          top=1 - 0.75 / h, wspace=0.38, hspace=0.42)
+    t = result.t
+    for j in range(n):
+        sub = gs[j // ncols, j % ncols].subgridspec(2, 1, hspace=0.08)
+        ax_q = fig.add_subplot(sub[0])
+        ax_v = fig.add_subplot(sub[1], sharex=ax_q)
+        prismatic = robot.joint_types[j] == "prismatic"
+        u = "m" if prismatic else "rad"
+        name = robot.actuated_joint_names[j]
+        ax_q.set_label(f"q:{name}")
+        ax_v.set_label(f"qd:{name}")
+        ax_q.plot(t, result.q[:, j], color="C0", lw=1.5, label="q")
+        ax_v.plot(t, result.qd[:, j], color="C1", lw=1.5, label="qd")
+        lo, hi, vmax = robot.lower[j], robot.upper[j], robot.velocity_limit[j]
+        if math.isfinite(lo):
+            ax_q.axhline(lo, color="C3", ls="--", lw=1.0, label="lower")
+        if math.isfinite(hi):
+            ax_q.axhline(hi, color="C3", ls="--", lw=1.0, label="upper")
+        if math.isfinite(vmax):
+            ax_v.axhline(-vmax, color="C3", ls="--", lw=1.0, label="-velocity limit")
+            ax_v.axhline(vmax, color="C3", ls="--", lw=1.0, label="+velocity limit")
+        moved = j in _mode_joints(result, robot)
+        ax_q.set_title(f"{name} ({robot.joint_types[j]})" + ("" if moved else ", held"),
+                       fontsize=9, pad=3, color="black" if moved else "0.45")
+        ax_q.set_ylabel(f"q [{u}]", fontsize=8)
+        ax_v.set_ylabel(f"q̇ [{u}/s]", fontsize=8)
+        for ax in (ax_q, ax_v):
+            ax.tick_params(labelsize=7)
+            ax.grid(True, alpha=0.3)
+        ax_q.tick_params(labelbottom=False)
+        ax_v.set_xlabel("time [s]", fontsize=8)
+    fig.suptitle(f"{result.robot_name}, {result.mode} mode: joint positions (top) and "
+                 "velocities (bottom); dashed: limits", fontsize=11, y=1 - 0.2 / h)
+    return fig
+
+
+def _mode_joints(result: SimResult, robot: Robot) -> set[int]:
+    """Joints that moved during the run (the others were held by the mode)."""
+    span = np.ptp(result.q, axis=0)
+    return set(np.flatnonzero((span > 0) | np.any(result.qd != 0, axis=0)).tolist())
+
+
+def _sigma_figure(result: SimResult) -> Figure:
+    fig = Figure(figsize=(8.0, 3.6), dpi=_DPI, layout="constrained")
+    ax = fig.subplots()
+    ax.plot(result.t, result.sigma_min, color="C2", lw=1.6, label=r"$\sigma_{min}$")
+    sd, ss = result.params.get("sigma_damping"), result.params.get("sigma_singular")
+    if sd:
+        ax.axhline(sd, color="C1", ls="--", lw=1.0, label=f"damping threshold {sd:g}")
+    if ss:
+        ax.axhline(ss, color="C3", ls="--", lw=1.0, label=f"singular threshold {ss:g}")
+    ax.set_ylim(bottom=0.0, top=max(float(np.max(result.sigma_min)), sd or 0.0) * 1.15 or 1.0)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(r"$\sigma_{min}$ of the task Jacobian")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    ax.set_title(f"{result.robot_name}, {result.mode} mode: smallest singular value",
+                 fontsize=11)
+    return fig
+
+
+def instrument_axis_distance(robot: Robot, Q: ArrayLike, point: ArrayLike
+                             ) -> NDArray[np.float64]:
+    """Distance [m] (N,) of the instrument axis from a fixed ``point`` (3,) [m], base frame,
+    for configurations ``Q`` (N, n): how well the instrument keeps to that pivot."""
+    arm = robot.arm
+    if arm is None:
+        raise RcmarmError("the instrument axis needs an arm description")
+    f = robot.tree.joint_names.index(robot.actuated_joint_names[arm.insertion])
+    X = robot.fk_batch(Q, f)  # (N, 4, 4)
+    d = X[:, :3, :3] @ robot.tree.axis[f]  # (N, 3)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    r = np.asarray(point, dtype=float) - X[:, :3, 3]
+    return np.linalg.norm(r - np.sum(r * d, axis=1, keepdims=True) * d, axis=1)
+
+
+def _rcm_figure(result: SimResult, robot: Robot) -> Figure:
+    fig = Figure(figsize=(8.0, 3.6), dpi=_DPI, layout="constrained")
+    ax = fig.subplots()
+    drift = np.linalg.norm(result.rcm - result.rcm[0], axis=1) * 1e3
+    ax.plot(result.t, drift, color="C4", lw=1.8, label=r"RCM drift $|p_{rcm}(t) - p_{rcm}(0)|$")
+    top = float(drift.max())
+    if robot.arm is not None:
+        dist = instrument_axis_distance(robot, result.q, result.rcm[0]) * 1e3
+        ax.plot(result.t, dist, color="C5", lw=1.2, ls="--",
+                label=r"instrument axis distance from $p_{rcm}(0)$")
+        top = max(top, float(dist.max()))
+    # Drift is often exactly zero (spherical mode): keep a visible, non-negative axis.
+    ax.set_ylim(0.0, max(1.15 * top, 1e-3))
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("distance [mm]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=9)
+    ax.set_title(f"{result.robot_name}, {result.mode} mode: RCM drift "
+                 f"(max {float(drift.max()):.3g} mm)", fontsize=11)
+    return fig
+
+
+#: The figures of :func:`run_figures`, in order; each is saved as ``<key>.png``.
+RUN_FIGURES = ("arm_3d", "errors", "joints", "sigma", "rcm")
+
+
+def run_figures(result: SimResult, robot: Robot, which: Iterable[str] = RUN_FIGURES
+                ) -> dict[str, Figure]:
+    """The figures of a simulation run, not saved (their line data can be read back).
+
+    Keys: ``arm_3d`` (start and end pose, end-effector path, target; whole arm and close-up),
+    ``errors`` (position error [mm] and orientation error [deg] vs time, log scale, with
+    p_eps and θ_eps), ``joints`` (per joint: position [rad or m] and velocity with the limits
+    dashed; axes labelled ``q:<joint>`` and ``qd:<joint>``), ``sigma`` (σ_min vs time),
+    ``rcm`` (RCM drift |rcm − rcm[0]| [mm] vs time).
+    """
+    _check_result(result, robot)
+    makers = {"arm_3d": lambda: _arm_3d_figure(result, robot),
+              "errors": lambda: _errors_figure(result),
+              "joints": lambda: _joints_figure(result, robot),
+              "sigma": lambda: _sigma_figure(result),
+              "rcm": lambda: _rcm_figure(result, robot)}
+    out = {}
+    for key in which:
+        if key not in makers:
+            raise RcmarmError(f"unknown run figure {key!r}; valid: {', '.join(RUN_FIGURES)}")
+        out[key] = makers[key]()
+    return out
+
+
+def plot_run(result: SimResult, robot: Robot, out_dir: str | os.PathLike,
+             which: Iterable[str] = RUN_FIGURES) -> dict[str, Path]:
+    """Write the figures of :func:`run_figures` as ``<out_dir>/<key>.png``; returns the paths.
+
+    Each file is written whole or not at all (rendered in memory, then ``atomic_write``).
+    """
+    d = Path(out_dir)
+    out = {}
+    for key in which:
+        fig = run_figures(result, robot, (key,))[key]  # one at a time: bounded memory
+        out[key] = _save(fig, d / f"{key}.png")
+    return out
