@@ -165,14 +165,22 @@ def cmd_fk(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------- jacobian
+def _distal_frame(robot) -> str:
+    """The default frame of ``jacobian`` on a model without an arm description: among the
+    frames with the most moving joints between them and the root, the last in tree order."""
+    tree = robot.tree
+    depth = [int(np.sum(tree.qidx[tree.chain(i)] >= 0)) for i in range(tree.n_frames)]
+    return robot.frame_names[max(i for i, d in enumerate(depth) if d == max(depth))]
+
+
 @command("jacobian")
 def cmd_jacobian(args: argparse.Namespace) -> int:
     robot = _load(args)
     q = _q(robot, args)
     if args.frame is not None and args.which is not None:
         raise UsageError("rcmarm jacobian: give --frame or --which, not both")
-    if args.frame is not None or robot.arm is None:
-        frame = args.frame if args.frame is not None else robot.frame_names[-1]
+    if args.frame is not None or (robot.arm is None and args.which is None):
+        frame = args.frame if args.frame is not None else _distal_frame(robot)
         J = robot.jacobian(q, frame)
         cols = list(robot.actuated_joint_names)
         what = {"frame": robot.frame_names[robot.frame_id(frame)]}
@@ -307,6 +315,13 @@ def cmd_figure(args: argparse.Namespace) -> int:
     return 0
 
 
+@command("view")
+def cmd_view(args: argparse.Namespace) -> int:
+    from .viz.viewer import run_view
+
+    return run_view(args)
+
+
 def _model_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="?", default=None,
                    help="URDF or arm description (.toml); default: the bundled Arm V1.0")
@@ -339,7 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("jacobian", help="geometric Jacobian, rows [v; w], base frame")
     _model_arg(p)
     _q_arg(p)
-    p.add_argument("--frame", help="Jacobian of this frame's origin, all actuated joints")
+    p.add_argument("--frame", help="Jacobian of this frame's origin, all actuated joints "
+                                   "(default without an arm description: the most distal "
+                                   "frame)")
     p.add_argument("--which", choices=["car5", "car6", "rcm", "all"],
                    help="the document's named Jacobian (default: all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -383,6 +400,10 @@ def build_parser() -> argparse.ArgumentParser:
     _model_arg(p)
     _q_arg(p)
     p.add_argument("--out", default="home.png", help="PNG file to write (default: home.png)")
+
+    from .viz.viewer import add_view_command
+
+    add_view_command(sub)
     return parser
 
 

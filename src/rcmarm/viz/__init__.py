@@ -1,4 +1,5 @@
-"""Drawing rcmarm robots and simulation runs (matplotlib Agg; no pyplot state is kept).
+"""Drawing rcmarm robots and simulation runs (matplotlib Agg; no pyplot state is kept), and the
+browser viewer (``rcmarm.viz.viewer``, viser).
 
 >>> import rcmarm
 >>> from rcmarm.viz import figure_home
@@ -6,15 +7,35 @@
 >>> figure_home(robot, "home.png")  # doctest: +SKIP
 
 Geometry (``meshes``) is plain numpy and can feed other viewers; ``figures`` and ``animation``
-draw with matplotlib.
+draw with matplotlib. The names below are imported on first use so that ``import rcmarm.viz``
+(and the CLI) does not pay matplotlib's import time.
 """
 
-from .animation import animate_run as animate_run
-from .figures import draw_arm as draw_arm
-from .figures import draw_frame as draw_frame
-from .figures import figure_home as figure_home
-from .figures import plot_run as plot_run
-from .figures import run_figures as run_figures
-from .meshes import MeshError as MeshError
-from .meshes import link_geometry as link_geometry
-from .meshes import load_stl as load_stl
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .animation import animate_run as animate_run
+    from .figures import draw_arm as draw_arm
+    from .figures import draw_frame as draw_frame
+    from .figures import figure_home as figure_home
+    from .figures import plot_run as plot_run
+    from .figures import run_figures as run_figures
+    from .meshes import MeshError as MeshError
+    from .meshes import link_geometry as link_geometry
+    from .meshes import load_stl as load_stl
+
+_LAZY = {
+    "animate_run": "animation", "draw_arm": "figures", "draw_frame": "figures",
+    "figure_home": "figures", "plot_run": "figures", "run_figures": "figures",
+    "MeshError": "meshes", "link_geometry": "meshes", "load_stl": "meshes",
+}
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

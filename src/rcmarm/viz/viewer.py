@@ -1,0 +1,1040 @@
+"""``rcmarm view``: an interactive web viewer of an RCM arm (viser).
+
+The viewer serves one shared scene: every browser tab sees the same arm, the same target and the
+same controls, and closing a tab loses nothing. Two threads run beside viser's own:
+
+* the control thread steps the resolved-rates controller (:class:`rcmarm.control.ResolvedRates`)
+  at a fixed rate (by default ``1 / params.dt``: real time) while a target is being tracked;
+* the scene thread pushes the link poses, the readouts and the replay clock to the browser at
+  ``scene_rate`` (30 Hz), only when something changed.
+
+>>> from rcmarm.viz.viewer import Viewer
+>>> with Viewer(port=0) as v:                     # doctest: +SKIP
+...     X = v.robot.pose(v.q, v.robot.arm.eef_frame)
+...     X[:3, 3] += [0.01, 0.0, 0.0]
+...     v.set_target(X)                           # the arm follows, live
+
+Units: q in rad or m (as ``robot.q``), poses 4×4 in the base frame, errors in m and rad.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import errno
+import io
+import ipaddress
+import math
+import os
+import re
+import socket
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..control import MODES, ResolvedRates, ResolvedRatesParams, StepResult
+from ..exceptions import ConfigurationError, ControlError, RcmarmError
+from ..model.robot import Robot
+from ..model.urdf import RcmarmWarning
+from .meshes import link_geometry
+
+if TYPE_CHECKING:  # pragma: no cover
+    import viser
+
+__all__ = ["Viewer", "ViewerError", "Readout", "add_view_command", "run_view", "is_loopback",
+           "NEAR_LIMIT_FRACTION"]
+
+#: A joint within this fraction of its range from a limit is flagged "near a limit".
+NEAR_LIMIT_FRACTION = 0.05
+
+_FIG1 = (("base", "base"), ("car", "p_car"), ("rcm", "RCM"), ("eef", "end effector"))
+_DEFAULT_COLOR = (200, 200, 210)
+_TARGET_COLOR = (230, 120, 20)
+_PATH_COLOR = (220, 0, 170)
+
+
+class ViewerError(RcmarmError, RuntimeError):
+    """The viewer cannot start or was given bad input (port in use, no viser, bad run)."""
+
+
+@dataclass(frozen=True)
+class Readout:
+    """What the viewer's readout panel shows.
+
+    Attributes:
+        position_error: [m] of the driven frame from the target (nan without a target).
+        orientation_error: [rad], likewise.
+        sigma_min: smallest singular value of the mode's task Jacobian at q (nan without an arm).
+        rcm_drift: [m] distance of the RCM point from where it was when the user last placed
+            the arm (slider, Home, mode change); in a replay, from the run's first sample.
+        near_limits: names of the joints within ``NEAR_LIMIT_FRACTION`` of a limit.
+        status: ``idle``, ``refused`` or the last controller step's status (``moving``,
+            ``limited``, ``converged``, ``stalled``); ``replay`` in a replay.
+        message: a line for the user (e.g. why a target was refused), or "".
+    """
+
+    position_error: float
+    orientation_error: float
+    sigma_min: float
+    rcm_drift: float
+    near_limits: tuple[str, ...]
+    status: str
+    message: str = ""
+
+
+# ------------------------------------------------------------------------------ helpers
+def _node(name: str) -> str:
+    """A scene-node path component from a frame name."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "_"
+
+
+def _wxyz(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Quaternions (w, x, y, z) of rotation matrices (..., 3, 3) → (..., 4)."""
+    from scipy.spatial.transform import Rotation  # lazy: keeps `rcmarm` start-up quick
+    xyzw = Rotation.from_matrix(R).as_quat()
+    return np.roll(xyzw, 1, axis=-1)
+
+
+def _pose_from_wxyz(wxyz: ArrayLike, position: ArrayLike) -> NDArray[np.float64]:
+    w, x, y, z = np.asarray(wxyz, dtype=float)
+    X = np.eye(4)
+    from scipy.spatial.transform import Rotation  # lazy: keeps `rcmarm` start-up quick
+    X[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
+    X[:3, 3] = np.asarray(position, dtype=float)
+    return X
+
+
+def _rgb(rgba: tuple[float, float, float, float] | None) -> tuple[int, int, int]:
+    if rgba is None:
+        return _DEFAULT_COLOR
+    return tuple(int(round(255 * min(max(c, 0.0), 1.0))) for c in rgba[:3])  # type: ignore
+
+
+def is_loopback(host: str) -> bool:
+    """True for addresses only this machine can reach (``localhost``, 127.0.0.0/8, ``::1``)."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def _check_port(host: str, port: int) -> None:
+    """Bind (host, port) once, the way the server will, to report a taken port clearly."""
+    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
+        raise ViewerError(f"port must be an integer in 0..65535, got {port!r}")
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as e:
+        raise ViewerError(f"cannot resolve host {host!r}: {e.strerror}") from None
+    family, _, _, _, addr = infos[0]
+    s = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        # asyncio (which viser uses) sets SO_REUSEADDR: do the same, so that a port left in
+        # TIME_WAIT by a previous viewer is not reported as taken.
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        s.bind(addr)
+    except OSError as e:
+        if e.errno == errno.EADDRINUSE:
+            raise ViewerError(f"port {port} is in use on {host}; pick another with --port") \
+                from None
+        raise ViewerError(f"cannot bind {host}:{port}: {e.strerror or e}") from None
+    finally:
+        s.close()
+
+
+def _load_model(model: Robot | str | os.PathLike | None) -> Robot:
+    if isinstance(model, Robot):
+        return model
+    from ..model.loader import load_robot
+
+    if model is not None:
+        p = Path(model)
+        if not p.is_file():
+            what = "is a folder, not a model file" if p.is_dir() else "not found"
+            raise ViewerError(f"model file {what}: {p} (give a .urdf or an arm .toml)")
+    with warnings.catch_warnings():
+        # A model without its meshes still has its kinematics; the viewer draws what it has.
+        warnings.simplefilter("ignore", RcmarmWarning)
+        return load_robot(model)
+
+
+def _import_viser() -> Any:
+    try:
+        import viser
+    except ImportError:
+        raise ViewerError("the viewer needs viser: pip install viser") from None
+    return viser
+
+
+# ------------------------------------------------------------------------------ the viewer
+class Viewer:
+    """An interactive web viewer of an RCM arm: meshes, frames, joint sliders, a target gizmo.
+
+    Args:
+        robot: a :class:`Robot`, a path to a URDF or an arm TOML, or None for the bundled arm.
+        host: address to bind (default loopback; anything else warns: the page has no login).
+        port: TCP port; 0 picks a free one (see :attr:`port`).
+        mode: control mode of the target gizmo (``spherical``, ``cartesian5``, ``cartesian6``,
+            ``full``); ignored for a replay, which shows the run's mode.
+        run: a ``rcmarm simulate`` output folder to replay instead of live control.
+        params: controller parameters (default :class:`ResolvedRatesParams`).
+        control_rate: controller steps per second [Hz] (default ``1 / params.dt``: real time).
+        scene_rate: scene updates per second [Hz].
+        verbose: let viser print its banner and connection messages.
+
+    Raises:
+        ViewerError: the port is in use, viser is missing, the run does not fit the model.
+        RcmarmError: the model or the run folder is malformed (load_robot / load_run), or the
+            mode is unknown (:class:`ControlError`).
+    """
+
+    def __init__(self, robot: Robot | str | os.PathLike | None = None, host: str = "127.0.0.1",
+                 port: int = 8080, mode: str = "spherical", *,
+                 run: str | os.PathLike | None = None,
+                 params: ResolvedRatesParams | None = None,
+                 control_rate: float | None = None, scene_rate: float = 30.0,
+                 verbose: bool = False):
+        # Everything that can fail on user input is checked before the server starts.
+        self.robot: Robot = _load_model(robot)
+        self.params = params or ResolvedRatesParams()
+        self._replay: _Replay | None = _Replay.load(run, self.robot) if run is not None else None
+        if self._replay is not None and self._replay.mode in MODES:
+            mode = self._replay.mode
+        if mode not in MODES:
+            raise ControlError(f"unknown control mode {mode!r}; valid: {', '.join(MODES)}")
+        self._has_arm = self.robot.arm is not None
+        self._ctrl = ResolvedRates(mode, self.params) if self._has_arm else None
+        rate = control_rate if control_rate is not None else 1.0 / self.params.dt
+        for name, r in (("control_rate", rate), ("scene_rate", scene_rate)):
+            if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
+                raise ViewerError(f"{name} must be a positive number of Hz, got {r!r}")
+        self.control_rate, self.scene_rate = float(rate), float(scene_rate)
+        if not is_loopback(host):
+            warnings.warn(f"the viewer is reachable from other machines at {host}:{port}; it "
+                          "has no login: anyone who can reach it can move the arm",
+                          RcmarmWarning, stacklevel=2)
+        _check_port(host, port)
+        viser = _import_viser()
+
+        # ---- state (guarded by _lock)
+        self._lock = threading.RLock()
+        self._push_lock = threading.Lock()  # one scene push at a time, in q order
+        self._tls = threading.local()
+        self._q = self.robot.home
+        self._version = 0  # bumped whenever q changes
+        self._slider_version = 0  # q version the sliders show
+        self._target: NDArray[np.float64] | None = None
+        self._tracking = False
+        self._last_step: StepResult | None = None
+        self._status = "idle"
+        self._message = ""
+        self._rcm_anchor = self._rcm_point(self._q)
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._closed = False
+
+        # ---- server and scene
+        self._verbose = verbose
+        with self._quiet():
+            self._server: viser.ViserServer = viser.ViserServer(
+                host=host, port=port, label=f"rcmarm · {self.robot.name}", verbose=verbose)
+        try:
+            self.host = host
+            self.port = int(self._server.get_port())
+            if port != 0 and self.port != port:  # taken between the check and the bind
+                raise ViewerError(f"port {port} is in use on {host}; pick another with --port")
+            self._build_scene()
+            self._build_gui()
+            if self._replay is not None:
+                self._build_replay()
+            elif self._has_arm:
+                self._place_target_at_current()
+            self._push_scene(force=True)
+        except BaseException:
+            with self._quiet():
+                self._server.stop()
+            raise
+        self._threads = [threading.Thread(target=self._scene_loop, name="rcmarm-view-scene",
+                                          daemon=True)]
+        if self._replay is None and self._has_arm:
+            self._threads.append(threading.Thread(target=self._control_loop,
+                                                  name="rcmarm-view-control", daemon=True))
+        for t in self._threads:
+            t.start()
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def url(self) -> str:
+        """The page's address, e.g. ``http://127.0.0.1:8080``."""
+        host = "localhost" if self.host in ("0.0.0.0", "::") else self.host
+        if ":" in host:
+            host = f"[{host}]"
+        return f"http://{host}:{self.port}"
+
+    @property
+    def server(self) -> viser.ViserServer:
+        """The underlying :class:`viser.ViserServer` (scene and GUI handles)."""
+        return self._server
+
+    @property
+    def q(self) -> NDArray[np.float64]:
+        """Current actuated joint values (n,) [rad, m] (a copy)."""
+        with self._lock:
+            return self._q.copy()
+
+    @property
+    def target(self) -> NDArray[np.float64] | None:
+        """The target pose (4, 4) of the driven frame, or None (a copy)."""
+        with self._lock:
+            return None if self._target is None else self._target.copy()
+
+    @property
+    def tracking(self) -> bool:
+        """True while the controller is moving the arm toward the target."""
+        with self._lock:
+            return self._tracking
+
+    @property
+    def mode(self) -> str:
+        """Name of the control mode."""
+        return self._ctrl.mode.name if self._ctrl is not None else ""
+
+    @property
+    def driven_frame(self) -> int | None:
+        """Index (in ``robot.frame_names``) of the frame the target drives, None without arm."""
+        return self._ctrl.mode.frame(self.robot) if self._ctrl is not None else None
+
+    @property
+    def last_step(self) -> StepResult | None:
+        """The controller's last step (None before the first)."""
+        with self._lock:
+            return self._last_step
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def set_q(self, q: ArrayLike) -> None:
+        """Put the arm at ``q`` (n,): stops tracking and places the target at the new pose.
+
+        Raises:
+            ConfigurationError: wrong shape, NaN, or a value outside the joint limits.
+        """
+        qa = self.robot.check_q(q)
+        r = self.robot
+        bad = [f"{n} = {v:g} (limits {lo:g} .. {hi:g})" for n, v, lo, hi in
+               zip(r.actuated_joint_names, qa, r.lower, r.upper, strict=True)
+               if not lo - 1e-9 <= v <= hi + 1e-9]
+        if bad:
+            raise ConfigurationError(f"q outside the joint limits: {'; '.join(bad)}")
+        self._user_q(np.clip(qa, self.robot.lower, self.robot.upper), sync_sliders=True)
+
+    def go_home(self) -> None:
+        """Put the arm at ``robot.home`` (the Home button)."""
+        self._user_q(self.robot.home, sync_sliders=True)
+
+    def set_target(self, X: ArrayLike) -> None:
+        """Drive the mode's frame to the pose ``X`` (4, 4), as a drag of the gizmo does.
+
+        Raises:
+            ControlError: not a rigid transform, NaN, too close to the RCM point; or the robot
+                has no arm description, or the viewer replays a run.
+        """
+        if self._ctrl is None or self._replay is not None:
+            raise ControlError("this viewer has no live control (no arm description, or a "
+                               "replay)")
+        Xa = self._ctrl.check_target(self.robot, X)
+        self._apply_target(Xa.copy())
+        wxyz = _wxyz(Xa[:3, :3])
+        self._gizmo.wxyz, self._gizmo.position = wxyz, Xa[:3, 3]
+
+    def set_mode(self, mode: str) -> None:
+        """Switch the control mode; the target moves to the new driven frame's pose."""
+        if mode not in MODES:
+            raise ControlError(f"unknown control mode {mode!r}; valid: {', '.join(MODES)}")
+        if self._replay is not None or not self._has_arm:
+            raise ControlError("this viewer has no live control (no arm description, or a "
+                               "replay)")
+        with self._lock:
+            if self._ctrl is not None and mode == self._ctrl.mode.name:
+                return
+            self._ctrl = ResolvedRates(mode, self.params)
+            self._tracking = False
+            self._rcm_anchor = self._rcm_point(self._q)
+        self._tls.syncing = True
+        try:
+            self.mode_dropdown.value = mode
+        finally:
+            self._tls.syncing = False
+        self._place_target_at_current()
+
+    def show_link_frames(self, show: bool = True) -> None:
+        """Show or hide the axes of every link frame (the "link frames" checkbox)."""
+        self.link_frames_checkbox.value = bool(show)
+
+    def show_meshes(self, show: bool = True) -> None:
+        """Show or hide the link meshes (the "meshes" checkbox)."""
+        self.meshes_checkbox.value = bool(show)
+
+    def readout(self) -> Readout:
+        """The values of the readout panel, computed now."""
+        with self._lock:
+            q = self._q.copy()
+            X_ref = None if self._target is None else self._target.copy()
+            status, message, ctrl = self._status, self._message, self._ctrl
+        near = self._near_limits(q)
+        if self._replay is not None:
+            return self._replay.readout(q, near)
+        pe = oe = sig = drift = math.nan
+        if ctrl is not None:
+            X = self.robot.fk(q)
+            task = ctrl.mode.task(self.robot, X, X_ref if X_ref is not None
+                                  else X[ctrl.mode.frame(self.robot)], self.params)
+            sig = float(np.linalg.svd(task.J, compute_uv=False).min())
+            if X_ref is not None:
+                pe, oe = task.position_error, task.orientation_error
+            drift = float(np.linalg.norm(X[self.robot.arm.rcm_frame, :3, 3] - self._rcm_anchor))
+        return Readout(pe, oe, sig, drift, near, status, message)
+
+    def wait_idle(self, timeout: float = 10.0) -> bool:
+        """Wait until the controller stops tracking (converged or stalled); True if it did."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if not self.tracking:
+                return True
+            time.sleep(0.01)
+        return not self.tracking
+
+    def refresh(self) -> None:
+        """Push the current state to the scene now (the scene thread does it at scene_rate)."""
+        self._push_scene(force=True)
+
+    # replay
+    @property
+    def replay_time(self) -> float | None:
+        """Time [s] shown in a replay, None without one."""
+        return None if self._replay is None else self._replay.t[self._replay.k]
+
+    def set_replay_time(self, t: float) -> None:
+        """Show the replay at time ``t`` [s] (clamped to the run)."""
+        if self._replay is None:
+            raise ViewerError("no run to replay (start the viewer with run=...)")
+        self.time_slider.value = float(np.clip(t, 0.0, self._replay.t[-1]))
+
+    def play(self, playing: bool = True) -> None:
+        """Start (or with False pause) the replay."""
+        if self._replay is None:
+            raise ViewerError("no run to replay (start the viewer with run=...)")
+        if playing != self._replay.playing:
+            self.play_button.value = True  # a click toggles
+
+    @property
+    def playing(self) -> bool:
+        return self._replay is not None and self._replay.playing
+
+    def serve_forever(self) -> None:
+        """Block until :meth:`close` is called (from another thread) or Ctrl-C."""
+        try:
+            while not self._stop.wait(0.5):
+                pass
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Stop the threads and the server (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        self._wake.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=5.0)
+        with self._quiet():
+            self._server.stop()
+
+    def __enter__(self) -> Viewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else self.url
+        kind = "replay" if self._replay is not None else f"mode={self.mode!r}"
+        return f"Viewer({self.robot.name!r}, {state}, {kind})"
+
+    def _quiet(self) -> contextlib.AbstractContextManager[Any]:
+        """Swallow viser's start/stop banners on stdout unless ``verbose`` (a library does
+        not print; the CLI prints the URL itself)."""
+        if self._verbose:
+            return contextlib.nullcontext()
+        return contextlib.redirect_stdout(io.StringIO())
+
+    # ------------------------------------------------------------------ state changes
+    def _rcm_point(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.robot.arm is None:
+            return np.zeros(3)
+        return self.robot.pose(q, self.robot.arm.rcm_frame)[:3, 3].copy()
+
+    def _user_q(self, q: NDArray[np.float64], sync_sliders: bool) -> None:
+        """q set by the user (slider, Home, API): stop tracking, re-anchor, move the target."""
+        with self._lock:
+            self._q = np.array(q, dtype=float)
+            self._version += 1
+            if not sync_sliders:
+                self._slider_version = self._version
+            self._tracking = False
+            self._status, self._message = "idle", ""
+            self._rcm_anchor = self._rcm_point(self._q)
+        if self._replay is None and self._has_arm:
+            self._place_target_at_current()
+
+    def _place_target_at_current(self) -> None:
+        """Put the target (and the gizmo) on the driven frame's current pose: the arm holds."""
+        with self._lock:
+            X = self.robot.pose(self._q, self._ctrl.mode.frame(self.robot))
+            self._target = X.copy()
+            self._tracking = False
+        self._gizmo.wxyz, self._gizmo.position = _wxyz(X[:3, :3]), X[:3, 3]
+
+    def _apply_target(self, X: NDArray[np.float64]) -> None:
+        with self._lock:
+            self._target = X
+            self._tracking = True
+            self._status, self._message = "moving", ""
+        self._wake.set()
+
+    def _on_gizmo(self, event: Any) -> None:
+        h = event.target
+        X = _pose_from_wxyz(h.wxyz, h.position)
+        try:
+            X = self._ctrl.check_target(self.robot, X)
+        except ControlError as e:
+            with self._lock:
+                self._tracking = False
+                self._status, self._message = "refused", str(e)
+            return
+        self._apply_target(X)
+
+    def _near_limits(self, q: NDArray[np.float64]) -> tuple[str, ...]:
+        lo, hi = self.robot.lower, self.robot.upper
+        out = []
+        for i, name in enumerate(self.robot.actuated_joint_names):
+            if not (math.isfinite(lo[i]) and math.isfinite(hi[i])) or hi[i] <= lo[i]:
+                continue
+            m = NEAR_LIMIT_FRACTION * (hi[i] - lo[i])
+            if q[i] - lo[i] < m or hi[i] - q[i] < m:
+                out.append(name)
+        return tuple(out)
+
+    # ------------------------------------------------------------------ threads
+    def _control_loop(self) -> None:
+        """Controller steps at ``control_rate`` while tracking; sleeps otherwise."""
+        tick = 0.005  # [s] steps are run in batches of tick · control_rate
+        batch = max(1, round(self.control_rate * tick))
+        period = batch / self.control_rate
+        next_t = time.perf_counter()
+        while not self._stop.is_set():
+            if not self.tracking:
+                self._wake.wait(0.1)
+                self._wake.clear()
+                next_t = time.perf_counter()
+                continue
+            for _ in range(batch):
+                with self._lock:
+                    if not self._tracking or self._target is None:
+                        break
+                    try:
+                        step = self._ctrl.step(self.robot, self._q, self._target)
+                    except RcmarmError as e:  # pragma: no cover - defensive
+                        self._tracking = False
+                        self._status, self._message = "refused", str(e)
+                        break
+                    self._last_step = step
+                    self._status = step.status
+                    if not np.array_equal(step.q, self._q):
+                        self._q = step.q
+                        self._version += 1
+                    if step.status in ("converged", "stalled"):
+                        self._tracking = False
+            next_t += period
+            delay = next_t - time.perf_counter()
+            if delay > 0:
+                self._stop.wait(delay)
+            elif delay < -0.1:  # fell behind (slow machine): drop the debt, keep the step size
+                next_t = time.perf_counter()
+
+    def _scene_loop(self) -> None:
+        period = 1.0 / self.scene_rate
+        last_readout = 0.0
+        while not self._stop.wait(period):
+            try:
+                if self._replay is not None:
+                    self._advance_replay()
+                self._push_scene()
+                now = time.monotonic()
+                if now - last_readout >= 0.1:
+                    last_readout = now
+                    self._push_readout()
+            except Exception:  # pragma: no cover - keep serving; the server may be stopping
+                if self._stop.is_set():
+                    return
+                raise
+
+    # ------------------------------------------------------------------ scene
+    def _build_scene(self) -> None:
+        s = self._server
+        robot = self.robot
+        geom = link_geometry(robot)
+        X0 = robot.fk(self._q)
+        # Camera and floor from the arm's extent at home.
+        pts = [X0[:, :3, 3]]
+        for f, tris in geom.items():
+            pts.append(tris.reshape(-1, 3) @ X0[f, :3, :3].T + X0[f, :3, 3])
+        allp = np.concatenate(pts)
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
+        center = (lo + hi) / 2
+        size = float(max(np.max(hi - lo), 0.2))
+        self._extent = (lo, hi)
+        cam = s.initial_camera
+        # From the front-right, a little above; the look-at point sits right of the arm's
+        # centre so that the GUI panel (on the right of the page) does not cover it.
+        look = center + size * np.array([0.12, 0.0, 0.0])
+        cam.look_at = tuple(look)
+        cam.position = tuple(look + size * np.array([0.55, -0.95, 0.16]))
+        cam.up = (0.0, 0.0, 1.0)
+        s.scene.add_grid("/floor", width=2 * size, height=2 * size, cell_size=0.1,
+                         section_size=0.5, position=(center[0], center[1], lo[2] - 0.02))
+        # Plain lights instead of an HDRI environment map: a software-rendered browser (no GPU)
+        # spends seconds pre-filtering the map before it draws the first frame.
+        s.scene.configure_environment_map(None)
+        s.scene.configure_default_lights(False)
+        s.scene.add_light_ambient("/lights/ambient", intensity=0.5)
+        s.scene.add_light_directional("/lights/key", intensity=2.5,
+                                      position=tuple(center + size * np.array([1.0, -2.0, 1.5])))
+        s.scene.add_light_directional("/lights/fill", intensity=0.8,
+                                      position=tuple(center + size * np.array([-1.5, 1.0, 0.5])))
+
+        colors = {}
+        for link in robot.urdf.links:
+            rgba = next((v.rgba for v in link.visuals if v.rgba is not None), None)
+            colors[link.name] = _rgb(rgba)
+        self.link_meshes: dict[int, Any] = {}
+        for f, tris in geom.items():
+            name = robot.frame_names[f]
+            verts = np.ascontiguousarray(tris.reshape(-1, 3), dtype=np.float32)
+            faces = np.arange(len(verts), dtype=np.uint32).reshape(-1, 3)
+            self.link_meshes[f] = s.scene.add_mesh_simple(
+                f"/robot/{_node(name)}", verts, faces, color=colors.get(name, _DEFAULT_COLOR),
+                flat_shading=True, side="double", cast_shadow=False, receive_shadow=False)
+        self.link_frames: dict[int, Any] = {
+            f: s.scene.add_frame(f"/link_frames/{_node(n)}", axes_length=0.05,
+                                 axes_radius=0.002, origin_radius=0.004, visible=False)
+            for f, n in enumerate(robot.frame_names)}
+        self._link_frames_label = {
+            f: s.scene.add_label(f"/link_frames/{_node(n)}/label", n, visible=False,
+                                 font_screen_scale=0.6)
+            for f, n in enumerate(robot.frame_names)}
+
+        arm = robot.arm
+        fig1 = {"base": 0}
+        if arm is not None:
+            fig1.update(car=arm.car_frame, rcm=arm.rcm_frame, eef=arm.eef_frame)
+        self._fig1_index = fig1
+        self.fig1_frames: dict[str, Any] = {}
+        for key, text in _FIG1:
+            if key not in fig1:
+                continue
+            h = s.scene.add_frame(f"/fig1/{key}", axes_length=0.09, axes_radius=0.004)
+            s.scene.add_label(f"/fig1/{key}/label", text, position=(0.012, 0.0, 0.012),
+                              anchor="bottom-left")
+            self.fig1_frames[key] = h
+        self.rcm_sphere = None
+        self.instrument_axis = None
+        if arm is not None:
+            self.rcm_sphere = s.scene.add_icosphere("/rcm_point", radius=0.012,
+                                                    color=(220, 30, 30), cast_shadow=False)
+            self.instrument_axis = s.scene.add_frame("/instrument_axis", show_axes=False)
+            L = 0.35
+            s.scene.add_line_segments(
+                "/instrument_axis/line", np.array([[[0.0, 0.0, -L], [0.0, 0.0, L]]]),
+                (220, 30, 30), thickness=3.0, thickness_units="screen")
+            ins = robot.actuated_joint_names[arm.insertion]
+            self._ins_frame = int(robot.tree.moving_frame[robot.joint_names.index(ins)])
+
+    def _push_scene(self, force: bool = False) -> None:
+        with self._push_lock:
+            self._push_scene_locked(force)
+
+    def _push_scene_locked(self, force: bool) -> None:
+        with self._lock:
+            q, v = self._q.copy(), self._version
+            slider_stale = self._slider_version != v
+        if not force and v == getattr(self, "_pushed_version", -1):
+            return
+        robot = self.robot
+        X = robot.fk(q)
+        Q = _wxyz(X[:, :3, :3])
+        P = X[:, :3, 3]
+        with self._server.atomic():
+            for f, h in self.link_meshes.items():
+                h.wxyz, h.position = Q[f], P[f]
+            if self.link_frames_checkbox.value:
+                for f, h in self.link_frames.items():
+                    h.wxyz, h.position = Q[f], P[f]
+            for key, h in self.fig1_frames.items():
+                f = self._fig1_index[key]
+                h.wxyz, h.position = Q[f], P[f]
+            if robot.arm is not None:
+                p_rcm = P[robot.arm.rcm_frame]
+                self.rcm_sphere.position = p_rcm
+                z = X[self._ins_frame, :3, :3] @ robot.tree.axis[self._ins_frame]
+                # Any rotation taking local z to the insertion axis: the line is symmetric.
+                from scipy.spatial.transform import Rotation  # lazy: keeps `rcmarm` start-up quick
+                R = Rotation.align_vectors([z], [[0.0, 0.0, 1.0]])[0].as_matrix()
+                self.instrument_axis.wxyz, self.instrument_axis.position = _wxyz(R), p_rcm
+            if self._replay is not None:
+                k = self._replay.k
+                self._replay_target.wxyz = _wxyz(self._replay.target[k, :3, :3])
+                self._replay_target.position = self._replay.target[k, :3, 3]
+        if slider_stale or force:
+            self._tls.syncing = True
+            try:
+                for i, sl in enumerate(self.joint_sliders):
+                    if abs(sl.value - q[i]) > 1e-9:
+                        sl.value = float(q[i])
+            finally:
+                self._tls.syncing = False
+            with self._lock:
+                if self._version == v:
+                    self._slider_version = v
+        self._pushed_version = v
+
+    # ------------------------------------------------------------------ GUI
+    def _build_gui(self) -> None:
+        g = self._server.gui
+        robot = self.robot
+        live = self._replay is None and self._has_arm
+        with g.add_folder("Control", order=1.0):
+            self.mode_dropdown = g.add_dropdown(
+                "Mode", tuple(MODES), initial_value=self.mode or "spherical",
+                disabled=not live, hint="resolved-rates mode of the target gizmo")
+            self.home_button = g.add_button("Home", disabled=self._replay is not None,
+                                            hint="put the arm at its home configuration")
+            self.link_frames_checkbox = g.add_checkbox("Link frames", False,
+                                                       hint="axes of every link frame")
+            self.meshes_checkbox = g.add_checkbox("Meshes", True)
+        with g.add_folder("Readout", order=2.0):
+            self.readout_markdown = g.add_markdown("")
+        self.joint_sliders: list[Any] = []
+        with g.add_folder("Joints", order=3.0):
+            for i, name in enumerate(robot.actuated_joint_names):
+                prismatic = robot.joint_types[i] == "prismatic"
+                lo, hi = float(robot.lower[i]), float(robot.upper[i])
+                span = 0.5 if prismatic else math.pi
+                lo = lo if math.isfinite(lo) else -span
+                hi = hi if math.isfinite(hi) else span
+                step = 1e-4 if prismatic else 1e-3
+                sl = g.add_slider(f"{name} [{'m' if prismatic else 'rad'}]", lo, hi, step,
+                                  float(np.clip(self._q[i], lo, hi)),
+                                  disabled=self._replay is not None,
+                                  hint=f"limits {lo:g} .. {hi:g} {'m' if prismatic else 'rad'}")
+                sl.on_update(self._slider_callback(i))
+                self.joint_sliders.append(sl)
+        self._slider_labels = [sl.label for sl in self.joint_sliders]
+        self._near_shown: tuple[str, ...] = ()
+
+        @self.home_button.on_click
+        def _(_event: Any) -> None:
+            if self._replay is None:
+                self.go_home()
+
+        @self.mode_dropdown.on_update
+        def _(_event: Any) -> None:
+            if not getattr(self._tls, "syncing", False) and live:
+                self.set_mode(self.mode_dropdown.value)
+
+        @self.link_frames_checkbox.on_update
+        def _(_event: Any) -> None:
+            show = bool(self.link_frames_checkbox.value)
+            for f in self.link_frames:
+                self.link_frames[f].visible = show
+                self._link_frames_label[f].visible = show
+            self._push_scene(force=True)
+
+        @self.meshes_checkbox.on_update
+        def _(_event: Any) -> None:
+            for h in self.link_meshes.values():
+                h.visible = bool(self.meshes_checkbox.value)
+
+        self._gizmo = None
+        if live:
+            self._gizmo = self._server.scene.add_transform_controls(
+                "/target", scale=0.15, line_width=3.0, depth_test=False)
+            self._server.scene.add_label("/target/label", "target", position=(-0.015, 0.0, -0.01),
+                                         anchor="top-right")
+
+            async def on_gizmo(event: Any) -> None:
+                # async: run on viser's event loop, in the order the drag events arrive
+                self._on_gizmo(event)
+
+            self._gizmo.on_update(on_gizmo)
+
+    @property
+    def target_controls(self) -> Any:
+        """The target gizmo (viser transform controls), None without live control."""
+        return self._gizmo
+
+    def _slider_callback(self, i: int) -> Callable[[Any], None]:
+        def cb(_event: Any) -> None:
+            if getattr(self._tls, "syncing", False) or self._replay is not None:
+                return
+            with self._lock:
+                q = self._q.copy()
+            q[i] = float(self.joint_sliders[i].value)
+            self._user_q(np.clip(q, self.robot.lower, self.robot.upper), sync_sliders=False)
+        return cb
+
+    def _push_readout(self) -> None:
+        r = self.readout()
+        names = self.robot.actuated_joint_names
+
+        def mm(x: float) -> str:
+            return "–" if math.isnan(x) else f"{x * 1e3:.3f} mm"
+
+        def deg(x: float) -> str:
+            return "–" if math.isnan(x) else f"{math.degrees(x):.3f}°"
+
+        sig = "–" if math.isnan(r.sigma_min) else f"{r.sigma_min:.4g}"
+        head = (f"**{'replay' if self._replay is not None else 'live'}** · mode "
+                f"`{self.mode or '–'}` · status **{r.status}**")
+        if self.driven_frame is not None:
+            head += f" · driving `{self.robot.frame_names[self.driven_frame]}`"
+        q = self.q
+        near = ", ".join(f"⚠ **{n}** = {q[names.index(n)]:.4g}" for n in r.near_limits)
+        lines = [head, "",
+                 "| | |", "|---|---|",
+                 f"| position error | {mm(r.position_error)} |",
+                 f"| orientation error | {deg(r.orientation_error)} |",
+                 f"| σ_min | {sig} |",
+                 f"| RCM drift | {mm(r.rcm_drift)} |",
+                 "", f"Near a limit ({NEAR_LIMIT_FRACTION:.0%}): {near or 'none'}"]
+        if r.message:
+            lines += ["", f"*{r.message}*"]
+        text = "\n".join(lines)
+        if text != self.readout_markdown.content:
+            self.readout_markdown.content = text
+        if r.near_limits != self._near_shown:
+            self._near_shown = r.near_limits
+            for i, sl in enumerate(self.joint_sliders):
+                sl.label = (f"⚠ {self._slider_labels[i]}" if names[i] in r.near_limits
+                            else self._slider_labels[i])
+
+    # ------------------------------------------------------------------ replay
+    def _build_replay(self) -> None:
+        rp = self._replay
+        s, g = self._server, self._server.gui
+        self._replay_target = s.scene.add_frame("/replay/target", axes_length=0.06,
+                                                axes_radius=0.003, origin_color=_TARGET_COLOR)
+        s.scene.add_label("/replay/target/label", "target", position=(0.0, 0.0, 0.02))
+        s.scene.add_line_segments("/replay/path", _polyline(rp.eef[:, :3, 3]), _PATH_COLOR,
+                                  thickness=4.0, thickness_units="screen")
+        tp = rp.target[:, :3, 3]
+        if np.ptp(tp, axis=0).max() > 1e-9:
+            s.scene.add_line_segments("/replay/target_path", _polyline(tp), _TARGET_COLOR,
+                                      thickness=2.0, thickness_units="screen")
+        dt = float(np.median(np.diff(rp.t))) if len(rp.t) > 1 else 1e-3
+        t_end = float(rp.t[-1]) if rp.t[-1] > 0 else dt
+        with g.add_folder("Replay", order=0.0):
+            g.add_markdown(rp.describe())
+            self.time_slider = g.add_slider("Time [s]", 0.0, t_end, max(dt, t_end / 2000),
+                                            0.0)
+            self.play_button = g.add_button("Play", icon=None)
+            self.speed_number = g.add_number("Speed ×", 1.0, min=0.01, max=100.0, step=0.1)
+
+        @self.time_slider.on_update
+        def _(_event: Any) -> None:
+            if getattr(self._tls, "syncing", False):
+                return
+            self._show_replay_sample(rp.index(float(self.time_slider.value)))
+            rp.clock = float(rp.t[rp.k])
+
+        @self.play_button.on_click
+        def _(_event: Any) -> None:
+            rp.playing = not rp.playing
+            if rp.playing and rp.k >= len(rp.t) - 1:
+                rp.clock = 0.0
+                self._show_replay_sample(0)
+            rp.wall = time.monotonic()
+            self.play_button.label = "Pause" if rp.playing else "Play"
+
+        self._show_replay_sample(0)
+
+    def _show_replay_sample(self, k: int) -> None:
+        rp = self._replay
+        rp.k = int(k)
+        with self._lock:
+            self._q = rp.q[rp.k].copy()
+            self._version += 1
+
+    def _advance_replay(self) -> None:
+        rp = self._replay
+        if not rp.playing:
+            return
+        now = time.monotonic()
+        try:
+            speed = max(float(self.speed_number.value), 0.0)
+        except (TypeError, ValueError):
+            speed = 1.0
+        rp.clock += (now - rp.wall) * speed
+        rp.wall = now
+        if rp.clock >= rp.t[-1]:
+            rp.clock = float(rp.t[-1])
+            rp.playing = False
+            self.play_button.label = "Play"
+        self._show_replay_sample(rp.index(rp.clock))
+        self._tls.syncing = True
+        try:
+            self.time_slider.value = float(rp.t[rp.k])
+        finally:
+            self._tls.syncing = False
+
+
+def _polyline(p: NDArray[np.float64], max_points: int = 2000) -> NDArray[np.float64]:
+    """Line segments (M, 2, 3) through the points (N, 3), thinned to ``max_points``."""
+    if len(p) > max_points:
+        p = p[np.unique(np.linspace(0, len(p) - 1, max_points).astype(int))]
+    if len(p) < 2:
+        p = np.vstack([p, p])
+    return np.stack([p[:-1], p[1:]], axis=1)
+
+
+class _Replay:
+    """A saved run (``load_run``) and the replay's clock."""
+
+    def __init__(self, run_dir: Path, summary: dict, arrays: dict[str, np.ndarray],
+                 robot: Robot):
+        self.run_dir, self.summary = run_dir, summary
+        self.t = np.asarray(arrays["t"], dtype=float)
+        self.q = np.asarray(arrays["q"], dtype=float)
+        self.eef = np.asarray(arrays["eef"], dtype=float)
+        self.target = np.asarray(arrays["target"], dtype=float)
+        self.rcm = np.asarray(arrays["rcm"], dtype=float)
+        self.position_error = arrays.get("position_error")
+        self.orientation_error = arrays.get("orientation_error")
+        self.sigma_min = arrays.get("sigma_min")
+        self.mode = str(summary.get("mode", ""))
+        self.k = 0
+        self.clock = 0.0
+        self.wall = time.monotonic()
+        self.playing = False
+
+    @classmethod
+    def load(cls, run_dir: str | os.PathLike, robot: Robot) -> _Replay:
+        from ..sim.log import load_run
+
+        d = Path(run_dir)
+        summary, arrays = load_run(d)
+        if not isinstance(summary, dict):
+            raise ViewerError(f"{d / 'summary.json'}: expected a JSON object")
+        n = len(arrays["t"])
+        shapes = {"t": (n,), "q": (n, robot.n), "eef": (n, 4, 4), "target": (n, 4, 4),
+                  "rcm": (n, 3)}
+        if n == 0:
+            raise ViewerError(f"{d}: the run has no samples")
+        for k, shape in shapes.items():
+            a = np.asarray(arrays[k])
+            if k == "q" and a.ndim == 2 and a.shape[0] == n and a.shape[1] != robot.n:
+                raise ViewerError(f"{d}: the run has {a.shape[1]} joints, the model "
+                                  f"{robot.name!r} has {robot.n}; give the run's model")
+            if a.shape != shape:
+                raise ViewerError(f"{d / 'run.npz'}: array {k!r} has shape {a.shape}, "
+                                  f"expected {shape}")
+            if not np.all(np.isfinite(a)):
+                raise ViewerError(f"{d / 'run.npz'}: array {k!r} holds NaN or inf")
+        names = summary.get("joint_names")
+        if names is not None and list(names) != list(robot.actuated_joint_names):
+            raise ViewerError(f"{d}: the run's joints ({', '.join(map(str, names))}) are not "
+                              f"the model's ({', '.join(robot.actuated_joint_names)}); give "
+                              "the run's model")
+        if np.any(np.diff(arrays["t"]) < 0):
+            raise ViewerError(f"{d / 'run.npz'}: times are not increasing")
+        return cls(d, summary, arrays, robot)
+
+    def index(self, t: float) -> int:
+        """The last sample at or before time t."""
+        return int(np.clip(np.searchsorted(self.t, t + 1e-12, side="right") - 1, 0,
+                           len(self.t) - 1))
+
+    def describe(self) -> str:
+        s = self.summary
+        parts = [f"Run `{self.run_dir.name}`: mode `{self.mode or '?'}`, "
+                 f"status **{s.get('status', '?')}**, {len(self.t)} samples over "
+                 f"{self.t[-1]:.3g} s."]
+        if "final_position_error" in s:
+            parts.append(f"Final error {float(s['final_position_error']) * 1e3:.3g} mm.")
+        return " ".join(parts)
+
+    def readout(self, q: NDArray[np.float64], near: tuple[str, ...]) -> Readout:
+        k = self.k
+
+        def at(a: np.ndarray | None) -> float:
+            return float(a[k]) if a is not None and len(a) > k else math.nan
+
+        drift = float(np.linalg.norm(self.rcm[k] - self.rcm[0]))
+        return Readout(at(self.position_error), at(self.orientation_error),
+                       at(self.sigma_min), drift, near, "replay",
+                       f"t = {self.t[k]:.3f} s of {self.t[-1]:.3f} s")
+
+
+# ------------------------------------------------------------------------------ CLI
+def add_view_command(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``rcmarm view`` to the CLI's subparsers (call ``run_view`` with the parsed args)."""
+    p = subparsers.add_parser(
+        "view", help="interactive 3-D viewer in the browser (viser)",
+        description="Serve a web page showing the arm: joint sliders, a draggable target the "
+                    "arm follows with resolved rates, frames, the RCM point; or replay a "
+                    "saved run. Serves until Ctrl-C.")
+    p.add_argument("model", nargs="?", default=None,
+                   help="URDF or arm description (.toml); default: the bundled Arm V1.0")
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0: any)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1; others are reachable from the "
+                        "network and warn)")
+    p.add_argument("--log", metavar="RUN_DIR", default=None,
+                   help="replay a saved `rcmarm simulate` output folder")
+    p.add_argument("--mode", choices=tuple(MODES), default=None,
+                   help="control mode of the target gizmo (default spherical; with --log, "
+                        "the run's)")
+    p.set_defaults(func=run_view)
+
+
+def run_view(args: argparse.Namespace) -> int:
+    """Run ``rcmarm view``: start the viewer, print its URL, serve until Ctrl-C. Returns 0.
+
+    Raises:
+        RcmarmError: bad model, port in use, malformed run (the CLI prints one line, exit 2).
+    """
+    viewer = Viewer(args.model, host=args.host, port=args.port,
+                    mode=args.mode or "spherical", run=args.log)
+    what = f"replaying {args.log}" if args.log else f"mode {viewer.mode or '-'}"
+    print(f"rcmarm view: {viewer.robot.name} ({what}) at {viewer.url}  (Ctrl-C to stop)",
+          flush=True)
+    try:
+        viewer.serve_forever()
+    except KeyboardInterrupt:
+        print("rcmarm view: stopped", file=sys.stderr)
+    finally:
+        viewer.close()
+    return 0
