@@ -25,5 +25,9 @@ def read_toml_table(path: str | os.PathLike, what: str,
         raise error(f"{what} not found: {p}") from None
     except IsADirectoryError:
         raise error(f"{what}: {p} is a folder, not a TOML file") from None
+    except OSError as e:
+        raise error(f"{what}: cannot read {p}: {e.strerror or e}") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{what}: {p}: malformed TOML: {e}") from None
+    except UnicodeDecodeError as e:  # tomllib decodes the bytes before parsing
+        raise error(f"{what}: {p}: not UTF-8 text ({e.reason} at byte {e.start})") from None

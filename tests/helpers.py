@@ -1,0 +1,342 @@
+"""Independent references for the tests: Pinocchio, finite differences, the dVRK DH table.
+
+Nothing here calls rcmarm's kinematics (only its public FK, as the function being
+differentiated), so a test comparing rcmarm against these can fail.
+"""
+
+from __future__ import annotations
+
+import math
+import site
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+import rcmarm
+
+DATA = Path(__file__).parent / "data"
+PSM_DIR = DATA / "dvrk_psm"
+PSM_TOML = PSM_DIR / "psm.toml"
+PSM_URDF = PSM_DIR / "psm.urdf"
+
+ARM_MODELS = ("arm_v1", "psm")  # models with an arm description (RCM arms)
+MODELS = (*ARM_MODELS, "panda", "ur5", "kinova")
+
+_ERD_FILES = {
+    "panda": "panda_description/urdf/panda.urdf",
+    "ur5": "ur_description/urdf/ur5_robot.urdf",
+    "kinova": "kinova_description/robots/kinova.urdf",
+}
+
+
+def erd_path(rel: str) -> Path | None:
+    """A file of example-robot-data (``cmeel.prefix/share/example-robot-data/robots/<rel>``)."""
+    for sp in [*site.getsitepackages(), *sys.path]:
+        p = Path(sp) / "cmeel.prefix" / "share" / "example-robot-data" / "robots" / rel
+        if p.is_file():
+            return p
+    return None
+
+
+def bundled_available() -> bool:
+    """True once the bundled Arm V1.0 (src/rcmarm/models/arm_v1/) exists."""
+    try:
+        rcmarm.model.bundled_model_path()
+    except rcmarm.RcmarmError:
+        return False
+    return True
+
+
+_CACHE: dict[str, rcmarm.Robot] = {}
+
+
+def load_model(name: str) -> rcmarm.Robot:
+    """Load a named test model once per session (missing meshes are expected: no warning).
+    Skips the test when the model is not available."""
+    if name not in _CACHE:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", rcmarm.RcmarmWarning)
+            if name == "arm_v1":
+                if not bundled_available():
+                    pytest.skip("the bundled Arm V1.0 (src/rcmarm/models/arm_v1/) is missing")
+                _CACHE[name] = rcmarm.load_robot()
+            elif name == "psm":
+                _CACHE[name] = rcmarm.load_robot(PSM_TOML)
+            else:
+                path = erd_path(_ERD_FILES[name])
+                if path is None:
+                    pytest.skip(f"example-robot-data file {_ERD_FILES[name]} not found")
+                _CACHE[name] = rcmarm.load_robot(path)
+    return _CACHE[name]
+
+
+def sample_bounds(robot: rcmarm.Robot) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Sampling box (n,) for q: the joint limits, or ±π rad / ±0.5 m where unbounded; wider
+    limits are cut to ±2π rad / ±1 m (finite differences need moderate values)."""
+    prism = np.array([t == "prismatic" for t in robot.joint_types], dtype=bool)
+    span = np.where(prism, 0.5, math.pi)
+    cap = np.where(prism, 1.0, 2 * math.pi)
+    lo = np.where(np.isfinite(robot.lower), np.maximum(robot.lower, -cap), -span)
+    hi = np.where(np.isfinite(robot.upper), np.minimum(robot.upper, cap), span)
+    return lo, hi
+
+
+def random_q(robot: rcmarm.Robot, rng: np.random.Generator, n: int | None = None):
+    """Uniform configurations within the limits: (n_act,) if n is None, else (n, n_act)."""
+    lo, hi = sample_bounds(robot)
+    size = None if n is None else (n, robot.n)
+    return rng.uniform(lo, hi, size=size)
+
+
+# ---------------------------------------------------------------- SO(3) by hand
+def vee(S: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.array([S[2, 1], S[0, 2], S[1, 0]])
+
+
+def fd_jacobian(pose_fn, q: NDArray[np.float64], h: float = 1e-6) -> NDArray[np.float64]:
+    """Central finite differences of a pose function q -> 4×4: rows [d p/dq; vee(dR/dq Rᵀ)]."""
+    X = pose_fn(q)
+    J = np.zeros((6, q.size))
+    for i in range(q.size):
+        dq = np.zeros(q.size)
+        dq[i] = h
+        Xp, Xm = pose_fn(q + dq), pose_fn(q - dq)
+        J[:3, i] = (Xp[:3, 3] - Xm[:3, 3]) / (2 * h)
+        J[3:, i] = vee((Xp[:3, :3] - Xm[:3, :3]) / (2 * h) @ X[:3, :3].T)
+    return J
+
+
+def fd_point_jacobian(robot: rcmarm.Robot, frame: str, q, point=None, h: float = 1e-6):
+    """FD Jacobian of a frame, optionally of a point (frame coordinates) fixed to it."""
+    def pose(qq):
+        X = robot.pose(qq, frame).copy()
+        if point is not None:
+            X[:3, 3] = X[:3, :3] @ np.asarray(point) + X[:3, 3]
+        return X
+    return fd_jacobian(pose, np.asarray(q, dtype=float), h)
+
+
+def reference_q_urdf(robot: rcmarm.Robot, q, xml: str | bytes | None = None) -> dict[str, float]:
+    """Every moving URDF joint's value, by name, resolved here by hand from the file's
+    ``<mimic>`` tags and the arm description's ``[coupling]`` table:
+    q_mimic = multiplier · q_source + offset, recursively (a mimic of a mimic)."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(robot.urdf.path.read_bytes() if xml is None else xml)
+    mimic = {}
+    for j in root.findall("joint"):
+        m = j.find("mimic")
+        if m is not None:
+            mimic[j.get("name")] = (m.get("joint"), float(m.get("multiplier", 1.0)),
+                                    float(m.get("offset", 0.0)))
+    if robot.arm is not None:
+        for name, m in robot.arm.description.coupling.items():
+            mimic[name] = (m.joint, m.multiplier, m.offset)
+    q_by_name = dict(zip(robot.actuated_joint_names, np.asarray(q, dtype=float), strict=True))
+
+    def value(name: str, depth: int = 0) -> float:
+        assert depth < 50, "mimic cycle"
+        if name in mimic:
+            src, mult, off = mimic[name]
+            return mult * value(src, depth + 1) + off
+        return float(q_by_name[name])
+
+    return {j.get("name"): value(j.get("name")) for j in root.findall("joint")
+            if j.get("type") != "fixed"}
+
+
+# ---------------------------------------------------------------- Pinocchio
+class PinRef:
+    """A Pinocchio model of the same URDF, loaded with ``mimic=False``.
+
+    The URDF joint values are filled by joint name from ``q_urdf`` (rcmarm's ``A q + b``, or
+    the mimic relations computed here by hand when ``mimics`` is given); continuous joints take
+    (cos q, sin q).
+    """
+
+    def __init__(self, robot: rcmarm.Robot, xml: str | None = None):
+        import pinocchio as pin
+
+        self.pin = pin
+        self.robot = robot
+        if xml is None:
+            self.model = pin.buildModelFromUrdf(str(robot.urdf.path), mimic=False)
+        else:
+            self.model = pin.buildModelFromXML(xml, mimic=False)
+        self.data = self.model.createData()
+        names = list(self.model.names)
+        # Column of each rcmarm URDF joint in Pinocchio's velocity vector.
+        self.idx_v = [self.model.joints[names.index(n)].idx_v for n in robot.joint_names]
+
+    def q_pin(self, q_urdf) -> NDArray[np.float64]:
+        """Pinocchio's q from URDF joint values: an array in rcmarm's ``joint_names`` order or a
+        mapping joint name -> value."""
+        if not isinstance(q_urdf, dict):
+            q_urdf = dict(zip(self.robot.joint_names, q_urdf, strict=True))
+        m = self.model
+        qp = self.pin.neutral(m)
+        for jid in range(1, m.njoints):
+            jm = m.joints[jid]
+            v = q_urdf[m.names[jid]]
+            if jm.nq == 1:
+                qp[jm.idx_q] = v
+            else:  # unbounded revolute: (cos, sin)
+                assert jm.nq == 2
+                qp[jm.idx_q:jm.idx_q + 2] = (math.cos(v), math.sin(v))
+        return qp
+
+    def frame_id(self, name: str) -> int:
+        return self.model.getFrameId(name, self.pin.BODY)
+
+    def has_frame(self, name: str) -> bool:
+        return self.model.existFrame(name, self.pin.BODY)
+
+    def poses(self, q_urdf, names) -> dict[str, NDArray[np.float64]]:
+        """World poses (4×4) of the named link frames."""
+        pin = self.pin
+        pin.framesForwardKinematics(self.model, self.data, self.q_pin(q_urdf))
+        return {n: self.data.oMf[self.frame_id(n)].homogeneous for n in names}
+
+    def jacobian(self, q_urdf, name: str, point=None) -> NDArray[np.float64]:
+        """(6, n_urdf) LOCAL_WORLD_ALIGNED frame Jacobian [v; ω] in rcmarm's q_urdf order.
+
+        With ``point`` (frame coordinates), a new operational frame is added at that point.
+        """
+        pin = self.pin
+        fid = self.frame_id(name)
+        if point is not None:
+            f = self.model.frames[fid]
+            placement = f.placement * pin.SE3(np.eye(3), np.asarray(point, dtype=float))
+            fid = self.model.addFrame(pin.Frame(f"{name}_pt{len(self.model.frames)}",
+                                                f.parentJoint, fid, placement,
+                                                pin.FrameType.OP_FRAME))
+            self.data = self.model.createData()
+        J = pin.computeFrameJacobian(self.model, self.data, self.q_pin(q_urdf), fid,
+                                     pin.LOCAL_WORLD_ALIGNED)
+        return np.asarray(J).reshape(6, -1)[:, self.idx_v]
+
+
+# ---------------------------------------------------------------- dVRK DH (shared README)
+# Modified DH (Craig), T_i = Rx(alpha) Tx(A) Rz(theta) Tz(D); alpha, A, theta, D, type, offset.
+PSM_DH = (
+    (math.pi / 2, 0.0, 0.0, 0.0, "R", 1.5708),
+    (-math.pi / 2, 0.0, 0.0, 0.0, "R", -1.5708),
+    (math.pi / 2, 0.0, 0.0, 0.0, "P", -0.4318),
+    (0.0, 0.0, 0.0, 0.4162, "R", 0.0),
+    (-math.pi / 2, 0.0, 0.0, 0.0, "R", -1.5708),
+    (-math.pi / 2, 0.0091, 0.0, 0.0, "R", -1.5708),
+)
+PSM_DH_LOWER = (-1.588, -0.925025, 0.0, -4.53786, -1.39626, -1.39626)
+PSM_DH_UPPER = (1.588, 0.925025, 0.24, 4.53786, 1.39626, 1.39626)
+PSM_TOOLTIP_OFFSET = np.array([[0, -1, 0, 0], [0, 0, 1, 0], [-1, 0, 0, 0], [0, 0, 0, 1]],
+                              dtype=float)
+PSM_Y = np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.0102], [0, 0, 0, 1]], dtype=float)
+
+
+def _mdh(alpha: float, a: float, theta: float, d: float) -> NDArray[np.float64]:
+    ca, sa, ct, st = math.cos(alpha), math.sin(alpha), math.cos(theta), math.sin(theta)
+    Rx = np.array([[1, 0, 0, 0], [0, ca, -sa, 0], [0, sa, ca, 0], [0, 0, 0, 1]])
+    Tx = np.eye(4)
+    Tx[0, 3] = a
+    Rz = np.array([[ct, -st, 0, 0], [st, ct, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    Tz = np.eye(4)
+    Tz[2, 3] = d
+    return Rx @ Tx @ Rz @ Tz
+
+
+def psm_dh_frames(q6) -> list[NDArray[np.float64]]:
+    """DH frames 1..6 (base frame = DH frame 0) for the six arm+wrist joints."""
+    X = np.eye(4)
+    out = []
+    for (alpha, a, theta, d, kind, off), qi in zip(PSM_DH, q6, strict=True):
+        if kind == "R":
+            X = X @ _mdh(alpha, a, theta + off + qi, d)
+        else:
+            X = X @ _mdh(alpha, a, theta, d + off + qi)
+        out.append(X)
+    return out
+
+
+def psm_dh_tip(q6) -> NDArray[np.float64]:
+    """URDF tool tip predicted by the DH table: X · T_6 · tooltip_offset · Y with X = I."""
+    return psm_dh_frames(q6)[-1] @ PSM_TOOLTIP_OFFSET @ PSM_Y
+
+
+def distal_frame(robot: rcmarm.Robot) -> str:
+    """The frame with the most moving joints between it and the root (first such in order)."""
+    depth = [int(np.sum(robot.tree.qidx[robot.tree.chain(i)] >= 0))
+             for i in range(len(robot.frame_names))]
+    return robot.frame_names[int(np.argmax(depth))]
+
+
+# ---------------------------------------------------------------- a small synthetic RCM arm
+def rcm_arm_urdf(wrist_offset: float = 0.0091, mimic_tags: bool = False) -> str:
+    """A 10-joint RCM arm (2 revolute Cartesian joints, roll, a 3-joint parallelogram pitch,
+    insertion, instrument roll, 2 wrist joints) built so that the RCM is exact.
+
+    Roll link frame: roll axis x through the origin; pitch pivots P7 = (0.1, 0, 0.2),
+    P8 = P7 + a, P9 = P8 + b with a = (0.1, 0, 0.3), b = (0.4, 0, −0.2); the RCM is
+    P9 − a = P7 + b = (0.5, 0, 0), on the roll axis; the instrument runs from P9 along −a.
+    """
+    def mim(src: str, m: float) -> str:
+        return f'<mimic joint="{src}" multiplier="{m}"/>' if mimic_tags else ""
+
+    lim = '<limit lower="-1" upper="1" effort="1" velocity="1"/>'
+    u = np.array([-0.1, 0.0, -0.3]) / np.linalg.norm([0.1, 0.0, 0.3])  # instrument direction
+    w = 0.45 * u  # P9 -> first wrist joint
+    o = wrist_offset * u
+    links = ["base", "L1", "L2", "L6", "L7", "L8", "L9", "L10", "L11", "L12", "L13", "rcm_link"]
+    joints = [
+        ("J1", "revolute", "base", "L1", "0 0 0", "0 0 1", lim),
+        ("J2", "revolute", "L1", "L2", "0 0 0.2", "0 1 0", lim),
+        ("J6", "revolute", "L2", "L6", "0.1 0 0", "1 0 0", lim),
+        ("J7", "revolute", "L6", "L7", "0.1 0 0.2", "0 1 0", lim),
+        ("J8", "revolute", "L7", "L8", "0.1 0 0.3", "0 1 0", lim + mim("J7", -1.0)),
+        ("J9", "revolute", "L8", "L9", "0.4 0 -0.2", "0 1 0", lim + mim("J8", -1.0)),
+        ("J10", "prismatic", "L9", "L10", "0 0 0", "-0.1 0 -0.3",
+         '<limit lower="-0.1" upper="0.2" effort="1" velocity="1"/>'),
+        ("J11", "revolute", "L10", "L11", "0 0 0", "-0.1 0 -0.3", lim),
+        ("J12", "revolute", "L11", "L12", " ".join(repr(float(v)) for v in w), "0 1 0", lim),
+        ("J13", "revolute", "L12", "L13", " ".join(repr(float(v)) for v in o), "0.3 0 -0.1", lim),
+        ("rcm_fixed", "fixed", "L6", "rcm_link", "0.5 0 0", "1 0 0", ""),
+    ]
+    body = "".join(f'<link name="{n}"/>' for n in links)
+    for name, t, p, c, xyz, axis, extra in joints:
+        body += (f'<joint name="{name}" type="{t}"><parent link="{p}"/><child link="{c}"/>'
+                 f'<origin xyz="{xyz}" rpy="0 0 0"/><axis xyz="{axis}"/>{extra}</joint>')
+    return f'<?xml version="1.0"?>\n<robot name="rcm_arm">{body}</robot>\n'
+
+
+RCM_ARM_TOML = """urdf = "{urdf}"
+eef_frame = "L13"
+rcm_frame = "{rcm}"
+cartesian_joints = ["J1", "J2"]
+roll_joint = "J6"
+pitch_joint = "J7"
+insertion_joint = "J10"
+instrument_roll_joint = "J11"
+wrist_joints = ["J12", "J13"]
+"""
+RCM_ARM_COUPLING = """[coupling]
+J8 = {{ joint = "J7", multiplier = -1.0 }}
+J9 = {{ joint = "J7", multiplier = 1.0, offset = 0.0 }}
+"""
+
+
+def write_rcm_arm(tmp_path: Path, wrist_offset: float = 0.0091, mimic_tags: bool = False,
+                  rcm: str = "rcm_link") -> rcmarm.Robot:
+    """Write the synthetic arm (URDF + TOML) in tmp_path and load it. Without mimic tags the
+    coupling comes from the TOML (q8 = −q7, q9 = q7); with them, J9 mimics J8 (a mimic of a
+    mimic: q9 = −q8 = q7)."""
+    urdf = tmp_path / "rcm_arm.urdf"
+    urdf.write_text(rcm_arm_urdf(wrist_offset, mimic_tags))
+    text = RCM_ARM_TOML.format(urdf=urdf.name, rcm=rcm)
+    if not mimic_tags:
+        text += RCM_ARM_COUPLING.format()
+    toml = tmp_path / "rcm_arm.toml"
+    toml.write_text(text)
+    return rcmarm.load_robot(toml)
