@@ -407,28 +407,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _warn_line(message, category, filename, lineno, file=None, line=None):
-    print(f"rcmarm: warning: {message}", file=sys.stderr)
+def _print_warnings(caught: list[warnings.WarningMessage]) -> None:
+    seen = set()
+    for w in caught:
+        msg = str(w.message)
+        if msg not in seen:
+            seen.add(msg)
+            print(f"rcmarm: warning: {msg}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    warnings.showwarning = _warn_line
-    try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
-        if args.command is None:
-            parser.print_help()
+    """Run the CLI. Warnings are printed after a command that succeeds; a failed command prints
+    only its one-line error (the viewer, which runs until stopped, prints them as they come)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        try:
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            if args.command is None:
+                parser.print_help()
+                return 2
+            if args.command == "view":
+                _print_warnings(caught)
+                warnings.showwarning = lambda m, *a, **k: _print_warnings(
+                    [warnings.WarningMessage(m, UserWarning, "", 0)])
+            rc = _COMMANDS[args.command](args)
+        except UsageError as e:
+            print(f"{e}", file=sys.stderr)
             return 2
-        return _COMMANDS[args.command](args)
-    except UsageError as e:
-        print(f"{e}", file=sys.stderr)
-        return 2
-    except (RcmarmError, OSError) as e:
-        print(f"rcmarm: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("rcmarm: interrupted", file=sys.stderr)
-        return 130
+        except (RcmarmError, OSError) as e:
+            print(f"rcmarm: error: {e}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("rcmarm: interrupted", file=sys.stderr)
+            return 130
+    _print_warnings(caught)
+    return rc
 
 
 if __name__ == "__main__":  # pragma: no cover
