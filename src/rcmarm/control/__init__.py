@@ -1,8 +1,15 @@
-"""Control: the resolved-rates controller, its modes and velocity solvers."""
+"""Control: the resolved-rates controller, its modes and velocity solvers; the task-priority
+controller, its tasks and prioritized solvers."""
 
 from .modes import MODES as MODES
 from .modes import ControlMode as ControlMode
 from .params import ResolvedRatesParams as ResolvedRatesParams
+from .priority import PRIORITY_SOLVERS as PRIORITY_SOLVERS
 from .resolved_rates import ResolvedRates as ResolvedRates
 from .resolved_rates import StepResult as StepResult
 from .solvers import SOLVERS as SOLVERS
+from .stack import StackSpec as StackSpec
+from .stack import build_stack as build_stack
+from .task_priority import TaskPriority as TaskPriority
+from .task_priority import TaskReport as TaskReport
+from .tasks import TASKS as TASKS

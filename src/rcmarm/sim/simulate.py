@@ -33,7 +33,9 @@ class SimResult:
     ``frame_pose`` (N, 4, 4) poses of the driven frame (the RCM frame in the Cartesian
     modes); ``target`` (N, 4, 4) the target in force; ``position_error`` [m] and
     ``orientation_error`` [rad] (N,) of the driven frame; ``twist`` (N, m) commanded;
-    ``sigma_min`` (N,); ``rcm`` (N, 3) RCM point [m]; ``waypoint`` (N,) index of the target.
+    ``sigma_min`` (N,); ``rcm`` (N, 3) RCM point [m]; ``waypoint`` (N,) index of the target;
+    ``task_errors`` per task of a task-priority controller, its residual ``|J_k q̇ − t_k|``
+    (N,) (empty for resolved rates).
     Row k > 0 holds the state after step k; the commanded values of step k sit in row k − 1
     (the last row repeats them).
     """
@@ -58,6 +60,7 @@ class SimResult:
     waypoint: NDArray[np.intp]
     step_status: tuple[str, ...] = field(default=())
     target_kind: str = "pose"
+    task_errors: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -100,6 +103,9 @@ class SimResult:
             "params": {k: self.params[k] for k in ("dt", "v_max", "w_max", "p_eps",
                                                    "theta_eps", "n_t", "n_r")},
         }
+        if self.task_errors:
+            out["max_task_residual"] = {k: float(np.max(v)) for k, v in
+                                        self.task_errors.items()}
         if self.target_kind == "trajectory":
             out["max_tracking_position_error"] = float(np.max(self.position_error))
             out["rms_tracking_position_error"] = float(np.sqrt(np.mean(
@@ -121,7 +127,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             reached in turn) or a function ``t -> 4×4`` (a trajectory, tracked for
             ``max_time``).
         mode: control mode when ``controller`` is None.
-        controller: a :class:`ResolvedRates` (its mode wins over ``mode``).
+        controller: a :class:`ResolvedRates` or a
+            :class:`~rcmarm.control.TaskPriority` (its mode wins over ``mode``); a
+            controller with a ``reset(robot, q0)`` method has it called before the run.
         max_time: simulated time limit [s].
         servo_tau: None for a kinematic simulation (q follows q_des); else the time constant
             [s] of a first-order joint servo, ``q̇ = (q_des − q)/τ``.
@@ -143,6 +151,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         raise ControlError(f"servo_tau must be > 0 [s], got {servo_tau}")
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else robot.check_q(q0).copy()
+    reset = getattr(ctrl, "reset", None)
+    if callable(reset):  # e.g. the RCM task takes its incision point at the start
+        reset(robot, q)
     arm = robot.arm
     frame = ctrl.mode.frame(robot)
     n_steps = int(math.ceil(max_time / prm.dt - 1e-9))
@@ -239,6 +250,7 @@ def _collect(robot: Robot, ctrl: ResolvedRates, rows, status: str, reason: str, 
     twist = np.zeros((N, m))
     perr, oerr, smin = np.zeros(N), np.zeros(N), np.zeros(N)
     step_status = []
+    task_errors: dict[str, NDArray[np.float64]] = {}
     for i, r in enumerate(rows):
         st = r[7]
         if st is None:  # refused: report the error to the target, nothing was commanded
@@ -249,6 +261,8 @@ def _collect(robot: Robot, ctrl: ResolvedRates, rows, status: str, reason: str, 
         qd[i], twist[i] = st.qd, st.twist
         perr[i], oerr[i], smin[i] = st.position_error, st.orientation_error, st.sigma_min
         step_status.append(st.status)
+        for rep in st.tasks:  # per-task residuals of a task-priority controller
+            task_errors.setdefault(rep.name, np.zeros(N))[i] = rep.residual
     if N > 1:  # the last row's command did not run: show the state, zero rates
         qd[-1] = 0.0
     return SimResult(
@@ -259,4 +273,4 @@ def _collect(robot: Robot, ctrl: ResolvedRates, rows, status: str, reason: str, 
         target=np.array([r[4] for r in rows]), position_error=perr, orientation_error=oerr,
         twist=twist, sigma_min=smin, rcm=np.array([r[5] for r in rows]),
         waypoint=np.array([r[6] for r in rows], dtype=np.intp), step_status=tuple(step_status),
-        target_kind=kind)
+        target_kind=kind, task_errors=task_errors)

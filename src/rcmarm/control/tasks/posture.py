@@ -1,0 +1,79 @@
+"""``posture``: joints toward a reference configuration (an objective)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ...exceptions import ControlError
+from .task import Task, _vector
+
+if TYPE_CHECKING:
+    from ...model.robot import Robot
+    from .context import TaskContext
+
+__all__ = ["Posture"]
+
+
+class Posture(Task):
+    """``q̇ = gain (q_ref − q)`` on all joints (or a subset): the gradient of
+    ``w(q) = −½ gain |q − q_ref|²``.
+
+    ``J`` is the identity (n, n), or its rows for ``joints``; ``e = q − q_ref`` [rad, m].
+
+    Args:
+        q_ref: reference configuration (n,); None for the robot's home.
+        gain: [1/s].
+        joints: actuated joint names (or indices) the task acts on; None for all.
+        name: report label.
+    """
+
+    type_name = "posture"
+    is_objective = True
+
+    def __init__(self, q_ref: ArrayLike | None = None, gain: float = 1.0,
+                 joints: Sequence[str | int] | None = None, name: str | None = None):
+        super().__init__(gain, name)
+        self.q_ref = None if q_ref is None else _vector("posture: q_ref", q_ref)
+        if joints is not None and (isinstance(joints, (str, bytes)) or len(joints) == 0):
+            raise ControlError("posture: joints must be a non-empty list of joint names")
+        self.joints = None if joints is None else tuple(joints)
+        self._rows: NDArray[np.intp] | None = None
+        self._ref: NDArray[np.float64] | None = self.q_ref
+
+    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
+        if self.q_ref is not None and self.q_ref.size != robot.n:
+            raise ControlError(f"posture: q_ref has {self.q_ref.size} values, the robot has "
+                               f"{robot.n} joints")
+        self._ref = robot.home if self.q_ref is None else self.q_ref
+        if self.joints is not None:
+            rows = [j if isinstance(j, int) else robot.joint_id(j) for j in self.joints]
+            if any(not 0 <= r < robot.n for r in rows):
+                raise ControlError(f"posture: joint index out of range in {self.joints}")
+            self._rows = np.array(rows, dtype=np.intp)
+
+    def _prepare(self, ctx: TaskContext) -> None:
+        if self._ref is None or (self.joints is not None and self._rows is None):
+            self.reset(ctx.robot, ctx.q)
+
+    def error(self, ctx: TaskContext) -> NDArray[np.float64]:
+        """``q − q_ref`` (n,) or its selected entries [rad, m]."""
+        self._prepare(ctx)
+        e = ctx.q - self._ref
+        return e if self._rows is None else e[self._rows]
+
+    def jacobian(self, ctx: TaskContext) -> NDArray[np.float64]:
+        self._prepare(ctx)
+        eye = np.eye(ctx.n)
+        return eye if self._rows is None else eye[self._rows]
+
+    def _repr_args(self) -> dict[str, object]:
+        out = super()._repr_args()
+        if self.q_ref is not None:
+            out["q_ref"] = self.q_ref.tolist()
+        if self.joints is not None:
+            out["joints"] = list(self.joints)
+        return out

@@ -1,0 +1,68 @@
+"""``rcm``: hold the remote center of motion at the incision point (3 rows)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .task import Task, _vector
+
+if TYPE_CHECKING:
+    from ...model.robot import Robot
+    from .context import TaskContext
+
+__all__ = ["RcmStationary"]
+
+
+class RcmStationary(Task):
+    """The RCM point's linear velocity is zero, with a drift correction.
+
+    ``J`` (3, n) is the linear part of the Jacobian of the arm's ``rcm`` frame origin (base
+    frame; only the Cartesian joints move it on a true RCM arm). The desired velocity is
+    ``t = gain · (p_rcm0 − p_rcm)`` [m/s]: zero while the RCM is at the incision point
+    ``p_rcm0``, and a first-order pull back (time constant 1/gain) that removes the
+    second-order drift of integrating ``q + q̇Δt`` (eq. 23).
+
+    Args:
+        point: the incision point p_rcm0 (3,) [m] in the base frame; None takes the RCM
+            point at the start of each run (:meth:`reset`, or the first step).
+        gain: drift-correction gain [1/s]; ``gain · Δt`` must stay well below 1.
+        name: report label.
+    """
+
+    type_name = "rcm"
+
+    def __init__(self, point: ArrayLike | None = None, gain: float = 10.0,
+                 name: str | None = None):
+        super().__init__(gain, name)
+        self.point = None if point is None else _vector("rcm: point", point, 3)
+        self._p0: NDArray[np.float64] | None = self.point
+
+    @property
+    def incision_point(self) -> NDArray[np.float64] | None:
+        """p_rcm0 (3,) [m] in force (None before the first run)."""
+        return self._p0
+
+    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
+        if self.point is None:
+            arm = robot.arm
+            if arm is not None:
+                self._p0 = robot.pose(q, arm.rcm_frame)[:3, 3].copy()
+
+    def error(self, ctx: TaskContext) -> NDArray[np.float64]:
+        """``p_rcm − p_rcm0`` (3,) [m]."""
+        p = ctx.X[ctx.arm.rcm_frame, :3, 3]
+        if self._p0 is None:
+            self._p0 = p.copy()
+        return p - self._p0
+
+    def jacobian(self, ctx: TaskContext) -> NDArray[np.float64]:
+        return ctx.jacobian(ctx.arm.rcm_frame)[:3]
+
+    def _repr_args(self) -> dict[str, object]:
+        out = super()._repr_args()
+        if self.point is not None:
+            out["point"] = self.point.tolist()
+        return out

@@ -1,0 +1,161 @@
+"""The task base class: a task implements its error and Jacobian; the base makes solver terms.
+
+A task of a task-priority stack is one row block of ``J q̇ = t``:
+
+- an **equality** task has a Jacobian ``J`` (m, n) over all actuated joints and a desired
+  task velocity ``t`` (m,). By default ``t = −gain · e`` with ``e`` the task error (current
+  minus desired, in task coordinates), a first-order convergence of the error; tasks with
+  the document's saturation zones (eqs. 17–20) override :meth:`Task.velocity`.
+- an **inequality** task gives bounds ``lower ≤ J q̇ ≤ upper`` (here on the joint rates) and
+  is enforced at every priority level as a hard constraint, whatever its place in the stack.
+- an **objective** is an equality task with ``J = I`` whose velocity is the gradient of a
+  scalar criterion (joint-limit distance, manipulability, posture): the document's ``q̇₀``.
+
+Conventions (docs/conventions.md): base frame, rows ``[v; ω]``, SI units; ``n`` = number of
+actuated joints, ``m`` = task dimension.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, ClassVar, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ...exceptions import ControlError
+
+if TYPE_CHECKING:
+    from ...model.robot import Robot
+    from .context import TaskContext
+
+__all__ = ["Task", "TaskTerms", "EQUALITY", "INEQUALITY"]
+
+EQUALITY, INEQUALITY = "equality", "inequality"
+
+
+class TaskTerms(NamedTuple):
+    """One task's solver terms at one step.
+
+    ``J`` (m, n) over all actuated joints; ``t`` (m,) the desired task velocity (equality
+    tasks; zeros for an inequality task); ``lower``/``upper`` (m,) bounds on ``J q̇``
+    (inequality tasks; None otherwise).
+    """
+
+    J: NDArray[np.float64]
+    t: NDArray[np.float64]
+    lower: NDArray[np.float64] | None = None
+    upper: NDArray[np.float64] | None = None
+
+
+class Task(ABC):
+    """Base of every task. Subclasses set ``type_name`` and implement :meth:`error` and
+    :meth:`jacobian`; most need nothing else.
+
+    Args:
+        gain: convergence gain [1/s] of ``t = −gain · e`` (0 disables the feedback).
+        name: label used in reports and logs (defaults to ``type_name``).
+    """
+
+    #: registry key (``TASKS[type_name]``) and default label.
+    type_name: ClassVar[str] = ""
+    #: ``equality`` or ``inequality``.
+    kind: ClassVar[str] = EQUALITY
+    #: True for tasks that follow the controller's target (a step converges when all are met).
+    tracks_target: ClassVar[bool] = False
+    #: True for objectives (``J = I``, ``t = gain ∇w``): the document's ``q̇₀``.
+    is_objective: ClassVar[bool] = False
+
+    def __init__(self, gain: float = 1.0, name: str | None = None):
+        gain = _number("gain", gain)
+        if gain < 0:
+            raise ControlError(f"{self.type_name}: gain must be >= 0, got {gain}")
+        if name is not None and (not isinstance(name, str) or not name):
+            raise ControlError(f"{self.type_name}: name must be a non-empty string")
+        self.gain = gain
+        self.name = name or self.type_name
+
+    # ---------------------------------------------------------------- to implement
+    @abstractmethod
+    def error(self, ctx: TaskContext) -> NDArray[np.float64]:
+        """Task error ``e`` (m,) in task units: current minus desired."""
+
+    @abstractmethod
+    def jacobian(self, ctx: TaskContext) -> NDArray[np.float64]:
+        """Task Jacobian (m, n) over all actuated joints: ``ė = J q̇``."""
+
+    # ---------------------------------------------------------------- provided
+    def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
+        """Desired task velocity ``t`` (m,): ``−gain · e`` unless overridden."""
+        return -self.gain * self.error(ctx)
+
+    def bounds(self, ctx: TaskContext
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """Bounds ``(lower, upper)`` (m,) on ``J q̇`` for an inequality task, else None."""
+        return None
+
+    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
+        """Called when a run starts at configuration ``q`` (n,); stateful tasks capture their
+        reference here (e.g. the incision point). Also validates names against the robot."""
+        return None
+
+    def compute(self, ctx: TaskContext) -> TaskTerms:
+        """The solver terms at this step."""
+        J = self.jacobian(ctx)
+        if self.kind == INEQUALITY:
+            lo, hi = self.bounds(ctx)
+            return TaskTerms(J, np.zeros(J.shape[0]), lo, hi)
+        return TaskTerms(J, self.velocity(ctx))
+
+    def _repr_args(self) -> dict[str, object]:
+        """Parameters shown by ``repr`` (those that matter)."""
+        out: dict[str, object] = {"gain": self.gain}
+        if self.name != self.type_name:
+            out["name"] = self.name
+        return out
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self._repr_args().items())
+        return f"{type(self).__name__}({args})"
+
+
+def _number(what: str, v: object) -> float:
+    """A finite float, or ControlError naming the parameter."""
+    try:
+        f = float(v)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ControlError(f"{what} must be a number, got {v!r}") from None
+    if not math.isfinite(f):
+        raise ControlError(f"{what} must be finite, got {v!r}")
+    return f
+
+
+def _vector(what: str, v: object, size: int | None = None) -> NDArray[np.float64]:
+    """A finite float vector (of ``size`` if given), or ControlError."""
+    try:
+        a = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ControlError(f"{what} must be numbers, got {v!r}") from None
+    if a.ndim != 1 or (size is not None and a.size != size):
+        want = f"{size} numbers" if size is not None else "a vector"
+        raise ControlError(f"{what}: expected {want}, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ControlError(f"{what} holds NaN or inf")
+    return a
+
+
+def _pose_or_none(what: str, v: object) -> NDArray[np.float64] | None:
+    """A 4×4 rigid transform or None, or ControlError."""
+    if v is None:
+        return None
+    try:
+        X = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ControlError(f"{what} must be a 4x4 pose, got {v!r}") from None
+    if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+        raise ControlError(f"{what} must be a finite 4x4 pose, got shape {X.shape}")
+    R = X[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise ControlError(f"{what}: the rotation is not a proper rotation matrix")
+    return X
