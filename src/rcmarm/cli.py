@@ -258,7 +258,7 @@ class _Progress:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .control import ResolvedRates
+    from .control import make_controller
     from .sim import save_run, simulate
 
     if (args.target is None) == (args.offset is None):
@@ -268,12 +268,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise UsageError("rcmarm simulate: the model needs an arm description (an arm .toml)")
     q0 = robot.home if args.q0 is None else robot.check_q(args.q0)
     params = _controller_params(args)
-    if args.mode == "full" and (args.stack is not None or args.algorithm is not None):
-        from .control.task_priority import TaskPriority
-
-        ctrl = TaskPriority.from_spec(args.stack, algorithm=args.algorithm, params=params)
-    else:
-        ctrl = ResolvedRates(args.mode, params=params, solver=args.solver)
+    ctrl = make_controller(args.mode, params, stack=args.stack, algorithm=args.algorithm,
+                           solver=args.solver)
     X_ref = _target_pose(robot, args, q0, ctrl.mode.frame(robot))
     result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
                       servo_tau=args.servo_tau, progress=_Progress())
@@ -387,9 +383,11 @@ def build_parser() -> argparse.ArgumentParser:
                        ("theta_eps", "rad"), ("n_t", "cycles"), ("n_r", "cycles")):
         p.add_argument("--" + name.replace("_", "-"), dest=name, type=float,
                        help=f"controller parameter {name} [{unit}]")
-    p.add_argument("--stack", help="mode full: task stack, e.g. 'rcm,pose,posture' or a TOML "
-                                   "file")
-    p.add_argument("--algorithm", help="mode full: task-priority algorithm")
+    p.add_argument("--stack", help="mode full: task stack, e.g. 'rcm,pose,limit_avoidance' "
+                                   "(the default) or a TOML file; 'none': plain minimum-norm "
+                                   "J_all (the RCM is not held)")
+    p.add_argument("--algorithm", help="mode full: task-priority algorithm: sns (default), hqp, "
+                                       "robust, nullspace, gradient")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--no-plots", action="store_true", help="write the log only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

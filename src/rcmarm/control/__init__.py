@@ -1,6 +1,7 @@
 """Control: the resolved-rates controller, its modes and velocity solvers; the task-priority
 controller, its tasks and prioritized solvers."""
 
+from .factory import make_controller as make_controller
 from .modes import MODES as MODES
 from .modes import ControlMode as ControlMode
 from .params import ResolvedRatesParams as ResolvedRatesParams

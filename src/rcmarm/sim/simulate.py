@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..control.factory import make_controller
 from ..control.resolved_rates import ResolvedRates
 from ..exceptions import ControlError, RcmarmError
 from ..kinematics.se3 import pose_error
@@ -126,7 +127,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         target: a 4×4 pose of the mode's frame (base frame), a sequence of poses (waypoints,
             reached in turn) or a function ``t -> 4×4`` (a trajectory, tracked for
             ``max_time``).
-        mode: control mode when ``controller`` is None.
+        mode: control mode when ``controller`` is None (see
+            :func:`rcmarm.control.make_controller`: ``full`` holds the RCM by task priority).
         controller: a :class:`ResolvedRates` or a
             :class:`~rcmarm.control.TaskPriority` (its mode wins over ``mode``); a
             controller with a ``reset(robot, q0)`` method has it called before the run.
@@ -141,7 +143,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         ControlError: bad target (NaN, not a pose), bad times.
         ConfigurationError: bad q0.
     """
-    ctrl = controller or ResolvedRates(mode)
+    ctrl = controller or make_controller(mode)
     prm = ctrl.params
     if robot.arm is None:
         raise RcmarmError("simulate needs an arm description (load the arm from its TOML)")

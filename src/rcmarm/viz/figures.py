@@ -730,11 +730,33 @@ def _rcm_figure(result: SimResult, robot: Robot) -> Figure:
     return fig
 
 
+def _tasks_figure(result: SimResult) -> Figure:
+    """Each task's residual |J_k q̇ − t_k| over time (task-priority runs), highest level first."""
+    fig = Figure(figsize=(8.0, 3.6), dpi=_DPI, layout="constrained")
+    ax = fig.subplots()
+    for i, (name, r) in enumerate(result.task_errors.items()):
+        ax.plot(result.t, np.maximum(r, 1e-16), lw=1.5, label=f"{i + 1}: {name}")
+    ax.set_yscale("log")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(r"residual $|J_k \dot q - t_k|$")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    ax.set_title(f"{result.robot_name}, {result.mode} mode: task residuals by priority",
+                 fontsize=11)
+    return fig
+
+
 #: The figures of :func:`run_figures`, in order; each is saved as ``<key>.png``.
 RUN_FIGURES = ("arm_3d", "errors", "joints", "sigma", "rcm")
+#: Added for task-priority runs (a result with ``task_errors``).
+TASK_FIGURES = ("tasks",)
 
 
-def run_figures(result: SimResult, robot: Robot, which: Iterable[str] = RUN_FIGURES
+def _default_figures(result: SimResult) -> tuple[str, ...]:
+    return RUN_FIGURES + (TASK_FIGURES if result.task_errors else ())
+
+
+def run_figures(result: SimResult, robot: Robot, which: Iterable[str] | None = None
                 ) -> dict[str, Figure]:
     """The figures of a simulation run, not saved (their line data can be read back).
 
@@ -742,31 +764,34 @@ def run_figures(result: SimResult, robot: Robot, which: Iterable[str] = RUN_FIGU
     ``errors`` (position error [mm] and orientation error [deg] vs time, log scale, with
     p_eps and θ_eps), ``joints`` (per joint: position [rad or m] and velocity with the limits
     dashed; axes labelled ``q:<joint>`` and ``qd:<joint>``), ``sigma`` (σ_min vs time),
-    ``rcm`` (RCM drift |rcm − rcm[0]| [mm] vs time).
+    ``rcm`` (RCM drift |rcm − rcm[0]| [mm] vs time), and for task-priority runs ``tasks``
+    (each task's residual vs time). ``which=None``: all that apply.
     """
     _check_result(result, robot)
+    which = _default_figures(result) if which is None else which
     makers = {"arm_3d": lambda: _arm_3d_figure(result, robot),
               "errors": lambda: _errors_figure(result),
               "joints": lambda: _joints_figure(result, robot),
               "sigma": lambda: _sigma_figure(result),
-              "rcm": lambda: _rcm_figure(result, robot)}
+              "rcm": lambda: _rcm_figure(result, robot),
+              "tasks": lambda: _tasks_figure(result)}
     out = {}
     for key in which:
         if key not in makers:
-            raise RcmarmError(f"unknown run figure {key!r}; valid: {', '.join(RUN_FIGURES)}")
+            raise RcmarmError(f"unknown run figure {key!r}; valid: {', '.join(makers)}")
         out[key] = makers[key]()
     return out
 
 
 def plot_run(result: SimResult, robot: Robot, out_dir: str | os.PathLike,
-             which: Iterable[str] = RUN_FIGURES) -> dict[str, Path]:
+             which: Iterable[str] | None = None) -> dict[str, Path]:
     """Write the figures of :func:`run_figures` as ``<out_dir>/<key>.png``; returns the paths.
 
     Each file is written whole or not at all (rendered in memory, then ``atomic_write``).
     """
     d = Path(out_dir)
     out = {}
-    for key in which:
+    for key in _default_figures(result) if which is None else which:
         fig = run_figures(result, robot, (key,))[key]  # one at a time: bounded memory
         out[key] = _save(fig, d / f"{key}.png")
     return out

@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..control import MODES, ResolvedRates, ResolvedRatesParams, StepResult
+from ..control import MODES, ResolvedRatesParams, StepResult, make_controller
 from ..exceptions import ConfigurationError, ControlError, RcmarmError
 from ..model.robot import Robot
 from ..model.urdf import RcmarmWarning
@@ -213,7 +213,7 @@ class Viewer:
         if mode not in MODES:
             raise ControlError(f"unknown control mode {mode!r}; valid: {', '.join(MODES)}")
         self._has_arm = self.robot.arm is not None
-        self._ctrl = ResolvedRates(mode, self.params) if self._has_arm else None
+        self._ctrl = make_controller(mode, self.params) if self._has_arm else None
         rate = control_rate if control_rate is not None else 1.0 / self.params.dt
         for name, r in (("control_rate", rate), ("scene_rate", scene_rate)):
             if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
@@ -368,7 +368,7 @@ class Viewer:
         with self._lock:
             if self._ctrl is not None and mode == self._ctrl.mode.name:
                 return
-            self._ctrl = ResolvedRates(mode, self.params)
+            self._ctrl = make_controller(mode, self.params)
             self._tracking = False
             self._rcm_anchor = self._rcm_point(self._q)
         self._tls.syncing = True
