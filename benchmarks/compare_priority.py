@@ -1,4 +1,4 @@
-"""Task-priority algorithms compared on the same reachable targets (docs/control_priority.md).
+"""Task-priority algorithms compared on the same reachable targets (docs/control.md).
 
     python benchmarks/compare_priority.py [--targets 200] [--seed 0] [--algorithms sns,hqp]
 
