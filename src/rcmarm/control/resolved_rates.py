@@ -8,10 +8,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import _core
 from ..exceptions import ControlError
-from .modes import MODES, ControlMode
+from .modes import MODES, Cartesian5, Cartesian6, ControlMode, Full, Spherical
 from .params import ResolvedRatesParams
-from .solvers import SOLVERS, Solver
+from .solvers import SOLVERS, DampedLeastSquares, Solver
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
@@ -24,6 +25,10 @@ __all__ = ["ResolvedRates", "StepResult", "STEP_STATUSES"]
 STEP_STATUSES = ("converged", "moving", "limited", "stalled")
 
 _LIMIT_TOL = 1e-12
+BACKENDS = ("fast", "reference")
+# The built-in modes the compiled step implements (kind 0: a 6D pose task of the mode's frame;
+# kind 1: cartesian5's RCM point and roll-axis direction).
+_FAST_MODES = {Spherical: 0, Full: 0, Cartesian6: 0, Cartesian5: 1}
 
 
 @dataclass
@@ -68,10 +73,21 @@ class ResolvedRates:
         mode: ``spherical``, ``cartesian5``, ``cartesian6``, ``full`` or a ``ControlMode``.
         params: :class:`ResolvedRatesParams` (defaults for a surgical arm at 1 kHz).
         solver: ``dls`` (default), ``pinv`` or a ``Solver``.
+        backend: ``fast`` (default): a built-in mode with the ``dls`` solver runs the whole step
+            in the compiled core (``rcmarm._core``; same results as the reference to 1e-12, see
+            docs/performance.md); other modes and solvers run the numpy code. The compiled step
+            reads the solver's ``sigma0`` and ``lambda_max`` when it is built: assign a new
+            solver (or mode, params) to change them.
+            ``reference``: always the numpy code (:meth:`_step_reference`).
     """
 
     def __init__(self, mode: str | ControlMode = "spherical",
-                 params: ResolvedRatesParams | None = None, solver: str | Solver = "dls"):
+                 params: ResolvedRatesParams | None = None, solver: str | Solver = "dls",
+                 backend: str = "fast"):
+        if backend not in BACKENDS:
+            raise ControlError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+        self.backend = backend
+        self._fast_cache: tuple | None = None
         self.params = params or ResolvedRatesParams()
         if isinstance(mode, str):
             if mode not in MODES:
@@ -89,6 +105,11 @@ class ResolvedRates:
 
     def __repr__(self) -> str:
         return f"ResolvedRates(mode={self.mode.name!r}, solver={self.solver!r})"
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in ("mode", "solver", "params", "backend"):  # the compiled step depends on them
+            self.__dict__["_fast_cache"] = None
+        object.__setattr__(self, name, value)
 
     # ---------------------------------------------------------------- safety
     def check_target(self, robot: Robot, X_ref: ArrayLike) -> NDArray[np.float64]:
@@ -123,11 +144,8 @@ class ResolvedRates:
         arm = robot.arm
         if arm is not None and self.params.min_insertion_depth > 0:
             # depth = (p_wrist − p_rcm)·ẑ_ins grows one-for-one with the insertion joint.
-            ins_f = int(robot.tree.moving_frame[robot.coupling.urdf_joint_names.index(
-                robot.actuated_joint_names[arm.insertion])])
+            ins_f, wf = _insertion_frames(robot)
             z = X[ins_f, :3, :3] @ robot.tree.axis[ins_f]
-            wf = (int(robot.tree.moving_frame[robot.coupling.urdf_joint_names.index(
-                robot.actuated_joint_names[arm.wrist[0]])]) if arm.wrist else arm.eef_frame)
             depth = float((X[wf, :3, 3] - X[arm.rcm_frame, :3, 3]) @ z)
             lower[arm.insertion] = max(lower[arm.insertion], float(q[arm.insertion])
                                        + self.params.min_insertion_depth - depth)
@@ -138,8 +156,40 @@ class ResolvedRates:
         """One control period: pose error → twist → joint rates → limits → q_des (eq. 23).
 
         ``q`` (n,) is the current configuration, ``X_ref`` (4, 4) the target pose of the
-        mode's frame in the base frame (not validated here: see :meth:`check_target`).
+        mode's frame in the base frame (not validated here: see :meth:`check_target`; the
+        compiled step refuses a NaN/inf target with :class:`ControlError`).
         """
+        c = self._fast_cache  # reset when mode, solver, params or backend are assigned
+        if c is None or c[0] is not robot or c[1] is not robot._fast:
+            c = self._fast_cache = self._build_stepper(robot)
+        if c[2] is None:
+            return self._step_reference(robot, q, X_ref)
+        qn, qd, t, code, pe, oe, smin, lam, scale, blocked = c[2].step(q, X_ref)
+        return StepResult(qn, qd, t, STEP_STATUSES[code], pe, oe, smin, lam, scale, blocked)
+
+    def _build_stepper(self, robot: Robot) -> tuple:
+        """(robot, robot._fast, the compiled step or None when the numpy step applies)."""
+        key = (robot, robot._fast)
+        kind = _FAST_MODES.get(type(self.mode))
+        if (self.backend != "fast" or kind is None
+                or type(self.solver) is not DampedLeastSquares):
+            return (*key, None)
+        prm, arm = self.params, self.mode._arm(robot)
+        ins_f, wf = _insertion_frames(robot)
+        ins = arm.insertion if prm.min_insertion_depth > 0 else -1
+        stepper = _core.Stepper(
+            robot._fast, kind, self.mode.frame(robot),
+            np.array(self.mode.joints(robot), dtype=np.int64),
+            robot.lower, robot.upper, robot.velocity_limit,
+            (prm.dt, prm.v_max, prm.w_max, prm.p_eps, prm.theta_eps, prm.n_t, prm.n_r,
+             self.solver.sigma0, self.solver.lambda_max, prm.min_insertion_depth),
+            ins, ins_f, wf, arm.rcm_frame, arm.car_frame,
+            robot.tree.axis[ins_f], robot.tree.axis[arm.car_frame])
+        return (*key, stepper)
+
+    def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
+        """:meth:`step` in numpy: any mode and solver; the definition the compiled step is
+        tested against."""
         q = robot.check_q(q)
         prm = self.params
         X = robot.fk(q)
@@ -199,3 +249,14 @@ class ResolvedRates:
             status = "moving"
         return StepResult(q_next, qd_full, task.t, status, task.position_error,
                           task.orientation_error, sigma_min, damping, scale, blocked)
+
+
+def _insertion_frames(robot: Robot) -> tuple[int, int]:
+    """Frames of the insertion joint and of the wrist (the first wrist joint, else the end
+    effector) between which the insertion depth is measured."""
+    arm = robot.arm
+    names = robot.coupling.urdf_joint_names
+    ins_f = int(robot.tree.moving_frame[names.index(robot.actuated_joint_names[arm.insertion])])
+    wf = (int(robot.tree.moving_frame[names.index(robot.actuated_joint_names[arm.wrist[0]])])
+          if arm.wrist else arm.eef_frame)
+    return ins_f, wf

@@ -6,6 +6,7 @@ import math
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -17,8 +18,8 @@ from ..exceptions import (
     FrameNotFoundError,
     JointNotFoundError,
 )
-from ..kinematics import fk as _fk
-from ..kinematics import jacobian as _jac
+from ..kinematics.fast import FastModel
+from ..kinematics.reference import ReferenceKinematics
 from .arm import ArmDescription, closest_point_between_lines
 from .coupling import Coupling, build_coupling
 from .tree import KinematicTree
@@ -127,6 +128,7 @@ class Robot:
             raise ArmDescriptionError(f"duplicate frame names {dup}")
         self.tree = tree
         self._frame_index = {n: i for i, n in enumerate(names)}
+        self.__dict__.pop("_fast", None)  # the compiled model follows the tree
 
     def _set_limits(self) -> None:
         joints = {j.name: j for j in self.urdf.joints}
@@ -137,11 +139,13 @@ class Robot:
             j, a, m, b = joints[name], c.source[i], c.multiplier[i], c.b[i]
             # The URDF joint's bounds map to its actuated source: lower <= m q + b <= upper.
             if m != 0.0:
-                l_, h_ = (j.lower - b) / m, (j.upper - b) / m
+                with np.errstate(over="ignore"):  # a tiny multiplier: the bound is ±inf
+                    l_, h_ = (j.lower - b) / m, (j.upper - b) / m
+                    vel_a = j.velocity / abs(m)
                 if m < 0:
                     l_, h_ = h_, l_
                 lo[a], hi[a] = max(lo[a], l_), min(hi[a], h_)
-                vel[a] = min(vel[a], j.velocity / abs(m))
+                vel[a] = min(vel[a], vel_a)
         for a, name in enumerate(c.actuated_joint_names):
             if lo[a] > hi[a]:
                 raise CouplingError(f"joint {name!r}: the limits of the joints coupled to it "
@@ -338,27 +342,43 @@ class Robot:
         """URDF joint values ``A q + b`` (eq. 2), shape (n_urdf,)."""
         return self.coupling.to_urdf(self.check_q(q))
 
+    # The public kinematics run on the compiled core (kinematics/fast.py, docs/performance.md);
+    # ``robot.reference`` is the readable numpy implementation they are tested against.
+    @cached_property
+    def _fast(self) -> FastModel:
+        """The tree and coupling in C, built on first use (dropped when the tree changes)."""
+        return FastModel(self)
+
+    @property
+    def reference(self) -> ReferenceKinematics:
+        """The numpy reference path: ``fk``, ``pose``, ``jacobian``, ``fk_batch``,
+        ``jacobian_batch`` with the same signatures and errors."""
+        return ReferenceKinematics(self)
+
     def fk(self, q: ArrayLike) -> NDArray[np.float64]:
         """Poses of every frame, ``X_base_frame``, shape (n_frames, 4, 4) (eqs. 3–6).
 
         Index with :meth:`frame_id` or zip with :attr:`frame_names`.
         """
-        return _fk.fk_all(self.tree, self.q_urdf(q))
+        return self._fast.fk_all(q)
 
     def pose(self, q: ArrayLike, frame: str | int) -> NDArray[np.float64]:
-        """Pose (4, 4) of one frame in the base frame."""
-        return self.fk(q)[self.frame_id(frame)]
+        """Pose (4, 4) of one frame in the base frame (only the frame's chain is evaluated)."""
+        if type(frame) is not int:  # an int goes straight to C, which checks its range
+            try:
+                frame = self._frame_index[frame]
+            except (KeyError, TypeError):
+                frame = self.frame_id(frame)
+        return self._fast.pose(q, frame)
 
-    def fk_batch(self, Q: ArrayLike, frame: str | int | None = None) -> NDArray[np.float64]:
+    def fk_batch(self, Q: ArrayLike, frame: str | int | None = None, *,
+                 out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """Poses for N configurations Q (N, n): (N, 4, 4) for one frame, else (N, n_frames, 4, 4).
 
-        Vectorized over N.
+        Runs on all CPUs in chunks; ``out`` (e.g. a np.memmap of that shape) receives the result.
+        For more configurations than fit in memory see :func:`rcmarm.kinematics.fast.fk_chunks`.
         """
-        Qa = self.check_Q(Q)
-        Qu = self.coupling.to_urdf(Qa)
-        if frame is None:
-            return _fk.fk_frames_batch(self.tree, Qu, np.arange(self.tree.n_frames))
-        return _fk.fk_frames_batch(self.tree, Qu, np.array([self.frame_id(frame)]))[:, 0]
+        return self._fast.fk_batch(Q, None if frame is None else self.frame_id(frame), out=out)
 
     def jacobian(self, q: ArrayLike, frame: str | int, point: ArrayLike | None = None
                  ) -> NDArray[np.float64]:
@@ -367,18 +387,17 @@ class Robot:
         ``v`` is the velocity of the frame's origin, or of ``point`` (3,) [m] given in the
         frame's own coordinates and fixed to it. Coupling applied: ``J = J_urdf A``.
         """
-        f = self.frame_id(frame)
-        X = self.fk(q)
-        p = X[f, :3, 3]
-        if point is not None:
+        if type(frame) is not int:
             try:
-                pt = np.asarray(point, dtype=float)
-            except (TypeError, ValueError):
-                raise ConfigurationError(f"point must be 3 finite numbers, got {point!r}") from None
-            if pt.shape != (3,) or not np.all(np.isfinite(pt)):
-                raise ConfigurationError(f"point must be 3 finite numbers, got {point!r}")
-            p = X[f, :3, :3] @ pt + p
-        return _jac.jacobian_urdf(self.tree, X, f, p) @ self.coupling.A
+                frame = self._frame_index[frame]
+            except (KeyError, TypeError):
+                frame = self.frame_id(frame)
+        return self._fast.jacobian(q, frame, point)
+
+    def jacobian_batch(self, Q: ArrayLike, frame: str | int, *,
+                       out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """Jacobians (N, 6, n) of a frame's origin for N configurations Q (N, n)."""
+        return self._fast.jacobian_batch(Q, self.frame_id(frame), out=out)
 
     def arm_jacobian(self, q: ArrayLike, which: str = "all", method: str = "geometric"
                      ) -> NDArray[np.float64]:

@@ -182,17 +182,19 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     X_ref = tgt.at(0.0, 0)
     q_des = q.copy()
     last_pct = -1
+    # The logged poses (end effector, driven frame, RCM) come from one call of the compiled model
+    # per step (its bound method: no Python layer in the loop); rows keep views of that array.
+    poses, logged = robot._fast.poses, (arm.eef_frame, frame, arm.rcm_frame)
     for k in range(n_steps + 1):
         t = k * prm.dt
         if tgt.kind == "trajectory":
             X_ref = tgt.at(t, 0)
-        X_all = robot.fk(q)
+        X_log = poses(q, logged)  # (3, 4, 4)
         if refused:
             st = None
         else:
             st = ctrl.step(robot, q, X_ref)
-        rows.append((t, q.copy(), X_all[arm.eef_frame], X_all[frame], X_ref, X_all[arm.rcm_frame,
-                     :3, 3].copy(), wp, st))
+        rows.append((t, q.copy(), X_log[0], X_log[1], X_ref, X_log[2, :3, 3], wp, st))
         if refused:
             status, reason = "refused", refused
             break
@@ -253,7 +255,18 @@ def _collect(robot: Robot, ctrl: ResolvedRates, rows, status: str, reason: str, 
     perr, oerr, smin = np.zeros(N), np.zeros(N), np.zeros(N)
     step_status = []
     task_errors: dict[str, NDArray[np.float64]] = {}
-    for i, r in enumerate(rows):
+    sts = [r[7] for r in rows]
+    if all(st is not None and not st.tasks for st in sts):
+        # The common case (every row commanded, no per-task reports): whole arrays at once.
+        qd, twist = np.array([st.qd for st in sts]), np.array([st.twist for st in sts])
+        perr = np.array([st.position_error for st in sts])
+        oerr = np.array([st.orientation_error for st in sts])
+        smin = np.array([st.sigma_min for st in sts])
+        step_status = [st.status for st in sts]
+        rows_to_scan: list[tuple] = []
+    else:
+        rows_to_scan = rows
+    for i, r in enumerate(rows_to_scan):
         st = r[7]
         if st is None:  # refused: report the error to the target, nothing was commanded
             e = pose_error(r[4], r[3])

@@ -1,0 +1,2224 @@
+/*
+ * rcmarm._core: the compiled fast path of rcmarm's kinematics and resolved-rates control.
+ *
+ * The readable reference is the Python code (kinematics/fk.py, kinematics/jacobian.py,
+ * control/twist.py, control/solvers/dls.py, control/resolved_rates.py). This file computes the
+ * same quantities from the same flat model arrays (model/tree.py, model/coupling.py); the tests
+ * (tests/kinematics/test_fast.py, tests/control/test_fast_step.py) hold the two to 1e-12.
+ * docs/performance.md explains the design and the measurements behind it. Equation numbers are
+ * those of the design document (Arm Kinematics and Control Algorithm, Arm Version 1.0).
+ *
+ * Layout in this file:
+ *   1. portability macros, error types
+ *   2. sin/cos of many angles at once (a polynomial kernel the compiler can vectorize)
+ *   3. the model: frames, plans (which frames to evaluate), FK and Jacobian kernels written
+ *      over "lanes" (NL configurations side by side; NL = 1 for a single call)
+ *   4. the Model type: pose, fk_all, poses, jacobian, fk_rows, jacobian_rows
+ *   5. the resolved-rates step: twist (eqs. 16-20), damped least squares (eq. 21), limits,
+ *      integration (eq. 23), as the Stepper type
+ *   6. module set-up
+ *
+ * Single calls hold the GIL and use per-object scratch memory; the batch calls release the GIL
+ * and use their own buffers, so a Python thread pool can run them side by side on one model.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#define NPY_NO_DEPRECATED_API NPY_1_22_API_VERSION
+#include <numpy/arrayobject.h>
+
+#include <float.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#ifndef M_PI /* MSVC defines it only with _USE_MATH_DEFINES */
+#define M_PI 3.14159265358979323846
+#endif
+
+/* ------------------------------------------------------------------------------------------ */
+/* 1. Portability, errors                                                                       */
+/* ------------------------------------------------------------------------------------------ */
+
+#if defined(__GNUC__) || defined(__clang__)
+#define RCM_INLINE static inline __attribute__((always_inline))
+#define RCM_RESTRICT __restrict__
+#elif defined(_MSC_VER)
+#define RCM_INLINE static __forceinline
+#define RCM_RESTRICT __restrict
+#else
+#define RCM_INLINE static inline
+#define RCM_RESTRICT
+#endif
+
+/* The batch kernels are compiled twice on x86 with GCC/clang: for the baseline ISA (SSE2, what a
+ * portable wheel may assume) and for AVX2+FMA, chosen once at import from the running CPU. This
+ * is not -march=native: both versions are in the binary. */
+#if (defined(__GNUC__) || defined(__clang__)) && (defined(__x86_64__) || defined(__i386__))
+#define RCM_AVX2_CLONE 1
+#define RCM_TARGET_AVX2 __attribute__((target("avx2,fma")))
+#else
+#define RCM_AVX2_CLONE 0
+#endif
+
+/* Exception classes handed over by rcmarm.kinematics.fast (set_errors): rcmarm's own tree. */
+static PyObject *ConfigurationError = NULL;
+static PyObject *FrameNotFoundError = NULL;
+static PyObject *ControlError = NULL;
+
+/* ------------------------------------------------------------------------------------------ */
+/* 2. sin and cos                                                                               */
+/* ------------------------------------------------------------------------------------------ */
+/*
+ * FK needs one sin/cos pair per revolute joint (eq. 3, Rot(eta, q)). libm's sin and cos are
+ * scalar calls (~15-35 ns a pair here) that the compiler cannot vectorize, and in a batch they
+ * would cost more than the matrix products. Instead: Cody-Waite reduction by pi/2 with pi/2 split
+ * in three parts (exact products for |k| < 2^20), then the minimax polynomials of fdlibm's
+ * __kernel_sin / __kernel_cos (Sun Microsystems, k_sin.c / k_cos.c; coefficients only) on
+ * [-pi/4, pi/4]. Measured against libm: |error| <= 1.2e-16 absolute, sin(-x) == -sin(x) and
+ * cos(-x) == cos(x) exactly. Angles beyond 1e5 rad go to libm.
+ */
+#define SC_SHIFT 6755399441055744.0 /* 1.5 * 2^52: (x + S) - S rounds x to an integer */
+#define SC_BIG 1e5
+static const double SC_INVPIO2 = 6.36619772367581382433e-01;
+static const double SC_PIO2_1 = 1.57079632673412561417e+00;  /* first 33 bits of pi/2 */
+static const double SC_PIO2_2 = 6.07710050630396597660e-11;  /* next 33 bits */
+static const double SC_PIO2_3 = 2.02226624879595063154e-21;  /* pi/2 - the two above */
+static const double S1 = -1.66666666666666324348e-01, S2 = 8.33333333332248946124e-03,
+                    S3 = -1.98412698298579493134e-04, S4 = 2.75573137070700676789e-06,
+                    S5 = -2.50507602534068634195e-08, S6 = 1.58969099521155010221e-10;
+static const double C1 = 4.16666666666666019037e-02, C2 = -1.38888888888741095749e-03,
+                    C3 = 2.48015872894767294178e-05, C4 = -2.75573143513906633035e-07,
+                    C5 = 2.08757232129817482790e-09, C6 = -1.13596475577881948265e-11;
+
+/* s[l] = sin(x[l]), c[l] = cos(x[l]) for l < NL; branch-free so that the loop vectorizes. */
+RCM_INLINE void sincos_lanes(const double *RCM_RESTRICT x, double *RCM_RESTRICT s,
+                             double *RCM_RESTRICT c, const int NL)
+{
+    int big = 0;
+    for (int l = 0; l < NL; ++l) {
+        const double xl = x[l];
+        const double k = (xl * SC_INVPIO2 + SC_SHIFT) - SC_SHIFT; /* nearest multiple of pi/2 */
+        const double r = ((xl - k * SC_PIO2_1) - k * SC_PIO2_2) - k * SC_PIO2_3;
+        const double kq = k - 4.0 * ((k * 0.25 + SC_SHIFT) - SC_SHIFT); /* k mod 4, in -2..2 */
+        const double z = r * r, w = z * z;
+        const double sr = r + (z * r) * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
+        const double cp = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
+        const double hz = 0.5 * z, one_hz = 1.0 - hz;
+        const double cr = one_hz + (((1.0 - one_hz) - hz) + z * cp);
+        const int odd = (kq == 1.0) | (kq == -1.0);
+        const double so = odd ? cr : sr, co = odd ? sr : cr;
+        s[l] = (kq >= 0.0 && kq < 2.0) ? so : -so;  /* quadrants 0, 1: +; 2, -1, -2: - */
+        c[l] = (kq == 0.0 || kq == -1.0) ? co : -co; /* quadrants 0, -1: +; 1, 2, -2: - */
+        big |= !(fabs(xl) <= SC_BIG);
+    }
+    if (big) {
+        for (int l = 0; l < NL; ++l)
+            if (!(fabs(x[l]) <= SC_BIG)) {
+                s[l] = sin(x[l]);
+                c[l] = cos(x[l]);
+            }
+    }
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* 3. Model data and kernels                                                                    */
+/* ------------------------------------------------------------------------------------------ */
+
+/* How the joint into a frame moves it. Revolute joints about a coordinate axis (the common
+ * case: URDF exports) rotate two columns; others use Rodrigues with precomputed products. */
+enum { J_FIXED = 0, J_REV_X, J_REV_Y, J_REV_Z, J_REV, J_PRISM };
+
+#define RCM_LANES 8      /* configurations per batch block: 2 AVX2 registers a quantity */
+#define LIMIT_TOL 1e-12  /* control/resolved_rates.py: _LIMIT_TOL */
+#define AXIS_SNAP 1e-15  /* |off-axis component| below which a unit axis counts as x, y or z */
+
+typedef struct {
+    int parent;       /* parent frame, -1 for the root */
+    int kind;         /* J_* */
+    int qu;           /* index into q_urdf, -1 for a fixed joint */
+    int src;          /* actuated joint the URDF joint follows (eq. 2: q_urdf = A q + b) */
+    int reuse;        /* multiplier +-1 and offset 0: reuse sin/cos of q[src] */
+    int r0_identity;  /* the placement's rotation is exactly I */
+    double mult, off; /* q_urdf[qu] = mult * q[src] + off */
+    double axsgn;     /* axis-aligned revolute: the sign of the axis */
+    double ssgn;      /* sign applied to sin when reused: axsgn * mult */
+    double R0[9];     /* X0 = X_parent_joint at q = 0: rotation (rpy, eq. 3), row-major */
+    double p0[3];     /* and translation d_i (eq. 4) */
+    double u[3];      /* the joint axis eta_i in the joint frame (as the reference reads it) */
+    double a0[3];     /* R0 u: the prismatic axis in the parent frame */
+    double A[9], B[9];/* R0 [u x] and R0 [u x]^2 for Rodrigues: R0 Rot(u, q) = R0 + s A + (1-c) B */
+} Frame;
+
+/* A plan: which frames to evaluate (tree order: every parent before its children) and which
+ * actuated joints' sin/cos the coupled joints reuse. Pose buffers are indexed by slot. */
+typedef struct {
+    int nfr;
+    int *fr;   /* slot -> frame */
+    int *ps;   /* slot -> slot of the parent, -1 for the root */
+    int ntrig;
+    int *trig; /* actuated joints whose sin/cos are computed once per configuration */
+} Plan;
+
+typedef struct {
+    PyObject_HEAD
+    int nf, nu, n;          /* frames, moving URDF joints, actuated joints */
+    Frame *fr;
+    Plan all;               /* every frame (slot == frame index) */
+    Plan **chain;           /* per frame: root .. frame (its slot is the last), built on use */
+    PyObject *joint_names;  /* tuple of the actuated joint names (error messages) */
+    PyObject *frame_names;  /* tuple of the frame names (FrameNotFoundError) */
+    PyObject *shape_msg;    /* "expected q of shape (n,) for the joints ...; got shape " */
+    double *scr;            /* scratch of the single calls (GIL held) */
+    double *scr_T, *scr_q, *scr_ts, *scr_tc, *scr_J;
+} ModelObject;
+
+static void plan_free(Plan *p)
+{
+    if (p) {
+        free(p->fr);
+        p->fr = NULL;
+    }
+}
+
+/* Build the plan of the frames `sel` (and all their ancestors). One block holds the arrays. */
+static int plan_build(const ModelObject *m, const int *sel, int nsel, Plan *pl)
+{
+    int nf = m->nf, n = m->n;
+    int *mark = (int *)calloc((size_t)(nf + n + 1), sizeof(int));
+    int *block = (int *)malloc(sizeof(int) * (size_t)(3 * nf + n + 1));
+    if (!mark || !block) {
+        free(mark);
+        free(block);
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (int k = 0; k < nsel; ++k)
+        for (int f = sel[k]; f >= 0 && !mark[f]; f = m->fr[f].parent)
+            mark[f] = 1;
+    int *slot = block + 2 * nf, *trig = block + 3 * nf;
+    int *tmark = mark + nf;
+    int cnt = 0, nt = 0;
+    for (int i = 0; i < nf; ++i) {
+        slot[i] = -1;
+        if (!mark[i])
+            continue;
+        const Frame *F = &m->fr[i];
+        slot[i] = cnt;
+        block[cnt] = i;
+        block[nf + cnt] = F->parent >= 0 ? slot[F->parent] : -1;
+        ++cnt;
+        if (F->kind >= J_REV_X && F->kind <= J_REV && F->reuse && !tmark[F->src]) {
+            tmark[F->src] = 1;
+            trig[nt++] = F->src;
+        }
+    }
+    free(mark);
+    pl->nfr = cnt;
+    pl->fr = block;
+    pl->ps = block + nf;
+    pl->ntrig = nt;
+    pl->trig = trig;
+    return 0;
+}
+
+static const Plan *chain_plan(ModelObject *m, int f)
+{
+    if (!m->chain[f]) {
+        Plan *p = (Plan *)calloc(1, sizeof(Plan));
+        if (!p) {
+            PyErr_NoMemory();
+            return NULL;
+        }
+        if (plan_build(m, &f, 1, p) < 0) {
+            free(p);
+            return NULL;
+        }
+        m->chain[f] = p;
+    }
+    return m->chain[f];
+}
+
+/* W = Rp M for NL lanes: Rp (9 x NL, row-major entries), M a constant 3x3. */
+RCM_INLINE void rot_mul_const(const double *RCM_RESTRICT Rp, const double *RCM_RESTRICT M,
+                              double *RCM_RESTRICT W, const int NL)
+{
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+            const double m0 = M[c], m1 = M[3 + c], m2 = M[6 + c];
+            const double *a0 = Rp + 3 * r * NL, *a1 = a0 + NL, *a2 = a1 + NL;
+            double *w = W + (3 * r + c) * NL;
+            for (int l = 0; l < NL; ++l)
+                w[l] = a0[l] * m0 + a1[l] * m1 + a2[l] * m2;
+        }
+}
+
+/*
+ * Forward kinematics of the frames of a plan (eqs. 3-6) for NL configurations.
+ *
+ * qL: actuated q, qL[a * NL + l]. T: pose buffer, slot j holds 12 * NL values: R (9, row-major)
+ * then p (3), each entry NL lanes. ts, tc: n * NL scratch for the reused sin/cos.
+ * For the joint into frame i:  X_parent_i = X0_i M_i(q_i),  X_0_i = X_0_parent X_parent_i,
+ * with M_i a rotation Rot(eta_i, q_i) (revolute) or a translation q_i eta_i (prismatic), and the
+ * URDF value q_i = mult q[src] + off (eq. 2).
+ */
+RCM_INLINE void fk_lanes(const ModelObject *m, const Plan *pl, const double *RCM_RESTRICT qL,
+                         double *RCM_RESTRICT T, double *RCM_RESTRICT ts,
+                         double *RCM_RESTRICT tc, const int NL)
+{
+    double th[RCM_LANES], sn[RCM_LANES] = {0.0}, cs[RCM_LANES] = {0.0}, L[9 * RCM_LANES];
+    /* Coupled joints with multiplier +-1 and no offset (the parallelogram, eq. 2) share the
+     * source's sin/cos: cos(-q) = cos q, sin(-q) = -sin q. */
+    for (int t = 0; t < pl->ntrig; ++t) {
+        const int a = pl->trig[t];
+        sincos_lanes(qL + a * NL, ts + a * NL, tc + a * NL, NL);
+    }
+    for (int j = 0; j < pl->nfr; ++j) {
+        const Frame *F = &m->fr[pl->fr[j]];
+        double *RCM_RESTRICT Tj = T + (size_t)j * 12 * NL;
+        double *RCM_RESTRICT R = Tj, *RCM_RESTRICT p = Tj + 9 * NL;
+        if (pl->ps[j] < 0) { /* the root link: its placement */
+            for (int k = 0; k < 9; ++k)
+                for (int l = 0; l < NL; ++l)
+                    R[k * NL + l] = F->R0[k];
+            for (int k = 0; k < 3; ++k)
+                for (int l = 0; l < NL; ++l)
+                    p[k * NL + l] = F->p0[k];
+            continue;
+        }
+        const double *RCM_RESTRICT Rp = T + (size_t)pl->ps[j] * 12 * NL;
+        const double *RCM_RESTRICT pp = Rp + 9 * NL;
+        const int kind = F->kind;
+        const double *qs = F->src >= 0 ? qL + F->src * NL : NULL;
+
+        /* The joint's sin/cos (revolute) or displacement (prismatic). */
+        if (kind == J_PRISM || ((kind >= J_REV_X && kind <= J_REV) && !F->reuse))
+            for (int l = 0; l < NL; ++l)
+                th[l] = F->mult * qs[l] + F->off;
+        if (kind >= J_REV_X && kind <= J_REV) {
+            if (F->reuse) {
+                const double *s0 = ts + F->src * NL, *c0 = tc + F->src * NL;
+                for (int l = 0; l < NL; ++l) {
+                    sn[l] = F->ssgn * s0[l];
+                    cs[l] = c0[l];
+                }
+            } else {
+                sincos_lanes(th, sn, cs, NL);
+                if (kind != J_REV)
+                    for (int l = 0; l < NL; ++l)
+                        sn[l] *= F->axsgn;
+            }
+        }
+
+        /* Translation (eqs. 4, 6): p = p_parent + R_parent (d_i [+ q_i R0 eta_i]). */
+        if (kind == J_PRISM) {
+            for (int r = 0; r < 3; ++r) {
+                const double *a0 = Rp + 3 * r * NL, *a1 = a0 + NL, *a2 = a1 + NL;
+                for (int l = 0; l < NL; ++l) {
+                    const double d0 = F->p0[0] + th[l] * F->a0[0];
+                    const double d1 = F->p0[1] + th[l] * F->a0[1];
+                    const double d2 = F->p0[2] + th[l] * F->a0[2];
+                    p[r * NL + l] = pp[r * NL + l] + a0[l] * d0 + a1[l] * d1 + a2[l] * d2;
+                }
+            }
+        } else {
+            for (int r = 0; r < 3; ++r) {
+                const double *a0 = Rp + 3 * r * NL, *a1 = a0 + NL, *a2 = a1 + NL;
+                for (int l = 0; l < NL; ++l)
+                    p[r * NL + l] = pp[r * NL + l] + a0[l] * F->p0[0] + a1[l] * F->p0[1] +
+                                    a2[l] * F->p0[2];
+            }
+        }
+
+        /* Rotation (eqs. 3, 6): R = R_parent R0 Rot(eta, q). */
+        if (kind == J_REV) {
+            /* Rodrigues: R0 Rot(u, q) = R0 + sin q R0[u x] + (1 - cos q) R0[u x]^2 */
+            for (int k = 0; k < 9; ++k)
+                for (int l = 0; l < NL; ++l)
+                    L[k * NL + l] = F->R0[k] + sn[l] * F->A[k] + (1.0 - cs[l]) * F->B[k];
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) {
+                    const double *a0 = Rp + 3 * r * NL, *a1 = a0 + NL, *a2 = a1 + NL;
+                    const double *l0 = L + c * NL, *l1 = L + (3 + c) * NL, *l2 = L + (6 + c) * NL;
+                    double *w = R + (3 * r + c) * NL;
+                    for (int l = 0; l < NL; ++l)
+                        w[l] = a0[l] * l0[l] + a1[l] * l1[l] + a2[l] * l2[l];
+                }
+            continue;
+        }
+        if (F->r0_identity) {
+            for (int k = 0; k < 9 * NL; ++k)
+                R[k] = Rp[k];
+        } else {
+            rot_mul_const(Rp, F->R0, R, NL);
+        }
+        if (kind >= J_REV_X && kind <= J_REV_Z) {
+            /* W Rot(e_a, q) changes the two columns b, c orthogonal to the axis a:
+             * col_b' = cos q col_b + sin q col_c, col_c' = cos q col_c - sin q col_b. */
+            const int b = kind == J_REV_X ? 1 : kind == J_REV_Y ? 2 : 0;
+            const int c = kind == J_REV_X ? 2 : kind == J_REV_Y ? 0 : 1;
+            for (int r = 0; r < 3; ++r) {
+                double *wb = R + (3 * r + b) * NL, *wc = R + (3 * r + c) * NL;
+                for (int l = 0; l < NL; ++l) {
+                    const double vb = wb[l], vc = wc[l];
+                    wb[l] = cs[l] * vb + sn[l] * vc;
+                    wc[l] = cs[l] * vc - sn[l] * vb;
+                }
+            }
+        }
+    }
+}
+
+/*
+ * The geometric Jacobian (eqs. 7-8, 14, generalized: kinematics/jacobian.py) of the point
+ * p_t = p_f + R_f pt fixed to the frame in slot `ts_`, over the moving joints of its chain, with
+ * the coupling applied (J = J_urdf A): column src += mult [z x (p_t - p_k); z] (revolute) or
+ * [z; 0] (prismatic), z = R_k eta_k. chain: the slots of the chain (NULL: every slot of pl).
+ * JL: 6 x n x NL, zeroed here; entry (r, a) at (r * n + a) * NL.
+ */
+RCM_INLINE void jac_lanes(const ModelObject *m, const Plan *pl, const double *RCM_RESTRICT T,
+                          const int *chain, int nchain, int tslot, const double *pt,
+                          double *RCM_RESTRICT JL, const int NL)
+{
+    const int n = m->n;
+    double pt0[3 * RCM_LANES];
+    const double *Rt = T + (size_t)tslot * 12 * NL, *ptp = Rt + 9 * NL;
+    for (int r = 0; r < 3; ++r)
+        for (int l = 0; l < NL; ++l) {
+            double v = ptp[r * NL + l];
+            if (pt)
+                v += Rt[(3 * r) * NL + l] * pt[0] + Rt[(3 * r + 1) * NL + l] * pt[1] +
+                     Rt[(3 * r + 2) * NL + l] * pt[2];
+            pt0[r * NL + l] = v;
+        }
+    memset(JL, 0, sizeof(double) * (size_t)(6 * n * NL));
+    for (int jj = 0; jj < nchain; ++jj) {
+        const int j = chain ? chain[jj] : jj;
+        const Frame *F = &m->fr[pl->fr[j]];
+        if (F->kind == J_FIXED)
+            continue;
+        const double *R = T + (size_t)j * 12 * NL, *pk = R + 9 * NL;
+        double z[3 * RCM_LANES];
+        if (F->kind >= J_REV_X && F->kind <= J_REV_Z) {
+            const int a = F->kind - J_REV_X;
+            for (int r = 0; r < 3; ++r)
+                for (int l = 0; l < NL; ++l)
+                    z[r * NL + l] = F->axsgn * R[(3 * r + a) * NL + l];
+        } else {
+            for (int r = 0; r < 3; ++r)
+                for (int l = 0; l < NL; ++l)
+                    z[r * NL + l] = R[(3 * r) * NL + l] * F->u[0] +
+                                    R[(3 * r + 1) * NL + l] * F->u[1] +
+                                    R[(3 * r + 2) * NL + l] * F->u[2];
+        }
+        const double mu = F->mult;
+        double *Jc = JL + (size_t)F->src * NL; /* column src, row r at + r * n * NL */
+        const size_t rs = (size_t)n * NL;
+        if (F->kind == J_PRISM) {
+            for (int r = 0; r < 3; ++r)
+                for (int l = 0; l < NL; ++l)
+                    Jc[r * rs + l] += mu * z[r * NL + l];
+        } else {
+            for (int l = 0; l < NL; ++l) {
+                const double z0 = z[l], z1 = z[NL + l], z2 = z[2 * NL + l];
+                const double d0 = pt0[l] - pk[l], d1 = pt0[NL + l] - pk[NL + l],
+                             d2 = pt0[2 * NL + l] - pk[2 * NL + l];
+                Jc[l] += mu * (z1 * d2 - z2 * d1);
+                Jc[rs + l] += mu * (z2 * d0 - z0 * d2);
+                Jc[2 * rs + l] += mu * (z0 * d1 - z1 * d0);
+                Jc[3 * rs + l] += mu * z0;
+                Jc[4 * rs + l] += mu * z1;
+                Jc[5 * rs + l] += mu * z2;
+            }
+        }
+    }
+}
+
+/* Slot (12 values, NL = 1) to a 4x4 homogeneous matrix. */
+static inline void write_pose(const double *T, double *X)
+{
+    X[0] = T[0], X[1] = T[1], X[2] = T[2], X[3] = T[9];
+    X[4] = T[3], X[5] = T[4], X[6] = T[5], X[7] = T[10];
+    X[8] = T[6], X[9] = T[7], X[10] = T[8], X[11] = T[11];
+    X[12] = 0.0, X[13] = 0.0, X[14] = 0.0, X[15] = 1.0;
+}
+
+/* ---------------------------------------------------------------- input validation */
+
+/* Read q (any sequence of n numbers) into dst, as Robot.check_q: 0, or -1 with the error. */
+static int read_q(const ModelObject *m, PyObject *obj, double *dst)
+{
+    PyArrayObject *a;
+    int owned = 0;
+    if (PyArray_Check(obj) && PyArray_TYPE((PyArrayObject *)obj) == NPY_DOUBLE &&
+        PyArray_ISNOTSWAPPED((PyArrayObject *)obj) && PyArray_ISALIGNED((PyArrayObject *)obj)) {
+        a = (PyArrayObject *)obj;
+    } else {
+        a = (PyArrayObject *)PyArray_FROMANY(obj, NPY_DOUBLE, 0, 0,
+                                             NPY_ARRAY_ALIGNED | NPY_ARRAY_FORCECAST);
+        if (!a) {
+            if (PyErr_ExceptionMatches(PyExc_TypeError) ||
+                PyErr_ExceptionMatches(PyExc_ValueError)) {
+                PyErr_Clear();
+                PyErr_Format(ConfigurationError, "q must be %d numbers, got %R", m->n, obj);
+            }
+            return -1;
+        }
+        owned = 1;
+    }
+    if (PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != m->n) {
+        int nd = PyArray_NDIM(a);
+        PyObject *shape = PyTuple_New(nd);
+        if (shape) {
+            for (int i = 0; i < nd; ++i)
+                PyTuple_SET_ITEM(shape, i, PyLong_FromSsize_t(PyArray_DIM(a, i)));
+            PyErr_Format(ConfigurationError, "%U%R", m->shape_msg, shape);
+            Py_DECREF(shape);
+        }
+        if (owned)
+            Py_DECREF(a);
+        return -1;
+    }
+    const char *data = PyArray_BYTES(a);
+    const npy_intp st = PyArray_STRIDE(a, 0);
+    int bad = 0;
+    for (int i = 0; i < m->n; ++i) {
+        const double v = *(const double *)(data + i * st);
+        dst[i] = v;
+        bad |= !isfinite(v);
+    }
+    if (owned)
+        Py_DECREF(a);
+    if (bad) {
+        PyObject *names = PyList_New(0);
+        if (!names)
+            return -1;
+        for (int i = 0; i < m->n; ++i)
+            if (!isfinite(dst[i]))
+                PyList_Append(names, PyTuple_GET_ITEM(m->joint_names, i));
+        PyObject *sep = PyUnicode_FromString(", ");
+        PyObject *joined = sep ? PyUnicode_Join(sep, names) : NULL;
+        if (joined)
+            PyErr_Format(ConfigurationError, "q holds NaN or inf for joint(s) %U", joined);
+        Py_XDECREF(joined);
+        Py_XDECREF(sep);
+        Py_DECREF(names);
+        return -1;
+    }
+    return 0;
+}
+
+/* A frame index (Python int) in range, or -1 with FrameNotFoundError. */
+static int read_frame(const ModelObject *m, PyObject *obj)
+{
+    long f = PyLong_AsLong(obj);
+    if (f == -1 && PyErr_Occurred()) {
+        PyErr_Clear();
+        f = -1;
+    }
+    if (f < 0 || f >= m->nf) {
+        PyObject *name = PyObject_Str(obj);
+        if (!name)
+            return -1;
+        PyObject *e = PyObject_CallFunctionObjArgs(FrameNotFoundError, name, m->frame_names,
+                                                   NULL);
+        Py_DECREF(name);
+        if (e) {
+            PyErr_SetObject((PyObject *)Py_TYPE(e), e);
+            Py_DECREF(e);
+        }
+        return -1;
+    }
+    return (int)f;
+}
+
+/* A point (3 finite numbers) for jacobian, or -1 with ConfigurationError. */
+static int read_point(PyObject *obj, double *pt)
+{
+    PyArrayObject *a = (PyArrayObject *)PyArray_FROMANY(obj, NPY_DOUBLE, 0, 0,
+                                                        NPY_ARRAY_ALIGNED | NPY_ARRAY_FORCECAST);
+    int ok = 0;
+    if (!a) {
+        if (!(PyErr_ExceptionMatches(PyExc_TypeError) ||
+              PyErr_ExceptionMatches(PyExc_ValueError)))
+            return -1;
+        PyErr_Clear();
+    } else {
+        if (PyArray_NDIM(a) == 1 && PyArray_DIM(a, 0) == 3) {
+            ok = 1;
+            for (int i = 0; i < 3; ++i) {
+                pt[i] = *(double *)PyArray_GETPTR1(a, i);
+                ok &= isfinite(pt[i]) != 0;
+            }
+        }
+        Py_DECREF(a);
+    }
+    if (!ok) {
+        PyErr_Format(ConfigurationError, "point must be 3 finite numbers, got %R", obj);
+        return -1;
+    }
+    return 0;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* 4. The Model type                                                                            */
+/* ------------------------------------------------------------------------------------------ */
+
+/* A contiguous array of the given type and shape (d < 0: any), new reference, or NULL. */
+static PyArrayObject *as_array(PyObject *obj, int type, int nd, const npy_intp *dims,
+                               const char *what)
+{
+    PyArrayObject *a = (PyArrayObject *)PyArray_FROMANY(obj, type, nd, nd,
+                                                        NPY_ARRAY_CARRAY_RO | NPY_ARRAY_FORCECAST);
+    if (!a)
+        return NULL;
+    for (int i = 0; i < nd; ++i)
+        if (dims[i] >= 0 && PyArray_DIM(a, i) != dims[i]) {
+            PyErr_Format(PyExc_ValueError, "_core.Model: %s has the wrong shape", what);
+            Py_DECREF(a);
+            return NULL;
+        }
+    return a;
+}
+
+static void Model_clear_data(ModelObject *self)
+{
+    if (self->chain) {
+        for (int i = 0; i < self->nf; ++i)
+            if (self->chain[i]) {
+                plan_free(self->chain[i]);
+                free(self->chain[i]);
+            }
+        free(self->chain);
+        self->chain = NULL;
+    }
+    plan_free(&self->all);
+    free(self->fr);
+    self->fr = NULL;
+    free(self->scr);
+    self->scr = NULL;
+    Py_CLEAR(self->joint_names);
+    Py_CLEAR(self->frame_names);
+    Py_CLEAR(self->shape_msg);
+}
+
+static void Model_dealloc(ModelObject *self)
+{
+    Model_clear_data(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* Model(parent, jtype, X0, axis, qidx, source, multiplier, offset, joint_names, frame_names):
+ * the KinematicTree arrays and the Coupling (source, multiplier, b), copied into C structs. */
+static int Model_init(ModelObject *self, PyObject *args, PyObject *kwds)
+{
+    PyObject *o_parent, *o_jtype, *o_X0, *o_axis, *o_qidx, *o_src, *o_mult, *o_off, *jn, *fn;
+    static char *kwlist[] = {"parent", "jtype", "X0", "axis", "qidx", "source", "multiplier",
+                             "offset", "joint_names", "frame_names", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOOO!O!:Model", kwlist, &o_parent,
+                                     &o_jtype, &o_X0, &o_axis, &o_qidx, &o_src, &o_mult, &o_off,
+                                     &PyTuple_Type, &jn, &PyTuple_Type, &fn))
+        return -1;
+    Model_clear_data(self);
+    const npy_intp nf = PyTuple_GET_SIZE(fn), n = PyTuple_GET_SIZE(jn);
+    PyArrayObject *parent = NULL, *jtype = NULL, *X0 = NULL, *axis = NULL, *qidx = NULL,
+                  *src = NULL, *mult = NULL, *off = NULL;
+    int rc = -1;
+    npy_intp d1[1] = {nf}, d3[3] = {nf, 4, 4}, d2[2] = {nf, 3}, du[1] = {-1};
+    if (nf < 1) {
+        PyErr_SetString(PyExc_ValueError, "_core.Model: a model needs a root frame");
+        return -1;
+    }
+    if (!(parent = as_array(o_parent, NPY_INT64, 1, d1, "parent")) ||
+        !(jtype = as_array(o_jtype, NPY_INT64, 1, d1, "jtype")) ||
+        !(X0 = as_array(o_X0, NPY_DOUBLE, 3, d3, "X0")) ||
+        !(axis = as_array(o_axis, NPY_DOUBLE, 2, d2, "axis")) ||
+        !(qidx = as_array(o_qidx, NPY_INT64, 1, d1, "qidx")) ||
+        !(src = as_array(o_src, NPY_INT64, 1, du, "source")))
+        goto done;
+    const npy_intp nu = PyArray_DIM(src, 0);
+    du[0] = nu;
+    if (!(mult = as_array(o_mult, NPY_DOUBLE, 1, du, "multiplier")) ||
+        !(off = as_array(o_off, NPY_DOUBLE, 1, du, "offset")))
+        goto done;
+    self->nf = (int)nf;
+    self->nu = (int)nu;
+    self->n = (int)n;
+    self->fr = (Frame *)calloc((size_t)nf, sizeof(Frame));
+    self->chain = (Plan **)calloc((size_t)nf, sizeof(Plan *));
+    if (!self->fr || !self->chain) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const int64_t *P = (const int64_t *)PyArray_DATA(parent),
+                  *JT = (const int64_t *)PyArray_DATA(jtype),
+                  *QI = (const int64_t *)PyArray_DATA(qidx),
+                  *SR = (const int64_t *)PyArray_DATA(src);
+    const double *X = (const double *)PyArray_DATA(X0), *U = (const double *)PyArray_DATA(axis),
+                 *MU = (const double *)PyArray_DATA(mult), *OF = (const double *)PyArray_DATA(off);
+    for (npy_intp i = 0; i < nu; ++i)
+        if (SR[i] < 0 || SR[i] >= n) {
+            PyErr_SetString(PyExc_ValueError, "_core.Model: coupling source out of range");
+            goto done;
+        }
+    for (npy_intp i = 0; i < nf; ++i) {
+        Frame *F = &self->fr[i];
+        F->parent = (int)P[i];
+        if ((i == 0) != (P[i] < 0) || P[i] >= i) {
+            PyErr_SetString(PyExc_ValueError, "_core.Model: frames must be in tree order "
+                                              "(root first, every parent before its children)");
+            goto done;
+        }
+        const double *Xi = X + 16 * i;
+        for (int r = 0; r < 3; ++r) {
+            for (int c = 0; c < 3; ++c)
+                F->R0[3 * r + c] = Xi[4 * r + c];
+            F->p0[r] = Xi[4 * r + 3];
+            F->u[r] = U[3 * i + r];
+        }
+        F->r0_identity = 1;
+        for (int k = 0; k < 9; ++k)
+            F->r0_identity &= F->R0[k] == ((k % 4 == 0) ? 1.0 : 0.0);
+        F->qu = (int)QI[i];
+        F->src = -1;
+        F->mult = 1.0;
+        F->kind = J_FIXED;
+        if (JT[i] == 0 || QI[i] < 0)
+            continue;
+        if (QI[i] >= nu || (JT[i] != 1 && JT[i] != 2)) {
+            PyErr_SetString(PyExc_ValueError, "_core.Model: bad joint type or index");
+            goto done;
+        }
+        F->src = (int)SR[QI[i]];
+        F->mult = MU[QI[i]];
+        F->off = OF[QI[i]];
+        for (int r = 0; r < 3; ++r)
+            F->a0[r] = F->R0[3 * r] * F->u[0] + F->R0[3 * r + 1] * F->u[1] +
+                       F->R0[3 * r + 2] * F->u[2];
+        if (JT[i] == 2) {
+            F->kind = J_PRISM;
+            continue;
+        }
+        /* Revolute: an axis +-e_a (CAD noise below AXIS_SNAP ignored) takes the 2-column
+         * update; any other axis Rodrigues with K = [u x] and K^2 premultiplied by R0. */
+        F->kind = J_REV;
+        for (int a = 0; a < 3; ++a) {
+            const int b = (a + 1) % 3, c = (a + 2) % 3;
+            if (fabs(F->u[a]) == 1.0 && fabs(F->u[b]) <= AXIS_SNAP && fabs(F->u[c]) <= AXIS_SNAP) {
+                F->kind = J_REV_X + a;
+                F->axsgn = F->u[a] > 0 ? 1.0 : -1.0;
+            }
+        }
+        F->reuse = (F->mult == 1.0 || F->mult == -1.0) && F->off == 0.0;
+        F->ssgn = (F->kind == J_REV ? 1.0 : F->axsgn) * F->mult;
+        if (F->kind == J_REV) {
+            const double *u = F->u;
+            const double K[9] = {0.0, -u[2], u[1], u[2], 0.0, -u[0], -u[1], u[0], 0.0};
+            double K2[9];
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c)
+                    K2[3 * r + c] = K[3 * r] * K[c] + K[3 * r + 1] * K[3 + c] +
+                                    K[3 * r + 2] * K[6 + c];
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) {
+                    F->A[3 * r + c] = F->R0[3 * r] * K[c] + F->R0[3 * r + 1] * K[3 + c] +
+                                      F->R0[3 * r + 2] * K[6 + c];
+                    F->B[3 * r + c] = F->R0[3 * r] * K2[c] + F->R0[3 * r + 1] * K2[3 + c] +
+                                      F->R0[3 * r + 2] * K2[6 + c];
+                }
+        }
+    }
+    {
+        int *sel = (int *)malloc(sizeof(int) * (size_t)nf);
+        if (!sel) {
+            PyErr_NoMemory();
+            goto done;
+        }
+        for (int i = 0; i < nf; ++i)
+            sel[i] = i;
+        int r = plan_build(self, sel, (int)nf, &self->all);
+        free(sel);
+        if (r < 0)
+            goto done;
+    }
+    /* Scratch of the single calls: poses of every frame, q, sin/cos, a 6 x n Jacobian. */
+    self->scr = (double *)malloc(sizeof(double) * (size_t)(12 * nf + 3 * n + 6 * n + 1));
+    if (!self->scr) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    self->scr_T = self->scr;
+    self->scr_q = self->scr_T + 12 * nf;
+    self->scr_ts = self->scr_q + n;
+    self->scr_tc = self->scr_ts + n;
+    self->scr_J = self->scr_tc + n;
+    Py_INCREF(jn);
+    self->joint_names = jn;
+    Py_INCREF(fn);
+    self->frame_names = fn;
+    {
+        PyObject *sep = PyUnicode_FromString(", ");
+        PyObject *joined = sep ? PyUnicode_Join(sep, jn) : NULL;
+        if (joined)
+            self->shape_msg = PyUnicode_FromFormat(
+                "expected q of shape (%d,) for the joints %U; got shape ", (int)n, joined);
+        Py_XDECREF(sep);
+        Py_XDECREF(joined);
+        if (!self->shape_msg)
+            goto done;
+    }
+    rc = 0;
+done:
+    Py_XDECREF(parent);
+    Py_XDECREF(jtype);
+    Py_XDECREF(X0);
+    Py_XDECREF(axis);
+    Py_XDECREF(qidx);
+    Py_XDECREF(src);
+    Py_XDECREF(mult);
+    Py_XDECREF(off);
+    if (rc < 0)
+        Model_clear_data(self);
+    return rc;
+}
+
+static int check_ready(const ModelObject *self)
+{
+    if (!self->fr) {
+        PyErr_SetString(PyExc_RuntimeError, "_core.Model is not initialized");
+        return -1;
+    }
+    return 0;
+}
+
+/* pose(q, frame) -> (4, 4): X_base_frame (eqs. 3-6), evaluating the frame's chain only. */
+static PyObject *Model_pose(ModelObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "pose(q, frame) takes 2 arguments");
+        return NULL;
+    }
+    if (check_ready(self) < 0 || read_q(self, args[0], self->scr_q) < 0)
+        return NULL;
+    const int f = read_frame(self, args[1]);
+    if (f < 0)
+        return NULL;
+    const Plan *pl = chain_plan(self, f);
+    if (!pl)
+        return NULL;
+    fk_lanes(self, pl, self->scr_q, self->scr_T, self->scr_ts, self->scr_tc, 1);
+    npy_intp dims[2] = {4, 4};
+    PyObject *out = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+    if (out)
+        write_pose(self->scr_T + 12 * (pl->nfr - 1), (double *)PyArray_DATA((PyArrayObject *)out));
+    return out;
+}
+
+/* fk_all(q) -> (n_frames, 4, 4). */
+static PyObject *Model_fk_all(ModelObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "fk_all(q) takes 1 argument");
+        return NULL;
+    }
+    if (check_ready(self) < 0 || read_q(self, args[0], self->scr_q) < 0)
+        return NULL;
+    fk_lanes(self, &self->all, self->scr_q, self->scr_T, self->scr_ts, self->scr_tc, 1);
+    npy_intp dims[3] = {self->nf, 4, 4};
+    PyObject *out = PyArray_SimpleNew(3, dims, NPY_DOUBLE);
+    if (out) {
+        double *X = (double *)PyArray_DATA((PyArrayObject *)out);
+        for (int i = 0; i < self->nf; ++i)
+            write_pose(self->scr_T + 12 * i, X + 16 * i);
+    }
+    return out;
+}
+
+/* poses(q, frames) -> (k, 4, 4) for a sequence of frame indices (one FK of their chains). */
+static PyObject *Model_poses(ModelObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "poses(q, frames) takes 2 arguments");
+        return NULL;
+    }
+    if (check_ready(self) < 0 || read_q(self, args[0], self->scr_q) < 0)
+        return NULL;
+    PyObject *seq = PySequence_Fast(args[1], "frames must be a sequence of frame indices");
+    if (!seq)
+        return NULL;
+    const Py_ssize_t k = PySequence_Fast_GET_SIZE(seq);
+    npy_intp dims[3] = {k, 4, 4};
+    PyObject *out = NULL;
+    int *sel = (int *)malloc(sizeof(int) * (size_t)(k + 1));
+    if (!sel) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < k; ++i)
+        if ((sel[i] = read_frame(self, PySequence_Fast_GET_ITEM(seq, i))) < 0)
+            goto done;
+    /* The frames' chains overlap (the simulation asks for the end effector, the driven frame and
+     * the RCM): FK of every frame is as cheap as planning their union. */
+    fk_lanes(self, &self->all, self->scr_q, self->scr_T, self->scr_ts, self->scr_tc, 1);
+    out = PyArray_SimpleNew(3, dims, NPY_DOUBLE);
+    if (out) {
+        double *X = (double *)PyArray_DATA((PyArrayObject *)out);
+        for (Py_ssize_t i = 0; i < k; ++i)
+            write_pose(self->scr_T + 12 * sel[i], X + 16 * i);
+    }
+done:
+    free(sel);
+    Py_DECREF(seq);
+    return out;
+}
+
+/* jacobian(q, frame, point) -> (6, n): rows [v; w], base frame, coupling applied. */
+static PyObject *Model_jacobian(ModelObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "jacobian(q, frame, point) takes 3 arguments");
+        return NULL;
+    }
+    if (check_ready(self) < 0 || read_q(self, args[0], self->scr_q) < 0)
+        return NULL;
+    const int f = read_frame(self, args[1]);
+    if (f < 0)
+        return NULL;
+    double pt[3];
+    const int has_pt = args[2] != Py_None;
+    if (has_pt && read_point(args[2], pt) < 0)
+        return NULL;
+    const Plan *pl = chain_plan(self, f);
+    if (!pl)
+        return NULL;
+    npy_intp dims[2] = {6, self->n};
+    PyObject *out = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+    if (!out)
+        return NULL;
+    fk_lanes(self, pl, self->scr_q, self->scr_T, self->scr_ts, self->scr_tc, 1);
+    jac_lanes(self, pl, self->scr_T, NULL, pl->nfr, pl->nfr - 1, has_pt ? pt : NULL,
+              (double *)PyArray_DATA((PyArrayObject *)out), 1);
+    return out;
+}
+
+/* ---------------------------------------------------------------- batches */
+
+typedef struct {
+    const char *base;
+    npy_intp N, rs, cs; /* rows, row stride and column stride in bytes */
+} Rows;
+
+/* Gather rows r0 .. r0+cnt-1 into lanes (missing lanes repeat the last row). Returns 1 when a
+ * value is NaN or inf. */
+RCM_INLINE int gather(const Rows *in, npy_intp r0, int cnt, int n, double *RCM_RESTRICT qL)
+{
+    int bad = 0;
+    for (int l = 0; l < RCM_LANES; ++l) {
+        const char *row = in->base + (r0 + (l < cnt ? l : cnt - 1)) * in->rs;
+        for (int a = 0; a < n; ++a) {
+            const double v = *(const double *)(row + a * in->cs);
+            qL[a * RCM_LANES + l] = v;
+            bad |= !(fabs(v) <= DBL_MAX);
+        }
+    }
+    return bad;
+}
+
+/* FK of rows [r0, r1) for the frames in slots sel[0..nsel): out row-major (rows, nsel, 4, 4). */
+RCM_INLINE int fk_rows_body(const ModelObject *m, const Plan *pl, const int *sel, int nsel,
+                            const Rows *in, npy_intp r0, npy_intp r1, double *out, double *work)
+{
+    const int n = m->n;
+    double *T = work, *qL = T + (size_t)pl->nfr * 12 * RCM_LANES, *ts = qL + n * RCM_LANES,
+           *tc = ts + n * RCM_LANES;
+    int bad = 0;
+    for (npy_intp r = r0; r < r1; r += RCM_LANES) {
+        const int cnt = (int)((r1 - r) < RCM_LANES ? (r1 - r) : RCM_LANES);
+        bad |= gather(in, r, cnt, n, qL);
+        fk_lanes(m, pl, qL, T, ts, tc, RCM_LANES);
+        for (int l = 0; l < cnt; ++l)
+            for (int k = 0; k < nsel; ++k) {
+                const double *S = T + (size_t)sel[k] * 12 * RCM_LANES + l;
+                double *X = out + ((size_t)(r + l) * nsel + k) * 16;
+                X[0] = S[0], X[1] = S[RCM_LANES], X[2] = S[2 * RCM_LANES];
+                X[3] = S[9 * RCM_LANES];
+                X[4] = S[3 * RCM_LANES], X[5] = S[4 * RCM_LANES], X[6] = S[5 * RCM_LANES];
+                X[7] = S[10 * RCM_LANES];
+                X[8] = S[6 * RCM_LANES], X[9] = S[7 * RCM_LANES], X[10] = S[8 * RCM_LANES];
+                X[11] = S[11 * RCM_LANES];
+                X[12] = 0.0, X[13] = 0.0, X[14] = 0.0, X[15] = 1.0;
+            }
+    }
+    return bad;
+}
+
+/* Jacobians of rows [r0, r1) of the last slot of a chain plan: out (rows, 6, n). */
+RCM_INLINE int jac_rows_body(const ModelObject *m, const Plan *pl, const Rows *in, npy_intp r0,
+                             npy_intp r1, double *out, double *work)
+{
+    const int n = m->n;
+    double *T = work, *qL = T + (size_t)pl->nfr * 12 * RCM_LANES, *ts = qL + n * RCM_LANES,
+           *tc = ts + n * RCM_LANES, *JL = tc + n * RCM_LANES;
+    int bad = 0;
+    for (npy_intp r = r0; r < r1; r += RCM_LANES) {
+        const int cnt = (int)((r1 - r) < RCM_LANES ? (r1 - r) : RCM_LANES);
+        bad |= gather(in, r, cnt, n, qL);
+        fk_lanes(m, pl, qL, T, ts, tc, RCM_LANES);
+        jac_lanes(m, pl, T, NULL, pl->nfr, pl->nfr - 1, NULL, JL, RCM_LANES);
+        for (int l = 0; l < cnt; ++l) {
+            double *J = out + (size_t)(r + l) * 6 * n;
+            for (int k = 0; k < 6 * n; ++k)
+                J[k] = JL[k * RCM_LANES + l];
+        }
+    }
+    return bad;
+}
+
+static int fk_rows_base(const ModelObject *m, const Plan *pl, const int *sel, int nsel,
+                        const Rows *in, npy_intp r0, npy_intp r1, double *out, double *work)
+{
+    return fk_rows_body(m, pl, sel, nsel, in, r0, r1, out, work);
+}
+static int jac_rows_base(const ModelObject *m, const Plan *pl, const Rows *in, npy_intp r0,
+                         npy_intp r1, double *out, double *work)
+{
+    return jac_rows_body(m, pl, in, r0, r1, out, work);
+}
+#if RCM_AVX2_CLONE
+RCM_TARGET_AVX2 static int fk_rows_avx2(const ModelObject *m, const Plan *pl, const int *sel,
+                                        int nsel, const Rows *in, npy_intp r0, npy_intp r1,
+                                        double *out, double *work)
+{
+    return fk_rows_body(m, pl, sel, nsel, in, r0, r1, out, work);
+}
+RCM_TARGET_AVX2 static int jac_rows_avx2(const ModelObject *m, const Plan *pl, const Rows *in,
+                                         npy_intp r0, npy_intp r1, double *out, double *work)
+{
+    return jac_rows_body(m, pl, in, r0, r1, out, work);
+}
+#endif
+
+typedef int (*fk_rows_fn)(const ModelObject *, const Plan *, const int *, int, const Rows *,
+                          npy_intp, npy_intp, double *, double *);
+typedef int (*jac_rows_fn)(const ModelObject *, const Plan *, const Rows *, npy_intp, npy_intp,
+                           double *, double *);
+static fk_rows_fn fk_rows = fk_rows_base;
+static jac_rows_fn jac_rows = jac_rows_base;
+static int simd_avx2 = 0;
+
+/* Q: a 2-D float64 array (N, n), any strides (a memory map or a slice is read in place). */
+static int read_Q(const ModelObject *m, PyObject *obj, Rows *in)
+{
+    if (!PyArray_Check(obj) || PyArray_TYPE((PyArrayObject *)obj) != NPY_DOUBLE ||
+        !PyArray_ISNOTSWAPPED((PyArrayObject *)obj) || !PyArray_ISALIGNED((PyArrayObject *)obj)) {
+        PyErr_SetString(PyExc_TypeError, "Q must be an aligned float64 ndarray");
+        return -1;
+    }
+    PyArrayObject *a = (PyArrayObject *)obj;
+    if (PyArray_NDIM(a) != 2 || PyArray_DIM(a, 1) != m->n) {
+        PyObject *shape = PyObject_GetAttrString(obj, "shape");
+        if (shape) {
+            PyErr_Format(ConfigurationError, "expected Q of shape (N, %d); got %R", m->n, shape);
+            Py_DECREF(shape);
+        }
+        return -1;
+    }
+    in->base = PyArray_BYTES(a);
+    in->N = PyArray_DIM(a, 0);
+    in->rs = PyArray_STRIDE(a, 0);
+    in->cs = PyArray_STRIDE(a, 1);
+    return 0;
+}
+
+/* A writable C-contiguous float64 array of exactly `size` elements, or -1 with TypeError. */
+static double *read_out(PyObject *obj, npy_intp size)
+{
+    if (!PyArray_Check(obj) || PyArray_TYPE((PyArrayObject *)obj) != NPY_DOUBLE ||
+        !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)obj) ||
+        !PyArray_ISWRITEABLE((PyArrayObject *)obj) ||
+        !PyArray_ISNOTSWAPPED((PyArrayObject *)obj) || PyArray_SIZE((PyArrayObject *)obj) != size) {
+        PyErr_Format(PyExc_ValueError,
+                     "out must be a writable C-contiguous float64 array of %zd values",
+                     (Py_ssize_t)size);
+        return NULL;
+    }
+    return (double *)PyArray_DATA((PyArrayObject *)obj);
+}
+
+/* fk_rows(Q, frames, out): poses of `frames` (sequence of indices) for the rows of Q written
+ * into out (N, len(frames), 4, 4) (or (N, 4, 4) for one frame). Releases the GIL. */
+static PyObject *Model_fk_rows(ModelObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "fk_rows(Q, frames, out) takes 3 arguments");
+        return NULL;
+    }
+    Rows in;
+    if (check_ready(self) < 0 || read_Q(self, args[0], &in) < 0)
+        return NULL;
+    PyObject *seq = PySequence_Fast(args[1], "frames must be a sequence of frame indices");
+    if (!seq)
+        return NULL;
+    const int nsel = (int)PySequence_Fast_GET_SIZE(seq);
+    int *sel = (int *)malloc(sizeof(int) * (size_t)(nsel + 1));
+    double *work = NULL, *out = NULL;
+    PyObject *ret = NULL;
+    Plan pl = {0};
+    int bad = 0;
+    if (!sel) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (int k = 0; k < nsel; ++k)
+        if ((sel[k] = read_frame(self, PySequence_Fast_GET_ITEM(seq, k))) < 0)
+            goto done;
+    if (!(out = read_out(args[2], in.N * nsel * 16)))
+        goto done;
+    if (plan_build(self, sel, nsel, &pl) < 0)
+        goto done;
+    /* Frames to slots (the plan keeps tree order). */
+    for (int k = 0; k < nsel; ++k)
+        for (int j = 0; j < pl.nfr; ++j)
+            if (pl.fr[j] == sel[k]) {
+                sel[k] = j;
+                break;
+            }
+    work = (double *)malloc(sizeof(double) * (size_t)(pl.nfr * 12 + 3 * self->n) * RCM_LANES);
+    if (!work) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    if (in.N > 0) {
+        Py_BEGIN_ALLOW_THREADS
+        bad = fk_rows(self, &pl, sel, nsel, &in, 0, in.N, out, work);
+        Py_END_ALLOW_THREADS
+    }
+    if (bad) {
+        PyErr_SetString(ConfigurationError, "Q holds NaN or inf");
+        goto done;
+    }
+    Py_INCREF(Py_None);
+    ret = Py_None;
+done:
+    plan_free(&pl);
+    free(work);
+    free(sel);
+    Py_DECREF(seq);
+    return ret;
+}
+
+/* jacobian_rows(Q, frame, out): (N, 6, n) Jacobians of the frame's origin. Releases the GIL. */
+static PyObject *Model_jacobian_rows(ModelObject *self, PyObject *const *args,
+                                      Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "jacobian_rows(Q, frame, out) takes 3 arguments");
+        return NULL;
+    }
+    Rows in;
+    if (check_ready(self) < 0 || read_Q(self, args[0], &in) < 0)
+        return NULL;
+    const int f = read_frame(self, args[1]);
+    if (f < 0)
+        return NULL;
+    double *out = read_out(args[2], in.N * 6 * self->n);
+    if (!out)
+        return NULL;
+    const Plan *pl = chain_plan(self, f);
+    if (!pl)
+        return NULL;
+    double *work = (double *)malloc(
+        sizeof(double) * (size_t)(pl->nfr * 12 + 3 * self->n + 6 * self->n) * RCM_LANES);
+    if (!work)
+        return PyErr_NoMemory();
+    int bad = 0;
+    if (in.N > 0) {
+        Py_BEGIN_ALLOW_THREADS
+        bad = jac_rows(self, pl, &in, 0, in.N, out, work);
+        Py_END_ALLOW_THREADS
+    }
+    free(work);
+    if (bad) {
+        PyErr_SetString(ConfigurationError, "Q holds NaN or inf");
+        return NULL;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *Model_get_n(ModelObject *self, void *closure)
+{
+    return PyLong_FromLong(self->n);
+}
+static PyObject *Model_get_nf(ModelObject *self, void *closure)
+{
+    return PyLong_FromLong(self->nf);
+}
+
+static PyMethodDef Model_methods[] = {
+    {"pose", (PyCFunction)(void (*)(void))Model_pose, METH_FASTCALL,
+     "pose(q, frame) -> (4, 4) pose of frame (index) in the base frame."},
+    {"fk_all", (PyCFunction)(void (*)(void))Model_fk_all, METH_FASTCALL,
+     "fk_all(q) -> (n_frames, 4, 4) poses of every frame."},
+    {"poses", (PyCFunction)(void (*)(void))Model_poses, METH_FASTCALL,
+     "poses(q, frames) -> (len(frames), 4, 4)."},
+    {"jacobian", (PyCFunction)(void (*)(void))Model_jacobian, METH_FASTCALL,
+     "jacobian(q, frame, point) -> (6, n) coupled geometric Jacobian, rows [v; w]; point: None "
+     "or 3 coordinates in the frame."},
+    {"fk_rows", (PyCFunction)(void (*)(void))Model_fk_rows, METH_FASTCALL,
+     "fk_rows(Q, frames, out): poses (N, len(frames), 4, 4) of the rows of Q (float64, any "
+     "strides) into out (C-contiguous); one thread, releases the GIL."},
+    {"jacobian_rows", (PyCFunction)(void (*)(void))Model_jacobian_rows, METH_FASTCALL,
+     "jacobian_rows(Q, frame, out): Jacobians (N, 6, n) into out; one thread, releases the "
+     "GIL."},
+    {NULL, NULL, 0, NULL}};
+
+static PyGetSetDef Model_getset[] = {
+    {"n", (getter)Model_get_n, NULL, "number of actuated joints", NULL},
+    {"n_frames", (getter)Model_get_nf, NULL, "number of frames", NULL},
+    {NULL, NULL, NULL, NULL, NULL}};
+
+static PyTypeObject ModelType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rcmarm._core.Model",
+    .tp_basicsize = sizeof(ModelObject),
+    .tp_dealloc = (destructor)Model_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
+    .tp_doc = "The kinematic model in C: KinematicTree arrays and the joint coupling.",
+    .tp_methods = Model_methods,
+    .tp_getset = Model_getset,
+    .tp_init = (initproc)Model_init,
+    .tp_new = PyType_GenericNew,
+};
+
+/* ------------------------------------------------------------------------------------------ */
+/* 5. The resolved-rates step                                                                   */
+/* ------------------------------------------------------------------------------------------ */
+
+enum { MODE_POSE6 = 0, MODE_CART5 = 1 }; /* spherical / full / cartesian6, and cartesian5 */
+enum { ST_CONVERGED = 0, ST_MOVING, ST_LIMITED, ST_STALLED }; /* STEP_STATUSES order */
+#define GRAM_MAX 6
+
+typedef struct {
+    PyObject_HEAD
+    ModelObject *model;
+    int kind, frame, k;
+    int *joints;                  /* (k,) actuated joints the mode moves */
+    double *lower, *upper, *vlim; /* (n,) */
+    double dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, sigma0, lambda_max, min_depth;
+    int ins;                      /* insertion joint, -1: no depth bound */
+    double ins_axis[3], car_axis[3];
+    Plan plan;
+    int s_frame, s_rcm, s_car, s_ins, s_wr; /* slots in the plan */
+    int *jchain, njchain;         /* slots of the driven frame's chain */
+    double *scr;
+} StepperObject;
+
+/* ---------------------------------------------------------------- twist (eqs. 16-20) */
+
+static inline double dot3(const double *a, const double *b)
+{
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+}
+static inline void cross3(const double *a, const double *b, double *c)
+{
+    c[0] = a[1] * b[2] - a[2] * b[1];
+    c[1] = a[2] * b[0] - a[0] * b[2];
+    c[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* kinematics/so3.log_so3: rotation vector theta u, theta from atan2, a series near 0 and the
+ * axis from the symmetric part near pi (eq. 18 made robust). R row-major 3x3. */
+static void log_so3(const double *R, double *w)
+{
+    const double v[3] = {0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1])};
+    const double s = sqrt(dot3(v, v));
+    const double c = 0.5 * (R[0] + R[4] + R[8] - 1.0);
+    const double theta = atan2(s, c);
+    if (theta < 1e-6) {
+        const double f = 1.0 + theta * theta / 6.0;
+        for (int i = 0; i < 3; ++i)
+            w[i] = v[i] * f;
+        return;
+    }
+    if (theta < M_PI - 1e-3) {
+        const double f = theta / s;
+        for (int i = 0; i < 3; ++i)
+            w[i] = v[i] * f;
+        return;
+    }
+    /* Near pi: (R + R^T)/2 - cos(theta) I = (1 - cos theta) u u^T; the largest diagonal entry's
+     * column is the best-conditioned multiple of u; the sign comes from v. */
+    double B[9];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            B[3 * i + j] = 0.5 * (R[3 * i + j] + R[3 * j + i]) - (i == j ? c : 0.0);
+    int k = 0;
+    if (B[4] > B[0])
+        k = 1;
+    if (B[8] > B[4 * k])
+        k = 2;
+    const double d = sqrt(B[4 * k] > 1e-300 ? B[4 * k] : 1e-300);
+    double u[3] = {B[k] / d, B[3 + k] / d, B[6 + k] / d};
+    const double nu = sqrt(dot3(u, u));
+    for (int i = 0; i < 3; ++i)
+        u[i] /= nu;
+    const double sg = dot3(u, v) < 0.0 ? -1.0 : 1.0;
+    for (int i = 0; i < 3; ++i)
+        w[i] = sg * u[i] * theta;
+}
+
+/* Eq. 17: zero inside p_eps, p_e / (n_t dt) in the slow-down zone, else v_max along p_e. */
+static void linear_velocity(const StepperObject *s, const double *pe, double *v)
+{
+    const double d = sqrt(dot3(pe, pe));
+    if (d < s->p_eps) {
+        v[0] = v[1] = v[2] = 0.0;
+    } else if (d < s->n_t * s->v_max * s->dt) {
+        const double den = s->n_t * s->dt;
+        for (int i = 0; i < 3; ++i)
+            v[i] = pe[i] / den;
+    } else {
+        for (int i = 0; i < 3; ++i)
+            v[i] = s->v_max * pe[i] / d;
+    }
+}
+
+/* Eq. 19 with the unit axis (control/twist.py): rotvec = theta u -> omega. */
+static void angular_velocity(const StepperObject *s, const double *rv, double *w)
+{
+    const double th = sqrt(dot3(rv, rv));
+    if (th < s->theta_eps) {
+        w[0] = w[1] = w[2] = 0.0;
+    } else if (th < s->n_r * s->w_max * s->dt) {
+        const double den = s->n_r * s->dt;
+        for (int i = 0; i < 3; ++i)
+            w[i] = rv[i] / den;
+    } else {
+        for (int i = 0; i < 3; ++i)
+            w[i] = s->w_max * rv[i] / th;
+    }
+}
+
+/* ---------------------------------------------------------------- damped least squares */
+
+/*
+ * The DLS solve needs an SVD of the task Jacobian J (m x k, m <= 6) that is backward stable in J,
+ * like the reference's LAPACK SVD: damping makes q_dot sensitive to sigma_min, and solving with
+ * the Gram matrix alone (J J^T, or Cholesky of J J^T + l^2 I) squares the condition number
+ * (measured: up to ~1.7e-12 off the reference where its own rounding noise is ~3e-14).
+ * Two stages, both cheap for m <= 6:
+ *   1. cyclic Jacobi on the smaller Gram matrix G (d x d, d = min(m, k)): its eigenvectors P
+ *      nearly diagonalize J^T J or J J^T;
+ *   2. one-sided (Hestenes) Jacobi on W = J^T P (k >= m) or W = J P (k < m): W's columns start
+ *      almost orthogonal, so one or two sweeps of plane rotations, applied to W and P alike,
+ *      make them orthogonal to working precision. Then W = V S (resp. U S) and P = U (resp. V):
+ *      an SVD of J with sigma_i = |w_i|, accurate to ~eps |J| like LAPACK's.
+ * Both stages order the 15 index pairs of a sweep round-robin (three disjoint pairs a round), so
+ * the three rotation angles of a round (each a chain of sqrt and divisions) overlap in the CPU.
+ */
+static const int RR6[5][3][2] = {{{0, 1}, {2, 5}, {3, 4}},
+                                 {{0, 2}, {1, 3}, {4, 5}},
+                                 {{0, 3}, {2, 4}, {1, 5}},
+                                 {{0, 4}, {3, 5}, {1, 2}},
+                                 {{0, 5}, {1, 4}, {2, 3}}};
+
+/* The rotation (c, s, t = s/c) that diagonalizes [[app, apq], [apq, aqq]]: the smaller angle,
+ * as Golub & Van Loan's sym.schur2, written with one division on the critical path (the loop is
+ * bound by this chain of sqrt and divisions): with h = aqq - app, g = 2 apq, r = |(h, g)| and
+ * D = |h| + r, tan = sgn(h) g / D and 1 + tan^2 = 2 r / D, so c = D / sqrt(2 r D),
+ * s = sgn(h) g / sqrt(2 r D). Tiny entries (r near underflow) take the scaled textbook form. */
+static inline void schur2(double app, double aqq, double apq, double *c, double *s, double *t)
+{
+    const double h = aqq - app, g = 2.0 * apq;
+    const double r = sqrt(h * h + g * g);
+    if (r > 1e-150 && r < 1e150) {
+        const double D = fabs(h) + r, sg = h < 0.0 ? -g : g;
+        const double w = 1.0 / sqrt(2.0 * r * D);
+        *c = D * w;
+        *s = sg * w;
+        *t = sg / D;
+        return;
+    }
+    const double th = h / g;
+    double tt = 1.0 / (fabs(th) + sqrt(1.0 + th * th));
+    if (th < 0.0)
+        tt = -tt;
+    if (!(fabs(th) < 1e150))
+        tt = 0.5 / th;
+    *c = 1.0 / sqrt(1.0 + tt * tt);
+    *s = tt * *c;
+    *t = tt;
+}
+
+/* Stage 1: A (d x d symmetric, stride GRAM_MAX) -> near-diagonal; P: eigenvectors (columns).
+ * Rotations skip pairs with |a_pq| <= 1e-8 sqrt(a_pp a_qq). Jacobi converges quadratically, so
+ * after a sweep whose largest relative |a_pq| was below 1e-4 the rest is ~1e-8: the loop stops
+ * there, without a verification sweep, and stage 2 finishes the job. Inlined with a constant d
+ * for the common d = 6 (fully unrolled loops). */
+RCM_INLINE void jacobi_gram_d(double *A, double *P, const int d)
+{
+#define AA(i, j) A[(i) * GRAM_MAX + (j)]
+#define PP(i, j) P[(i) * GRAM_MAX + (j)]
+    for (int i = 0; i < d; ++i)
+        for (int j = 0; j < d; ++j)
+            PP(i, j) = i == j ? 1.0 : 0.0;
+    for (int sweep = 0; sweep < 40; ++sweep) {
+        int rotated = 0;
+        double worst = 0.0; /* the largest |a_pq| / sqrt(a_pp a_qq) met in this sweep */
+        for (int r = 0; r < 5; ++r) {
+            double c[3], s[3], t[3];
+            int on[3];
+            for (int k = 0; k < 3; ++k) {
+                const int p = RR6[r][k][0], q = RR6[r][k][1];
+                on[k] = 0;
+                if (q >= d)
+                    continue;
+                const double apq = AA(p, q), scale = sqrt(fabs(AA(p, p) * AA(q, q)));
+                if (!(fabs(apq) > 1e-8 * scale) || apq == 0.0)
+                    continue;
+                worst = fabs(apq) > worst * scale ? fabs(apq) / scale : worst;
+                schur2(AA(p, p), AA(q, q), apq, &c[k], &s[k], &t[k]);
+                on[k] = 1;
+            }
+            for (int k = 0; k < 3; ++k) {
+                if (!on[k])
+                    continue;
+                rotated = 1;
+                const int p = RR6[r][k][0], q = RR6[r][k][1];
+                const double cc = c[k], ss = s[k], apq = AA(p, q);
+                AA(p, p) -= t[k] * apq;
+                AA(q, q) += t[k] * apq;
+                AA(p, q) = AA(q, p) = 0.0;
+                for (int i = 0; i < d; ++i) {
+                    if (i != p && i != q) {
+                        const double aip = AA(i, p), aiq = AA(i, q);
+                        AA(i, p) = AA(p, i) = cc * aip - ss * aiq;
+                        AA(i, q) = AA(q, i) = ss * aip + cc * aiq;
+                    }
+                    const double pip = PP(i, p), piq = PP(i, q);
+                    PP(i, p) = cc * pip - ss * piq;
+                    PP(i, q) = ss * pip + cc * piq;
+                }
+            }
+        }
+        if (!rotated || worst < 1e-4)
+            break;
+    }
+#undef AA
+#undef PP
+}
+
+static void jacobi_gram(double *A, double *P, int d)
+{
+    if (d == 6)
+        jacobi_gram_d(A, P, 6);
+    else
+        jacobi_gram_d(A, P, d);
+}
+
+/* Stage 2: orthogonalize the d columns of W (each L long, column i at W + i * L), rotating the
+ * columns of P (d x d, stride GRAM_MAX) alike, until every pair has
+ * |w_p . w_q| <= 1e-15 |w_p| |w_q|. The norms are recomputed after each rotation (an updated
+ * norm would lose the relative accuracy of a tiny singular value). */
+RCM_INLINE void jacobi_onesided_d(double *W, const int L, double *P, const int d)
+{
+    double nrm[GRAM_MAX];
+    for (int i = 0; i < d; ++i) {
+        double a = 0.0;
+        for (int r = 0; r < L; ++r)
+            a += W[i * L + r] * W[i * L + r];
+        nrm[i] = a;
+    }
+    for (int sweep = 0; sweep < 30; ++sweep) {
+        int rotated = 0;
+        for (int r = 0; r < 5; ++r) {
+            double c[3], s[3], t[3];
+            int on[3];
+            for (int k = 0; k < 3; ++k) { /* the three angles of a round, side by side */
+                const int p = RR6[r][k][0], q = RR6[r][k][1];
+                on[k] = 0;
+                if (q >= d)
+                    continue;
+                const double *wp = W + p * L, *wq = W + q * L;
+                double g = 0.0;
+                for (int i = 0; i < L; ++i)
+                    g += wp[i] * wq[i];
+                if (!(fabs(g) > 1e-15 * sqrt(nrm[p] * nrm[q])) || g == 0.0)
+                    continue;
+                schur2(nrm[p], nrm[q], g, &c[k], &s[k], &t[k]);
+                on[k] = 1;
+            }
+            for (int k = 0; k < 3; ++k) {
+                if (!on[k])
+                    continue;
+                const int p = RR6[r][k][0], q = RR6[r][k][1];
+                double *wp = W + p * L, *wq = W + q * L;
+                const double cc = c[k], ss = s[k];
+                rotated = 1;
+                double a = 0.0, b = 0.0;
+                for (int i = 0; i < L; ++i) {
+                    const double x = wp[i], y = wq[i];
+                    wp[i] = cc * x - ss * y;
+                    wq[i] = ss * x + cc * y;
+                    a += wp[i] * wp[i];
+                    b += wq[i] * wq[i];
+                }
+                nrm[p] = a, nrm[q] = b;
+                for (int i = 0; i < d; ++i) {
+                    const double x = P[i * GRAM_MAX + p], y = P[i * GRAM_MAX + q];
+                    P[i * GRAM_MAX + p] = cc * x - ss * y;
+                    P[i * GRAM_MAX + q] = ss * x + cc * y;
+                }
+            }
+        }
+        if (!rotated)
+            break;
+    }
+}
+
+static void jacobi_onesided(double *W, int L, double *P, int d)
+{
+    if (d == 6 && L == 6)
+        jacobi_onesided_d(W, 6, P, 6); /* spherical, cartesian6 */
+    else if (d == 6 && L == 11)
+        jacobi_onesided_d(W, 11, P, 6); /* full on an 11-joint arm */
+    else
+        jacobi_onesided_d(W, L, P, d);
+}
+
+/* control/solvers/dls.py: lambda = lambda_max sqrt(1 - (sigma_min / sigma0)^2) below sigma0. */
+static double damping_of(double sigma0, double lambda_max, double smin)
+{
+    if (smin >= sigma0)
+        return 0.0;
+    const double r = smin / sigma0;
+    return lambda_max * sqrt(1.0 - r * r);
+}
+
+/*
+ * Damped least squares (eq. 21 with the damping of control/solvers/dls.py) for J (m x k,
+ * row-major, row stride ld, m <= GRAM_MAX) and t (m): qd (k), sigma_min and lambda.
+ * With the SVD above, exactly the reference's formula q = V diag(s / (s^2 + l^2)) U^T t:
+ *   k >= m (W = J^T U = V S):  qd = sum_i w_i (u_i . t) / (|w_i|^2 + l^2)
+ *   k <  m (W = J V = U S):    qd = sum_i v_i (w_i . t) / (|w_i|^2 + l^2)
+ * terms with a zero denominator dropped, as the reference does. work: max(m, k) * m doubles.
+ */
+static void dls_solve(double sigma0, double lambda_max, const double *J, int m, int k, int ld,
+                      const double *t, double *qd, double *smin_out, double *lam_out,
+                      double *work)
+{
+    double G[GRAM_MAX * GRAM_MAX], P[GRAM_MAX * GRAM_MAX], sig2[GRAM_MAX], proj[GRAM_MAX];
+    if (k == 0) {
+        *smin_out = 0.0;
+        *lam_out = damping_of(sigma0, lambda_max, 0.0);
+        return;
+    }
+    const int wide = k >= m, d = wide ? m : k, L = wide ? k : m;
+    for (int i = 0; i < d; ++i)
+        for (int j = i; j < d; ++j) {
+            double acc = 0.0;
+            if (wide)
+                for (int c = 0; c < k; ++c)
+                    acc += J[i * ld + c] * J[j * ld + c];
+            else
+                for (int r = 0; r < m; ++r)
+                    acc += J[r * ld + i] * J[r * ld + j];
+            G[i * GRAM_MAX + j] = G[j * GRAM_MAX + i] = acc;
+        }
+    jacobi_gram(G, P, d);
+    double *W = work; /* d columns of length L */
+    for (int i = 0; i < d; ++i)
+        for (int x = 0; x < L; ++x) {
+            double acc = 0.0;
+            if (wide) /* (J^T P)[x, i] */
+                for (int r = 0; r < m; ++r)
+                    acc += J[r * ld + x] * P[r * GRAM_MAX + i];
+            else /* (J P)[x, i] */
+                for (int c = 0; c < k; ++c)
+                    acc += J[x * ld + c] * P[c * GRAM_MAX + i];
+            W[i * L + x] = acc;
+        }
+    jacobi_onesided(W, L, P, d);
+    double smin2 = INFINITY;
+    for (int i = 0; i < d; ++i) {
+        double a = 0.0, pt = 0.0;
+        for (int x = 0; x < L; ++x)
+            a += W[i * L + x] * W[i * L + x];
+        if (wide)
+            for (int r = 0; r < m; ++r)
+                pt += P[r * GRAM_MAX + i] * t[r];
+        else
+            for (int r = 0; r < m; ++r)
+                pt += W[i * L + r] * t[r];
+        sig2[i] = a;
+        proj[i] = pt;
+        if (a < smin2)
+            smin2 = a;
+    }
+    const double smin = sqrt(smin2), lam = damping_of(sigma0, lambda_max, smin), lam2 = lam * lam;
+    for (int c = 0; c < k; ++c)
+        qd[c] = 0.0;
+    for (int i = 0; i < d; ++i) {
+        const double den = sig2[i] + lam2;
+        if (!(den > 1e-300))
+            continue;
+        const double f = proj[i] / den;
+        if (wide)
+            for (int c = 0; c < k; ++c)
+                qd[c] += W[i * L + c] * f;
+        else
+            for (int c = 0; c < k; ++c)
+                qd[c] += P[c * GRAM_MAX + i] * f;
+    }
+    *smin_out = smin;
+    *lam_out = lam;
+}
+
+/* ---------------------------------------------------------------- the step */
+
+static void Stepper_dealloc(StepperObject *self)
+{
+    Py_CLEAR(self->model);
+    free(self->joints);
+    free(self->lower);
+    free(self->jchain);
+    free(self->scr);
+    plan_free(&self->plan);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int read_doubles(PyObject *obj, int n, double *dst, const char *what)
+{
+    npy_intp d[1] = {n};
+    PyArrayObject *a = as_array(obj, NPY_DOUBLE, 1, d, what);
+    if (!a)
+        return -1;
+    memcpy(dst, PyArray_DATA(a), sizeof(double) * (size_t)n);
+    Py_DECREF(a);
+    return 0;
+}
+
+/* Stepper(model, kind, frame, joints, lower, upper, velocity, params, ins, ins_frame,
+ *         wrist_frame, rcm_frame, car_frame, ins_axis, car_axis)
+ * params = (dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, sigma0, lambda_max, min_depth). */
+static int Stepper_init(StepperObject *self, PyObject *args, PyObject *kwds)
+{
+    ModelObject *model;
+    int kind, frame, ins, ins_frame, wrist_frame, rcm_frame, car_frame;
+    PyObject *o_joints, *o_lo, *o_hi, *o_vel, *o_ia, *o_ca;
+    double *prm[10] = {&self->dt, &self->v_max, &self->w_max, &self->p_eps, &self->theta_eps,
+                       &self->n_t, &self->n_r, &self->sigma0, &self->lambda_max,
+                       &self->min_depth};
+    if (!PyArg_ParseTuple(args, "O!iiOOOO(dddddddddd)iiiiiOO:Stepper", &ModelType, &model, &kind,
+                          &frame, &o_joints, &o_lo, &o_hi, &o_vel, prm[0], prm[1], prm[2],
+                          prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9], &ins,
+                          &ins_frame, &wrist_frame, &rcm_frame, &car_frame, &o_ia, &o_ca))
+        return -1;
+    if (check_ready(model) < 0)
+        return -1;
+    const int n = model->n, nf = model->nf;
+    if (kind != MODE_POSE6 && kind != MODE_CART5) {
+        PyErr_SetString(PyExc_ValueError, "Stepper: unknown mode kind");
+        return -1;
+    }
+    const int frames[5] = {frame, rcm_frame, car_frame, ins_frame, wrist_frame};
+    for (int i = 0; i < 5; ++i)
+        if (frames[i] < 0 || frames[i] >= nf) {
+            PyErr_SetString(PyExc_ValueError, "Stepper: frame index out of range");
+            return -1;
+        }
+    if (ins >= n) {
+        PyErr_SetString(PyExc_ValueError, "Stepper: insertion joint out of range");
+        return -1;
+    }
+    npy_intp dk[1] = {-1};
+    PyArrayObject *ja = as_array(o_joints, NPY_INT64, 1, dk, "joints");
+    if (!ja)
+        return -1;
+    self->k = (int)PyArray_DIM(ja, 0);
+    free(self->joints);
+    self->joints = (int *)malloc(sizeof(int) * (size_t)(self->k + 1));
+    free(self->lower);
+    self->lower = (double *)malloc(sizeof(double) * (size_t)(3 * n + 1));
+    if (!self->joints || !self->lower) {
+        Py_DECREF(ja);
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (int i = 0; i < self->k; ++i) {
+        const int64_t j = ((const int64_t *)PyArray_DATA(ja))[i];
+        if (j < 0 || j >= n) {
+            Py_DECREF(ja);
+            PyErr_SetString(PyExc_ValueError, "Stepper: joint index out of range");
+            return -1;
+        }
+        self->joints[i] = (int)j;
+    }
+    Py_DECREF(ja);
+    self->upper = self->lower + n;
+    self->vlim = self->upper + n;
+    if (read_doubles(o_lo, n, self->lower, "lower") < 0 ||
+        read_doubles(o_hi, n, self->upper, "upper") < 0 ||
+        read_doubles(o_vel, n, self->vlim, "velocity") < 0 ||
+        read_doubles(o_ia, 3, self->ins_axis, "ins_axis") < 0 ||
+        read_doubles(o_ca, 3, self->car_axis, "car_axis") < 0)
+        return -1;
+    const int rows = kind == MODE_POSE6 ? 6 : 5;
+    if (self->k > 0 && rows > GRAM_MAX) {
+        PyErr_SetString(PyExc_ValueError, "Stepper: task too large");
+        return -1;
+    }
+    self->kind = kind;
+    self->frame = frame;
+    self->ins = ins;
+    plan_free(&self->plan);
+    if (plan_build(model, frames, 5, &self->plan) < 0)
+        return -1;
+    int *slots[5] = {&self->s_frame, &self->s_rcm, &self->s_car, &self->s_ins, &self->s_wr};
+    for (int i = 0; i < 5; ++i)
+        for (int j = 0; j < self->plan.nfr; ++j)
+            if (self->plan.fr[j] == frames[i])
+                *slots[i] = j;
+    /* The driven frame's chain within the plan (for its Jacobian). */
+    free(self->jchain);
+    self->jchain = (int *)malloc(sizeof(int) * (size_t)(self->plan.nfr + 1));
+    if (!self->jchain) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->njchain = 0;
+    for (int f = frame; f >= 0; f = model->fr[f].parent)
+        for (int j = 0; j < self->plan.nfr; ++j)
+            if (self->plan.fr[j] == f)
+                self->jchain[self->njchain++] = j;
+    /* Scratch: poses, q, sin/cos, J (6 x n), J_task (6 x k), J_active (6 x k), and the rest. */
+    free(self->scr);
+    self->scr = (double *)malloc(sizeof(double) *
+                                 (size_t)(12 * self->plan.nfr + 3 * n + 6 * n + 12 * self->k +
+                                          9 * self->k + 6 * (self->k + 6) + 64));
+    if (!self->scr) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    Py_INCREF(model);
+    Py_XSETREF(self->model, model);
+    return 0;
+}
+
+/* Read X_ref as a 4x4 of finite numbers, or ControlError. */
+static int read_target(PyObject *obj, double *X)
+{
+    PyArrayObject *a;
+    if (PyArray_Check(obj) && PyArray_TYPE((PyArrayObject *)obj) == NPY_DOUBLE &&
+        PyArray_ISNOTSWAPPED((PyArrayObject *)obj) && PyArray_ISALIGNED((PyArrayObject *)obj)) {
+        a = (PyArrayObject *)obj; /* the common case: read in place */
+        Py_INCREF(a);
+    } else {
+        a = (PyArrayObject *)PyArray_FROMANY(obj, NPY_DOUBLE, 0, 0,
+                                             NPY_ARRAY_ALIGNED | NPY_ARRAY_FORCECAST);
+    }
+    if (!a) {
+        if (PyErr_ExceptionMatches(PyExc_TypeError) ||
+            PyErr_ExceptionMatches(PyExc_ValueError)) {
+            PyErr_Clear();
+            PyErr_Format(ControlError, "target must be a 4x4 pose, got %R", obj);
+        }
+        return -1;
+    }
+    if (PyArray_NDIM(a) != 2 || PyArray_DIM(a, 0) != 4 || PyArray_DIM(a, 1) != 4) {
+        PyObject *shape = PyObject_GetAttrString((PyObject *)a, "shape");
+        if (shape) {
+            PyErr_Format(ControlError, "target must be a 4x4 pose, got shape %R", shape);
+            Py_DECREF(shape);
+        }
+        Py_DECREF(a);
+        return -1;
+    }
+    int bad = 0;
+    for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j) {
+            X[4 * i + j] = *(double *)PyArray_GETPTR2(a, i, j);
+            bad |= !isfinite(X[4 * i + j]);
+        }
+    Py_DECREF(a);
+    if (bad) {
+        PyErr_SetString(ControlError, "target pose holds NaN or inf");
+        return -1;
+    }
+    return 0;
+}
+
+/* An optional output: a writable C-contiguous float64 array of `size` values, or a new one. */
+static PyArrayObject *out_or_new(PyObject *const *args, Py_ssize_t nargs, int i, npy_intp size)
+{
+    if (i < nargs && args[i] != Py_None) {
+        if (!read_out(args[i], size))
+            return NULL;
+        Py_INCREF(args[i]);
+        return (PyArrayObject *)args[i];
+    }
+    npy_intp d[1] = {size};
+    return (PyArrayObject *)PyArray_SimpleNew(1, d, NPY_DOUBLE);
+}
+
+/*
+ * step(q, X_ref[, q_next, qd, twist]) -> (q_next, qd, twist, status, position_error,
+ * orientation_error, sigma_min, damping, scale, blocked)
+ *
+ * ResolvedRates._step_reference with the DLS solver, fused: FK of the needed frames (eqs. 3-6),
+ * the task (the mode's Jacobian columns, eqs. 7-14, and the twist of eqs. 16-20), DLS (eq. 21),
+ * blocked joints removed and re-solved, velocity then position scaling, q_des (eq. 23).
+ * status indexes STEP_STATUSES; blocked is a tuple of joint names.
+ */
+static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs < 2 || nargs > 5) {
+        PyErr_SetString(PyExc_TypeError, "step(q, X_ref[, q_next, qd, twist])");
+        return NULL;
+    }
+    ModelObject *m = self->model;
+    if (!m) {
+        PyErr_SetString(PyExc_RuntimeError, "_core.Stepper is not initialized");
+        return NULL;
+    }
+    const int n = m->n, k = self->k, rows = self->kind == MODE_POSE6 ? 6 : 5;
+    double *T = self->scr, *q = T + 12 * self->plan.nfr, *ts = q + n, *tc = ts + n;
+    double *Jf = tc + n;        /* 6 x n frame Jacobian */
+    double *Jt = Jf + 6 * n;    /* rows x k task Jacobian */
+    double *Ja = Jt + 6 * k;    /* rows x k active columns */
+    double *qd = Ja + 6 * k, *qj = qd + k, *lo = qj + k, *hi = lo + k, *vl = hi + k;
+    double *qa = vl + k, *tmp = qa + k;
+    int *act = (int *)(tmp + k); /* k ints fit in k doubles */
+    double *dwork = tmp + 2 * k;  /* max(6, k) * 6 for the SVD */
+    double Xr[16];
+    if (read_q(m, args[0], q) < 0 || read_target(args[1], Xr) < 0)
+        return NULL;
+    PyArrayObject *o_qn = out_or_new(args, nargs, 2, n);
+    PyArrayObject *o_qd = o_qn ? out_or_new(args, nargs, 3, n) : NULL;
+    PyArrayObject *o_tw = o_qd ? out_or_new(args, nargs, 4, rows) : NULL;
+    if (!o_tw) {
+        Py_XDECREF(o_qn);
+        Py_XDECREF(o_qd);
+        return NULL;
+    }
+    double *q_next = (double *)PyArray_DATA(o_qn), *qd_full = (double *)PyArray_DATA(o_qd),
+           *tw = (double *)PyArray_DATA(o_tw);
+
+    /* FK of the frames the step reads. */
+    fk_lanes(m, &self->plan, q, T, ts, tc, 1);
+    const double *Tf = T + 12 * self->s_frame;
+
+    /* The task: J (rows x k) and t (rows). */
+    jac_lanes(m, &self->plan, T, self->jchain, self->njchain, self->s_frame, NULL, Jf, 1);
+    double perr, oerr;
+    const double Rr[9] = {Xr[0], Xr[1], Xr[2], Xr[4], Xr[5], Xr[6], Xr[8], Xr[9], Xr[10]};
+    const double pr[3] = {Xr[3], Xr[7], Xr[11]};
+    const double pe[3] = {pr[0] - Tf[9], pr[1] - Tf[10], pr[2] - Tf[11]};
+    double v[3], w[3], rv[3];
+    if (self->kind == MODE_POSE6) {
+        /* Eq. 16: R_e = R_ref R^T; its log is the rotation error theta u (eq. 18). */
+        double Re[9];
+        for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j)
+                Re[3 * i + j] = Rr[3 * i] * Tf[3 * j] + Rr[3 * i + 1] * Tf[3 * j + 1] +
+                                Rr[3 * i + 2] * Tf[3 * j + 2];
+        log_so3(Re, rv);
+        linear_velocity(self, pe, v);
+        angular_velocity(self, rv, w);
+        for (int i = 0; i < 3; ++i)
+            tw[i] = v[i], tw[3 + i] = w[i];
+        for (int r = 0; r < 6; ++r)
+            for (int c = 0; c < k; ++c)
+                Jt[r * k + c] = Jf[r * n + self->joints[c]];
+        perr = sqrt(dot3(pe, pe));
+        oerr = sqrt(dot3(rv, rv));
+    } else {
+        /* cartesian5: the RCM point and the direction of the roll axis z (modes/cartesian5.py):
+         * z_ref is the axis as the target carries it; rows [J_v; E J_w], E = two unit vectors
+         * orthogonal to z. */
+        const double *Tc = T + 12 * self->s_car;
+        double z[3], zl[3], zr[3], c[3];
+        for (int i = 0; i < 3; ++i)
+            z[i] = Tc[3 * i] * self->car_axis[0] + Tc[3 * i + 1] * self->car_axis[1] +
+                   Tc[3 * i + 2] * self->car_axis[2];
+        for (int i = 0; i < 3; ++i) /* R_rcm^T z */
+            zl[i] = Tf[i] * z[0] + Tf[3 + i] * z[1] + Tf[6 + i] * z[2];
+        for (int i = 0; i < 3; ++i)
+            zr[i] = Rr[3 * i] * zl[0] + Rr[3 * i + 1] * zl[1] + Rr[3 * i + 2] * zl[2];
+        cross3(z, zr, c);
+        const double nc = sqrt(dot3(c, c));
+        const double theta = atan2(nc, dot3(z, zr));
+        double E[6];
+        {
+            const double a[3] = {fabs(z[0]) < 0.9 ? 1.0 : 0.0, fabs(z[0]) < 0.9 ? 0.0 : 1.0, 0.0};
+            double e1[3];
+            cross3(z, a, e1);
+            const double ne = sqrt(dot3(e1, e1));
+            for (int i = 0; i < 3; ++i)
+                e1[i] /= ne;
+            E[0] = e1[0], E[1] = e1[1], E[2] = e1[2];
+            cross3(z, e1, E + 3);
+        }
+        if (nc > 1e-12) {
+            for (int i = 0; i < 3; ++i)
+                rv[i] = theta * c[i] / nc;
+        } else if (theta > 1.0) {
+            for (int i = 0; i < 3; ++i)
+                rv[i] = theta * E[i];
+        } else {
+            rv[0] = rv[1] = rv[2] = 0.0;
+        }
+        linear_velocity(self, pe, v);
+        angular_velocity(self, rv, w);
+        for (int i = 0; i < 3; ++i)
+            tw[i] = v[i];
+        tw[3] = dot3(E, w);
+        tw[4] = dot3(E + 3, w);
+        for (int c2 = 0; c2 < k; ++c2) {
+            const int a = self->joints[c2];
+            for (int r = 0; r < 3; ++r)
+                Jt[r * k + c2] = Jf[r * n + a];
+            const double jw[3] = {Jf[3 * n + a], Jf[4 * n + a], Jf[5 * n + a]};
+            Jt[3 * k + c2] = dot3(E, jw);
+            Jt[4 * k + c2] = dot3(E + 3, jw);
+        }
+        perr = sqrt(dot3(pe, pe));
+        oerr = theta;
+    }
+
+    double smin, lam, scale = 1.0;
+    int status;
+    PyObject *blocked = NULL;
+    int any = 0;
+    for (int r = 0; r < rows; ++r)
+        any |= tw[r] != 0.0;
+    if (!any) {
+        /* Converged (inside p_eps and theta_eps): report sigma_min and lambda, do not move. */
+        dls_solve(self->sigma0, self->lambda_max, Jt, rows, k, k, tw, qd, &smin, &lam, dwork);
+        memcpy(q_next, q, sizeof(double) * (size_t)n);
+        memset(qd_full, 0, sizeof(double) * (size_t)n);
+        status = ST_CONVERGED;
+        blocked = PyTuple_New(0);
+        goto build;
+    }
+
+    /* Bounds of the mode's joints: the URDF limits and the minimum insertion depth
+     * (ResolvedRates.joint_bounds): depth = (p_wrist - p_rcm) . z_ins grows one-for-one with
+     * the insertion joint, so q_ins >= q_ins + min_depth - depth. */
+    double ins_lo = 0.0;
+    if (self->ins >= 0) {
+        const double *Ti = T + 12 * self->s_ins, *Tw = T + 12 * self->s_wr,
+                     *Tr = T + 12 * self->s_rcm;
+        double z[3], d[3];
+        for (int i = 0; i < 3; ++i) {
+            z[i] = Ti[3 * i] * self->ins_axis[0] + Ti[3 * i + 1] * self->ins_axis[1] +
+                   Ti[3 * i + 2] * self->ins_axis[2];
+            d[i] = Tw[9 + i] - Tr[9 + i];
+        }
+        const double depth = dot3(d, z);
+        const double b = q[self->ins] + self->min_depth - depth;
+        ins_lo = self->lower[self->ins] >= b ? self->lower[self->ins] : b;
+    }
+    for (int c = 0; c < k; ++c) {
+        const int a = self->joints[c];
+        qj[c] = q[a];
+        lo[c] = (a == self->ins) ? ins_lo : self->lower[a];
+        hi[c] = self->upper[a];
+        vl[c] = self->vlim[a];
+        act[c] = 1;
+    }
+
+    dls_solve(self->sigma0, self->lambda_max, Jt, rows, k, k, tw, qd, &smin, &lam, dwork);
+    /* A joint at a limit that the solution pushes further out is removed and the task
+     * re-solved with the others (resolved_rates.py). */
+    int nblocked = 0;
+    for (;;) {
+        int out = 0;
+        for (int c = 0; c < k; ++c) {
+            const int o = act[c] && (((qj[c] <= lo[c] + LIMIT_TOL) && (qd[c] < 0.0)) ||
+                                     ((qj[c] >= hi[c] - LIMIT_TOL) && (qd[c] > 0.0)));
+            if (o) {
+                act[c] = 0;
+                out = 1;
+                ++nblocked;
+            }
+        }
+        if (!out)
+            break;
+        int ka = 0;
+        for (int c = 0; c < k; ++c) {
+            qd[c] = 0.0;
+            if (act[c]) {
+                for (int r = 0; r < rows; ++r)
+                    Ja[r * k + ka] = Jt[r * k + c];
+                ++ka;
+            }
+        }
+        if (ka == 0)
+            break;
+        double s2, l2;
+        dls_solve(self->sigma0, self->lambda_max, Ja, rows, ka, k, tw, qa, &s2, &l2, dwork);
+        for (int c = 0, i = 0; c < k; ++c)
+            if (act[c])
+                qd[c] = qa[i++];
+    }
+    blocked = PyTuple_New(nblocked);
+    if (blocked)
+        for (int c = 0, i = 0; c < k; ++c)
+            if (!act[c]) {
+                PyObject *name = PyTuple_GET_ITEM(m->joint_names, self->joints[c]);
+                Py_INCREF(name);
+                PyTuple_SET_ITEM(blocked, i++, name);
+            }
+
+    /* Scale the whole step, direction kept: velocity limits, then position limits. */
+    for (int c = 0; c < k; ++c) {
+        const double a = fabs(qd[c]);
+        const double rvl = a > vl[c] ? vl[c] / a : 1.0;
+        if (rvl < scale)
+            scale = rvl;
+    }
+    double s_pos = INFINITY;
+    for (int c = 0; c < k; ++c) {
+        const double dq = qd[c] * scale * self->dt;
+        const double nxt = qj[c] + dq;
+        const double ov = nxt > hi[c] ? (hi[c] - qj[c]) / dq : 1.0;
+        const double un = nxt < lo[c] ? (lo[c] - qj[c]) / dq : 1.0;
+        if (ov < s_pos)
+            s_pos = ov;
+        if (un < s_pos)
+            s_pos = un;
+    }
+    if (k == 0)
+        s_pos = 1.0;
+    {
+        const double sp = s_pos < 1.0 ? s_pos : 1.0;
+        scale *= sp > 0.0 ? sp : 0.0;
+    }
+    /* q_des = q + qd dt (eq. 23) for the mode's joints, the others held (eq. 22); clipped to
+     * the bounds (or to q where q is already outside them). */
+    memcpy(q_next, q, sizeof(double) * (size_t)n);
+    memset(qd_full, 0, sizeof(double) * (size_t)n);
+    double amax = 0.0;
+    for (int c = 0; c < k; ++c) {
+        const int a = self->joints[c];
+        const double qds = qd[c] * scale;
+        qd_full[a] = qds;
+        const double x = qj[c] + qds * self->dt;
+        const double lo_c = lo[c] < qj[c] ? lo[c] : qj[c];
+        const double hi_c = hi[c] > qj[c] ? hi[c] : qj[c];
+        const double y = x > lo_c ? x : lo_c;
+        q_next[a] = y < hi_c ? y : hi_c;
+    }
+    for (int a = 0; a < n; ++a)
+        if (fabs(qd_full[a]) > amax)
+            amax = fabs(qd_full[a]);
+    if (!(amax > 0.0))
+        status = ST_STALLED;
+    else if (scale < 1.0 || nblocked)
+        status = ST_LIMITED;
+    else
+        status = ST_MOVING;
+
+build:
+    if (!blocked) {
+        Py_DECREF(o_qn);
+        Py_DECREF(o_qd);
+        Py_DECREF(o_tw);
+        return NULL;
+    }
+    PyObject *items[7] = {PyLong_FromLong(status), PyFloat_FromDouble(perr),
+                          PyFloat_FromDouble(oerr), PyFloat_FromDouble(smin),
+                          PyFloat_FromDouble(lam), PyFloat_FromDouble(scale), blocked};
+    PyObject *ret = PyTuple_New(10);
+    int ok = ret != NULL;
+    for (int i = 0; i < 7; ++i)
+        ok &= items[i] != NULL;
+    if (!ok) {
+        for (int i = 0; i < 7; ++i)
+            Py_XDECREF(items[i]);
+        Py_XDECREF(ret);
+        Py_DECREF(o_qn);
+        Py_DECREF(o_qd);
+        Py_DECREF(o_tw);
+        return NULL;
+    }
+    PyTuple_SET_ITEM(ret, 0, (PyObject *)o_qn);
+    PyTuple_SET_ITEM(ret, 1, (PyObject *)o_qd);
+    PyTuple_SET_ITEM(ret, 2, (PyObject *)o_tw);
+    for (int i = 0; i < 7; ++i)
+        PyTuple_SET_ITEM(ret, 3 + i, items[i]);
+    return ret;
+}
+
+static PyMethodDef Stepper_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))Stepper_step, METH_FASTCALL,
+     "step(q, X_ref[, q_next, qd, twist]) -> (q_next, qd, twist, status, position_error, "
+     "orientation_error, sigma_min, damping, scale, blocked)"},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject StepperType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rcmarm._core.Stepper",
+    .tp_basicsize = sizeof(StepperObject),
+    .tp_dealloc = (destructor)Stepper_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "A resolved-rates step with the DLS solver, for one robot, mode and parameters.",
+    .tp_methods = Stepper_methods,
+    .tp_init = (initproc)Stepper_init,
+    .tp_new = PyType_GenericNew,
+};
+
+/* ------------------------------------------------------------------------------------------ */
+/* 6. Module                                                                                    */
+/* ------------------------------------------------------------------------------------------ */
+
+static PyObject *set_errors(PyObject *mod, PyObject *args)
+{
+    PyObject *a, *b, *c;
+    if (!PyArg_ParseTuple(args, "OOO:set_errors", &a, &b, &c))
+        return NULL;
+    Py_INCREF(a);
+    Py_INCREF(b);
+    Py_INCREF(c);
+    Py_XSETREF(ConfigurationError, a);
+    Py_XSETREF(FrameNotFoundError, b);
+    Py_XSETREF(ControlError, c);
+    Py_RETURN_NONE;
+}
+
+/* _set_simd(use_avx2) -> bool: choose the batch kernels (tests compare both); returns the
+ * resulting choice (AVX2 only where the CPU has it). */
+static PyObject *set_simd(PyObject *mod, PyObject *arg)
+{
+    int want = PyObject_IsTrue(arg);
+    if (want < 0)
+        return NULL;
+    fk_rows = fk_rows_base;
+    jac_rows = jac_rows_base;
+    simd_avx2 = 0;
+#if RCM_AVX2_CLONE
+    __builtin_cpu_init();
+    if (want && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
+        fk_rows = fk_rows_avx2;
+        jac_rows = jac_rows_avx2;
+        simd_avx2 = 1;
+    }
+#endif
+    return PyBool_FromLong(simd_avx2);
+}
+
+static PyObject *get_simd(PyObject *mod, PyObject *unused)
+{
+    return PyUnicode_FromString(simd_avx2 ? "avx2+fma" : "baseline");
+}
+
+/* sincos(x) -> (sin, cos) arrays of the kernel above (tests compare it with numpy). */
+static PyObject *py_sincos(PyObject *mod, PyObject *arg)
+{
+    PyArrayObject *a = (PyArrayObject *)PyArray_FROMANY(arg, NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY_RO);
+    if (!a)
+        return NULL;
+    npy_intp n = PyArray_DIM(a, 0);
+    PyObject *s = PyArray_SimpleNew(1, &n, NPY_DOUBLE), *c = PyArray_SimpleNew(1, &n, NPY_DOUBLE);
+    if (!s || !c) {
+        Py_XDECREF(s);
+        Py_XDECREF(c);
+        Py_DECREF(a);
+        return NULL;
+    }
+    const double *x = (const double *)PyArray_DATA(a);
+    double *ps = (double *)PyArray_DATA((PyArrayObject *)s),
+           *pc = (double *)PyArray_DATA((PyArrayObject *)c);
+    for (npy_intp i = 0; i < n; ++i)
+        sincos_lanes(x + i, ps + i, pc + i, 1);
+    Py_DECREF(a);
+    return Py_BuildValue("(NN)", s, c);
+}
+
+/* _dls(J, t, sigma0, lambda_max) -> (qd, sigma_min, lambda): the step's DLS solve (tests). */
+static PyObject *py_dls(PyObject *mod, PyObject *args)
+{
+    PyObject *oJ, *ot;
+    double sigma0, lambda_max;
+    if (!PyArg_ParseTuple(args, "OOdd:_dls", &oJ, &ot, &sigma0, &lambda_max))
+        return NULL;
+    npy_intp dJ[2] = {-1, -1}, dt[1] = {-1};
+    PyArrayObject *J = as_array(oJ, NPY_DOUBLE, 2, dJ, "J");
+    if (!J)
+        return NULL;
+    const int m = (int)PyArray_DIM(J, 0), k = (int)PyArray_DIM(J, 1);
+    dt[0] = m;
+    PyArrayObject *t = as_array(ot, NPY_DOUBLE, 1, dt, "t");
+    if (!t || m > GRAM_MAX) {
+        if (t)
+            PyErr_SetString(PyExc_ValueError, "_dls: at most 6 rows");
+        Py_DECREF(J);
+        Py_XDECREF(t);
+        return NULL;
+    }
+    npy_intp dq[1] = {k};
+    PyObject *qd = PyArray_SimpleNew(1, dq, NPY_DOUBLE);
+    double *work = (double *)malloc(sizeof(double) * (size_t)(GRAM_MAX * (k + GRAM_MAX)));
+    double smin = 0.0, lam = 0.0;
+    if (qd && work)
+        dls_solve(sigma0, lambda_max, (const double *)PyArray_DATA(J), m, k, k,
+                  (const double *)PyArray_DATA(t), (double *)PyArray_DATA((PyArrayObject *)qd),
+                  &smin, &lam, work);
+    free(work);
+    Py_DECREF(J);
+    Py_DECREF(t);
+    if (!qd)
+        return NULL;
+    if (!work) {
+        Py_DECREF(qd);
+        return PyErr_NoMemory();
+    }
+    return Py_BuildValue("(Ndd)", qd, smin, lam);
+}
+
+static PyMethodDef module_methods[] = {
+    {"_dls", py_dls, METH_VARARGS,
+     "_dls(J, t, sigma0, lambda_max) -> (qd, sigma_min, lambda): the step's DLS (tests)."},
+    {"set_errors", set_errors, METH_VARARGS,
+     "set_errors(ConfigurationError, FrameNotFoundError, ControlError): the exception classes."},
+    {"_set_simd", set_simd, METH_O, "_set_simd(use_avx2) -> bool (tests and benchmarks)."},
+    {"simd", get_simd, METH_NOARGS, "simd() -> 'avx2+fma' or 'baseline': the batch kernels."},
+    {"_sincos", py_sincos, METH_O, "_sincos(x) -> (sin x, cos x) with the FK's kernel (tests)."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef core_module = {
+    PyModuleDef_HEAD_INIT, "_core",
+    "rcmarm's compiled kinematics and resolved-rates kernels (see docs/performance.md).", -1,
+    module_methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__core(void)
+{
+    import_array();
+    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&StepperType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&core_module);
+    if (!m)
+        return NULL;
+    /* Until set_errors runs, errors are the builtins the rcmarm classes derive from. */
+    if (!ConfigurationError) {
+        Py_INCREF(PyExc_ValueError);
+        ConfigurationError = PyExc_ValueError;
+        Py_INCREF(PyExc_KeyError);
+        FrameNotFoundError = PyExc_KeyError;
+        Py_INCREF(PyExc_ValueError);
+        ControlError = PyExc_ValueError;
+    }
+    Py_INCREF(&ModelType);
+    Py_INCREF(&StepperType);
+    if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0 ||
+        PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    PyObject *r = set_simd(m, Py_True);
+    if (!r) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_DECREF(r);
+    return m;
+}

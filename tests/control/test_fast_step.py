@@ -1,0 +1,268 @@
+"""The compiled resolved-rates step (``rcmarm._core.Stepper``) against ``_step_reference``.
+
+Many random (q, target) pairs in all four modes on the bundled arm and the PSM, covering joints at
+their limits (blocked and re-solved), velocity- and position-scaled steps, damping near
+singularities, converged steps, the minimum-insertion-depth bound, and stalls: the same status and
+blocked joints, q_next, q̇ and the twist to 1e-12, σ_min to 1e-9. Also the DLS kernel on its own,
+the backend selection, errors and a whole simulated reach.
+"""
+
+from __future__ import annotations
+
+import zlib
+from collections import Counter
+
+import numpy as np
+import pytest
+
+import rcmarm
+from helpers import random_q
+from rcmarm import _core
+from rcmarm.control import ResolvedRates, ResolvedRatesParams
+from rcmarm.control.modes import Spherical
+from rcmarm.control.resolved_rates import _LIMIT_TOL
+from rcmarm.control.solvers import DampedLeastSquares
+from rcmarm.kinematics.so3 import exp_so3
+from rcmarm.sim import simulate
+
+MODES = ("spherical", "full", "cartesian6", "cartesian5")
+TOL = 1e-12
+
+
+def _target(robot, ctrl, q, rng, kind: int):
+    X = robot.pose(q, ctrl.mode.frame(robot))
+    Xr = X.copy()
+    if kind == 0:  # already there
+        return Xr
+    if kind == 1:  # inside p_eps and theta_eps
+        Xr[:3, 3] += rng.normal(size=3) * 1e-6
+        Xr[:3, :3] = exp_so3(rng.normal(size=3) * 1e-5) @ X[:3, :3]
+        return Xr
+    # the slow-down zones (small errors) or the saturated speeds (large errors)
+    big = kind == 2
+    Xr[:3, 3] += rng.normal(size=3) * (0.05 if big else 1e-3)
+    Xr[:3, :3] = exp_so3(rng.normal(size=3) * (0.8 if big else 0.02)) @ X[:3, :3]
+    return Xr
+
+
+def _tie(robot, ctrl, q, Xr) -> bool:
+    """True when a joint sits at a bound with a rate at rounding level (|q̇| < 1e-12): the
+    reference then blocks it or not by the sign of rounding noise, which no second
+    implementation reproduces (e.g. cartesian5 with the orientation error inside θ_eps: the
+    rates of the tilting joints are exactly 0 in exact arithmetic)."""
+    X = robot.reference.fk(q)
+    task = ctrl.mode.task(robot, X, Xr, ctrl.params)
+    joints = np.array(ctrl.mode.joints(robot), dtype=int)
+    if not np.any(task.t) or joints.size == 0:
+        return False
+    lo, hi = ctrl.joint_bounds(robot, q, X)
+    qd = ctrl.solver.solve(task.J, task.t).qd
+    qj = q[joints]
+    at = (qj <= lo[joints] + _LIMIT_TOL) | (qj >= hi[joints] - _LIMIT_TOL)
+    return bool(np.any(at & (np.abs(qd) < 1e-12)))
+
+
+def compare(robot, ctrl, q, Xr, seen: Counter | None = None):
+    a = ctrl.step(robot, q, Xr)
+    b = ctrl._step_reference(robot, q, Xr)
+    if (a.status, a.blocked) != (b.status, b.blocked):
+        assert _tie(robot, ctrl, q, Xr), (a.status, b.status, a.blocked, b.blocked)
+        if seen is not None:
+            seen["tie"] += 1
+        return a, b
+    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=TOL)
+    np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=TOL)
+    np.testing.assert_allclose(a.twist, b.twist, rtol=0, atol=TOL)
+    assert abs(a.sigma_min - b.sigma_min) <= 1e-9
+    assert abs(a.damping - b.damping) <= 1e-9
+    assert abs(a.scale - b.scale) <= 1e-12
+    assert abs(a.position_error - b.position_error) <= 1e-12
+    assert abs(a.orientation_error - b.orientation_error) <= 1e-12
+    assert type(a.sigma_min) is float and type(a.scale) is float and a.tasks == ()
+    if seen is not None:
+        seen[b.status] += 1
+        seen["blocked"] += bool(b.blocked)
+        seen["damped"] += b.damping > 0
+        seen["scaled"] += b.scale < 1.0 and not b.blocked
+    return a, b
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_fast_step_equals_reference(arm_model, mode):
+    robot = arm_model
+    ctrl = ResolvedRates(mode)
+    rng = np.random.default_rng(zlib.crc32(f"{robot.name}/{mode}".encode()))
+    seen: Counter = Counter()
+    for i in range(400):
+        q = random_q(robot, rng)
+        if i % 3 == 0:  # a joint at one of its limits
+            j = rng.integers(robot.n)
+            q[j] = robot.lower[j] if rng.random() < 0.5 else robot.upper[j]
+        if i % 5 == 0:  # near a limit (position scaling)
+            j = rng.integers(robot.n)
+            q[j] = robot.upper[j] - 1e-5
+        if i % 4 == 0:  # joints at zero: aligned axes, near-singular configurations
+            q[rng.integers(robot.n, size=2)] = 0.0
+        compare(robot, ctrl, q, _target(robot, ctrl, q, rng, i % 4), seen)
+    assert seen["converged"] > 0 and seen["moving"] + seen["limited"] + seen["stalled"] > 0
+    assert seen["tie"] <= 8, seen
+    if seen["moving"] + seen["limited"] > 0:
+        assert seen["blocked"] > 0 and seen["scaled"] > 0, seen
+    else:  # the PSM's Cartesian modes: no Cartesian joints, and its RCM frame precedes the roll
+        assert seen["stalled"] == 400 - seen["converged"], seen
+
+
+def test_damping_and_singular_configurations(psm, arm_v1):
+    """Damping active (σ_min < σ₀) in many steps, up to exactly singular Jacobians."""
+    seen: Counter = Counter()
+    for robot in (psm, arm_v1):
+        for mode in ("spherical", "full"):
+            ctrl = ResolvedRates(mode)
+            rng = np.random.default_rng(7)
+            for i in range(200):
+                q = random_q(robot, rng)
+                q[robot.arm.pitch] = 0.0
+                q[list(robot.arm.wrist)] = rng.choice([0.0, 1e-4, 1e-2], size=len(robot.arm.wrist))
+                if i % 2:
+                    q[robot.arm.instrument_roll] = 0.0
+                compare(robot, ctrl, q, _target(robot, ctrl, q, rng, 2 + i % 2), seen)
+    assert seen["damped"] > 50, seen
+
+
+def test_minimum_insertion_depth_bound(arm_model):
+    """The insertion joint held at the depth bound (a joint_bounds lower limit above the URDF
+    one) is blocked when the target pulls the instrument out, and a step towards it is scaled."""
+    robot = arm_model
+    seen: Counter = Counter()
+    for mode in ("spherical", "full"):
+        ctrl = ResolvedRates(mode, params=ResolvedRatesParams(min_insertion_depth=0.03))
+        rng = np.random.default_rng(11)
+        ins = robot.arm.insertion
+        for i in range(60):
+            q = random_q(robot, rng)
+            lo = ctrl.joint_bounds(robot, q, robot.fk(q))[0][ins]
+            if not lo > robot.lower[ins] or lo + 0.02 > robot.upper[ins]:
+                continue
+            q[ins] = lo + (0.0 if i % 2 == 0 else 2e-5)
+            X = robot.pose(q, ctrl.mode.frame(robot))
+            X_rcm = robot.pose(q, robot.arm.rcm_frame)
+            Xr = X.copy()
+            Xr[:3, 3] += 0.5 * (X_rcm[:3, 3] - X[:3, 3])  # back towards the RCM point
+            a, b = compare(robot, ctrl, q, Xr, seen)
+            seen["ins_blocked"] += robot.actuated_joint_names[ins] in b.blocked
+            seen["ins_scaled"] += b.scale < 1.0 and not b.blocked
+            assert a.q[ins] >= lo - 1e-12
+    assert seen["ins_blocked"] > 0 and seen["ins_scaled"] > 0, seen
+
+
+def test_all_mode_joints_blocked_stalls(arm_v1):
+    ctrl = ResolvedRates("cartesian6")
+    q = arm_v1.home.copy()
+    joints = list(ctrl.mode.joints(arm_v1))
+    q[joints] = arm_v1.upper[joints]
+    X = arm_v1.pose(q, ctrl.mode.frame(arm_v1))
+    for sign in (1.0, -1.0):
+        Xr = X.copy()
+        Xr[:3, 3] += sign * np.array([0.01, 0.02, 0.03])
+        compare(arm_v1, ctrl, q, Xr)
+
+
+def test_results_are_fresh_arrays_and_outputs_can_be_given(arm_v1):
+    ctrl = ResolvedRates("full")
+    q = arm_v1.home + 0.05
+    Xr = arm_v1.pose(q, 13)
+    Xr[:3, 3] += 0.01
+    a = ctrl.step(arm_v1, q, Xr)
+    b = ctrl.step(arm_v1, q, Xr)
+    assert a.q is not b.q and a.qd is not b.qd and np.array_equal(a.q, b.q)
+    st = ctrl._fast_cache[2]
+    outs = (np.empty(11), np.empty(11), np.empty(6))
+    res = st.step(q, Xr, *outs)
+    assert all(x is y for x, y in zip(res[:3], outs, strict=True))
+    np.testing.assert_array_equal(outs[0], a.q)
+    with pytest.raises(ValueError, match="out must be"):
+        st.step(q, Xr, np.empty(3))
+
+
+# ---------------------------------------------------------------- the DLS kernel
+@pytest.mark.parametrize("shape", [(6, 6), (6, 11), (6, 4), (5, 5), (5, 2), (6, 1), (6, 0),
+                                   (5, 0), (3, 7)])
+def test_dls_kernel_equals_the_reference_solver(shape, rng):
+    m, k = shape
+    dls = DampedLeastSquares(0.02, 0.02)
+    for i in range(200):
+        J = rng.normal(size=shape) * rng.choice([1.0, 0.3, 1e-3], size=(m, 1))
+        if k >= 2 and i % 3 == 0:  # rank deficient or nearly so: damping active
+            J[:, -1] = J[:, 0] * (1 + rng.choice([0.0, 1e-9, 1e-3]))
+        if i % 7 == 0:
+            J *= 0.01
+        t = rng.normal(size=m) * 0.05
+        qd, smin, lam = _core._dls(J, t, dls.sigma0, dls.lambda_max)
+        ref = dls.solve(J, t)
+        np.testing.assert_allclose(qd, ref.qd, rtol=0, atol=TOL * max(1.0, np.abs(ref.qd).max(initial=0.0)))
+        assert abs(smin - ref.sigma_min) <= 1e-9
+        assert abs(lam - ref.damping) <= 1e-9
+
+
+# ---------------------------------------------------------------- backend selection
+def test_backend_selection(arm_v1):
+    q = arm_v1.home + 0.05
+    Xr = arm_v1.pose(q, 13)
+    Xr[:3, 3] += 0.01
+
+    class MyMode(Spherical):
+        name = "mine"
+
+    class MyDLS(DampedLeastSquares):
+        pass
+
+    cases = {ResolvedRates(): True, ResolvedRates(backend="reference"): False,
+             ResolvedRates(solver="pinv"): False, ResolvedRates(mode=MyMode()): False,
+             ResolvedRates(solver=MyDLS()): False}
+    for ctrl, fast in cases.items():
+        res = ctrl.step(arm_v1, q, Xr)
+        assert (ctrl._fast_cache[2] is not None) is fast
+        ref = ctrl._step_reference(arm_v1, q, Xr)
+        np.testing.assert_allclose(res.q, ref.q, rtol=0, atol=TOL)
+    with pytest.raises(rcmarm.ControlError, match="backend"):
+        ResolvedRates(backend="numba")
+
+
+def test_new_parameters_rebuild_the_compiled_step(arm_v1):
+    ctrl = ResolvedRates("spherical", solver=DampedLeastSquares(0.5, 0.1))
+    q = arm_v1.home + 0.05
+    Xr = arm_v1.pose(q, 13)
+    Xr[:3, 3] += 0.02
+    compare(arm_v1, ctrl, q, Xr)
+    ctrl.params = ResolvedRatesParams(v_max=0.01, min_insertion_depth=0.0)
+    a, b = compare(arm_v1, ctrl, q, Xr)
+    assert np.linalg.norm(a.twist[:3]) == pytest.approx(0.01)
+    ctrl.mode = rcmarm.control.MODES["full"]()
+    compare(arm_v1, ctrl, q, Xr)
+
+
+def test_errors(arm_v1):
+    ctrl = ResolvedRates("spherical")
+    X = arm_v1.pose(arm_v1.home, 13)
+    for q in ([0.0] * 3, np.full(11, np.nan), "abc"):
+        with pytest.raises(rcmarm.ConfigurationError) as fast:
+            ctrl.step(arm_v1, q, X)
+        with pytest.raises(rcmarm.ConfigurationError) as ref:
+            ctrl._step_reference(arm_v1, q, X)
+        assert str(fast.value) == str(ref.value)
+    for bad in (np.eye(3), X * np.nan, "pose"):
+        with pytest.raises(rcmarm.ControlError, match="target"):
+            ctrl.step(arm_v1, arm_v1.home, bad)
+
+
+def test_a_simulated_reach_is_the_same(arm_v1):
+    q0 = arm_v1.home
+    X = arm_v1.pose(q0, "Link13")
+    X[:3, 3] += [0.02, 0.01, -0.03]
+    X[:3, :3] = exp_so3([0.0, 0.0, 0.3]) @ X[:3, :3]
+    fast = simulate(arm_v1, q0, X, controller=ResolvedRates("spherical"), max_time=0.4)
+    ref = simulate(arm_v1, q0, X, controller=ResolvedRates("spherical", backend="reference"),
+                   max_time=0.4)
+    assert fast.step_status == ref.step_status
+    np.testing.assert_allclose(fast.q, ref.q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast.eef, ref.eef, rtol=0, atol=1e-12)
