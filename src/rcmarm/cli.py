@@ -281,11 +281,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if not args.no_plots:
         from .viz import plot_run
 
-        files += [str(p) for p in plot_run(result, robot, out).values()]
+        files += [str(p.resolve()) for p in plot_run(result, robot, out).values()]
     if args.animate:
         from .viz import animate_run
 
-        files.append(str(animate_run(result, robot, out / "animation.gif")))
+        files.append(str(animate_run(result, robot, out / "animation.gif").resolve()))
     summary["files"] = files
     if args.json:
         print(json.dumps(summary))
