@@ -112,3 +112,36 @@ def test_load_robot_default_is_the_bundled_arm():
     assert rcmarm.model.bundled_model_path().name == "arm_v1.toml"
     with pytest.raises(rcmarm.RcmarmError, match="no bundled model"):
         rcmarm.model.bundled_model_path("arm_v9")
+
+
+
+_SKEW_URDF = """<robot name="skew">
+  <link name="base"/><link name="roll_link"/><link name="pitch_link"/><link name="shaft"/>
+  <link name="tool"/>
+  <joint name="roll" type="revolute"><parent link="base"/><child link="roll_link"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="pitch" type="revolute"><parent link="roll_link"/><child link="pitch_link"/>
+    <origin xyz="0 {dy} 0" rpy="0 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="insertion" type="prismatic"><parent link="pitch_link"/><child link="shaft"/>
+    <origin xyz="0 0 0" rpy="0 0.5 0"/>
+    <axis xyz="0 0 1"/><limit lower="0" upper="0.2" effort="1" velocity="1"/></joint>
+  <joint name="iroll" type="revolute"><parent link="shaft"/><child link="tool"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+</robot>"""
+
+
+@pytest.mark.parametrize("dy, warns", [(0.0, False), (0.005, True)])
+def test_auto_rcm_warns_when_the_axes_do_not_meet(tmp_path, dy, warns):
+    """Roll axis and insertion axis meeting (a true RCM) or 5 mm apart (warned)."""
+    import warnings as _w
+
+    (tmp_path / "skew.urdf").write_text(_SKEW_URDF.format(dy=dy))
+    toml = tmp_path / "skew.toml"
+    toml.write_text('urdf = "skew.urdf"\neef_frame = "tool"\nrcm_frame = "auto"\n'
+                    'roll_joint = "roll"\n')
+    with _w.catch_warnings(record=True) as caught:
+        _w.simplefilter("always")
+        robot = rcmarm.load_robot(toml)
+    assert any("miss each other" in str(w.message) for w in caught) == warns
+    assert robot.check_rcm().ok == (not warns)

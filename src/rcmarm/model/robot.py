@@ -229,8 +229,12 @@ class Robot:
                 self.actuated_joint_names[ins])])
             z_roll = X[car_frame, :3, :3] @ self.tree.axis[car_frame]
             z_ins = X[ins_frame, :3, :3] @ self.tree.axis[ins_frame]
-            p, _ = closest_point_between_lines(X[car_frame, :3, 3], z_roll,
-                                               X[ins_frame, :3, 3], z_ins)
+            p, gap = closest_point_between_lines(X[car_frame, :3, 3], z_roll,
+                                                 X[ins_frame, :3, 3], z_ins)
+            if gap > 1e-6:
+                warnings.warn(f"rcm_frame = 'auto': the roll axis and the insertion axis miss "
+                              f"each other by {gap:.3g} m; the RCM is placed midway (not a true "
+                              "RCM arm?)", RcmarmWarning, stacklevel=3)
             X_car_rcm = np.eye(4)
             X_car_rcm[:3, 3] = X[car_frame, :3, :3].T @ (p - X[car_frame, :3, 3])
             tree = KinematicTree.from_urdf(
