@@ -12,7 +12,7 @@ from rcmarm.control import ResolvedRates, ResolvedRatesParams
 from rcmarm.sim import simulate
 
 MODES = ("spherical", "cartesian5", "cartesian6", "full")
-N_TARGETS = int(os.environ.get("RCMARM_TEST_TARGETS", "40"))
+N_TARGETS = int(os.environ.get("RCMARM_TEST_TARGETS", "100"))
 
 
 def reachable_target(robot, ctrl, rng, frac=0.12):
