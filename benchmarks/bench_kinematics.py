@@ -10,7 +10,9 @@ this one process (blocks of calls, the libraries in rotating order, medians over
 prints tables of medians and ratios:
 
 1. per call from Python: end-effector FK, the coupled 6×11 Jacobian, one resolved-rates step
-   (rcmarm's fused step vs the same step built on Pinocchio or RTB with numpy's pinv);
+   (rcmarm's fused step vs the same step built on Pinocchio or RTB with numpy's pinv), one
+   task-priority step of the default stack (rcmarm's compiled step vs its numpy reference and the
+   same stack on Pinocchio's FK and Jacobians with rcmarm's numpy sns solver);
 2. batched FK and Jacobian throughput (rcmarm on all cores; Pinocchio and RTB in a Python loop);
 3. rcmarm's batch throughput against N (1e3 … 1e7) and all three against chain length (random
    URDF chains of 6 … 60 joints); a chunked reduction over 1e8 configurations in bounded memory;
@@ -44,7 +46,9 @@ import numpy as np
 
 import rcmarm
 from rcmarm import _core
-from rcmarm.control import ResolvedRates
+from rcmarm.control import ResolvedRates, TaskPriority
+from rcmarm.control.priority import Level
+from rcmarm.control.resolved_rates import _insertion_frames
 from rcmarm.kinematics.fast import default_threads, fk_reduce, jacobian_chunks
 from rcmarm.kinematics.so3 import exp_so3, log_so3, rpy_to_matrix
 from rcmarm.model import Robot, parse_urdf_string
@@ -222,6 +226,47 @@ def make_pinv_step(pose_fn, jac_fn, robot: Robot, joints, prm, log3):
     return step
 
 
+def make_tp_step(P: PinArm, robot: Robot, ctrl: TaskPriority, q0):
+    """TaskPriority()'s step (rcm > pose > limit_avoidance, the joint limits at every level, sns)
+    written in numpy on Pinocchio's FK and Jacobians, with rcmarm's numpy sns solver: what the
+    default stack costs without rcmarm's compiled step. The incision point is the RCM at q0."""
+    model, data, arm, prm = P.model, P.data, robot.arm, ctrl.params
+    ins_f, wf = _insertion_frames(robot)
+    fid = {k: model.getFrameId(robot.frame_names[f])
+           for k, f in (("eef", arm.eef_frame), ("rcm", arm.rcm_frame), ("ins", ins_f), ("wr", wf))}
+    z_ins = robot.tree.axis[ins_f]
+    rcm_gain, la_gain = ctrl.tasks[0].gain, ctrl.tasks[2].gain
+    lo_u, hi_u, vel, n, ins = robot.lower, robot.upper, robot.velocity_limit, robot.n, arm.insertion
+    span = hi_u - lo_u
+    mid, inv = 0.5 * (lo_u + hi_u), 1.0 / span
+    solver, eye = ctrl.solver, np.eye(n)
+    p0 = robot.pose(q0, arm.rcm_frame)[:3, 3].copy()
+
+    def jac(f):
+        J = pin.getFrameJacobian(model, data, fid[f], pin.LOCAL_WORLD_ALIGNED)
+        return (J if P.same_order else J[:, P.perm]) @ P.A
+
+    def step(q, qp, X_ref):
+        pin.computeJointJacobians(model, data, qp)  # includes the forward kinematics
+        pin.updateFramePlacements(model, data)
+        X = {k: data.oMf[i] for k, i in fid.items()}
+        Je, Jr = jac("eef"), jac("rcm")[:3]
+        p_rcm = X["rcm"].translation
+        t = twist_zones(X_ref[:3, 3] - X["eef"].translation,
+                        pin.log3(X_ref[:3, :3] @ X["eef"].rotation.T), prm)
+        lower = lo_u.copy()  # the minimum insertion depth
+        depth = (X["wr"].translation - p_rcm) @ (X["ins"].rotation @ z_ins)
+        lower[ins] = max(lower[ins], q[ins] + prm.min_insertion_depth - depth)
+        lb = np.minimum(np.maximum(-vel, (lower - q) / prm.dt), 0.0)
+        ub = np.maximum(np.minimum(vel, (hi_u - q) / prm.dt), 0.0)
+        r = (q - mid) * inv
+        levels = [Level("rcm", Jr, -rcm_gain * (p_rcm - p0)), Level("pose", Je, t),
+                  Level("limit_avoidance", eye, -la_gain * ((r * inv) / n), True)]
+        qd = solver.solve(levels, lb, ub).qd
+        return np.clip(q + qd * prm.dt, np.minimum(lower, q), np.maximum(hi_u, q))
+    return step
+
+
 # ---------------------------------------------------------------- random chains
 def random_chain(n: int, seed: int) -> str:
     rng = np.random.default_rng(seed)
@@ -369,6 +414,32 @@ def main() -> int:
     ns["ref"] = ResolvedRates("spherical", backend="reference")
     t_ref_step = Bench(rounds=5).run({"r": ("ref.step(robot, q, X_ref)", ns)})["r"]
 
+    # the task-priority step: the same target; and the instrument roll at its upper limit with a
+    # target that turns it further (sns saturates it and slows the pose task)
+    q_lim = q.copy()
+    q_lim[arm.instrument_roll] = robot.upper[arm.instrument_roll]
+    X_lim = robot.pose(q_lim, EEF)
+    X_lim[:3, :3] = exp_so3([0.0, -0.2, 0.0]) @ X_lim[:3, :3]
+    res_tp, tp_info = {}, {}
+    for key, qq, XX in (("tp", q, X_ref), ("tp_lim", q_lim, X_lim)):
+        tp, tp_ref = TaskPriority(), TaskPriority(backend="reference")
+        tp.reset(robot, qq)
+        tp_ref.reset(robot, qq)
+        st = tp.step(robot, qq, XX)
+        assert tp._kernel[2] is not None  # the compiled step
+        err = np.abs(st.q - tp_ref.step(robot, qq, XX).q).max()
+        assert err < 1e-12, err
+        tns = dict(robot=robot, q=qq, X=XX, tp=tp, tp_ref=tp_ref, qp=P.q_pin(qq) if P else None)
+        cands = {"rcmarm": ("tp.step(robot, q, X)", tns)}
+        if P:
+            tns["tp_pin"] = make_tp_step(P, robot, tp, qq)
+            err = np.abs(tns["tp_pin"](qq, tns["qp"], XX) - st.q).max()
+            assert err < AGREE_TOL, ("pin tp", err)
+            cands["pin"] = ("tp_pin(q, qp, X)", tns)
+        res_tp[key] = bench.run(cands)
+        res_tp[key]["ref"] = Bench(rounds=5).run({"r": ("tp_ref.step(robot, q, X)", tns)})["r"]
+        tp_info[key] = (st.status, [f"{r.scale:.2f}" for r in st.tasks[:3]])
+
     # ---- batches
     n_fast = 10**5 if quick else 10**6
     n_loop = 2000 if quick else 10000
@@ -433,6 +504,12 @@ def main() -> int:
         ["resolved-rates step", fmt_t(res_step["rcmarm"]), fmt_t(g(res_step, "pin")),
          fmt_t(g(res_step, "rtb")), ratio(g(res_step, "pin"), res_step["rcmarm"]),
          ratio(g(res_step, "rtb"), res_step["rcmarm"])],
+        ["task-priority step (default stack)", fmt_t(res_tp["tp"]["rcmarm"]),
+         fmt_t(g(res_tp["tp"], "pin")), "n/a", ratio(g(res_tp["tp"], "pin"),
+                                                      res_tp["tp"]["rcmarm"]), ""],
+        ["  a joint at its limit: saturated", fmt_t(res_tp["tp_lim"]["rcmarm"]),
+         fmt_t(g(res_tp["tp_lim"], "pin")), "n/a", ratio(g(res_tp["tp_lim"], "pin"),
+                                                          res_tp["tp_lim"]["rcmarm"]), ""],
         [f"batched FK ({default_threads()} threads; others: loop)", fmt_r(fk_rate["rcmarm"]),
          fmt_r(g(fk_rate, "pin")), fmt_r(g(fk_rate, "rtb")),
          ratio(fk_rate["rcmarm"], g(fk_rate, "pin")), ratio(fk_rate["rcmarm"], g(fk_rate, "rtb"))],
@@ -445,6 +522,13 @@ def main() -> int:
     print(f"\n  the step: rcmarm's fused DLS step (spherical mode, limits, insertion depth) vs "
           f"FK + J + numpy pinv + velocity scaling + integration on Pinocchio / RTB; rcmarm's "
           f"numpy reference step: {fmt_t(t_ref_step)}")
+    print(f"  the task-priority step: rcmarm's compiled TaskPriority() step (rcm > pose > "
+          f"limit_avoidance, joint limits, sns) vs the same stack in numpy on Pinocchio's FK and "
+          f"Jacobians with rcmarm's sns solver; rcmarm's numpy reference step: "
+          f"{fmt_t(res_tp['tp']['ref'])} ({tp_info['tp'][0]}, task scales "
+          f"{', '.join(tp_info['tp'][1])}), {fmt_t(res_tp['tp_lim']['ref'])} with the instrument "
+          f"roll at its upper limit ({tp_info['tp_lim'][0]}, task scales "
+          f"{', '.join(tp_info['tp_lim'][1])})")
     print(f"  one thread: batched FK {fmt_r(fk_rate['rcmarm1'])}, batched Jacobian "
           f"{fmt_r(j_rate['rcmarm1'])}")
     print(f"  simulate(): 5 s reach at 1 kHz, spherical mode ({res_sim.steps} steps, "

@@ -2,9 +2,11 @@
  * rcmarm._core: the compiled fast path of rcmarm's kinematics and resolved-rates control.
  *
  * The readable reference is the Python code (kinematics/fk.py, kinematics/jacobian.py,
- * control/twist.py, control/solvers/dls.py, control/resolved_rates.py). This file computes the
- * same quantities from the same flat model arrays (model/tree.py, model/coupling.py); the tests
- * (tests/kinematics/test_fast.py, tests/control/test_fast_step.py) hold the two to 1e-12.
+ * control/twist.py, control/solvers/dls.py, control/resolved_rates.py, control/task_priority.py,
+ * control/priority/sns.py). This file computes the same quantities from the same flat model
+ * arrays (model/tree.py, model/coupling.py); the tests (tests/kinematics/test_fast.py,
+ * tests/control/test_fast_step.py, tests/control/test_fast_task_priority.py) hold the two to
+ * 1e-12 (1e-11 for the task-priority rates).
  * docs/performance.md explains the design and the measurements behind it. Equation numbers are
  * those of the design document (Arm Kinematics and Control Algorithm, Arm Version 1.0).
  *
@@ -16,7 +18,9 @@
  *   4. the Model type: pose, fk_all, poses, jacobian, fk_rows, jacobian_rows
  *   5. the resolved-rates step: twist (eqs. 16-20), damped least squares (eq. 21), limits,
  *      integration (eq. 23), as the Stepper type
- *   6. module set-up
+ *   6. the task-priority step of the default stack (rcm > pose > limit_avoidance, joint limits)
+ *      with saturation in the null space, as the TaskPriorityStep type
+ *   7. module set-up
  *
  * Single calls hold the GIL and use per-object scratch memory; the batch calls release the GIL
  * and use their own buffers, so a Python thread pool can run them side by side on one model.
@@ -131,6 +135,7 @@ enum { J_FIXED = 0, J_REV_X, J_REV_Y, J_REV_Z, J_REV, J_PRISM };
 
 #define RCM_LANES 8      /* configurations per batch block: 2 AVX2 registers a quantity */
 #define LIMIT_TOL 1e-12  /* control/resolved_rates.py: _LIMIT_TOL */
+#define RATE_TOL 1e-12   /* control/resolved_rates.py: _RATE_TOL (an outward rate that blocks) */
 #define AXIS_SNAP 1e-15  /* |off-axis component| below which a unit axis counts as x, y or z */
 
 typedef struct {
@@ -1267,35 +1272,47 @@ static void log_so3(const double *R, double *w)
 }
 
 /* Eq. 17: zero inside p_eps, p_e / (n_t dt) in the slow-down zone, else v_max along p_e. */
-static void linear_velocity(const StepperObject *s, const double *pe, double *v)
+static void lin_vel(double p_eps, double n_t, double v_max, double dt, const double *pe,
+                    double *v)
 {
     const double d = sqrt(dot3(pe, pe));
-    if (d < s->p_eps) {
+    if (d < p_eps) {
         v[0] = v[1] = v[2] = 0.0;
-    } else if (d < s->n_t * s->v_max * s->dt) {
-        const double den = s->n_t * s->dt;
+    } else if (d < n_t * v_max * dt) {
+        const double den = n_t * dt;
         for (int i = 0; i < 3; ++i)
             v[i] = pe[i] / den;
     } else {
         for (int i = 0; i < 3; ++i)
-            v[i] = s->v_max * pe[i] / d;
+            v[i] = v_max * pe[i] / d;
     }
 }
 
 /* Eq. 19 with the unit axis (control/twist.py): rotvec = theta u -> omega. */
-static void angular_velocity(const StepperObject *s, const double *rv, double *w)
+static void ang_vel(double theta_eps, double n_r, double w_max, double dt, const double *rv,
+                    double *w)
 {
     const double th = sqrt(dot3(rv, rv));
-    if (th < s->theta_eps) {
+    if (th < theta_eps) {
         w[0] = w[1] = w[2] = 0.0;
-    } else if (th < s->n_r * s->w_max * s->dt) {
-        const double den = s->n_r * s->dt;
+    } else if (th < n_r * w_max * dt) {
+        const double den = n_r * dt;
         for (int i = 0; i < 3; ++i)
             w[i] = rv[i] / den;
     } else {
         for (int i = 0; i < 3; ++i)
-            w[i] = s->w_max * rv[i] / th;
+            w[i] = w_max * rv[i] / th;
     }
+}
+
+static void linear_velocity(const StepperObject *s, const double *pe, double *v)
+{
+    lin_vel(s->p_eps, s->n_t, s->v_max, s->dt, pe, v);
+}
+
+static void angular_velocity(const StepperObject *s, const double *rv, double *w)
+{
+    ang_vel(s->theta_eps, s->n_r, s->w_max, s->dt, rv, w);
 }
 
 /* ---------------------------------------------------------------- damped least squares */
@@ -1928,14 +1945,15 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
     }
 
     dls_solve(self->sigma0, self->lambda_max, Jt, rows, k, k, tw, qd, &smin, &lam, dwork);
-    /* A joint at a limit that the solution pushes further out is removed and the task
-     * re-solved with the others (resolved_rates.py). */
+    /* A joint at a limit that the solution pushes further out (faster than RATE_TOL: a rate at
+     * rounding level is no push) is removed and the task re-solved with the others
+     * (resolved_rates.py). */
     int nblocked = 0;
     for (;;) {
         int out = 0;
         for (int c = 0; c < k; ++c) {
-            const int o = act[c] && (((qj[c] <= lo[c] + LIMIT_TOL) && (qd[c] < 0.0)) ||
-                                     ((qj[c] >= hi[c] - LIMIT_TOL) && (qd[c] > 0.0)));
+            const int o = act[c] && (((qj[c] <= lo[c] + LIMIT_TOL) && (qd[c] < -RATE_TOL)) ||
+                                     ((qj[c] >= hi[c] - LIMIT_TOL) && (qd[c] > RATE_TOL)));
             if (o) {
                 act[c] = 0;
                 out = 1;
@@ -2068,7 +2086,1073 @@ static PyTypeObject StepperType = {
 };
 
 /* ------------------------------------------------------------------------------------------ */
-/* 6. Module                                                                                    */
+/* 6. The task-priority step                                                                    */
+/* ------------------------------------------------------------------------------------------ */
+/*
+ * TaskPriority.step (control/task_priority.py) for the default stack, rcm > pose >
+ * limit_avoidance with joint_limits at every level, solved by saturation in the null space
+ * (control/priority/sns.py), fused in one call: FK, the two Jacobians, the twist (eqs. 16-20),
+ * the tasks' velocities and rate bounds, the three SNS levels with their saturation loops,
+ * q_des (eq. 23), the blocked joints and the per-task figures.
+ *
+ * The reference works with explicit n x n projectors P_k. Here the null space of the levels above
+ * is carried as an orthonormal basis N (n x c, P = N N^T): every matrix the reference decomposes
+ * is M P = (M N) N^T, whose SVD is that of the small M N = U S W^T with right vectors N W. So
+ * each decomposition is of an m x c matrix (on the arm: 3 x 11, 6 x 8, then 11 x 2 for the
+ * objective J = I; S N for the saturated rows S), and the next null space is N W[:, rank:]. The
+ * SVD needs the complete right factor W (its null space too): a wide M N (m < c) is first reduced
+ * by Householder QR of (M N)^T = Q [R; 0], then the m x m R^T goes through the two Jacobi stages
+ * of the DLS solver (Gram eigenvectors, one-sided Jacobi), and W = Q diag(Z, I). The
+ * pseudo-inverses, projectors and singular values are unique (given the rank), so they agree
+ * with the reference's LAPACK SVD to rounding. The decisions of the saturation loop (which joint
+ * limits the task scale, the best scale, the rank) follow sns.py exactly; where the reference
+ * decides one by rounding noise (docs/performance.md), the two may differ.
+ *
+ * sns keeps every level's q_dot within the bounds (it clips), so TaskPriority's overall scaling
+ * of the solution is always 1 here and is not computed.
+ */
+
+#define TP_RCOND_SAT 1e-10 /* priority/base.py RCOND: _saturate always uses the default rcond */
+#define TP_BOUND_TOL 1e-12 /* priority/base.py BOUND_TOL */
+#define TP_SCALE_TOL 1e-9  /* task_priority.py _SCALE_TOL */
+
+/* Jacobi stages for d > GRAM_MAX (cyclic-by-row order; the stopping rules of jacobi_gram_d and
+ * jacobi_onesided_d). Reached only by unusual stacks or arms (large null spaces). */
+static void jacobi_gram_g(double *A, double *P, const int d, const int ld)
+{
+    for (int i = 0; i < d; ++i)
+        for (int j = 0; j < d; ++j)
+            P[i * ld + j] = i == j ? 1.0 : 0.0;
+    for (int sweep = 0; sweep < 40; ++sweep) {
+        int rotated = 0;
+        double worst = 0.0;
+        for (int p = 0; p < d - 1; ++p)
+            for (int q = p + 1; q < d; ++q) {
+                const double apq = A[p * ld + q], scale = sqrt(fabs(A[p * ld + p] * A[q * ld + q]));
+                if (!(fabs(apq) > 1e-8 * scale) || apq == 0.0)
+                    continue;
+                worst = fabs(apq) > worst * scale ? fabs(apq) / scale : worst;
+                double c, s, t;
+                schur2(A[p * ld + p], A[q * ld + q], apq, &c, &s, &t);
+                rotated = 1;
+                A[p * ld + p] -= t * apq;
+                A[q * ld + q] += t * apq;
+                A[p * ld + q] = A[q * ld + p] = 0.0;
+                for (int i = 0; i < d; ++i) {
+                    if (i != p && i != q) {
+                        const double aip = A[i * ld + p], aiq = A[i * ld + q];
+                        A[i * ld + p] = A[p * ld + i] = c * aip - s * aiq;
+                        A[i * ld + q] = A[q * ld + i] = s * aip + c * aiq;
+                    }
+                    const double pip = P[i * ld + p], piq = P[i * ld + q];
+                    P[i * ld + p] = c * pip - s * piq;
+                    P[i * ld + q] = s * pip + c * piq;
+                }
+            }
+        if (!rotated || worst < 1e-4)
+            break;
+    }
+}
+
+static void jacobi_onesided_g(double *W, const int L, double *P, const int d, const int ld)
+{
+    double *nrm = W + (size_t)d * L; /* d more doubles after the columns */
+    for (int i = 0; i < d; ++i) {
+        double a = 0.0;
+        for (int r = 0; r < L; ++r)
+            a += W[i * L + r] * W[i * L + r];
+        nrm[i] = a;
+    }
+    for (int sweep = 0; sweep < 30; ++sweep) {
+        int rotated = 0;
+        for (int p = 0; p < d - 1; ++p)
+            for (int q = p + 1; q < d; ++q) {
+                double *wp = W + p * L, *wq = W + q * L;
+                double g = 0.0;
+                for (int i = 0; i < L; ++i)
+                    g += wp[i] * wq[i];
+                if (!(fabs(g) > 1e-15 * sqrt(nrm[p] * nrm[q])) || g == 0.0)
+                    continue;
+                double c, s, t;
+                schur2(nrm[p], nrm[q], g, &c, &s, &t);
+                rotated = 1;
+                double a = 0.0, b = 0.0;
+                for (int i = 0; i < L; ++i) {
+                    const double x = wp[i], y = wq[i];
+                    wp[i] = c * x - s * y;
+                    wq[i] = s * x + c * y;
+                    a += wp[i] * wp[i];
+                    b += wq[i] * wq[i];
+                }
+                nrm[p] = a, nrm[q] = b;
+                for (int i = 0; i < d; ++i) {
+                    const double x = P[i * ld + p], y = P[i * ld + q];
+                    P[i * ld + p] = c * x - s * y;
+                    P[i * ld + q] = s * x + c * y;
+                }
+            }
+        if (!rotated)
+            break;
+    }
+}
+
+/*
+ * SVD of a tall A (m x d, m >= d, row-major, leading dimension lda): A Z = [s_0 u_0, ...],
+ * s descending. sig (d), U (column i at U + i * m), Z (d x d, row-major, ldz), orthogonal.
+ * With stage1, the two stages of dls_solve: eigenvectors Z0 of A^T A, then one-sided Jacobi on
+ * A Z0; without, one-sided Jacobi on A itself (for an A preconditioned by pivoted QR).
+ * work: 2 gs^2 + d (m + 1) + d doubles, gs = max(d, GRAM_MAX).
+ */
+static void svd_tall(const double *A, int m, int d, int lda, double *sig, double *U, double *Z,
+                     int ldz, double *work, int stage1)
+{
+    if (d <= 0)
+        return;
+    const int gs = d <= GRAM_MAX ? GRAM_MAX : d;
+    double *G = work, *P = G + gs * gs, *C = P + gs * gs, *s2 = C + d * (m + 1);
+    int idx[64];
+    int *ord = d <= 64 ? idx : (int *)(s2 + d); /* d <= 64 always for the arms we know */
+    if (stage1) {
+        for (int i = 0; i < d; ++i)
+            for (int j = i; j < d; ++j) {
+                double acc = 0.0;
+                for (int r = 0; r < m; ++r)
+                    acc += A[r * lda + i] * A[r * lda + j];
+                G[i * gs + j] = G[j * gs + i] = acc;
+            }
+        if (d <= GRAM_MAX)
+            jacobi_gram(G, P, d);
+        else
+            jacobi_gram_g(G, P, d, gs);
+    } else {
+        for (int i = 0; i < d; ++i)
+            for (int j = 0; j < d; ++j)
+                P[i * gs + j] = i == j ? 1.0 : 0.0;
+    }
+    for (int x = 0; x < m; ++x) {
+        double row[64];
+        for (int i = 0; i < d; ++i)
+            row[i] = 0.0;
+        for (int c = 0; c < d; ++c) {
+            const double a = A[x * lda + c];
+            const double *pc = P + c * gs;
+            for (int i = 0; i < d; ++i)
+                row[i] += a * pc[i];
+        }
+        for (int i = 0; i < d; ++i)
+            C[i * m + x] = row[i];
+    }
+    if (d <= GRAM_MAX)
+        jacobi_onesided(C, m, P, d);
+    else
+        jacobi_onesided_g(C, m, P, d, gs);
+    for (int i = 0; i < d; ++i) {
+        double a = 0.0;
+        for (int x = 0; x < m; ++x)
+            a += C[i * m + x] * C[i * m + x];
+        s2[i] = a;
+        ord[i] = i;
+    }
+    for (int i = 1; i < d; ++i) { /* descending, as LAPACK */
+        const int o = ord[i];
+        int k = i;
+        while (k > 0 && s2[ord[k - 1]] < s2[o]) {
+            ord[k] = ord[k - 1];
+            --k;
+        }
+        ord[k] = o;
+    }
+    for (int k = 0; k < d; ++k) {
+        const int i = ord[k];
+        const double s = sqrt(s2[i]);
+        sig[k] = s;
+        for (int r = 0; r < d; ++r)
+            Z[r * ldz + k] = P[r * gs + i];
+        const double f = s > 0.0 ? 1.0 / s : 0.0;
+        for (int x = 0; x < m; ++x)
+            U[k * m + x] = C[i * m + x] * f;
+    }
+}
+
+/*
+ * SVD of B (m x c, row-major, ldb) with the complete right factor: B = U diag(sig) W[:, :p]^T,
+ * p = min(m, c), sig descending; W (c x c, row-major, ldw) orthogonal, its columns after the
+ * nonzero singular values spanning the null space of B. U: column i at U + i * m.
+ * m > c: the two Jacobi stages on B. m <= c: Householder QR of B^T with column pivoting,
+ * B^T Pi = Q [R; 0], then one-sided Jacobi on R^T = U' S Z^T (the pivoting grades R, which
+ * leaves R^T's columns nearly orthogonal: ~4 sweeps on the arm's 6 x 8 instead of the 5 + 2 of
+ * the two stages), U = Pi U', W = Q diag(Z, I).
+ */
+static void svd_full(const double *B, int m, int c, int ldb, double *sig, double *U, double *W,
+                     int ldw, double *work)
+{
+    if (m > c) {
+        svd_tall(B, m, c, ldb, sig, U, W, ldw, work, 1);
+        return;
+    }
+    double *X = work;       /* column j (row j of B): X + j * c; it then holds the reflector */
+    double *tau = X + m * c; /* m */
+    double *A = tau + m;     /* m x m: R^T */
+    double *Z = A + m * m;   /* m x m */
+    double *w2 = Z + m * m;
+    int perm[64];
+    for (int j = 0; j < m; ++j) {
+        perm[j] = j;
+        for (int i = 0; i < c; ++i)
+            X[j * c + i] = B[j * ldb + i];
+    }
+    for (int j = 0; j < m; ++j) {
+        { /* column pivoting: the remaining row of B with the largest norm */
+            int best = j;
+            double bn = -1.0;
+            for (int k = j; k < m; ++k) {
+                double a = 0.0;
+                for (int i = j; i < c; ++i)
+                    a += X[k * c + i] * X[k * c + i];
+                if (a > bn)
+                    bn = a, best = k;
+            }
+            if (best != j) {
+                for (int i = 0; i < c; ++i) {
+                    const double t = X[j * c + i];
+                    X[j * c + i] = X[best * c + i];
+                    X[best * c + i] = t;
+                }
+                for (int i = 0; i < j; ++i) { /* R's rows above j are stored in A */
+                    const double t = A[j * m + i];
+                    A[j * m + i] = A[best * m + i];
+                    A[best * m + i] = t;
+                }
+                const int t = perm[j];
+                perm[j] = perm[best];
+                perm[best] = t;
+            }
+        }
+        double *x = X + j * c + j;
+        const int L = c - j;
+        double xn2 = 0.0;
+        for (int i = 1; i < L; ++i)
+            xn2 += x[i] * x[i];
+        const double alpha = x[0];
+        double beta;
+        if (xn2 == 0.0) { /* already e_0 times alpha: no reflection */
+            tau[j] = 0.0;
+            beta = alpha;
+        } else {
+            beta = -copysign(sqrt(alpha * alpha + xn2), alpha);
+            tau[j] = (beta - alpha) / beta;
+            const double sc = 1.0 / (alpha - beta);
+            for (int i = 1; i < L; ++i)
+                x[i] *= sc;
+        }
+        x[0] = 1.0;
+        A[j * m + j] = beta; /* R_jj */
+        for (int k = j + 1; k < m; ++k) {
+            double *y = X + k * c + j;
+            if (tau[j] != 0.0) {
+                double s = 0.0;
+                for (int i = 0; i < L; ++i)
+                    s += x[i] * y[i];
+                s *= tau[j];
+                for (int i = 0; i < L; ++i)
+                    y[i] -= s * x[i];
+            }
+            A[k * m + j] = y[0]; /* R_jk, i.e. (R^T)_kj */
+            A[j * m + k] = 0.0;
+        }
+    }
+    svd_tall(A, m, m, m, sig, U, Z, m, w2, 0);
+    { /* Pi^T B = R^T Q1^T: U's rows back in B's order */
+        double tmpu[64];
+        for (int k = 0; k < m; ++k) {
+            for (int x = 0; x < m; ++x)
+                tmpu[perm[x]] = U[k * m + x];
+            for (int x = 0; x < m; ++x)
+                U[k * m + x] = tmpu[x];
+        }
+    }
+    for (int r = 0; r < c; ++r)
+        for (int k = 0; k < c; ++k)
+            W[r * ldw + k] = (r < m && k < m) ? Z[r * m + k] : (r == k ? 1.0 : 0.0);
+    double *sv = w2; /* c: v^T W, row by row (contiguous) */
+    for (int j = m - 1; j >= 0; --j) { /* W = H_0 ... H_{m-1} diag(Z, I) */
+        if (tau[j] == 0.0)
+            continue;
+        const double *v = X + j * c + j;
+        for (int k = 0; k < c; ++k)
+            sv[k] = 0.0;
+        for (int i = j; i < c; ++i) {
+            const double vi = v[i - j];
+            const double *RCM_RESTRICT wr = W + i * ldw;
+            for (int k = 0; k < c; ++k)
+                sv[k] += vi * wr[k];
+        }
+        for (int i = j; i < c; ++i) {
+            const double ti = tau[j] * v[i - j];
+            double *RCM_RESTRICT wr = W + i * ldw;
+            for (int k = 0; k < c; ++k)
+                wr[k] -= ti * sv[k];
+        }
+    }
+}
+
+/* C (r x k, ldc) = A (r x l, lda) B (l x k, ldb), row by row in axpy form (contiguous rows). */
+static void mat_mul(const double *RCM_RESTRICT A, int lda, const double *RCM_RESTRICT B, int ldb,
+                    double *RCM_RESTRICT C, int ldc, int r, int l, int k)
+{
+    for (int i = 0; i < r; ++i) {
+        double *ci = C + i * ldc;
+        for (int x = 0; x < k; ++x)
+            ci[x] = 0.0;
+        for (int j = 0; j < l; ++j) {
+            const double a = A[i * lda + j];
+            const double *bj = B + j * ldb;
+            for (int x = 0; x < k; ++x)
+                ci[x] += a * bj[x];
+        }
+    }
+}
+
+/* One decomposition of the solver (priority/base.py Decomposition) of M P = (M N) N^T: the
+ * singular values, U, and V = N W (n x c, leading dimension n): its first `rank` columns span the
+ * row space, the others the rest of range(N). */
+typedef struct {
+    int p, rank, c;
+    double *sig, *U, *V;
+} TpDec;
+
+typedef struct {
+    PyObject_HEAD
+    ModelObject *model;
+    int n;
+    int ins;                                  /* insertion joint, -1: no depth bound */
+    double ins_axis[3];
+    double *lower, *upper, *vlim, *mid, *inv; /* (n): URDF limits; limit_avoidance's centre, 1/span */
+    double dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, min_depth;
+    double sigma0, lambda_max, rcond;         /* the sns solver */
+    double rcm_gain, la_gain, jl_gain, jl_margin, jl_vscale;
+    int jl_hard;                              /* also intersect with JointLimits() */
+    Plan plan;
+    int s_eef, s_rcm, s_ins, s_wr;
+    int *ch_eef, n_ch_eef, *ch_rcm, n_ch_rcm;  /* chain slots in tree order (= robot.jacobian) */
+    double *scr;
+    size_t nscr;
+    PyObject *keys;     /* the TaskReport field names (7) */
+    PyObject *labels;   /* ((name, type) of rcm, pose, limit_avoidance, joint_limits) */
+    PyObject *statuses; /* STEP_STATUSES */
+} TPObject;
+
+/* Scratch of one call, carved from TPObject.scr. */
+typedef struct {
+    double *B, *W, *svdw;          /* the SVD: input, right factor, work */
+    double *V1, *V2, *V3, *Vc, *Vs, *Nb; /* n x n each */
+    double *sig1, *sig2, *sig3, *sigc, *sigs; /* n each */
+    double *U1, *U2, *U3, *Uc, *Us; /* n * n each */
+    double *a, *b, *base, *qtry, *qprev, *besta, *bestb, *vsat, *tmp, *Jb;
+    int *free_, *sat;
+} TpWork;
+
+static void tp_carve(TPObject *s, TpWork *w)
+{
+    const size_t n = (size_t)s->n, nn = n * n;
+    double *p = s->scr;
+    w->B = p, p += nn;
+    w->W = p, p += nn;
+    w->V1 = p, p += nn;
+    w->V2 = p, p += nn;
+    w->V3 = p, p += nn;
+    w->Vc = p, p += nn;
+    w->Vs = p, p += nn;
+    w->Nb = p, p += nn;
+    w->U1 = p, p += nn;
+    w->U2 = p, p += nn;
+    w->U3 = p, p += nn;
+    w->Uc = p, p += nn;
+    w->Us = p, p += nn;
+    w->sig1 = p, p += n;
+    w->sig2 = p, p += n;
+    w->sig3 = p, p += n;
+    w->sigc = p, p += n;
+    w->sigs = p, p += n;
+    w->a = p, p += n;
+    w->b = p, p += n;
+    w->base = p, p += n;
+    w->qtry = p, p += n;
+    w->qprev = p, p += n;
+    w->besta = p, p += n;
+    w->bestb = p, p += n;
+    w->vsat = p, p += n;
+    w->tmp = p, p += n;
+    w->Jb = p, p += n;
+    w->free_ = (int *)p, p += n;
+    w->sat = (int *)p, p += n;
+    w->svdw = p; /* the rest: the SVD's work */
+}
+
+static size_t tp_scratch_size(int n_)
+{
+    const size_t n = (size_t)n_, nn = n * n, gs = n > GRAM_MAX ? n : GRAM_MAX;
+    return 13 * nn + 17 * n + (4 * nn + 6 * n + 4 * gs * gs + 64);
+}
+
+/* The decomposition of J N (J: m x n row-major, NULL for the identity, m = n; N: n x c with
+ * leading dimension n, NULL for the identity, c = n) with rank decided at rcond. */
+static void tp_dec(const TPObject *s, TpWork *w, const double *J, int m, const double *N, int c,
+                   double rcond, double *sig, double *U, double *V, TpDec *d)
+{
+    const int n = s->n;
+    const double *B;
+    int ldb;
+    if (!J && !N) {
+        for (int i = 0; i < n; ++i)
+            for (int j = 0; j < n; ++j)
+                w->B[i * n + j] = i == j ? 1.0 : 0.0;
+        B = w->B, ldb = n;
+    } else if (!J) {
+        B = N, ldb = n; /* I N = N */
+    } else if (!N) {
+        B = J, ldb = n; /* J I = J */
+    } else {
+        mat_mul(J, n, N, n, w->B, c, m, n, c);
+        B = w->B, ldb = c;
+    }
+    const int p = m < c ? m : c;
+    d->p = p, d->c = c, d->sig = sig, d->U = U, d->V = V;
+    d->rank = 0;
+    if (c == 0)
+        return;
+    svd_full(B, m, c, ldb, sig, U, w->W, c, w->svdw);
+    const double tol = rcond * (p > 0 && sig[0] > 1.0 ? sig[0] : 1.0);
+    for (int i = 0; i < p; ++i)
+        d->rank += sig[i] > tol;
+    if (!N) {
+        for (int i = 0; i < n; ++i)
+            for (int k = 0; k < c; ++k)
+                V[i * n + k] = w->W[i * c + k];
+    } else {
+        mat_mul(N, n, w->W, c, V, n, n, c, c);
+    }
+}
+
+/* priority/base.py max_feasible_scale: the largest s in [0, 1] with lb <= s a + b <= ub on the
+ * free joints and the joint that limits it (*jout, -1 if none); -1 if no s is feasible. */
+static double tp_max_scale(const double *a, const double *b, const double *lb, const double *ub,
+                           const int *free_, int n, int *jout)
+{
+    double s_lo = -INFINITY, s_hi = INFINITY;
+    int j = -1;
+    for (int i = 0; i < n; ++i) {
+        double smin = -INFINITY, smax = INFINITY;
+        if (free_[i]) {
+            const double lo = lb[i] - b[i], hi = ub[i] - b[i];
+            if (fabs(a[i]) > 1e-15) {
+                const double s1 = lo / a[i], s2 = hi / a[i];
+                smin = a[i] < 0 ? s2 : s1;
+                smax = a[i] < 0 ? s1 : s2;
+            } else if (lo > TP_BOUND_TOL || hi < -TP_BOUND_TOL) {
+                *jout = -1; /* a joint the task cannot move is out of its bounds */
+                return -1.0;
+            }
+        }
+        if (smin > s_lo)
+            s_lo = smin;
+        if (i == 0 || smax < s_hi) { /* np.argmin: the first smallest */
+            s_hi = smax;
+            j = i;
+        }
+    }
+    if (s_lo < 0.0)
+        s_lo = 0.0;
+    if (s_hi >= 1.0) {
+        s_hi = 1.0;
+        j = -1;
+    }
+    *jout = j;
+    if (s_hi < s_lo - 1e-12 || s_hi < 0.0)
+        return -1.0;
+    return s_hi;
+}
+
+typedef struct {
+    double scale, smin, lam;
+    int rank;
+} TpLevel;
+
+static inline double clip(double x, double lo, double hi)
+{
+    const double y = x > lo ? x : lo; /* np.clip = minimum(maximum(x, lo), hi) */
+    return y < hi ? y : hi;
+}
+
+/* y = base - V_r diag(f) U_r^T v, or V_r diag(f) U_r^T v when base is NULL (the damped inverse
+ * of a decomposition applied to v). */
+static void tp_apply_inv(const TpDec *d, int n, int m, const double *f, const double *v,
+                         const double *base, double *y)
+{
+    double proj[64];
+    for (int i = 0; i < d->rank; ++i) {
+        double acc = 0.0;
+        for (int r = 0; r < m; ++r)
+            acc += d->U[i * m + r] * v[r];
+        proj[i] = f[i] * acc;
+    }
+    for (int x = 0; x < n; ++x) {
+        double acc = 0.0;
+        for (int i = 0; i < d->rank; ++i)
+            acc += d->V[x * n + i] * proj[i];
+        y[x] = base ? base[x] - acc : acc;
+    }
+}
+
+/*
+ * One level of SaturationInNullSpace (sns.py _level). J (m x n, NULL: the identity, an
+ * objective), t (m), N (n x c, leading dimension n; NULL: the identity), d0 = tp_dec(J, N).
+ * qd: in the rates of the levels above, out this level's.
+ */
+static void tp_level(const TPObject *s, TpWork *w, const double *J, int m, const double *t,
+                     const double *N, int c, const TpDec *d0, double *qd, const double *lb,
+                     const double *ub, TpLevel *res)
+{
+    const int n = s->n;
+    if (d0->rank == 0) {
+        res->scale = 1.0, res->smin = 0.0, res->lam = 0.0, res->rank = 0;
+        return;
+    }
+    double *a = w->a, *b = w->b, *base = w->base, *qt = w->qtry, *qp = w->qprev;
+    double f[64];
+    int *free_ = w->free_, *sat = w->sat, nsat = 0, have_best = 0;
+    double best_s = 0.0, best_smin = 0.0, best_lam = 0.0;
+    int best_rank = 0;
+    memcpy(qp, qd, sizeof(double) * (size_t)n);
+    memcpy(base, qd, sizeof(double) * (size_t)n);
+    for (int i = 0; i < n; ++i)
+        free_[i] = 1, w->vsat[i] = 0.0;
+    TpDec cur = *d0;
+    for (int it = 0; it < n + 1; ++it) {
+        const double smin = cur.sig[cur.rank - 1];
+        const double lam = damping_of(s->sigma0, s->lambda_max, smin), lam2 = lam * lam;
+        for (int i = 0; i < cur.rank; ++i)
+            f[i] = cur.sig[i] / (cur.sig[i] * cur.sig[i] + lam2);
+        tp_apply_inv(&cur, n, m, f, t, NULL, a); /* a = inv t */
+        const double *Jb = base;                 /* J base */
+        if (J) {
+            for (int r = 0; r < m; ++r) {
+                double acc = 0.0;
+                for (int i = 0; i < n; ++i)
+                    acc += J[r * n + i] * base[i];
+                w->Jb[r] = acc;
+            }
+            Jb = w->Jb;
+        }
+        tp_apply_inv(&cur, n, m, f, Jb, base, b); /* b = base - inv J base */
+        int viol = 0;
+        for (int i = 0; i < n; ++i) {
+            qt[i] = a[i] + b[i];
+            viol |= free_[i] && (qt[i] < lb[i] - TP_BOUND_TOL || qt[i] > ub[i] + TP_BOUND_TOL);
+        }
+        if (!viol) {
+            for (int i = 0; i < n; ++i)
+                qd[i] = clip(qt[i], lb[i], ub[i]);
+            res->scale = 1.0, res->smin = smin, res->lam = lam, res->rank = cur.rank;
+            return;
+        }
+        int j;
+        const double sc = tp_max_scale(a, b, lb, ub, free_, n, &j);
+        if (sc >= 0.0 && (!have_best || sc > best_s)) {
+            have_best = 1;
+            best_s = sc, best_smin = smin, best_lam = lam, best_rank = cur.rank;
+            memcpy(w->besta, a, sizeof(double) * (size_t)n);
+            memcpy(w->bestb, b, sizeof(double) * (size_t)n);
+        }
+        if (j < 0 || !free_[j]) { /* no joint limits s: take the worst violation */
+            double worst = -INFINITY;
+            j = 0;
+            for (int i = 0; i < n; ++i) {
+                double o = -INFINITY;
+                if (free_[i]) {
+                    const double o1 = lb[i] - qt[i], o2 = qt[i] - ub[i];
+                    o = o1 >= o2 ? o1 : o2;
+                }
+                if (o > worst) {
+                    worst = o;
+                    j = i;
+                }
+            }
+        }
+        w->vsat[j] = qt[j] > ub[j] ? ub[j] : lb[j];
+        sat[nsat++] = j;
+        free_[j] = 0;
+        /* _saturate: S P = (S N) N^T; base = qd_prev + (S P)^+ (v_S - S qd_prev), Pbar = P -
+         * (S P)^+ (S P), i.e. Nbar = N W_s[:, rank_s:]. */
+        TpDec ds;
+        {
+            double *Bs = w->Nb; /* rows sat of N, nsat x c (Nb is free until Nbar is built) */
+            for (int k = 0; k < nsat; ++k)
+                for (int i = 0; i < c; ++i)
+                    Bs[k * c + i] = N ? N[sat[k] * n + i] : (sat[k] == i ? 1.0 : 0.0);
+            const int p = nsat < c ? nsat : c;
+            ds.p = p, ds.c = c, ds.sig = w->sigs, ds.U = w->Us, ds.V = w->Vs, ds.rank = 0;
+            svd_full(Bs, nsat, c, c, ds.sig, ds.U, w->W, c, w->svdw);
+            const double tol = TP_RCOND_SAT * (p > 0 && ds.sig[0] > 1.0 ? ds.sig[0] : 1.0);
+            for (int i = 0; i < p; ++i)
+                ds.rank += ds.sig[i] > tol;
+            if (N) /* V_s = N W_s */
+                mat_mul(N, n, w->W, c, ds.V, n, n, c, c);
+            else
+                for (int i = 0; i < n; ++i)
+                    for (int k = 0; k < c; ++k)
+                        ds.V[i * n + k] = w->W[i * c + k];
+        }
+        {
+            double fs[64], rhs[64];
+            for (int i = 0; i < ds.rank; ++i)
+                fs[i] = ds.sig[i] / (ds.sig[i] * ds.sig[i]); /* Decomposition.inverse(0) */
+            for (int k = 0; k < nsat; ++k)
+                rhs[k] = w->vsat[sat[k]] - qp[sat[k]];
+            tp_apply_inv(&ds, n, nsat, fs, rhs, NULL, w->tmp);
+            for (int i = 0; i < n; ++i)
+                base[i] = qp[i] + w->tmp[i];
+        }
+        const int cb = c - ds.rank;
+        for (int i = 0; i < n; ++i) /* Nbar = V_s[:, rank_s:] */
+            for (int k = 0; k < cb; ++k)
+                w->Nb[i * n + k] = ds.V[i * n + ds.rank + k];
+        tp_dec(s, w, J, m, w->Nb, cb, s->rcond, w->sigc, w->Uc, w->Vc, &cur);
+        if (cur.rank < d0->rank || nsat == n)
+            break;
+    }
+    if (!have_best) { /* no feasible scaling at all: the level does nothing */
+        res->scale = 0.0, res->smin = d0->sig[d0->rank - 1], res->lam = 0.0, res->rank = d0->rank;
+        memcpy(qd, qp, sizeof(double) * (size_t)n);
+        return;
+    }
+    for (int i = 0; i < n; ++i)
+        qd[i] = clip(best_s * w->besta[i] + w->bestb[i], lb[i], ub[i]);
+    res->scale = best_s, res->smin = best_smin, res->lam = best_lam, res->rank = best_rank;
+}
+
+static void TP_dealloc(TPObject *self)
+{
+    Py_CLEAR(self->model);
+    Py_CLEAR(self->keys);
+    Py_CLEAR(self->labels);
+    Py_CLEAR(self->statuses);
+    free(self->lower);
+    free(self->ch_eef);
+    free(self->scr);
+    plan_free(&self->plan);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* TaskPriorityStep(model, eef_frame, rcm_frame, lower, upper, velocity, params, ins, ins_frame,
+ *                  wrist_frame, ins_axis, solver, tasks, keys, labels, statuses)
+ * params = (dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, min_depth); solver = (sigma0,
+ * lambda_max, rcond); tasks = (rcm_gain, limit_avoidance_gain, joint_limits_gain,
+ * joint_limits_margin, joint_limits_velocity_scale, hard); keys: the 7 TaskReport fields;
+ * labels: 4 (name, type) pairs; statuses: STEP_STATUSES. */
+static int TP_init(TPObject *self, PyObject *args, PyObject *kwds)
+{
+    ModelObject *model;
+    int eef, rcm, ins, ins_frame, wrist_frame, hard;
+    PyObject *o_lo, *o_hi, *o_vel, *o_ia, *keys, *labels, *statuses;
+    if (!PyArg_ParseTuple(args, "O!iiOOO(dddddddd)iiiO(ddd)(dddddp)O!O!O!:TaskPriorityStep",
+                          &ModelType, &model, &eef, &rcm, &o_lo, &o_hi, &o_vel, &self->dt,
+                          &self->v_max, &self->w_max, &self->p_eps, &self->theta_eps, &self->n_t,
+                          &self->n_r, &self->min_depth, &ins, &ins_frame, &wrist_frame, &o_ia,
+                          &self->sigma0, &self->lambda_max, &self->rcond, &self->rcm_gain,
+                          &self->la_gain, &self->jl_gain, &self->jl_margin, &self->jl_vscale,
+                          &hard, &PyTuple_Type, &keys, &PyTuple_Type, &labels, &PyTuple_Type,
+                          &statuses))
+        return -1;
+    if (check_ready(model) < 0)
+        return -1;
+    int ok = PyTuple_GET_SIZE(keys) == 7 && PyTuple_GET_SIZE(labels) == 4 &&
+             PyTuple_GET_SIZE(statuses) == 4;
+    for (int i = 0; ok && i < 4; ++i)
+        ok = PyTuple_Check(PyTuple_GET_ITEM(labels, i)) &&
+             PyTuple_GET_SIZE(PyTuple_GET_ITEM(labels, i)) == 2;
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "TaskPriorityStep: 7 keys, 4 (name, type) labels and "
+                                          "4 statuses expected");
+        return -1;
+    }
+    Py_INCREF(keys);
+    Py_XSETREF(self->keys, keys);
+    Py_INCREF(labels);
+    Py_XSETREF(self->labels, labels);
+    Py_INCREF(statuses);
+    Py_XSETREF(self->statuses, statuses);
+    const int n = model->n, nf = model->nf;
+    const int frames[4] = {eef, rcm, ins_frame, wrist_frame};
+    for (int i = 0; i < 4; ++i)
+        if (frames[i] < 0 || frames[i] >= nf) {
+            PyErr_SetString(PyExc_ValueError, "TaskPriorityStep: frame index out of range");
+            return -1;
+        }
+    if (ins >= n || n < 1 || n > 64) {
+        PyErr_SetString(PyExc_ValueError, "TaskPriorityStep: bad joint count or index");
+        return -1;
+    }
+    self->n = n;
+    self->ins = ins;
+    self->jl_hard = hard;
+    free(self->lower);
+    self->lower = (double *)malloc(sizeof(double) * (size_t)(5 * n + 1));
+    if (!self->lower) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->upper = self->lower + n;
+    self->vlim = self->upper + n;
+    self->mid = self->vlim + n;
+    self->inv = self->mid + n;
+    if (read_doubles(o_lo, n, self->lower, "lower") < 0 ||
+        read_doubles(o_hi, n, self->upper, "upper") < 0 ||
+        read_doubles(o_vel, n, self->vlim, "velocity") < 0 ||
+        read_doubles(o_ia, 3, self->ins_axis, "ins_axis") < 0)
+        return -1;
+    for (int i = 0; i < n; ++i) { /* tasks/joint_limit_avoidance.py limit_distance */
+        const double span = self->upper[i] - self->lower[i];
+        const int fin = isfinite(span) && span > 0;
+        self->mid[i] = fin ? 0.5 * (self->lower[i] + self->upper[i]) : 0.0;
+        self->inv[i] = fin ? 1.0 / span : 0.0;
+    }
+    plan_free(&self->plan);
+    if (plan_build(model, frames, 4, &self->plan) < 0)
+        return -1;
+    int *slots[4] = {&self->s_eef, &self->s_rcm, &self->s_ins, &self->s_wr};
+    for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < self->plan.nfr; ++j)
+            if (self->plan.fr[j] == frames[i])
+                *slots[i] = j;
+    free(self->ch_eef);
+    self->ch_eef = (int *)malloc(sizeof(int) * (size_t)(2 * self->plan.nfr + 2));
+    if (!self->ch_eef) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->ch_rcm = self->ch_eef + self->plan.nfr + 1;
+    /* The chains in tree order (the plan's slot order), as robot.jacobian accumulates them. */
+    int *chains[2] = {self->ch_eef, self->ch_rcm}, *cnt[2] = {&self->n_ch_eef, &self->n_ch_rcm};
+    const int tops[2] = {eef, rcm};
+    for (int k = 0; k < 2; ++k) {
+        *cnt[k] = 0;
+        for (int j = 0; j < self->plan.nfr; ++j) {
+            int on = 0;
+            for (int f = tops[k]; f >= 0 && !on; f = model->fr[f].parent)
+                on = self->plan.fr[j] == f;
+            if (on)
+                chains[k][(*cnt[k])++] = j;
+        }
+    }
+    free(self->scr);
+    self->nscr = tp_scratch_size(n) + (size_t)(12 * self->plan.nfr + 24 * n + 64);
+    self->scr = (double *)calloc(self->nscr, sizeof(double));
+    if (!self->scr) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    Py_INCREF(model);
+    Py_XSETREF(self->model, model);
+    return 0;
+}
+
+/* p0: the incision point, 3 finite numbers. */
+static int read_point3(PyObject *obj, double *p)
+{
+    if (PyArray_Check(obj) && PyArray_TYPE((PyArrayObject *)obj) == NPY_DOUBLE &&
+        PyArray_NDIM((PyArrayObject *)obj) == 1 && PyArray_DIM((PyArrayObject *)obj, 0) == 3 &&
+        PyArray_ISNOTSWAPPED((PyArrayObject *)obj) && PyArray_ISALIGNED((PyArrayObject *)obj)) {
+        for (int i = 0; i < 3; ++i)
+            p[i] = *(double *)PyArray_GETPTR1((PyArrayObject *)obj, i);
+        return 0;
+    }
+    npy_intp d[1] = {3};
+    PyArrayObject *a = as_array(obj, NPY_DOUBLE, 1, d, "incision point");
+    if (!a)
+        return -1;
+    memcpy(p, PyArray_DATA(a), 3 * sizeof(double));
+    Py_DECREF(a);
+    return 0;
+}
+
+static inline double norm_n(const double *x, int n)
+{
+    double a = 0.0;
+    for (int i = 0; i < n; ++i)
+        a += x[i] * x[i];
+    return sqrt(a);
+}
+
+/* One TaskReport's fields as a dict {name, type, residual, scale, rank, sigma_min, damping}. */
+static PyObject *tp_report(const TPObject *s, int k, double res, double scale, int rank,
+                           double smin, double lam)
+{
+    PyObject *d = PyDict_New(), *lab = PyTuple_GET_ITEM(s->labels, k);
+    if (!d)
+        return NULL;
+    PyObject *v[7] = {PyTuple_GET_ITEM(lab, 0), PyTuple_GET_ITEM(lab, 1),
+                      PyFloat_FromDouble(res), PyFloat_FromDouble(scale), PyLong_FromLong(rank),
+                      PyFloat_FromDouble(smin), PyFloat_FromDouble(lam)};
+    int ok = 1;
+    for (int i = 0; i < 7; ++i) {
+        ok = ok && v[i] && PyDict_SetItem(d, PyTuple_GET_ITEM(s->keys, i), v[i]) == 0;
+        if (i >= 2)
+            Py_XDECREF(v[i]);
+    }
+    if (!ok)
+        Py_CLEAR(d);
+    return d;
+}
+
+/*
+ * step(q, X_ref, p0) -> (q_next, qd, twist, status, position_error, orientation_error,
+ * sigma_min, damping, scale, blocked, rep_rcm, rep_pose, rep_limit_avoidance, rep_joint_limits)
+ * status: a STEP_STATUSES string; rep_*: the TaskReport fields as dicts.
+ */
+static PyObject *TP_step(TPObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "step(q, X_ref, p0)");
+        return NULL;
+    }
+    ModelObject *m = self->model;
+    if (!m) {
+        PyErr_SetString(PyExc_RuntimeError, "_core.TaskPriorityStep is not initialized");
+        return NULL;
+    }
+    const int n = self->n;
+    TpWork w;
+    tp_carve(self, &w);
+    double *T = self->scr + tp_scratch_size(n), *q = T + 12 * self->plan.nfr, *ts = q + n,
+           *tc = ts + n;
+    double *Jf = tc + n, *Jr = Jf + 6 * n;      /* 6 x n each */
+    double *lower = Jr + 6 * n, *lb = lower + n, *ub = lb + n, *t_la = ub + n, *clb = t_la + n,
+           *cub = clb + n;
+    double Xr[16], p0[3];
+    if (read_q(m, args[0], q) < 0 || read_target(args[1], Xr) < 0 || read_point3(args[2], p0) < 0)
+        return NULL;
+    npy_intp dn[1] = {n}, d6[1] = {6};
+    PyArrayObject *o_qn = (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE);
+    PyArrayObject *o_qd = o_qn ? (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE) : NULL;
+    PyArrayObject *o_tw = o_qd ? (PyArrayObject *)PyArray_SimpleNew(1, d6, NPY_DOUBLE) : NULL;
+    if (!o_tw) {
+        Py_XDECREF(o_qn);
+        Py_XDECREF(o_qd);
+        return NULL;
+    }
+    double *q_next = (double *)PyArray_DATA(o_qn), *qd = (double *)PyArray_DATA(o_qd),
+           *tw = (double *)PyArray_DATA(o_tw);
+
+    /* FK of the frames the step reads; the Jacobians of the end effector and the RCM frame. */
+    fk_lanes(m, &self->plan, q, T, ts, tc, 1);
+    jac_lanes(m, &self->plan, T, self->ch_eef, self->n_ch_eef, self->s_eef, NULL, Jf, 1);
+    jac_lanes(m, &self->plan, T, self->ch_rcm, self->n_ch_rcm, self->s_rcm, NULL, Jr, 1);
+    const double *Te = T + 12 * self->s_eef, *Tr = T + 12 * self->s_rcm;
+
+    /* The end effector's twist (eqs. 16-20): the pose task's velocity. */
+    double rv[3], Re[9];
+    const double pe[3] = {Xr[3] - Te[9], Xr[7] - Te[10], Xr[11] - Te[11]};
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j)
+            Re[3 * i + j] = Xr[4 * i] * Te[3 * j] + Xr[4 * i + 1] * Te[3 * j + 1] +
+                            Xr[4 * i + 2] * Te[3 * j + 2];
+    log_so3(Re, rv);
+    lin_vel(self->p_eps, self->n_t, self->v_max, self->dt, pe, tw);
+    ang_vel(self->theta_eps, self->n_r, self->w_max, self->dt, rv, tw + 3);
+    const double perr = sqrt(dot3(pe, pe)), oerr = sqrt(dot3(rv, rv));
+
+    /* Position bounds (ResolvedRates.joint_bounds: URDF limits, minimum insertion depth). */
+    memcpy(lower, self->lower, sizeof(double) * (size_t)n);
+    const double *upper = self->upper;
+    if (self->ins >= 0) {
+        const double *Ti = T + 12 * self->s_ins, *Tw = T + 12 * self->s_wr;
+        double z[3], dd[3];
+        for (int i = 0; i < 3; ++i) {
+            z[i] = Ti[3 * i] * self->ins_axis[0] + Ti[3 * i + 1] * self->ins_axis[1] +
+                   Ti[3 * i + 2] * self->ins_axis[2];
+            dd[i] = Tw[9 + i] - Tr[9 + i];
+        }
+        const double bnd = q[self->ins] + self->min_depth - dot3(dd, z);
+        if (bnd > lower[self->ins])
+            lower[self->ins] = bnd;
+    }
+
+    /* The tasks' velocities: rcm t = -gain (p - p0); limit_avoidance t = gain grad w. */
+    double t_rcm[3];
+    for (int i = 0; i < 3; ++i)
+        t_rcm[i] = (-self->rcm_gain) * (Tr[9 + i] - p0[i]);
+    for (int i = 0; i < n; ++i) {
+        const double r = (q[i] - self->mid[i]) * self->inv[i];
+        t_la[i] = (-self->la_gain) * ((r * self->inv[i]) / (double)n);
+    }
+    /* joint_limits: rate bounds (tasks/joint_limits.py bounds), and JointLimits() as well when
+     * the stack's differs from it. */
+    for (int pass = 0; pass < 1 + self->jl_hard; ++pass) {
+        const double gain = pass ? 1.0 : self->jl_gain, margin = pass ? 0.0 : self->jl_margin,
+                     vs = pass ? 1.0 : self->jl_vscale;
+        const double g_dt = gain / self->dt;
+        for (int i = 0; i < n; ++i) {
+            double lo = lower[i], hi = upper[i];
+            if (margin != 0.0) {
+                const int both = isfinite(lo) && isfinite(hi);
+                const double mid = both ? 0.5 * (lo + hi) : 0.0;
+                const double lo2 = lo + margin, hi2 = hi - margin;
+                lo = both ? (lo2 < mid ? lo2 : mid) : lo2;
+                hi = both ? (hi2 > mid ? hi2 : mid) : hi2;
+            }
+            const double v = vs * self->vlim[i];
+            double l = g_dt * (lo - q[i]), u = g_dt * (hi - q[i]);
+            l = -v >= l ? -v : l; /* np.maximum(-v, ...) */
+            u = v <= u ? v : u;
+            l = l <= 0.0 ? l : 0.0;
+            u = u >= 0.0 ? u : 0.0;
+            if (pass == 0) {
+                clb[i] = lb[i] = l;
+                cub[i] = ub[i] = u;
+            } else {
+                lb[i] = lb[i] >= l ? lb[i] : l;
+                ub[i] = ub[i] <= u ? ub[i] : u;
+            }
+        }
+    }
+
+    /* Level 1's decomposition (J_rcm) and level 2's (J_eef N1): sigma_min of the step is the
+     * sixth singular value of J_eef projected into the null space of the RCM task. */
+    TpDec d1, d2, d3;
+    tp_dec(self, &w, Jr, 3, NULL, n, self->rcond, w.sig1, w.U1, w.V1, &d1);
+    const double *N1 = w.V1 + d1.rank;
+    const int c1 = n - d1.rank;
+    tp_dec(self, &w, Jf, 6, N1, c1, self->rcond, w.sig2, w.U2, w.V2, &d2);
+    const double sigma_min = d2.p == 6 ? w.sig2[5] : 0.0;
+
+    int anyt = 0;
+    for (int r = 0; r < 6; ++r)
+        anyt |= tw[r] != 0.0;
+    PyObject *rep[4] = {NULL, NULL, NULL, NULL}, *blocked = NULL;
+    int status;
+    double damping = 0.0, scale = 1.0, jl_res = 0.0;
+    if (!anyt) { /* converged: no motion; residuals |t_k|, the other fields their defaults */
+        memcpy(q_next, q, sizeof(double) * (size_t)n);
+        memset(qd, 0, sizeof(double) * (size_t)n);
+        status = ST_CONVERGED;
+        blocked = PyTuple_New(0);
+        rep[0] = tp_report(self, 0, norm_n(t_rcm, 3), 1.0, 0, 0.0, 0.0);
+        rep[1] = tp_report(self, 1, norm_n(tw, 6), 1.0, 0, 0.0, 0.0);
+        rep[2] = tp_report(self, 2, norm_n(t_la, n), 1.0, 0, 0.0, 0.0);
+    } else {
+        TpLevel r1, r2, r3;
+        memset(qd, 0, sizeof(double) * (size_t)n);
+        tp_level(self, &w, Jr, 3, t_rcm, NULL, n, &d1, qd, lb, ub, &r1);
+        tp_level(self, &w, Jf, 6, tw, N1, c1, &d2, qd, lb, ub, &r2);
+        const double *N2 = w.V2 + d2.rank;
+        const int c2 = c1 - d2.rank;
+        tp_dec(self, &w, NULL, n, N2, c2, self->rcond, w.sig3, w.U3, w.V3, &d3);
+        tp_level(self, &w, NULL, n, t_la, N2, c2, &d3, qd, lb, ub, &r3);
+        /* The levels keep q̇ within [lb, ub] (clipped), so the controller's overall scaling is 1. */
+        double res[3], e[6];
+        for (int r = 0; r < 3; ++r) {
+            double acc = 0.0;
+            for (int i = 0; i < n; ++i)
+                acc += Jr[r * n + i] * qd[i];
+            e[r] = acc - t_rcm[r];
+        }
+        res[0] = norm_n(e, 3);
+        for (int r = 0; r < 6; ++r) {
+            double acc = 0.0;
+            for (int i = 0; i < n; ++i)
+                acc += Jf[r * n + i] * qd[i];
+            e[r] = acc - tw[r];
+        }
+        res[1] = norm_n(e, 6);
+        {
+            double acc = 0.0;
+            for (int i = 0; i < n; ++i)
+                acc += (qd[i] - t_la[i]) * (qd[i] - t_la[i]);
+            res[2] = sqrt(acc);
+        }
+        for (int i = 0; i < n; ++i) {
+            if (clb[i] - qd[i] > jl_res)
+                jl_res = clb[i] - qd[i];
+            if (qd[i] - cub[i] > jl_res)
+                jl_res = qd[i] - cub[i];
+        }
+        const TpLevel *rr[3] = {&r1, &r2, &r3};
+        for (int k = 0; k < 3; ++k) {
+            if (rr[k]->scale < scale)
+                scale = rr[k]->scale;
+            if (rr[k]->lam > damping)
+                damping = rr[k]->lam;
+        }
+        for (int k = 0; k < 3; ++k)
+            rep[k] = tp_report(self, k, res[k], rr[k]->scale, rr[k]->rank, rr[k]->smin,
+                               rr[k]->lam);
+        /* q_des = q + q̇ dt, clipped to the bounds (or to q where q is already outside). */
+        double amax = 0.0;
+        int nb = 0;
+        for (int i = 0; i < n; ++i) {
+            const double lo_c = lower[i] < q[i] ? lower[i] : q[i];
+            const double hi_c = upper[i] > q[i] ? upper[i] : q[i];
+            q_next[i] = clip(q[i] + qd[i] * self->dt, lo_c, hi_c);
+            if (fabs(qd[i]) > amax)
+                amax = fabs(qd[i]);
+            /* joints that end the step at a position limit (they hold the motion there) */
+            w.free_[i] = ((q_next[i] >= upper[i] - 1e-12) && (qd[i] >= 0.0)) ||
+                         ((q_next[i] <= lower[i] + 1e-12) && (qd[i] <= 0.0));
+            nb += w.free_[i];
+        }
+        blocked = PyTuple_New(nb);
+        if (blocked)
+            for (int i = 0, k = 0; i < n; ++i)
+                if (w.free_[i]) {
+                    PyObject *name = PyTuple_GET_ITEM(m->joint_names, i);
+                    Py_INCREF(name);
+                    PyTuple_SET_ITEM(blocked, k++, name);
+                }
+        if (amax == 0.0)
+            status = ST_STALLED;
+        else if (scale < 1.0 - TP_SCALE_TOL)
+            status = ST_LIMITED;
+        else
+            status = ST_MOVING;
+    }
+    rep[3] = tp_report(self, 3, jl_res, 1.0, 0, 0.0, 0.0);
+    if (!rep[0] || !rep[1] || !rep[2] || !rep[3] || !blocked) {
+        for (int k = 0; k < 4; ++k)
+            Py_XDECREF(rep[k]);
+        Py_XDECREF(blocked);
+        Py_DECREF(o_qn);
+        Py_DECREF(o_qd);
+        Py_DECREF(o_tw);
+        return NULL;
+    }
+    PyObject *st = PyTuple_GET_ITEM(self->statuses, status);
+    Py_INCREF(st);
+    /* N: the references are handed over (and released on failure). */
+    return Py_BuildValue("(NNNNdddddNNNNN)", o_qn, o_qd, o_tw, st, perr, oerr, sigma_min,
+                         damping, scale, blocked, rep[0], rep[1], rep[2], rep[3]);
+}
+
+static PyMethodDef TP_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))TP_step, METH_FASTCALL,
+     "step(q, X_ref, p0) -> (q_next, qd, twist, status, position_error, orientation_error, "
+     "sigma_min, damping, scale, blocked, levels, joint_limits_residual)"},
+    {NULL, NULL, 0, NULL}};
+
+static PyTypeObject TPType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rcmarm._core.TaskPriorityStep",
+    .tp_basicsize = sizeof(TPObject),
+    .tp_dealloc = (destructor)TP_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The task-priority step of the default stack (rcm > pose > limit_avoidance, "
+              "joint_limits) with sns, for one robot and parameters.",
+    .tp_methods = TP_methods,
+    .tp_init = (initproc)TP_init,
+    .tp_new = PyType_GenericNew,
+};
+
+/* ------------------------------------------------------------------------------------------ */
+/* 7. Module                                                                                    */
 /* ------------------------------------------------------------------------------------------ */
 
 static PyObject *set_errors(PyObject *mod, PyObject *args)
@@ -2175,7 +3259,45 @@ static PyObject *py_dls(PyObject *mod, PyObject *args)
     return Py_BuildValue("(Ndd)", qd, smin, lam);
 }
 
+/* _svd_full(B) -> (sig, U, W): the task-priority step's SVD with the complete right factor
+ * (tests): B (m x c) = U[:, :p] diag(sig) W[:, :p]^T, W (c x c) orthogonal. */
+static PyObject *py_svd_full(PyObject *mod, PyObject *arg)
+{
+    npy_intp dB[2] = {-1, -1};
+    PyArrayObject *B = as_array(arg, NPY_DOUBLE, 2, dB, "B");
+    if (!B)
+        return NULL;
+    const int m = (int)PyArray_DIM(B, 0), c = (int)PyArray_DIM(B, 1), p = m < c ? m : c;
+    if (m > 64 || c > 64) {
+        Py_DECREF(B);
+        PyErr_SetString(PyExc_ValueError, "_svd_full: at most 64 x 64");
+        return NULL;
+    }
+    const int nmax = m > c ? m : c;
+    npy_intp ds[1] = {p}, dU[2] = {p, m}, dW[2] = {c, c};
+    PyObject *sig = PyArray_SimpleNew(1, ds, NPY_DOUBLE), *U = PyArray_SimpleNew(2, dU, NPY_DOUBLE),
+             *W = PyArray_SimpleNew(2, dW, NPY_DOUBLE);
+    double *work = (double *)malloc(sizeof(double) * tp_scratch_size(nmax));
+    if (sig && U && W && work)
+        svd_full((const double *)PyArray_DATA(B), m, c, c,
+                 (double *)PyArray_DATA((PyArrayObject *)sig),
+                 (double *)PyArray_DATA((PyArrayObject *)U),
+                 (double *)PyArray_DATA((PyArrayObject *)W), c, work);
+    free(work);
+    Py_DECREF(B);
+    if (!sig || !U || !W || !work) {
+        Py_XDECREF(sig);
+        Py_XDECREF(U);
+        Py_XDECREF(W);
+        return work ? NULL : PyErr_NoMemory();
+    }
+    return Py_BuildValue("(NNN)", sig, U, W); /* U returned as (p, m): its columns as rows */
+}
+
 static PyMethodDef module_methods[] = {
+    {"_svd_full", py_svd_full, METH_O,
+     "_svd_full(B) -> (sig, Ut, W): the task-priority step's SVD, B = Ut.T diag(sig) "
+     "W[:, :p].T (tests)."},
     {"_dls", py_dls, METH_VARARGS,
      "_dls(J, t, sigma0, lambda_max) -> (qd, sigma_min, lambda): the step's DLS (tests)."},
     {"set_errors", set_errors, METH_VARARGS,
@@ -2193,7 +3315,8 @@ static struct PyModuleDef core_module = {
 PyMODINIT_FUNC PyInit__core(void)
 {
     import_array();
-    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&StepperType) < 0)
+    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&StepperType) < 0 ||
+        PyType_Ready(&TPType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&core_module);
     if (!m)
@@ -2209,8 +3332,10 @@ PyMODINIT_FUNC PyInit__core(void)
     }
     Py_INCREF(&ModelType);
     Py_INCREF(&StepperType);
+    Py_INCREF(&TPType);
     if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0 ||
-        PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0) {
+        PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0 ||
+        PyModule_AddObject(m, "TaskPriorityStep", (PyObject *)&TPType) < 0) {
         Py_DECREF(m);
         return NULL;
     }

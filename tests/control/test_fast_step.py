@@ -3,8 +3,10 @@
 Many random (q, target) pairs in all four modes on the bundled arm and the PSM, covering joints at
 their limits (blocked and re-solved), velocity- and position-scaled steps, damping near
 singularities, converged steps, the minimum-insertion-depth bound, and stalls: the same status and
-blocked joints, q_next, q̇ and the twist to 1e-12, σ_min to 1e-9. Also the DLS kernel on its own,
-the backend selection, errors and a whole simulated reach.
+blocked joints, q_next, q̇ and the twist to 1e-12, σ_min to 1e-9. A joint at a limit blocks only
+for an outward rate above 1e-12 (``_RATE_TOL``), so no choice depends on rounding noise and the
+statuses are always equal. Also the DLS kernel on its own, the backend selection, errors (the same
+messages) and a whole simulated reach.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from helpers import random_q
 from rcmarm import _core
 from rcmarm.control import ResolvedRates, ResolvedRatesParams
 from rcmarm.control.modes import Spherical
-from rcmarm.control.resolved_rates import _LIMIT_TOL
+from rcmarm.control.resolved_rates import _RATE_TOL
 from rcmarm.control.solvers import DampedLeastSquares
 from rcmarm.kinematics.so3 import exp_so3
 from rcmarm.sim import simulate
@@ -45,31 +47,11 @@ def _target(robot, ctrl, q, rng, kind: int):
     return Xr
 
 
-def _tie(robot, ctrl, q, Xr) -> bool:
-    """True when a joint sits at a bound with a rate at rounding level (|q̇| < 1e-12): the
-    reference then blocks it or not by the sign of rounding noise, which no second
-    implementation reproduces (e.g. cartesian5 with the orientation error inside θ_eps: the
-    rates of the tilting joints are exactly 0 in exact arithmetic)."""
-    X = robot.reference.fk(q)
-    task = ctrl.mode.task(robot, X, Xr, ctrl.params)
-    joints = np.array(ctrl.mode.joints(robot), dtype=int)
-    if not np.any(task.t) or joints.size == 0:
-        return False
-    lo, hi = ctrl.joint_bounds(robot, q, X)
-    qd = ctrl.solver.solve(task.J, task.t).qd
-    qj = q[joints]
-    at = (qj <= lo[joints] + _LIMIT_TOL) | (qj >= hi[joints] - _LIMIT_TOL)
-    return bool(np.any(at & (np.abs(qd) < 1e-12)))
-
-
 def compare(robot, ctrl, q, Xr, seen: Counter | None = None):
     a = ctrl.step(robot, q, Xr)
     b = ctrl._step_reference(robot, q, Xr)
-    if (a.status, a.blocked) != (b.status, b.blocked):
-        assert _tie(robot, ctrl, q, Xr), (a.status, b.status, a.blocked, b.blocked)
-        if seen is not None:
-            seen["tie"] += 1
-        return a, b
+    # A joint at a limit blocks only for an outward rate above _RATE_TOL: no rounding-noise ties.
+    assert (a.status, a.blocked) == (b.status, b.blocked)
     np.testing.assert_allclose(a.q, b.q, rtol=0, atol=TOL)
     np.testing.assert_allclose(a.qd, b.qd, rtol=0, atol=TOL)
     np.testing.assert_allclose(a.twist, b.twist, rtol=0, atol=TOL)
@@ -105,7 +87,6 @@ def test_fast_step_equals_reference(arm_model, mode):
             q[rng.integers(robot.n, size=2)] = 0.0
         compare(robot, ctrl, q, _target(robot, ctrl, q, rng, i % 4), seen)
     assert seen["converged"] > 0 and seen["moving"] + seen["limited"] + seen["stalled"] > 0
-    assert seen["tie"] <= 8, seen
     if seen["moving"] + seen["limited"] > 0:
         assert seen["blocked"] > 0 and seen["scaled"] > 0, seen
     else:  # the PSM's Cartesian modes: no Cartesian joints, and its RCM frame precedes the roll
@@ -153,6 +134,21 @@ def test_minimum_insertion_depth_bound(arm_model):
             seen["ins_scaled"] += b.scale < 1.0 and not b.blocked
             assert a.q[ins] >= lo - 1e-12
     assert seen["ins_blocked"] > 0 and seen["ins_scaled"] > 0, seen
+
+
+def test_a_rate_at_rounding_level_does_not_block(arm_v1):
+    """cartesian5 with no orientation error: the tilting joints' exact rates are 0 and come
+    out as ±1e-17. At a limit, the sign of that noise used to decide whether they blocked (and
+    the status); with the rate tolerance neither path blocks them."""
+    ctrl = ResolvedRates("cartesian5")
+    for j in (3, 4):  # Joint4, Joint5
+        for lim in (arm_v1.lower[j], arm_v1.upper[j]):
+            q = arm_v1.home.copy()
+            q[j] = lim
+            Xr = arm_v1.pose(q, ctrl.mode.frame(arm_v1))
+            Xr[:3, 3] += [0.01, -0.02, 0.005]
+            a, b = compare(arm_v1, ctrl, q, Xr)
+            assert 0.0 < abs(b.qd[j]) < _RATE_TOL and b.blocked == () and b.status == "moving"
 
 
 def test_all_mode_joints_blocked_stalls(arm_v1):
@@ -250,9 +246,12 @@ def test_errors(arm_v1):
         with pytest.raises(rcmarm.ConfigurationError) as ref:
             ctrl._step_reference(arm_v1, q, X)
         assert str(fast.value) == str(ref.value)
-    for bad in (np.eye(3), X * np.nan, "pose"):
-        with pytest.raises(rcmarm.ControlError, match="target"):
+    for bad in (np.eye(3), X * np.nan, "pose", [[1.0, 2.0], [3.0]], np.full((4, 4), np.inf)):
+        with pytest.raises(rcmarm.ControlError, match="target") as fast:
             ctrl.step(arm_v1, arm_v1.home, bad)
+        with pytest.raises(rcmarm.ControlError, match="target") as ref:
+            ctrl._step_reference(arm_v1, arm_v1.home, bad)
+        assert str(fast.value) == str(ref.value)
 
 
 def test_a_simulated_reach_is_the_same(arm_v1):

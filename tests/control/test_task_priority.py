@@ -394,7 +394,8 @@ def test_step_result_reports(arm_v1):
     st = ctrl.step(arm_v1, q0, X)
     Xe = arm_v1.pose(q0, "Link13")
     t, p_e, rv = twist_from_poses(X, Xe, PRM)
-    np.testing.assert_array_equal(st.twist, t)
+    # the compiled step (the default) computes the twist in C: equal to rounding
+    np.testing.assert_allclose(st.twist, t, rtol=0, atol=1e-15)
     assert st.position_error == pytest.approx(np.linalg.norm(p_e), abs=1e-15)
     assert st.orientation_error == pytest.approx(np.linalg.norm(rv), abs=1e-15)
     J_rcm = _J_rcm(arm_v1, q0)

@@ -25,6 +25,10 @@ __all__ = ["ResolvedRates", "StepResult", "STEP_STATUSES"]
 STEP_STATUSES = ("converged", "moving", "limited", "stalled")
 
 _LIMIT_TOL = 1e-12
+#: A joint at a limit blocks only when its rate pushes outward by more than this [rad/s, m/s]:
+#: a rate at rounding level (e.g. an exact 0 computed as ±1e-17) is no push, so the choice does
+#: not depend on rounding noise (both backends).
+_RATE_TOL = 1e-12
 BACKENDS = ("fast", "reference")
 # The built-in modes the compiled step implements (kind 0: a 6D pose task of the mode's frame;
 # kind 1: cartesian5's RCM point and roll-axis direction).
@@ -156,8 +160,9 @@ class ResolvedRates:
         """One control period: pose error → twist → joint rates → limits → q_des (eq. 23).
 
         ``q`` (n,) is the current configuration, ``X_ref`` (4, 4) the target pose of the
-        mode's frame in the base frame (not validated here: see :meth:`check_target`; the
-        compiled step refuses a NaN/inf target with :class:`ControlError`).
+        mode's frame in the base frame (its rotation and the RCM clearance are not validated
+        here: see :meth:`check_target`; a target that is not 4×4 or holds NaN/inf raises
+        :class:`ControlError`).
         """
         c = self._fast_cache  # reset when mode, solver, params or backend are assigned
         if c is None or c[0] is not robot or c[1] is not robot._fast:
@@ -191,9 +196,10 @@ class ResolvedRates:
         """:meth:`step` in numpy: any mode and solver; the definition the compiled step is
         tested against."""
         q = robot.check_q(q)
+        X_ref = target_array(X_ref)
         prm = self.params
         X = robot.fk(q)
-        task = self.mode.task(robot, X, np.asarray(X_ref, dtype=float), prm)
+        task = self.mode.task(robot, X, X_ref, prm)
         n = robot.n
         if not np.any(task.t):
             s = self.solver.solve(task.J, task.t)
@@ -208,11 +214,11 @@ class ResolvedRates:
         sigma_min, damping = sol.sigma_min, sol.damping
         qd = sol.qd
         while True:
-            # A joint at a limit that the solution pushes further out is removed and the task
-            # re-solved with the others (the commanded direction is then met as well as the
-            # remaining joints allow).
-            out = active & (((qj <= lo + _LIMIT_TOL) & (qd < 0)) |
-                            ((qj >= hi - _LIMIT_TOL) & (qd > 0)))
+            # A joint at a limit that the solution pushes further out (faster than _RATE_TOL) is
+            # removed and the task re-solved with the others (the commanded direction is then
+            # met as well as the remaining joints allow).
+            out = active & (((qj <= lo + _LIMIT_TOL) & (qd < -_RATE_TOL)) |
+                            ((qj >= hi - _LIMIT_TOL) & (qd > _RATE_TOL)))
             if not out.any():
                 break
             active &= ~out
@@ -249,6 +255,20 @@ class ResolvedRates:
             status = "moving"
         return StepResult(q_next, qd_full, task.t, status, task.position_error,
                           task.orientation_error, sigma_min, damping, scale, blocked)
+
+
+def target_array(X_ref: ArrayLike) -> NDArray[np.float64]:
+    """``X_ref`` as a finite (4, 4) float array, or :class:`ControlError` with the compiled
+    steps' messages (``_core``'s read_target). Rotation and clearance: :meth:`check_target`."""
+    try:
+        X = np.asarray(X_ref, dtype=float)
+    except (TypeError, ValueError):
+        raise ControlError(f"target must be a 4x4 pose, got {X_ref!r}") from None
+    if X.shape != (4, 4):
+        raise ControlError(f"target must be a 4x4 pose, got shape {X.shape}")
+    if not np.isfinite(X).all():
+        raise ControlError("target pose holds NaN or inf")
+    return X
 
 
 def _insertion_frames(robot: Robot) -> tuple[int, int]:

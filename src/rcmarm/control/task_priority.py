@@ -11,20 +11,37 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import _core
 from ..exceptions import ControlError
 from .modes import Full
 from .params import ResolvedRatesParams
 from .priority import PRIORITY_SOLVERS, Level, LevelResult, PrioritySolver
 from .priority.base import decompose, max_feasible_scale
-from .resolved_rates import ResolvedRates, StepResult
+from .priority.sns import SaturationInNullSpace
+from .resolved_rates import (
+    BACKENDS,
+    STEP_STATUSES,
+    ResolvedRates,
+    StepResult,
+    _insertion_frames,
+    target_array,
+)
 from .stack import DEFAULT_ALGORITHM, DEFAULT_STACK, build_stack
-from .tasks import JointLimits, RcmStationary, Task, TaskContext, TaskTerms
+from .tasks import (
+    EndEffectorPose,
+    JointLimitAvoidance,
+    JointLimits,
+    RcmStationary,
+    Task,
+    TaskContext,
+    TaskTerms,
+)
 from .tasks.task import INEQUALITY
 
 if TYPE_CHECKING:
@@ -81,12 +98,26 @@ class TaskPriority:
         params: :class:`ResolvedRatesParams` (Δt, v_max, ω_max, ε's of the pose tasks; the
             damping σ₀ = ``sigma_damping`` and λ_max = ``lambda_max`` of the solvers).
         options: keyword options of the algorithm (e.g. ``{"form": "chiaverini"}``).
+        backend: ``fast`` (default): the default stack (``rcm``, ``pose``,
+            ``limit_avoidance``, ``joint_limits``; any gains, joint-limit margin and velocity
+            scale, names) with the ``sns`` algorithm (any options) runs the whole step in the
+            compiled core (``rcmarm._core``; same results as the numpy code, see
+            docs/performance.md); other stacks and algorithms run the numpy code. The
+            compiled step reads the tasks' and the solver's parameters when it is built, at
+            the first step of a run (:meth:`reset`; ``simulate`` resets every run) or after
+            ``params``, ``solver`` or ``backend`` is assigned.
+            ``reference``: always the numpy code (:meth:`_step_reference`).
     """
+
+    _kernel: tuple | None = None
 
     def __init__(self, tasks: Sequence[Task] | None = None,
                  algorithm: str | PrioritySolver = DEFAULT_ALGORITHM,
                  params: ResolvedRatesParams | None = None,
-                 options: Mapping[str, object] | None = None):
+                 options: Mapping[str, object] | None = None, backend: str = "fast"):
+        if backend not in BACKENDS:
+            raise ControlError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+        self.backend = backend
         self.params = params or ResolvedRatesParams()
         self.mode = Full()
         self._rr = ResolvedRates(self.mode, self.params)  # target checks, joint bounds
@@ -134,12 +165,22 @@ class TaskPriority:
 
     @classmethod
     def from_spec(cls, spec: str | Mapping | Sequence | None = None,
-                  algorithm: str | None = None, params: ResolvedRatesParams | None = None
-                  ) -> TaskPriority:
+                  algorithm: str | None = None, params: ResolvedRatesParams | None = None,
+                  backend: str = "fast") -> TaskPriority:
         """Build from a stack description (see :func:`rcmarm.control.stack.build_stack`):
         ``"rcm,pose,posture"`` or ``{algorithm = "sns", tasks = [{type = "rcm"}, ...]}``."""
         s = build_stack(spec, algorithm)
-        return cls(s.tasks, s.algorithm, params, s.options)
+        return cls(s.tasks, s.algorithm, params, s.options, backend)
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in ("params", "solver", "backend"):  # the compiled step depends on them
+            self.__dict__["_kernel"] = None
+        object.__setattr__(self, name, value)
+
+    def __getstate__(self) -> dict:  # pickle, deepcopy: the compiled step is rebuilt on use
+        state = self.__dict__.copy()
+        state["_kernel"] = None
+        return state
 
     def __repr__(self) -> str:
         return (f"TaskPriority(tasks=[{', '.join(t.name for t in self.tasks)}], "
@@ -157,6 +198,7 @@ class TaskPriority:
         for t in self.tasks:
             t.reset(robot, qq)
         self._robot = robot
+        self._kernel = None  # rebuilt at the next step with the tasks' current parameters
 
     def check_target(self, robot: Robot, X_ref: ArrayLike) -> NDArray[np.float64]:
         """Validate an end-effector target (4, 4): as :meth:`ResolvedRates.check_target`."""
@@ -167,19 +209,71 @@ class TaskPriority:
         """One control period: tasks → prioritized joint rates within the limits → q_des.
 
         ``q`` (n,) the current configuration, ``X_ref`` (4, 4) the end-effector target in the
-        base frame (not validated here: see :meth:`check_target`). The result's ``twist``,
-        ``position_error`` and ``orientation_error`` are the end effector's (eqs. 16–20);
-        ``sigma_min`` is the smallest singular value of the end-effector Jacobian projected
-        into the null space of the RCM task (of the plain Jacobian without an RCM task);
-        ``scale`` the smallest task scale; ``tasks`` one :class:`TaskReport` per task.
+        base frame (its rotation and the RCM clearance are not validated here: see
+        :meth:`check_target`; a target that is not 4×4 or holds NaN/inf raises
+        :class:`ControlError`). The result's ``twist``, ``position_error`` and
+        ``orientation_error`` are the end effector's (eqs. 16–20); ``sigma_min`` is the
+        smallest singular value of the end-effector Jacobian projected into the null space of
+        the RCM task (of the plain Jacobian without an RCM task); ``scale`` the smallest task
+        scale; ``tasks`` one :class:`TaskReport` per task.
         """
+        k = self._kernel  # reset by reset() and when params, solver or backend are assigned
+        if k is None or k[0] is not robot or k[1] is not robot._fast:
+            k = self._build_kernel(robot, q)
+        if k[2] is None:
+            return self._step_reference(robot, q, X_ref)
+        qn, qd, tw, st, pe, oe, smin, lam, scale, blocked, a, b, c, d = k[2].step(q, X_ref,
+                                                                                 k[3]._p0)
+        # The reports' fields come as dicts: TaskReport objects without the frozen dataclass's
+        # __init__ (~0.2 µs instead of ~0.9 µs each); the same objects.
+        ra, rb, rc, rd = _new(TaskReport), _new(TaskReport), _new(TaskReport), _new(TaskReport)
+        ra.__dict__.update(a)
+        rb.__dict__.update(b)
+        rc.__dict__.update(c)
+        rd.__dict__.update(d)
+        return StepResult(qn, qd, tw, st, pe, oe, smin, lam, scale, blocked, (ra, rb, rc, rd))
+
+    def _build_kernel(self, robot: Robot, q: ArrayLike) -> tuple:
+        """(robot, robot._fast, the compiled step or None when the numpy step applies, the
+        rcm task); resets the run for a new robot as step does."""
+        if self._robot is not robot:
+            self.reset(robot, robot.check_q(q))
+        lv, cons = self._levels, self._constraints
+        kern = None
+        if (self.backend == "fast" and type(self.solver) is SaturationInNullSpace
+                and [type(t) for t in lv] == [RcmStationary, EndEffectorPose, JointLimitAvoidance]
+                and len(cons) == 1 and type(cons[0]) is JointLimits
+                and lv[1].target is None and lv[0].incision_point is not None):
+            arm = robot.arm
+            if lv[1].frame is None or robot.frame_id(lv[1].frame) == arm.eef_frame:
+                prm, sol, jl = self.params, self.solver, cons[0]
+                depth = self._rr.params.min_insertion_depth  # as joint_bounds reads it
+                ins_f, wf = _insertion_frames(robot)
+                kern = _core.TaskPriorityStep(
+                    robot._fast, arm.eef_frame, arm.rcm_frame, robot.lower, robot.upper,
+                    robot.velocity_limit,
+                    (prm.dt, prm.v_max, prm.w_max, prm.p_eps, prm.theta_eps, prm.n_t, prm.n_r,
+                     depth),
+                    arm.insertion if depth > 0 else -1, ins_f, wf, robot.tree.axis[ins_f],
+                    (sol.sigma0, sol.lambda_max, sol.rcond),
+                    (lv[0].gain, lv[2].gain, jl.gain, jl.margin, jl.velocity_scale,
+                     not self._default_limits),
+                    _REPORT_FIELDS, tuple((t.name, t.type_name) for t in (*lv, *cons)),
+                    STEP_STATUSES)
+        k = (robot, robot._fast, kern, lv[0])
+        self._kernel = k
+        return k
+
+    def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
+        """:meth:`step` in numpy: any stack and algorithm; the definition the compiled step is
+        tested against."""
         q = robot.check_q(q)
         if self._robot is not robot:
             self.reset(robot, q)
         prm = self.params
         X = robot.fk(q)
         lower, upper = self._rr.joint_bounds(robot, q, X)
-        X_ref = np.asarray(X_ref, dtype=float)
+        X_ref = target_array(X_ref)
         ctx = TaskContext(robot, q, X, prm, X_ref, lower, upper)
         arm = ctx.arm
         t_eef, p_e, rv = ctx.twist(arm.eef_frame, X_ref)
@@ -270,3 +364,7 @@ class TaskPriority:
             J = J - (J @ V.T) @ V
         ev = np.linalg.eigvalsh(J @ J.T)  # σ² ascending
         return float(np.sqrt(max(ev[0], 0.0)))
+
+
+_new = object.__new__
+_REPORT_FIELDS = tuple(f.name for f in fields(TaskReport))
