@@ -31,7 +31,7 @@ from rcmarm.kinematics.se3 import pose_error
 from rcmarm.sim import load_run, save_run, simulate
 from rcmarm.sim.log import log_columns
 
-N_TARGETS = int(os.environ.get("RCMARM_TEST_TARGETS", "40"))
+N_TARGETS = int(os.environ.get("RCMARM_TP_TARGETS", "200"))
 STRICT = ("nullspace", "robust", "sns", "hqp")
 PRM = ResolvedRatesParams()
 DRIFT_MAX = 1e-4  # [m]: 0.1 mm
@@ -103,15 +103,11 @@ def _reach(robot, n, seed, algorithm="sns"):
 
 # ---------------------------------------------------------------- reaching, RCM held
 def test_default_stack_reaches_targets_and_holds_the_rcm(arm_v1):
+    """Issue #4's measure: >= 200 reachable targets, >= 99 % reached, RCM drift < 0.1 mm at every
+    step, no joint limit exceeded (check_run asserts the invariants on every run)."""
     ok, worst = _reach(arm_v1, N_TARGETS, 4)
     assert ok >= 0.99 * N_TARGETS, f"{ok}/{N_TARGETS} reached"
     assert worst < DRIFT_MAX
-
-
-@pytest.mark.slow
-def test_default_stack_200_targets(arm_v1):
-    ok, worst = _reach(arm_v1, 200, 5)
-    assert ok >= 0.99 * 200, f"{ok}/200 reached"
 
 
 @pytest.mark.parametrize("algorithm", ["nullspace", "robust", "hqp", "gradient"])
