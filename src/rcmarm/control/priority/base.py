@@ -17,8 +17,11 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..solvers.dls import damping_factor  # the one damping law of rcmarm
+
 __all__ = ["Level", "LevelResult", "PrioritySolution", "PrioritySolver", "Decomposition",
-           "decompose", "damping_factor", "max_feasible_scale", "RCOND", "BOUND_TOL"]
+           "decompose", "damping_factor", "rate_bounds", "max_feasible_scale", "RCOND",
+           "BOUND_TOL"]
 
 #: Singular values below ``RCOND · max(1, σ_max)`` count as zero (rank decisions).
 RCOND = 1e-10
@@ -128,12 +131,11 @@ def decompose(A: NDArray[np.float64], full: bool = False, rcond: float = RCOND
     return Decomposition(U, s, Vt, int(np.count_nonzero(s > tol)))
 
 
-def damping_factor(sigma_min: float, sigma0: float, lambda_max: float) -> float:
-    """The adaptive damping of the DLS solver: ``λ = λ_max sqrt(1 − (σ/σ₀)²)`` below σ₀,
-    else 0 (Nakamura & Hanafusa 1986; Chiaverini 1997). Bounds ``|inverse| ≤ 1/(2λ)``."""
-    if sigma_min >= sigma0 or lambda_max <= 0.0:
-        return 0.0
-    return lambda_max * float(np.sqrt(1.0 - (sigma_min / sigma0) ** 2))
+def rate_bounds(n: int, lower: NDArray[np.float64] | None, upper: NDArray[np.float64] | None
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Joint-rate bounds (n,), (n,): the given ones, or unbounded where None."""
+    return (np.full(n, -np.inf) if lower is None else lower,
+            np.full(n, np.inf) if upper is None else upper)
 
 
 def max_feasible_scale(a: NDArray[np.float64], b: NDArray[np.float64],

@@ -18,6 +18,7 @@ from .base import (
     PrioritySolver,
     damping_factor,
     decompose,
+    rate_bounds,
 )
 
 __all__ = ["HierarchicalQP"]
@@ -92,8 +93,7 @@ class HierarchicalQP(PrioritySolver):
     def solve(self, levels: Sequence[Level], lower: NDArray[np.float64] | None = None,
               upper: NDArray[np.float64] | None = None) -> PrioritySolution:
         n = levels[0].J.shape[1] if levels else 0
-        lb = np.full(n, -np.inf) if lower is None else lower
-        ub = np.full(n, np.inf) if upper is None else upper
+        lb, ub = rate_bounds(n, lower, upper)
         qd = np.zeros(n)
         Z = np.eye(n)
         out = []

@@ -19,6 +19,7 @@ from .base import (
     damping_factor,
     decompose,
     max_feasible_scale,
+    rate_bounds,
 )
 
 __all__ = ["SaturationInNullSpace"]
@@ -80,8 +81,7 @@ class SaturationInNullSpace(PrioritySolver):
     def solve(self, levels: Sequence[Level], lower: NDArray[np.float64] | None = None,
               upper: NDArray[np.float64] | None = None) -> PrioritySolution:
         n = levels[0].J.shape[1] if levels else 0
-        lb = np.full(n, -np.inf) if lower is None else lower
-        ub = np.full(n, np.inf) if upper is None else upper
+        lb, ub = rate_bounds(n, lower, upper)
         qd = np.zeros(n)
         P = np.eye(n)
         out = []

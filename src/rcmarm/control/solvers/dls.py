@@ -8,6 +8,15 @@ from numpy.typing import NDArray
 from .base import Solution, Solver
 
 
+def damping_factor(sigma_min: float, sigma0: float, lambda_max: float) -> float:
+    """The adaptive damping: ``λ = λ_max sqrt(1 − (σ_min/σ₀)²)`` below σ₀, else 0 (Nakamura &
+    Hanafusa 1986; Chiaverini 1997). Bounds ``|inverse| ≤ 1/(2λ)``. Shared by the task-priority
+    solvers (``rcmarm.control.priority``)."""
+    if sigma_min >= sigma0 or lambda_max <= 0.0:
+        return 0.0
+    return lambda_max * float(np.sqrt(1.0 - (sigma_min / sigma0) ** 2))
+
+
 class DampedLeastSquares(Solver):
     """``q̇ = Jᵀ (J Jᵀ + λ² I)⁻¹ t`` with ``λ² = λ_max² (1 − (σ_min/σ₀)²)`` below σ₀, else 0.
 
@@ -25,9 +34,7 @@ class DampedLeastSquares(Solver):
         self.lambda_max = lambda_max
 
     def damping(self, sigma_min: float) -> float:
-        if sigma_min >= self.sigma0:
-            return 0.0
-        return self.lambda_max * np.sqrt(1.0 - (sigma_min / self.sigma0) ** 2)
+        return damping_factor(sigma_min, self.sigma0, self.lambda_max)
 
     def solve(self, J: NDArray[np.float64], t: NDArray[np.float64]) -> Solution:
         U, s, Vt = np.linalg.svd(J, full_matrices=False)
