@@ -43,7 +43,7 @@ if TYPE_CHECKING:
 
     from ..model.robot import Robot
 
-__all__ = ["FastModel", "CHUNK", "fk_chunks", "jacobian_chunks", "fk_reduce", "default_threads"]
+__all__ = ["FastModel", "compiled_model", "CHUNK", "fk_chunks", "jacobian_chunks", "fk_reduce", "default_threads"]
 
 _core.set_errors(ConfigurationError, FrameNotFoundError, ControlError)
 
@@ -91,6 +91,12 @@ def _windowed_map(fn: Callable[[Any], T], items: Iterable[Any], threads: int) ->
             yield window.popleft().result()
     while window:
         yield window.popleft().result()
+
+
+def compiled_model(robot: Robot) -> FastModel:
+    """The robot's tree and coupling in C (a ``rcmarm._core.Model``), built on first use: what
+    the compiled control steps are built on. The one public way to reach it."""
+    return robot._fast
 
 
 class FastModel(_core.Model):

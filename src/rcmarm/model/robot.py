@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -50,6 +50,13 @@ class RcmArm:
     instrument_roll: int
     wrist: tuple[int, ...]
     home: NDArray[np.float64]
+    #: frame moved by the insertion joint, and the frame (first wrist joint, else the end
+    #: effector) whose depth past the RCM point the minimum insertion depth bounds.
+    insertion_frame: int = -1
+    depth_frame: int = -1
+    #: unit axes, in their own frames, of the insertion joint and of the roll joint (car_frame).
+    insertion_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    roll_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
     @property
     def spherical(self) -> tuple[int, ...]:
@@ -258,9 +265,17 @@ class Robot:
         else:
             home = np.clip(np.zeros(self.n), self.lower, self.upper)
         home.setflags(write=False)
+        mf = self.tree.moving_frame
+        ins_f = int(mf[self._urdf_index(self.actuated_joint_names[ins])])
+        depth_f = (int(mf[self._urdf_index(self.actuated_joint_names[wrist[0]])]) if wrist
+                   else eef)
+        ax_ins, ax_roll = self.tree.axis[ins_f].copy(), self.tree.axis[car_frame].copy()
+        ax_ins.setflags(write=False)
+        ax_roll.setflags(write=False)
         self.arm = RcmArm(desc, eef, self._frame_index[rcm_name],
                           self._frame_index[desc.tip_frame] if desc.tip_frame else None,
-                          car_frame, cart, roll, pitch, ins, iroll, wrist, home)
+                          car_frame, cart, roll, pitch, ins, iroll, wrist, home,
+                          ins_f, depth_f, ax_ins, ax_roll)
 
     # ------------------------------------------------------------------ naming
     @property
