@@ -60,3 +60,14 @@ class JointNotFoundError(RcmarmError, KeyError):
 
 class ControlError(RcmarmError, ValueError):
     """Bad controller parameters or a bad target (NaN, target at the RCM...)."""
+
+
+class TargetRefused(ControlError):
+    """A target that is well formed but unsafe to drive to (e.g. within the clearance of the
+    RCM point). ``reason`` is a short code (``rcm_clearance``), ``distance`` the measured
+    distance [m] where one applies."""
+
+    def __init__(self, message: str, reason: str = "", distance: float | None = None):
+        super().__init__(message)
+        self.reason = reason
+        self.distance = distance

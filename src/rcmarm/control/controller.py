@@ -1,0 +1,185 @@
+"""The one controller contract, and the safety functions every controller shares.
+
+A :class:`Controller` turns the current configuration ``q`` and a target pose into the next
+joint set-point. :class:`~rcmarm.control.ResolvedRates` (the document's modes, eqs. 15–23) and
+:class:`~rcmarm.control.TaskPriority` (a stack of tasks with strict priorities) implement it;
+:func:`rcmarm.sim.simulate`, the CLI and the viewer take any ``Controller``::
+
+    ctrl.reset(robot, q)                       # start of a run (stateful tasks capture q)
+    X_ref = ctrl.check_target(robot, q, X_ref) # TargetRefused / ControlError, or the pose
+    step = ctrl.step(robot, q, X_ref)          # StepResult: q_des, rates, status, reports
+
+The safety rules are written once, here: the target's form (:func:`validate_pose`), the
+clearance of a tip target from the RCM point *at the current q* (:func:`check_clearance`), the
+minimum insertion depth as a lower joint bound (:func:`joint_bounds`).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import ControlError, TargetRefused
+from .params import ResolvedRatesParams
+
+if TYPE_CHECKING:
+    from ..robot import Robot
+
+__all__ = ["Controller", "StepResult", "STEP_STATUSES", "BACKENDS", "validate_pose",
+           "target_array", "check_clearance", "joint_bounds", "rcm_point"]
+
+#: Per-step statuses: ``converged`` (inside p_eps and θ_eps: no motion), ``moving``,
+#: ``limited`` (the step was scaled down by a joint velocity or position limit),
+#: ``stalled`` (no motion possible: joints at their position limits block the commanded
+#: direction).
+STEP_STATUSES = ("converged", "moving", "limited", "stalled")
+
+#: ``fast``: the compiled core, or an error naming what cannot be compiled; ``auto``: the
+#: compiled core where possible, else numpy with a warning; ``reference``: always numpy.
+BACKENDS = ("fast", "auto", "reference")
+
+#: A target's rotation may differ from a rotation matrix by this much (|RᵀR − I|, det).
+_ROT_TOL = 1e-6
+
+
+@dataclass
+class StepResult:
+    """One control step.
+
+    Attributes:
+        q: next joint configuration q_des (n,) (eq. 23).
+        qd: joint rates (n,) [rad/s, m/s], zero for held joints (eq. 22).
+        twist: commanded velocity of the driven frame (m,) (eq. 20; 6 rows, 5 in
+            ``cartesian5``).
+        status: one of ``STEP_STATUSES``.
+        position_error: [m] before the step.
+        orientation_error: [rad] before the step.
+        sigma_min: smallest singular value of the task Jacobian (for a task-priority
+            controller: of the end-effector Jacobian in the null space of the RCM task).
+        damping: λ used by the solver.
+        scale: factor (0..1] applied to the step by the limits.
+        blocked: names of joints at a position limit that the step pushes against (they are
+            held there); empty when no position limit acts.
+        tasks: per-task reports of a task-priority controller (empty for resolved rates).
+    """
+
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+    twist: NDArray[np.float64]
+    status: str
+    position_error: float
+    orientation_error: float
+    sigma_min: float
+    damping: float = 0.0
+    scale: float = 1.0
+    blocked: tuple[str, ...] = field(default=())
+    tasks: tuple = field(default=())
+
+
+class Controller(ABC):
+    """The contract of every rcmarm controller.
+
+    Attributes:
+        params: :class:`ResolvedRatesParams` (Δt, speeds, tolerances, safety distances).
+        name: a short label (the control mode: ``spherical``, ``cartesian5``, ``cartesian6``,
+            ``full``), written into run logs.
+    """
+
+    name: ClassVar[str] = ""
+    params: ResolvedRatesParams
+
+    @abstractmethod
+    def frame(self, robot: Robot) -> int:
+        """Index of the frame whose target pose :meth:`step` takes (the driven frame)."""
+
+    def reset(self, robot: Robot, q: ArrayLike | None = None) -> None:  # noqa: B027
+        """Start a run at ``q`` (n,) (default: home). Stateless controllers do nothing."""
+
+    def check_target(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike
+                     ) -> NDArray[np.float64]:
+        """Validate a target pose (4, 4) of the driven frame for a run at ``q``.
+
+        Returns the pose as a float array. Raises :class:`ControlError` for a malformed pose
+        (shape, NaN/inf, bottom row, not a rotation) and :class:`TargetRefused` for an unsafe
+        one (a tip target within ``rcm_clearance`` of the RCM point at q).
+        """
+        X = validate_pose(X_ref)
+        if robot.arm is not None and self.frame(robot) == robot.arm.eef_frame:
+            check_clearance(robot, robot.check_q(q), X, self.params)
+        return X
+
+    @abstractmethod
+    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
+        """One control period from ``q`` (n,) toward ``X_ref`` (4, 4), base frame."""
+
+
+# ---------------------------------------------------------------- shared safety functions
+def target_array(X_ref: ArrayLike) -> NDArray[np.float64]:
+    """``X_ref`` as a finite (4, 4) float array, or :class:`ControlError` (the compiled
+    steps' read_target checks the same). The full check is :func:`validate_pose`."""
+    try:
+        X = np.asarray(X_ref, dtype=float)
+    except (TypeError, ValueError):
+        raise ControlError(f"target must be a 4x4 pose, got {X_ref!r}") from None
+    if X.shape != (4, 4):
+        raise ControlError(f"target must be a 4x4 pose, got shape {X.shape}")
+    if not np.isfinite(X).all():
+        raise ControlError("target pose holds NaN or inf")
+    return X
+
+
+def validate_pose(X_ref: ArrayLike) -> NDArray[np.float64]:
+    """A rigid transform (4, 4): finite, bottom row ``[0 0 0 1]``, a proper rotation; else
+    :class:`ControlError` saying which."""
+    X = target_array(X_ref)
+    if np.abs(X[3] - (0.0, 0.0, 0.0, 1.0)).max() > 0.0:
+        raise ControlError(f"target pose: the bottom row must be [0 0 0 1], got {X[3].tolist()}")
+    R = X[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > _ROT_TOL or np.linalg.det(R) < 0:
+        raise ControlError("target rotation is not a proper rotation matrix")
+    return X
+
+
+def rcm_point(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The RCM point (3,) [m] in the base frame at ``q``."""
+    return robot.pose(q, robot.arm.rcm_frame)[:3, 3]
+
+
+def check_clearance(robot: Robot, q: NDArray[np.float64], X_ref: NDArray[np.float64],
+                    params: ResolvedRatesParams) -> None:
+    """Refuse a tip target within ``params.rcm_clearance`` of the RCM point at ``q``
+    (:class:`TargetRefused` with the distance)."""
+    d = float(np.linalg.norm(X_ref[:3, 3] - rcm_point(robot, q)))
+    if d < params.rcm_clearance:
+        raise TargetRefused(
+            f"target refused: {d * 1e3:.3g} mm from the RCM point (the clearance is "
+            f"{params.rcm_clearance * 1e3:g} mm)", reason="rcm_clearance", distance=d)
+
+
+def joint_bounds(robot: Robot, q: NDArray[np.float64], X: NDArray[np.float64],
+                 params: ResolvedRatesParams
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Effective position bounds (n,), (n,) at ``q`` (poses ``X`` (n_frames, 4, 4)): the URDF
+    limits, and the minimum insertion depth as a lower bound of the insertion joint.
+
+    The depth ``(p_wrist − p_rcm)·ẑ_ins`` is measured from the RCM point at this q; it grows
+    one-for-one with the insertion joint.
+    """
+    lower = np.array(robot.lower)
+    arm = robot.arm
+    if arm is not None and params.min_insertion_depth > 0:
+        z = X[arm.insertion_frame, :3, :3] @ arm.insertion_axis
+        depth = float((X[arm.depth_frame, :3, 3] - X[arm.rcm_frame, :3, 3]) @ z)
+        lower[arm.insertion] = max(lower[arm.insertion], float(q[arm.insertion])
+                                   + params.min_insertion_depth - depth)
+    return lower, np.array(robot.upper)
+
+
+def _check_backend(backend: str) -> str:
+    if backend not in BACKENDS:
+        raise ControlError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    return backend
