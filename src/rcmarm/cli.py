@@ -261,6 +261,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .control import make_controller
     from .sim import save_run, simulate
 
+    # The plotting imports come first, so that a missing extra fails before the simulation.
+    if not args.no_plots:
+        from .viz import plot_run
+    if args.animate:
+        from .viz import animate_run
     if (args.target is None) == (args.offset is None):
         raise UsageError("rcmarm simulate: give exactly one of --target or --offset")
     robot = _load(args)
@@ -279,12 +284,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise RcmarmError(result.reason)
     files = [summary["log"], str((out / "summary.json").resolve())]
     if not args.no_plots:
-        from .viz import plot_run
-
         files += [str(p.resolve()) for p in plot_run(result, robot, out).values()]
     if args.animate:
-        from .viz import animate_run
-
         files.append(str(animate_run(result, robot, out / "animation.gif").resolve()))
     summary["files"] = files
     if args.json:

@@ -71,3 +71,8 @@ class TargetRefused(ControlError):
         super().__init__(message)
         self.reason = reason
         self.distance = distance
+
+
+class MissingDependencyError(RcmarmError, ImportError):
+    """A feature needs an optional package that is not installed; the message names the
+    ``rcmarm`` extra that installs it (``pip install 'rcmarm[viz]'``)."""

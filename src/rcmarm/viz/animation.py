@@ -12,10 +12,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from .._optional import require
 from ..exceptions import RcmarmError
 from ..sim.log import atomic_write, set_default_mode
 from .figures import (
@@ -37,6 +36,10 @@ from .figures import (
     draw_frame,
     set_equal_aspect,
 )
+
+with require("viz", "animation", needs="matplotlib"):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
 if TYPE_CHECKING:
     from ..model.robot import Robot
@@ -121,7 +124,8 @@ def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
 
 
 def _write_gif(frames, path: Path, fps: float) -> None:
-    from PIL import Image
+    with require("viz", "writing a GIF", needs="pillow"):
+        from PIL import Image
 
     # Palette images (1 byte per pixel) keep the frames small in memory; an adaptive palette
     # per frame keeps the axis colours true (a shared one drifted by ~2 levels per channel).

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .._optional import require
 from ..control import MODES, ResolvedRatesParams, StepResult, make_controller
 from ..exceptions import ConfigurationError, ControlError, RcmarmError
 from ..model.robot import Robot
@@ -62,7 +63,7 @@ _PATH_COLOR = (220, 0, 170)
 
 
 class ViewerError(RcmarmError, RuntimeError):
-    """The viewer cannot start or was given bad input (port in use, no viser, bad run)."""
+    """The viewer cannot start or was given bad input (port in use, bad run)."""
 
 
 @dataclass(frozen=True)
@@ -169,10 +170,8 @@ def _load_model(model: Robot | str | os.PathLike | None) -> Robot:
 
 
 def _import_viser() -> Any:
-    try:
+    with require("viz", "the viewer", needs="viser"):
         import viser
-    except ImportError:
-        raise ViewerError("the viewer needs viser: pip install viser") from None
     return viser
 
 
@@ -193,7 +192,8 @@ class Viewer:
         verbose: let viser print its banner and connection messages.
 
     Raises:
-        ViewerError: the port is in use, viser is missing, the run does not fit the model.
+        ViewerError: the port is in use, the run does not fit the model.
+        MissingDependencyError: viser is not installed (``pip install 'rcmarm[viz]'``).
         RcmarmError: the model or the run folder is malformed (load_robot / load_run), or the
             mode is unknown (:class:`ControlError`).
     """

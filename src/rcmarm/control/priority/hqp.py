@@ -8,7 +8,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ...exceptions import ControlError
+from ..._optional import require
+from ...exceptions import ControlError, MissingDependencyError
 from .base import (
     BOUND_TOL,
     RCOND,
@@ -24,8 +25,12 @@ from .base import (
 __all__ = ["HierarchicalQP"]
 
 
+_NEEDS = ("qp", "the hqp algorithm", "qpsolvers and quadprog")
+
+
 def _available_solvers() -> list[str]:
-    import qpsolvers
+    with require(*_NEEDS):
+        import qpsolvers
 
     return list(qpsolvers.available_solvers)
 
@@ -65,7 +70,8 @@ class HierarchicalQP(PrioritySolver):
         avail = _available_solvers()
         if solver is None:
             if not avail:
-                raise ControlError("hqp needs a QP solver: pip install quadprog (or proxsuite)")
+                raise MissingDependencyError("the hqp algorithm needs qpsolvers and quadprog: "
+                                             "pip install 'rcmarm[qp]'")
             solver = "quadprog" if "quadprog" in avail else avail[0]
         elif solver not in avail:
             raise ControlError(f"QP solver {solver!r} is not available; installed: "
@@ -85,7 +91,8 @@ class HierarchicalQP(PrioritySolver):
             b: NDArray[np.float64] | None = None) -> NDArray[np.float64] | None:
         """``min ½xᵀPx + cᵀx`` s.t. ``Gx ≤ h`` (infinite rows dropped), ``Ax = b``; None if
         infeasible."""
-        import qpsolvers
+        with require(*_NEEDS):
+            import qpsolvers
 
         keep = np.isfinite(h)
         return qpsolvers.solve_qp(P, c, G[keep], h[keep], A, b, solver=self.solver)
