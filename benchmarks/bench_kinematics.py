@@ -45,13 +45,13 @@ from pathlib import Path
 import numpy as np
 
 import rcmarm
-from rcmarm import _core
+from rcmarm import Robot, _core
 from rcmarm.control import ResolvedRates, TaskPriority
 from rcmarm.control.priority import Level
 from rcmarm.control.resolved_rates import _insertion_frames
 from rcmarm.kinematics.fast import default_threads, fk_reduce, jacobian_chunks
 from rcmarm.kinematics.so3 import exp_so3, log_so3, rpy_to_matrix
-from rcmarm.model import Robot, parse_urdf_string
+from rcmarm.model import parse_urdf_string
 from rcmarm.sim import simulate
 
 warnings.simplefilter("ignore", DeprecationWarning)

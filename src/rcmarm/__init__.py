@@ -17,7 +17,7 @@ from .exceptions import UnsupportedJointError as UnsupportedJointError
 from .exceptions import URDFError as URDFError
 from .model import ArmDescription as ArmDescription
 from .model import RcmarmWarning as RcmarmWarning
-from .model import Robot as Robot
-from .model import load_robot as load_robot
+from .robot import Robot as Robot
+from .robot import load_robot as load_robot
 
 __version__ = "0.1.0"

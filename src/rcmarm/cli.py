@@ -42,7 +42,7 @@ def _fmt(x: float) -> str:
 
 
 def _load(args: argparse.Namespace):
-    from .model.loader import load_robot
+    from .robot import load_robot
     return load_robot(args.model)
 
 
@@ -100,7 +100,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(f"robot {robot.name!r}: {robot.n} actuated joints, {len(robot.joint_names)} moving "
-          f"URDF joints, {robot.tree.n_frames} frames (root {robot.frame_names[0]!r})")
+          f"URDF joints, {robot.n_frames} frames (root {robot.frame_names[0]!r})")
     print(f"\n{'joint':<22}{'type':<11}{'parent -> child':<40}{'lower':>10}{'upper':>10}"
           f"{'velocity':>10}  coupling")
     mim = c.mimics()
@@ -168,8 +168,7 @@ def cmd_fk(args: argparse.Namespace) -> int:
 def _distal_frame(robot) -> str:
     """The default frame of ``jacobian`` on a model without an arm description: among the
     frames with the most moving joints between them and the root, the last in tree order."""
-    tree = robot.tree
-    depth = [int(np.sum(tree.qidx[tree.chain(i)] >= 0)) for i in range(tree.n_frames)]
+    depth = [len(robot.chain_joints(i)) for i in range(robot.n_frames)]
     return robot.frame_names[max(i for i, d in enumerate(depth) if d == max(depth))]
 
 

@@ -21,6 +21,7 @@ import rcmarm
 from helpers import random_q
 from rcmarm import _core
 from rcmarm.control import ResolvedRates, ResolvedRatesParams
+from rcmarm.control.controller import joint_bounds
 from rcmarm.control.modes import Spherical
 from rcmarm.control.resolved_rates import _RATE_TOL
 from rcmarm.control.solvers import DampedLeastSquares
@@ -121,7 +122,7 @@ def test_minimum_insertion_depth_bound(arm_model):
         ins = robot.arm.insertion
         for i in range(60):
             q = random_q(robot, rng)
-            lo = ctrl.joint_bounds(robot, q, robot.fk(q))[0][ins]
+            lo = joint_bounds(robot, q, robot.fk(q), ctrl.params)[0][ins]
             if not lo > robot.lower[ins] or lo + 0.02 > robot.upper[ins]:
                 continue
             q[ins] = lo + (0.0 if i % 2 == 0 else 2e-5)

@@ -16,6 +16,7 @@ import pytest
 
 import rcmarm
 from rcmarm.control import ResolvedRates, ResolvedRatesParams, TaskPriority
+from rcmarm.control.controller import joint_bounds
 from rcmarm.control.priority import PRIORITY_SOLVERS, Level, NullSpace, SingularityRobust
 from rcmarm.control.tasks import (
     EndEffectorPose,
@@ -150,14 +151,14 @@ def test_a_reused_controller_takes_each_runs_incision_point(arm_v1):
         q0, X = make_case(arm_v1, rng)
         r = simulate(arm_v1, q0, X, controller=ctrl, max_time=4.0)
         assert r.converged and r.rcm_drift < DRIFT_MAX
-        np.testing.assert_allclose(ctrl.tasks[0].incision_point, r.rcm[0], atol=1e-15)
+        np.testing.assert_allclose(ctrl.incision_point, r.rcm[0], atol=1e-15)
 
 
 def test_target_at_the_rcm_is_refused(arm_v1):
     X = arm_v1.pose(arm_v1.home, "Link13")
     X[:3, 3] = arm_v1.pose(arm_v1.home, "rcm")[:3, 3]
     with pytest.raises(rcmarm.ControlError, match="refused"):
-        TaskPriority().check_target(arm_v1, X)
+        TaskPriority().check_target(arm_v1, arm_v1.home, X)
     assert simulate(arm_v1, None, X, controller=TaskPriority()).status == "refused"
 
 
@@ -347,10 +348,9 @@ def test_secondary_task_at_the_insertion_limit_keeps_the_rcm(arm_v1, algorithm):
     """Pulling the tip out along the shaft at the minimum insertion depth: the RCM (level 1)
     is exact, the pose (level 2) is slowed with its direction kept."""
     q = arm_v1.home.copy()
-    ctrl0 = ResolvedRates("full")
-    lo, _ = ctrl0.joint_bounds(arm_v1, q, arm_v1.fk(q))
+    lo, _ = joint_bounds(arm_v1, q, arm_v1.fk(q), PRM)
     q[arm_v1.arm.insertion] = lo[arm_v1.arm.insertion] + 2e-6  # 2 µm above the depth limit
-    lo, _ = ctrl0.joint_bounds(arm_v1, q, arm_v1.fk(q))
+    lo, _ = joint_bounds(arm_v1, q, arm_v1.fk(q), PRM)
     X = arm_v1.fk(q)
     z = X[arm_v1.arm.rcm_frame, :3, 3] - X[arm_v1.arm.eef_frame, :3, 3]
     X_ref = X[arm_v1.arm.eef_frame].copy()

@@ -36,8 +36,8 @@ def near_home(robot, rng, frac=0.15):
                    robot.upper)
 
 
-def ctx_at(robot, q, X_ref=None):
-    return TaskContext(robot, q, robot.fk(q), PRM, X_ref)
+def ctx_at(robot, q, X_ref=None, states=None):
+    return TaskContext(robot, q, robot.fk(q), PRM, X_ref, states=states)
 
 
 # ---------------------------------------------------------------- the Jacobian kernel
@@ -85,15 +85,15 @@ def test_every_task_jacobian_is_the_derivative_of_its_error(arm_v1, rng):
     for _ in range(3):
         q = near_home(arm_v1, rng)
         for task in _tasks(arm_v1, q):
-            task.reset(arm_v1, q)
-            J = task.jacobian(ctx_at(arm_v1, q))
+            state = {task.name: task.prepare(arm_v1, q)}
+            J = task.jacobian(ctx_at(arm_v1, q, states=state))
             Jfd = np.zeros_like(J)
             h = 1e-6
             for i in range(arm_v1.n):
                 dq = np.zeros(arm_v1.n)
                 dq[i] = h
-                ep = task.error(ctx_at(arm_v1, q + dq))
-                em = task.error(ctx_at(arm_v1, q - dq))
+                ep = task.error(ctx_at(arm_v1, q + dq, states=state))
+                em = task.error(ctx_at(arm_v1, q - dq, states=state))
                 Jfd[:, i] = (ep - em) / (2 * h)
             np.testing.assert_allclose(J, Jfd, atol=FD_TOL, err_msg=repr(task))
 
@@ -102,7 +102,6 @@ def test_rcm_task_moves_only_with_the_cartesian_joints(arm_v1, rng):
     # On a true RCM arm the spherical joints do not move the RCM point (the RCM property).
     q = near_home(arm_v1, rng)
     t = RcmStationary()
-    t.reset(arm_v1, q)
     J = t.jacobian(ctx_at(arm_v1, q))
     assert J.shape == (3, arm_v1.n)
     assert np.abs(J[:, list(arm_v1.arm.spherical)]).max() < 1e-12
@@ -131,13 +130,18 @@ def test_rcm_correction_pulls_back_to_the_incision_point(arm_v1):
     t = RcmStationary(point=p0, gain=20.0)
     v = t.velocity(ctx_at(arm_v1, q))
     np.testing.assert_allclose(v, 20.0 * (p0 - arm_v1.pose(q, "rcm")[:3, 3]), atol=1e-15)
-    # without a given point, reset takes the RCM point of the start
+    # without a given point, the run's state is the RCM point of the start
     t2 = RcmStationary()
     q1 = q.copy()
     q1[0] += 0.05
-    t2.reset(arm_v1, q1)
-    np.testing.assert_allclose(t2.incision_point, arm_v1.pose(q1, "rcm")[:3, 3], atol=1e-15)
-    assert not np.any(t2.velocity(ctx_at(arm_v1, q1)))
+    p1 = t2.prepare(arm_v1, q1)
+    np.testing.assert_allclose(p1, arm_v1.pose(q1, "rcm")[:3, 3], atol=1e-15)
+    assert not np.any(t2.velocity(ctx_at(arm_v1, q1, states={"rcm": p1})))
+    q2 = q1.copy()
+    q2[1] += 0.01  # the arm moved: the task pulls back to the run's incision point
+    v = t2.velocity(ctx_at(arm_v1, q2, states={"rcm": p1}))
+    np.testing.assert_allclose(v, 10.0 * (p1 - arm_v1.pose(q2, "rcm")[:3, 3]), atol=1e-15)
+    assert np.linalg.norm(v) > 1e-3
 
 
 # ---------------------------------------------------------------- objectives

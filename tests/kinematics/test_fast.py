@@ -20,9 +20,9 @@ import pytest
 
 import rcmarm
 from helpers import PSM_URDF, load_model, random_q, write_rcm_arm
-from rcmarm import _core
+from rcmarm import Robot, _core
 from rcmarm.kinematics.fast import fk_chunks, fk_reduce, jacobian_chunks
-from rcmarm.model import Robot, parse_urdf_string
+from rcmarm.model import parse_urdf_string
 
 TOL = 1e-12
 N_CONFIGS = 40

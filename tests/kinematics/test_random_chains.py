@@ -14,7 +14,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from helpers import PinRef, fd_jacobian, random_q, reference_q_urdf
-from rcmarm.model import Robot, parse_urdf_string
+from rcmarm import Robot
+from rcmarm.model import parse_urdf_string
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 SETTINGS = settings(max_examples=120, deadline=None,

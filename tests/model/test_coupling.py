@@ -10,7 +10,8 @@ import pytest
 
 import rcmarm
 from helpers import PinRef, fd_jacobian, random_q, reference_q_urdf, write_rcm_arm
-from rcmarm.model import Mimic, Robot, parse_urdf_string
+from rcmarm import Robot
+from rcmarm.model import Mimic, parse_urdf_string
 from rcmarm.model.coupling import build_coupling
 
 

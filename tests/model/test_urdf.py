@@ -10,7 +10,8 @@ import pytest
 
 import rcmarm
 from helpers import PinRef, random_q
-from rcmarm.model import Robot, parse_urdf, parse_urdf_string
+from rcmarm import Robot
+from rcmarm.model import parse_urdf, parse_urdf_string
 
 SW_HEADER = """<?xml version="1.0" encoding="utf-8"?>
 <!-- This URDF was automatically created by SolidWorks to URDF Exporter! Originally created by Stephen Brawner (brawner@gmail.com)

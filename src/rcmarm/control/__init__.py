@@ -1,13 +1,16 @@
 """Control: the resolved-rates controller, its modes and velocity solvers; the task-priority
 controller, its tasks and prioritized solvers."""
 
+from .controller import BACKENDS as BACKENDS
+from .controller import STEP_STATUSES as STEP_STATUSES
+from .controller import Controller as Controller
+from .controller import StepResult as StepResult
 from .factory import make_controller as make_controller
 from .modes import MODES as MODES
 from .modes import ControlMode as ControlMode
 from .params import ResolvedRatesParams as ResolvedRatesParams
 from .priority import PRIORITY_SOLVERS as PRIORITY_SOLVERS
 from .resolved_rates import ResolvedRates as ResolvedRates
-from .resolved_rates import StepResult as StepResult
 from .solvers import SOLVERS as SOLVERS
 from .stack import StackSpec as StackSpec
 from .stack import build_stack as build_stack

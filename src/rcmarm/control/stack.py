@@ -104,14 +104,18 @@ def _from_entries(entries: object) -> list[Task]:
     return tasks
 
 
-def _unique_names(tasks: list[Task]) -> None:
+def _unique_names(tasks: list[Task]) -> list[Task]:
+    """The tasks with repeated labels suffixed (``posture``, ``posture_2``)."""
     seen: dict[str, int] = {}
+    out = []
     for t in tasks:
         if t.name in seen:
             seen[t.name] += 1
-            t.name = f"{t.name}_{seen[t.name]}"
+            t = t.replace(name=f"{t.name}_{seen[t.name]}")
         else:
             seen[t.name] = 1
+        out.append(t)
+    return out
 
 
 def build_stack(spec: str | os.PathLike | Mapping | Sequence | None = None,
@@ -165,5 +169,4 @@ def build_stack(spec: str | os.PathLike | Mapping | Sequence | None = None,
     if bad:
         raise ControlError(f"algorithm {algo!r}: unknown option(s) {', '.join(bad)}; valid: "
                            f"{', '.join(valid)}")
-    _unique_names(tasks)
-    return StackSpec(tuple(tasks), str(algo), options)
+    return StackSpec(tuple(_unique_names(tasks)), str(algo), options)

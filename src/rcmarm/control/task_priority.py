@@ -10,46 +10,40 @@ bounds at every level.
 from __future__ import annotations
 
 import inspect
+import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .. import _core
-from ..exceptions import ControlError
-from .modes import Full
+from ..exceptions import ArmDescriptionError, ControlError, NotCompilable
+from ..model.urdf import RcmarmWarning
+from .controller import (
+    Controller,
+    StepResult,
+    _check_backend,
+    joint_bounds,
+    target_array,
+)
 from .params import ResolvedRatesParams
 from .priority import PRIORITY_SOLVERS, Level, LevelResult, PrioritySolver
 from .priority.base import decompose, max_feasible_scale
-from .priority.sns import SaturationInNullSpace
-from .resolved_rates import (
-    BACKENDS,
-    STEP_STATUSES,
-    ResolvedRates,
-    StepResult,
-    _insertion_frames,
-    target_array,
-)
 from .stack import DEFAULT_ALGORITHM, DEFAULT_STACK, build_stack
-from .tasks import (
-    EndEffectorPose,
-    JointLimitAvoidance,
-    JointLimits,
-    RcmStationary,
-    Task,
-    TaskContext,
-    TaskTerms,
-)
+from .tasks import JointLimits, RcmStationary, Task, TaskContext, TaskTerms
 from .tasks.task import INEQUALITY
 
 if TYPE_CHECKING:
-    from ..model.robot import Robot
+    from ..robot import Robot
 
 __all__ = ["TaskPriority", "TaskReport"]
 
 _SCALE_TOL = 1e-9
+#: An external change of q (the arm moved by something other than this controller): a joint
+#: moved more than this many control periods' worth of its velocity limit since the last step.
+_JUMP_PERIODS = 1.5
 
 
 @dataclass(frozen=True)
@@ -77,11 +71,24 @@ class TaskReport:
     damping: float = 0.0
 
 
-class TaskPriority:
+class _Run:
+    """One run's state: the robot, each task's state by name, the last step's q and rates."""
+
+    __slots__ = ("robot", "states", "q_in", "q_out", "qd", "tol")
+
+    def __init__(self, robot: Robot, states: dict[str, Any], q: NDArray[np.float64]):
+        self.robot = robot
+        self.states = states
+        self.q_in = q
+        self.q_out: NDArray[np.float64] | None = None
+        self.qd = np.zeros(q.size)
+        self.tol: NDArray[np.float64] | None = None
+
+
+class TaskPriority(Controller):
     """Strict task-priority control of an RCM arm over all its joints.
 
-    The same interface as :class:`ResolvedRates` (``params``, ``mode``, ``check_target``,
-    ``step``), so :func:`rcmarm.sim.simulate` runs it.
+    A :class:`~rcmarm.control.Controller` (``simulate``, the CLI and the viewer run it).
 
     >>> ctrl = TaskPriority()                        # rcm > pose > limit avoidance, sns
     >>> ctrl = TaskPriority.from_spec("rcm,pose,posture", algorithm="hqp")
@@ -98,29 +105,28 @@ class TaskPriority:
         params: :class:`ResolvedRatesParams` (Δt, v_max, ω_max, ε's of the pose tasks; the
             damping σ₀ = ``sigma_damping`` and λ_max = ``lambda_max`` of the solvers).
         options: keyword options of the algorithm (e.g. ``{"form": "chiaverini"}``).
-        backend: ``fast`` (default): the default stack (``rcm``, ``pose``,
-            ``limit_avoidance``, ``joint_limits``; any gains, joint-limit margin and velocity
-            scale, names) with the ``sns`` algorithm (any options) runs the whole step in the
-            compiled core (``rcmarm._core``; same results as the numpy code, see
-            docs/performance.md); other stacks and algorithms run the numpy code. The
-            compiled step reads the tasks' and the solver's parameters when it is built, at
-            the first step of a run (:meth:`reset`; ``simulate`` resets every run) or after
-            ``params``, ``solver`` or ``backend`` is assigned.
-            ``reference``: always the numpy code (:meth:`_step_reference`).
+        backend: ``auto`` (default): the compiled core (:mod:`rcmarm.control.compiled`) for
+            any stack of built-in tasks with ``sns``, else the numpy code with a warning;
+            ``fast``: the compiled core or :class:`~rcmarm.exceptions.NotCompilable` naming
+            the task or algorithm that has no compiled form; ``reference``: always numpy
+            (:meth:`_step_reference`). Tasks, solver and params are immutable values:
+            assigning new ones rebuilds the compiled step.
+
+    The run's state (the RCM task's incision point) is taken by :meth:`reset`, and again at
+    the first step after the arm was moved from outside: a step whose q is not where the last
+    step left it (a joint moved more than 1.5 periods of its velocity limit, or of twice its
+    last rate where it has none) starts a new run there, so the incision point is never
+    stale. Hand ``step`` the measured q.
     """
 
-    _kernel: tuple | None = None
+    name = "full"
 
     def __init__(self, tasks: Sequence[Task] | None = None,
                  algorithm: str | PrioritySolver = DEFAULT_ALGORITHM,
                  params: ResolvedRatesParams | None = None,
-                 options: Mapping[str, object] | None = None, backend: str = "fast"):
-        if backend not in BACKENDS:
-            raise ControlError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
-        self.backend = backend
+                 options: Mapping[str, object] | None = None, backend: str = "auto"):
+        self.backend = _check_backend(backend)
         self.params = params or ResolvedRatesParams()
-        self.mode = Full()
-        self._rr = ResolvedRates(self.mode, self.params)  # target checks, joint bounds
         tasks = list(build_stack(DEFAULT_STACK).tasks if tasks is None else tasks)
         for t in tasks:
             if not isinstance(t, Task):
@@ -132,17 +138,8 @@ class TaskPriority:
                                "each a name=)")
         if not any(t.kind == INEQUALITY for t in tasks):
             tasks.append(JointLimits())
-        self.tasks: tuple[Task, ...] = tuple(tasks)
-        self._levels = tuple(t for t in tasks if t.kind != INEQUALITY)
-        self._constraints = tuple(t for t in tasks if t.kind == INEQUALITY)
-        if not self._levels:
-            raise ControlError("the stack needs at least one equality task (e.g. pose)")
-        self._hard = JointLimits()
-        self._default_limits = any(type(c) is JointLimits and c.gain == 1.0
-                                   and c.velocity_scale == 1.0 for c in self._constraints)
-        self._has_rcm = any(isinstance(t, RcmStationary) for t in self._levels)
+        self.tasks = tuple(tasks)
         self.solver = self._make_solver(algorithm, dict(options or {}))
-        self._robot: Robot | None = None
 
     def _make_solver(self, algorithm: str | PrioritySolver, options: dict) -> PrioritySolver:
         if isinstance(algorithm, PrioritySolver):
@@ -166,15 +163,23 @@ class TaskPriority:
     @classmethod
     def from_spec(cls, spec: str | Mapping | Sequence | None = None,
                   algorithm: str | None = None, params: ResolvedRatesParams | None = None,
-                  backend: str = "fast") -> TaskPriority:
+                  backend: str = "auto") -> TaskPriority:
         """Build from a stack description (see :func:`rcmarm.control.stack.build_stack`):
         ``"rcm,pose,posture"`` or ``{algorithm = "sns", tasks = [{type = "rcm"}, ...]}``."""
         s = build_stack(spec, algorithm)
         return cls(s.tasks, s.algorithm, params, s.options, backend)
 
-    def __setattr__(self, name: str, value) -> None:
-        if name in ("params", "solver", "backend"):  # the compiled step depends on them
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in ("params", "solver", "backend", "tasks"):  # the compiled step reads them
             self.__dict__["_kernel"] = None
+        if name == "tasks":
+            object.__setattr__(self, "_levels",
+                               tuple(t for t in value if t.kind != INEQUALITY))
+            object.__setattr__(self, "_constraints",
+                               tuple(t for t in value if t.kind == INEQUALITY))
+            if not self._levels:
+                raise ControlError("the stack needs at least one equality task (e.g. pose)")
+            self.__dict__["_run"] = None  # new tasks: a new run
         object.__setattr__(self, name, value)
 
     def __getstate__(self) -> dict:  # pickle, deepcopy: the compiled step is rebuilt on use
@@ -186,30 +191,41 @@ class TaskPriority:
         return (f"TaskPriority(tasks=[{', '.join(t.name for t in self.tasks)}], "
                 f"solver={self.solver!r})")
 
-    # ---------------------------------------------------------------- run control
-    def reset(self, robot: Robot, q: ArrayLike | None = None) -> None:
-        """Start a run at q (default: home): stateful tasks capture their references (the
-        RCM task its incision point). :func:`rcmarm.sim.simulate` calls it; ``step`` calls
-        it on its first use with a robot."""
-        qq = robot.home if q is None else robot.check_q(q)
-        if robot.arm is None:
-            raise ControlError("task-priority control needs an arm description (load the arm "
-                               "from its TOML)")
-        for t in self.tasks:
-            t.reset(robot, qq)
-        self._robot = robot
-        self._kernel = None  # rebuilt at the next step with the tasks' current parameters
+    _kernel: Any = None
+    _run: _Run | None = None
 
-    def check_target(self, robot: Robot, X_ref: ArrayLike) -> NDArray[np.float64]:
-        """Validate an end-effector target (4, 4): as :meth:`ResolvedRates.check_target`."""
-        return self._rr.check_target(robot, X_ref)
+    # ---------------------------------------------------------------- the contract
+    def frame(self, robot: Robot) -> int:
+        """The end effector: the controller's target is the end-effector pose."""
+        return _arm(robot).eef_frame
+
+    def reset(self, robot: Robot, q: ArrayLike | None = None) -> None:
+        """Start a run at q (default: home): every task prepares its state (the RCM task
+        takes its incision point, the RCM point at q unless a fixed point was given)."""
+        _arm(robot)
+        qq = np.array(robot.home if q is None else robot.check_q(q), dtype=float)
+        states = {t.name: t.prepare(robot, qq) for t in self.tasks}
+        self._run = _Run(robot, states, qq)
+        k = self.__dict__.get("_kernel")
+        if k is not None and k[0] is robot and k[2] is not None:
+            self._load_states(k[2])
+
+    @property
+    def incision_point(self) -> NDArray[np.float64] | None:
+        """The RCM task's incision point p_rcm0 (3,) [m] of the current run (None before a
+        run, or without an RCM task)."""
+        run = self._run
+        for t in self.tasks:
+            if isinstance(t, RcmStationary):
+                return None if run is None else run.states.get(t.name)
+        return None
 
     # ---------------------------------------------------------------- the step
     def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
         """One control period: tasks → prioritized joint rates within the limits → q_des.
 
-        ``q`` (n,) the current configuration, ``X_ref`` (4, 4) the end-effector target in the
-        base frame (its rotation and the RCM clearance are not validated here: see
+        ``q`` (n,) the measured configuration, ``X_ref`` (4, 4) the end-effector target in
+        the base frame (its rotation and the RCM clearance are not validated here: see
         :meth:`check_target`; a target that is not 4×4 or holds NaN/inf raises
         :class:`ControlError`). The result's ``twist``, ``position_error`` and
         ``orientation_error`` are the end effector's (eqs. 16–20); ``sigma_min`` is the
@@ -217,88 +233,99 @@ class TaskPriority:
         the RCM task (of the plain Jacobian without an RCM task); ``scale`` the smallest task
         scale; ``tasks`` one :class:`TaskReport` per task.
         """
-        k = self._kernel  # reset by reset() and when params, solver or backend are assigned
-        if k is None or k[0] is not robot or k[1] is not robot._fast:
-            k = self._build_kernel(robot, q)
-        if k[2] is None:
-            return self._step_reference(robot, q, X_ref)
-        qn, qd, tw, st, pe, oe, smin, lam, scale, blocked, a, b, c, d = k[2].step(q, X_ref,
-                                                                                 k[3]._p0)
-        # The reports' fields come as dicts: TaskReport objects without the frozen dataclass's
-        # __init__ (~0.2 µs instead of ~0.9 µs each); the same objects.
-        ra, rb, rc, rd = _new(TaskReport), _new(TaskReport), _new(TaskReport), _new(TaskReport)
-        ra.__dict__.update(a)
-        rb.__dict__.update(b)
-        rc.__dict__.update(c)
-        rd.__dict__.update(d)
-        return StepResult(qn, qd, tw, st, pe, oe, smin, lam, scale, blocked, (ra, rb, rc, rd))
+        run = self._run
+        if run is None or run.robot is not robot or (q is not run.q_out and self._jumped(q)):
+            self.reset(robot, q)
+            run = self._run
+            assert run is not None
+        k = self._kernel  # reset when tasks, params, solver or backend are assigned
+        if k is None or k[0] is not robot:
+            k = self._build_kernel(robot)
+        st = self._step_reference(robot, q, X_ref) if k[2] is None else k[2].step(q, X_ref)
+        run.q_in, run.q_out, run.qd = q, st.q, st.qd
+        return st
 
-    def _build_kernel(self, robot: Robot, q: ArrayLike) -> tuple:
-        """(robot, robot._fast, the compiled step or None when the numpy step applies, the
-        rcm task); resets the run for a new robot as step does."""
-        if self._robot is not robot:
-            self.reset(robot, robot.check_q(q))
-        lv, cons = self._levels, self._constraints
+    def _jumped(self, q: ArrayLike) -> bool:
+        """Did q move since the last step by more than any plant following the commands
+        could have (an external change)?"""
+        run = self._run
+        assert run is not None
+        if run.q_out is None:  # no step yet in this run: the run starts at its reset q
+            qa = np.asarray(q, dtype=float)
+            return qa.shape != run.q_in.shape or bool(np.any(qa != run.q_in))
+        qa = np.asarray(q, dtype=float)
+        if qa.shape != run.q_in.shape:
+            return False  # step's check_q reports it
+        vlim = np.asarray(run.robot.velocity_limit)
+        cap = np.where(np.isfinite(vlim), vlim, np.maximum(1.0, 2.0 * np.abs(run.qd)))
+        tol = _JUMP_PERIODS * self.params.dt * cap + 1e-9
+        with np.errstate(invalid="ignore"):
+            return bool(np.any(np.abs(qa - run.q_in) > tol))
+
+    def _build_kernel(self, robot: Robot) -> tuple:
+        """(robot, None, the compiled step or None when the numpy step applies)."""
+        _arm(robot)
         kern = None
-        if (self.backend == "fast" and type(self.solver) is SaturationInNullSpace
-                and [type(t) for t in lv] == [RcmStationary, EndEffectorPose, JointLimitAvoidance]
-                and len(cons) == 1 and type(cons[0]) is JointLimits
-                and lv[1].target is None and lv[0].incision_point is not None):
-            arm = robot.arm
-            if lv[1].frame is None or robot.frame_id(lv[1].frame) == arm.eef_frame:
-                prm, sol, jl = self.params, self.solver, cons[0]
-                depth = self._rr.params.min_insertion_depth  # as joint_bounds reads it
-                ins_f, wf = _insertion_frames(robot)
-                kern = _core.TaskPriorityStep(
-                    robot._fast, arm.eef_frame, arm.rcm_frame, robot.lower, robot.upper,
-                    robot.velocity_limit,
-                    (prm.dt, prm.v_max, prm.w_max, prm.p_eps, prm.theta_eps, prm.n_t, prm.n_r,
-                     depth),
-                    arm.insertion if depth > 0 else -1, ins_f, wf, robot.tree.axis[ins_f],
-                    (sol.sigma0, sol.lambda_max, sol.rcond),
-                    (lv[0].gain, lv[2].gain, jl.gain, jl.margin, jl.velocity_scale,
-                     not self._default_limits),
-                    _REPORT_FIELDS, tuple((t.name, t.type_name) for t in (*lv, *cons)),
-                    STEP_STATUSES)
-        k = (robot, robot._fast, kern, lv[0])
+        if self.backend != "reference":
+            try:
+                from .compiled import compile_stack  # the compiled core's glue
+            except ImportError:  # TEMPORARY until control/compiled.py lands
+                compile_stack = None
+            try:
+                if compile_stack is None:
+                    raise NotCompilable("the compiled stack is not built yet")
+                kern = compile_stack(robot, self.tasks, self.params, self.solver)
+            except NotCompilable as e:
+                if self.backend == "fast":
+                    raise
+                warnings.warn(f"TaskPriority: {e}; the step runs in numpy (slower)",
+                              RcmarmWarning, stacklevel=4)
+        k = (robot, None, kern)
         self._kernel = k
+        if kern is not None and self._run is not None and self._run.robot is robot:
+            self._load_states(kern)
         return k
+
+    def _load_states(self, kern: Any) -> None:
+        run = self._run
+        assert run is not None
+        for i, t in enumerate(self.tasks):
+            kern.set_state(i, run.states.get(t.name))
 
     def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
         """:meth:`step` in numpy: any stack and algorithm; the definition the compiled step is
         tested against."""
         q = robot.check_q(q)
-        if self._robot is not robot:
+        if self._run is None or self._run.robot is not robot:
             self.reset(robot, q)
+        run = self._run
+        assert run is not None
         prm = self.params
         X = robot.fk(q)
-        lower, upper = self._rr.joint_bounds(robot, q, X)
+        lower, upper = joint_bounds(robot, q, X, prm)
         X_ref = target_array(X_ref)
-        ctx = TaskContext(robot, q, X, prm, X_ref, lower, upper)
+        ctx = TaskContext(robot, q, X, prm, X_ref, lower, upper, run.states)
         arm = ctx.arm
         t_eef, p_e, rv = ctx.twist(arm.eef_frame, X_ref)
-        perr, oerr = float(np.linalg.norm(p_e)), float(np.linalg.norm(rv))
+        perr, oerr = math.hypot(*p_e), math.hypot(*rv)
         terms = [t.compute(ctx) for t in self._levels]
-        lb = ub = None
+        lb, ub = -np.inf * np.ones(robot.n), np.inf * np.ones(robot.n)
         cons = []
         for c in self._constraints:
             ct = c.compute(ctx)
             if ct.J.shape != (robot.n, robot.n):
                 raise ControlError(f"inequality task {c.name!r}: only bounds on the joint "
                                    "rates (J = I) are supported")
-            if lb is None:
-                lb, ub = ct.lower, ct.upper
-            else:
-                lb, ub = np.maximum(lb, ct.lower), np.minimum(ub, ct.upper)
+            lb, ub = np.maximum(lb, ct.lower), np.minimum(ub, ct.upper)
             cons.append(ct)
-        if not self._default_limits:  # the hard limits hold whatever the stack says
-            hlb, hub = self._hard.bounds(ctx)
+        if not self._default_limits():  # the hard limits hold whatever the stack says
+            hlb, hub = JointLimits().bounds(ctx)
             lb, ub = np.maximum(lb, hlb), np.minimum(ub, hub)
         sigma_min = self._sigma_min(ctx)
         n = robot.n
 
-        tracking = [k for k, t in enumerate(self._levels) if t.tracks_target]
-        if tracking and not any(np.any(terms[k].t) for k in tracking):
+        tracking = [t for t in self._levels if t.tracks_target]
+        if tracking and all(t.reached(ctx) for t in tracking):
             reports = self._reports(terms, cons, np.zeros(n), None, 1.0)
             return StepResult(q.copy(), np.zeros(n), t_eef, "converged", perr, oerr,
                               sigma_min, 0.0, 1.0, (), reports)
@@ -334,6 +361,10 @@ class TaskPriority:
         return StepResult(q_next, qd, t_eef, status, perr, oerr, sigma_min, damping, scale,
                           blocked, reports)
 
+    def _default_limits(self) -> bool:
+        """Does the stack hold the default joint limits (gain 1, full velocity)?"""
+        return any(type(c) is JointLimits and c.gain == 1.0 and c.velocity_scale == 1.0
+                   for c in self._constraints)
     def _reports(self, terms: list[TaskTerms], cons: list[TaskTerms], qd: NDArray[np.float64],
                  levels: tuple[LevelResult, ...] | None, s_all: float
                  ) -> tuple[TaskReport, ...]:
@@ -358,7 +389,7 @@ class TaskPriority:
         space of the RCM task (its linear RCM rows)."""
         arm = ctx.arm
         J = ctx.jacobian(arm.eef_frame)  # (6, n)
-        if self._has_rcm:
+        if any(isinstance(t, RcmStationary) for t in self._levels):
             d = decompose(ctx.jacobian(arm.rcm_frame)[:3])
             V = d.Vt[:d.rank]  # (r, n) row space of the RCM task
             J = J - (J @ V.T) @ V
@@ -366,5 +397,12 @@ class TaskPriority:
         return float(np.sqrt(max(ev[0], 0.0)))
 
 
-_new = object.__new__
-_REPORT_FIELDS = tuple(f.name for f in fields(TaskReport))
+def _arm(robot: Robot):
+    if robot.arm is None:
+        raise ArmDescriptionError("task-priority control needs an arm description (load the "
+                                  "arm from its TOML)")
+    return robot.arm
+
+
+#: The TaskReport fields, in order (the compiled step fills them).
+REPORT_FIELDS = tuple(f.name for f in fields(TaskReport))

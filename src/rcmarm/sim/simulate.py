@@ -13,7 +13,7 @@ from ..control.factory import make_controller
 from ..control.resolved_rates import ResolvedRates
 from ..exceptions import ControlError, RcmarmError
 from ..kinematics.se3 import pose_error
-from ..model.robot import Robot
+from ..robot import Robot
 from .targets import Target, as_target
 
 __all__ = ["simulate", "SimResult", "SIM_STATUSES"]

@@ -42,7 +42,7 @@ with require("viz", "animation", needs="matplotlib"):
     from matplotlib.figure import Figure
 
 if TYPE_CHECKING:
-    from ..model.robot import Robot
+    from ..robot import Robot
     from ..sim.simulate import SimResult
 
 __all__ = ["animate_run", "frame_indices"]

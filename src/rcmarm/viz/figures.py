@@ -33,7 +33,7 @@ with require("viz", "plotting", needs="matplotlib"):
 if TYPE_CHECKING:
     from mpl_toolkits.mplot3d.axes3d import Axes3D
 
-    from ..model.robot import Robot
+    from ..robot import Robot
     from ..sim.simulate import SimResult
 
 __all__ = ["draw_arm", "draw_frame", "figure_home", "home_figure", "plot_run", "run_figures",
@@ -85,8 +85,7 @@ def instrument_line(robot: Robot, X: NDArray[np.float64]
     arm = robot.arm
     if arm is None:
         return None
-    f = robot.tree.joint_names.index(robot.actuated_joint_names[arm.insertion])
-    d = X[f, :3, :3] @ robot.tree.axis[f]
+    d = X[arm.insertion_frame, :3, :3] @ arm.insertion_axis
     return X[arm.rcm_frame, :3, 3].copy(), d / np.linalg.norm(d)
 
 
@@ -238,7 +237,7 @@ def draw_frame(ax: Axes3D, X: ArrayLike, *, scale: float = 0.05, label: str | No
 def skeleton_segments(robot: Robot, X: NDArray[np.float64]) -> NDArray[np.float64]:
     """Segments (S, 2, 3) [m] from every frame's parent origin to its origin, base frame, for
     the poses ``X`` (n_frames, 4, 4) of ``robot.fk``; zero-length ones left out."""
-    par = robot.tree.parent
+    par = robot.frame_parents
     child = np.flatnonzero(par >= 0)
     P0, P1 = X[par[child], :3, 3], X[child, :3, 3]
     keep = np.linalg.norm(P1 - P0, axis=1) > 1e-9
@@ -317,7 +316,7 @@ def draw_arm(ax: Axes3D, robot: Robot, q: ArrayLike, *, meshes: bool = True,
                                         alpha=0.9 * alpha, zorder=_Z_SKELETON)
             ax.add_collection3d(lc)
             arts["skeleton"].append(lc)
-        joints = X[robot.tree.moving_frame, :3, 3]
+        joints = X[robot.moving_frames, :3, 3]
         if box is not None:
             joints = joints[np.all((joints >= box[0]) & (joints <= box[1]), axis=1)]
         if len(joints):
@@ -328,7 +327,7 @@ def draw_arm(ax: Axes3D, robot: Robot, q: ArrayLike, *, meshes: bool = True,
     line = instrument_line(robot, X)
     if line is not None and instrument_axis:
         p_rcm, d = line
-        ins = robot.tree.joint_names.index(robot.actuated_joint_names[robot.arm.insertion])
+        ins = robot.arm.insertion_frame
         s = [(X[f, :3, 3] - p_rcm) @ d for f in (ins, robot.arm.eef_frame)]
         # From above the instrument adaptor to past the end effector, through the RCM.
         s0, s1 = min(*s, 0.0) - 0.6 * frame_scale, max(*s, 0.0) + 1.2 * frame_scale
@@ -424,7 +423,7 @@ def _annotate_parts(ax: Axes3D, robot: Robot, q: NDArray[np.float64], scale: flo
     names = robot.actuated_joint_names
 
     def origin(joint: int) -> NDArray[np.float64]:
-        return X[robot.tree.joint_names.index(names[joint]), :3, 3]
+        return X[robot.joint_frame(names[joint]), :3, 3]
 
     right, up = _screen_axes(ax)
     p_rcm = X[arm.rcm_frame, :3, 3]
@@ -434,13 +433,12 @@ def _annotate_parts(ax: Axes3D, robot: Robot, q: NDArray[np.float64], scale: flo
         parts.append(("Cartesian stages", pts.mean(axis=0), (-3.0, 0.0)))
     # The spherical arm: the moving links after the roll joint, before the insertion joint
     # (on the PSM, its parallelogram links are side branches of the tree).
-    tree = robot.tree
-    ins = tree.joint_names.index(names[arm.insertion])
-    links = [f for f in range(tree.n_frames) if f != arm.car_frame and tree.jtype[f] != 0
-             and arm.car_frame in tree.chain(f) and ins not in tree.chain(f)]
+    ins, moving = arm.insertion_frame, set(robot.moving_frames.tolist())
+    links = [f for f in range(robot.n_frames) if f != arm.car_frame and f in moving
+             and arm.car_frame in robot.frame_chain(f) and ins not in robot.frame_chain(f)]
     if links:
         _, d = instrument_line(robot, X)
-        a, b = X[tree.parent[links], :3, 3], X[links, :3, 3]
+        a, b = X[robot.frame_parents[links], :3, 3], X[links, :3, 3]
         r = b - p_rcm
         # The longest of them that lies off the instrument axis.
         off = np.linalg.norm(r - np.outer(r @ d, d), axis=1) > 0.1 * scale
@@ -703,9 +701,8 @@ def instrument_axis_distance(robot: Robot, Q: ArrayLike, point: ArrayLike
     arm = robot.arm
     if arm is None:
         raise RcmarmError("the instrument axis needs an arm description")
-    f = robot.tree.joint_names.index(robot.actuated_joint_names[arm.insertion])
-    X = robot.fk_batch(Q, f)  # (N, 4, 4)
-    d = X[:, :3, :3] @ robot.tree.axis[f]  # (N, 3)
+    X = robot.fk_batch(Q, arm.insertion_frame)  # (N, 4, 4)
+    d = X[:, :3, :3] @ arm.insertion_axis  # (N, 3)
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     r = np.asarray(point, dtype=float) - X[:, :3, 3]
     return np.linalg.norm(r - np.sum(r * d, axis=1, keepdims=True) * d, axis=1)

@@ -22,7 +22,7 @@ from ..exceptions import RcmarmError
 from ..model.urdf import RcmarmWarning, Visual
 
 if TYPE_CHECKING:
-    from ..model.robot import Robot
+    from ..robot import Robot
 
 __all__ = ["MeshError", "load_stl", "parse_stl", "link_geometry", "visual_triangles",
            "box_triangles", "cylinder_triangles", "sphere_triangles", "transform_triangles"]

@@ -43,8 +43,9 @@ from numpy.typing import ArrayLike, NDArray
 from .._optional import require
 from ..control import MODES, ResolvedRatesParams, StepResult, make_controller
 from ..exceptions import ConfigurationError, ControlError, RcmarmError
-from ..model.robot import Robot
+from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
+from ..robot import Robot
 from .meshes import link_geometry
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -156,7 +157,7 @@ def _check_port(host: str, port: int) -> None:
 def _load_model(model: Robot | str | os.PathLike | None) -> Robot:
     if isinstance(model, Robot):
         return model
-    from ..model.loader import load_robot
+    from ..robot import load_robot
 
     if model is not None:
         p = Path(model)
@@ -307,12 +308,12 @@ class Viewer:
     @property
     def mode(self) -> str:
         """Name of the control mode."""
-        return self._ctrl.mode.name if self._ctrl is not None else ""
+        return self._ctrl.name if self._ctrl is not None else ""
 
     @property
     def driven_frame(self) -> int | None:
         """Index (in ``robot.frame_names``) of the frame the target drives, None without arm."""
-        return self._ctrl.mode.frame(self.robot) if self._ctrl is not None else None
+        return self._ctrl.frame(self.robot) if self._ctrl is not None else None
 
     @property
     def last_step(self) -> StepResult | None:
@@ -353,7 +354,9 @@ class Viewer:
         if self._ctrl is None or self._replay is not None:
             raise ControlError("this viewer has no live control (no arm description, or a "
                                "replay)")
-        Xa = self._ctrl.check_target(self.robot, X)
+        with self._lock:
+            q = self._q.copy()
+        Xa = self._ctrl.check_target(self.robot, q, X)
         self._apply_target(Xa.copy())
         wxyz = _wxyz(Xa[:3, :3])
         self._gizmo.wxyz, self._gizmo.position = wxyz, Xa[:3, 3]
@@ -366,9 +369,10 @@ class Viewer:
             raise ControlError("this viewer has no live control (no arm description, or a "
                                "replay)")
         with self._lock:
-            if self._ctrl is not None and mode == self._ctrl.mode.name:
+            if self._ctrl is not None and mode == self._ctrl.name:
                 return
             self._ctrl = make_controller(mode, self.params)
+            self._ctrl.reset(self.robot, self._q)
             self._tracking = False
             self._rcm_anchor = self._rcm_point(self._q)
         self._tls.syncing = True
@@ -398,11 +402,12 @@ class Viewer:
         pe = oe = sig = drift = math.nan
         if ctrl is not None:
             X = self.robot.fk(q)
-            task = ctrl.mode.task(self.robot, X, X_ref if X_ref is not None
-                                  else X[ctrl.mode.frame(self.robot)], self.params)
-            sig = float(np.linalg.svd(task.J, compute_uv=False).min())
+            # the errors of the driven frame (eq. 16); sigma_min of the controller's last step
+            last = self.last_step
+            sig = last.sigma_min if last is not None else math.nan
             if X_ref is not None:
-                pe, oe = task.position_error, task.orientation_error
+                e = pose_error(X_ref, X[ctrl.frame(self.robot)])
+                pe, oe = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
             drift = float(np.linalg.norm(X[self.robot.arm.rcm_frame, :3, 3] - self._rcm_anchor))
         return Readout(pe, oe, sig, drift, near, status, message)
 
@@ -497,13 +502,15 @@ class Viewer:
             self._tracking = False
             self._status, self._message = "idle", ""
             self._rcm_anchor = self._rcm_point(self._q)
+            if self._ctrl is not None:  # a new run here: the incision point is this q's RCM
+                self._ctrl.reset(self.robot, self._q)
         if self._replay is None and self._has_arm:
             self._place_target_at_current()
 
     def _place_target_at_current(self) -> None:
         """Put the target (and the gizmo) on the driven frame's current pose: the arm holds."""
         with self._lock:
-            X = self.robot.pose(self._q, self._ctrl.mode.frame(self.robot))
+            X = self.robot.pose(self._q, self._ctrl.frame(self.robot))
             self._target = X.copy()
             self._tracking = False
         self._gizmo.wxyz, self._gizmo.position = _wxyz(X[:3, :3]), X[:3, 3]
@@ -519,7 +526,9 @@ class Viewer:
         h = event.target
         X = _pose_from_wxyz(h.wxyz, h.position)
         try:
-            X = self._ctrl.check_target(self.robot, X)
+            with self._lock:
+                q = self._q.copy()
+            X = self._ctrl.check_target(self.robot, q, X)
         except ControlError as e:
             with self._lock:
                 self._tracking = False
@@ -670,8 +679,7 @@ class Viewer:
             s.scene.add_line_segments(
                 "/instrument_axis/line", np.array([[[0.0, 0.0, -L], [0.0, 0.0, L]]]),
                 (220, 30, 30), thickness=3.0, thickness_units="screen")
-            ins = robot.actuated_joint_names[arm.insertion]
-            self._ins_frame = int(robot.tree.moving_frame[robot.joint_names.index(ins)])
+            self._ins_frame = arm.insertion_frame
 
     def _push_scene(self, force: bool = False) -> None:
         with self._push_lock:
@@ -699,7 +707,7 @@ class Viewer:
             if robot.arm is not None:
                 p_rcm = P[robot.arm.rcm_frame]
                 self.rcm_sphere.position = p_rcm
-                z = X[self._ins_frame, :3, :3] @ robot.tree.axis[self._ins_frame]
+                z = X[self._ins_frame, :3, :3] @ robot.arm.insertion_axis
                 # Any rotation taking local z to the insertion axis: the line is symmetric.
                 from scipy.spatial.transform import Rotation  # lazy: keeps `rcmarm` start-up quick
                 R = Rotation.align_vectors([z], [[0.0, 0.0, 1.0]])[0].as_matrix()

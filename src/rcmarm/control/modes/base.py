@@ -9,11 +9,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...exceptions import ArmDescriptionError
-from ...kinematics.jacobian import jacobian_urdf
+from ...kinematics.jacobian import frame_jacobian as _frame_jacobian
 from ..params import ResolvedRatesParams
 
 if TYPE_CHECKING:
-    from ...model.robot import Robot
+    from ...robot import Robot
 
 __all__ = ["ControlMode", "ModeTask"]
 
@@ -62,8 +62,7 @@ class ControlMode(ABC):
         geometric J_rcm / J_car (eqs. 7–14, tested to 1e-12) and it stays exact for arms whose
         RCM is only approximate.
         """
-        J = jacobian_urdf(robot.tree, X, frame, X[frame, :3, 3]) @ robot.coupling.A
-        return J[:, list(joints)]
+        return _frame_jacobian(robot.tree, robot.coupling, X, frame)[:, list(joints)]
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"

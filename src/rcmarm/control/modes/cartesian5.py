@@ -34,7 +34,7 @@ class Cartesian5(ControlMode):
     def task(self, robot, X, X_ref, prm):
         arm = self._arm(robot)
         X_rcm, X_car = X[arm.rcm_frame], X[arm.car_frame]
-        z = X_car[:3, :3] @ robot.tree.axis[arm.car_frame]  # roll axis, base frame
+        z = X_car[:3, :3] @ arm.roll_axis  # roll axis, base frame
         z_ref = X_ref[:3, :3] @ (X_rcm[:3, :3].T @ z)  # the same axis carried by the target
         c = np.cross(z, z_ref)
         theta = float(np.arctan2(np.linalg.norm(c), z @ z_ref))

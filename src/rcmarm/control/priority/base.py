@@ -17,6 +17,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..frozen import Immutable
 from ..solvers.dls import damping_factor  # the one damping law of rcmarm
 
 __all__ = ["Level", "LevelResult", "PrioritySolution", "PrioritySolver", "Decomposition",
@@ -68,7 +69,7 @@ class PrioritySolution(NamedTuple):
     levels: tuple[LevelResult, ...]
 
 
-class PrioritySolver(ABC):
+class PrioritySolver(Immutable, ABC):
     """Computes q̇ (n,) for a stack of levels and rate bounds.
 
     Attributes:

@@ -8,6 +8,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..frozen import Immutable
+
 __all__ = ["Solver", "Solution"]
 
 
@@ -17,7 +19,7 @@ class Solution(NamedTuple):
     damping: float  # λ used (0 for the plain pseudo-inverse)
 
 
-class Solver(ABC):
+class Solver(Immutable, ABC):
     """Solves ``J q̇ ≈ t`` for q̇ (k,) given J (m, k) and t (m,)."""
 
     name: str = ""

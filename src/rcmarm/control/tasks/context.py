@@ -8,62 +8,23 @@ ask for frame Jacobians (``Robot.jacobian``), cached for the step.
 
 from __future__ import annotations
 
-import weakref
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ...exceptions import ArmDescriptionError, ControlError
-from ...kinematics.jacobian import joint_axes
-from ...model.tree import REVOLUTE
+from ...kinematics import jacobian as _jac
 from ..params import ResolvedRatesParams
 from ..twist import twist_from_poses
 
 if TYPE_CHECKING:
-    from ...model.robot import RcmArm, Robot
+    from ...model.arm import RcmArm
+    from ...robot import Robot
+    from .task import Task
 
 __all__ = ["TaskContext", "frame_jacobian"]
-
-
-def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``a × b`` over the last axis (size 3), broadcasting; faster than ``np.cross`` on
-    small arrays."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-class _ChainData:
-    """Per-robot constants of the Jacobian kernel: which URDF joints are revolute, and which
-    lie on the chain from the root to each frame (cached, built once per robot)."""
-
-    def __init__(self, robot: Robot):
-        tree = robot.tree
-        self.revolute = tree.jtype[tree.moving_frame] == REVOLUTE  # (n_urdf,)
-        self.A = robot.coupling.A  # (n_urdf, n)
-        self._masks: dict[int, NDArray[np.bool_]] = {}
-        self._tree = tree
-
-    def mask(self, frame: int) -> NDArray[np.bool_]:
-        """(n_urdf,) True for the URDF joints between the root and ``frame``."""
-        m = self._masks.get(frame)
-        if m is None:
-            m = np.zeros(len(self._tree.moving_joint_names), dtype=bool)
-            k = self._tree.qidx[self._tree.chain(frame)]
-            m[k[k >= 0]] = True
-            self._masks[frame] = m
-        return m
-
-
-_CHAIN_DATA: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _chain_data(robot: Robot) -> _ChainData:
-    d = _CHAIN_DATA.get(robot)
-    if d is None:
-        d = _CHAIN_DATA[robot] = _ChainData(robot)
-    return d
 
 
 def frame_jacobian(robot: Robot, X: NDArray[np.float64], frame: int,
@@ -73,7 +34,8 @@ def frame_jacobian(robot: Robot, X: NDArray[np.float64], frame: int,
     """Geometric Jacobian (6, n) over the actuated joints, base frame, rows ``[v; ω]``.
 
     The same quantity as :meth:`rcmarm.Robot.jacobian` (``J_urdf A``), computed from the
-    poses ``X`` (n_frames, 4, 4) of an FK already done, in one vectorized pass.
+    poses ``X`` (n_frames, 4, 4) of an FK already done, in one vectorized pass: the robot's
+    :func:`rcmarm.kinematics.jacobian.frame_jacobian`.
 
     Args:
         robot: the robot.
@@ -82,15 +44,7 @@ def frame_jacobian(robot: Robot, X: NDArray[np.float64], frame: int,
         point: that point in base-frame coordinates [m] (3,); None for the frame origin.
         axes: ``joint_axes(tree, X)`` if already computed (base-frame joint axes and origins).
     """
-    cd = _chain_data(robot)
-    z, o = joint_axes(robot.tree, X) if axes is None else axes  # (n_urdf, 3) each
-    p = X[frame, :3, 3] if point is None else point
-    mask = cd.mask(frame)
-    lin = np.where(cd.revolute[:, None], _cross(z, p - o), z)  # (n_urdf, 3)
-    Ju = np.empty((6, z.shape[0]))
-    Ju[:3] = (lin * mask[:, None]).T
-    Ju[3:] = (z * (mask & cd.revolute)[:, None]).T
-    return Ju @ cd.A
+    return _jac.frame_jacobian(robot.tree, robot.coupling, X, frame, point, axes)
 
 
 class TaskContext:
@@ -104,13 +58,17 @@ class TaskContext:
         params: the controller's :class:`ResolvedRatesParams` (Δt, v_max, ω_max, ε's).
         lower, upper: effective position limits (n,) [rad, m] at this step (the URDF limits
             and the minimum insertion depth).
+        states: the run's state of each task by name (:meth:`Task.prepare`), held by the
+            controller; read with :meth:`state`.
     """
 
     def __init__(self, robot: Robot, q: NDArray[np.float64], X: NDArray[np.float64],
                  params: ResolvedRatesParams, X_ref: NDArray[np.float64] | None = None,
                  lower: NDArray[np.float64] | None = None,
-                 upper: NDArray[np.float64] | None = None):
+                 upper: NDArray[np.float64] | None = None,
+                 states: Mapping[str, Any] | None = None):
         self.robot = robot
+        self.states = {} if states is None else states
         self.q = q
         self.X = X
         self.params = params
@@ -132,6 +90,13 @@ class TaskContext:
             raise ArmDescriptionError("task-priority control needs an arm description (load "
                                       "the arm from its TOML)")
         return self.robot.arm
+
+    def state(self, task: Task) -> Any:
+        """The run's state of ``task`` (:meth:`Task.prepare`); a task the controller did not
+        prepare (e.g. used on its own) is prepared at this step's configuration."""
+        if task.name in self.states:
+            return self.states[task.name]
+        return task.prepare(self.robot, self.q)
 
     def target(self) -> NDArray[np.float64]:
         """The controller's target pose (4, 4); raises if the step was given none."""

@@ -11,10 +11,10 @@ from ...exceptions import ControlError
 from ...kinematics.so3 import log_so3
 from ..twist import angular_velocity
 from .end_effector_pose import _frame
-from .task import Task
+from .task import Task, _norm
 
 if TYPE_CHECKING:
-    from ...model.robot import Robot
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["EndEffectorOrientation"]
@@ -52,7 +52,7 @@ class EndEffectorOrientation(Task):
             target = R
         self.target = target
 
-    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> None:
         if self.frame is not None:
             robot.frame_id(self.frame)
 
@@ -69,6 +69,10 @@ class EndEffectorOrientation(Task):
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
         """Eq. 19's angular velocity (3,) [rad/s]."""
         return angular_velocity(-self.error(ctx), ctx.params)
+
+    def reached(self, ctx: TaskContext) -> bool:
+        """Within θ_eps of the target rotation (eq. 19)."""
+        return bool(_norm(self.error(ctx)) < ctx.params.theta_eps)
 
     def _repr_args(self) -> dict[str, object]:
         out: dict[str, object] = {}

@@ -8,10 +8,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...kinematics.se3 import pose_error
-from .task import Task, _pose_or_none
+from .task import Task, _norm, _pose_or_none
 
 if TYPE_CHECKING:
-    from ...model.robot import Robot
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["EndEffectorPose"]
@@ -46,7 +46,7 @@ class EndEffectorPose(Task):
         self.frame = frame
         self.target = _pose_or_none(f"{self.type_name}: target", target)
 
-    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> None:
         if self.frame is not None:
             robot.frame_id(self.frame)  # FrameNotFoundError listing the valid names
 
@@ -63,6 +63,12 @@ class EndEffectorPose(Task):
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
         """The saturated twist (6,) [m/s, rad/s] of eqs. 17–20."""
         return ctx.twist(_frame(ctx, self.frame), self._X_ref(ctx))[0]
+
+    def reached(self, ctx: TaskContext) -> bool:
+        """Within p_eps and θ_eps of the target (eqs. 17, 19)."""
+        _, p_e, rv = ctx.twist(_frame(ctx, self.frame), self._X_ref(ctx))
+        prm = ctx.params
+        return bool(_norm(p_e) < prm.p_eps and _norm(rv) < prm.theta_eps)
 
     def _repr_args(self) -> dict[str, object]:
         out: dict[str, object] = {}

@@ -10,10 +10,10 @@ from numpy.typing import ArrayLike, NDArray
 from ...exceptions import ControlError
 from ..twist import linear_velocity
 from .end_effector_pose import _frame
-from .task import Task, _vector
+from .task import Task, _norm, _vector
 
 if TYPE_CHECKING:
-    from ...model.robot import Robot
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["EndEffectorPosition"]
@@ -48,7 +48,7 @@ class EndEffectorPosition(Task):
             target = _vector(f"{self.type_name}: target", a, 3)
         self.target = target
 
-    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> None:
         if self.frame is not None:
             robot.frame_id(self.frame)
 
@@ -77,6 +77,10 @@ class EndEffectorPosition(Task):
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
         """Eq. 17's linear velocity (3,) [m/s]."""
         return linear_velocity(-self.error(ctx), ctx.params)
+
+    def reached(self, ctx: TaskContext) -> bool:
+        """Within p_eps of the target position (eq. 17)."""
+        return bool(_norm(self.error(ctx)) < ctx.params.p_eps)
 
     def _repr_args(self) -> dict[str, object]:
         out: dict[str, object] = {}

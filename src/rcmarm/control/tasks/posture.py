@@ -12,7 +12,7 @@ from ...exceptions import ControlError
 from .task import Task, _vector
 
 if TYPE_CHECKING:
-    from ...model.robot import Robot
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["Posture"]
@@ -41,34 +41,35 @@ class Posture(Task):
         if joints is not None and (isinstance(joints, (str, bytes)) or len(joints) == 0):
             raise ControlError("posture: joints must be a non-empty list of joint names")
         self.joints = None if joints is None else tuple(joints)
-        self._rows: NDArray[np.intp] | None = None
-        self._ref: NDArray[np.float64] | None = self.q_ref
 
-    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
+    def reference(self, robot: Robot) -> tuple[NDArray[np.float64], NDArray[np.intp] | None]:
+        """``(q_ref (n,), rows)``: the reference configuration (q_ref, or the robot's home)
+        and the actuated joint indices the task acts on (None: all). Raises
+        :class:`ControlError` for a q_ref of the wrong size or an unknown joint."""
         if self.q_ref is not None and self.q_ref.size != robot.n:
             raise ControlError(f"posture: q_ref has {self.q_ref.size} values, the robot has "
                                f"{robot.n} joints")
-        self._ref = robot.home if self.q_ref is None else self.q_ref
-        if self.joints is not None:
-            rows = [j if isinstance(j, int) else robot.joint_id(j) for j in self.joints]
-            if any(not 0 <= r < robot.n for r in rows):
-                raise ControlError(f"posture: joint index out of range in {self.joints}")
-            self._rows = np.array(rows, dtype=np.intp)
+        ref = robot.home if self.q_ref is None else self.q_ref
+        if self.joints is None:
+            return ref, None
+        rows = [j if isinstance(j, int) else robot.joint_id(j) for j in self.joints]
+        if any(not 0 <= r < robot.n for r in rows):
+            raise ControlError(f"posture: joint index out of range in {self.joints}")
+        return ref, np.array(rows, dtype=np.intp)
 
-    def _prepare(self, ctx: TaskContext) -> None:
-        if self._ref is None or (self.joints is not None and self._rows is None):
-            self.reset(ctx.robot, ctx.q)
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> None:
+        self.reference(robot)  # checks q_ref and the joint names
 
     def error(self, ctx: TaskContext) -> NDArray[np.float64]:
         """``q − q_ref`` (n,) or its selected entries [rad, m]."""
-        self._prepare(ctx)
-        e = ctx.q - self._ref
-        return e if self._rows is None else e[self._rows]
+        ref, rows = self.reference(ctx.robot)
+        e = ctx.q - ref
+        return e if rows is None else e[rows]
 
     def jacobian(self, ctx: TaskContext) -> NDArray[np.float64]:
-        self._prepare(ctx)
+        rows = self.reference(ctx.robot)[1]
         eye = np.eye(ctx.n)
-        return eye if self._rows is None else eye[self._rows]
+        return eye if rows is None else eye[rows]
 
     def _repr_args(self) -> dict[str, object]:
         out = super()._repr_args()

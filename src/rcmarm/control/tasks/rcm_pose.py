@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...kinematics.se3 import pose_error
-from .task import Task, _pose_or_none
+from .task import Task, _norm, _pose_or_none
 
 if TYPE_CHECKING:
     from .context import TaskContext
@@ -49,6 +49,12 @@ class RcmPose(Task):
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
         """The saturated twist (6,) [m/s, rad/s] of eqs. 17–20."""
         return ctx.twist(ctx.arm.rcm_frame, self._X_ref(ctx))[0]
+
+    def reached(self, ctx: TaskContext) -> bool:
+        """Within p_eps and θ_eps of the target (eqs. 17, 19)."""
+        _, p_e, rv = ctx.twist(ctx.arm.rcm_frame, self._X_ref(ctx))
+        prm = ctx.params
+        return bool(_norm(p_e) < prm.p_eps and _norm(rv) < prm.theta_eps)
 
     def _repr_args(self) -> dict[str, object]:
         out: dict[str, object] = {}

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 from .task import Task, _vector
 
 if TYPE_CHECKING:
-    from ...model.robot import Robot
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["RcmStationary"]
@@ -27,7 +27,8 @@ class RcmStationary(Task):
 
     Args:
         point: the incision point p_rcm0 (3,) [m] in the base frame; None takes the RCM
-            point at the start of each run (:meth:`reset`, or the first step).
+            point at the start of each run (:meth:`prepare`: the controller's ``reset``, or its
+            first step after the arm was moved from outside).
         gain: drift-correction gain [1/s]; ``gain · Δt`` must stay well below 1.
         name: report label.
     """
@@ -38,25 +39,20 @@ class RcmStationary(Task):
                  name: str | None = None):
         super().__init__(gain, name)
         self.point = None if point is None else _vector("rcm: point", point, 3)
-        self._p0: NDArray[np.float64] | None = self.point
 
-    @property
-    def incision_point(self) -> NDArray[np.float64] | None:
-        """p_rcm0 (3,) [m] in force (None before the first run)."""
-        return self._p0
-
-    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
-        if self.point is None:
-            arm = robot.arm
-            if arm is not None:
-                self._p0 = robot.pose(q, arm.rcm_frame)[:3, 3].copy()
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The run's incision point p_rcm0 (3,) [m]: ``point``, or the RCM point at q."""
+        if self.point is not None:
+            return self.point
+        if robot.arm is None:
+            return None
+        p0 = robot.pose(q, robot.arm.rcm_frame)[:3, 3].copy()
+        p0.setflags(write=False)
+        return p0
 
     def error(self, ctx: TaskContext) -> NDArray[np.float64]:
         """``p_rcm − p_rcm0`` (3,) [m]."""
-        p = ctx.X[ctx.arm.rcm_frame, :3, 3]
-        if self._p0 is None:
-            self._p0 = p.copy()
-        return p - self._p0
+        return ctx.X[ctx.arm.rcm_frame, :3, 3] - ctx.state(self)
 
     def jacobian(self, ctx: TaskContext) -> NDArray[np.float64]:
         return ctx.jacobian(ctx.arm.rcm_frame)[:3]

@@ -19,15 +19,16 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, ClassVar, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ...exceptions import ControlError
+from ..frozen import Immutable
 
 if TYPE_CHECKING:
-    from ...model.robot import Robot
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["Task", "TaskTerms", "EQUALITY", "INEQUALITY"]
@@ -49,9 +50,15 @@ class TaskTerms(NamedTuple):
     upper: NDArray[np.float64] | None = None
 
 
-class Task(ABC):
+class Task(Immutable, ABC):
     """Base of every task. Subclasses set ``type_name`` and implement :meth:`error` and
     :meth:`jacobian`; most need nothing else.
+
+    A task is an immutable value: its parameters are fixed when it is built (assigning an
+    attribute raises :class:`ControlError`); :meth:`replace` makes a changed copy. What a run
+    changes (e.g. the RCM task's incision point) is the run's *state*, returned by
+    :meth:`prepare` and held by the controller, never stored on the task. So nothing a
+    controller compiled from a task can go stale.
 
     Args:
         gain: convergence gain [1/s] of ``t = −gain · e`` (0 disables the feedback).
@@ -90,14 +97,21 @@ class Task(ABC):
         """Desired task velocity ``t`` (m,): ``−gain · e`` unless overridden."""
         return -self.gain * self.error(ctx)
 
+    def reached(self, ctx: TaskContext) -> bool:
+        """For a task that follows the target: is it met (within the controller's p_eps /
+        θ_eps)? A step converges when every such task is. Default: its velocity is zero."""
+        return not np.any(self.velocity(ctx))
+
     def bounds(self, ctx: TaskContext
                ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """Bounds ``(lower, upper)`` (m,) on ``J q̇`` for an inequality task, else None."""
         return None
 
-    def reset(self, robot: Robot, q: NDArray[np.float64]) -> None:
-        """Called when a run starts at configuration ``q`` (n,); stateful tasks capture their
-        reference here (e.g. the incision point). Also validates names against the robot."""
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> Any:
+        """Called when a run starts at configuration ``q`` (n,): checks the task against the
+        robot (frame and joint names) and returns the run's state (None for a stateless
+        task; the RCM task returns its incision point). The controller keeps it and hands
+        it back through :meth:`TaskContext.state`."""
         return None
 
     def compute(self, ctx: TaskContext) -> TaskTerms:
@@ -118,6 +132,11 @@ class Task(ABC):
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self._repr_args().items())
         return f"{type(self).__name__}({args})"
+
+
+def _norm(v: NDArray[np.float64]) -> float:
+    """Euclidean norm without overflow (a target 1e200 m away has a finite distance)."""
+    return math.hypot(*(float(x) for x in v))
 
 
 def _number(what: str, v: object) -> float:
@@ -142,6 +161,7 @@ def _vector(what: str, v: object, size: int | None = None) -> NDArray[np.float64
         raise ControlError(f"{what}: expected {want}, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ControlError(f"{what} holds NaN or inf")
+    a.setflags(write=False)  # a task's parameters are fixed
     return a
 
 
@@ -158,4 +178,5 @@ def _pose_or_none(what: str, v: object) -> NDArray[np.float64] | None:
     R = X[:3, :3]
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
         raise ControlError(f"{what}: the rotation is not a proper rotation matrix")
+    X.setflags(write=False)
     return X
