@@ -1,92 +1,49 @@
-"""The robot model: a URDF tree, its joint coupling and (optionally) its RCM arm parts."""
+"""The robot: the facade over the model (:mod:`rcmarm.model`: URDF, tree, coupling, arm parts)
+and the kinematics (:mod:`rcmarm.kinematics`: the compiled core and the numpy reference).
+
+Layers: ``rcmarm.model`` imports nothing of the rest of rcmarm; ``rcmarm.kinematics`` computes
+on a :class:`~rcmarm.model.tree.KinematicTree` and a :class:`~rcmarm.model.coupling.Coupling`;
+:class:`Robot` binds them, and control, simulation, viewer and CLI use the robot's public
+methods (tests/test_layering.py holds that).
+"""
 
 from __future__ import annotations
 
 import math
-import warnings
+import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..exceptions import (
-    ArmDescriptionError,
-    ConfigurationError,
-    CouplingError,
-    FrameNotFoundError,
-    JointNotFoundError,
-)
-from ..kinematics.fast import FastModel
-from ..kinematics.reference import ReferenceKinematics
-from .arm import ArmDescription, closest_point_between_lines
-from .coupling import Coupling, build_coupling
-from .tree import KinematicTree
-from .urdf import Mimic, RcmarmWarning, UrdfModel
+from .exceptions import ArmDescriptionError, JointNotFoundError
+from .kinematics.arm_jacobians import arm_jacobian as _arm_jacobian
+from .kinematics.fast import FastModel
+from .kinematics.fk import fk_all
+from .kinematics.reference import ReferenceKinematics
+from .model.arm import ArmDescription, RcmArm, RcmCheck, resolve_arm
+from .model.coupling import Coupling, actuated_limits, build_coupling, collect_mimics
+from .model.loader import read_model
+from .model.tree import KinematicTree
+from .model.urdf import Mimic, UrdfModel
 
-__all__ = ["Robot", "RcmArm", "RcmCheck"]
-
-ARM_JACOBIANS = ("car5", "car6", "rcm", "all")
+__all__ = ["Robot", "load_robot"]
 
 
-@dataclass(frozen=True)
-class RcmArm:
-    """An RCM arm's parts resolved to indices.
+def load_robot(path: str | os.PathLike | None = None) -> Robot:
+    """Load a robot.
 
-    Frame indices refer to ``robot.frame_names``; joint indices to ``robot.actuated_joint_names``
-    (the q vector). ``car_frame`` is the roll joint's frame, whose origin is ``p_car``.
+    Args:
+        path: a ``.urdf`` file, an arm description ``.toml`` (which names its URDF and the RCM
+            arm's parts), or None for the bundled Arm V1.0.
+
+    Raises:
+        URDFError, CouplingError, ArmDescriptionError: the files are malformed (all derive from
+            :class:`rcmarm.RcmarmError`).
     """
-
-    description: ArmDescription
-    eef_frame: int
-    rcm_frame: int
-    tip_frame: int | None
-    car_frame: int
-    cartesian: tuple[int, ...]
-    roll: int
-    pitch: int
-    insertion: int
-    instrument_roll: int
-    wrist: tuple[int, ...]
-    home: NDArray[np.float64]
-    #: frame moved by the insertion joint, and the frame (first wrist joint, else the end
-    #: effector) whose depth past the RCM point the minimum insertion depth bounds.
-    insertion_frame: int = -1
-    depth_frame: int = -1
-    #: unit axes, in their own frames, of the insertion joint and of the roll joint (car_frame).
-    insertion_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    roll_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-
-    @property
-    def spherical(self) -> tuple[int, ...]:
-        """The joints of J_rcm (document: q6…q11): roll, pitch, insertion, roll, wrist."""
-        return (self.roll, self.pitch, self.insertion, self.instrument_roll, *self.wrist)
-
-    def indices(self, which: str) -> tuple[int, ...]:
-        """Actuated joint indices of the columns of ``arm_jacobian(q, which)``."""
-        if which == "car5":
-            return self.cartesian
-        if which == "car6":
-            return (*self.cartesian, self.roll)
-        if which == "rcm":
-            return self.spherical
-        if which == "all":
-            return (*self.cartesian, *self.spherical)
-        raise ValueError(f"unknown arm Jacobian {which!r}; valid: {', '.join(ARM_JACOBIANS)}")
-
-
-@dataclass(frozen=True)
-class RcmCheck:
-    """Result of :meth:`Robot.check_rcm`: how well the instrument axis keeps to the RCM point."""
-
-    max_axis_distance: float  # [m] largest distance of the instrument axis from the RCM point
-    max_rcm_motion: float  # [m] largest motion of the RCM point over the samples
-    n_samples: int
-
-    @property
-    def ok(self) -> bool:
-        return self.max_axis_distance <= 1e-6 and self.max_rcm_motion <= 1e-6
+    urdf, desc = read_model(path)
+    return Robot(urdf, arm=desc)
 
 
 class Robot:
@@ -95,187 +52,34 @@ class Robot:
     All public methods take the actuated joint vector ``q`` (shape (n,), tree order, coupled
     joints removed; rad or m) and return poses as 4×4 homogeneous matrices in the base (root)
     frame and Jacobians as 6×n with rows ``[v; ω]``.
+
+    Attributes:
+        urdf: the parsed URDF. tree: the compiled kinematic tree (what :mod:`rcmarm.kinematics`
+        computes on; read its structure through the accessors below). coupling: eq. 2.
+        arm: the RCM arm's parts (None without an arm description). lower, upper,
+        velocity_limit: (n,) limits of q. joint_types: URDF type of each actuated joint.
     """
 
     def __init__(self, urdf: UrdfModel, arm: ArmDescription | None = None,
                  coupling: Mapping[str, Mimic] | None = None):
         self.urdf = urdf
         self.name = urdf.name
-        joints = {j.name: j for j in urdf.joints}
-        mimics = {j.name: j.mimic for j in urdf.joints if j.mimic is not None}
-        extra = dict(coupling or {})
-        if arm is not None:
-            extra.update(arm.coupling)
-        for name, m in extra.items():
-            if name not in joints:
-                raise CouplingError(f"coupling names joint {name!r}, which the URDF lacks "
-                                    f"(joints: {', '.join(joints)})")
-            if name in mimics and mimics[name] != m:
-                warnings.warn(f"coupling of {name!r} replaces its URDF <mimic> {mimics[name]}",
-                              RcmarmWarning, stacklevel=2)
-            mimics[name] = m
-        for name, m in mimics.items():
-            if m.joint in joints and joints[m.joint].type == "fixed":
-                raise CouplingError(f"joint {name!r} mimics the fixed joint {m.joint!r}")
-        self._mimics = mimics
-
+        mimics = collect_mimics(urdf, coupling, None if arm is None else arm.coupling)
         tree = KinematicTree.from_urdf(urdf)
-        self._set_tree(tree)
         self.coupling: Coupling = build_coupling(tree.moving_joint_names, mimics)
-        self._set_limits()
+        lim = actuated_limits(urdf, self.coupling)
+        self.lower, self.upper, self.velocity_limit = lim.lower, lim.upper, lim.velocity
+        self.joint_types: tuple[str, ...] = lim.joint_types
         self.arm: RcmArm | None = None
         if arm is not None:
-            self._set_arm(arm)
+            self.arm, tree = resolve_arm(arm, urdf, tree, self.coupling, self.joint_types,
+                                         self.lower, self.upper, fk_all)
+        self._set_tree(tree)
 
-    # ------------------------------------------------------------------ set-up
     def _set_tree(self, tree: KinematicTree) -> None:
-        names = tree.frame_names
-        if len(set(names)) != len(names):
-            dup = sorted({n for n in names if names.count(n) > 1})
-            raise ArmDescriptionError(f"duplicate frame names {dup}")
         self.tree = tree
-        self._frame_index = {n: i for i, n in enumerate(names)}
+        self._frame_index = tree.frame_index
         self.__dict__.pop("_fast", None)  # the compiled model follows the tree
-
-    def _set_limits(self) -> None:
-        joints = {j.name: j for j in self.urdf.joints}
-        c = self.coupling
-        n = len(c.actuated_joint_names)
-        lo, hi, vel = np.full(n, -math.inf), np.full(n, math.inf), np.full(n, math.inf)
-        for i, name in enumerate(c.urdf_joint_names):
-            j, a, m, b = joints[name], c.source[i], c.multiplier[i], c.b[i]
-            # The URDF joint's bounds map to its actuated source: lower <= m q + b <= upper.
-            if m != 0.0:
-                with np.errstate(over="ignore"):  # a tiny multiplier: the bound is ±inf
-                    l_, h_ = (j.lower - b) / m, (j.upper - b) / m
-                    vel_a = j.velocity / abs(m)
-                if m < 0:
-                    l_, h_ = h_, l_
-                lo[a], hi[a] = max(lo[a], l_), min(hi[a], h_)
-                vel[a] = min(vel[a], vel_a)
-        for a, name in enumerate(c.actuated_joint_names):
-            if lo[a] > hi[a]:
-                raise CouplingError(f"joint {name!r}: the limits of the joints coupled to it "
-                                    f"leave no range ({lo[a]} > {hi[a]})")
-        for arr in (lo, hi, vel):
-            arr.setflags(write=False)
-        self.lower, self.upper, self.velocity_limit = lo, hi, vel
-        types = {j.name: j.type for j in self.urdf.joints}
-        self.joint_types = tuple(types[n] for n in c.actuated_joint_names)
-
-    def _set_arm(self, desc: ArmDescription) -> None:
-        act = {n: i for i, n in enumerate(self.actuated_joint_names)}
-
-        def joint(name: str | None, what: str) -> int:
-            if name not in act:
-                if name in self._mimics:
-                    raise ArmDescriptionError(f"{what} {name!r} is a coupled joint; name its "
-                                              f"source {self._mimics[name].joint!r}")
-                raise ArmDescriptionError(f"{what} {name!r} is not an actuated joint "
-                                          f"(actuated: {', '.join(act)})")
-            return act[name]
-
-        for key in ("eef_frame", "tip_frame"):
-            fname = getattr(desc, key)
-            if fname is not None and fname not in self._frame_index:
-                raise ArmDescriptionError(f"{key} {fname!r} is not a frame of the robot "
-                                          f"(frames: {', '.join(self.frame_names)})")
-        eef = self._frame_index[desc.eef_frame]
-        cart = tuple(joint(n, "cartesian joint") for n in desc.cartesian_joints)
-        roll = joint(desc.roll_joint, "roll_joint")
-        # Actuated joints met along the chain to the end effector, in order.
-        chain_act: list[int] = []
-        for f in self.tree.chain(eef):
-            k = self.tree.qidx[f]
-            if k >= 0:
-                a = int(self.coupling.source[k])
-                if a not in chain_act:
-                    chain_act.append(a)
-        for a in (*cart, roll):
-            if a not in chain_act:
-                raise ArmDescriptionError(f"joint {self.actuated_joint_names[a]!r} is not on "
-                                          f"the chain from the base to {desc.eef_frame!r}")
-        after = chain_act[chain_act.index(roll) + 1:]
-
-        def pick(name: str | None, what: str, pred) -> int:
-            if name is not None:
-                return joint(name, what)
-            for a in after:
-                if pred(a):
-                    return a
-            raise ArmDescriptionError(f"cannot infer the {what} after the roll joint; name it")
-
-        pitch = pick(desc.pitch_joint, "pitch_joint", lambda a: True)
-        if pitch not in after:
-            raise ArmDescriptionError("pitch_joint must come after roll_joint on the chain")
-        ins = pick(desc.insertion_joint, "insertion_joint",
-                   lambda a: self.joint_types[a] == "prismatic"
-                   and after.index(a) > after.index(pitch))
-        if ins not in after:
-            raise ArmDescriptionError("insertion_joint must come after pitch_joint on the chain")
-        iroll = pick(desc.instrument_roll_joint, "instrument_roll_joint",
-                     lambda a: self.joint_types[a] != "prismatic"
-                     and after.index(a) > after.index(ins))
-        if desc.wrist_joints is not None:
-            wrist = tuple(joint(n, "wrist joint") for n in desc.wrist_joints)
-        else:
-            wrist = tuple(after[after.index(iroll) + 1:])
-        if self.joint_types[ins] != "prismatic":
-            raise ArmDescriptionError(f"insertion_joint {self.actuated_joint_names[ins]!r} "
-                                      "must be prismatic")
-        used = [*cart, roll, pitch, ins, iroll, *wrist]
-        if len(set(used)) != len(used):
-            raise ArmDescriptionError("a joint is named twice among the arm's parts")
-        car_frame = int(self.tree.moving_frame[self._urdf_index(desc.roll_joint)])
-
-        if desc.rcm_frame == "auto":
-            rcm_name = "rcm" if "rcm" not in self._frame_index else "rcm_auto"
-            home0 = np.clip(np.zeros(self.n), self.lower, self.upper)
-            X = self.fk(home0)
-            ins_frame = int(self.tree.moving_frame[self._urdf_index(
-                self.actuated_joint_names[ins])])
-            z_roll = X[car_frame, :3, :3] @ self.tree.axis[car_frame]
-            z_ins = X[ins_frame, :3, :3] @ self.tree.axis[ins_frame]
-            p, gap = closest_point_between_lines(X[car_frame, :3, 3], z_roll,
-                                                 X[ins_frame, :3, 3], z_ins)
-            if gap > 1e-6:
-                warnings.warn(f"rcm_frame = 'auto': the roll axis and the insertion axis miss "
-                              f"each other by {gap:.3g} m; the RCM is placed midway (not a true "
-                              "RCM arm?)", RcmarmWarning, stacklevel=3)
-            X_car_rcm = np.eye(4)
-            X_car_rcm[:3, 3] = X[car_frame, :3, :3].T @ (p - X[car_frame, :3, 3])
-            tree = KinematicTree.from_urdf(
-                self.urdf, extra_frames=((rcm_name, self.frame_names[car_frame], X_car_rcm),))
-            self._set_tree(tree)
-            eef = self._frame_index[desc.eef_frame]
-            car_frame = self._frame_index[self.frame_names[car_frame]]
-        else:
-            rcm_name = desc.rcm_frame
-            if rcm_name not in self._frame_index:
-                raise ArmDescriptionError(f"rcm_frame {rcm_name!r} is not a frame of the robot "
-                                          f"(frames: {', '.join(self.frame_names)}); or use "
-                                          "rcm_frame = \"auto\"")
-        if desc.home is not None:
-            home = np.array(desc.home, dtype=float)
-            if home.shape != (self.n,):
-                raise ArmDescriptionError(f"'home' has {home.size} values, the robot has "
-                                          f"{self.n} actuated joints")
-            if np.any(home < self.lower) or np.any(home > self.upper):
-                raise ArmDescriptionError("'home' is outside the joint limits")
-        else:
-            home = np.clip(np.zeros(self.n), self.lower, self.upper)
-        home.setflags(write=False)
-        mf = self.tree.moving_frame
-        ins_f = int(mf[self._urdf_index(self.actuated_joint_names[ins])])
-        depth_f = (int(mf[self._urdf_index(self.actuated_joint_names[wrist[0]])]) if wrist
-                   else eef)
-        ax_ins, ax_roll = self.tree.axis[ins_f].copy(), self.tree.axis[car_frame].copy()
-        ax_ins.setflags(write=False)
-        ax_roll.setflags(write=False)
-        self.arm = RcmArm(desc, eef, self._frame_index[rcm_name],
-                          self._frame_index[desc.tip_frame] if desc.tip_frame else None,
-                          car_frame, cart, roll, pitch, ins, iroll, wrist, home,
-                          ins_f, depth_f, ax_ins, ax_roll)
 
     # ------------------------------------------------------------------ naming
     @property
@@ -297,6 +101,11 @@ class Robot:
         return self.tree.frame_names
 
     @property
+    def n_frames(self) -> int:
+        """Number of frames (rows of :meth:`fk`)."""
+        return self.tree.n_frames
+
+    @property
     def home(self) -> NDArray[np.float64]:
         """Start configuration: the arm's ``home`` if described, else zeros clipped to limits."""
         if self.arm is not None:
@@ -305,14 +114,7 @@ class Robot:
 
     def frame_id(self, name: str | int) -> int:
         """Index of a frame in ``frame_names`` (accepts an index too)."""
-        if isinstance(name, (int, np.integer)):
-            if not 0 <= int(name) < self.tree.n_frames:
-                raise FrameNotFoundError(str(name), self.frame_names)
-            return int(name)
-        try:
-            return self._frame_index[name]
-        except (KeyError, TypeError):
-            raise FrameNotFoundError(name, self.frame_names) from None
+        return self.tree.frame_id(name)
 
     def joint_id(self, name: str) -> int:
         """Index of an actuated joint in q."""
@@ -321,36 +123,61 @@ class Robot:
         except ValueError:
             raise JointNotFoundError(name, self.actuated_joint_names) from None
 
-    def _urdf_index(self, name: str) -> int:
-        return self.coupling.urdf_joint_names.index(name)
+    # ------------------------------------------------------------------ tree structure
+    # What callers outside rcmarm.kinematics read of the tree (they do not reach into
+    # ``robot.tree``): frame indices as in ``frame_names``, joints by URDF name.
+    def joint_frame(self, joint: str | int) -> int:
+        """The frame moved by a joint: its child link's frame, whose origin the joint axis
+        passes through (URDF). ``joint``: a URDF joint name (any type, coupled and fixed
+        joints included) or an actuated index (position in q: that joint's own frame)."""
+        if isinstance(joint, (int, np.integer)):
+            if not 0 <= int(joint) < self.n:
+                raise JointNotFoundError(str(joint), self.actuated_joint_names)
+            joint = self.actuated_joint_names[int(joint)]
+        return self.tree.joint_frame(joint)
+
+    def joint_axis(self, joint: str | int) -> NDArray[np.float64]:
+        """Unit axis (3,) of a joint in its own frame (:meth:`joint_frame`), the URDF ``<axis>``
+        normalised; the base-frame axis at poses X is ``X[f, :3, :3] @ axis``. Read-only."""
+        return self.tree.axis[self.joint_frame(joint)]
+
+    def frame_joint(self, frame: str | int) -> str | None:
+        """Name of the URDF joint into a frame; None for the root and for added frames."""
+        return self.tree.joint_names[self.frame_id(frame)]
+
+    def parent_frame(self, frame: str | int) -> int:
+        """Index of a frame's parent frame; −1 for the root."""
+        return int(self.tree.parent[self.frame_id(frame)])
+
+    @property
+    def frame_parents(self) -> NDArray[np.intp]:
+        """(n_frames,) parent index of every frame, −1 for the root (tree order: a parent comes
+        before its children). Read-only."""
+        return self.tree.parent
+
+    @property
+    def moving_frames(self) -> NDArray[np.intp]:
+        """(n_urdf,) frame moved by each moving URDF joint, in ``joint_names`` order (the
+        origins ``X[robot.moving_frames, :3, 3]`` are the joint origins p_k). Read-only."""
+        return self.tree.moving_frame
+
+    def frame_chain(self, frame: str | int) -> NDArray[np.intp]:
+        """Frames from the root to ``frame`` inclusive, root first."""
+        return self.tree.chain(self.frame_id(frame))
+
+    def chain_joints(self, frame: str | int) -> tuple[str, ...]:
+        """The moving URDF joints between the root and ``frame``, root first."""
+        return tuple(j for f in self.frame_chain(frame) if (j := self.tree.joint_names[f])
+                     is not None and self.tree.qidx[f] >= 0)
 
     # ------------------------------------------------------------------ input checks
     def check_q(self, q: ArrayLike) -> NDArray[np.float64]:
         """q as a float array of shape (n,), or :class:`ConfigurationError`."""
-        try:
-            a = np.asarray(q, dtype=float)
-        except (TypeError, ValueError):
-            raise ConfigurationError(f"q must be {self.n} numbers, got {q!r}") from None
-        if a.shape != (self.n,):
-            raise ConfigurationError(f"expected q of shape ({self.n},) for the joints "
-                                     f"{', '.join(self.actuated_joint_names)}; got shape "
-                                     f"{a.shape}")
-        if not np.all(np.isfinite(a)):
-            bad = [self.actuated_joint_names[i] for i in np.flatnonzero(~np.isfinite(a))]
-            raise ConfigurationError(f"q holds NaN or inf for joint(s) {', '.join(bad)}")
-        return a
+        return self.coupling.check_q(q)
 
     def check_Q(self, Q: ArrayLike) -> NDArray[np.float64]:
         """A batch of configurations as a float array (N, n), or :class:`ConfigurationError`."""
-        try:
-            a = np.asarray(Q, dtype=float)
-        except (TypeError, ValueError):
-            raise ConfigurationError(f"Q must be an (N, {self.n}) array of numbers") from None
-        if a.ndim != 2 or a.shape[1] != self.n:
-            raise ConfigurationError(f"expected Q of shape (N, {self.n}); got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ConfigurationError("Q holds NaN or inf")
-        return a
+        return self.coupling.check_Q(Q)
 
     def within_limits(self, q: ArrayLike, tol: float = 0.0) -> bool:
         a = self.check_q(q)
@@ -366,13 +193,13 @@ class Robot:
     @cached_property
     def _fast(self) -> FastModel:
         """The tree and coupling in C, built on first use (dropped when the tree changes)."""
-        return FastModel(self)
+        return FastModel(self.tree, self.coupling)
 
     @property
     def reference(self) -> ReferenceKinematics:
         """The numpy reference path: ``fk``, ``pose``, ``jacobian``, ``fk_batch``,
         ``jacobian_batch`` with the same signatures and errors."""
-        return ReferenceKinematics(self)
+        return ReferenceKinematics(self.tree, self.coupling)
 
     def fk(self, q: ArrayLike) -> NDArray[np.float64]:
         """Poses of every frame, ``X_base_frame``, shape (n_frames, 4, 4) (eqs. 3–6).
@@ -430,12 +257,11 @@ class Robot:
         ``method="geometric"`` is the FK-consistent form; ``method="literal"`` evaluates the
         equations exactly as the draft writes them (for comparison; see docs/kinematics.md).
         """
-        from ..kinematics.arm_jacobians import arm_jacobian
-
         if self.arm is None:
             raise ArmDescriptionError("this robot has no arm description; load it from an arm "
                                       "TOML to use the document's named Jacobians")
-        return arm_jacobian(self, self.fk(q), which, method)
+        return _arm_jacobian(self.tree, self.coupling, self.arm, self.joint_types, self.fk(q),
+                             which, method)
 
     def check_rcm(self, n_samples: int = 200, seed: int = 0) -> RcmCheck:
         """Sample the roll, pitch and insertion joints; measure the RCM property.
@@ -448,8 +274,7 @@ class Robot:
             raise ArmDescriptionError("check_rcm needs an arm description")
         arm = self.arm
         rng = np.random.default_rng(seed)
-        ins_frame = int(self.tree.moving_frame[self._urdf_index(
-            self.actuated_joint_names[arm.insertion])])
+        ins_frame = arm.insertion_frame
         Q = np.tile(arm.home, (n_samples, 1))
         for a in (arm.roll, arm.pitch, arm.insertion, arm.instrument_roll):
             lo, hi = self.lower[a], self.upper[a]
@@ -460,7 +285,7 @@ class Robot:
         X = self.fk_batch(Q)
         p_rcm = X[:, arm.rcm_frame, :3, 3]
         p_ins = X[:, ins_frame, :3, 3]
-        z_ins = np.einsum("nij,j->ni", X[:, ins_frame, :3, :3], self.tree.axis[ins_frame])
+        z_ins = np.einsum("nij,j->ni", X[:, ins_frame, :3, :3], arm.insertion_axis)
         d = p_rcm - p_ins
         dist = np.linalg.norm(d - np.sum(d * z_ins, axis=1)[:, None] * z_ins, axis=1)
         X0 = self.pose(arm.home, arm.rcm_frame)
@@ -468,6 +293,6 @@ class Robot:
         return RcmCheck(float(dist.max()), float(motion.max()), n_samples)
 
     def __repr__(self) -> str:
-        return (f"Robot(name={self.name!r}, n={self.n}, frames={self.tree.n_frames}, "
+        return (f"Robot(name={self.name!r}, n={self.n}, frames={self.n_frames}, "
                 f"arm={'yes' if self.arm else 'no'})")
 

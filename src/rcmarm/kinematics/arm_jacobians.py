@@ -16,24 +16,23 @@ equations as written, kept to show the deviations (docs/kinematics.md):
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .jacobian import jacobian_urdf
-
-if TYPE_CHECKING:
-    from ..model.robot import Robot
+from ..model.arm import RcmArm
+from ..model.coupling import Coupling
+from ..model.tree import KinematicTree
+from .jacobian import frame_jacobian
 
 __all__ = ["arm_jacobian"]
 
 
-def _coupled_axes(robot: Robot, X: NDArray[np.float64], eef: int):
+def _coupled_axes(tree: KinematicTree, c: Coupling, X: NDArray[np.float64], eef: int):
     """For each actuated joint: its summed coupled axis ``Σ A[k,a] ẑ_k`` over the URDF joints on
     the chain to ``eef``, and the base-frame origin and type of its first URDF joint there."""
-    tree, c = robot.tree, robot.coupling
-    n = robot.n
+    n = c.n
     w = np.zeros((n, 3))
     origin = np.zeros((n, 3))
     first_axis = np.zeros((n, 3))
@@ -59,23 +58,23 @@ def _shift(J: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64
     return out
 
 
-def arm_jacobian(robot: Robot, X: NDArray[np.float64], which: str, method: str
-                 ) -> NDArray[np.float64]:
-    """See :meth:`rcmarm.Robot.arm_jacobian`. ``X``: poses of all frames (n_frames, 4, 4)."""
-    arm = robot.arm
+def arm_jacobian(tree: KinematicTree, coupling: Coupling, arm: RcmArm,
+                 joint_types: Sequence[str], X: NDArray[np.float64], which: str,
+                 method: str = "geometric") -> NDArray[np.float64]:
+    """See :meth:`rcmarm.Robot.arm_jacobian`. ``X``: poses of all frames (n_frames, 4, 4);
+    ``joint_types``: the URDF type of each actuated joint."""
     idx = arm.indices(which)  # validates `which`
     if method not in ("geometric", "literal"):
         raise ValueError(f"unknown method {method!r}; valid: geometric, literal")
     p_car = X[arm.car_frame, :3, 3]
     p_eef = X[arm.eef_frame, :3, 3]
     p_rcm = X[arm.rcm_frame, :3, 3]
-    tree = robot.tree
 
     def car(cols: tuple[int, ...]) -> NDArray[np.float64]:
         if method == "geometric":  # eqs. 7–8 with prismatic columns [z; 0]
-            J = jacobian_urdf(tree, X, arm.car_frame, p_car) @ robot.coupling.A
+            J = frame_jacobian(tree, coupling, X, arm.car_frame)
             return J[:, list(cols)]
-        _, origin, z = _coupled_axes(robot, X, arm.car_frame)
+        _, origin, z = _coupled_axes(tree, coupling, X, arm.car_frame)
         J = np.zeros((6, len(cols)))
         for c_, a in enumerate(cols):  # eq. 7 as written: every column as if revolute
             J[:3, c_] = np.cross(z[a], p_car - origin[a])
@@ -85,7 +84,7 @@ def arm_jacobian(robot: Robot, X: NDArray[np.float64], which: str, method: str
     if which in ("car5", "car6"):
         return car(idx)
 
-    w, origin, first = _coupled_axes(robot, X, arm.eef_frame)
+    w, origin, first = _coupled_axes(tree, coupling, X, arm.eef_frame)
     if method == "literal":
         w = w.copy()
         w[arm.pitch] = first[arm.pitch]  # eq. 10: q7 ẑ7
@@ -101,7 +100,7 @@ def arm_jacobian(robot: Robot, X: NDArray[np.float64], which: str, method: str
             J[:3, c_] = np.cross(lever, w[a])  # B = [(p_rcm − p)×] ẑ (eq. 11)
             J[3:, c_] = w[a]
         else:  # wrist joints, eq. 12
-            if robot.joint_types[a] == "prismatic":
+            if joint_types[a] == "prismatic":
                 J[:3, c_] = w[a]
             else:
                 J[:3, c_] = np.cross(w[a], p_eef - origin[a])

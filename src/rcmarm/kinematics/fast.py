@@ -1,6 +1,7 @@
 """The fast path: rcmarm's compiled kinematics core (``rcmarm._core``) bound to a robot.
 
-:class:`Robot` builds a :class:`FastModel` on first use (``robot._fast``) and its ``fk``, ``pose``,
+:class:`FastModel` is built from a kinematic tree and its coupling. :class:`rcmarm.Robot` builds
+one on first use (:func:`compiled_model` returns it) and its ``fk``, ``pose``,
 ``jacobian``, ``fk_batch`` and ``jacobian_batch`` run on it; ``robot.reference`` is the readable
 numpy path (:mod:`rcmarm.kinematics.fk`, :mod:`rcmarm.kinematics.jacobian`) that the tests hold
 the fast path to (1e-12). docs/performance.md explains the design and the measurements.
@@ -37,13 +38,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
 from ..exceptions import ConfigurationError, ControlError, FrameNotFoundError
+from ..model.coupling import Coupling
+from ..model.tree import KinematicTree
 
 if TYPE_CHECKING:
     from concurrent.futures import Future, ThreadPoolExecutor
 
-    from ..model.robot import Robot
+    from ..robot import Robot
 
-__all__ = ["FastModel", "compiled_model", "CHUNK", "fk_chunks", "jacobian_chunks", "fk_reduce", "default_threads"]
+__all__ = ["FastModel", "compiled_model", "CHUNK", "fk_chunks", "jacobian_chunks", "fk_reduce",
+           "default_threads"]
 
 _core.set_errors(ConfigurationError, FrameNotFoundError, ControlError)
 
@@ -94,13 +98,14 @@ def _windowed_map(fn: Callable[[Any], T], items: Iterable[Any], threads: int) ->
 
 
 def compiled_model(robot: Robot) -> FastModel:
-    """The robot's tree and coupling in C (a ``rcmarm._core.Model``), built on first use: what
-    the compiled control steps are built on. The one public way to reach it."""
+    """The robot's tree and coupling in C (a :class:`FastModel`), built on first use and
+    rebuilt when the robot's tree changes: what the compiled control steps are built on. The
+    one public way to reach it (the same object while the robot's tree is the same)."""
     return robot._fast
 
 
 class FastModel(_core.Model):
-    """A robot's kinematic tree and joint coupling in C (``rcmarm._core.Model``).
+    """A kinematic tree and its joint coupling in C (``rcmarm._core.Model``).
 
     Frames are indices (``robot.frame_id``). Single calls, all ``q`` of shape (n,) (any
     sequence; checked as :meth:`Robot.check_q`), results in the base frame:
@@ -115,8 +120,8 @@ class FastModel(_core.Model):
 
     __slots__ = ("_args",)
 
-    def __init__(self, robot: Robot):
-        t, c = robot.tree, robot.coupling
+    def __init__(self, tree: KinematicTree, coupling: Coupling):
+        t, c = tree, coupling
         args = (np.asarray(t.parent, dtype=np.int64), np.asarray(t.jtype, dtype=np.int64),
                 np.asarray(t.X0, dtype=float), np.asarray(t.axis, dtype=float),
                 np.asarray(t.qidx, dtype=np.int64), np.asarray(c.source, dtype=np.int64),
@@ -214,15 +219,16 @@ def _chunks(robot: Robot, source: Source, n_configs: int | None, chunk: int
     """(start, stop, load) per chunk of configurations: rows of an array or a sampler."""
     if chunk < 1:
         raise ValueError("chunk must be >= 1")
+    fm = compiled_model(robot)
     if callable(source):
         if n_configs is None:
             raise ValueError("a sampler source needs n_configs")
         N = int(n_configs)
 
         def load_fn(s: int, e: int) -> Callable[[], NDArray[Any]]:
-            return lambda: robot._fast._rows(source(s, e))
+            return lambda: fm._rows(source(s, e))
     else:
-        Q = robot._fast._rows(source)
+        Q = fm._rows(source)
         N = Q.shape[0] if n_configs is None else min(int(n_configs), Q.shape[0])
 
         def load_fn(s: int, e: int) -> Callable[[], NDArray[Any]]:
@@ -234,7 +240,7 @@ def _chunks(robot: Robot, source: Source, n_configs: int | None, chunk: int
 
 def _iter(robot: Robot, kind: str, source: Source, frame: str | int, n_configs: int | None,
           chunk: int, threads: int | None, fn: Callable | None = None):
-    fm: FastModel = robot._fast
+    fm = compiled_model(robot)
     f = robot.frame_id(frame)
     threads = default_threads() if threads is None else max(1, int(threads))
 

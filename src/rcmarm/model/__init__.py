@@ -1,12 +1,17 @@
-"""Robot models: URDF parsing, joint coupling, arm descriptions."""
+"""Robot models: URDF parsing, the kinematic tree, joint coupling, arm descriptions.
+
+Plain data and its validation; no kinematics (:mod:`rcmarm.kinematics` computes on these) and
+no :class:`rcmarm.Robot` (the facade above both, :mod:`rcmarm.robot`).
+"""
 
 from .arm import ArmDescription as ArmDescription
+from .arm import RcmArm as RcmArm
+from .arm import RcmCheck as RcmCheck
+from .arm import resolve_arm as resolve_arm
 from .coupling import Coupling as Coupling
 from .loader import bundled_model_path as bundled_model_path
-from .loader import load_robot as load_robot
-from .robot import RcmArm as RcmArm
-from .robot import RcmCheck as RcmCheck
-from .robot import Robot as Robot
+from .loader import read_model as read_model
+from .tree import KinematicTree as KinematicTree
 from .urdf import Mimic as Mimic
 from .urdf import RcmarmWarning as RcmarmWarning
 from .urdf import parse_urdf as parse_urdf

@@ -13,12 +13,17 @@ Joint8 = { joint = "Joint7", multiplier = -1.0 }
 Optional keys: ``tip_frame``, ``pitch_joint``, ``insertion_joint``, ``instrument_roll_joint``,
 ``wrist_joints`` (inferred along the chain to the end effector when absent) and ``home``
 (n_act values, the start configuration).
+
+:func:`resolve_arm` turns the description (names) into an :class:`RcmArm` (indices) for a
+kinematic tree and its coupling; with ``rcm_frame = "auto"`` it adds the RCM frame to the tree.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,9 +32,14 @@ from numpy.typing import NDArray
 
 from ..arm_io import read_toml_table
 from ..exceptions import ArmDescriptionError
-from .urdf import Mimic
+from .coupling import Coupling
+from .tree import KinematicTree
+from .urdf import Mimic, RcmarmWarning, UrdfModel
 
-__all__ = ["ArmDescription", "read_arm_toml"]
+__all__ = ["ArmDescription", "read_arm_toml", "RcmArm", "RcmCheck", "ARM_JACOBIANS",
+           "resolve_arm", "closest_point_between_lines"]
+
+ARM_JACOBIANS = ("car5", "car6", "rcm", "all")
 
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
@@ -142,3 +152,199 @@ def closest_point_between_lines(p1: NDArray[np.float64], u1: NDArray[np.float64]
     t = (a * e - b * d) / den
     c1, c2 = p1 + s * u1, p2 + t * u2
     return 0.5 * (c1 + c2), float(np.linalg.norm(c1 - c2))
+
+
+@dataclass(frozen=True)
+class RcmArm:
+    """An RCM arm's parts resolved to indices (built by :func:`resolve_arm`).
+
+    Frame indices refer to ``robot.frame_names``; joint indices to ``robot.actuated_joint_names``
+    (the q vector). ``car_frame`` is the roll joint's frame, whose origin is ``p_car``.
+    """
+
+    description: ArmDescription
+    eef_frame: int
+    rcm_frame: int
+    tip_frame: int | None
+    car_frame: int
+    cartesian: tuple[int, ...]
+    roll: int
+    pitch: int
+    insertion: int
+    instrument_roll: int
+    wrist: tuple[int, ...]
+    home: NDArray[np.float64]
+    #: frame moved by the insertion joint, and the frame (first wrist joint, else the end
+    #: effector) whose depth past the RCM point the minimum insertion depth bounds.
+    insertion_frame: int = -1
+    depth_frame: int = -1
+    #: unit axes, in their own frames, of the insertion joint and of the roll joint (car_frame).
+    insertion_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    roll_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def spherical(self) -> tuple[int, ...]:
+        """The joints of J_rcm (document: q6…q11): roll, pitch, insertion, roll, wrist."""
+        return (self.roll, self.pitch, self.insertion, self.instrument_roll, *self.wrist)
+
+    def indices(self, which: str) -> tuple[int, ...]:
+        """Actuated joint indices of the columns of ``arm_jacobian(q, which)``."""
+        if which == "car5":
+            return self.cartesian
+        if which == "car6":
+            return (*self.cartesian, self.roll)
+        if which == "rcm":
+            return self.spherical
+        if which == "all":
+            return (*self.cartesian, *self.spherical)
+        raise ValueError(f"unknown arm Jacobian {which!r}; valid: {', '.join(ARM_JACOBIANS)}")
+
+
+@dataclass(frozen=True)
+class RcmCheck:
+    """Result of :meth:`Robot.check_rcm`: how well the instrument axis keeps to the RCM point."""
+
+    max_axis_distance: float  # [m] largest distance of the instrument axis from the RCM point
+    max_rcm_motion: float  # [m] largest motion of the RCM point over the samples
+    n_samples: int
+
+    @property
+    def ok(self) -> bool:
+        return self.max_axis_distance <= 1e-6 and self.max_rcm_motion <= 1e-6
+
+
+#: ``fk(tree, q_urdf) -> X`` (n_frames, 4, 4): the poses of every frame in the base frame;
+#: :func:`resolve_arm` needs one, at home, for ``rcm_frame = "auto"``
+#: (:func:`rcmarm.kinematics.fk.fk_all` is one).
+FkFunction = Callable[[KinematicTree, NDArray[np.float64]], NDArray[np.float64]]
+
+
+def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coupling: Coupling,
+                joint_types: Sequence[str], lower: NDArray[np.float64],
+                upper: NDArray[np.float64], fk: FkFunction, *, stacklevel: int = 2
+                ) -> tuple[RcmArm, KinematicTree]:
+    """Resolve an arm description's names to indices on ``tree`` (compiled from ``urdf``).
+
+    Infers the parts the description leaves out along the chain from the base to the end
+    effector, after the roll joint: the pitch joint (the next actuated joint), the insertion
+    joint (the next prismatic one), the instrument roll (the next non-prismatic one) and the
+    wrist (the rest). ``joint_types``, ``lower``, ``upper`` are per actuated joint.
+    With ``rcm_frame = "auto"`` the RCM frame (``rcm``, or ``rcm_auto`` when ``rcm`` is taken)
+    is added, attached to the roll link at the closest point of the roll and insertion axes
+    at q = 0 clipped to the limits (one ``fk``); a gap above 1 µm warns (attributed
+    ``stacklevel`` frames up).
+
+    Returns:
+        the arm, and the tree it refers to (``tree`` itself, or a new one with the RCM frame).
+
+    Raises:
+        ArmDescriptionError: unknown or coupled joints, parts out of chain order, a
+            non-prismatic insertion joint, parallel roll and insertion axes, a bad ``home``.
+    """
+    names = coupling.actuated_joint_names
+    act = {nm: i for i, nm in enumerate(names)}
+    mimics = coupling.mimics()
+    n = len(names)
+
+    def joint(name: str | None, what: str) -> int:
+        if name not in act:
+            if name in mimics:
+                raise ArmDescriptionError(f"{what} {name!r} is a coupled joint; name its "
+                                          f"source {mimics[name].joint!r}")
+            raise ArmDescriptionError(f"{what} {name!r} is not an actuated joint "
+                                      f"(actuated: {', '.join(act)})")
+        return act[name]
+
+    for key in ("eef_frame", "tip_frame"):
+        fname = getattr(desc, key)
+        if fname is not None and fname not in tree.frame_index:
+            raise ArmDescriptionError(f"{key} {fname!r} is not a frame of the robot "
+                                      f"(frames: {', '.join(tree.frame_names)})")
+    eef = tree.frame_index[desc.eef_frame]
+    cart = tuple(joint(nm, "cartesian joint") for nm in desc.cartesian_joints)
+    roll = joint(desc.roll_joint, "roll_joint")
+    # Actuated joints met along the chain to the end effector, in order.
+    chain_act: list[int] = []
+    for f in tree.chain(eef):
+        k = tree.qidx[f]
+        if k >= 0:
+            a = int(coupling.source[k])
+            if a not in chain_act:
+                chain_act.append(a)
+    for a in (*cart, roll):
+        if a not in chain_act:
+            raise ArmDescriptionError(f"joint {names[a]!r} is not on the chain from the base "
+                                      f"to {desc.eef_frame!r}")
+    after = chain_act[chain_act.index(roll) + 1:]
+
+    def pick(name: str | None, what: str, pred) -> int:
+        if name is not None:
+            return joint(name, what)
+        for a in after:
+            if pred(a):
+                return a
+        raise ArmDescriptionError(f"cannot infer the {what} after the roll joint; name it")
+
+    pitch = pick(desc.pitch_joint, "pitch_joint", lambda a: True)
+    if pitch not in after:
+        raise ArmDescriptionError("pitch_joint must come after roll_joint on the chain")
+    ins = pick(desc.insertion_joint, "insertion_joint",
+               lambda a: joint_types[a] == "prismatic" and after.index(a) > after.index(pitch))
+    if ins not in after:
+        raise ArmDescriptionError("insertion_joint must come after pitch_joint on the chain")
+    iroll = pick(desc.instrument_roll_joint, "instrument_roll_joint",
+                 lambda a: joint_types[a] != "prismatic" and after.index(a) > after.index(ins))
+    if desc.wrist_joints is not None:
+        wrist = tuple(joint(nm, "wrist joint") for nm in desc.wrist_joints)
+    else:
+        wrist = tuple(after[after.index(iroll) + 1:])
+    if joint_types[ins] != "prismatic":
+        raise ArmDescriptionError(f"insertion_joint {names[ins]!r} must be prismatic")
+    used = [*cart, roll, pitch, ins, iroll, *wrist]
+    if len(set(used)) != len(used):
+        raise ArmDescriptionError("a joint is named twice among the arm's parts")
+    car_name = tree.frame_names[tree.joint_frame(desc.roll_joint)]
+
+    if desc.rcm_frame == "auto":
+        rcm_name = "rcm" if "rcm" not in tree.frame_index else "rcm_auto"
+        home0 = np.clip(np.zeros(n), lower, upper)
+        X = fk(tree, coupling.to_urdf(home0))
+        car_f, ins_f = tree.frame_index[car_name], tree.joint_frame(names[ins])
+        z_roll = X[car_f, :3, :3] @ tree.axis[car_f]
+        z_ins = X[ins_f, :3, :3] @ tree.axis[ins_f]
+        p, gap = closest_point_between_lines(X[car_f, :3, 3], z_roll, X[ins_f, :3, 3], z_ins)
+        if gap > 1e-6:
+            warnings.warn(f"rcm_frame = 'auto': the roll axis and the insertion axis miss "
+                          f"each other by {gap:.3g} m; the RCM is placed midway (not a true "
+                          "RCM arm?)", RcmarmWarning, stacklevel=stacklevel + 1)
+        X_car_rcm = np.eye(4)
+        X_car_rcm[:3, 3] = X[car_f, :3, :3].T @ (p - X[car_f, :3, 3])
+        tree = KinematicTree.from_urdf(urdf, extra_frames=((rcm_name, car_name, X_car_rcm),))
+        eef = tree.frame_index[desc.eef_frame]
+    else:
+        rcm_name = desc.rcm_frame
+        if rcm_name not in tree.frame_index:
+            raise ArmDescriptionError(f"rcm_frame {rcm_name!r} is not a frame of the robot "
+                                      f"(frames: {', '.join(tree.frame_names)}); or use "
+                                      "rcm_frame = \"auto\"")
+    if desc.home is not None:
+        home = np.array(desc.home, dtype=float)
+        if home.shape != (n,):
+            raise ArmDescriptionError(f"'home' has {home.size} values, the robot has "
+                                      f"{n} actuated joints")
+        if np.any(home < lower) or np.any(home > upper):
+            raise ArmDescriptionError("'home' is outside the joint limits")
+    else:
+        home = np.clip(np.zeros(n), lower, upper)
+    home.setflags(write=False)
+    car_frame = tree.frame_index[car_name]
+    ins_f = tree.joint_frame(names[ins])
+    depth_f = tree.joint_frame(names[wrist[0]]) if wrist else eef
+    ax_ins, ax_roll = tree.axis[ins_f].copy(), tree.axis[car_frame].copy()
+    ax_ins.setflags(write=False)
+    ax_roll.setflags(write=False)
+    arm = RcmArm(desc, eef, tree.frame_index[rcm_name],
+                 tree.frame_index[desc.tip_frame] if desc.tip_frame else None,
+                 car_frame, cart, roll, pitch, ins, iroll, wrist, home,
+                 ins_f, depth_f, ax_ins, ax_roll)
+    return arm, tree

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..exceptions import ArmDescriptionError, FrameNotFoundError, JointNotFoundError
 from .urdf import UrdfModel
 
 __all__ = ["KinematicTree", "FIXED", "REVOLUTE", "PRISMATIC"]
@@ -46,6 +48,58 @@ class KinematicTree:
             out.append(frame)
             frame = int(self.parent[frame])
         return np.array(out[::-1], dtype=np.intp)
+
+    # Lookups, built on first use (a frozen dataclass still has an instance __dict__).
+    @cached_property
+    def frame_index(self) -> dict[str, int]:
+        """Frame name -> index."""
+        return {n: i for i, n in enumerate(self.frame_names)}
+
+    @cached_property
+    def _joint_frame(self) -> dict[str, int]:
+        return {n: i for i, n in enumerate(self.joint_names) if n is not None}
+
+    def frame_id(self, name: str | int) -> int:
+        """Index of a frame (a name, or an index that is checked), or FrameNotFoundError."""
+        if isinstance(name, (int, np.integer)):
+            if not 0 <= int(name) < self.n_frames:
+                raise FrameNotFoundError(str(name), self.frame_names)
+            return int(name)
+        try:
+            return self.frame_index[name]
+        except (KeyError, TypeError):
+            raise FrameNotFoundError(name, self.frame_names) from None
+
+    def joint_frame(self, joint: str) -> int:
+        """The frame moved by a URDF joint (its child link; any joint type), or
+        JointNotFoundError."""
+        try:
+            return self._joint_frame[joint]
+        except (KeyError, TypeError):
+            raise JointNotFoundError(joint, list(self._joint_frame)) from None
+
+    @cached_property
+    def moving_revolute(self) -> NDArray[np.bool_]:
+        """(n_urdf,) True for the revolute/continuous ones among the moving joints."""
+        out = self.jtype[self.moving_frame] == REVOLUTE
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def _chain_masks(self) -> dict[int, NDArray[np.bool_]]:
+        return {}
+
+    def chain_mask(self, frame: int) -> NDArray[np.bool_]:
+        """(n_urdf,) True for the moving joints on the chain from the root to ``frame``
+        (cached per frame; read-only)."""
+        m = self._chain_masks.get(frame)
+        if m is None:
+            m = np.zeros(len(self.moving_joint_names), dtype=bool)
+            k = self.qidx[self.chain(frame)]
+            m[k[k >= 0]] = True
+            m.setflags(write=False)
+            self._chain_masks[frame] = m
+        return m
 
     @classmethod
     def from_urdf(cls, urdf: UrdfModel,
@@ -102,4 +156,7 @@ class KinematicTree:
                       moving_frame=np.array(moving_frame, dtype=np.intp))
         for a in arrays.values():
             a.setflags(write=False)
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise ArmDescriptionError(f"duplicate frame names {dup}")
         return cls(tuple(names), tuple(jnames), moving_joint_names=tuple(moving), **arrays)

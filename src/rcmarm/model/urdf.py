@@ -21,7 +21,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import UnsupportedJointError, URDFError
-from ..kinematics.se3 import transform_from_xyz_rpy
 
 __all__ = ["RcmarmWarning", "UrdfJoint", "UrdfLink", "UrdfModel", "Visual", "Mimic",
            "parse_urdf", "parse_urdf_string"]
@@ -125,7 +124,21 @@ def _origin(el: Element | None, what: str) -> NDArray[np.float64]:
         return np.eye(4)
     xyz = _floats(el.get("xyz"), 3, f"{what} origin xyz", (0.0, 0.0, 0.0))
     rpy = _floats(el.get("rpy"), 3, f"{what} origin rpy", (0.0, 0.0, 0.0))
-    return transform_from_xyz_rpy(xyz, rpy)
+    return _xyz_rpy_transform(xyz, rpy)
+
+
+def _xyz_rpy_transform(xyz: tuple[float, ...], rpy: tuple[float, ...]) -> NDArray[np.float64]:
+    """``[Rz(y) Ry(p) Rx(r), xyz; 0, 1]`` (eq. 3): the same product as
+    :func:`rcmarm.kinematics.se3.transform_from_xyz_rpy`, kept here so that the model layer
+    does not import the kinematics layer."""
+    (cr, sr), (cp, sp), (cy, sy) = ((np.cos(a), np.sin(a)) for a in rpy)
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    Ry = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    Rz = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+    X = np.eye(4)
+    X[:3, :3] = Rz @ Ry @ Rx
+    X[:3, 3] = xyz
+    return X
 
 
 def resolve_mesh_path(filename: str, base_dir: Path | None) -> Path | None:
