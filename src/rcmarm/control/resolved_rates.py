@@ -123,7 +123,8 @@ class ResolvedRates(Controller):
         if kind is None:
             why = f"the mode {self.mode!r} has no compiled form"
         elif type(self.solver) is not DampedLeastSquares:
-            why = f"the solver {self.solver!r} has no compiled form (the compiled step is dls)"
+            why = (f"the solver {self.solver.name!r} ({self.solver!r}) has no compiled form "
+                   "(the compiled step is dls)")
         if why:
             if self.backend == "fast":
                 raise NotCompilable(f"ResolvedRates(backend='fast'): {why}; use "
