@@ -142,6 +142,14 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_fk(args: argparse.Namespace) -> int:
     robot = _load(args)
     q = _q(robot, args)
+    if args.q is not None:  # FK is defined outside the limits too: computed, with a warning
+        from .model import RcmarmWarning
+        from .sim.simulate import limit_violations
+
+        bad = limit_violations(robot, q)
+        if bad:
+            warnings.warn(f"q is outside the joint limits (computed anyway): {'; '.join(bad)}",
+                          RcmarmWarning, stacklevel=1)
     X = robot.fk(q)
     if args.frame is not None:
         frames = [robot.frame_names[robot.frame_id(args.frame)]]
@@ -259,6 +267,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     from .control import make_controller
     from .sim import save_run, simulate
+    from .sim.simulate import check_within_limits
 
     # The plotting imports come first, so that a missing extra fails before the simulation.
     if not args.no_plots:
@@ -270,13 +279,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     robot = _load(args)
     if robot.arm is None:
         raise UsageError("rcmarm simulate: the model needs an arm description (an arm .toml)")
-    q0 = robot.home if args.q0 is None else robot.check_q(args.q0)
+    q0 = robot.home if args.q0 is None else check_within_limits(robot, args.q0, "--q0")
     params = _controller_params(args)
     ctrl = make_controller(args.mode, params, stack=args.stack, algorithm=args.algorithm,
                            solver=args.solver)
-    X_ref = _target_pose(robot, args, q0, ctrl.mode.frame(robot))
+    X_ref = _target_pose(robot, args, q0, ctrl.frame(robot))
     result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
-                      servo_tau=args.servo_tau, progress=_Progress())
+                      servo_tau=args.servo_tau, progress=_Progress(),
+                      log_every=args.log_every)
     out = Path(args.out)
     summary = save_run(result, out)
     if result.status == "refused":
@@ -374,6 +384,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--q0", nargs="+", type=float, metavar="Q",
                    help="start configuration (default: the arm's home)")
     p.add_argument("--max-time", type=float, default=10.0, help="simulated time limit [s]")
+    p.add_argument("--log-every", type=int, default=1, metavar="K",
+                   help="log every K-th step only (plus the waypoints and the last step; "
+                        "default: every step)")
     p.add_argument("--servo-tau", type=float, default=None,
                    help="first-order joint servo time constant [s] (default: kinematic)")
     p.add_argument("--solver", default="dls", choices=["dls", "pinv"],

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import math
+import numbers
+import sys
 from dataclasses import asdict, dataclass, fields
+
+import numpy as np
 
 from ..exceptions import ControlError
 
@@ -47,9 +51,13 @@ class ResolvedRatesParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ControlError(f"controller parameter {f.name} must be a finite number, "
-                                   f"got {v!r}")
+            # A bool is an int to Python, not a number of seconds or metres: refused.
+            x = _finite_float(v)
+            if x is None:
+                raise ControlError(f"controller parameter {f.name} must be a finite number"
+                                   f"{' (not a bool)' if isinstance(v, (bool, np.bool_)) else ''}"
+                                   f", got {_show(v)}")
+            object.__setattr__(self, f.name, x)  # one type: float (numpy scalars, ints)
         for name in ("dt", "v_max", "w_max", "p_eps", "theta_eps", "n_t", "n_r",
                      "sigma_damping"):
             if getattr(self, name) <= 0:
@@ -73,7 +81,24 @@ class ResolvedRatesParams:
         if unknown:
             raise ControlError(f"unknown controller parameters {sorted(unknown)}; valid: "
                                f"{', '.join(sorted(known))}")
-        try:
-            return cls(**{k: float(v) for k, v in d.items()})
-        except (TypeError, ValueError):
-            raise ControlError(f"controller parameters must be numbers, got {d!r}") from None
+        return cls(**d)  # __post_init__ checks every value (numbers only, no bools)
+
+
+def _show(v) -> str:
+    """A short repr for an error message (a 4000-digit int is not printed whole)."""
+    try:
+        r = repr(v)
+    except ValueError:  # an int beyond Python's str-conversion limit
+        return f"an int of more than {sys.get_int_max_str_digits()} digits"
+    return r if len(r) <= 40 else r[:37] + "..."
+
+
+def _finite_float(v) -> float | None:
+    """``v`` as a finite float if it is a real number other than a bool, else None."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+        return None
+    try:
+        x = float(v)
+    except (OverflowError, TypeError, ValueError):  # e.g. an int beyond the float range
+        return None
+    return x if math.isfinite(x) else None

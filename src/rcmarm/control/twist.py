@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -11,15 +13,40 @@ from .params import ResolvedRatesParams
 __all__ = ["linear_velocity", "angular_velocity", "twist_from_poses"]
 
 
+def _norm3(v: NDArray[np.float64]) -> float:
+    """|v| of a 3-vector without overflow or underflow in the squares (``math.hypot``): the
+    norm of an error 1e200 m long is 1e200, not inf."""
+    return math.hypot(v[0], v[1], v[2])
+
+
+def _saturated(e: NDArray[np.float64], eps: float, cycles: float, limit: float,
+               dt: float) -> NDArray[np.float64]:
+    """The three zones of eqs. 17 and 19 for an error ``e`` (3,): zero inside ``eps``,
+    ``e/(cycles Δt)`` while that is slower than ``limit``, else ``limit`` along ``e``.
+
+    Written so that no intermediate overflows for finite inputs up to 1.8e308 (errors and
+    parameters alike): the slow-down speed is ``|e|/cycles/Δt`` (never the product
+    ``cycles·limit·Δt``), the cruise velocity ``(e/|e|)·limit``. An error with an infinite
+    component (a difference of two coordinates beyond the float range) points along it.
+    """
+    d = _norm3(e)
+    if d < eps:  # (NaN compares false)
+        return np.zeros(3)
+    if math.isnan(d):  # NaN in, NaN out (targets holding NaN are refused before this)
+        return np.full(3, math.nan)
+    if math.isinf(d):  # |e| beyond the float range: its infinite components set the way
+        u = np.where(np.isinf(e), np.sign(e), 0.0)
+        return u * (limit / _norm3(u))
+    if d / cycles / dt < limit:  # the slow-down zone (eq. 17: |e| < cycles·limit·Δt)
+        return e / cycles / dt
+    return (e / d) * limit
+
+
 def linear_velocity(p_e: NDArray[np.float64], prm: ResolvedRatesParams) -> NDArray[np.float64]:
     """Eq. 17: zero inside p_eps, ``p_e/(n_t Δt)`` in the slow-down zone, else ``v_max`` along
-    ``p_e``. ``p_e`` (3,) [m] → (3,) [m/s]."""
-    d = float(np.linalg.norm(p_e))
-    if d < prm.p_eps:
-        return np.zeros(3)
-    if d < prm.n_t * prm.v_max * prm.dt:
-        return p_e / (prm.n_t * prm.dt)
-    return prm.v_max * p_e / d
+    ``p_e``. ``p_e`` (3,) [m] → (3,) [m/s]. Overflow-free: a target 1e200 m away gets
+    ``v_max`` toward it."""
+    return _saturated(p_e, prm.p_eps, prm.n_t, prm.v_max, prm.dt)
 
 
 def angular_velocity(rotvec: NDArray[np.float64], prm: ResolvedRatesParams
@@ -29,12 +56,7 @@ def angular_velocity(rotvec: NDArray[np.float64], prm: ResolvedRatesParams
     The draft writes ``θ η/(n_r Δt)`` and ``ω_max η`` with ``η = sin θ · u`` (eq. 18); that
     shrinks the rate by sin θ and stalls at θ = π. The unit axis ``u`` is used instead.
     """
-    theta = float(np.linalg.norm(rotvec))
-    if theta < prm.theta_eps:
-        return np.zeros(3)
-    if theta < prm.n_r * prm.w_max * prm.dt:
-        return rotvec / (prm.n_r * prm.dt)
-    return prm.w_max * rotvec / theta
+    return _saturated(rotvec, prm.theta_eps, prm.n_r, prm.w_max, prm.dt)
 
 
 def twist_from_poses(X_ref: NDArray[np.float64], X_cur: NDArray[np.float64],

@@ -1,20 +1,24 @@
-"""Writing a simulation run: a per-step CSV log and a JSON summary, each written whole."""
+"""Writing a simulation run: a per-step CSV log, the arrays and a JSON summary, each written
+whole or not at all, streamed to disk (the log's text is never whole in memory)."""
 
 from __future__ import annotations
 
 import csv
-import io
 import json
 import os
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 
 from ..exceptions import RcmarmError
 from .simulate import SimResult
 
-__all__ = ["atomic_write", "set_default_mode", "save_run", "load_run", "log_columns"]
+__all__ = ["atomic_file", "atomic_write", "set_default_mode", "save_run", "load_run",
+           "log_columns"]
 
 
 def set_default_mode(path: str | os.PathLike) -> None:
@@ -24,15 +28,17 @@ def set_default_mode(path: str | os.PathLike) -> None:
     os.chmod(path, 0o666 & ~umask)
 
 
-def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
-    """Write a file whole or not at all (a temporary file in the same folder, then rename)."""
+@contextmanager
+def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
+    """A file written whole or not at all: the block writes a temporary file in the same
+    folder, which replaces ``path`` (``os.replace``) once it is complete and on disk; if the
+    block raises, the temporary file is removed and ``path`` is left as it was."""
     p = Path(path)
-    raw = data.encode() if isinstance(data, str) else data
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
         set_default_mode(tmp)
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
+        with os.fdopen(fd, mode, **({} if "b" in mode else {"newline": "", "encoding": "utf-8"})) as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, p)
@@ -42,7 +48,14 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
         except FileNotFoundError:
             pass
         raise
-    return p
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
+    """Write a file whole or not at all (a temporary file in the same folder, then rename)."""
+    raw = data.encode() if isinstance(data, str) else data
+    with atomic_file(path, "wb") as f:
+        f.write(raw)
+    return Path(path)
 
 
 def log_columns(result: SimResult) -> list[str]:
@@ -57,17 +70,26 @@ def log_columns(result: SimResult) -> list[str]:
              *[f"task_{k}" for k in result.task_errors], "waypoint", "step_status"])
 
 
-def _csv_text(result: SimResult) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
+#: Rows of the CSV formatted at a time (the log is streamed: its text is never whole in memory).
+_CSV_CHUNK = 2048
+
+
+def _write_csv(result: SimResult, f: IO[str]) -> None:
+    w = csv.writer(f, lineterminator="\n")
     w.writerow(log_columns(result))
-    num = np.column_stack([result.t, result.q, result.qd, result.eef[:, :3, 3],
-                           result.position_error, result.orientation_error, result.twist,
-                           result.sigma_min, result.rcm, *result.task_errors.values()])
-    for i, row in enumerate(num):
-        w.writerow([repr(float(v)) for v in row] + [int(result.waypoint[i]),
-                                                     result.step_status[i]])
-    return buf.getvalue()
+    r = result
+    tasks = list(r.task_errors.values())
+    for a in range(0, len(r.t), _CSV_CHUNK):
+        b = a + _CSV_CHUNK
+        num = np.column_stack([r.t[a:b], r.q[a:b], r.qd[a:b], r.eef[a:b, :3, 3],
+                               r.position_error[a:b], r.orientation_error[a:b],
+                               r.twist[a:b], r.sigma_min[a:b], r.rcm[a:b],
+                               *[v[a:b] for v in tasks]])
+        wp, status = r.waypoint[a:b].tolist(), r.step_status[a:b]
+        if len(status) != len(num):
+            raise RcmarmError(f"run log: {len(r.step_status)} step statuses for "
+                              f"{len(r.t)} rows")
+        w.writerows([*map(repr, row), wp[i], status[i]] for i, row in enumerate(num.tolist()))
 
 
 def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
@@ -79,15 +101,16 @@ def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
     except OSError as e:
         raise RcmarmError(f"cannot create output folder {d}: {e}") from None
     log = d / "log.csv"
-    atomic_write(log, _csv_text(result))
-    buf = io.BytesIO()
-    np.savez_compressed(buf, t=result.t, q=result.q, qd=result.qd, eef=result.eef,
-                        frame_pose=result.frame_pose, target=result.target,
-                        position_error=result.position_error,
-                        orientation_error=result.orientation_error, twist=result.twist,
-                        sigma_min=result.sigma_min, rcm=result.rcm, waypoint=result.waypoint,
-                        **{f"task_{k}": v for k, v in result.task_errors.items()})
-    atomic_write(d / "run.npz", buf.getvalue())
+    with atomic_file(log, "w") as f:
+        _write_csv(result, f)
+    with atomic_file(d / "run.npz", "wb") as f:
+        np.savez_compressed(f, t=result.t, q=result.q, qd=result.qd, eef=result.eef,
+                            frame_pose=result.frame_pose, target=result.target,
+                            position_error=result.position_error,
+                            orientation_error=result.orientation_error, twist=result.twist,
+                            sigma_min=result.sigma_min, rcm=result.rcm,
+                            waypoint=result.waypoint,
+                            **{f"task_{k}": v for k, v in result.task_errors.items()})
     summary = {**result.summary(), "log": str(log.resolve())}
     atomic_write(d / "summary.json", json.dumps(summary, indent=2))
     return summary

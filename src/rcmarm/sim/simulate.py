@@ -1,4 +1,4 @@
-"""The simulation of an RCM arm reaching a target under resolved-rates control."""
+"""The simulation of an RCM arm reaching a target under a :class:`~rcmarm.control.Controller`."""
 
 from __future__ import annotations
 
@@ -9,21 +9,42 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..control.controller import Controller
 from ..control.factory import make_controller
-from ..control.resolved_rates import ResolvedRates
-from ..exceptions import ControlError, RcmarmError
+from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
+from ..kinematics.fast import compiled_model
 from ..kinematics.se3 import pose_error
 from ..robot import Robot
 from .targets import Target, as_target
 
-__all__ = ["simulate", "SimResult", "SIM_STATUSES"]
+__all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS", "Q_LIMIT_TOL",
+           "limit_violations", "check_within_limits"]
 
 #: ``converged`` (every target reached within p_eps/θ_eps), ``completed`` (a trajectory was
-#: tracked for the whole time), ``stalled`` (joints at their limits block the way),
+#: tracked for the whole time), ``stalled`` (joints at their position limits block the way),
 #: ``singular`` (no progress near a singularity), ``no_progress``, ``max_time``, ``refused``
 #: (the target is unsafe, e.g. at the RCM point; nothing moved).
 SIM_STATUSES = ("converged", "completed", "stalled", "singular", "no_progress", "max_time",
                 "refused")
+
+#: The most control steps one run may take (``max_time / dt``): 1e8 steps are 28 h at 1 kHz,
+#: minutes of computing at a few µs per step and, every step logged, tens of GB of log (use
+#: ``log_every``). A longer run is refused before it starts (ControlError).
+MAX_STEPS = 100_000_000
+
+#: The most rows one run may log (``max_time / dt / log_every``): 4e6 rows (1 h 7 min at 1 kHz,
+#: every step logged) are at most 4 GB (about 0.7 KB per row for the bundled arm). A run that
+#: could log more is refused before it starts (ControlError naming the ``log_every`` needed).
+MAX_LOG_ROWS = 4_000_000
+
+#: A start configuration may lie this far outside a joint limit [rad, m] (the rounding of a
+#: limit typed by hand or converted from degrees); further out it is refused.
+Q_LIMIT_TOL = 1e-9
+
+# Rows of the log allocated at first, and the growth factor when they are used up: the arrays
+# grow in place (ndarray.resize: realloc), so the log never holds more than 1.25x its rows.
+_LOG_ROWS0 = 4096
+_LOG_GROWTH = 1.25
 
 
 @dataclass
@@ -38,7 +59,9 @@ class SimResult:
     ``task_errors`` per task of a task-priority controller, its residual ``|J_k q̇ − t_k|``
     (N,) (empty for resolved rates).
     Row k > 0 holds the state after step k; the commanded values of step k sit in row k − 1
-    (the last row repeats them).
+    (the last row repeats them). With ``log_every = s > 1`` only every s-th step is a row
+    (plus the steps that reach a waypoint, and the last one): ``t`` tells which, and
+    ``steps`` is still the number of control steps run.
     """
 
     robot_name: str
@@ -62,10 +85,13 @@ class SimResult:
     step_status: tuple[str, ...] = field(default=())
     target_kind: str = "pose"
     task_errors: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    step_count: int | None = None
+    log_every: int = 1
 
     @property
     def steps(self) -> int:
-        return len(self.t) - 1
+        """Control steps run (``len(t) − 1`` when every step is logged)."""
+        return len(self.t) - 1 if self.step_count is None else self.step_count
 
     @property
     def converged(self) -> bool:
@@ -94,6 +120,7 @@ class SimResult:
             "robot": self.robot_name,
             "target_kind": self.target_kind,
             "steps": self.steps,
+            "log_every": self.log_every,
             "time": float(self.t[-1]),
             "final_position_error": self.final_position_error,
             "final_orientation_error": self.final_orientation_error,
@@ -115,177 +142,353 @@ class SimResult:
         return out
 
 
+def limit_violations(robot: Robot, q: ArrayLike, tol: float = Q_LIMIT_TOL) -> list[str]:
+    """The joints of ``q`` (n,) more than ``tol`` outside their position limits, each as
+    ``"Joint6 = 2 (limits [-1.570796327, 1.570796327])"``; empty when q is within them."""
+    a = robot.check_q(q)
+    lo, hi = np.asarray(robot.lower), np.asarray(robot.upper)
+    bad = np.flatnonzero((a < lo - tol) | (a > hi + tol))
+    return [f"{robot.actuated_joint_names[i]} = {a[i]:.10g} (limits [{lo[i]:.10g}, "
+            f"{hi[i]:.10g}])" for i in bad]
+
+
+def check_within_limits(robot: Robot, q: ArrayLike, what: str = "q0") -> NDArray[np.float64]:
+    """``q`` as a float array (n,), or :class:`ConfigurationError` naming the joints outside
+    their limits (beyond :data:`Q_LIMIT_TOL`) and the limits."""
+    a = robot.check_q(q)
+    bad = limit_violations(robot, a)
+    if bad:
+        raise ConfigurationError(f"{what} is outside the joint limits: {'; '.join(bad)}")
+    return a
+
+
+def _count(value, name: str) -> int:
+    """A positive int (not a bool), or ControlError naming it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
+            or value < 1:
+        raise ControlError(f"{name} must be a whole number >= 1, got {value!r}")
+    return int(value)
+
+
 def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical",
-             controller: ResolvedRates | None = None, max_time: float = 10.0,
+             controller: Controller | None = None, max_time: float = 10.0,
              servo_tau: float | None = None, stall_window: float = 0.5,
-             progress: Callable[[float], None] | None = None) -> SimResult:
-    """Simulate the arm driven by resolved rates until it reaches the target.
+             progress: Callable[[float], None] | None = None,
+             log_every: int = 1) -> SimResult:
+    """Simulate the arm driven by a controller until it reaches the target.
 
     Args:
         robot: a robot with an arm description.
-        q0: start configuration (n,); None for ``robot.home``.
-        target: a 4×4 pose of the mode's frame (base frame), a sequence of poses (waypoints,
-            reached in turn) or a function ``t -> 4×4`` (a trajectory, tracked for
-            ``max_time``).
+        q0: start configuration (n,), within the joint limits; None for ``robot.home``.
+        target: a 4×4 pose of the controller's frame (base frame), a sequence of poses
+            (waypoints, reached in turn) or a function ``t -> 4×4`` (a trajectory, tracked for
+            ``max_time``). Every pose, and the trajectory at t = 0, goes through
+            ``controller.check_target`` before anything moves.
         mode: control mode when ``controller`` is None (see
             :func:`rcmarm.control.make_controller`: ``full`` holds the RCM by task priority).
-        controller: a :class:`ResolvedRates` or a
-            :class:`~rcmarm.control.TaskPriority` (its mode wins over ``mode``); a
-            controller with a ``reset(robot, q0)`` method has it called before the run.
-        max_time: simulated time limit [s].
+        controller: any :class:`~rcmarm.control.Controller` (ResolvedRates, TaskPriority);
+            its ``reset(robot, q0)`` is called before the run.
+        max_time: simulated time limit [s]. A run takes at most ``max_time / dt`` steps, and
+            at most :data:`MAX_STEPS` (1e8); it logs at most :data:`MAX_LOG_ROWS` (4e6) rows,
+            ``max_time / dt / log_every``. A run that could exceed either is refused before
+            it starts (ControlError naming the numbers).
         servo_tau: None for a kinematic simulation (q follows q_des); else the time constant
             [s] of a first-order joint servo, ``q̇ = (q_des − q)/τ``.
-        stall_window: a run with no error reduction over this time [s] stops (stalled,
-            singular or no_progress).
+        stall_window: a run whose error (in units of the tolerances, ``|p_e|/p_eps +
+            θ/θ_eps``) has not fallen by 0.1 % for this time [s] stops (see below).
         progress: called with the fraction done (0..1) about every 1 % of ``max_time``.
+        log_every: log every k-th step only (plus the steps that reach a waypoint and the
+            last step). A run holds about 0.7 KB per logged row for the bundled 11-joint
+            arm (below 1 KB with the log's growth margin, 8 bytes more per task of a
+            task-priority controller).
+
+    End of a run (``SimResult.status``):
+
+    - ``converged``: the controller reports ``converged`` **and** the errors are within the
+      tolerances, ``position_error <= p_eps`` and ``orientation_error <= theta_eps``, for
+      the last target (each waypoint is passed the same way). A step that says converged
+      outside them does not end the run.
+    - ``completed`` / ``max_time``: the time ran out, on a trajectory / on a pose target.
+    - no progress for ``stall_window``: ``stalled`` if some step in that window had joints at
+      a position limit blocking the commanded direction (``StepResult.blocked`` non-empty,
+      or a step status ``stalled``), naming those joints; else ``singular`` if the smallest
+      ``sigma_min`` in the window is below ``params.sigma_singular`` (1e-3 by default: the
+      DLS damping threshold ``sigma_damping`` plays no part); else ``no_progress``. Steps
+      only slowed by the velocity limits (status ``limited``, nothing blocked) never make a
+      run ``stalled``.
+    - ``refused``: a target the controller refuses (:class:`TargetRefused`); nothing moved.
 
     Raises:
-        ControlError: bad target (NaN, not a pose), bad times.
-        ConfigurationError: bad q0.
+        ControlError: a bad target (NaN, not a rigid transform), bad times, too many steps,
+            a bad ``log_every``.
+        ConfigurationError: a bad q0, or a q0 outside the joint limits.
     """
     ctrl = controller or make_controller(mode)
     prm = ctrl.params
     if robot.arm is None:
         raise RcmarmError("simulate needs an arm description (load the arm from its TOML)")
-    if not (math.isfinite(max_time) and max_time > 0):
-        raise ControlError(f"max_time must be a positive number of seconds, got {max_time}")
+    if not (isinstance(max_time, (int, float)) and not isinstance(max_time, bool)
+            and math.isfinite(max_time) and max_time > 0):
+        raise ControlError(f"max_time must be a positive number of seconds, got {max_time!r}")
     if servo_tau is not None and not (math.isfinite(servo_tau) and servo_tau > 0):
         raise ControlError(f"servo_tau must be > 0 [s], got {servo_tau}")
+    if not (math.isfinite(stall_window) and stall_window > 0):
+        raise ControlError(f"stall_window must be > 0 [s], got {stall_window}")
+    every = _count(log_every, "log_every")
+    ratio = max_time / prm.dt
+    if not ratio <= MAX_STEPS:
+        raise ControlError(f"too many steps: max_time / dt = {max_time:g} s / {prm.dt:g} s = "
+                           f"{ratio:.3g} steps, above the limit of {MAX_STEPS:.0e} per run; "
+                           "shorten max_time or lengthen dt")
+    n_steps = int(math.ceil(ratio - 1e-9))
+    if n_steps // every + 1 > MAX_LOG_ROWS:
+        need = -(-n_steps // (MAX_LOG_ROWS - 1))
+        raise ControlError(f"too long a log: max_time / dt = {max_time:g} s / {prm.dt:g} s = "
+                           f"{n_steps:.3g} steps, logged every {every}, could fill "
+                           f"{n_steps // every + 1:.3g} rows, above the limit of "
+                           f"{MAX_LOG_ROWS:.0e} per run; log every {need}th step or fewer "
+                           "(log_every), or shorten max_time")
+    window = max(1, int(round(min(stall_window / prm.dt, 2.0 * MAX_STEPS))))
     tgt: Target = as_target(target)
-    q = robot.home if q0 is None else robot.check_q(q0).copy()
-    reset = getattr(ctrl, "reset", None)
-    if callable(reset):  # e.g. the RCM task takes its incision point at the start
-        reset(robot, q)
-    arm = robot.arm
-    frame = ctrl.mode.frame(robot)
-    n_steps = int(math.ceil(max_time / prm.dt - 1e-9))
-    window = max(1, int(round(stall_window / prm.dt)))
+    q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
+    ctrl.reset(robot, q)  # e.g. the RCM task takes its incision point at the start
+    frame = ctrl.frame(robot)
+    traj = tgt.kind == "trajectory"
 
-    # Validate every pose target up front: a refused target moves nothing.
+    # Validate every target up front (the trajectory at t = 0): a refused one moves nothing.
     refused = ""
-    for X in tgt.poses:
+    poses: list[NDArray[np.float64]] = []
+    for X in (tgt.poses if not traj else (tgt.at(0.0, 0),)):
         try:
-            ctrl.check_target(robot, X)
-        except ControlError as e:
-            if "refused" not in str(e):
-                raise
-            refused = str(e)
-    if tgt.kind == "trajectory":
-        ctrl.check_target(robot, tgt.at(0.0, 0))
+            poses.append(ctrl.check_target(robot, q, X))
+        except TargetRefused as e:
+            refused = refused or str(e)
+            poses.append(np.asarray(X, dtype=float))
 
-    rows: list[tuple] = []
+    log = _Log(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
+                            n_steps + 1), traj)
     wp = 0
+    X_ref = poses[0]
+    if refused:
+        log.add_refused(q, X_ref)
+        return log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
+
     status, reason = "max_time", f"time limit {max_time:g} s reached"
+    p_eps, theta_eps = prm.p_eps, prm.theta_eps
     best = math.inf
     best_step = 0
-    window_limited = 0
-    X_ref = tgt.at(0.0, 0)
+    # Over the steps since the last progress: joints blocked at a limit, a step that could
+    # not move at all, the smallest sigma_min.
+    win_blocked: dict[str, None] = {}
+    win_stalled = False
+    win_sigma = math.inf
     q_des = q.copy()
     last_pct = -1
-    # The logged poses (end effector, driven frame, RCM) come from one call of the compiled model
-    # per step (its bound method: no Python layer in the loop); rows keep views of that array.
-    poses, logged = robot._fast.poses, (arm.eef_frame, frame, arm.rcm_frame)
+    lower, upper = robot.lower, robot.upper
+    step = ctrl.step
+    k = 0
     for k in range(n_steps + 1):
         t = k * prm.dt
-        if tgt.kind == "trajectory":
+        if traj:
             X_ref = tgt.at(t, 0)
-        X_log = poses(q, logged)  # (3, 4, 4)
-        if refused:
-            st = None
-        else:
-            st = ctrl.step(robot, q, X_ref)
-        rows.append((t, q.copy(), X_log[0], X_log[1], X_ref, X_log[2, :3, 3], wp, st))
-        if refused:
-            status, reason = "refused", refused
-            break
-        if k == n_steps:
-            break
-        if st.status == "converged" and tgt.kind != "trajectory":
-            if wp + 1 < len(tgt.poses):
-                wp += 1
-                X_ref = tgt.poses[wp]
-                best, best_step = math.inf, k
-                continue
-            status, reason = "converged", "target reached within p_eps and theta_eps"
-            break
-        # Progress: the error (in units of the tolerances) must fall over each window.
-        err = st.position_error / prm.p_eps + st.orientation_error / prm.theta_eps
-        if err < 0.999 * best:
-            best, best_step = err, k
-        window_limited += st.status in ("limited", "stalled")
-        if tgt.kind != "trajectory" and k - best_step >= window:
-            if st.status == "stalled" or window_limited > 0:
-                status = "stalled"
-                names = ", ".join(st.blocked) or "joints at their limits"
-                reason = f"no progress for {stall_window:g} s: blocked by {names}"
-            elif st.sigma_min < max(prm.sigma_singular, prm.sigma_damping):
-                status, reason = "singular", (f"no progress for {stall_window:g} s near a "
-                                              f"singularity (sigma_min {st.sigma_min:.3g})")
+        st = step(robot, q, X_ref)
+        end = k == n_steps
+        reached = False
+        if not traj:
+            reached = (st.status == "converged" and st.position_error <= p_eps
+                       and st.orientation_error <= theta_eps)
+            if reached:
+                if wp + 1 >= len(poses):
+                    status, reason = "converged", "target reached within p_eps and theta_eps"
+                    end = True
             else:
-                status, reason = "no_progress", f"no progress for {stall_window:g} s"
+                # Progress: the error (in units of the tolerances) must fall over each window.
+                err = st.position_error / p_eps + st.orientation_error / theta_eps
+                if err < 0.999 * best:
+                    best, best_step = err, k
+                    win_blocked, win_stalled, win_sigma = {}, False, math.inf
+                else:
+                    if st.blocked:
+                        win_blocked.update(dict.fromkeys(st.blocked))
+                    win_stalled = win_stalled or st.status == "stalled"
+                    win_sigma = min(win_sigma, st.sigma_min)
+                if k - best_step >= window:
+                    status, reason = _no_progress(st, prm, stall_window, win_blocked,
+                                                  win_stalled, win_sigma)
+                    end = True
+        if end or reached or k % every == 0:
+            log.add(t, q, st, wp, X_ref)
+        if end:
             break
-        if k - best_step == 0:
-            window_limited = 0
+        if reached:  # the next waypoint (the converged step did not move)
+            wp += 1
+            X_ref = poses[wp]
+            best, best_step = math.inf, k
+            win_blocked, win_stalled, win_sigma = {}, False, math.inf
+            continue
         if servo_tau is None:
             q = st.q
         else:
             # A position-controlled drive: the controller integrates its command stream
             # q_des (eq. 23) from rates computed at the measured q; the servo follows q_des.
-            q_des = np.clip(q_des + (st.q - q), robot.lower, robot.upper)
+            q_des = np.clip(q_des + (st.q - q), lower, upper)
             q = q + (q_des - q) * (1.0 - math.exp(-prm.dt / servo_tau))
         if progress is not None:
             pct = int(100 * k / n_steps)
             if pct != last_pct:
                 last_pct = pct
                 progress(k / n_steps)
-    if tgt.kind == "trajectory" and status == "max_time":
+    if traj and status == "max_time":
         status, reason = "completed", f"trajectory tracked for {max_time:g} s"
     if progress is not None:
         progress(1.0)
-    return _collect(robot, ctrl, rows, status, reason, tgt.kind)
+    return log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
 
 
-def _collect(robot: Robot, ctrl: ResolvedRates, rows, status: str, reason: str, kind: str
-             ) -> SimResult:
-    N = len(rows)
-    n = robot.n
-    m = next((len(r[7].twist) for r in rows if r[7] is not None), 6)
-    qd = np.zeros((N, n))
-    twist = np.zeros((N, m))
-    perr, oerr, smin = np.zeros(N), np.zeros(N), np.zeros(N)
-    step_status = []
-    task_errors: dict[str, NDArray[np.float64]] = {}
-    sts = [r[7] for r in rows]
-    if all(st is not None and not st.tasks for st in sts):
-        # The common case (every row commanded, no per-task reports): whole arrays at once.
-        qd, twist = np.array([st.qd for st in sts]), np.array([st.twist for st in sts])
-        perr = np.array([st.position_error for st in sts])
-        oerr = np.array([st.orientation_error for st in sts])
-        smin = np.array([st.sigma_min for st in sts])
-        step_status = [st.status for st in sts]
-        rows_to_scan: list[tuple] = []
-    else:
-        rows_to_scan = rows
-    for i, r in enumerate(rows_to_scan):
-        st = r[7]
-        if st is None:  # refused: report the error to the target, nothing was commanded
-            e = pose_error(r[4], r[3])
-            perr[i], oerr[i] = np.linalg.norm(e[:3]), np.linalg.norm(e[3:])
-            step_status.append("refused")
-            continue
-        qd[i], twist[i] = st.qd, st.twist
-        perr[i], oerr[i], smin[i] = st.position_error, st.orientation_error, st.sigma_min
-        step_status.append(st.status)
+def _no_progress(st, prm, stall_window: float, blocked: dict[str, None], stalled: bool,
+                 sigma: float) -> tuple[str, str]:
+    """The status and reason of a run that made no progress for ``stall_window``."""
+    head = f"no progress for {stall_window:g} s"
+    if st.status == "converged":  # the controller stopped outside the tolerances
+        head += (f" (the controller stopped {st.position_error:.3g} m / "
+                 f"{st.orientation_error:.3g} rad from the target, outside p_eps "
+                 f"{prm.p_eps:g} m / theta_eps {prm.theta_eps:g} rad)")
+    if blocked or stalled:
+        names = ", ".join(blocked) or "joints at their position limits"
+        return "stalled", f"{head}: blocked by {names}"
+    if sigma < prm.sigma_singular:
+        return "singular", (f"{head} near a singularity (sigma_min {sigma:.3g} < "
+                            f"sigma_singular {prm.sigma_singular:g})")
+    return "no_progress", head
+
+
+class _Log:
+    """The logged rows of a run, in arrays allocated once and grown in place.
+
+    A row costs 8 (t) + 2·8n (q, q̇) + 8m (twist) + 4·8 (errors, σ_min, waypoint) + 1
+    (status) bytes, 128 more for a trajectory's target, 8 per task residual: 0.3 KB for the
+    bundled arm; the poses (end effector, driven frame, RCM point: 280 bytes) are computed
+    from q when the run ends (batch FK), the target of a pose run from the waypoint index.
+    The arrays start at ``_LOG_ROWS0`` rows and grow by ``_LOG_GROWTH`` with
+    ``ndarray.resize`` (realloc: no second copy of the log) up to ``rows_max``.
+    """
+
+    def __init__(self, n: int, rows_max: int, traj: bool):
+        c = self.cap = max(1, min(rows_max, _LOG_ROWS0))
+        self.rows_max = max(1, rows_max)
+        self.i = 0
+        self.t = np.empty(c)
+        self.q = np.empty((c, n))
+        self.qd = np.empty((c, n))
+        self.twist: NDArray[np.float64] | None = None  # (c, m) at the first step
+        self.perr, self.oerr, self.smin = np.empty(c), np.empty(c), np.empty(c)
+        self.wp = np.empty(c, dtype=np.intp)
+        self.code = np.empty(c, dtype=np.uint8)
+        self.target = np.empty((c, 4, 4)) if traj else None
+        self.tasks: dict[str, NDArray[np.float64]] = {}
+        self.names: list[str] = []  # step statuses by code
+        self.codes: dict[str, int] = {}
+
+    def _arrays(self) -> list[NDArray]:
+        out = [self.t, self.q, self.qd, self.perr, self.oerr, self.smin, self.wp, self.code,
+               *self.tasks.values()]
+        return out + [a for a in (self.twist, self.target) if a is not None]
+
+    def _resize(self, rows: int) -> None:
+        for a in self._arrays():  # in place: no views of these arrays exist
+            a.resize((rows, *a.shape[1:]), refcheck=False)
+        self.cap = rows
+
+    def _row(self) -> int:
+        i = self.i
+        if i == self.cap:
+            if self.cap >= self.rows_max:  # cannot happen: rows_max bounds the logged steps
+                raise RcmarmError("simulation log overflow")
+            self._resize(min(self.rows_max, max(self.cap + 1,
+                                                int(self.cap * _LOG_GROWTH))))
+        self.i = i + 1
+        return i
+
+    def _code(self, status: str) -> int:
+        c = self.codes.get(status)
+        if c is None:
+            if len(self.names) == 255:
+                raise ControlError("more than 255 distinct step statuses")
+            c = self.codes[status] = len(self.names)
+            self.names.append(status)
+        return c
+
+    def add(self, t: float, q, st, wp: int, X_ref) -> None:
+        i = self._row()
+        self.t[i] = t
+        self.q[i] = q
+        self.qd[i] = st.qd
+        if self.twist is None:
+            self.twist = np.zeros((self.cap, len(st.twist)))
+        self.twist[i] = st.twist
+        self.perr[i] = st.position_error
+        self.oerr[i] = st.orientation_error
+        self.smin[i] = st.sigma_min
+        self.wp[i] = wp
+        self.code[i] = self._code(st.status)
+        if self.target is not None:
+            self.target[i] = X_ref
         for rep in st.tasks:  # per-task residuals of a task-priority controller
-            task_errors.setdefault(rep.name, np.zeros(N))[i] = rep.residual
-    if N > 1:  # the last row's command did not run: show the state, zero rates
-        qd[-1] = 0.0
-    return SimResult(
-        robot_name=robot.name, mode=ctrl.mode.name, joint_names=robot.actuated_joint_names,
-        params=ctrl.params.as_dict(), status=status, reason=reason,
-        t=np.array([r[0] for r in rows]), q=np.array([r[1] for r in rows]), qd=qd,
-        eef=np.array([r[2] for r in rows]), frame_pose=np.array([r[3] for r in rows]),
-        target=np.array([r[4] for r in rows]), position_error=perr, orientation_error=oerr,
-        twist=twist, sigma_min=smin, rcm=np.array([r[5] for r in rows]),
-        waypoint=np.array([r[6] for r in rows], dtype=np.intp), step_status=tuple(step_status),
-        target_kind=kind, task_errors=task_errors)
+            a = self.tasks.get(rep.name)
+            if a is None:
+                a = self.tasks[rep.name] = np.zeros(self.cap)
+            a[i] = rep.residual
+
+    def add_refused(self, q, X_ref) -> None:
+        """The one row of a refused run: the state, no command (errors filled in later)."""
+        i = self._row()
+        self.t[i] = 0.0
+        self.q[i] = q
+        self.qd[i] = 0.0
+        self.perr[i] = self.oerr[i] = self.smin[i] = math.nan
+        self.wp[i] = 0
+        self.code[i] = self._code("refused")
+        if self.target is not None:
+            self.target[i] = X_ref
+
+    def result(self, robot: Robot, ctrl: Controller, frame: int, poses, status: str,
+               reason: str, kind: str, step_count: int, every: int) -> SimResult:
+        N = self.i
+        if self.twist is None:
+            self.twist = np.zeros((self.cap, 6))
+        self._resize(N)  # trimmed in place
+        if N > 1:  # the last row's command did not run: show the state, zero rates
+            self.qd[-1] = 0.0
+        arm = robot.arm
+        model = compiled_model(robot)
+        eef, frame_pose = np.empty((N, 4, 4)), np.empty((N, 4, 4))
+        model.fk_rows(self.q, (arm.eef_frame,), eef)
+        if frame == arm.eef_frame:
+            frame_pose[:] = eef
+        else:
+            model.fk_rows(self.q, (frame,), frame_pose)
+        rcm = np.empty((N, 3))
+        buf = np.empty((min(N, 1024), 4, 4))
+        for a in range(0, N, len(buf)):  # the RCM point, 1024 rows at a time
+            b = min(N, a + len(buf))
+            model.fk_rows(self.q[a:b], (arm.rcm_frame,), buf[:b - a])
+            rcm[a:b] = buf[:b - a, :3, 3]
+        del buf
+        if self.target is None:
+            target = np.asarray(poses, dtype=float)[self.wp]
+        else:
+            target = self.target
+        if status == "refused":  # the error to the target; nothing was commanded
+            e = pose_error(target[0], frame_pose[0])
+            self.perr[0], self.oerr[0] = np.linalg.norm(e[:3]), np.linalg.norm(e[3:])
+            self.smin[0] = 0.0
+        names = self.names
+        step_status = tuple(names[c] for c in self.code.tolist())
+        return SimResult(
+            robot_name=robot.name, mode=ctrl.name, joint_names=robot.actuated_joint_names,
+            params=ctrl.params.as_dict(), status=status, reason=reason, t=self.t, q=self.q,
+            qd=self.qd, eef=eef, frame_pose=frame_pose, target=target,
+            position_error=self.perr, orientation_error=self.oerr, twist=self.twist,
+            sigma_min=self.smin, rcm=rcm, waypoint=self.wp, step_status=step_status,
+            target_kind=kind, task_errors=self.tasks, step_count=step_count,
+            log_every=every)

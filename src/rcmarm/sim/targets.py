@@ -28,6 +28,11 @@ class Target:
             if X.shape != (4, 4) or not np.all(np.isfinite(X)):
                 raise ControlError(f"trajectory returned a bad pose at t = {t:g} s (expected a "
                                    "finite 4x4 matrix)")
+            # The full check (a rotation, the RCM clearance) is the controller's check_target,
+            # run on the sample at t = 0; every later sample gets this cheap one.
+            if (X[3, 0], X[3, 1], X[3, 2], X[3, 3]) != (0.0, 0.0, 0.0, 1.0):
+                raise ControlError(f"trajectory returned a bad pose at t = {t:g} s: the bottom "
+                                   f"row must be [0 0 0 1], got {X[3].tolist()}")
             return X
         return self.poses[index]
 
