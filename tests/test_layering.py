@@ -28,9 +28,8 @@ FORBIDDEN_IN_MODEL = ("rcmarm.kinematics", "rcmarm.control", "rcmarm.sim", "rcma
 #: Files that still reach into the robot's internals, being migrated by their owners; the
 #: replacement of each use is given. Empty it as they land (an entry whose file is clean is
 #: checked like any other file).
-ALLOWED_INTERNALS = {
-    # being migrated: `robot._fast.poses` -> `compiled_model(robot).poses`
-    "rcmarm/sim/simulate.py",
+ALLOWED_INTERNALS: set[str] = {
+    # "rcmarm/...py",  # being migrated: `robot._fast.x` -> `compiled_model(robot).x`
 }
 
 _INTERNALS = re.compile(r"\._fast\b|\.tree\.")
