@@ -85,7 +85,7 @@ def cmd_info(args: argparse.Namespace) -> int:
             "coupling_matrix": _matrix(c.A),
             "frames": list(robot.frame_names),
         }
-        if robot.arm is not None:
+        if check is not None:  # the model has an arm description
             a = robot.arm
             out["arm"] = {
                 "eef_frame": robot.frame_names[a.eef_frame],
@@ -117,7 +117,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f"{j.name:<22}{j.type:<11}{pc:<40}{lim[0]:>10}{lim[1]:>10}{lim[2]:>10}  {cp}")
     print(f"\ncoupling A: {c.A.shape[0]}x{c.A.shape[1]} (q_urdf = A q + b)")
     print(f"frames: {', '.join(robot.frame_names)}")
-    if robot.arm is not None:
+    if check is not None:  # the model has an arm description
         a = robot.arm
         names = robot.actuated_joint_names
         print("\narm parts:")

@@ -10,7 +10,7 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -37,7 +37,8 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
         set_default_mode(tmp)
-        with os.fdopen(fd, mode, **({} if "b" in mode else {"newline": "", "encoding": "utf-8"})) as f:
+        with (os.fdopen(fd, mode) if "b" in mode
+              else os.fdopen(fd, mode, newline="", encoding="utf-8")) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())
@@ -103,6 +104,7 @@ def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
     log = d / "log.csv"
     with atomic_file(log, "w") as f:
         _write_csv(result, f)
+    tasks: dict[str, Any] = {f"task_{k}": v for k, v in result.task_errors.items()}
     with atomic_file(d / "run.npz", "wb") as f:
         np.savez_compressed(f, t=result.t, q=result.q, qd=result.qd, eef=result.eef,
                             frame_pose=result.frame_pose, target=result.target,
@@ -110,7 +112,7 @@ def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
                             orientation_error=result.orientation_error, twist=result.twist,
                             sigma_min=result.sigma_min, rcm=result.rcm,
                             waypoint=result.waypoint,
-                            **{f"task_{k}": v for k, v in result.task_errors.items()})
+                            **tasks)
     summary = {**result.summary(), "log": str(log.resolve())}
     atomic_write(d / "summary.json", json.dumps(summary, indent=2))
     return summary

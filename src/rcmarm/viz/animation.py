@@ -152,6 +152,7 @@ def _write_mp4(frames, path: Path, fps: float, ffmpeg: str) -> None:
                        "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-pix_fmt", "yuv420p",
                        "-vcodec", "libx264", tmp]
                 proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+            assert proc.stdin is not None  # stdin=PIPE
             proc.stdin.write(rgb.tobytes())
         if proc is None:
             raise RcmarmError("no frames to write")
@@ -160,7 +161,8 @@ def _write_mp4(frames, path: Path, fps: float, ffmpeg: str) -> None:
             raise RcmarmError(f"ffmpeg failed (exit {proc.returncode}): "
                               f"{err.decode(errors='replace').strip()[-500:]}")
         os.replace(tmp, path)
-    except BrokenPipeError:
+    except BrokenPipeError:  # raised by a write: proc exists
+        assert proc is not None
         _, err = proc.communicate()
         raise RcmarmError(f"ffmpeg stopped: {err.decode(errors='replace').strip()[-500:]}"
                           ) from None
@@ -211,5 +213,6 @@ def animate_run(result: SimResult, robot: Robot, path: str | os.PathLike, fps: f
     if suffix == ".gif":
         _write_gif(frames, p, fps)
     else:
+        assert ffmpeg is not None  # found above for .mp4
         _write_mp4(frames, p, fps, ffmpeg)
     return p

@@ -11,7 +11,7 @@ import io
 import math
 import os
 import weakref
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -263,7 +263,7 @@ def draw_arm(ax: Axes3D, robot: Robot, q: ArrayLike, *, meshes: bool = True,
              skeleton: bool = True, frames: Sequence[str | int] = DEFAULT_FRAMES,
              frame_scale: float = 0.05, alpha: float = 1.0, labels: bool = True,
              instrument_axis: bool = True, rcm: bool = True,
-             label_offsets: dict[str, ArrayLike] | None = None,
+             label_offsets: Mapping[str, ArrayLike] | None = None,
              clip: tuple[ArrayLike, ArrayLike] | None = None, autoscale: bool = True
              ) -> dict[str, list[Artist]]:
     """Draw the robot at configuration ``q`` (n,) [rad or m] on a 3D axes, base frame [m].
@@ -325,10 +325,10 @@ def draw_arm(ax: Axes3D, robot: Robot, q: ArrayLike, *, meshes: bool = True,
                                                zorder=_Z_SKELETON))
 
     line = instrument_line(robot, X)
-    if line is not None and instrument_axis:
+    if line is not None and robot.arm is not None and instrument_axis:
         p_rcm, d = line
         ins = robot.arm.insertion_frame
-        s = [(X[f, :3, 3] - p_rcm) @ d for f in (ins, robot.arm.eef_frame)]
+        s = [float((X[f, :3, 3] - p_rcm) @ d) for f in (ins, robot.arm.eef_frame)]
         # From above the instrument adaptor to past the end effector, through the RCM.
         s0, s1 = min(*s, 0.0) - 0.6 * frame_scale, max(*s, 0.0) + 1.2 * frame_scale
         seg = np.array([[p_rcm + s0 * d, p_rcm + s1 * d]])
@@ -354,7 +354,8 @@ def draw_arm(ax: Axes3D, robot: Robot, q: ArrayLike, *, meshes: bool = True,
             robot.frame_names[f]
         arts["frames"] += draw_frame(ax, X[f], scale=frame_scale, alpha=alpha,
                                      label=name if labels else None,
-                                     label_offset=offsets.get(key), clip=box)
+                                     label_offset=offsets.get(key) if isinstance(key, str)
+                                     else None, clip=box)
         pts.append(X[f, :3, 3] + frame_scale * X[f, :3, :3].T)
 
     if box is not None:
@@ -436,8 +437,9 @@ def _annotate_parts(ax: Axes3D, robot: Robot, q: NDArray[np.float64], scale: flo
     ins, moving = arm.insertion_frame, set(robot.moving_frames.tolist())
     links = [f for f in range(robot.n_frames) if f != arm.car_frame and f in moving
              and arm.car_frame in robot.frame_chain(f) and ins not in robot.frame_chain(f)]
-    if links:
-        _, d = instrument_line(robot, X)
+    line = instrument_line(robot, X)
+    if links and line is not None:
+        _, d = line
         a, b = X[robot.frame_parents[links], :3, 3], X[links, :3, 3]
         r = b - p_rcm
         # The longest of them that lies off the instrument axis.
@@ -446,13 +448,13 @@ def _annotate_parts(ax: Axes3D, robot: Robot, q: NDArray[np.float64], scale: flo
         k = int(np.argmax(length))
         parts.append(("spherical arm", 0.5 * (a[k] + b[k]), (0.6, 2.0)))
     parts.append(("instrument", p_rcm + 0.4 * (origin(arm.insertion) - p_rcm), (-1.5, 0.0)))
-    for text, p, (a, b) in parts:
-        # Off by a few triad lengths (screen right a, up b), beyond the links, with a leader.
-        q_txt = p + scale * (a * right + b * up)
+    for text, p, (sx, sy) in parts:
+        # Off by a few triad lengths (screen right sx, up sy), beyond the links, with a leader.
+        q_txt = p + scale * (sx * right + sy * up)
         ax.plot(*np.stack([p, q_txt], axis=1), color="0.45", lw=0.8, zorder=_Z_TEXT)
         ax.text(*q_txt, " " + text + " ", fontsize=9, style="italic", color="0.25",
-                zorder=_Z_TEXT, ha="left" if a >= 0 else "right",
-                va="bottom" if b > 0 else "center")
+                zorder=_Z_TEXT, ha="left" if sx >= 0 else "right",
+                va="bottom" if sy > 0 else "center")
 
 
 def figure_home(robot: Robot, path: str | os.PathLike, q: ArrayLike | None = None, *,
@@ -553,7 +555,7 @@ def _arm_3d_figure(result: SimResult, robot: Robot, size_px=(1400, 720), dpi=_DP
     box = _closeup_box(robot, result)
     close_scale = round(float(np.max(box[1] - box[0])) * 0.12, 4)
 
-    axes = [fig.add_axes((0.0, 0.09, 0.5, 0.80), projection="3d"),
+    axes: list[Axes3D] = [fig.add_axes((0.0, 0.09, 0.5, 0.80), projection="3d"),
             fig.add_axes((0.48, 0.09, 0.48, 0.80), projection="3d")]
     view = view or auto_view(robot, q1)
     for i, ax in enumerate(axes):

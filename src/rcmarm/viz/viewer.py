@@ -225,7 +225,7 @@ class Viewer:
                           "has no login: anyone who can reach it can move the arm",
                           RcmarmWarning, stacklevel=2)
         _check_port(host, port)
-        viser = _import_viser()
+        viser_module = _import_viser()
 
         # ---- state (guarded by _lock)
         self._lock = threading.RLock()
@@ -247,7 +247,7 @@ class Viewer:
         # ---- server and scene
         self._verbose = verbose
         with self._quiet():
-            self._server: viser.ViserServer = viser.ViserServer(
+            self._server: viser.ViserServer = viser_module.ViserServer(
                 host=host, port=port, label=f"rcmarm · {self.robot.name}", verbose=verbose)
         try:
             self.host = host
@@ -359,6 +359,7 @@ class Viewer:
         Xa = self._ctrl.check_target(self.robot, q, X)
         self._apply_target(Xa.copy())
         wxyz = _wxyz(Xa[:3, :3])
+        assert self._gizmo is not None  # live control has a target gizmo
         self._gizmo.wxyz, self._gizmo.position = wxyz, Xa[:3, 3]
 
     def set_mode(self, mode: str) -> None:
@@ -377,18 +378,18 @@ class Viewer:
             self._rcm_anchor = self._rcm_point(self._q)
         self._tls.syncing = True
         try:
-            self.mode_dropdown.value = mode
+            self.mode_dropdown.value = mode  # type: ignore[misc]  # viser's setter
         finally:
             self._tls.syncing = False
         self._place_target_at_current()
 
     def show_link_frames(self, show: bool = True) -> None:
         """Show or hide the axes of every link frame (the "link frames" checkbox)."""
-        self.link_frames_checkbox.value = bool(show)
+        self.link_frames_checkbox.value = bool(show)  # type: ignore[misc]  # viser's setter
 
     def show_meshes(self, show: bool = True) -> None:
         """Show or hide the link meshes (the "meshes" checkbox)."""
-        self.meshes_checkbox.value = bool(show)
+        self.meshes_checkbox.value = bool(show)  # type: ignore[misc]  # viser's setter
 
     def readout(self) -> Readout:
         """The values of the readout panel, computed now."""
@@ -408,6 +409,7 @@ class Viewer:
             if X_ref is not None:
                 e = pose_error(X_ref, X[ctrl.frame(self.robot)])
                 pe, oe = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+            assert self.robot.arm is not None  # a controller implies an arm
             drift = float(np.linalg.norm(X[self.robot.arm.rcm_frame, :3, 3] - self._rcm_anchor))
         return Readout(pe, oe, sig, drift, near, status, message)
 
@@ -434,14 +436,15 @@ class Viewer:
         """Show the replay at time ``t`` [s] (clamped to the run)."""
         if self._replay is None:
             raise ViewerError("no run to replay (start the viewer with run=...)")
-        self.time_slider.value = float(np.clip(t, 0.0, self._replay.t[-1]))
+        t = float(np.clip(t, 0.0, self._replay.t[-1]))
+        self.time_slider.value = t  # type: ignore[misc]  # viser's setter
 
     def play(self, playing: bool = True) -> None:
         """Start (or with False pause) the replay."""
         if self._replay is None:
             raise ViewerError("no run to replay (start the viewer with run=...)")
         if playing != self._replay.playing:
-            self.play_button.value = True  # a click toggles
+            self.play_button.value = True  # type: ignore[misc]  # a click toggles
 
     @property
     def playing(self) -> bool:
@@ -509,6 +512,7 @@ class Viewer:
 
     def _place_target_at_current(self) -> None:
         """Put the target (and the gizmo) on the driven frame's current pose: the arm holds."""
+        assert self._ctrl is not None and self._gizmo is not None  # live control
         with self._lock:
             X = self.robot.pose(self._q, self._ctrl.frame(self.robot))
             self._target = X.copy()
@@ -528,6 +532,7 @@ class Viewer:
         try:
             with self._lock:
                 q = self._q.copy()
+            assert self._ctrl is not None  # the gizmo exists with live control only
             X = self._ctrl.check_target(self.robot, q, X)
         except ControlError as e:
             with self._lock:
@@ -564,6 +569,7 @@ class Viewer:
                 with self._lock:
                     if not self._tracking or self._target is None:
                         break
+                    assert self._ctrl is not None  # tracking needs live control
                     try:
                         step = self._ctrl.step(self.robot, self._q, self._target)
                     except RcmarmError as e:  # pragma: no cover - defensive
@@ -705,6 +711,8 @@ class Viewer:
                 f = self._fig1_index[key]
                 h.wxyz, h.position = Q[f], P[f]
             if robot.arm is not None:
+                # made with the arm
+                assert self.rcm_sphere is not None and self.instrument_axis is not None
                 p_rcm = P[robot.arm.rcm_frame]
                 self.rcm_sphere.position = p_rcm
                 z = X[self._ins_frame, :3, :3] @ robot.arm.insertion_axis
@@ -852,6 +860,7 @@ class Viewer:
     # ------------------------------------------------------------------ replay
     def _build_replay(self) -> None:
         rp = self._replay
+        assert rp is not None
         s, g = self._server, self._server.gui
         self._replay_target = s.scene.add_frame("/replay/target", axes_length=0.06,
                                                 axes_radius=0.003, origin_color=_TARGET_COLOR)
@@ -891,6 +900,7 @@ class Viewer:
 
     def _show_replay_sample(self, k: int) -> None:
         rp = self._replay
+        assert rp is not None
         rp.k = int(k)
         with self._lock:
             self._q = rp.q[rp.k].copy()
@@ -898,6 +908,7 @@ class Viewer:
 
     def _advance_replay(self) -> None:
         rp = self._replay
+        assert rp is not None
         if not rp.playing:
             return
         now = time.monotonic()
@@ -914,7 +925,7 @@ class Viewer:
         self._show_replay_sample(rp.index(rp.clock))
         self._tls.syncing = True
         try:
-            self.time_slider.value = float(rp.t[rp.k])
+            self.time_slider.value = float(rp.t[rp.k])  # type: ignore[misc]  # viser's setter
         finally:
             self._tls.syncing = False
 
