@@ -76,3 +76,8 @@ class TargetRefused(ControlError):
 class MissingDependencyError(RcmarmError, ImportError):
     """A feature needs an optional package that is not installed; the message names the
     ``rcmarm`` extra that installs it (``pip install 'rcmarm[viz]'``)."""
+
+
+class NotCompilable(ControlError):
+    """A controller asked for the compiled core (``backend="fast"``) holds a part that has no
+    compiled form (a user-defined task, mode or solver); the message names it."""
