@@ -26,16 +26,18 @@ def _saturated(e: NDArray[np.float64], eps: float, cycles: float, limit: float,
 
     Written so that no intermediate overflows for finite inputs up to 1.8e308 (errors and
     parameters alike): the slow-down speed is ``|e|/cycles/Δt`` (never the product
-    ``cycles·limit·Δt``), the cruise velocity ``(e/|e|)·limit``. An error with an infinite
-    component (a difference of two coordinates beyond the float range) points along it.
+    ``cycles·limit·Δt``), the cruise velocity ``(e/|e|)·limit``. An error longer than the float
+    range (components near 1e308, or infinite: a difference of two coordinates beyond the
+    range) points along its scaled-down direction.
     """
     d = _norm3(e)
     if d < eps:  # (NaN compares false)
         return np.zeros(3)
     if math.isnan(d):  # NaN in, NaN out (targets holding NaN are refused before this)
         return np.full(3, math.nan)
-    if math.isinf(d):  # |e| beyond the float range: its infinite components set the way
-        u = np.where(np.isinf(e), np.sign(e), 0.0)
+    if math.isinf(d):  # |e| beyond the float range: the direction from e scaled down
+        big = np.isinf(e)
+        u = np.where(big, np.sign(e), 0.0) if big.any() else e / float(np.abs(e).max())
         return u * (limit / _norm3(u))
     if d / cycles / dt < limit:  # the slow-down zone (eq. 17: |e| < cycles·limit·Δt)
         return e / cycles / dt

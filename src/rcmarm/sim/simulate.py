@@ -247,7 +247,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                            f"{n_steps:.3g} steps, logged every {every}, could fill "
                            f"{n_steps // every + 1:.3g} rows, above the limit of "
                            f"{MAX_LOG_ROWS:.0e} per run; log every {need}th step or fewer "
-                           "(log_every), or shorten max_time")
+                           "(log_every, --log-every), or shorten max_time")
     window = max(1, int(round(min(stall_window / prm.dt, 2.0 * MAX_STEPS))))
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
