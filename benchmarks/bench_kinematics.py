@@ -48,8 +48,7 @@ import rcmarm
 from rcmarm import Robot, _core
 from rcmarm.control import ResolvedRates, TaskPriority
 from rcmarm.control.priority import Level
-from rcmarm.control.resolved_rates import _insertion_frames
-from rcmarm.kinematics.fast import default_threads, fk_reduce, jacobian_chunks
+from rcmarm.kinematics.fast import compiled_model, default_threads, fk_reduce, jacobian_chunks
 from rcmarm.kinematics.so3 import exp_so3, log_so3, rpy_to_matrix
 from rcmarm.model import parse_urdf_string
 from rcmarm.sim import simulate
@@ -231,10 +230,10 @@ def make_tp_step(P: PinArm, robot: Robot, ctrl: TaskPriority, q0):
     written in numpy on Pinocchio's FK and Jacobians, with rcmarm's numpy sns solver: what the
     default stack costs without rcmarm's compiled step. The incision point is the RCM at q0."""
     model, data, arm, prm = P.model, P.data, robot.arm, ctrl.params
-    ins_f, wf = _insertion_frames(robot)
+    ins_f, wf = arm.insertion_frame, arm.depth_frame
     fid = {k: model.getFrameId(robot.frame_names[f])
            for k, f in (("eef", arm.eef_frame), ("rcm", arm.rcm_frame), ("ins", ins_f), ("wr", wf))}
-    z_ins = robot.tree.axis[ins_f]
+    z_ins = arm.insertion_axis
     rcm_gain, la_gain = ctrl.tasks[0].gain, ctrl.tasks[2].gain
     lo_u, hi_u, vel, n, ins = robot.lower, robot.upper, robot.velocity_limit, robot.n, arm.insertion
     span = hi_u - lo_u
@@ -458,11 +457,12 @@ def main() -> int:
         return n / median_wall(fn, repeat) / 1e6
 
     rep = 3 if quick else 7
+    cm = compiled_model(robot)
     fk_rate = {"rcmarm": rate(lambda: robot.fk_batch(Q, EEF, out=out_X), n_fast, rep),
-               "rcmarm1": rate(lambda: robot._fast.fk_batch(Q, f_eef, out=out_X, threads=1),
+               "rcmarm1": rate(lambda: cm.fk_batch(Q, f_eef, out=out_X, threads=1),
                                n_fast, rep)}
     j_rate = {"rcmarm": rate(lambda: robot.jacobian_batch(Q, EEF, out=out_J), n_fast, rep),
-              "rcmarm1": rate(lambda: robot._fast.jacobian_batch(Q, f_eef, out=out_J, threads=1),
+              "rcmarm1": rate(lambda: cm.jacobian_batch(Q, f_eef, out=out_J, threads=1),
                               n_fast, rep)}
     if P:
         fk_rate["pin"] = rate(loop(P.pose, Qp), n_loop, rep)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import rcmarm
-from rcmarm.control import ResolvedRates, ResolvedRatesParams, TaskPriority
+from rcmarm.control import ResolvedRatesParams, TaskPriority
 from rcmarm.control.controller import joint_bounds
 from rcmarm.control.priority import PRIORITY_SOLVERS, Level, NullSpace, SingularityRobust
 from rcmarm.control.tasks import (
