@@ -3,10 +3,11 @@
  *
  * The readable reference is the Python code (kinematics/fk.py, kinematics/jacobian.py,
  * control/twist.py, control/solvers/dls.py, control/resolved_rates.py, control/task_priority.py,
- * control/priority/sns.py). This file computes the same quantities from the same flat model
- * arrays (model/tree.py, model/coupling.py); the tests (tests/kinematics/test_fast.py,
- * tests/control/test_fast_step.py, tests/control/test_fast_task_priority.py) hold the two to
- * 1e-12 (1e-11 for the task-priority rates).
+ * control/priority/sns.py, the task files in control/tasks/). This file computes the same
+ * quantities from the same flat model arrays (model/tree.py, model/coupling.py); the tests
+ * (tests/kinematics/test_fast.py, tests/control/test_fast_step.py,
+ * tests/control/test_fast_task_priority.py, tests/control/test_compiled_stack.py) hold the two
+ * to 1e-12 (1e-9 for the task-priority step).
  * docs/performance.md explains the design and the measurements behind it. Equation numbers are
  * those of the design document (Arm Kinematics and Control Algorithm, Arm Version 1.0).
  *
@@ -18,8 +19,8 @@
  *   4. the Model type: pose, fk_all, poses, jacobian, fk_rows, jacobian_rows
  *   5. the resolved-rates step: twist (eqs. 16-20), damped least squares (eq. 21), limits,
  *      integration (eq. 23), as the Stepper type
- *   6. the task-priority step of the default stack (rcm > pose > limit_avoidance, joint limits)
- *      with saturation in the null space, as the TaskPriorityStep type
+ *   6. the task-priority step: (a) saturation in the null space over a null-space basis, (b) the
+ *      stack, a table of levels with one C function per task type, as the StackStep type
  *   7. module set-up
  *
  * Single calls hold the GIL and use per-object scratch memory; the batch calls release the GIL
@@ -1271,48 +1272,67 @@ static void log_so3(const double *R, double *w)
         w[i] = sg * u[i] * theta;
 }
 
-/* Eq. 17: zero inside p_eps, p_e / (n_t dt) in the slow-down zone, else v_max along p_e. */
-static void lin_vel(double p_eps, double n_t, double v_max, double dt, const double *pe,
+/* |x| of a 3-vector without overflow or underflow in the squares (as math.hypot). */
+static double norm3(const double *x)
+{
+    const double s = x[0] * x[0] + x[1] * x[1] + x[2] * x[2];
+    if (s > DBL_MIN && s < DBL_MAX)
+        return sqrt(s);
+    if (isnan(s))
+        return s;
+    double m = fabs(x[0]);
+    if (fabs(x[1]) > m)
+        m = fabs(x[1]);
+    if (fabs(x[2]) > m)
+        m = fabs(x[2]);
+    if (m == 0.0 || isinf(m))
+        return m;
+    const double a = x[0] / m, b = x[1] / m, c = x[2] / m;
+    return m * sqrt(a * a + b * b + c * c);
+}
+
+/* control/twist.py _saturated, the zones of eqs. 17 and 19 for an error e (3): zero inside eps,
+ * e / cycles / dt while that is slower than limit, else limit along e; no intermediate overflows.
+ * Returns 1 inside eps (the task is met there), else 0. */
+static int sat_zone(const double *e, double eps, double cycles, double limit, double dt,
                     double *v)
 {
-    const double d = sqrt(dot3(pe, pe));
-    if (d < p_eps) {
+    const double d = norm3(e);
+    if (d < eps) {
         v[0] = v[1] = v[2] = 0.0;
-    } else if (d < n_t * v_max * dt) {
-        const double den = n_t * dt;
-        for (int i = 0; i < 3; ++i)
-            v[i] = pe[i] / den;
-    } else {
-        for (int i = 0; i < 3; ++i)
-            v[i] = v_max * pe[i] / d;
+        return 1;
     }
-}
-
-/* Eq. 19 with the unit axis (control/twist.py): rotvec = theta u -> omega. */
-static void ang_vel(double theta_eps, double n_r, double w_max, double dt, const double *rv,
-                    double *w)
-{
-    const double th = sqrt(dot3(rv, rv));
-    if (th < theta_eps) {
-        w[0] = w[1] = w[2] = 0.0;
-    } else if (th < n_r * w_max * dt) {
-        const double den = n_r * dt;
-        for (int i = 0; i < 3; ++i)
-            w[i] = rv[i] / den;
-    } else {
-        for (int i = 0; i < 3; ++i)
-            w[i] = w_max * rv[i] / th;
+    if (isnan(d)) {
+        v[0] = v[1] = v[2] = NAN;
+        return 0;
     }
+    if (isinf(d)) { /* |e| beyond the float range: its infinite components set the way */
+        double u[3];
+        for (int i = 0; i < 3; ++i)
+            u[i] = isinf(e[i]) ? copysign(1.0, e[i]) : 0.0;
+        const double f = limit / norm3(u);
+        for (int i = 0; i < 3; ++i)
+            v[i] = u[i] * f;
+        return 0;
+    }
+    if (d / cycles / dt < limit) {
+        for (int i = 0; i < 3; ++i)
+            v[i] = e[i] / cycles / dt;
+        return 0;
+    }
+    for (int i = 0; i < 3; ++i)
+        v[i] = (e[i] / d) * limit;
+    return 0;
 }
 
-static void linear_velocity(const StepperObject *s, const double *pe, double *v)
+static int linear_velocity(const StepperObject *s, const double *pe, double *v)
 {
-    lin_vel(s->p_eps, s->n_t, s->v_max, s->dt, pe, v);
+    return sat_zone(pe, s->p_eps, s->n_t, s->v_max, s->dt, v);
 }
 
-static void angular_velocity(const StepperObject *s, const double *rv, double *w)
+static int angular_velocity(const StepperObject *s, const double *rv, double *w)
 {
-    ang_vel(s->theta_eps, s->n_r, s->w_max, s->dt, rv, w);
+    return sat_zone(rv, s->theta_eps, s->n_r, s->w_max, s->dt, w);
 }
 
 /* ---------------------------------------------------------------- damped least squares */
@@ -1846,8 +1866,8 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
         for (int r = 0; r < 6; ++r)
             for (int c = 0; c < k; ++c)
                 Jt[r * k + c] = Jf[r * n + self->joints[c]];
-        perr = sqrt(dot3(pe, pe));
-        oerr = sqrt(dot3(rv, rv));
+        perr = norm3(pe);
+        oerr = norm3(rv);
     } else {
         /* cartesian5: the RCM point and the direction of the roll axis z (modes/cartesian5.py):
          * z_ref is the axis as the target carries it; rows [J_v; E J_w], E = two unit vectors
@@ -1898,18 +1918,16 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
             Jt[3 * k + c2] = dot3(E, jw);
             Jt[4 * k + c2] = dot3(E + 3, jw);
         }
-        perr = sqrt(dot3(pe, pe));
+        perr = norm3(pe);
         oerr = theta;
     }
 
     double smin, lam, scale = 1.0;
     int status;
     PyObject *blocked = NULL;
-    int any = 0;
-    for (int r = 0; r < rows; ++r)
-        any |= tw[r] != 0.0;
-    if (!any) {
-        /* Converged (inside p_eps and theta_eps): report sigma_min and lambda, do not move. */
+    if (perr < self->p_eps && oerr < self->theta_eps) {
+        /* Converged: inside p_eps and theta_eps, nothing else (a twist that underflowed to 0
+         * is no convergence): report sigma_min and lambda, do not move. */
         dls_solve(self->sigma0, self->lambda_max, Jt, rows, k, k, tw, qd, &smin, &lam, dwork);
         memcpy(q_next, q, sizeof(double) * (size_t)n);
         memset(qd_full, 0, sizeof(double) * (size_t)n);
@@ -2089,32 +2107,28 @@ static PyTypeObject StepperType = {
 /* 6. The task-priority step                                                                    */
 /* ------------------------------------------------------------------------------------------ */
 /*
- * TaskPriority.step (control/task_priority.py) for the default stack, rcm > pose >
- * limit_avoidance with joint_limits at every level, solved by saturation in the null space
- * (control/priority/sns.py), fused in one call: FK, the two Jacobians, the twist (eqs. 16-20),
- * the tasks' velocities and rate bounds, the three SNS levels with their saturation loops,
- * q_des (eq. 23), the blocked joints and the per-task figures.
+ * TaskPriority.step (control/task_priority.py _step_reference) for any stack of built-in tasks
+ * solved by saturation in the null space (control/priority/sns.py), in one call: FK of the frames
+ * the tasks read, their Jacobians, each task's rows (J_k, t_k) from one C function per task type
+ * (6b, TASK_TABLE), the rate bounds of the bound tasks intersected, the SNS levels with their
+ * saturation loops, q_des (eq. 23), the blocked joints, the status and the per-task reports.
  *
- * The reference works with explicit n x n projectors P_k. Here the null space of the levels above
- * is carried as an orthonormal basis N (n x c, P = N N^T): every matrix the reference decomposes
- * is M P = (M N) N^T, whose SVD is that of the small M N = U S W^T with right vectors N W. So
- * each decomposition is of an m x c matrix (on the arm: 3 x 11, 6 x 8, then 11 x 2 for the
- * objective J = I; S N for the saturated rows S), and the next null space is N W[:, rank:]. The
- * SVD needs the complete right factor W (its null space too): a wide M N (m < c) is first reduced
- * by Householder QR of (M N)^T = Q [R; 0], then the m x m R^T goes through the two Jacobi stages
- * of the DLS solver (Gram eigenvectors, one-sided Jacobi), and W = Q diag(Z, I). The
- * pseudo-inverses, projectors and singular values are unique (given the rank), so they agree
- * with the reference's LAPACK SVD to rounding. The decisions of the saturation loop (which joint
- * limits the task scale, the best scale, the rank) follow sns.py exactly; where the reference
- * decides one by rounding noise (docs/performance.md), the two may differ.
+ * 6a is the solver. sns.py carries the null space of the levels above as an orthonormal basis N
+ * (n x c, P = N N^T), and so does this code: every matrix the solver decomposes is M P =
+ * (M N) N^T, whose SVD is that of the small M N = U S W^T with right vectors N W. So each
+ * decomposition is of an m x c matrix (on the arm: 3 x 11, 6 x 8, then 11 x 2 for the default
+ * stack's objective J = I; S N for the saturated rows S), and the next null space is
+ * N W[:, rank:]. The SVD needs the complete right factor W (its null space too): a wide M N
+ * (m <= c) is first reduced by Householder QR of (M N)^T with column pivoting, B^T Pi = Q [R; 0],
+ * then one-sided Jacobi on R^T, and W = Q diag(Z, I); a tall one takes the two Jacobi stages of
+ * the DLS solver. The pseudo-inverses, projectors and singular values are unique (given the rank),
+ * so they agree with the reference's LAPACK SVD to rounding, and the decisions of the saturation
+ * loop are made with the tolerances sns.py uses to make them independent of rounding
+ * (SaturationInNullSpace.compile hands them over): the two make the same decisions.
  *
  * sns keeps every level's q_dot within the bounds (it clips), so TaskPriority's overall scaling
  * of the solution is always 1 here and is not computed.
  */
-
-#define TP_RCOND_SAT 1e-10 /* priority/base.py RCOND: _saturate always uses the default rcond */
-#define TP_BOUND_TOL 1e-12 /* priority/base.py BOUND_TOL */
-#define TP_SCALE_TOL 1e-9  /* task_priority.py _SCALE_TOL */
 
 /* Jacobi stages for d > GRAM_MAX (cyclic-by-row order; the stopping rules of jacobi_gram_d and
  * jacobi_onesided_d). Reached only by unusual stacks or arms (large null spaces). */
@@ -2413,6 +2427,19 @@ static void mat_mul(const double *RCM_RESTRICT A, int lda, const double *RCM_RES
     }
 }
 
+/* ---------------------------------------------------------------- the sns solver (sns.py) */
+
+/* SaturationInNullSpace.compile(): the damping law, the rank thresholds and the tolerances of
+ * its decisions (priority/sns.py task_scale), handed over from Python, never copied here. */
+typedef struct {
+    int n;
+    double sigma0, lambda_max, rcond; /* the solver's parameters (lambda_max 0: no damping) */
+    double rcond_sat;                 /* _saturate's rank threshold (priority/base.py RCOND) */
+    double bound_tol;                 /* priority/base.py BOUND_TOL */
+    double move_tol;                  /* sns.py MOVE_TOL: |a_j| relative to max |a| */
+    double s_gap;                     /* sns.py task_scale: an empty [s_lo, s_hi] by less */
+} TpSolver;
+
 /* One decomposition of the solver (priority/base.py Decomposition) of M P = (M N) N^T: the
  * singular values, U, and V = N W (n x c, leading dimension n): its first `rank` columns span the
  * row space, the others the rest of range(N). */
@@ -2421,83 +2448,63 @@ typedef struct {
     double *sig, *U, *V;
 } TpDec;
 
+/* Scratch of one step, carved from one block. M = max(n, the largest task dimension). */
 typedef struct {
-    PyObject_HEAD
-    ModelObject *model;
-    int n;
-    int ins;                                  /* insertion joint, -1: no depth bound */
-    double ins_axis[3];
-    double *lower, *upper, *vlim, *mid, *inv; /* (n): URDF limits; limit_avoidance's centre, 1/span */
-    double dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, min_depth;
-    double sigma0, lambda_max, rcond;         /* the sns solver */
-    double rcm_gain, la_gain, jl_gain, jl_margin, jl_vscale;
-    int jl_hard;                              /* also intersect with JointLimits() */
-    Plan plan;
-    int s_eef, s_rcm, s_ins, s_wr;
-    int *ch_eef, n_ch_eef, *ch_rcm, n_ch_rcm;  /* chain slots in tree order (= robot.jacobian) */
-    double *scr;
-    size_t nscr;
-    PyObject *keys;     /* the TaskReport field names (7) */
-    PyObject *labels;   /* ((name, type) of rcm, pose, limit_avoidance, joint_limits) */
-    PyObject *statuses; /* STEP_STATUSES */
-} TPObject;
-
-/* Scratch of one call, carved from TPObject.scr. */
-typedef struct {
-    double *B, *W, *svdw;          /* the SVD: input, right factor, work */
-    double *V1, *V2, *V3, *Vc, *Vs, *Nb; /* n x n each */
-    double *sig1, *sig2, *sig3, *sigc, *sigs; /* n each */
-    double *U1, *U2, *U3, *Uc, *Us; /* n * n each */
-    double *a, *b, *base, *qtry, *qprev, *besta, *bestb, *vsat, *tmp, *Jb;
-    int *free_, *sat;
+    double *B, *W, *svdw;                 /* the SVD: input, right factor, work */
+    double *Vl[2], *Vc, *Vs, *Nb, *Vr;    /* n x n: the levels' V (alternating), the saturation
+                                             loop's, N-bar, the RCM rows' (sigma_min) */
+    double *sigl, *sigc, *sigs, *sigr;    /* M each */
+    double *Ul, *Uc, *Us, *Ur;            /* M x M each */
+    double *a, *b, *base, *qtry, *qprev, *besta, *bestb, *vsat, *tmp, *Jb; /* M each */
+    int *free_, *sat;                     /* n each */
 } TpWork;
 
-static void tp_carve(TPObject *s, TpWork *w)
+static size_t tp_work_size(int n_, int M_)
 {
-    const size_t n = (size_t)s->n, nn = n * n;
-    double *p = s->scr;
-    w->B = p, p += nn;
-    w->W = p, p += nn;
-    w->V1 = p, p += nn;
-    w->V2 = p, p += nn;
-    w->V3 = p, p += nn;
+    const size_t n = (size_t)n_, M = (size_t)M_, nn = n * n, MM = M * M;
+    const size_t gs = M > GRAM_MAX ? M : GRAM_MAX;
+    return 2 * MM + 7 * nn + 4 * M + 4 * MM + 10 * M + 2 * n +
+           (5 * MM + 8 * M + 2 * gs * gs + 64); /* the SVD's work (svd_full, svd_tall) */
+}
+
+static void tp_carve(double *p, int n_, int M_, TpWork *w)
+{
+    const size_t n = (size_t)n_, M = (size_t)M_, nn = n * n, MM = M * M;
+    w->B = p, p += MM;
+    w->W = p, p += MM;
+    w->Vl[0] = p, p += nn;
+    w->Vl[1] = p, p += nn;
     w->Vc = p, p += nn;
     w->Vs = p, p += nn;
     w->Nb = p, p += nn;
-    w->U1 = p, p += nn;
-    w->U2 = p, p += nn;
-    w->U3 = p, p += nn;
-    w->Uc = p, p += nn;
-    w->Us = p, p += nn;
-    w->sig1 = p, p += n;
-    w->sig2 = p, p += n;
-    w->sig3 = p, p += n;
-    w->sigc = p, p += n;
-    w->sigs = p, p += n;
-    w->a = p, p += n;
-    w->b = p, p += n;
-    w->base = p, p += n;
-    w->qtry = p, p += n;
-    w->qprev = p, p += n;
-    w->besta = p, p += n;
-    w->bestb = p, p += n;
-    w->vsat = p, p += n;
-    w->tmp = p, p += n;
-    w->Jb = p, p += n;
+    w->Vr = p, p += nn;
+    p += nn; /* spare */
+    w->sigl = p, p += M;
+    w->sigc = p, p += M;
+    w->sigs = p, p += M;
+    w->sigr = p, p += M;
+    w->Ul = p, p += MM;
+    w->Uc = p, p += MM;
+    w->Us = p, p += MM;
+    w->Ur = p, p += MM;
+    w->a = p, p += M;
+    w->b = p, p += M;
+    w->base = p, p += M;
+    w->qtry = p, p += M;
+    w->qprev = p, p += M;
+    w->besta = p, p += M;
+    w->bestb = p, p += M;
+    w->vsat = p, p += M;
+    w->tmp = p, p += M;
+    w->Jb = p, p += M;
     w->free_ = (int *)p, p += n;
     w->sat = (int *)p, p += n;
     w->svdw = p; /* the rest: the SVD's work */
 }
 
-static size_t tp_scratch_size(int n_)
-{
-    const size_t n = (size_t)n_, nn = n * n, gs = n > GRAM_MAX ? n : GRAM_MAX;
-    return 13 * nn + 17 * n + (4 * nn + 6 * n + 4 * gs * gs + 64);
-}
-
-/* The decomposition of J N (J: m x n row-major, NULL for the identity, m = n; N: n x c with
- * leading dimension n, NULL for the identity, c = n) with rank decided at rcond. */
-static void tp_dec(const TPObject *s, TpWork *w, const double *J, int m, const double *N, int c,
+/* The decomposition of J N (J: m x n row-major with row stride n, NULL for the identity, m = n;
+ * N: n x c with leading dimension n, NULL for the identity, c = n) with rank decided at rcond. */
+static void tp_dec(const TpSolver *s, TpWork *w, const double *J, int m, const double *N, int c,
                    double rcond, double *sig, double *U, double *V, TpDec *d)
 {
     const int n = s->n;
@@ -2519,7 +2526,7 @@ static void tp_dec(const TPObject *s, TpWork *w, const double *J, int m, const d
     const int p = m < c ? m : c;
     d->p = p, d->c = c, d->sig = sig, d->U = U, d->V = V;
     d->rank = 0;
-    if (c == 0)
+    if (c == 0 || m == 0)
         return;
     svd_full(B, m, c, ldb, sig, U, w->W, c, w->svdw);
     const double tol = rcond * (p > 0 && sig[0] > 1.0 ? sig[0] : 1.0);
@@ -2534,41 +2541,47 @@ static void tp_dec(const TPObject *s, TpWork *w, const double *J, int m, const d
     }
 }
 
-/* priority/base.py max_feasible_scale: the largest s in [0, 1] with lb <= s a + b <= ub on the
- * free joints and the joint that limits it (*jout, -1 if none); -1 if no s is feasible. */
-static double tp_max_scale(const double *a, const double *b, const double *lb, const double *ub,
-                           const int *free_, int n, int *jout)
+/* sns.py task_scale: the largest s in [0, 1] with lb <= s a + b <= ub on the free joints and the
+ * joint that limits it (*jout, -1 if none); -1 if no s is feasible. Margins within bound_tol of 0
+ * are 0 (a joint at its bound); a joint moves with the level when |a_j| > move_tol max |a_free|. */
+static double tp_scale(const TpSolver *s, const double *a, const double *b, const double *lb,
+                       const double *ub, const int *free_, int n, int *jout)
 {
-    double s_lo = -INFINITY, s_hi = INFINITY;
+    double amax = 0.0;
+    for (int i = 0; i < n; ++i)
+        if (free_[i] && fabs(a[i]) > amax)
+            amax = fabs(a[i]);
+    const double atol = s->move_tol * amax;
+    double s_lo = 0.0, s_hi = INFINITY;
     int j = -1;
     for (int i = 0; i < n; ++i) {
-        double smin = -INFINITY, smax = INFINITY;
-        if (free_[i]) {
-            const double lo = lb[i] - b[i], hi = ub[i] - b[i];
-            if (fabs(a[i]) > 1e-15) {
-                const double s1 = lo / a[i], s2 = hi / a[i];
-                smin = a[i] < 0 ? s2 : s1;
-                smax = a[i] < 0 ? s1 : s2;
-            } else if (lo > TP_BOUND_TOL || hi < -TP_BOUND_TOL) {
-                *jout = -1; /* a joint the task cannot move is out of its bounds */
-                return -1.0;
+        if (!free_[i])
+            continue;
+        double lo = lb[i] - b[i], hi = ub[i] - b[i];
+        if (fabs(lo) <= s->bound_tol)
+            lo = 0.0;
+        if (fabs(hi) <= s->bound_tol)
+            hi = 0.0;
+        if (fabs(a[i]) > atol) {
+            const double s1 = lo / a[i], s2 = hi / a[i];
+            const double smin = a[i] < 0 ? s2 : s1, smax = a[i] < 0 ? s1 : s2;
+            if (smin > s_lo)
+                s_lo = smin;
+            if (smax < s_hi) { /* np.argmin: the first smallest */
+                s_hi = smax;
+                j = i;
             }
-        }
-        if (smin > s_lo)
-            s_lo = smin;
-        if (i == 0 || smax < s_hi) { /* np.argmin: the first smallest */
-            s_hi = smax;
-            j = i;
+        } else if (lo > 0.0 || hi < 0.0) {
+            *jout = -1; /* a joint the task cannot move is out of its bounds */
+            return -1.0;
         }
     }
-    if (s_lo < 0.0)
-        s_lo = 0.0;
     if (s_hi >= 1.0) {
         s_hi = 1.0;
         j = -1;
     }
     *jout = j;
-    if (s_hi < s_lo - 1e-12 || s_hi < 0.0)
+    if (s_hi < s_lo - s->s_gap || s_hi < 0.0)
         return -1.0;
     return s_hi;
 }
@@ -2605,11 +2618,11 @@ static void tp_apply_inv(const TpDec *d, int n, int m, const double *f, const do
 }
 
 /*
- * One level of SaturationInNullSpace (sns.py _level). J (m x n, NULL: the identity, an
- * objective), t (m), N (n x c, leading dimension n; NULL: the identity), d0 = tp_dec(J, N).
- * qd: in the rates of the levels above, out this level's.
+ * One level of SaturationInNullSpace (sns.py _level). J (m x n, row stride n; NULL: the
+ * identity, an objective over all joints), t (m), N (n x c, leading dimension n; NULL: the
+ * identity), d0 = tp_dec(J, N). qd: in the rates of the levels above, out this level's.
  */
-static void tp_level(const TPObject *s, TpWork *w, const double *J, int m, const double *t,
+static void tp_level(const TpSolver *s, TpWork *w, const double *J, int m, const double *t,
                      const double *N, int c, const TpDec *d0, double *qd, const double *lb,
                      const double *ub, TpLevel *res)
 {
@@ -2648,7 +2661,7 @@ static void tp_level(const TPObject *s, TpWork *w, const double *J, int m, const
         int viol = 0;
         for (int i = 0; i < n; ++i) {
             qt[i] = a[i] + b[i];
-            viol |= free_[i] && (qt[i] < lb[i] - TP_BOUND_TOL || qt[i] > ub[i] + TP_BOUND_TOL);
+            viol |= free_[i] && (qt[i] < lb[i] - s->bound_tol || qt[i] > ub[i] + s->bound_tol);
         }
         if (!viol) {
             for (int i = 0; i < n; ++i)
@@ -2657,14 +2670,14 @@ static void tp_level(const TPObject *s, TpWork *w, const double *J, int m, const
             return;
         }
         int j;
-        const double sc = tp_max_scale(a, b, lb, ub, free_, n, &j);
+        const double sc = tp_scale(s, a, b, lb, ub, free_, n, &j);
         if (sc >= 0.0 && (!have_best || sc > best_s)) {
             have_best = 1;
             best_s = sc, best_smin = smin, best_lam = lam, best_rank = cur.rank;
             memcpy(w->besta, a, sizeof(double) * (size_t)n);
             memcpy(w->bestb, b, sizeof(double) * (size_t)n);
         }
-        if (j < 0 || !free_[j]) { /* no joint limits s: take the worst violation */
+        if (j < 0) { /* no joint limits s: take the worst violation */
             double worst = -INFINITY;
             j = 0;
             for (int i = 0; i < n; ++i) {
@@ -2693,16 +2706,20 @@ static void tp_level(const TPObject *s, TpWork *w, const double *J, int m, const
             const int p = nsat < c ? nsat : c;
             ds.p = p, ds.c = c, ds.sig = w->sigs, ds.U = w->Us, ds.V = w->Vs, ds.rank = 0;
             svd_full(Bs, nsat, c, c, ds.sig, ds.U, w->W, c, w->svdw);
-            const double tol = TP_RCOND_SAT * (p > 0 && ds.sig[0] > 1.0 ? ds.sig[0] : 1.0);
+            const double tol = s->rcond_sat * (p > 0 && ds.sig[0] > 1.0 ? ds.sig[0] : 1.0);
             for (int i = 0; i < p; ++i)
                 ds.rank += ds.sig[i] > tol;
-            if (N) /* V_s = N W_s */
-                mat_mul(N, n, w->W, c, ds.V, n, n, c, c);
-            else
-                for (int i = 0; i < n; ++i)
-                    for (int k = 0; k < c; ++k)
-                        ds.V[i * n + k] = w->W[i * c + k];
         }
+        /* The saturated rows lost rank: the last joint's rate is fixed by the others (and by the
+         * levels above) out of its bounds; stop, with the best scaled configuration. */
+        if (ds.rank < nsat)
+            break;
+        if (N) /* V_s = N W_s */
+            mat_mul(N, n, w->W, c, ds.V, n, n, c, c);
+        else
+            for (int i = 0; i < n; ++i)
+                for (int k = 0; k < c; ++k)
+                    ds.V[i * n + k] = w->W[i * c + k];
         {
             double fs[64], rhs[64];
             for (int i = 0; i < ds.rank; ++i)
@@ -2731,149 +2748,976 @@ static void tp_level(const TPObject *s, TpWork *w, const double *J, int m, const
     res->scale = best_s, res->smin = best_smin, res->lam = best_lam, res->rank = best_rank;
 }
 
-static void TP_dealloc(TPObject *self)
+/* The smallest eigenvalue of a symmetric d x d matrix (row-major, leading dimension ld, d <= 64;
+ * destroyed): cyclic Jacobi to convergence (numpy's eigvalsh is the reference). */
+static double sym_min_eig(double *A, int d, int ld)
 {
-    Py_CLEAR(self->model);
-    Py_CLEAR(self->keys);
-    Py_CLEAR(self->labels);
-    Py_CLEAR(self->statuses);
+    if (d <= 0)
+        return 0.0;
+    for (int sweep = 0; sweep < 50; ++sweep) {
+        int rotated = 0;
+        for (int p = 0; p < d - 1; ++p)
+            for (int q = p + 1; q < d; ++q) {
+                const double apq = A[p * ld + q];
+                if (!(fabs(apq) > 1e-18 * sqrt(fabs(A[p * ld + p] * A[q * ld + q]))) ||
+                    apq == 0.0)
+                    continue;
+                double c, s, t;
+                schur2(A[p * ld + p], A[q * ld + q], apq, &c, &s, &t);
+                rotated = 1;
+                A[p * ld + p] -= t * apq;
+                A[q * ld + q] += t * apq;
+                A[p * ld + q] = A[q * ld + p] = 0.0;
+                for (int i = 0; i < d; ++i) {
+                    if (i == p || i == q)
+                        continue;
+                    const double aip = A[i * ld + p], aiq = A[i * ld + q];
+                    A[i * ld + p] = A[p * ld + i] = c * aip - s * aiq;
+                    A[i * ld + q] = A[q * ld + i] = s * aip + c * aiq;
+                }
+            }
+        if (!rotated)
+            break;
+    }
+    double e = A[0];
+    for (int i = 1; i < d; ++i)
+        if (A[i * ld + i] < e)
+            e = A[i * ld + i];
+    return e;
+}
+
+/* ------------------------------------------------------------------------------------------ */
+/* 6b. The stack: a table of levels, one C function per task type                              */
+/* ------------------------------------------------------------------------------------------ */
+/*
+ * A task of the stack is a row of the table below: its registry name (the type_name of a task
+ * file, exported as _core.TASK_TYPES), whether it is an equality task (rows J, t of a level) or a
+ * bound (an inequality on the joint rates), a setup function that checks the parameters its
+ * Task.compile() returned and declares the frames and Jacobians it reads, and a run function
+ * that computes, at each step, its J and t (equality) or its rate bounds. To add a task: its
+ * Python file with compile(robot) -> (type name, floats, ints), one run function (and setup)
+ * here, and one row in TASK_TABLE.
+ */
+
+enum { TK_EQUALITY = 0, TK_BOUNDS = 1 };
+/* The compiled task types: the rows of TASK_TABLE (their codes, exported as _core.TASK_TYPES). */
+enum { TT_RCM = 0, TT_POSE, TT_POSITION, TT_ORIENTATION, TT_POSTURE, TT_LIMIT_AVOIDANCE,
+       TT_MANIPULABILITY, TT_JOINT_LIMITS, N_TASK_TYPES };
+
+typedef struct {
+    int frame, slot;      /* the frame and its plan slot */
+    int has_pt;
+    double pt[3];         /* a point fixed to the frame, in its coordinates */
+    int *chain, nchain;   /* the chain's slots in tree order (as robot.jacobian accumulates) */
+    double *J;            /* this step's 6 x n Jacobian */
+} JacReq;
+
+typedef struct {
+    int type, kind, m;    /* TASK_TABLE row, TK_*, rows (equality) */
+    int tracks;           /* follows the target: the step converges when every such task is met */
+    int jac, slot;        /* its Jacobian request and frame slot (-1: none) */
+    int identity;         /* J = I (an objective over all joints) */
+    const double *J;      /* this step's J (m x n, row stride n), NULL for the identity */
+    double *Jc;           /* a constant J (posture rows), owned */
+    double *t;            /* this step's t (m) */
+    double *lo, *hi;      /* a bound task's rate bounds (n) */
+    double *f;            /* float parameters (Task.compile) */
+    int *ip, nf, ni;      /* int parameters */
+    double state[3];
+    int has_state;        /* the run's state was given (set_state) or captured */
+    int met;              /* this step: within p_eps / theta_eps (a task that tracks) */
+    PyObject *name, *type_name;
+} TsTask;
+
+typedef struct {
+    PyObject_HEAD
+    ModelObject *model;
+    int n, M, ntask, nlev, ncon;
+    TsTask *tasks;            /* in stack order (set_state's index) */
+    int *lev, *con;           /* the equality tasks (levels, in order) and the bound tasks */
+    TsTask hard;              /* JointLimits() when the stack's own limits differ from it */
+    int has_hard;
+    JacReq *jr;
+    int njr, nfr_req, *fr_req; /* Jacobian requests; frames the plan evaluates */
+    int jr_eef, jr_rcm;       /* sigma_min: the end effector and (with an rcm task) the RCM frame */
+    int has_rcm, rcm_level0;  /* level 0 is the rcm task at the solver's rcond == sigma's rcond */
+    double sigma_rcond;       /* _sigma_min's rank threshold (priority/base.py RCOND) */
+    TpSolver sol;
+    TpLevel *lres;            /* this step's level results (nlev) */
+    double dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, scale_tol, min_depth;
+    int eef, rcm, ins, ins_frame, depth_frame;
+    int s_eef, s_rcm, s_ins, s_dep;
+    double ins_axis[3];
+    double *lower, *upper, *vlim, *mid, *inv; /* (n): URDF limits; limit_avoidance's centre, 1/span */
+    Plan plan;
+    double *scr, *blk;        /* per-step scratch; per-task buffers */
+    PyObject *result_cls, *result_keys, *report_cls, *report_keys, *statuses, *empty;
+} StackObject;
+
+/* This step's inputs, for the run functions. */
+typedef struct {
+    const double *q, *Xr, *T;    /* q (n), the target (4 x 4 row-major), poses by slot */
+    const double *lower, *upper; /* the effective position limits (depth bound included) */
+} StepCtx;
+
+/* The saturated twist t (6) of eqs. 16-20 of the pose T (a slot: R row-major, then p) toward the
+ * 4 x 4 target X; the errors pe = p_ref - p and rv = log(R_ref R^T); 1 when inside both eps. */
+static int pose_twist(const StackObject *s, const double *T, const double *X, double *t,
+                      double *pe, double *rv)
+{
+    double Re[9];
+    for (int i = 0; i < 3; ++i) {
+        pe[i] = X[4 * i + 3] - T[9 + i];
+        for (int j = 0; j < 3; ++j)
+            Re[3 * i + j] = X[4 * i] * T[3 * j] + X[4 * i + 1] * T[3 * j + 1] +
+                            X[4 * i + 2] * T[3 * j + 2];
+    }
+    log_so3(Re, rv);
+    const int a = sat_zone(pe, s->p_eps, s->n_t, s->v_max, s->dt, t);
+    const int b = sat_zone(rv, s->theta_eps, s->n_r, s->w_max, s->dt, t + 3);
+    return a && b;
+}
+
+static int ts_check_frame(const StackObject *s, int f)
+{
+    if (f < 0 || f >= s->model->nf) {
+        PyErr_Format(PyExc_ValueError, "StackStep: frame index %d out of range", f);
+        return -1;
+    }
+    return 0;
+}
+
+/* Register a frame the plan must evaluate. */
+static int ts_frame(StackObject *s, int f)
+{
+    if (ts_check_frame(s, f) < 0)
+        return -1;
+    for (int i = 0; i < s->nfr_req; ++i)
+        if (s->fr_req[i] == f)
+            return 0;
+    s->fr_req[s->nfr_req++] = f;
+    return 0;
+}
+
+/* The index of the Jacobian of (frame, point in its coordinates or NULL), registered once. */
+static int ts_jac(StackObject *s, int f, const double *pt)
+{
+    if (ts_frame(s, f) < 0)
+        return -1;
+    for (int i = 0; i < s->njr; ++i) {
+        const JacReq *r = &s->jr[i];
+        if (r->frame == f && r->has_pt == (pt != NULL) &&
+            (!pt || (r->pt[0] == pt[0] && r->pt[1] == pt[1] && r->pt[2] == pt[2])))
+            return i;
+    }
+    JacReq *r = &s->jr[s->njr];
+    memset(r, 0, sizeof(*r));
+    r->frame = f;
+    r->has_pt = pt != NULL;
+    if (pt)
+        memcpy(r->pt, pt, 3 * sizeof(double));
+    return s->njr++;
+}
+
+static int ts_counts(const TsTask *k, const char *what, int nf_ok, int nf_ok2, int ni_ok)
+{
+    if ((k->nf != nf_ok && k->nf != nf_ok2) || (ni_ok >= 0 && k->ni != ni_ok)) {
+        PyErr_Format(PyExc_ValueError, "StackStep: %s: unexpected parameters (%d floats, %d "
+                     "ints)", what, k->nf, k->ni);
+        return -1;
+    }
+    return 0;
+}
+
+/* ---- rcm (tasks/rcm_stationary.py): f = (gain), i = (rcm frame); state p0. 3 rows: J the
+ * linear rows of the frame's Jacobian, t = -gain (p - p0). */
+static int setup_rcm(StackObject *s, TsTask *k)
+{
+    if (ts_counts(k, "rcm", 1, 1, 1) < 0 || (k->jac = ts_jac(s, k->ip[0], NULL)) < 0)
+        return -1;
+    k->m = 3;
+    return 0;
+}
+
+static void run_rcm(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    const double *p = c->T + 12 * s->jr[k->jac].slot + 9;
+    if (!k->has_state) { /* no incision point given: the RCM point where the run starts */
+        memcpy(k->state, p, 3 * sizeof(double));
+        k->has_state = 1;
+    }
+    for (int i = 0; i < 3; ++i)
+        k->t[i] = (-k->f[0]) * (p[i] - k->state[i]);
+    k->J = s->jr[k->jac].J;
+}
+
+/* ---- pose (tasks/end_effector_pose.py, rcm_pose.py): f = () (the controller's target) or the
+ * fixed target (16, row-major), i = (frame). 6 rows: the frame's Jacobian, the twist. */
+static int setup_pose(StackObject *s, TsTask *k)
+{
+    if (ts_counts(k, "pose", 0, 16, 1) < 0 || (k->jac = ts_jac(s, k->ip[0], NULL)) < 0)
+        return -1;
+    k->m = 6;
+    return 0;
+}
+
+static void run_pose(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    double pe[3], rv[3];
+    const double *X = k->nf ? k->f : c->Xr;
+    k->met = pose_twist(s, c->T + 12 * s->jr[k->jac].slot, X, k->t, pe, rv);
+    k->J = s->jr[k->jac].J;
+}
+
+/* ---- position (tasks/end_effector_position.py): f = (point (3), target (3)), i = (frame,
+ * has_point, has_target). 3 rows: the linear Jacobian of the point, eq. 17's v. */
+static int setup_position(StackObject *s, TsTask *k)
+{
+    if (ts_counts(k, "position", 6, 6, 3) < 0 ||
+        (k->jac = ts_jac(s, k->ip[0], k->ip[1] ? k->f : NULL)) < 0)
+        return -1;
+    k->m = 3;
+    return 0;
+}
+
+static void run_position(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    const double *T = c->T + 12 * s->jr[k->jac].slot;
+    double p[3], pe[3];
+    for (int i = 0; i < 3; ++i) {
+        p[i] = T[9 + i];
+        if (k->ip[1]) /* X[:3, :3] @ point + X[:3, 3] */
+            p[i] = (T[3 * i] * k->f[0] + T[3 * i + 1] * k->f[1] + T[3 * i + 2] * k->f[2]) +
+                   T[9 + i];
+        const double ref = k->ip[2] ? k->f[3 + i] : c->Xr[4 * i + 3];
+        pe[i] = ref - p[i];
+    }
+    k->met = sat_zone(pe, s->p_eps, s->n_t, s->v_max, s->dt, k->t);
+    k->J = s->jr[k->jac].J;
+}
+
+/* ---- orientation (tasks/end_effector_orientation.py): f = () or the fixed rotation (9,
+ * row-major), i = (frame). 3 rows: the angular Jacobian, eq. 19's omega. */
+static int setup_orientation(StackObject *s, TsTask *k)
+{
+    if (ts_counts(k, "orientation", 0, 9, 1) < 0 || (k->jac = ts_jac(s, k->ip[0], NULL)) < 0)
+        return -1;
+    k->m = 3;
+    return 0;
+}
+
+static void run_orientation(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    const double *T = c->T + 12 * s->jr[k->jac].slot;
+    double Re[9], rv[3];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) {
+            const double *r = k->nf ? k->f + 3 * i : c->Xr + 4 * i;
+            Re[3 * i + j] = r[0] * T[3 * j] + r[1] * T[3 * j + 1] + r[2] * T[3 * j + 2];
+        }
+    log_so3(Re, rv);
+    k->met = sat_zone(rv, s->theta_eps, s->n_r, s->w_max, s->dt, k->t);
+    k->J = s->jr[k->jac].J + 3 * s->n;
+}
+
+/* ---- posture (tasks/posture.py): f = (gain, q_ref (n)), i = the joint rows (m). J = I or its
+ * rows, t = -gain (q - q_ref)[rows]. */
+static int setup_posture(StackObject *s, TsTask *k)
+{
+    const int n = s->n;
+    if (ts_counts(k, "posture", 1 + n, 1 + n, -1) < 0)
+        return -1;
+    if (k->ni < 1 || k->ni > 64) {
+        PyErr_SetString(PyExc_ValueError, "StackStep: posture: 1 to 64 joint rows expected");
+        return -1;
+    }
+    k->m = k->ni;
+    k->identity = k->ni == n;
+    for (int r = 0; r < k->ni; ++r) {
+        if (k->ip[r] < 0 || k->ip[r] >= n) {
+            PyErr_SetString(PyExc_ValueError, "StackStep: posture: joint row out of range");
+            return -1;
+        }
+        k->identity &= k->ip[r] == r;
+    }
+    return 0;
+}
+
+static void run_posture(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    for (int r = 0; r < k->m; ++r) {
+        const int j = k->ip[r];
+        k->t[r] = (-k->f[0]) * (c->q[j] - k->f[1 + j]);
+    }
+    k->J = k->identity ? NULL : k->Jc;
+}
+
+/* ---- limit_avoidance (tasks/joint_limit_avoidance.py): f = (gain). J = I, t = gain grad w,
+ * w = -1/(2n) sum ((q - mid) / span)^2 over the bounded joints (URDF limits). */
+static int setup_limit_avoidance(StackObject *s, TsTask *k)
+{
+    if (ts_counts(k, "limit_avoidance", 1, 1, 0) < 0)
+        return -1;
+    k->m = s->n, k->identity = 1;
+    return 0;
+}
+
+static void run_limit_avoidance(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    const int n = s->n;
+    for (int i = 0; i < n; ++i) {
+        const double r = (c->q[i] - s->mid[i]) * s->inv[i];
+        k->t[i] = (-k->f[0]) * ((r * s->inv[i]) / (double)n);
+    }
+    k->J = NULL;
+}
+
+/* ---- manipulability (tasks/manipulability.py): f = (gain, det_tol), i = (frame). J = I,
+ * t = gain grad w, w = sqrt(det(J J^T)) of the frame's 6 x n Jacobian:
+ *   dw/dq_a = w tr((J J^T)^-1 dJ/dq_a J^T) = w <dJ/dq_a, G>,  G = (J J^T)^-1 J  (6 x n),
+ * with dJ/dq_a = sum_i A_ia (dJ_urdf/dq_i) A (jacobian_derivative). For URDF joints i, j of the
+ * chain, column j = [c_v; c_w] = [z_j x d_j; z_j] (revolute, d_j = p - o_j) or [z_j; 0]:
+ *   i before j, revolute: d col_j/dq_i = z_i x col_j (both halves; the Jacobi identity)
+ *   i at or after j:      d col_j/dq_i = [z_j x Jv_i; 0] (revolute j), 0 (prismatic j)
+ * so <d col_j/dq_i, g_j> (g_j = G's column of j's actuated joint) is z_i . (c_v x g_v + c_w x g_w)
+ * or Jv_i . (g_v x z_j): with suffix and prefix sums over the chain, O(chain) in all. */
+static int setup_manipulability(StackObject *s, TsTask *k)
+{
+    if (ts_counts(k, "manipulability", 2, 2, 1) < 0 || (k->jac = ts_jac(s, k->ip[0], NULL)) < 0)
+        return -1;
+    k->m = s->n, k->identity = 1;
+    return 0;
+}
+
+/* LU with partial pivoting of A (d x d, row-major, in place; LAPACK getrf's choices): the
+ * determinant; piv the row order. */
+static double lu_det(double *A, int d, int *piv)
+{
+    double det = 1.0;
+    for (int i = 0; i < d; ++i)
+        piv[i] = i;
+    for (int k = 0; k < d; ++k) {
+        int p = k;
+        for (int i = k + 1; i < d; ++i)
+            if (fabs(A[i * d + k]) > fabs(A[p * d + k]))
+                p = i;
+        if (p != k) {
+            for (int j = 0; j < d; ++j) {
+                const double t = A[k * d + j];
+                A[k * d + j] = A[p * d + j];
+                A[p * d + j] = t;
+            }
+            const int t = piv[k];
+            piv[k] = piv[p];
+            piv[p] = t;
+            det = -det;
+        }
+        const double akk = A[k * d + k];
+        det *= akk;
+        if (akk == 0.0)
+            continue;
+        for (int i = k + 1; i < d; ++i) {
+            const double l = A[i * d + k] / akk;
+            A[i * d + k] = l;
+            for (int j = k + 1; j < d; ++j)
+                A[i * d + j] -= l * A[k * d + j];
+        }
+    }
+    return det;
+}
+
+static void run_manipulability(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    const int n = s->n;
+    const JacReq *r = &s->jr[k->jac];
+    const double *J = r->J;
+    double M[36], G[6 * 64];
+    int piv[6];
+    k->J = NULL;
+    for (int i = 0; i < 6; ++i)
+        for (int j = i; j < 6; ++j) {
+            double acc = 0.0;
+            for (int x = 0; x < n; ++x)
+                acc += J[i * n + x] * J[j * n + x];
+            M[i * 6 + j] = M[j * 6 + i] = acc;
+        }
+    const double det = lu_det(M, 6, piv);
+    if (det <= k->f[1]) { /* a singularity: the gradient is returned as zeros */
+        for (int x = 0; x < n; ++x)
+            k->t[x] = (-k->f[0]) * (-0.0);
+        return;
+    }
+    const double w = sqrt(det);
+    for (int x = 0; x < n; ++x) { /* G = M^-1 J, column by column */
+        double y[6];
+        for (int i = 0; i < 6; ++i) {
+            double acc = J[piv[i] * n + x];
+            for (int j = 0; j < i; ++j)
+                acc -= M[i * 6 + j] * y[j];
+            y[i] = acc;
+        }
+        for (int i = 5; i >= 0; --i) {
+            double acc = y[i];
+            for (int j = i + 1; j < 6; ++j)
+                acc -= M[i * 6 + j] * y[j];
+            y[i] = acc / M[i * 6 + i];
+        }
+        for (int i = 0; i < 6; ++i)
+            G[i * n + x] = y[i];
+    }
+    /* The chain's moving joints: z, the linear column Jv, c = c_v x g_v + c_w x g_w, e. */
+    const ModelObject *m = s->model;
+    const double *p = c->T + 12 * r->slot + 9;
+    double z[64][3], jv[64][3], cc[64][3], ee[64][3], mu[64];
+    int src[64], rev[64], L = 0;
+    for (int jj = 0; jj < r->nchain; ++jj) { /* at most 64 moving joints (SS_init) */
+        const int sl = r->chain[jj];
+        const Frame *F = &m->fr[s->plan.fr[sl]];
+        if (F->kind == J_FIXED)
+            continue;
+        const double *R = c->T + 12 * sl, *o = R + 9;
+        double *zz = z[L];
+        if (F->kind >= J_REV_X && F->kind <= J_REV_Z) {
+            const int a = F->kind - J_REV_X;
+            for (int i = 0; i < 3; ++i)
+                zz[i] = F->axsgn * R[3 * i + a];
+        } else {
+            for (int i = 0; i < 3; ++i)
+                zz[i] = R[3 * i] * F->u[0] + R[3 * i + 1] * F->u[1] + R[3 * i + 2] * F->u[2];
+        }
+        rev[L] = F->kind != J_PRISM;
+        src[L] = F->src;
+        mu[L] = F->mult;
+        const double gv[3] = {G[0 * n + F->src], G[1 * n + F->src], G[2 * n + F->src]};
+        const double gw[3] = {G[3 * n + F->src], G[4 * n + F->src], G[5 * n + F->src]};
+        if (rev[L]) {
+            const double d[3] = {p[0] - o[0], p[1] - o[1], p[2] - o[2]};
+            double t1[3], t2[3];
+            cross3(zz, d, jv[L]);
+            cross3(jv[L], gv, t1);
+            cross3(zz, gw, t2);
+            for (int i = 0; i < 3; ++i)
+                cc[L][i] = t1[i] + t2[i];
+            cross3(gv, zz, ee[L]);
+        } else {
+            for (int i = 0; i < 3; ++i)
+                jv[L][i] = zz[i];
+            cross3(zz, gv, cc[L]);
+            ee[L][0] = ee[L][1] = ee[L][2] = 0.0;
+        }
+        ++L;
+    }
+    double grad[64];
+    for (int x = 0; x < n; ++x)
+        grad[x] = 0.0;
+    double S[3] = {0.0, 0.0, 0.0}, E[3] = {0.0, 0.0, 0.0};
+    double dS[64]; /* z_i . sum_{j after i} mult_j c_j */
+    for (int i = L - 1; i >= 0; --i) {
+        dS[i] = rev[i] ? dot3(z[i], S) : 0.0;
+        for (int a = 0; a < 3; ++a)
+            S[a] += mu[i] * cc[i][a];
+    }
+    for (int i = 0; i < L; ++i) {
+        for (int a = 0; a < 3; ++a)
+            E[a] += mu[i] * ee[i][a];
+        grad[src[i]] += mu[i] * (dS[i] + dot3(jv[i], E));
+    }
+    for (int x = 0; x < n; ++x)
+        k->t[x] = (-k->f[0]) * (-(w * grad[x]));
+}
+
+/* ---- joint_limits (tasks/joint_limits.py, bounds): f = (gain, margin, velocity_scale).
+ * max(-s_v qd_max, g (lower + margin - q)/dt) <= qd <= min(s_v qd_max, g (upper - margin - q)/dt),
+ * then 0 included. */
+static int setup_joint_limits(StackObject *s, TsTask *k)
+{
+    if (ts_counts(k, "joint_limits", 3, 3, 0) < 0)
+        return -1;
+    k->m = s->n;
+    return 0;
+}
+
+static void run_joint_limits(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    const double gain = k->f[0], margin = k->f[1], vs = k->f[2], g_dt = gain / s->dt;
+    for (int i = 0; i < s->n; ++i) {
+        double lo = c->lower[i], hi = c->upper[i];
+        if (margin != 0.0) {
+            const int both = isfinite(lo) && isfinite(hi);
+            const double mid = both ? 0.5 * (lo + hi) : 0.0;
+            const double lo2 = lo + margin, hi2 = hi - margin;
+            lo = both ? (lo2 < mid ? lo2 : mid) : lo2; /* a margin wider than the range: the middle */
+            hi = both ? (hi2 > mid ? hi2 : mid) : hi2;
+        }
+        const double v = vs * s->vlim[i];
+        double l = g_dt * (lo - c->q[i]), u = g_dt * (hi - c->q[i]);
+        l = -v >= l ? -v : l; /* np.maximum(-v, ...) */
+        u = v <= u ? v : u;
+        k->lo[i] = l <= 0.0 ? l : 0.0;
+        k->hi[i] = u >= 0.0 ? u : 0.0;
+    }
+}
+
+typedef struct {
+    const char *name;
+    int kind;
+    int (*setup)(StackObject *, TsTask *);
+    void (*run)(const StackObject *, TsTask *, const StepCtx *);
+} TaskType;
+
+/* The compiled task types; the name is the Python task's type_name (Task.compile returns it). */
+static const TaskType TASK_TABLE[N_TASK_TYPES] = {
+    [TT_RCM] = {"rcm", TK_EQUALITY, setup_rcm, run_rcm},
+    [TT_POSE] = {"pose", TK_EQUALITY, setup_pose, run_pose},
+    [TT_POSITION] = {"position", TK_EQUALITY, setup_position, run_position},
+    [TT_ORIENTATION] = {"orientation", TK_EQUALITY, setup_orientation, run_orientation},
+    [TT_POSTURE] = {"posture", TK_EQUALITY, setup_posture, run_posture},
+    [TT_LIMIT_AVOIDANCE] = {"limit_avoidance", TK_EQUALITY, setup_limit_avoidance,
+                            run_limit_avoidance},
+    [TT_MANIPULABILITY] = {"manipulability", TK_EQUALITY, setup_manipulability,
+                           run_manipulability},
+    [TT_JOINT_LIMITS] = {"joint_limits", TK_BOUNDS, setup_joint_limits, run_joint_limits},
+};
+
+/* ---------------------------------------------------------------- the StackStep type */
+
+static void task_clear(TsTask *k)
+{
+    free(k->f);
+    free(k->ip);
+    k->f = NULL, k->ip = NULL;
+    Py_CLEAR(k->name);
+    Py_CLEAR(k->type_name);
+}
+
+static void SS_clear_data(StackObject *self)
+{
+    if (self->tasks)
+        for (int i = 0; i < self->ntask; ++i)
+            task_clear(&self->tasks[i]);
+    task_clear(&self->hard);
+    free(self->tasks);
+    self->tasks = NULL;
+    self->ntask = 0;
+    free(self->lev);
+    self->lev = NULL;
+    free(self->lres);
+    self->lres = NULL;
+    if (self->jr)
+        for (int i = 0; i < self->njr; ++i)
+            free(self->jr[i].chain);
+    free(self->jr);
+    self->jr = NULL;
+    self->njr = 0;
+    free(self->fr_req);
+    self->fr_req = NULL;
     free(self->lower);
-    free(self->ch_eef);
+    self->lower = NULL;
     free(self->scr);
+    self->scr = NULL;
+    free(self->blk);
+    self->blk = NULL;
     plan_free(&self->plan);
+    Py_CLEAR(self->model);
+    Py_CLEAR(self->result_cls);
+    Py_CLEAR(self->result_keys);
+    Py_CLEAR(self->report_cls);
+    Py_CLEAR(self->report_keys);
+    Py_CLEAR(self->statuses);
+    Py_CLEAR(self->empty);
+}
+
+static void SS_dealloc(StackObject *self)
+{
+    SS_clear_data(self);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
-/* TaskPriorityStep(model, eef_frame, rcm_frame, lower, upper, velocity, params, ins, ins_frame,
- *                  wrist_frame, ins_axis, solver, tasks, keys, labels, statuses)
- * params = (dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, min_depth); solver = (sigma0,
- * lambda_max, rcond); tasks = (rcm_gain, limit_avoidance_gain, joint_limits_gain,
- * joint_limits_margin, joint_limits_velocity_scale, hard); keys: the 7 TaskReport fields;
- * labels: 4 (name, type) pairs; statuses: STEP_STATUSES. */
-static int TP_init(TPObject *self, PyObject *args, PyObject *kwds)
+/* A sequence of numbers into a new array (count in *cnt); ints when as_int. */
+static void *read_params(PyObject *obj, int as_int, int *cnt, const char *what)
+{
+    PyObject *seq = PySequence_Fast(obj, what);
+    if (!seq)
+        return NULL;
+    const Py_ssize_t k = PySequence_Fast_GET_SIZE(seq);
+    void *out = malloc((as_int ? sizeof(int) : sizeof(double)) * (size_t)(k + 1));
+    if (!out) {
+        Py_DECREF(seq);
+        PyErr_NoMemory();
+        return NULL;
+    }
+    for (Py_ssize_t i = 0; i < k; ++i) {
+        PyObject *it = PySequence_Fast_GET_ITEM(seq, i);
+        if (as_int) {
+            const long v = PyLong_AsLong(it);
+            if (v == -1 && PyErr_Occurred())
+                goto fail;
+            ((int *)out)[i] = (int)v;
+        } else {
+            const double v = PyFloat_AsDouble(it);
+            if (v == -1.0 && PyErr_Occurred())
+                goto fail;
+            if (!isfinite(v)) {
+                PyErr_Format(PyExc_ValueError, "StackStep: %s must be finite", what);
+                goto fail;
+            }
+            ((double *)out)[i] = v;
+        }
+    }
+    Py_DECREF(seq);
+    *cnt = (int)k;
+    return out;
+fail:
+    free(out);
+    Py_DECREF(seq);
+    return NULL;
+}
+
+/* One stack entry (code, floats, ints[, name, type_name, tracks, inequality]) into k. */
+static int task_from(StackObject *s, PyObject *entry, TsTask *k, int labelled)
+{
+    PyObject *code, *fl, *in, *name = NULL, *tname = NULL;
+    int tracks = 0, ineq = 0;
+    if (labelled) {
+        if (!PyArg_ParseTuple(entry, "OOOUUpp:stack entry", &code, &fl, &in, &name, &tname,
+                              &tracks, &ineq))
+            return -1;
+    } else if (!PyArg_ParseTuple(entry, "OOO:stack entry", &code, &fl, &in)) {
+        return -1;
+    }
+    const long c = PyLong_AsLong(code);
+    if (c == -1 && PyErr_Occurred())
+        return -1;
+    if (c < 0 || c >= N_TASK_TYPES) {
+        PyErr_Format(PyExc_ValueError, "StackStep: unknown task type code %ld", c);
+        return -1;
+    }
+    k->type = (int)c;
+    k->kind = TASK_TABLE[c].kind;
+    if (labelled && ineq != (k->kind == TK_BOUNDS)) {
+        PyErr_Format(PyExc_ValueError, "StackStep: task %U: the compiled %s is %s", name,
+                     TASK_TABLE[c].name, k->kind == TK_BOUNDS ? "a bound" : "an equality task");
+        return -1;
+    }
+    k->tracks = tracks;
+    k->jac = -1, k->slot = -1;
+    if (!(k->f = (double *)read_params(fl, 0, &k->nf, "task floats")) ||
+        !(k->ip = (int *)read_params(in, 1, &k->ni, "task ints")))
+        return -1;
+    Py_XINCREF(name);
+    Py_XINCREF(tname);
+    k->name = name, k->type_name = tname;
+    return TASK_TABLE[c].setup(s, k);
+}
+
+/*
+ * StackStep(model, limits, params, depth, frames, solver, tasks, hard, records)
+ *   limits  = (lower, upper, velocity): the URDF limits (n each)
+ *   params  = (dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, scale_tol)
+ *   depth   = (min_depth, insertion joint (-1: no bound), insertion frame, depth frame,
+ *              insertion axis (3))
+ *   frames  = (eef frame, rcm frame, has an rcm task, sigma's rcond)
+ *   solver  = SaturationInNullSpace.compile()[1]
+ *   tasks   = ((code, floats, ints, name, type_name, tracks_target, inequality), ...) in stack
+ *             order (Task.compile; code from TASK_TYPES)
+ *   hard    = None or (code, floats, ints) of JointLimits(), intersected with the stack's bounds
+ *   records = (StepResult, its field names, TaskReport, its field names, STEP_STATUSES): the
+ *             results are built as those classes' instances with these fields, in the order of
+ *             their positional constructors.
+ */
+static int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
 {
     ModelObject *model;
-    int eef, rcm, ins, ins_frame, wrist_frame, hard;
-    PyObject *o_lo, *o_hi, *o_vel, *o_ia, *keys, *labels, *statuses;
-    if (!PyArg_ParseTuple(args, "O!iiOOO(dddddddd)iiiO(ddd)(dddddp)O!O!O!:TaskPriorityStep",
-                          &ModelType, &model, &eef, &rcm, &o_lo, &o_hi, &o_vel, &self->dt,
-                          &self->v_max, &self->w_max, &self->p_eps, &self->theta_eps, &self->n_t,
-                          &self->n_r, &self->min_depth, &ins, &ins_frame, &wrist_frame, &o_ia,
-                          &self->sigma0, &self->lambda_max, &self->rcond, &self->rcm_gain,
-                          &self->la_gain, &self->jl_gain, &self->jl_margin, &self->jl_vscale,
-                          &hard, &PyTuple_Type, &keys, &PyTuple_Type, &labels, &PyTuple_Type,
-                          &statuses))
+    PyObject *limits, *o_ia, *frames, *solver, *tasks, *hard, *records;
+    double prm[8], depth_d;
+    int ins, ins_frame, depth_frame;
+    if (!PyArg_ParseTuple(args, "O!O(dddddddd)(diiiO)OOO!OO!:StackStep", &ModelType, &model,
+                          &limits, &prm[0], &prm[1], &prm[2], &prm[3], &prm[4], &prm[5],
+                          &prm[6], &prm[7], &depth_d, &ins, &ins_frame, &depth_frame, &o_ia,
+                          &frames, &solver, &PyTuple_Type, &tasks, &hard, &PyTuple_Type,
+                          &records))
         return -1;
+    SS_clear_data(self);
     if (check_ready(model) < 0)
         return -1;
-    int ok = PyTuple_GET_SIZE(keys) == 7 && PyTuple_GET_SIZE(labels) == 4 &&
-             PyTuple_GET_SIZE(statuses) == 4;
-    for (int i = 0; ok && i < 4; ++i)
-        ok = PyTuple_Check(PyTuple_GET_ITEM(labels, i)) &&
-             PyTuple_GET_SIZE(PyTuple_GET_ITEM(labels, i)) == 2;
-    if (!ok) {
-        PyErr_SetString(PyExc_ValueError, "TaskPriorityStep: 7 keys, 4 (name, type) labels and "
-                                          "4 statuses expected");
-        return -1;
-    }
-    Py_INCREF(keys);
-    Py_XSETREF(self->keys, keys);
-    Py_INCREF(labels);
-    Py_XSETREF(self->labels, labels);
-    Py_INCREF(statuses);
-    Py_XSETREF(self->statuses, statuses);
-    const int n = model->n, nf = model->nf;
-    const int frames[4] = {eef, rcm, ins_frame, wrist_frame};
-    for (int i = 0; i < 4; ++i)
-        if (frames[i] < 0 || frames[i] >= nf) {
-            PyErr_SetString(PyExc_ValueError, "TaskPriorityStep: frame index out of range");
-            return -1;
-        }
-    if (ins >= n || n < 1 || n > 64) {
-        PyErr_SetString(PyExc_ValueError, "TaskPriorityStep: bad joint count or index");
-        return -1;
-    }
-    self->n = n;
-    self->ins = ins;
-    self->jl_hard = hard;
-    free(self->lower);
-    self->lower = (double *)malloc(sizeof(double) * (size_t)(5 * n + 1));
-    if (!self->lower) {
-        PyErr_NoMemory();
-        return -1;
-    }
-    self->upper = self->lower + n;
-    self->vlim = self->upper + n;
-    self->mid = self->vlim + n;
-    self->inv = self->mid + n;
-    if (read_doubles(o_lo, n, self->lower, "lower") < 0 ||
-        read_doubles(o_hi, n, self->upper, "upper") < 0 ||
-        read_doubles(o_vel, n, self->vlim, "velocity") < 0 ||
-        read_doubles(o_ia, 3, self->ins_axis, "ins_axis") < 0)
-        return -1;
-    for (int i = 0; i < n; ++i) { /* tasks/joint_limit_avoidance.py limit_distance */
-        const double span = self->upper[i] - self->lower[i];
-        const int fin = isfinite(span) && span > 0;
-        self->mid[i] = fin ? 0.5 * (self->lower[i] + self->upper[i]) : 0.0;
-        self->inv[i] = fin ? 1.0 / span : 0.0;
-    }
-    plan_free(&self->plan);
-    if (plan_build(model, frames, 4, &self->plan) < 0)
-        return -1;
-    int *slots[4] = {&self->s_eef, &self->s_rcm, &self->s_ins, &self->s_wr};
-    for (int i = 0; i < 4; ++i)
-        for (int j = 0; j < self->plan.nfr; ++j)
-            if (self->plan.fr[j] == frames[i])
-                *slots[i] = j;
-    free(self->ch_eef);
-    self->ch_eef = (int *)malloc(sizeof(int) * (size_t)(2 * self->plan.nfr + 2));
-    if (!self->ch_eef) {
-        PyErr_NoMemory();
-        return -1;
-    }
-    self->ch_rcm = self->ch_eef + self->plan.nfr + 1;
-    /* The chains in tree order (the plan's slot order), as robot.jacobian accumulates them. */
-    int *chains[2] = {self->ch_eef, self->ch_rcm}, *cnt[2] = {&self->n_ch_eef, &self->n_ch_rcm};
-    const int tops[2] = {eef, rcm};
-    for (int k = 0; k < 2; ++k) {
-        *cnt[k] = 0;
-        for (int j = 0; j < self->plan.nfr; ++j) {
-            int on = 0;
-            for (int f = tops[k]; f >= 0 && !on; f = model->fr[f].parent)
-                on = self->plan.fr[j] == f;
-            if (on)
-                chains[k][(*cnt[k])++] = j;
-        }
-    }
-    free(self->scr);
-    self->nscr = tp_scratch_size(n) + (size_t)(12 * self->plan.nfr + 24 * n + 64);
-    self->scr = (double *)calloc(self->nscr, sizeof(double));
-    if (!self->scr) {
-        PyErr_NoMemory();
+    const int n = model->n;
+    if (n < 1 || n > 64 || ins >= n) {
+        PyErr_SetString(PyExc_ValueError, "StackStep: 1 to 64 joints (and an insertion joint "
+                                          "among them) expected");
         return -1;
     }
     Py_INCREF(model);
-    Py_XSETREF(self->model, model);
+    self->model = model;
+    self->n = n;
+    self->sol.n = n;
+    self->dt = prm[0], self->v_max = prm[1], self->w_max = prm[2], self->p_eps = prm[3];
+    self->theta_eps = prm[4], self->n_t = prm[5], self->n_r = prm[6], self->scale_tol = prm[7];
+    self->min_depth = depth_d, self->ins = ins;
+    self->ins_frame = ins_frame, self->depth_frame = depth_frame;
+    if (!PyArg_ParseTuple(frames, "iipd:frames", &self->eef, &self->rcm, &self->has_rcm,
+                          &self->sigma_rcond) ||
+        !PyArg_ParseTuple(solver, "ddddddd:solver", &self->sol.sigma0, &self->sol.lambda_max,
+                          &self->sol.rcond, &self->sol.rcond_sat, &self->sol.bound_tol,
+                          &self->sol.move_tol, &self->sol.s_gap))
+        return -1;
+    {
+        PyObject *lo, *hi, *vel;
+        if (!PyArg_ParseTuple(limits, "OOO:limits", &lo, &hi, &vel))
+            return -1;
+        self->lower = (double *)malloc(sizeof(double) * (size_t)(5 * n + 1));
+        if (!self->lower) {
+            PyErr_NoMemory();
+            return -1;
+        }
+        self->upper = self->lower + n, self->vlim = self->upper + n;
+        self->mid = self->vlim + n, self->inv = self->mid + n;
+        if (read_doubles(lo, n, self->lower, "lower") < 0 ||
+            read_doubles(hi, n, self->upper, "upper") < 0 ||
+            read_doubles(vel, n, self->vlim, "velocity") < 0 ||
+            read_doubles(o_ia, 3, self->ins_axis, "insertion axis") < 0)
+            return -1;
+        for (int i = 0; i < n; ++i) { /* tasks/joint_limit_avoidance.py limit_distance */
+            const double span = self->upper[i] - self->lower[i];
+            const int fin = isfinite(span) && span > 0;
+            self->mid[i] = fin ? 0.5 * (self->lower[i] + self->upper[i]) : 0.0;
+            self->inv[i] = fin ? 1.0 / span : 0.0;
+        }
+    }
+    {
+        PyObject *rc, *rk, *pc, *pk, *st;
+        if (!PyArg_ParseTuple(records, "OO!OO!O!:records", &rc, &PyTuple_Type, &rk, &pc,
+                              &PyTuple_Type, &pk, &PyTuple_Type, &st))
+            return -1;
+        if (!PyType_Check(rc) || !PyType_Check(pc) || PyTuple_GET_SIZE(rk) != 11 ||
+            PyTuple_GET_SIZE(pk) != 7 || PyTuple_GET_SIZE(st) != 4) {
+            PyErr_SetString(PyExc_ValueError, "StackStep: records: (StepResult, 11 field "
+                                              "names, TaskReport, 7 field names, 4 statuses)");
+            return -1;
+        }
+        Py_INCREF(rc), Py_INCREF(rk), Py_INCREF(pc), Py_INCREF(pk), Py_INCREF(st);
+        self->result_cls = rc, self->result_keys = rk, self->report_cls = pc;
+        self->report_keys = pk, self->statuses = st;
+        if (!(self->empty = PyTuple_New(0)))
+            return -1;
+    }
+    /* The tasks: parameters, frames, Jacobians. */
+    const int nt = (int)PyTuple_GET_SIZE(tasks);
+    self->tasks = (TsTask *)calloc((size_t)nt + 1, sizeof(TsTask));
+    self->lev = (int *)malloc(sizeof(int) * (size_t)(2 * nt + 2));
+    self->jr = (JacReq *)calloc((size_t)nt + 3, sizeof(JacReq));
+    self->fr_req = (int *)malloc(sizeof(int) * (size_t)(nt + 8));
+    self->lres = (TpLevel *)calloc((size_t)nt + 1, sizeof(TpLevel));
+    if (!self->tasks || !self->lev || !self->jr || !self->fr_req || !self->lres) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->con = self->lev + nt + 1;
+    self->ntask = nt;
+    self->nlev = self->ncon = 0;
+    int maxm = n;
+    for (int i = 0; i < nt; ++i) {
+        TsTask *k = &self->tasks[i];
+        if (task_from(self, PyTuple_GET_ITEM(tasks, i), k, 1) < 0)
+            return -1;
+        if (k->kind == TK_BOUNDS) {
+            self->con[self->ncon++] = i;
+        } else {
+            self->lev[self->nlev++] = i;
+            if (k->m > maxm)
+                maxm = k->m;
+        }
+    }
+    if (self->nlev == 0) {
+        PyErr_SetString(PyExc_ValueError, "StackStep: the stack needs an equality task");
+        return -1;
+    }
+    if (maxm > 64) {
+        PyErr_SetString(PyExc_ValueError, "StackStep: at most 64 rows a task");
+        return -1;
+    }
+    self->M = maxm;
+    self->has_hard = hard != Py_None;
+    if (self->has_hard) {
+        if (task_from(self, hard, &self->hard, 0) < 0)
+            return -1;
+        if (self->hard.kind != TK_BOUNDS) {
+            PyErr_SetString(PyExc_ValueError, "StackStep: the hard limits must be bounds");
+            return -1;
+        }
+    }
+    /* sigma_min (and the twist of the StepResult) read the end effector; the depth bound the
+     * insertion and depth frames and the RCM. */
+    if ((self->jr_eef = ts_jac(self, self->eef, NULL)) < 0 || ts_frame(self, self->rcm) < 0)
+        return -1;
+    self->jr_rcm = -1;
+    if (self->has_rcm && (self->jr_rcm = ts_jac(self, self->rcm, NULL)) < 0)
+        return -1;
+    if (ins >= 0 && (ts_frame(self, ins_frame) < 0 || ts_frame(self, depth_frame) < 0))
+        return -1;
+    {
+        const TsTask *k0 = &self->tasks[self->lev[0]];
+        self->rcm_level0 = self->has_rcm && k0->type == TT_RCM && k0->jac == self->jr_rcm &&
+                           self->sol.rcond == self->sigma_rcond;
+    }
+    /* The plan, and the slots of the frames read. */
+    if (plan_build(model, self->fr_req, self->nfr_req, &self->plan) < 0)
+        return -1;
+    int *slot_of = (int *)malloc(sizeof(int) * (size_t)model->nf);
+    if (!slot_of) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (int f = 0; f < model->nf; ++f)
+        slot_of[f] = -1;
+    for (int j = 0; j < self->plan.nfr; ++j)
+        slot_of[self->plan.fr[j]] = j;
+    self->s_eef = slot_of[self->eef], self->s_rcm = slot_of[self->rcm];
+    self->s_ins = ins >= 0 ? slot_of[ins_frame] : -1;
+    self->s_dep = ins >= 0 ? slot_of[depth_frame] : -1;
+    int rc = 0;
+    for (int i = 0; i < self->njr && rc == 0; ++i) {
+        JacReq *r = &self->jr[i];
+        r->slot = slot_of[r->frame];
+        r->chain = (int *)malloc(sizeof(int) * (size_t)(self->plan.nfr + 1));
+        if (!r->chain) {
+            PyErr_NoMemory();
+            rc = -1;
+            break;
+        }
+        r->nchain = 0; /* the chain in tree order (the plan's slot order), as robot.jacobian */
+        for (int j = 0; j < self->plan.nfr; ++j) {
+            int on = 0;
+            for (int f = r->frame; f >= 0 && !on; f = model->fr[f].parent)
+                on = self->plan.fr[j] == f;
+            if (on)
+                r->chain[r->nchain++] = j;
+        }
+    }
+    free(slot_of);
+    if (rc < 0)
+        return -1;
+    /* Per-task buffers (t, bounds, constant J) and the Jacobians, in one block. */
+    size_t nb = (size_t)self->njr * 6 * (size_t)n;
+    for (int i = 0; i < nt + self->has_hard; ++i) {
+        const TsTask *k = i < nt ? &self->tasks[i] : &self->hard;
+        nb += (size_t)k->m + 1 + (k->kind == TK_BOUNDS ? 2 * (size_t)n : 0) +
+              (k->type == TT_POSTURE && !k->identity ? (size_t)k->m * n : 0);
+    }
+    if (!(self->blk = (double *)calloc(nb + 1, sizeof(double))))
+        return (PyErr_NoMemory(), -1);
+    double *p = self->blk;
+    for (int i = 0; i < self->njr; ++i)
+        self->jr[i].J = p, p += 6 * n;
+    for (int i = 0; i < nt + self->has_hard; ++i) {
+        TsTask *k = i < nt ? &self->tasks[i] : &self->hard;
+        k->t = p, p += k->m + 1;
+        if (k->kind == TK_BOUNDS) {
+            k->lo = p, p += n;
+            k->hi = p, p += n;
+        }
+        if (k->type == TT_POSTURE && !k->identity) { /* posture rows: J constant */
+            k->Jc = p, p += (size_t)k->m * n;
+            for (int r = 0; r < k->m; ++r)
+                k->Jc[r * n + k->ip[r]] = 1.0;
+        }
+    }
+    /* manipulability's gradient keeps per-joint data of its chain on the stack */
+    for (int i = 0; i < nt; ++i) {
+        const TsTask *k = &self->tasks[i];
+        if (k->type != TT_MANIPULABILITY)
+            continue;
+        const JacReq *r = &self->jr[k->jac];
+        int L = 0;
+        for (int j = 0; j < r->nchain; ++j)
+            L += model->fr[self->plan.fr[r->chain[j]]].kind != J_FIXED;
+        if (L > 64) {
+            PyErr_SetString(PyExc_ValueError, "StackStep: manipulability: at most 64 moving "
+                                              "joints on the frame's chain");
+            return -1;
+        }
+    }
+    self->scr = (double *)calloc(tp_work_size(n, maxm) + (size_t)(12 * self->plan.nfr + 16 * n + 64),
+                                 sizeof(double));
+    if (!self->scr)
+        return (PyErr_NoMemory(), -1);
     return 0;
 }
 
-/* p0: the incision point, 3 finite numbers. */
-static int read_point3(PyObject *obj, double *p)
+/* set_state(k, state): the run's state of task k (stack order): the rcm task's incision point
+ * (3 numbers; None: the RCM point at the next step); None for the others. */
+static PyObject *SS_set_state(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (PyArray_Check(obj) && PyArray_TYPE((PyArrayObject *)obj) == NPY_DOUBLE &&
-        PyArray_NDIM((PyArrayObject *)obj) == 1 && PyArray_DIM((PyArrayObject *)obj, 0) == 3 &&
-        PyArray_ISNOTSWAPPED((PyArrayObject *)obj) && PyArray_ISALIGNED((PyArrayObject *)obj)) {
-        for (int i = 0; i < 3; ++i)
-            p[i] = *(double *)PyArray_GETPTR1((PyArrayObject *)obj, i);
-        return 0;
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "set_state(k, state) takes 2 arguments");
+        return NULL;
+    }
+    const long k = PyLong_AsLong(args[0]);
+    if (k == -1 && PyErr_Occurred())
+        return NULL;
+    if (!self->tasks || k < 0 || k >= self->ntask) {
+        PyErr_Format(PyExc_IndexError, "set_state: no task %ld in the stack", k);
+        return NULL;
+    }
+    TsTask *t = &self->tasks[k];
+    if (args[1] == Py_None) {
+        t->has_state = 0;
+        Py_RETURN_NONE;
+    }
+    if (t->type != TT_RCM) {
+        PyErr_Format(PyExc_ValueError, "set_state: task %U (%s) has no state", t->name,
+                     TASK_TABLE[t->type].name);
+        return NULL;
     }
     npy_intp d[1] = {3};
-    PyArrayObject *a = as_array(obj, NPY_DOUBLE, 1, d, "incision point");
+    PyArrayObject *a = as_array(args[1], NPY_DOUBLE, 1, d, "incision point");
     if (!a)
-        return -1;
-    memcpy(p, PyArray_DATA(a), 3 * sizeof(double));
+        return NULL;
+    const double *v = (const double *)PyArray_DATA(a);
+    const int ok = isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]);
+    if (ok)
+        memcpy(t->state, v, 3 * sizeof(double));
     Py_DECREF(a);
-    return 0;
+    if (!ok) {
+        PyErr_SetString(PyExc_ValueError, "set_state: the incision point holds NaN or inf");
+        return NULL;
+    }
+    t->has_state = 1;
+    Py_RETURN_NONE;
+}
+
+/* An instance of the record class cls with the fields keys[i] = vals[i] (references stolen),
+ * built as object.__new__(cls) and its __dict__ filled (the dataclass's __init__ is not run). */
+static PyObject *new_record(const StackObject *s, PyObject *cls, PyObject *keys, PyObject **vals,
+                            int nv)
+{
+    PyObject *obj = NULL, *dict = NULL;
+    int ok = 1;
+    for (int i = 0; i < nv; ++i)
+        ok &= vals[i] != NULL;
+    if (ok)
+        obj = ((PyTypeObject *)cls)->tp_new((PyTypeObject *)cls, s->empty, NULL);
+    if (obj)
+        dict = PyObject_GenericGetDict(obj, NULL);
+    ok = dict != NULL;
+    for (int i = 0; i < nv; ++i) {
+        if (ok && PyDict_SetItem(dict, PyTuple_GET_ITEM(keys, i), vals[i]) < 0)
+            ok = 0;
+        Py_XDECREF(vals[i]);
+    }
+    Py_XDECREF(dict);
+    if (!ok)
+        Py_CLEAR(obj);
+    return obj;
+}
+
+static PyObject *ss_report(const StackObject *s, const TsTask *k, double res, double scale,
+                           int rank, double smin, double lam)
+{
+    Py_INCREF(k->name);
+    Py_INCREF(k->type_name);
+    PyObject *v[7] = {k->name, k->type_name, PyFloat_FromDouble(res), PyFloat_FromDouble(scale),
+                      PyLong_FromLong(rank), PyFloat_FromDouble(smin), PyFloat_FromDouble(lam)};
+    return new_record(s, s->report_cls, s->report_keys, v, 7);
 }
 
 static inline double norm_n(const double *x, int n)
@@ -2884,53 +3728,47 @@ static inline double norm_n(const double *x, int n)
     return sqrt(a);
 }
 
-/* One TaskReport's fields as a dict {name, type, residual, scale, rank, sigma_min, damping}. */
-static PyObject *tp_report(const TPObject *s, int k, double res, double scale, int rank,
-                           double smin, double lam)
+/* |J qd - t| of an equality task (J NULL: the identity). */
+static double task_residual(const TsTask *k, int n, const double *qd)
 {
-    PyObject *d = PyDict_New(), *lab = PyTuple_GET_ITEM(s->labels, k);
-    if (!d)
-        return NULL;
-    PyObject *v[7] = {PyTuple_GET_ITEM(lab, 0), PyTuple_GET_ITEM(lab, 1),
-                      PyFloat_FromDouble(res), PyFloat_FromDouble(scale), PyLong_FromLong(rank),
-                      PyFloat_FromDouble(smin), PyFloat_FromDouble(lam)};
-    int ok = 1;
-    for (int i = 0; i < 7; ++i) {
-        ok = ok && v[i] && PyDict_SetItem(d, PyTuple_GET_ITEM(s->keys, i), v[i]) == 0;
-        if (i >= 2)
-            Py_XDECREF(v[i]);
+    double a = 0.0;
+    for (int r = 0; r < k->m; ++r) {
+        double v;
+        if (k->J) {
+            v = 0.0;
+            for (int i = 0; i < n; ++i)
+                v += k->J[r * n + i] * qd[i];
+        } else {
+            v = qd[r];
+        }
+        v -= k->t[r];
+        a += v * v;
     }
-    if (!ok)
-        Py_CLEAR(d);
-    return d;
+    return sqrt(a);
 }
 
 /*
- * step(q, X_ref, p0) -> (q_next, qd, twist, status, position_error, orientation_error,
- * sigma_min, damping, scale, blocked, rep_rcm, rep_pose, rep_limit_avoidance, rep_joint_limits)
- * status: a STEP_STATUSES string; rep_*: the TaskReport fields as dicts.
+ * step(q, X_ref) -> StepResult: TaskPriority._step_reference with the sns solver, in one call.
  */
-static PyObject *TP_step(TPObject *self, PyObject *const *args, Py_ssize_t nargs)
+static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "step(q, X_ref, p0)");
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "step(q, X_ref) takes 2 arguments");
         return NULL;
     }
     ModelObject *m = self->model;
     if (!m) {
-        PyErr_SetString(PyExc_RuntimeError, "_core.TaskPriorityStep is not initialized");
+        PyErr_SetString(PyExc_RuntimeError, "_core.StackStep is not initialized");
         return NULL;
     }
     const int n = self->n;
     TpWork w;
-    tp_carve(self, &w);
-    double *T = self->scr + tp_scratch_size(n), *q = T + 12 * self->plan.nfr, *ts = q + n,
-           *tc = ts + n;
-    double *Jf = tc + n, *Jr = Jf + 6 * n;      /* 6 x n each */
-    double *lower = Jr + 6 * n, *lb = lower + n, *ub = lb + n, *t_la = ub + n, *clb = t_la + n,
-           *cub = clb + n;
-    double Xr[16], p0[3];
-    if (read_q(m, args[0], q) < 0 || read_target(args[1], Xr) < 0 || read_point3(args[2], p0) < 0)
+    tp_carve(self->scr, n, self->M, &w);
+    double *T = self->scr + tp_work_size(n, self->M), *q = T + 12 * self->plan.nfr, *ts = q + n,
+           *tc = ts + n, *lower = tc + n, *lb = lower + n, *ub = lb + n;
+    const double *upper = self->upper;
+    double Xr[16];
+    if (read_q(m, args[0], q) < 0 || read_target(args[1], Xr) < 0)
         return NULL;
     npy_intp dn[1] = {n}, d6[1] = {6};
     PyArrayObject *o_qn = (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE);
@@ -2944,29 +3782,18 @@ static PyObject *TP_step(TPObject *self, PyObject *const *args, Py_ssize_t nargs
     double *q_next = (double *)PyArray_DATA(o_qn), *qd = (double *)PyArray_DATA(o_qd),
            *tw = (double *)PyArray_DATA(o_tw);
 
-    /* FK of the frames the step reads; the Jacobians of the end effector and the RCM frame. */
+    /* FK of the frames the step reads; their Jacobians. */
     fk_lanes(m, &self->plan, q, T, ts, tc, 1);
-    jac_lanes(m, &self->plan, T, self->ch_eef, self->n_ch_eef, self->s_eef, NULL, Jf, 1);
-    jac_lanes(m, &self->plan, T, self->ch_rcm, self->n_ch_rcm, self->s_rcm, NULL, Jr, 1);
-    const double *Te = T + 12 * self->s_eef, *Tr = T + 12 * self->s_rcm;
-
-    /* The end effector's twist (eqs. 16-20): the pose task's velocity. */
-    double rv[3], Re[9];
-    const double pe[3] = {Xr[3] - Te[9], Xr[7] - Te[10], Xr[11] - Te[11]};
-    for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j)
-            Re[3 * i + j] = Xr[4 * i] * Te[3 * j] + Xr[4 * i + 1] * Te[3 * j + 1] +
-                            Xr[4 * i + 2] * Te[3 * j + 2];
-    log_so3(Re, rv);
-    lin_vel(self->p_eps, self->n_t, self->v_max, self->dt, pe, tw);
-    ang_vel(self->theta_eps, self->n_r, self->w_max, self->dt, rv, tw + 3);
-    const double perr = sqrt(dot3(pe, pe)), oerr = sqrt(dot3(rv, rv));
-
-    /* Position bounds (ResolvedRates.joint_bounds: URDF limits, minimum insertion depth). */
+    for (int i = 0; i < self->njr; ++i) {
+        JacReq *r = &self->jr[i];
+        jac_lanes(m, &self->plan, T, r->chain, r->nchain, r->slot, r->has_pt ? r->pt : NULL,
+                  r->J, 1);
+    }
+    /* Position bounds (controller.joint_bounds: URDF limits, minimum insertion depth). */
     memcpy(lower, self->lower, sizeof(double) * (size_t)n);
-    const double *upper = self->upper;
     if (self->ins >= 0) {
-        const double *Ti = T + 12 * self->s_ins, *Tw = T + 12 * self->s_wr;
+        const double *Ti = T + 12 * self->s_ins, *Tw = T + 12 * self->s_dep,
+                     *Tr = T + 12 * self->s_rcm;
         double z[3], dd[3];
         for (int i = 0; i < 3; ++i) {
             z[i] = Ti[3 * i] * self->ins_axis[0] + Ti[3 * i + 1] * self->ins_axis[1] +
@@ -2977,117 +3804,128 @@ static PyObject *TP_step(TPObject *self, PyObject *const *args, Py_ssize_t nargs
         if (bnd > lower[self->ins])
             lower[self->ins] = bnd;
     }
+    const StepCtx ctx = {q, Xr, T, lower, upper};
 
-    /* The tasks' velocities: rcm t = -gain (p - p0); limit_avoidance t = gain grad w. */
-    double t_rcm[3];
-    for (int i = 0; i < 3; ++i)
-        t_rcm[i] = (-self->rcm_gain) * (Tr[9 + i] - p0[i]);
-    for (int i = 0; i < n; ++i) {
-        const double r = (q[i] - self->mid[i]) * self->inv[i];
-        t_la[i] = (-self->la_gain) * ((r * self->inv[i]) / (double)n);
+    /* The end effector's twist and errors (the StepResult's). */
+    double pe[3], rv[3];
+    pose_twist(self, T + 12 * self->s_eef, Xr, tw, pe, rv);
+    const double perr = norm3(pe), oerr = norm3(rv);
+
+    /* The tasks: each level's J and t; the bounds, intersected (and JointLimits()). */
+    int ntrack = 0, nmet = 0, moving_wanted = 0;
+    for (int l = 0; l < self->nlev; ++l) {
+        TsTask *k = &self->tasks[self->lev[l]];
+        k->met = 0;
+        TASK_TABLE[k->type].run(self, k, &ctx);
+        ntrack += k->tracks;
+        nmet += k->tracks && k->met;
+        for (int r = 0; r < k->m; ++r)
+            moving_wanted |= k->t[r] != 0.0;
     }
-    /* joint_limits: rate bounds (tasks/joint_limits.py bounds), and JointLimits() as well when
-     * the stack's differs from it. */
-    for (int pass = 0; pass < 1 + self->jl_hard; ++pass) {
-        const double gain = pass ? 1.0 : self->jl_gain, margin = pass ? 0.0 : self->jl_margin,
-                     vs = pass ? 1.0 : self->jl_vscale;
-        const double g_dt = gain / self->dt;
+    for (int i = 0; i < n; ++i)
+        lb[i] = -INFINITY, ub[i] = INFINITY;
+    for (int l = 0; l < self->ncon + self->has_hard; ++l) {
+        TsTask *k = l < self->ncon ? &self->tasks[self->con[l]] : &self->hard;
+        TASK_TABLE[k->type].run(self, k, &ctx);
         for (int i = 0; i < n; ++i) {
-            double lo = lower[i], hi = upper[i];
-            if (margin != 0.0) {
-                const int both = isfinite(lo) && isfinite(hi);
-                const double mid = both ? 0.5 * (lo + hi) : 0.0;
-                const double lo2 = lo + margin, hi2 = hi - margin;
-                lo = both ? (lo2 < mid ? lo2 : mid) : lo2;
-                hi = both ? (hi2 > mid ? hi2 : mid) : hi2;
-            }
-            const double v = vs * self->vlim[i];
-            double l = g_dt * (lo - q[i]), u = g_dt * (hi - q[i]);
-            l = -v >= l ? -v : l; /* np.maximum(-v, ...) */
-            u = v <= u ? v : u;
-            l = l <= 0.0 ? l : 0.0;
-            u = u >= 0.0 ? u : 0.0;
-            if (pass == 0) {
-                clb[i] = lb[i] = l;
-                cub[i] = ub[i] = u;
-            } else {
-                lb[i] = lb[i] >= l ? lb[i] : l;
-                ub[i] = ub[i] <= u ? ub[i] : u;
-            }
+            lb[i] = lb[i] >= k->lo[i] ? lb[i] : k->lo[i]; /* np.maximum */
+            ub[i] = ub[i] <= k->hi[i] ? ub[i] : k->hi[i];
         }
     }
 
-    /* Level 1's decomposition (J_rcm) and level 2's (J_eef N1): sigma_min of the step is the
-     * sixth singular value of J_eef projected into the null space of the RCM task. */
-    TpDec d1, d2, d3;
-    tp_dec(self, &w, Jr, 3, NULL, n, self->rcond, w.sig1, w.U1, w.V1, &d1);
-    const double *N1 = w.V1 + d1.rank;
-    const int c1 = n - d1.rank;
-    tp_dec(self, &w, Jf, 6, N1, c1, self->rcond, w.sig2, w.U2, w.V2, &d2);
-    const double sigma_min = d2.p == 6 ? w.sig2[5] : 0.0;
+    /* sigma_min: the 6th singular value of J_eef projected into the null space of the RCM task's
+     * rows (TaskPriority._sigma_min), from the eigenvalues of its Gram matrix J P J^T =
+     * J J^T - (J V_r)(J V_r)^T. With the rcm task first at the same rcond, its decomposition is
+     * level 1's. */
+    TpDec dr;
+    const double *Je = self->jr[self->jr_eef].J;
+    double G[36];
+    for (int i = 0; i < 6; ++i)
+        for (int j = i; j < 6; ++j) {
+            double acc = 0.0;
+            for (int x = 0; x < n; ++x)
+                acc += Je[i * n + x] * Je[j * n + x];
+            G[i * 6 + j] = G[j * 6 + i] = acc;
+        }
+    if (self->has_rcm) {
+        const double *Jr = self->jr[self->jr_rcm].J;
+        if (self->rcm_level0)
+            tp_dec(&self->sol, &w, Jr, 3, NULL, n, self->sigma_rcond, w.sigl, w.Ul, w.Vl[0], &dr);
+        else
+            tp_dec(&self->sol, &w, Jr, 3, NULL, n, self->sigma_rcond, w.sigr, w.Ur, w.Vr, &dr);
+        double JV[6 * 3];
+        for (int i = 0; i < 6; ++i)
+            for (int k = 0; k < dr.rank; ++k) {
+                double acc = 0.0;
+                for (int x = 0; x < n; ++x)
+                    acc += Je[i * n + x] * dr.V[x * n + k];
+                JV[i * 3 + k] = acc;
+            }
+        for (int i = 0; i < 6; ++i)
+            for (int j = i; j < 6; ++j) {
+                double acc = 0.0;
+                for (int k = 0; k < dr.rank; ++k)
+                    acc += JV[i * 3 + k] * JV[j * 3 + k];
+                G[i * 6 + j] -= acc;
+                G[j * 6 + i] = G[i * 6 + j];
+            }
+    }
+    const double ev = sym_min_eig(G, 6, 6);
+    const double sigma_min = sqrt(ev > 0.0 ? ev : 0.0);
 
-    int anyt = 0;
-    for (int r = 0; r < 6; ++r)
-        anyt |= tw[r] != 0.0;
-    PyObject *rep[4] = {NULL, NULL, NULL, NULL}, *blocked = NULL;
+    const int nrep = self->nlev + self->ncon;
+    PyObject *reps = PyTuple_New(nrep), *blocked = NULL;
+    if (!reps) {
+        Py_DECREF(o_qn);
+        Py_DECREF(o_qd);
+        Py_DECREF(o_tw);
+        return NULL;
+    }
     int status;
-    double damping = 0.0, scale = 1.0, jl_res = 0.0;
-    if (!anyt) { /* converged: no motion; residuals |t_k|, the other fields their defaults */
+    double damping = 0.0, scale = 1.0;
+    if (ntrack > 0 && nmet == ntrack) { /* converged: no motion; residuals |t_k| */
         memcpy(q_next, q, sizeof(double) * (size_t)n);
         memset(qd, 0, sizeof(double) * (size_t)n);
-        status = ST_CONVERGED;
+        status = 0;
         blocked = PyTuple_New(0);
-        rep[0] = tp_report(self, 0, norm_n(t_rcm, 3), 1.0, 0, 0.0, 0.0);
-        rep[1] = tp_report(self, 1, norm_n(tw, 6), 1.0, 0, 0.0, 0.0);
-        rep[2] = tp_report(self, 2, norm_n(t_la, n), 1.0, 0, 0.0, 0.0);
+        for (int l = 0; l < self->nlev; ++l) {
+            const TsTask *k = &self->tasks[self->lev[l]];
+            PyTuple_SET_ITEM(reps, l, ss_report(self, k, norm_n(k->t, k->m), 1.0, 0, 0.0, 0.0));
+        }
     } else {
-        TpLevel r1, r2, r3;
+        /* The levels, each in the null space N of those above (N = I, then V[:, rank:]). */
+        const double *N = NULL;
+        int c = n, vb = 0;
         memset(qd, 0, sizeof(double) * (size_t)n);
-        tp_level(self, &w, Jr, 3, t_rcm, NULL, n, &d1, qd, lb, ub, &r1);
-        tp_level(self, &w, Jf, 6, tw, N1, c1, &d2, qd, lb, ub, &r2);
-        const double *N2 = w.V2 + d2.rank;
-        const int c2 = c1 - d2.rank;
-        tp_dec(self, &w, NULL, n, N2, c2, self->rcond, w.sig3, w.U3, w.V3, &d3);
-        tp_level(self, &w, NULL, n, t_la, N2, c2, &d3, qd, lb, ub, &r3);
-        /* The levels keep q̇ within [lb, ub] (clipped), so the controller's overall scaling is 1. */
-        double res[3], e[6];
-        for (int r = 0; r < 3; ++r) {
-            double acc = 0.0;
-            for (int i = 0; i < n; ++i)
-                acc += Jr[r * n + i] * qd[i];
-            e[r] = acc - t_rcm[r];
+        for (int l = 0; l < self->nlev; ++l) {
+            TsTask *k = &self->tasks[self->lev[l]];
+            TpDec d;
+            if (l == 0 && self->rcm_level0)
+                d = dr; /* computed above, in the level buffers */
+            else
+                tp_dec(&self->sol, &w, k->J, k->m, N, c, self->sol.rcond, w.sigl, w.Ul,
+                       w.Vl[vb], &d);
+            tp_level(&self->sol, &w, k->J, k->m, k->t, N, c, &d, qd, lb, ub, &self->lres[l]);
+            if (self->lres[l].scale < scale)
+                scale = self->lres[l].scale;
+            if (self->lres[l].lam > damping)
+                damping = self->lres[l].lam;
+            N = d.V + d.rank; /* the next null space: the rest of V */
+            c -= d.rank;
+            vb ^= 1;
         }
-        res[0] = norm_n(e, 3);
-        for (int r = 0; r < 6; ++r) {
-            double acc = 0.0;
-            for (int i = 0; i < n; ++i)
-                acc += Jf[r * n + i] * qd[i];
-            e[r] = acc - tw[r];
+        /* Rates within bound_tol of 0 are the rounding of an exact 0 (sns.py solve). */
+        for (int i = 0; i < n; ++i)
+            if (fabs(qd[i]) <= self->sol.bound_tol)
+                qd[i] = 0.0;
+        for (int l = 0; l < self->nlev; ++l) { /* the reports, with the final q̇ */
+            const TsTask *k = &self->tasks[self->lev[l]];
+            const TpLevel *r = &self->lres[l];
+            PyTuple_SET_ITEM(reps, l, ss_report(self, k, task_residual(k, n, qd), r->scale,
+                                                r->rank, r->smin, r->lam));
         }
-        res[1] = norm_n(e, 6);
-        {
-            double acc = 0.0;
-            for (int i = 0; i < n; ++i)
-                acc += (qd[i] - t_la[i]) * (qd[i] - t_la[i]);
-            res[2] = sqrt(acc);
-        }
-        for (int i = 0; i < n; ++i) {
-            if (clb[i] - qd[i] > jl_res)
-                jl_res = clb[i] - qd[i];
-            if (qd[i] - cub[i] > jl_res)
-                jl_res = qd[i] - cub[i];
-        }
-        const TpLevel *rr[3] = {&r1, &r2, &r3};
-        for (int k = 0; k < 3; ++k) {
-            if (rr[k]->scale < scale)
-                scale = rr[k]->scale;
-            if (rr[k]->lam > damping)
-                damping = rr[k]->lam;
-        }
-        for (int k = 0; k < 3; ++k)
-            rep[k] = tp_report(self, k, res[k], rr[k]->scale, rr[k]->rank, rr[k]->smin,
-                               rr[k]->lam);
-        /* q_des = q + q̇ dt, clipped to the bounds (or to q where q is already outside). */
+        /* q_des = q + q̇ dt, clipped to the bounds (or to q where q is already outside). The
+         * levels keep q̇ within [lb, ub], so the controller's overall scaling is 1. */
         double amax = 0.0;
         int nb = 0;
         for (int i = 0; i < n; ++i) {
@@ -3097,8 +3935,8 @@ static PyObject *TP_step(TPObject *self, PyObject *const *args, Py_ssize_t nargs
             if (fabs(qd[i]) > amax)
                 amax = fabs(qd[i]);
             /* joints that end the step at a position limit (they hold the motion there) */
-            w.free_[i] = ((q_next[i] >= upper[i] - 1e-12) && (qd[i] >= 0.0)) ||
-                         ((q_next[i] <= lower[i] + 1e-12) && (qd[i] <= 0.0));
+            w.free_[i] = ((q_next[i] >= upper[i] - LIMIT_TOL) && (qd[i] >= 0.0)) ||
+                         ((q_next[i] <= lower[i] + LIMIT_TOL) && (qd[i] <= 0.0));
             nb += w.free_[i];
         }
         blocked = PyTuple_New(nb);
@@ -3109,18 +3947,30 @@ static PyObject *TP_step(TPObject *self, PyObject *const *args, Py_ssize_t nargs
                     Py_INCREF(name);
                     PyTuple_SET_ITEM(blocked, k++, name);
                 }
-        if (amax == 0.0)
-            status = ST_STALLED;
-        else if (scale < 1.0 - TP_SCALE_TOL)
-            status = ST_LIMITED;
+        if (amax == 0.0 && moving_wanted)
+            status = 3;
+        else if (scale < 1.0 - self->scale_tol)
+            status = 2;
         else
-            status = ST_MOVING;
+            status = 1;
     }
-    rep[3] = tp_report(self, 3, jl_res, 1.0, 0, 0.0, 0.0);
-    if (!rep[0] || !rep[1] || !rep[2] || !rep[3] || !blocked) {
-        for (int k = 0; k < 4; ++k)
-            Py_XDECREF(rep[k]);
+    for (int l = 0; l < self->ncon; ++l) { /* the largest bound violation of each bound task */
+        const TsTask *k = &self->tasks[self->con[l]];
+        double viol = 0.0;
+        for (int i = 0; i < n; ++i) {
+            if (k->lo[i] - qd[i] > viol)
+                viol = k->lo[i] - qd[i];
+            if (qd[i] - k->hi[i] > viol)
+                viol = qd[i] - k->hi[i];
+        }
+        PyTuple_SET_ITEM(reps, self->nlev + l, ss_report(self, k, viol, 1.0, 0, 0.0, 0.0));
+    }
+    int ok = blocked != NULL;
+    for (int i = 0; i < nrep; ++i)
+        ok &= PyTuple_GET_ITEM(reps, i) != NULL;
+    if (!ok) {
         Py_XDECREF(blocked);
+        Py_DECREF(reps);
         Py_DECREF(o_qn);
         Py_DECREF(o_qd);
         Py_DECREF(o_tw);
@@ -3128,26 +3978,30 @@ static PyObject *TP_step(TPObject *self, PyObject *const *args, Py_ssize_t nargs
     }
     PyObject *st = PyTuple_GET_ITEM(self->statuses, status);
     Py_INCREF(st);
-    /* N: the references are handed over (and released on failure). */
-    return Py_BuildValue("(NNNNdddddNNNNN)", o_qn, o_qd, o_tw, st, perr, oerr, sigma_min,
-                         damping, scale, blocked, rep[0], rep[1], rep[2], rep[3]);
+    PyObject *v[11] = {(PyObject *)o_qn, (PyObject *)o_qd, (PyObject *)o_tw, st,
+                       PyFloat_FromDouble(perr), PyFloat_FromDouble(oerr),
+                       PyFloat_FromDouble(sigma_min), PyFloat_FromDouble(damping),
+                       PyFloat_FromDouble(scale), blocked, reps};
+    return new_record(self, self->result_cls, self->result_keys, v, 11);
 }
 
-static PyMethodDef TP_methods[] = {
-    {"step", (PyCFunction)(void (*)(void))TP_step, METH_FASTCALL,
-     "step(q, X_ref, p0) -> (q_next, qd, twist, status, position_error, orientation_error, "
-     "sigma_min, damping, scale, blocked, levels, joint_limits_residual)"},
+static PyMethodDef SS_methods[] = {
+    {"step", (PyCFunction)(void (*)(void))SS_step, METH_FASTCALL,
+     "step(q, X_ref) -> StepResult: one task-priority control step (sns), reports included."},
+    {"set_state", (PyCFunction)(void (*)(void))SS_set_state, METH_FASTCALL,
+     "set_state(k, state): the run's state of task k (the rcm task's incision point (3,); "
+     "None: the RCM point at the next step)."},
     {NULL, NULL, 0, NULL}};
 
-static PyTypeObject TPType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rcmarm._core.TaskPriorityStep",
-    .tp_basicsize = sizeof(TPObject),
-    .tp_dealloc = (destructor)TP_dealloc,
-    .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "The task-priority step of the default stack (rcm > pose > limit_avoidance, "
-              "joint_limits) with sns, for one robot and parameters.",
-    .tp_methods = TP_methods,
-    .tp_init = (initproc)TP_init,
+static PyTypeObject SSType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rcmarm._core.StackStep",
+    .tp_basicsize = sizeof(StackObject),
+    .tp_dealloc = (destructor)SS_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
+    .tp_doc = "A task-priority step (sns) over a table of levels of built-in task types, for one "
+              "robot, stack and parameters (rcmarm.control.compiled.compile_stack builds it).",
+    .tp_methods = SS_methods,
+    .tp_init = (initproc)SS_init,
     .tp_new = PyType_GenericNew,
 };
 
@@ -3277,7 +4131,7 @@ static PyObject *py_svd_full(PyObject *mod, PyObject *arg)
     npy_intp ds[1] = {p}, dU[2] = {p, m}, dW[2] = {c, c};
     PyObject *sig = PyArray_SimpleNew(1, ds, NPY_DOUBLE), *U = PyArray_SimpleNew(2, dU, NPY_DOUBLE),
              *W = PyArray_SimpleNew(2, dW, NPY_DOUBLE);
-    double *work = (double *)malloc(sizeof(double) * tp_scratch_size(nmax));
+    double *work = (double *)malloc(sizeof(double) * tp_work_size(nmax, nmax));
     if (sig && U && W && work)
         svd_full((const double *)PyArray_DATA(B), m, c, c,
                  (double *)PyArray_DATA((PyArrayObject *)sig),
@@ -3316,7 +4170,7 @@ PyMODINIT_FUNC PyInit__core(void)
 {
     import_array();
     if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&StepperType) < 0 ||
-        PyType_Ready(&TPType) < 0)
+        PyType_Ready(&SSType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&core_module);
     if (!m)
@@ -3332,12 +4186,26 @@ PyMODINIT_FUNC PyInit__core(void)
     }
     Py_INCREF(&ModelType);
     Py_INCREF(&StepperType);
-    Py_INCREF(&TPType);
+    Py_INCREF(&SSType);
     if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0 ||
         PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0 ||
-        PyModule_AddObject(m, "TaskPriorityStep", (PyObject *)&TPType) < 0) {
+        PyModule_AddObject(m, "StackStep", (PyObject *)&SSType) < 0) {
         Py_DECREF(m);
         return NULL;
+    }
+    { /* TASK_TYPES: {type_name: code} of the compiled task types (TASK_TABLE's rows) */
+        PyObject *types = PyDict_New();
+        int ok = types != NULL;
+        for (int i = 0; ok && i < N_TASK_TYPES; ++i) {
+            PyObject *code = PyLong_FromLong(i);
+            ok = code && PyDict_SetItemString(types, TASK_TABLE[i].name, code) == 0;
+            Py_XDECREF(code);
+        }
+        if (!ok || PyModule_AddObject(m, "TASK_TYPES", types) < 0) {
+            Py_XDECREF(types);
+            Py_DECREF(m);
+            return NULL;
+        }
     }
     PyObject *r = set_simd(m, Py_True);
     if (!r) {

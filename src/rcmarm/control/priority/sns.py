@@ -37,12 +37,14 @@ from .base import (
     rate_bounds,
 )
 
-__all__ = ["SaturationInNullSpace", "MOVE_TOL", "task_scale"]
+__all__ = ["SaturationInNullSpace", "MOVE_TOL", "SCALE_GAP", "task_scale"]
 
 #: A joint moves with the level (counts in the task scale) when ``|a_j|`` exceeds this share
 #: of the largest ``|a|`` of the free joints. An exact 0 (a joint parallel to a saturated one)
 #: comes out as rounding noise of ~1e-16 of it: relative, so the decision never depends on it.
 MOVE_TOL = 1e-11
+#: A feasible interval of task scales ``[s_lo, s_hi]`` empty by less than this is rounding.
+SCALE_GAP = 1e-12
 
 
 def _in_basis(B: NDArray[np.float64], N: NDArray[np.float64], rcond: float) -> Decomposition:
@@ -85,7 +87,7 @@ def task_scale(a: NDArray[np.float64], b: NDArray[np.float64], lb: NDArray[np.fl
     s_hi = float(smax[j])
     if s_hi >= 1.0:
         s_hi, j = 1.0, -1
-    if s_hi < s_lo - 1e-12 or s_hi < 0.0:
+    if s_hi < s_lo - SCALE_GAP or s_hi < 0.0:
         return -1.0, j
     return s_hi, j
 
@@ -181,8 +183,9 @@ class SaturationInNullSpace(PrioritySolver):
 
     def compile(self) -> tuple[str, tuple[float, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`): ``("sns", (σ₀, λ_max
-        in use, rcond, the saturation's rcond, BOUND_TOL, MOVE_TOL))``."""
-        return "sns", (self.sigma0, self.lambda_in_use, self.rcond, RCOND, BOUND_TOL, MOVE_TOL)
+        in use, rcond, the saturation's rcond, BOUND_TOL, MOVE_TOL, SCALE_GAP))``."""
+        return "sns", (self.sigma0, self.lambda_in_use, self.rcond, RCOND, BOUND_TOL, MOVE_TOL,
+                       SCALE_GAP)
 
     def solve(self, levels: Sequence[Level], lower: NDArray[np.float64] | None = None,
               upper: NDArray[np.float64] | None = None) -> PrioritySolution:

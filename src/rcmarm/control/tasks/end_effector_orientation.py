@@ -83,3 +83,10 @@ class EndEffectorOrientation(Task):
         if self.name != self.type_name:
             out["name"] = self.name
         return out
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): the fixed target rotation
+        (9 numbers, row-major; none to follow the controller's target) and the frame."""
+        f = robot.arm.eef_frame if self.frame is None else robot.frame_id(self.frame)
+        target = () if self.target is None else tuple(np.asarray(self.target).ravel().tolist())
+        return "orientation", target, (f,)

@@ -93,3 +93,12 @@ class EndEffectorPosition(Task):
         if self.name != self.type_name:
             out["name"] = self.name
         return out
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): the point and the fixed
+        target (3 numbers each, zeros when absent); the frame and whether each is given."""
+        f = robot.arm.eef_frame if self.frame is None else robot.frame_id(self.frame)
+        point = (0.0,) * 3 if self.point is None else tuple(self.point.tolist())
+        target = (0.0,) * 3 if self.target is None else tuple(self.target.tolist())
+        return ("position", (*point, *target),
+                (f, int(self.point is not None), int(self.target is not None)))

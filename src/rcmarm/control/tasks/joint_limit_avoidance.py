@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 from .task import Task
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["JointLimitAvoidance", "limit_distance"]
@@ -54,3 +55,8 @@ class JointLimitAvoidance(Task):
 
     def jacobian(self, ctx: TaskContext) -> NDArray[np.float64]:
         return np.eye(ctx.n)
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): the gain (the compiled
+        core takes the centres and spans from the robot's URDF limits)."""
+        return "limit_avoidance", (self.gain,), ()

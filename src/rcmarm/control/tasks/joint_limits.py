@@ -11,6 +11,7 @@ from ...exceptions import ControlError
 from .task import INEQUALITY, Task, _number
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["JointLimits"]
@@ -86,3 +87,8 @@ class JointLimits(Task):
         if self.velocity_scale != 1.0:
             out["velocity_scale"] = self.velocity_scale
         return out
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): gain, margin and velocity
+        scale."""
+        return "joint_limits", (self.gain, self.margin, self.velocity_scale), ()

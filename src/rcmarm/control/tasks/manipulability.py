@@ -16,7 +16,10 @@ if TYPE_CHECKING:
     from ...robot import Robot
     from .context import TaskContext
 
-__all__ = ["Manipulability", "jacobian_derivative", "manipulability_gradient"]
+__all__ = ["Manipulability", "jacobian_derivative", "manipulability_gradient", "DET_TOL"]
+
+#: det(J Jᵀ) at or below this is a singularity: the gradient is returned as zeros.
+DET_TOL = 1e-24
 
 
 def jacobian_derivative(robot: Robot, X: NDArray[np.float64], frame: int
@@ -35,7 +38,7 @@ def manipulability_gradient(J: NDArray[np.float64], dJ: NDArray[np.float64]
     (w ≈ 0) the gradient is returned as zeros."""
     M = J @ J.T
     det = float(np.linalg.det(M))
-    if det <= 1e-24:
+    if det <= DET_TOL:
         return max(det, 0.0) ** 0.5, np.zeros(J.shape[1])
     w = det ** 0.5
     B = np.linalg.solve(M, J).T  # (n, m) = Jᵀ M⁻¹
@@ -83,3 +86,9 @@ class Manipulability(Task):
         if self.frame is not None:
             out["frame"] = self.frame
         return out
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): the gain and the
+        singularity threshold of :func:`manipulability_gradient`, and the frame."""
+        f = robot.arm.eef_frame if self.frame is None else robot.frame_id(self.frame)
+        return "manipulability", (self.gain, DET_TOL), (f,)

@@ -78,3 +78,10 @@ class Posture(Task):
         if self.joints is not None:
             out["joints"] = list(self.joints)
         return out
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): the gain and the
+        reference configuration (:meth:`reference`), and the joint rows it acts on."""
+        ref, rows = self.reference(robot)
+        rows_ = tuple(range(robot.n)) if rows is None else tuple(int(r) for r in rows)
+        return "posture", (self.gain, *np.asarray(ref, dtype=float).tolist()), rows_

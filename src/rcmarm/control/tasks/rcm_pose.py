@@ -11,6 +11,7 @@ from ...kinematics.se3 import pose_error
 from .task import Task, _norm, _pose_or_none
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["RcmPose"]
@@ -63,3 +64,9 @@ class RcmPose(Task):
         if self.name != self.type_name:
             out["name"] = self.name
         return out
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): the pose task's C
+        function on the RCM frame, with the fixed target (16 numbers, row-major) or none."""
+        target = () if self.target is None else tuple(self.target.ravel().tolist())
+        return "pose", target, (robot.arm.rcm_frame,)

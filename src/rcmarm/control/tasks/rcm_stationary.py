@@ -62,3 +62,8 @@ class RcmStationary(Task):
         if self.point is not None:
             out["point"] = self.point.tolist()
         return out
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): its gain and the RCM
+        frame; the incision point is the run's state (``CompiledStack.set_state``)."""
+        return "rcm", (self.gain,), (robot.arm.rcm_frame,)

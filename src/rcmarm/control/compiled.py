@@ -1,0 +1,174 @@
+"""The compiled task-priority step: any stack of built-in tasks, solved by ``sns``, in C.
+
+:func:`compile_stack` turns a stack (the tasks in priority order, as ``TaskPriority.tasks``
+holds them) and its solver into a :class:`CompiledStack`, a ``rcmarm._core.StackStep``: one C
+call per control step that does what ``TaskPriority._step_reference`` does with the same
+decisions (docs/performance.md, "Any stack, compiled").
+
+Each built-in task says how it compiles in its own file, with one method::
+
+    def compile(self, robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        return "rcm", (self.gain,), (robot.arm.rcm_frame,)
+
+the name of its C function (a key of ``rcmarm._core.TASK_TYPES``), its parameters frozen as
+floats, and its int parameters (frame indices, joint rows). The solver does the same
+(:meth:`SaturationInNullSpace.compile`). A task or algorithm without a compiled form raises
+:class:`~rcmarm.exceptions.NotCompilable` naming it; ``TaskPriority(backend="auto")`` then runs
+the numpy step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import fields
+from typing import TYPE_CHECKING, Any
+
+from .. import _core
+from ..exceptions import NotCompilable
+from ..kinematics.fast import compiled_model
+from .controller import STEP_STATUSES, StepResult
+from .params import ResolvedRatesParams
+from .priority.base import RCOND, PrioritySolver
+from .task_priority import _SCALE_TOL, REPORT_FIELDS, TaskReport
+from .tasks import JointLimits, RcmStationary, Task
+from .tasks.task import INEQUALITY
+
+if TYPE_CHECKING:
+    from ..robot import Robot
+
+__all__ = ["CompiledStack", "compile_stack"]
+
+#: A subclass of a compiled class may define these and still compile: they do not change the
+#: math (any other attribute, e.g. ``error`` or ``kind``, may, so such a subclass runs in numpy).
+_NEUTRAL = frozenset({"type_name", "_repr_args", "_abc_impl"})
+
+
+class CompiledStack(_core.StackStep):
+    """A task-priority step for one robot, stack, solver and parameters, in C.
+
+    ``step(q, X_ref) -> StepResult`` runs one control period (the reports in
+    ``StepResult.tasks``, one :class:`~rcmarm.control.task_priority.TaskReport` per task:
+    equality tasks in order, then the inequality tasks); ``set_state(k, state)`` gives task k
+    (its index in the stack) its run state: the rcm task's incision point (3,), None for the
+    others (for the rcm task, None takes the RCM point at the next step). Both are the C
+    methods themselves. Built by :func:`compile_stack`.
+    """
+
+    __slots__ = ()
+
+
+def _owner(cls: type, attr: str) -> type | None:
+    """The class of ``cls``'s MRO that defines ``attr``."""
+    for c in cls.__mro__:
+        if attr in c.__dict__:
+            return c
+    return None
+
+
+def _overridden(obj: Any, owner: type) -> str | None:
+    """The first attribute that a class between ``type(obj)`` and ``owner`` (the class whose
+    ``compile`` it inherits) defines and that may change the math, else None."""
+    for c in type(obj).__mro__:
+        if c is owner:
+            return None
+        for name in c.__dict__:
+            if not (name in _NEUTRAL or (name.startswith("__") and name.endswith("__"))):
+                return name
+    return None
+
+
+def _describe(task: Task) -> str:
+    return f"task {task.name!r} ({type(task).__name__})"
+
+
+def _task_entry(robot: Robot, task: Task) -> tuple[int, tuple[float, ...], tuple[int, ...]]:
+    """(code, floats, ints) of a task's compiled form, or NotCompilable naming it."""
+    owner = _owner(type(task), "compile")
+    if owner is None:
+        raise NotCompilable(f"{_describe(task)} has no compiled form (it defines no "
+                            "compile(robot)); it runs in numpy (backend='auto' or 'reference')")
+    changed = _overridden(task, owner)
+    if changed is not None:
+        raise NotCompilable(f"{_describe(task)} overrides {changed} of {owner.__name__}, so "
+                            f"{owner.__name__}'s compiled form is not its math; it runs in numpy")
+    name, floats, ints = task.compile(robot)
+    code = _core.TASK_TYPES.get(name)
+    if code is None:
+        raise NotCompilable(f"{_describe(task)}: the compiled core has no task type {name!r} "
+                            f"(it has {', '.join(_core.TASK_TYPES)})")
+    return code, tuple(float(x) for x in floats), tuple(int(i) for i in ints)
+
+
+def _solver_entry(solver: PrioritySolver) -> tuple[float, ...]:
+    """The compiled form of the solver (sns), or NotCompilable naming the algorithm."""
+    label = f"algorithm {solver.name!r} ({type(solver).__name__})"
+    owner = _owner(type(solver), "compile")
+    if owner is None:
+        if solver.name == "hqp":
+            raise NotCompilable(f"{label} has no compiled form: it solves one QP per level with "
+                                "qpsolvers (quadprog) and runs in numpy; only sns compiles")
+        raise NotCompilable(f"{label} has no compiled form; only sns compiles")
+    changed = _overridden(solver, owner)
+    if changed is not None:
+        raise NotCompilable(f"{label} overrides {changed} of {owner.__name__}; it runs in numpy")
+    kind, floats = solver.compile()
+    if kind != "sns":
+        raise NotCompilable(f"{label}: the compiled core has no algorithm {kind!r}")
+    return tuple(float(x) for x in floats)
+
+
+def _records() -> tuple:
+    """The result classes the C step builds, with their fields in constructor order."""
+    result_keys = tuple(f.name for f in fields(StepResult))
+    for cls in (StepResult, TaskReport):
+        # The C step fills each instance's __dict__ (object.__new__, no __init__ call): that
+        # is the same object only for a plain dataclass.
+        if hasattr(cls, "__post_init__") or hasattr(cls, "__slots__"):
+            raise NotCompilable(f"{cls.__name__} has __post_init__ or __slots__: the compiled "
+                                "step cannot build it")
+    return StepResult, result_keys, TaskReport, REPORT_FIELDS, STEP_STATUSES
+
+
+def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesParams,
+                  solver: PrioritySolver) -> CompiledStack:
+    """The compiled step of a task-priority stack.
+
+    Args:
+        robot: the robot (with an arm description).
+        tasks: the whole stack in priority order, equality and inequality tasks as
+            ``TaskPriority.tasks`` holds them (with its ``joint_limits``).
+        params: the controller's parameters.
+        solver: the priority solver; only ``sns`` compiles.
+
+    Raises:
+        NotCompilable: a task (named, with its class) or the algorithm has no compiled form.
+    """
+    arm = robot.arm
+    if arm is None:
+        raise NotCompilable("the robot has no arm description (the compiled step reads its "
+                            "end-effector, RCM and insertion frames)")
+    sol = _solver_entry(solver)
+    entries = []
+    levels = []
+    for t in tasks:
+        code, floats, ints = _task_entry(robot, t)
+        ineq = t.kind == INEQUALITY
+        entries.append((code, floats, ints, t.name, t.type_name, bool(t.tracks_target), ineq))
+        if not ineq:
+            levels.append(t)
+    # The hard limits hold whatever the stack says (TaskPriority._default_limits): JointLimits()
+    # as well, unless a JointLimits of gain 1 and full velocity is in the stack.
+    default = any(type(c) is JointLimits and c.gain == 1.0 and c.velocity_scale == 1.0
+                  for c in tasks if c.kind == INEQUALITY)
+    hard = None if default else _task_entry(robot, JointLimits())
+    has_rcm = any(isinstance(t, RcmStationary) for t in levels)  # as TaskPriority._sigma_min
+    depth = params.min_insertion_depth
+    return CompiledStack(
+        compiled_model(robot),
+        (robot.lower, robot.upper, robot.velocity_limit),
+        (params.dt, params.v_max, params.w_max, params.p_eps, params.theta_eps, params.n_t,
+         params.n_r, _SCALE_TOL),
+        (depth, arm.insertion if depth > 0 else -1, arm.insertion_frame, arm.depth_frame,
+         arm.insertion_axis),
+        (arm.eef_frame, arm.rcm_frame, has_rcm, RCOND),
+        sol, tuple(entries), hard, _records())
