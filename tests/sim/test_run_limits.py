@@ -129,6 +129,15 @@ def test_bad_log_every(arm_v1, bad):
         simulate(arm_v1, None, X, log_every=bad)
 
 
+@pytest.mark.parametrize("kw", [{"max_time": True}, {"max_time": "3"}, {"max_time": 10 ** 400},
+                                {"servo_tau": 0.0}, {"stall_window": float("nan")},
+                                {"stall_window": True}])
+def test_bad_times(arm_v1, kw):
+    X = _offset(arm_v1, arm_v1.home, [0.01, 0, 0])
+    with pytest.raises(rcmarm.ControlError, match=next(iter(kw))):
+        simulate(arm_v1, None, X, **kw)
+
+
 @pytest.mark.parametrize("max_time, dt, words", [
     (1e6, 1e-3, ["1e+09 steps", "1e+08"]),       # 11.6 days at 1 kHz
     (1e308, 1e-3, ["inf steps", "1e+08"]),       # max_time / dt overflows

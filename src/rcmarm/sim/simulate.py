@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -11,6 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..control.controller import Controller
 from ..control.factory import make_controller
+from ..control.params import _show
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
 from ..kinematics.fast import compiled_model
 from ..kinematics.se3 import pose_error
@@ -61,7 +63,8 @@ class SimResult:
     Row k > 0 holds the state after step k; the commanded values of step k sit in row k − 1
     (the last row repeats them). With ``log_every = s > 1`` only every s-th step is a row
     (plus the steps that reach a waypoint, and the last one): ``t`` tells which, and
-    ``steps`` is still the number of control steps run.
+    ``steps`` is still the number of control steps run. ``step_count``: that number (None:
+    ``len(t) − 1``); ``log_every``: the decimation of the run.
     """
 
     robot_name: str
@@ -162,11 +165,23 @@ def check_within_limits(robot: Robot, q: ArrayLike, what: str = "q0") -> NDArray
     return a
 
 
+def _seconds(value, name: str) -> float:
+    """A finite time > 0 [s] as a float (not a bool), or ControlError naming it."""
+    try:
+        x = float(value) if isinstance(value, numbers.Real) else math.nan
+    except OverflowError:  # an int beyond the float range
+        x = math.inf
+    if isinstance(value, (bool, np.bool_)) or not (math.isfinite(x) and x > 0):
+        raise ControlError(f"{name} must be a finite number of seconds > 0, got "
+                           f"{_show(value)}")
+    return x
+
+
 def _count(value, name: str) -> int:
     """A positive int (not a bool), or ControlError naming it."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) \
             or value < 1:
-        raise ControlError(f"{name} must be a whole number >= 1, got {value!r}")
+        raise ControlError(f"{name} must be a whole number >= 1, got {_show(value)}")
     return int(value)
 
 
@@ -227,13 +242,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     prm = ctrl.params
     if robot.arm is None:
         raise RcmarmError("simulate needs an arm description (load the arm from its TOML)")
-    if not (isinstance(max_time, (int, float)) and not isinstance(max_time, bool)
-            and math.isfinite(max_time) and max_time > 0):
-        raise ControlError(f"max_time must be a positive number of seconds, got {max_time!r}")
-    if servo_tau is not None and not (math.isfinite(servo_tau) and servo_tau > 0):
-        raise ControlError(f"servo_tau must be > 0 [s], got {servo_tau}")
-    if not (math.isfinite(stall_window) and stall_window > 0):
-        raise ControlError(f"stall_window must be > 0 [s], got {stall_window}")
+    max_time = _seconds(max_time, "max_time")
+    servo_tau = None if servo_tau is None else _seconds(servo_tau, "servo_tau")
+    stall_window = _seconds(stall_window, "stall_window")
     every = _count(log_every, "log_every")
     ratio = max_time / prm.dt
     if not ratio <= MAX_STEPS:
