@@ -26,7 +26,7 @@ def reachable_target(robot, ctrl, rng, frac=0.12):
     span = np.minimum(robot.upper - robot.lower, 2 * np.pi)[js]
     q = robot.home.copy()
     q[js] += rng.uniform(-frac, frac, len(js)) * span
-    return robot.pose(np.clip(q, robot.lower, robot.upper), ctrl.mode.frame(robot))
+    return robot.pose(np.clip(q, robot.lower, robot.upper), ctrl.frame(robot))
 
 
 def main() -> None:

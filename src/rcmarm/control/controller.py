@@ -16,6 +16,7 @@ minimum insertion depth as a lower joint bound (:func:`joint_bounds`).
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar
@@ -23,7 +24,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..exceptions import ControlError, TargetRefused
+from ..exceptions import ArmDescriptionError, ControlError, TargetRefused
 from .params import ResolvedRatesParams
 
 if TYPE_CHECKING:
@@ -146,6 +147,9 @@ def validate_pose(X_ref: ArrayLike) -> NDArray[np.float64]:
 
 def rcm_point(robot: Robot, q: NDArray[np.float64]) -> NDArray[np.float64]:
     """The RCM point (3,) [m] in the base frame at ``q``."""
+    if robot.arm is None:
+        raise ArmDescriptionError("the RCM point needs an arm description (load the arm from "
+                                  "its TOML)")
     return robot.pose(q, robot.arm.rcm_frame)[:3, 3]
 
 
@@ -153,7 +157,7 @@ def check_clearance(robot: Robot, q: NDArray[np.float64], X_ref: NDArray[np.floa
                     params: ResolvedRatesParams) -> None:
     """Refuse a tip target within ``params.rcm_clearance`` of the RCM point at ``q``
     (:class:`TargetRefused` with the distance)."""
-    d = float(np.linalg.norm(X_ref[:3, 3] - rcm_point(robot, q)))
+    d = math.hypot(*(X_ref[:3, 3] - rcm_point(robot, q)))  # no overflow far away
     if d < params.rcm_clearance:
         raise TargetRefused(
             f"target refused: {d * 1e3:.3g} mm from the RCM point (the clearance is "

@@ -45,7 +45,7 @@ class Immutable:
                 object.__setattr__(self, "_init_args", params)
                 object.__setattr__(self, "_frozen", True)
 
-        cls.__init__ = wrapped  # type: ignore[misc]
+        setattr(cls, "__init__", wrapped)  # noqa: B010 (a method assignment mypy refuses)
 
     def __setattr__(self, name: str, value: Any) -> None:
         if self.__dict__.get("_frozen", False):

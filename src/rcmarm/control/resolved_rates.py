@@ -75,7 +75,7 @@ class ResolvedRates(Controller):
             if solver not in SOLVERS:
                 raise ControlError(f"unknown solver {solver!r}; valid: {', '.join(SOLVERS)}")
             if solver == "dls":
-                solver = SOLVERS[solver](self.params.sigma_damping, self.params.lambda_max)
+                solver = DampedLeastSquares(self.params.sigma_damping, self.params.lambda_max)
             else:
                 solver = SOLVERS[solver]()
         self.solver = solver
@@ -132,14 +132,15 @@ class ResolvedRates(Controller):
             warnings.warn(f"ResolvedRates: {why}; the step runs in numpy (slower)",
                           RcmarmWarning, stacklevel=3)
             return (robot, model, None)
-        prm, arm = self.params, self.mode._arm(robot)
+        prm, arm, sol = self.params, self.mode._arm(robot), self.solver
+        assert isinstance(sol, DampedLeastSquares) and kind is not None
         ins = arm.insertion if prm.min_insertion_depth > 0 else -1
         stepper = _core.Stepper(
             model, kind, self.mode.frame(robot),
             np.array(self.mode.joints(robot), dtype=np.int64),
             robot.lower, robot.upper, robot.velocity_limit,
             (prm.dt, prm.v_max, prm.w_max, prm.p_eps, prm.theta_eps, prm.n_t, prm.n_r,
-             self.solver.sigma0, self.solver.lambda_max, prm.min_insertion_depth),
+             sol.sigma0, sol.lambda_max, prm.min_insertion_depth),
             ins, arm.insertion_frame, arm.depth_frame, arm.rcm_frame, arm.car_frame,
             arm.insertion_axis, arm.roll_axis)
         return (robot, model, stepper)

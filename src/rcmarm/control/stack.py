@@ -45,7 +45,8 @@ class StackSpec:
 
 
 def _parameters(cls: type) -> list[str]:
-    return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+    """The constructor's parameter names."""
+    return list(inspect.signature(cls).parameters)
 
 
 def make_task(type_name: str, **params: object) -> Task:
@@ -59,7 +60,7 @@ def make_task(type_name: str, **params: object) -> Task:
     if bad:
         raise ControlError(f"task {type_name!r}: unknown parameter(s) {', '.join(bad)}; valid: "
                            f"{', '.join(valid)}")
-    return cls(**params)
+    return cls(**params)  # type: ignore[arg-type]  # checked by name above; values by the task
 
 
 def _parse_value(text: str) -> object:

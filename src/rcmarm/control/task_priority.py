@@ -193,6 +193,8 @@ class TaskPriority(Controller):
 
     _kernel: Any = None
     _run: _Run | None = None
+    _levels: tuple[Task, ...] = ()  # the equality tasks (set with ``tasks``)
+    _constraints: tuple[Task, ...] = ()  # the inequality tasks
 
     # ---------------------------------------------------------------- the contract
     def frame(self, robot: Robot) -> int:
@@ -242,7 +244,8 @@ class TaskPriority(Controller):
         if k is None or k[0] is not robot:
             k = self._build_kernel(robot)
         st = self._step_reference(robot, q, X_ref) if k[2] is None else k[2].step(q, X_ref)
-        run.q_in, run.q_out, run.qd = q, st.q, st.qd
+        # a copy: a caller that writes the next measurement into the same buffer is still seen
+        run.q_in, run.q_out, run.qd = np.array(q, dtype=float), st.q, st.qd
         return st
 
     def _jumped(self, q: ArrayLike) -> bool:
@@ -267,13 +270,8 @@ class TaskPriority(Controller):
         _arm(robot)
         kern = None
         if self.backend != "reference":
+            from .compiled import compile_stack  # imports this module: a late import
             try:
-                from .compiled import compile_stack  # the compiled core's glue
-            except ImportError:  # TEMPORARY until control/compiled.py lands
-                compile_stack = None
-            try:
-                if compile_stack is None:
-                    raise NotCompilable("the compiled stack is not built yet")
                 kern = compile_stack(robot, self.tasks, self.params, self.solver)
             except NotCompilable as e:
                 if self.backend == "fast":
@@ -313,7 +311,7 @@ class TaskPriority(Controller):
         cons = []
         for c in self._constraints:
             ct = c.compute(ctx)
-            if ct.J.shape != (robot.n, robot.n):
+            if ct.J.shape != (robot.n, robot.n) or ct.lower is None or ct.upper is None:
                 raise ControlError(f"inequality task {c.name!r}: only bounds on the joint "
                                    "rates (J = I) are supported")
             lb, ub = np.maximum(lb, ct.lower), np.minimum(ub, ct.upper)
@@ -379,6 +377,7 @@ class TaskPriority(Controller):
                 out.append(TaskReport(t.name, t.type_name, res, lr.scale * s_all, lr.rank,
                                       lr.sigma_min, lr.damping))
         for c, ct in zip(self._constraints, cons, strict=True):
+            assert ct.lower is not None and ct.upper is not None
             v = ct.J @ qd
             viol = float(max(0.0, np.max(ct.lower - v), np.max(v - ct.upper)))
             out.append(TaskReport(c.name, c.type_name, viol))

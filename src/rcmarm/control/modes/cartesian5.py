@@ -7,6 +7,8 @@ the roll-axis direction it asks for is the axis as the target frame would carry 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..twist import angular_velocity, linear_velocity
@@ -52,4 +54,4 @@ class Cartesian5(ControlMode):
         J = self.frame_jacobian(robot, X, arm.rcm_frame, self.joints(robot))
         E = _perp_basis(z)
         return ModeTask(np.vstack([J[:3], E @ J[3:]]), np.concatenate([v, E @ w]),
-                        float(np.linalg.norm(p_e)), theta)
+                        math.hypot(*p_e), theta)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from ..twist import twist_from_poses
 from .base import ControlMode, ModeTask
 
@@ -22,4 +24,4 @@ class Cartesian6(ControlMode):
         t, p_e, rv = twist_from_poses(X_ref, X[arm.rcm_frame], prm)
         # J_car6 (eq. 8) is written at p_car; the driven point is the RCM point.
         J = self.frame_jacobian(robot, X, arm.rcm_frame, self.joints(robot))
-        return ModeTask(J, t, float(p_e @ p_e) ** 0.5, float(rv @ rv) ** 0.5)
+        return ModeTask(J, t, math.hypot(*p_e), math.hypot(*rv))  # no overflow (1e200 m)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from ..twist import twist_from_poses
 from .base import ControlMode, ModeTask
 
@@ -21,4 +23,4 @@ class Full(ControlMode):
         f = self.frame(robot)
         t, p_e, rv = twist_from_poses(X_ref, X[f], prm)
         J = self.frame_jacobian(robot, X, f, self.joints(robot))  # J_all (eq. 14)
-        return ModeTask(J, t, float(p_e @ p_e) ** 0.5, float(rv @ rv) ** 0.5)
+        return ModeTask(J, t, math.hypot(*p_e), math.hypot(*rv))  # no overflow (1e200 m)

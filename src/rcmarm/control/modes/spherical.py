@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from ..twist import twist_from_poses
 from .base import ControlMode, ModeTask
 
@@ -20,4 +22,4 @@ class Spherical(ControlMode):
         f = self.frame(robot)
         t, p_e, rv = twist_from_poses(X_ref, X[f], prm)
         J = self.frame_jacobian(robot, X, f, self.joints(robot))  # J_rcm (eq. 13)
-        return ModeTask(J, t, float(p_e @ p_e) ** 0.5, float(rv @ rv) ** 0.5)
+        return ModeTask(J, t, math.hypot(*p_e), math.hypot(*rv))  # no overflow (1e200 m)

@@ -118,8 +118,10 @@ class Task(Immutable, ABC):
         """The solver terms at this step."""
         J = self.jacobian(ctx)
         if self.kind == INEQUALITY:
-            lo, hi = self.bounds(ctx)
-            return TaskTerms(J, np.zeros(J.shape[0]), lo, hi)
+            b = self.bounds(ctx)
+            if b is None:
+                raise ControlError(f"inequality task {self.name!r} gives no bounds")
+            return TaskTerms(J, np.zeros(J.shape[0]), b[0], b[1])
         return TaskTerms(J, self.velocity(ctx))
 
     def _repr_args(self) -> dict[str, object]:
