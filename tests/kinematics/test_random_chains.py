@@ -43,6 +43,9 @@ def urdf_trees(draw) -> str:
         xyz = draw(_vec(-1.0, 1.0))
         rpy = draw(_vec(-math.pi, math.pi))
         axis = draw(_vec(-2.0, 2.0).filter(lambda a: math.hypot(*a) > 0.1))
+        # Pinocchio's URDF parser snaps an axis within ~1e-12 of a coordinate axis to it
+        # (rcmarm keeps the component); keep clear of that band so the oracle is exact.
+        axis = tuple(0.0 if abs(c) < 1e-6 else c for c in axis)
         parts = [f'<joint name="J{i}" type="{jtype}">', f'<parent link="{parent}"/>',
                  f'<child link="{child}"/>',
                  f'<origin xyz="{xyz[0]!r} {xyz[1]!r} {xyz[2]!r}" '
