@@ -430,8 +430,12 @@ def _print_warnings(caught: list[warnings.WarningMessage]) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI. Warnings are printed after a command that succeeds; a failed command prints
     only its one-line error (the viewer, which runs until stopped, prints them as they come)."""
+    from .control.controller import SlowPathWarning
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
+        # an option chosen on the command line (pinv, hqp) runs in numpy: no notice needed
+        warnings.simplefilter("ignore", SlowPathWarning)
         try:
             parser = build_parser()
             args = parser.parse_args(argv)

@@ -127,7 +127,7 @@ def test_backend_fast_refuses_what_has_no_compiled_form(arm_v1):
     with pytest.raises(NotCompilable, match="pinv"):
         ResolvedRates("spherical", solver="pinv", backend="fast").step(
             arm_v1, arm_v1.home, arm_v1.pose(arm_v1.home, "Link13"))
-    with pytest.warns(rcmarm.RcmarmWarning, match="numpy"):
+    with pytest.warns(rcmarm.control.SlowPathWarning, match="numpy"):
         ResolvedRates("spherical", solver="pinv").step(
             arm_v1, arm_v1.home, arm_v1.pose(arm_v1.home, "Link13"))
     with pytest.raises(rcmarm.ControlError, match="backend"):

@@ -4,6 +4,7 @@ controller, its tasks and prioritized solvers."""
 from .controller import BACKENDS as BACKENDS
 from .controller import STEP_STATUSES as STEP_STATUSES
 from .controller import Controller as Controller
+from .controller import SlowPathWarning as SlowPathWarning
 from .controller import StepResult as StepResult
 from .factory import make_controller as make_controller
 from .modes import MODES as MODES

@@ -25,12 +25,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ArmDescriptionError, ControlError, TargetRefused
+from ..model.urdf import RcmarmWarning
 from .params import ResolvedRatesParams
 
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["Controller", "StepResult", "STEP_STATUSES", "BACKENDS", "validate_pose",
+__all__ = ["Controller", "StepResult", "STEP_STATUSES", "BACKENDS", "SlowPathWarning",
+           "validate_pose",
            "target_array", "check_clearance", "joint_bounds", "rcm_point"]
 
 #: Per-step statuses: ``converged`` (inside p_eps and θ_eps: no motion), ``moving``,
@@ -42,6 +44,12 @@ STEP_STATUSES = ("converged", "moving", "limited", "stalled")
 #: ``fast``: the compiled core, or an error naming what cannot be compiled; ``auto``: the
 #: compiled core where possible, else numpy with a warning; ``reference``: always numpy.
 BACKENDS = ("fast", "auto", "reference")
+
+
+class SlowPathWarning(RcmarmWarning):
+    """``backend="auto"`` runs the numpy step: the controller holds a part with no compiled
+    form (a speed notice; ``backend="reference"`` asks for numpy without it)."""
+
 
 #: A target's rotation may differ from a rotation matrix by this much (|RᵀR − I|, det).
 _ROT_TOL = 1e-6

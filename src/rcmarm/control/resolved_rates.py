@@ -11,10 +11,10 @@ from numpy.typing import ArrayLike
 from .. import _core
 from ..exceptions import ControlError, NotCompilable
 from ..kinematics.fast import compiled_model
-from ..model.urdf import RcmarmWarning
 from .controller import (
     STEP_STATUSES,
     Controller,
+    SlowPathWarning,
     StepResult,
     _check_backend,
     joint_bounds,
@@ -130,7 +130,7 @@ class ResolvedRates(Controller):
                 raise NotCompilable(f"ResolvedRates(backend='fast'): {why}; use "
                                     "backend='auto' or 'reference' for the numpy step")
             warnings.warn(f"ResolvedRates: {why}; the step runs in numpy (slower)",
-                          RcmarmWarning, stacklevel=3)
+                          SlowPathWarning, stacklevel=3)
             return (robot, model, None)
         prm, arm, sol = self.params, self.mode._arm(robot), self.solver
         assert isinstance(sol, DampedLeastSquares) and kind is not None
@@ -190,7 +190,7 @@ class ResolvedRates(Controller):
         scale = min(scale, float(rv.min()) if rv.size else 1.0)
         dq = qd * scale * prm.dt
         nxt = qj + dq
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # unused entries
             over = np.where(nxt > hi, (hi - qj) / dq, 1.0)
             under = np.where(nxt < lo, (lo - qj) / dq, 1.0)
         s_pos = float(min(over.min(), under.min())) if len(joints) else 1.0

@@ -20,9 +20,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ArmDescriptionError, ControlError, NotCompilable
-from ..model.urdf import RcmarmWarning
 from .controller import (
     Controller,
+    SlowPathWarning,
     StepResult,
     _check_backend,
     joint_bounds,
@@ -277,7 +277,7 @@ class TaskPriority(Controller):
                 if self.backend == "fast":
                     raise
                 warnings.warn(f"TaskPriority: {e}; the step runs in numpy (slower)",
-                              RcmarmWarning, stacklevel=4)
+                              SlowPathWarning, stacklevel=4)
         k = (robot, None, kern)
         self._kernel = k
         if kern is not None and self._run is not None and self._run.robot is robot:
