@@ -211,10 +211,8 @@ class Robot:
     def pose(self, q: ArrayLike, frame: str | int) -> NDArray[np.float64]:
         """Pose (4, 4) of one frame in the base frame (only the frame's chain is evaluated)."""
         if type(frame) is not int:  # an int goes straight to C, which checks its range
-            try:
-                frame = self._frame_index[frame]
-            except (KeyError, TypeError):
-                frame = self.frame_id(frame)
+            i = self._frame_index.get(frame) if isinstance(frame, str) else None
+            frame = self.frame_id(frame) if i is None else i
         return self._fast.pose(q, frame)
 
     def fk_batch(self, Q: ArrayLike, frame: str | int | None = None, *,
@@ -234,10 +232,8 @@ class Robot:
         frame's own coordinates and fixed to it. Coupling applied: ``J = J_urdf A``.
         """
         if type(frame) is not int:
-            try:
-                frame = self._frame_index[frame]
-            except (KeyError, TypeError):
-                frame = self.frame_id(frame)
+            i = self._frame_index.get(frame) if isinstance(frame, str) else None
+            frame = self.frame_id(frame) if i is None else i
         return self._fast.jacobian(q, frame, point)
 
     def jacobian_batch(self, Q: ArrayLike, frame: str | int, *,

@@ -183,6 +183,7 @@ class FastModel(_core.Model):
         sequence, (N, n_frames, 4, 4) for None. ``out`` (e.g. a np.memmap) receives them."""
         Qa = self._rows(Q)
         N = Qa.shape[0]
+        shape: tuple[int, ...]  # (N, 4, 4) or (N, k, 4, 4)
         if frames is None:
             sel, shape = list(range(self.n_frames)), (N, self.n_frames, 4, 4)
         elif isinstance(frames, (int, np.integer)):

@@ -26,6 +26,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,7 +64,12 @@ class ArmDescription:
     coupling: dict[str, Mimic] = field(default_factory=dict)
 
 
+@overload
+def _str(d: dict, key: str, path: Path, required: Literal[True] = ...) -> str: ...
+@overload
+def _str(d: dict, key: str, path: Path, required: bool) -> str | None: ...
 def _str(d: dict, key: str, path: Path, required: bool = True) -> str | None:
+    """``d[key]``, a non-empty string; None when absent and not ``required``."""
     v = d.get(key)
     if v is None:
         if required:

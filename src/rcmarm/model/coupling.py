@@ -135,9 +135,9 @@ def build_coupling(moving_joints: Sequence[str], mimics: Mapping[str, Mimic]) ->
     source = np.zeros(n_u, dtype=np.intp)
     mult = np.zeros(n_u)
     for i, name in enumerate(moving):
-        src, m, o = resolve(name)
+        src, gain, o = resolve(name)
         j = act_index[src]
-        A[i, j], b[i], source[i], mult[i] = m, o, j, m
+        A[i, j], b[i], source[i], mult[i] = gain, o, j, gain
     for arr in (A, b, mult, source):
         arr.setflags(write=False)
     return Coupling(tuple(moving), tuple(actuated), A, b, source, mult)

@@ -4,18 +4,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TypeAlias
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import ArmDescriptionError, FrameNotFoundError, JointNotFoundError
-from .urdf import UrdfModel
+from .urdf import UrdfJoint, UrdfModel
 
 __all__ = ["KinematicTree", "FIXED", "REVOLUTE", "PRISMATIC"]
 
 FIXED, REVOLUTE, PRISMATIC = 0, 1, 2
 _TYPE_CODE = {"fixed": FIXED, "revolute": REVOLUTE, "continuous": REVOLUTE,
               "prismatic": PRISMATIC}
+
+# What leads from a frame to a child frame: a URDF joint, or an extra fixed frame (name, X).
+_Child: TypeAlias = "UrdfJoint | tuple[str, NDArray[np.float64]]"
 
 
 @dataclass(frozen=True)
@@ -106,15 +110,22 @@ class KinematicTree:
                   extra_frames: tuple[tuple[str, str, NDArray[np.float64]], ...] = ()
                   ) -> KinematicTree:
         """Compile a parsed URDF, plus fixed ``(name, parent_frame, X_parent_frame)`` frames."""
-        by_parent: dict[str, list] = {}
-        for j in urdf.joints:
-            by_parent.setdefault(j.parent, []).append(j)
+        by_parent: dict[str, list[_Child]] = {}
+        for uj in urdf.joints:
+            by_parent.setdefault(uj.parent, []).append(uj)
         for name, parent, X in extra_frames:
             by_parent.setdefault(parent, []).append((name, X))
-        names, jnames, parent_idx, jtype, X0, axis, qidx, moving, moving_frame = (
-            [], [], [], [], [], [], [], [], [])
+        names: list[str] = []
+        jnames: list[str | None] = []
+        parent_idx: list[int] = []
+        jtype: list[int] = []
+        X0: list[NDArray[np.float64]] = []
+        axis: list[NDArray[np.float64]] = []
+        qidx: list[int] = []
+        moving: list[str] = []
+        moving_frame: list[int] = []
 
-        stack = [(urdf.root, -1, None)]
+        stack: list[tuple[str, int, _Child | None]] = [(urdf.root, -1, None)]
         while stack:
             link, pidx, j = stack.pop()
             idx = len(names)
@@ -150,13 +161,16 @@ class KinematicTree:
                     stack.append((c[0], idx, c))
                 else:
                     stack.append((c.child, idx, c))
-        arrays = dict(parent=np.array(parent_idx, dtype=np.intp),
-                      jtype=np.array(jtype, dtype=np.int8), X0=np.array(X0),
-                      axis=np.array(axis), qidx=np.array(qidx, dtype=np.intp),
-                      moving_frame=np.array(moving_frame, dtype=np.intp))
-        for a in arrays.values():
+        parent_a = np.array(parent_idx, dtype=np.intp)
+        jtype_a = np.array(jtype, dtype=np.int8)
+        X0_a, axis_a = np.array(X0), np.array(axis)
+        qidx_a = np.array(qidx, dtype=np.intp)
+        moving_frame_a = np.array(moving_frame, dtype=np.intp)
+        for a in (parent_a, jtype_a, X0_a, axis_a, qidx_a, moving_frame_a):
             a.setflags(write=False)
         if len(set(names)) != len(names):
             dup = sorted({n for n in names if names.count(n) > 1})
             raise ArmDescriptionError(f"duplicate frame names {dup}")
-        return cls(tuple(names), tuple(jnames), moving_joint_names=tuple(moving), **arrays)
+        return cls(tuple(names), tuple(jnames), parent=parent_a, jtype=jtype_a, X0=X0_a,
+                   axis=axis_a, qidx=qidx_a, moving_joint_names=tuple(moving),
+                   moving_frame=moving_frame_a)

@@ -12,6 +12,7 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal, overload
 from urllib.parse import unquote, urlparse
 from xml.etree.ElementTree import Element
 
@@ -92,7 +93,16 @@ class UrdfModel:
     warnings: tuple[str, ...] = field(default=())
 
 
+_Rgba = tuple[float, float, float, float]
+
+
+@overload
+def _floats(text: str | None, n: Literal[3], what: str,
+            default: tuple[float, float, float]) -> tuple[float, float, float]: ...
+@overload
+def _floats(text: str | None, n: Literal[4], what: str, default: _Rgba) -> _Rgba: ...
 def _floats(text: str | None, n: int, what: str, default: tuple[float, ...]) -> tuple[float, ...]:
+    """``n`` finite numbers from ``text`` (``default`` when the attribute is absent)."""
     if text is None:
         return default
     parts = text.split()
@@ -170,8 +180,9 @@ def resolve_mesh_path(filename: str, base_dir: Path | None) -> Path | None:
     return None
 
 
-def _visuals(link_el: Element, base_dir: Path | None, materials: dict, missing: list[str]):
-    out = []
+def _visuals(link_el: Element, base_dir: Path | None, materials: dict[str, _Rgba],
+             missing: list[str]) -> tuple[Visual, ...]:
+    out: list[Visual] = []
     lname = link_el.get("name")
     for v in link_el.findall("visual"):
         origin = _origin(v.find("origin"), f"link {lname!r} visual")
@@ -179,14 +190,15 @@ def _visuals(link_el: Element, base_dir: Path | None, materials: dict, missing: 
         if geom is None or len(geom) == 0:
             continue
         g = geom[0]
-        rgba = None
+        rgba: _Rgba | None = None
         mat = v.find("material")
         if mat is not None:
             c = mat.find("color")
+            mname = mat.get("name")
             if c is not None:
                 rgba = _floats(c.get("rgba"), 4, f"link {lname!r} material", (0.7,) * 4)
-            elif mat.get("name") in materials:
-                rgba = materials[mat.get("name")]
+            elif mname is not None and mname in materials:
+                rgba = materials[mname]
         if g.tag == "mesh":
             fn = g.get("filename")
             if not fn:
@@ -224,9 +236,11 @@ def _joint(el: Element, notes: list[str]) -> UrdfJoint:
         raise URDFError(f"joint {name!r}: unknown joint type {jtype!r} "
                         f"(supported: {', '.join(SUPPORTED_JOINT_TYPES)})")
     parent_el, child_el = el.find("parent"), el.find("child")
-    if parent_el is None or not parent_el.get("link"):
+    parent = parent_el.get("link") if parent_el is not None else None
+    if not parent:
         raise URDFError(f"joint {name!r}: missing <parent link=...>")
-    if child_el is None or not child_el.get("link"):
+    child = child_el.get("link") if child_el is not None else None
+    if not child:
         raise URDFError(f"joint {name!r}: missing <child link=...>")
     origin = _origin(el.find("origin"), f"joint {name!r}")
     axis = np.array([1.0, 0.0, 0.0])
@@ -275,8 +289,8 @@ def _joint(el: Element, notes: list[str]) -> UrdfJoint:
             raise URDFError(f"joint {name!r}: a fixed joint cannot mimic {src!r}")
         mimic = Mimic(src, _float(m.get("multiplier"), f"joint {name!r} mimic multiplier", 1.0),
                       _float(m.get("offset"), f"joint {name!r} mimic offset", 0.0))
-    return UrdfJoint(name, jtype, parent_el.get("link"), child_el.get("link"), origin, axis,
-                     lower, upper, velocity, effort, mimic)
+    return UrdfJoint(name, jtype, parent, child, origin, axis, lower, upper, velocity, effort,
+                     mimic)
 
 
 def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = None,
@@ -293,11 +307,12 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
     notes: list[str] = []
     missing: list[str] = []
     base = Path(base_dir) if base_dir is not None else None
-    materials = {}
+    materials: dict[str, _Rgba] = {}
     for mat in root.findall("material"):
         c = mat.find("color")
-        if mat.get("name") and c is not None:
-            materials[mat.get("name")] = _floats(c.get("rgba"), 4, "material", (0.7,) * 4)
+        mname = mat.get("name")
+        if mname and c is not None:
+            materials[mname] = _floats(c.get("rgba"), 4, "material", (0.7,) * 4)
 
     links: list[UrdfLink] = []
     seen_links: set[str] = set()
@@ -348,9 +363,9 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
         children.setdefault(j.parent, []).append(j.child)
     reached, stack = {roots[0]}, [roots[0]]
     while stack:
-        for c in children.get(stack.pop(), []):
-            reached.add(c)
-            stack.append(c)
+        for ch in children.get(stack.pop(), []):
+            reached.add(ch)
+            stack.append(ch)
     if len(reached) != len(links):
         lost = sorted(set(seen_links) - reached)
         raise URDFError(f"the joints form a cycle: links {lost} are not reachable from the "

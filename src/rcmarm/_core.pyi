@@ -1,0 +1,137 @@
+"""Type stub of ``rcmarm._core``, the compiled kinematics and resolved-rates kernels
+(src/rcmarm/_core.c; the Python side is rcmarm/kinematics/fast.py).
+
+Typed here: ``Model``, ``Stepper`` and the module functions of ``module_methods``. Any other
+name of the extension (types being added to _core.c) types as ``Any`` through the module
+``__getattr__`` below.
+"""
+
+from collections.abc import Sequence
+from typing import Any, Literal, SupportsIndex
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+class Model:
+    """The kinematic model in C: KinematicTree arrays and the joint coupling.
+
+    Frames are indices (``read_frame``: anything with ``__index__`` in ``[0, n_frames)``,
+    else FrameNotFoundError). ``q`` is any sequence of ``n`` numbers.
+    """
+
+    def __init__(
+        self,
+        parent: ArrayLike,
+        jtype: ArrayLike,
+        X0: ArrayLike,
+        axis: ArrayLike,
+        qidx: ArrayLike,
+        source: ArrayLike,
+        multiplier: ArrayLike,
+        offset: ArrayLike,
+        joint_names: tuple[str, ...],
+        frame_names: tuple[str, ...],
+    ) -> None: ...
+    @property
+    def n(self) -> int:
+        """Number of actuated joints."""
+    @property
+    def n_frames(self) -> int:
+        """Number of frames."""
+    def pose(self, q: ArrayLike, frame: SupportsIndex, /) -> NDArray[np.float64]:
+        """(4, 4) pose of the frame in the base frame."""
+    def fk_all(self, q: ArrayLike, /) -> NDArray[np.float64]:
+        """(n_frames, 4, 4) poses of every frame."""
+    def poses(self, q: ArrayLike, frames: Sequence[SupportsIndex], /) -> NDArray[np.float64]:
+        """(len(frames), 4, 4)."""
+    def jacobian(
+        self, q: ArrayLike, frame: SupportsIndex, point: ArrayLike | None, /
+    ) -> NDArray[np.float64]:
+        """(6, n) coupled geometric Jacobian, rows [v; w]; point None or 3 coordinates in the
+        frame."""
+    def fk_rows(
+        self, Q: NDArray[np.float64], frames: Sequence[SupportsIndex], out: NDArray[np.float64], /
+    ) -> None:
+        """Poses (N, len(frames), 4, 4) of the rows of Q (aligned float64, any strides) into
+        out (writable, C-contiguous float64); one thread, releases the GIL."""
+    def jacobian_rows(
+        self, Q: NDArray[np.float64], frame: SupportsIndex, out: NDArray[np.float64], /
+    ) -> None:
+        """Jacobians (N, 6, n) of the frame's origin into out; one thread, releases the GIL."""
+
+class Stepper:
+    """A resolved-rates step with the DLS solver, for one robot, mode and parameters."""
+
+    def __init__(
+        self,
+        model: Model,
+        kind: int,
+        frame: int,
+        joints: ArrayLike,
+        lower: ArrayLike,
+        upper: ArrayLike,
+        velocity: ArrayLike,
+        params: tuple[float, float, float, float, float, float, float, float, float, float],
+        ins: int,
+        ins_frame: int,
+        wrist_frame: int,
+        rcm_frame: int,
+        car_frame: int,
+        ins_axis: ArrayLike,
+        car_axis: ArrayLike,
+        /,
+    ) -> None:
+        """``params``: (dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, sigma0, lambda_max,
+        min_depth); ``ins`` -1 for no depth bound."""
+    def step(
+        self,
+        q: ArrayLike,
+        X_ref: ArrayLike,
+        q_next: NDArray[np.float64] | None = None,
+        qd: NDArray[np.float64] | None = None,
+        twist: NDArray[np.float64] | None = None,
+        /,
+    ) -> tuple[
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        int,
+        float,
+        float,
+        float,
+        float,
+        float,
+        tuple[str, ...],
+    ]:
+        """(q_next, qd, twist, status, position_error, orientation_error, sigma_min, damping,
+        scale, blocked): status indexes STEP_STATUSES, blocked the joint names."""
+
+def set_errors(
+    configuration_error: type[BaseException],
+    frame_not_found_error: type[BaseException],
+    control_error: type[BaseException],
+    /,
+) -> None:
+    """The exception classes the kernels raise."""
+
+def _set_simd(use_avx2: object, /) -> bool:
+    """Choose the batch kernels; returns the resulting choice (AVX2 only where the CPU has
+    it)."""
+
+def simd() -> Literal["avx2+fma", "baseline"]:
+    """The batch kernels in use."""
+
+def _sincos(x: ArrayLike, /) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(sin x, cos x) with the FK's kernel, x 1-D (tests)."""
+
+def _dls(
+    J: ArrayLike, t: ArrayLike, sigma0: float, lambda_max: float, /
+) -> tuple[NDArray[np.float64], float, float]:
+    """(qd, sigma_min, lambda): the step's DLS solve (tests)."""
+
+def _svd_full(
+    B: ArrayLike, /
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """(sig, Ut, W): the task-priority step's SVD, B = Ut.T diag(sig) W[:, :p].T (tests)."""
+
+def __getattr__(name: str) -> Any: ...
