@@ -401,8 +401,8 @@ class _Log:
         self.codes: dict[str, int] = {}
 
     def _arrays(self) -> list[NDArray]:
-        out = [self.t, self.q, self.qd, self.perr, self.oerr, self.smin, self.wp, self.code,
-               *self.tasks.values()]
+        out: list[NDArray] = [self.t, self.q, self.qd, self.perr, self.oerr, self.smin,
+                              self.wp, self.code, *self.tasks.values()]
         return out + [a for a in (self.twist, self.target) if a is not None]
 
     def _resize(self, rows: int) -> None:
@@ -471,6 +471,7 @@ class _Log:
         if N > 1:  # the last row's command did not run: show the state, zero rates
             self.qd[-1] = 0.0
         arm = robot.arm
+        assert arm is not None  # simulate refuses a robot without one
         model = compiled_model(robot)
         eef, frame_pose = np.empty((N, 4, 4)), np.empty((N, 4, 4))
         model.fk_rows(self.q, (arm.eef_frame,), eef)

@@ -119,6 +119,7 @@ class HierarchicalQP(PrioritySolver):
             u_free = d.inverse(lam) @ rhs
             x = qd + Z @ u_free
             s = 1.0
+            u: NDArray[np.float64] | None
             if np.all(x >= lb - BOUND_TOL) and np.all(x <= ub + BOUND_TOL):
                 u = u_free
             else:
@@ -126,9 +127,9 @@ class HierarchicalQP(PrioritySolver):
                 if d.rank == A.shape[0]:
                     u, s = self._scaled(A, lv.t, lv.J @ qd, Z, qd, lb, ub)
                 if u is None:
-                    u = self._least_squares(A, rhs, Z, qd, lb, ub, lam)
-                    if u is None:  # cannot happen with q̇_{k−1} feasible; stay safe
-                        u = np.zeros(r)
+                    u_ls = self._least_squares(A, rhs, Z, qd, lb, ub, lam)
+                    # None cannot happen with q̇_{k−1} feasible; stay safe
+                    u = np.zeros(r) if u_ls is None else u_ls
                     full = float(np.linalg.norm(A @ u_free))
                     s = min(1.0, float(np.linalg.norm(A @ u)) / full) if full > 0 else 1.0
             qd = qd + Z @ u
