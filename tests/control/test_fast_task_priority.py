@@ -1,16 +1,17 @@
-"""The compiled task-priority step (``rcmarm._core.TaskPriorityStep``) against
-``TaskPriority._step_reference``: the default stack (rcm > pose > limit_avoidance, joint_limits at
-every level) with the sns algorithm.
+"""The compiled task-priority step (``rcmarm.control.compiled``, ``rcmarm._core.StackStep``)
+against ``TaskPriority._step_reference`` for the default stack (rcm > pose > limit_avoidance,
+joint_limits at every level) with the sns algorithm, in depth; tests/control/test_compiled_stack.py
+covers the other stacks.
 
 Many random (q, target, incision point) triples on the bundled arm and the PSM: near home, at
 random, joints at and near their limits (saturation, task scaling), near-singular configurations
 (damping), converged targets, the slow-down zones and saturated speeds, RCM drift to correct, and
-non-default task and solver parameters. The same status, ranks and blocked joints; q_next to 1e-14,
-q̇, the twist and every task's residual, scale, σ_min and damping to 1e-11 (observed ≤ 3e-12).
-
-Where the two differ, the reference must have met a tie that rounding noise decides (detected by
-re-running it instrumented, :class:`Ties`); docs/performance.md lists them. Also: the SVD kernel,
-the backend selection and rebuilding, errors, the report objects and whole simulations.
+non-default task and solver parameters. In every sample the same status, ranks and blocked joints
+(no ties: sns makes its decisions with tolerances that rounding noise cannot cross, and returns
+the rounding of an exact 0 as 0); q_next to 1e-13, q̇, the twist and every task's residual, scale,
+σ_min and damping to 1e-10. Observed: q_next ≤ 5e-16, q̇ ≤ 1.3e-13, reports ≤ 2.1e-13; without
+damping (plain pseudo-inverses near singularities) q̇ ≤ 4.4e-11. Also: the SVD kernel, the backend
+selection and rebuilding, errors, the report objects and whole simulations.
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ import rcmarm
 from helpers import random_q
 from rcmarm import _core
 from rcmarm.control import ResolvedRatesParams, TaskPriority
+from rcmarm.control.compiled import CompiledStack, compile_stack
+from rcmarm.control.controller import joint_bounds
 from rcmarm.control.priority import SaturationInNullSpace
-from rcmarm.control.priority import base as priority_base
-from rcmarm.control.priority import sns as sns_module
 from rcmarm.control.task_priority import TaskReport
 from rcmarm.control.tasks import (
     EndEffectorPose,
@@ -42,132 +43,44 @@ from rcmarm.control.tasks import (
 from rcmarm.kinematics.so3 import exp_so3
 from rcmarm.sim import simulate
 
-TOL = 1e-11  # rates, residuals, scales, σ_min, damping
-TOL_Q = 1e-14  # q_next = q + q̇ Δt
+TOL = 1e-10  # rates, residuals, scales, σ_min, damping
+TOL_Q = 1e-13  # q_next = q + q̇ Δt
 
 
-# ---------------------------------------------------------------- ties of the reference
-class Ties:
-    """Re-run the reference instrumented: record which decisions of the sns loop were within
-    rounding of their threshold, so that rounding noise decides them:
-
-    - ``a~0``: a joint the level moves by |a_j| < 1e-12 (``max_feasible_scale`` counts it as
-      moving above 1e-15, as fixed below; e.g. Joint3 once Joint1 and Joint2 are saturated: it
-      is parallel to Joint1, so its exact a_j is 0);
-    - ``argmin``: two joints limit the task scale equally (the first is saturated);
-    - ``s~1``, ``s~0``: a scale at 1 (no joint limits it) or at 0 (feasible or not);
-    - ``best``: two iterations reach the same scale (the first is kept);
-    - ``fixed``: a joint the level cannot move sits at BOUND_TOL from its bound;
-    - ``rank``: a singular value within 1e3 of the rank threshold.
-    """
-
-    def __init__(self):
-        self.kinds: set[str] = set()
-
-    def __enter__(self):
-        self._mfs, self._dec = sns_module.max_feasible_scale, sns_module.decompose
-        scales: list[float] = []
-
-        def mfs(a, b, lower, upper, free=None):
-            f = np.ones(a.size, dtype=bool) if free is None else free
-            mag = np.abs(a[f])
-            if np.any((mag > 1e-17) & (mag < 1e-12)):
-                self.kinds.add("a~0")
-            lo, hi = lower - b, upper - b
-            mov = f & (np.abs(a) > 1e-15)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                smax = np.where(mov, np.where(a < 0, lo / a, hi / a), np.inf)
-            fin = np.sort(smax[np.isfinite(smax)])
-            if fin.size >= 2 and fin[0] < 1 and abs(fin[1] - fin[0]) <= 1e-12 * max(1, abs(fin[0])):
-                self.kinds.add("argmin")
-            if fin.size and abs(fin[0] - 1.0) < 1e-12:
-                self.kinds.add("s~1")
-            fixed = f & ~mov
-            if np.any(fixed & ((np.abs(lo - 1e-12) < 1e-13) | (np.abs(hi + 1e-12) < 1e-13))):
-                self.kinds.add("fixed")
-            s, j = self._mfs(a, b, lower, upper, free)
-            if abs(s) < 1e-12 or (s < 0 and fin.size and abs(fin[0]) < 1e-12):
-                self.kinds.add("s~0")
-            if s >= 0 and any(abs(s - x) <= 1e-12 for x in scales):
-                self.kinds.add("best")
-            scales.append(s)
-            return s, j
-
-        def dec(A, full=False, rcond=priority_base.RCOND):
-            d = self._dec(A, full, rcond)
-            if A.size:
-                tol = rcond * max(1.0, float(d.s[0]))
-                if np.any((d.s > tol * 1e-3) & (d.s < tol * 1e3)):
-                    self.kinds.add("rank")
-            return d
-
-        sns_module.max_feasible_scale, sns_module.decompose = mfs, dec
-        return self
-
-    def __exit__(self, *exc):
-        sns_module.max_feasible_scale, sns_module.decompose = self._mfs, self._dec
+# ---------------------------------------------------------------- fast == reference
+def _decisions(st) -> tuple:
+    return st.status, st.blocked, tuple((r.name, r.type, r.rank) for r in st.tasks)
 
 
-def blocked_tie(robot, a, b) -> bool:
-    """The blocked joints differ only where |q̇| is at rounding level: the reference reports a
-    joint that ends the step at a limit as blocked when ``q̇ >= 0`` (upper) or ``q̇ <= 0``
-    (lower), so a saturated rate (exactly 0) computed as ±1e-15 decides it by its sign."""
-    for name in set(a.blocked) ^ set(b.blocked):
-        j = robot.actuated_joint_names.index(name)
-        if not (abs(a.qd[j]) < 1e-12 and abs(b.qd[j]) < 1e-12):
-            return False
-    return True
+def _check_close(a, b, where) -> None:
+    """The same decisions (status, blocked joints, ranks) and the same values."""
+    assert _decisions(a) == _decisions(b), (where, a, b)
+    assert np.abs(a.q - b.q).max() <= TOL_Q, where
+    assert np.abs(a.qd - b.qd).max() <= TOL and np.abs(a.twist - b.twist).max() <= TOL, where
+    for x, y in zip(a.tasks, b.tasks, strict=True):
+        for f in ("residual", "scale", "sigma_min", "damping"):
+            assert abs(getattr(x, f) - getattr(y, f)) <= TOL, (where, f, x, y)
+    assert abs(a.scale - b.scale) <= TOL and abs(a.damping - b.damping) <= TOL, where
+    assert abs(a.position_error - b.position_error) <= 1e-14, where
+    assert abs(a.orientation_error - b.orientation_error) <= 1e-14, where
+    # σ_min: the reference takes it from eigenvalues of the Gram matrix (σ² to ~1e-16)
+    assert abs(a.sigma_min ** 2 - b.sigma_min ** 2) <= 1e-14, where
 
 
-def stalled_tie(a, b) -> bool:
-    """``stalled`` needs every rate exactly 0; the other path's rates are rounding noise."""
-    return ({a.status, b.status} == {"stalled", "limited"}
-            and max(np.abs(a.qd).max(), np.abs(b.qd).max()) < 1e-12)
-
-
-def _close(robot, a, b) -> bool:
-    if (a.status != b.status and not stalled_tie(a, b)) or len(a.tasks) != len(b.tasks):
-        return False
-    if any(x.rank != y.rank for x, y in zip(a.tasks, b.tasks, strict=True)):
-        return False
-    return bool(np.abs(a.q - b.q).max() <= TOL_Q and np.abs(a.qd - b.qd).max() <= TOL
-                and np.abs(a.twist - b.twist).max() <= TOL
-                and all(abs(getattr(x, f) - getattr(y, f)) <= TOL
-                        for x, y in zip(a.tasks, b.tasks, strict=True)
-                        for f in ("residual", "scale", "sigma_min", "damping"))
-                and abs(a.scale - b.scale) <= TOL and abs(a.damping - b.damping) <= TOL
-                and abs(a.position_error - b.position_error) <= 1e-14
-                and abs(a.orientation_error - b.orientation_error) <= 1e-14
-                # σ_min: the reference takes it from eigenvalues of the Gram matrix (σ² to ~1e-16)
-                and abs(a.sigma_min ** 2 - b.sigma_min ** 2) <= 1e-14)
-
-
-def compare(robot, ctrl, q, X, seen: Counter):
-    """One step both ways: equal, or a tie of the reference (detected)."""
-    assert ctrl._kernel is None or ctrl._kernel[2] is not None
-    a = ctrl.step(robot, q, X)
-    assert ctrl._kernel[2] is not None  # the compiled step ran
+def compare(robot, ctrl, kern, q, X, q0, seen: Counter):
+    """One step both ways, the run started at q0 (its RCM point is the incision point): the
+    compiled step (``kern``, given the run's state) and the numpy reference."""
+    ctrl.reset(robot, q0)
+    for k, t in enumerate(ctrl.tasks):
+        kern.set_state(k, ctrl.incision_point if isinstance(t, RcmStationary) else None)
+    a = kern.step(q, X)
     b = ctrl._step_reference(robot, q, X)
+    _check_close(a, b, (q.tolist(), X.tolist(), q0.tolist()))
     seen[b.status] += 1
-    if _close(robot, a, b):
-        if a.status != b.status:
-            seen["tie:stalled"] += 1
-            return a, b
-        if a.blocked == b.blocked:
-            seen["blocked"] += bool(b.blocked)
-            seen["damped"] += b.damping > 0
-            for i, r in enumerate(b.tasks[:3]):
-                seen[f"scaled{i}"] += r.scale < 1.0
-            return a, b
-        if blocked_tie(robot, a, b):
-            seen["tie:blocked"] += 1
-            return a, b
-    with Ties() as t:
-        ctrl._step_reference(robot, q, X)
-    assert t.kinds, (q.tolist(), X.tolist(), a, b)
-    for k in t.kinds:
-        seen[f"tie:{k}"] += 1
-    seen["ties"] += 1
+    seen["blocked"] += bool(b.blocked)
+    seen["damped"] += b.damping > 0
+    for i, r in enumerate(b.tasks[:3]):
+        seen[f"scaled{i}"] += r.scale < 1.0
     return a, b
 
 
@@ -216,28 +129,25 @@ def _sample(robot, rng, i: int):
 
 def _run(robot, ctrl, n: int, seed: str) -> Counter:
     rng = np.random.default_rng(zlib.crc32(seed.encode()))
+    kern = compile_stack(robot, ctrl.tasks, ctrl.params, ctrl.solver)
     seen: Counter = Counter()
     for i in range(n):
         q, X, q0 = _sample(robot, rng, i)
-        ctrl.reset(robot, q0)  # the incision point: the RCM at q0
-        compare(robot, ctrl, q, X, seen)
+        compare(robot, ctrl, kern, q, X, q0, seen)
     return seen
 
 
-# ---------------------------------------------------------------- fast == reference
 def test_default_stack_equals_reference(arm_v1):
     seen = _run(arm_v1, TaskPriority(), 1500, "arm_v1/default")
     assert seen["converged"] > 100 and seen["moving"] > 100 and seen["limited"] > 100, seen
     assert seen["blocked"] > 50 and seen["damped"] > 50, seen
     assert seen["scaled1"] > 50 and seen["scaled2"] > 50, seen  # pose and limit_avoidance slowed
-    assert seen["ties"] <= 10, seen  # other than the blocked reports
 
 
 def test_psm_equals_reference(psm):
     """7 joints, no Cartesian joints: the RCM task has rank 0 (it moves with no joint)."""
     seen = _run(psm, TaskPriority(), 400, "psm/default")
     assert seen["converged"] > 0 and seen["moving"] > 0 and seen["limited"] > 0, seen
-    assert seen["ties"] <= 4, seen
 
 
 @pytest.mark.parametrize("spec, options, params", [
@@ -262,7 +172,6 @@ def test_parameters_equal_reference(arm_v1, spec, options, params):
         ctrl = TaskPriority(s.tasks, params=ResolvedRatesParams(**params))
     seen = _run(arm_v1, ctrl, 400, f"arm_v1/{spec}/{options}/{params}")
     assert seen["moving"] + seen["limited"] > 100, seen
-    assert seen["ties"] <= 8, seen
 
 
 def test_fixed_incision_point_and_insertion_depth(arm_v1):
@@ -271,18 +180,18 @@ def test_fixed_incision_point_and_insertion_depth(arm_v1):
     ctrl = TaskPriority([RcmStationary(point=robot.pose(robot.home, "rcm")[:3, 3] + 1e-4),
                          EndEffectorPose(), JointLimitAvoidance()],
                         params=ResolvedRatesParams(min_insertion_depth=0.03))
+    kern = compile_stack(robot, ctrl.tasks, ctrl.params, ctrl.solver)
     rng = np.random.default_rng(3)
     seen: Counter = Counter()
     ins = robot.arm.insertion
     for i in range(120):
         q = random_q(robot, rng)
-        lo = ctrl._rr.joint_bounds(robot, q, robot.fk(q))[0][ins]
+        lo = joint_bounds(robot, q, robot.fk(q), ctrl.params)[0][ins]
         if lo > robot.lower[ins] and lo + 0.02 < robot.upper[ins]:
             q[ins] = lo + (0.0 if i % 2 else 2e-5)
         X = robot.pose(q, "Link13")
         X[:3, 3] += 0.5 * (robot.pose(q, "rcm")[:3, 3] - X[:3, 3])  # pull out towards the RCM
-        ctrl.reset(robot, q)
-        a, b = compare(robot, ctrl, q, X, seen)
+        a, b = compare(robot, ctrl, kern, q, X, q, seen)
         assert a.q[ins] >= lo - 1e-12
     assert seen["limited"] > 10, seen
 
@@ -314,80 +223,94 @@ def test_svd_kernel(shape, rng):
 
 
 # ---------------------------------------------------------------- backend selection
-def _uses_kernel(ctrl, robot, q, X) -> bool:
+def _compiled(ctrl, robot, q, X) -> bool:
+    """Step once from a reset at q; the result equals the reference's; was it compiled?"""
     ctrl.reset(robot, q)
     a = ctrl.step(robot, q, X)
     b = ctrl._step_reference(robot, q, X)
-    np.testing.assert_allclose(a.q, b.q, rtol=0, atol=TOL_Q)
-    assert [r.name for r in a.tasks] == [r.name for r in b.tasks]
-    return ctrl._kernel[2] is not None
+    _check_close(a, b, repr(ctrl))
+    return isinstance(ctrl._kernel[2], CompiledStack)
 
 
 def test_backend_selection(arm_v1):
+    """auto and fast compile every stack of built-in tasks with sns; auto runs the rest in
+    numpy (with a warning), fast refuses it (tests/control/test_compiled_stack.py names it)."""
     robot = arm_v1
     q = robot.home + 0.05
     X = robot.pose(q, "Link13")
     X[:3, 3] += 0.01
 
-    class MySNS(SaturationInNullSpace):
+    class MySNS(SaturationInNullSpace):  # a subclass that changes nothing: still sns
         pass
 
-    class MyRcm(RcmStationary):
+    class MyRcm(RcmStationary):  # the same
         pass
 
-    fast = [TaskPriority(), TaskPriority.from_spec("rcm,pose,limit_avoidance"),
-            TaskPriority.from_spec("rcm:name=incision,pose:frame=Link13,limit_avoidance"),
-            TaskPriority(options={"damping": False})]
-    numpy_path = [TaskPriority(backend="reference"), TaskPriority(algorithm="hqp"),
-                  TaskPriority(algorithm="nullspace"), TaskPriority(algorithm=MySNS()),
-                  TaskPriority.from_spec("rcm,pose"), TaskPriority.from_spec("rcm,pose,posture"),
-                  TaskPriority.from_spec("pose,rcm,limit_avoidance"),
-                  TaskPriority.from_spec("rcm,pose:frame=tip,limit_avoidance"),
-                  TaskPriority([RcmStationary(), EndEffectorPose(target=X), JointLimitAvoidance()]),
-                  TaskPriority([MyRcm(), EndEffectorPose(), JointLimitAvoidance()]),
-                  TaskPriority([RcmStationary(), EndEffectorPose(), JointLimitAvoidance(),
-                                JointLimits(), JointLimits(margin=0.1, name="margin")]),
-                  TaskPriority([RcmStationary(), EndEffectorPose(), JointLimitAvoidance(),
-                                Posture()])]
-    for ctrl in fast:
-        assert _uses_kernel(ctrl, robot, q, X), ctrl
-    for ctrl in numpy_path:
-        assert not _uses_kernel(ctrl, robot, q, X), ctrl
+    compiled = [TaskPriority(), TaskPriority.from_spec("rcm,pose,limit_avoidance"),
+                TaskPriority.from_spec("rcm:name=incision,pose:frame=Link13,limit_avoidance"),
+                TaskPriority(options={"damping": False}), TaskPriority(algorithm=MySNS()),
+                TaskPriority.from_spec("rcm,pose"), TaskPriority.from_spec("rcm,pose,posture"),
+                TaskPriority.from_spec("pose,rcm,limit_avoidance"),
+                TaskPriority.from_spec("rcm,pose:frame=tip,limit_avoidance"),
+                TaskPriority([RcmStationary(), EndEffectorPose(target=X), JointLimitAvoidance()]),
+                TaskPriority([MyRcm(), EndEffectorPose(), JointLimitAvoidance()]),
+                TaskPriority([RcmStationary(), EndEffectorPose(), JointLimitAvoidance(),
+                              JointLimits(), JointLimits(margin=0.1, name="margin")]),
+                TaskPriority([RcmStationary(), EndEffectorPose(), JointLimitAvoidance(),
+                              Posture()])]
+    for ctrl in compiled:
+        assert _compiled(ctrl, robot, q, X), ctrl
+        ctrl.backend = "fast"
+        assert _compiled(ctrl, robot, q, X), ctrl
+    assert not _compiled(TaskPriority(backend="reference"), robot, q, X)
+    for algo in ("hqp", "nullspace", "robust", "gradient"):
+        if algo == "hqp":
+            pytest.importorskip("qpsolvers")
+        with pytest.warns(rcmarm.RcmarmWarning, match="numpy"):
+            assert not _compiled(TaskPriority(algorithm=algo), robot, q, X)
+        with pytest.raises(rcmarm.exceptions.NotCompilable, match=algo):
+            TaskPriority(algorithm=algo, backend="fast").step(robot, q, X)
     with pytest.raises(rcmarm.ControlError, match="backend"):
         TaskPriority(backend="numba")
     assert TaskPriority.from_spec(None, backend="reference").backend == "reference"
 
 
 def test_the_kernel_is_rebuilt(arm_v1):
-    """Assigning params, solver or backend rebuilds the compiled step; reset() too, with the
-    tasks' current parameters and incision point."""
+    """Assigning params, solver, tasks or backend rebuilds the compiled step; a reset gives
+    it the new run's incision point."""
     robot = arm_v1
     q = robot.home + 0.05
     X = robot.pose(q, "Link13")
     X[:3, 3] += 0.01
     ctrl = TaskPriority()
-    seen: Counter = Counter()
-    compare(robot, ctrl, q, X, seen)
+    assert _compiled(ctrl, robot, q, X)
     k = ctrl._kernel
     ctrl.params = ResolvedRatesParams(v_max=0.01)
     assert ctrl._kernel is None
-    a, _ = compare(robot, ctrl, q, X, seen)
+    ctrl.reset(robot, q)
+    a = ctrl.step(robot, q, X)
     assert np.linalg.norm(a.twist[:3]) == pytest.approx(0.01) and ctrl._kernel is not k
+    _check_close(a, ctrl._step_reference(robot, q, X), "params")
     ctrl.solver = SaturationInNullSpace(sigma0=0.5, lambda_max=0.1)
-    a, _ = compare(robot, ctrl, q, X, seen)
-    assert a.tasks[1].damping > 0.0
-    ctrl.tasks[0].gain = 50.0  # read at the next reset
-    ctrl.reset(robot, q - 0.01)  # a new incision point, too
-    a, b = compare(robot, ctrl, q, X, seen)
-    assert b.tasks[0].residual > 0.0
+    assert _compiled(ctrl, robot, q, X)
+    assert ctrl.step(robot, q, X).tasks[1].damping > 0.0
+    ctrl.tasks = (ctrl.tasks[0].replace(gain=50.0), *ctrl.tasks[1:])
+    q0 = q.copy()
+    q0[:3] -= 0.001  # a run whose incision point is 1.7 mm off the RCM at q
+    ctrl.reset(robot, q0)
+    kern = ctrl._build_kernel(robot)[2]  # the step itself would see an external change
+    b = ctrl._step_reference(robot, q, X)
+    _check_close(kern.step(q, X), b, "tasks")
+    assert b.tasks[0].residual < 1e-12 and np.linalg.norm(
+        robot.jacobian(q, "rcm")[:3] @ b.qd) > 0.05 * b.tasks[0].scale
     ctrl.backend = "reference"
     ctrl.step(robot, q, X)
     assert ctrl._kernel[2] is None
     other = rcmarm.load_robot()  # a new robot: a new run (reset) and kernel
     ctrl.backend = "fast"
     st = ctrl.step(other, q, X)
-    assert ctrl._kernel[0] is other and ctrl._robot is other
-    np.testing.assert_allclose(ctrl.tasks[0].incision_point, other.pose(q, "rcm")[:3, 3])
+    assert ctrl._kernel[0] is other and isinstance(ctrl._kernel[2], CompiledStack)
+    np.testing.assert_allclose(ctrl.incision_point, other.pose(q, "rcm")[:3, 3])
     assert st.tasks[0].residual < 1e-12
 
 
