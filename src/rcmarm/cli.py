@@ -282,7 +282,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     q0 = robot.home if args.q0 is None else check_within_limits(robot, args.q0, "--q0")
     params = _controller_params(args)
     ctrl = make_controller(args.mode, params, stack=args.stack, algorithm=args.algorithm,
-                           solver=args.solver)
+                           solver=args.solver, backend=args.backend)
     X_ref = _target_pose(robot, args, q0, ctrl.frame(robot))
     result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
                       servo_tau=args.servo_tau, progress=_Progress(),
@@ -401,6 +401,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "J_all (the RCM is not held)")
     p.add_argument("--algorithm", help="mode full: task-priority algorithm: sns (default), hqp, "
                                        "robust, nullspace, gradient")
+    p.add_argument("--backend", default="auto", choices=["auto", "fast", "reference"],
+                   help="auto (default): the compiled core where it has the parts, else numpy; "
+                        "fast: the compiled core or an error naming what it lacks; reference: "
+                        "numpy")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--no-plots", action="store_true", help="write the log only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")

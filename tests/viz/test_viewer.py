@@ -159,6 +159,39 @@ def test_controller_drives_the_frame_to_the_target(robot, mode):
         np.testing.assert_allclose(v.target_controls.position, X[:3, 3], atol=1e-9)
 
 
+def test_any_controller_drives_the_viewer(robot):
+    """A TaskPriority with a custom stack given to the viewer drives the tip; the RCM holds."""
+    from rcmarm.control import TaskPriority
+
+    ctrl = TaskPriority.from_spec("rcm,position,posture")
+    with Viewer(robot, port=free_port(), controller=ctrl) as v:
+        assert v.mode == "full" and v.driven_frame == robot.arm.eef_frame
+        X = _offset_target(robot, v, rotate=False)
+        v.set_target(X)
+        assert wait_for(lambda: v.readout().position_error < 5e-4, timeout=6.0)
+        assert v.readout().rcm_drift < 1e-5
+    with pytest.raises(rcmarm.ControlError, match="Controller"):
+        Viewer(robot, port=free_port(), controller="full")
+
+
+def test_moving_a_slider_then_the_target_keeps_the_rcm_where_the_arm_is(robot):
+    """Full mode: a user q that moves the Cartesian set-up, then a target drag: the RCM stays at
+    the new place (it used to be dragged back to the stale incision point, 261 mm)."""
+    with Viewer(robot, port=free_port(), mode="full") as v:
+        X = _offset_target(robot, v, rotate=False)
+        v.set_target(X)
+        assert wait_for(lambda: v.readout().position_error < 5e-4, timeout=6.0)
+        q = v.q.copy()
+        for j, d in zip(robot.arm.cartesian[:3], (0.04, -0.03, 0.03), strict=True):
+            q[j] = np.clip(q[j] + d, robot.lower[j], robot.upper[j])
+        v.set_q(q)  # what a slider does
+        p1 = robot.pose(v.q, robot.arm.rcm_frame)[:3, 3]
+        X = _offset_target(robot, v, rotate=False)
+        v.set_target(X)
+        assert wait_for(lambda: v.readout().position_error < 5e-4, timeout=6.0)
+        assert np.linalg.norm(robot.pose(v.q, robot.arm.rcm_frame)[:3, 3] - p1) < 1e-5
+
+
 def test_gizmo_drag_drives_the_arm(viewer, robot):
     X = _offset_target(robot, viewer, rotate=False)
     g = viewer.target_controls

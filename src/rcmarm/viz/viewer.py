@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
-from ..control import MODES, ResolvedRatesParams, StepResult, make_controller
+from ..control import MODES, Controller, ResolvedRatesParams, StepResult, make_controller
 from ..exceptions import ConfigurationError, ControlError, RcmarmError
 from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
@@ -191,6 +191,9 @@ class Viewer:
         control_rate: controller steps per second [Hz] (default ``1 / params.dt``: real time).
         scene_rate: scene updates per second [Hz].
         verbose: let viser print its banner and connection messages.
+        controller: any :class:`~rcmarm.control.Controller` to drive the target with (e.g. a
+            ``TaskPriority`` with a custom stack) instead of the mode's default; its ``params``
+            are used. Choosing a mode in the page replaces it with that mode's default.
 
     Raises:
         ViewerError: the port is in use, the run does not fit the model.
@@ -204,7 +207,7 @@ class Viewer:
                  run: str | os.PathLike | None = None,
                  params: ResolvedRatesParams | None = None,
                  control_rate: float | None = None, scene_rate: float = 30.0,
-                 verbose: bool = False):
+                 verbose: bool = False, controller: Controller | None = None):
         # Everything that can fail on user input is checked before the server starts.
         self.robot: Robot = _load_model(robot)
         self.params = params or ResolvedRatesParams()
@@ -214,7 +217,15 @@ class Viewer:
         if mode not in MODES:
             raise ControlError(f"unknown control mode {mode!r}; valid: {', '.join(MODES)}")
         self._has_arm = self.robot.arm is not None
-        self._ctrl = make_controller(mode, self.params) if self._has_arm else None
+        if controller is not None:  # any Controller; the mode dropdown can replace it
+            if not isinstance(controller, Controller):
+                raise ControlError(f"controller must be a rcmarm Controller, got {controller!r}")
+            if not self._has_arm:
+                raise ControlError("a controller needs a model with an arm description")
+            self.params = controller.params
+        self._ctrl: Controller | None = (controller if controller is not None else
+                                         make_controller(mode, self.params) if self._has_arm
+                                         else None)
         rate = control_rate if control_rate is not None else 1.0 / self.params.dt
         for name, r in (("control_rate", rate), ("scene_rate", scene_rate)):
             if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
