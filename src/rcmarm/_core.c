@@ -2841,6 +2841,7 @@ typedef struct {
     int njr, nfr_req, *fr_req; /* Jacobian requests; frames the plan evaluates */
     int jr_eef, jr_rcm;       /* sigma_min: the end effector and (with an rcm task) the RCM frame */
     int has_rcm, rcm_level0;  /* level 0 is the rcm task at the solver's rcond == sigma's rcond */
+    int sigma_level;          /* the level whose singular values give sigma_min, or -1 */
     double sigma_rcond;       /* _sigma_min's rank threshold (priority/base.py RCOND) */
     TpSolver sol;
     TpLevel *lres;            /* this step's level results (nlev) */
@@ -3558,6 +3559,11 @@ static int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
         const TsTask *k0 = &self->tasks[self->lev[0]];
         self->rcm_level0 = self->has_rcm && k0->type == TT_RCM && k0->jac == self->jr_rcm &&
                            self->sol.rcond == self->sigma_rcond;
+        /* the end-effector pose in the null space of the RCM rows (or alone): J_eef N */
+        const int l = self->has_rcm ? 1 : 0;
+        const TsTask *kl = l < self->nlev ? &self->tasks[self->lev[l]] : NULL;
+        self->sigma_level = (kl && kl->type == TT_POSE && kl->jac == self->jr_eef &&
+                             (!self->has_rcm || self->rcm_level0)) ? l : -1;
     }
     /* The plan, and the slots of the frames read. */
     if (plan_build(model, self->fr_req, self->nfr_req, &self->plan) < 0)
@@ -3834,44 +3840,53 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     }
 
     /* sigma_min: the 6th singular value of J_eef projected into the null space of the RCM task's
-     * rows (TaskPriority._sigma_min), from the eigenvalues of its Gram matrix J P J^T =
-     * J J^T - (J V_r)(J V_r)^T. With the rcm task first at the same rcond, its decomposition is
-     * level 1's. */
+     * rows (TaskPriority._sigma_min). With the rcm task first at the same rcond, its
+     * decomposition is level 1's, and when the next level is the end-effector pose (or the first
+     * is, without an rcm task), that level's singular values are these: sigma_level. Otherwise
+     * (and in a converged step) from the eigenvalues of the Gram matrix J P J^T =
+     * J J^T - (J V_r)(J V_r)^T, as the reference. */
     TpDec dr;
-    const double *Je = self->jr[self->jr_eef].J;
-    double G[36];
-    for (int i = 0; i < 6; ++i)
-        for (int j = i; j < 6; ++j) {
-            double acc = 0.0;
-            for (int x = 0; x < n; ++x)
-                acc += Je[i * n + x] * Je[j * n + x];
-            G[i * 6 + j] = G[j * 6 + i] = acc;
-        }
+    dr.rank = 0;
     if (self->has_rcm) {
         const double *Jr = self->jr[self->jr_rcm].J;
         if (self->rcm_level0)
             tp_dec(&self->sol, &w, Jr, 3, NULL, n, self->sigma_rcond, w.sigl, w.Ul, w.Vl[0], &dr);
         else
             tp_dec(&self->sol, &w, Jr, 3, NULL, n, self->sigma_rcond, w.sigr, w.Ur, w.Vr, &dr);
-        double JV[6 * 3];
-        for (int i = 0; i < 6; ++i)
-            for (int k = 0; k < dr.rank; ++k) {
-                double acc = 0.0;
-                for (int x = 0; x < n; ++x)
-                    acc += Je[i * n + x] * dr.V[x * n + k];
-                JV[i * 3 + k] = acc;
-            }
+    }
+    const int converged = ntrack > 0 && nmet == ntrack;
+    double sigma_min = 0.0;
+    if (converged || self->sigma_level < 0) {
+        const double *Je = self->jr[self->jr_eef].J;
+        double G[36];
         for (int i = 0; i < 6; ++i)
             for (int j = i; j < 6; ++j) {
                 double acc = 0.0;
-                for (int k = 0; k < dr.rank; ++k)
-                    acc += JV[i * 3 + k] * JV[j * 3 + k];
-                G[i * 6 + j] -= acc;
-                G[j * 6 + i] = G[i * 6 + j];
+                for (int x = 0; x < n; ++x)
+                    acc += Je[i * n + x] * Je[j * n + x];
+                G[i * 6 + j] = G[j * 6 + i] = acc;
             }
+        if (self->has_rcm) {
+            double JV[6 * 3];
+            for (int i = 0; i < 6; ++i)
+                for (int k = 0; k < dr.rank; ++k) {
+                    double acc = 0.0;
+                    for (int x = 0; x < n; ++x)
+                        acc += Je[i * n + x] * dr.V[x * n + k];
+                    JV[i * 3 + k] = acc;
+                }
+            for (int i = 0; i < 6; ++i)
+                for (int j = i; j < 6; ++j) {
+                    double acc = 0.0;
+                    for (int k = 0; k < dr.rank; ++k)
+                        acc += JV[i * 3 + k] * JV[j * 3 + k];
+                    G[i * 6 + j] -= acc;
+                    G[j * 6 + i] = G[i * 6 + j];
+                }
+        }
+        const double ev = sym_min_eig(G, 6, 6);
+        sigma_min = sqrt(ev > 0.0 ? ev : 0.0);
     }
-    const double ev = sym_min_eig(G, 6, 6);
-    const double sigma_min = sqrt(ev > 0.0 ? ev : 0.0);
 
     const int nrep = self->nlev + self->ncon;
     PyObject *reps = PyTuple_New(nrep), *blocked = NULL;
@@ -3883,7 +3898,7 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     }
     int status;
     double damping = 0.0, scale = 1.0;
-    if (ntrack > 0 && nmet == ntrack) { /* converged: no motion; residuals |t_k| */
+    if (converged) { /* no motion; residuals |t_k| */
         memcpy(q_next, q, sizeof(double) * (size_t)n);
         memset(qd, 0, sizeof(double) * (size_t)n);
         status = 0;
@@ -3905,6 +3920,8 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             else
                 tp_dec(&self->sol, &w, k->J, k->m, N, c, self->sol.rcond, w.sigl, w.Ul,
                        w.Vl[vb], &d);
+            if (l == self->sigma_level)
+                sigma_min = d.p == 6 ? d.sig[5] : 0.0;
             tp_level(&self->sol, &w, k->J, k->m, k->t, N, c, &d, qd, lb, ub, &self->lres[l]);
             if (self->lres[l].scale < scale)
                 scale = self->lres[l].scale;
