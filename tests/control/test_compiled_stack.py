@@ -159,9 +159,11 @@ def _decisions(st) -> tuple:
 
 def reference_noise(robot, ref: TaskPriority, q, X) -> float:
     """How much the reference itself changes when q moves by one ulp (the joints not at a
-    limit): its own rounding noise at this state. Near a singularity of a projected Jacobian
-    (σ ~ 1e-10 after a level with σ ~ 1e-6) it is far above 1e-9, and no second
-    implementation can agree better than that."""
+    limit): its own rounding noise at this state. Near a double singularity (a projected
+    Jacobian's σ ~ 1e-10, at the rank threshold, after a level with σ ~ 1e-6) it is far above
+    1e-9 (the one such state of the samples: 1.4, a saturation sub-step keeping or dropping
+    that direction), and no second implementation can agree better than that; inf when the
+    reference's own decisions change."""
     b = ref._step_reference(robot, q, X)
     rng = np.random.default_rng(0)
     inside = (q > robot.lower + 1e-9) & (q < robot.upper - 1e-9)

@@ -118,8 +118,14 @@ def _solver_entry(solver: PrioritySolver) -> tuple[float, ...]:
 
 
 def _records() -> tuple:
-    """The result classes the C step builds, with their fields in constructor order."""
+    """The result classes the C step builds, with their fields in constructor order (the C
+    fills the values of ``StepResult(q, qd, twist, status, position_error, orientation_error,
+    sigma_min, damping, scale, blocked, tasks)`` and ``TaskReport(name, type, residual, scale,
+    rank, sigma_min, damping)``, the reference's positional calls)."""
     result_keys = tuple(f.name for f in fields(StepResult))
+    if len(result_keys) != 11 or len(REPORT_FIELDS) != 7:
+        raise NotCompilable("StepResult or TaskReport has other fields than the compiled step "
+                            "fills (11 and 7)")
     for cls in (StepResult, TaskReport):
         # The C step fills each instance's __dict__ (object.__new__, no __init__ call): that
         # is the same object only for a plain dataclass.
