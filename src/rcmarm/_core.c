@@ -2853,6 +2853,14 @@ typedef struct {
     Plan plan;
     double *scr, *blk;        /* per-step scratch; per-task buffers */
     PyObject *result_cls, *result_keys, *report_cls, *report_keys, *statuses, *empty;
+    /* The external-change watch (TaskPriority's rule, set by watch()): a joint that moved more
+     * than periods * dt * cap + slack since the last step (cap: its velocity limit, or
+     * max(1, 2 |last rate|) where it has none) starts a new run: the tasks of watch_tasks take
+     * their state again at this q. */
+    double *watch_q, *watch_qd;      /* the last step's q and rates (n each) */
+    double watch_periods, watch_slack;
+    int watch_on, watch_have, *watch_tasks, nwatch;
+    long restarts;                   /* new runs started by the watch */
 } StackObject;
 
 /* This step's inputs, for the run functions. */
@@ -3318,6 +3326,11 @@ static void SS_clear_data(StackObject *self)
     self->scr = NULL;
     free(self->blk);
     self->blk = NULL;
+    free(self->watch_q);
+    self->watch_q = self->watch_qd = NULL;
+    free(self->watch_tasks);
+    self->watch_tasks = NULL;
+    self->watch_on = self->watch_have = self->nwatch = 0;
     plan_free(&self->plan);
     Py_CLEAR(self->model);
     Py_CLEAR(self->result_cls);
@@ -3788,6 +3801,22 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     double *q_next = (double *)PyArray_DATA(o_qn), *qd = (double *)PyArray_DATA(o_qd),
            *tw = (double *)PyArray_DATA(o_tw);
 
+    /* An external change of q since the last step: a new run, its state taken at this q. */
+    if (self->watch_on && self->watch_have) {
+        const double kdt = self->watch_periods * self->dt;
+        int jump = 0;
+        for (int i = 0; i < n; ++i) {
+            const double v = self->vlim[i], r = 2.0 * fabs(self->watch_qd[i]);
+            const double cap = isfinite(v) ? v : (r > 1.0 ? r : 1.0);
+            jump |= fabs(q[i] - self->watch_q[i]) > kdt * cap + self->watch_slack;
+        }
+        if (jump) {
+            for (int j = 0; j < self->nwatch; ++j)
+                self->tasks[self->watch_tasks[j]].has_state = 0;
+            self->restarts++;
+        }
+    }
+
     /* FK of the frames the step reads; their Jacobians. */
     fk_lanes(m, &self->plan, q, T, ts, tc, 1);
     for (int i = 0; i < self->njr; ++i) {
@@ -3993,6 +4022,11 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         Py_DECREF(o_tw);
         return NULL;
     }
+    if (self->watch_on) { /* what the next step is compared with */
+        memcpy(self->watch_q, q, sizeof(double) * (size_t)n);
+        memcpy(self->watch_qd, qd, sizeof(double) * (size_t)n);
+        self->watch_have = 1;
+    }
     PyObject *st = PyTuple_GET_ITEM(self->statuses, status);
     Py_INCREF(st);
     PyObject *v[11] = {(PyObject *)o_qn, (PyObject *)o_qd, (PyObject *)o_tw, st,
@@ -4002,7 +4036,104 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     return new_record(self, self->result_cls, self->result_keys, v, 11);
 }
 
+/* watch(periods, slack, tasks): turn on the external-change watch (periods > 0; see
+ * StackObject); tasks: the indices of the tasks whose state a new run takes at its q. */
+static PyObject *SS_watch(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "watch(periods, slack, tasks) takes 3 arguments");
+        return NULL;
+    }
+    if (!self->model) {
+        PyErr_SetString(PyExc_RuntimeError, "_core.StackStep is not initialized");
+        return NULL;
+    }
+    const double periods = PyFloat_AsDouble(args[0]), slack = PyFloat_AsDouble(args[1]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (!(isfinite(periods) && isfinite(slack) && slack >= 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "watch: periods and slack must be finite, slack >= 0");
+        return NULL;
+    }
+    int cnt = 0;
+    int *idx = (int *)read_params(args[2], 1, &cnt, "watch: tasks must be a sequence of ints");
+    if (!idx)
+        return NULL;
+    for (int j = 0; j < cnt; ++j)
+        if (idx[j] < 0 || idx[j] >= self->ntask || self->tasks[idx[j]].type != TT_RCM) {
+            free(idx);
+            PyErr_Format(PyExc_ValueError, "watch: task %d has no state to take", idx[j]);
+            return NULL;
+        }
+    const size_t n = (size_t)self->n;
+    double *buf = self->watch_q ? self->watch_q : (double *)calloc(2 * n + 1, sizeof(double));
+    if (!buf) {
+        free(idx);
+        return PyErr_NoMemory();
+    }
+    self->watch_q = buf;
+    self->watch_qd = buf + n;
+    free(self->watch_tasks);
+    self->watch_tasks = idx;
+    self->nwatch = cnt;
+    self->watch_periods = periods;
+    self->watch_slack = slack;
+    self->watch_on = periods > 0.0;
+    self->watch_have = 0;
+    Py_RETURN_NONE;
+}
+
+/* begin(q0): a run starts at q0 (the first step is compared with it, with zero rates). */
+static PyObject *SS_begin(StackObject *self, PyObject *arg)
+{
+    if (!self->model || !self->watch_q) {
+        PyErr_SetString(PyExc_RuntimeError, "begin: call watch() first");
+        return NULL;
+    }
+    if (read_q(self->model, arg, self->watch_q) < 0)
+        return NULL;
+    memset(self->watch_qd, 0, sizeof(double) * (size_t)self->n);
+    self->watch_have = 1;
+    Py_RETURN_NONE;
+}
+
+/* get_state(k): task k's state now (the rcm task's incision point (3,)), or None. */
+static PyObject *SS_get_state(StackObject *self, PyObject *arg)
+{
+    const long k = PyLong_AsLong(arg);
+    if (k == -1 && PyErr_Occurred())
+        return NULL;
+    if (!self->tasks || k < 0 || k >= self->ntask) {
+        PyErr_Format(PyExc_IndexError, "get_state: no task %ld in the stack", k);
+        return NULL;
+    }
+    const TsTask *t = &self->tasks[k];
+    if (t->type != TT_RCM || !t->has_state)
+        Py_RETURN_NONE;
+    npy_intp d[1] = {3};
+    PyObject *a = PyArray_SimpleNew(1, d, NPY_DOUBLE);
+    if (a)
+        memcpy(PyArray_DATA((PyArrayObject *)a), t->state, 3 * sizeof(double));
+    return a;
+}
+
+static PyObject *SS_get_restarts(StackObject *self, void *closure)
+{
+    return PyLong_FromLong(self->restarts);
+}
+
+static PyGetSetDef SS_getset[] = {
+    {"restarts", (getter)SS_get_restarts, NULL,
+     "new runs started by the external-change watch (watch())", NULL},
+    {NULL, NULL, NULL, NULL, NULL}};
+
 static PyMethodDef SS_methods[] = {
+    {"watch", (PyCFunction)(void (*)(void))SS_watch, METH_FASTCALL,
+     "watch(periods, slack, tasks): a joint moved more than periods * dt * its velocity limit "
+     "+ slack since the last step starts a new run; tasks take their state again."},
+    {"begin", (PyCFunction)SS_begin, METH_O, "begin(q0): a run starts at q0."},
+    {"get_state", (PyCFunction)SS_get_state, METH_O,
+     "get_state(k): task k's state now (the rcm task's incision point), or None."},
     {"step", (PyCFunction)(void (*)(void))SS_step, METH_FASTCALL,
      "step(q, X_ref) -> StepResult: one task-priority control step (sns), reports included."},
     {"set_state", (PyCFunction)(void (*)(void))SS_set_state, METH_FASTCALL,
@@ -4018,6 +4149,7 @@ static PyTypeObject SSType = {
     .tp_doc = "A task-priority step (sns) over a table of levels of built-in task types, for one "
               "robot, stack and parameters (rcmarm.control.compiled.compile_stack builds it).",
     .tp_methods = SS_methods,
+    .tp_getset = SS_getset,
     .tp_init = (initproc)SS_init,
     .tp_new = PyType_GenericNew,
 };

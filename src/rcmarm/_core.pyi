@@ -106,6 +106,42 @@ class Stepper:
         """(q_next, qd, twist, status, position_error, orientation_error, sigma_min, damping,
         scale, blocked): status indexes STEP_STATUSES, blocked the joint names."""
 
+#: The compiled task types: name (``Task.compile``'s first item) -> type code.
+TASK_TYPES: dict[str, int]
+
+class StackStep:
+    """A task-priority step (sns) over a table of levels of built-in task types
+    (rcmarm.control.compiled.compile_stack builds it)."""
+
+    def __init__(
+        self,
+        model: Model,
+        limits: tuple[ArrayLike, ArrayLike, ArrayLike],
+        params: tuple[float, float, float, float, float, float, float, float],
+        depth: tuple[float, int, int, int, ArrayLike],
+        frames: tuple[int, int, bool, float],
+        solver: tuple[float, ...],
+        tasks: tuple[tuple[Any, ...], ...],
+        hard: tuple[int, tuple[float, ...], tuple[int, ...]] | None,
+        records: tuple[Any, ...],
+        /,
+    ) -> None: ...
+    @property
+    def restarts(self) -> int:
+        """New runs started by the external-change watch."""
+    def step(self, q: ArrayLike, X_ref: ArrayLike, /) -> Any:
+        """One control step: a StepResult (the records' class)."""
+    def set_state(self, k: int, state: ArrayLike | None, /) -> None:
+        """Task k's run state (the rcm task's incision point (3,); None: taken at the next
+        step)."""
+    def get_state(self, k: int, /) -> NDArray[np.float64] | None:
+        """Task k's state now, or None."""
+    def watch(self, periods: float, slack: float, tasks: Sequence[int], /) -> None:
+        """The external-change watch: a joint that moved more than periods * dt * its velocity
+        limit + slack since the last step starts a new run (tasks take their state again)."""
+    def begin(self, q0: ArrayLike, /) -> None:
+        """A run starts at q0."""
+
 def set_errors(
     configuration_error: type[BaseException],
     frame_not_found_error: type[BaseException],

@@ -134,7 +134,7 @@ def test_backend_fast_refuses_what_has_no_compiled_form(arm_v1):
         TaskPriority(backend="fastest")
 
 
-@pytest.mark.parametrize("backend", ["auto", "reference"])
+@pytest.mark.parametrize("backend", ["fast", "reference"])
 def test_a_reused_controller_never_drags_the_rcm_to_a_stale_incision_point(arm_v1, backend):
     """A TaskPriority that ran at home, then is stepped (no reset) from a configuration
     whose set-up was moved: it holds the RCM where the arm now is."""
@@ -155,9 +155,10 @@ def test_a_reused_controller_never_drags_the_rcm_to_a_stale_incision_point(arm_v
     np.testing.assert_allclose(ctrl.incision_point, p1, atol=1e-15)
 
 
-def test_a_servo_lagging_plant_is_not_an_external_change(arm_v1):
+@pytest.mark.parametrize("backend", ["fast", "reference"])
+def test_a_servo_lagging_plant_is_not_an_external_change(arm_v1, backend):
     """Measured q that lags the command (a first-order servo) keeps the run's incision point."""
-    ctrl = TaskPriority()
+    ctrl = TaskPriority(backend=backend)
     q = arm_v1.home.copy()
     ctrl.reset(arm_v1, q)
     p0 = ctrl.incision_point.copy()
@@ -196,3 +197,18 @@ def test_insertion_depth_is_measured_from_the_current_rcm(arm_v1):
         depth = (X[a.depth_frame, :3, 3] - X[a.rcm_frame, :3, 3]) @ z
         # at the bound, the depth is exactly the minimum
         assert lo[a.insertion] == pytest.approx(q[a.insertion] + 0.03 - depth, abs=1e-15)
+
+
+def test_reset_at_home_then_a_step_elsewhere_starts_the_run_there(arm_v1):
+    """reset() defaults to home; a first step from a q whose set-up is elsewhere takes the
+    incision point there (both backends, the same point)."""
+    q1 = _moved_setup(arm_v1)
+    p1 = arm_v1.pose(q1, "rcm")[:3, 3]
+    X = arm_v1.pose(q1, "Link13")
+    X[:3, 3] += [0.005, 0.0, 0.0]
+    for backend in ("fast", "reference"):
+        ctrl = TaskPriority(backend=backend)
+        ctrl.reset(arm_v1)
+        st = ctrl.step(arm_v1, q1, X)
+        np.testing.assert_allclose(ctrl.incision_point, p1, atol=1e-15)
+        assert st.tasks[0].residual < 1e-9  # the RCM task holds (no pull toward home's point)

@@ -298,7 +298,8 @@ def test_the_kernel_is_rebuilt(arm_v1):
     q0 = q.copy()
     q0[:3] -= 0.001  # a run whose incision point is 1.7 mm off the RCM at q
     ctrl.reset(robot, q0)
-    kern = ctrl._build_kernel(robot)[2]  # the step itself would see an external change
+    kern = ctrl._build_kernel(robot)[2]
+    kern.watch(0.0, 0.0, ())  # the step itself would see an external change (a new run)
     b = ctrl._step_reference(robot, q, X)
     _check_close(kern.step(q, X), b, "tasks")
     assert b.tasks[0].residual < 1e-12 and np.linalg.norm(

@@ -91,7 +91,7 @@ def _task_entry(robot: Robot, task: Task) -> tuple[int, tuple[float, ...], tuple
     if changed is not None:
         raise NotCompilable(f"{_describe(task)} overrides {changed} of {owner.__name__}, so "
                             f"{owner.__name__}'s compiled form is not its math; it runs in numpy")
-    name, floats, ints = task.compile(robot)
+    name, floats, ints = task.compile(robot)  # type: ignore[attr-defined]  # checked above
     code = _core.TASK_TYPES.get(name)
     if code is None:
         raise NotCompilable(f"{_describe(task)}: the compiled core has no task type {name!r} "
@@ -111,7 +111,7 @@ def _solver_entry(solver: PrioritySolver) -> tuple[float, ...]:
     changed = _overridden(solver, owner)
     if changed is not None:
         raise NotCompilable(f"{label} overrides {changed} of {owner.__name__}; it runs in numpy")
-    kind, floats = solver.compile()
+    kind, floats = solver.compile()  # type: ignore[attr-defined]  # checked above
     if kind != "sns":
         raise NotCompilable(f"{label}: the compiled core has no algorithm {kind!r}")
     return tuple(float(x) for x in floats)

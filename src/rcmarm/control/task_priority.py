@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ArmDescriptionError, ControlError, NotCompilable
+from ..kinematics.fast import compiled_model
 from .controller import (
     Controller,
     SlowPathWarning,
@@ -42,8 +43,10 @@ __all__ = ["TaskPriority", "TaskReport"]
 
 _SCALE_TOL = 1e-9
 #: An external change of q (the arm moved by something other than this controller): a joint
-#: moved more than this many control periods' worth of its velocity limit since the last step.
-_JUMP_PERIODS = 1.5
+#: moved more than JUMP_PERIODS control periods' worth of its velocity limit (of twice its last
+#: rate, at least 1, where it has none), plus JUMP_SLACK, since the last step.
+JUMP_PERIODS = 1.5
+JUMP_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -74,7 +77,7 @@ class TaskReport:
 class _Run:
     """One run's state: the robot, each task's state by name, the last step's q and rates."""
 
-    __slots__ = ("robot", "states", "q_in", "q_out", "qd", "tol")
+    __slots__ = ("robot", "states", "q_in", "q_out", "qd", "restarts")
 
     def __init__(self, robot: Robot, states: dict[str, Any], q: NDArray[np.float64]):
         self.robot = robot
@@ -82,7 +85,7 @@ class _Run:
         self.q_in = q
         self.q_out: NDArray[np.float64] | None = None
         self.qd = np.zeros(q.size)
-        self.tol: NDArray[np.float64] | None = None
+        self.restarts = 0  # the compiled step's count when the states were last synced
 
 
 class TaskPriority(Controller):
@@ -236,14 +239,22 @@ class TaskPriority(Controller):
         scale; ``tasks`` one :class:`TaskReport` per task.
         """
         run = self._run
-        if run is None or run.robot is not robot or (q is not run.q_out and self._jumped(q)):
+        if run is None or run.robot is not robot:
             self.reset(robot, q)
             run = self._run
             assert run is not None
         k = self._kernel  # reset when tasks, params, solver or backend are assigned
-        if k is None or k[0] is not robot:
+        if k is None or k[0] is not robot or k[1] is not compiled_model(robot):
             k = self._build_kernel(robot)
-        st = self._step_reference(robot, q, X_ref) if k[2] is None else k[2].step(q, X_ref)
+        kern = k[2]
+        if kern is not None:  # the compiled step watches for an external change itself
+            st = kern.step(q, X_ref)
+            if kern.restarts != run.restarts:  # it started a new run: take its states
+                self._sync_states(kern)
+            return st
+        if q is not run.q_out and self._jumped(q):
+            self.reset(robot, q)
+        st = self._step_reference(robot, q, X_ref)
         # a copy: a caller that writes the next measurement into the same buffer is still seen
         run.q_in, run.q_out, run.qd = np.array(q, dtype=float), st.q, st.qd
         return st
@@ -253,15 +264,15 @@ class TaskPriority(Controller):
         could have (an external change)?"""
         run = self._run
         assert run is not None
-        if run.q_out is None:  # no step yet in this run: the run starts at its reset q
+        try:
             qa = np.asarray(q, dtype=float)
-            return qa.shape != run.q_in.shape or bool(np.any(qa != run.q_in))
-        qa = np.asarray(q, dtype=float)
-        if qa.shape != run.q_in.shape:
+        except (TypeError, ValueError):
             return False  # step's check_q reports it
+        if qa.shape != run.q_in.shape:
+            return False
         vlim = np.asarray(run.robot.velocity_limit)
         cap = np.where(np.isfinite(vlim), vlim, np.maximum(1.0, 2.0 * np.abs(run.qd)))
-        tol = _JUMP_PERIODS * self.params.dt * cap + 1e-9
+        tol = JUMP_PERIODS * self.params.dt * cap + JUMP_SLACK
         with np.errstate(invalid="ignore"):
             return bool(np.any(np.abs(qa - run.q_in) > tol))
 
@@ -278,17 +289,33 @@ class TaskPriority(Controller):
                     raise
                 warnings.warn(f"TaskPriority: {e}; the step runs in numpy (slower)",
                               SlowPathWarning, stacklevel=4)
-        k = (robot, None, kern)
+        if kern is not None:
+            kern.watch(JUMP_PERIODS, JUMP_SLACK,
+                       [i for i, t in enumerate(self.tasks) if t.state_from_q])
+        k = (robot, compiled_model(robot), kern)
         self._kernel = k
         if kern is not None and self._run is not None and self._run.robot is robot:
             self._load_states(kern)
         return k
 
     def _load_states(self, kern: Any) -> None:
+        """Hand the run's states and its start q to the compiled step."""
         run = self._run
         assert run is not None
         for i, t in enumerate(self.tasks):
             kern.set_state(i, run.states.get(t.name))
+        if run.q_out is None:
+            kern.begin(run.q_in)
+        run.restarts = kern.restarts
+
+    def _sync_states(self, kern: Any) -> None:
+        """The compiled step started a new run at an external change of q: its states."""
+        run = self._run
+        assert run is not None
+        for i, t in enumerate(self.tasks):
+            if t.state_from_q:
+                run.states[t.name] = kern.get_state(i)
+        run.restarts = kern.restarts
 
     def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
         """:meth:`step` in numpy: any stack and algorithm; the definition the compiled step is

@@ -179,7 +179,7 @@ class SaturationInNullSpace(PrioritySolver):
         if bad:
             raise ControlError(f"SaturationInNullSpace.replace: unknown parameter(s) "
                                f"{', '.join(bad)}; valid: sigma0, lambda_max, damping, rcond")
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]  # names checked
 
     def compile(self) -> tuple[str, tuple[float, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`): ``("sns", (σ₀, λ_max

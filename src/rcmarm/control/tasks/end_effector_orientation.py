@@ -11,7 +11,7 @@ from ...exceptions import ControlError
 from ...kinematics.so3 import log_so3
 from ..twist import angular_velocity
 from .end_effector_pose import _frame
-from .task import Task, _norm
+from .task import Task, _arm, _norm
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -87,6 +87,6 @@ class EndEffectorOrientation(Task):
     def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`): the fixed target rotation
         (9 numbers, row-major; none to follow the controller's target) and the frame."""
-        f = robot.arm.eef_frame if self.frame is None else robot.frame_id(self.frame)
+        f = _arm(robot).eef_frame if self.frame is None else robot.frame_id(self.frame)
         target = () if self.target is None else tuple(np.asarray(self.target).ravel().tolist())
         return "orientation", target, (f,)

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...kinematics.se3 import pose_error
-from .task import Task, _norm, _pose_or_none
+from .task import Task, _arm, _norm, _pose_or_none
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -83,6 +83,6 @@ class EndEffectorPose(Task):
     def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`): the fixed target (16
         numbers, row-major; none to follow the controller's target) and the frame."""
-        f = robot.arm.eef_frame if self.frame is None else robot.frame_id(self.frame)
+        f = _arm(robot).eef_frame if self.frame is None else robot.frame_id(self.frame)
         target = () if self.target is None else tuple(self.target.ravel().tolist())
         return "pose", target, (f,)

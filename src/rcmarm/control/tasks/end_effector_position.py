@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 from ...exceptions import ControlError
 from ..twist import linear_velocity
 from .end_effector_pose import _frame
-from .task import Task, _norm, _vector
+from .task import Task, _arm, _norm, _vector
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -97,7 +97,7 @@ class EndEffectorPosition(Task):
     def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`): the point and the fixed
         target (3 numbers each, zeros when absent); the frame and whether each is given."""
-        f = robot.arm.eef_frame if self.frame is None else robot.frame_id(self.frame)
+        f = _arm(robot).eef_frame if self.frame is None else robot.frame_id(self.frame)
         point = (0.0,) * 3 if self.point is None else tuple(self.point.tolist())
         target = (0.0,) * 3 if self.target is None else tuple(self.target.tolist())
         return ("position", (*point, *target),

@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from ...kinematics import jacobian as _jac
 from .context import frame_jacobian
 from .end_effector_pose import _frame
-from .task import Task
+from .task import Task, _arm
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -90,5 +90,5 @@ class Manipulability(Task):
     def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`): the gain and the
         singularity threshold of :func:`manipulability_gradient`, and the frame."""
-        f = robot.arm.eef_frame if self.frame is None else robot.frame_id(self.frame)
+        f = _arm(robot).eef_frame if self.frame is None else robot.frame_id(self.frame)
         return "manipulability", (self.gain, DET_TOL), (f,)

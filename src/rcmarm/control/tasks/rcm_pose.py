@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...kinematics.se3 import pose_error
-from .task import Task, _norm, _pose_or_none
+from .task import Task, _arm, _norm, _pose_or_none
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -69,4 +69,4 @@ class RcmPose(Task):
         """The compiled core's form (:mod:`rcmarm.control.compiled`): the pose task's C
         function on the RCM frame, with the fixed target (16 numbers, row-major) or none."""
         target = () if self.target is None else tuple(self.target.ravel().tolist())
-        return "pose", target, (robot.arm.rcm_frame,)
+        return "pose", target, (_arm(robot).rcm_frame,)

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .task import Task, _vector
+from .task import Task, _arm, _vector
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -50,6 +50,12 @@ class RcmStationary(Task):
         p0.setflags(write=False)
         return p0
 
+    @property
+    def state_from_q(self) -> bool:
+        """The incision point is the RCM point where the run starts unless ``point`` is
+        given."""
+        return self.point is None
+
     def error(self, ctx: TaskContext) -> NDArray[np.float64]:
         """``p_rcm − p_rcm0`` (3,) [m]."""
         return ctx.X[ctx.arm.rcm_frame, :3, 3] - ctx.state(self)
@@ -66,4 +72,4 @@ class RcmStationary(Task):
     def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`): its gain and the RCM
         frame; the incision point is the run's state (``CompiledStack.set_state``)."""
-        return "rcm", (self.gain,), (robot.arm.rcm_frame,)
+        return "rcm", (self.gain,), (_arm(robot).rcm_frame,)

@@ -24,10 +24,11 @@ from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ...exceptions import ControlError
+from ...exceptions import ArmDescriptionError, ControlError
 from ..frozen import Immutable
 
 if TYPE_CHECKING:
+    from ...model.arm import RcmArm
     from ...robot import Robot
     from .context import TaskContext
 
@@ -114,6 +115,13 @@ class Task(Immutable, ABC):
         it back through :meth:`TaskContext.state`."""
         return None
 
+    @property
+    def state_from_q(self) -> bool:
+        """True if the run's state is taken from the configuration where the run starts (so a
+        new run after an external change of q takes it again); False for a stateless task or a
+        state given as a parameter."""
+        return False
+
     def compute(self, ctx: TaskContext) -> TaskTerms:
         """The solver terms at this step."""
         J = self.jacobian(ctx)
@@ -134,6 +142,14 @@ class Task(Immutable, ABC):
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v!r}" for k, v in self._repr_args().items())
         return f"{type(self).__name__}({args})"
+
+
+def _arm(robot: Robot) -> RcmArm:
+    """The robot's RCM arm parts, or ArmDescriptionError."""
+    if robot.arm is None:
+        raise ArmDescriptionError("this task needs an arm description (load the arm from its "
+                                  "TOML)")
+    return robot.arm
 
 
 def _norm(v: NDArray[np.float64]) -> float:
