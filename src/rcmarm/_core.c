@@ -135,8 +135,17 @@ RCM_INLINE void sincos_lanes(const double *RCM_RESTRICT x, double *RCM_RESTRICT 
 enum { J_FIXED = 0, J_REV_X, J_REV_Y, J_REV_Z, J_REV, J_PRISM };
 
 #define RCM_LANES 8      /* configurations per batch block: 2 AVX2 registers a quantity */
-#define LIMIT_TOL 1e-12  /* control/resolved_rates.py: _LIMIT_TOL */
-#define RATE_TOL 1e-12   /* control/resolved_rates.py: _RATE_TOL (an outward rate that blocks) */
+/* A joint within LIMIT_TOL of a position limit is at it; it blocks when its rate pushes outward
+ * by more than RATE_TOL. Exported (_core.LIMIT_TOL, RATE_TOL): the numpy steps read them. */
+#define LIMIT_TOL 1e-12
+#define RATE_TOL 1e-12
+/* The thresholds that the numpy reference shares (exported in _core.CONSTANTS, read there):
+ * log(R) by its series below SO3_SMALL, by its axis within SO3_NEAR_PI of pi; a denominator
+ * that is no more than TINY is zero; cartesian5's axes are parallel when |z x z_ref| < PARALLEL. */
+#define SO3_SMALL 1e-6
+#define SO3_NEAR_PI 1e-3
+#define TINY 1e-300
+#define PARALLEL 1e-12
 #define AXIS_SNAP 1e-15  /* |off-axis component| below which a unit axis counts as x, y or z */
 
 typedef struct {
@@ -1200,7 +1209,7 @@ static PyTypeObject ModelType = {
 /* ------------------------------------------------------------------------------------------ */
 
 enum { MODE_POSE6 = 0, MODE_CART5 = 1 }; /* spherical / full / cartesian6, and cartesian5 */
-enum { ST_CONVERGED = 0, ST_MOVING, ST_LIMITED, ST_STALLED }; /* STEP_STATUSES order */
+enum { ST_CONVERGED = 0, ST_MOVING, ST_LIMITED, ST_STALLED }; /* _core.STEP_STATUSES order */
 #define GRAM_MAX 6
 
 typedef struct {
@@ -1239,13 +1248,13 @@ static void log_so3(const double *R, double *w)
     const double s = sqrt(dot3(v, v));
     const double c = 0.5 * (R[0] + R[4] + R[8] - 1.0);
     const double theta = atan2(s, c);
-    if (theta < 1e-6) {
+    if (theta < SO3_SMALL) {
         const double f = 1.0 + theta * theta / 6.0;
         for (int i = 0; i < 3; ++i)
             w[i] = v[i] * f;
         return;
     }
-    if (theta < M_PI - 1e-3) {
+    if (theta < M_PI - SO3_NEAR_PI) {
         const double f = theta / s;
         for (int i = 0; i < 3; ++i)
             w[i] = v[i] * f;
@@ -1262,7 +1271,7 @@ static void log_so3(const double *R, double *w)
         k = 1;
     if (B[8] > B[4 * k])
         k = 2;
-    const double d = sqrt(B[4 * k] > 1e-300 ? B[4 * k] : 1e-300);
+    const double d = sqrt(B[4 * k] > TINY ? B[4 * k] : TINY);
     double u[3] = {B[k] / d, B[3 + k] / d, B[6 + k] / d};
     const double nu = sqrt(dot3(u, u));
     for (int i = 0; i < 3; ++i)
@@ -1596,7 +1605,7 @@ static void dls_solve(double sigma0, double lambda_max, const double *J, int m, 
         qd[c] = 0.0;
     for (int i = 0; i < d; ++i) {
         const double den = sig2[i] + lam2;
-        if (!(den > 1e-300))
+        if (!(den > TINY))
             continue;
         const double f = proj[i] / den;
         if (wide)
@@ -1895,7 +1904,7 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
             E[0] = e1[0], E[1] = e1[1], E[2] = e1[2];
             cross3(z, e1, E + 3);
         }
-        if (nc > 1e-12) {
+        if (nc > PARALLEL) {
             for (int i = 0; i < 3; ++i)
                 rv[i] = theta * c[i] / nc;
         } else if (theta > 1.0) {
@@ -4355,6 +4364,18 @@ PyMODINIT_FUNC PyInit__core(void)
             Py_DECREF(m);
             return NULL;
         }
+    }
+    /* The kernels' own tolerances and status order, read by the Python side (one source). */
+    if (PyModule_AddObject(m, "CONSTANTS",
+                           Py_BuildValue("{sdsdsdsd}", "so3_small_angle", SO3_SMALL,
+                                         "so3_near_pi", SO3_NEAR_PI, "tiny", TINY, "parallel",
+                                         PARALLEL)) < 0 ||
+        PyModule_AddObject(m, "LIMIT_TOL", PyFloat_FromDouble(LIMIT_TOL)) < 0 ||
+        PyModule_AddObject(m, "RATE_TOL", PyFloat_FromDouble(RATE_TOL)) < 0 ||
+        PyModule_AddObject(m, "STEP_STATUSES", Py_BuildValue("(ssss)", "converged", "moving",
+                                                             "limited", "stalled")) < 0) {
+        Py_DECREF(m);
+        return NULL;
     }
     PyObject *r = set_simd(m, Py_True);
     if (!r) {

@@ -106,6 +106,12 @@ class Stepper:
         """(q_next, qd, twist, status, position_error, orientation_error, sigma_min, damping,
         scale, blocked): status indexes STEP_STATUSES, blocked the joint names."""
 
+#: Thresholds the numpy reference shares: so3_small_angle, so3_near_pi, tiny, parallel.
+CONSTANTS: dict[str, float]
+LIMIT_TOL: float
+RATE_TOL: float
+STEP_STATUSES: tuple[str, str, str, str]
+
 #: The compiled task types: name (``Task.compile``'s first item) -> type code.
 TASK_TYPES: dict[str, int]
 

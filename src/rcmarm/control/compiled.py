@@ -29,7 +29,7 @@ from ..kinematics.fast import compiled_model
 from .controller import STEP_STATUSES, StepResult
 from .params import ResolvedRatesParams
 from .priority.base import RCOND, PrioritySolver
-from .task_priority import _SCALE_TOL, REPORT_FIELDS, TaskReport
+from .task_priority import REPORT_FIELDS, SCALE_TOL, TaskReport
 from .tasks import JointLimits, RcmStationary, Task
 from .tasks.task import INEQUALITY
 
@@ -173,7 +173,7 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
         compiled_model(robot),
         (robot.lower, robot.upper, robot.velocity_limit),
         (params.dt, params.v_max, params.w_max, params.p_eps, params.theta_eps, params.n_t,
-         params.n_r, _SCALE_TOL),
+         params.n_r, SCALE_TOL),
         (depth, arm.insertion if depth > 0 else -1, arm.insertion_frame, arm.depth_frame,
          arm.insertion_axis),
         (arm.eef_frame, arm.rcm_frame, has_rcm, RCOND),

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import _core
 from ..exceptions import ArmDescriptionError, ControlError, TargetRefused
 from ..model.urdf import RcmarmWarning
 from .params import ResolvedRatesParams
@@ -39,7 +40,7 @@ __all__ = ["Controller", "StepResult", "STEP_STATUSES", "BACKENDS", "SlowPathWar
 #: ``limited`` (the step was scaled down by a joint velocity or position limit),
 #: ``stalled`` (no motion possible: joints at their position limits block the commanded
 #: direction).
-STEP_STATUSES = ("converged", "moving", "limited", "stalled")
+STEP_STATUSES: tuple[str, ...] = _core.STEP_STATUSES  # the compiled steps' status codes
 
 #: ``fast``: the compiled core, or an error naming what cannot be compiled; ``auto``: the
 #: compiled core where possible, else numpy with a warning; ``reference``: always numpy.

@@ -29,11 +29,12 @@ if TYPE_CHECKING:
 
 __all__ = ["ResolvedRates", "StepResult", "STEP_STATUSES"]
 
-_LIMIT_TOL = 1e-12
+#: A joint within this of a position limit is at it [rad, m] (the compiled core's constant).
+_LIMIT_TOL = _core.LIMIT_TOL
 #: A joint at a limit blocks only when its rate pushes outward by more than this [rad/s, m/s]:
 #: a rate at rounding level (e.g. an exact 0 computed as ±1e-17) is no push, so the choice does
 #: not depend on rounding noise (both backends).
-_RATE_TOL = 1e-12
+_RATE_TOL = _core.RATE_TOL
 # The built-in modes the compiled step implements (kind 0: a 6D pose task of the mode's frame;
 # kind 1: cartesian5's RCM point and roll-axis direction).
 _FAST_MODES = {Spherical: 0, Full: 0, Cartesian6: 0, Cartesian5: 1}

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import _core
 from ..exceptions import ArmDescriptionError, ControlError, NotCompilable
 from ..kinematics.fast import compiled_model
 from .controller import (
@@ -41,7 +42,8 @@ if TYPE_CHECKING:
 
 __all__ = ["TaskPriority", "TaskReport"]
 
-_SCALE_TOL = 1e-9
+#: A task scale within this of 1 is 1 (not slowed) [-].
+SCALE_TOL = 1e-9
 #: An external change of q (the arm moved by something other than this controller): a joint
 #: moved more than JUMP_PERIODS control periods' worth of its velocity limit (of twice its last
 #: rate, at least 1, where it has none), plus JUMP_SLACK, since the last step.
@@ -364,21 +366,21 @@ class TaskPriority(Controller):
         s_all = 1.0
         if np.any(qd < lb) or np.any(qd > ub):
             s_all = max(0.0, max_feasible_scale(qd, np.zeros(n), lb, ub)[0])
-            if s_all > 1.0 - _SCALE_TOL:
+            if s_all > 1.0 - SCALE_TOL:
                 s_all = 1.0
             qd = np.clip(qd * s_all, lb, ub)
         q_next = np.clip(q + qd * prm.dt, np.minimum(lower, q), np.maximum(upper, q))
 
         # joints that end the step at a position limit (they hold the motion there)
-        at_limit = (((q_next >= upper - 1e-12) & (qd >= 0))
-                    | ((q_next <= lower + 1e-12) & (qd <= 0)))
+        tol = _core.LIMIT_TOL
+        at_limit = (((q_next >= upper - tol) & (qd >= 0)) | ((q_next <= lower + tol) & (qd <= 0)))
         blocked = tuple(robot.actuated_joint_names[j] for j in np.flatnonzero(at_limit))
         moving_wanted = any(np.any(tm.t) for tm in terms)
         reports = self._reports(terms, cons, qd, sol.levels, s_all)
         scale = min([r.scale for r in reports] + [s_all])
         if float(np.abs(qd).max()) == 0.0 and moving_wanted:
             status = "stalled"
-        elif scale < 1.0 - _SCALE_TOL:
+        elif scale < 1.0 - SCALE_TOL:
             status = "limited"
         else:
             status = "moving"

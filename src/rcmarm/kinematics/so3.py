@@ -10,6 +10,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import _core
+
+# log(R)'s branch thresholds, shared with the compiled core (one source: _core.CONSTANTS).
+_SMALL = _core.CONSTANTS["so3_small_angle"]
+_NEAR_PI = _core.CONSTANTS["so3_near_pi"]
+_TINY = _core.CONSTANTS["tiny"]
+
 __all__ = [
     "skew",
     "vee",
@@ -112,15 +119,15 @@ def log_so3(R: ArrayLike) -> NDArray[np.float64]:
     s = float(np.linalg.norm(v))
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
     theta = float(np.arctan2(s, c))
-    if theta < 1e-6:
+    if theta < _SMALL:
         # θ/sin θ = 1 + θ²/6 + O(θ⁴)
         return v * (1.0 + theta * theta / 6.0)
-    if theta < np.pi - 1e-3:
+    if theta < np.pi - _NEAR_PI:
         return v * (theta / s)
     # Near π: sin θ is tiny, take the axis from the symmetric part, sign from v.
     B = 0.5 * (R + R.T) - c * np.eye(3)  # (1 - cos θ) u uᵀ
     k = int(np.argmax(np.diag(B)))
-    u = B[:, k] / np.sqrt(max(B[k, k], 1e-300))
+    u = B[:, k] / np.sqrt(max(B[k, k], _TINY))
     u /= np.linalg.norm(u)
     if float(u @ v) < 0.0:
         u = -u

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from ... import _core
 from ..twist import angular_velocity, linear_velocity
 from .base import ControlMode, ModeTask
 
@@ -41,7 +42,7 @@ class Cartesian5(ControlMode):
         c = np.cross(z, z_ref)
         theta = float(np.arctan2(np.linalg.norm(c), z @ z_ref))
         nc = float(np.linalg.norm(c))
-        if nc > 1e-12:
+        if nc > _core.CONSTANTS["parallel"]:  # as the compiled step
             rv = theta * c / nc
         elif theta > 1.0:  # opposite directions: any axis orthogonal to z
             rv = theta * _perp_basis(z)[0]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ... import _core
 from .base import Solution, Solver
 
 
@@ -44,7 +45,8 @@ class DampedLeastSquares(Solver):
         smin = float(s[-1]) if s.size else 0.0
         lam = self.damping(smin)
         denom = s * s + lam * lam
-        inv = np.where(denom > 1e-300, s / np.where(denom > 1e-300, denom, 1.0), 0.0)
+        tiny = _core.CONSTANTS["tiny"]  # as the compiled step
+        inv = np.where(denom > tiny, s / np.where(denom > tiny, denom, 1.0), 0.0)
         qd = Vt.T @ (inv * (U.T @ t))
         return Solution(qd, smin, float(lam))
 
