@@ -29,7 +29,7 @@ from ..kinematics.fast import compiled_model
 from .controller import STEP_STATUSES, StepResult
 from .params import ResolvedRatesParams
 from .priority.base import RCOND, PrioritySolver
-from .task_priority import REPORT_FIELDS, SCALE_TOL, TaskReport
+from .task_priority import REPORT_FIELDS, SCALE_TOL, TaskReport, holds_default_limits
 from .tasks import JointLimits, RcmStationary, Task
 from .tasks.task import INEQUALITY
 
@@ -162,11 +162,9 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
         entries.append((code, floats, ints, t.name, t.type_name, bool(t.tracks_target), ineq))
         if not ineq:
             levels.append(t)
-    # The hard limits hold whatever the stack says (TaskPriority._default_limits): JointLimits()
-    # as well, unless a JointLimits of gain 1 and full velocity is in the stack.
-    default = any(type(c) is JointLimits and c.gain == 1.0 and c.velocity_scale == 1.0
-                  for c in tasks if c.kind == INEQUALITY)
-    hard = None if default else _task_entry(robot, JointLimits())
+    # The hard limits hold whatever the stack says: JointLimits() as well, unless the stack
+    # holds the default ones.
+    hard = None if holds_default_limits(tasks) else _task_entry(robot, JointLimits())
     has_rcm = any(isinstance(t, RcmStationary) for t in levels)  # as TaskPriority._sigma_min
     depth = params.min_insertion_depth
     return CompiledStack(

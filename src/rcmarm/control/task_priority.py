@@ -279,7 +279,8 @@ class TaskPriority(Controller):
             return bool(np.any(np.abs(qa - run.q_in) > tol))
 
     def _build_kernel(self, robot: Robot) -> tuple:
-        """(robot, None, the compiled step or None when the numpy step applies)."""
+        """(robot, its compiled model, the compiled step or None when the numpy step
+        applies); the compiled step gets the external-change watch and the run's states."""
         _arm(robot)
         kern = None
         if self.backend != "reference":
@@ -389,9 +390,7 @@ class TaskPriority(Controller):
                           blocked, reports)
 
     def _default_limits(self) -> bool:
-        """Does the stack hold the default joint limits (gain 1, full velocity)?"""
-        return any(type(c) is JointLimits and c.gain == 1.0 and c.velocity_scale == 1.0
-                   for c in self._constraints)
+        return holds_default_limits(self.tasks)
     def _reports(self, terms: list[TaskTerms], cons: list[TaskTerms], qd: NDArray[np.float64],
                  levels: tuple[LevelResult, ...] | None, s_all: float
                  ) -> tuple[TaskReport, ...]:
@@ -423,6 +422,14 @@ class TaskPriority(Controller):
             J = J - (J @ V.T) @ V
         ev = np.linalg.eigvalsh(J @ J.T)  # σ² ascending
         return float(np.sqrt(max(ev[0], 0.0)))
+
+
+def holds_default_limits(tasks: Sequence[Task]) -> bool:
+    """Does the stack hold the default joint limits (a JointLimits of gain 1 and full
+    velocity)? If not, ``JointLimits()`` holds as well: the hard limits hold whatever the stack
+    says."""
+    return any(type(c) is JointLimits and c.gain == 1.0 and c.velocity_scale == 1.0
+               for c in tasks if c.kind == INEQUALITY)
 
 
 def _arm(robot: Robot):
