@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 import socket
 import time
 import types
@@ -520,34 +519,6 @@ def test_browser_draws_the_arm(robot):
                             0.3)
         finally:
             browser.close()
-
-
-@pytest.mark.skipif(not os.environ.get("RCMARM_VIEWER_SCREENSHOT"),
-                    reason="set RCMARM_VIEWER_SCREENSHOT=path.png to write the docs picture")
-def test_write_docs_screenshot(robot):
-    """Not a check: writes the picture of docs/viewer.md (docs/img/viewer.png)."""
-    sync_playwright = _browser()
-    out = Path(os.environ["RCMARM_VIEWER_SCREENSHOT"])
-    with Viewer(robot, port=free_port()) as v, sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 800})
-            page.goto(v.url)
-            page.wait_for_selector("canvas", timeout=20_000)
-            # the "software WebGL" notice of a GPU-less browser is not part of the viewer
-            page.add_style_tag(content=".mantine-Notification-root{display:none!important}")
-            q = robot.home.copy()
-            q[[robot.joint_id("Joint6"), robot.joint_id("Joint7")]] = 0.35, 0.25
-            v.set_q(q)
-            X = robot.pose(v.q, v.driven_frame)
-            X[:3, 3] += [0.03, 0.02, 0.02]
-            v.set_target(X)
-            v.wait_idle(8.0)
-            time.sleep(3.0)
-            page.screenshot(path=str(out))
-        finally:
-            browser.close()
-
 
 
 # --------------------------------------------------------------------------- other models

@@ -1,0 +1,58 @@
+"""Write the picture of docs/viewer.md: the viewer in headless Chromium (Playwright).
+
+    python tools/viewer_screenshot.py docs/img/viewer.png
+
+Needs Debian's chromium (/usr/bin/chromium) and the test extra (playwright). Not a check: the
+browser test in tests/viz/test_viewer.py checks what the page shows.
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from pathlib import Path
+
+import rcmarm
+from rcmarm.viz.viewer import Viewer
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def main(out: Path) -> None:
+    from playwright.sync_api import sync_playwright
+
+    robot = rcmarm.load_robot()
+    with Viewer(robot, port=_free_port()) as v, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(v.url)
+            page.wait_for_selector("canvas", timeout=20_000)
+            # the "software WebGL" notice of a GPU-less browser is not part of the viewer
+            page.add_style_tag(content=".mantine-Notification-root{display:none!important}")
+            q = robot.home.copy()
+            q[[robot.joint_id("Joint6"), robot.joint_id("Joint7")]] = 0.35, 0.25
+            v.set_q(q)
+            X = robot.pose(v.q, v.driven_frame)
+            X[:3, 3] += [0.03, 0.02, 0.02]
+            v.set_target(X)
+            v.wait_idle(8.0)
+            time.sleep(3.0)
+            page.screenshot(path=str(out))
+        finally:
+            browser.close()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 2:
+        sys.exit("usage: python tools/viewer_screenshot.py OUT.png")
+    main(Path(sys.argv[1]))
