@@ -11,8 +11,13 @@ Joint8 = { joint = "Joint7", multiplier = -1.0 }
 ```
 
 Optional keys: ``tip_frame``, ``pitch_joint``, ``insertion_joint``, ``instrument_roll_joint``,
-``wrist_joints`` (inferred along the chain to the end effector when absent) and ``home``
-(n_act values, the start configuration).
+``wrist_joints`` (inferred along the chain to the end effector when absent), ``gripper_joints``
+(a jaw: commanded on its own, never by the arm's controllers), ``held_joints`` (locked, e.g.
+set-up joints on brakes) and ``home`` (n_act values, the start configuration).
+
+Joint roles: every actuated joint is Cartesian, one of the RCM arm's (roll, pitch, insertion,
+instrument roll, wrist), a gripper, held, or has no role. Only the Cartesian and RCM-arm joints
+are driven by a controller (:attr:`RcmArm.driven`); the others keep a rate of exactly zero.
 
 :func:`resolve_arm` turns the description (names) into an :class:`RcmArm` (indices) for a
 kinematic tree and its coupling; with ``rcm_frame = "auto"`` it adds the RCM frame to the tree.
@@ -44,7 +49,7 @@ ARM_JACOBIANS = ("car5", "car6", "rcm", "all")
 
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
-         "coupling", "name"}
+         "coupling", "name", "gripper_joints", "held_joints"}
 
 
 @dataclass(frozen=True)
@@ -62,6 +67,8 @@ class ArmDescription:
     wrist_joints: tuple[str, ...] | None = None
     home: tuple[float, ...] | None = None
     coupling: dict[str, Mimic] = field(default_factory=dict)
+    gripper_joints: tuple[str, ...] = ()
+    held_joints: tuple[str, ...] = ()
 
 
 @overload
@@ -139,6 +146,8 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         wrist_joints=_names(d, "wrist_joints", p),
         home=home,
         coupling=coupling,
+        gripper_joints=_names(d, "gripper_joints", p) or (),
+        held_joints=_names(d, "held_joints", p) or (),
     )
     return desc, urdf
 
@@ -187,6 +196,28 @@ class RcmArm:
     #: unit axes, in their own frames, of the insertion joint and of the roll joint (car_frame).
     insertion_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     roll_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    #: joints with the gripper role (a jaw) and the held role (locked): never driven.
+    gripper: tuple[int, ...] = ()
+    held: tuple[int, ...] = ()
+
+    @property
+    def driven(self) -> tuple[int, ...]:
+        """The joints a controller may drive: the Cartesian and the RCM arm's joints. Every
+        other actuated joint (gripper, held, no role) keeps a rate of exactly zero."""
+        return (*self.cartesian, *self.spherical)
+
+    def role(self, joint: int) -> str:
+        """The role of actuated joint ``joint``: ``cartesian``, ``roll``, ``pitch``,
+        ``insertion``, ``instrument_roll``, ``wrist``, ``gripper``, ``held`` or ``none``."""
+        if joint in self.cartesian:
+            return "cartesian"
+        for name in ("roll", "pitch", "insertion", "instrument_roll"):
+            if getattr(self, name) == joint:
+                return name
+        for name in ("wrist", "gripper", "held"):
+            if joint in getattr(self, name):
+                return name
+        return "none"
 
     @property
     def spherical(self) -> tuple[int, ...]:
@@ -300,15 +331,19 @@ def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coup
         raise ArmDescriptionError("insertion_joint must come after pitch_joint on the chain")
     iroll = pick(desc.instrument_roll_joint, "instrument_roll_joint",
                  lambda a: joint_types[a] != "prismatic" and after.index(a) > after.index(ins))
+    gripper = tuple(joint(nm, "gripper joint") for nm in desc.gripper_joints)
+    held = tuple(joint(nm, "held joint") for nm in desc.held_joints)
     if desc.wrist_joints is not None:
         wrist = tuple(joint(nm, "wrist joint") for nm in desc.wrist_joints)
-    else:
-        wrist = tuple(after[after.index(iroll) + 1:])
+    else:  # the rest of the chain, but a gripper or a held joint is no wrist joint
+        wrist = tuple(a for a in after[after.index(iroll) + 1:] if a not in (*gripper, *held))
     if joint_types[ins] != "prismatic":
         raise ArmDescriptionError(f"insertion_joint {names[ins]!r} must be prismatic")
-    used = [*cart, roll, pitch, ins, iroll, *wrist]
+    used = [*cart, roll, pitch, ins, iroll, *wrist, *gripper, *held]
     if len(set(used)) != len(used):
-        raise ArmDescriptionError("a joint is named twice among the arm's parts")
+        twice = sorted({names[a] for a in used if used.count(a) > 1})
+        raise ArmDescriptionError(f"joint(s) {', '.join(twice)} named twice among the arm's "
+                                  "parts (each joint has one role)")
     car_name = tree.frame_names[tree.joint_frame(desc.roll_joint)]
 
     if desc.rcm_frame == "auto":
@@ -352,5 +387,5 @@ def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coup
     arm = RcmArm(desc, eef, tree.frame_index[rcm_name],
                  tree.frame_index[desc.tip_frame] if desc.tip_frame else None,
                  car_frame, cart, roll, pitch, ins, iroll, wrist, home,
-                 ins_f, depth_f, ax_ins, ax_roll)
+                 ins_f, depth_f, ax_ins, ax_roll, gripper, held)
     return arm, tree
