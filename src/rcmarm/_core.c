@@ -2870,6 +2870,7 @@ typedef struct {
     double watch_periods, watch_slack;
     int watch_on, watch_have, *watch_tasks, nwatch;
     long restarts;                   /* new runs started by the watch */
+    int *idle, nidle;                /* joints never driven (hold()): rate exactly 0 */
 } StackObject;
 
 /* This step's inputs, for the run functions. */
@@ -3339,6 +3340,9 @@ static void SS_clear_data(StackObject *self)
     self->watch_q = self->watch_qd = NULL;
     free(self->watch_tasks);
     self->watch_tasks = NULL;
+    free(self->idle);
+    self->idle = NULL;
+    self->nidle = 0;
     self->watch_on = self->watch_have = self->nwatch = 0;
     plan_free(&self->plan);
     Py_CLEAR(self->model);
@@ -3866,6 +3870,20 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         for (int r = 0; r < k->m; ++r)
             moving_wanted |= k->t[r] != 0.0;
     }
+    /* The idle joints (hold()): out of every Jacobian the levels read, and out of the rates an
+     * objective over all joints asks for (TaskPriority._hold). */
+    if (self->nidle) {
+        for (int i = 0; i < self->njr; ++i)
+            for (int r = 0; r < 6; ++r)
+                for (int j = 0; j < self->nidle; ++j)
+                    self->jr[i].J[r * n + self->idle[j]] = 0.0;
+        for (int l = 0; l < self->nlev; ++l) {
+            TsTask *k = &self->tasks[self->lev[l]];
+            if (k->identity)
+                for (int j = 0; j < self->nidle; ++j)
+                    k->t[self->idle[j]] = 0.0;
+        }
+    }
     for (int i = 0; i < n; ++i)
         lb[i] = -INFINITY, ub[i] = INFINITY;
     for (int l = 0; l < self->ncon + self->has_hard; ++l) {
@@ -3876,6 +3894,8 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             ub[i] = ub[i] <= k->hi[i] ? ub[i] : k->hi[i];
         }
     }
+    for (int j = 0; j < self->nidle; ++j) /* a joint with no arm role is never driven */
+        lb[self->idle[j]] = ub[self->idle[j]] = 0.0;
 
     /* sigma_min: the 6th singular value of J_eef projected into the null space of the RCM task's
      * rows (TaskPriority._sigma_min). With the rcm task first at the same rcond, its
@@ -4092,6 +4112,29 @@ static PyObject *SS_watch(StackObject *self, PyObject *const *args, Py_ssize_t n
     Py_RETURN_NONE;
 }
 
+/* hold(joints): the actuated joints never driven (rate exactly 0; TaskPriority.idle_joints). */
+static PyObject *SS_hold(StackObject *self, PyObject *arg)
+{
+    if (!self->model) {
+        PyErr_SetString(PyExc_RuntimeError, "_core.StackStep is not initialized");
+        return NULL;
+    }
+    int cnt = 0;
+    int *idx = (int *)read_params(arg, 1, &cnt, "hold: joints must be a sequence of ints");
+    if (!idx)
+        return NULL;
+    for (int j = 0; j < cnt; ++j)
+        if (idx[j] < 0 || idx[j] >= self->n) {
+            free(idx);
+            PyErr_Format(PyExc_ValueError, "hold: joint index %d out of range", idx[j]);
+            return NULL;
+        }
+    free(self->idle);
+    self->idle = idx;
+    self->nidle = cnt;
+    Py_RETURN_NONE;
+}
+
 /* begin(q0): a run starts at q0 (the first step is compared with it, with zero rates). */
 static PyObject *SS_begin(StackObject *self, PyObject *arg)
 {
@@ -4141,6 +4184,8 @@ static PyMethodDef SS_methods[] = {
      "watch(periods, slack, tasks): a joint moved more than periods * dt * its velocity limit "
      "+ slack since the last step starts a new run; tasks take their state again."},
     {"begin", (PyCFunction)SS_begin, METH_O, "begin(q0): a run starts at q0."},
+    {"hold", (PyCFunction)SS_hold, METH_O,
+     "hold(joints): actuated joints never driven (rate exactly 0)."},
     {"get_state", (PyCFunction)SS_get_state, METH_O,
      "get_state(k): task k's state now (the rcm task's incision point), or None."},
     {"step", (PyCFunction)(void (*)(void))SS_step, METH_FASTCALL,

@@ -147,6 +147,8 @@ class StackStep:
         limit + slack since the last step starts a new run (tasks take their state again)."""
     def begin(self, q0: ArrayLike, /) -> None:
         """A run starts at q0."""
+    def hold(self, joints: Sequence[int], /) -> None:
+        """Actuated joints never driven (rate exactly 0)."""
 
 def set_errors(
     configuration_error: type[BaseException],

@@ -29,7 +29,13 @@ from ..kinematics.fast import compiled_model
 from .controller import STEP_STATUSES, StepResult
 from .params import ResolvedRatesParams
 from .priority.base import RCOND, PrioritySolver
-from .task_priority import REPORT_FIELDS, SCALE_TOL, TaskReport, holds_default_limits
+from .task_priority import (
+    REPORT_FIELDS,
+    SCALE_TOL,
+    TaskReport,
+    holds_default_limits,
+    idle_joints,
+)
 from .tasks import JointLimits, RcmStationary, Task
 from .tasks.task import INEQUALITY
 
@@ -167,7 +173,7 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
     hard = None if holds_default_limits(tasks) else _task_entry(robot, JointLimits())
     has_rcm = any(isinstance(t, RcmStationary) for t in levels)  # as TaskPriority._sigma_min
     depth = params.min_insertion_depth
-    return CompiledStack(
+    kern = CompiledStack(
         compiled_model(robot),
         (robot.lower, robot.upper, robot.velocity_limit),
         (params.dt, params.v_max, params.w_max, params.p_eps, params.theta_eps, params.n_t,
@@ -176,3 +182,5 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
          arm.insertion_axis),
         (arm.eef_frame, arm.rcm_frame, has_rcm, RCOND),
         sol, tuple(entries), hard, _records())
+    kern.hold(idle_joints(robot, tasks))  # joints with no arm role: never driven
+    return kern

@@ -336,8 +336,10 @@ class TaskPriority(Controller):
         arm = ctx.arm
         t_eef, p_e, rv = ctx.twist(arm.eef_frame, X_ref)
         perr, oerr = math.hypot(*p_e), math.hypot(*rv)
-        terms = [t.compute(ctx) for t in self._levels]
-        lb, ub = -np.inf * np.ones(robot.n), np.inf * np.ones(robot.n)
+        n = robot.n
+        idle = self.idle_joints(robot)
+        terms = [_hold(t, t.compute(ctx), idle, n) for t in self._levels]
+        lb, ub = -np.inf * np.ones(n), np.inf * np.ones(n)
         cons = []
         for c in self._constraints:
             ct = c.compute(ctx)
@@ -349,8 +351,10 @@ class TaskPriority(Controller):
         if not self._default_limits():  # the hard limits hold whatever the stack says
             hlb, hub = JointLimits().bounds(ctx)
             lb, ub = np.maximum(lb, hlb), np.minimum(ub, hub)
-        sigma_min = self._sigma_min(ctx)
-        n = robot.n
+        if idle:
+            lb[list(idle)] = 0.0  # a joint with no arm role is never driven
+            ub[list(idle)] = 0.0
+        sigma_min = self._sigma_min(ctx, idle)
 
         tracking = [t for t in self._levels if t.tracks_target]
         if tracking and all(t.reached(ctx) for t in tracking):
@@ -370,6 +374,9 @@ class TaskPriority(Controller):
             if s_all > 1.0 - SCALE_TOL:
                 s_all = 1.0
             qd = np.clip(qd * s_all, lb, ub)
+        if idle:  # exactly zero, whatever the algorithm's rounding
+            qd = qd.copy()
+            qd[list(idle)] = 0.0
         q_next = np.clip(q + qd * prm.dt, np.minimum(lower, q), np.maximum(upper, q))
 
         # joints that end the step at a position limit (they hold the motion there)
@@ -411,17 +418,53 @@ class TaskPriority(Controller):
             out.append(TaskReport(c.name, c.type_name, viol))
         return tuple(out)
 
-    def _sigma_min(self, ctx: TaskContext) -> float:
-        """σ_min (6th singular value) of the end-effector Jacobian projected into the null
-        space of the RCM task (its linear RCM rows)."""
+    def idle_joints(self, robot: Robot) -> tuple[int, ...]:
+        """The actuated joints this controller never drives (rate exactly 0): those with no
+        arm role to drive (a gripper, a held joint, no role; :attr:`RcmArm.driven`) that no
+        task names."""
+        return idle_joints(robot, self.tasks)
+
+    def _sigma_min(self, ctx: TaskContext, idle: tuple[int, ...] = ()) -> float:
+        """σ_min (6th singular value) of the end-effector Jacobian (over the driven joints)
+        projected into the null space of the RCM task (its linear RCM rows)."""
         arm = ctx.arm
-        J = ctx.jacobian(arm.eef_frame)  # (6, n)
+        J = _without(ctx.jacobian(arm.eef_frame), idle)  # (6, n)
         if any(isinstance(t, RcmStationary) for t in self._levels):
-            d = decompose(ctx.jacobian(arm.rcm_frame)[:3])
+            d = decompose(_without(ctx.jacobian(arm.rcm_frame), idle)[:3])
             V = d.Vt[:d.rank]  # (r, n) row space of the RCM task
             J = J - (J @ V.T) @ V
         ev = np.linalg.eigvalsh(J @ J.T)  # σ² ascending
         return float(np.sqrt(max(ev[0], 0.0)))
+
+
+def idle_joints(robot: Robot, tasks: Sequence[Task]) -> tuple[int, ...]:
+    """The actuated joints a stack never drives: no arm role to drive (not in
+    :attr:`RcmArm.driven`) and named by no task."""
+    driven = set(_arm(robot).driven)
+    for t in tasks:
+        driven.update(t.named_joints(robot))
+    return tuple(j for j in range(robot.n) if j not in driven)
+
+
+def _without(J: NDArray[np.float64], idle: tuple[int, ...]) -> NDArray[np.float64]:
+    """J with the columns of the idle joints zeroed (a copy when there are any)."""
+    if not idle:
+        return J
+    J = J.copy()
+    J[:, list(idle)] = 0.0
+    return J
+
+
+def _hold(task: Task, tm: TaskTerms, idle: tuple[int, ...], n: int) -> TaskTerms:
+    """A level's terms with the idle joints taken out: the columns of J zeroed, or for an
+    objective over all joints (J = I) their desired rates set to 0."""
+    if not idle:
+        return tm
+    if task.is_objective and tm.J.shape == (n, n):
+        t = tm.t.copy()
+        t[list(idle)] = 0.0
+        return tm._replace(t=t)
+    return tm._replace(J=_without(tm.J, idle))
 
 
 def holds_default_limits(tasks: Sequence[Task]) -> bool:

@@ -57,6 +57,10 @@ class Posture(Task):
             raise ControlError(f"posture: joint index out of range in {self.joints}")
         return ref, np.array(rows, dtype=np.intp)
 
+    def named_joints(self, robot: Robot) -> tuple[int, ...]:
+        rows = self.reference(robot)[1]
+        return () if rows is None else tuple(int(r) for r in rows)
+
     def prepare(self, robot: Robot, q: NDArray[np.float64]) -> None:
         self.reference(robot)  # checks q_ref and the joint names
 

@@ -115,6 +115,11 @@ class Task(Immutable, ABC):
         it back through :meth:`TaskContext.state`."""
         return None
 
+    def named_joints(self, robot: Robot) -> tuple[int, ...]:
+        """Actuated joints this task names explicitly (e.g. a posture task's ``joints``): a
+        joint with no arm role (a gripper, a held joint) moves only if a task names it."""
+        return ()
+
     @property
     def state_from_q(self) -> bool:
         """True if the run's state is taken from the configuration where the run starts (so a
