@@ -93,8 +93,15 @@ def cmd_info(args: argparse.Namespace) -> int:
                 "cartesian_joints": [robot.actuated_joint_names[i] for i in a.cartesian],
                 "spherical_joints": [robot.actuated_joint_names[i] for i in a.spherical],
                 "home": [float(v) for v in a.home],
+                "gripper_joints": [robot.actuated_joint_names[i] for i in a.gripper],
+                "held_joints": [robot.actuated_joint_names[i] for i in a.held],
                 "rcm_check": {"max_axis_distance": check.max_axis_distance,
                               "max_rcm_motion": check.max_rcm_motion,
+                              "pivot": list(check.pivot),
+                              "pivot_distance": check.pivot_distance,
+                              "pivot_offset": check.pivot_offset,
+                              "tolerance": check.tolerance,
+                              "ok": check.ok,
                               "n_samples": check.n_samples},
             }
         print(json.dumps(out, indent=2))
@@ -126,14 +133,22 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f"  p_car (roll origin): {robot.frame_names[a.car_frame]}")
         print(f"  cartesian joints   : {', '.join(names[i] for i in a.cartesian) or '-'}")
         print(f"  spherical + wrist  : {', '.join(names[i] for i in a.spherical)}")
+        if a.gripper or a.held:
+            print(f"  gripper / held     : {', '.join(names[i] for i in a.gripper) or '-'} / "
+                  f"{', '.join(names[i] for i in a.held) or '-'} (never driven by a controller)")
         print(f"  home q             : {' '.join(f'{v:g}' for v in a.home)}")
-        status = "ok" if check.ok else "WARNING: not a true RCM (above 1e-6 m)"
+        tol_mm = check.tolerance * 1e3
+        status = "ok" if check.ok else f"WARNING: above the rcm_tolerance of {tol_mm:g} mm"
         print(f"RCM check ({check.n_samples} samples of roll, pitch, insertion, instrument roll): "
-              f"instrument axis within {check.max_axis_distance:.3g} m of the RCM point, RCM "
-              f"point moved {check.max_rcm_motion:.3g} m: {status}")
+              f"the instrument line passes within {check.max_axis_distance * 1e3:.3g} mm of the "
+              f"RCM point (its best common pivot: {check.pivot_distance * 1e3:.3g} mm, "
+              f"{check.pivot_offset * 1e3:.3g} mm from the RCM point); the RCM point moved "
+              f"{check.max_rcm_motion * 1e3:.3g} mm: {status}")
         if not check.ok:
-            print(f"rcmarm: warning: instrument axis passes {check.max_axis_distance:.3g} m from "
-                  "the RCM point (above 1e-6 m)", file=sys.stderr)
+            print(f"rcmarm: warning: the instrument line passes "
+                  f"{check.max_axis_distance * 1e3:.3g} mm from the RCM point (rcm_tolerance "
+                  f"{tol_mm:g} mm): not a true RCM arm, or rcm_frame is not at the remote "
+                  "center", file=sys.stderr)
     return 0
 
 

@@ -22,7 +22,14 @@ from .kinematics.arm_jacobians import arm_jacobian as _arm_jacobian
 from .kinematics.fast import FastModel
 from .kinematics.fk import fk_all
 from .kinematics.reference import ReferenceKinematics
-from .model.arm import ArmDescription, RcmArm, RcmCheck, resolve_arm
+from .model.arm import (
+    ArmDescription,
+    RcmArm,
+    RcmCheck,
+    best_pivot,
+    line_distances,
+    resolve_arm,
+)
 from .model.coupling import Coupling, actuated_limits, build_coupling, collect_mimics
 from .model.loader import read_model
 from .model.tree import KinematicTree
@@ -260,17 +267,19 @@ class Robot:
                              which, method)
 
     def check_rcm(self, n_samples: int = 200, seed: int = 0) -> RcmCheck:
-        """Sample the roll, pitch and insertion joints; measure the RCM property.
+        """Sample the roll, pitch, insertion and instrument-roll joints; measure the RCM
+        property on the instrument line (the instrument-roll axis: the shaft or scope).
 
-        Returns the largest distance [m] of the instrument (insertion) axis from the RCM point,
-        and the largest motion of the RCM point, over ``n_samples`` random configurations
-        (the other joints at home). Unbounded revolute joints are sampled in [−π, π].
+        Returns the largest distance [m] of the instrument line from the RCM point, the
+        largest motion of the RCM point, the best common pivot of the lines and their largest
+        distance from it, over ``n_samples`` random configurations (the other joints at home;
+        unbounded revolute joints sampled in [−π, π]); :attr:`RcmCheck.ok` compares with the
+        arm's ``rcm_tolerance``.
         """
         if self.arm is None:
             raise ArmDescriptionError("check_rcm needs an arm description")
         arm = self.arm
         rng = np.random.default_rng(seed)
-        ins_frame = arm.insertion_frame
         Q = np.tile(arm.home, (n_samples, 1))
         for a in (arm.roll, arm.pitch, arm.insertion, arm.instrument_roll):
             lo, hi = self.lower[a], self.upper[a]
@@ -280,13 +289,14 @@ class Robot:
             Q[:, a] = rng.uniform(lo, hi, n_samples)
         X = self.fk_batch(Q)
         p_rcm = X[:, arm.rcm_frame, :3, 3]
-        p_ins = X[:, ins_frame, :3, 3]
-        z_ins = np.einsum("nij,j->ni", X[:, ins_frame, :3, :3], arm.insertion_axis)
-        d = p_rcm - p_ins
-        dist = np.linalg.norm(d - np.sum(d * z_ins, axis=1)[:, None] * z_ins, axis=1)
-        X0 = self.pose(arm.home, arm.rcm_frame)
-        motion = np.linalg.norm(p_rcm - X0[:3, 3], axis=1)
-        return RcmCheck(float(dist.max()), float(motion.max()), n_samples)
+        a_line, u_line = arm.instrument_lines(X)
+        dist = line_distances(p_rcm, a_line, u_line)
+        pivot, miss = best_pivot(a_line, u_line)
+        p0 = self.pose(arm.home, arm.rcm_frame)[:3, 3]
+        motion = np.linalg.norm(p_rcm - p0, axis=1)
+        return RcmCheck(float(dist.max()), float(motion.max()), n_samples,
+                        (float(pivot[0]), float(pivot[1]), float(pivot[2])), miss,
+                        float(np.linalg.norm(p0 - pivot)), arm.description.rcm_tolerance)
 
     def __repr__(self) -> str:
         return (f"Robot(name={self.name!r}, n={self.n}, frames={self.n_frames}, "

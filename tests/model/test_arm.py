@@ -133,7 +133,8 @@ _SKEW_URDF = """<robot name="skew">
 
 @pytest.mark.parametrize("dy, warns", [(0.0, False), (0.005, True)])
 def test_auto_rcm_warns_when_the_axes_do_not_meet(tmp_path, dy, warns):
-    """Roll axis and insertion axis meeting (a true RCM) or 5 mm apart (warned)."""
+    """The instrument line through a common pivot (a true RCM) or 5 mm off the roll axis
+    (no common pivot as roll and pitch turn: warned)."""
     import warnings as _w
 
     (tmp_path / "skew.urdf").write_text(_SKEW_URDF.format(dy=dy))
@@ -143,5 +144,5 @@ def test_auto_rcm_warns_when_the_axes_do_not_meet(tmp_path, dy, warns):
     with _w.catch_warnings(record=True) as caught:
         _w.simplefilter("always")
         robot = rcmarm.load_robot(toml)
-    assert any("miss each other" in str(w.message) for w in caught) == warns
+    assert any("misses a common pivot" in str(w.message) for w in caught) == warns
     assert robot.check_rcm().ok == (not warns)

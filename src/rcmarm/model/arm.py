@@ -43,13 +43,17 @@ from .tree import KinematicTree
 from .urdf import Mimic, RcmarmWarning, UrdfModel
 
 __all__ = ["ArmDescription", "read_arm_toml", "RcmArm", "RcmCheck", "ARM_JACOBIANS",
-           "resolve_arm", "closest_point_between_lines"]
+           "resolve_arm", "closest_point_between_lines", "line_distances", "best_pivot",
+           "DEFAULT_RCM_TOLERANCE"]
 
 ARM_JACOBIANS = ("car5", "car6", "rcm", "all")
+#: [m] default ``rcm_tolerance``: how far the instrument line may pass from the RCM point
+#: before the RCM check warns (CAD exports and xacro models are exact to well below this).
+DEFAULT_RCM_TOLERANCE = 5e-4
 
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
-         "coupling", "name", "gripper_joints", "held_joints"}
+         "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance"}
 
 
 @dataclass(frozen=True)
@@ -69,6 +73,7 @@ class ArmDescription:
     coupling: dict[str, Mimic] = field(default_factory=dict)
     gripper_joints: tuple[str, ...] = ()
     held_joints: tuple[str, ...] = ()
+    rcm_tolerance: float = DEFAULT_RCM_TOLERANCE
 
 
 @overload
@@ -85,6 +90,15 @@ def _str(d: dict, key: str, path: Path, required: bool = True) -> str | None:
     if not isinstance(v, str) or not v:
         raise ArmDescriptionError(f"{path}: {key!r} must be a non-empty string, got {v!r}")
     return v
+
+
+def _tolerance(d: dict, path: Path) -> float:
+    v = d.get("rcm_tolerance", DEFAULT_RCM_TOLERANCE)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v)
+                                                                      and v > 0):
+        raise ArmDescriptionError(f"{path}: 'rcm_tolerance' must be a positive number of "
+                                  f"meters, got {v!r}")
+    return float(v)
 
 
 def _names(d: dict, key: str, path: Path) -> tuple[str, ...] | None:
@@ -148,8 +162,37 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         coupling=coupling,
         gripper_joints=_names(d, "gripper_joints", p) or (),
         held_joints=_names(d, "held_joints", p) or (),
+        rcm_tolerance=_tolerance(d, p),
     )
     return desc, urdf
+
+
+def _spread(lo: float, hi: float, k: int = 5) -> NDArray[np.float64]:
+    """k joint values spread over [lo, hi] (within ±π/2 of 0 for a wide or unbounded range)."""
+    lo, hi = max(lo, -math.pi / 2), min(hi, math.pi / 2)
+    return lo + (hi - lo) * np.linspace(0.1, 0.9, k)
+
+
+def line_distances(p: NDArray[np.float64], a: NDArray[np.float64], u: NDArray[np.float64]
+                   ) -> NDArray[np.float64]:
+    """Distances [m] of points ``p`` ((3,) or (N, 3)) from the lines through ``a`` (N, 3)
+    along the unit vectors ``u`` (N, 3)."""
+    d = p - a
+    return np.linalg.norm(d - np.sum(d * u, axis=-1)[..., None] * u, axis=-1)
+
+
+def best_pivot(a: NDArray[np.float64], u: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], float]:
+    """The point closest, in least squares, to the lines through ``a`` (N, 3) along the unit
+    vectors ``u`` (N, 3), and the largest distance of a line from it [m]. Raises
+    ArmDescriptionError when the lines are all parallel (no pivot)."""
+    P = np.eye(3)[None] - u[:, :, None] * u[:, None, :]  # (N, 3, 3) projectors off each line
+    M, b = P.sum(axis=0), np.einsum("nij,nj->i", P, a)
+    if np.linalg.cond(M) > 1e10:
+        raise ArmDescriptionError("the instrument lines are parallel over the sampled roll and "
+                                  "pitch: they have no common pivot (not an RCM arm?)")
+    p = np.linalg.solve(M, b)
+    return p, float(line_distances(p, a, u).max())
 
 
 def closest_point_between_lines(p1: NDArray[np.float64], u1: NDArray[np.float64],
@@ -199,6 +242,16 @@ class RcmArm:
     #: joints with the gripper role (a jaw) and the held role (locked): never driven.
     gripper: tuple[int, ...] = ()
     held: tuple[int, ...] = ()
+    #: the instrument line: the instrument-roll joint's frame and its unit axis in that frame.
+    instrument_frame: int = -1
+    instrument_axis: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    def instrument_lines(self, X: NDArray[np.float64]
+                         ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The instrument line (a point (…, 3) and a unit direction (…, 3), base frame) at
+        the poses ``X`` (…, n_frames, 4, 4)."""
+        Xi = X[..., self.instrument_frame, :, :]
+        return Xi[..., :3, 3], Xi[..., :3, :3] @ self.instrument_axis
 
     @property
     def driven(self) -> tuple[int, ...]:
@@ -239,15 +292,31 @@ class RcmArm:
 
 @dataclass(frozen=True)
 class RcmCheck:
-    """Result of :meth:`Robot.check_rcm`: how well the instrument axis keeps to the RCM point."""
+    """Result of :meth:`Robot.check_rcm`: how well the instrument line keeps to the RCM point.
 
-    max_axis_distance: float  # [m] largest distance of the instrument axis from the RCM point
-    max_rcm_motion: float  # [m] largest motion of the RCM point over the samples
+    The instrument line is the instrument-roll axis (the shaft, the scope): the line an
+    incision sees. Attributes:
+        max_axis_distance: [m] largest distance of the instrument line from the RCM point.
+        max_rcm_motion: [m] largest motion of the RCM point (the ``rcm_frame`` origin).
+        n_samples: configurations sampled.
+        pivot: (3,) [m] base frame: the best common pivot of the sampled lines (least squares).
+        pivot_distance: [m] largest distance of the lines from that pivot (0 on a true RCM arm).
+        pivot_offset: [m] distance of the RCM point (at home) from the pivot.
+        tolerance: [m] the arm description's ``rcm_tolerance``, which decides :attr:`ok`.
+    """
+
+    max_axis_distance: float
+    max_rcm_motion: float
     n_samples: int
+    pivot: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    pivot_distance: float = 0.0
+    pivot_offset: float = 0.0
+    tolerance: float = DEFAULT_RCM_TOLERANCE
 
     @property
     def ok(self) -> bool:
-        return self.max_axis_distance <= 1e-6 and self.max_rcm_motion <= 1e-6
+        return (self.max_axis_distance <= self.tolerance
+                and self.max_rcm_motion <= self.tolerance)
 
 
 #: ``fk(tree, q_urdf) -> X`` (n_frames, 4, 4): the poses of every frame in the base frame;
@@ -346,18 +415,32 @@ def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coup
                                   "parts (each joint has one role)")
     car_name = tree.frame_names[tree.joint_frame(desc.roll_joint)]
 
+    home0 = np.clip(np.zeros(n), lower, upper)
+    car_f, iroll_f = tree.frame_index[car_name], tree.joint_frame(names[iroll])
+    inst_axis = tree.axis[iroll_f].copy()
+    inst_axis.setflags(write=False)
+    tol = desc.rcm_tolerance
     if desc.rcm_frame == "auto":
+        # The RCM is the common pivot of the instrument line (the instrument-roll axis: the
+        # shaft or scope, the line an incision sees) as roll and pitch turn; it is attached to
+        # the roll link, on the roll axis, where roll leaves it fixed.
         rcm_name = "rcm" if "rcm" not in tree.frame_index else "rcm_auto"
-        home0 = np.clip(np.zeros(n), lower, upper)
+        pts, dirs = [], []
+        for qr in _spread(lower[roll], upper[roll]):
+            for qp in _spread(lower[pitch], upper[pitch]):
+                qs = home0.copy()
+                qs[roll], qs[pitch] = qr, qp
+                X = fk(tree, coupling.to_urdf(qs))
+                pts.append(X[iroll_f, :3, 3])
+                dirs.append(X[iroll_f, :3, :3] @ inst_axis)
+        p, miss = best_pivot(np.array(pts), np.array(dirs))
+        if miss > tol:
+            warnings.warn(f"rcm_frame = 'auto': the instrument line (the axis of "
+                          f"{names[iroll]!r}) misses a common pivot by up to {miss * 1e3:.3g} mm "
+                          f"as roll and pitch turn (rcm_tolerance {tol * 1e3:g} mm): not a "
+                          "true RCM arm? The RCM is placed at the best pivot",
+                          RcmarmWarning, stacklevel=stacklevel + 1)
         X = fk(tree, coupling.to_urdf(home0))
-        car_f, ins_f = tree.frame_index[car_name], tree.joint_frame(names[ins])
-        z_roll = X[car_f, :3, :3] @ tree.axis[car_f]
-        z_ins = X[ins_f, :3, :3] @ tree.axis[ins_f]
-        p, gap = closest_point_between_lines(X[car_f, :3, 3], z_roll, X[ins_f, :3, 3], z_ins)
-        if gap > 1e-6:
-            warnings.warn(f"rcm_frame = 'auto': the roll axis and the insertion axis miss "
-                          f"each other by {gap:.3g} m; the RCM is placed midway (not a true "
-                          "RCM arm?)", RcmarmWarning, stacklevel=stacklevel + 1)
         X_car_rcm = np.eye(4)
         X_car_rcm[:3, 3] = X[car_f, :3, :3].T @ (p - X[car_f, :3, 3])
         tree = KinematicTree.from_urdf(urdf, extra_frames=((rcm_name, car_name, X_car_rcm),))
@@ -368,6 +451,16 @@ def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coup
             raise ArmDescriptionError(f"rcm_frame {rcm_name!r} is not a frame of the robot "
                                       f"(frames: {', '.join(tree.frame_names)}); or use "
                                       "rcm_frame = \"auto\"")
+        X = fk(tree, coupling.to_urdf(home0))
+        off = float(line_distances(X[tree.frame_index[rcm_name], :3, 3],
+                                   X[iroll_f, :3, 3], X[iroll_f, :3, :3] @ inst_axis))
+        if off > tol:
+            warnings.warn(f"rcm_frame {rcm_name!r} lies {off * 1e3:.3g} mm from the instrument "
+                          f"line (the axis of {names[iroll]!r}) at home (rcm_tolerance "
+                          f"{tol * 1e3:g} mm): it is not the incision point that the RCM task "
+                          "holds and the target checks use; name the frame at the remote "
+                          "center, or rcm_frame = \"auto\"", RcmarmWarning,
+                          stacklevel=stacklevel + 1)
     if desc.home is not None:
         home = np.array(desc.home, dtype=float)
         if home.shape != (n,):
@@ -387,5 +480,6 @@ def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coup
     arm = RcmArm(desc, eef, tree.frame_index[rcm_name],
                  tree.frame_index[desc.tip_frame] if desc.tip_frame else None,
                  car_frame, cart, roll, pitch, ins, iroll, wrist, home,
-                 ins_f, depth_f, ax_ins, ax_roll, gripper, held)
+                 ins_f, depth_f, ax_ins, ax_roll, gripper, held, tree.joint_frame(names[iroll]),
+                 inst_axis)
     return arm, tree
