@@ -266,6 +266,16 @@ class Robot:
         return _arm_jacobian(self.tree, self.coupling, self.arm, self.joint_types, self.fk(q),
                              which, method)
 
+    def incision_distance(self, Q: ArrayLike, point: ArrayLike) -> NDArray[np.float64]:
+        """Distance [m] (N,) of the instrument line (the instrument-roll axis: the shaft or
+        scope) from a fixed ``point`` (3,) [m], base frame, for configurations ``Q`` (N, n):
+        how well the instrument keeps to an incision at ``point``."""
+        if self.arm is None:
+            raise ArmDescriptionError("the instrument line needs an arm description")
+        X = self.fk_batch(self.check_Q(Q))
+        a, u = self.arm.instrument_lines(X)
+        return line_distances(np.asarray(point, dtype=float), a, u)
+
     def check_rcm(self, n_samples: int = 200, seed: int = 0) -> RcmCheck:
         """Sample the roll, pitch, insertion and instrument-roll joints; measure the RCM
         property on the instrument line (the instrument-roll axis: the shaft or scope).

@@ -246,8 +246,11 @@ def test_sigma_and_rcm_figure_data(figs, run, robot):
     (ax,) = figs["rcm"].axes
     drift = _line(ax, r"RCM drift $|p_{rcm}(t) - p_{rcm}(0)|$").get_ydata()
     np.testing.assert_allclose(drift, np.linalg.norm(run.rcm - run.rcm[0], axis=1) * 1e3)
-    dist = _line(ax, r"instrument axis distance from $p_{rcm}(0)$").get_ydata()
+    dist = _line(ax, r"instrument line from the incision $p_{rcm}(0)$").get_ydata()
     assert np.all(dist < 1e-6)  # [mm]: the spherical mode keeps the instrument on the RCM
+    np.testing.assert_allclose(dist, run.incision_distance * 1e3)
+    np.testing.assert_allclose(run.incision_distance,
+                               instrument_axis_distance(robot, run.q, run.rcm[0]), atol=1e-15)
     assert ax.get_ylim()[0] == 0.0
 
 

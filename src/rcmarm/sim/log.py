@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ..exceptions import RcmarmError
 from .simulate import SimResult
@@ -68,7 +69,8 @@ def log_columns(result: SimResult) -> list[str]:
     tw = ["v_x", "v_y", "v_z", "w_x", "w_y", "w_z"] if m == 6 else [f"t_{i}" for i in range(m)]
     return (["t", *names, *[f"qd_{n}" for n in names], "eef_x", "eef_y", "eef_z",
              "position_error", "orientation_error", *tw, "sigma_min", "rcm_x", "rcm_y", "rcm_z",
-             *[f"task_{k}" for k in result.task_errors], "waypoint", "step_status"])
+             "incision_distance", *[f"task_{k}" for k in result.task_errors], "waypoint",
+             "step_status"])
 
 
 #: Rows of the CSV formatted at a time (the log is streamed: its text is never whole in memory).
@@ -85,12 +87,20 @@ def _write_csv(result: SimResult, f: IO[str]) -> None:
         num = np.column_stack([r.t[a:b], r.q[a:b], r.qd[a:b], r.eef[a:b, :3, 3],
                                r.position_error[a:b], r.orientation_error[a:b],
                                r.twist[a:b], r.sigma_min[a:b], r.rcm[a:b],
-                               *[v[a:b] for v in tasks]])
+                               _incision(r)[a:b], *[v[a:b] for v in tasks]])
         wp, status = r.waypoint[a:b].tolist(), r.step_status[a:b]
         if len(status) != len(num):
             raise RcmarmError(f"run log: {len(r.step_status)} step statuses for "
                               f"{len(r.t)} rows")
         w.writerows([*map(repr, row), wp[i], status[i]] for i, row in enumerate(num.tolist()))
+
+
+def _incision(r: SimResult) -> NDArray[np.float64]:
+    """The run's incision distance (N,); for a result built without one, the motion of the RCM
+    point (what rcm_drift reports for it)."""
+    if r.incision_distance.size == len(r.t):
+        return r.incision_distance
+    return np.linalg.norm(r.rcm - r.rcm[0], axis=1)
 
 
 def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
@@ -111,6 +121,7 @@ def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
                             position_error=result.position_error,
                             orientation_error=result.orientation_error, twist=result.twist,
                             sigma_min=result.sigma_min, rcm=result.rcm,
+                            incision_distance=result.incision_distance,
                             waypoint=result.waypoint,
                             **tasks)
     summary = {**result.summary(), "log": str(log.resolve())}

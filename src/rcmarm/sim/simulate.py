@@ -16,6 +16,7 @@ from ..control.params import _show
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
 from ..kinematics.fast import compiled_model
 from ..kinematics.se3 import pose_error
+from ..model.arm import line_distances
 from ..robot import Robot
 from .targets import Target, as_target
 
@@ -57,7 +58,9 @@ class SimResult:
     ``frame_pose`` (N, 4, 4) poses of the driven frame (the RCM frame in the Cartesian
     modes); ``target`` (N, 4, 4) the target in force; ``position_error`` [m] and
     ``orientation_error`` [rad] (N,) of the driven frame; ``twist`` (N, m) commanded;
-    ``sigma_min`` (N,); ``rcm`` (N, 3) RCM point [m]; ``waypoint`` (N,) index of the target;
+    ``sigma_min`` (N,); ``rcm`` (N, 3) RCM point [m] (the ``rcm_frame`` origin);
+    ``incision_distance`` (N,) [m] distance of the instrument line (the instrument-roll axis)
+    from the incision point, the RCM point at the start; ``waypoint`` (N,) index of the target;
     ``task_errors`` per task of a task-priority controller, its residual ``|J_k q̇ − t_k|``
     (N,) (empty for resolved rates).
     Row k > 0 holds the state after step k; the commanded values of step k sit in row k − 1
@@ -90,6 +93,7 @@ class SimResult:
     task_errors: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     step_count: int | None = None
     log_every: int = 1
+    incision_distance: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     @property
     def steps(self) -> int:
@@ -110,6 +114,15 @@ class SimResult:
 
     @property
     def rcm_drift(self) -> float:
+        """Largest distance [m] of the instrument line from the incision point (the RCM point
+        at the start): what the tissue at the port sees. A run loaded from an older log
+        without it: the largest motion of the RCM point."""
+        if self.incision_distance.size:
+            return float(self.incision_distance.max())
+        return float(np.linalg.norm(self.rcm - self.rcm[0], axis=1).max())
+
+    @property
+    def rcm_frame_drift(self) -> float:
         """Largest distance [m] of the RCM point from its start."""
         return float(np.linalg.norm(self.rcm - self.rcm[0], axis=1).max())
 
@@ -479,12 +492,16 @@ class _Log:
             frame_pose[:] = eef
         else:
             model.fk_rows(self.q, (frame,), frame_pose)
-        rcm = np.empty((N, 3))
-        buf = np.empty((min(N, 1024), 4, 4))
-        for a in range(0, N, len(buf)):  # the RCM point, 1024 rows at a time
+        rcm, incision = np.empty((N, 3)), np.empty(N)
+        buf = np.empty((min(N, 1024), 2, 4, 4))
+        for a in range(0, N, len(buf)):  # the RCM point and the instrument line, 1024 rows a time
             b = min(N, a + len(buf))
-            model.fk_rows(self.q[a:b], (arm.rcm_frame,), buf[:b - a])
-            rcm[a:b] = buf[:b - a, :3, 3]
+            model.fk_rows(self.q[a:b], (arm.rcm_frame, arm.instrument_frame), buf[:b - a])
+            rcm[a:b] = buf[:b - a, 0, :3, 3]
+            if a == 0:
+                p0 = rcm[0].copy()  # the incision point: the RCM point at the start
+            X_i = buf[:b - a, 1]
+            incision[a:b] = line_distances(p0, X_i[:, :3, 3], X_i[:, :3, :3] @ arm.instrument_axis)
         del buf
         if self.target is None:
             target = np.asarray(poses, dtype=float)[self.wp]
@@ -502,5 +519,6 @@ class _Log:
             qd=self.qd, eef=eef, frame_pose=frame_pose, target=target,
             position_error=self.perr, orientation_error=self.oerr, twist=self.twist,
             sigma_min=self.smin, rcm=rcm, waypoint=self.wp, step_status=step_status,
+            incision_distance=incision,
             target_kind=kind, task_errors=self.tasks, step_count=step_count,
             log_every=every)

@@ -698,16 +698,9 @@ def _sigma_figure(result: SimResult) -> Figure:
 
 def instrument_axis_distance(robot: Robot, Q: ArrayLike, point: ArrayLike
                              ) -> NDArray[np.float64]:
-    """Distance [m] (N,) of the instrument axis from a fixed ``point`` (3,) [m], base frame,
-    for configurations ``Q`` (N, n): how well the instrument keeps to that pivot."""
-    arm = robot.arm
-    if arm is None:
-        raise RcmarmError("the instrument axis needs an arm description")
-    X = robot.fk_batch(Q, arm.insertion_frame)  # (N, 4, 4)
-    d = X[:, :3, :3] @ arm.insertion_axis  # (N, 3)
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    r = np.asarray(point, dtype=float) - X[:, :3, 3]
-    return np.linalg.norm(r - np.sum(r * d, axis=1, keepdims=True) * d, axis=1)
+    """Distance [m] (N,) of the instrument line from a fixed ``point`` (3,) [m]
+    (:meth:`Robot.incision_distance`)."""
+    return robot.incision_distance(Q, point)
 
 
 def _rcm_figure(result: SimResult, robot: Robot) -> Figure:
@@ -717,9 +710,10 @@ def _rcm_figure(result: SimResult, robot: Robot) -> Figure:
     ax.plot(result.t, drift, color="C4", lw=1.8, label=r"RCM drift $|p_{rcm}(t) - p_{rcm}(0)|$")
     top = float(drift.max())
     if robot.arm is not None:
-        dist = instrument_axis_distance(robot, result.q, result.rcm[0]) * 1e3
+        dist = (result.incision_distance if result.incision_distance.size == len(result.t)
+                else instrument_axis_distance(robot, result.q, result.rcm[0])) * 1e3
         ax.plot(result.t, dist, color="C5", lw=1.2, ls="--",
-                label=r"instrument axis distance from $p_{rcm}(0)$")
+                label=r"instrument line from the incision $p_{rcm}(0)$")
         top = max(top, float(dist.max()))
     # Drift is often exactly zero (spherical mode): keep a visible, non-negative axis.
     ax.set_ylim(0.0, max(1.15 * top, 1e-3))
