@@ -272,9 +272,10 @@ class Robot:
         how well the instrument keeps to an incision at ``point``."""
         if self.arm is None:
             raise ArmDescriptionError("the instrument line needs an arm description")
-        X = self.fk_batch(self.check_Q(Q))
-        a, u = self.arm.instrument_lines(X)
-        return line_distances(np.asarray(point, dtype=float), a, u)
+        arm = self.arm
+        X = self.fk_batch(self.check_Q(Q), arm.instrument_frame)  # (N, 4, 4): one frame
+        return line_distances(np.asarray(point, dtype=float), X[:, :3, 3],
+                              X[:, :3, :3] @ arm.instrument_axis)
 
     def check_rcm(self, n_samples: int = 200, seed: int = 0) -> RcmCheck:
         """Sample the roll, pitch, insertion and instrument-roll joints; measure the RCM
