@@ -22,7 +22,7 @@ def test_readme_python_example_runs(tmp_path):
     assert lines[0] == "(13, 11)"  # the coupling matrix A of eq. 2
     status, steps, err, drift = lines[1].split()
     assert status == "converged" and int(steps) > 0
-    assert float(err) < 1e-4 and float(drift) == 0.0
+    assert float(err) < 1e-4 and float(drift) < 1e-12  # the instrument line on the incision
 
 
 def test_readme_commands_match_ci():

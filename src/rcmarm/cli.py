@@ -297,7 +297,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     q0 = robot.home if args.q0 is None else check_within_limits(robot, args.q0, "--q0")
     params = _controller_params(args)
     ctrl = make_controller(args.mode, params, stack=args.stack, algorithm=args.algorithm,
-                           solver=args.solver, backend=args.backend)
+                           solver=args.solver, backend=args.backend, robot=robot)
     X_ref = _target_pose(robot, args, q0, ctrl.frame(robot))
     result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
                       servo_tau=args.servo_tau, progress=_Progress(),

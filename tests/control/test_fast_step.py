@@ -73,6 +73,10 @@ def compare(robot, ctrl, q, Xr, seen: Counter | None = None):
 @pytest.mark.parametrize("mode", MODES)
 def test_fast_step_equals_reference(arm_model, mode):
     robot = arm_model
+    if mode.startswith("cartesian") and not robot.arm.cartesian:
+        with pytest.raises(rcmarm.ControlError, match="no Cartesian joints"):  # the PSM
+            ResolvedRates(mode).step(robot, robot.home, robot.pose(robot.home, "PSM1_RCM_link"))
+        return
     ctrl = ResolvedRates(mode)
     rng = np.random.default_rng(zlib.crc32(f"{robot.name}/{mode}".encode()))
     seen: Counter = Counter()

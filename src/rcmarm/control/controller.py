@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,7 +32,8 @@ from .params import ResolvedRatesParams
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["Controller", "StepResult", "STEP_STATUSES", "BACKENDS", "SlowPathWarning",
+__all__ = ["Controller", "Controls", "StepResult", "STEP_STATUSES", "BACKENDS",
+           "SlowPathWarning",
            "validate_pose",
            "target_array", "check_clearance", "joint_bounds", "rcm_point"]
 
@@ -90,6 +91,16 @@ class StepResult:
     tasks: tuple = field(default=())
 
 
+class Controls(NamedTuple):
+    """What a controller drives its target to (:meth:`Controller.controls`): whether the
+    position and the orientation errors it reports are controlled (a run converges when those
+    are within p_eps / θ_eps), and a sentence saying so for messages."""
+
+    position: bool = True
+    orientation: bool = True
+    text: str = "the position and orientation of the driven frame"
+
+
 class Controller(ABC):
     """The contract of every rcmarm controller.
 
@@ -105,6 +116,11 @@ class Controller(ABC):
     @abstractmethod
     def frame(self, robot: Robot) -> int:
         """Index of the frame whose target pose :meth:`step` takes (the driven frame)."""
+
+    def controls(self, robot: Robot) -> Controls:
+        """What this controller drives to the target on ``robot`` (default: the driven
+        frame's position and orientation)."""
+        return Controls()
 
     def reset(self, robot: Robot, q: ArrayLike | None = None) -> None:  # noqa: B027
         """Start a run at ``q`` (n,) (default: home). Stateless controllers do nothing."""

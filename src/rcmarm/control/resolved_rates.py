@@ -14,6 +14,7 @@ from ..kinematics.fast import compiled_model
 from .controller import (
     STEP_STATUSES,
     Controller,
+    Controls,
     SlowPathWarning,
     StepResult,
     _check_backend,
@@ -91,6 +92,11 @@ class ResolvedRates(Controller):
             object.__setattr__(self, "name", value.name)
         object.__setattr__(self, name, value)
 
+    def controls(self, robot: Robot) -> Controls:
+        """What the mode drives to the target on this arm (e.g. an endoscope arm's
+        spherical mode: the tip position and the roll about the scope axis)."""
+        return self.mode.controls(robot)
+
     def frame(self, robot: Robot) -> int:
         """The mode's driven frame: the end effector (spherical, full) or the RCM frame
         (cartesian5, cartesian6)."""
@@ -117,12 +123,18 @@ class ResolvedRates(Controller):
         """(robot, its compiled model, the compiled step or None when the numpy step
         applies)."""
         model = compiled_model(robot)
+        arm = self.mode._arm(robot)
+        if isinstance(self.mode, (Cartesian5, Cartesian6)) and not arm.cartesian:
+            raise ControlError(f"mode {self.mode.name!r} drives the Cartesian arm, and this arm "
+                               "has no Cartesian joints (use spherical or full)")
+        if not self.mode.joints(robot):
+            raise ControlError(f"mode {self.mode.name!r} moves no joint of this arm")
         if self.backend == "reference":
             return (robot, model, None)
-        kind = _FAST_MODES.get(type(self.mode))
+        kind = _FAST_MODES.get(type(self.mode)) if self.mode.compiled(robot) else None
         why = ""
         if kind is None:
-            why = f"the mode {self.mode!r} has no compiled form"
+            why = f"the mode {self.mode!r} has no compiled form on this arm"
         elif type(self.solver) is not DampedLeastSquares:
             why = (f"the solver {self.solver.name!r} ({self.solver!r}) has no compiled form "
                    "(the compiled step is dls)")
@@ -133,7 +145,7 @@ class ResolvedRates(Controller):
             warnings.warn(f"ResolvedRates: {why}; the step runs in numpy (slower)",
                           SlowPathWarning, stacklevel=3)
             return (robot, model, None)
-        prm, arm, sol = self.params, self.mode._arm(robot), self.solver
+        prm, sol = self.params, self.solver
         assert isinstance(sol, DampedLeastSquares) and kind is not None
         ins = arm.insertion if prm.min_insertion_depth > 0 else -1
         stepper = _core.Stepper(

@@ -30,6 +30,9 @@ __all__ = ["StackSpec", "build_stack", "make_task", "DEFAULT_STACK", "DEFAULT_AL
 #: The default stack: 1) RCM stationary, 2) end-effector pose, 3) joint-limit avoidance;
 #: the joint limits (an inequality) hold at every level.
 DEFAULT_STACK = "rcm,pose,limit_avoidance,joint_limits"
+#: The default stack of an arm with fewer than six joints to drive (an endoscope arm): RCM, tip
+#: position, joint-limit avoidance; the orientation is left free.
+POSITION_STACK = "rcm,position,limit_avoidance,joint_limits"
 DEFAULT_ALGORITHM = "sns"
 _SPEC_KEYS = ("algorithm", "tasks", "options")
 

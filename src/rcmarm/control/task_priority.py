@@ -24,6 +24,7 @@ from ..exceptions import ArmDescriptionError, ControlError, NotCompilable
 from ..kinematics.fast import compiled_model
 from .controller import (
     Controller,
+    Controls,
     SlowPathWarning,
     StepResult,
     _check_backend,
@@ -202,6 +203,20 @@ class TaskPriority(Controller):
     _constraints: tuple[Task, ...] = ()  # the inequality tasks
 
     # ---------------------------------------------------------------- the contract
+    def controls(self, robot: Robot) -> Controls:
+        """What the stack drives to the target: the union of what its tracking tasks do."""
+        tr = [t.tracked for t in self._levels if t.tracks_target]
+        pos, ori = any(p for p, _ in tr), any(o for _, o in tr)
+        if pos and ori:
+            return Controls()
+        if pos:
+            return Controls(True, False, "the end-effector position (the stack has no "
+                                         "orientation task)")
+        if ori:
+            return Controls(False, True, "the end-effector orientation (the stack has no "
+                                         "position task)")
+        return Controls(False, False, "nothing (the stack has no task that follows the target)")
+
     def frame(self, robot: Robot) -> int:
         """The end effector: the controller's target is the end-effector pose."""
         return _arm(robot).eef_frame

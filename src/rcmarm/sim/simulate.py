@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..control.controller import Controller
+from ..control.controller import Controller, Controls
 from ..control.factory import make_controller
 from ..control.params import _show
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
@@ -251,7 +251,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             a bad ``log_every``.
         ConfigurationError: a bad q0, or a q0 outside the joint limits.
     """
-    ctrl = controller or make_controller(mode)
+    ctrl = controller or make_controller(mode, robot=robot)
     prm = ctrl.params
     if robot.arm is None:
         raise RcmarmError("simulate needs an arm description (load the arm from its TOML)")
@@ -299,6 +299,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
 
     status, reason = "max_time", f"time limit {max_time:g} s reached"
     p_eps, theta_eps = prm.p_eps, prm.theta_eps
+    controls = ctrl.controls(robot)  # what converges: the components the controller drives
     best = math.inf
     best_step = 0
     # Over the steps since the last progress: joints blocked at a limit, a step that could
@@ -319,15 +320,18 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         end = k == n_steps
         reached = False
         if not traj:
-            reached = (st.status == "converged" and st.position_error <= p_eps
-                       and st.orientation_error <= theta_eps)
+            reached = (st.status == "converged"
+                       and (not controls.position or st.position_error <= p_eps)
+                       and (not controls.orientation or st.orientation_error <= theta_eps))
             if reached:
                 if wp + 1 >= len(poses):
-                    status, reason = "converged", "target reached within p_eps and theta_eps"
+                    status, reason = "converged", (f"target reached: {controls.text} within "
+                                                   f"{_tolerances(controls)}")
                     end = True
             else:
                 # Progress: the error (in units of the tolerances) must fall over each window.
-                err = st.position_error / p_eps + st.orientation_error / theta_eps
+                err = (st.position_error / p_eps * controls.position
+                       + st.orientation_error / theta_eps * controls.orientation)
                 if err < 0.999 * best:
                     best, best_step = err, k
                     win_blocked, win_stalled, win_sigma = {}, False, math.inf
@@ -367,6 +371,11 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     if progress is not None:
         progress(1.0)
     return log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
+
+
+def _tolerances(c: Controls) -> str:
+    return ("p_eps and theta_eps" if c.position and c.orientation else
+            "p_eps" if c.position else "theta_eps")
 
 
 def _no_progress(st, prm, stall_window: float, blocked: dict[str, None], stalled: bool,

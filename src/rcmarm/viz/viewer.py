@@ -223,9 +223,9 @@ class Viewer:
             if not self._has_arm:
                 raise ControlError("a controller needs a model with an arm description")
             self.params = controller.params
-        self._ctrl: Controller | None = (controller if controller is not None else
-                                         make_controller(mode, self.params) if self._has_arm
-                                         else None)
+        self._ctrl: Controller | None = controller
+        if controller is None and self._has_arm:
+            self._ctrl = make_controller(mode, self.params, robot=self.robot)
         rate = control_rate if control_rate is not None else 1.0 / self.params.dt
         for name, r in (("control_rate", rate), ("scene_rate", scene_rate)):
             if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
@@ -383,7 +383,7 @@ class Viewer:
         with self._lock:
             if self._ctrl is not None and mode == self._ctrl.name:
                 return
-            self._ctrl = make_controller(mode, self.params)
+            self._ctrl = make_controller(mode, self.params, robot=self.robot)
             self._ctrl.reset(self.robot, self._q)
             self._tracking = False
             self._rcm_anchor = self._rcm_point(self._q)

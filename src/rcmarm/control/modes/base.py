@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -10,7 +11,9 @@ from numpy.typing import NDArray
 
 from ...exceptions import ArmDescriptionError
 from ...kinematics.jacobian import frame_jacobian as _frame_jacobian
+from ..controller import Controls
 from ..params import ResolvedRatesParams
+from ..twist import angular_velocity, twist_from_poses
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -52,6 +55,47 @@ class ControlMode(ABC):
     def task(self, robot: Robot, X: NDArray[np.float64], X_ref: NDArray[np.float64],
              prm: ResolvedRatesParams) -> ModeTask:
         """The task at poses ``X`` (n_frames, 4, 4) for the target pose ``X_ref`` (4, 4)."""
+
+    def controls(self, robot: Robot) -> Controls:
+        """What the mode drives to the target (default: the frame's full pose)."""
+        return Controls()
+
+    def compiled(self, robot: Robot) -> bool:
+        """Does the compiled resolved-rates step implement this mode on ``robot``?"""
+        return False
+
+    @staticmethod
+    def pose_task(robot: Robot, X: NDArray[np.float64], X_ref: NDArray[np.float64],
+                  prm: ResolvedRatesParams, frame: int, joints: tuple[int, ...]) -> ModeTask:
+        """The end effector's task over ``joints``: its full pose (eqs. 16–20) with six joints
+        or more; with four or five (an endoscope arm: yaw, pitch, insertion, roll), the
+        position and the roll about the instrument axis z, rows ``[v; zᵀω]``, the other
+        orientation components free; with three, the position only. The task's errors are
+        those of the controlled components."""
+        t, p_e, rv = twist_from_poses(X_ref, X[frame], prm)
+        J = ControlMode.frame_jacobian(robot, X, frame, joints)  # J_rcm, J_all (eqs. 13-14)
+        if len(joints) >= 6:
+            return ModeTask(J, t, math.hypot(*p_e), math.hypot(*rv))  # no overflow (1e200 m)
+        if len(joints) <= 3:
+            return ModeTask(J[:3], t[:3], math.hypot(*p_e), 0.0)
+        arm = ControlMode._arm(robot)
+        z = arm.instrument_lines(X)[1]  # the instrument (scope) axis, base frame
+        e_roll = float(rv @ z)  # the rotation error about it [rad]
+        w = angular_velocity(e_roll * z, prm)  # eq. 19 on that component
+        return ModeTask(np.vstack([J[:3], z @ J[3:]]), np.concatenate([t[:3], [w @ z]]),
+                        math.hypot(*p_e), abs(e_roll))
+
+    @staticmethod
+    def pose_controls(robot: Robot, joints: tuple[int, ...]) -> Controls:
+        """What :meth:`pose_task` controls with ``joints``."""
+        if len(joints) >= 6:
+            return Controls()
+        if len(joints) <= 3:
+            return Controls(True, False, f"the tip position ({len(joints)} joints hold no "
+                                         "orientation)")
+        return Controls(True, True, f"the tip position and the roll about the instrument axis "
+                                    f"(the other orientation components are free: "
+                                    f"{len(joints)} joints)")
 
     @staticmethod
     def frame_jacobian(robot: Robot, X: NDArray[np.float64], frame: int,

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from ... import _core
+from ..controller import Controls
 from ..twist import angular_velocity, linear_velocity
 from .base import ControlMode, ModeTask
 
@@ -56,3 +57,9 @@ class Cartesian5(ControlMode):
         E = _perp_basis(z)
         return ModeTask(np.vstack([J[:3], E @ J[3:]]), np.concatenate([v, E @ w]),
                         math.hypot(*p_e), theta)
+
+    def controls(self, robot):
+        return Controls(True, True, "the RCM position and the roll-axis direction")
+
+    def compiled(self, robot):
+        return True

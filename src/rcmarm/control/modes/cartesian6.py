@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from ..controller import Controls
 from ..twist import twist_from_poses
 from .base import ControlMode, ModeTask
 
@@ -25,3 +26,9 @@ class Cartesian6(ControlMode):
         # J_car6 (eq. 8) is written at p_car; the driven point is the RCM point.
         J = self.frame_jacobian(robot, X, arm.rcm_frame, self.joints(robot))
         return ModeTask(J, t, math.hypot(*p_e), math.hypot(*rv))  # no overflow (1e200 m)
+
+    def controls(self, robot):
+        return Controls(True, True, "the RCM frame's position and orientation")
+
+    def compiled(self, robot):
+        return True

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import math
-
-from ..twist import twist_from_poses
-from .base import ControlMode, ModeTask
+from .base import ControlMode
 
 
 class Full(ControlMode):
@@ -20,7 +17,10 @@ class Full(ControlMode):
         return self._arm(robot).eef_frame
 
     def task(self, robot, X, X_ref, prm):
-        f = self.frame(robot)
-        t, p_e, rv = twist_from_poses(X_ref, X[f], prm)
-        J = self.frame_jacobian(robot, X, f, self.joints(robot))  # J_all (eq. 14)
-        return ModeTask(J, t, math.hypot(*p_e), math.hypot(*rv))  # no overflow (1e200 m)
+        return self.pose_task(robot, X, X_ref, prm, self.frame(robot), self.joints(robot))
+
+    def controls(self, robot):
+        return self.pose_controls(robot, self.joints(robot))
+
+    def compiled(self, robot):
+        return len(self.joints(robot)) >= 6  # the compiled step's 6-D pose task

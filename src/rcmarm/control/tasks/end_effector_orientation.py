@@ -36,6 +36,7 @@ class EndEffectorOrientation(Task):
 
     type_name = "orientation"
     tracks_target = True
+    tracked = (False, True)
 
     def __init__(self, frame: str | None = None, target: ArrayLike | None = None,
                  name: str | None = None):

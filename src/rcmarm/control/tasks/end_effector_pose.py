@@ -39,6 +39,7 @@ class EndEffectorPose(Task):
 
     type_name = "pose"
     tracks_target = True
+    tracked = (True, True)
 
     def __init__(self, frame: str | None = None, target: ArrayLike | None = None,
                  name: str | None = None):

@@ -35,6 +35,7 @@ class EndEffectorPosition(Task):
 
     type_name = "position"
     tracks_target = True
+    tracked = (True, False)
 
     def __init__(self, frame: str | None = None, point: ArrayLike | None = None,
                  target: ArrayLike | None = None, name: str | None = None):

@@ -32,6 +32,7 @@ class RcmPose(Task):
 
     type_name = "rcm_pose"
     tracks_target = True
+    tracked = (True, True)
 
     def __init__(self, target: ArrayLike | None = None, name: str | None = None):
         super().__init__(1.0, name)

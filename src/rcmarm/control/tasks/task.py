@@ -74,6 +74,8 @@ class Task(Immutable, ABC):
     tracks_target: ClassVar[bool] = False
     #: True for objectives (``J = I``, ``t = gain ∇w``): the document's ``q̇₀``.
     is_objective: ClassVar[bool] = False
+    #: For a task that follows the target: does it drive (position, orientation) there?
+    tracked: ClassVar[tuple[bool, bool]] = (False, False)
 
     def __init__(self, gain: float = 1.0, name: str | None = None):
         gain = _number("gain", gain)
