@@ -300,7 +300,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                            solver=args.solver, backend=args.backend, robot=robot)
     X_ref = _target_pose(robot, args, q0, ctrl.frame(robot))
     result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
-                      servo_tau=args.servo_tau, progress=_Progress(),
+                      servo_tau=args.servo_tau, progress=_Progress(), jaw=args.jaw,
                       log_every=args.log_every)
     out = Path(args.out)
     summary = save_run(result, out)
@@ -481,3 +481,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
+    p.add_argument("--jaw", type=float, default=None,
+                   help="a gripper command: the gripper joints move to this value [rad] at "
+                        "their velocity limit (no controller ever moves them)")

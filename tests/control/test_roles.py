@@ -126,3 +126,26 @@ def test_a_joint_in_two_roles_is_refused(tmp_path):
     with pytest.raises(rcmarm.ArmDescriptionError, match="wrist_yaw"), warnings.catch_warnings():
         warnings.simplefilter("ignore", rcmarm.RcmarmWarning)  # the PSM's meshes are not here
         rcmarm.load_robot(p)
+
+
+def test_the_gripper_has_its_own_command(psm):
+    from rcmarm.control import gripper_step
+
+    jaw = psm.joint_id("jaw")
+    q = psm.home.copy()
+    v = psm.velocity_limit[jaw]
+    q1 = gripper_step(psm, q, 0.5, 1e-3)
+    assert q1[jaw] == pytest.approx(min(0.5, v * 1e-3)) and np.all(np.delete(q1 - q, jaw) == 0)
+    assert gripper_step(psm, q, 0.5, 1e-3, rate=0.2)[jaw] == pytest.approx(2e-4)
+    with pytest.raises(rcmarm.ControlError, match="outside the limits"):
+        gripper_step(psm, q, 10.0, 1e-3)
+    with pytest.raises(rcmarm.ArmDescriptionError, match="no gripper"):
+        gripper_step(rcmarm.load_robot(), rcmarm.load_robot().home, 0.1, 1e-3)
+    # in a run: the arm reaches its target, the jaw its value, each by its own command
+    X = psm.pose(q, psm.arm.eef_frame)
+    X[:3, 3] += [0.005, 0.0, 0.0]
+    r = simulate(psm, q, X, mode="full", jaw=0.3, max_time=5.0)
+    assert r.converged
+    jaws = r.q[:, jaw]
+    assert np.all(np.diff(jaws) >= 0) and jaws[-1] > 0.0
+    assert np.all(np.abs(np.diff(jaws)) <= v * 1e-3 + 1e-15)

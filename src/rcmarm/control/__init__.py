@@ -7,6 +7,7 @@ from .controller import Controller as Controller
 from .controller import SlowPathWarning as SlowPathWarning
 from .controller import StepResult as StepResult
 from .factory import make_controller as make_controller
+from .gripper import gripper_step as gripper_step
 from .modes import MODES as MODES
 from .modes import ControlMode as ControlMode
 from .params import ResolvedRatesParams as ResolvedRatesParams

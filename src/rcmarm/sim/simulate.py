@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..control.controller import Controller, Controls
 from ..control.factory import make_controller
+from ..control.gripper import gripper_step
 from ..control.params import _show
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
 from ..kinematics.fast import compiled_model
@@ -202,7 +203,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
              controller: Controller | None = None, max_time: float = 10.0,
              servo_tau: float | None = None, stall_window: float = 0.5,
              progress: Callable[[float], None] | None = None,
-             log_every: int = 1) -> SimResult:
+             log_every: int = 1, jaw: float | ArrayLike | None = None) -> SimResult:
     """Simulate the arm driven by a controller until it reaches the target.
 
     Args:
@@ -229,6 +230,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             last step). A run holds about 0.7 KB per logged row for the bundled 11-joint
             arm (below 1 KB with the log's growth margin, 8 bytes more per task of a
             task-priority controller).
+        jaw: a gripper command (:func:`rcmarm.control.gripper_step`): the arm's gripper joints
+            move toward this value at their velocity limit while the controller drives the
+            arm (None: they stay where they are; no controller ever moves them).
 
     End of a run (``SimResult.status``):
 
@@ -276,6 +280,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
     ctrl.reset(robot, q)  # e.g. the RCM task takes its incision point at the start
+    if jaw is not None:
+        gripper_step(robot, q, jaw, prm.dt)  # a bad jaw command is refused before the run
     frame = ctrl.frame(robot)
     traj = tgt.kind == "trajectory"
 
@@ -354,6 +360,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             best, best_step = math.inf, k
             win_blocked, win_stalled, win_sigma = {}, False, math.inf
             continue
+        if jaw is not None:  # the gripper's own command, beside the arm's
+            st.q = gripper_step(robot, st.q, jaw, prm.dt)
         if servo_tau is None:
             q = st.q
         else:
