@@ -62,8 +62,23 @@ def _print_matrix(a: np.ndarray, indent: str = "  ") -> None:
 
 
 # ---------------------------------------------------------------- info
+def _list_models() -> int:
+    from .model.loader import bundled_model_summary, bundled_models
+
+    models = bundled_models()
+    width = max(len(n) for n in models)
+    print("bundled models (rcmarm info NAME, rcmarm.load_robot(\"NAME\")):")
+    for name in models:
+        print(f"  {name:<{width}}  {bundled_model_summary(name)}")
+    return 0
+
+
 @command("info")
 def cmd_info(args: argparse.Namespace) -> int:
+    if args.list:
+        if args.model is not None or args.json:
+            raise UsageError("rcmarm info: --list takes no model and no --json")
+        return _list_models()
     robot = _load(args)
     c = robot.coupling
     check = robot.check_rcm() if robot.arm is not None else None
@@ -108,7 +123,9 @@ def cmd_info(args: argparse.Namespace) -> int:
         return 0
     print(f"robot {robot.name!r}: {robot.n} actuated joints, {len(robot.joint_names)} moving "
           f"URDF joints, {robot.n_frames} frames (root {robot.frame_names[0]!r})")
-    print(f"\n{'joint':<22}{'type':<11}{'parent -> child':<40}{'lower':>10}{'upper':>10}"
+    wj = max([22, *(len(j.name) + 2 for j in robot.urdf.joints)])
+    wp = max([40, *(len(j.parent) + len(j.child) + 6 for j in robot.urdf.joints)])
+    print(f"\n{'joint':<{wj}}{'type':<11}{'parent -> child':<{wp}}{'lower':>10}{'upper':>10}"
           f"{'velocity':>10}  coupling")
     mim = c.mimics()
     for j in robot.urdf.joints:
@@ -121,7 +138,8 @@ def cmd_info(args: argparse.Namespace) -> int:
         pc = f"{j.parent} -> {j.child}"
         lim = ("", "", "") if j.type == "fixed" else (_fmt(j.lower), _fmt(j.upper),
                                                       _fmt(j.velocity))
-        print(f"{j.name:<22}{j.type:<11}{pc:<40}{lim[0]:>10}{lim[1]:>10}{lim[2]:>10}  {cp}")
+        print(f"{j.name:<{wj}}{j.type:<11}{pc:<{wp}}{lim[0]:>10}{lim[1]:>10}{lim[2]:>10}  "
+              f"{cp}".rstrip())
     print(f"\ncoupling A: {c.A.shape[0]}x{c.A.shape[1]} (q_urdf = A q + b)")
     print(f"frames: {', '.join(robot.frame_names)}")
     if check is not None:  # the model has an arm description
@@ -325,6 +343,64 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- compare
+@command("compare")
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .model.compare import compare_models
+    from .robot import load_robot
+
+    if args.samples < 4:
+        raise UsageError(f"rcmarm compare: --samples must be at least 4, got {args.samples}")
+    a, b = load_robot(args.model_a), load_robot(args.model_b)
+    c = compare_models(a, b, frame_a=args.frame_a, frame_b=args.frame_b,
+                       n_samples=args.samples, seed=args.seed)
+    if args.json:
+        print(json.dumps(c.to_dict(), indent=2))
+        return 0
+
+    def ang(x: float) -> str:
+        return f"{math.degrees(x):.4g} deg"
+
+    def rng(lo: float, hi: float, prism: bool) -> str:
+        k, u = (1e3, "mm") if prism else (180 / math.pi, "deg")
+        return f"{_fmt(lo * k)} .. {_fmt(hi * k)} {u}"
+
+    def pose(X: np.ndarray) -> str:
+        from scipy.spatial.transform import Rotation
+
+        rv = Rotation.from_matrix(X[:3, :3]).as_rotvec()
+        th = float(np.linalg.norm(rv))
+        rot = (f"turned {math.degrees(th):.4g} deg about ({' '.join(f'{v:.3f}' for v in rv / th)})"
+               if th > 1e-9 else "not turned")
+        return f"{rot}, moved ({' '.join(f'{v * 1e3:.3f}' for v in X[:3, 3])}) mm"
+
+    print(f"A: {args.model_a} ({c.name_a!r}), frame {c.frame_a}")
+    print(f"B: {args.model_b} ({c.name_b!r}), frame {c.frame_b}")
+    print("T_A(q_A) = X_base T_B(q_B) X_tool, q_B = sign q_A + offset; joints matched along the "
+          "chains:")
+    wa = max(len("joint A"), *(len(j.joint_a) for j in c.joints)) + 2
+    wb = max(len("joint B"), *(len(j.joint_b) for j in c.joints)) + 2
+    print(f"  {'joint A':<{wa}}{'joint B':<{wb}}{'sign':>5}{'offset':>14}   "
+          f"{'A limits':<24}B limits in A's q")
+    for j in c.joints:
+        pr = j.type == "prismatic"
+        off = f"{j.offset * 1e3:.4f} mm" if pr else f"{math.degrees(j.offset):.4f} deg"
+        print(f"  {j.joint_a:<{wa}}{j.joint_b:<{wb}}{j.sign:>+5d}{off:>14}   "
+              f"{rng(j.lower_a, j.upper_a, pr):<24}{rng(j.lower_b, j.upper_b, pr)}")
+    mirrored = [j.joint_a for j in c.joints if j.sign < 0]
+    print(f"mirrored joints: {', '.join(mirrored) if mirrored else 'none'}")
+    print(f"X_base (B's base in A's): {pose(c.X_base)}")
+    print(f"X_tool (A's {c.frame_a} in B's {c.frame_b}): {pose(c.X_tool)}")
+    print(f"residual over {c.n_samples} fresh configurations within both models' limits: "
+          f"position max {c.max_position * 1e3:.4g} mm, rms {c.rms_position * 1e3:.4g} mm; "
+          f"angle max {ang(c.max_angle)}, rms {ang(c.rms_angle)}")
+    for alt in c.alternatives:
+        m = [j.joint_a for j in alt.joints if j.sign < 0]
+        print(f"fits as well (a symmetry): mirrored {', '.join(m) if m else 'none'}, X_base "
+              f"{pose(alt.X_base)} (max {alt.max_position * 1e3:.4g} mm)")
+    return 0
+
+
 @command("figure")
 def cmd_figure(args: argparse.Namespace) -> int:
     from .viz import figure_home
@@ -345,7 +421,8 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def _model_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="?", default=None,
-                   help="URDF or arm description (.toml); default: the bundled Arm V1.0")
+                   help="URDF, dVRK DH json, arm description (.toml) or a bundled model's name "
+                        "(rcmarm info --list); default: the bundled Arm V1.0")
 
 
 def _q_arg(p: argparse.ArgumentParser) -> None:
@@ -363,6 +440,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("info", help="joints, limits, coupling, frames and the RCM check")
     _model_arg(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--list", action="store_true", help="list the bundled models")
+
+    p = sub.add_parser("compare", help="relate two models of one arm (e.g. URDF and DH): joint "
+                                       "signs and offsets, base and tool transforms, residuals")
+    p.add_argument("model_a", metavar="A", help="model A (a file or a bundled name)")
+    p.add_argument("model_b", metavar="B", help="model B (a file or a bundled name)")
+    p.add_argument("--frame-a", help="A's frame to align (default: its tip, else its end "
+                                     "effector, else the most distal frame)")
+    p.add_argument("--frame-b", help="B's frame to align (default: as for A)")
+    p.add_argument("--samples", type=int, default=60,
+                   help="configurations fitted, and as many for the residuals (default 60)")
+    p.add_argument("--seed", type=int, default=0, help="of the random configurations")
     p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = sub.add_parser("fk", help="forward kinematics: poses in the base frame")
@@ -416,6 +506,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "J_all (the RCM is not held)")
     p.add_argument("--algorithm", help="mode full: task-priority algorithm: sns (default), hqp, "
                                        "robust, nullspace, gradient")
+    p.add_argument("--jaw", type=float, default=None,
+                   help="a gripper command: the gripper joints move to this value [rad] at "
+                        "their velocity limit (no controller ever moves them)")
     p.add_argument("--backend", default="auto", choices=["auto", "fast", "reference"],
                    help="auto (default): the compiled core where it has the parts, else numpy; "
                         "fast: the compiled core or an error naming what it lacks; reference: "
@@ -481,6 +574,3 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
-    p.add_argument("--jaw", type=float, default=None,
-                   help="a gripper command: the gripper joints move to this value [rad] at "
-                        "their velocity limit (no controller ever moves them)")

@@ -15,6 +15,9 @@ Optional keys: ``tip_frame``, ``pitch_joint``, ``insertion_joint``, ``instrument
 (a jaw: commanded on its own, never by the arm's controllers), ``held_joints`` (locked, e.g.
 set-up joints on brakes) and ``home`` (n_act values, the start configuration).
 
+Instead of ``urdf``, ``dh = "PSM.json"`` names a dVRK kinematic json and ``tool = "TOOL.json"``
+optionally its instrument (both relative to this file; :mod:`rcmarm.model.dh`).
+
 Joint roles: every actuated joint is Cartesian, one of the RCM arm's (roll, pitch, insertion,
 instrument roll, wrist), a gripper, held, or has no role. Only the Cartesian and RCM-arm joints
 are driven by a controller (:attr:`RcmArm.driven`); the others keep a rate of exactly zero.
@@ -53,7 +56,7 @@ DEFAULT_RCM_TOLERANCE = 5e-4
 
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
-         "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance"}
+         "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance", "dh", "tool"}
 
 
 @dataclass(frozen=True)
@@ -74,6 +77,9 @@ class ArmDescription:
     gripper_joints: tuple[str, ...] = ()
     held_joints: tuple[str, ...] = ()
     rcm_tolerance: float = DEFAULT_RCM_TOLERANCE
+    #: the model file's kind ("urdf", or "dh": a dVRK kinematic json) and a dVRK tool json
+    model_format: str = "urdf"
+    tool: Path | None = None
 
 
 @overload
@@ -111,16 +117,25 @@ def _names(d: dict, key: str, path: Path) -> tuple[str, ...] | None:
 
 
 def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
-    """Read an arm description; returns it and the resolved URDF path."""
+    """Read an arm description; returns it and the resolved URDF (or DH json) path."""
     p = Path(path)
     d = read_toml_table(p, "arm description", ArmDescriptionError)
     unknown = set(d) - _KEYS
     if unknown:
         raise ArmDescriptionError(f"{p}: unknown keys {sorted(unknown)} "
                                   f"(valid: {', '.join(sorted(_KEYS))})")
-    urdf = Path(_str(d, "urdf", p))
+    if ("urdf" in d) == ("dh" in d):
+        raise ArmDescriptionError(f"{p}: give the model as 'urdf' or as 'dh' (a dVRK "
+                                  "kinematic json), exactly one of them")
+    if "tool" in d and "dh" not in d:
+        raise ArmDescriptionError(f"{p}: 'tool' (a dVRK tool json) goes with 'dh'")
+    fmt = "urdf" if "urdf" in d else "dh"
+    urdf = Path(_str(d, fmt, p))
     if not urdf.is_absolute():
         urdf = p.resolve().parent / urdf
+    tool = _str(d, "tool", p, required=False)
+    tool_path = None if tool is None else (Path(tool) if Path(tool).is_absolute()
+                                           else p.resolve().parent / tool)
     coupling: dict[str, Mimic] = {}
     raw = d.get("coupling", {})
     if not isinstance(raw, dict):
@@ -163,6 +178,8 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         gripper_joints=_names(d, "gripper_joints", p) or (),
         held_joints=_names(d, "held_joints", p) or (),
         rcm_tolerance=_tolerance(d, p),
+        model_format=fmt,
+        tool=tool_path,
     )
     return desc, urdf
 

@@ -1,7 +1,8 @@
-"""Model files: a URDF, an arm description (TOML), or the bundled Arm V1.0.
+"""Model files: a URDF, a dVRK DH json, an arm description (TOML), or a bundled model.
 
 :func:`read_model` reads them into plain data; :func:`rcmarm.load_robot` builds the
-:class:`rcmarm.Robot` from it.
+:class:`rcmarm.Robot` from it. The bundled models are ``src/rcmarm/models/<folder>/<name>.toml``
+(:func:`bundled_models`); a model argument that is no file but a bundled name loads that one.
 """
 
 from __future__ import annotations
@@ -12,35 +13,81 @@ from pathlib import Path
 
 from ..exceptions import RcmarmError
 from .arm import ArmDescription, read_arm_toml
+from .dh import read_dh
 from .urdf import UrdfModel, parse_urdf
 
-__all__ = ["read_model", "bundled_model_path"]
+__all__ = ["read_model", "bundled_model_path", "bundled_models", "bundled_model_summary"]
+
+
+def _models_dir() -> Path:
+    return Path(str(resources.files("rcmarm") / "models"))
+
+
+def bundled_models() -> dict[str, Path]:
+    """The bundled arm descriptions by name (a TOML's stem), sorted by name."""
+    root = _models_dir()
+    found = {p.stem: p for p in root.glob("*/*.toml") if p.is_file()}
+    return dict(sorted(found.items()))
+
+
+def bundled_model_summary(name: str) -> str:
+    """A bundled model's one-line description: the first comment line of its TOML."""
+    for line in bundled_model_path(name).read_text(encoding="utf-8").splitlines():
+        if line.startswith("#"):
+            return line.lstrip("#").strip()
+    return ""
 
 
 def bundled_model_path(name: str = "arm_v1") -> Path:
-    """Path of a bundled arm description (``src/rcmarm/models/<name>/<name>.toml``)."""
-    p = Path(str(resources.files("rcmarm") / "models" / name / f"{name}.toml"))
-    if not p.is_file():
-        raise RcmarmError(f"no bundled model {name!r}")
-    return p
+    """Path of a bundled arm description: ``models/<name>/<name>.toml``, or the
+    ``<name>.toml`` in another folder of ``models/`` (e.g. ``dvrk_psm_si_dh``)."""
+    p = _models_dir() / name / f"{name}.toml"
+    if p.is_file():
+        return p
+    found = bundled_models().get(name)
+    if found is None or "/" in name or os.sep in name:
+        raise RcmarmError(f"no bundled model {name!r} (bundled: "
+                          f"{', '.join(bundled_models())})")
+    return found
+
+
+def _is_name(path: str | os.PathLike) -> bool:
+    """A bare word (no folder, no suffix) that is not a file here: a bundled model name."""
+    s = os.fspath(path)
+    return (isinstance(s, str) and s != "" and "/" not in s and os.sep not in s
+            and Path(s).suffix == "" and not Path(s).exists())
 
 
 def read_model(path: str | os.PathLike | None = None
                ) -> tuple[UrdfModel, ArmDescription | None]:
-    """Read a robot's files: the parsed URDF and, for an arm description, the description.
+    """Read a robot's files: the model and, for an arm description, the description.
 
     Args:
-        path: a ``.urdf`` file, an arm description ``.toml`` (which names its URDF and the RCM
-            arm's parts), or None for the bundled Arm V1.0.
+        path: a ``.urdf`` file, a dVRK kinematic ``.json``, an arm description ``.toml``
+            (which names its URDF or DH json and the RCM arm's parts), a bundled model's name
+            (:func:`bundled_models`), or None for the bundled Arm V1.0.
 
     Raises:
         URDFError, ArmDescriptionError: the files are malformed (both derive from
             :class:`rcmarm.RcmarmError`); RcmarmError: the file does not exist.
     """
-    p = bundled_model_path() if path is None else Path(path)
+    if path is None:
+        p = bundled_model_path()
+    elif _is_name(path):
+        name = os.fspath(path)
+        if name not in bundled_models():
+            raise RcmarmError(f"model file not found: {name}, and no bundled model of that "
+                              f"name (bundled: {', '.join(bundled_models())})")
+        p = bundled_model_path(name)
+    else:
+        p = Path(path)
     if p.suffix.lower() == ".toml":
-        desc, urdf_path = read_arm_toml(p)
-        return parse_urdf(urdf_path), desc
+        desc, model_path = read_arm_toml(p)
+        if desc.model_format == "dh":
+            return read_dh(model_path, tool=desc.tool).urdf, desc
+        return parse_urdf(model_path), desc
     if not p.exists():
         raise RcmarmError(f"model file not found: {p}")
+    if p.suffix.lower() == ".json":
+        return read_dh(p).urdf, None
     return parse_urdf(p), None
