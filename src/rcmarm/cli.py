@@ -361,18 +361,21 @@ def cmd_compare(args: argparse.Namespace) -> int:
     def ang(x: float) -> str:
         return f"{math.degrees(x):.4g} deg"
 
+    def z(v: float) -> float:  # no "-0.0000", no 1e-16 noise
+        return round(v, 6) or 0.0
+
     def rng(lo: float, hi: float, prism: bool) -> str:
         k, u = (1e3, "mm") if prism else (180 / math.pi, "deg")
-        return f"{_fmt(lo * k)} .. {_fmt(hi * k)} {u}"
+        return f"{_fmt(z(lo * k))} .. {_fmt(z(hi * k))} {u}"
 
     def pose(X: np.ndarray) -> str:
         from scipy.spatial.transform import Rotation
 
         rv = Rotation.from_matrix(X[:3, :3]).as_rotvec()
         th = float(np.linalg.norm(rv))
-        rot = (f"turned {math.degrees(th):.4g} deg about ({' '.join(f'{v:.3f}' for v in rv / th)})"
-               if th > 1e-9 else "not turned")
-        return f"{rot}, moved ({' '.join(f'{v * 1e3:.3f}' for v in X[:3, 3])}) mm"
+        axis = " ".join(f"{z(v):.3f}" for v in rv / max(th, 1e-300))
+        rot = f"turned {math.degrees(th):.4g} deg about ({axis})" if th > 1e-9 else "not turned"
+        return f"{rot}, moved ({' '.join(f'{z(v * 1e3):.3f}' for v in X[:3, 3])}) mm"
 
     print(f"A: {args.model_a} ({c.name_a!r}), frame {c.frame_a}")
     print(f"B: {args.model_b} ({c.name_b!r}), frame {c.frame_b}")
@@ -384,7 +387,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
           f"{'A limits':<24}B limits in A's q")
     for j in c.joints:
         pr = j.type == "prismatic"
-        off = f"{j.offset * 1e3:.4f} mm" if pr else f"{math.degrees(j.offset):.4f} deg"
+        off = f"{z(j.offset * 1e3):.4f} mm" if pr else f"{z(math.degrees(j.offset)):.4f} deg"
         print(f"  {j.joint_a:<{wa}}{j.joint_b:<{wb}}{j.sign:>+5d}{off:>14}   "
               f"{rng(j.lower_a, j.upper_a, pr):<24}{rng(j.lower_b, j.upper_b, pr)}")
     mirrored = [j.joint_a for j in c.joints if j.sign < 0]

@@ -212,13 +212,15 @@ def _default_frame(robot: _Robot, n_joints: int | None = None) -> str:
 
 
 def _chain(robot: _Robot, frame: str) -> list[int]:
-    """Actuated joints driving the chain to ``frame``, in chain order."""
+    """Actuated joints driving the chain to ``frame`` (through the coupling matrix A), in
+    chain order."""
     names = robot.joint_names
+    A = np.asarray(robot.coupling.A)
     out: list[int] = []
     for j in robot.chain_joints(frame):
-        a = int(robot.coupling.source[names.index(j)])
-        if a not in out:
-            out.append(a)
+        for a in np.flatnonzero(A[names.index(j)]):
+            if int(a) not in out:
+                out.append(int(a))
     return out
 
 
