@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import os
 import re
+import stat
 import warnings
 import weakref
 from pathlib import Path
@@ -18,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from ..arm_io import MAX_MESH_BYTES, read_bytes_limited
 from ..exceptions import RcmarmError
 from ..model.urdf import RcmarmWarning, Visual
 
@@ -34,7 +36,8 @@ _VERTEX_RE = re.compile(rb"^\s*vertex\s+(\S+)\s+(\S+)\s+(\S+)\s*$", re.MULTILINE
 
 
 class MeshError(RcmarmError, ValueError):
-    """A mesh file is missing, truncated or not an STL file."""
+    """A mesh file is missing, truncated, not an STL file, not a regular file, or larger than
+    :data:`rcmarm.arm_io.MAX_MESH_BYTES`."""
 
 
 def _parse_binary(data: bytes) -> NDArray[np.float64]:
@@ -86,10 +89,7 @@ def parse_stl(data: bytes, name: str = "<bytes>") -> NDArray[np.float64]:
 @functools.lru_cache(maxsize=256)
 def _load_stl_cached(path: str, mtime_ns: int, size: int) -> NDArray[np.float64]:
     # Keyed on mtime and size too, so a regenerated mesh file is read again.
-    try:
-        data = Path(path).read_bytes()
-    except OSError as e:
-        raise MeshError(f"cannot read mesh {path}: {e}") from None
+    data = read_bytes_limited(path, "mesh", MAX_MESH_BYTES, MeshError)
     tris = parse_stl(data, path)
     tris.setflags(write=False)
     return tris
@@ -99,13 +99,17 @@ def load_stl(path: str | os.PathLike) -> NDArray[np.float64]:
     """Read an STL file (binary or ASCII) as triangles (F, 3, 3) [file units, usually m].
 
     Raises:
-        MeshError: (a :class:`rcmarm.RcmarmError`) the file is missing, truncated or not STL.
+        MeshError: (a :class:`rcmarm.RcmarmError`) the file is missing, truncated or not STL,
+            not a regular file (a FIFO, a device) or above :data:`rcmarm.arm_io.MAX_MESH_BYTES`
+            (both refused before reading).
     """
     p = Path(path)
     try:
         st = p.stat()
-    except OSError as e:
+    except (OSError, ValueError) as e:
         raise MeshError(f"cannot read mesh {p}: {e}") from None
+    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_MESH_BYTES:
+        read_bytes_limited(p, "mesh", MAX_MESH_BYTES, MeshError)  # raises, naming the reason
     return _load_stl_cached(str(p.resolve()), st.st_mtime_ns, st.st_size).copy()
 
 
