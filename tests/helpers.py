@@ -123,7 +123,8 @@ def fd_point_jacobian(robot: rcmarm.Robot, frame: str, q, point=None, h: float =
 def reference_q_urdf(robot: rcmarm.Robot, q, xml: str | bytes | None = None) -> dict[str, float]:
     """Every moving URDF joint's value, by name, resolved here by hand from the file's
     ``<mimic>`` tags and the arm description's ``[coupling]`` table:
-    q_mimic = multiplier · q_source + offset, recursively (a mimic of a mimic)."""
+    q_mimic = multiplier · q_source + offset, recursively (a mimic of a mimic), or
+    Σ multiplier_i · q_source_i + offset for a table entry with ``terms``."""
     import xml.etree.ElementTree as ET
 
     root = ET.fromstring(robot.urdf.path.read_bytes() if xml is None else xml)
@@ -131,18 +132,19 @@ def reference_q_urdf(robot: rcmarm.Robot, q, xml: str | bytes | None = None) -> 
     for j in root.findall("joint"):
         m = j.find("mimic")
         if m is not None:
-            mimic[j.get("name")] = (m.get("joint"), float(m.get("multiplier", 1.0)),
+            mimic[j.get("name")] = ([(m.get("joint"), float(m.get("multiplier", 1.0)))],
                                     float(m.get("offset", 0.0)))
     if robot.arm is not None:
         for name, m in robot.arm.description.coupling.items():
-            mimic[name] = (m.joint, m.multiplier, m.offset)
+            terms = m.terms if hasattr(m, "terms") else [(m.joint, m.multiplier)]
+            mimic[name] = (list(terms), m.offset)
     q_by_name = dict(zip(robot.actuated_joint_names, np.asarray(q, dtype=float), strict=True))
 
     def value(name: str, depth: int = 0) -> float:
         assert depth < 50, "mimic cycle"
         if name in mimic:
-            src, mult, off = mimic[name]
-            return mult * value(src, depth + 1) + off
+            terms, off = mimic[name]
+            return sum(mult * value(src, depth + 1) for src, mult in terms) + off
         return float(q_by_name[name])
 
     return {j.get("name"): value(j.get("name")) for j in root.findall("joint")

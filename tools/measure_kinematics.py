@@ -102,9 +102,9 @@ def report(name, robot, Q):
         z_first = None
         for f in robot.tree.chain(arm.eef_frame):
             k = robot.tree.qidx[f]
-            if k >= 0 and robot.coupling.source[k] == arm.pitch:
+            if k >= 0 and robot.coupling.A[k, arm.pitch] != 0.0:
                 z = X[f, :3, :3] @ robot.tree.axis[f]
-                w += robot.coupling.multiplier[k] * z
+                w += robot.coupling.A[k, arm.pitch] * z
                 z_first = z if z_first is None else z_first
         upd("eq. 10: |sum A z_k - z7|", np.linalg.norm(w - z_first))
         # wrist offset |p_eef - p_wr|

@@ -47,13 +47,19 @@
 
 #if defined(__GNUC__) || defined(__clang__)
 #define RCM_INLINE static inline __attribute__((always_inline))
+#define RCM_NOINLINE static __attribute__((noinline, cold))
 #define RCM_RESTRICT __restrict__
+#define RCM_UNLIKELY(x) __builtin_expect(!!(x), 0)
 #elif defined(_MSC_VER)
 #define RCM_INLINE static __forceinline
+#define RCM_NOINLINE static __declspec(noinline)
 #define RCM_RESTRICT __restrict
+#define RCM_UNLIKELY(x) (x)
 #else
 #define RCM_INLINE static inline
+#define RCM_NOINLINE static
 #define RCM_RESTRICT
+#define RCM_UNLIKELY(x) (x)
 #endif
 
 /* The batch kernels are compiled twice on x86 with GCC/clang: for the baseline ISA (SSE2, what a
@@ -153,6 +159,8 @@ typedef struct {
     int kind;         /* J_* */
     int qu;           /* index into q_urdf, -1 for a fixed joint */
     int src;          /* actuated joint the URDF joint follows (eq. 2: q_urdf = A q + b) */
+    int nterm, t0;    /* a multi-source joint (nterm > 1; src = -1): q_urdf[qu] = off +
+                       * sum_t tmul[t0 + t] q[tsrc[t0 + t]], a row of A with several entries */
     int reuse;        /* multiplier +-1 and offset 0: reuse sin/cos of q[src] */
     int r0_identity;  /* the placement's rotation is exactly I */
     double mult, off; /* q_urdf[qu] = mult * q[src] + off */
@@ -179,6 +187,8 @@ typedef struct {
     PyObject_HEAD
     int nf, nu, n;          /* frames, moving URDF joints, actuated joints */
     Frame *fr;
+    int *tsrc;              /* the terms of the multi-source joints (Frame.nterm, t0) */
+    double *tmul;
     Plan all;               /* every frame (slot == frame index) */
     Plan **chain;           /* per frame: root .. frame (its slot is the last), built on use */
     PyObject *joint_names;  /* tuple of the actuated joint names (error messages) */
@@ -268,6 +278,56 @@ RCM_INLINE void rot_mul_const(const double *RCM_RESTRICT Rp, const double *RCM_R
         }
 }
 
+/* The value of a multi-source joint for NL lanes: th = off + sum_t tmul_t q[tsrc_t] (its row of
+ * A); and its Jacobian column (revolute [z x d; z], prismatic [z; 0], z and d = p_t - p_k for
+ * NL lanes) times tmul_t added to each column tsrc_t of JL (6 x n x NL).
+ * Out of line and cold (small code that clobbers few registers), on copies of the kernels'
+ * arrays: the one-source path of the kernels below keeps its registers and its speed (a hot or
+ * an AVX2 body here costs the bundled arm's batch FK 7-25 %). */
+RCM_NOINLINE void multi_value(const ModelObject *m, const Frame *F, const double *qL, double *th,
+                              const int NL)
+{
+    for (int l = 0; l < NL; ++l)
+        th[l] = F->off;
+    for (int t = F->t0; t < F->t0 + F->nterm; ++t) {
+        const double mu = m->tmul[t], *qa = qL + m->tsrc[t] * NL;
+        for (int l = 0; l < NL; ++l)
+            th[l] += mu * qa[l];
+    }
+}
+
+RCM_NOINLINE void multi_column(const ModelObject *m, const Frame *F, const double *z,
+                               const double *pt0, const double *pk, double *JL, const int NL)
+{
+    const size_t rs = (size_t)m->n * NL;
+    double cu[6 * RCM_LANES];
+    if (F->kind == J_PRISM) {
+        for (int k = 0; k < 3 * NL; ++k)
+            cu[k] = z[k];
+        for (int k = 3 * NL; k < 6 * NL; ++k)
+            cu[k] = 0.0;
+    } else {
+        for (int l = 0; l < NL; ++l) {
+            const double z0 = z[l], z1 = z[NL + l], z2 = z[2 * NL + l];
+            const double d0 = pt0[l] - pk[l], d1 = pt0[NL + l] - pk[NL + l],
+                         d2 = pt0[2 * NL + l] - pk[2 * NL + l];
+            cu[l] = z1 * d2 - z2 * d1;
+            cu[NL + l] = z2 * d0 - z0 * d2;
+            cu[2 * NL + l] = z0 * d1 - z1 * d0;
+            cu[3 * NL + l] = z0;
+            cu[4 * NL + l] = z1;
+            cu[5 * NL + l] = z2;
+        }
+    }
+    for (int t = F->t0; t < F->t0 + F->nterm; ++t) {
+        const double mu = m->tmul[t];
+        double *Jc = JL + (size_t)m->tsrc[t] * NL;
+        for (int r = 0; r < 6; ++r)
+            for (int l = 0; l < NL; ++l)
+                Jc[r * rs + l] += mu * cu[r * NL + l];
+    }
+}
+
 /*
  * Forward kinematics of the frames of a plan (eqs. 3-6) for NL configurations.
  *
@@ -275,7 +335,8 @@ RCM_INLINE void rot_mul_const(const double *RCM_RESTRICT Rp, const double *RCM_R
  * then p (3), each entry NL lanes. ts, tc: n * NL scratch for the reused sin/cos.
  * For the joint into frame i:  X_parent_i = X0_i M_i(q_i),  X_0_i = X_0_parent X_parent_i,
  * with M_i a rotation Rot(eta_i, q_i) (revolute) or a translation q_i eta_i (prismatic), and the
- * URDF value q_i = mult q[src] + off (eq. 2).
+ * URDF value q_i = mult q[src] + off (eq. 2), or off + sum_t tmul_t q[tsrc_t] for a joint driven
+ * by several actuated joints (a row of A with several entries).
  */
 RCM_INLINE void fk_lanes(const ModelObject *m, const Plan *pl, const double *RCM_RESTRICT qL,
                          double *RCM_RESTRICT T, double *RCM_RESTRICT ts,
@@ -307,7 +368,13 @@ RCM_INLINE void fk_lanes(const ModelObject *m, const Plan *pl, const double *RCM
         const double *qs = F->src >= 0 ? qL + F->src * NL : NULL;
 
         /* The joint's sin/cos (revolute) or displacement (prismatic). */
-        if (kind == J_PRISM || ((kind >= J_REV_X && kind <= J_REV) && !F->reuse))
+        if (RCM_UNLIKELY(F->nterm)) { /* several sources: the row of A, out of line (into a
+                                       * copy: th itself stays in registers) */
+            double tv[RCM_LANES];
+            multi_value(m, F, qL, tv, NL);
+            for (int l = 0; l < NL; ++l)
+                th[l] = tv[l];
+        } else if (kind == J_PRISM || ((kind >= J_REV_X && kind <= J_REV) && !F->reuse))
             for (int l = 0; l < NL; ++l)
                 th[l] = F->mult * qs[l] + F->off;
         if (kind >= J_REV_X && kind <= J_REV) {
@@ -388,7 +455,8 @@ RCM_INLINE void fk_lanes(const ModelObject *m, const Plan *pl, const double *RCM
  * The geometric Jacobian (eqs. 7-8, 14, generalized: kinematics/jacobian.py) of the point
  * p_t = p_f + R_f pt fixed to the frame in slot `ts_`, over the moving joints of its chain, with
  * the coupling applied (J = J_urdf A): column src += mult [z x (p_t - p_k); z] (revolute) or
- * [z; 0] (prismatic), z = R_k eta_k. chain: the slots of the chain (NULL: every slot of pl).
+ * [z; 0] (prismatic), z = R_k eta_k; a multi-source joint adds tmul_t times its column to each
+ * column tsrc_t. chain: the slots of the chain (NULL: every slot of pl).
  * JL: 6 x n x NL, zeroed here; entry (r, a) at (r * n + a) * NL.
  */
 RCM_INLINE void jac_lanes(const ModelObject *m, const Plan *pl, const double *RCM_RESTRICT T,
@@ -425,6 +493,16 @@ RCM_INLINE void jac_lanes(const ModelObject *m, const Plan *pl, const double *RC
                     z[r * NL + l] = R[(3 * r) * NL + l] * F->u[0] +
                                     R[(3 * r + 1) * NL + l] * F->u[1] +
                                     R[(3 * r + 2) * NL + l] * F->u[2];
+        }
+        if (RCM_UNLIKELY(F->nterm)) { /* several sources: out of line, on copies (z and pt0
+                                       * themselves stay in registers) */
+            double zc[3 * RCM_LANES], pc[3 * RCM_LANES];
+            for (int k = 0; k < 3 * NL; ++k) {
+                zc[k] = z[k];
+                pc[k] = pt0[k];
+            }
+            multi_column(m, F, zc, pc, pk, JL, NL);
+            continue;
         }
         const double mu = F->mult;
         double *Jc = JL + (size_t)F->src * NL; /* column src, row r at + r * n * NL */
@@ -610,6 +688,10 @@ static void Model_clear_data(ModelObject *self)
     plan_free(&self->all);
     free(self->fr);
     self->fr = NULL;
+    free(self->tsrc);
+    self->tsrc = NULL;
+    free(self->tmul);
+    self->tmul = NULL;
     free(self->scr);
     self->scr = NULL;
     Py_CLEAR(self->joint_names);
@@ -623,21 +705,24 @@ static void Model_dealloc(ModelObject *self)
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
-/* Model(parent, jtype, X0, axis, qidx, source, multiplier, offset, joint_names, frame_names):
- * the KinematicTree arrays and the Coupling (source, multiplier, b), copied into C structs. */
+/* Model(parent, jtype, X0, axis, qidx, source, multiplier, offset, joint_names, frame_names,
+ * A=None): the KinematicTree arrays and the Coupling (source, multiplier, b), copied into C
+ * structs. A URDF joint with source -1 is driven by several actuated joints: its row of A
+ * (n_urdf x n, then required) gives the terms (its non-zero entries). */
 static int Model_init(ModelObject *self, PyObject *args, PyObject *kwds)
 {
     PyObject *o_parent, *o_jtype, *o_X0, *o_axis, *o_qidx, *o_src, *o_mult, *o_off, *jn, *fn;
+    PyObject *o_A = Py_None;
     static char *kwlist[] = {"parent", "jtype", "X0", "axis", "qidx", "source", "multiplier",
-                             "offset", "joint_names", "frame_names", NULL};
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOOO!O!:Model", kwlist, &o_parent,
+                             "offset", "joint_names", "frame_names", "A", NULL};
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOOOOOOOO!O!|O:Model", kwlist, &o_parent,
                                      &o_jtype, &o_X0, &o_axis, &o_qidx, &o_src, &o_mult, &o_off,
-                                     &PyTuple_Type, &jn, &PyTuple_Type, &fn))
+                                     &PyTuple_Type, &jn, &PyTuple_Type, &fn, &o_A))
         return -1;
     Model_clear_data(self);
     const npy_intp nf = PyTuple_GET_SIZE(fn), n = PyTuple_GET_SIZE(jn);
     PyArrayObject *parent = NULL, *jtype = NULL, *X0 = NULL, *axis = NULL, *qidx = NULL,
-                  *src = NULL, *mult = NULL, *off = NULL;
+                  *src = NULL, *mult = NULL, *off = NULL, *Am = NULL;
     int rc = -1;
     npy_intp d1[1] = {nf}, d3[3] = {nf, 4, 4}, d2[2] = {nf, 3}, du[1] = {-1};
     if (nf < 1) {
@@ -656,6 +741,11 @@ static int Model_init(ModelObject *self, PyObject *args, PyObject *kwds)
     if (!(mult = as_array(o_mult, NPY_DOUBLE, 1, du, "multiplier")) ||
         !(off = as_array(o_off, NPY_DOUBLE, 1, du, "offset")))
         goto done;
+    if (o_A != Py_None) {
+        const npy_intp dA[2] = {nu, n};
+        if (!(Am = as_array(o_A, NPY_DOUBLE, 2, dA, "A")))
+            goto done;
+    }
     self->nf = (int)nf;
     self->nu = (int)nu;
     self->n = (int)n;
@@ -671,11 +761,30 @@ static int Model_init(ModelObject *self, PyObject *args, PyObject *kwds)
                   *SR = (const int64_t *)PyArray_DATA(src);
     const double *X = (const double *)PyArray_DATA(X0), *U = (const double *)PyArray_DATA(axis),
                  *MU = (const double *)PyArray_DATA(mult), *OF = (const double *)PyArray_DATA(off);
-    for (npy_intp i = 0; i < nu; ++i)
+    const double *AM = Am ? (const double *)PyArray_DATA(Am) : NULL;
+    npy_intp nterms = 0; /* the non-zero entries of the multi-source rows of A */
+    for (npy_intp i = 0; i < nu; ++i) {
+        if (SR[i] == -1 && AM) {
+            for (npy_intp a = 0; a < n; ++a)
+                nterms += AM[i * n + a] != 0.0;
+            continue;
+        }
         if (SR[i] < 0 || SR[i] >= n) {
-            PyErr_SetString(PyExc_ValueError, "_core.Model: coupling source out of range");
+            PyErr_SetString(PyExc_ValueError, SR[i] == -1
+                                ? "_core.Model: a multi-source joint (source -1) needs A"
+                                : "_core.Model: coupling source out of range");
             goto done;
         }
+    }
+    if (nterms) {
+        self->tsrc = (int *)malloc(sizeof(int) * (size_t)nterms);
+        self->tmul = (double *)malloc(sizeof(double) * (size_t)nterms);
+        if (!self->tsrc || !self->tmul) {
+            PyErr_NoMemory();
+            goto done;
+        }
+    }
+    int nt_used = 0;
     for (npy_intp i = 0; i < nf; ++i) {
         Frame *F = &self->fr[i];
         F->parent = (int)P[i];
@@ -707,6 +816,21 @@ static int Model_init(ModelObject *self, PyObject *args, PyObject *kwds)
         F->src = (int)SR[QI[i]];
         F->mult = MU[QI[i]];
         F->off = OF[QI[i]];
+        if (F->src < 0) { /* several sources: the terms of its row of A */
+            F->t0 = nt_used;
+            F->mult = 0.0;
+            for (npy_intp a = 0; a < n; ++a) {
+                const double v = AM[QI[i] * n + a];
+                if (v != 0.0) {
+                    self->tsrc[nt_used] = (int)a;
+                    self->tmul[nt_used++] = v;
+                }
+            }
+            F->nterm = nt_used - F->t0;
+            if (!F->nterm) { /* every multiplier 0: a constant joint, as source 0 times 0 */
+                F->src = 0;
+            }
+        }
         for (int r = 0; r < 3; ++r)
             F->a0[r] = F->R0[3 * r] * F->u[0] + F->R0[3 * r + 1] * F->u[1] +
                        F->R0[3 * r + 2] * F->u[2];
@@ -724,7 +848,7 @@ static int Model_init(ModelObject *self, PyObject *args, PyObject *kwds)
                 F->axsgn = F->u[a] > 0 ? 1.0 : -1.0;
             }
         }
-        F->reuse = (F->mult == 1.0 || F->mult == -1.0) && F->off == 0.0;
+        F->reuse = !F->nterm && (F->mult == 1.0 || F->mult == -1.0) && F->off == 0.0;
         F->ssgn = (F->kind == J_REV ? 1.0 : F->axsgn) * F->mult;
         if (F->kind == J_REV) {
             const double *u = F->u;
@@ -792,6 +916,7 @@ done:
     Py_XDECREF(src);
     Py_XDECREF(mult);
     Py_XDECREF(off);
+    Py_XDECREF(Am);
     if (rc < 0)
         Model_clear_data(self);
     return rc;
@@ -3189,6 +3314,7 @@ static void run_manipulability(const StackObject *s, TsTask *k, const StepCtx *c
     const double *p = c->T + 12 * r->slot + 9;
     double z[64][3], jv[64][3], cc[64][3], ee[64][3], mu[64];
     int src[64], rev[64], L = 0;
+    const Frame *ms[64]; /* a multi-source joint (src -1): its terms */
     for (int jj = 0; jj < r->nchain; ++jj) { /* at most 64 moving joints (SS_init) */
         const int sl = r->chain[jj];
         const Frame *F = &m->fr[s->plan.fr[sl]];
@@ -3207,8 +3333,24 @@ static void run_manipulability(const StackObject *s, TsTask *k, const StepCtx *c
         rev[L] = F->kind != J_PRISM;
         src[L] = F->src;
         mu[L] = F->mult;
-        const double gv[3] = {G[0 * n + F->src], G[1 * n + F->src], G[2 * n + F->src]};
-        const double gw[3] = {G[3 * n + F->src], G[4 * n + F->src], G[5 * n + F->src]};
+        ms[L] = F;
+        double gv[3], gw[3];
+        if (F->nterm) { /* g = G A^T for this joint: sum_t tmul_t G[:, tsrc_t], weight 1 */
+            src[L] = -1;
+            mu[L] = 1.0;
+            for (int i = 0; i < 3; ++i) {
+                gv[i] = gw[i] = 0.0;
+                for (int t = F->t0; t < F->t0 + F->nterm; ++t) {
+                    gv[i] += m->tmul[t] * G[i * n + m->tsrc[t]];
+                    gw[i] += m->tmul[t] * G[(3 + i) * n + m->tsrc[t]];
+                }
+            }
+        } else {
+            for (int i = 0; i < 3; ++i) {
+                gv[i] = G[i * n + F->src];
+                gw[i] = G[(3 + i) * n + F->src];
+            }
+        }
         if (rev[L]) {
             const double d[3] = {p[0] - o[0], p[1] - o[1], p[2] - o[2]};
             double t1[3], t2[3];
@@ -3239,7 +3381,13 @@ static void run_manipulability(const StackObject *s, TsTask *k, const StepCtx *c
     for (int i = 0; i < L; ++i) {
         for (int a = 0; a < 3; ++a)
             E[a] += mu[i] * ee[i][a];
-        grad[src[i]] += mu[i] * (dS[i] + dot3(jv[i], E));
+        const double gi = dS[i] + dot3(jv[i], E);
+        if (src[i] >= 0) {
+            grad[src[i]] += mu[i] * gi;
+        } else { /* d/dq_a = sum_k A[k, a] d/dq_urdf,k */
+            for (int t = ms[i]->t0; t < ms[i]->t0 + ms[i]->nterm; ++t)
+                grad[m->tsrc[t]] += m->tmul[t] * gi;
+        }
     }
     for (int x = 0; x < n; ++x)
         k->t[x] = (-k->f[0]) * (-(w * grad[x]));

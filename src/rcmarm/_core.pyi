@@ -31,7 +31,10 @@ class Model:
         offset: ArrayLike,
         joint_names: tuple[str, ...],
         frame_names: tuple[str, ...],
-    ) -> None: ...
+        A: ArrayLike | None = None,
+    ) -> None:
+        """``source`` −1 marks a URDF joint driven by several actuated joints: its row of
+        ``A`` (n_urdf, n), then required, gives the terms."""
     @property
     def n(self) -> int:
         """Number of actuated joints."""

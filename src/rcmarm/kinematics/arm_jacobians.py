@@ -23,32 +23,40 @@ from numpy.typing import NDArray
 
 from ..model.arm import RcmArm
 from ..model.coupling import Coupling
-from ..model.tree import KinematicTree
+from ..model.tree import PRISMATIC, KinematicTree
 from .jacobian import frame_jacobian
 
 __all__ = ["arm_jacobian"]
 
 
 def _coupled_axes(tree: KinematicTree, c: Coupling, X: NDArray[np.float64], eef: int):
-    """For each actuated joint: its summed coupled axis ``Σ A[k,a] ẑ_k`` over the URDF joints on
-    the chain to ``eef``, and the base-frame origin and type of its first URDF joint there."""
+    """For each actuated joint a, over the URDF joints k on the chain to ``eef`` that it drives:
+    its summed coupled axis ``Σ A[k,a] ẑ_k``, the base-frame origin and axis of its first URDF
+    joint there, and its geometric column at ``p = p_eef`` summed over the joints k,
+    ``Σ A[k,a] [ẑ_k × (p − p_k); ẑ_k]`` (prismatic k: ``[ẑ_k; 0]``): rows (n, 6)."""
     n = c.n
     w = np.zeros((n, 3))
     origin = np.zeros((n, 3))
     first_axis = np.zeros((n, 3))
+    col = np.zeros((n, 6))
     seen = np.zeros(n, dtype=bool)
+    p = X[eef, :3, 3]
     for f in tree.chain(eef):
         k = tree.qidx[f]
         if k < 0:
             continue
-        a = c.source[k]
         z = X[f, :3, :3] @ tree.axis[f]
-        w[a] += c.multiplier[k] * z
-        if not seen[a]:
-            seen[a] = True
-            origin[a] = X[f, :3, 3]
-            first_axis[a] = z
-    return w, origin, first_axis
+        prism = tree.jtype[f] == PRISMATIC
+        ck = np.concatenate([z, np.zeros(3)]) if prism else np.concatenate(
+            [np.cross(z, p - X[f, :3, 3]), z])
+        for a, m in c.terms[k]:  # every actuated joint that drives URDF joint k
+            w[a] += m * z
+            col[a] += m * ck
+            if not seen[a]:
+                seen[a] = True
+                origin[a] = X[f, :3, 3]
+                first_axis[a] = z
+    return w, origin, first_axis, col
 
 
 def _shift(J: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -74,7 +82,7 @@ def arm_jacobian(tree: KinematicTree, coupling: Coupling, arm: RcmArm,
         if method == "geometric":  # eqs. 7–8 with prismatic columns [z; 0]
             J = frame_jacobian(tree, coupling, X, arm.car_frame)
             return J[:, list(cols)]
-        _, origin, z = _coupled_axes(tree, coupling, X, arm.car_frame)
+        _, origin, z, _ = _coupled_axes(tree, coupling, X, arm.car_frame)
         J = np.zeros((6, len(cols)))
         for c_, a in enumerate(cols):  # eq. 7 as written: every column as if revolute
             J[:3, c_] = np.cross(z[a], p_car - origin[a])
@@ -84,7 +92,7 @@ def arm_jacobian(tree: KinematicTree, coupling: Coupling, arm: RcmArm,
     if which in ("car5", "car6"):
         return car(idx)
 
-    w, origin, first = _coupled_axes(tree, coupling, X, arm.eef_frame)
+    w, origin, first, col = _coupled_axes(tree, coupling, X, arm.eef_frame)
     if method == "literal":
         w = w.copy()
         w[arm.pitch] = first[arm.pitch]  # eq. 10: q7 ẑ7
@@ -99,6 +107,8 @@ def arm_jacobian(tree: KinematicTree, coupling: Coupling, arm: RcmArm,
         elif a in (arm.roll, arm.pitch, arm.instrument_roll):
             J[:3, c_] = np.cross(lever, w[a])  # B = [(p_rcm − p)×] ẑ (eq. 11)
             J[3:, c_] = w[a]
+        elif method == "geometric":  # wrist joints, eq. 12 summed over their URDF joints
+            J[:, c_] = col[a]  # (several for a joint of a differential wrist)
         else:  # wrist joints, eq. 12
             if joint_types[a] == "prismatic":
                 J[:3, c_] = w[a]

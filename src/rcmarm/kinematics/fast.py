@@ -122,11 +122,14 @@ class FastModel(_core.Model):
 
     def __init__(self, tree: KinematicTree, coupling: Coupling):
         t, c = tree, coupling
-        args = (np.asarray(t.parent, dtype=np.int64), np.asarray(t.jtype, dtype=np.int64),
-                np.asarray(t.X0, dtype=float), np.asarray(t.axis, dtype=float),
-                np.asarray(t.qidx, dtype=np.int64), np.asarray(c.source, dtype=np.int64),
-                np.asarray(c.multiplier, dtype=float), np.asarray(c.b, dtype=float),
-                tuple(c.actuated_joint_names), tuple(t.frame_names))
+        args: tuple[Any, ...] = (
+            np.asarray(t.parent, dtype=np.int64), np.asarray(t.jtype, dtype=np.int64),
+            np.asarray(t.X0, dtype=float), np.asarray(t.axis, dtype=float),
+            np.asarray(t.qidx, dtype=np.int64), np.asarray(c.source, dtype=np.int64),
+            np.asarray(c.multiplier, dtype=float), np.asarray(c.b, dtype=float),
+            tuple(c.actuated_joint_names), tuple(t.frame_names))
+        if not c.one_source:  # a URDF joint driven by several actuated joints: its row of A
+            args = (*args, np.asarray(c.A, dtype=float))
         super().__init__(*args)
         self._args = args
 
