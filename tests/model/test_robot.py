@@ -175,7 +175,8 @@ def test_check_rcm_detects_a_broken_rcm(tmp_path):
     xml = rcm_arm_urdf().replace('origin xyz="0.4 0 -0.2"', 'origin xyz="0.401 0 -0.2"')
     assert xml != rcm_arm_urdf()
     (tmp_path / "rcm_arm.urdf").write_text(xml)
-    broken = rcmarm.load_robot(tmp_path / "rcm_arm.toml")
+    with pytest.warns(rcmarm.RcmarmWarning, match="from the instrument line"):
+        broken = rcmarm.load_robot(tmp_path / "rcm_arm.toml")  # said at load, too
     c = broken.check_rcm()
     assert not c.ok and c.max_axis_distance > 1e-4
 
