@@ -125,8 +125,12 @@ def cmd_info(args: argparse.Namespace) -> int:
           f"URDF joints, {robot.n_frames} frames (root {robot.frame_names[0]!r})")
     wj = max([22, *(len(j.name) + 2 for j in robot.urdf.joints)])
     wp = max([40, *(len(j.parent) + len(j.child) + 6 for j in robot.urdf.joints)])
-    print(f"\n{'joint':<{wj}}{'type':<11}{'parent -> child':<{wp}}{'lower':>10}{'upper':>10}"
-          f"{'velocity':>10}  coupling")
+    lims = {j.name: ("", "", "") if j.type == "fixed" else (_fmt(j.lower), _fmt(j.upper),
+                                                             _fmt(j.velocity))
+            for j in robot.urdf.joints}
+    wl = max([10, *(len(v) + 1 for t in lims.values() for v in t)])  # e.g. -1.23457e-05
+    print(f"\n{'joint':<{wj}}{'type':<11}{'parent -> child':<{wp}}{'lower':>{wl}}"
+          f"{'upper':>{wl}}{'velocity':>{wl}}  coupling")
     mim = c.mimics()
     for j in robot.urdf.joints:
         cp = ""
@@ -136,10 +140,9 @@ def cmd_info(args: argparse.Namespace) -> int:
         elif j.type != "fixed":
             cp = f"q[{robot.actuated_joint_names.index(j.name)}]"
         pc = f"{j.parent} -> {j.child}"
-        lim = ("", "", "") if j.type == "fixed" else (_fmt(j.lower), _fmt(j.upper),
-                                                      _fmt(j.velocity))
-        print(f"{j.name:<{wj}}{j.type:<11}{pc:<{wp}}{lim[0]:>10}{lim[1]:>10}{lim[2]:>10}  "
-              f"{cp}".rstrip())
+        lim = lims[j.name]
+        print(f"{j.name:<{wj}}{j.type:<11}{pc:<{wp}}{lim[0]:>{wl}}{lim[1]:>{wl}}{lim[2]:>{wl}}"
+              f"  {cp}".rstrip())
     print(f"\ncoupling A: {c.A.shape[0]}x{c.A.shape[1]} (q_urdf = A q + b)")
     print(f"frames: {', '.join(robot.frame_names)}")
     if check is not None:  # the model has an arm description
@@ -226,6 +229,9 @@ def cmd_jacobian(args: argparse.Namespace) -> int:
         what = {"frame": robot.frame_names[robot.frame_id(frame)]}
     else:
         which = args.which or "all"
+        if robot.arm is not None and not robot.arm.indices(which):  # car5 of an arm without
+            raise UsageError("rcmarm jacobian: this arm has no Cartesian joints: "  # any
+                             f"{which} is empty")
         J = robot.arm_jacobian(q, which)
         cols = [robot.actuated_joint_names[i] for i in robot.arm.indices(which)]
         what = {"which": which}

@@ -33,7 +33,7 @@ from .model.arm import (
 from .model.coupling import Coupling, actuated_limits, build_coupling, collect_mimics
 from .model.loader import read_model
 from .model.tree import KinematicTree
-from .model.urdf import Mimic, UrdfModel
+from .model.urdf import Mimic, UrdfModel, override_limits, warn_default_limits
 
 __all__ = ["Robot", "load_robot"]
 
@@ -69,6 +69,11 @@ class Robot:
 
     def __init__(self, urdf: UrdfModel, arm: ArmDescription | None = None,
                  coupling: Mapping[str, Mimic] | None = None):
+        # The arm description's [limits] replace the URDF joints' limits before they map to
+        # the actuated joints; the limits left at an exporter's default warn once.
+        if arm is not None:
+            urdf = override_limits(urdf, arm.limits)
+        warn_default_limits(urdf, stacklevel=2)
         self.urdf = urdf
         self.name = urdf.name
         mimics = collect_mimics(urdf, coupling, None if arm is None else arm.coupling)

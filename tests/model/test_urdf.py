@@ -204,13 +204,13 @@ def test_mesh_paths_are_resolved(tmp_path):
     pkg = tmp_path / "my_pkg"
     (pkg / "urdf").mkdir(parents=True)
     (pkg / "meshes").mkdir()
-    (tmp_path / "abs").mkdir()
+    (pkg / "abs").mkdir()  # absolute paths are read inside the model's package only
     files = {
         "package://my_pkg/meshes/a.STL": pkg / "meshes" / "a.STL",
-        f"file://{tmp_path / 'abs' / 'b.dae'}": tmp_path / "abs" / "b.dae",
+        f"file://{pkg / 'abs' / 'b.dae'}": pkg / "abs" / "b.dae",
         "../meshes/c.obj": pkg / "meshes" / "c.obj",
         "d.stl": pkg / "urdf" / "d.stl",
-        str(tmp_path / "abs" / "e.stl"): tmp_path / "abs" / "e.stl",
+        str(pkg / "abs" / "e.stl"): pkg / "abs" / "e.stl",
     }
     for p in files.values():
         p.write_bytes(b"solid x\nendsolid x\n")

@@ -13,7 +13,9 @@ Joint8 = { joint = "Joint7", multiplier = -1.0 }
 Optional keys: ``tip_frame``, ``pitch_joint``, ``insertion_joint``, ``instrument_roll_joint``,
 ``wrist_joints`` (inferred along the chain to the end effector when absent), ``gripper_joints``
 (a jaw: commanded on its own, never by the arm's controllers), ``held_joints`` (locked, e.g.
-set-up joints on brakes) and ``home`` (n_act values, the start configuration).
+set-up joints on brakes), ``home`` (n_act values, the start configuration) and ``[limits]``
+(``Joint = { lower = ..., upper = ..., velocity = ... }``, any subset: replaces the URDF's limits
+of that joint before they map to the actuated joints; :func:`rcmarm.model.urdf.limit_table`).
 
 Instead of ``urdf``, ``dh = "PSM.json"`` names a dVRK kinematic json and ``tool = "TOOL.json"``
 optionally its instrument (both relative to this file; :mod:`rcmarm.model.dh`).
@@ -43,7 +45,7 @@ from ..arm_io import read_toml_table
 from ..exceptions import ArmDescriptionError
 from .coupling import Coupling
 from .tree import KinematicTree
-from .urdf import Mimic, RcmarmWarning, UrdfModel
+from .urdf import Mimic, RcmarmWarning, UrdfModel, limit_table
 
 __all__ = ["ArmDescription", "read_arm_toml", "RcmArm", "RcmCheck", "ARM_JACOBIANS",
            "resolve_arm", "closest_point_between_lines", "line_distances", "best_pivot",
@@ -56,7 +58,8 @@ DEFAULT_RCM_TOLERANCE = 5e-4
 
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
-         "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance", "dh", "tool"}
+         "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance", "dh", "tool",
+         "limits"}
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,8 @@ class ArmDescription:
     #: the model file's kind ("urdf", or "dh": a dVRK kinematic json) and a dVRK tool json
     model_format: str = "urdf"
     tool: Path | None = None
+    #: ``[limits]``: per URDF joint, the limits that replace the URDF's (lower, upper, velocity)
+    limits: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 @overload
@@ -149,6 +154,8 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         if extra:
             raise ArmDescriptionError(f"{p}: coupling {name!r}: unknown keys {sorted(extra)}")
         try:
+            if any(isinstance(spec.get(k, 0.0), bool | str) for k in ("multiplier", "offset")):
+                raise TypeError  # a bool is no number (float(True) == 1.0), nor a string
             m, o = float(spec.get("multiplier", 1.0)), float(spec.get("offset", 0.0))
         except (TypeError, ValueError):
             raise ArmDescriptionError(f"{p}: coupling {name!r}: multiplier/offset must be "
@@ -158,8 +165,9 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         coupling[name] = Mimic(spec["joint"], m, o)
     home = d.get("home")
     if home is not None:
-        if not isinstance(home, list) or not all(isinstance(x, (int, float)) for x in home):
-            raise ArmDescriptionError(f"{p}: 'home' must be a list of numbers")
+        if not isinstance(home, list) or not all(isinstance(x, (int, float))
+                                                 and not isinstance(x, bool) for x in home):
+            raise ArmDescriptionError(f"{p}: 'home' must be a list of numbers (not bools)")
         if not all(math.isfinite(x) for x in home):
             raise ArmDescriptionError(f"{p}: 'home' holds NaN or inf")
         home = tuple(float(x) for x in home)
@@ -180,6 +188,7 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         rcm_tolerance=_tolerance(d, p),
         model_format=fmt,
         tool=tool_path,
+        limits=limit_table(d.get("limits", {}), str(p)),
     )
     return desc, urdf
 

@@ -3,13 +3,23 @@
 Handles files written by the SolidWorks URDF exporter: rotated link frames, axes such as
 ``0 0 -1``, float noise such as ``1E-17``, non-ASCII comments, ``package://`` mesh paths.
 XML is parsed with :mod:`defusedxml`: no external entities, no entity-expansion bombs.
+
+Hostile files are refused with a :class:`URDFError`: non-regular files (FIFO, device) and
+files above :data:`rcmarm.arm_io.MAX_MODEL_BYTES` before they are read, origins too large for
+finite kinematics, axes whose norm is 0 or not finite. Mesh files are only looked up inside the
+model's folder and its own package (see :func:`resolve_mesh_path`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
+import re
+import stat
 import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, overload
@@ -21,12 +31,17 @@ import defusedxml.ElementTree as SafeET
 import numpy as np
 from numpy.typing import NDArray
 
-from ..exceptions import UnsupportedJointError, URDFError
+from ..arm_io import MAX_MODEL_BYTES, read_bytes_limited
+from ..exceptions import ArmDescriptionError, UnsupportedJointError, URDFError
 
 __all__ = ["RcmarmWarning", "UrdfJoint", "UrdfLink", "UrdfModel", "Visual", "Mimic",
-           "parse_urdf", "parse_urdf_string"]
+           "parse_urdf", "parse_urdf_string", "resolve_mesh_path", "limit_table",
+           "override_limits", "warn_default_limits", "MAX_ORIGIN", "LIMIT_KEYS"]
 
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+#: Largest |coordinate| of an ``<origin xyz>`` [m]: far beyond any arm, far below the numbers
+#: whose sums along a chain (and products in a Jacobian) overflow to inf.
+MAX_ORIGIN = 1e6
 UNSUPPORTED_JOINT_TYPES = ("floating", "planar")
 
 
@@ -91,6 +106,11 @@ class UrdfModel:
     root: str
     path: Path | None = None
     warnings: tuple[str, ...] = field(default=())
+    #: ``(joint, "position" | "velocity")``: limits the file leaves at an exporter's "nothing
+    #: entered" (``lower = upper = 0``, ``velocity = 0``), read as no limit. The
+    #: :class:`rcmarm.Robot` warns once naming them (:func:`warn_default_limits`), less those an
+    #: arm description's ``[limits]`` sets.
+    default_limits: tuple[tuple[str, str], ...] = field(default=())
 
 
 _Rgba = tuple[float, float, float, float]
@@ -134,7 +154,14 @@ def _origin(el: Element | None, what: str) -> NDArray[np.float64]:
         return np.eye(4)
     xyz = _floats(el.get("xyz"), 3, f"{what} origin xyz", (0.0, 0.0, 0.0))
     rpy = _floats(el.get("rpy"), 3, f"{what} origin rpy", (0.0, 0.0, 0.0))
-    return _xyz_rpy_transform(xyz, rpy)
+    if any(abs(v) > MAX_ORIGIN for v in xyz):
+        raise URDFError(f"{what} origin xyz {el.get('xyz')!r} is too large (a coordinate above "
+                        f"{MAX_ORIGIN:g} m): the poses would not be finite")
+    X = _xyz_rpy_transform(xyz, rpy)
+    if not np.all(np.isfinite(X)):
+        raise URDFError(f"{what} origin: the transform of xyz {el.get('xyz')!r} rpy "
+                        f"{el.get('rpy')!r} is not finite")
+    return X
 
 
 def _xyz_rpy_transform(xyz: tuple[float, ...], rpy: tuple[float, ...]) -> NDArray[np.float64]:
@@ -151,37 +178,109 @@ def _xyz_rpy_transform(xyz: tuple[float, ...], rpy: tuple[float, ...]) -> NDArra
     return X
 
 
-def resolve_mesh_path(filename: str, base_dir: Path | None) -> Path | None:
-    """Resolve a mesh reference: ``package://pkg/rest``, ``file://...`` or a relative path.
+@dataclass(frozen=True)
+class _MeshScope:
+    """Where a model's mesh files may be read: its folder and its own package (resolved)."""
 
-    ``package://pkg/rest`` is looked up, in order, at ``D/rest`` for an ancestor ``D`` of the
-    URDF's folder named ``pkg``, at ``D/pkg/rest`` for any ancestor ``D``, and at
-    ``urdf_dir/rest`` and ``urdf_dir/../rest``. Returns None if no file exists.
-    """
-    base = base_dir if base_dir is not None else Path.cwd()
-    candidates: list[Path] = []
+    base: Path
+    roots: tuple[Path, ...]
+    packages: Mapping[str, Path]  # package name -> the folder it is
+
+
+def _package_xml_name(folder: Path) -> str | None:
+    """The ``<name>`` in ``folder/package.xml`` (None without one)."""
+    try:
+        data = read_bytes_limited(folder / "package.xml", "package.xml", 1 << 20, URDFError)
+    except URDFError:
+        return None
+    m = re.search(rb"<name>\s*([^<\s]+)\s*</name>", data)
+    return m.group(1).decode("utf-8", "replace") if m else None
+
+
+def _mesh_scope(base_dir: Path | None, package_names: set[str]) -> _MeshScope:
+    """The model's folder, the nearest enclosing package (a folder with a package.xml), and for
+    each ``package://pkg`` the model names, the nearest enclosing folder named ``pkg`` or
+    whose package.xml names ``pkg``."""
+    base = Path(os.path.realpath(base_dir if base_dir is not None else Path.cwd()))
+    roots = [base]
+    packages: dict[str, Path] = {}
+    own: tuple[Path, str | None] | None = None
+    for d in (base, *base.parents):
+        if own is None and (d / "package.xml").is_file():
+            own = (d, _package_xml_name(d))
+            roots.append(d)
+        for pkg in package_names:
+            if pkg not in packages and (d.name == pkg or (own is not None and own[0] == d
+                                                          and own[1] == pkg)):
+                packages[pkg] = d
+    roots += packages.values()
+    return _MeshScope(base, tuple(dict.fromkeys(roots)), packages)
+
+
+def _regular_file(p: Path) -> bool:
+    try:
+        return stat.S_ISREG(os.stat(p).st_mode)
+    except (OSError, ValueError):
+        return False
+
+
+def _confined(p: Path, scope: _MeshScope) -> Path | None:
+    """``p`` with symlinks resolved if it lies inside one of the scope's roots, else None."""
+    try:
+        r = Path(os.path.realpath(p))
+    except (OSError, ValueError):
+        return None
+    return r if any(r.is_relative_to(root) for root in scope.roots) else None
+
+
+def _resolve_mesh(filename: str, scope: _MeshScope) -> tuple[Path | None, Path | None]:
+    """``(found, refused)``: the mesh file inside the scope, or the path outside it that the
+    reference leads to (never opened), or neither (not found)."""
+    base = scope.base
     if filename.startswith("package://"):
-        rest = filename[len("package://"):]
-        pkg, _, sub = rest.partition("/")
-        for d in (base, *base.parents):
-            if d.name == pkg:
-                candidates.append(d / sub)
-            candidates.append(d / pkg / sub)
-        candidates += [base / sub, base.parent / sub]
-    elif filename.startswith("file://"):
+        pkg, _, sub = filename[len("package://"):].partition("/")
+        inside = ([scope.packages[pkg] / sub] if pkg in scope.packages else []) + [
+            base / sub, base / pkg / sub]
+        for c in inside:
+            r = _confined(c, scope)
+            if r is not None and _regular_file(r):
+                return r, None
+            if r is None and _regular_file(c):  # a symlink out of the scope
+                return None, c
+        # Where a package of another name was looked for before (ancestors): never read.
+        for c in [*(d / pkg / sub for d in base.parents), base.parent / sub]:
+            if _confined(c, scope) is None and _regular_file(c):
+                return None, c
+        return None, None
+    if filename.startswith("file://"):
         p = Path(unquote(urlparse(filename).path))
-        candidates.append(p if p.is_absolute() else base / p)
     else:
         p = Path(filename)
-        candidates.append(p if p.is_absolute() else base / p)
-    for c in candidates:
-        if c.is_file():
-            return c
-    return None
+    c = p if p.is_absolute() else base / p
+    r = _confined(c, scope)
+    if r is None:
+        return None, c
+    return (r if _regular_file(r) else None), None
 
 
-def _visuals(link_el: Element, base_dir: Path | None, materials: dict[str, _Rgba],
-             missing: list[str]) -> tuple[Visual, ...]:
+def resolve_mesh_path(filename: str, base_dir: Path | None) -> Path | None:
+    """Resolve a mesh reference: ``package://pkg/rest``, ``file://...`` or a path (relative
+    to ``base_dir``, the URDF's folder; None: the current folder).
+
+    Only files inside the model's folder and its own package are found: the nearest folder
+    above it with a ``package.xml``, and for ``package://pkg/rest`` the nearest folder above it
+    named ``pkg`` or whose package.xml names ``pkg`` (``D/rest``); a ``package://`` path is
+    also looked up at ``urdf_dir/rest`` and ``urdf_dir/pkg/rest``. Symlinks are followed and
+    must stay inside. Returns None if no such file exists or the path leads outside
+    (:func:`parse_urdf` warns naming those).
+    """
+    names = {filename[len("package://"):].partition("/")[0]} if filename.startswith(
+        "package://") else set()
+    return _resolve_mesh(filename, _mesh_scope(base_dir, names))[0]
+
+
+def _visuals(link_el: Element, scope: _MeshScope, materials: dict[str, _Rgba],
+             missing: list[str], refused: list[str]) -> tuple[Visual, ...]:
     out: list[Visual] = []
     lname = link_el.get("name")
     for v in link_el.findall("visual"):
@@ -203,8 +302,11 @@ def _visuals(link_el: Element, base_dir: Path | None, materials: dict[str, _Rgba
             fn = g.get("filename")
             if not fn:
                 raise URDFError(f"link {lname!r}: <mesh> without filename")
-            path = resolve_mesh_path(fn, base_dir)
-            if path is None:
+            path, outside = _resolve_mesh(fn, scope)
+            if outside is not None:
+                refused.append(f"link {lname!r}: mesh {fn!r}" + (
+                    f" -> {str(outside)!r}" if str(outside) != fn else ""))
+            elif path is None:
                 missing.append(f"link {lname!r}: mesh {fn!r} not found")
             scale = _floats(g.get("scale"), 3, f"link {lname!r} mesh scale", (1.0, 1.0, 1.0))
             out.append(Visual("mesh", origin, fn, path, scale=scale, rgba=rgba))
@@ -223,7 +325,7 @@ def _visuals(link_el: Element, base_dir: Path | None, materials: dict[str, _Rgba
     return tuple(out)
 
 
-def _joint(el: Element, notes: list[str]) -> UrdfJoint:
+def _joint(el: Element, notes: list[str], defaults: list[tuple[str, str]]) -> UrdfJoint:
     name = el.get("name")
     if not name:
         raise URDFError("a <joint> has no name")
@@ -248,7 +350,11 @@ def _joint(el: Element, notes: list[str]) -> UrdfJoint:
         ax_el = el.find("axis")
         if ax_el is not None:
             axis = np.array(_floats(ax_el.get("xyz"), 3, f"joint {name!r} axis", (1.0, 0.0, 0.0)))
-        n = float(np.linalg.norm(axis))
+        with np.errstate(over="ignore"):
+            n = float(np.linalg.norm(axis))
+        if not math.isfinite(n):
+            raise URDFError(f"joint {name!r}: axis {axis.tolist()} is too large: its norm is "
+                            "not finite")
         if n < 1e-9:
             raise URDFError(f"joint {name!r}: zero axis {axis.tolist()}")
         axis = axis / n  # axes with CAD noise (e.g. "-1 -2.4e-06 4.1e-06") are kept as written
@@ -265,10 +371,9 @@ def _joint(el: Element, notes: list[str]) -> UrdfJoint:
             upper = _float(lim.get("upper"), f"joint {name!r} limit upper", 0.0)
             if lower == 0.0 and upper == 0.0:
                 # The SolidWorks exporter writes lower = upper = 0 when no limit was entered.
-                msg = (f"joint {name!r}: limit lower = upper = 0 (exporter default); "
-                       "treated as no position limit")
-                notes.append(msg)
-                warnings.warn(msg, RcmarmWarning, stacklevel=3)
+                notes.append(f"joint {name!r}: limit lower = upper = 0 (exporter default); "
+                             "treated as no position limit")
+                defaults.append((name, "position"))
                 lower, upper = -math.inf, math.inf
             elif lower > upper:
                 raise URDFError(f"joint {name!r}: limit lower {lower} > upper {upper}")
@@ -277,8 +382,11 @@ def _joint(el: Element, notes: list[str]) -> UrdfJoint:
         effort = _float(lim.get("effort"), f"joint {name!r} limit effort", math.inf)
         if velocity < 0:
             raise URDFError(f"joint {name!r}: negative velocity limit {velocity}")
-        if velocity == 0.0:
-            velocity = math.inf  # exporter default: no velocity limit entered
+        if velocity == 0.0:  # exporter default: no velocity limit entered
+            notes.append(f"joint {name!r}: limit velocity = 0 (exporter default); treated as "
+                         "no velocity limit")
+            defaults.append((name, "velocity"))
+            velocity = math.inf
     mimic = None
     m = el.find("mimic")
     if m is not None:
@@ -293,20 +401,86 @@ def _joint(el: Element, notes: list[str]) -> UrdfJoint:
                      mimic)
 
 
-def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = None,
-                      path: Path | None = None) -> UrdfModel:
-    """Parse URDF text. ``base_dir`` resolves relative and ``package://`` mesh paths."""
+_XML_WS = re.compile(rb"[ \t\r\n]*")
+_XML_ENCODING = re.compile(rb"""encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""")
+_ASCII_ENCODINGS = {"utf-8", "utf8", "us-ascii", "ascii", "iso-8859-1", "latin-1", "latin1"}
+
+
+def _needs_defused_parser(text: str | bytes) -> bool:
+    """False when the XML prolog (the XML declaration, comments, processing instructions
+    before the root element) holds no ``<!DOCTYPE``, so that the document can declare no
+    entity; True when it has one, or when this scan cannot tell (an encoding that is not
+    ASCII-compatible, not XML). Linear: one pass with ``find``."""
+    is_str = isinstance(text, str)
+    t = text.encode("utf-8", "surrogatepass") if isinstance(text, str) else text
+    i = 3 if t.startswith(b"\xef\xbb\xbf") else 0
+    while True:
+        m = _XML_WS.match(t, i)
+        i = m.end() if m else i
+        head = t[i:i + 4]
+        if head.startswith(b"<?"):
+            j = t.find(b"?>", i + 2)
+            if j < 0:
+                return True
+            enc = _XML_ENCODING.search(t, i, j) if head == b"<?xm" else None
+            # (text given as str is parsed as such: its declared encoding does not apply)
+            if enc and not is_str and enc.group(1).decode().lower() not in _ASCII_ENCODINGS:
+                return True  # a codec this scan cannot read: defusedxml decides
+            i = j + 2
+        elif head == b"<!--":
+            j = t.find(b"-->", i + 4)
+            if j < 0:
+                return True
+            i = j + 3
+        else:  # the root element, or a DOCTYPE, or not XML
+            return not (head[:1] == b"<" and head[1:2] not in (b"!", b""))
+
+
+def _parse_xml(text: str | bytes) -> Element:
+    """The root element. A document that can declare entities (a DOCTYPE) is parsed by
+    :mod:`defusedxml`, which refuses them; one that cannot is parsed by the C parser in one
+    piece: linear in the size (the pure-Python parser that defusedxml wraps feeds expat 1 MiB
+    at a time, and expat 2.5 re-scans an unfinished token at each feed, so a 160 MB comment
+    took 30 s)."""
     try:
-        root = SafeET.fromstring(text)
+        if _needs_defused_parser(text):
+            return SafeET.fromstring(text)
+        parser = ET.XMLParser()
+        parser.feed(text)
+        return parser.close()
     except defusedxml.DefusedXmlException as e:
         raise URDFError(f"unsafe XML refused ({type(e).__name__}): entities are not allowed") from e
-    except SafeET.ParseError as e:
+    except ET.ParseError as e:
         raise URDFError(f"malformed XML: {e}") from e
+    except LookupError as e:  # an encoding declaration naming no known codec
+        raise URDFError(f"malformed XML: {e}") from e
+    except (ValueError, RecursionError, MemoryError) as e:  # e.g. text that cannot be encoded
+        raise URDFError(f"malformed XML: {type(e).__name__}: {e}") from e
+
+
+def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = None,
+                      path: Path | None = None) -> UrdfModel:
+    """Parse URDF text. ``base_dir`` (default: the current folder) resolves relative and
+    ``package://`` mesh paths, and bounds where mesh files are read (:func:`resolve_mesh_path`).
+
+    Raises:
+        URDFError: malformed XML, entities, not a URDF, above :data:`MAX_MODEL_BYTES`, bad
+            numbers (NaN, inf, origins above :data:`MAX_ORIGIN`), a zero or overflowing axis,
+            not a tree.
+    """
+    if len(text) > MAX_MODEL_BYTES:
+        raise URDFError(f"the URDF text has {len(text)} characters, above the limit of "
+                        f"{MAX_MODEL_BYTES >> 20} MiB; refused")
+    root = _parse_xml(text)
     if root.tag != "robot":
         raise URDFError(f"not a URDF: root element is <{root.tag}>, expected <robot>")
     notes: list[str] = []
     missing: list[str] = []
-    base = Path(base_dir) if base_dir is not None else None
+    refused: list[str] = []
+    names = {fn[len("package://"):].partition("/")[0]
+             for m in root.findall("link/visual/geometry/mesh")
+             if (fn := m.get("filename") or "").startswith("package://")}
+    scope = _mesh_scope(Path(base_dir) if base_dir is not None else None, names)
     materials: dict[str, _Rgba] = {}
     for mat in root.findall("material"):
         c = mat.find("color")
@@ -323,9 +497,16 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
         if name in seen_links:
             raise URDFError(f"duplicate link name {name!r}")
         seen_links.add(name)
-        links.append(UrdfLink(name, _visuals(le, base, materials, missing)))
+        links.append(UrdfLink(name, _visuals(le, scope, materials, missing, refused)))
     if not links:
         raise URDFError("the URDF has no <link>")
+    if refused:
+        # Never read: a model may only read files of its own folder and package.
+        notes.extend(f"{r}: outside the model's folder and package; refused" for r in refused)
+        shown = "; ".join(refused[:10]) + (" ..." if len(refused) > 10 else "")
+        warnings.warn(f"{len(refused)} mesh path(s) lead outside the model's folder "
+                      f"{str(scope.base)!r} and its package: refused, not read (drawn "
+                      f"without them): {shown}", RcmarmWarning, stacklevel=3)
     if missing:
         # One warning for the file: a model without its meshes still has its kinematics.
         notes.extend(missing)
@@ -335,8 +516,9 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
     joints: list[UrdfJoint] = []
     seen_joints: set[str] = set()
     child_of: dict[str, str] = {}
+    defaults: list[tuple[str, str]] = []
     for je in root.findall("joint"):
-        j = _joint(je, notes)
+        j = _joint(je, notes, defaults)
         if j.name in seen_joints:
             raise URDFError(f"duplicate joint name {j.name!r}")
         seen_joints.add(j.name)
@@ -371,16 +553,119 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
         raise URDFError(f"the joints form a cycle: links {lost} are not reachable from the "
                         f"root {roots[0]!r}")
     return UrdfModel(root.get("name", ""), tuple(links), tuple(joints), roots[0], path,
-                     tuple(notes))
+                     tuple(notes), tuple(defaults))
 
 
 def parse_urdf(path: str | os.PathLike) -> UrdfModel:
-    """Parse a URDF file (UTF-8 assumed when the declaration names no encoding)."""
+    """Parse a URDF file (UTF-8 assumed when the declaration names no encoding).
+
+    A folder, a FIFO, a device or a file above :data:`MAX_MODEL_BYTES` is refused
+    (:class:`URDFError`) before it is read.
+    """
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except FileNotFoundError:
-        raise URDFError(f"URDF file not found: {p}") from None
-    except OSError as e:
-        raise URDFError(f"cannot read URDF {p}: {e}") from None
+    data = read_bytes_limited(p, "URDF file", MAX_MODEL_BYTES, URDFError)
     return parse_urdf_string(data, base_dir=p.resolve().parent, path=p.resolve())
+
+
+# ---------------------------------------------------------------------------------- limits
+#: The keys of an arm description's ``[limits]`` entry, ``Joint = { lower = ..., upper = ...,
+#: velocity = ... }`` (any subset; [rad] or [m], [rad/s] or [m/s]).
+LIMIT_KEYS = ("lower", "upper", "velocity")
+
+
+def limit_table(raw: object, where: str = "[limits]") -> dict[str, dict[str, float]]:
+    """An arm description's ``[limits]`` table, checked: per joint a table of
+    :data:`LIMIT_KEYS` (at least one) holding numbers, not bools or strings; lower and upper
+    not NaN (±inf: no bound), velocity > 0 (inf: none), lower <= upper. Whether the joints
+    exist is checked against the URDF by :func:`override_limits`.
+
+    Raises:
+        ArmDescriptionError: naming ``where`` and the entry.
+    """
+    if not isinstance(raw, dict):
+        raise ArmDescriptionError(f"{where}: [limits] must be a table of "
+                                  "Joint = { lower = ..., upper = ..., velocity = ... }")
+    out: dict[str, dict[str, float]] = {}
+    for name, spec in raw.items():
+        what = f"{where}: limits {name!r}"
+        if not isinstance(spec, dict) or not spec:
+            raise ArmDescriptionError(f"{what} must be a table {{ lower = ..., upper = ..., "
+                                      f"velocity = ... }} with at least one of them, got "
+                                      f"{spec!r}")
+        extra = set(spec) - set(LIMIT_KEYS)
+        if extra:
+            raise ArmDescriptionError(f"{what}: unknown keys {sorted(extra)} (valid: "
+                                      f"{', '.join(LIMIT_KEYS)})")
+        vals: dict[str, float] = {}
+        for k, v in spec.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ArmDescriptionError(f"{what}: {k} must be a number, got {v!r}"
+                                          + (" (a bool)" if isinstance(v, bool) else ""))
+            if math.isnan(v):
+                raise ArmDescriptionError(f"{what}: {k} is NaN")
+            vals[k] = float(v)
+        if "velocity" in vals and not vals["velocity"] > 0:
+            raise ArmDescriptionError(f"{what}: velocity must be > 0 (inf for no limit), got "
+                                      f"{vals['velocity']:g}")
+        if vals.get("lower", -math.inf) == math.inf or vals.get("upper", math.inf) == -math.inf:
+            raise ArmDescriptionError(f"{what}: lower = inf or upper = -inf leaves no range")
+        if vals.get("lower", -math.inf) > vals.get("upper", math.inf):
+            raise ArmDescriptionError(f"{what}: lower {vals['lower']:g} > upper "
+                                      f"{vals['upper']:g}")
+        out[name] = vals
+    return out
+
+
+def override_limits(urdf: UrdfModel, overrides: Mapping[str, Mapping[str, float]]
+                    ) -> UrdfModel:
+    """The model with the limits of some joints replaced (an arm description's ``[limits]``,
+    checked by :func:`limit_table`), before they map to the actuated joints: a coupled
+    joint's limits bound its source through the coupling. The limits an entry sets are no
+    longer :attr:`UrdfModel.default_limits`.
+
+    Raises:
+        ArmDescriptionError: a name that is no moving joint of the URDF (the message lists
+            them), lower or upper for a continuous joint, or lower > upper once merged with
+            the URDF's other bound.
+    """
+    if not overrides:
+        return urdf
+    checked = limit_table(dict(overrides), "the limits")
+    by_name = {j.name: j for j in urdf.joints}
+    moving = [j.name for j in urdf.joints if j.type != "fixed"]
+    for name, spec in checked.items():
+        j = by_name.get(name)
+        if j is None or j.type == "fixed":
+            what = "is a fixed joint" if j is not None else "is not a joint of the model"
+            raise ArmDescriptionError(f"[limits] {name!r} {what}; joints with limits: "
+                                      f"{', '.join(moving) or '(none)'}")
+        if j.type == "continuous" and ("lower" in spec or "upper" in spec):
+            raise ArmDescriptionError(f"[limits] {name!r} is a continuous joint: it has no "
+                                      "position limits (velocity only; or make it revolute)")
+        lo, hi = spec.get("lower", j.lower), spec.get("upper", j.upper)
+        if lo > hi:
+            raise ArmDescriptionError(f"[limits] {name!r}: lower {lo:g} > upper {hi:g} (with "
+                                      "the URDF's other bound)")
+        by_name[name] = dataclasses.replace(j, lower=lo, upper=hi,
+                                            velocity=spec.get("velocity", j.velocity))
+    kept = tuple((n, k) for n, k in urdf.default_limits
+                 if not (n in checked and (k == "velocity" and "velocity" in checked[n]
+                                           or k == "position" and ("lower" in checked[n]
+                                                                   or "upper" in checked[n]))))
+    return dataclasses.replace(urdf, joints=tuple(by_name[j.name] for j in urdf.joints),
+                               default_limits=kept)
+
+
+def warn_default_limits(urdf: UrdfModel, stacklevel: int = 2) -> None:
+    """One :class:`RcmarmWarning` (attributed ``stacklevel`` frames up) naming every joint
+    whose limits the file leaves at an exporter's default, read as no limit
+    (:attr:`UrdfModel.default_limits`); nothing when there are none."""
+    pos = [n for n, k in urdf.default_limits if k == "position"]
+    vel = [n for n, k in urdf.default_limits if k == "velocity"]
+    if not pos and not vel:
+        return
+    parts = ([f"lower = upper = 0 for {', '.join(pos)}: no position limit"] if pos else []) + (
+        [f"velocity = 0 for {', '.join(vel)}: no velocity limit"] if vel else [])
+    warnings.warn(f"limits left at the exporter's default (nothing entered) are read as "
+                  f"unlimited: {'; '.join(parts)} (set them in the arm description's "
+                  "[limits])", RcmarmWarning, stacklevel=stacklevel + 1)
