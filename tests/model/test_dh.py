@@ -371,3 +371,12 @@ def test_cli_info_on_a_bad_json(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert rc == 2 and out == ""
     assert err.count("\n") == 1 and "unknown DH convention 'craig'" in err
+
+
+def test_a_fifo_as_a_dh_file_is_refused_without_hanging(tmp_path):
+    import os
+
+    fifo = tmp_path / "arm.json"
+    os.mkfifo(fifo)
+    with pytest.raises(rcmarm.URDFError, match="not a regular file"):
+        rcmarm.load_robot(fifo)

@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..arm_io import MAX_MODEL_BYTES, read_bytes_limited
 from ..exceptions import UnsupportedJointError, URDFError
 from .urdf import UrdfJoint, UrdfLink, UrdfModel
 
@@ -301,16 +302,12 @@ def _matrix4(v: Any, what: str) -> NDArray[np.float64]:
 
 def _read(path: str | os.PathLike, what: str) -> tuple[Any, Path]:
     p = Path(path)
+    # a regular file of bounded size (no FIFO, device or 50 GB file is read)
+    raw = read_bytes_limited(p, what, MAX_MODEL_BYTES, URDFError)
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise URDFError(f"{what} not found: {p}") from None
-    except IsADirectoryError:
-        raise URDFError(f"{what}: {p} is a folder, not a json file") from None
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise URDFError(f"{what}: {p}: not UTF-8 text ({e.reason} at byte {e.start})") from None
-    except OSError as e:
-        raise URDFError(f"{what}: cannot read {p}: {e.strerror or e}") from None
     data = loads_json_with_comments(text, str(p))
     if not isinstance(data, dict):
         raise URDFError(f"{p}: the top level must be an object")
