@@ -62,6 +62,18 @@ def _print_matrix(a: np.ndarray, indent: str = "  ") -> None:
 
 
 # ---------------------------------------------------------------- info
+def _coupling_json(m) -> dict | None:
+    """A coupled joint's relation for ``info --json``: its source, or its terms."""
+    from .model.coupling import LinearCoupling
+
+    if m is None:
+        return None
+    if isinstance(m, LinearCoupling):
+        return {"terms": [{"joint": j, "multiplier": v} for j, v in m.terms],
+                "offset": m.offset}
+    return {"joint": m.joint, "multiplier": m.multiplier, "offset": m.offset}
+
+
 def _list_models() -> int:
     from .model.loader import bundled_model_summary, bundled_models
 
@@ -92,10 +104,7 @@ def cmd_info(args: argparse.Namespace) -> int:
                  "lower": j.lower if math.isfinite(j.lower) else None,
                  "upper": j.upper if math.isfinite(j.upper) else None,
                  "velocity": j.velocity if math.isfinite(j.velocity) else None,
-                 "coupling": (None if j.name not in c.mimics() else
-                              {"joint": c.mimics()[j.name].joint,
-                               "multiplier": c.mimics()[j.name].multiplier,
-                               "offset": c.mimics()[j.name].offset})}
+                 "coupling": _coupling_json(c.mimics().get(j.name))}
                 for j in robot.urdf.joints],
             "coupling_matrix": _matrix(c.A),
             "frames": list(robot.frame_names),
@@ -131,12 +140,15 @@ def cmd_info(args: argparse.Namespace) -> int:
     wl = max([10, *(len(v) + 1 for t in lims.values() for v in t)])  # e.g. -1.23457e-05
     print(f"\n{'joint':<{wj}}{'type':<11}{'parent -> child':<{wp}}{'lower':>{wl}}"
           f"{'upper':>{wl}}{'velocity':>{wl}}  coupling")
+    from .model.coupling import LinearCoupling
+
     mim = c.mimics()
     for j in robot.urdf.joints:
         cp = ""
         if j.name in mim:
             m = mim[j.name]
-            cp = f"= {m.multiplier:g}·{m.joint}" + (f" + {m.offset:g}" if m.offset else "")
+            cp = (f"= {m}" if isinstance(m, LinearCoupling) else  # several sources
+                  f"= {m.multiplier:g}·{m.joint}" + (f" + {m.offset:g}" if m.offset else ""))
         elif j.type != "fixed":
             cp = f"q[{robot.actuated_joint_names.index(j.name)}]"
         pc = f"{j.parent} -> {j.child}"

@@ -30,10 +30,16 @@ from .model.arm import (
     line_distances,
     resolve_arm,
 )
-from .model.coupling import Coupling, actuated_limits, build_coupling, collect_mimics
+from .model.coupling import (
+    Coupling,
+    JointCoupling,
+    actuated_limits,
+    build_coupling,
+    collect_mimics,
+)
 from .model.loader import read_model
 from .model.tree import KinematicTree
-from .model.urdf import Mimic, UrdfModel, override_limits, warn_default_limits
+from .model.urdf import UrdfModel, override_limits, warn_default_limits
 
 __all__ = ["Robot", "load_robot"]
 
@@ -68,7 +74,7 @@ class Robot:
     """
 
     def __init__(self, urdf: UrdfModel, arm: ArmDescription | None = None,
-                 coupling: Mapping[str, Mimic] | None = None):
+                 coupling: Mapping[str, JointCoupling] | None = None):
         # The arm description's [limits] replace the URDF joints' limits before they map to
         # the actuated joints; the limits left at an exporter's default warn once.
         if arm is not None:

@@ -13,6 +13,7 @@ from .arm import resolve_arm as resolve_arm
 from .compare import ModelComparison as ModelComparison
 from .compare import compare_models as compare_models
 from .coupling import Coupling as Coupling
+from .coupling import LinearCoupling as LinearCoupling
 from .dh import DhModel as DhModel
 from .dh import read_dh as read_dh
 from .loader import bundled_model_path as bundled_model_path

@@ -8,6 +8,8 @@ cartesian_joints = ["Joint1", "Joint2", "Joint3", "Joint4", "Joint5"]
 roll_joint = "Joint6"              # spherical arm roll; its origin is p_car
 [coupling]                         # needed only when the URDF has no <mimic>
 Joint8 = { joint = "Joint7", multiplier = -1.0 }
+# several actuated joints driving one URDF joint (a differential wrist): a sum of terms
+# wrist_pitch = { terms = [{ joint = "m1", multiplier = 1.0 }, { joint = "m2", multiplier = 1.0 }] }
 ```
 
 Optional keys: ``tip_frame``, ``pitch_joint``, ``insertion_joint``, ``instrument_roll_joint``,
@@ -43,7 +45,7 @@ from numpy.typing import NDArray
 
 from ..arm_io import read_toml_table
 from ..exceptions import ArmDescriptionError
-from .coupling import Coupling
+from .coupling import Coupling, JointCoupling, LinearCoupling
 from .tree import KinematicTree
 from .urdf import Mimic, RcmarmWarning, UrdfModel, limit_table
 
@@ -76,7 +78,7 @@ class ArmDescription:
     instrument_roll_joint: str | None = None
     wrist_joints: tuple[str, ...] | None = None
     home: tuple[float, ...] | None = None
-    coupling: dict[str, Mimic] = field(default_factory=dict)
+    coupling: dict[str, JointCoupling] = field(default_factory=dict)
     gripper_joints: tuple[str, ...] = ()
     held_joints: tuple[str, ...] = ()
     rcm_tolerance: float = DEFAULT_RCM_TOLERANCE
@@ -121,6 +123,66 @@ def _names(d: dict, key: str, path: Path) -> tuple[str, ...] | None:
     return tuple(v)
 
 
+_COUPLING_FORMS = ("{ joint = \"a\", multiplier = m, offset = o } or { terms = [{ joint = "
+                   "\"a\", multiplier = m }, ...], offset = o }")
+
+
+def _number(v: object, what: str, path: Path) -> float:
+    """A finite number of the [coupling] table (not a bool, not a string)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ArmDescriptionError(f"{path}: {what} must be numbers, got {v!r}")
+    if not math.isfinite(v):
+        raise ArmDescriptionError(f"{path}: {what}: NaN or inf")
+    return float(v)
+
+
+def _coupling_table(raw: object, p: Path) -> dict[str, JointCoupling]:
+    """The [coupling] table: per URDF joint one source (a Mimic) or terms (a LinearCoupling).
+    Whether the joints exist and are actuated is checked with the URDF (CouplingError)."""
+    if not isinstance(raw, dict):
+        raise ArmDescriptionError(f"{p}: [coupling] must be a table")
+    coupling: dict[str, JointCoupling] = {}
+    for name, spec in raw.items():
+        if not isinstance(spec, dict) or ("joint" in spec) == ("terms" in spec):
+            raise ArmDescriptionError(f"{p}: coupling {name!r} must be {_COUPLING_FORMS}, "
+                                      f"got {spec!r}")
+        what = f"coupling {name!r}"
+        o = _number(spec.get("offset", 0.0), f"{what}: multiplier/offset", p)
+        if "joint" in spec:
+            extra = set(spec) - {"joint", "multiplier", "offset"}
+            if extra:
+                raise ArmDescriptionError(f"{p}: {what}: unknown keys {sorted(extra)}")
+            if not isinstance(spec["joint"], str) or not spec["joint"]:
+                raise ArmDescriptionError(f"{p}: {what}: 'joint' must be a joint name, got "
+                                          f"{spec['joint']!r}")
+            m = _number(spec.get("multiplier", 1.0), f"{what}: multiplier/offset", p)
+            coupling[name] = Mimic(spec["joint"], m, o)
+            continue
+        extra = set(spec) - {"terms", "offset"}
+        if extra:
+            raise ArmDescriptionError(f"{p}: {what}: unknown keys {sorted(extra)} (a coupling "
+                                      "with terms takes 'terms' and 'offset')")
+        terms = spec["terms"]
+        if not isinstance(terms, list) or not terms:
+            raise ArmDescriptionError(f"{p}: {what}: 'terms' must be a non-empty list of "
+                                      f"{{ joint = \"a\", multiplier = m }}, got {terms!r}")
+        out: list[tuple[str, float]] = []
+        for k, t in enumerate(terms):
+            if not isinstance(t, dict) or not isinstance(t.get("joint"), str) or not t["joint"]:
+                raise ArmDescriptionError(f"{p}: {what}: term {k} must be {{ joint = \"a\", "
+                                          f"multiplier = m }}, got {t!r}")
+            if set(t) - {"joint", "multiplier"}:
+                raise ArmDescriptionError(f"{p}: {what}: term {k}: unknown keys "
+                                          f"{sorted(set(t) - {'joint', 'multiplier'})}")
+            if t["joint"] in (j for j, _ in out):
+                raise ArmDescriptionError(f"{p}: {what}: the joint {t['joint']!r} is named in "
+                                          "two terms")
+            out.append((t["joint"], _number(t.get("multiplier", 1.0),
+                                            f"{what}: term {k}: multiplier", p)))
+        coupling[name] = LinearCoupling(tuple(out), o)
+    return coupling
+
+
 def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
     """Read an arm description; returns it and the resolved URDF (or DH json) path."""
     p = Path(path)
@@ -141,28 +203,7 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
     tool = _str(d, "tool", p, required=False)
     tool_path = None if tool is None else (Path(tool) if Path(tool).is_absolute()
                                            else p.resolve().parent / tool)
-    coupling: dict[str, Mimic] = {}
-    raw = d.get("coupling", {})
-    if not isinstance(raw, dict):
-        raise ArmDescriptionError(f"{p}: [coupling] must be a table")
-    for name, spec in raw.items():
-        if not isinstance(spec, dict) or not isinstance(spec.get("joint"), str):
-            raise ArmDescriptionError(
-                f"{p}: coupling {name!r} must be {{ joint = \"...\", multiplier = m, "
-                f"offset = o }}, got {spec!r}")
-        extra = set(spec) - {"joint", "multiplier", "offset"}
-        if extra:
-            raise ArmDescriptionError(f"{p}: coupling {name!r}: unknown keys {sorted(extra)}")
-        try:
-            if any(isinstance(spec.get(k, 0.0), bool | str) for k in ("multiplier", "offset")):
-                raise TypeError  # a bool is no number (float(True) == 1.0), nor a string
-            m, o = float(spec.get("multiplier", 1.0)), float(spec.get("offset", 0.0))
-        except (TypeError, ValueError):
-            raise ArmDescriptionError(f"{p}: coupling {name!r}: multiplier/offset must be "
-                                      "numbers") from None
-        if not (math.isfinite(m) and math.isfinite(o)):
-            raise ArmDescriptionError(f"{p}: coupling {name!r}: NaN or inf")
-        coupling[name] = Mimic(spec["joint"], m, o)
+    coupling = _coupling_table(d.get("coupling", {}), p)
     home = d.get("home")
     if home is not None:
         if not isinstance(home, list) or not all(isinstance(x, (int, float))
@@ -381,8 +422,13 @@ def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coup
     def joint(name: str | None, what: str) -> int:
         if name not in act:
             if name in mimics:
+                m = mimics[name]
+                if isinstance(m, LinearCoupling):
+                    raise ArmDescriptionError(f"{what} {name!r} is a coupled joint ({name} = "
+                                              f"{m}); name one of its sources "
+                                              f"{', '.join(map(repr, m.joints))}")
                 raise ArmDescriptionError(f"{what} {name!r} is a coupled joint; name its "
-                                          f"source {mimics[name].joint!r}")
+                                          f"source {m.joint!r}")
             raise ArmDescriptionError(f"{what} {name!r} is not an actuated joint "
                                       f"(actuated: {', '.join(act)})")
         return act[name]
@@ -395,14 +441,15 @@ def resolve_arm(desc: ArmDescription, urdf: UrdfModel, tree: KinematicTree, coup
     eef = tree.frame_index[desc.eef_frame]
     cart = tuple(joint(nm, "cartesian joint") for nm in desc.cartesian_joints)
     roll = joint(desc.roll_joint, "roll_joint")
-    # Actuated joints met along the chain to the end effector, in order.
+    # Actuated joints met along the chain to the end effector, in order (a URDF joint driven
+    # by several brings each of its sources, in the order of q).
     chain_act: list[int] = []
     for f in tree.chain(eef):
         k = tree.qidx[f]
         if k >= 0:
-            a = int(coupling.source[k])
-            if a not in chain_act:
-                chain_act.append(a)
+            for a in coupling.sources(int(k)):
+                if a not in chain_act:
+                    chain_act.append(a)
     for a in (*cart, roll):
         if a not in chain_act:
             raise ArmDescriptionError(f"joint {names[a]!r} is not on the chain from the base "
