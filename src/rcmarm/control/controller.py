@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
 from ..exceptions import ArmDescriptionError, ControlError, TargetRefused
+from ..kinematics.so3 import is_rotation
 from ..model.urdf import RcmarmWarning
 from .params import ResolvedRatesParams
 
@@ -164,8 +165,7 @@ def validate_pose(X_ref: ArrayLike) -> NDArray[np.float64]:
     X = target_array(X_ref)
     if np.abs(X[3] - (0.0, 0.0, 0.0, 1.0)).max() > 0.0:
         raise ControlError(f"target pose: the bottom row must be [0 0 0 1], got {X[3].tolist()}")
-    R = X[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > _ROT_TOL or np.linalg.det(R) < 0:
+    if not is_rotation(X[:3, :3], _ROT_TOL):
         raise ControlError("target rotation is not a proper rotation matrix")
     return X
 

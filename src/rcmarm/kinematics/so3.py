@@ -32,6 +32,11 @@ __all__ = [
 ]
 
 
+def is_rotation(R: NDArray[np.float64], tol: float = 1e-6) -> bool:
+    """Is ``R`` (3, 3) a proper rotation: ``|RᵀR − I| <= tol`` entrywise and ``det R > 0``?"""
+    return bool(np.abs(R.T @ R - np.eye(3)).max() <= tol and np.linalg.det(R) >= 0)
+
+
 def skew(r: ArrayLike) -> NDArray[np.float64]:
     """Cross-product matrix ``[r×]`` (3×3) such that ``skew(r) @ v == cross(r, v)``."""
     x, y, z = np.asarray(r, dtype=float)

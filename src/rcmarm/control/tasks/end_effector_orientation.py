@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import ControlError
-from ...kinematics.so3 import log_so3
+from ...kinematics.so3 import is_rotation, log_so3
 from ..twist import angular_velocity
 from .end_effector_pose import _frame
 from .task import Task, _arm, _norm
@@ -46,8 +46,7 @@ class EndEffectorOrientation(Task):
             R = np.array(target, dtype=float)
             if R.shape == (4, 4):
                 R = R[:3, :3]
-            if (R.shape != (3, 3) or not np.all(np.isfinite(R))
-                    or np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0):
+            if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not is_rotation(R):
                 raise ControlError("orientation: target must be a rotation matrix (3x3) or a "
                                    "pose (4x4)")
             target = R

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...exceptions import ArmDescriptionError, ControlError
+from ...kinematics.so3 import is_rotation
 from ..frozen import Immutable
 
 if TYPE_CHECKING:
@@ -200,8 +201,7 @@ def _pose_or_none(what: str, v: object) -> NDArray[np.float64] | None:
         raise ControlError(f"{what} must be a 4x4 pose, got {v!r}") from None
     if X.shape != (4, 4) or not np.all(np.isfinite(X)):
         raise ControlError(f"{what} must be a finite 4x4 pose, got shape {X.shape}")
-    R = X[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+    if not is_rotation(X[:3, :3]):
         raise ControlError(f"{what}: the rotation is not a proper rotation matrix")
     X.setflags(write=False)
     return X
