@@ -20,7 +20,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["MAX_MODEL_BYTES", "MAX_MESH_BYTES", "read_bytes_limited", "read_toml_table"]
+__all__ = ["MAX_MODEL_BYTES", "MAX_MESH_BYTES", "read_bytes_limited", "read_text_limited",
+           "read_toml_table"]
 
 #: Largest model file read (a URDF, an arm description, a controller parameter file) [bytes].
 MAX_MODEL_BYTES = 64 << 20
@@ -73,17 +74,24 @@ def read_bytes_limited(path: str | os.PathLike, what: str, limit: int,
     return data
 
 
+def read_text_limited(path: str | os.PathLike, what: str, limit: int,
+                      error: type[RcmarmError] = RcmarmError) -> str:
+    """A UTF-8 text file of at most ``limit`` bytes (:func:`read_bytes_limited`), or ``error``
+    naming the file and the first byte that is not UTF-8."""
+    data = read_bytes_limited(path, what, limit, error)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(f"{what}: {path}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+
+
 def read_toml_table(path: str | os.PathLike, what: str,
                     error: type[RcmarmError] = RcmarmError) -> dict:
     """Read a TOML file (at most :data:`MAX_MODEL_BYTES`) into a dict; ``error`` naming the
     file and the problem (not found, not a regular file, too large, not UTF-8, malformed,
     nested too deeply)."""
     p = Path(path)
-    data = read_bytes_limited(p, what, MAX_MODEL_BYTES, error)
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise error(f"{what}: {p}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    text = read_text_limited(p, what, MAX_MODEL_BYTES, error)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..arm_io import MAX_MODEL_BYTES, read_bytes_limited
+from ..arm_io import MAX_MODEL_BYTES, read_text_limited
 from ..exceptions import UnsupportedJointError, URDFError
 from .urdf import UrdfJoint, UrdfLink, UrdfModel
 
@@ -303,11 +303,7 @@ def _matrix4(v: Any, what: str) -> NDArray[np.float64]:
 def _read(path: str | os.PathLike, what: str) -> tuple[Any, Path]:
     p = Path(path)
     # a regular file of bounded size (no FIFO, device or 50 GB file is read)
-    raw = read_bytes_limited(p, what, MAX_MODEL_BYTES, URDFError)
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as e:
-        raise URDFError(f"{what}: {p}: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    text = read_text_limited(p, what, MAX_MODEL_BYTES, URDFError)
     data = loads_json_with_comments(text, str(p))
     if not isinstance(data, dict):
         raise URDFError(f"{p}: the top level must be an object")
