@@ -363,7 +363,7 @@ class TaskPriority(Controller):
                                    "rates (J = I) are supported")
             lb, ub = np.maximum(lb, ct.lower), np.minimum(ub, ct.upper)
             cons.append(ct)
-        if not self._default_limits():  # the hard limits hold whatever the stack says
+        if not holds_default_limits(self.tasks):  # the hard limits hold whatever it says
             hlb, hub = JointLimits().bounds(ctx)
             lb, ub = np.maximum(lb, hlb), np.minimum(ub, hub)
         if idle:
@@ -411,8 +411,6 @@ class TaskPriority(Controller):
         return StepResult(q_next, qd, t_eef, status, perr, oerr, sigma_min, damping, scale,
                           blocked, reports)
 
-    def _default_limits(self) -> bool:
-        return holds_default_limits(self.tasks)
     def _reports(self, terms: list[TaskTerms], cons: list[TaskTerms], qd: NDArray[np.float64],
                  levels: tuple[LevelResult, ...] | None, s_all: float
                  ) -> tuple[TaskReport, ...]:

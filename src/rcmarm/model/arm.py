@@ -50,7 +50,7 @@ from .tree import KinematicTree
 from .urdf import Mimic, RcmarmWarning, UrdfModel, limit_table
 
 __all__ = ["ArmDescription", "read_arm_toml", "RcmArm", "RcmCheck", "ARM_JACOBIANS",
-           "resolve_arm", "closest_point_between_lines", "line_distances", "best_pivot",
+           "resolve_arm", "line_distances", "best_pivot",
            "DEFAULT_RCM_TOLERANCE"]
 
 ARM_JACOBIANS = ("car5", "car6", "rcm", "all")
@@ -260,23 +260,6 @@ def best_pivot(a: NDArray[np.float64], u: NDArray[np.float64]
                                   "pitch: they have no common pivot (not an RCM arm?)")
     p = np.linalg.solve(M, b)
     return p, float(line_distances(p, a, u).max())
-
-
-def closest_point_between_lines(p1: NDArray[np.float64], u1: NDArray[np.float64],
-                                p2: NDArray[np.float64], u2: NDArray[np.float64]
-                                ) -> tuple[NDArray[np.float64], float]:
-    """Midpoint of the common perpendicular of two lines, and the lines' distance [m]."""
-    w0 = p1 - p2
-    a, b, c = u1 @ u1, u1 @ u2, u2 @ u2
-    d, e = u1 @ w0, u2 @ w0
-    den = a * c - b * b
-    if den < 1e-12:
-        raise ArmDescriptionError("rcm_frame = 'auto': the roll axis and the insertion axis are "
-                                  "parallel; the remote center is not defined")
-    s = (b * e - c * d) / den
-    t = (a * e - b * d) / den
-    c1, c2 = p1 + s * u1, p2 + t * u2
-    return 0.5 * (c1 + c2), float(np.linalg.norm(c1 - c2))
 
 
 @dataclass(frozen=True)
