@@ -2,5 +2,9 @@
 
 from .log import load_run as load_run
 from .log import save_run as save_run
+from .plant import KinematicPlant as KinematicPlant
+from .plant import Plant as Plant
+from .plant import PlantState as PlantState
+from .plant import make_plant as make_plant
 from .simulate import SimResult as SimResult
 from .simulate import simulate as simulate

@@ -1,0 +1,143 @@
+"""Plants: the arm a control loop drives — a simulation or a hardware driver.
+
+A :class:`Plant` is what sits under :class:`rcmarm.Arm`'s control loop (and under
+``simulate(..., plant=...)``). Every control period the loop does::
+
+    state = plant.read()               # measured t, q (n,), q̇ (n,)
+    q_des, qd_des = controller(state)  # the set-point of this period
+    plant.write(q_des, qd_des)         # the servo command
+    plant.advance(dt)                  # simulated plants run dt of time; hardware: nothing
+
+q is the actuated joint vector in tree order (``robot.actuated_joint_names``), SI units
+[rad, m]. A hardware driver implements the four methods (``advance`` is a no-op there: the
+loop's clock paces it; ``paced = True`` says so) and plugs in without touching the rest.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import ConfigurationError
+
+if TYPE_CHECKING:
+    from ..robot import Robot
+
+__all__ = ["Plant", "PlantState", "KinematicPlant", "make_plant", "PLANTS", "PLANT_REGISTRY"]
+
+
+class PlantState(NamedTuple):
+    """What a plant measures: time ``t`` [s] (the plant's clock), joint positions ``q`` (n,)
+    [rad, m] and velocities ``qd`` (n,) [rad/s, m/s]."""
+
+    t: float
+    q: NDArray[np.float64]
+    qd: NDArray[np.float64]
+
+
+class Plant(ABC):
+    """The contract between a control loop and the arm it drives.
+
+    Attributes:
+        paced: True for a plant that runs in real time by itself (hardware): the loop must
+            not call :meth:`advance` to make time pass. False for simulations (the loop's
+            clock, or a batch run, decides when time passes).
+        name: a short label (``kinematic``, ``mujoco``...).
+    """
+
+    paced: bool = False
+    name: str = ""
+
+    @abstractmethod
+    def start(self, robot: Robot, q0: ArrayLike) -> None:
+        """Bind to ``robot`` and start at ``q0`` (n,): a simulation places the arm there; a
+        hardware driver connects and may ignore ``q0`` (its :meth:`read` tells)."""
+
+    @abstractmethod
+    def read(self) -> PlantState:
+        """The measured state now (copies: the caller may keep them)."""
+
+    @abstractmethod
+    def write(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64]) -> None:
+        """The servo set-point of this period: positions ``q_des`` (n,) within the joint
+        limits and the velocity feed-forward ``qd_des`` (n,)."""
+
+    def advance(self, dt: float) -> None:  # noqa: B027 - a paced plant does nothing here
+        """Run ``dt`` [s] of simulated time under the last set-point (simulations)."""
+
+    def close(self) -> None:  # noqa: B027 - nothing to release by default
+        """Release what :meth:`start` took (a connection, a physics model)."""
+
+
+class KinematicPlant(Plant):
+    """A perfect plant: the joints follow the set-point exactly (``q ← q_des`` at each
+    :meth:`advance`), or through a first-order servo of time constant ``servo_tau`` [s]
+    (``q̇ = (q_des − q)/τ``, integrated exactly over the period). The plant of
+    :func:`rcmarm.sim.simulate`.
+    """
+
+    name = "kinematic"
+
+    def __init__(self, servo_tau: float | None = None):
+        if servo_tau is not None and not (
+                isinstance(servo_tau, (int, float)) and not isinstance(servo_tau, bool)
+                and math.isfinite(servo_tau) and servo_tau > 0):
+            raise ConfigurationError(f"servo_tau must be a positive number of seconds or None, "
+                                     f"got {servo_tau!r}")
+        self.servo_tau = servo_tau
+        self._t = 0.0
+        self._q = np.zeros(0)
+        self._qd = np.zeros(0)
+        self._q_des = np.zeros(0)
+
+    def start(self, robot: Robot, q0: ArrayLike) -> None:
+        q = np.array(robot.check_q(q0), dtype=float)
+        self._t, self._q, self._qd, self._q_des = 0.0, q, np.zeros_like(q), q.copy()
+
+    def read(self) -> PlantState:
+        return PlantState(self._t, self._q.copy(), self._qd.copy())
+
+    def write(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64]) -> None:
+        q_des = np.asarray(q_des, dtype=float)
+        if q_des.shape != self._q.shape or not np.isfinite(q_des).all():
+            raise ConfigurationError(f"set-point must be a finite ({self._q.size},) vector, "
+                                     f"got shape {q_des.shape}")
+        self._q_des = q_des.copy()
+
+    def advance(self, dt: float) -> None:
+        q0 = self._q
+        if self.servo_tau is None:
+            q1 = self._q_des.copy()
+        else:
+            q1 = q0 + (self._q_des - q0) * (1.0 - math.exp(-dt / self.servo_tau))
+        self._qd = (q1 - q0) / dt if dt > 0 else np.zeros_like(q0)
+        self._q = q1
+        self._t += dt
+
+
+#: The plants that can be named (``Arm(plant="kinematic")``): name -> "module:Class", imported
+#: when asked for (a plant that needs an optional package costs nothing until used). A new plant
+#: is one file with one class, registered here.
+PLANT_REGISTRY: dict[str, str] = {
+    "kinematic": "rcmarm.sim.plant:KinematicPlant",
+}
+PLANTS = tuple(PLANT_REGISTRY)
+
+
+def make_plant(plant: str | Plant | None, **options) -> Plant:
+    """A :class:`Plant` from a name in :data:`PLANTS` (``None``: ``kinematic``), built with
+    ``options``, or the plant itself."""
+    if isinstance(plant, Plant):
+        return plant
+    name = "kinematic" if plant is None else plant
+    where = PLANT_REGISTRY.get(name) if isinstance(name, str) else None
+    if where is None:
+        raise ConfigurationError(f"unknown plant {plant!r}; choose one of {', '.join(PLANTS)} "
+                                 "or pass a rcmarm.sim.Plant")
+    module, cls = where.split(":")
+    return getattr(importlib.import_module(module), cls)(**options)
