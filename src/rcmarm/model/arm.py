@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 from ..arm_io import read_toml_table
 from ..exceptions import ArmDescriptionError
 from .coupling import Coupling, JointCoupling, LinearCoupling
+from .dynamics import DynamicsSpec, parse_dynamics
 from .tree import KinematicTree
 from .urdf import Mimic, RcmarmWarning, UrdfModel, limit_table
 
@@ -61,7 +62,7 @@ DEFAULT_RCM_TOLERANCE = 5e-4
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
          "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance", "dh", "tool",
-         "limits"}
+         "limits", "dynamics"}
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,8 @@ class ArmDescription:
     tool: Path | None = None
     #: ``[limits]``: per URDF joint, the limits that replace the URDF's (lower, upper, velocity)
     limits: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: ``[dynamics]``: what a physics simulation needs beyond the URDF (defaults when absent)
+    dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
 
 
 @overload
@@ -230,6 +233,7 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         model_format=fmt,
         tool=tool_path,
         limits=limit_table(d.get("limits", {}), str(p)),
+        dynamics=parse_dynamics(d.get("dynamics", {}), str(p)),
     )
     return desc, urdf
 

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from ..arm_io import MAX_MODEL_BYTES, read_bytes_limited
 from ..exceptions import ArmDescriptionError, UnsupportedJointError, URDFError
 
-__all__ = ["RcmarmWarning", "UrdfJoint", "UrdfLink", "UrdfModel", "Visual", "Mimic",
+__all__ = ["RcmarmWarning", "Inertial", "UrdfJoint", "UrdfLink", "UrdfModel", "Visual", "Mimic",
            "parse_urdf", "parse_urdf_string", "resolve_mesh_path", "limit_table",
            "override_limits", "warn_default_limits", "MAX_ORIGIN", "LIMIT_KEYS"]
 
@@ -74,9 +74,21 @@ class Visual:
 
 
 @dataclass(frozen=True)
+class Inertial:
+    """One ``<inertial>``: ``mass`` [kg], the centre of mass frame ``origin`` (4, 4) in the
+    link frame and the inertia ``inertia`` (3, 3) [kg m²] about the centre of mass, in that
+    frame (symmetric, as written by ixx..izz)."""
+
+    mass: float
+    origin: NDArray[np.float64]
+    inertia: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
 class UrdfLink:
     name: str
     visuals: tuple[Visual, ...] = ()
+    inertial: Inertial | None = None
 
 
 @dataclass(frozen=True)
@@ -277,6 +289,25 @@ def resolve_mesh_path(filename: str, base_dir: Path | None) -> Path | None:
     names = {filename[len("package://"):].partition("/")[0]} if filename.startswith(
         "package://") else set()
     return _resolve_mesh(filename, _mesh_scope(base_dir, names))[0]
+
+
+def _inertial(link_el: Element, link: str) -> Inertial | None:
+    """The link's ``<inertial>`` (None without one): a mass >= 0 and finite inertia terms."""
+    el = link_el.find("inertial")
+    if el is None:
+        return None
+    what = f"link {link!r} inertial"
+    m_el = el.find("mass")
+    mass = _float(None if m_el is None else m_el.get("value"), f"{what} mass", 0.0)
+    if mass < 0:
+        raise URDFError(f"{what}: mass must be >= 0 kg, got {mass!r}")
+    i_el = el.find("inertia")
+    terms = {k: _float(None if i_el is None else i_el.get(k), f"{what} {k}", 0.0)
+             for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    inertia = np.array([[terms["ixx"], terms["ixy"], terms["ixz"]],
+                        [terms["ixy"], terms["iyy"], terms["iyz"]],
+                        [terms["ixz"], terms["iyz"], terms["izz"]]])
+    return Inertial(mass, _origin(el.find("origin"), what), inertia)
 
 
 def _visuals(link_el: Element, scope: _MeshScope, materials: dict[str, _Rgba],
@@ -497,7 +528,8 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
         if name in seen_links:
             raise URDFError(f"duplicate link name {name!r}")
         seen_links.add(name)
-        links.append(UrdfLink(name, _visuals(le, scope, materials, missing, refused)))
+        links.append(UrdfLink(name, _visuals(le, scope, materials, missing, refused),
+                              _inertial(le, name)))
     if not links:
         raise URDFError("the URDF has no <link>")
     if refused:
