@@ -12,7 +12,7 @@ What a physics simulation of the arm needs beyond the URDF (read by
     servo_damping_ratio = 1.0    # ζ
     default_link_mass = 0.1      # [kg] for a moving link whose URDF has no <inertial>
     damping = 0.0                # joint viscous damping [N·m·s/rad, N·s/m], every joint
-    armature = 0.0               # rotor inertia reflected at the joint [kg·m², kg]
+    armature = 0.001             # rotor inertia reflected at the joint [kg·m², kg]
     frictionloss = 0.0           # dry friction [N·m, N]
     port_stiffness = 0.0         # [N/m] the incision's lateral spring (0: no port)
     port_damping = 0.0           # [N·s/m]
@@ -64,7 +64,7 @@ class DynamicsSpec:
     servo_damping_ratio: float = 1.0
     default_link_mass: float = 0.1
     damping: float = 0.0
-    armature: float = 0.0
+    armature: float = 0.001
     frictionloss: float = 0.0
     port_stiffness: float = 0.0
     port_damping: float = 0.0
