@@ -125,6 +125,7 @@ class KinematicPlant(Plant):
 #: is one file with one class, registered here.
 PLANT_REGISTRY: dict[str, str] = {
     "kinematic": "rcmarm.sim.plant:KinematicPlant",
+    "mujoco": "rcmarm.sim.mujoco_plant:MujocoPlant",
 }
 PLANTS = tuple(PLANT_REGISTRY)
 

@@ -19,6 +19,8 @@ from ..kinematics.fast import compiled_model
 from ..kinematics.se3 import pose_error
 from ..model.arm import line_distances
 from ..robot import Robot
+from .plant import KinematicPlant, Plant, make_plant
+from .sensing import Sensed
 from .targets import Target, as_target
 
 __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS", "Q_LIMIT_TOL",
@@ -27,9 +29,10 @@ __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS",
 #: ``converged`` (every target reached within p_eps/θ_eps), ``completed`` (a trajectory was
 #: tracked for the whole time), ``stalled`` (joints at their position limits block the way),
 #: ``singular`` (no progress near a singularity), ``no_progress``, ``max_time``, ``refused``
-#: (the target is unsafe, e.g. at the RCM point; nothing moved).
+#: (the target is unsafe, e.g. at the RCM point; nothing moved), ``plant_error`` (the plant
+#: failed: a physics simulation diverged; the reason says why).
 SIM_STATUSES = ("converged", "completed", "stalled", "singular", "no_progress", "max_time",
-                "refused")
+                "refused", "plant_error")
 
 #: The most control steps one run may take (``max_time / dt``): 1e8 steps are 28 h at 1 kHz,
 #: minutes of computing at a few µs per step and, every step logged, tens of GB of log (use
@@ -95,6 +98,13 @@ class SimResult:
     step_count: int | None = None
     log_every: int = 1
     incision_distance: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    #: the plant that ran (``kinematic``: the inline integrator, or a Plant's name) and, for a
+    #: Plant, its series per logged row: ``q_des`` (N, n) the set-point in force at row k
+    #: (commanded; ``q`` is measured), ``q_true`` (N, n) the true q when the measurement was
+    #: noisy or late, and the plant's own (:meth:`MujocoPlant.extras`: ``port_force`` [N],
+    #: ``shaft_distance`` [m], ``coupling_error``).
+    plant: str = "kinematic"
+    plant_series: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
     @property
     def steps(self) -> int:
@@ -151,6 +161,8 @@ class SimResult:
         if self.task_errors:
             out["max_task_residual"] = {k: float(np.max(v)) for k, v in
                                         self.task_errors.items()}
+        if self.plant_series:
+            out.update(plant_summary(self))
         if self.target_kind == "trajectory":
             out["max_tracking_position_error"] = float(np.max(self.position_error))
             out["rms_tracking_position_error"] = float(np.sqrt(np.mean(
@@ -203,7 +215,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
              controller: Controller | None = None, max_time: float = 10.0,
              servo_tau: float | None = None, stall_window: float = 0.5,
              progress: Callable[[float], None] | None = None,
-             log_every: int = 1, jaw: float | ArrayLike | None = None) -> SimResult:
+             log_every: int = 1, jaw: float | ArrayLike | None = None,
+             plant: str | Plant | None = None, noise: float | ArrayLike = 0.0,
+             latency: int = 0, seed: int | None = 0) -> SimResult:
     """Simulate the arm driven by a controller until it reaches the target.
 
     Args:
@@ -233,6 +247,17 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         jaw: a gripper command (:func:`rcmarm.control.gripper_step`): the arm's gripper joints
             move toward this value at their velocity limit while the controller drives the
             arm (None: they stay where they are; no controller ever moves them).
+        plant: None or ``"kinematic"``: the inline integrator above (q follows q_des, or the
+            ``servo_tau`` servo). A :class:`~rcmarm.sim.plant.Plant` or its name
+            (``"mujoco"``: :class:`~rcmarm.sim.mujoco_plant.MujocoPlant`): every period the
+            loop reads the measured q from it, runs the controller there, writes the
+            set-point q_des (the command stream integrated, within the limits) with the
+            rates as feed-forward, and advances it by dt. The run's ``plant_series`` log
+            q_des and what the plant measures (port force, RCM drift at the shaft line).
+        noise, latency, seed: the joint sensors (:class:`~rcmarm.sim.sensing.Sensed`):
+            Gaussian noise of this standard deviation [rad, m] on the measured q, which is
+            ``latency`` control periods old; with either, the run goes through a plant
+            (the kinematic one if ``plant`` is None).
 
     End of a run (``SimResult.status``):
 
@@ -249,6 +274,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
       only slowed by the velocity limits (status ``limited``, nothing blocked) never make a
       run ``stalled``.
     - ``refused``: a target the controller refuses (:class:`TargetRefused`); nothing moved.
+    - ``plant_error``: the plant failed (a physics simulation diverged); the log ends there.
 
     Raises:
         ControlError: a bad target (NaN, not a rigid transform), bad times, too many steps,
@@ -277,6 +303,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                            f"{MAX_LOG_ROWS:.0e} per run; log every {need}th step or fewer "
                            "(log_every, --log-every), or shorten max_time")
     window = max(1, int(round(min(stall_window / prm.dt, 2.0 * MAX_STEPS))))
+    sim_plant = _sim_plant(plant, servo_tau, noise, latency, seed)
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
     ctrl.reset(robot, q)  # e.g. the RCM task takes its incision point at the start
@@ -303,6 +330,10 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         log.add_refused(q, X_ref)
         return log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
 
+    plog: list[dict] = []
+    if sim_plant is not None:
+        sim_plant.start(robot, q)
+        q = sim_plant.read().q
     status, reason = "max_time", f"time limit {max_time:g} s reached"
     p_eps, theta_eps = prm.p_eps, prm.theta_eps
     controls = ctrl.controls(robot)  # what converges: the components the controller drives
@@ -352,6 +383,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                     end = True
         if end or reached or k % every == 0:
             log.add(t, q, st, wp, X_ref)
+            if sim_plant is not None:
+                plog.append(_plant_row(sim_plant, q_des))
         if end:
             break
         if reached:  # the next waypoint (the converged step did not move)
@@ -362,7 +395,20 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             continue
         if jaw is not None:  # the gripper's own command, beside the arm's
             st.q = gripper_step(robot, st.q, jaw, prm.dt)
-        if servo_tau is None:
+        if sim_plant is not None:
+            # The servo set-point: the command stream integrated from the measured rates.
+            q_des = np.clip(q_des + (st.q - q), lower, upper)
+            try:
+                sim_plant.write(q_des, st.qd)
+                sim_plant.advance(prm.dt)
+            except RcmarmError as e:
+                status, reason = "plant_error", f"{sim_plant.name} plant: {e}"
+                if not k % every == 0:
+                    log.add(t, q, st, wp, X_ref)
+                    plog.append(_plant_row(sim_plant, q_des))
+                break
+            q = sim_plant.read().q
+        elif servo_tau is None:
             q = st.q
         else:
             # A position-controlled drive: the controller integrates its command stream
@@ -378,7 +424,54 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         status, reason = "completed", f"trajectory tracked for {max_time:g} s"
     if progress is not None:
         progress(1.0)
-    return log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
+    result = log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
+    if sim_plant is not None:
+        sim_plant.close()
+        result.plant = sim_plant.name
+        result.plant_series = {key: np.array([row[key] for row in plog], dtype=float)
+                               for key in plog[0]} if plog else {}
+    return result
+
+
+def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> Plant | None:
+    """The Plant a run goes through, or None for the inline kinematic integrator."""
+    sensed = not (np.all(np.asarray(noise, dtype=float) == 0) and latency == 0) \
+        if isinstance(latency, numbers.Integral) else True
+    if (plant is None or plant == "kinematic") and not sensed:
+        return None
+    if plant is None or plant == "kinematic":
+        base: Plant = KinematicPlant(servo_tau)
+    else:
+        if servo_tau is not None:
+            raise ControlError("servo_tau is the kinematic plant's servo; a plant brings its "
+                               f"own (got plant={plant!r} and servo_tau={servo_tau:g})")
+        base = make_plant(plant)
+    return Sensed(base, noise, latency=latency, seed=seed) if sensed else base
+
+
+def _plant_row(plant: Plant, q_des: NDArray[np.float64]) -> dict:
+    """One logged row of a plant run: the set-point in force and the plant's measurements."""
+    get = getattr(plant, "extras", None)
+    row = dict(get()) if get is not None else {}
+    row["q_des"] = q_des.copy()
+    return row
+
+
+def plant_summary(r: SimResult) -> dict:
+    """The plant figures of a run (``plant_series``): ``max_tracking_error`` (largest
+    |q_des − q| over the joints and rows, rad or m; against the true q when measured with
+    noise or latency), ``max_port_force`` [N], ``max_shaft_distance`` [m] (the RCM drift at
+    the shaft line measured in the plant), ``max_coupling_error``."""
+    ps = r.plant_series
+    out: dict[str, float | str] = {"plant": r.plant}
+    if "q_des" in ps:
+        q = ps.get("q_true", r.q)
+        out["max_tracking_error"] = float(np.max(np.abs(ps["q_des"] - q)))
+    for key, name in (("port_force", "max_port_force"), ("shaft_distance",
+                      "max_shaft_distance"), ("coupling_error", "max_coupling_error")):
+        if key in ps and ps[key].size:
+            out[name] = float(np.max(ps[key]))
+    return out
 
 
 def _tolerances(c: Controls) -> str:
