@@ -267,6 +267,9 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
     # Pose of each frame relative to the body it lives in (itself, or an ancestor link).
     in_body: dict[int, tuple[int, NDArray[np.float64]]] = {0: (0, np.eye(4))}
     gravcomp = "1" if spec.gravity_compensation else "0"
+    root_link = links.get(robot.frame_names[0])
+    for vi, vis in enumerate(root_link.visuals if root_link is not None else ()):
+        _visual(world, asset, vis, f"{root_link.name}_{vi}", mesh_files if with_meshes else None)
     for f in range(1, robot.n_frames):
         p = int(parents[f])
         pb, Xp = in_body[p]
