@@ -129,8 +129,8 @@ def test_arm_v1_masses_and_limits():
 
 
 def test_default_gains_give_the_servo_bandwidth():
-    """kp = M_a ω², kv = 2ζ M_a ω from the reflected inertia Aᵀ M A at home: the closed-loop
-    pole of each joint alone, s² M + kv s + kp = 0, is at −ω (critically damped)."""
+    """kp = m ω², kv = 2ζ m ω with m = 1/diag((Aᵀ M A)⁻¹) from the reflected inertia at home:
+    the closed-loop pole of each joint, s² m + kv s + kp = 0, is at −ω (critically damped)."""
     robot = _load("dvrk_psm_si")
     mj = to_mjcf(robot, servo_bandwidth=10.0)
     m = mj.compile()
@@ -138,11 +138,11 @@ def test_default_gains_give_the_servo_bandwidth():
     d.qpos[:] = robot.q_urdf(robot.home)
     mujoco.mj_forward(m, d)
     A = robot.coupling.A
-    Ma = np.diag(A.T @ full_mass_matrix(mujoco, m, d) @ A)
+    Ma = 1 / np.diag(np.linalg.inv(A.T @ full_mass_matrix(mujoco, m, d) @ A))
     w = 2 * np.pi * 10.0
     assert mj.kp == pytest.approx(Ma * w * w, rel=1e-12)
     assert mj.kv == pytest.approx(2 * Ma * w, rel=1e-12)
-    roots = [np.roots([M, kv, kp]) for M, kv, kp in zip(Ma, mj.kv, mj.kp)]
+    roots = [np.roots([M, kv, kp]) for M, kv, kp in zip(Ma, mj.kv, mj.kp, strict=True)]
     assert np.allclose(np.real(roots), -w, rtol=1e-4)
 
 

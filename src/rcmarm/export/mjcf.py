@@ -174,8 +174,10 @@ def to_mjcf(robot: Robot, dynamics: DynamicsSpec | None = None, *, meshes: bool 
         changes: keys of :class:`DynamicsSpec` to change (``gravity_compensation=True``...).
 
     The servo gains a joint's ``[dynamics.joints]`` entry does not set are derived from the
-    arm: with ``M_a = Aᵀ M(q_home) A`` the joint-space inertia reflected to the actuated
-    joints (armature included), ``kp_k = M_a[k,k] ω²`` and ``kv_k = 2 ζ M_a[k,k] ω`` with
+    arm: with ``M_A = Aᵀ M(q_home) A`` the joint-space inertia reflected to the actuated
+    joints (armature included) and ``m_k = 1 / (M_A⁻¹)[k,k]`` the inertia joint k meets when
+    the others are free (at most ``M_A[k,k]``: the conservative choice, which keeps a PD law
+    held over a control period stable), ``kp_k = m_k ω²`` and ``kv_k = 2 ζ m_k ω`` with
     ``ω = 2π servo_bandwidth``, ``ζ = servo_damping_ratio``: every joint a critically damped
     servo of the same bandwidth. Needs MuJoCo (``pip install 'rcmarm[physics]'``).
 
@@ -204,7 +206,7 @@ def to_mjcf(robot: Robot, dynamics: DynamicsSpec | None = None, *, meshes: bool 
     d.qpos[:] = robot.q_urdf(robot.home)
     mujoco.mj_forward(m, d)
     M = full_mass_matrix(mujoco, m, d)
-    Ma = np.diag(A.T @ M @ A)
+    Ma = 1.0 / np.diag(np.linalg.inv(A.T @ M @ A))  # the inertia each joint's servo meets
     w = 2.0 * math.pi * spec.servo_bandwidth
     kp = Ma * w * w
     kv = 2.0 * spec.servo_damping_ratio * Ma * w
@@ -268,8 +270,10 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
     in_body: dict[int, tuple[int, NDArray[np.float64]]] = {0: (0, np.eye(4))}
     gravcomp = "1" if spec.gravity_compensation else "0"
     root_link = links.get(robot.frame_names[0])
-    for vi, vis in enumerate(root_link.visuals if root_link is not None else ()):
-        _visual(world, asset, vis, f"{root_link.name}_{vi}", mesh_files if with_meshes else None)
+    if root_link is not None:
+        for vi, vis in enumerate(root_link.visuals):
+            _visual(world, asset, vis, f"{root_link.name}_{vi}",
+                    mesh_files if with_meshes else None)
     for f in range(1, robot.n_frames):
         p = int(parents[f])
         pb, Xp = in_body[p]
@@ -292,9 +296,9 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
                           fullinertia=_v([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2],
                                           I[1, 2]]))
         elif moving:
-            c, r = _default_inertial(robot, f, Xz)
+            com, r = _default_inertial(robot, f, Xz)
             i = 0.4 * spec.default_link_mass * r * r
-            ET.SubElement(body, "inertial", pos=_v(c), mass=_f(spec.default_link_mass),
+            ET.SubElement(body, "inertial", pos=_v(com), mass=_f(spec.default_link_mass),
                           diaginertia=_v([i, i, i]))
             default_links.append(name)
         if moving:
@@ -314,10 +318,10 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
             _visual(body, asset, vis, f"{name}_{vi}", mesh_files if with_meshes else None)
     sites = {"rcm": arm.rcm_frame, "eef": arm.eef_frame, "tip": arm.tip_frame,
              "instrument": arm.instrument_frame}
-    for sname, f in sites.items():
-        if f is None or f < 0:
+    for sname, sf in sites.items():
+        if sf is None or sf < 0:
             continue
-        b, X = in_body[f]
+        b, X = in_body[sf]
         s = ET.SubElement(body_of[b], "site", name=sname, size="0.002", group="3")
         _place(s, X)
     # The coupling: every coupled URDF joint held at A q + b.
@@ -355,8 +359,20 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
             a_el = ET.SubElement(actuator, "general", name=jname, joint=jname,
                                  gainprm=_f(kv[k]), biastype="affine",
                                  biasprm=_v([0.0, 0.0, -kv[k]]))
-        else:  # torque: force = ctrl
+        elif np.count_nonzero(c.A[:, k]) == 1:  # torque: force = ctrl
             a_el = ET.SubElement(actuator, "motor", name=jname, joint=jname, gear="1")
+        else:
+            # A torque drives its coupled joints too, as the mechanism transmits it: through
+            # a fixed tendon of coefficients A[:, k], the generalized force A[:, k] τ (a
+            # torque on the joint alone would meet the light link there, not the inertia
+            # Aᵀ M A the gains were made for, and a held PD law would go unstable).
+            if tendons is None:
+                tendons = ET.SubElement(root, "tendon")
+            t = ET.SubElement(tendons, "fixed", name=f"drive_{jname}")
+            for row in np.flatnonzero(c.A[:, k]):
+                ET.SubElement(t, "joint", joint=c.urdf_joint_names[row], coef=_f(c.A[row, k]))
+            a_el = ET.SubElement(actuator, "motor", name=jname, tendon=f"drive_{jname}",
+                                 gear="1")
         if jd.effort is not None:
             a_el.set("forcerange", _v([-jd.effort, jd.effort]))
     ET.indent(root)
@@ -376,14 +392,14 @@ def _visual(body: ET.Element, asset: ET.Element, vis, name: str,
         mesh_files[fname] = vis.path
         ET.SubElement(asset, "mesh", name=name, file=f"meshes/{fname}", scale=_v(vis.scale),
                       inertia="shell")
-        g = ET.SubElement(body, "geom", type="mesh", mesh=name, **attrs)
+        g = ET.SubElement(body, "geom", attrs, type="mesh", mesh=name)
     elif vis.kind == "box" and vis.size is not None:
-        g = ET.SubElement(body, "geom", type="box", size=_v(np.asarray(vis.size) / 2), **attrs)
+        g = ET.SubElement(body, "geom", attrs, type="box", size=_v(np.asarray(vis.size) / 2))
     elif vis.kind == "cylinder" and vis.radius is not None and vis.length is not None:
-        g = ET.SubElement(body, "geom", type="cylinder", size=_v([vis.radius, vis.length / 2]),
-                          **attrs)
+        g = ET.SubElement(body, "geom", attrs, type="cylinder",
+                          size=_v([vis.radius, vis.length / 2]))
     elif vis.kind == "sphere" and vis.radius is not None:
-        g = ET.SubElement(body, "geom", type="sphere", size=_v([vis.radius]), **attrs)
+        g = ET.SubElement(body, "geom", attrs, type="sphere", size=_v([vis.radius]))
     else:
         return
     if g.get("type") != "mesh" and not all(float(x) > 0 for x in g.get("size", "").split()):

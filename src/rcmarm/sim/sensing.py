@@ -35,11 +35,12 @@ class Sensed(Plant):
                 or not 0 <= latency <= 1000:
             raise ConfigurationError(f"latency must be a whole number of control periods in "
                                      f"0..1000, got {latency!r}")
-        self.noise = self._std(noise, "noise")
-        self.qd_noise = self._std(qd_noise, "qd_noise")
-        self.plant, self.latency = plant, int(latency)
+        self.noise: NDArray[np.float64] = self._std(noise, "noise")
+        self.qd_noise: NDArray[np.float64] = self._std(qd_noise, "qd_noise")
+        self.plant: Plant = plant
+        self.latency = int(latency)
         self.name, self.paced = plant.name, plant.paced
-        self._rng = np.random.default_rng(seed)
+        self._rng: np.random.Generator = np.random.default_rng(seed)
         self._past: collections.deque[PlantState] = collections.deque(maxlen=self.latency + 1)
 
     @staticmethod
