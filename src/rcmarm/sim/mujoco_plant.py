@@ -138,20 +138,27 @@ class MujocoPlant(Plant):
         mujoco, m, d = self._mj, self.model, self.data
         if self.spec.actuator == "torque":  # the PD law of this period, held
             self._set_ctrl()
-        if not self._port:
-            mujoco.mj_step(m, d, ns)
-        else:
-            for _ in range(ns):
-                mujoco.mj_step1(m, d)
-                self._apply_port()
-                mujoco.mj_step2(m, d)
+        # MuJoCo's warnings come here, not to its MUJOCO_LOG.TXT in the working folder.
+        said: list[str] = []
+        before = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(said.append)
+        try:
+            if not self._port:
+                mujoco.mj_step(m, d, ns)
+            else:
+                for _ in range(ns):
+                    mujoco.mj_step1(m, d)
+                    self._apply_port()
+                    mujoco.mj_step2(m, d)
+        finally:
+            mujoco.set_mju_user_warning(before)
         w = self._warnings()
-        if w != self._nwarn or not np.isfinite(d.qpos).all():
+        if w != self._nwarn or said or not np.isfinite(d.qpos).all():
             self._nwarn = w
+            what = said[0].strip() if said else "the state is not finite"
             raise PlantDiverged(f"the MuJoCo simulation diverged at t = {d.time:.4g} s "
-                                "(bad accelerations: the servo gains are too high for the "
-                                f"timestep {self.spec.timestep:g} s, or the model is "
-                                "ill-conditioned)")
+                                f"({what}): the servo gains are too high for the timestep "
+                                f"{self.spec.timestep:g} s, or the model is ill-conditioned")
 
     def close(self) -> None:
         self.model = self.data = None
