@@ -316,6 +316,7 @@ class _Progress:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from .cli_physics import plant_from_args, plant_lines, write_plant_outputs
     from .control import make_controller
     from .sim import save_run, simulate
     from .sim.simulate import check_within_limits
@@ -335,9 +336,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     ctrl = make_controller(args.mode, params, stack=args.stack, algorithm=args.algorithm,
                            solver=args.solver, backend=args.backend, robot=robot)
     X_ref = _target_pose(robot, args, q0, ctrl.frame(robot))
+    plant = plant_from_args(args)
     result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
                       servo_tau=args.servo_tau, progress=_Progress(), jaw=args.jaw,
-                      log_every=args.log_every)
+                      log_every=args.log_every, plant=plant, noise=args.noise,
+                      latency=args.latency, seed=args.seed)
     out = Path(args.out)
     summary = save_run(result, out)
     if result.status == "refused":
@@ -347,6 +350,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         files += [str(p.resolve()) for p in plot_run(result, robot, out).values()]
     if args.animate:
         files.append(str(animate_run(result, robot, out / "animation.gif").resolve()))
+    files += write_plant_outputs(result, out, not args.no_plots)
     summary["files"] = files
     if args.json:
         print(json.dumps(summary))
@@ -357,6 +361,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(f"  final position error {result.final_position_error * 1e3:.4f} mm, orientation "
           f"error {math.degrees(result.final_orientation_error):.4f} deg, RCM drift "
           f"{result.rcm_drift * 1e3:.3g} mm")
+    for line in plant_lines(summary):
+        print(line)
     print("  wrote " + ", ".join(files))
     return 0
 
@@ -431,6 +437,13 @@ def cmd_figure(args: argparse.Namespace) -> int:
     path = figure_home(robot, args.out, q=q)
     print(f"wrote {path}")
     return 0
+
+
+@command("export")
+def cmd_export(args: argparse.Namespace) -> int:
+    from .cli_physics import run_export
+
+    return run_export(args)
 
 
 @command("view")
@@ -537,6 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--no-plots", action="store_true", help="write the log only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from .cli_physics import add_plant_arguments
+
+    add_plant_arguments(p)
 
     p = sub.add_parser("figure", help="figures of the arm")
     p.add_argument("kind", choices=["home"], help="home: the home configuration with the "
@@ -548,6 +564,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .viz.viewer import add_view_command
 
     add_view_command(sub)
+    from .cli_physics import add_export_command
+
+    add_export_command(sub)
     return parser
 
 

@@ -401,6 +401,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             try:
                 sim_plant.write(q_des, st.qd)
                 sim_plant.advance(prm.dt)
+            except ConfigurationError:
+                raise  # a bad setting (say a period that is no whole number of physics steps)
             except RcmarmError as e:
                 status, reason = "plant_error", f"{sim_plant.name} plant: {e}"
                 if not k % every == 0:

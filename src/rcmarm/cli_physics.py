@@ -1,0 +1,135 @@
+"""The physics parts of the command line: ``rcmarm simulate --plant mujoco ...`` (its options
+and outputs) and ``rcmarm export mjcf [MODEL] --out DIR``. Kept beside :mod:`rcmarm.cli`,
+which calls these."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .exceptions import RcmarmError
+
+__all__ = ["add_plant_arguments", "plant_from_args", "write_plant_outputs",
+           "add_export_command", "run_export"]
+
+# flag -> DynamicsSpec key of the MuJoCo plant
+_MUJOCO_FLAGS = {"gravity_compensation": "gravity_compensation", "port_stiffness":
+                 "port_stiffness", "port_damping": "port_damping", "servo_bandwidth":
+                 "servo_bandwidth", "actuator": "actuator", "physics_dt": "timestep"}
+
+
+def add_plant_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``simulate`` options of the plant and of the joint sensors."""
+    g = p.add_argument_group("plant (physics in the loop)")
+    g.add_argument("--plant", default="kinematic", choices=["kinematic", "mujoco"],
+                   help="kinematic (default: q follows q_des) or mujoco (the arm in MuJoCo: "
+                        "inertia, gravity, servos; needs rcmarm[physics])")
+    g.add_argument("--gravity-compensation", action="store_true", default=None,
+                   help="mujoco: feed the gravity terms forward to the joints")
+    g.add_argument("--port-stiffness", type=float, metavar="N_PER_M",
+                   help="mujoco: the incision as a lateral spring at the RCM [N/m]")
+    g.add_argument("--port-damping", type=float, metavar="NS_PER_M",
+                   help="mujoco: the incision's damping [N s/m]")
+    g.add_argument("--servo-bandwidth", type=float, metavar="HZ",
+                   help="mujoco: the servo bandwidth of the default gains [Hz] (default 20)")
+    g.add_argument("--actuator", choices=["position", "velocity", "torque"],
+                   help="mujoco: the servo kind (default: the arm TOML's, else position)")
+    g.add_argument("--physics-dt", type=float, metavar="S",
+                   help="mujoco: the physics step [s] (default 0.0005)")
+    g.add_argument("--noise", type=float, default=0.0, metavar="STD",
+                   help="joint sensor noise, standard deviation [rad, m]")
+    g.add_argument("--latency", type=int, default=0, metavar="N",
+                   help="joint sensor latency [control periods]")
+    g.add_argument("--seed", type=int, default=0, help="of the sensor noise")
+
+
+def plant_from_args(args: argparse.Namespace) -> Any:
+    """``None``/``"kinematic"`` or a MujocoPlant built from the options; a MuJoCo option
+    without ``--plant mujoco`` is refused (RcmarmError)."""
+    given = {key: getattr(args, flag) for flag, key in _MUJOCO_FLAGS.items()
+             if getattr(args, flag, None) is not None}
+    if args.plant != "mujoco":
+        if given:
+            flags = [("--" + f.replace("_", "-")) for f in _MUJOCO_FLAGS
+                     if getattr(args, f, None) is not None]
+            raise RcmarmError(f"{', '.join(flags)} {'needs' if len(flags) == 1 else 'need'} "
+                              "--plant mujoco")
+        return None
+    if args.servo_tau is not None:
+        raise RcmarmError("--servo-tau is the kinematic plant's servo; --plant mujoco has its "
+                          "own (see --servo-bandwidth)")
+    from .sim.mujoco_plant import MujocoPlant
+
+    return MujocoPlant(**given)
+
+
+def write_plant_outputs(result, out: Path, plots: bool) -> list[str]:
+    """``plant.npz`` (t and the plant series) and, with plots, ``plant.png``; the paths."""
+    if not result.plant_series:
+        return []
+    from .sim.log import atomic_file
+
+    files = []
+    with atomic_file(out / "plant.npz", "wb") as f:
+        np.savez_compressed(f, t=result.t, **result.plant_series)
+    files.append(str((out / "plant.npz").resolve()))
+    if plots:
+        from .viz.physics import plot_plant
+
+        files.append(str(plot_plant(result, out / "plant.png").resolve()))
+    return files
+
+
+def plant_lines(summary: dict) -> list[str]:
+    """The plant figures of a run, for the text output."""
+    if "max_tracking_error" not in summary:
+        return []
+    out = [f"  plant {summary['plant']}: max tracking error |q_des - q| "
+           f"{summary['max_tracking_error'] * 1e3:.3g} mrad/mm"]
+    if "max_shaft_distance" in summary:
+        out.append(f"  RCM drift at the shaft line (plant) "
+                   f"{summary['max_shaft_distance'] * 1e3:.3g} mm, peak port force "
+                   f"{summary.get('max_port_force', 0.0):.3g} N")
+    return out
+
+
+def add_export_command(sub) -> None:
+    p = sub.add_parser("export", help="export the arm to another tool's format (mjcf: MuJoCo)")
+    p.add_argument("format", choices=["mjcf"], help="mjcf: a MuJoCo model (needs "
+                                                    "rcmarm[physics])")
+    p.add_argument("model", nargs="?", default=None,
+                   help="arm description (.toml) or a bundled model's name; default: the "
+                        "bundled Arm V1.0")
+    p.add_argument("--out", required=True, help="folder to write (<name>.xml, meshes/)")
+    p.add_argument("--gravity-compensation", action="store_true", default=None,
+                   help="bodies compensated for gravity (MuJoCo gravcomp)")
+    p.add_argument("--actuator", choices=["position", "velocity", "torque"])
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from .export import to_mjcf
+    from .robot import load_robot
+
+    robot = load_robot(args.model)
+    changes = {k: getattr(args, k) for k in ("gravity_compensation", "actuator")
+               if getattr(args, k) is not None}
+    mj = to_mjcf(robot, **changes)
+    mj.compile()  # MuJoCo loads it, or the error says why
+    path = mj.write(args.out, name=robot.name)
+    info = {"xml": str(path.resolve()), "meshes": len(mj.meshes), "joints": list(mj.joint_names),
+            "coupled": list(mj.coupled), "kp": mj.kp.tolist(), "kv": mj.kv.tolist(),
+            "default_inertial": list(mj.default_inertial)}
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    print(f"wrote {info['xml']} ({len(mj.meshes)} meshes, {robot.n} actuators, "
+          f"{len(mj.coupled)} coupled joints held by equality constraints)")
+    if mj.default_inertial:
+        print(f"  no <inertial> in the URDF for {', '.join(mj.default_inertial)}: given "
+              f"{mj.dynamics.default_link_mass:g} kg each ([dynamics] default_link_mass)")
+    return 0
