@@ -85,7 +85,7 @@ class MujocoPlant(Plant):
         self.spec = spec = mj.dynamics
         m = self.model = mj.compile()
         d = self.data = mujoco.MjData(m)
-        self._robot = robot
+        self._coupling = robot.coupling
         jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.joint_names]
         self._qadr = np.array([m.jnt_qposadr[j] for j in jid], dtype=np.intp)  # q_urdf order
         self._vadr = np.array([m.jnt_dofadr[j] for j in jid], dtype=np.intp)
@@ -93,6 +93,8 @@ class MujocoPlant(Plant):
         self._qa, self._va = self._qadr[act], self._vadr[act]
         self._n = robot.n
         self._kp, self._kv = mj.kp.copy(), mj.kv.copy()
+        # position servos: ctrl = q_des + kv/kp q̇_des gives kp (q_des − q) + kv (q̇_des − q̇)
+        self._ff = np.divide(self._kv, self._kp, out=np.zeros(robot.n), where=self._kp > 0)
         d.qpos[self._qadr] = robot.q_urdf(q)
         d.qvel[:] = 0.0
         self._q_des, self._qd_des = q.copy(), np.zeros_like(q)
@@ -104,9 +106,12 @@ class MujocoPlant(Plant):
         self._axis = np.asarray(robot.arm.instrument_axis, dtype=float)
         self._body = int(m.site_bodyid[self._site["instrument"]])
         self.incision_point = d.site_xpos[self._site["rcm"]].copy()
+        self._site_pos = d.site_xpos[self._site["instrument"]]
+        self._site_rot = d.site_xmat[self._site["instrument"]].reshape(3, 3)
+        assert self._site_rot.base is not None  # a view, not a copy
         self._port = spec.port_stiffness > 0 or spec.port_damping > 0
-        self._force = np.zeros(3)
-        self._nwarn = self._warnings()
+        self._force = 0.0  # |F| of the last substep [N]
+        self._vel, self._zero3 = np.empty(6), np.zeros(3)
         self._substeps_of: dict[float, int] = {}
 
     def read(self) -> PlantState:
@@ -117,8 +122,9 @@ class MujocoPlant(Plant):
         q_des = np.asarray(q_des, dtype=float)
         qd_des = np.asarray(qd_des, dtype=float)
         n = self._n
-        if q_des.shape != (n,) or qd_des.shape != (n,) or not (
-                np.isfinite(q_des).all() and np.isfinite(qd_des).all()):
+        # (a sum is finite only when every term is: one reduction instead of two scans)
+        if q_des.shape != (n,) or qd_des.shape != (n,) or not math.isfinite(
+                float(q_des.sum() + qd_des.sum())):
             raise ConfigurationError(f"set-point must be finite ({n},) vectors q_des, qd_des; "
                                      f"got shapes {q_des.shape}, {qd_des.shape}")
         self._q_des, self._qd_des = q_des.copy(), qd_des.copy()
@@ -152,9 +158,7 @@ class MujocoPlant(Plant):
                     mujoco.mj_step2(m, d)
         finally:
             mujoco.set_mju_user_warning(before)
-        w = self._warnings()
-        if w != self._nwarn or said or not np.isfinite(d.qpos).all():
-            self._nwarn = w
+        if said or not math.isfinite(float(d.qpos.sum())):
             what = said[0].strip() if said else "the state is not finite"
             raise PlantDiverged(f"the MuJoCo simulation diverged at t = {d.time:.4g} s "
                                 f"({what}): the servo gains are too high for the timestep "
@@ -169,37 +173,20 @@ class MujocoPlant(Plant):
         the tissue (0 without a port), ``shaft_distance`` [m] the distance of the shaft line
         (MuJoCo's instrument site) from the incision point, ``coupling_error`` [rad, m] the
         largest violation of ``q_urdf = A q + b`` in MuJoCo's joint values."""
-        if self._port:
-            mujoco = self._mj
-            mujoco.mj_kinematics(self.model, self.data)  # the state now (advance ends after
-            mujoco.mj_comPos(self.model, self.data)      # the integration)
-            mujoco.mj_comVel(self.model, self.data)
-            f, e = self._port_force()
-        else:
-            mujoco = self._mj
-            mujoco.mj_kinematics(self.model, self.data)
-            f, e = np.zeros(3), self._lateral()[0]
         d = self.data
+        self._mj.mj_kinematics(self.model, d)  # the state now (a step ends integrated)
+        e = self._lateral()[0]
         qa = d.qpos[self._qa]
-        coupling = float(np.max(np.abs(d.qpos[self._qadr] - self._robot.q_urdf(qa)),
-                                initial=0.0))
-        return {"port_force": float(np.linalg.norm(f)),
-                "shaft_distance": float(np.linalg.norm(e)),
+        coupling = float(np.abs(d.qpos[self._qadr] - self._coupling.to_urdf(qa)).max())
+        return {"port_force": self._force,  # as applied over the last substep
+                "shaft_distance": math.sqrt(float(e @ e)),
                 "coupling_error": coupling}
 
     # ------------------------------------------------------------------ internals
-    def _warnings(self) -> int:
-        w = self.data.warning
-        bad = self._mj.mjtWarning
-        return int(sum(w[int(k)].number for k in (bad.mjWARN_BADQACC, bad.mjWARN_BADQPOS,
-                                                   bad.mjWARN_BADQVEL)))
-
     def _set_ctrl(self) -> None:
         d, act = self.data, self.spec.actuator
         if act == "position":  # kp (c − q) − kv q̇ with c = q_des + kv/kp q̇_des
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ff = np.where(self._kp > 0, self._kv / self._kp, 0.0)
-            d.ctrl[:] = self._q_des + ff * self._qd_des
+            d.ctrl[:] = self._q_des + self._ff * self._qd_des
         elif act == "velocity":
             d.ctrl[:] = self._qd_des
         else:  # torque: the PD law at the measured state, held over the period
@@ -209,25 +196,22 @@ class MujocoPlant(Plant):
     def _lateral(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``e`` (3,) from the incision point to the closest point ``c`` of the shaft line,
         ``c`` and the shaft direction ``u`` (from the kinematics in ``data``)."""
-        d, s = self.data, self._site["instrument"]
-        a = d.site_xpos[s]
-        u = d.site_xmat[s].reshape(3, 3) @ self._axis
-        c = a + np.dot(self.incision_point - a, u) * u
+        a = self._site_pos  # views into MuJoCo's data: the state now
+        u = self._site_rot @ self._axis
+        c = a + ((self.incision_point - a) @ u) * u
         return c - self.incision_point, c, u
 
-    def _port_force(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The port's force on the shaft (3,) and the lateral offset e (3,)."""
-        e, c, u = self._lateral()
-        vel = np.empty(6)  # [ω; v] of the instrument site, world frame
-        self._mj.mj_objectVelocity(self.model, self.data, self._mj.mjtObj.mjOBJ_SITE,
-                                   self._site["instrument"], vel, 0)
-        v_c = vel[3:] + np.cross(vel[:3], c - self.data.site_xpos[self._site["instrument"]])
-        v_lat = v_c - np.dot(v_c, u) * u
-        return -self.spec.port_stiffness * e - self.spec.port_damping * v_lat, e
-
     def _apply_port(self) -> None:
-        d = self.data
-        f, e = self._port_force()
+        """The port's force on the shaft, F = −k e − c ė_lateral at the closest point c of the
+        shaft line, as the generalized force ``qfrc_applied`` of this substep (after
+        ``mj_step1``: the kinematics and velocities of the state now)."""
+        d, s = self.data, self._site["instrument"]
+        e, c, u = self._lateral()
+        vel = self._vel  # [ω; v] of the instrument site, world frame
+        self._mj.mj_objectVelocity(self.model, d, self._mj.mjtObj.mjOBJ_SITE, s, vel, 0)
+        v_c = vel[3:] + np.cross(vel[:3], c - d.site_xpos[s])
+        v_lat = v_c - (v_c @ u) * u
+        f = -self.spec.port_stiffness * e - self.spec.port_damping * v_lat
+        self._force = math.sqrt(float(f @ f))
         d.qfrc_applied[:] = 0.0
-        _, c, _ = self._lateral()
-        self._mj.mj_applyFT(self.model, d, f, np.zeros(3), c, self._body, d.qfrc_applied)
+        self._mj.mj_applyFT(self.model, d, f, self._zero3, c, self._body, d.qfrc_applied)
