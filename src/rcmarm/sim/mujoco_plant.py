@@ -209,7 +209,10 @@ class MujocoPlant(Plant):
         e, c, u = self._lateral()
         vel = self._vel  # [ω; v] of the instrument site, world frame
         self._mj.mj_objectVelocity(self.model, d, self._mj.mjtObj.mjOBJ_SITE, s, vel, 0)
-        v_c = vel[3:] + np.cross(vel[:3], c - d.site_xpos[s])
+        w, r = vel[:3], c - self._site_pos
+        # v_c = v + ω × r, written out: np.cross costs tens of µs on 3-vectors
+        v_c = vel[3:] + np.array([w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2],
+                                  w[0] * r[1] - w[1] * r[0]])
         v_lat = v_c - (v_c @ u) * u
         f = -self.spec.port_stiffness * e - self.spec.port_damping * v_lat
         self._force = math.sqrt(float(f @ f))

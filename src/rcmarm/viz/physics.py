@@ -68,7 +68,7 @@ def compare_figure(runs: Mapping[str, SimResult], title: str = "") -> Figure:
     ax1.axhline(p_eps * 1e3, color="0.4", ls=":", lw=1, label="p_eps")
     ax1.set_ylabel("position error [mm]")
     ax1.legend(fontsize=8)
-    ax2.set_ylabel("RCM drift [mm]")
+    ax2.set_ylabel("RCM drift [mm] (floor 1e-6 mm)")
     ax2.set_xlabel("t [s]")
     ax2.legend(fontsize=8)
     if title:
