@@ -180,6 +180,9 @@ def test_write_is_a_loadable_folder(tmp_path):
     m = mujoco.MjModel.from_xml_path(str(path))  # the files alone, as MuJoCo reads them
     assert m.nmesh == 14 and m.nu == robot.n
     assert not [p for p in (tmp_path / "out").rglob(".*")]  # no temporary file left
+    # a robot name is no path: the file stays in the folder
+    path = to_mjcf(robot).write(tmp_path / "out2", name="../../evil name")
+    assert path.parent == tmp_path / "out2" and path.name == "_.._evil_name.xml"
 
 
 def test_needs_an_arm_description():

@@ -195,6 +195,10 @@ def test_bad_options(robot):
         MujocoPlant(actuator="hydraulic")
     with pytest.raises(ConfigurationError, match="unknown plant"):
         make_plant("bullet")
+    with pytest.raises(ConfigurationError, match="noise"):
+        simulate(robot, None, _offset(robot, DEFAULT), noise="loud")
+    with pytest.raises(rcmarm.RcmarmError, match="unknown keys"):
+        MujocoPlant(stiffness=3.0)
 
 
 @pytest.mark.parametrize("actuator", ["velocity", "torque"])

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -131,11 +132,17 @@ class MjcfModel:
             (out / "meshes").mkdir(parents=True, exist_ok=True)
             for k, p in self.meshes.items():
                 _write_whole(out / "meshes" / k, p.read_bytes())
-            xml_path = out / f"{name}.xml"
+            xml_path = out / f"{_file_name(name)}.xml"
             _write_whole(xml_path, self.xml.encode("utf-8"))
         except OSError as e:
             raise RcmarmError(f"cannot write the MJCF export to {out}: {e}") from e
         return xml_path
+
+
+def _file_name(name: str) -> str:
+    """A name from the URDF made safe as a file name in the export's folder (no folders, no
+    leading dot)."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name).lstrip(".") or "robot"
 
 
 def _write_whole(path: Path, data: bytes) -> None:
@@ -388,7 +395,7 @@ def _visual(body: ET.Element, asset: ET.Element, vis, name: str,
     if vis.kind == "mesh":
         if mesh_files is None or vis.path is None or vis.path.suffix.lower() not in MESH_FORMATS:
             return
-        fname = f"{name}{vis.path.suffix.lower()}"
+        fname = f"{_file_name(name)}{vis.path.suffix.lower()}"
         mesh_files[fname] = vis.path
         ET.SubElement(asset, "mesh", name=name, file=f"meshes/{fname}", scale=_v(vis.scale),
                       inertia="shell")

@@ -437,8 +437,11 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
 
 def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> Plant | None:
     """The Plant a run goes through, or None for the inline kinematic integrator."""
-    sensed = not (np.all(np.asarray(noise, dtype=float) == 0) and latency == 0) \
-        if isinstance(latency, numbers.Integral) else True
+    try:
+        quiet = bool(np.all(np.asarray(noise, dtype=float) == 0))
+    except (TypeError, ValueError):
+        quiet = False  # Sensed names the bad value
+    sensed = not (quiet and isinstance(latency, numbers.Integral) and latency == 0)
     if (plant is None or plant == "kinematic") and not sensed:
         return None
     if plant is None or plant == "kinematic":
