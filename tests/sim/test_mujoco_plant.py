@@ -64,6 +64,8 @@ def test_registered_and_the_contract(robot):
     with pytest.raises(ConfigurationError, match="whole number of physics steps"):
         p.advance(0.0007)
     p.close()
+    with pytest.raises(rcmarm.RcmarmError, match="not running"):
+        p.read()
 
 
 def test_gravity_sags_the_arm_and_compensation_holds_it(robot):

@@ -116,9 +116,13 @@ class MujocoPlant(Plant):
 
     def read(self) -> PlantState:
         d = self.data
-        return PlantState(float(d.time), d.qpos[self._qa].copy(), d.qvel[self._va].copy())
+        if d is None:
+            raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
+        return PlantState(float(d.time), d.qpos[self._qa], d.qvel[self._va])  # (copies)
 
     def write(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64]) -> None:
+        if self.data is None:
+            raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
         q_des = np.asarray(q_des, dtype=float)
         qd_des = np.asarray(qd_des, dtype=float)
         n = self._n
@@ -131,6 +135,8 @@ class MujocoPlant(Plant):
         self._set_ctrl()
 
     def advance(self, dt: float) -> None:
+        if self.data is None:
+            raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
         ns = self._substeps_of.get(dt)
         if ns is None:
             if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
