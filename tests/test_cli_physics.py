@@ -12,7 +12,7 @@ import pytest
 from rcmarm.cli import main
 from rcmarm.sim.log import load_run
 
-OFFSET = ["--offset", "0.02", "0.01", "-0.03"]  # the README's reach
+OFFSET = ["--offset", "0.02", "0.01", "-0.03", "0", "0", "0.3"]  # the README's main job
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
