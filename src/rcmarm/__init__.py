@@ -6,6 +6,7 @@ motion (RCM).
 >>> X = robot.pose(robot.home, "Link13")  # 4×4 pose in the base frame
 """
 
+from .drive import Arm as Arm
 from .exceptions import ArmDescriptionError as ArmDescriptionError
 from .exceptions import ConfigurationError as ConfigurationError
 from .exceptions import ControlError as ControlError

@@ -25,10 +25,11 @@ __all__ = ["require", "EXTRAS"]
 EXTRAS: dict[str, tuple[str, ...]] = {
     "viz": ("matplotlib", "pillow", "viser"),
     "qp": ("qpsolvers", "quadprog"),
+    "drive": ("ruckig", "pyzmq", "msgpack"),
 }
 
 # Top-level import names whose distribution (pip) name differs.
-_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib"}
+_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib", "zmq": "pyzmq"}
 
 
 @contextlib.contextmanager

@@ -81,3 +81,21 @@ class MissingDependencyError(RcmarmError, ImportError):
 class NotCompilable(ControlError):
     """A controller asked for the compiled core (``backend="fast"``) holds a part that has no
     compiled form (a user-defined task, mode or solver); the message names it."""
+
+
+class DriveError(RcmarmError, RuntimeError):
+    """Driving an arm failed: a command the arm cannot take now (not started, disabled), a
+    move that cannot be planned, a lost connection to a server."""
+
+
+class ArmDisabled(DriveError):
+    """A motion command sent to a disabled arm (:meth:`rcmarm.Arm.enable` it first)."""
+
+
+class RemoteError(DriveError):
+    """An error raised on an rcmarm server, of a type the client does not know; ``kind`` is
+    its type name there."""
+
+    def __init__(self, message: str, kind: str = ""):
+        super().__init__(message)
+        self.kind = kind
