@@ -7,6 +7,8 @@ motion (RCM).
 """
 
 from .drive import Arm as Arm
+from .drive import Server as Server
+from .drive import connect as connect
 from .exceptions import ArmDescriptionError as ArmDescriptionError
 from .exceptions import ConfigurationError as ConfigurationError
 from .exceptions import ControlError as ControlError

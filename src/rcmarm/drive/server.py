@@ -1,0 +1,246 @@
+"""The arm server: one or more :class:`~rcmarm.Arm` objects behind a ZeroMQ ROUTER socket.
+
+``rcmarm serve`` runs one; :func:`rcmarm.connect` talks to it (docs/drive.md has the messages).
+Every request gets a reply — an error reply for a malformed message, an unknown arm or
+command, bad arguments or a refused command — and nothing a client sends stops the server or an
+arm's loop. A client that disappears leaves its arm holding: a stopped ``servo_*`` stream is
+held by the arm's own watchdog (``stream_timeout``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import threading
+from collections import OrderedDict
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from .._optional import require
+from ..exceptions import RcmarmError
+from .arm import Arm
+from .moves import MoveHandle
+from .protocol import (
+    ARM_COMMANDS,
+    MAX_MESSAGE_BYTES,
+    SERVER_COMMANDS,
+    VERSION,
+    ProtocolError,
+    pack,
+    unpack,
+)
+
+__all__ = ["Server", "DEFAULT_ADDRESS"]
+
+log = logging.getLogger(__name__)
+
+#: Where a server binds unless told otherwise: loopback only (no other host can reach it).
+DEFAULT_ADDRESS = "tcp://127.0.0.1:5555"
+
+# Move handles kept for move_status / move_cancel: the newest ones (a client polls its own).
+_MAX_HANDLES = 4096
+
+
+def _zmq():
+    with require("drive", "the arm server", needs="pyzmq"):
+        import zmq
+    return zmq
+
+
+class Server:
+    """Serve ``arms`` (an :class:`Arm`, a list of them, or a mapping name -> Arm) at
+    ``address`` (``tcp://HOST:PORT``; port 0 picks a free one: see :attr:`address`).
+
+    ``start()`` binds and serves in a background thread (also started arms that are not);
+    ``serve_forever()`` serves in the calling thread until :meth:`stop`; a context manager.
+    """
+
+    def __init__(self, arms: Arm | Iterable[Arm] | Mapping[str, Arm],
+                 address: str = DEFAULT_ADDRESS):
+        if isinstance(arms, Arm):
+            arms = [arms]
+        if isinstance(arms, Mapping):
+            table = dict(arms)
+        else:
+            table = {}
+            for a in arms:
+                if a.name in table:
+                    raise RcmarmError(f"two arms are named {a.name!r}: give each its own name")
+                table[a.name] = a
+        if not table:
+            raise RcmarmError("a server needs at least one arm")
+        self.arms: dict[str, Arm] = table
+        self.requested_address = address
+        self.address = address
+        self._zmq = _zmq()
+        self._ctx = self._zmq.Context()
+        self._sock: Any = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._handles: OrderedDict[int, MoveHandle] = OrderedDict()
+        self._ids = itertools.count(1)
+        #: Requests answered, and those answered with an error.
+        self.requests = 0
+        self.errors = 0
+
+    def bind(self) -> str:
+        """Bind the socket (and start the arms that are not started); the bound address."""
+        if self._sock is not None:
+            return self.address
+        zmq = self._zmq
+        s = self._ctx.socket(zmq.ROUTER)
+        s.setsockopt(zmq.LINGER, 0)
+        s.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES)
+        s.setsockopt(zmq.ROUTER_MANDATORY, 0)  # a reply to a vanished client is dropped
+        try:
+            s.bind(self.requested_address)
+        except zmq.ZMQError as e:
+            s.close()
+            raise RcmarmError(f"cannot serve at {self.requested_address}: {e}") from None
+        self._sock = s
+        self.address = s.getsockopt_string(zmq.LAST_ENDPOINT)
+        for a in self.arms.values():
+            if not a.running:
+                a.start()
+        return self.address
+
+    def start(self) -> Server:
+        self.bind()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self.serve_forever, name="rcmarm-server",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def serve_forever(self) -> None:
+        """Answer requests until :meth:`stop` (polls every 50 ms for it)."""
+        zmq = self._zmq
+        self.bind()
+        sock = self._sock
+        poller = zmq.Poller()
+        poller.register(sock, zmq.POLLIN)
+        while not self._stop.is_set():
+            if not poller.poll(50):
+                continue
+            while True:
+                try:
+                    frames = sock.recv_multipart(zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                reply = self._answer(frames[1:])
+                try:
+                    sock.send_multipart([frames[0], reply], zmq.NOBLOCK)
+                except zmq.ZMQError:  # the client is gone or not reading: drop the reply
+                    pass
+
+    def stop(self, arms: bool = True) -> None:
+        """Stop serving (and the arms, unless ``arms=False``); close the socket."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._sock is not None:
+            self._sock.close(0)
+            self._sock = None
+        if arms:
+            for a in self.arms.values():
+                a.stop()
+
+    def close(self) -> None:
+        self.stop()
+        self._ctx.term()
+
+    def __enter__(self) -> Server:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ requests
+    def _answer(self, frames: list[bytes]) -> bytes:
+        rid = None
+        try:
+            if len(frames) != 1:
+                raise ProtocolError(f"a request is one frame, got {len(frames)}")
+            msg = unpack(frames[0])
+            if not isinstance(msg, dict):
+                raise ProtocolError("a request is a map with id, arm, cmd, args")
+            rid = msg.get("id")
+            if rid is not None and (not isinstance(rid, int) or isinstance(rid, bool)):
+                rid = None
+                raise ProtocolError("id must be an integer")
+            result = self._dispatch(msg)
+            self.requests += 1
+            return pack({"id": rid, "ok": True, "result": result})
+        except Exception as e:  # noqa: BLE001 - every request gets a reply; nothing stops us
+            self.requests += 1
+            self.errors += 1
+            kind = type(e).__name__ if isinstance(e, RcmarmError) else \
+                "BadRequest"
+            if kind == "BadRequest":
+                log.debug("request failed", exc_info=True)
+            return pack({"id": rid, "ok": False,
+                         "error": {"type": kind, "message": str(e)[:2000]}})
+
+    def _dispatch(self, msg: dict) -> Any:
+        cmd, args, name = msg.get("cmd"), msg.get("args", []), msg.get("arm", "")
+        if not isinstance(cmd, str):
+            raise ProtocolError("cmd must be a string")
+        if not isinstance(args, list):
+            raise ProtocolError("args must be a list")
+        if name in ("", None):
+            if cmd not in SERVER_COMMANDS:
+                raise ProtocolError(f"unknown server command {cmd!r}; valid: "
+                                    f"{', '.join(SERVER_COMMANDS)}")
+            if cmd == "ping":
+                return {"version": VERSION, "arms": list(self.arms)}
+            return list(self.arms)
+        if not isinstance(name, str) or name not in self.arms:
+            raise ProtocolError(f"unknown arm {name!r}; this server has: "
+                                f"{', '.join(self.arms)}")
+        spec = ARM_COMMANDS.get(cmd)
+        if spec is None:
+            raise ProtocolError(f"unknown command {cmd!r}; valid: {', '.join(ARM_COMMANDS)}")
+        if len(args) != spec[0]:
+            raise ProtocolError(f"{cmd} takes {spec[0]} argument(s), got {len(args)}")
+        arm = self.arms[name]
+        if cmd == "info":
+            return _info(arm)
+        if cmd == "measured_js":
+            return arm.measured_js()._asdict()
+        if cmd == "timing_stats":
+            return arm.timing_stats().as_dict()
+        if cmd in ("move_status", "move_cancel"):
+            h = self._handles.get(args[0]) if isinstance(args[0], int) else None
+            if h is None:
+                raise ProtocolError(f"no move {args[0]!r} on this server")
+            if cmd == "move_cancel":
+                h.cancel()
+                return None
+            return {"status": h.status, "reason": h.reason, "busy": h.is_busy(),
+                    "duration": h.duration}
+        if cmd.startswith("jaw."):
+            if arm.jaw is None:
+                raise ProtocolError(f"arm {name!r} has no gripper")
+            result = getattr(arm.jaw, cmd[4:])(*args)
+        else:
+            result = getattr(arm, cmd)(*args)
+        if isinstance(result, MoveHandle):
+            return self._keep(result)
+        return result
+
+    def _keep(self, h: MoveHandle) -> int:
+        i = next(self._ids)
+        self._handles[i] = h
+        while len(self._handles) > _MAX_HANDLES:
+            self._handles.popitem(last=False)
+        return i
+
+
+def _info(arm: Arm) -> dict:
+    idx = arm._idx
+    return {"name": arm.name, "robot": arm.robot.name, "joint_names": list(arm.joint_names),
+            "jaw_joint_names": list(arm.jaw.joint_names) if arm.jaw else [],
+            "lower": arm.robot.lower[idx], "upper": arm.robot.upper[idx],
+            "velocity_limit": arm.velocity_limit, "rate": arm.rate,
+            "mode": arm.controller.name, "enabled": arm.enabled, "plant": arm.plant.name}
