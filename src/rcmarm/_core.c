@@ -1469,6 +1469,65 @@ static int angular_velocity(const StepperObject *s, const double *rv, double *w)
     return sat_zone(rv, s->theta_eps, s->n_r, s->w_max, s->dt, w);
 }
 
+/* control/twist.py with_feedforward: the reference's velocity ff (3) added to the proportional
+ * term t (3), then saturated at limit along the sum (v_max or w_max): t <- ff + t, scaled to
+ * |t| <= limit with its direction kept. */
+static void add_feedforward(double *t, const double *ff, double limit)
+{
+    for (int i = 0; i < 3; ++i)
+        t[i] = t[i] + ff[i];
+    const double d = norm3(t);
+    if (d > limit) {
+        const double f = limit / d;
+        for (int i = 0; i < 3; ++i)
+            t[i] = t[i] * f;
+    }
+}
+
+/* Does a feedforward twist move the reference (a nonzero component)? */
+static int ff_moves(const double *ff)
+{
+    for (int i = 0; i < 6; ++i)
+        if (ff[i] != 0.0)
+            return 1;
+    return 0;
+}
+
+/* An optional feedforward twist (6: [v; w], base frame): 0 for None (ff untouched), 1 when read
+ * (any value, zeros included), -1 with ControlError (not 6 finite numbers). */
+static int read_feedforward(PyObject *obj, double *ff)
+{
+    if (obj == Py_None)
+        return 0;
+    PyArrayObject *a = (PyArrayObject *)PyArray_FROMANY(obj, NPY_DOUBLE, 0, 0,
+                                                        NPY_ARRAY_ALIGNED | NPY_ARRAY_FORCECAST);
+    if (!a) {
+        if (PyErr_ExceptionMatches(PyExc_TypeError) ||
+            PyErr_ExceptionMatches(PyExc_ValueError)) {
+            PyErr_Clear();
+            PyErr_Format(ControlError, "feedforward must be a twist of 6 numbers [v; w], got %R",
+                         obj);
+        }
+        return -1;
+    }
+    if (PyArray_NDIM(a) != 1 || PyArray_DIM(a, 0) != 6) {
+        Py_DECREF(a);
+        PyErr_SetString(ControlError, "feedforward must be a twist of 6 numbers [v; w]");
+        return -1;
+    }
+    int bad = 0;
+    for (int i = 0; i < 6; ++i) {
+        ff[i] = *(double *)PyArray_GETPTR1(a, i);
+        bad |= !isfinite(ff[i]);
+    }
+    Py_DECREF(a);
+    if (bad) {
+        PyErr_SetString(ControlError, "feedforward twist holds NaN or inf");
+        return -1;
+    }
+    return 1;
+}
+
 /* ---------------------------------------------------------------- damped least squares */
 
 /*
@@ -1942,8 +2001,8 @@ static PyArrayObject *out_or_new(PyObject *const *args, Py_ssize_t nargs, int i,
  */
 static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs < 2 || nargs > 5) {
-        PyErr_SetString(PyExc_TypeError, "step(q, X_ref[, q_next, qd, twist])");
+    if (nargs < 2 || nargs > 6) {
+        PyErr_SetString(PyExc_TypeError, "step(q, X_ref[, q_next, qd, twist, feedforward])");
         return NULL;
     }
     ModelObject *m = self->model;
@@ -1960,8 +2019,11 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
     double *qa = vl + k, *tmp = qa + k;
     int *act = (int *)(tmp + k); /* k ints fit in k doubles */
     double *dwork = tmp + 2 * k;  /* max(6, k) * 6 for the SVD */
-    double Xr[16];
+    double Xr[16], ff[6];
     if (read_q(m, args[0], q) < 0 || read_target(args[1], Xr) < 0)
+        return NULL;
+    const int has_ff = nargs > 5 ? read_feedforward(args[5], ff) : 0;
+    if (has_ff < 0)
         return NULL;
     PyArrayObject *o_qn = out_or_new(args, nargs, 2, n);
     PyArrayObject *o_qd = o_qn ? out_or_new(args, nargs, 3, n) : NULL;
@@ -1995,6 +2057,10 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
         log_so3(Re, rv);
         linear_velocity(self, pe, v);
         angular_velocity(self, rv, w);
+        if (has_ff) { /* the reference's velocity, then the saturation along the sum */
+            add_feedforward(v, ff, self->v_max);
+            add_feedforward(w, ff + 3, self->w_max);
+        }
         for (int i = 0; i < 3; ++i)
             tw[i] = v[i], tw[3 + i] = w[i];
         for (int r = 0; r < 6; ++r)
@@ -2040,6 +2106,10 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
         }
         linear_velocity(self, pe, v);
         angular_velocity(self, rv, w);
+        if (has_ff) {
+            add_feedforward(v, ff, self->v_max);
+            add_feedforward(w, ff + 3, self->w_max);
+        }
         for (int i = 0; i < 3; ++i)
             tw[i] = v[i];
         tw[3] = dot3(E, w);
@@ -2059,9 +2129,10 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
     double smin, lam, scale = 1.0;
     int status;
     PyObject *blocked = NULL;
-    if (perr < self->p_eps && oerr < self->theta_eps) {
+    if (perr < self->p_eps && oerr < self->theta_eps && !(has_ff && ff_moves(ff))) {
         /* Converged: inside p_eps and theta_eps, nothing else (a twist that underflowed to 0
-         * is no convergence): report sigma_min and lambda, do not move. */
+         * is no convergence), and no feedforward that moves the reference: report sigma_min
+         * and lambda, do not move. */
         dls_solve(self->sigma0, self->lambda_max, Jt, rows, k, k, tw, qd, &smin, &lam, dwork);
         memcpy(q_next, q, sizeof(double) * (size_t)n);
         memset(qd_full, 0, sizeof(double) * (size_t)n);
@@ -2222,8 +2293,8 @@ build:
 
 static PyMethodDef Stepper_methods[] = {
     {"step", (PyCFunction)(void (*)(void))Stepper_step, METH_FASTCALL,
-     "step(q, X_ref[, q_next, qd, twist]) -> (q_next, qd, twist, status, position_error, "
-     "orientation_error, sigma_min, damping, scale, blocked)"},
+     "step(q, X_ref[, q_next, qd, twist, feedforward]) -> (q_next, qd, twist, status, "
+     "position_error, orientation_error, sigma_min, damping, scale, blocked)"},
     {NULL, NULL, 0, NULL}};
 
 static PyTypeObject StepperType = {
@@ -3002,6 +3073,7 @@ typedef struct {
 typedef struct {
     const double *q, *Xr, *T;    /* q (n), the target (4 x 4 row-major), poses by slot */
     const double *lower, *upper; /* the effective position limits (depth bound included) */
+    const double *ff;            /* the target's feedforward twist (6), or NULL */
 } StepCtx;
 
 /* The saturated twist t (6) of eqs. 16-20 of the pose T (a slot: R row-major, then p) toward the
@@ -3110,6 +3182,10 @@ static void run_pose(const StackObject *s, TsTask *k, const StepCtx *c)
     double pe[3], rv[3];
     const double *X = k->nf ? k->f : c->Xr;
     k->met = pose_twist(s, c->T + 12 * s->jr[k->jac].slot, X, k->t, pe, rv);
+    if (!k->nf && c->ff) { /* follows the controller's target: its velocity is added */
+        add_feedforward(k->t, c->ff, s->v_max);
+        add_feedforward(k->t + 3, c->ff + 3, s->w_max);
+    }
     k->J = s->jr[k->jac].J;
 }
 
@@ -3137,6 +3213,8 @@ static void run_position(const StackObject *s, TsTask *k, const StepCtx *c)
         pe[i] = ref - p[i];
     }
     k->met = sat_zone(pe, s->p_eps, s->n_t, s->v_max, s->dt, k->t);
+    if (!k->ip[2] && c->ff)
+        add_feedforward(k->t, c->ff, s->v_max);
     k->J = s->jr[k->jac].J;
 }
 
@@ -3161,6 +3239,8 @@ static void run_orientation(const StackObject *s, TsTask *k, const StepCtx *c)
         }
     log_so3(Re, rv);
     k->met = sat_zone(rv, s->theta_eps, s->n_r, s->w_max, s->dt, k->t);
+    if (!k->nf && c->ff)
+        add_feedforward(k->t, c->ff + 3, s->w_max);
     k->J = s->jr[k->jac].J + 3 * s->n;
 }
 
@@ -3932,8 +4012,8 @@ static double task_residual(const TsTask *k, int n, const double *qd)
  */
 static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 2) {
-        PyErr_SetString(PyExc_TypeError, "step(q, X_ref) takes 2 arguments");
+    if (nargs != 2 && nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "step(q, X_ref[, feedforward]) takes 2 or 3 arguments");
         return NULL;
     }
     ModelObject *m = self->model;
@@ -3947,9 +4027,13 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     double *T = self->scr + tp_work_size(n, self->M), *q = T + 12 * self->plan.nfr, *ts = q + n,
            *tc = ts + n, *lower = tc + n, *lb = lower + n, *ub = lb + n;
     const double *upper = self->upper;
-    double Xr[16];
+    double Xr[16], ff[6];
     if (read_q(m, args[0], q) < 0 || read_target(args[1], Xr) < 0)
         return NULL;
+    const int has_ff = nargs > 2 ? read_feedforward(args[2], ff) : 0;
+    if (has_ff < 0)
+        return NULL;
+    const int ff_on = has_ff && ff_moves(ff);
     npy_intp dn[1] = {n}, d6[1] = {6};
     PyArrayObject *o_qn = (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE);
     PyArrayObject *o_qd = o_qn ? (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE) : NULL;
@@ -4000,11 +4084,15 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         if (bnd > lower[self->ins])
             lower[self->ins] = bnd;
     }
-    const StepCtx ctx = {q, Xr, T, lower, upper};
+    const StepCtx ctx = {q, Xr, T, lower, upper, has_ff ? ff : NULL};
 
     /* The end effector's twist and errors (the StepResult's). */
     double pe[3], rv[3];
     pose_twist(self, T + 12 * self->s_eef, Xr, tw, pe, rv);
+    if (has_ff) {
+        add_feedforward(tw, ff, self->v_max);
+        add_feedforward(tw + 3, ff + 3, self->w_max);
+    }
     const double perr = norm3(pe), oerr = norm3(rv);
 
     /* The tasks: each level's J and t; the bounds, intersected (and JointLimits()). */
@@ -4060,7 +4148,8 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         else
             tp_dec(&self->sol, &w, Jr, 3, NULL, n, self->sigma_rcond, w.sigr, w.Ur, w.Vr, &dr);
     }
-    const int converged = ntrack > 0 && nmet == ntrack;
+    /* A reference that moves (a nonzero feedforward) is followed, never "converged". */
+    const int converged = ntrack > 0 && nmet == ntrack && !ff_on;
     double sigma_min = 0.0;
     if (converged || self->sigma_level < 0) {
         const double *Je = self->jr[self->jr_eef].J;
@@ -4337,7 +4426,8 @@ static PyMethodDef SS_methods[] = {
     {"get_state", (PyCFunction)SS_get_state, METH_O,
      "get_state(k): task k's state now (the rcm task's incision point), or None."},
     {"step", (PyCFunction)(void (*)(void))SS_step, METH_FASTCALL,
-     "step(q, X_ref) -> StepResult: one task-priority control step (sns), reports included."},
+     "step(q, X_ref[, feedforward]) -> StepResult: one task-priority control step (sns), "
+     "reports included."},
     {"set_state", (PyCFunction)(void (*)(void))SS_set_state, METH_FASTCALL,
      "set_state(k, state): the run's state of task k (the rcm task's incision point (3,); "
      "None: the RCM point at the next step)."},

@@ -93,6 +93,7 @@ class Stepper:
         q_next: NDArray[np.float64] | None = None,
         qd: NDArray[np.float64] | None = None,
         twist: NDArray[np.float64] | None = None,
+        feedforward: ArrayLike | None = None,
         /,
     ) -> tuple[
         NDArray[np.float64],
@@ -138,8 +139,10 @@ class StackStep:
     @property
     def restarts(self) -> int:
         """New runs started by the external-change watch."""
-    def step(self, q: ArrayLike, X_ref: ArrayLike, /) -> Any:
-        """One control step: a StepResult (the records' class)."""
+    def step(self, q: ArrayLike, X_ref: ArrayLike, feedforward: ArrayLike | None = None, /
+             ) -> Any:
+        """One control step: a StepResult (the records' class); ``feedforward`` the target's
+        twist (6,) [v; w] added to the tasks that follow the target."""
     def set_state(self, k: int, state: ArrayLike | None, /) -> None:
         """Task k's run state (the rcm task's incision point (3,); None: taken at the next
         step)."""

@@ -8,6 +8,7 @@ joint set-point. :class:`~rcmarm.control.ResolvedRates` (the document's modes, e
     ctrl.reset(robot, q)                       # start of a run (stateful tasks capture q)
     X_ref = ctrl.check_target(robot, q, X_ref) # TargetRefused / ControlError, or the pose
     step = ctrl.step(robot, q, X_ref)          # StepResult: q_des, rates, status, reports
+    step = ctrl.step(robot, q, X_ref, feedforward=twist)  # a moving reference: its velocity
 
 The safety rules are written once, here: the target's form (:func:`validate_pose`), the
 clearance of a tip target from the RCM point *at the current q* (:func:`check_clearance`), the
@@ -36,7 +37,7 @@ if TYPE_CHECKING:
 __all__ = ["Controller", "Controls", "StepResult", "STEP_STATUSES", "BACKENDS",
            "SlowPathWarning",
            "validate_pose",
-           "target_array", "check_clearance", "joint_bounds", "rcm_point"]
+           "target_array", "feedforward_array", "check_clearance", "joint_bounds", "rcm_point"]
 
 #: Per-step statuses: ``converged`` (inside p_eps and θ_eps: no motion), ``moving``,
 #: ``limited`` (the step was scaled down by a joint velocity or position limit),
@@ -140,8 +141,17 @@ class Controller(ABC):
         return X
 
     @abstractmethod
-    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
-        """One control period from ``q`` (n,) toward ``X_ref`` (4, 4), base frame."""
+    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike, *,
+             feedforward: ArrayLike | None = None) -> StepResult:
+        """One control period from ``q`` (n,) toward ``X_ref`` (4, 4), base frame.
+
+        ``feedforward``: the reference's velocity, a twist (6,) ``[v; ω]`` [m/s, rad/s] of the
+        driven frame in the base frame (``v`` the velocity of the reference frame's origin),
+        or None. It is added to the proportional term of every part that follows the target
+        (``t = feedforward + sat(error)``), then the sum is saturated at v_max / ω_max along
+        its direction and the usual joint limits apply; a step with a nonzero feedforward is
+        never ``converged`` (the reference moves). Malformed: :class:`ControlError`.
+        """
 
 
 # ---------------------------------------------------------------- shared safety functions
@@ -157,6 +167,24 @@ def target_array(X_ref: ArrayLike) -> NDArray[np.float64]:
     if not np.isfinite(X).all():
         raise ControlError("target pose holds NaN or inf")
     return X
+
+
+def feedforward_array(ff: ArrayLike | None) -> NDArray[np.float64] | None:
+    """A feedforward twist as a finite (6,) float array, None for None; else
+    :class:`ControlError` (the compiled steps' read_feedforward checks the same)."""
+    if ff is None:
+        return None
+    try:
+        a = np.asarray(ff, dtype=float)
+    except (TypeError, ValueError):
+        raise ControlError(f"feedforward must be a twist of 6 numbers [v; w], got {ff!r}"
+                           ) from None
+    if a.shape != (6,):
+        raise ControlError(f"feedforward must be a twist of 6 numbers [v; w], got shape "
+                           f"{a.shape}")
+    if not np.isfinite(a).all():
+        raise ControlError("feedforward twist holds NaN or inf")
+    return a
 
 
 def validate_pose(X_ref: ArrayLike) -> NDArray[np.float64]:

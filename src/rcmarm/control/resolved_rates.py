@@ -18,6 +18,7 @@ from .controller import (
     SlowPathWarning,
     StepResult,
     _check_backend,
+    feedforward_array,
     joint_bounds,
     target_array,
 )
@@ -103,20 +104,28 @@ class ResolvedRates(Controller):
         return self.mode.frame(robot)
 
     # ---------------------------------------------------------------- the step
-    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
+    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike, *,
+             feedforward: ArrayLike | None = None) -> StepResult:
         """One control period: pose error → twist → joint rates → limits → q_des (eq. 23).
 
         ``q`` (n,) is the current configuration, ``X_ref`` (4, 4) the target pose of the
         mode's frame in the base frame (its rotation and the RCM clearance are not validated
         here: see :meth:`check_target`; a target that is not 4×4 or holds NaN/inf raises
-        :class:`ControlError`).
+        :class:`ControlError`). ``feedforward`` (6,) ``[v; ω]``: the target's velocity, base
+        frame, added to the proportional twist of each part then saturated at v_max / ω_max
+        along the sum (:meth:`Controller.step`); with a nonzero one the step is never
+        ``converged``.
         """
         c = self._fast_cache  # reset when mode, solver, params or backend are assigned
         if c is None or c[0] is not robot or c[1] is not compiled_model(robot):
             c = self._fast_cache = self._build_stepper(robot)
         if c[2] is None:
-            return self._step_reference(robot, q, X_ref)
-        qn, qd, t, code, pe, oe, smin, lam, scale, blocked = c[2].step(q, X_ref)
+            return self._step_reference(robot, q, X_ref, feedforward=feedforward)
+        if feedforward is None:
+            out = c[2].step(q, X_ref)
+        else:
+            out = c[2].step(q, X_ref, None, None, None, feedforward)
+        qn, qd, t, code, pe, oe, smin, lam, scale, blocked = out
         return StepResult(qn, qd, t, STEP_STATUSES[code], pe, oe, smin, lam, scale, blocked)
 
     def _build_stepper(self, robot: Robot) -> tuple:
@@ -158,17 +167,30 @@ class ResolvedRates(Controller):
             arm.insertion_axis, arm.roll_axis)
         return (robot, model, stepper)
 
-    def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
+    def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike, *,
+                        feedforward: ArrayLike | None = None) -> StepResult:
         """:meth:`step` in numpy: any mode and solver; the definition the compiled step is
         tested against."""
         q = robot.check_q(q)
         X_ref = target_array(X_ref)
+        ff = feedforward_array(feedforward)
         prm = self.params
         X = robot.fk(q)
-        task = self.mode.task(robot, X, X_ref, prm)
+        if ff is None:
+            task = self.mode.task(robot, X, X_ref, prm)
+        else:
+            try:
+                task = self.mode.task(robot, X, X_ref, prm, feedforward=ff)
+            except TypeError as e:
+                if "feedforward" not in str(e):
+                    raise
+                raise ControlError(f"the mode {self.mode!r} takes no feedforward (its task() "
+                                   "has no feedforward argument)") from None
         n = robot.n
-        # Converged means inside p_eps and theta_eps, nothing else (eqs. 17, 19).
-        if task.position_error < prm.p_eps and task.orientation_error < prm.theta_eps:
+        # Converged means inside p_eps and theta_eps, nothing else (eqs. 17, 19), and a
+        # reference that does not move (no nonzero feedforward).
+        if (task.position_error < prm.p_eps and task.orientation_error < prm.theta_eps
+                and (ff is None or not ff.any())):
             s = self.solver.solve(task.J, task.t)
             return StepResult(q.copy(), np.zeros(n), task.t, "converged", task.position_error,
                               task.orientation_error, s.sigma_min, s.damping)

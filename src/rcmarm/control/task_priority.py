@@ -28,6 +28,7 @@ from .controller import (
     SlowPathWarning,
     StepResult,
     _check_backend,
+    feedforward_array,
     joint_bounds,
     target_array,
 )
@@ -243,7 +244,8 @@ class TaskPriority(Controller):
         return None
 
     # ---------------------------------------------------------------- the step
-    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
+    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike, *,
+             feedforward: ArrayLike | None = None) -> StepResult:
         """One control period: tasks → prioritized joint rates within the limits → q_des.
 
         ``q`` (n,) the measured configuration, ``X_ref`` (4, 4) the end-effector target in
@@ -253,7 +255,11 @@ class TaskPriority(Controller):
         ``orientation_error`` are the end effector's (eqs. 16–20); ``sigma_min`` is the
         smallest singular value of the end-effector Jacobian projected into the null space of
         the RCM task (of the plain Jacobian without an RCM task); ``scale`` the smallest task
-        scale; ``tasks`` one :class:`TaskReport` per task.
+        scale; ``tasks`` one :class:`TaskReport` per task. ``feedforward`` (6,) ``[v; ω]``:
+        the target's velocity (base frame), added to the velocity of every task that follows
+        the controller's target (pose, rcm_pose: 6 rows; position: v; orientation: ω), each
+        part then saturated at v_max / ω_max; with a nonzero one the step is never
+        ``converged`` (:meth:`Controller.step`).
         """
         run = self._run
         if run is None or run.robot is not robot:
@@ -265,13 +271,13 @@ class TaskPriority(Controller):
             k = self._build_kernel(robot)
         kern = k[2]
         if kern is not None:  # the compiled step watches for an external change itself
-            st = kern.step(q, X_ref)
+            st = kern.step(q, X_ref) if feedforward is None else kern.step(q, X_ref, feedforward)
             if kern.restarts != run.restarts:  # it started a new run: take its states
                 self._sync_states(kern)
             return st
         if q is not run.q_out and self._jumped(q):
             self.reset(robot, q)
-        st = self._step_reference(robot, q, X_ref)
+        st = self._step_reference(robot, q, X_ref, feedforward=feedforward)
         # a copy: a caller that writes the next measurement into the same buffer is still seen
         run.q_in, run.q_out, run.qd = np.array(q, dtype=float), st.q, st.qd
         return st
@@ -335,10 +341,12 @@ class TaskPriority(Controller):
                 run.states[t.name] = kern.get_state(i)
         run.restarts = kern.restarts
 
-    def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
+    def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike, *,
+                        feedforward: ArrayLike | None = None) -> StepResult:
         """:meth:`step` in numpy: any stack and algorithm; the definition the compiled step is
         tested against."""
         q = robot.check_q(q)
+        ff = feedforward_array(feedforward)
         if self._run is None or self._run.robot is not robot:
             self.reset(robot, q)
         run = self._run
@@ -347,9 +355,10 @@ class TaskPriority(Controller):
         X = robot.fk(q)
         lower, upper = joint_bounds(robot, q, X, prm)
         X_ref = target_array(X_ref)
-        ctx = TaskContext(robot, q, X, prm, X_ref, lower, upper, run.states)
+        ctx = TaskContext(robot, q, X, prm, X_ref, lower, upper, run.states, ff)
         arm = ctx.arm
         t_eef, p_e, rv = ctx.twist(arm.eef_frame, X_ref)
+        t_eef = ctx.feedforward_twist(t_eef)
         perr, oerr = math.hypot(*p_e), math.hypot(*rv)
         n = robot.n
         idle = self.idle_joints(robot)
@@ -372,7 +381,8 @@ class TaskPriority(Controller):
         sigma_min = self._sigma_min(ctx, idle)
 
         tracking = [t for t in self._levels if t.tracks_target]
-        if tracking and all(t.reached(ctx) for t in tracking):
+        if (tracking and (ff is None or not ff.any())  # a moving reference is followed
+                and all(t.reached(ctx) for t in tracking)):
             reports = self._reports(terms, cons, np.zeros(n), None, 1.0)
             return StepResult(q.copy(), np.zeros(n), t_eef, "converged", perr, oerr,
                               sigma_min, 0.0, 1.0, (), reports)

@@ -10,7 +10,8 @@ from numpy.typing import NDArray
 from ..kinematics.so3 import log_so3
 from .params import ResolvedRatesParams
 
-__all__ = ["linear_velocity", "angular_velocity", "twist_from_poses"]
+__all__ = ["linear_velocity", "angular_velocity", "twist_from_poses", "with_feedforward",
+           "feedforward_twist"]
 
 
 def _norm3(v: NDArray[np.float64]) -> float:
@@ -72,3 +73,25 @@ def twist_from_poses(X_ref: NDArray[np.float64], X_cur: NDArray[np.float64],
     rotvec = log_so3(X_ref[:3, :3] @ X_cur[:3, :3].T)
     t = np.concatenate([linear_velocity(p_e, prm), angular_velocity(rotvec, prm)])
     return t, p_e, rotvec
+
+
+def with_feedforward(t: NDArray[np.float64], ff: NDArray[np.float64], limit: float
+                     ) -> NDArray[np.float64]:
+    """The reference's velocity ``ff`` (3,) added to the proportional term ``t`` (3,) of
+    eq. 17 or 19, then saturated along the sum: ``ff + t``, scaled down (direction kept) to
+    ``|ff + t| ≤ limit`` (v_max [m/s] or ω_max [rad/s]). A new array."""
+    v = t + ff
+    d = _norm3(v)
+    if d > limit:
+        v = v * (limit / d)
+    return v
+
+
+def feedforward_twist(t: NDArray[np.float64], ff: NDArray[np.float64] | None,
+                      prm: ResolvedRatesParams) -> NDArray[np.float64]:
+    """A 6-row twist ``[v; ω]`` with the feedforward ``ff`` (6,) (None: ``t`` unchanged):
+    ``[sat(v + ff_v, v_max); sat(ω + ff_ω, ω_max)]`` (:func:`with_feedforward`)."""
+    if ff is None:
+        return t
+    return np.concatenate([with_feedforward(t[:3], ff[:3], prm.v_max),
+                           with_feedforward(t[3:], ff[3:], prm.w_max)])

@@ -203,7 +203,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
              controller: Controller | None = None, max_time: float = 10.0,
              servo_tau: float | None = None, stall_window: float = 0.5,
              progress: Callable[[float], None] | None = None,
-             log_every: int = 1, jaw: float | ArrayLike | None = None) -> SimResult:
+             log_every: int = 1, jaw: float | ArrayLike | None = None,
+             feedforward: bool = True) -> SimResult:
     """Simulate the arm driven by a controller until it reaches the target.
 
     Args:
@@ -233,6 +234,14 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         jaw: a gripper command (:func:`rcmarm.control.gripper_step`): the arm's gripper joints
             move toward this value at their velocity limit while the controller drives the
             arm (None: they stay where they are; no controller ever moves them).
+        feedforward: on a trajectory, hand the controller the reference's velocity at each
+            step (``step(..., feedforward=twist)``): the target's ``velocity(t)`` when it
+            gives one (:class:`~rcmarm.sim.targets.Target`), else the finite difference of
+            the trajectory over the next period, ``(X(t + Δt) ⊖ X(t))/Δt``
+            (:meth:`Target.finite_difference`; the sample at t + Δt is the next step's
+            target, so it costs no extra call). It removes the proportional term's lag
+            ``n_t Δt v``. False: the proportional term alone (the controller's ``step`` is
+            then called without the keyword).
 
     End of a run (``SimResult.status``):
 
@@ -317,12 +326,22 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     last_pct = -1
     lower, upper = robot.lower, robot.upper
     step = ctrl.step
+    use_ff = traj and bool(feedforward)
+    X_next: NDArray[np.float64] | None = None  # the trajectory sampled one period ahead
     k = 0
     for k in range(n_steps + 1):
         t = k * prm.dt
         if traj:
-            X_ref = tgt.at(t, 0)
-        st = step(robot, q, X_ref)
+            X_ref = tgt.at(t, 0) if X_next is None else X_next
+        if use_ff:
+            if tgt.velocity is not None:
+                ff = tgt.twist(t)
+            else:
+                X_next = tgt.at((k + 1) * prm.dt, 0)
+                ff = Target.finite_difference(X_ref, X_next, prm.dt)
+            st = step(robot, q, X_ref, feedforward=ff)
+        else:
+            st = step(robot, q, X_ref)
         end = k == n_steps
         reached = False
         if not traj:

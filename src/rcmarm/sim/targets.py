@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import ControlError
+from ..kinematics.so3 import log_so3
 
 __all__ = ["Target", "as_target"]
 
@@ -16,11 +17,42 @@ __all__ = ["Target", "as_target"]
 @dataclass(frozen=True)
 class Target:
     """``kind`` is ``pose`` (one pose), ``waypoints`` (reached in turn) or ``trajectory``
-    (``fn(t) -> (4, 4)`` tracked for the whole run)."""
+    (``fn(t) -> (4, 4)`` tracked for the whole run).
+
+    A trajectory may give its velocity, ``velocity(t) -> (6,)``: the twist ``[v; ω]``
+    [m/s, rad/s] of the reference frame in the base frame at t (``v`` the velocity of its
+    origin, ``ω`` its angular velocity: ``Ṙ = [ω]× R``). ``simulate`` hands it to the
+    controller as the step's feedforward; without it, ``simulate`` uses the finite
+    difference of ``fn`` over the next period (:meth:`finite_difference`).
+    """
 
     kind: str
     poses: tuple[NDArray[np.float64], ...] = ()
     fn: Callable[[float], NDArray[np.float64]] | None = None
+    velocity: Callable[[float], NDArray[np.float64]] | None = None
+
+    def twist(self, t: float) -> NDArray[np.float64]:
+        """``velocity(t)`` as a finite (6,) float array, or :class:`ControlError`."""
+        assert self.velocity is not None
+        try:
+            v = np.asarray(self.velocity(t), dtype=float)
+        except (TypeError, ValueError):
+            v = np.zeros(0)
+        if v.shape != (6,) or not np.all(np.isfinite(v)):
+            raise ControlError(f"trajectory velocity returned a bad twist at t = {t:g} s "
+                               "(expected 6 finite numbers [v; w])")
+        return v
+
+    @staticmethod
+    def finite_difference(X0: NDArray[np.float64], X1: NDArray[np.float64], dt: float
+                          ) -> NDArray[np.float64]:
+        """The twist (6,) ``[v; ω]`` that takes pose ``X0`` to ``X1`` (4, 4) in ``dt`` [s]:
+        ``v = (p1 − p0)/dt``, ``ω = log(R1 R0ᵀ)/dt`` (base frame). As the feedforward of a
+        step toward X0 it is what the reference does during the next period, so a
+        trajectory sampled every period is followed without the lag of the proportional
+        term."""
+        return np.concatenate([(X1[:3, 3] - X0[:3, 3]) / dt,
+                               log_so3(X1[:3, :3] @ X0[:3, :3].T) / dt])
 
     def at(self, t: float, index: int) -> NDArray[np.float64]:
         if self.kind == "trajectory":

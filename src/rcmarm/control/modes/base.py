@@ -13,7 +13,7 @@ from ...exceptions import ArmDescriptionError
 from ...kinematics.jacobian import frame_jacobian as _frame_jacobian
 from ..controller import Controls
 from ..params import ResolvedRatesParams
-from ..twist import angular_velocity, twist_from_poses
+from ..twist import angular_velocity, feedforward_twist, twist_from_poses, with_feedforward
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -53,8 +53,12 @@ class ControlMode(ABC):
 
     @abstractmethod
     def task(self, robot: Robot, X: NDArray[np.float64], X_ref: NDArray[np.float64],
-             prm: ResolvedRatesParams) -> ModeTask:
-        """The task at poses ``X`` (n_frames, 4, 4) for the target pose ``X_ref`` (4, 4)."""
+             prm: ResolvedRatesParams, feedforward: NDArray[np.float64] | None = None
+             ) -> ModeTask:
+        """The task at poses ``X`` (n_frames, 4, 4) for the target pose ``X_ref`` (4, 4);
+        ``feedforward`` (6,) ``[v; ω]`` the target's velocity (base frame), added to the
+        proportional twist then saturated (:func:`~rcmarm.control.twist.with_feedforward`).
+        A mode whose ``task`` takes no ``feedforward`` still runs without one."""
 
     def controls(self, robot: Robot) -> Controls:
         """What the mode drives to the target (default: the frame's full pose)."""
@@ -66,13 +70,16 @@ class ControlMode(ABC):
 
     @staticmethod
     def pose_task(robot: Robot, X: NDArray[np.float64], X_ref: NDArray[np.float64],
-                  prm: ResolvedRatesParams, frame: int, joints: tuple[int, ...]) -> ModeTask:
+                  prm: ResolvedRatesParams, frame: int, joints: tuple[int, ...],
+                  feedforward: NDArray[np.float64] | None = None) -> ModeTask:
         """The end effector's task over ``joints``: its full pose (eqs. 16–20) with six joints
         or more; with four or five (an endoscope arm: yaw, pitch, insertion, roll), the
         position and the roll about the instrument axis z, rows ``[v; zᵀω]``, the other
         orientation components free; with three, the position only. The task's errors are
-        those of the controlled components."""
+        those of the controlled components. ``feedforward`` (6,) is added to the twist of
+        the controlled components (each part then saturated at v_max / ω_max)."""
         t, p_e, rv = twist_from_poses(X_ref, X[frame], prm)
+        t = feedforward_twist(t, feedforward, prm)
         J = ControlMode.frame_jacobian(robot, X, frame, joints)  # J_rcm, J_all (eqs. 13-14)
         if len(joints) >= 6:
             return ModeTask(J, t, math.hypot(*p_e), math.hypot(*rv))  # no overflow (1e200 m)
@@ -82,6 +89,8 @@ class ControlMode(ABC):
         z = arm.instrument_lines(X)[1]  # the instrument (scope) axis, base frame
         e_roll = float(rv @ z)  # the rotation error about it [rad]
         w = angular_velocity(e_roll * z, prm)  # eq. 19 on that component
+        if feedforward is not None:  # the reference's roll rate about z
+            w = with_feedforward(w, (feedforward[3:] @ z) * z, prm.w_max)
         return ModeTask(np.vstack([J[:3], z @ J[3:]]), np.concatenate([t[:3], [w @ z]]),
                         math.hypot(*p_e), abs(e_roll))
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from ... import _core
 from ..controller import Controls
-from ..twist import angular_velocity, linear_velocity
+from ..twist import angular_velocity, linear_velocity, with_feedforward
 from .base import ControlMode, ModeTask
 
 
@@ -35,7 +35,7 @@ class Cartesian5(ControlMode):
     def frame(self, robot):
         return self._arm(robot).rcm_frame
 
-    def task(self, robot, X, X_ref, prm):
+    def task(self, robot, X, X_ref, prm, feedforward=None):
         arm = self._arm(robot)
         X_rcm, X_car = X[arm.rcm_frame], X[arm.car_frame]
         z = X_car[:3, :3] @ arm.roll_axis  # roll axis, base frame
@@ -51,6 +51,9 @@ class Cartesian5(ControlMode):
             rv = np.zeros(3)
         p_e = X_ref[:3, 3] - X_rcm[:3, 3]
         v, w = linear_velocity(p_e, prm), angular_velocity(rv, prm)
+        if feedforward is not None:  # the RCM frame's velocity; ω then projected as w is
+            v = with_feedforward(v, feedforward[:3], prm.v_max)
+            w = with_feedforward(w, feedforward[3:], prm.w_max)
         # J_car5 (eq. 7) moved from p_car to the RCM point; the angular rows projected on the
         # plane normal to the roll axis (the rates that tilt it).
         J = self.frame_jacobian(robot, X, arm.rcm_frame, self.joints(robot))

@@ -15,8 +15,9 @@ class Spherical(ControlMode):
     def frame(self, robot):
         return self._arm(robot).eef_frame
 
-    def task(self, robot, X, X_ref, prm):
-        return self.pose_task(robot, X, X_ref, prm, self.frame(robot), self.joints(robot))
+    def task(self, robot, X, X_ref, prm, feedforward=None):
+        return self.pose_task(robot, X, X_ref, prm, self.frame(robot), self.joints(robot),
+                              feedforward)
 
     def controls(self, robot):
         return self.pose_controls(robot, self.joints(robot))

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from ...exceptions import ArmDescriptionError, ControlError
 from ...kinematics import jacobian as _jac
 from ..params import ResolvedRatesParams
-from ..twist import twist_from_poses
+from ..twist import feedforward_twist, twist_from_poses
 
 if TYPE_CHECKING:
     from ...model.arm import RcmArm
@@ -60,14 +60,19 @@ class TaskContext:
             and the minimum insertion depth).
         states: the run's state of each task by name (:meth:`Task.prepare`), held by the
             controller; read with :meth:`state`.
+        feedforward: the target's velocity (6,) ``[v; ω]`` [m/s, rad/s], base frame, or
+            None: the tasks that follow the controller's target add it to their velocity
+            (:meth:`feedforward_twist`).
     """
 
     def __init__(self, robot: Robot, q: NDArray[np.float64], X: NDArray[np.float64],
                  params: ResolvedRatesParams, X_ref: NDArray[np.float64] | None = None,
                  lower: NDArray[np.float64] | None = None,
                  upper: NDArray[np.float64] | None = None,
-                 states: Mapping[str, Any] | None = None):
+                 states: Mapping[str, Any] | None = None,
+                 feedforward: NDArray[np.float64] | None = None):
         self.robot = robot
+        self.feedforward = feedforward
         self.states = {} if states is None else states
         self.q = q
         self.X = X
@@ -116,6 +121,12 @@ class TaskContext:
             out = (X_ref, *twist_from_poses(X_ref, self.X[frame], self.params))
             self._twist[key] = out
         return out[1], out[2], out[3]
+
+    def feedforward_twist(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """A 6-row twist toward the controller's target with the step's feedforward added
+        (each part saturated at v_max / ω_max; :func:`~rcmarm.control.twist.feedforward_twist`);
+        ``t`` itself without one."""
+        return feedforward_twist(t, self.feedforward, self.params)
 
     def jacobian(self, frame: int, point: NDArray[np.float64] | None = None
                  ) -> NDArray[np.float64]:

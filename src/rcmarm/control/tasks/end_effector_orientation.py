@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import ControlError
 from ...kinematics.so3 import is_rotation, log_so3
-from ..twist import angular_velocity
+from ..twist import angular_velocity, with_feedforward
 from .end_effector_pose import _frame
 from .task import Task, _arm, _norm
 
@@ -67,8 +67,12 @@ class EndEffectorOrientation(Task):
         return ctx.jacobian(_frame(ctx, self.frame))[3:]
 
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
-        """Eq. 19's angular velocity (3,) [rad/s]."""
-        return angular_velocity(-self.error(ctx), ctx.params)
+        """Eq. 19's angular velocity (3,) [rad/s] (following the controller's target: with the
+        angular part of the step's feedforward, saturated at ω_max)."""
+        w = angular_velocity(-self.error(ctx), ctx.params)
+        if self.target is None and ctx.feedforward is not None:
+            w = with_feedforward(w, ctx.feedforward[3:], ctx.params.w_max)
+        return w
 
     def reached(self, ctx: TaskContext) -> bool:
         """Within θ_eps of the target rotation (eq. 19)."""

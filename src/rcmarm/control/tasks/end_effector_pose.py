@@ -62,8 +62,10 @@ class EndEffectorPose(Task):
         return ctx.jacobian(_frame(ctx, self.frame))
 
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
-        """The saturated twist (6,) [m/s, rad/s] of eqs. 17–20."""
-        return ctx.twist(_frame(ctx, self.frame), self._X_ref(ctx))[0]
+        """The saturated twist (6,) [m/s, rad/s] of eqs. 17–20 (following the controller's
+        target: with the step's feedforward, :meth:`TaskContext.feedforward_twist`)."""
+        t = ctx.twist(_frame(ctx, self.frame), self._X_ref(ctx))[0]
+        return ctx.feedforward_twist(t) if self.target is None else t
 
     def reached(self, ctx: TaskContext) -> bool:
         """Within p_eps and θ_eps of the target (eqs. 17, 19)."""

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import ControlError
-from ..twist import linear_velocity
+from ..twist import linear_velocity, with_feedforward
 from .end_effector_pose import _frame
 from .task import Task, _arm, _norm, _vector
 
@@ -76,8 +76,12 @@ class EndEffectorPosition(Task):
         return ctx.jacobian(f, p)[:3]
 
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
-        """Eq. 17's linear velocity (3,) [m/s]."""
-        return linear_velocity(-self.error(ctx), ctx.params)
+        """Eq. 17's linear velocity (3,) [m/s] (following the controller's target: with the
+        linear part of the step's feedforward, saturated at v_max)."""
+        v = linear_velocity(-self.error(ctx), ctx.params)
+        if self.target is None and ctx.feedforward is not None:
+            v = with_feedforward(v, ctx.feedforward[:3], ctx.params.v_max)
+        return v
 
     def reached(self, ctx: TaskContext) -> bool:
         """Within p_eps of the target position (eq. 17)."""

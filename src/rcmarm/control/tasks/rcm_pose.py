@@ -49,8 +49,10 @@ class RcmPose(Task):
         return ctx.jacobian(ctx.arm.rcm_frame)
 
     def velocity(self, ctx: TaskContext) -> NDArray[np.float64]:
-        """The saturated twist (6,) [m/s, rad/s] of eqs. 17–20."""
-        return ctx.twist(ctx.arm.rcm_frame, self._X_ref(ctx))[0]
+        """The saturated twist (6,) [m/s, rad/s] of eqs. 17–20 (following the controller's
+        target: with the step's feedforward)."""
+        t = ctx.twist(ctx.arm.rcm_frame, self._X_ref(ctx))[0]
+        return ctx.feedforward_twist(t) if self.target is None else t
 
     def reached(self, ctx: TaskContext) -> bool:
         """Within p_eps and θ_eps of the target (eqs. 17, 19)."""
