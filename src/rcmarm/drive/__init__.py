@@ -14,4 +14,6 @@ from .moves import MoveHandle as MoveHandle
 from .moves import MoveLimits as MoveLimits
 from .server import DEFAULT_ADDRESS as DEFAULT_ADDRESS
 from .server import Server as Server
+from .teleop import Teleop as Teleop
+from .teleop import TeleopRefused as TeleopRefused
 from .timing import TimingStats as TimingStats

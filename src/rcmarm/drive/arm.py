@@ -71,6 +71,7 @@ class _Command:
     move: JointMove | CartesianMove | None = None
     handle: MoveHandle | None = None
     new: bool = True  # a streamed set-point not yet applied
+    twist: NDArray[np.float64] | None = None  # its velocity (feedforward) [v; w]
 
 
 class Arm:
@@ -89,7 +90,8 @@ class Arm:
             by task priority).
         q0: the start configuration (n,) of a simulated plant (default: home).
         name: the arm's name on a server.
-        stream_timeout: a ``servo_*`` stream that sends nothing for this long [s] is held.
+        stream_timeout: a ``servo_cp`` stream that sends nothing for this long [s] loses its
+            feed-forward twist (the arm settles on the last set-point and holds).
         move_limits: :class:`~rcmarm.drive.moves.MoveLimits` of Cartesian moves.
         settle_time: after its trajectory a Cartesian move has this long [s] to come within
             p_eps / θ_eps of its goal, else it ends ``failed``.
@@ -313,11 +315,23 @@ class Arm:
         target = self._joint_target(q)
         self._set(_Command("servo_jp", target, time.perf_counter()), servo=True)
 
-    def servo_cp(self, X: ArrayLike) -> None:
+    def servo_cp(self, X: ArrayLike, twist: ArrayLike | None = None) -> None:
         """Stream a pose (4, 4, base frame) of the controller's frame (the end effector in
-        ``spherical`` and ``full``): each period the controller steps toward the latest one."""
+        ``spherical`` and ``full``): each period the controller steps toward the latest one.
+
+        ``twist`` (6,) ``[v; ω]`` [m/s, rad/s], base frame: the set-point's velocity, fed
+        forward so that a moving set-point is tracked without lag. A stream that sends
+        nothing for ``stream_timeout`` loses its feed-forward: the arm settles on the last
+        set-point and holds there.
+        """
         X = self.controller.check_target(self.robot, self._state().q, X)
-        self._set(_Command("servo_cp", X, time.perf_counter()), servo=True)
+        ff = None
+        if twist is not None:
+            ff = np.asarray(twist, dtype=float)
+            if ff.shape != (6,) or not np.isfinite(ff).all():
+                raise ConfigurationError(f"twist must be 6 finite numbers [v; w], got shape "
+                                         f"{ff.shape}")
+        self._set(_Command("servo_cp", X, time.perf_counter(), twist=ff), servo=True)
 
     def move_jp(self, q: ArrayLike) -> MoveHandle:
         """A jerk-limited move of the arm's joints to ``q`` (m,), within the velocity,
@@ -464,14 +478,12 @@ class Arm:
             fresh = cmd.new
             cmd.new = False
         kind = cmd.kind
+        twist = cmd.twist
         if kind in ("servo_jp", "servo_cp"):
             if fresh:
                 self.servo_applied += 1
-            elif time.perf_counter() - cmd.stamp > self.stream_timeout:
-                with self._lock:  # the stream stopped: hold (no run-away)
-                    if self._cmd is cmd:
-                        self._cmd = _Command("hold")
-                kind = "hold"
+            elif twist is not None and time.perf_counter() - cmd.stamp > self.stream_timeout:
+                twist = None  # the stream stopped: settle on its last set-point, no run-away
         idx = self._idx
         if kind == "servo_jp":
             assert cmd.target is not None
@@ -479,7 +491,7 @@ class Arm:
                          self.velocity_limit * self.dt)
             qn[idx] = q_des[idx] + dq
         elif kind == "servo_cp":
-            self._cartesian(cmd.target, None, q, qn)
+            self._cartesian(cmd.target, twist, q, qn)
         elif kind == "move_jp":
             mv = cmd.move
             assert isinstance(mv, JointMove)
@@ -515,7 +527,8 @@ class Arm:
     def _cartesian(self, X, twist, q, qn) -> StepResult:
         """The controller's step toward ``X`` from the measured ``q``, integrated into the
         set-point ``qn`` (in place): q_des + (q_next − q), within the limits."""
-        r = self.controller.step(self.robot, q, X)
+        r = (self.controller.step(self.robot, q, X) if twist is None else
+             self.controller.step(self.robot, q, X, feedforward=twist))
         self._last = r
         qn += r.q - q
         np.clip(qn, self._lower, self._upper, out=qn)
