@@ -440,6 +440,12 @@ def cmd_view(args: argparse.Namespace) -> int:
     return run_view(args)
 
 
+@command("serve")
+@command("teleop")
+def cmd_drive(args: argparse.Namespace) -> int:
+    return args.func(args)
+
+
 def _model_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="?", default=None,
                    help="URDF, dVRK DH json, arm description (.toml) or a bundled model's name "
@@ -545,9 +551,11 @@ def build_parser() -> argparse.ArgumentParser:
     _q_arg(p)
     p.add_argument("--out", default="home.png", help="PNG file to write (default: home.png)")
 
+    from .drive.cli import add_drive_commands
     from .viz.viewer import add_view_command
 
     add_view_command(sub)
+    add_drive_commands(sub)
     return parser
 
 

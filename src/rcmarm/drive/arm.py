@@ -244,6 +244,11 @@ class Arm:
         st = self._state()
         return JointState(self.joint_names, st.q[self._idx], st.qd[self._idx], st.t)
 
+    def measured_q(self) -> NDArray[np.float64]:
+        """Measured positions (n,) of every actuated joint, the gripper's included (the
+        robot's q, for its kinematics)."""
+        return self._state().q.copy()
+
     def measured_jp(self) -> NDArray[np.float64]:
         """Measured joint positions (m,) [rad, m] of the arm's joints."""
         return self._state().q[self._idx]

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
 from ..control import MODES, Controller, ResolvedRatesParams, StepResult, make_controller
+from ..control.controller import validate_pose
 from ..exceptions import ConfigurationError, ControlError, RcmarmError
 from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
@@ -254,6 +255,7 @@ class Viewer:
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._closed = False
+        self._gizmo_hook: Callable[[NDArray[np.float64]], None] | None = None
 
         # ---- server and scene
         self._verbose = verbose
@@ -356,7 +358,8 @@ class Viewer:
         self._user_q(self.robot.home, sync_sliders=True)
 
     def set_target(self, X: ArrayLike) -> None:
-        """Drive the mode's frame to the pose ``X`` (4, 4), as a drag of the gizmo does.
+        """Drive the mode's frame to the pose ``X`` (4, 4), as a drag of the gizmo does (with
+        teleoperation attached: move the master there).
 
         Raises:
             ControlError: not a rigid transform, NaN, too close to the RCM point; or the robot
@@ -367,8 +370,12 @@ class Viewer:
                                "replay)")
         with self._lock:
             q = self._q.copy()
-        Xa = self._ctrl.check_target(self.robot, q, X)
-        self._apply_target(Xa.copy())
+        if self._gizmo_hook is not None:  # the gizmo is a teleoperation master: a master pose
+            Xa = validate_pose(X)
+            self._gizmo_hook(Xa)
+        else:
+            Xa = self._ctrl.check_target(self.robot, q, X)
+            self._apply_target(Xa.copy())
         wxyz = _wxyz(Xa[:3, :3])
         assert self._gizmo is not None  # live control has a target gizmo
         self._gizmo.wxyz, self._gizmo.position = wxyz, Xa[:3, 3]
@@ -540,6 +547,9 @@ class Viewer:
     def _on_gizmo(self, event: Any) -> None:
         h = event.target
         X = _pose_from_wxyz(h.wxyz, h.position)
+        if self._gizmo_hook is not None:  # the gizmo is a teleoperation master
+            self._gizmo_hook(X)
+            return
         try:
             with self._lock:
                 q = self._q.copy()
@@ -817,6 +827,21 @@ class Viewer:
                 self._on_gizmo(event)
 
             self._gizmo.on_update(on_gizmo)
+
+    def attach_teleop(self, arm: Any, scale: float = 0.2) -> Any:
+        """Make the target gizmo the master of a teleoperated ``arm`` (an :class:`rcmarm.Arm`
+        of this viewer's model; started if it is not): a Teleop panel (scale, clutch) and the
+        arm's measured configuration shown. Returns the :class:`~rcmarm.teleop.Teleop`."""
+        from .teleop_panel import TeleopPanel
+
+        return TeleopPanel(self, arm, scale).teleop
+
+    def _show_measured(self, q: NDArray[np.float64]) -> None:
+        """Show ``q`` (n,) measured elsewhere (a teleoperated arm): no tracking, no reset."""
+        with self._lock:
+            if not np.array_equal(q, self._q):
+                self._q = np.array(q, dtype=float)
+                self._version += 1
 
     @property
     def target_controls(self) -> Any:

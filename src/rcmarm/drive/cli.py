@@ -1,0 +1,134 @@
+"""``rcmarm serve`` and ``rcmarm teleop``: the drive commands of the CLI."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import signal
+import sys
+import threading
+
+from ..exceptions import RcmarmError
+
+__all__ = ["add_drive_commands", "run_serve", "run_teleop"]
+
+
+def add_drive_commands(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "serve", help="serve arms on the network (ZeroMQ): CRTK-style commands, docs/drive.md",
+        description="Run each arm's control loop and answer rcmarm.connect() clients until "
+                    "Ctrl-C. Binds 127.0.0.1 unless --host says otherwise.")
+    p.add_argument("model", nargs="?", default=None,
+                   help="the arm's model (default: the bundled Arm V1.0)")
+    p.add_argument("--name", default="arm", help="the arm's name for clients (default: arm)")
+    p.add_argument("--arm", action="append", default=[], metavar="NAME=MODEL",
+                   help="another arm to serve (repeatable), e.g. psm2=dvrk_psm_si")
+    p.add_argument("--port", type=int, default=5555, help="TCP port (default 5555; 0: any)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default 127.0.0.1; others are reachable from the "
+                        "network and warn)")
+    _loop_args(p)
+    p.set_defaults(func=run_serve)
+
+    p = sub.add_parser(
+        "teleop", help="teleoperate an arm from the browser viewer's gizmo (the master)",
+        description="Serve the viewer with a teleoperation panel: the gizmo is the master, "
+                    "the arm follows by scaled increments; clutch and scale in the panel.")
+    p.add_argument("model", nargs="?", default=None,
+                   help="the arm's model (default: the bundled Arm V1.0)")
+    p.add_argument("--scale", type=float, default=0.2,
+                   help="tool motion per master motion (default 0.2)")
+    p.add_argument("--port", type=int, default=8080, help="viewer TCP port (default 8080)")
+    p.add_argument("--host", default="127.0.0.1", help="viewer address (default 127.0.0.1)")
+    _loop_args(p)
+    p.set_defaults(func=run_teleop)
+
+
+def _loop_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", default="spherical", choices=["spherical", "full"],
+                   help="control mode of Cartesian commands (default: spherical)")
+    p.add_argument("--rate", type=float, default=1000.0,
+                   help="control loop rate [Hz] (default 1000)")
+
+
+def _check_port(port: int) -> None:
+    if not 0 <= port <= 65535:
+        raise RcmarmError(f"--port must be 0..65535, got {port}")
+
+
+def _warn_host(host: str, what: str) -> None:
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback:
+        print(f"rcmarm: warning: {what} at {host} is reachable from the network; it has no "
+              "authentication", file=sys.stderr)
+
+
+def _arm_specs(args: argparse.Namespace) -> list[tuple[str, str | None]]:
+    specs: list[tuple[str, str | None]] = [(args.name, args.model)]
+    for s in args.arm:
+        name, sep, model = s.partition("=")
+        if not sep or not name or not model:
+            raise RcmarmError(f"--arm takes NAME=MODEL, got {s!r}")
+        specs.append((name, model))
+    names = [n for n, _ in specs]
+    if len(set(names)) != len(names):
+        raise RcmarmError(f"two arms share a name: {', '.join(names)}")
+    return specs
+
+
+def _stop_on_sigterm(stop) -> None:
+    """SIGTERM stops like Ctrl-C (a service manager's stop)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *a: stop())
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    from .arm import Arm
+    from .server import Server
+
+    _check_port(args.port)
+    _warn_host(args.host, "the arm server")
+    arms = [Arm(model, name=name, mode=args.mode, rate=args.rate)
+            for name, model in _arm_specs(args)]
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    server = Server(arms, f"tcp://{host}:{args.port}")
+    address = server.bind()
+    for a in arms:
+        print(f"rcmarm serve: arm {a.name!r} ({a.robot.name}, {a.controller.name}, "
+              f"{a.rate:g} Hz) at {address}", flush=True)
+    print("rcmarm serve: Ctrl-C to stop", flush=True)
+    _stop_on_sigterm(server._stop.set)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    print("rcmarm serve: stopped", file=sys.stderr)
+    return 0
+
+
+def run_teleop(args: argparse.Namespace) -> int:
+    from ..viz.viewer import Viewer
+    from .arm import Arm
+
+    _check_port(args.port)
+    _warn_host(args.host, "the viewer")
+    arm = Arm(args.model, mode=args.mode, rate=args.rate)
+    viewer = Viewer(arm.robot, host=args.host, port=args.port, mode=args.mode)
+    try:
+        viewer.attach_teleop(arm, scale=args.scale)
+        print(f"rcmarm teleop: {arm.robot.name} at {viewer.url}  (the gizmo is the master; "
+              "Ctrl-C to stop)", flush=True)
+        _stop_on_sigterm(viewer._stop.set)
+        viewer.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.close()
+        arm.stop()
+    print("rcmarm teleop: stopped", file=sys.stderr)
+    return 0
