@@ -66,8 +66,7 @@ class JointState(NamedTuple):
 class _Command:
     kind: str  # hold | servo_jp | servo_cp | move_jp | move_cp
     target: NDArray[np.float64] | None = None
-    stamp: float = 0.0  # wall clock of a streamed set-point (perf_counter)
-    tick0: int = 0  # the period a move starts at
+    tick0: int = 0  # the period a move starts at, or a streamed set-point arrived
     move: JointMove | CartesianMove | None = None
     handle: MoveHandle | None = None
     new: bool = True  # a streamed set-point not yet applied
@@ -151,6 +150,7 @@ class Arm:
         self._lock = threading.Lock()
         self._cmd = _Command("hold")
         self._thread: threading.Thread | None = None
+        self._manual = False  # started with thread=False: periods run by step()
         self._stop = threading.Event()
         self._enabled = False
         self._tick = 0
@@ -167,9 +167,13 @@ class Arm:
         self.jaw = Jaw(self) if self._gripper else None
 
     # ------------------------------------------------------------------ life cycle
-    def start(self, enable: bool = True) -> Arm:
-        """Start the plant and the control loop (enabled unless ``enable=False``)."""
-        if self._thread is not None:
+    def start(self, enable: bool = True, thread: bool = True) -> Arm:
+        """Start the plant and the control loop (enabled unless ``enable=False``).
+
+        ``thread=False``: no background loop; the caller runs the periods with :meth:`step`
+        (a deterministic run, faster or slower than real time, e.g. in tests and batch
+        studies)."""
+        if self._thread is not None or self._manual:
             raise DriveError(f"arm {self.name!r} is already started")
         self.plant.start(self.robot, self._q0)
         st = self.plant.read()
@@ -183,6 +187,9 @@ class Arm:
         self._enabled = enable
         self.fault = ""
         self._stop.clear()
+        if not thread:
+            self._manual = True
+            return self
         # A waiting loop thread gets the GIL within the switch interval (5 ms by default:
         # five periods at 1 kHz); a tenth of a period keeps its wake-up on time.
         if sys.getswitchinterval() > self.dt / 10:
@@ -195,11 +202,13 @@ class Arm:
     def stop(self) -> None:
         """Stop the loop (the arm holds its last set-point) and close the plant."""
         t = self._thread
-        if t is None:
+        if t is None and not self._manual:
             return
         self._stop.set()
-        t.join()
+        if t is not None:
+            t.join()
         self._thread = None
+        self._manual = False
         self._end_move("cancelled", "the arm was stopped")
         self.plant.close()
 
@@ -211,7 +220,22 @@ class Arm:
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._manual or (self._thread is not None and self._thread.is_alive())
+
+    def step(self, periods: int = 1) -> None:
+        """Run ``periods`` control periods now, in the calling thread (an arm started with
+        ``thread=False``)."""
+        if not self._manual:
+            raise DriveError("step() runs an arm started with start(thread=False); this one "
+                             + ("runs its own loop" if self._thread else "is not started"))
+        for _ in range(int(periods)):
+            if self.fault:
+                raise DriveError(f"arm {self.name!r} stopped on a fault: {self.fault}")
+            try:
+                self._period()
+            except Exception as e:
+                self._fault(e)
+                raise
 
     def enable(self) -> None:
         """Accept motion commands again (the arm holds where it is)."""
@@ -318,7 +342,7 @@ class Arm:
         """Stream a joint set-point (m,): applied at the next period, at most at the joints'
         velocity limits (a far set-point is approached, never jumped to)."""
         target = self._joint_target(q)
-        self._set(_Command("servo_jp", target, time.perf_counter()), servo=True)
+        self._set(_Command("servo_jp", target, tick0=self._tick), servo=True)
 
     def servo_cp(self, X: ArrayLike, twist: ArrayLike | None = None) -> None:
         """Stream a pose (4, 4, base frame) of the controller's frame (the end effector in
@@ -336,7 +360,7 @@ class Arm:
             if ff.shape != (6,) or not np.isfinite(ff).all():
                 raise ConfigurationError(f"twist must be 6 finite numbers [v; w], got shape "
                                          f"{ff.shape}")
-        self._set(_Command("servo_cp", X, time.perf_counter(), twist=ff), servo=True)
+        self._set(_Command("servo_cp", X, tick0=self._tick, twist=ff), servo=True)
 
     def move_jp(self, q: ArrayLike) -> MoveHandle:
         """A jerk-limited move of the arm's joints to ``q`` (m,), within the velocity,
@@ -369,7 +393,7 @@ class Arm:
         return v
 
     def _need_running(self) -> None:
-        if self._thread is None:
+        if self._thread is None and not self._manual:
             raise DriveError(f"arm {self.name!r} is not started (arm.start(), or use it in "
                              "a with block)")
         if self.fault:
@@ -452,10 +476,7 @@ class Arm:
             try:
                 self._period()
             except Exception as e:  # noqa: BLE001 - the loop never dies silently: it faults
-                self.fault = f"{type(e).__name__}: {e}"
-                self._enabled = False
-                self._end_move("failed", self.fault)
-                self._cmd = _Command("hold")
+                self._fault(e)
                 return
             t1 = clock()
             nxt += period
@@ -470,6 +491,12 @@ class Arm:
             delay = nxt - clock()
             if delay > 0:
                 time.sleep(delay)
+
+    def _fault(self, e: Exception) -> None:
+        self.fault = f"{type(e).__name__}: {e}"
+        self._enabled = False
+        self._end_move("failed", self.fault)
+        self._cmd = _Command("hold")
 
     def _period(self) -> None:
         """One control period: read, command, write, advance."""
@@ -487,7 +514,7 @@ class Arm:
         if kind in ("servo_jp", "servo_cp"):
             if fresh:
                 self.servo_applied += 1
-            elif twist is not None and time.perf_counter() - cmd.stamp > self.stream_timeout:
+            elif twist is not None and (self._tick - cmd.tick0) * self.dt > self.stream_timeout:
                 twist = None  # the stream stopped: settle on its last set-point, no run-away
         idx = self._idx
         if kind == "servo_jp":
