@@ -73,8 +73,23 @@ def test_move_cp_reaches_with_the_rcm_held(robot):
     assert np.linalg.norm(Xm[:3, 3] - X[:3, 3]) <= prm.p_eps
     assert rcmarm.kinematics.so3.rotation_angle(Xm[:3, :3].T @ X[:3, :3]) <= prm.theta_eps
     assert max(drift) <= 1e-6
-    # the measured twist is J q̇ of the plant: compare with the pose's finite difference
     arm.stop()
+
+
+def test_measured_cv_is_the_rate_of_measured_cp(robot):
+    arm = manual(robot)
+    X = arm.measured_cp()
+    X[:3, 3] += [0.01, 0.01, 0.0]
+    arm.move_cp(X)
+    arm.step(300)  # mid-move, at speed
+    Xa = arm.measured_cp()
+    arm.step()
+    Xb, tw = arm.measured_cp(), arm.measured_cv()
+    v = (Xb[:3, 3] - Xa[:3, 3]) / arm.dt
+    w = rcmarm.kinematics.so3.log_so3(Xb[:3, :3] @ Xa[:3, :3].T) / arm.dt
+    assert np.linalg.norm(v) > 1e-3  # moving
+    # J(q_b) q̇ against the difference over the period that ends at q_b: O(dt) apart
+    np.testing.assert_allclose(tw, np.r_[v, w], atol=1e-4 * max(1.0, np.abs(tw).max()))
 
 
 def test_move_cp_follows_the_line_within_its_speed(robot):

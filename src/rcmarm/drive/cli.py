@@ -96,11 +96,11 @@ def run_serve(args: argparse.Namespace) -> int:
     host = f"[{args.host}]" if ":" in args.host else args.host
     server = Server(arms, f"tcp://{host}:{args.port}")
     address = server.bind()
+    _stop_on_sigterm(server._stop.set)
     for a in arms:
         print(f"rcmarm serve: arm {a.name!r} ({a.robot.name}, {a.controller.name}, "
               f"{a.rate:g} Hz) at {address}", flush=True)
     print("rcmarm serve: Ctrl-C to stop", flush=True)
-    _stop_on_sigterm(server._stop.set)
     try:
         server.serve_forever()
     except KeyboardInterrupt:
@@ -121,9 +121,9 @@ def run_teleop(args: argparse.Namespace) -> int:
     viewer = Viewer(arm.robot, host=args.host, port=args.port, mode=args.mode)
     try:
         viewer.attach_teleop(arm, scale=args.scale)
+        _stop_on_sigterm(viewer._stop.set)
         print(f"rcmarm teleop: {arm.robot.name} at {viewer.url}  (the gizmo is the master; "
               "Ctrl-C to stop)", flush=True)
-        _stop_on_sigterm(viewer._stop.set)
         viewer.serve_forever()
     except KeyboardInterrupt:
         pass

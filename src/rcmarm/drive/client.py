@@ -209,8 +209,11 @@ class RemoteArm:
     def servo_jp(self, q: ArrayLike) -> None:
         self._call("servo_jp", _wire(q))
 
-    def servo_cp(self, X: ArrayLike) -> None:
-        self._call("servo_cp", _wire(X))
+    def servo_cp(self, X: ArrayLike, twist: ArrayLike | None = None) -> None:
+        if twist is None:
+            self._call("servo_cp", _wire(X))
+        else:
+            self._call("servo_cp", _wire(X), _wire(twist))
 
     def move_jp(self, q: ArrayLike) -> RemoteMoveHandle:
         return RemoteMoveHandle(self, self._call("move_jp", _wire(q)), "move_jp")

@@ -30,8 +30,9 @@ VERSION = 1
 #: disconnected), so that a hostile client cannot make the server allocate without bound.
 MAX_MESSAGE_BYTES = 1 << 16
 
-#: The commands an arm answers: name -> (number of arguments, what the reply's result is).
-ARM_COMMANDS: dict[str, tuple[int, str]] = {
+#: The commands an arm answers: name -> (number of arguments, what the reply's result is); a
+#: range ``(least, most)`` where trailing arguments are optional.
+ARM_COMMANDS: dict[str, tuple[int | tuple[int, int], str]] = {
     "info": (0, "map: name, robot, joint_names, jaw_joint_names, lower, upper, "
                 "velocity_limit, rate, mode, enabled, plant"),
     "measured_js": (0, "map: name, position, velocity, t"),
@@ -45,7 +46,7 @@ ARM_COMMANDS: dict[str, tuple[int, str]] = {
     "incision_distance": (0, "float [m]"),
     "timing_stats": (0, "map (TimingStats)"),
     "servo_jp": (1, "null"),
-    "servo_cp": (1, "null"),
+    "servo_cp": ((1, 2), "null (args: pose 4x4[, twist (6,) [v; w] fed forward])"),
     "move_jp": (1, "move id (int)"),
     "move_cp": (1, "move id (int)"),
     "move_status": (1, "map: status, reason, busy, duration"),
@@ -60,7 +61,7 @@ ARM_COMMANDS: dict[str, tuple[int, str]] = {
 }
 
 #: The server's own commands (``arm`` is ``""``).
-SERVER_COMMANDS: dict[str, tuple[int, str]] = {
+SERVER_COMMANDS: dict[str, tuple[int | tuple[int, int], str]] = {
     "ping": (0, "map: version, arms"),
     "list_arms": (0, "list of arm names"),
 }

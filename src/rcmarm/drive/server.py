@@ -201,8 +201,10 @@ class Server:
         spec = ARM_COMMANDS.get(cmd)
         if spec is None:
             raise ProtocolError(f"unknown command {cmd!r}; valid: {', '.join(ARM_COMMANDS)}")
-        if len(args) != spec[0]:
-            raise ProtocolError(f"{cmd} takes {spec[0]} argument(s), got {len(args)}")
+        least, most = spec[0] if isinstance(spec[0], tuple) else (spec[0], spec[0])
+        if not least <= len(args) <= most:
+            what = f"{least}" if least == most else f"{least} to {most}"
+            raise ProtocolError(f"{cmd} takes {what} argument(s), got {len(args)}")
         arm = self.arms[name]
         if cmd == "info":
             return _info(arm)

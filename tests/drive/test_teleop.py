@@ -1,0 +1,152 @@
+"""Teleoperation: motion scaling, clutch, alignment, registration; the viewer's gizmo and a
+remote arm as the driven arm."""
+
+import math
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import rcmarm
+from rcmarm.drive import Arm, Server, connect
+from rcmarm.kinematics.so3 import rot_x, rot_z, rotation_angle
+from rcmarm.teleop import Teleop, TeleopRefused
+
+
+@pytest.fixture
+def arm():
+    a = Arm().start(thread=False)
+    yield a
+    a.stop()
+
+
+def drive(arm, tele, Xm0, delta, periods=1000, settle=1500):
+    """Move the master from Xm0 by ``delta`` (3,) over ``periods`` periods, one update each."""
+    for k in range(1, periods + 1):
+        X = Xm0.copy()
+        X[:3, 3] += np.asarray(delta) * k / periods
+        tele.update(X)
+        arm.step()
+    arm.step(settle)
+    return X
+
+
+def test_scale_clutch_and_release(arm):
+    tele = Teleop(arm, scale=0.2)
+    Xm = arm.measured_cp() + 0.0  # the master starts aligned with the tool
+    Xm[:3, 3] += [0.3, 0.1, 0.05]  # anywhere in its own workspace
+    tele.engage(Xm)
+    p0 = arm.measured_cp()[:3, 3]
+    Xm = drive(arm, tele, Xm, [0.05, 0.0, 0.0])
+    moved = arm.measured_cp()[:3, 3] - p0
+    assert moved[0] == pytest.approx(0.010, abs=0.5e-3)  # 50 mm of master: 10 mm of tool
+    assert np.linalg.norm(moved[1:]) <= 0.2e-3
+    # clutch: the master moves 30 mm, the tool does not
+    tele.clutch(True)
+    p1 = arm.measured_cp()[:3, 3]
+    Xm = drive(arm, tele, Xm, [0.0, 0.03, 0.0], settle=200)
+    np.testing.assert_array_equal(arm.measured_cp()[:3, 3], p1)
+    # release: no jump, then motion continues from there
+    tele.clutch(False)
+    tele.update(Xm)
+    arm.step(300)
+    assert np.linalg.norm(arm.measured_cp()[:3, 3] - p1) <= 1e-6
+    drive(arm, tele, Xm, [0.0, 0.0, -0.02])
+    dz = arm.measured_cp()[2, 3] - p1[2]
+    assert dz == pytest.approx(-0.004, abs=0.5e-3)
+    assert arm.incision_distance() <= 1e-9
+
+
+def test_orientation_follows_one_to_one(arm):
+    tele = Teleop(arm, scale=0.2)
+    Xm0 = arm.measured_cp()
+    tele.engage(Xm0)
+    R0 = arm.measured_cp()[:3, :3]
+    for k in range(1, 1001):
+        X = Xm0.copy()
+        X[:3, :3] = rot_z(0.2 * k / 1000) @ Xm0[:3, :3]
+        tele.update(X)
+        arm.step()
+    arm.step(1500)
+    R = arm.measured_cp()[:3, :3]
+    assert rotation_angle(R.T @ rot_z(0.2) @ R0) <= 2 * arm.controller.params.theta_eps
+
+
+def test_registration_maps_master_axes(arm):
+    tele = Teleop(arm, scale=0.5, registration=rot_z(math.pi / 2), orientation_scale=0.0)
+    Xm = np.eye(4)  # no orientation teleoperated: any master orientation engages
+    tele.engage(Xm)
+    p0 = arm.measured_cp()[:3, 3]
+    drive(arm, tele, Xm, [0.01, 0.0, 0.0])
+    moved = arm.measured_cp()[:3, 3] - p0
+    np.testing.assert_allclose(moved, [0.0, 0.005, 0.0], atol=0.2e-3)  # master x: tool y
+
+
+def test_misaligned_master_is_refused(arm):
+    tele = Teleop(arm, align_tolerance=math.radians(20))
+    X = arm.measured_cp()
+    X[:3, :3] = rot_x(math.radians(35)) @ X[:3, :3]
+    with pytest.raises(TeleopRefused, match="35.0 deg") as e:
+        tele.engage(X)
+    assert e.value.angle == pytest.approx(math.radians(35))
+    assert not tele.engaged
+    assert tele.update(X) is None  # not engaged: nothing is sent
+    with pytest.raises(rcmarm.exceptions.DriveError, match="scale"):
+        Teleop(arm, scale=0.0)
+
+
+def test_teleop_of_a_remote_arm():
+    with Server(Arm(), "tcp://127.0.0.1:0") as server:
+        remote = connect(server.address)
+        tele = Teleop(remote, scale=0.2)
+        Xm = remote.measured_cp()
+        tele.engage(Xm)
+        p0 = remote.measured_cp()[:3, 3]
+        for k in range(1, 201):
+            X = Xm.copy()
+            X[1, 3] += 0.05 * k / 200
+            tele.update(X)
+            time.sleep(0.002)
+        time.sleep(1.0)
+        moved = remote.measured_cp()[:3, 3] - p0
+        assert moved[1] == pytest.approx(0.010, abs=0.5e-3)
+        remote.close()
+
+
+def test_viewer_gizmo_is_the_master():
+    from rcmarm.viz.viewer import Viewer
+
+    arm = Arm()
+    with Viewer(arm.robot, port=0) as viewer:
+        tele = viewer.attach_teleop(arm, scale=0.2)
+        assert arm.running
+        Xm = arm.setpoint_cp()
+        p0 = Xm[:3, 3].copy()
+        viewer.set_target(Xm)  # the first drag engages, aligned
+        for k in range(1, 101):
+            X = Xm.copy()
+            X[0, 3] += 0.05 * k / 100
+            viewer.set_target(X)
+            time.sleep(0.005)
+        time.sleep(1.0)
+        assert tele.engaged
+        moved = arm.measured_cp()[:3, 3] - p0
+        assert moved[0] == pytest.approx(0.010, abs=0.5e-3)
+        time.sleep(0.2)
+        np.testing.assert_allclose(viewer.q, arm.measured_q())  # shows the arm as measured
+    arm.stop()
+
+
+def test_rcmarm_teleop_command():
+    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "teleop", "--port", "0"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = p.stdout.readline()
+        assert "rcmarm teleop" in line and "http://127.0.0.1:" in line, line
+    finally:
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=20)
+    assert p.returncode == 0 and "Traceback" not in err, err
