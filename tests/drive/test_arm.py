@@ -300,3 +300,25 @@ def test_the_threaded_loop_at_1khz(robot):
         assert s.mean == pytest.approx(1e-3, rel=0.5)  # paced by the clock, not free-running
         time.sleep(0.05)
     assert not arm.running
+
+
+def test_streamed_set_points_are_applied_one_per_period(robot):
+    from rcmarm.drive.arm import SERVO_QUEUE
+
+    arm = manual(robot)
+    X0 = arm.measured_cp()
+    targets = []
+    for k in range(SERVO_QUEUE + 2):  # a burst within one period
+        X = X0.copy()
+        X[0, 3] += 1e-4 * (k + 1)
+        targets.append(X)
+        arm.servo_cp(X)
+    applied = []
+    for _ in range(SERVO_QUEUE + 3):
+        arm.step()
+        applied.append(arm._cmd.target[0, 3])
+    # the first, then the newest SERVO_QUEUE in order (the one between them dropped), then held
+    expect = [targets[0][0, 3], *[t[0, 3] for t in targets[-SERVO_QUEUE:]]]
+    assert applied[:SERVO_QUEUE + 1] == expect
+    assert applied[-1] == targets[-1][0, 3]
+    assert arm.stream_stats() == {"received": SERVO_QUEUE + 2, "applied": SERVO_QUEUE + 1}

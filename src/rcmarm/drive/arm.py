@@ -6,11 +6,13 @@
         X = arm.measured_cp()                 # 4x4, base frame, the end effector
         X[:3, 3] += [0.01, 0, 0]
         arm.move_cp(X).wait()                 # a straight line, the RCM held
-        arm.servo_cp(X)                       # streaming: the latest set-point wins
+        arm.servo_cp(X)                       # streaming: one set-point a period
 
 The control loop runs in a background thread at ``rate``. Every period it reads the plant
 (measured q, q̇), turns the command in force into the next set-point q_des and writes it
-(:mod:`rcmarm.sim.plant`). Commands come from any thread; the newest replaces the one in force.
+(:mod:`rcmarm.sim.plant`). Commands come from any thread; a new command replaces the one in
+force, a streamed set-point the previous one (applied one per period, at most SERVO_QUEUE
+periods late: never a backlog).
 Names and meanings follow CRTK (docs/drive.md): ``measured_*`` is what the plant measures,
 ``setpoint_*`` what the loop last sent, ``servo_*`` a streamed set-point applied at once,
 ``move_*`` a planned, smooth move that returns a :class:`~rcmarm.drive.moves.MoveHandle`.
@@ -25,6 +27,7 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -50,6 +53,10 @@ __all__ = ["Arm", "Jaw", "JointState"]
 _V_DEFAULT = {"revolute": 1.0, "continuous": 1.0, "prismatic": 0.1}
 _T_ACC = 0.2
 _T_JERK = 0.05
+
+#: Streamed set-points that may wait for a period (see ``Arm._pending``): the latency they add
+#: is at most this many periods.
+SERVO_QUEUE = 2
 
 
 class JointState(NamedTuple):
@@ -149,6 +156,10 @@ class Arm:
         self.timing = LoopTiming(self.rate)
         self._lock = threading.Lock()
         self._cmd = _Command("hold")
+        # Streamed set-points not yet applied, oldest first: one is applied per period, so two
+        # arriving within one period (a client's clock beside the loop's) are both applied,
+        # one period apart; at most SERVO_QUEUE wait (never a backlog: the oldest is dropped).
+        self._pending: deque[_Command] = deque(maxlen=SERVO_QUEUE)
         self._thread: threading.Thread | None = None
         self._manual = False  # started with thread=False: periods run by step()
         self._stop = threading.Event()
@@ -159,8 +170,8 @@ class Arm:
         self._meas: PlantState | None = None  # the state after the last period
         self._last: StepResult | None = None
         self.fault = ""
-        #: Set-points received by servo_jp/servo_cp, and those the loop applied (a newer one
-        #: arriving within the same period replaces one not yet applied).
+        #: Set-points received by servo_jp/servo_cp, and those the loop applied (see
+        #: stream_stats).
         self.servo_received = 0
         self.servo_applied = 0
         self.incision_point = np.zeros(3)
@@ -241,6 +252,7 @@ class Arm:
         """Accept motion commands again (the arm holds where it is)."""
         self._need_running()
         with self._lock:
+            self._pending.clear()
             self._cmd = _Command("hold")
             self._enabled = True
 
@@ -249,6 +261,7 @@ class Arm:
         :meth:`enable`."""
         with self._lock:
             self._end_move_locked("disabled", "the arm was disabled")
+            self._pending.clear()
             self._cmd = _Command("hold")
             self._enabled = False
 
@@ -261,6 +274,7 @@ class Arm:
         self._need_running()
         with self._lock:
             self._end_move_locked("cancelled", "hold")
+            self._pending.clear()
             self._cmd = _Command("hold")
 
     # ------------------------------------------------------------------ queries
@@ -331,6 +345,11 @@ class Arm:
 
     def reset_timing(self) -> None:
         self.timing.reset()
+
+    def stream_stats(self) -> dict[str, int]:
+        """``servo_*`` set-points ``received`` since the start, and ``applied`` by the loop
+        (one per period; more than ``SERVO_QUEUE`` waiting: the oldest is dropped)."""
+        return {"received": self.servo_received, "applied": self.servo_applied}
 
     @property
     def last_step(self) -> StepResult | None:
@@ -435,18 +454,19 @@ class Arm:
         self._need_enabled()
         with self._lock:
             old = self._cmd
-            if servo and old.kind == cmd.kind:  # the same stream: the latest set-point wins
-                self.servo_received += 1
-                self._cmd = cmd
+            self.servo_received += servo
+            if servo and old.kind == cmd.kind:  # the same stream: queued for the next periods
+                self._pending.append(cmd)  # (a full queue drops its oldest)
                 return
             self._end_move_locked("superseded", f"superseded by {cmd.kind}")
-            self.servo_received += servo
+            self._pending.clear()
             self._cmd = cmd
 
     def _start_move(self, kind: str, target, mv) -> MoveHandle:
         h = MoveHandle(kind, mv.duration, cancel_fn=self._cancel)
         with self._lock:
             self._end_move_locked("superseded", f"superseded by {kind}")
+            self._pending.clear()
             self._cmd = _Command(kind, target, tick0=self._tick, move=mv, handle=h)
         return h
 
@@ -506,6 +526,11 @@ class Arm:
         q_des = self._q_des
         qn = q_des.copy()
         with self._lock:
+            if self._pending and not self._cmd.new:  # the one in force has been applied
+                if self._cmd.kind == self._pending[0].kind:
+                    self._cmd = self._pending.popleft()
+                else:  # pragma: no cover - cleared whenever the command changes
+                    self._pending.clear()
             cmd = self._cmd
             fresh = cmd.new
             cmd.new = False

@@ -201,6 +201,12 @@ class RemoteArm:
     def timing_stats(self) -> dict:
         return dict(self._call("timing_stats"))
 
+    def reset_timing(self) -> None:
+        self._call("reset_timing")
+
+    def stream_stats(self) -> dict[str, int]:
+        return dict(self._call("stream_stats"))
+
     @property
     def enabled(self) -> bool:
         return bool(self._call("info")["enabled"])

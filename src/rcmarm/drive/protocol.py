@@ -45,6 +45,8 @@ ARM_COMMANDS: dict[str, tuple[int | tuple[int, int], str]] = {
     "measured_rcm": (0, "vector (3,)"),
     "incision_distance": (0, "float [m]"),
     "timing_stats": (0, "map (TimingStats)"),
+    "reset_timing": (0, "null"),
+    "stream_stats": (0, "map: received, applied (servo_* set-points)"),
     "servo_jp": (1, "null"),
     "servo_cp": ((1, 2), "null (args: pose 4x4[, twist (6,) [v; w] fed forward])"),
     "move_jp": (1, "move id (int)"),

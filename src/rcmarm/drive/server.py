@@ -212,6 +212,8 @@ class Server:
             return arm.measured_js()._asdict()
         if cmd == "timing_stats":
             return arm.timing_stats().as_dict()
+        if cmd == "stream_stats":
+            return arm.stream_stats()
         if cmd in ("move_status", "move_cancel"):
             h = self._handles.get(args[0]) if isinstance(args[0], int) else None
             if h is None:

@@ -1,0 +1,140 @@
+"""Driving an arm: the 1 kHz loop's timing, the server's round trip, a streamed servo_cp.
+
+    python benchmarks/bench_drive.py            # ~30 s
+    python benchmarks/bench_drive.py --quick    # ~10 s
+
+Bundled Arm V1.0, kinematic plant, compiled spherical step, on this machine:
+
+1. the loop idle at 1 kHz for 10 s (no command: the hold path), then while a client in the same
+   process streams ``servo_cp`` at 1 kHz: period mean, p50, p99, max, the step's own time, and
+   the overruns (a period whose step ended after the next one was due);
+2. ``measured_cp()`` through ``rcmarm serve`` (the server in a child process, as a user runs
+   it) on loopback: round-trip p50 / p99 / max;
+3. ``servo_cp`` streamed at 1 kHz for 5 s through that server: the set-points sent, received by
+   the arm, applied by its loop (one per period at most; a newer one arriving in the same
+   period replaces an older one), and the backlog (received − sent at the end: always 0 with
+   request/reply).
+
+Goals (issue #11): loop p99 <= 1.2 ms and no overrun in 10 s idle; round trip p99 <= 1 ms;
+>= 99 % of the streamed set-points applied. Prints a markdown table (docs/drive.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+import rcmarm
+
+
+def loop_timing(seconds: float, stream: bool) -> dict:
+    with rcmarm.Arm() as arm:
+        time.sleep(0.2)
+        X0 = arm.measured_cp()
+        arm.reset_timing()
+        t0 = time.perf_counter()
+        n = 0
+        while (t := time.perf_counter() - t0) < seconds:
+            if stream:
+                X = X0.copy()
+                X[:3, 3] += 0.01 * np.array([math.cos(3.1 * t) - 1, math.sin(3.1 * t), 0])
+                arm.servo_cp(X)
+                n += 1
+                time.sleep(max(0.0, t0 + n * 1e-3 - time.perf_counter()))
+            else:
+                time.sleep(0.1)
+        return arm.timing_stats().as_dict()
+
+
+def start_server() -> tuple[subprocess.Popen, str]:
+    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "serve", "--port", "0"],
+                         stdout=subprocess.PIPE, text=True)
+    assert p.stdout is not None
+    line = p.stdout.readline()
+    return p, line.rsplit(" at ", 1)[1].strip()
+
+
+def round_trip(arm, n: int) -> np.ndarray:
+    for _ in range(200):  # warm up
+        arm.measured_cp()
+    t = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        arm.measured_cp()
+        t[i] = time.perf_counter() - t0
+    return t
+
+
+def stream(arm, seconds: float) -> dict:
+    X0 = arm.measured_cp()
+    start = arm.stream_stats()
+    sent = 0
+    t0 = time.perf_counter()
+    late = 0
+    while (t := time.perf_counter() - t0) < seconds:
+        X = X0.copy()
+        X[:3, 3] += 0.01 * np.array([math.cos(3.1 * t) - 1, math.sin(3.1 * t), 0])
+        arm.servo_cp(X, [-0.031 * math.sin(3.1 * t), 0.031 * math.cos(3.1 * t), 0, 0, 0, 0])
+        sent += 1
+        delay = t0 + sent * 1e-3 - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        else:
+            late += 1
+    time.sleep(0.05)
+    end = arm.stream_stats()
+    return {"sent": sent, "late_sends": late,
+            "received": end["received"] - start["received"],
+            "applied": end["applied"] - start["applied"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args()
+    idle_s = 3.0 if a.quick else 10.0
+    print(f"# rcmarm drive benchmark ({platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cores, Python {platform.python_version()})\n")
+    idle = loop_timing(idle_s, stream=False)
+    busy = loop_timing(idle_s / 2, stream=True)
+    print("| loop at 1 kHz | periods | mean | p50 | p99 | max | step mean | step p99 | overruns |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, s in ((f"idle, {idle_s:g} s", idle), ("servo_cp streamed in-process", busy)):
+        print(f"| {name} | {s['total']} | {s['mean'] * 1e3:.3f} ms | {s['p50'] * 1e3:.3f} ms | "
+              f"{s['p99'] * 1e3:.3f} ms | {s['max'] * 1e3:.3f} ms | "
+              f"{s['compute_mean'] * 1e6:.1f} us | {s['compute_p99'] * 1e6:.1f} us | "
+              f"{s['overruns']} |")
+
+    server, address = start_server()
+    try:
+        arm = rcmarm.connect(address)
+        rt = round_trip(arm, 2000 if a.quick else 10000)
+        print("\n| through the server (loopback) | p50 | p99 | max |")
+        print("|---|---|---|---|")
+        print(f"| measured_cp() round trip | {np.median(rt) * 1e6:.0f} us | "
+              f"{np.quantile(rt, 0.99) * 1e6:.0f} us | {rt.max() * 1e6:.0f} us |")
+        seconds = 2.0 if a.quick else 5.0
+        arm.reset_timing()
+        res = stream(arm, seconds)
+        stats = arm.timing_stats()
+        arm.close()
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    print(f"\n| servo_cp streamed at 1 kHz for {seconds:g} s | sent | received | applied | "
+          "backlog | loop p99 | overruns |")
+    print("|---|---|---|---|---|---|---|")
+    print(f"| through the server | {res['sent']} | {res['received']} | {res['applied']} "
+          f"({100 * res['applied'] / res['sent']:.2f} %) | {res['sent'] - res['received']} | "
+          f"{stats['p99'] * 1e3:.3f} ms | {stats['overruns']} |")
+
+
+if __name__ == "__main__":
+    main()
