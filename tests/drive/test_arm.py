@@ -322,3 +322,21 @@ def test_streamed_set_points_are_applied_one_per_period(robot):
     assert applied[:SERVO_QUEUE + 1] == expect
     assert applied[-1] == targets[-1][0, 3]
     assert arm.stream_stats() == {"received": SERVO_QUEUE + 2, "applied": SERVO_QUEUE + 1}
+
+
+@pytest.mark.parametrize("mode", ["spherical", "full"])
+def test_endoscope_arm_moves_within_what_it_controls(mode):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", rcmarm.RcmarmWarning)
+        ecm = rcmarm.load_robot("dvrk_ecm_classic")
+    arm = manual(ecm, mode=mode)
+    assert arm.jaw is None and len(arm.joint_names) == 4
+    X = arm.measured_cp()
+    X[:3, 3] += [0.005, 0.003, -0.01]  # the camera tip; its orientation cannot all follow
+    h = arm.move_cp(X)
+    run_until_done(arm, h)
+    assert h.status == "done", h.reason
+    assert np.linalg.norm(arm.measured_cp()[:3, 3] - X[:3, 3]) <= arm.controller.params.p_eps
+    # the ECM URDF's camera axis passes 0.12 mm from its RCM link (rcmarm info): the held
+    # pivot is the RCM point, so the line moves by less than that
+    assert arm.incision_distance() <= 1.3e-4

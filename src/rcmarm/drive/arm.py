@@ -150,6 +150,8 @@ class Arm:
         self.acceleration_limit = self.velocity_limit / _T_ACC
         self.jerk_limit = self.acceleration_limit / _T_JERK
         self._frame = controller.frame(robot)
+        # what the controller drives to a target (an endoscope arm: the position, the roll)
+        self._controls = controller.controls(robot)
         self._q0 = robot.home if q0 is None else robot.check_q(q0)
         if not robot.within_limits(self._q0, 1e-9):
             raise ConfigurationError("q0 is outside the joint limits")
@@ -395,7 +397,9 @@ class Arm:
     def move_cp(self, X: ArrayLike) -> MoveHandle:
         """A Cartesian move of the controller's frame to ``X`` (4, 4, base frame): the straight
         line and the slerp from the current set-point's pose, time-scaled within
-        ``move_limits``; done when within p_eps / θ_eps of ``X``."""
+        ``move_limits``; done when within p_eps / θ_eps of ``X`` in what the controller drives
+        (``controller.controls(robot)``: on a 4-joint endoscope arm the position and the roll,
+        or the position alone)."""
         self._need_enabled()
         X = self.controller.check_target(self.robot, self._state().q, X)
         X0 = self.robot.pose(self._q_des, self._frame)
@@ -563,9 +567,9 @@ class Arm:
             X, twist = mv.at(t)
             r = self._cartesian(X, twist, q, qn)
             if t >= mv.duration:
-                prm = self.controller.params
-                if (r.status == "converged" and r.position_error <= prm.p_eps
-                        and r.orientation_error <= prm.theta_eps):
+                prm, c = self.controller.params, self._controls
+                if (r.status == "converged" and (not c.position or r.position_error <= prm.p_eps)
+                        and (not c.orientation or r.orientation_error <= prm.theta_eps)):
                     self._finish(cmd, "done")
                 elif t >= mv.duration + self.settle_time:
                     self._finish(cmd, "failed", f"not within p_eps / theta_eps of the goal "
