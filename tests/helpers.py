@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import math
 import site
+import socket
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -342,3 +344,36 @@ def write_rcm_arm(tmp_path: Path, wrist_offset: float = 0.0091, mimic_tags: bool
     toml = tmp_path / "rcm_arm.toml"
     toml.write_text(text)
     return rcmarm.load_robot(toml)
+
+
+# ---------------------------------------------------------------- servers and the browser
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for(pred, timeout: float = 5.0, period: float = 0.02) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(period)
+    return bool(pred())
+
+
+def browser():
+    """Playwright's sync_playwright, with Debian's Chromium (skips where it is missing)."""
+    if not CHROMIUM.exists():
+        pytest.skip(f"{CHROMIUM} not found (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not importable (pip install playwright)")
+    return sync_playwright

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import CHROMIUM, CHROMIUM_ARGS, browser, free_port, wait_for
 from rcmarm.drive import Arm, Server, connect
 from rcmarm.kinematics.so3 import rot_x, rot_z, rotation_angle
 from rcmarm.teleop import Teleop, TeleopRefused
@@ -150,3 +151,26 @@ def test_rcmarm_teleop_command():
         p.send_signal(signal.SIGTERM)
         out, err = p.communicate(timeout=20)
     assert p.returncode == 0 and "Traceback" not in err, err
+
+
+def test_browser_teleop_panel():
+    """Headless Chromium: the Teleop panel is on the page and its clutch, clicked there,
+    clutches the teleoperation."""
+    from rcmarm.viz.viewer import Viewer
+
+    sync_playwright = browser()
+    arm = Arm()
+    with Viewer(arm.robot, port=free_port()) as v, sync_playwright() as p:
+        tele = v.attach_teleop(arm, scale=0.2)
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        try:
+            page = b.new_page(viewport={"width": 1100, "height": 800})
+            page.goto(v.url)
+            page.wait_for_selector("canvas", timeout=20_000)
+            page.get_by_text("Drag the gizmo to engage.").wait_for(timeout=20_000)
+            assert not tele.clutched
+            page.get_by_text("Clutch", exact=True).click()
+            assert wait_for(lambda: tele.clutched, 10.0)
+        finally:
+            b.close()
+    arm.stop()

@@ -23,28 +23,10 @@ from rcmarm.kinematics.so3 import rot_x
 
 pytest.importorskip("viser", reason="the viewer needs viser (pip install viser)")
 
+from helpers import CHROMIUM, CHROMIUM_ARGS, free_port, wait_for  # noqa: E402
+from helpers import browser as _browser  # noqa: E402
 from rcmarm.viz import viewer as viewer_mod  # noqa: E402
 from rcmarm.viz.viewer import Viewer, ViewerError  # noqa: E402
-
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout: float = 5.0, period: float = 0.02) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(period)
-    return bool(pred())
 
 
 def quat_close(a, b, tol: float = 1e-6) -> bool:
@@ -443,16 +425,6 @@ def test_cli_view_errors_exit_2(capsys):
 
 
 # --------------------------------------------------------------------------- the browser
-def _browser():
-    if not CHROMIUM.exists():
-        pytest.skip(f"{CHROMIUM} not found (apt-get install chromium)")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.skip("playwright is not importable (pip install playwright)")
-    return sync_playwright
-
-
 def _pixels(png: bytes) -> np.ndarray:
     from PIL import Image
 
