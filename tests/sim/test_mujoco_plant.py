@@ -259,3 +259,21 @@ def test_missing_mujoco_names_the_extra(tmp_path):
         "converged",
         "the MuJoCo plant needs mujoco: pip install 'rcmarm[physics]'",
         "the MuJoCo export needs mujoco: pip install 'rcmarm[physics]'"]
+
+
+def test_the_arm_drives_the_mujoco_plant():
+    """rcmarm.Arm's loop over the MuJoCo plant (the Plant contract, by name and by instance):
+    a Cartesian move ends on its target under gravity-compensated dynamics."""
+    arm = rcmarm.Arm(plant=MujocoPlant(gravity_compensation=True))
+    arm.start(thread=False)
+    try:
+        X = arm.measured_cp()
+        X[:3, 3] += [0.01, 0.0, -0.01]
+        arm.move_cp(X)
+        arm.step(3000)
+        assert np.linalg.norm(arm.measured_cp()[:3, 3] - X[:3, 3]) < 1e-5
+        assert arm.plant.read().t == pytest.approx(3.0, abs=1e-9)
+    finally:
+        arm.stop()
+    named = rcmarm.Arm(plant="mujoco")
+    assert isinstance(named.plant, MujocoPlant)
