@@ -189,3 +189,31 @@ def test_needs_an_arm_description():
     robot = rcmarm.load_robot(Path(rcmarm.__file__).parent / "models/arm_v1/arm_v1.urdf")
     with pytest.raises(ArmDescriptionError, match="arm description"):
         to_mjcf(robot)
+
+
+def test_urdf_joint_dynamics(tmp_path):
+    """A URDF's <dynamics damping friction> reaches MuJoCo's joint; [dynamics.joints] wins."""
+    continuous_mimic_arm(tmp_path)
+    urdf = (tmp_path / "arm.urdf").read_text()
+    for j in ("J1", "J2"):
+        urdf = urdf.replace(f'<joint name="{j}" type="revolute">',
+                            f'<joint name="{j}" type="revolute"><dynamics damping="0.3" '
+                            'friction="0.05"/>')
+    (tmp_path / "arm.urdf").write_text(urdf)
+    toml = (tmp_path / "arm.toml").read_text()
+    (tmp_path / "arm.toml").write_text(toml + "[dynamics]\ndamping = 0.01\n"
+                                       "[dynamics.joints.J2]\ndamping = 2.0\n")
+    robot = rcmarm.load_robot(tmp_path / "arm.toml")
+    uj = {j.name: j for j in robot.urdf.joints}
+    assert (uj["J1"].damping, uj["J1"].friction, uj["J6"].damping) == (0.3, 0.05, None)
+    m = to_mjcf(robot).compile()
+
+    def dof(j):
+        return m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)]
+    assert m.dof_damping[dof("J1")] == 0.3 and m.dof_frictionloss[dof("J1")] == 0.05
+    assert m.dof_damping[dof("J2")] == 2.0  # the joint's own entry
+    assert m.dof_damping[dof("J6")] == 0.01 and m.dof_frictionloss[dof("J6")] == 0.0
+    (tmp_path / "bad.urdf").write_text(urdf.replace('damping="0.3"', 'damping="-1"', 1))
+    (tmp_path / "bad.toml").write_text(toml.replace("arm.urdf", "bad.urdf"))
+    with pytest.raises(rcmarm.RcmarmError, match="damping"):
+        rcmarm.load_robot(tmp_path / "bad.toml")

@@ -309,14 +309,14 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
                           diaginertia=_v([i, i, i]))
             default_links.append(name)
         if moving:
+            # [dynamics.joints] first, then the URDF's <dynamics>, then [dynamics]
             jd = spec.joint(jname)
+            damping = _first(jd.damping, uj.damping, spec.damping)
+            friction = _first(jd.frictionloss, uj.friction, spec.frictionloss)
             je = ET.SubElement(body, "joint", name=jname, type=_MJ_JOINT[uj.type],
                                axis=_v(robot.joint_axis(jname)), pos="0 0 0",
-                               damping=_f(spec.damping if jd.damping is None else jd.damping),
-                               armature=_f(spec.armature if jd.armature is None
-                                           else jd.armature),
-                               frictionloss=_f(spec.frictionloss if jd.frictionloss is None
-                                               else jd.frictionloss))
+                               damping=_f(damping), frictionloss=_f(friction),
+                               armature=_f(_first(jd.armature, spec.armature)))
             if jname in act:
                 k = act.index(jname)
                 if math.isfinite(lower[k]) and math.isfinite(upper[k]):
@@ -384,6 +384,11 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
             a_el.set("forcerange", _v([-jd.effort, jd.effort]))
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n", mesh_files, tuple(default_links)
+
+
+def _first(*values: float | None) -> float:
+    """The first value that is given (not None)."""
+    return next(float(v) for v in values if v is not None)
 
 
 def _visual(body: ET.Element, asset: ET.Element, vis, name: str,

@@ -106,6 +106,9 @@ class UrdfJoint:
     velocity: float = math.inf  # [rad/s] or [m/s]
     effort: float = math.inf
     mimic: Mimic | None = None
+    #: ``<dynamics damping friction>`` [N·m·s/rad or N·s/m; N·m or N] (None: not given)
+    damping: float | None = None
+    friction: float | None = None
 
 
 @dataclass(frozen=True)
@@ -428,8 +431,16 @@ def _joint(el: Element, notes: list[str], defaults: list[tuple[str, str]]) -> Ur
             raise URDFError(f"joint {name!r}: a fixed joint cannot mimic {src!r}")
         mimic = Mimic(src, _float(m.get("multiplier"), f"joint {name!r} mimic multiplier", 1.0),
                       _float(m.get("offset"), f"joint {name!r} mimic offset", 0.0))
+    damping = friction = None
+    dyn = el.find("dynamics")
+    if dyn is not None:
+        damping = _float(dyn.get("damping"), f"joint {name!r} dynamics damping", 0.0)
+        friction = _float(dyn.get("friction"), f"joint {name!r} dynamics friction", 0.0)
+        if damping < 0 or friction < 0:
+            raise URDFError(f"joint {name!r}: <dynamics> damping and friction must be >= 0, "
+                            f"got {damping!r}, {friction!r}")
     return UrdfJoint(name, jtype, parent, child, origin, axis, lower, upper, velocity, effort,
-                     mimic)
+                     mimic, damping, friction)
 
 
 _XML_WS = re.compile(rb"[ \t\r\n]*")
