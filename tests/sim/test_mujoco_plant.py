@@ -141,6 +141,11 @@ def test_latency_and_noise(robot):
     assert r.status == "converged", r.reason
     assert "q_true" in r.plant_series
     assert not np.array_equal(r.plant_series["q_true"], r.q)  # measured ≠ true
+    # the error at the true q, by FK (independent of what the controller measured)
+    X = rcmarm.load_robot().pose(r.plant_series["q_true"][-1], "Link13")
+    true_err = np.linalg.norm(X[:3, 3] - r.target[-1][:3, 3])
+    assert r.summary()["final_true_position_error"] == pytest.approx(true_err, abs=1e-12)
+    assert true_err < 3 * r.params["p_eps"]
 
 
 def test_latency_delays_the_measurement(robot):

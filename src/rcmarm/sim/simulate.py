@@ -101,7 +101,8 @@ class SimResult:
     #: the plant that ran (``kinematic``: the inline integrator, or a Plant's name) and, for a
     #: Plant, its series per logged row: ``q_des`` (N, n) the set-point in force at row k
     #: (commanded; ``q`` is measured), ``q_true`` (N, n) the true q when the measurement was
-    #: noisy or late, and the plant's own (:meth:`MujocoPlant.extras`: ``port_force`` [N],
+    #: noisy or late with ``true_position_error`` (N,) [m] the driven frame's error there,
+    #: and the plant's own (:meth:`MujocoPlant.extras`: ``port_force`` [N],
     #: ``shaft_distance`` [m], ``coupling_error``).
     plant: str = "kinematic"
     plant_series: dict[str, NDArray[np.float64]] = field(default_factory=dict)
@@ -449,8 +450,12 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     if sim_plant is not None:
         sim_plant.close()
         result.plant = sim_plant.name
-        result.plant_series = {key: np.array([row[key] for row in plog], dtype=float)
-                               for key in plog[0]} if plog else {}
+        ps = result.plant_series = {key: np.array([row[key] for row in plog], dtype=float)
+                                    for key in plog[0]} if plog else {}
+        if "q_true" in ps:  # the controller saw noisy or late q: the error the arm really has
+            X = robot.fk_batch(ps["q_true"], frame)
+            ps["true_position_error"] = np.linalg.norm(X[:, :3, 3] - result.target[:, :3, 3],
+                                                       axis=1)
     return result
 
 
@@ -484,13 +489,16 @@ def _plant_row(plant: Plant, q_des: NDArray[np.float64]) -> dict:
 def plant_summary(r: SimResult) -> dict:
     """The plant figures of a run (``plant_series``): ``max_tracking_error`` (largest
     |q_des − q| over the joints and rows, rad or m; against the true q when measured with
-    noise or latency), ``max_port_force`` [N], ``max_shaft_distance`` [m] (the RCM drift at
+    noise or latency; then also ``final_true_position_error`` [m], the driven frame's error at
+    the true q), ``max_port_force`` [N], ``max_shaft_distance`` [m] (the RCM drift at
     the shaft line measured in the plant), ``max_coupling_error``."""
     ps = r.plant_series
     out: dict[str, float | str] = {"plant": r.plant}
     if "q_des" in ps:
         q = ps.get("q_true", r.q)
         out["max_tracking_error"] = float(np.max(np.abs(ps["q_des"] - q)))
+    if "true_position_error" in ps:
+        out["final_true_position_error"] = float(ps["true_position_error"][-1])
     for key, name in (("port_force", "max_port_force"), ("shaft_distance",
                       "max_shaft_distance"), ("coupling_error", "max_coupling_error")):
         if key in ps and ps[key].size:
