@@ -402,8 +402,7 @@ def _visual(body: ET.Element, asset: ET.Element, vis, name: str,
             return
         fname = f"{_file_name(name)}{vis.path.suffix.lower()}"
         mesh_files[fname] = vis.path
-        ET.SubElement(asset, "mesh", name=name, file=f"meshes/{fname}", scale=_v(vis.scale),
-                      inertia="shell")
+        ET.SubElement(asset, "mesh", name=name, file=f"meshes/{fname}", scale=_v(vis.scale))
         g = ET.SubElement(body, "geom", attrs, type="mesh", mesh=name)
     elif vis.kind == "box" and vis.size is not None:
         g = ET.SubElement(body, "geom", attrs, type="box", size=_v(np.asarray(vis.size) / 2))
