@@ -5,8 +5,9 @@
 
 Prints Markdown tables:
 
-1. speed: a 5 s tracked trajectory at 1 kHz control, 0.5 ms physics; wall time and real-time
-   factor per plant, beside MuJoCo's bare mj_step of the same model (the anchor, same process);
+1. speed: a 5 s reach (six waypoints) and a 5 s tracked trajectory at 1 kHz control, 0.5 ms
+   physics; real-time factor per plant, beside MuJoCo's bare mj_step of the same model (the
+   anchor, same process);
 2. the README's default reach per plant: status, final error, RCM drift, port force, tracking;
 3. servo bandwidth and gravity compensation against tracking (the default reach);
 4. ``--reaches`` random reachable targets, spherical and full: converged count, final
@@ -61,7 +62,14 @@ def plant_figures(r):
 
 
 def speed(robot):
+    """Real-time factor: simulated time / wall time of a 5 s reach (six reaches back and forth
+    between home and the default target, waypoints reached in turn), and of a 5 s tracked
+    trajectory (a 1 cm circle; the controller's feed-forward of the trajectory costs the same
+    on every plant), 1 kHz control, 0.5 ms physics; the bare mj_step loop of the same model
+    (10 000 steps = 5 s) in the same process is the anchor."""
     X0 = default_target(robot)
+    Xh = robot.pose(robot.home, robot.arm.eef_frame)
+    reach = [X0, Xh] * 3
     T = 5.0
 
     def circle(t):
@@ -72,30 +80,37 @@ def speed(robot):
 
     m = to_mjcf(robot).compile()
     d = mujoco.MjData(m)
-    d.qpos[:] = robot.q_urdf(robot.home)
-    d.ctrl[:] = robot.home
-    t0 = time.perf_counter()
-    mujoco.mj_step(m, d, 10000)
-    bare = time.perf_counter() - t0
-    print("### Speed: a 5 s trajectory, 1 kHz control, 0.5 ms physics (10 000 steps)\n")
-    print("| plant | wall time [s] | real-time factor | × bare mj_step |")
-    print("|---|---|---|---|")
-    print(f"| bare `mj_step` × 10 000 (no controller; the anchor) | {bare:.3f} | "
-          f"{T / bare:.0f}× | 1.0 |")
-    runs = {"kinematic (inline)": (lambda: None, 1), "mujoco": (lambda: MujocoPlant(), 1),
-            "mujoco, log every 10th step": (lambda: MujocoPlant(), 10),
-            "mujoco + gravity comp.": (lambda: MujocoPlant(gravity_compensation=True), 1),
-            "mujoco + port (substeps in Python)": (lambda: MujocoPlant(**PORT), 1)}
-    for name, (make, every) in runs.items():
-        best = math.inf
-        for _ in range(3):
-            plant = make()
-            t0 = time.perf_counter()
-            r = simulate(robot, None, circle, mode="spherical", max_time=T, plant=plant,
-                         log_every=every)
-            best = min(best, time.perf_counter() - t0)
-        assert r.status == "completed", r.reason
-        print(f"| {name} | {best:.3f} | {T / best:.0f}× | {best / bare:.2f} |")
+    bare = math.inf
+    for _ in range(3):
+        d.qpos[:] = robot.q_urdf(robot.home)
+        d.ctrl[:] = robot.home
+        t0 = time.perf_counter()
+        mujoco.mj_step(m, d, 10000)
+        bare = min(bare, time.perf_counter() - t0)
+    print("### Speed: real-time factor, 1 kHz control, 0.5 ms physics (best of 3)\n")
+    print("| run | plant | simulated [s] | wall [s] | real-time factor | wall per simulated "
+          "s, × bare mj_step |")
+    print("|---|---|---|---|---|---|")
+    print(f"| bare `mj_step` × 10 000 (the anchor) | - | 5.000 | {bare:.3f} | {T / bare:.0f}× "
+          "| 1.0 |")
+    plants = {"kinematic (inline)": (lambda: None, 1), "mujoco": (lambda: MujocoPlant(), 1),
+              "mujoco, log every 10th step": (lambda: MujocoPlant(), 10),
+              "mujoco + gravity comp.": (lambda: MujocoPlant(gravity_compensation=True), 1),
+              "mujoco + port (force every physics step)": (lambda: MujocoPlant(**PORT), 1)}
+    for run, target, T_max in (("5 s reach (6 waypoints)", reach, 10.0),
+                               ("5 s trajectory", circle, T)):
+        for name, (make, every) in plants.items():
+            best, sim_t = math.inf, 0.0
+            for _ in range(3):
+                plant = make()
+                t0 = time.perf_counter()
+                r = simulate(robot, None, target, mode="spherical", max_time=T_max,
+                             plant=plant, log_every=every)
+                best = min(best, time.perf_counter() - t0)
+                sim_t = r.steps * r.params["dt"]
+            assert r.status in ("converged", "completed"), r.reason
+            print(f"| {run} | {name} | {sim_t:.3f} | {best:.3f} | {sim_t / best:.0f}× | "
+                  f"{best / sim_t / (bare / T):.2f} |")
     t0 = time.perf_counter()
     MujocoPlant().start(robot, robot.home)
     print(f"\nStarting the MuJoCo plant (export, two compiles): "
