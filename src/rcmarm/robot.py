@@ -13,6 +13,7 @@ import math
 import os
 from collections.abc import Mapping
 from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,6 +41,9 @@ from .model.coupling import (
 from .model.loader import read_model
 from .model.tree import KinematicTree
 from .model.urdf import UrdfModel, override_limits, warn_default_limits
+
+if TYPE_CHECKING:
+    from .control.ik import IKResult
 
 __all__ = ["Robot", "load_robot"]
 
@@ -287,6 +291,23 @@ class Robot:
         X = self.fk_batch(self.check_Q(Q), arm.instrument_frame)  # (N, 4, 4): one frame
         return line_distances(np.asarray(point, dtype=float), X[:, :3, 3],
                               X[:, :3, :3] @ arm.instrument_axis)
+
+    def ik(self, X: ArrayLike, q0: ArrayLike | None = None, mode: str = "spherical",
+           **options: Any) -> IKResult:
+        """Inverse kinematics with the RCM held: q with the mode's frame at ``X`` (4, 4, base
+        frame), from ``q0`` (default home), within the joint limits.
+
+        ``q, status, errors = robot.ik(X)``; the result is an
+        :class:`rcmarm.control.ik.IKResult` (also ``iterations``, ``restarts``,
+        ``incision_point``, ``incision_distance``...). ``mode``: ``spherical`` (the RCM arm's
+        joints, the RCM stays put), ``full`` (all the arm's joints, the RCM held at the
+        incision point), ``cartesian6`` / ``cartesian5`` (the RCM frame to X). ``options``:
+        ``incision``, ``params``, ``p_tol``, ``theta_tol``, ``rcm_tol``, ``max_iterations``,
+        ``restarts``, ``seed`` (:func:`rcmarm.control.ik.solve_ik`, docs/ik.md).
+        """
+        from .control.ik import solve_ik  # the control layer builds on this module
+
+        return solve_ik(self, X, q0, mode=mode, **options)
 
     def check_rcm(self, n_samples: int = 200, seed: int = 0) -> RcmCheck:
         """Sample the roll, pitch, insertion and instrument-roll joints; measure the RCM

@@ -23,6 +23,8 @@ from collections.abc import Sequence
 from dataclasses import fields
 from typing import TYPE_CHECKING, Any
 
+from numpy.typing import ArrayLike
+
 from .. import _core
 from ..exceptions import NotCompilable
 from ..kinematics.fast import compiled_model
@@ -142,7 +144,8 @@ def _records() -> tuple:
 
 
 def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesParams,
-                  solver: PrioritySolver) -> CompiledStack:
+                  solver: PrioritySolver, velocity_limit: ArrayLike | None = None
+                  ) -> CompiledStack:
     """The compiled step of a task-priority stack.
 
     Args:
@@ -151,6 +154,8 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
             ``TaskPriority.tasks`` holds them (with its ``joint_limits``).
         params: the controller's parameters.
         solver: the priority solver; only ``sns`` compiles.
+        velocity_limit: joint velocity limits (n,) in place of the robot's (the IK
+            iteration's per-step caps, :mod:`rcmarm.control.ik`).
 
     Raises:
         NotCompilable: a task (named, with its class) or the algorithm has no compiled form.
@@ -175,7 +180,8 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
     depth = params.min_insertion_depth
     kern = CompiledStack(
         compiled_model(robot),
-        (robot.lower, robot.upper, robot.velocity_limit),
+        (robot.lower, robot.upper,
+         robot.velocity_limit if velocity_limit is None else velocity_limit),
         (params.dt, params.v_max, params.w_max, params.p_eps, params.theta_eps, params.n_t,
          params.n_r, SCALE_TOL),
         (depth, arm.insertion if depth > 0 else -1, arm.insertion_frame, arm.depth_frame,

@@ -128,9 +128,10 @@ class ResolvedRates(Controller):
         qn, qd, t, code, pe, oe, smin, lam, scale, blocked = out
         return StepResult(qn, qd, t, STEP_STATUSES[code], pe, oe, smin, lam, scale, blocked)
 
-    def _build_stepper(self, robot: Robot) -> tuple:
+    def _build_stepper(self, robot: Robot, velocity_limit: ArrayLike | None = None) -> tuple:
         """(robot, its compiled model, the compiled step or None when the numpy step
-        applies)."""
+        applies). ``velocity_limit`` (n,) replaces the robot's joint velocity limits (the IK
+        iteration's per-step caps, :mod:`rcmarm.control.ik`)."""
         model = compiled_model(robot)
         arm = self.mode._arm(robot)
         if isinstance(self.mode, (Cartesian5, Cartesian6)) and not arm.cartesian:
@@ -160,7 +161,8 @@ class ResolvedRates(Controller):
         stepper = _core.Stepper(
             model, kind, self.mode.frame(robot),
             np.array(self.mode.joints(robot), dtype=np.int64),
-            robot.lower, robot.upper, robot.velocity_limit,
+            robot.lower, robot.upper,
+            robot.velocity_limit if velocity_limit is None else velocity_limit,
             (prm.dt, prm.v_max, prm.w_max, prm.p_eps, prm.theta_eps, prm.n_t, prm.n_r,
              sol.sigma0, sol.lambda_max, prm.min_insertion_depth),
             ins, arm.insertion_frame, arm.depth_frame, arm.rcm_frame, arm.car_frame,
