@@ -70,6 +70,12 @@ IK_STATUSES = ("converged", "joint_limits", "unreachable", "stalled")
 IK_MODES = ("spherical", "full", "cartesian6", "cartesian5")
 #: Largest motion of the driven frame in one iteration: [m], [rad] (the trust region).
 MAX_STEP = (0.05, 1.0)
+#: The iteration's damped least squares, (σ₀, λ_max): lighter than the controller's (0.02,
+#: 0.02), which bounds the joint *rates* near a singularity; a position-level solve has the
+#: trust region for that, and heavy damping slows its last iterations to a crawl near one
+#: (measured on 1,000 random poses of the Si PSM: 0.6 % unsolved at 0.02, 0.1 % at 0.005,
+#: none at 0.002).
+DAMPING = (0.002, 0.002)
 #: Iterations without a 10 % fall of the error before an attempt is abandoned.
 PATIENCE = 5
 _STEP_STALLED = STEP_STATUSES.index("stalled")
@@ -226,10 +232,10 @@ def _iteration_params(prm: ResolvedRatesParams, p_eps: float, theta_eps: float
                       ) -> ResolvedRatesParams:
     """The iteration's parameters: Δt = 1 and the whole error in one step (n_t = n_r = 1), the
     trust region (:data:`MAX_STEP`) as v_max / ω_max, the tolerances as p_eps / θ_eps, the
-    damping, clearance and insertion depth of ``prm``."""
+    damping :data:`DAMPING`, the clearance and insertion depth of ``prm``."""
     return ResolvedRatesParams(
         dt=1.0, v_max=MAX_STEP[0], w_max=MAX_STEP[1], p_eps=p_eps, theta_eps=theta_eps,
-        n_t=1.0, n_r=1.0, sigma_damping=prm.sigma_damping, lambda_max=prm.lambda_max,
+        n_t=1.0, n_r=1.0, sigma_damping=DAMPING[0], lambda_max=DAMPING[1],
         sigma_singular=prm.sigma_singular, rcm_clearance=prm.rcm_clearance,
         min_insertion_depth=prm.min_insertion_depth)
 
@@ -306,7 +312,8 @@ def solve_ik(robot: Robot, X: ArrayLike, q0: ArrayLike | None = None, *,
         incision: the incision point (3,) [m], base frame (``full``); default the RCM point
             at q0. The spherical mode cannot move the RCM: an incision elsewhere is an error.
         params: :class:`ResolvedRatesParams`: the tolerances' defaults (p_eps, θ_eps), the
-            DLS damping, the minimum insertion depth, the RCM clearance.
+            minimum insertion depth, the RCM clearance (the iteration's damping is
+            :data:`DAMPING`).
         p_tol, theta_tol: tolerances [m], [rad] (default ``params.p_eps``, ``params.theta_eps``:
             0.1 mm and 1 mrad).
         rcm_tol: largest distance [m] of the RCM point from the incision (``full``).
