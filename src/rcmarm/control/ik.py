@@ -402,7 +402,14 @@ def solve_ik(robot: Robot, X: ArrayLike, q0: ArrayLike | None = None, *,
     else:
         kernels.append((_kernel(robot, mode, _iteration_params(prm, tol[0], tol[1])), None))
 
-    seeds = arm.spherical if tip else ResolvedRates(mode).mode.joints(robot)
+    # The joints a restart seeds: the RCM arm's in the tip modes with the RCM at the incision
+    # (the Cartesian joints stay at q0, so a seed starts with the RCM there); all the driven
+    # joints for an incision elsewhere (the Cartesian arm must carry the RCM there: seeds over
+    # its range too); the mode's joints in the Cartesian modes.
+    if tip:
+        seeds = arm.spherical if at_q0 else arm.driven
+    else:
+        seeds = ResolvedRates(mode).mode.joints(robot)
     seeder = None
     lo_s = hi_s = np.zeros(0)
     best: _Attempt | None = None
