@@ -278,3 +278,42 @@ def test_bad_input_is_a_clear_error(arm_v1, psm):
         arm_v1.ik(rcm)
     with pytest.raises(TypeError):
         arm_v1.ik(X, colour="red")
+
+
+def test_held_and_gripper_joints_are_never_moved(tmp_path, psm):
+    """A set-up joint on its brake (held): full mode solves with the other Cartesian joints and
+    leaves it exactly at q0, restarts included; the PSM's jaw stays where q0 has it."""
+    src = rcmarm.model.bundled_model_path()
+    text = src.read_text().replace('cartesian_joints = ["Joint1", "Joint2", "Joint3", "Joint4", '
+                                   '"Joint5"]', 'cartesian_joints = ["Joint2", "Joint3", '
+                                   '"Joint4", "Joint5"]\nheld_joints = ["Joint1"]')
+    assert "held_joints" in text
+    p = tmp_path / "arm.toml"
+    p.write_text(text.replace('urdf = "', f'urdf = "{src.parent}/'))
+    robot = rcmarm.load_robot(p)
+    j1 = robot.joint_id("Joint1")
+    q0 = robot.home.copy()
+    q0[j1] = 0.5 * robot.upper[j1]
+    moved = [robot.joint_id(n) for n in ("Joint2", "Joint3")]
+    rng = np.random.default_rng(9)
+    lo, hi = _bounds(robot, q0)
+    solved = 0
+    for _ in range(10):
+        q = lo - 1.0
+        while not (np.all(q >= lo) and np.all(q <= hi)):  # within the (effective) limits
+            q = q0.copy()
+            q[moved] += rng.uniform(-0.05, 0.05, 2)
+            q[list(robot.arm.spherical)] += rng.uniform(-0.2, 0.2, len(robot.arm.spherical))
+        X, inc = robot.pose(q, robot.arm.eef_frame), robot.pose(q, robot.arm.rcm_frame)[:3, 3]
+        res = robot.ik(X, q0, mode="full", incision=inc)
+        assert res.q[j1] == q0[j1]
+        if res.converged:
+            solved += 1
+            _check_answer(robot, res, X, incision=inc)
+    assert solved >= 9
+    jaw = psm.joint_id("jaw")
+    q0 = psm.home.copy()
+    q0[jaw] = 0.3
+    for _, X in _targets(psm, 10, seed=8):
+        res = psm.ik(X, q0, restarts=5)
+        assert res.q[jaw] == 0.3

@@ -8,6 +8,8 @@ from .controller import SlowPathWarning as SlowPathWarning
 from .controller import StepResult as StepResult
 from .factory import make_controller as make_controller
 from .gripper import gripper_step as gripper_step
+from .ik import IKResult as IKResult
+from .ik import solve_ik as solve_ik
 from .modes import MODES as MODES
 from .modes import ControlMode as ControlMode
 from .params import ResolvedRatesParams as ResolvedRatesParams

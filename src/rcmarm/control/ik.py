@@ -92,7 +92,7 @@ class IKErrors(NamedTuple):
     rcm: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compared by identity
 class IKResult:
     """The answer of :func:`solve_ik`. Unpacks as ``q, status, errors = robot.ik(X)``.
 
