@@ -14,20 +14,23 @@ method:
 - ``spherical`` (and ``full`` on an arm without Cartesian joints): the ``_core.Stepper`` of
   :class:`ResolvedRates` over the RCM arm's joints; the Cartesian joints do not move, so the
   RCM point stays exactly where it is at ``q0``;
-- ``full``: the compiled task-priority stack ``rcm > pose`` (sns, joint limits as hard
-  bounds at every level) over the Cartesian and RCM-arm joints; the rcm task, at gain 1
-  per iteration, is a Newton step on the RCM's distance from the incision point;
+- ``full``: first the RCM arm alone (as ``spherical``) when the incision is the RCM point at
+  q0, then the compiled task-priority stack ``rcm > pose`` (sns, joint limits as hard bounds
+  at every level) over the Cartesian and RCM-arm joints; the rcm task, at gain 1 per
+  iteration, is a Newton step on the RCM's distance from the incision point;
 - ``cartesian6`` / ``cartesian5``: the RCM frame to a pose (the Cartesian set-up), the
   resolved-rates Stepper of those modes;
 - an arm or mode the compiled steps do not cover (an endoscope arm's 4-joint spherical mode:
   the tip position and the roll about the scope axis) iterates the numpy step of the same
   controller.
 
-An attempt ends when it converges, when its error (in units of the tolerances) has not
-fallen by 10 % in :data:`PATIENCE` iterations, or after ``max_iterations``. Then the next
-attempt starts from a seed: the mode's joints uniform within their (effective) limits, the
-other joints at q0, from ``numpy.random.default_rng(seed)`` (deterministic: the same call
-gives the same answer). Gripper and held joints are never moved.
+An attempt ends when it converges, when it cannot move, when its error (in units of the
+tolerances) has not fallen by 10 % in :data:`PATIENCE` iterations, or after
+``max_iterations``. Then the next attempt starts from a seed: the RCM arm's joints (all the
+driven joints for an incision away from q0's RCM point; the mode's joints in the Cartesian
+modes) uniform within their effective limits, the other joints at q0, from
+``numpy.random.default_rng(seed)`` (deterministic: the same call gives the same answer).
+Gripper and held joints are never moved. docs/ik.md has the measurements.
 """
 
 from __future__ import annotations
@@ -402,14 +405,12 @@ def solve_ik(robot: Robot, X: ArrayLike, q0: ArrayLike | None = None, *,
     else:
         kernels.append((_kernel(robot, mode, _iteration_params(prm, tol[0], tol[1])), None))
 
-    # The joints a restart seeds: the RCM arm's in the tip modes with the RCM at the incision
-    # (the Cartesian joints stay at q0, so a seed starts with the RCM there); all the driven
-    # joints for an incision elsewhere (the Cartesian arm must carry the RCM there: seeds over
-    # its range too); the mode's joints in the Cartesian modes.
-    if tip:
-        seeds = arm.spherical if at_q0 else arm.driven
-    else:
-        seeds = ResolvedRates(mode).mode.joints(robot)
+    # The joints a restart seeds: the RCM arm's in the tip modes (the Cartesian joints stay at
+    # q0, so a seed starts with the RCM where q0 has it); for an incision elsewhere every other
+    # restart seeds all the driven joints (the Cartesian arm must carry the RCM there: seeds
+    # over its range too); the mode's joints in the Cartesian modes.
+    narrow = list(arm.spherical if tip else ResolvedRates(mode).mode.joints(robot))
+    wide = list(arm.driven) if tip and not at_q0 else narrow
     seeder = None
     lo_s = hi_s = np.zeros(0)
     best: _Attempt | None = None
@@ -421,10 +422,10 @@ def solve_ik(robot: Robot, X: ArrayLike, q0: ArrayLike | None = None, *,
             if seeder is None:  # only a solve that restarts pays for the generator
                 seeder = np.random.default_rng(seed)
                 lo, hi = joint_bounds(robot, q_start, robot.fk(q_start), prm)
-                idx = list(seeds)
-                lo_s = np.where(np.isfinite(lo), lo, -math.pi)[idx]
-                hi_s = np.where(np.isfinite(hi), hi, math.pi)[idx]
-            q[list(seeds)] = seeder.uniform(lo_s, hi_s)
+                lo_s = np.where(np.isfinite(lo), lo, -math.pi)
+                hi_s = np.where(np.isfinite(hi), hi, math.pi)
+            idx = wide if attempt % 2 == 0 else narrow
+            q[idx] = seeder.uniform(lo_s[idx], hi_s[idx])
         for k, rcm in (kernels if attempt == 0 else kernels[-1:]):
             a = _attempt(robot, k, q, Xt, tol, rcm, max_iterations)
             total += a.iterations

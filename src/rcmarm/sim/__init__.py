@@ -4,3 +4,4 @@ from .log import load_run as load_run
 from .log import save_run as save_run
 from .simulate import SimResult as SimResult
 from .simulate import simulate as simulate
+from .targets import Target as Target
