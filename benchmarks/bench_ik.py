@@ -14,10 +14,11 @@ the answer: the end effector within p_eps / θ_eps (ResolvedRatesParams defaults
 Also ``full`` with the incision moved: targets of random q over all the arm's joints, the
 incision at that q's RCM point (the Cartesian arm must carry the RCM there).
 
-Columns: solved / N, the median and p90 solve time [µs] (one call each, the wall clock), the
-mean iterations and the share of solves that needed a restart, the largest RCM error and
-instrument-line distance [m] over the solved poses. Anchor in the same process: one
-``ResolvedRates("spherical").step`` (the compiled step the IK iterates) [µs].
+Columns: solved / N, the median and p90 solve time [µs] (one call each, the wall clock) and
+the median in units of the anchor, the mean iterations and the share of solves that needed a
+restart, the largest RCM error and instrument-line distance [m] over the solved poses. Anchor
+in the same process: one ``ResolvedRates("spherical").step`` (the compiled step the IK
+iterates) [µs]; the machine is shared, so compare ratios.
 """
 
 from __future__ import annotations
@@ -111,9 +112,9 @@ def main() -> None:
     n = a.n or (100 if a.quick else 1000)
     print(f"python {platform.python_version()}, numpy {np.__version__}, "
           f"{platform.machine()}, {n} poses per row\n")
-    print("| arm | mode | solved | median µs | p90 µs | mean iterations | restarted | "
-          "max RCM error m | max line distance m | RR step µs |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| arm | mode | solved | median µs | p90 µs | median / RR step | mean iterations | "
+          "restarted | max RCM error m | max line distance m | RR step µs |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name in ARMS:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", rcmarm.RcmarmWarning)
@@ -131,7 +132,8 @@ def main() -> None:
             r = run(robot, cases[: n if len(arm.spherical) >= 6 else min(n, 100)], mode, moved,
                     controls)
             print(f"| {name} | {label} | {r['ok']} / {r['n']} ({100 * r['ok'] / r['n']:.1f} %) "
-                  f"| {r['median']:.0f} | {r['p90']:.0f} | {r['its']:.1f} | "
+                  f"| {r['median']:.0f} | {r['p90']:.0f} | {r['median'] / step_us:.0f} | "
+                  f"{r['its']:.1f} | "
                   f"{100 * r['restart']:.1f} % | {r['rcm']:.1e} | {r['line']:.1e} | "
                   f"{step_us:.1f} |")
 
