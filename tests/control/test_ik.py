@@ -20,7 +20,7 @@ from rcmarm.control import ResolvedRatesParams
 from rcmarm.control.controller import joint_bounds
 from rcmarm.control.ik import IK_STATUSES, IKErrors, IKResult, solve_ik
 from rcmarm.exceptions import ConfigurationError, ControlError, TargetRefused
-from rcmarm.kinematics.so3 import log_so3
+from rcmarm.kinematics.so3 import exp_so3, log_so3
 
 PRM = ResolvedRatesParams()
 P_EPS, THETA_EPS = PRM.p_eps, PRM.theta_eps
@@ -317,3 +317,27 @@ def test_held_and_gripper_joints_are_never_moved(tmp_path, psm):
     for _, X in _targets(psm, 10, seed=8):
         res = psm.ik(X, q0, restarts=5)
         assert res.q[jaw] == 0.3
+
+
+def test_unreachable_an_underactuated_cartesian_arm(tmp_path):
+    """The synthetic arm's Cartesian set-up is 2 joints (+ the roll in cartesian6): a 6-D RCM
+    pose 1 cm and 2° off is out of its reach with no limit acting. The answer is the best
+    point found, in units of the tolerances, no worse than the start, and its errors are those
+    of its FK."""
+    robot = write_rcm_arm(tmp_path)
+    arm = robot.arm
+    X = robot.pose(robot.home, arm.rcm_frame).copy()
+    X[:3, 3] += (0.0, 0.0, 0.01)
+    X[:3, :3] = exp_so3([0.02, 0.03, 0.0]) @ X[:3, :3]
+    for mode in ("cartesian6", "cartesian5"):
+        res = robot.ik(X, mode=mode, restarts=3)
+        assert res.status == "unreachable" and res.blocked == ()
+        assert robot.within_limits(res.q)
+        pe, oe = _pose_errors(X, robot.pose(res.q, arm.rcm_frame))
+        assert math.isclose(pe, res.errors.position, rel_tol=1e-9)
+        if mode == "cartesian6":
+            assert math.isclose(oe, res.errors.orientation, rel_tol=1e-9)
+        start = robot.ik(X, mode=mode, max_iterations=1, restarts=0)  # the errors at q0
+        np.testing.assert_array_equal(start.q, robot.home)
+        score = res.errors.position / P_EPS + res.errors.orientation / THETA_EPS
+        assert score <= start.errors.position / P_EPS + start.errors.orientation / THETA_EPS
