@@ -225,3 +225,21 @@ def test_bad_feedforwards_are_control_errors(arm_v1):
     with pytest.raises(ControlError, match="velocity"):
         simulate(arm_v1, None, Target("trajectory", fn=lambda t: X, velocity=lambda t: [0, 1]),
                  max_time=0.01)
+
+
+def test_a_user_mode_without_feedforward_runs_and_refuses_one(arm_v1):
+    from rcmarm.control.modes import Spherical
+
+    class Mine(Spherical):  # written before feedforward existed
+        name = "mine"
+
+        def task(self, robot, X, X_ref, prm):
+            return self.pose_task(robot, X, X_ref, prm, self.frame(robot), self.joints(robot))
+
+    ctrl = ResolvedRates(Mine(), backend="reference")
+    X = arm_v1.pose(arm_v1.home, "Link13")
+    X[:3, 3] += 0.001
+    st = ctrl.step(arm_v1, arm_v1.home, X)
+    assert st.status == "moving"
+    with pytest.raises(ControlError, match="takes no feedforward"):
+        ctrl.step(arm_v1, arm_v1.home, X, feedforward=np.zeros(6))
