@@ -263,6 +263,13 @@ def test_bad_input_is_a_clear_error(arm_v1, psm):
         arm_v1.ik(X, incision=[0.0, 0.0, 0.0])
     with pytest.raises(ControlError, match="restarts"):
         arm_v1.ik(X, restarts=-1)
+    with pytest.raises(ControlError, match="max_iterations must be an int >= 1"):
+        arm_v1.ik(X, max_iterations=0)
+    far = X.copy()
+    far[:3, 3] = (1e308, -1e308, 1e308)  # no overflow, no NaN: the insertion at its limit
+    res = arm_v1.ik(far, mode="full", restarts=1)
+    assert res.status == "joint_limits" and np.isfinite(res.q).all()
+    assert math.isfinite(res.errors.position) and arm_v1.within_limits(res.q)
     with pytest.raises(ControlError, match="p_tol"):
         arm_v1.ik(X, p_tol=0.0)
     with pytest.raises(ControlError, match="incision"):

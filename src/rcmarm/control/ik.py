@@ -158,9 +158,9 @@ def _number(name: str, v: object) -> float:
     return x
 
 
-def _count(name: str, v: object) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-        raise ControlError(f"ik: {name} must be an int >= 0, got {v!r}")
+def _count(name: str, v: object, least: int = 0) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+        raise ControlError(f"ik: {name} must be an int >= {least}, got {v!r}")
     return int(v)
 
 
@@ -349,7 +349,7 @@ def solve_ik(robot: Robot, X: ArrayLike, q0: ArrayLike | None = None, *,
     tol = (prm.p_eps if p_tol is None else _number("p_tol", p_tol),
            prm.theta_eps if theta_tol is None else _number("theta_tol", theta_tol),
            _number("rcm_tol", rcm_tol))
-    max_iterations = max(1, _count("max_iterations", max_iterations))
+    max_iterations = _count("max_iterations", max_iterations, 1)
     restarts = _count("restarts", restarts)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ControlError(f"ik: seed must be an int, got {seed!r}")
