@@ -191,7 +191,7 @@ def validate_pose(X_ref: ArrayLike) -> NDArray[np.float64]:
     """A rigid transform (4, 4): finite, bottom row ``[0 0 0 1]``, a proper rotation; else
     :class:`ControlError` saying which."""
     X = target_array(X_ref)
-    if np.abs(X[3] - (0.0, 0.0, 0.0, 1.0)).max() > 0.0:
+    if X[3].tolist() != [0.0, 0.0, 0.0, 1.0]:  # exactly (X is finite: target_array)
         raise ControlError(f"target pose: the bottom row must be [0 0 0 1], got {X[3].tolist()}")
     if not is_rotation(X[:3, :3], _ROT_TOL):
         raise ControlError("target rotation is not a proper rotation matrix")

@@ -354,10 +354,10 @@ def solve_ik(robot: Robot, X: ArrayLike, q0: ArrayLike | None = None, *,
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ControlError(f"ik: seed must be an int, got {seed!r}")
     q_start = robot.home.copy() if q0 is None else robot.check_q(q0).copy()
-    lower, upper = robot.lower, robot.upper
-    if not (np.all(q_start >= lower - 1e-9) and np.all(q_start <= upper + 1e-9)):
-        bad = [nm for nm, v, lo, hi in zip(robot.actuated_joint_names, q_start, lower, upper,
-                                           strict=True) if not lo - 1e-9 <= v <= hi + 1e-9]
+    bad = [nm for nm, v, lo, hi in zip(robot.actuated_joint_names, q_start.tolist(),
+                                       robot.lower.tolist(), robot.upper.tolist(), strict=True)
+           if not lo - 1e-9 <= v <= hi + 1e-9]  # (on floats: cheaper than the arrays)
+    if bad:
         raise ConfigurationError(f"ik: q0 is outside the joint limits ({', '.join(bad)})")
 
     p_rcm0 = robot.pose(q_start, arm.rcm_frame)[:3, 3]
@@ -444,12 +444,14 @@ def _result(robot: Robot, q: NDArray[np.float64], status: str, a: _Attempt, iter
     assert arm is not None
     q = np.array(q, dtype=float)
     rc = dist = 0.0
-    if incision is not None:
-        rc = math.dist(robot.pose(q, arm.rcm_frame)[:3, 3], incision)
-        Xi = robot.pose(q, arm.instrument_frame)
-        ux, uy, uz = (Xi[:3, :3] @ arm.instrument_axis).tolist()  # a unit vector
-        dx, dy, dz = (incision - Xi[:3, 3]).tolist()
+    if incision is not None:  # (on floats: a few 3-vectors cost more as arrays)
+        p = incision.tolist()
+        rc = math.dist(robot.pose(q, arm.rcm_frame)[:3, 3].tolist(), p)
+        T = robot.pose(q, arm.instrument_frame).tolist()
+        ax = arm.instrument_axis.tolist()
+        ux, uy, uz = (r[0] * ax[0] + r[1] * ax[1] + r[2] * ax[2] for r in T[:3])  # unit
+        dx, dy, dz = (p[i] - T[i][3] for i in range(3))
         dist = math.hypot(dy * uz - dz * uy, dz * ux - dx * uz, dx * uy - dy * ux)  # |d × u|
     return IKResult(q, status, IKErrors(float(a.position), float(a.orientation), rc),
                     iterations, restarts, a.blocked,
-                    None if incision is None else np.array(incision), dist, mode)
+                    None if incision is None else incision.copy(), dist, mode)

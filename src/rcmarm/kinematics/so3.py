@@ -33,8 +33,24 @@ __all__ = [
 
 
 def is_rotation(R: NDArray[np.float64], tol: float = 1e-6) -> bool:
-    """Is ``R`` (3, 3) a proper rotation: ``|RᵀR − I| <= tol`` entrywise and ``det R > 0``?"""
-    return bool(np.abs(R.T @ R - np.eye(3)).max() <= tol and np.linalg.det(R) >= 0)
+    """Is ``R`` (3, 3) a proper rotation: ``|RᵀR − I| <= tol`` entrywise and ``det R > 0``?
+
+    On Python floats (the nine entries of RᵀR and the triple product for det R): every
+    control step and IK solve validates its target with it, and the numpy form (a matmul, an
+    identity, a LAPACK det) cost ~8 µs of array overhead for 60 flops. NaN is no rotation.
+    """
+    a = np.asarray(R, dtype=float)
+    if a.shape != (3, 3):
+        raise ValueError(f"is_rotation: expected a 3x3 matrix, got shape {a.shape}")
+    c0, c1, c2 = a.T.tolist()  # the columns
+    for i, u in enumerate((c0, c1, c2)):
+        for j, v in enumerate((c0, c1, c2)):
+            d = u[0] * v[0] + u[1] * v[1] + u[2] * v[2] - (1.0 if i == j else 0.0)
+            if not abs(d) <= tol:  # (NaN compares false)
+                return False
+    det = (c0[0] * (c1[1] * c2[2] - c1[2] * c2[1]) - c1[0] * (c0[1] * c2[2] - c0[2] * c2[1])
+           + c2[0] * (c0[1] * c1[2] - c0[2] * c1[1]))
+    return det >= 0
 
 
 def skew(r: ArrayLike) -> NDArray[np.float64]:
