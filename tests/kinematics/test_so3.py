@@ -121,3 +121,34 @@ def test_axis_angle_matches_exp(rng):
     u = rng.normal(size=3)
     u /= np.linalg.norm(u)
     np.testing.assert_allclose(so3.axis_angle_to_matrix(u, 0.7), so3.exp_so3(0.7 * u), atol=1e-15)
+
+
+def test_is_rotation_against_the_matrix_form():
+    """``is_rotation`` (Python floats) against the rule written with numpy arrays,
+    ``|RᵀR − I| ≤ tol`` entrywise and ``det R ≥ 0``: rotations, perturbed ones on both sides of
+    the tolerance, reflections, scaled ones, NaN and inf."""
+    from rcmarm.kinematics.so3 import exp_so3, is_rotation
+
+    def rule(R, tol=1e-6):
+        return bool(np.abs(R.T @ R - np.eye(3)).max() <= tol and np.linalg.det(R) >= 0)
+
+    rng = np.random.default_rng(17)
+    seen = {True: 0, False: 0}
+    for k in range(4000):
+        R = exp_so3(rng.normal(size=3))
+        kind = k % 5
+        if kind == 1:
+            R = R + rng.normal(size=(3, 3)) * 10 ** rng.uniform(-8, -5)
+        elif kind == 2:
+            R = -R  # a reflection: det -1
+        elif kind == 3:
+            R = R * (1 + 10 ** rng.uniform(-8, -5))
+        elif kind == 4:
+            R = R.copy()
+            R[rng.integers(3), rng.integers(3)] = np.nan if k % 2 else np.inf
+        assert is_rotation(R) == rule(R), R
+        seen[rule(R)] += 1
+    assert min(seen.values()) > 500
+    assert not is_rotation(np.zeros((3, 3)))
+    with pytest.raises(ValueError):
+        is_rotation(np.eye(4))
