@@ -8,3 +8,4 @@ from .plant import PlantState as PlantState
 from .plant import make_plant as make_plant
 from .simulate import SimResult as SimResult
 from .simulate import simulate as simulate
+from .targets import Target as Target
