@@ -1,4 +1,4 @@
-"""Imports of the optional packages (the ``viz`` and ``qp`` extras), with one clear error.
+"""Imports of the optional packages (the ``viz``, ``qp`` and ``data`` extras), with one clear error.
 
 The core of rcmarm (kinematics, control, simulation, the CLI without plots) needs only numpy,
 scipy and defusedxml. Everything else is imported through :func:`require`, so that a missing
@@ -25,6 +25,7 @@ __all__ = ["require", "EXTRAS"]
 EXTRAS: dict[str, tuple[str, ...]] = {
     "viz": ("matplotlib", "pillow", "viser"),
     "qp": ("qpsolvers", "quadprog"),
+    "data": ("pyarrow",),
 }
 
 # Top-level import names whose distribution (pip) name differs.

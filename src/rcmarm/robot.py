@@ -37,7 +37,7 @@ from .model.coupling import (
     build_coupling,
     collect_mimics,
 )
-from .model.loader import read_model
+from .model.loader import model_source, read_model
 from .model.tree import KinematicTree
 from .model.urdf import UrdfModel, override_limits, warn_default_limits
 
@@ -56,7 +56,9 @@ def load_robot(path: str | os.PathLike | None = None) -> Robot:
             :class:`rcmarm.RcmarmError`).
     """
     urdf, desc = read_model(path)
-    return Robot(urdf, arm=desc)
+    robot = Robot(urdf, arm=desc)
+    robot.source = model_source(path)  # where it came from, for a run's recipe
+    return robot
 
 
 class Robot:
@@ -82,6 +84,9 @@ class Robot:
         warn_default_limits(urdf, stacklevel=2)
         self.urdf = urdf
         self.name = urdf.name
+        #: where :func:`load_robot` read the model (``{"model", "files": {path: sha256}}``);
+        #: None for a robot built otherwise.
+        self.source: dict | None = None
         mimics = collect_mimics(urdf, coupling, None if arm is None else arm.coupling)
         tree = KinematicTree.from_urdf(urdf)
         self.coupling: Coupling = build_coupling(tree.moving_joint_names, mimics)

@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 from importlib import resources
 from pathlib import Path
@@ -16,7 +17,8 @@ from .arm import ArmDescription, read_arm_toml
 from .dh import read_dh
 from .urdf import UrdfModel, parse_urdf
 
-__all__ = ["read_model", "bundled_model_path", "bundled_models", "bundled_model_summary"]
+__all__ = ["read_model", "bundled_model_path", "bundled_models", "bundled_model_summary",
+           "model_source"]
 
 
 def _models_dir() -> Path:
@@ -91,3 +93,30 @@ def read_model(path: str | os.PathLike | None = None
     if p.suffix.lower() == ".json":
         return read_dh(p).urdf, None
     return parse_urdf(p), None
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def model_source(path: str | os.PathLike | None) -> dict:
+    """Where a model was loaded from, for a recipe: ``{"model": the argument of load_robot
+    (a bundled name, or the absolute path of the file), "files": {path: sha256}}`` over the
+    files read (the TOML and the URDF or DH json it names; meshes are not part of the
+    kinematics)."""
+    if path is None:
+        arg, p = "arm_v1", bundled_model_path()
+    elif _is_name(path):
+        arg = os.fspath(path)
+        p = bundled_model_path(arg)
+    else:
+        p = Path(path).resolve()
+        arg = str(p)
+    files = [p]
+    if p.suffix.lower() == ".toml":
+        files.append(Path(read_arm_toml(p)[1]).resolve())
+    return {"model": arg, "files": {str(f): _sha256(f) for f in files}}

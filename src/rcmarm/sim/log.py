@@ -1,12 +1,27 @@
-"""Writing a simulation run: a per-step CSV log, the arrays and a JSON summary, each written
-whole or not at all, streamed to disk (the log's text is never whole in memory)."""
+"""Writing and reading a simulation run: a folder of ``log.csv`` (one row per logged step),
+``run.npz`` (the arrays) and ``summary.json`` (the outcome and the run's recipe), written as
+a unit and read back as a :class:`SimResult`.
+
+A run folder is replaced as a whole (:func:`run_folder`): the files are written into a new
+hidden folder beside it, which then takes the run folder's place by rename, so an interrupted
+or concurrent run never leaves a folder that mixes two runs, nor stale plots of an earlier one.
+Every file is streamed (the log's text is never whole in memory). A reader checks the sizes
+the archive declares before it decompresses anything (no decompression bombs).
+"""
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
+import math
 import os
+import shutil
+import signal
 import tempfile
+import threading
+import uuid
+import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,24 +31,36 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import RcmarmError
-from .simulate import SimResult
+from .simulate import MAX_STEPS, SimResult
 
 __all__ = ["atomic_file", "atomic_write", "set_default_mode", "save_run", "load_run",
-           "log_columns"]
+           "load_result", "log_columns", "log_table", "run_folder", "write_run", "export_log",
+           "EXPORT_FORMATS", "MAX_RUN_BYTES", "MAX_SUMMARY_BYTES"]
+
+#: The largest run a reader loads: the arrays' sizes as the archive declares them (checked
+#: before anything is decompressed). A run of :data:`~rcmarm.sim.simulate.MAX_LOG_ROWS` rows
+#: of the bundled arm is below 3 GB.
+MAX_RUN_BYTES = 4 << 30
+#: The largest ``summary.json`` a reader parses.
+MAX_SUMMARY_BYTES = 16 << 20
+
+_RUN_FILES = ("summary.json", "run.npz", "log.csv")
 
 
-def set_default_mode(path: str | os.PathLike) -> None:
-    """Give a file made by mkstemp (private, 0600) the mode a plain ``open`` would (umask)."""
+def set_default_mode(path: str | os.PathLike, mode: int = 0o666) -> None:
+    """Give a file (or folder: ``mode=0o777``) made by mkstemp/mkdtemp (private) the mode a
+    plain ``open``/``mkdir`` would (umask)."""
     umask = os.umask(0)
     os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
+    os.chmod(path, mode & ~umask)
 
 
 @contextmanager
 def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     """A file written whole or not at all: the block writes a temporary file in the same
     folder, which replaces ``path`` (``os.replace``) once it is complete and on disk; if the
-    block raises, the temporary file is removed and ``path`` is left as it was."""
+    block raises (SIGTERM too, under the CLI), the temporary file is removed and ``path`` is
+    left as it was."""
     p = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     try:
@@ -58,6 +85,83 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
     with atomic_file(path, "wb") as f:
         f.write(raw)
     return Path(path)
+
+
+# ---------------------------------------------------------------- the run folder as a unit
+def _is_run_folder(d: Path) -> bool:
+    """An empty folder, or one holding a rcmarm run (its summary.json)."""
+    try:
+        return (d / "summary.json").is_file() or not any(d.iterdir())
+    except OSError:
+        return False
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back for the block (the swap of two folders is not cut in
+    the middle); in the main thread only, where Python handles signals."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _swap_in(stage: Path, out: Path) -> None:
+    """Put the complete folder ``stage`` in the place of ``out`` (renames in one parent
+    folder, under an exclusive lock on it, so concurrent writers take turns)."""
+    parent = out.parent
+    fd = os.open(parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        old = None
+        if os.path.lexists(out):
+            if not out.is_dir() or not _is_run_folder(out):
+                raise RcmarmError(f"{out} exists and is not a rcmarm run folder (no "
+                                  "summary.json): not replaced; choose another output folder")
+            old = parent / f".{out.name}.{uuid.uuid4().hex[:8]}.old"
+            os.rename(out, old)
+        try:
+            os.rename(stage, out)
+        except BaseException:
+            if old is not None:
+                os.rename(old, out)
+            raise
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    finally:
+        os.close(fd)  # releases the lock
+
+
+@contextmanager
+def run_folder(out_dir: str | os.PathLike) -> Iterator[Path]:
+    """Write a run folder as a unit: the block writes its files into the folder it is given
+    (a new hidden folder beside ``out_dir``); when the block ends, that folder replaces
+    ``out_dir`` whole (an earlier run there is removed, stale plots with it); if the block
+    raises (an error, Ctrl-C, SIGTERM under the CLI), the new folder is removed and
+    ``out_dir`` is left as it was. ``out_dir`` must be absent, empty or a run folder (a
+    folder with a summary.json): any other folder is not replaced (RcmarmError)."""
+    out = Path(os.path.abspath(out_dir))
+    if os.path.lexists(out) and not (out.is_dir() and _is_run_folder(out)):
+        raise RcmarmError(f"{out_dir} exists and is not a rcmarm run folder (no summary.json):"
+                          " not replaced; choose another output folder")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    except OSError as e:
+        raise RcmarmError(f"cannot create output folder {out_dir}: {e}") from None
+    try:
+        set_default_mode(stage, 0o777)
+        yield stage
+        with _signals_held():
+            _swap_in(stage, out)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
 
 
 def log_columns(result: SimResult) -> list[str]:
@@ -103,51 +207,295 @@ def _incision(r: SimResult) -> NDArray[np.float64]:
     return np.linalg.norm(r.rcm - r.rcm[0], axis=1)
 
 
-def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
-    """Write ``log.csv`` and ``summary.json`` (and ``run.npz`` with the full arrays) into
-    ``out_dir`` (created if needed). Returns the summary, with ``log`` the CSV path."""
-    d = Path(out_dir)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise RcmarmError(f"cannot create output folder {d}: {e}") from None
+def _summary(result: SimResult, log_path: Path) -> dict:
+    from .recipe import versions
+
+    extra: dict[str, Any] = {"rows": len(result.t), "log": str(log_path)}
+    extra["params_all"] = dict(result.params)
+    extra["recipe"] = result.recipe
+    if result.recipe is None:
+        extra["versions"] = versions()
+    return {**result.summary(), **extra}
+
+
+def _arrays(result: SimResult) -> dict[str, NDArray]:
+    """The arrays of ``run.npz``: every per-row array of the result."""
+    tasks = {f"task_{k}": v for k, v in result.task_errors.items()}
+    return dict(t=result.t, q=result.q, qd=result.qd, eef=result.eef,
+                frame_pose=result.frame_pose, target=result.target,
+                position_error=result.position_error,
+                orientation_error=result.orientation_error, twist=result.twist,
+                sigma_min=result.sigma_min, rcm=result.rcm,
+                incision_distance=result.incision_distance, waypoint=result.waypoint,
+                step_status=np.asarray(result.step_status, dtype=np.str_), **tasks)
+
+
+def write_run(result: SimResult, d: str | os.PathLike,
+              final_dir: str | os.PathLike | None = None) -> dict:
+    """Write ``log.csv``, ``run.npz`` and ``summary.json`` into the folder ``d`` (which
+    exists; use :func:`run_folder` for a folder written as a unit). ``final_dir``: where the
+    folder will be (the summary's ``log`` path). Returns the summary."""
+    d = Path(d)
     log = d / "log.csv"
     with atomic_file(log, "w") as f:
         _write_csv(result, f)
-    tasks: dict[str, Any] = {f"task_{k}": v for k, v in result.task_errors.items()}
     with atomic_file(d / "run.npz", "wb") as f:
-        np.savez_compressed(f, t=result.t, q=result.q, qd=result.qd, eef=result.eef,
-                            frame_pose=result.frame_pose, target=result.target,
-                            position_error=result.position_error,
-                            orientation_error=result.orientation_error, twist=result.twist,
-                            sigma_min=result.sigma_min, rcm=result.rcm,
-                            incision_distance=result.incision_distance,
-                            waypoint=result.waypoint,
-                            **tasks)
-    summary = {**result.summary(), "log": str(log.resolve())}
+        np.savez_compressed(f, **_arrays(result))
+    final = Path(os.path.abspath(final_dir if final_dir is not None else d))
+    summary = _summary(result, final / "log.csv")
     atomic_write(d / "summary.json", json.dumps(summary, indent=2))
     return summary
 
 
-def load_run(run_dir: str | os.PathLike) -> tuple[dict, dict[str, np.ndarray]]:
-    """Read a saved run: its summary and its arrays. Raises RcmarmError naming what is missing."""
+def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
+    """Write the run folder ``out_dir`` as a unit (:func:`run_folder`): ``log.csv``,
+    ``summary.json`` (with the run's recipe) and ``run.npz`` with the full arrays. Returns
+    the summary, with ``log`` the CSV path."""
+    with run_folder(out_dir) as stage:
+        return write_run(result, stage, out_dir)
+
+
+# ---------------------------------------------------------------- reading
+def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """The shape and dtype of each array of an ``.npz``, read from the archive's directory
+    and each array's header only, after checking that the sizes the archive declares add up
+    (an array's declared size is its header plus its data; the reader never reads past it)."""
+    out = {}
+    with zipfile.ZipFile(path) as z:
+        total = 0
+        for info in z.infolist():
+            if not info.filename.endswith(".npy"):
+                raise RcmarmError(f"{path}: unexpected member {info.filename!r}")
+            with z.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+                else:
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+                header = f.tell()
+            if dtype.hasobject:
+                raise RcmarmError(f"{path}: array {info.filename[:-4]!r} holds Python "
+                                  "objects (not a rcmarm run)")
+            nbytes = math.prod(shape) * dtype.itemsize
+            if info.file_size != header + nbytes:
+                raise RcmarmError(f"{path}: array {info.filename[:-4]!r} declares "
+                                  f"{info.file_size} bytes for a {shape} {dtype} array")
+            total += nbytes
+            if total > MAX_RUN_BYTES:
+                raise RcmarmError(f"{path}: the arrays would take more than "
+                                  f"{MAX_RUN_BYTES / 2**30:g} GiB (declared sizes; not "
+                                  "loaded)")
+            out[info.filename[:-4]] = (tuple(shape), dtype)
+    return out
+
+
+def _read_summary(d: Path) -> dict:
+    p = d / "summary.json"
+    try:
+        size = p.stat().st_size
+    except FileNotFoundError:
+        raise RcmarmError(f"{d} is not a rcmarm run: summary.json missing") from None
+    if size > MAX_SUMMARY_BYTES:
+        raise RcmarmError(f"{p}: {size} bytes, above the limit of {MAX_SUMMARY_BYTES} for a "
+                          "summary (not read)")
+    try:
+        summary = json.loads(p.read_bytes())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise RcmarmError(f"{p}: malformed JSON: {e}") from None
+    except OSError as e:
+        raise RcmarmError(f"{p}: unreadable: {e}") from None
+    if not isinstance(summary, dict):
+        raise RcmarmError(f"{p}: expected a JSON object")
+    return summary
+
+
+def load_run(run_dir: str | os.PathLike, arrays: bool = True
+             ) -> tuple[dict, dict[str, np.ndarray]]:
+    """Read a saved run: its summary and its arrays (``arrays=False``: the summary only, and
+    an empty dict). Raises RcmarmError naming what is missing or malformed.
+
+    Before anything is decompressed, the sizes ``run.npz`` declares are checked: each array's
+    against its header, every array's rows against ``t``'s, the rows against the steps the
+    summary reports (a run logs at most one row per step), the total against
+    :data:`MAX_RUN_BYTES`."""
     d = Path(run_dir)
     if not d.is_dir():
         raise RcmarmError(f"run folder not found: {d}")
+    summary = _read_summary(d)
+    if not arrays:
+        return summary, {}
+    npz = d / "run.npz"
     try:
-        summary = json.loads((d / "summary.json").read_text())
-    except FileNotFoundError:
-        raise RcmarmError(f"{d} is not a rcmarm run: summary.json missing") from None
-    except json.JSONDecodeError as e:
-        raise RcmarmError(f"{d / 'summary.json'}: malformed JSON: {e}") from None
-    try:
-        with np.load(d / "run.npz") as z:
-            arrays = {k: z[k] for k in z.files}
+        heads = _npz_headers(npz)
     except FileNotFoundError:
         raise RcmarmError(f"{d} is not a complete rcmarm run: run.npz missing") from None
-    except (OSError, ValueError) as e:
-        raise RcmarmError(f"{d / 'run.npz'}: unreadable: {e}") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise RcmarmError(f"{npz}: unreadable: {e}") from None
     for k in ("t", "q", "eef", "target", "rcm"):
-        if k not in arrays:
-            raise RcmarmError(f"{d / 'run.npz'}: array {k!r} missing")
-    return summary, arrays
+        if k not in heads:
+            raise RcmarmError(f"{npz}: array {k!r} missing")
+    rows = heads["t"][0][0] if heads["t"][0] else -1
+    bad = [k for k, (shape, _) in heads.items() if not shape or shape[0] != rows]
+    if rows < 0 or bad:
+        raise RcmarmError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
+                          f"sample of t ({rows})")
+    steps = summary.get("steps")
+    limit = min(steps, MAX_STEPS) if isinstance(steps, int) and steps >= 0 else MAX_STEPS
+    if rows > limit + 1:
+        raise RcmarmError(f"{npz}: {rows} rows for a run of {limit} steps (at most one row "
+                          "per step): not loaded")
+    try:
+        with np.load(npz, allow_pickle=False) as z:
+            out = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise RcmarmError(f"{npz}: unreadable: {e}") from None
+    return summary, out
+
+
+def load_result(run_dir: str | os.PathLike) -> SimResult:
+    """A saved run as a :class:`SimResult` (what :meth:`SimResult.load` returns): the figures,
+    the viewer's replay and :func:`rcmarm.sim.recipe.rerun` read runs through it."""
+    d = Path(run_dir)
+    summary, a = load_run(d)
+    n = len(a["t"])
+    names = summary.get("joint_names")
+    try:
+        joint_names = tuple(str(x) for x in names) if isinstance(names, list) else \
+            tuple(f"q{i}" for i in range(a["q"].shape[1]))
+        params = summary.get("params_all") or summary.get("params") or {}
+        status_arr = a.get("step_status")
+        step_status = (tuple(str(x) for x in status_arr.tolist()) if status_arr is not None
+                       else ("",) * n)
+        tasks = {k[5:]: np.asarray(v, dtype=float) for k, v in a.items()
+                 if k.startswith("task_")}
+        zeros = np.zeros(n)
+        res = SimResult(
+            robot_name=str(summary.get("robot", "")), mode=str(summary.get("mode", "")),
+            joint_names=joint_names, params={k: float(v) for k, v in params.items()},
+            status=str(summary.get("status", "")), reason=str(summary.get("reason", "")),
+            t=np.asarray(a["t"], dtype=float), q=np.asarray(a["q"], dtype=float),
+            qd=np.asarray(a.get("qd", np.zeros_like(a["q"])), dtype=float),
+            eef=np.asarray(a["eef"], dtype=float),
+            frame_pose=np.asarray(a.get("frame_pose", a["eef"]), dtype=float),
+            target=np.asarray(a["target"], dtype=float),
+            position_error=np.asarray(a.get("position_error", zeros), dtype=float),
+            orientation_error=np.asarray(a.get("orientation_error", zeros), dtype=float),
+            twist=np.asarray(a.get("twist", np.zeros((n, 6))), dtype=float),
+            sigma_min=np.asarray(a.get("sigma_min", zeros), dtype=float),
+            rcm=np.asarray(a["rcm"], dtype=float),
+            waypoint=np.asarray(a.get("waypoint", np.zeros(n, dtype=np.intp)),
+                                dtype=np.intp),
+            step_status=step_status, target_kind=str(summary.get("target_kind", "pose")),
+            task_errors=tasks, step_count=int(summary.get("steps", n - 1)),
+            log_every=int(summary.get("log_every", 1)),
+            incision_distance=np.asarray(a.get("incision_distance", np.zeros(0)),
+                                         dtype=float),
+            recipe=summary.get("recipe"))
+    except (TypeError, ValueError, AttributeError) as e:
+        raise RcmarmError(f"{d}: malformed run: {e}") from None
+    if res.q.ndim != 2 or res.eef.shape != (n, 4, 4) or res.target.shape != (n, 4, 4) \
+            or res.rcm.shape != (n, 3) or len(res.step_status) != n:
+        raise RcmarmError(f"{d / 'run.npz'}: arrays of the wrong shape for {n} samples")
+    return res
+
+
+# ---------------------------------------------------------------- exports
+#: The formats of :func:`export_log`, by file suffix.
+EXPORT_FORMATS = {"csv": ".csv", "npz": ".npz", "parquet": ".parquet", "mat": ".mat"}
+
+
+def log_table(result: SimResult) -> dict[str, NDArray]:
+    """The log as columns (the CSV's, :func:`log_columns`): name -> array (N,); ``waypoint``
+    integers, ``step_status`` strings."""
+    r = result
+    cols: dict[str, NDArray] = {"t": r.t}
+    names = list(r.joint_names)
+    for i, n in enumerate(names):
+        cols[n] = r.q[:, i]
+    for i, n in enumerate(names):
+        cols[f"qd_{n}"] = r.qd[:, i]
+    for i, ax in enumerate("xyz"):
+        cols[f"eef_{ax}"] = r.eef[:, i, 3]
+    cols["position_error"] = r.position_error
+    cols["orientation_error"] = r.orientation_error
+    tw = log_columns(r)[len(cols):len(cols) + r.twist.shape[1]]
+    for i, n in enumerate(tw):
+        cols[n] = r.twist[:, i]
+    cols["sigma_min"] = r.sigma_min
+    for i, ax in enumerate("xyz"):
+        cols[f"rcm_{ax}"] = r.rcm[:, i]
+    cols["incision_distance"] = _incision(r)
+    for k, v in r.task_errors.items():
+        cols[f"task_{k}"] = v
+    cols["waypoint"] = r.waypoint.astype(np.int64)
+    cols["step_status"] = np.asarray(r.step_status, dtype=np.str_)
+    return cols
+
+
+def _write_parquet(result: SimResult, path: Path) -> None:
+    from .._optional import require
+
+    with require("data", "the Parquet export"):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    cols = log_table(result)
+    table = pa.table({k: pa.array(v.tolist() if v.dtype.kind == "U" else v)
+                      for k, v in cols.items()})
+    meta = {"rcmarm.summary": json.dumps(_summary(result, path))}
+    table = table.replace_schema_metadata(meta)
+    with atomic_file(path, "wb") as f:
+        pq.write_table(table, f)
+
+
+def _write_mat(result: SimResult, path: Path) -> None:
+    from scipy.io import savemat
+
+    cols = log_table(result)
+    # MATLAB names: letters, digits, underscores, starting with a letter, at most 63.
+    log = {}
+    for k, v in cols.items():
+        name = "".join(c if c.isalnum() or c == "_" else "_" for c in k)
+        if not name[:1].isalpha():
+            name = "c_" + name
+        log[name[:63]] = v.reshape(-1, 1) if v.dtype.kind != "U" else v.astype(object)
+    full = {k: v for k, v in _arrays(result).items() if k != "step_status"}
+    data = {"log": log, "run": full,
+            "joint_names": np.asarray(result.joint_names, dtype=object),
+            "summary_json": json.dumps(_summary(result, path))}
+    with atomic_file(path, "wb") as f:
+        savemat(f, data, do_compression=True, oned_as="column")
+
+
+def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = None) -> Path:
+    """Write the log in one format, whole or not at all, and return its path.
+
+    Args:
+        result: the run.
+        path: the file; its suffix gives the format unless ``fmt`` does.
+        fmt: ``csv`` (the columns of :func:`log_columns`), ``npz`` (every array, as in a run
+            folder), ``parquet`` (the CSV's columns, typed, the summary as schema metadata
+            ``rcmarm.summary``; needs pyarrow, the ``data`` extra) or ``mat`` (MATLAB 5: a
+            struct ``log`` of column vectors named as the CSV's columns, a struct ``run`` of
+            the full arrays (N×4×4 poses), ``joint_names`` and ``summary_json``; scipy.io).
+    """
+    p = Path(path)
+    if fmt is None:
+        by_suffix = {v: k for k, v in EXPORT_FORMATS.items()}
+        fmt = by_suffix.get(p.suffix.lower())
+        if fmt is None:
+            raise RcmarmError(f"{p}: unknown log format {p.suffix!r}; valid suffixes: "
+                              f"{', '.join(EXPORT_FORMATS.values())}")
+    if fmt not in EXPORT_FORMATS:
+        raise RcmarmError(f"unknown log format {fmt!r}; valid: {', '.join(EXPORT_FORMATS)}")
+    if fmt == "csv":
+        with atomic_file(p, "w") as f:
+            _write_csv(result, f)
+    elif fmt == "npz":
+        with atomic_file(p, "wb") as f:
+            np.savez_compressed(f, **_arrays(result))
+    elif fmt == "parquet":
+        _write_parquet(result, p)
+    else:
+        _write_mat(result, p)
+    return p
+

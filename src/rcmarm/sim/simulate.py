@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,7 +53,7 @@ _LOG_ROWS0 = 4096
 _LOG_GROWTH = 1.25
 
 
-@dataclass
+@dataclass(repr=False)
 class SimResult:
     """Time series of a simulation (N samples: the initial state and one per step).
 
@@ -95,6 +97,54 @@ class SimResult:
     step_count: int | None = None
     log_every: int = 1
     incision_distance: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    recipe: dict | None = field(default=None, repr=False)
+
+    # ---------------------------------------------------------------- files
+    def save(self, out_dir: str | os.PathLike) -> dict:
+        """Write the run folder ``out_dir`` as a unit (``log.csv``, ``run.npz``,
+        ``summary.json`` with the recipe; :func:`rcmarm.sim.log.save_run`). Returns the
+        summary."""
+        from .log import save_run
+
+        return save_run(self, out_dir)
+
+    @classmethod
+    def load(cls, run_dir: str | os.PathLike) -> SimResult:
+        """Read a run folder written by :meth:`save` (or ``rcmarm simulate``)
+        (:func:`rcmarm.sim.log.load_result`)."""
+        from .log import load_result
+
+        return load_result(run_dir)
+
+    def export(self, path: str | os.PathLike, fmt: str | None = None) -> Path:
+        """Write the log as CSV, npz, Parquet or MATLAB ``.mat`` (by the suffix, or ``fmt``;
+        :func:`rcmarm.sim.log.export_log`)."""
+        from .log import export_log
+
+        return export_log(self, path, fmt)
+
+    # ---------------------------------------------------------------- display
+    def __repr__(self) -> str:
+        return (f"SimResult({self.robot_name!r}, mode={self.mode!r}, status={self.status!r}, "
+                f"steps={self.steps}, rows={len(self.t)}, time={float(self.t[-1]):.4g} s, "
+                f"position_error={self.final_position_error:.3g} m, "
+                f"orientation_error={self.final_orientation_error:.3g} rad, "
+                f"rcm_drift={self.rcm_drift:.3g} m)")
+
+    def _repr_html_(self) -> str:
+        import html
+
+        rows = [("robot", self.robot_name), ("mode", self.mode), ("status", self.status),
+                ("reason", self.reason), ("steps", f"{self.steps} ({len(self.t)} rows)"),
+                ("time", f"{float(self.t[-1]):.6g} s"),
+                ("final position error", f"{self.final_position_error:.4g} m"),
+                ("final orientation error", f"{self.final_orientation_error:.4g} rad"),
+                ("RCM drift", f"{self.rcm_drift:.4g} m"),
+                ("min σ_min", f"{float(np.min(self.sigma_min)):.4g}")]
+        body = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
+                       f"<td style='text-align:left'>{html.escape(str(v))}</td></tr>"
+                       for k, v in rows)
+        return f"<table><caption>SimResult</caption>{body}</table>"
 
     @property
     def steps(self) -> int:
@@ -295,13 +345,17 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             refused = refused or str(e)
             poses.append(np.asarray(X, dtype=float))
 
+    recipe = _recipe(robot, ctrl, q, None if traj else tgt.poses, max_time, servo_tau,
+                     stall_window, every, jaw)
     log = _Log(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
                             n_steps + 1), traj)
     wp = 0
     X_ref = poses[0]
     if refused:
         log.add_refused(q, X_ref)
-        return log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
+        res = log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
+        res.recipe = recipe
+        return res
 
     status, reason = "max_time", f"time limit {max_time:g} s reached"
     p_eps, theta_eps = prm.p_eps, prm.theta_eps
@@ -378,7 +432,23 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         status, reason = "completed", f"trajectory tracked for {max_time:g} s"
     if progress is not None:
         progress(1.0)
-    return log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
+    res = log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
+    res.recipe = recipe
+    return res
+
+
+def _recipe(robot: Robot, ctrl: Controller, q0: NDArray[np.float64], poses, max_time: float,
+            servo_tau: float | None, stall_window: float, every: int, jaw) -> dict:
+    """What the run needs to be run again (:mod:`rcmarm.sim.recipe`): JSON data."""
+    from .recipe import RECIPE_VERSION, _jsonable, controller_spec, versions
+
+    return {"version": RECIPE_VERSION, "model": robot.source,
+            "controller": controller_spec(ctrl), "q0": _jsonable(q0),
+            "target": None if poses is None else _jsonable(np.asarray(poses)),
+            "max_time": max_time, "servo_tau": servo_tau, "stall_window": stall_window,
+            "log_every": every, "jaw": None if jaw is None else _jsonable(np.asarray(jaw)),
+            "seed": None,  # simulate draws no random numbers
+            "versions": versions()}
 
 
 def _tolerances(c: Controls) -> str:
