@@ -1,6 +1,16 @@
 """The ``rcmarm`` command line.
 
-Every error a user can cause prints one line on stderr and exits with code 2.
+One function per subcommand (``@command(name)``); :func:`main` holds what every subcommand
+shares: every error a user can cause prints one line ``rcmarm: error: ...`` on stderr and
+exits with code 2; warnings print as ``rcmarm: warning: ...``; a closed stdout pipe
+(``rcmarm ... --json | head``) ends quietly; Ctrl-C and SIGTERM end the command through its
+clean-up (temporary files and folders removed).
+
+Exit codes (:data:`EXIT_CODES`): 0 success; 1 ``rerun``: the run's log came out different;
+2 bad input or usage; 3 ``simulate``: the run did not reach its target (stalled, singular,
+no progress, time limit; ``--exit-zero`` keeps 0); 4 ``simulate``: the target was refused
+(``--exit-zero`` keeps 0); 130 interrupted (SIGINT); 141 stdout closed (a broken pipe);
+143 terminated (SIGTERM).
 """
 
 from __future__ import annotations
@@ -8,9 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import signal
 import sys
+import threading
 import warnings
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -18,9 +32,30 @@ from .exceptions import RcmarmError
 
 _COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {}
 
+EXIT_OK, EXIT_DIFFERS, EXIT_USAGE, EXIT_NOT_REACHED, EXIT_REFUSED = 0, 1, 2, 3, 4
+EXIT_INTERRUPTED, EXIT_BROKEN_PIPE, EXIT_TERMINATED = 130, 141, 143
+#: The exit codes of ``rcmarm`` and what they mean.
+EXIT_CODES = {
+    EXIT_OK: "success (simulate: converged, or a trajectory completed)",
+    EXIT_DIFFERS: "rerun: the run's log came out different",
+    EXIT_USAGE: "bad input or usage (one line on stderr)",
+    EXIT_NOT_REACHED: "simulate: the target was not reached (stalled, singular, no_progress, "
+                      "max_time); --exit-zero keeps 0",
+    EXIT_REFUSED: "simulate: the target was refused (nothing moved); --exit-zero keeps 0",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C, SIGINT)",
+    EXIT_BROKEN_PIPE: "stdout was closed (e.g. piped into head)",
+    EXIT_TERMINATED: "terminated (SIGTERM)",
+}
+#: The prefix of every error line.
+ERROR_PREFIX = "rcmarm: error: "
+
 
 class UsageError(Exception):
     """A command-line usage error (bad flags)."""
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that the command's clean-up runs."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -312,12 +347,18 @@ class _Progress:
                 print(file=sys.stderr)
 
 
+def _run_exit(status: str, exit_zero: bool) -> int:
+    """The exit code of a simulation's status."""
+    if exit_zero or status in ("converged", "completed"):
+        return EXIT_OK
+    return EXIT_REFUSED if status == "refused" else EXIT_NOT_REACHED
+
+
 @command("simulate")
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from .control import make_controller
-    from .sim import save_run, simulate
+    from .sim import simulate
+    from .sim.log import export_log, run_folder, write_run
     from .sim.simulate import check_within_limits
 
     # The plotting imports come first, so that a missing extra fails before the simulation.
@@ -338,19 +379,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
                       servo_tau=args.servo_tau, progress=_Progress(), jaw=args.jaw,
                       log_every=args.log_every)
-    out = Path(args.out)
-    summary = save_run(result, out)
-    if result.status == "refused":
-        raise RcmarmError(result.reason)
-    files = [summary["log"], str((out / "summary.json").resolve())]
-    if not args.no_plots:
-        files += [str(p.resolve()) for p in plot_run(result, robot, out).values()]
-    if args.animate:
-        files.append(str(animate_run(result, robot, out / "animation.gif").resolve()))
+    out = Path(os.path.abspath(args.out))
+    # Everything is written into a new folder, which then replaces --out whole.
+    with run_folder(out) as stage:
+        summary = write_run(result, stage, out)
+        names = ["log.csv", "summary.json"]
+        for fmt in args.export or ():
+            names.append(export_log(result, stage / f"log.{fmt}", fmt).name)
+        if result.status != "refused":
+            if not args.no_plots:
+                names += [p.name for p in plot_run(result, robot, stage).values()]
+            if args.animate:
+                names.append(animate_run(result, robot, stage / "animation.gif").name)
+    files = [str(out / n) for n in names]
     summary["files"] = files
+    rc = _run_exit(result.status, args.exit_zero)
+    if result.status == "refused":
+        print(f"{ERROR_PREFIX}target refused: {result.reason}", file=sys.stderr)
+        if args.json:
+            print(json.dumps(summary))
+        return rc
     if args.json:
         print(json.dumps(summary))
-        return 0
+        return rc
     print(f"{result.status}: {result.reason}")
     print(f"  mode {result.mode}, {result.steps} steps ({result.t[-1]:.3f} s at "
           f"dt = {params.dt:g} s)")
@@ -358,7 +409,33 @@ def cmd_simulate(args: argparse.Namespace) -> int:
           f"error {math.degrees(result.final_orientation_error):.4f} deg, RCM drift "
           f"{result.rcm_drift * 1e3:.3g} mm")
     print("  wrote " + ", ".join(files))
-    return 0
+    return rc
+
+
+# ---------------------------------------------------------------- rerun
+@command("rerun")
+def cmd_rerun(args: argparse.Namespace) -> int:
+    from .sim.log import load_result
+    from .sim.recipe import compare_results, rerun
+
+    saved = load_result(args.run_dir)
+    again = rerun(args.run_dir)
+    diff = compare_results(saved, again)
+    if args.out is not None:
+        again.save(args.out)
+    same = not diff
+    if args.json:
+        print(json.dumps({"identical": same, "rows": len(saved.t), "status": again.status,
+                          "differences": {k: (None if math.isinf(v) else v)
+                                          for k, v in diff.items()}}))
+    elif same:
+        print(f"reproduced: {len(saved.t)} rows identical bit for bit (status "
+              f"{again.status}, {again.steps} steps)")
+    else:
+        print(f"differs: {', '.join(f'{k} (max {v:.3g})' for k, v in diff.items())}")
+    if args.out is not None and not args.json:
+        print(f"  wrote {Path(args.out).resolve()}")
+    return EXIT_OK if same else EXIT_DIFFERS
 
 
 # ---------------------------------------------------------------- compare
@@ -428,7 +505,8 @@ def cmd_figure(args: argparse.Namespace) -> int:
 
     robot = _load(args)
     q = _q(robot, args)
-    path = figure_home(robot, args.out, q=q)
+    path = figure_home(robot, args.out, q=q, dpi=args.dpi, title=not args.no_title,
+                       style=args.style)
     print(f"wrote {path}")
     return 0
 
@@ -536,14 +614,33 @@ def build_parser() -> argparse.ArgumentParser:
                         "numpy")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--no-plots", action="store_true", help="write the log only")
+    p.add_argument("--export", nargs="+", choices=["parquet", "mat", "npz", "csv"],
+                   metavar="FMT", help="also write the log as log.FMT: parquet (pyarrow), "
+                                       "mat (MATLAB), npz, csv")
+    p.add_argument("--exit-zero", action="store_true",
+                   help="exit 0 when the target is not reached or refused (default: 3 / 4)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+
+    p = sub.add_parser("rerun", help="run a saved run again from its recipe and check that "
+                                     "the log is the same bit for bit")
+    p.add_argument("run_dir", metavar="DIR", help="a run folder (rcmarm simulate --out)")
+    p.add_argument("--out", help="also write the new run into this folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
 
     p = sub.add_parser("figure", help="figures of the arm")
     p.add_argument("kind", choices=["home"], help="home: the home configuration with the "
                                                   "base, p_car, RCM and end-effector frames")
     _model_arg(p)
     _q_arg(p)
-    p.add_argument("--out", default="home.png", help="PNG file to write (default: home.png)")
+    p.add_argument("--out", default="home.png",
+                   help="file to write; its suffix gives the format: .png, .pdf, .svg "
+                        "(default: home.png)")
+    p.add_argument("--dpi", type=float, default=None,
+                   help="resolution of a PNG [dots per inch] (default: the style's)")
+    p.add_argument("--no-title", action="store_true", help="no title (a paper's caption)")
+    p.add_argument("--style", default="screen", choices=["screen", "column", "page"],
+                   help="screen (default), column (a journal column, 3.5 in wide) or page "
+                        "(a full page width, 7.16 in)")
 
     from .viz.viewer import add_view_command
 
@@ -560,37 +657,71 @@ def _print_warnings(caught: list[warnings.WarningMessage]) -> None:
             print(f"rcmarm: warning: {msg}", file=sys.stderr)
 
 
+def _error_line(e: BaseException) -> str:
+    """The one error line: ``rcmarm: error: <subcommand>: <message>``."""
+    msg = str(e)
+    if msg.startswith("rcmarm: "):  # the top-level parser's "rcmarm: message"
+        msg = msg[len("rcmarm: "):]
+    elif msg.startswith("rcmarm "):  # "rcmarm simulate: message"
+        msg = msg[len("rcmarm "):]
+    return ERROR_PREFIX + msg
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated()
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: stdout to /dev/null, so that the flush at exit stays quiet."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - no real stdout
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI. Warnings are printed after a command that succeeds; a failed command prints
-    only its one-line error (the viewer, which runs until stopped, prints them as they come)."""
+    """Run the CLI (see the module's doc for the exit codes). Warnings are printed after a
+    command that succeeds; a failed command prints only its one-line error (the viewer, which
+    runs until stopped, prints them as they come)."""
     from .control.controller import SlowPathWarning
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("default")
-        # an option chosen on the command line (pinv, hqp) runs in numpy: no notice needed
-        warnings.simplefilter("ignore", SlowPathWarning)
-        try:
-            parser = build_parser()
-            args = parser.parse_args(argv)
-            if args.command is None:
-                parser.print_help()
-                return 2
-            if args.command == "view":
-                _print_warnings(caught)
-                warnings.showwarning = lambda m, *a, **k: _print_warnings(
-                    [warnings.WarningMessage(m, UserWarning, "", 0)])
-            rc = _COMMANDS[args.command](args)
-        except UsageError as e:
-            print(f"{e}", file=sys.stderr)
-            return 2
-        except (RcmarmError, OSError) as e:
-            print(f"rcmarm: error: {e}", file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print("rcmarm: interrupted", file=sys.stderr)
-            return 130
-    _print_warnings(caught)
-    return rc
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("default")
+            # an option chosen on the command line (pinv, hqp) runs in numpy: no notice needed
+            warnings.simplefilter("ignore", SlowPathWarning)
+            try:
+                parser = build_parser()
+                args = parser.parse_args(argv)
+                if args.command is None:
+                    parser.print_help()
+                    return EXIT_USAGE
+                if args.command == "view":
+                    _print_warnings(caught)
+                    warnings.showwarning = lambda m, *a, **k: _print_warnings(
+                        [warnings.WarningMessage(m, UserWarning, "", 0)])
+                rc = _COMMANDS[args.command](args)
+                sys.stdout.flush()  # a closed pipe shows here, inside the handlers
+            except BrokenPipeError:
+                _quiet_stdout()
+                return EXIT_BROKEN_PIPE
+            except (UsageError, RcmarmError, OSError) as e:
+                print(_error_line(e), file=sys.stderr)
+                return EXIT_USAGE
+            except KeyboardInterrupt:
+                print("rcmarm: interrupted", file=sys.stderr)
+                return EXIT_INTERRUPTED
+            except Terminated:
+                print("rcmarm: terminated", file=sys.stderr)
+                return EXIT_TERMINATED
+        _print_warnings(caught)
+        return rc
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -218,7 +218,7 @@ def _summary(result: SimResult, log_path: Path) -> dict:
     return {**result.summary(), **extra}
 
 
-def _arrays(result: SimResult) -> dict[str, NDArray]:
+def _arrays(result: SimResult) -> dict[str, Any]:
     """The arrays of ``run.npz``: every per-row array of the result."""
     tasks = {f"task_{k}": v for k, v in result.task_errors.items()}
     return dict(t=result.t, q=result.q, qd=result.qd, eef=result.eef,
