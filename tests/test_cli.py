@@ -206,7 +206,7 @@ def test_bad_input_exits_2_with_one_line(capsys, bad_files, case):
     assert "Traceback" not in err
     lines = err.splitlines()
     assert len(lines) == 1, err
-    assert lines[0].startswith("rcmarm")
+    assert lines[0].startswith("rcmarm: error: ")  # one prefix for every error
     assert word.lower() in lines[0].lower(), lines[0]
 
 

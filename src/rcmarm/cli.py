@@ -395,7 +395,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     summary["files"] = files
     rc = _run_exit(result.status, args.exit_zero)
     if result.status == "refused":
-        print(f"{ERROR_PREFIX}target refused: {result.reason}", file=sys.stderr)
+        print(f"{ERROR_PREFIX}{result.reason}", file=sys.stderr)
         if args.json:
             print(json.dumps(summary))
         return rc

@@ -457,7 +457,7 @@ def test_jacobian_car5_of_an_arm_without_cartesian_joints(capsys):
         rc = rcmarm.cli.main(["jacobian", str(PSM_TOML), "--which", "car5"])
     out, err = capsys.readouterr()
     assert rc == 2 and out == ""
-    assert err.strip() == "rcmarm jacobian: this arm has no Cartesian joints: car5 is empty"
+    assert err.strip() == "rcmarm: error: jacobian: this arm has no Cartesian joints: car5 is empty"
     rc = rcmarm.cli.main(["jacobian", str(PSM_TOML), "--which", "car6", "--json"])
     assert rc == 0 and json.loads(capsys.readouterr().out)["columns"] == ["yaw"]
 

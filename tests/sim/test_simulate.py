@@ -149,6 +149,13 @@ def test_cli_target_at_rcm_is_refused(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "rcmarm.cli", "simulate", "--target",
                            *map(str, p), "--out", str(tmp_path / "r"), "--no-plots"],
                           capture_output=True, text=True)
-    assert proc.returncode == 2
+    assert proc.returncode == 4  # refused: the documented code (cli.EXIT_REFUSED)
     assert "refused" in proc.stderr and "Traceback" not in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    assert proc.stderr.strip().splitlines() == [
+        "rcmarm: error: target refused: 0 mm from the RCM point (the clearance is 1 mm)"]
+    # the refused run is on disk (one row, nothing moved), and --exit-zero keeps 0
+    assert json.loads((tmp_path / "r" / "summary.json").read_text())["status"] == "refused"
+    proc = subprocess.run([sys.executable, "-m", "rcmarm.cli", "simulate", "--target",
+                           *map(str, p), "--out", str(tmp_path / "r"), "--no-plots",
+                           "--exit-zero"], capture_output=True, text=True)
+    assert proc.returncode == 0 and "refused" in proc.stderr

@@ -335,15 +335,15 @@ def load_run(run_dir: str | os.PathLike, arrays: bool = True
         if k not in heads:
             raise RcmarmError(f"{npz}: array {k!r} missing")
     rows = heads["t"][0][0] if heads["t"][0] else -1
-    bad = [k for k, (shape, _) in heads.items() if not shape or shape[0] != rows]
-    if rows < 0 or bad:
-        raise RcmarmError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
-                          f"sample of t ({rows})")
     steps = summary.get("steps")
     limit = min(steps, MAX_STEPS) if isinstance(steps, int) and steps >= 0 else MAX_STEPS
     if rows > limit + 1:
         raise RcmarmError(f"{npz}: {rows} rows for a run of {limit} steps (at most one row "
                           "per step): not loaded")
+    bad = [k for k, (shape, _) in heads.items() if not shape or shape[0] != rows]
+    if rows < 0 or bad:
+        raise RcmarmError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
+                          f"sample of t ({rows})")
     try:
         with np.load(npz, allow_pickle=False) as z:
             out = {k: z[k] for k in z.files}
