@@ -388,7 +388,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             names.append(export_log(result, stage / f"log.{fmt}", fmt).name)
         if result.status != "refused":
             if not args.no_plots:
-                names += [p.name for p in plot_run(result, robot, stage).values()]
+                names += [p.name for p in plot_run(result, robot, stage, fmt=args.plot_format,
+                                                   dpi=args.dpi, title=not args.no_title,
+                                                   style=args.style).values()]
             if args.animate:
                 names.append(animate_run(result, robot, stage / "animation.gif").name)
     files = [str(out / n) for n in names]
@@ -505,8 +507,10 @@ def cmd_figure(args: argparse.Namespace) -> int:
 
     robot = _load(args)
     q = _q(robot, args)
-    path = figure_home(robot, args.out, q=q, dpi=args.dpi, title=not args.no_title,
-                       style=args.style)
+    # --dpi is the resolution: the figure keeps its size in inches (1000 x 800 px at 120).
+    k = 1.0 if args.dpi is None else args.dpi / 120.0
+    path = figure_home(robot, args.out, q=q, dpi=args.dpi, title=False if args.no_title else None,
+                       style=args.style, size_px=(round(1000 * k), round(800 * k)))
     print(f"wrote {path}")
     return 0
 
@@ -527,6 +531,15 @@ def _model_arg(p: argparse.ArgumentParser) -> None:
 def _q_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--q", nargs="+", type=float, metavar="Q",
                    help="actuated joint values [rad, m], one per joint (default: home)")
+
+
+def _figure_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dpi", type=float, default=None,
+                   help="resolution of a PNG [dots per inch] (default: the style's)")
+    p.add_argument("--no-title", action="store_true", help="no titles (a paper's caption)")
+    p.add_argument("--style", default="screen", choices=["screen", "column", "page"],
+                   help="screen (default), column (a journal column, 3.5 in wide) or page "
+                        "(a full page width, 7.16 in)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -614,6 +627,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "numpy")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     p.add_argument("--no-plots", action="store_true", help="write the log only")
+    _figure_args(p)
+    p.add_argument("--plot-format", default="png", choices=["png", "pdf", "svg"],
+                   help="format of the plots (default: png)")
     p.add_argument("--export", nargs="+", choices=["parquet", "mat", "npz", "csv"],
                    metavar="FMT", help="also write the log as log.FMT: parquet (pyarrow), "
                                        "mat (MATLAB), npz, csv")
@@ -635,12 +651,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="home.png",
                    help="file to write; its suffix gives the format: .png, .pdf, .svg "
                         "(default: home.png)")
-    p.add_argument("--dpi", type=float, default=None,
-                   help="resolution of a PNG [dots per inch] (default: the style's)")
-    p.add_argument("--no-title", action="store_true", help="no title (a paper's caption)")
-    p.add_argument("--style", default="screen", choices=["screen", "column", "page"],
-                   help="screen (default), column (a journal column, 3.5 in wide) or page "
-                        "(a full page width, 7.16 in)")
+    _figure_args(p)
 
     from .viz.viewer import add_view_command
 

@@ -14,6 +14,7 @@ import rcmarm
 from rcmarm.sim import simulate
 from rcmarm.viz import draw_arm, figure_home, link_geometry, plot_run, run_figures
 from rcmarm.viz.figures import (
+    POSITION_FLOOR,
     RUN_FIGURES,
     _clip_segments,
     _clip_triangles,
@@ -245,13 +246,18 @@ def test_sigma_and_rcm_figure_data(figs, run, robot):
     np.testing.assert_array_equal(_line(ax, r"$\sigma_{min}$").get_ydata(), run.sigma_min)
     (ax,) = figs["rcm"].axes
     drift = _line(ax, r"RCM drift $|p_{rcm}(t) - p_{rcm}(0)|$").get_ydata()
-    np.testing.assert_allclose(drift, np.linalg.norm(run.rcm - run.rcm[0], axis=1) * 1e3)
+    # The spherical mode keeps the RCM to rounding (~1e-15 m): below the 1 nm noise floor,
+    # plotted as zero (in mm, the unit of a zero drift), not as 1e-12 mm of float noise.
+    raw = np.linalg.norm(run.rcm - run.rcm[0], axis=1)
+    assert raw.max() < POSITION_FLOOR
+    np.testing.assert_array_equal(drift, np.zeros_like(raw))
     dist = _line(ax, r"instrument line from the incision $p_{rcm}(0)$").get_ydata()
-    assert np.all(dist < 1e-6)  # [mm]: the spherical mode keeps the instrument on the RCM
-    np.testing.assert_allclose(dist, run.incision_distance * 1e3)
+    assert 0 < run.incision_distance.max() < POSITION_FLOOR
+    np.testing.assert_array_equal(dist, np.zeros_like(raw))
     np.testing.assert_allclose(run.incision_distance,
                                instrument_axis_distance(robot, run.q, run.rcm[0]), atol=1e-15)
-    assert ax.get_ylim()[0] == 0.0
+    assert ax.get_ylim()[0] == 0.0 and ax.get_ylabel() == "distance [mm]"
+    assert any("zero to rounding" in t.get_text() for t in ax.texts)
 
 
 def test_instrument_axis_distance_detects_a_moved_pivot(robot, run):

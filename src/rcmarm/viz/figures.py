@@ -38,7 +38,9 @@ if TYPE_CHECKING:
 
 __all__ = ["draw_arm", "draw_frame", "figure_home", "home_figure", "plot_run", "run_figures",
            "set_equal_aspect", "instrument_line", "skeleton_segments", "auto_view",
-           "instrument_axis_distance", "DEFAULT_FRAMES", "FRAME_LABELS", "RUN_FIGURES"]
+           "instrument_axis_distance", "DEFAULT_FRAMES", "FRAME_LABELS", "RUN_FIGURES",
+           "FIGURE_FORMATS", "STYLES", "figure_format", "finish_figure", "si_scale",
+           "inequality_tasks", "POSITION_FLOOR", "ANGLE_FLOOR", "RESIDUAL_FLOOR"]
 
 #: The four coordinate systems of the design document's Figure 1.
 DEFAULT_FRAMES = ("base", "car", "rcm", "eef")
@@ -384,32 +386,104 @@ def _legend_handles(target: bool = False, path: bool = False, start: bool = Fals
     return h
 
 
+#: The file formats of the figures, by suffix (matplotlib's backends: Agg, PDF, SVG).
+FIGURE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
+#: Figure styles: the width [in] a figure is laid out for (None: its own size, for a screen).
+#: ``column``: one journal column (3.5 in, IEEE); ``page``: a full text width (7.16 in).
+STYLES: dict[str, float | None] = {"screen": None, "column": 3.5, "page": 7.16}
+#: The smallest font a styled figure keeps [pt].
+_MIN_FONT = 6.5
+
+
+def figure_format(path: str | os.PathLike) -> str:
+    """The format of a figure file from its suffix (``png``, ``pdf``, ``svg``), or
+    RcmarmError naming the valid ones."""
+    suffix = Path(path).suffix.lower()
+    fmt = FIGURE_FORMATS.get(suffix)
+    if fmt is None:
+        raise RcmarmError(f"{path}: unknown figure format {suffix or '(no suffix)'!r}; valid: "
+                          f"{', '.join(FIGURE_FORMATS)}")
+    return fmt
+
+
+def _mark_title(fig: Figure, artist: Artist) -> None:
+    """Note a figure's title (a suptitle, an axes title that names the figure), which
+    ``title=False`` removes."""
+    fig.__dict__.setdefault("_rcmarm_titles", []).append(artist)
+
+
+def _suptitle(fig: Figure, text: str, **kw) -> None:
+    _mark_title(fig, fig.suptitle(text, **kw))
+
+
+def _axes_title(fig: Figure, ax, text: str, **kw) -> None:
+    _mark_title(fig, ax.set_title(text, **kw))
+
+
+def finish_figure(fig: Figure, *, title: bool = True, style: str = "screen") -> Figure:
+    """Apply the paper options to a figure of this module: ``title=False`` removes its title
+    (a paper's caption says it); ``style`` (:data:`STYLES`) resizes it to a column or page
+    width, keeping its aspect, with every font scaled alike (none below 6.5 pt). The 3-D
+    figures (home, arm_3d) and the joints grid take at least a page's width (7.16 in): at a
+    column's width their panels would be unreadable."""
+    if style not in STYLES:
+        raise RcmarmError(f"unknown figure style {style!r}; valid: {', '.join(STYLES)}")
+    if not title:
+        for a in fig.__dict__.get("_rcmarm_titles", []):
+            a.set_visible(False)
+    width = STYLES[style]
+    if width is not None and fig.__dict__.get("_rcmarm_wide"):
+        width = max(width, STYLES["page"] or 0.0)  # 3-D and multi-panel: a page's width
+    if width is not None:
+        from matplotlib.text import Text
+
+        w, h = fig.get_size_inches()
+        k = width / w
+        fig.set_size_inches(width, h * k)
+        texts = fig.findobj(Text)
+        for t in texts:
+            t.set_fontsize(max(_MIN_FONT, t.get_fontsize() * k))
+        for ax in fig.axes:
+            ax.tick_params(labelsize=max(_MIN_FONT, 9 * k), length=3)
+            for ln in ax.get_lines():
+                ln.set_linewidth(max(0.6, ln.get_linewidth() * k ** 0.5))
+        fig.set_dpi(300 if fig.dpi < 300 else fig.dpi)
+    return fig
+
+
 def _save(fig: Figure, path: str | os.PathLike, dpi: float | None = None) -> Path:
-    """Render to PNG in memory, then write the file whole (atomic_write)."""
+    """Render in memory in the format of the file's suffix (PNG, PDF, SVG), then write the
+    file whole (atomic_write)."""
     p = Path(path)
+    fmt = figure_format(p)
+    if dpi is not None and not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise RcmarmError(f"dpi must be a number in [10, 2400], got {dpi}")
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise RcmarmError(f"cannot create folder {p.parent}: {e}") from None
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi or fig.dpi)
+    meta = {"Creator": "rcmarm"} if fmt in ("pdf", "svg") else None
+    fig.savefig(buf, format=fmt, dpi=dpi or fig.dpi, metadata=meta)
     return atomic_write(p, buf.getvalue())
 
 
 def home_figure(robot: Robot, q: ArrayLike | None = None, *, title: str | None = None,
-                size_px: tuple[int, int] = (1000, 800), dpi: int = _DPI,
+                size_px: tuple[int, int] = (1000, 800), dpi: float = _DPI,
                 view: tuple[float, float] | None = None) -> Figure:
     """The Figure of :func:`figure_home` (not saved); ``view`` (elev, azim) [deg]."""
     q = robot.home if q is None else robot.check_q(q)
     fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
+    fig.__dict__["_rcmarm_wide"] = True
     ax = fig.add_axes((0.0, 0.03, 0.80, 0.89), projection="3d")
     _style_3d(ax, *(view or auto_view(robot, q)))
     scale = _frame_scale(robot, q)
     draw_arm(ax, robot, q, frame_scale=scale, label_offsets=_label_offsets(ax, scale))
     _annotate_parts(ax, robot, q, scale)
-    fig.suptitle(title or f"{robot.name}: home configuration", fontsize=13, y=0.975)
-    fig.text(0.5, 0.925, "coordinate systems: base, $p_{car}$ (spherical-arm roll joint), "
-             "RCM, end effector", ha="center", fontsize=10, color="0.25")
+    _suptitle(fig, title or f"{robot.name}: home configuration", fontsize=13, y=0.975)
+    _mark_title(fig, fig.text(0.5, 0.925, "coordinate systems: base, $p_{car}$ (spherical-arm "
+                              "roll joint), RCM, end effector", ha="center", fontsize=10,
+                              color="0.25"))
     fig.legend(handles=_legend_handles(), loc="center right", fontsize=9, frameon=False,
                bbox_to_anchor=(0.995, 0.5))
     return fig
@@ -458,15 +532,21 @@ def _annotate_parts(ax: Axes3D, robot: Robot, q: NDArray[np.float64], scale: flo
 
 
 def figure_home(robot: Robot, path: str | os.PathLike, q: ArrayLike | None = None, *,
-                title: str | None = None, size_px: tuple[int, int] = (1000, 800),
-                dpi: int = _DPI) -> Path:
+                title: str | bool | None = None, size_px: tuple[int, int] = (1000, 800),
+                dpi: float | None = None, style: str = "screen") -> Path:
     """Write the design document's Figure 1: the arm at home with its coordinate systems.
 
     The arm at ``q`` (default ``robot.home``) with the triads of the base, p_car (roll joint
     origin), RCM and end-effector frames, the RCM point and the instrument axis; axes in m.
-    A PNG of ``size_px`` pixels (width, height) at ``dpi``. Returns the path.
+    The format follows the suffix of ``path``: ``.png`` (``size_px`` pixels, laid out at
+    ``dpi``, 120 by default), ``.pdf`` or ``.svg`` (vector). ``title``: a text, None for the
+    default, False for none. ``style``: ``screen``, ``column`` or ``page`` (:func:`finish_figure`). Returns
+    the path.
     """
-    fig = home_figure(robot, q, title=title, size_px=size_px, dpi=dpi)
+    figure_format(path)  # a bad suffix fails before the figure is drawn
+    fig = home_figure(robot, q, title=title if isinstance(title, str) else None,
+                      size_px=size_px, dpi=_DPI if dpi is None else dpi)
+    finish_figure(fig, title=title is not False, style=style)
     return _save(fig, path, dpi)
 
 
@@ -543,6 +623,7 @@ def _closeup_box(robot: Robot, result: SimResult) -> tuple[NDArray, NDArray]:
 def _arm_3d_figure(result: SimResult, robot: Robot, size_px=(1400, 720), dpi=_DPI,
                    view: tuple[float, float] | None = None) -> Figure:
     fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
+    fig.__dict__["_rcmarm_wide"] = True
     q0, q1 = result.q[0], result.q[-1]
     scale = _frame_scale(robot, q1)
     p_eef = result.eef[:, :3, 3]
@@ -555,8 +636,9 @@ def _arm_3d_figure(result: SimResult, robot: Robot, size_px=(1400, 720), dpi=_DP
     box = _closeup_box(robot, result)
     close_scale = round(float(np.max(box[1] - box[0])) * 0.12, 4)
 
-    axes: list[Axes3D] = [fig.add_axes((0.0, 0.09, 0.5, 0.80), projection="3d"),
-            fig.add_axes((0.48, 0.09, 0.48, 0.80), projection="3d")]
+    # The legend takes the bottom 13 % (two rows), below the axes' labels.
+    axes: list[Axes3D] = [fig.add_axes((0.0, 0.14, 0.5, 0.75), projection="3d"),
+            fig.add_axes((0.48, 0.14, 0.48, 0.75), projection="3d")]
     view = view or auto_view(robot, q1)
     for i, ax in enumerate(axes):
         _style_3d(ax, *view)
@@ -584,90 +666,154 @@ def _arm_3d_figure(result: SimResult, robot: Robot, size_px=(1400, 720), dpi=_DP
     fig.text(0.25, 0.89, "whole arm: start (faded) and end", ha="center", fontsize=10)
     fig.text(0.75, 0.89, "close-up: instrument about the RCM", ha="center", fontsize=10)
     status = f"{result.status}" + (f" ({result.reason})" if result.status != "converged" else "")
-    fig.suptitle(f"{robot.name}, {result.mode} mode: {status} after {result.t[-1]:.3f} s; "
-                 f"final error {result.final_position_error * 1e3:.3f} mm, "
-                 f"{math.degrees(result.final_orientation_error):.3f}°", fontsize=11, y=0.97)
-    fig.legend(handles=_legend_handles(target=True, path=True, start=True, driven=driven),
-               loc="lower center", ncol=9, fontsize=9, frameon=False,
-               bbox_to_anchor=(0.5, 0.005), handlelength=1.6, columnspacing=1.2)
+    pe, pu = _si(result.final_position_error, "m")
+    oe = result.final_orientation_error
+    oe = 0.0 if oe < ANGLE_FLOOR else math.degrees(oe)
+    _suptitle(fig, f"{robot.name}, {result.mode} mode: {status} after {result.t[-1]:.3f} s; "
+                   f"final error {pe:.3g} {pu}, "
+                   f"{oe:.3g}°", fontsize=11, y=0.97)
+    handles = _legend_handles(target=True, path=True, start=True, driven=driven)
+    fig.legend(handles=handles, loc="lower center", ncol=math.ceil(len(handles) / 2),
+               fontsize=9, frameon=False, bbox_to_anchor=(0.5, 0.005), handlelength=1.6,
+               columnspacing=1.2)
     return fig
 
 
-def _semilog_or_linear(ax, y: NDArray[np.float64]) -> None:
-    # A log axis needs positive data: a run that starts on target has zero errors.
-    if np.any(y > 0):
+#: Values below these are rounding, not signal, and are plotted as zero (the noise floors):
+#: 1 nm, 1e-9 rad (2e-7 deg), 1e-15 for task residuals (in their own units).
+POSITION_FLOOR, ANGLE_FLOOR, RESIDUAL_FLOOR = 1e-9, 1e-9, 1e-15
+
+_SI_PREFIXES = ((1.0, ""), (1e-3, "m"), (1e-6, "µ"), (1e-9, "n"))
+
+
+def si_scale(top: float, unit: str = "m") -> tuple[float, str]:
+    """The factor and unit to plot values whose largest magnitude is ``top`` [unit]: the
+    largest of m, mm, µm, nm in which ``top`` is at least 1 (so µm values read in µm)."""
+    for f, pre in _SI_PREFIXES:
+        if abs(top) >= f:
+            return 1.0 / f, pre + unit
+    return 1e9, "n" + unit
+
+
+def _si(value: float, unit: str = "m") -> tuple[float, str]:
+    """A value in the unit :func:`si_scale` picks for it."""
+    k, u = si_scale(value, unit)
+    return value * k, u
+
+
+def _floored(ax, y: NDArray[np.float64], floor: float, unit: str, log: bool = True
+             ) -> NDArray[np.float64]:
+    """Plot values: on a log axis, values below the noise floor sit at the floor (the axis
+    starts there, noted in a corner); a series entirely below it is zero on a linear axis."""
+    y = np.asarray(y, dtype=float)
+    if not np.any(y > floor):
+        ax.set_ylim(-0.05, 1.0)
+        ax.text(0.01, 0.95, f"zero to rounding (below {floor:g} {unit})", fontsize=8,
+                color="0.35", transform=ax.transAxes, va="top")
+        return np.zeros_like(y)
+    if log:
         ax.set_yscale("log")
+        if np.any(y < floor):
+            ax.text(0.01, 0.03, f"values below {floor:g} {unit} shown at {floor:g}",
+                    fontsize=8, color="0.35", transform=ax.transAxes)
+        return np.maximum(y, floor)
+    return np.where(y < floor, 0.0, y)
 
 
 def _errors_figure(result: SimResult) -> Figure:
     fig = Figure(figsize=(8.0, 5.6), dpi=_DPI, layout="constrained")
     ax1, ax2 = fig.subplots(2, 1, sharex=True)
-    pe = result.position_error * 1e3  # [mm]
-    oe = np.degrees(result.orientation_error)  # [deg]
-    # The tolerances (dashed) when the controller has them (resolved rates always does).
     p_eps, th_eps = result.params.get("p_eps"), result.params.get("theta_eps")
+    k, pu = si_scale(max(float(np.nanmax(result.position_error)), p_eps or 0.0), "m")
+    pe = _floored(ax1, result.position_error, POSITION_FLOOR, "m") * k
+    oe = np.degrees(_floored(ax2, result.orientation_error, ANGLE_FLOOR, "rad"))
     ax1.plot(result.t, pe, color="C0", lw=1.6, label="position error |p_e|")
     ax2.plot(result.t, oe, color="C1", lw=1.6, label=r"orientation error $\theta_e$")
-    if p_eps is not None:
-        p_eps *= 1e3
-        ax1.axhline(p_eps, color="k", ls="--", lw=1.0, label=f"$p_{{eps}}$ = {p_eps:g} mm")
-    if th_eps is not None:
-        th_eps = math.degrees(th_eps)
-        ax2.axhline(th_eps, color="k", ls="--", lw=1.0,
-                    label=rf"$\theta_{{eps}}$ = {th_eps:.3g}°")
-    ax1.set_ylabel("position error [mm]")
+    # The tolerances (dashed) when the controller has them (resolved rates always does),
+    # and when the axis shows values near them (not a zero series).
+    if p_eps is not None and ax1.get_yscale() == "log":
+        ax1.axhline(p_eps * k, color="k", ls="--", lw=1.0,
+                    label=f"$p_{{eps}}$ = {p_eps * k:g} {pu}")
+    if th_eps is not None and ax2.get_yscale() == "log":
+        ax2.axhline(math.degrees(th_eps), color="k", ls="--", lw=1.0,
+                    label=rf"$\theta_{{eps}}$ = {math.degrees(th_eps):.3g}°")
+    ax1.set_ylabel(f"position error [{pu}]")
     ax2.set_ylabel("orientation error [deg]")
     ax2.set_xlabel("time [s]")
-    for ax, y, eps in ((ax1, pe, p_eps), (ax2, oe, th_eps)):
-        _semilog_or_linear(ax, y if eps is None else np.r_[y, eps])
+    for ax in (ax1, ax2):
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(loc="upper right", fontsize=9)
-    ax1.set_title(f"{result.robot_name}, {result.mode} mode: errors of the driven frame "
-                  f"({result.status})", fontsize=11)
+        ax.legend(loc="best", fontsize=9)
+    _axes_title(fig, ax1, f"{result.robot_name}, {result.mode} mode: errors of the driven "
+                          f"frame ({result.status})", fontsize=11)
     return fig
 
 
+def _joint_groups(robot: Robot) -> list[tuple[str, list[int]]]:
+    """The actuated joints by arm part (Cartesian stages, RCM arm, wrist, gripper and held),
+    in q order within each; a model without an arm description: one group."""
+    arm = robot.arm
+    if arm is None:
+        return [("joints", list(range(robot.n)))]
+    groups = [("Cartesian stages", list(arm.cartesian)),
+              ("RCM arm", [arm.roll, arm.pitch, arm.insertion, arm.instrument_roll]),
+              ("wrist", list(arm.wrist)), ("gripper and held", [*arm.gripper, *arm.held])]
+    seen = {j for _, js in groups for j in js}
+    groups.append(("other", [j for j in range(robot.n) if j not in seen]))
+    return [(name, js) for name, js in groups if js]
+
+
 def _joints_figure(result: SimResult, robot: Robot) -> Figure:
-    n = robot.n
-    ncols = min(4, n)
-    nrows = math.ceil(n / ncols)
-    w, h = 3.3 * ncols + 0.4, 3.0 * nrows + 0.7
+    groups = _joint_groups(robot)
+    ncols = min(5, max(len(js) for _, js in groups))
+    rows = [(name if i == 0 else "", js[i:i + ncols]) for name, js in groups
+            for i in range(0, len(js), ncols)]
+    nrows = len(rows)
+    w, h = 3.4 * ncols + 0.9, 3.1 * nrows + 0.8
     fig = Figure(figsize=(w, h), dpi=100)
+    fig.__dict__["_rcmarm_wide"] = True
     # A fixed grid (in inches), not constrained layout: that took ~1 s for 22 axes.
-    gs = fig.add_gridspec(nrows, ncols, left=0.75 / w, right=1 - 0.15 / w, bottom=0.5 / h,
-                          top=1 - 0.75 / h, wspace=0.38, hspace=0.42)
+    gs = fig.add_gridspec(nrows, ncols, left=1.25 / w, right=1 - 0.15 / w, bottom=0.55 / h,
+                          top=1 - 0.8 / h, wspace=0.42, hspace=0.45)
     t = result.t
-    for j in range(n):
-        sub = gs[j // ncols, j % ncols].subgridspec(2, 1, hspace=0.08)
-        ax_q = fig.add_subplot(sub[0])
-        ax_v = fig.add_subplot(sub[1], sharex=ax_q)
-        prismatic = robot.joint_types[j] == "prismatic"
-        u = "m" if prismatic else "rad"
-        name = robot.actuated_joint_names[j]
-        ax_q.set_label(f"q:{name}")
-        ax_v.set_label(f"qd:{name}")
-        ax_q.plot(t, result.q[:, j], color="C0", lw=1.5, label="q")
-        ax_v.plot(t, result.qd[:, j], color="C1", lw=1.5, label="qd")
-        lo, hi, vmax = robot.lower[j], robot.upper[j], robot.velocity_limit[j]
-        if math.isfinite(lo):
-            ax_q.axhline(lo, color="C3", ls="--", lw=1.0, label="lower")
-        if math.isfinite(hi):
-            ax_q.axhline(hi, color="C3", ls="--", lw=1.0, label="upper")
-        if math.isfinite(vmax):
-            ax_v.axhline(-vmax, color="C3", ls="--", lw=1.0, label="-velocity limit")
-            ax_v.axhline(vmax, color="C3", ls="--", lw=1.0, label="+velocity limit")
-        moved = j in _mode_joints(result, robot)
-        ax_q.set_title(f"{name} ({robot.joint_types[j]})" + ("" if moved else ", held"),
-                       fontsize=9, pad=3, color="black" if moved else "0.45")
-        ax_q.set_ylabel(f"q [{u}]", fontsize=8)
-        ax_v.set_ylabel(f"q̇ [{u}/s]", fontsize=8)
-        for ax in (ax_q, ax_v):
-            ax.tick_params(labelsize=7)
-            ax.grid(True, alpha=0.3)
-        ax_q.tick_params(labelbottom=False)
-        ax_v.set_xlabel("time [s]", fontsize=8)
-    fig.suptitle(f"{result.robot_name}, {result.mode} mode: joint positions (top) and "
-                 "velocities (bottom); dashed: limits", fontsize=11, y=1 - 0.2 / h)
+    moving = _mode_joints(result, robot)
+    for r, (group, js) in enumerate(rows):
+        if group:  # the arm part, written down the left edge of its first row
+            top_y = 1 - (0.8 + r * 3.1 + 0.2) / h
+            fig.text(0.12 / w, top_y, group, rotation=90, ha="left", va="top", fontsize=11,
+                     weight="bold", color="0.3")
+        for c, j in enumerate(js):
+            sub = gs[r, c].subgridspec(2, 1, hspace=0.08)
+            ax_q = fig.add_subplot(sub[0])
+            ax_v = fig.add_subplot(sub[1], sharex=ax_q)
+            prismatic = robot.joint_types[j] == "prismatic"
+            u = "m" if prismatic else "rad"
+            name = robot.actuated_joint_names[j]
+            ax_q.set_label(f"q:{name}")
+            ax_v.set_label(f"qd:{name}")
+            ax_q.plot(t, result.q[:, j], color="C0", lw=1.5, label="q")
+            ax_v.plot(t, result.qd[:, j], color="C1", lw=1.5, label="qd")
+            lo, hi, vmax = robot.lower[j], robot.upper[j], robot.velocity_limit[j]
+            if math.isfinite(lo):
+                ax_q.axhline(lo, color="C3", ls="--", lw=1.0, label="lower")
+            if math.isfinite(hi):
+                ax_q.axhline(hi, color="C3", ls="--", lw=1.0, label="upper")
+            if math.isfinite(vmax):
+                ax_v.axhline(-vmax, color="C3", ls="--", lw=1.0, label="-velocity limit")
+                ax_v.axhline(vmax, color="C3", ls="--", lw=1.0, label="+velocity limit")
+            moved = j in moving
+            ax_q.set_title(f"{name} ({robot.joint_types[j]})" + ("" if moved else ", held"),
+                           fontsize=10, pad=3, color="black" if moved else "0.45")
+            ax_q.set_ylabel(f"q [{u}]", fontsize=9)
+            ax_v.set_ylabel(f"q̇ [{u}/s]", fontsize=9)
+            for ax in (ax_q, ax_v):
+                ax.tick_params(labelsize=8.5)
+                ax.grid(True, alpha=0.3)
+                ax.yaxis.set_major_locator(MaxNLocator(4))
+            ax_q.tick_params(labelbottom=False)
+            ax_v.set_xlabel("time [s]", fontsize=9)
+    _suptitle(fig, f"{result.robot_name}, {result.mode} mode: joint positions (top) and "
+                   "velocities (bottom) by arm part; dashed: limits", fontsize=12,
+              y=1 - 0.2 / h)
     return fig
 
 
@@ -691,8 +837,8 @@ def _sigma_figure(result: SimResult) -> Figure:
     ax.set_ylabel(r"$\sigma_{min}$ of the task Jacobian")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=9)
-    ax.set_title(f"{result.robot_name}, {result.mode} mode: smallest singular value",
-                 fontsize=11)
+    _axes_title(fig, ax, f"{result.robot_name}, {result.mode} mode: smallest singular value",
+                fontsize=11)
     return fig
 
 
@@ -706,39 +852,77 @@ def instrument_axis_distance(robot: Robot, Q: ArrayLike, point: ArrayLike
 def _rcm_figure(result: SimResult, robot: Robot) -> Figure:
     fig = Figure(figsize=(8.0, 3.6), dpi=_DPI, layout="constrained")
     ax = fig.subplots()
-    drift = np.linalg.norm(result.rcm - result.rcm[0], axis=1) * 1e3
-    ax.plot(result.t, drift, color="C4", lw=1.8, label=r"RCM drift $|p_{rcm}(t) - p_{rcm}(0)|$")
-    top = float(drift.max())
+    drift = np.linalg.norm(result.rcm - result.rcm[0], axis=1)
+    dist = None
     if robot.arm is not None:
         dist = (result.incision_distance if result.incision_distance.size == len(result.t)
-                else instrument_axis_distance(robot, result.q, result.rcm[0])) * 1e3
-        ax.plot(result.t, dist, color="C5", lw=1.2, ls="--",
-                label=r"instrument line from the incision $p_{rcm}(0)$")
-        top = max(top, float(dist.max()))
-    # Drift is often exactly zero (spherical mode): keep a visible, non-negative axis.
-    ax.set_ylim(0.0, max(1.15 * top, 1e-3))
+                else instrument_axis_distance(robot, result.q, result.rcm[0]))
+    top = max(float(drift.max()), 0.0 if dist is None else float(dist.max()))
+    # Rounding (1e-15 m) is no drift: below the floor the curves are zero, and the unit is
+    # the one the largest value reads in (µm for µm values).
+    k, u = si_scale(top if top > POSITION_FLOOR else 1e-3, "m")
+    d = np.where(drift < POSITION_FLOOR, 0.0, drift) * k
+    ax.plot(result.t, d, color="C4", lw=1.8, label=r"RCM drift $|p_{rcm}(t) - p_{rcm}(0)|$")
+    if dist is not None:
+        ax.plot(result.t, np.where(dist < POSITION_FLOOR, 0.0, dist) * k, color="C5", lw=1.2,
+                ls="--", label=r"instrument line from the incision $p_{rcm}(0)$")
+    if top <= POSITION_FLOOR:
+        ax.set_ylim(0.0, 1.0)
+        ax.text(0.99, 0.95, f"zero to rounding (below {POSITION_FLOOR * 1e9:g} nm)",
+                fontsize=8, color="0.35", transform=ax.transAxes, ha="right", va="top")
+    else:
+        ax.set_ylim(0.0, 1.15 * top * k)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel("distance [mm]")
+    ax.set_ylabel(f"distance [{u}]")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=9)
-    ax.set_title(f"{result.robot_name}, {result.mode} mode: RCM drift "
-                 f"(max {float(drift.max()):.3g} mm)", fontsize=11)
+    mx, mu = _si(float(drift.max()), "m") if drift.max() > POSITION_FLOOR else (0.0, u)
+    _axes_title(fig, ax, f"{result.robot_name}, {result.mode} mode: RCM drift "
+                         f"(max {mx:.3g} {mu})", fontsize=11)
     return fig
 
 
+def inequality_tasks(result: SimResult) -> set[str]:
+    """The names of a task-priority run's inequality tasks (bounds, e.g. ``joint_limits``):
+    their logged residual is no error to plot. From the run's recipe; without one, the tasks
+    named as the built-in inequality tasks."""
+    from ..control.tasks import TASKS
+    from ..control.tasks.task import INEQUALITY
+
+    spec = ((result.recipe or {}).get("controller") or {}).get("stack")
+    if spec:
+        return {t.get("name") or t["type"] for t in spec.get("tasks", [])
+                if t.get("type") in TASKS and TASKS[t["type"]].kind == INEQUALITY}
+    return {n for n in result.task_errors if n in TASKS and TASKS[n].kind == INEQUALITY}
+
+
 def _tasks_figure(result: SimResult) -> Figure:
-    """Each task's residual |J_k q̇ − t_k| over time (task-priority runs), highest level first."""
+    """Each equality task's residual |J_k q̇ − t_k| over time (task-priority runs), highest
+    level first. The last row is left out when its command did not run (the run ended there:
+    its rates are zero, so its residual would be the whole task velocity)."""
     fig = Figure(figsize=(8.0, 3.6), dpi=_DPI, layout="constrained")
     ax = fig.subplots()
-    for i, (name, r) in enumerate(result.task_errors.items()):
-        ax.plot(result.t, np.maximum(r, 1e-16), lw=1.5, label=f"{i + 1}: {name}")
-    ax.set_yscale("log")
+    skip = inequality_tasks(result)
+    n = len(result.t) - 1 if len(result.t) > 1 else len(result.t)
+    shown = [(i, k, r) for i, (k, r) in enumerate(result.task_errors.items()) if k not in skip]
+    all_r = np.concatenate([r[:n] for _, _, r in shown]) if shown else np.zeros(1)
+    if np.any(all_r > RESIDUAL_FLOOR):
+        ax.set_yscale("log")
+        ax.text(0.99, 0.03, f"values below {RESIDUAL_FLOOR:g} shown at {RESIDUAL_FLOOR:g}",
+                fontsize=8, color="0.35", transform=ax.transAxes, ha="right")
+    for i, name, r in shown:
+        y = r[:n]
+        y = np.maximum(y, RESIDUAL_FLOOR) if ax.get_yscale() == "log" else np.zeros_like(y)
+        ax.plot(result.t[:n], y, lw=1.5, label=f"{i + 1}: {name}", color=f"C{i}")
+    if skip:
+        ax.text(0.01, 0.03, f"not shown (bounds, no residual): {', '.join(sorted(skip))}",
+                fontsize=8, color="0.35", transform=ax.transAxes)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"residual $|J_k \dot q - t_k|$")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="best", fontsize=9)
-    ax.set_title(f"{result.robot_name}, {result.mode} mode: task residuals by priority",
-                 fontsize=11)
+    _axes_title(fig, ax, f"{result.robot_name}, {result.mode} mode: task residuals by "
+                         "priority", fontsize=11)
     return fig
 
 
@@ -757,11 +941,15 @@ def run_figures(result: SimResult, robot: Robot, which: Iterable[str] | None = N
     """The figures of a simulation run, not saved (their line data can be read back).
 
     Keys: ``arm_3d`` (start and end pose, end-effector path, target; whole arm and close-up),
-    ``errors`` (position error [mm] and orientation error [deg] vs time, log scale, with
-    p_eps and θ_eps), ``joints`` (per joint: position [rad or m] and velocity with the limits
-    dashed; axes labelled ``q:<joint>`` and ``qd:<joint>``), ``sigma`` (σ_min vs time),
-    ``rcm`` (RCM drift |rcm − rcm[0]| [mm] vs time), and for task-priority runs ``tasks``
-    (each task's residual vs time). ``which=None``: all that apply.
+    ``errors`` (position error [m, mm, µm or nm: :func:`si_scale`] and orientation error
+    [deg] vs time, log scale, with p_eps and θ_eps; values below the noise floors
+    :data:`POSITION_FLOOR` / :data:`ANGLE_FLOOR` at the floor), ``joints`` (per joint,
+    grouped by arm part: position [rad or m] and velocity with the limits dashed; axes
+    labelled ``q:<joint>`` and ``qd:<joint>``), ``sigma`` (σ_min vs time), ``rcm`` (RCM
+    drift |rcm − rcm[0]| and the instrument line's distance from the incision vs time, in
+    the unit of the largest value; rounding below 1 nm is zero), and for task-priority runs
+    ``tasks`` (each equality task's residual vs time; the inequality tasks are bounds, not
+    plotted). ``which=None``: all that apply.
     """
     _check_result(result, robot)
     which = _default_figures(result) if which is None else which
@@ -780,14 +968,21 @@ def run_figures(result: SimResult, robot: Robot, which: Iterable[str] | None = N
 
 
 def plot_run(result: SimResult, robot: Robot, out_dir: str | os.PathLike,
-             which: Iterable[str] | None = None) -> dict[str, Path]:
-    """Write the figures of :func:`run_figures` as ``<out_dir>/<key>.png``; returns the paths.
+             which: Iterable[str] | None = None, *, fmt: str = "png",
+             dpi: float | None = None, title: bool = True,
+             style: str = "screen") -> dict[str, Path]:
+    """Write the figures of :func:`run_figures` as ``<out_dir>/<key>.<fmt>`` (``png``,
+    ``pdf``, ``svg``); returns the paths. ``dpi`` of a PNG (default: the figure's);
+    ``title=False``: no titles; ``style``: ``screen``, ``column``, ``page``
+    (:func:`finish_figure`).
 
     Each file is written whole or not at all (rendered in memory, then ``atomic_write``).
     """
     d = Path(out_dir)
+    figure_format(f"x.{fmt}")
     out = {}
     for key in _default_figures(result) if which is None else which:
         fig = run_figures(result, robot, (key,))[key]  # one at a time: bounded memory
-        out[key] = _save(fig, d / f"{key}.png")
+        finish_figure(fig, title=title, style=style)
+        out[key] = _save(fig, d / f"{key}.{fmt}", dpi)
     return out
