@@ -540,8 +540,8 @@ def figure_home(robot: Robot, path: str | os.PathLike, q: ArrayLike | None = Non
     origin), RCM and end-effector frames, the RCM point and the instrument axis; axes in m.
     The format follows the suffix of ``path``: ``.png`` (``size_px`` pixels, laid out at
     ``dpi``, 120 by default), ``.pdf`` or ``.svg`` (vector). ``title``: a text, None for the
-    default, False for none. ``style``: ``screen``, ``column`` or ``page`` (:func:`finish_figure`). Returns
-    the path.
+    default, False for none. ``style``: ``screen``, ``column`` or ``page``
+    (:func:`finish_figure`). Returns the path.
     """
     figure_format(path)  # a bad suffix fails before the figure is drawn
     fig = home_figure(robot, q, title=title if isinstance(title, str) else None,
