@@ -683,15 +683,15 @@ def _arm_3d_figure(result: SimResult, robot: Robot, size_px=(1400, 720), dpi=_DP
 #: 1 nm, 1e-9 rad (2e-7 deg), 1e-15 for task residuals (in their own units).
 POSITION_FLOOR, ANGLE_FLOOR, RESIDUAL_FLOOR = 1e-9, 1e-9, 1e-15
 
-_SI_PREFIXES = ((1.0, ""), (1e-3, "m"), (1e-6, "µ"), (1e-9, "n"))
+_SI_PREFIXES = ((1.0, 1.0, ""), (1e-3, 1e3, "m"), (1e-6, 1e6, "µ"), (1e-9, 1e9, "n"))
 
 
 def si_scale(top: float, unit: str = "m") -> tuple[float, str]:
     """The factor and unit to plot values whose largest magnitude is ``top`` [unit]: the
     largest of m, mm, µm, nm in which ``top`` is at least 1 (so µm values read in µm)."""
-    for f, pre in _SI_PREFIXES:
-        if abs(top) >= f:
-            return 1.0 / f, pre + unit
+    for least, k, pre in _SI_PREFIXES:
+        if abs(top) >= least:
+            return k, pre + unit
     return 1e9, "n" + unit
 
 
