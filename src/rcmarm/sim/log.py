@@ -358,6 +358,8 @@ def load_result(run_dir: str | os.PathLike) -> SimResult:
     d = Path(run_dir)
     summary, a = load_run(d)
     n = len(a["t"])
+    if n == 0:
+        raise RcmarmError(f"{d}: the run has no samples")
     names = summary.get("joint_names")
     try:
         joint_names = tuple(str(x) for x in names) if isinstance(names, list) else \

@@ -24,6 +24,7 @@ import contextlib
 import errno
 import io
 import ipaddress
+import logging
 import math
 import os
 import re
@@ -61,6 +62,47 @@ _FIG1 = (("base", "base"), ("car", "p_car"), ("rcm", "RCM"), ("eef", "end effect
 _DEFAULT_COLOR = (200, 200, 210)
 _TARGET_COLOR = (230, 120, 20)
 _PATH_COLOR = (220, 0, 170)
+
+
+class _ConnectionErrorsOnce(logging.Filter):
+    """The websocket server's reports of aborted connections (a port scan, a closed tab, a
+    client that is not a browser): one line the first time, nothing after, no traceback. A
+    server's stderr that nobody reads would otherwise fill its pipe and block the server."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno < logging.ERROR:
+            return False
+        self.seen += 1
+        if self.seen > 1:
+            return False
+        exc = record.exc_info[1] if record.exc_info else None
+        why = f" ({type(exc).__name__}: {exc})" if exc is not None else ""
+        record.msg = (f"rcmarm view: a connection failed: {record.getMessage()}{why}; further "
+                      "connection errors are not reported")
+        record.args, record.exc_info, record.exc_text = (), None, None
+        return True
+
+
+def quiet_connection_errors() -> _ConnectionErrorsOnce:
+    """Report the websocket server's connection errors once, in one line (idempotent)."""
+    log = logging.getLogger("websockets.server")
+    for f in log.filters:
+        if isinstance(f, _ConnectionErrorsOnce):
+            return f
+    flt = _ConnectionErrorsOnce()
+    log.addFilter(flt)
+    if not any(isinstance(h, logging.StreamHandler) and getattr(h, "_rcmarm", False)
+               for h in log.handlers):
+        h = logging.StreamHandler()  # stderr, one line per record
+        h.setFormatter(logging.Formatter("%(message)s"))
+        h._rcmarm = True  # type: ignore[attr-defined]
+        log.addHandler(h)
+    log.propagate = False
+    return flt
 
 
 class ViewerError(RcmarmError, RuntimeError):
@@ -237,6 +279,7 @@ class Viewer:
                           RcmarmWarning, stacklevel=2)
         _check_port(host, port)
         viser_module = _import_viser()
+        quiet_connection_errors()
 
         # ---- state (guarded by _lock)
         self._lock = threading.RLock()
@@ -613,10 +656,17 @@ class Viewer:
                 if now - last_readout >= 0.1:
                     last_readout = now
                     self._push_readout()
-            except Exception:  # pragma: no cover - keep serving; the server may be stopping
+            except Exception as e:  # keep serving: one failed update is not the end
                 if self._stop.is_set():
                     return
-                raise
+                self._warn_once(f"scene update failed ({type(e).__name__}: {e}); still "
+                                "serving")
+
+    def _warn_once(self, message: str) -> None:
+        seen = self.__dict__.setdefault("_warned", set())
+        if message not in seen:
+            seen.add(message)
+            warnings.warn(message, RcmarmWarning, stacklevel=2)
 
     # ------------------------------------------------------------------ scene
     def _build_scene(self) -> None:
@@ -739,7 +789,8 @@ class Viewer:
             self._tls.syncing = True
             try:
                 for i, sl in enumerate(self.joint_sliders):
-                    if abs(sl.value - q[i]) > 1e-9:
+                    v = browser_float(sl.value)
+                    if v is None or abs(v - q[i]) > 1e-9:
                         sl.value = float(q[i])
             finally:
                 self._tls.syncing = False
@@ -790,7 +841,15 @@ class Viewer:
         @self.mode_dropdown.on_update
         def _(_event: Any) -> None:
             if not getattr(self._tls, "syncing", False) and live:
-                self.set_mode(self.mode_dropdown.value)
+                m = self.mode_dropdown.value
+                if isinstance(m, str) and m in MODES:
+                    self.set_mode(m)
+                else:  # not one of the choices (a hostile client): show the mode in force
+                    self._tls.syncing = True
+                    try:
+                        self.mode_dropdown.value = self.mode or "spherical"  # type: ignore[misc]
+                    finally:
+                        self._tls.syncing = False
 
         @self.link_frames_checkbox.on_update
         def _(_event: Any) -> None:
@@ -823,14 +882,37 @@ class Viewer:
         """The target gizmo (viser transform controls), None without live control."""
         return self._gizmo
 
+    def _set_gui_value(self, handle: Any, value: float) -> None:
+        """Show ``value`` in a GUI element without running its callback."""
+        self._tls.syncing = True
+        try:
+            handle.value = float(value)
+        finally:
+            self._tls.syncing = False
+
     def _slider_callback(self, i: int) -> Callable[[Any], None]:
         def cb(_event: Any) -> None:
+            # Every value from the browser is checked: a number, finite, within the limits
+            # (a typed value beyond a limit is clamped, and the box shows the clamped value;
+            # NaN or text is refused, and the box shows the joint's value again).
             if getattr(self._tls, "syncing", False) or self._replay is not None:
                 return
+            sl = self.joint_sliders[i]
             with self._lock:
                 q = self._q.copy()
-            q[i] = float(self.joint_sliders[i].value)
-            self._user_q(np.clip(q, self.robot.lower, self.robot.upper), sync_sliders=False)
+            v = browser_float(sl.value)
+            name = self.robot.actuated_joint_names[i]
+            if v is None:
+                with self._lock:
+                    self._status = "refused"
+                    self._message = f"{name}: not a finite number ({sl.value!r}); kept {q[i]:g}"
+                self._set_gui_value(sl, q[i])
+                return
+            c = float(np.clip(v, self.robot.lower[i], self.robot.upper[i]))
+            q[i] = c
+            self._user_q(q, sync_sliders=False)
+            if c != v:
+                self._set_gui_value(sl, c)
         return cb
 
     def _push_readout(self) -> None:
@@ -895,7 +977,11 @@ class Viewer:
         def _(_event: Any) -> None:
             if getattr(self._tls, "syncing", False):
                 return
-            self._show_replay_sample(rp.index(float(self.time_slider.value)))
+            t = browser_float(self.time_slider.value)
+            if t is None:  # NaN or text from the browser: show the current sample again
+                self._set_gui_value(self.time_slider, float(rp.t[rp.k]))
+                return
+            self._show_replay_sample(rp.index(t))
             rp.clock = float(rp.t[rp.k])
 
         @self.play_button.on_click
@@ -923,10 +1009,8 @@ class Viewer:
         if not rp.playing:
             return
         now = time.monotonic()
-        try:
-            speed = max(float(self.speed_number.value), 0.0)
-        except (TypeError, ValueError):
-            speed = 1.0
+        speed = browser_float(self.speed_number.value)
+        speed = 1.0 if speed is None else min(max(speed, 0.0), 100.0)
         rp.clock += (now - rp.wall) * speed
         rp.wall = now
         if rp.clock >= rp.t[-1]:
@@ -941,6 +1025,18 @@ class Viewer:
             self._tls.syncing = False
 
 
+def browser_float(value: Any) -> float | None:
+    """A value that came from the browser as a finite float, or None (NaN, inf, text, None,
+    a bool: a hostile or broken client)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        return None
+    try:
+        x = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return x if math.isfinite(x) else None
+
+
 def _polyline(p: NDArray[np.float64], max_points: int = 2000) -> NDArray[np.float64]:
     """Line segments (M, 2, 3) through the points (N, 3), thinned to ``max_points``."""
     if len(p) > max_points:
@@ -951,7 +1047,7 @@ def _polyline(p: NDArray[np.float64], max_points: int = 2000) -> NDArray[np.floa
 
 
 class _Replay:
-    """A saved run (``load_run``) and the replay's clock."""
+    """A saved run (``SimResult.load``) and the replay's clock."""
 
     def __init__(self, run_dir: Path, summary: dict, arrays: dict[str, np.ndarray],
                  robot: Robot):
@@ -972,12 +1068,14 @@ class _Replay:
 
     @classmethod
     def load(cls, run_dir: str | os.PathLike, robot: Robot) -> _Replay:
-        from ..sim.log import load_run
+        from ..sim.simulate import SimResult
 
         d = Path(run_dir)
-        summary, arrays = load_run(d)
-        if not isinstance(summary, dict):
-            raise ViewerError(f"{d / 'summary.json'}: expected a JSON object")
+        res = SimResult.load(d)  # the one reader of run folders (sizes checked first)
+        summary = {**res.summary(), "joint_names": list(res.joint_names)}
+        arrays = {"t": res.t, "q": res.q, "eef": res.eef, "target": res.target, "rcm": res.rcm,
+                  "position_error": res.position_error,
+                  "orientation_error": res.orientation_error, "sigma_min": res.sigma_min}
         n = len(arrays["t"])
         shapes = {"t": (n,), "q": (n, robot.n), "eef": (n, 4, 4), "target": (n, 4, 4),
                   "rcm": (n, 3)}
