@@ -789,8 +789,8 @@ class Viewer:
             self._tls.syncing = True
             try:
                 for i, sl in enumerate(self.joint_sliders):
-                    v = browser_float(sl.value)
-                    if v is None or abs(v - q[i]) > 1e-9:
+                    shown = browser_float(sl.value)
+                    if shown is None or abs(shown - q[i]) > 1e-9:
                         sl.value = float(q[i])
             finally:
                 self._tls.syncing = False
