@@ -120,7 +120,7 @@ def test_extras_match_pyproject():
     assert extras["all"] == ["rcmarm[viz,qp,data]"]
     assert "rcmarm[all]" in extras["test"]
     core = [r.split(">")[0] for r in meta["dependencies"]]
-    assert core == ["numpy", "scipy", "defusedxml", "tomli"]
+    assert core == ["numpy", "scipy", "defusedxml", "tqdm", "tomli"]
 
 
 # ------------------------------------------------------------------ the core without extras

@@ -332,21 +332,6 @@ def _target_pose(robot, args, q0: np.ndarray, frame: int) -> np.ndarray:
     return X
 
 
-class _Progress:
-    """A one-line progress bar on stderr, only when stderr is a terminal."""
-
-    def __init__(self) -> None:
-        self.on = sys.stderr.isatty()
-
-    def __call__(self, frac: float) -> None:
-        if self.on:
-            n = int(30 * frac)
-            print(f"\rsimulating [{'#' * n}{'.' * (30 - n)}] {100 * frac:3.0f}%", end="",
-                  file=sys.stderr, flush=True)
-            if frac >= 1.0:
-                print(file=sys.stderr)
-
-
 def _run_exit(status: str, exit_zero: bool) -> int:
     """The exit code of a simulation's status."""
     if exit_zero or status in ("converged", "completed"):
@@ -357,6 +342,7 @@ def _run_exit(status: str, exit_zero: bool) -> int:
 @command("simulate")
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .control import make_controller
+    from .progress import progress_bar
     from .sim import simulate
     from .sim.log import export_log, run_folder, write_run
     from .sim.simulate import check_within_limits
@@ -376,9 +362,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     ctrl = make_controller(args.mode, params, stack=args.stack, algorithm=args.algorithm,
                            solver=args.solver, backend=args.backend, robot=robot)
     X_ref = _target_pose(robot, args, q0, ctrl.frame(robot))
-    result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
-                      servo_tau=args.servo_tau, progress=_Progress(), jaw=args.jaw,
-                      log_every=args.log_every)
+    with progress_bar("simulating") as update:
+        result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
+                          servo_tau=args.servo_tau, progress=update, jaw=args.jaw,
+                          log_every=args.log_every)
     out = Path(os.path.abspath(args.out))
     # Everything is written into a new folder, which then replaces --out whole.
     with run_folder(out) as stage:
@@ -392,7 +379,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                                    dpi=args.dpi, title=not args.no_title,
                                                    style=args.style).values()]
             if args.animate:
-                names.append(animate_run(result, robot, stage / "animation.gif").name)
+                with progress_bar("animating", unit="frame") as update:
+                    names.append(animate_run(result, robot, stage / "animation.gif",
+                                             progress=update).name)
     files = [str(out / n) for n in names]
     summary["files"] = files
     rc = _run_exit(result.status, args.exit_zero)

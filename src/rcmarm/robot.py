@@ -329,3 +329,23 @@ class Robot:
         return (f"Robot(name={self.name!r}, n={self.n}, frames={self.n_frames}, "
                 f"arm={'yes' if self.arm else 'no'})")
 
+    def _repr_html_(self) -> str:
+        """A table of the actuated joints (notebooks)."""
+        import html
+
+        def num(x: float) -> str:
+            return f"{x:.4g}" if math.isfinite(x) else ("inf" if x > 0 else "-inf")
+
+        roles = ([self.arm.role(i) for i in range(self.n)] if self.arm is not None
+                 else [""] * self.n)
+        rows = "".join(
+            f"<tr><td>{i}</td><td>{html.escape(name)}</td><td>{self.joint_types[i]}</td>"
+            f"<td>{roles[i]}</td><td>{num(self.lower[i])}</td><td>{num(self.upper[i])}</td>"
+            f"<td>{num(self.velocity_limit[i])}</td></tr>"
+            for i, name in enumerate(self.actuated_joint_names))
+        head = ("<tr><th>q</th><th>joint</th><th>type</th><th>role</th><th>lower</th>"
+                "<th>upper</th><th>velocity</th></tr>")
+        cap = html.escape(f"{self.name}: {self.n} actuated joints, {self.n_frames} frames, "
+                          f"arm description: {'yes' if self.arm else 'no'}")
+        return f"<table><caption>{cap}</caption>{head}{rows}</table>"
+

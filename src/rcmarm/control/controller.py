@@ -91,6 +91,35 @@ class StepResult:
     blocked: tuple[str, ...] = field(default=())
     tasks: tuple = field(default=())
 
+    def __repr__(self) -> str:  # compact: one line, the arrays summarised
+        extra = f", blocked={list(self.blocked)}" if self.blocked else ""
+        if self.tasks:
+            extra += f", tasks=[{', '.join(getattr(t, 'name', '?') for t in self.tasks)}]"
+        return (f"StepResult(status={self.status!r}, n={len(self.q)}, "
+                f"|qd|={float(np.linalg.norm(self.qd)):.3g}, "
+                f"position_error={self.position_error:.3g} m, "
+                f"orientation_error={self.orientation_error:.3g} rad, "
+                f"sigma_min={self.sigma_min:.3g}, scale={self.scale:.3g}{extra})")
+
+    def _repr_html_(self) -> str:
+        return _html_table("StepResult", [
+            ("status", self.status), ("|q̇|", f"{float(np.linalg.norm(self.qd)):.4g}"),
+            ("position error", f"{self.position_error:.4g} m"),
+            ("orientation error", f"{self.orientation_error:.4g} rad"),
+            ("σ_min", f"{self.sigma_min:.4g}"), ("damping", f"{self.damping:.4g}"),
+            ("scale", f"{self.scale:.4g}"), ("blocked", ", ".join(self.blocked) or "-"),
+            ("tasks", ", ".join(getattr(t, "name", "?") for t in self.tasks) or "-")])
+
+
+def _html_table(caption: str, rows: list[tuple[str, object]]) -> str:
+    """A small HTML table for notebooks (``_repr_html_``), every cell escaped."""
+    import html
+
+    body = "".join(f"<tr><th style='text-align:left'>{html.escape(str(k))}</th>"
+                   f"<td style='text-align:left'>{html.escape(str(v))}</td></tr>"
+                   for k, v in rows)
+    return f"<table><caption>{html.escape(caption)}</caption>{body}</table>"
+
 
 class Controls(NamedTuple):
     """What a controller drives its target to (:meth:`Controller.controls`): whether the

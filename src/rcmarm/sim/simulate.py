@@ -132,19 +132,16 @@ class SimResult:
                 f"rcm_drift={self.rcm_drift:.3g} m)")
 
     def _repr_html_(self) -> str:
-        import html
+        from ..control.controller import _html_table
 
-        rows = [("robot", self.robot_name), ("mode", self.mode), ("status", self.status),
-                ("reason", self.reason), ("steps", f"{self.steps} ({len(self.t)} rows)"),
-                ("time", f"{float(self.t[-1]):.6g} s"),
-                ("final position error", f"{self.final_position_error:.4g} m"),
-                ("final orientation error", f"{self.final_orientation_error:.4g} rad"),
-                ("RCM drift", f"{self.rcm_drift:.4g} m"),
-                ("min σ_min", f"{float(np.min(self.sigma_min)):.4g}")]
-        body = "".join(f"<tr><th style='text-align:left'>{html.escape(k)}</th>"
-                       f"<td style='text-align:left'>{html.escape(str(v))}</td></tr>"
-                       for k, v in rows)
-        return f"<table><caption>SimResult</caption>{body}</table>"
+        return _html_table("SimResult", [
+            ("robot", self.robot_name), ("mode", self.mode), ("status", self.status),
+            ("reason", self.reason), ("steps", f"{self.steps} ({len(self.t)} rows)"),
+            ("time", f"{float(self.t[-1]):.6g} s"),
+            ("final position error", f"{self.final_position_error:.4g} m"),
+            ("final orientation error", f"{self.final_orientation_error:.4g} rad"),
+            ("RCM drift", f"{self.rcm_drift:.4g} m"),
+            ("min σ_min", f"{float(np.min(self.sigma_min)):.4g}")])
 
     @property
     def steps(self) -> int:

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -72,7 +73,8 @@ def _scene_bounds(robot: Robot, result: SimResult, idx: NDArray[np.intp]
 
 
 def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
-                   size_px: tuple[int, int], dpi: float, closeup: bool):
+                   size_px: tuple[int, int], dpi: float, closeup: bool,
+                   progress: Callable[[float], None] | None = None):
     """Yield each frame as an RGB array (H, W, 3) uint8."""
     fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
@@ -103,6 +105,7 @@ def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
     title = fig.suptitle("", fontsize=10, y=0.97)
     frames = ("base", "car", "rcm", "eef")
     dynamic: list = []
+    done = 0
     for k in idx:
         for a in dynamic:
             a.remove()
@@ -121,6 +124,9 @@ def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
                        f"{math.degrees(result.orientation_error[k]):.2f}°")
         canvas.draw()
         yield np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        if progress is not None:
+            done += 1
+            progress(done / len(idx))
 
 
 def _write_gif(frames, path: Path, fps: float) -> None:
@@ -176,13 +182,16 @@ def _write_mp4(frames, path: Path, fps: float, ffmpeg: str) -> None:
 
 def animate_run(result: SimResult, robot: Robot, path: str | os.PathLike, fps: float = 20,
                 max_frames: int = 100, *, size_px: tuple[int, int] = (960, 480),
-                dpi: float = _DPI * 0.8, closeup: bool = True) -> Path:
+                dpi: float = _DPI * 0.8, closeup: bool = True,
+                progress: Callable[[float], None] | None = None) -> Path:
     """Animate a run: the arm at each frame, the end-effector path so far, the target triad.
 
     ``result.q`` is subsampled to at most ``max_frames`` evenly spaced frames (first and last
     included) shown at ``fps`` frames per second. ``path`` ending in ``.gif`` writes a GIF
     (Pillow); ``.mp4`` needs ``ffmpeg`` on the PATH. With ``closeup`` a second view shows the
-    instrument about the RCM. The file is written whole or not at all. Returns the path.
+    instrument about the RCM. ``progress`` is called with the fraction of frames rendered
+    (:func:`rcmarm.progress.progress_bar`). The file is written whole or not at all. Returns
+    the path.
 
     Raises:
         RcmarmError: unknown file type, no ffmpeg for MP4, bad ``fps``/``max_frames``, or a
@@ -209,7 +218,7 @@ def animate_run(result: SimResult, robot: Robot, path: str | os.PathLike, fps: f
     except OSError as e:
         raise RcmarmError(f"cannot create folder {p.parent}: {e}") from None
     idx = frame_indices(len(result.t), int(max_frames))
-    frames = _render_frames(result, robot, idx, size_px, dpi, closeup)
+    frames = _render_frames(result, robot, idx, size_px, dpi, closeup, progress)
     if suffix == ".gif":
         _write_gif(frames, p, fps)
     else:
