@@ -1,6 +1,7 @@
 """Write the picture of docs/viewer.md: the viewer in headless Chromium (Playwright).
 
     python tools/viewer_screenshot.py docs/img/viewer.png
+    python tools/viewer_screenshot.py docs/img/viewer_psm_capsules.png dvrk_psm_classic
 
 Needs Debian's chromium (/usr/bin/chromium) and the test extra (playwright). Not a check: the
 browser test in tests/viz/test_viewer.py checks what the page shows.
@@ -27,10 +28,10 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def main(out: Path) -> None:
+def main(out: Path, model: str | None = None) -> None:
     from playwright.sync_api import sync_playwright
 
-    robot = rcmarm.load_robot()
+    robot = rcmarm.load_robot(model)
     with Viewer(robot, port=_free_port()) as v, sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
         try:
@@ -40,12 +41,14 @@ def main(out: Path) -> None:
             # the "software WebGL" notice of a GPU-less browser is not part of the viewer
             page.add_style_tag(content=".mantine-Notification-root{display:none!important}")
             q = robot.home.copy()
-            q[[robot.joint_id("Joint6"), robot.joint_id("Joint7")]] = 0.35, 0.25
-            v.set_q(q)
-            X = robot.pose(v.q, v.driven_frame)
-            X[:3, 3] += [0.03, 0.02, 0.02]
-            v.set_target(X)
-            v.wait_idle(8.0)
+            a = robot.arm
+            if a is not None:  # turn the RCM arm a little, then move the target
+                q[[a.roll, a.pitch]] = 0.35, 0.25
+                v.set_q(q)
+                X = robot.pose(v.q, v.driven_frame)
+                X[:3, 3] += [0.03, 0.02, 0.02] if model is None else [0.01, 0.01, 0.0]
+                v.set_target(X)
+                v.wait_idle(8.0)
             time.sleep(3.0)
             page.screenshot(path=str(out))
         finally:
@@ -53,6 +56,6 @@ def main(out: Path) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        sys.exit("usage: python tools/viewer_screenshot.py OUT.png")
-    main(Path(sys.argv[1]))
+    if len(sys.argv) not in (2, 3):
+        sys.exit("usage: python tools/viewer_screenshot.py OUT.png [MODEL]")
+    main(Path(sys.argv[1]), sys.argv[2] if len(sys.argv) == 3 else None)

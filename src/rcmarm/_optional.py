@@ -23,13 +23,13 @@ __all__ = ["require", "EXTRAS"]
 
 #: The optional extras and the distributions they install (as in pyproject.toml).
 EXTRAS: dict[str, tuple[str, ...]] = {
-    "viz": ("matplotlib", "pillow", "viser"),
+    "viz": ("matplotlib", "pillow", "viser", "trimesh", "pycollada"),
     "qp": ("qpsolvers", "quadprog"),
     "data": ("pyarrow",),
 }
 
 # Top-level import names whose distribution (pip) name differs.
-_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib"}
+_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib", "collada": "pycollada"}
 
 
 @contextlib.contextmanager

@@ -61,7 +61,7 @@ DEFAULT_RCM_TOLERANCE = 5e-4
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
          "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance", "dh", "tool",
-         "limits"}
+         "limits", "package_dirs"}
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,8 @@ class ArmDescription:
     tool: Path | None = None
     #: ``[limits]``: per URDF joint, the limits that replace the URDF's (lower, upper, velocity)
     limits: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: ``package_dirs``: folders (relative to the TOML) where ``package://`` meshes are found
+    package_dirs: tuple[Path, ...] = ()
 
 
 @overload
@@ -230,8 +232,22 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         model_format=fmt,
         tool=tool_path,
         limits=limit_table(d.get("limits", {}), str(p)),
+        package_dirs=_package_dirs(d, p),
     )
     return desc, urdf
+
+
+def _package_dirs(d: dict, p: Path) -> tuple[Path, ...]:
+    """``package_dirs``: a list of folder paths (strings), relative to the TOML's folder."""
+    v = d.get("package_dirs", [])
+    if isinstance(v, str):
+        v = [v]
+    if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+        raise ArmDescriptionError(f"{p}: 'package_dirs' must be a list of folder paths "
+                                  f"(strings), got {v!r}")
+    base = p.resolve().parent
+    return tuple(Path(x).expanduser() if Path(x).expanduser().is_absolute()
+                 else base / x for x in v)
 
 
 def _spread(lo: float, hi: float, k: int = 5) -> NDArray[np.float64]:

@@ -87,7 +87,7 @@ def read_model(path: str | os.PathLike | None = None
         desc, model_path = read_arm_toml(p)
         if desc.model_format == "dh":
             return read_dh(model_path, tool=desc.tool).urdf, desc
-        return parse_urdf(model_path), desc
+        return parse_urdf(model_path, desc.package_dirs), desc
     if not p.exists():
         raise RcmarmError(f"model file not found: {p}")
     if p.suffix.lower() == ".json":

@@ -197,10 +197,39 @@ def _package_xml_name(folder: Path) -> str | None:
     return m.group(1).decode("utf-8", "replace") if m else None
 
 
-def _mesh_scope(base_dir: Path | None, package_names: set[str]) -> _MeshScope:
+def ros_package_path() -> tuple[Path, ...]:
+    """The folders of the ``ROS_PACKAGE_PATH`` environment variable (``:``-separated)."""
+    raw = os.environ.get("ROS_PACKAGE_PATH", "")
+    return tuple(Path(x) for x in raw.split(os.pathsep) if x.strip())
+
+
+def _find_package(pkg: str, dirs: tuple[Path, ...]) -> Path | None:
+    """The folder of package ``pkg`` in search folders (an arm description's
+    ``package_dirs``, then ``ROS_PACKAGE_PATH``): a folder that is the package (named ``pkg``
+    or its package.xml names it), or holds it one or two levels down (``D/pkg``,
+    ``D/*/pkg``, as a ROS workspace's ``src``)."""
+    for d in dirs:
+        try:
+            if not d.is_dir():
+                continue
+            if d.name == pkg or _package_xml_name(d) == pkg:
+                return Path(os.path.realpath(d))
+            if (d / pkg).is_dir():
+                return Path(os.path.realpath(d / pkg))
+            for sub in sorted(d.iterdir())[:1000]:
+                if sub.is_dir() and (sub / pkg).is_dir():
+                    return Path(os.path.realpath(sub / pkg))
+        except OSError:
+            continue
+    return None
+
+
+def _mesh_scope(base_dir: Path | None, package_names: set[str],
+                package_dirs: tuple[Path, ...] = ()) -> _MeshScope:
     """The model's folder, the nearest enclosing package (a folder with a package.xml), and for
     each ``package://pkg`` the model names, the nearest enclosing folder named ``pkg`` or
-    whose package.xml names ``pkg``."""
+    whose package.xml names ``pkg``; else the package found in ``package_dirs`` and then in
+    ``ROS_PACKAGE_PATH`` (folders the user named: meshes are read there too)."""
     base = Path(os.path.realpath(base_dir if base_dir is not None else Path.cwd()))
     roots = [base]
     packages: dict[str, Path] = {}
@@ -213,6 +242,11 @@ def _mesh_scope(base_dir: Path | None, package_names: set[str]) -> _MeshScope:
             if pkg not in packages and (d.name == pkg or (own is not None and own[0] == d
                                                           and own[1] == pkg)):
                 packages[pkg] = d
+    search = (*package_dirs, *ros_package_path())
+    for pkg in sorted(package_names - set(packages)):
+        found = _find_package(pkg, search)
+        if found is not None:
+            packages[pkg] = found
     roots += packages.values()
     return _MeshScope(base, tuple(dict.fromkeys(roots)), packages)
 
@@ -459,9 +493,12 @@ def _parse_xml(text: str | bytes) -> Element:
 
 
 def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = None,
-                      path: Path | None = None) -> UrdfModel:
+                      path: Path | None = None,
+                      package_dirs: tuple[Path, ...] = ()) -> UrdfModel:
     """Parse URDF text. ``base_dir`` (default: the current folder) resolves relative and
-    ``package://`` mesh paths, and bounds where mesh files are read (:func:`resolve_mesh_path`).
+    ``package://`` mesh paths, and bounds where mesh files are read (:func:`resolve_mesh_path`);
+    a ``package://pkg`` not found there is looked for in ``package_dirs`` (an arm
+    description's) and then in ``ROS_PACKAGE_PATH``.
 
     Raises:
         URDFError: malformed XML, entities, not a URDF, above :data:`MAX_MODEL_BYTES`, bad
@@ -480,7 +517,8 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
     names = {fn[len("package://"):].partition("/")[0]
              for m in root.findall("link/visual/geometry/mesh")
              if (fn := m.get("filename") or "").startswith("package://")}
-    scope = _mesh_scope(Path(base_dir) if base_dir is not None else None, names)
+    scope = _mesh_scope(Path(base_dir) if base_dir is not None else None, names,
+                        tuple(package_dirs))
     materials: dict[str, _Rgba] = {}
     for mat in root.findall("material"):
         c = mat.find("color")
@@ -556,15 +594,19 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
                      tuple(notes), tuple(defaults))
 
 
-def parse_urdf(path: str | os.PathLike) -> UrdfModel:
+def parse_urdf(path: str | os.PathLike,
+               package_dirs: tuple[str | os.PathLike, ...] = ()) -> UrdfModel:
     """Parse a URDF file (UTF-8 assumed when the declaration names no encoding).
+    ``package_dirs``: folders where ``package://`` meshes are looked for (after the model's
+    own package, before ``ROS_PACKAGE_PATH``).
 
     A folder, a FIFO, a device or a file above :data:`MAX_MODEL_BYTES` is refused
     (:class:`URDFError`) before it is read.
     """
     p = Path(path)
     data = read_bytes_limited(p, "URDF file", MAX_MODEL_BYTES, URDFError)
-    return parse_urdf_string(data, base_dir=p.resolve().parent, path=p.resolve())
+    return parse_urdf_string(data, base_dir=p.resolve().parent, path=p.resolve(),
+                             package_dirs=tuple(Path(d) for d in package_dirs))
 
 
 # ---------------------------------------------------------------------------------- limits

@@ -1,4 +1,6 @@
-"""Link geometry as plain triangle soups: STL reading and URDF primitive triangulation.
+"""Link geometry as plain triangle soups: mesh reading (STL here; Collada ``.dae``, OBJ, PLY,
+glTF through trimesh), URDF primitive triangulation, and capsules along the links of a model
+whose meshes are missing.
 
 Every function here returns triangles as a float64 array of shape (F, 3, 3): F triangles, 3
 vertices each, xyz [m] (as stored in the file, or in the link frame for :func:`link_geometry`).
@@ -14,7 +16,7 @@ import stat
 import warnings
 import weakref
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,8 +28,13 @@ from ..model.urdf import RcmarmWarning, Visual
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["MeshError", "load_stl", "parse_stl", "link_geometry", "visual_triangles",
-           "box_triangles", "cylinder_triangles", "sphere_triangles", "transform_triangles"]
+__all__ = ["MeshError", "load_stl", "parse_stl", "load_mesh", "link_geometry",
+           "visual_triangles", "box_triangles", "cylinder_triangles", "sphere_triangles",
+           "capsule_triangles", "stick_geometry", "transform_triangles", "MESH_SUFFIXES"]
+
+#: The mesh files rcmarm reads: STL (its own reader), and through trimesh (the ``viz`` extra,
+#: Collada with pycollada) Collada, Wavefront OBJ, PLY, glTF and OFF.
+MESH_SUFFIXES = (".stl", ".dae", ".obj", ".ply", ".glb", ".gltf", ".off")
 
 # Binary STL: 80-byte header, uint32 facet count, then 50 bytes per facet.
 _STL_FACET = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
@@ -113,6 +120,54 @@ def load_stl(path: str | os.PathLike) -> NDArray[np.float64]:
     return _load_stl_cached(str(p.resolve()), st.st_mtime_ns, st.st_size).copy()
 
 
+@functools.lru_cache(maxsize=256)
+def _load_trimesh_cached(path: str, mtime_ns: int, size: int) -> NDArray[np.float64]:
+    from .._optional import require
+
+    with require("viz", f"reading {Path(path).suffix} meshes", needs="trimesh"):
+        import trimesh
+    if path.lower().endswith(".dae"):
+        with require("viz", "reading Collada (.dae) meshes", needs="pycollada"):
+            import collada  # noqa: F401  (trimesh's Collada reader)
+    try:
+        loaded: Any = trimesh.load(path, force="mesh", process=False)
+        tris = np.asarray(loaded.triangles, dtype=np.float64).reshape(-1, 3, 3)
+    except MeshError:
+        raise
+    except Exception as e:  # trimesh and its readers raise anything on a broken file
+        raise MeshError(f"{path}: unreadable mesh ({type(e).__name__}: {e})") from None
+    if not np.all(np.isfinite(tris)):
+        raise MeshError(f"{path}: mesh holds NaN or inf vertices")
+    tris.setflags(write=False)
+    return tris
+
+
+def load_mesh(path: str | os.PathLike) -> NDArray[np.float64]:
+    """Read a mesh file as triangles (F, 3, 3) [file units]: STL with rcmarm's reader, the
+    other :data:`MESH_SUFFIXES` through trimesh (Collada in the units its ``<unit>`` says,
+    converted by trimesh). The size limit :data:`rcmarm.arm_io.MAX_MESH_BYTES` and the
+    regular-file check apply before anything is read.
+
+    Raises:
+        MeshError: missing, too large, not a regular file, an unknown suffix, unreadable.
+        MissingDependencyError: trimesh (or pycollada for ``.dae``) is not installed.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".stl":
+        return load_stl(p)
+    if suffix not in MESH_SUFFIXES:
+        raise MeshError(f"{p}: unknown mesh format {suffix!r}; readable: "
+                        f"{', '.join(MESH_SUFFIXES)}")
+    try:
+        st = p.stat()
+    except (OSError, ValueError) as e:
+        raise MeshError(f"cannot read mesh {p}: {e}") from None
+    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_MESH_BYTES:
+        read_bytes_limited(p, "mesh", MAX_MESH_BYTES, MeshError)  # raises, naming the reason
+    return _load_trimesh_cached(str(p.resolve()), st.st_mtime_ns, st.st_size).copy()
+
+
 # ---------------------------------------------------------------------------------- primitives
 def _quads_to_tris(quads: NDArray[np.float64]) -> NDArray[np.float64]:
     """Split quads (Q, 4, 3), corners counter-clockwise, into triangles (2Q, 3, 3)."""
@@ -172,12 +227,13 @@ def transform_triangles(X: NDArray[np.float64], tris: NDArray[np.float64]
 def visual_triangles(visual: Visual) -> NDArray[np.float64] | None:
     """Triangles (F, 3, 3) of one URDF visual in its link frame [m] (origin and scale applied).
 
-    None when the visual cannot be drawn: a mesh file not found, or not an STL file.
+    None when the visual cannot be drawn: a mesh file not found, or not of
+    :data:`MESH_SUFFIXES`.
     """
     if visual.kind == "mesh":
-        if visual.path is None or visual.path.suffix.lower() != ".stl":
+        if visual.path is None or visual.path.suffix.lower() not in MESH_SUFFIXES:
             return None
-        tris = load_stl(visual.path) * np.asarray(visual.scale, dtype=float)
+        tris = load_mesh(visual.path) * np.asarray(visual.scale, dtype=float)
     elif visual.kind == "box":
         tris = box_triangles(visual.size or (0.0, 0.0, 0.0))
     elif visual.kind == "cylinder":
@@ -197,7 +253,8 @@ def link_geometry(robot: Robot) -> dict[int, NDArray[np.float64]]:
 
     Returns ``{frame_index: (F, 3, 3)}`` (frame indices of ``robot.frame_names``) for the links
     with at least one drawable visual; a world pose ``X`` of the frame maps them with
-    :func:`transform_triangles`. Meshes that were not found, or are not STL, are skipped (one
+    :func:`transform_triangles`. Meshes that were not found, or are of no readable format
+    (:data:`MESH_SUFFIXES`), are skipped (one
     :class:`rcmarm.RcmarmWarning` per robot for formats that cannot be read). Cached per robot;
     the arrays are read-only.
     """
@@ -221,8 +278,62 @@ def link_geometry(robot: Robot) -> dict[int, NDArray[np.float64]]:
             arr.setflags(write=False)
             out[robot.frame_id(link.name)] = arr
     if unreadable:
-        warnings.warn(f"{len(unreadable)} mesh file(s) are not STL and are drawn without "
-                      f"their mesh; first: {unreadable[0]}", RcmarmWarning, stacklevel=2)
+        warnings.warn(f"{len(unreadable)} mesh file(s) are not of a readable format "
+                      f"({', '.join(MESH_SUFFIXES)}) and are drawn without their mesh; first: "
+                      f"{unreadable[0]}", RcmarmWarning, stacklevel=2)
     _GEOMETRY[robot] = out
     return out
 
+
+
+def capsule_triangles(p0: NDArray[np.float64], p1: NDArray[np.float64], radius: float,
+                      n: int = 12) -> NDArray[np.float64]:
+    """A capsule (a cylinder with hemispherical ends) of ``radius`` [m] from ``p0`` to ``p1``
+    (3,): triangles (F, 3, 3) in the points' frame."""
+    p0, p1 = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
+    d = p1 - p0
+    length = float(np.linalg.norm(d))
+    body = cylinder_triangles(radius, length, n) if length > 0 else np.zeros((0, 3, 3))
+    ends = sphere_triangles(radius, max(4, n // 2), n)
+    parts = [body + [0.0, 0.0, length / 2], ends, ends + [0.0, 0.0, length]]
+    tris = np.concatenate(parts)  # along z from the origin
+    z = d / length if length > 0 else np.array([0.0, 0.0, 1.0])
+    a = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(a, z)
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, np.cross(z, x), z])
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = R, p0
+    return transform_triangles(X, tris)
+
+
+def stick_geometry(robot: Robot, radius: float | None = None,
+                   skip: set[int] | frozenset[int] = frozenset()
+                   ) -> dict[int, NDArray[np.float64]]:
+    """Capsules along the links, for a model drawn without its meshes: for each frame (not
+    in ``skip``), a capsule in that frame from its origin to each child frame's origin (at the
+    home configuration: exact for revolute children, whose origin is fixed in the parent).
+    ``radius`` [m]: default 1.5 % of the arm's extent at home, at least 2 mm. Returns
+    ``{frame_index: (F, 3, 3)}`` in the frame's coordinates, like :func:`link_geometry`."""
+    X = robot.fk(robot.home)
+    P = X[:, :3, 3]
+    if radius is None:
+        radius = max(0.002, 0.015 * float(np.max(np.ptp(P, axis=0))))
+    parents = robot.frame_parents
+    out: dict[int, NDArray[np.float64]] = {}
+    for f in range(robot.n_frames):
+        if f in skip:
+            continue
+        inv = np.linalg.inv(X[f])
+        parts = []
+        for c in range(robot.n_frames):
+            if parents[c] != f:
+                continue
+            pc = inv[:3, :3] @ P[c] + inv[:3, 3]
+            if np.linalg.norm(pc) > 1e-6:
+                parts.append(capsule_triangles(np.zeros(3), pc, radius))
+        if parts:
+            arr = np.concatenate(parts)
+            arr.setflags(write=False)
+            out[f] = arr
+    return out

@@ -47,7 +47,7 @@ from ..exceptions import ConfigurationError, ControlError, RcmarmError
 from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
 from ..robot import Robot
-from .meshes import link_geometry
+from .meshes import MESH_SUFFIXES, link_geometry, stick_geometry
 
 if TYPE_CHECKING:  # pragma: no cover
     import viser
@@ -60,6 +60,7 @@ NEAR_LIMIT_FRACTION = 0.05
 
 _FIG1 = (("base", "base"), ("car", "p_car"), ("rcm", "RCM"), ("eef", "end effector"))
 _DEFAULT_COLOR = (200, 200, 210)
+_STICK_COLOR = (120, 130, 150)
 _TARGET_COLOR = (230, 120, 20)
 _PATH_COLOR = (220, 0, 170)
 
@@ -199,16 +200,20 @@ def _check_port(host: str, port: int) -> None:
 def _load_model(model: Robot | str | os.PathLike | None) -> Robot:
     if isinstance(model, Robot):
         return model
+    from ..model.loader import _is_name
     from ..robot import load_robot
 
-    if model is not None:
+    if model is not None and not _is_name(model):  # a bundled model's name is no file
         p = Path(model)
         if not p.is_file():
             what = "is a folder, not a model file" if p.is_dir() else "not found"
-            raise ViewerError(f"model file {what}: {p} (give a .urdf or an arm .toml)")
+            raise ViewerError(f"model file {what}: {p} (give a .urdf, an arm .toml or a "
+                              "bundled model's name)")
     with warnings.catch_warnings():
-        # A model without its meshes still has its kinematics; the viewer draws what it has.
-        warnings.simplefilter("ignore", RcmarmWarning)
+        # A model without its meshes still has its kinematics; the viewer draws it with
+        # capsules and says so once (_build_scene), instead of the loader's warning.
+        warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
+                                category=RcmarmWarning)
         return load_robot(model)
 
 
@@ -672,7 +677,23 @@ class Viewer:
     def _build_scene(self) -> None:
         s = self._server
         robot = self.robot
-        geom = link_geometry(robot)
+        geom = dict(link_geometry(robot))
+        # Links whose meshes are missing (or a model without any geometry) are drawn as
+        # capsules along the links: a stick figure, not frames floating in space.
+        missing = [v for link in robot.urdf.links for v in link.visuals
+                   if v.kind == "mesh" and (v.path is None
+                                            or v.path.suffix.lower() not in MESH_SUFFIXES)]
+        self.stick_frames: tuple[int, ...] = ()
+        if missing or not geom:
+            sticks = stick_geometry(robot, skip=set(geom))
+            geom.update(sticks)
+            self.stick_frames = tuple(sorted(sticks))
+            if missing:
+                self._warn_once(f"{len(missing)} mesh file(s) of {robot.name!r} not found or "
+                                f"unreadable (first: {missing[0].filename!r}): the links "
+                                "without a mesh are drawn as capsules; point the arm "
+                                "description's package_dirs (or ROS_PACKAGE_PATH) at the "
+                                "meshes' package")
         X0 = robot.fk(self._q)
         # Camera and floor from the arm's extent at home.
         pts = [X0[:, :3, 3]]
@@ -711,8 +732,9 @@ class Viewer:
             name = robot.frame_names[f]
             verts = np.ascontiguousarray(tris.reshape(-1, 3), dtype=np.float32)
             faces = np.arange(len(verts), dtype=np.uint32).reshape(-1, 3)
+            color = _STICK_COLOR if f in self.stick_frames else colors.get(name, _DEFAULT_COLOR)
             self.link_meshes[f] = s.scene.add_mesh_simple(
-                f"/robot/{_node(name)}", verts, faces, color=colors.get(name, _DEFAULT_COLOR),
+                f"/robot/{_node(name)}", verts, faces, color=color,
                 flat_shading=True, side="double", cast_shadow=False, receive_shadow=False)
         self.link_frames: dict[int, Any] = {
             f: s.scene.add_frame(f"/link_frames/{_node(n)}", axes_length=0.05,
