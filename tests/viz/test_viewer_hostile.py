@@ -129,3 +129,32 @@ def test_aborted_connections_are_reported_once_and_the_server_keeps_serving():
     assert "Traceback" not in err, err
     lines = [ln.strip() for ln in err.splitlines() if "connection" in ln]
     assert len(lines) == 1 and lines[0].startswith("rcmarm view: a connection failed"), err
+
+
+def test_labels_of_coincident_frames_are_stacked_not_overprinted():
+    import warnings
+
+    from rcmarm.viz.viewer import LABEL_GAP, label_positions
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        v = Viewer("dvrk_psm_classic", port=free_port())
+    try:
+        v.refresh()
+        X = v.robot.fk(v.q)
+        pos = {k: np.asarray(h.position) for k, h in v.fig1_labels.items()}
+        frames = {k: X[v._fig1_index[k], :3, 3] for k in v.fig1_labels}
+        # the PSM's base, p_car and RCM sit at one point: three labels one gap apart
+        assert np.linalg.norm(frames["base"] - frames["rcm"]) < LABEL_GAP
+        z = sorted(pos[k][2] for k in ("base", "car", "rcm"))
+        assert min(np.diff(z)) >= LABEL_GAP - 1e-12
+        np.testing.assert_allclose(pos["base"], frames["base"] + [0.6 * LABEL_GAP, 0,
+                                                                  0.6 * LABEL_GAP])
+        # the target label sits below the target, the end effector's above its frame
+        t = np.asarray(v.target_label.position)
+        assert t[2] < v.target[2, 3] < pos["eef"][2]
+        assert pos["eef"][2] - t[2] >= 1.5 * LABEL_GAP
+    finally:
+        v.close()
+    far = label_positions({"a": np.zeros(3), "b": np.array([1.0, 0, 0])})
+    assert far["a"][2] == far["b"][2]  # apart: no stacking

@@ -53,7 +53,8 @@ if TYPE_CHECKING:  # pragma: no cover
     import viser
 
 __all__ = ["Viewer", "ViewerError", "Readout", "add_view_command", "run_view", "is_loopback",
-           "NEAR_LIMIT_FRACTION"]
+           "NEAR_LIMIT_FRACTION", "LABEL_GAP", "label_positions", "browser_float",
+           "quiet_connection_errors"]
 
 #: A joint within this fraction of its range from a limit is flagged "near a limit".
 NEAR_LIMIT_FRACTION = 0.05
@@ -420,6 +421,7 @@ class Viewer:
         wxyz = _wxyz(Xa[:3, :3])
         assert self._gizmo is not None  # live control has a target gizmo
         self._gizmo.wxyz, self._gizmo.position = wxyz, Xa[:3, 3]
+        self._place_target_label(Xa[:3, 3])
 
     def set_mode(self, mode: str) -> None:
         """Switch the control mode; the target moves to the new driven frame's pose."""
@@ -577,6 +579,7 @@ class Viewer:
             self._target = X.copy()
             self._tracking = False
         self._gizmo.wxyz, self._gizmo.position = _wxyz(X[:3, :3]), X[:3, 3]
+        self._place_target_label(X[:3, 3])
 
     def _apply_target(self, X: NDArray[np.float64]) -> None:
         with self._lock:
@@ -585,9 +588,16 @@ class Viewer:
             self._status, self._message = "moving", ""
         self._wake.set()
 
+    def _place_target_label(self, p: ArrayLike) -> None:
+        label = getattr(self, "target_label", None)
+        if label is not None:
+            label.position = np.asarray(p, dtype=float) - [0.0, 0.0, LABEL_GAP]
+
     def _on_gizmo(self, event: Any) -> None:
         h = event.target
         X = _pose_from_wxyz(h.wxyz, h.position)
+        if np.all(np.isfinite(X)):
+            self._place_target_label(X[:3, 3])
         try:
             with self._lock:
                 q = self._q.copy()
@@ -751,12 +761,15 @@ class Viewer:
             fig1.update(car=arm.car_frame, rcm=arm.rcm_frame, eef=arm.eef_frame)
         self._fig1_index = fig1
         self.fig1_frames: dict[str, Any] = {}
+        self.fig1_labels: dict[str, Any] = {}
         for key, text in _FIG1:
             if key not in fig1:
                 continue
             h = s.scene.add_frame(f"/fig1/{key}", axes_length=0.09, axes_radius=0.004)
-            s.scene.add_label(f"/fig1/{key}/label", text, position=(0.012, 0.0, 0.012),
-                              anchor="bottom-left")
+            # In world space, not the frame's: labels of frames at one point (the PSM's base,
+            # p_car and RCM) are stacked apart (_label_positions) instead of overprinted.
+            self.fig1_labels[key] = s.scene.add_label(f"/fig1_label/{key}", text,
+                                                      anchor="bottom-left")
             self.fig1_frames[key] = h
         self.rcm_sphere = None
         self.instrument_axis = None
@@ -793,6 +806,9 @@ class Viewer:
             for key, h in self.fig1_frames.items():
                 f = self._fig1_index[key]
                 h.wxyz, h.position = Q[f], P[f]
+            for key, p in label_positions(
+                    {k: P[self._fig1_index[k]] for k in self.fig1_frames}).items():
+                self.fig1_labels[key].position = p
             if robot.arm is not None:
                 # made with the arm
                 assert self.rcm_sphere is not None and self.instrument_axis is not None
@@ -890,8 +906,9 @@ class Viewer:
         if live:
             self._gizmo = self._server.scene.add_transform_controls(
                 "/target", scale=0.15, line_width=3.0, depth_test=False)
-            self._server.scene.add_label("/target/label", "target", position=(-0.015, 0.0, -0.01),
-                                         anchor="top-right")
+            # World space, below the target (the end effector's label sits above its frame).
+            self.target_label = self._server.scene.add_label("/target_label", "target",
+                                                             anchor="top-right")
 
             async def on_gizmo(event: Any) -> None:
                 # async: run on viser's event loop, in the order the drag events arrive
@@ -1045,6 +1062,25 @@ class Viewer:
             self.time_slider.value = float(rp.t[rp.k])  # type: ignore[misc]  # viser's setter
         finally:
             self._tls.syncing = False
+
+
+#: [m] The labels' offset from their frames' origins, and the step between the labels of
+#: frames closer together than that.
+LABEL_GAP = 0.02
+
+
+def label_positions(points: dict[str, NDArray[np.float64]]) -> dict[str, NDArray[np.float64]]:
+    """World positions of frame labels: above each origin (base frame +z) by ``LABEL_GAP``,
+    each one a further ``LABEL_GAP`` up for every earlier label whose origin is within
+    ``LABEL_GAP`` of its own (coincident frames get stacked labels, never overprinted)."""
+    out: dict[str, NDArray[np.float64]] = {}
+    placed: list[NDArray[np.float64]] = []
+    for key, p in points.items():
+        p = np.asarray(p, dtype=float)
+        rank = sum(1 for o in placed if np.linalg.norm(o - p) < LABEL_GAP)
+        placed.append(p)
+        out[key] = p + [0.6 * LABEL_GAP, 0.0, LABEL_GAP * (0.6 + rank)]
+    return out
 
 
 def browser_float(value: Any) -> float | None:
