@@ -43,6 +43,7 @@ CASES = {
     "arm_v1 cartesian5 servo": ("arm_v1", "cartesian5", {"v_max": 0.03},
                                 dict(servo_tau=0.01, log_every=3)),
     "psm classic full sns": ("dvrk_psm_classic", "full", {}, dict(max_time=2.0)),
+    "psm classic jaw": ("dvrk_psm_classic", "spherical", {}, dict(max_time=1.0, jaw=0.3)),
     "psm si spherical pinv": ("dvrk_psm_si", "spherical", {"solver": "pinv"},
                                dict(max_time=1.0)),
     "ecm spherical": ("dvrk_ecm_classic", "spherical", {}, dict(max_time=2.0)),
@@ -75,6 +76,7 @@ def test_rerun_reproduces_a_saved_run_bit_for_bit(case, tmp_path):
     np.testing.assert_array_equal(rec["target"][0], res.target[0])
     assert rec["servo_tau"] == kw.get("servo_tau") and rec["log_every"] == kw.get("log_every",
                                                                                     1)
+    assert rec["jaw"] == kw.get("jaw")
     assert set(rec["versions"]) >= {"rcmarm", "numpy", "python"}
     assert rec["versions"]["rcmarm"] == rcmarm.__version__
 

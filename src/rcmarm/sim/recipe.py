@@ -43,7 +43,7 @@ class RerunError(RcmarmError):
 def _jsonable(v: Any) -> Any:
     """A parameter value as JSON data (arrays and tuples as lists), or TypeError."""
     if isinstance(v, np.ndarray):
-        return [_jsonable(x) for x in v.tolist()]
+        return _jsonable(v.tolist())  # a 0-d array is a scalar
     if isinstance(v, (list, tuple)):
         return [_jsonable(x) for x in v]
     if isinstance(v, (bool, np.bool_)):
