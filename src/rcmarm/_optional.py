@@ -25,11 +25,12 @@ __all__ = ["require", "EXTRAS"]
 EXTRAS: dict[str, tuple[str, ...]] = {
     "viz": ("matplotlib", "pillow", "viser", "trimesh", "pycollada"),
     "qp": ("qpsolvers", "quadprog"),
+    "drive": ("ruckig", "pyzmq", "msgpack"),
     "data": ("pyarrow",),
 }
 
 # Top-level import names whose distribution (pip) name differs.
-_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib", "collada": "pycollada"}
+_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib", "zmq": "pyzmq", "collada": "pycollada"}
 
 
 @contextlib.contextmanager
