@@ -1050,11 +1050,11 @@ class Viewer:
 
         @self.play_button.on_click
         def _(_event: Any) -> None:
-            rp.playing = not rp.playing
-            if rp.playing and rp.k >= len(rp.t) - 1:
+            rp.wall = time.monotonic()  # before playing turns on: the scene thread reads both
+            if not rp.playing and rp.k >= len(rp.t) - 1:
                 rp.clock = 0.0
                 self._show_replay_sample(0)
-            rp.wall = time.monotonic()
+            rp.playing = not rp.playing
             self.play_button.label = "Pause" if rp.playing else "Play"
 
         self._show_replay_sample(0)
@@ -1077,16 +1077,18 @@ class Viewer:
         speed = 1.0 if speed is None else min(max(speed, 0.0), 100.0)
         rp.clock += (now - rp.wall) * speed
         rp.wall = now
-        if rp.clock >= rp.t[-1]:
+        end = rp.clock >= rp.t[-1]
+        if end:
             rp.clock = float(rp.t[-1])
-            rp.playing = False
-            self.play_button.label = "Play"
         self._show_replay_sample(rp.index(rp.clock))
         self._tls.syncing = True
         try:
             self.time_slider.value = float(rp.t[rp.k])  # type: ignore[misc]  # viser's setter
         finally:
             self._tls.syncing = False
+        if end:  # stopped only once the last sample is shown (a reader of `playing` sees it)
+            rp.playing = False
+            self.play_button.label = "Play"
 
 
 #: [m] The labels' offset from their frames' origins, and the step between the labels of
