@@ -21,7 +21,10 @@ from ..sim.log import atomic_write, set_default_mode
 from .figures import (
     _DPI,
     _Z_MARK,
+    AXIS_COLORS,
     PATH_COLOR,
+    RCM_COLOR,
+    SKELETON_COLOR,
     TARGET_COLOR,
     _check_result,
     _closeup_box,
@@ -46,7 +49,7 @@ if TYPE_CHECKING:
     from ..robot import Robot
     from ..sim.simulate import SimResult
 
-__all__ = ["animate_run", "frame_indices"]
+__all__ = ["animate_run", "frame_indices", "palette_frame", "key_colors"]
 
 _FORMATS = (".gif", ".mp4")
 
@@ -129,14 +132,48 @@ def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
             progress(done / len(idx))
 
 
+def key_colors() -> list[tuple[int, int, int]]:
+    """The figures' named colours (axes x, y, z, the path, the target, the RCM, the skeleton)
+    as 8-bit RGB: a GIF frame keeps them exactly."""
+    from matplotlib.colors import to_rgb
+
+    names = [*AXIS_COLORS, PATH_COLOR, TARGET_COLOR, RCM_COLOR, SKELETON_COLOR]
+    out: list[tuple[int, int, int]] = []
+    for c in names:
+        rgb = tuple(int(round(255 * v)) for v in to_rgb(c))
+        if rgb not in out:
+            out.append(rgb)  # type: ignore[arg-type]
+    return out
+
+
+def palette_frame(rgb: NDArray[np.uint8]):
+    """One frame (H, W, 3) as a 256-colour palette image: a median-cut palette of the frame
+    (the shading of the meshes, the antialiased edges) plus the figures' named colours
+    (:func:`key_colors`) exactly, for the pixels that have them. A palette of median cut alone
+    moved the x axis's red (214, 39, 40) by up to 38 levels, toward crimson."""
+    from PIL import Image
+
+    keys = key_colors()
+    n = 256 - len(keys)
+    base = Image.fromarray(rgb).quantize(n, method=Image.Quantize.MEDIANCUT,
+                                         dither=Image.Dither.NONE)
+    idx = np.array(base, dtype=np.uint8)
+    pal = (base.getpalette() or [])[:3 * n]
+    pal += [0] * (3 * n - len(pal))
+    for j, c in enumerate(keys):
+        idx[np.all(rgb == c, axis=-1)] = n + j
+        pal += list(c)
+    out = Image.fromarray(idx, mode="P")
+    out.putpalette(pal)
+    return out
+
+
 def _write_gif(frames, path: Path, fps: float) -> None:
     with require("viz", "writing a GIF", needs="pillow"):
-        from PIL import Image
+        pass
 
-    # Palette images (1 byte per pixel) keep the frames small in memory; an adaptive palette
-    # per frame keeps the axis colours true (a shared one drifted by ~2 levels per channel).
-    images = [Image.fromarray(rgb).convert("P", palette=Image.Palette.ADAPTIVE, colors=256)
-              for rgb in frames]
+    # Palette images (1 byte per pixel) keep the frames small in memory.
+    images = [palette_frame(rgb) for rgb in frames]
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
                    duration=max(1, int(round(1000.0 / fps))), loop=0, optimize=False)
