@@ -192,8 +192,8 @@ class SimResult:
             "min_sigma": float(np.min(self.sigma_min)),
             "q_final": [float(v) for v in self.q[-1]],
             "joint_names": list(self.joint_names),
-            "params": {k: self.params[k] for k in ("dt", "v_max", "w_max", "p_eps",
-                                                   "theta_eps", "n_t", "n_r")},
+            "params": {k: self.params.get(k) for k in ("dt", "v_max", "w_max", "p_eps",
+                                                       "theta_eps", "n_t", "n_r")},
         }
         if self.task_errors:
             out["max_task_residual"] = {k: float(np.max(v)) for k, v in
