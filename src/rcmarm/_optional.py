@@ -26,6 +26,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "viz": ("matplotlib", "pillow", "viser", "trimesh", "pycollada"),
     "qp": ("qpsolvers", "quadprog"),
     "drive": ("ruckig", "pyzmq", "msgpack"),
+    "physics": ("mujoco",),
     "data": ("pyarrow",),
 }
 

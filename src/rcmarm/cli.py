@@ -341,6 +341,7 @@ def _run_exit(status: str, exit_zero: bool) -> int:
 
 @command("simulate")
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from .cli_physics import plant_from_args, plant_lines, write_plant_outputs
     from .control import make_controller
     from .progress import progress_bar
     from .sim import simulate
@@ -362,10 +363,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     ctrl = make_controller(args.mode, params, stack=args.stack, algorithm=args.algorithm,
                            solver=args.solver, backend=args.backend, robot=robot)
     X_ref = _target_pose(robot, args, q0, ctrl.frame(robot))
+    plant = plant_from_args(args)
     with progress_bar("simulating") as update:
         result = simulate(robot, q0, X_ref, controller=ctrl, max_time=args.max_time,
                           servo_tau=args.servo_tau, progress=update, jaw=args.jaw,
-                          log_every=args.log_every)
+                          log_every=args.log_every, plant=plant, noise=args.noise,
+                          latency=args.latency, seed=args.seed)
     out = Path(os.path.abspath(args.out))
     # Everything is written into a new folder, which then replaces --out whole.
     with run_folder(out) as stage:
@@ -382,6 +385,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 with progress_bar("animating", unit="frame") as update:
                     names.append(animate_run(result, robot, stage / "animation.gif",
                                              progress=update).name)
+            names += [Path(f).name for f in write_plant_outputs(result, stage,
+                                                                 not args.no_plots)]
     files = [str(out / n) for n in names]
     summary["files"] = files
     rc = _run_exit(result.status, args.exit_zero)
@@ -399,6 +404,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     print(f"  final position error {result.final_position_error * 1e3:.4f} mm, orientation "
           f"error {math.degrees(result.final_orientation_error):.4f} deg, RCM drift "
           f"{result.rcm_drift * 1e3:.3g} mm")
+    for line in plant_lines(summary):
+        print(line)
     print("  wrote " + ", ".join(files))
     return rc
 
@@ -502,6 +509,13 @@ def cmd_figure(args: argparse.Namespace) -> int:
                        style=args.style, size_px=(round(1000 * k), round(800 * k)))
     print(f"wrote {path}")
     return 0
+
+
+@command("export")
+def cmd_export(args: argparse.Namespace) -> int:
+    from .cli_physics import run_export
+
+    return run_export(args)
 
 
 @command("view")
@@ -631,6 +645,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exit-zero", action="store_true",
                    help="exit 0 when the target is not reached or refused (default: 3 / 4)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    from .cli_physics import add_plant_arguments
+
+    add_plant_arguments(p)
 
     p = sub.add_parser("rerun", help="run a saved run again from its recipe and check that "
                                      "the log is the same bit for bit")
@@ -653,6 +670,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_view_command(sub)
     add_drive_commands(sub)
+    from .cli_physics import add_export_command
+
+    add_export_command(sub)
     return parser
 
 

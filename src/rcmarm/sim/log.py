@@ -221,6 +221,7 @@ def _summary(result: SimResult, log_path: Path) -> dict:
 def _arrays(result: SimResult) -> dict[str, Any]:
     """The arrays of ``run.npz``: every per-row array of the result."""
     tasks = {f"task_{k}": v for k, v in result.task_errors.items()}
+    tasks.update({f"plant_{k}": v for k, v in result.plant_series.items()})
     return dict(t=result.t, q=result.q, qd=result.qd, eef=result.eef,
                 frame_pose=result.frame_pose, target=result.target,
                 position_error=result.position_error,
@@ -370,6 +371,8 @@ def load_result(run_dir: str | os.PathLike) -> SimResult:
                        else ("",) * n)
         tasks = {k[5:]: np.asarray(v, dtype=float) for k, v in a.items()
                  if k.startswith("task_")}
+        plant_series = {k[6:]: np.asarray(v, dtype=float) for k, v in a.items()
+                        if k.startswith("plant_")}
         zeros = np.zeros(n)
         res = SimResult(
             robot_name=str(summary.get("robot", "")), mode=str(summary.get("mode", "")),
@@ -392,7 +395,8 @@ def load_result(run_dir: str | os.PathLike) -> SimResult:
             log_every=int(summary.get("log_every", 1)),
             incision_distance=np.asarray(a.get("incision_distance", np.zeros(0)),
                                          dtype=float),
-            recipe=summary.get("recipe"))
+            recipe=summary.get("recipe"), plant=str(summary.get("plant", "kinematic")),
+            plant_series=plant_series)
     except (TypeError, ValueError, AttributeError) as e:
         raise RcmarmError(f"{d}: malformed run: {e}") from None
     if res.q.ndim != 2 or res.eef.shape != (n, 4, 4) or res.target.shape != (n, 4, 4) \

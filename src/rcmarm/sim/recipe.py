@@ -195,6 +195,9 @@ def rerun(run_dir: str | os.PathLike, robot: Robot | None = None) -> SimResult:
             raise RerunError(f"{run_dir}: the run's model was not loaded from a file: pass "
                              "robot=")
         robot = check_model(rec["model"])
+    if not rec.get("plant_recorded", True):
+        raise RerunError(f"{run_dir}: the run's plant was an object ({rec.get('plant')}), "
+                         "not a name: it cannot be rebuilt")
     ctrl = build_controller(rec["controller"])
     poses = np.asarray(_unjson(rec["target"]), dtype=float)
     target = poses[0] if len(poses) == 1 else list(poses)
@@ -202,7 +205,10 @@ def rerun(run_dir: str | os.PathLike, robot: Robot | None = None) -> SimResult:
     return simulate(robot, np.asarray(rec["q0"], dtype=float), target, controller=ctrl,
                     max_time=rec["max_time"], servo_tau=rec.get("servo_tau"),
                     stall_window=rec["stall_window"], log_every=rec["log_every"],
-                    jaw=None if jaw is None else np.asarray(jaw, dtype=float))
+                    jaw=None if jaw is None else np.asarray(jaw, dtype=float),
+                    feedforward=rec.get("feedforward", True), plant=rec.get("plant"),
+                    noise=np.asarray(rec.get("noise", 0.0), dtype=float),
+                    latency=rec.get("latency", 0), seed=rec.get("seed", 0))
 
 
 def compare_results(a: SimResult, b: SimResult) -> dict[str, float]:
@@ -223,6 +229,12 @@ def compare_results(a: SimResult, b: SimResult) -> dict[str, float]:
             out[f"task_{k}"] = math.inf
         elif not np.array_equal(x, y, equal_nan=True):
             out[f"task_{k}"] = float(np.nanmax(np.abs(x - y)))
+    for k in set(a.plant_series) | set(b.plant_series):
+        x, y = a.plant_series.get(k), b.plant_series.get(k)
+        if x is None or y is None or x.shape != y.shape:
+            out[f"plant_{k}"] = math.inf
+        elif not np.array_equal(x, y, equal_nan=True):
+            out[f"plant_{k}"] = float(np.nanmax(np.abs(x - y)))
     if a.status != b.status or a.step_status != b.step_status or a.steps != b.steps:
         out["status"] = math.inf
     return out
