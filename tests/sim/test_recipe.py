@@ -160,3 +160,34 @@ def test_cli_rerun_subprocess_exit_codes(tmp_path):
     np.savez_compressed(out / "run.npz", **z)
     p = subprocess.run([*CLI, "rerun", str(out)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 1 and "differs: q" in p.stdout, p.stdout + p.stderr
+
+
+@pytest.mark.parametrize("plant", [None, "mujoco"])
+def test_rerun_of_a_run_with_sensor_noise_and_latency(tmp_path, plant):
+    if plant == "mujoco":
+        pytest.importorskip("mujoco")
+    robot = rcmarm.load_robot()
+    X = _offset(robot, [0.004, 0.0, -0.002])
+    res = simulate(robot, None, X, mode="spherical", plant=plant, noise=2e-5, latency=2,
+                   seed=7, max_time=0.3)
+    assert res.plant_series  # q_des, q_true, true_position_error (and MuJoCo's own)
+    res.save(tmp_path / "run")
+    rec = json.loads((tmp_path / "run" / "summary.json").read_text())["recipe"]
+    assert (rec["plant"], rec["noise"], rec["latency"], rec["seed"]) == (plant, 2e-5, 2, 7)
+    back = rcmarm.sim.SimResult.load(tmp_path / "run")
+    assert compare_results(res, back) == {} and back.plant == res.plant
+    assert compare_results(res, rerun(tmp_path / "run")) == {}
+    other = simulate(robot, None, X, mode="spherical", plant=plant, noise=2e-5, latency=2,
+                     seed=8, max_time=0.3)
+    assert compare_results(res, other)  # another seed: another run (the check can fail)
+
+
+def test_a_plant_given_as_an_object_is_not_rerun(tmp_path):
+    from rcmarm.sim.plant import KinematicPlant
+
+    robot = rcmarm.load_robot()
+    res = simulate(robot, None, _offset(robot, [0.003, 0, 0]), plant=KinematicPlant(),
+                   max_time=0.2)
+    res.save(tmp_path / "run")
+    with pytest.raises(RerunError, match="plant was an object"):
+        rerun(tmp_path / "run")
