@@ -1,4 +1,4 @@
-"""Imports of the optional packages (the ``viz`` and ``qp`` extras), with one clear error.
+"""Imports of the optional packages (the ``viz``, ``qp`` and ``data`` extras), with one clear error.
 
 The core of rcmarm (kinematics, control, simulation, the CLI without plots) needs only numpy,
 scipy and defusedxml. Everything else is imported through :func:`require`, so that a missing
@@ -23,14 +23,15 @@ __all__ = ["require", "EXTRAS"]
 
 #: The optional extras and the distributions they install (as in pyproject.toml).
 EXTRAS: dict[str, tuple[str, ...]] = {
-    "viz": ("matplotlib", "pillow", "viser"),
+    "viz": ("matplotlib", "pillow", "viser", "trimesh", "pycollada"),
     "qp": ("qpsolvers", "quadprog"),
     "drive": ("ruckig", "pyzmq", "msgpack"),
     "physics": ("mujoco",),
+    "data": ("pyarrow",),
 }
 
 # Top-level import names whose distribution (pip) name differs.
-_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib", "zmq": "pyzmq"}
+_DIST = {"PIL": "pillow", "mpl_toolkits": "matplotlib", "zmq": "pyzmq", "collada": "pycollada"}
 
 
 @contextlib.contextmanager

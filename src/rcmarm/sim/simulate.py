@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -54,7 +56,7 @@ _LOG_ROWS0 = 4096
 _LOG_GROWTH = 1.25
 
 
-@dataclass
+@dataclass(repr=False)
 class SimResult:
     """Time series of a simulation (N samples: the initial state and one per step).
 
@@ -106,6 +108,51 @@ class SimResult:
     #: ``shaft_distance`` [m], ``coupling_error``).
     plant: str = "kinematic"
     plant_series: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    recipe: dict | None = field(default=None, repr=False)
+
+    # ---------------------------------------------------------------- files
+    def save(self, out_dir: str | os.PathLike) -> dict:
+        """Write the run folder ``out_dir`` as a unit (``log.csv``, ``run.npz``,
+        ``summary.json`` with the recipe; :func:`rcmarm.sim.log.save_run`). Returns the
+        summary."""
+        from .log import save_run
+
+        return save_run(self, out_dir)
+
+    @classmethod
+    def load(cls, run_dir: str | os.PathLike) -> SimResult:
+        """Read a run folder written by :meth:`save` (or ``rcmarm simulate``)
+        (:func:`rcmarm.sim.log.load_result`)."""
+        from .log import load_result
+
+        return load_result(run_dir)
+
+    def export(self, path: str | os.PathLike, fmt: str | None = None) -> Path:
+        """Write the log as CSV, npz, Parquet or MATLAB ``.mat`` (by the suffix, or ``fmt``;
+        :func:`rcmarm.sim.log.export_log`)."""
+        from .log import export_log
+
+        return export_log(self, path, fmt)
+
+    # ---------------------------------------------------------------- display
+    def __repr__(self) -> str:
+        return (f"SimResult({self.robot_name!r}, mode={self.mode!r}, status={self.status!r}, "
+                f"steps={self.steps}, rows={len(self.t)}, time={float(self.t[-1]):.4g} s, "
+                f"position_error={self.final_position_error:.3g} m, "
+                f"orientation_error={self.final_orientation_error:.3g} rad, "
+                f"rcm_drift={self.rcm_drift:.3g} m)")
+
+    def _repr_html_(self) -> str:
+        from ..control.controller import _html_table
+
+        return _html_table("SimResult", [
+            ("robot", self.robot_name), ("mode", self.mode), ("status", self.status),
+            ("reason", self.reason), ("steps", f"{self.steps} ({len(self.t)} rows)"),
+            ("time", f"{float(self.t[-1]):.6g} s"),
+            ("final position error", f"{self.final_position_error:.4g} m"),
+            ("final orientation error", f"{self.final_orientation_error:.4g} rad"),
+            ("RCM drift", f"{self.rcm_drift:.4g} m"),
+            ("min σ_min", f"{float(np.min(self.sigma_min)):.4g}")])
 
     @property
     def steps(self) -> int:
@@ -156,8 +203,8 @@ class SimResult:
             "min_sigma": float(np.min(self.sigma_min)),
             "q_final": [float(v) for v in self.q[-1]],
             "joint_names": list(self.joint_names),
-            "params": {k: self.params[k] for k in ("dt", "v_max", "w_max", "p_eps",
-                                                   "theta_eps", "n_t", "n_r")},
+            "params": {k: self.params.get(k) for k in ("dt", "v_max", "w_max", "p_eps",
+                                                       "theta_eps", "n_t", "n_r")},
         }
         if self.task_errors:
             out["max_task_residual"] = {k: float(np.max(v)) for k, v in
@@ -332,13 +379,18 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             refused = refused or str(e)
             poses.append(np.asarray(X, dtype=float))
 
+    recipe = _recipe(robot, ctrl, q, None if traj else tgt.poses, max_time, servo_tau,
+                     stall_window, every, jaw, feedforward=feedforward, plant=plant,
+                     noise=noise, latency=latency, seed=seed)
     log = _Log(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
                             n_steps + 1), traj)
     wp = 0
     X_ref = poses[0]
     if refused:
         log.add_refused(q, X_ref)
-        return log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
+        res = log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
+        res.recipe = recipe
+        return res
 
     plog: list[dict] = []
     if sim_plant is not None:
@@ -456,6 +508,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             X = robot.fk_batch(ps["q_true"], frame)
             ps["true_position_error"] = np.linalg.norm(X[:, :3, 3] - result.target[:, :3, 3],
                                                        axis=1)
+    result.recipe = recipe
     return result
 
 
@@ -504,6 +557,31 @@ def plant_summary(r: SimResult) -> dict:
         if key in ps and ps[key].size:
             out[name] = float(np.max(ps[key]))
     return out
+
+
+def _recipe(robot: Robot, ctrl: Controller, q0: NDArray[np.float64], poses, max_time: float,
+            servo_tau: float | None, stall_window: float, every: int, jaw, *,
+            feedforward: bool, plant, noise, latency, seed) -> dict | None:
+    """What the run needs to be run again (:mod:`rcmarm.sim.recipe`): JSON data. A plant
+    given as an object (not by name) is not data: ``plant_recorded`` is then False."""
+    from .recipe import RECIPE_VERSION, _jsonable, controller_spec, versions
+
+    try:
+        return {"version": RECIPE_VERSION, "model": robot.source,
+                "controller": controller_spec(ctrl), "q0": _jsonable(q0),
+                "target": None if poses is None else _jsonable(np.asarray(poses)),
+                "max_time": max_time, "servo_tau": servo_tau, "stall_window": stall_window,
+                "log_every": every,
+                "jaw": None if jaw is None else _jsonable(np.asarray(jaw)),
+                "feedforward": bool(feedforward),
+                "plant": plant if plant is None or isinstance(plant, str)
+                else type(plant).__name__,
+                "plant_recorded": plant is None or isinstance(plant, str),
+                "noise": _jsonable(np.asarray(noise, dtype=float)), "latency": int(latency),
+                "seed": None if seed is None else int(seed),  # the sensor noise's
+                "versions": versions()}
+    except (TypeError, ValueError):  # a value that is no data: the run is not recorded
+        return None
 
 
 def _tolerances(c: Controls) -> str:

@@ -24,6 +24,7 @@ import contextlib
 import errno
 import io
 import ipaddress
+import logging
 import math
 import os
 import re
@@ -47,21 +48,64 @@ from ..exceptions import ConfigurationError, ControlError, RcmarmError
 from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
 from ..robot import Robot
-from .meshes import link_geometry
+from .meshes import MESH_SUFFIXES, link_geometry, stick_geometry
 
 if TYPE_CHECKING:  # pragma: no cover
     import viser
 
 __all__ = ["Viewer", "ViewerError", "Readout", "add_view_command", "run_view", "is_loopback",
-           "NEAR_LIMIT_FRACTION"]
+           "NEAR_LIMIT_FRACTION", "LABEL_GAP", "label_positions", "browser_float",
+           "quiet_connection_errors"]
 
 #: A joint within this fraction of its range from a limit is flagged "near a limit".
 NEAR_LIMIT_FRACTION = 0.05
 
 _FIG1 = (("base", "base"), ("car", "p_car"), ("rcm", "RCM"), ("eef", "end effector"))
 _DEFAULT_COLOR = (200, 200, 210)
+_STICK_COLOR = (120, 130, 150)
 _TARGET_COLOR = (230, 120, 20)
 _PATH_COLOR = (220, 0, 170)
+
+
+class _ConnectionErrorsOnce(logging.Filter):
+    """The websocket server's reports of aborted connections (a port scan, a closed tab, a
+    client that is not a browser): one line the first time, nothing after, no traceback. A
+    server's stderr that nobody reads would otherwise fill its pipe and block the server."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno < logging.ERROR:
+            return False
+        self.seen += 1
+        if self.seen > 1:
+            return False
+        exc = record.exc_info[1] if record.exc_info else None
+        why = f" ({type(exc).__name__}: {exc})" if exc is not None else ""
+        record.msg = (f"rcmarm view: a connection failed: {record.getMessage()}{why}; further "
+                      "connection errors are not reported")
+        record.args, record.exc_info, record.exc_text = (), None, None
+        return True
+
+
+def quiet_connection_errors() -> _ConnectionErrorsOnce:
+    """Report the websocket server's connection errors once, in one line (idempotent)."""
+    log = logging.getLogger("websockets.server")
+    for f in log.filters:
+        if isinstance(f, _ConnectionErrorsOnce):
+            return f
+    flt = _ConnectionErrorsOnce()
+    log.addFilter(flt)
+    if not any(isinstance(h, logging.StreamHandler) and getattr(h, "_rcmarm", False)
+               for h in log.handlers):
+        h = logging.StreamHandler()  # stderr, one line per record
+        h.setFormatter(logging.Formatter("%(message)s"))
+        h._rcmarm = True  # type: ignore[attr-defined]
+        log.addHandler(h)
+    log.propagate = False
+    return flt
 
 
 class ViewerError(RcmarmError, RuntimeError):
@@ -158,16 +202,20 @@ def _check_port(host: str, port: int) -> None:
 def _load_model(model: Robot | str | os.PathLike | None) -> Robot:
     if isinstance(model, Robot):
         return model
+    from ..model.loader import _is_name
     from ..robot import load_robot
 
-    if model is not None:
+    if model is not None and not _is_name(model):  # a bundled model's name is no file
         p = Path(model)
         if not p.is_file():
             what = "is a folder, not a model file" if p.is_dir() else "not found"
-            raise ViewerError(f"model file {what}: {p} (give a .urdf or an arm .toml)")
+            raise ViewerError(f"model file {what}: {p} (give a .urdf, an arm .toml or a "
+                              "bundled model's name)")
     with warnings.catch_warnings():
-        # A model without its meshes still has its kinematics; the viewer draws what it has.
-        warnings.simplefilter("ignore", RcmarmWarning)
+        # A model without its meshes still has its kinematics; the viewer draws it with
+        # capsules and says so once (_build_scene), instead of the loader's warning.
+        warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
+                                category=RcmarmWarning)
         return load_robot(model)
 
 
@@ -238,6 +286,7 @@ class Viewer:
                           RcmarmWarning, stacklevel=2)
         _check_port(host, port)
         viser_module = _import_viser()
+        quiet_connection_errors()
 
         # ---- state (guarded by _lock)
         self._lock = threading.RLock()
@@ -379,6 +428,7 @@ class Viewer:
         wxyz = _wxyz(Xa[:3, :3])
         assert self._gizmo is not None  # live control has a target gizmo
         self._gizmo.wxyz, self._gizmo.position = wxyz, Xa[:3, 3]
+        self._place_target_label(Xa[:3, 3])
 
     def set_mode(self, mode: str) -> None:
         """Switch the control mode; the target moves to the new driven frame's pose."""
@@ -536,6 +586,7 @@ class Viewer:
             self._target = X.copy()
             self._tracking = False
         self._gizmo.wxyz, self._gizmo.position = _wxyz(X[:3, :3]), X[:3, 3]
+        self._place_target_label(X[:3, 3])
 
     def _apply_target(self, X: NDArray[np.float64]) -> None:
         with self._lock:
@@ -544,9 +595,16 @@ class Viewer:
             self._status, self._message = "moving", ""
         self._wake.set()
 
+    def _place_target_label(self, p: ArrayLike) -> None:
+        label = getattr(self, "target_label", None)
+        if label is not None:
+            label.position = np.asarray(p, dtype=float) - [0.0, 0.0, LABEL_GAP]
+
     def _on_gizmo(self, event: Any) -> None:
         h = event.target
         X = _pose_from_wxyz(h.wxyz, h.position)
+        if np.all(np.isfinite(X)):
+            self._place_target_label(X[:3, 3])
         if self._gizmo_hook is not None:  # the gizmo is a teleoperation master
             self._gizmo_hook(X)
             return
@@ -623,16 +681,39 @@ class Viewer:
                 if now - last_readout >= 0.1:
                     last_readout = now
                     self._push_readout()
-            except Exception:  # pragma: no cover - keep serving; the server may be stopping
+            except Exception as e:  # keep serving: one failed update is not the end
                 if self._stop.is_set():
                     return
-                raise
+                self._warn_once(f"scene update failed ({type(e).__name__}: {e}); still "
+                                "serving")
+
+    def _warn_once(self, message: str) -> None:
+        seen = self.__dict__.setdefault("_warned", set())
+        if message not in seen:
+            seen.add(message)
+            warnings.warn(message, RcmarmWarning, stacklevel=2)
 
     # ------------------------------------------------------------------ scene
     def _build_scene(self) -> None:
         s = self._server
         robot = self.robot
-        geom = link_geometry(robot)
+        geom = dict(link_geometry(robot))
+        # Links whose meshes are missing (or a model without any geometry) are drawn as
+        # capsules along the links: a stick figure, not frames floating in space.
+        missing = [v for link in robot.urdf.links for v in link.visuals
+                   if v.kind == "mesh" and (v.path is None
+                                            or v.path.suffix.lower() not in MESH_SUFFIXES)]
+        self.stick_frames: tuple[int, ...] = ()
+        if missing or not geom:
+            sticks = stick_geometry(robot, skip=set(geom))
+            geom.update(sticks)
+            self.stick_frames = tuple(sorted(sticks))
+            if missing:
+                self._warn_once(f"{len(missing)} mesh file(s) of {robot.name!r} not found or "
+                                f"unreadable (first: {missing[0].filename!r}): the links "
+                                "without a mesh are drawn as capsules; point the arm "
+                                "description's package_dirs (or ROS_PACKAGE_PATH) at the "
+                                "meshes' package")
         X0 = robot.fk(self._q)
         # Camera and floor from the arm's extent at home.
         pts = [X0[:, :3, 3]]
@@ -671,8 +752,9 @@ class Viewer:
             name = robot.frame_names[f]
             verts = np.ascontiguousarray(tris.reshape(-1, 3), dtype=np.float32)
             faces = np.arange(len(verts), dtype=np.uint32).reshape(-1, 3)
+            color = _STICK_COLOR if f in self.stick_frames else colors.get(name, _DEFAULT_COLOR)
             self.link_meshes[f] = s.scene.add_mesh_simple(
-                f"/robot/{_node(name)}", verts, faces, color=colors.get(name, _DEFAULT_COLOR),
+                f"/robot/{_node(name)}", verts, faces, color=color,
                 flat_shading=True, side="double", cast_shadow=False, receive_shadow=False)
         self.link_frames: dict[int, Any] = {
             f: s.scene.add_frame(f"/link_frames/{_node(n)}", axes_length=0.05,
@@ -689,12 +771,15 @@ class Viewer:
             fig1.update(car=arm.car_frame, rcm=arm.rcm_frame, eef=arm.eef_frame)
         self._fig1_index = fig1
         self.fig1_frames: dict[str, Any] = {}
+        self.fig1_labels: dict[str, Any] = {}
         for key, text in _FIG1:
             if key not in fig1:
                 continue
             h = s.scene.add_frame(f"/fig1/{key}", axes_length=0.09, axes_radius=0.004)
-            s.scene.add_label(f"/fig1/{key}/label", text, position=(0.012, 0.0, 0.012),
-                              anchor="bottom-left")
+            # In world space, not the frame's: labels of frames at one point (the PSM's base,
+            # p_car and RCM) are stacked apart (_label_positions) instead of overprinted.
+            self.fig1_labels[key] = s.scene.add_label(f"/fig1_label/{key}", text,
+                                                      anchor="bottom-left")
             self.fig1_frames[key] = h
         self.rcm_sphere = None
         self.instrument_axis = None
@@ -731,6 +816,9 @@ class Viewer:
             for key, h in self.fig1_frames.items():
                 f = self._fig1_index[key]
                 h.wxyz, h.position = Q[f], P[f]
+            for key, p in label_positions(
+                    {k: P[self._fig1_index[k]] for k in self.fig1_frames}).items():
+                self.fig1_labels[key].position = p
             if robot.arm is not None:
                 # made with the arm
                 assert self.rcm_sphere is not None and self.instrument_axis is not None
@@ -749,7 +837,8 @@ class Viewer:
             self._tls.syncing = True
             try:
                 for i, sl in enumerate(self.joint_sliders):
-                    if abs(sl.value - q[i]) > 1e-9:
+                    shown = browser_float(sl.value)
+                    if shown is None or abs(shown - q[i]) > 1e-9:
                         sl.value = float(q[i])
             finally:
                 self._tls.syncing = False
@@ -800,7 +889,15 @@ class Viewer:
         @self.mode_dropdown.on_update
         def _(_event: Any) -> None:
             if not getattr(self._tls, "syncing", False) and live:
-                self.set_mode(self.mode_dropdown.value)
+                m = self.mode_dropdown.value
+                if isinstance(m, str) and m in MODES:
+                    self.set_mode(m)
+                else:  # not one of the choices (a hostile client): show the mode in force
+                    self._tls.syncing = True
+                    try:
+                        self.mode_dropdown.value = self.mode or "spherical"  # type: ignore[misc]
+                    finally:
+                        self._tls.syncing = False
 
         @self.link_frames_checkbox.on_update
         def _(_event: Any) -> None:
@@ -819,8 +916,9 @@ class Viewer:
         if live:
             self._gizmo = self._server.scene.add_transform_controls(
                 "/target", scale=0.15, line_width=3.0, depth_test=False)
-            self._server.scene.add_label("/target/label", "target", position=(-0.015, 0.0, -0.01),
-                                         anchor="top-right")
+            # World space, below the target (the end effector's label sits above its frame).
+            self.target_label = self._server.scene.add_label("/target_label", "target",
+                                                             anchor="top-right")
 
             async def on_gizmo(event: Any) -> None:
                 # async: run on viser's event loop, in the order the drag events arrive
@@ -848,14 +946,37 @@ class Viewer:
         """The target gizmo (viser transform controls), None without live control."""
         return self._gizmo
 
+    def _set_gui_value(self, handle: Any, value: float) -> None:
+        """Show ``value`` in a GUI element without running its callback."""
+        self._tls.syncing = True
+        try:
+            handle.value = float(value)
+        finally:
+            self._tls.syncing = False
+
     def _slider_callback(self, i: int) -> Callable[[Any], None]:
         def cb(_event: Any) -> None:
+            # Every value from the browser is checked: a number, finite, within the limits
+            # (a typed value beyond a limit is clamped, and the box shows the clamped value;
+            # NaN or text is refused, and the box shows the joint's value again).
             if getattr(self._tls, "syncing", False) or self._replay is not None:
                 return
+            sl = self.joint_sliders[i]
             with self._lock:
                 q = self._q.copy()
-            q[i] = float(self.joint_sliders[i].value)
-            self._user_q(np.clip(q, self.robot.lower, self.robot.upper), sync_sliders=False)
+            v = browser_float(sl.value)
+            name = self.robot.actuated_joint_names[i]
+            if v is None:
+                with self._lock:
+                    self._status = "refused"
+                    self._message = f"{name}: not a finite number ({sl.value!r}); kept {q[i]:g}"
+                self._set_gui_value(sl, q[i])
+                return
+            c = float(np.clip(v, self.robot.lower[i], self.robot.upper[i]))
+            q[i] = c
+            self._user_q(q, sync_sliders=False)
+            if c != v:
+                self._set_gui_value(sl, c)
         return cb
 
     def _push_readout(self) -> None:
@@ -920,16 +1041,20 @@ class Viewer:
         def _(_event: Any) -> None:
             if getattr(self._tls, "syncing", False):
                 return
-            self._show_replay_sample(rp.index(float(self.time_slider.value)))
+            t = browser_float(self.time_slider.value)
+            if t is None:  # NaN or text from the browser: show the current sample again
+                self._set_gui_value(self.time_slider, float(rp.t[rp.k]))
+                return
+            self._show_replay_sample(rp.index(t))
             rp.clock = float(rp.t[rp.k])
 
         @self.play_button.on_click
         def _(_event: Any) -> None:
-            rp.playing = not rp.playing
-            if rp.playing and rp.k >= len(rp.t) - 1:
+            rp.wall = time.monotonic()  # before playing turns on: the scene thread reads both
+            if not rp.playing and rp.k >= len(rp.t) - 1:
                 rp.clock = 0.0
                 self._show_replay_sample(0)
-            rp.wall = time.monotonic()
+            rp.playing = not rp.playing
             self.play_button.label = "Pause" if rp.playing else "Play"
 
         self._show_replay_sample(0)
@@ -948,22 +1073,53 @@ class Viewer:
         if not rp.playing:
             return
         now = time.monotonic()
-        try:
-            speed = max(float(self.speed_number.value), 0.0)
-        except (TypeError, ValueError):
-            speed = 1.0
+        speed = browser_float(self.speed_number.value)
+        speed = 1.0 if speed is None else min(max(speed, 0.0), 100.0)
         rp.clock += (now - rp.wall) * speed
         rp.wall = now
-        if rp.clock >= rp.t[-1]:
+        end = rp.clock >= rp.t[-1]
+        if end:
             rp.clock = float(rp.t[-1])
-            rp.playing = False
-            self.play_button.label = "Play"
         self._show_replay_sample(rp.index(rp.clock))
         self._tls.syncing = True
         try:
             self.time_slider.value = float(rp.t[rp.k])  # type: ignore[misc]  # viser's setter
         finally:
             self._tls.syncing = False
+        if end:  # stopped only once the last sample is shown (a reader of `playing` sees it)
+            rp.playing = False
+            self.play_button.label = "Play"
+
+
+#: [m] The labels' offset from their frames' origins, and the step between the labels of
+#: frames closer together than that.
+LABEL_GAP = 0.02
+
+
+def label_positions(points: dict[str, NDArray[np.float64]]) -> dict[str, NDArray[np.float64]]:
+    """World positions of frame labels: above each origin (base frame +z) by ``LABEL_GAP``,
+    each one a further ``LABEL_GAP`` up for every earlier label whose origin is within
+    ``LABEL_GAP`` of its own (coincident frames get stacked labels, never overprinted)."""
+    out: dict[str, NDArray[np.float64]] = {}
+    placed: list[NDArray[np.float64]] = []
+    for key, p in points.items():
+        p = np.asarray(p, dtype=float)
+        rank = sum(1 for o in placed if np.linalg.norm(o - p) < LABEL_GAP)
+        placed.append(p)
+        out[key] = p + [0.6 * LABEL_GAP, 0.0, LABEL_GAP * (0.6 + rank)]
+    return out
+
+
+def browser_float(value: Any) -> float | None:
+    """A value that came from the browser as a finite float, or None (NaN, inf, text, None,
+    a bool: a hostile or broken client)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        return None
+    try:
+        x = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return x if math.isfinite(x) else None
 
 
 def _polyline(p: NDArray[np.float64], max_points: int = 2000) -> NDArray[np.float64]:
@@ -976,7 +1132,7 @@ def _polyline(p: NDArray[np.float64], max_points: int = 2000) -> NDArray[np.floa
 
 
 class _Replay:
-    """A saved run (``load_run``) and the replay's clock."""
+    """A saved run (``SimResult.load``) and the replay's clock."""
 
     def __init__(self, run_dir: Path, summary: dict, arrays: dict[str, np.ndarray],
                  robot: Robot):
@@ -997,12 +1153,14 @@ class _Replay:
 
     @classmethod
     def load(cls, run_dir: str | os.PathLike, robot: Robot) -> _Replay:
-        from ..sim.log import load_run
+        from ..sim.simulate import SimResult
 
         d = Path(run_dir)
-        summary, arrays = load_run(d)
-        if not isinstance(summary, dict):
-            raise ViewerError(f"{d / 'summary.json'}: expected a JSON object")
+        res = SimResult.load(d)  # the one reader of run folders (sizes checked first)
+        summary = {**res.summary(), "joint_names": list(res.joint_names)}
+        arrays = {"t": res.t, "q": res.q, "eef": res.eef, "target": res.target, "rcm": res.rcm,
+                  "position_error": res.position_error,
+                  "orientation_error": res.orientation_error, "sigma_min": res.sigma_min}
         n = len(arrays["t"])
         shapes = {"t": (n,), "q": (n, robot.n), "eef": (n, 4, 4), "target": (n, 4, 4),
                   "rcm": (n, 3)}
