@@ -117,7 +117,7 @@ def test_extras_match_pyproject():
     extras = meta["optional-dependencies"]
     for extra, dists in EXTRAS.items():
         assert [r.split(">")[0] for r in extras[extra]] == list(dists)
-    assert extras["all"] == ["rcmarm[viz,qp]"]
+    assert extras["all"] == ["rcmarm[viz,qp,study]"]
     assert "rcmarm[all]" in extras["test"]
     core = [r.split(">")[0] for r in meta["dependencies"]]
     assert core == ["numpy", "scipy", "defusedxml", "tomli"]

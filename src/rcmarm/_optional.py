@@ -25,6 +25,7 @@ __all__ = ["require", "EXTRAS"]
 EXTRAS: dict[str, tuple[str, ...]] = {
     "viz": ("matplotlib", "pillow", "viser"),
     "qp": ("qpsolvers", "quadprog"),
+    "study": ("dask[distributed]", "zarr", "pyarrow", "rich"),
 }
 
 # Top-level import names whose distribution (pip) name differs.

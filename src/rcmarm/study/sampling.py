@@ -1,0 +1,193 @@
+"""What the studies share: reproducible blocks of joint samples, the approach-direction
+cells, the per-sample dexterity numbers and the model's content hash.
+
+Samples come in **blocks** of ``block`` configurations (a power of two, default 2**20). Block
+``b`` of a study with seed ``s`` is
+
+- ``sobol``: the first ``block`` points of a Sobol sequence scrambled with seed ``[s, b]``
+  (``scipy.stats.qmc.Sobol``; independent scrambles are the usual randomized-QMC replicates,
+  and a block never needs the O(n) ``fast_forward`` of one long sequence), or
+- ``random``: ``numpy.random.default_rng([s, b]).random``,
+
+mapped to the joint limits (an unbounded joint to [−π, π]). A block is drawn ``chunk`` rows
+at a time, so memory stays bounded, and it depends on ``(seed, b)`` only: the same seeds give
+the same samples on any worker.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import pickle
+import warnings
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..kinematics.fast import CHUNK, compiled_model
+from ..robot import Robot
+from .cluster import StudyError
+
+__all__ = ["SAMPLERS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
+           "direction_cells", "direction_cell", "N_CELLS", "popcount", "model_hash",
+           "limit_margin", "sigma_min", "tip_frame"]
+
+SAMPLERS = ("sobol", "random")
+#: Configurations per block (one task of a study): 2**20.
+BLOCK = 1 << 20
+#: Approach-direction cells: 64 near-equal-area cells of the unit sphere (a Fibonacci
+#: lattice's Voronoi cells), so that one voxel's set of cells is one uint64 bit mask.
+N_CELLS = 64
+
+
+def _fibonacci(n: int) -> NDArray[np.float64]:
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+_CELLS = _fibonacci(N_CELLS)
+
+
+def direction_cells() -> NDArray[np.float64]:
+    """The cells' centres (64, 3), unit vectors, base frame."""
+    return _CELLS.copy()
+
+
+def direction_cell(d: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The cell (0..63) of each unit direction ``d`` (c, 3): the nearest centre."""
+    return np.argmax(d @ _CELLS.T, axis=1).astype(np.int64)
+
+
+_POP8 = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+
+def popcount(bits: NDArray[np.uint64]) -> NDArray[np.int64]:
+    """Set bits of each uint64 (the number of direction cells of a voxel)."""
+    b = np.ascontiguousarray(bits, dtype=np.uint64)
+    return _POP8[b.view(np.uint8).reshape(*b.shape, 8)].sum(axis=-1, dtype=np.int64)
+
+
+def tip_frame(robot: Robot, frame: str | int | None = None) -> int:
+    """The frame a study follows: ``frame``, else the arm's tip, else its end effector."""
+    if frame is not None:
+        return robot.frame_id(frame)
+    arm = _arm(robot)
+    return arm.tip_frame if arm.tip_frame is not None else arm.eef_frame
+
+
+def _arm(robot: Robot):
+    if robot.arm is None:
+        raise StudyError("a study needs an arm description (load the robot from its arm TOML)")
+    return robot.arm
+
+
+def joint_indices(robot: Robot, joints: str | Sequence[str]) -> tuple[int, ...]:
+    """The sampled joints: ``"rcm"`` (the RCM arm: roll, pitch, insertion, instrument roll and
+    wrist), ``"all"`` (those and the Cartesian joints) or a list of joint names."""
+    arm = _arm(robot)
+    if joints == "rcm":
+        idx = tuple(arm.spherical)
+    elif joints == "all":
+        idx = tuple(arm.driven)
+    elif isinstance(joints, str):
+        raise StudyError(f"joints must be 'rcm', 'all' or a list of joint names, got "
+                         f"{joints!r}")
+    else:
+        idx = tuple(robot.actuated_joint_names.index(j) if j in robot.actuated_joint_names
+                    else _unknown(robot, j) for j in joints)
+        if len(set(idx)) != len(idx) or not idx:
+            raise StudyError("joints must name each joint once, and at least one")
+    return idx
+
+
+def _unknown(robot: Robot, j: str) -> int:
+    raise StudyError(f"unknown joint {j!r}; actuated joints: "
+                     f"{', '.join(robot.actuated_joint_names)}")
+
+
+def sample_bounds(robot: Robot, idx: Sequence[int]) -> tuple[NDArray[np.float64],
+                                                              NDArray[np.float64]]:
+    """Lower and upper bounds of the sampled joints (an unbounded joint: [−π, π])."""
+    lo = np.array([robot.lower[i] for i in idx], dtype=float)
+    hi = np.array([robot.upper[i] for i in idx], dtype=float)
+    lo = np.where(np.isfinite(lo), lo, -math.pi)
+    hi = np.where(np.isfinite(hi), hi, math.pi)
+    return lo, hi
+
+
+def sample_block(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64], sampler: str,
+                 seed: int, block: int, n: int, chunk: int = CHUNK
+                 ) -> Iterator[NDArray[np.float64]]:
+    """The first ``n`` configurations (≤ the block size) of block ``block``, ``chunk`` rows
+    at a time: (c, robot.n) arrays, the sampled joints ``idx`` within their bounds and the
+    others at ``q_fixed``."""
+    if sampler not in SAMPLERS:
+        raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
+    lo, hi = sample_bounds(robot, idx)
+    d = len(idx)
+    cols = list(idx)
+    if sampler == "sobol":
+        from scipy.stats import qmc
+
+        gen = qmc.Sobol(d, scramble=True, seed=np.random.default_rng([seed, block]))
+    else:
+        rng = np.random.default_rng([seed, block])
+    for s in range(0, n, chunk):
+        c = min(chunk, n - s)
+        if sampler == "sobol":
+            with warnings.catch_warnings():  # balance of a non-power-of-two tail
+                warnings.simplefilter("ignore", UserWarning)
+                u = gen.random(c)
+        else:
+            u = rng.random((c, d))
+        Q = np.empty((c, robot.n))
+        Q[:] = q_fixed
+        Q[:, cols] = lo + u * (hi - lo)
+        yield Q
+
+
+def limit_margin(robot: Robot, Q: NDArray[np.float64], idx: Sequence[int]
+                 ) -> NDArray[np.float64]:
+    """The joint-limit margin (c,) of configurations Q over the joints ``idx``: the smallest
+    distance to a limit as a fraction of the joint's range, 0 (at a limit) .. 0.5 (every
+    joint mid-range). Unbounded joints have no margin to lose and are left out."""
+    lo, hi = sample_bounds(robot, idx)
+    bounded = np.array([math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])
+                        for i in idx])
+    if not bounded.any():
+        return np.full(Q.shape[0], 0.5)
+    cols = [i for i, b in zip(idx, bounded, strict=True) if b]
+    span = (hi - lo)[bounded]
+    x = (Q[:, cols] - lo[bounded]) / span
+    return np.minimum(x, 1.0 - x).min(axis=1)
+
+
+def sigma_min(robot: Robot, Q: NDArray[np.float64], frame: int, idx: Sequence[int]
+              ) -> NDArray[np.float64]:
+    """The smallest singular value (c,) of the frame's Jacobian (rows [v; ω], columns the
+    joints ``idx``) at the configurations Q: 0 at a singularity. Invariant under a rotation of
+    the base frame (the Jacobian's rows rotate by an orthogonal 6×6)."""
+    J = compiled_model(robot).jacobian_batch(Q, frame, threads=1)[:, :, list(idx)]
+    if J.shape[2] > 6:
+        J = np.swapaxes(J, 1, 2)
+    return np.linalg.svd(J, compute_uv=False)[:, -1]
+
+
+def model_hash(robot: Robot) -> str:
+    """A content hash (sha256 hex) of the robot's kinematics: the compiled tree and coupling,
+    the joint limits and the arm's parts. The same model loaded twice gives the same hash; a
+    changed link length, limit or part gives another."""
+    fm = compiled_model(robot)
+    h = hashlib.sha256()
+    h.update(pickle.dumps(fm.__reduce__()[1], protocol=4))
+    h.update(np.asarray(robot.lower, dtype=float).tobytes())
+    h.update(np.asarray(robot.upper, dtype=float).tobytes())
+    if robot.arm is not None:
+        a = robot.arm
+        h.update(repr((a.eef_frame, a.rcm_frame, a.tip_frame, a.cartesian, a.spherical,
+                       a.home.tolist())).encode())
+    return h.hexdigest()
