@@ -548,6 +548,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .viz.viewer import add_view_command
 
     add_view_command(sub)
+    from .study.cli import add_study_commands  # workspace, ports, sweep, design
+
+    _COMMANDS.update(add_study_commands(sub))
     return parser
 
 

@@ -11,3 +11,11 @@ from .workspace import WorkspaceMap as WorkspaceMap
 from .workspace import load_workspace as load_workspace
 from .workspace import merge_workspaces as merge_workspaces
 from .workspace import workspace as workspace
+from .ports import Box as Box
+from .ports import Ellipsoid as Ellipsoid
+from .ports import PortStudy as PortStudy
+from .ports import load_ports as load_ports
+from .ports import ports as ports
+from .ports import sphere_ports as sphere_ports
+from .setup import Setup as Setup
+from .setup import port_setup as port_setup

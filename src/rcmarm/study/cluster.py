@@ -90,7 +90,7 @@ def connect(scheduler: str | None = None, workers: int | None = None,
     if scheduler is None:
         n = default_threads() if workers is None else int(workers)
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=logging.ERROR)
+                                           dashboard_address=None, silence_logs=logging.CRITICAL)
         try:
             client = distributed.Client(cluster, timeout=timeout)
         except BaseException:

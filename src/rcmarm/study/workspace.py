@@ -351,6 +351,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         "block": block, "origin": [float(v) for v in origin], "resolution": float(resolution),
         "shape": [int(v) for v in shape], "sigma": bool(sigma), "rcmarm_version": __version__,
         "frame_of_grid": "base", "units": "m",
+        "rcm_point": [float(v) for v in robot.pose(q_fixed, robot.arm.rcm_frame)[:3, 3]],  # type: ignore[union-attr]
     }
     nvox = int(np.prod(shape))
     wmap = WorkspaceMap(np.zeros(shape, np.int64), np.zeros(shape, np.uint64),

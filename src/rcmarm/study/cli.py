@@ -1,0 +1,274 @@
+"""The studies' subcommands of the ``rcmarm`` CLI: ``workspace``, ``ports``, ``sweep`` and
+``design``. :func:`add_study_commands` adds their parsers and returns their functions (the CLI
+registers them); nothing here is imported until a command is parsed, and Dask, Zarr and
+pyarrow only when a study runs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .cluster import StudyError
+
+__all__ = ["add_study_commands"]
+
+
+def _cluster_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("where it runs")
+    g.add_argument("--scheduler", metavar="ADDR",
+                   help="an existing Dask scheduler, tcp://HOST:PORT (default: a local cluster "
+                        "of --workers processes)")
+    g.add_argument("--workers", type=int, default=None,
+                   help="processes of the local cluster (default: the CPUs); with --scheduler, "
+                        "wait for this many workers")
+    g.add_argument("--single-process", action="store_true",
+                   help="no Dask: run the tasks one after another in this process")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _where(args: argparse.Namespace) -> dict[str, Any]:
+    if args.single_process and args.scheduler:
+        raise StudyError("give --scheduler or --single-process, not both")
+    return {"scheduler": "process" if args.single_process else args.scheduler,
+            "workers": args.workers, "progress": False if args.no_progress else None}
+
+
+def _model_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", nargs="?", default=None,
+                   help="arm description (.toml) or a bundled model's name (default: the "
+                        "bundled Arm V1.0)")
+
+
+def _load(args: argparse.Namespace):
+    from ..robot import load_robot
+
+    robot = load_robot(args.model)
+    if robot.arm is None:
+        raise StudyError("a study needs an arm description (an arm .toml or a bundled name)")
+    return robot
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    from ..sim.log import atomic_write
+
+    atomic_write(path, json.dumps(obj, indent=2) + "\n")
+
+
+def _finish(args: argparse.Namespace, summary: dict[str, Any], lines: list[str]) -> int:
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print("\n".join(lines))
+    return 0
+
+
+# ---------------------------------------------------------------- workspace
+def cmd_workspace(args: argparse.Namespace) -> int:
+    from .workspace import workspace
+
+    if not args.no_figures:
+        from .figures import workspace_figure
+    robot = _load(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bounds = None if args.bounds is None else np.reshape(args.bounds, (2, 3))
+    wmap = workspace(robot, n=args.n, resolution=args.resolution, bounds=bounds,
+                     joints=args.joints, sampler=args.sampler, seed=args.seed,
+                     sigma=not args.no_sigma, block=args.block, store=out / "workspace.zarr",
+                     **_where(args))
+    summary = {**wmap.summary(), "store": str((out / "workspace.zarr").resolve())}
+    files = [summary["store"]]
+    if not args.no_figures:
+        files.append(str(workspace_figure(wmap, out / "workspace.png").resolve()))
+    summary["files"] = files
+    _write_json(out / "summary.json", summary)
+    return _finish(args, summary, [
+        f"workspace of {robot.name}: {wmap.n_samples:,} samples, "
+        f"{summary['voxels_reached']:,} voxels of {args.resolution * 1e3:g} mm reached "
+        f"({summary['volume_m3'] * 1e6:.0f} cm^3), {wmap.outside:,} samples outside the grid",
+        "  wrote " + ", ".join(files)])
+
+
+def _add_workspace(sub) -> None:
+    p = sub.add_parser("workspace", help="workspace map: where the tip reaches, with what "
+                                         "dexterity (voxel grid in Zarr)")
+    _model_arg(p)
+    p.add_argument("--out", required=True, help="output folder (workspace.zarr, "
+                                                "workspace.png, summary.json); a study "
+                                                "already there is resumed")
+    p.add_argument("--n", type=int, default=1 << 22, help="samples (default 2^22)")
+    p.add_argument("--resolution", type=float, default=0.005, help="voxel side [m] "
+                                                                   "(default 0.005)")
+    p.add_argument("--bounds", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+                   help="the grid's box [m], base frame (default: from a pilot sample)")
+    p.add_argument("--joints", default="rcm", choices=["rcm", "all"],
+                   help="rcm: the RCM arm's joints, the Cartesian set-up at home (default); "
+                        "all: the Cartesian joints too")
+    p.add_argument("--sampler", default="sobol", choices=["sobol", "random"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--block", type=int, default=1 << 20, help="samples per task (a power of "
+                                                              "two; default 2^20)")
+    p.add_argument("--no-sigma", action="store_true", help="skip the per-voxel sigma_min "
+                                                            "(about 10x faster)")
+    p.add_argument("--no-figures", action="store_true", help="write the store only")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    _cluster_args(p)
+
+
+# ---------------------------------------------------------------- ports
+def _region(args: argparse.Namespace):
+    from .ports import Box, Ellipsoid
+
+    given = [x for x in (args.targets, args.box, args.ellipsoid) if x is not None]
+    if len(given) != 1:
+        raise StudyError("give exactly one of --targets FILE, --box or --ellipsoid")
+    if args.box is not None:
+        b = args.box
+        return Box((b[0], b[1], b[2]), (b[3], b[4], b[5]))
+    if args.ellipsoid is not None:
+        e = args.ellipsoid
+        return Ellipsoid((e[0], e[1], e[2]), (e[3], e[4], e[5]))
+    return _points_file(args.targets, 3, "a target point is three numbers x y z")
+
+
+def _points_file(path: str, width: int, what: str) -> np.ndarray:
+    rows: list[list[float]] = []
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise StudyError(f"{path}: not a text file") from None
+    for k, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].replace(",", " ").strip()
+        if not line:
+            continue
+        try:
+            v = [float(x) for x in line.split()]
+        except ValueError:
+            raise StudyError(f"{path}:{k}: {what}") from None
+        if len(v) != width or not all(math.isfinite(x) for x in v):
+            raise StudyError(f"{path}:{k}: {what}")
+        rows.append(v)
+    if not rows:
+        raise StudyError(f"{path}: no rows")
+    return np.array(rows)
+
+
+def _candidates(args: argparse.Namespace):
+    from .ports import sphere_ports
+
+    if (args.ports is None) == (args.cap is None):
+        raise StudyError("give exactly one of --ports FILE or --cap CX CY CZ RADIUS MAX_DEG")
+    if args.ports is not None:
+        a = _points_file(args.ports, 6, "a port is six numbers x y z nx ny nz")
+        return a[:, :3], a[:, 3:]
+    c = args.cap
+    if not (c[3] > 0 and 0 <= c[4] <= 180):
+        raise StudyError("--cap needs RADIUS > 0 and 0 <= MAX_DEG <= 180")
+    return sphere_ports(c[:3], c[3], math.radians(c[4]), n_ring=args.ring_size,
+                        n_rings=args.rings)
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    import csv
+
+    from ..sim.log import atomic_file
+
+    with atomic_file(path, "w") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (int(v) if k in ("port", "rank") else f"{v:.9g}")
+                        for k, v in r.items()})
+
+
+def cmd_ports(args: argparse.Namespace) -> int:
+    from .ports import ports
+
+    if not args.no_figures:
+        from .figures import ports_figure
+    robot = _load(args)
+    region = _region(args)
+    P, N = _candidates(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    study = ports(robot, region, P, N, n_targets=args.n_targets, radius=args.radius,
+                  min_dexterity=args.min_dexterity, n_samples=args.samples,
+                  sampler=args.sampler, seed=args.seed, sigma=not args.no_sigma,
+                  store=out / "ports.zarr", **_where(args))
+    rows = study.rows()
+    _write_csv(out / "ports.csv", rows)
+    files = [str((out / "ports.zarr").resolve()), str((out / "ports.csv").resolve())]
+    if not args.no_figures:
+        files.append(str(ports_figure(study, out / "ports.png").resolve()))
+    summary = {"robot": robot.name, "ports": len(P), "targets": len(study.targets),
+               "best": rows[0], "ranking": rows, "files": files}
+    _write_json(out / "summary.json", summary)
+    head = "  rank port      x      y      z  coverage  reach  sigma_min  margin  depth"
+    lines = [f"port study of {robot.name}: {len(P)} ports, {len(study.targets)} target points",
+             head]
+    for r in rows[: args.top]:
+        lines.append(f"  {int(r['rank']):4d} {int(r['port']):4d} {r['x']:6.3f} {r['y']:6.3f} "
+                     f"{r['z']:6.3f}  {r['coverage']:8.3f}  {r['reach']:5.3f}  "
+                     f"{r['worst_sigma_min']:9.4f}  {r['margin']:6.3f}  {r['depth']:5.3f}"
+                     + ("" if r["feasible"] else "  (no set-up)"))
+    lines.append("  wrote " + ", ".join(files))
+    return _finish(args, summary, lines)
+
+
+def _ports_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("target region (patient frame = base frame) [m]")
+    g.add_argument("--targets", metavar="FILE", help="target points, one 'x y z' a line")
+    g.add_argument("--box", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"))
+    g.add_argument("--ellipsoid", type=float, nargs=6,
+                   metavar=("CX", "CY", "CZ", "RX", "RY", "RZ"))
+    g.add_argument("--n-targets", type=int, default=1000,
+                   help="points of a box or an ellipsoid (default 1000)")
+    g = p.add_argument_group("candidate ports [m]")
+    g.add_argument("--ports", metavar="FILE", help="one port a line: x y z nx ny nz (the body "
+                                                   "surface's outward normal)")
+    g.add_argument("--cap", type=float, nargs=5, metavar=("CX", "CY", "CZ", "R", "MAX_DEG"),
+                   help="ports on a spherical cap of the body: centre, radius, out to MAX_DEG "
+                        "from the top (+z)")
+    g.add_argument("--rings", type=int, default=4, help="rings of the cap (default 4)")
+    g.add_argument("--ring-size", type=int, default=6, help="ports per ring (default 6)")
+    g = p.add_argument_group("scoring")
+    g.add_argument("--radius", type=float, default=0.005,
+                   help="a target is reached within this distance [m] (default 0.005)")
+    g.add_argument("--min-dexterity", type=float, default=2 / 64,
+                   help="share of the sphere of approach directions to count as covered "
+                        "(default 2/64)")
+    g.add_argument("--samples", type=int, default=1 << 19,
+                   help="configurations of the RCM arm sampled (default 2^19)")
+    g.add_argument("--sampler", default="sobol", choices=["sobol", "random"])
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--no-sigma", action="store_true", help="skip sigma_min")
+
+
+def _add_ports(sub) -> None:
+    p = sub.add_parser("ports", help="port placement: score and rank candidate incision "
+                                     "points for a target region")
+    _model_arg(p)
+    p.add_argument("--out", required=True, help="output folder (ports.zarr, ports.csv, "
+                                                "ports.png, summary.json)")
+    _ports_args(p)
+    p.add_argument("--top", type=int, default=10, help="ports printed (default 10)")
+    p.add_argument("--no-figures", action="store_true", help="write the table only")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    _cluster_args(p)
+
+
+def add_study_commands(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
+    """Add ``workspace``, ``ports``, ``sweep`` and ``design`` to the CLI's subparsers; return
+    their functions by name."""
+    _add_workspace(sub)
+    _add_ports(sub)
+    cmds: dict[str, Callable[[argparse.Namespace], int]] = {
+        "workspace": cmd_workspace, "ports": cmd_ports}
+    return cmds
+
