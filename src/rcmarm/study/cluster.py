@@ -129,6 +129,12 @@ def run_tasks(fn: Callable[[S, T], Any], shared: S, tasks: Sequence[T],
     ``workers``: see the module docstring. A task that raises ends the study with its error
     (the remaining tasks are cancelled).
     """
+    if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
+        raise StudyError(f"workers must be >= 1, got {workers!r}")
+    if scheduler not in (None, "process") and (not isinstance(scheduler, str)
+                                               or "://" not in scheduler):
+        raise StudyError(f"scheduler must be 'process' or an address like "
+                         f"tcp://127.0.0.1:8786, got {scheduler!r}")
     bar = Progress(len(tasks), description, progress)
     try:
         if scheduler == "process":
