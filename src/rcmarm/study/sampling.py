@@ -31,7 +31,7 @@ from .cluster import StudyError
 
 __all__ = ["SAMPLERS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
            "direction_cells", "direction_cell", "N_CELLS", "popcount", "model_hash",
-           "limit_margin", "sigma_min", "tip_frame"]
+           "limit_margin", "sigma_min", "tip_frame", "inward_axis"]
 
 SAMPLERS = ("sobol", "random")
 #: Configurations per block (one task of a study): 2**20.
@@ -175,6 +175,21 @@ def sigma_min(robot: Robot, Q: NDArray[np.float64], frame: int, idx: Sequence[in
     if J.shape[2] > 6:
         J = np.swapaxes(J, 1, 2)
     return np.linalg.svd(J, compute_uv=False)[:, -1]
+
+
+def inward_axis(robot: Robot) -> NDArray[np.float64]:
+    """The instrument line's unit axis in the instrument frame, signed to point from the RCM
+    into the body (toward the end effector at full insertion): the URDFs differ in the sign
+    of the instrument-roll axis (the dVRK ECM's points out of the body)."""
+    arm = _arm(robot)
+    q = arm.home.copy()
+    i = arm.insertion
+    q[i] = robot.upper[i] if math.isfinite(robot.upper[i]) else q[i] + 0.1
+    X = robot.fk(q)
+    u = X[arm.instrument_frame, :3, :3] @ arm.instrument_axis
+    depth = X[arm.eef_frame, :3, 3] - X[arm.rcm_frame, :3, 3]
+    a = np.asarray(arm.instrument_axis, dtype=float)
+    return -a if float(u @ depth) < 0 else a.copy()
 
 
 def model_hash(robot: Robot) -> str:

@@ -14,6 +14,7 @@ base in that frame (identity: the patient frame is the base frame).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -22,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..robot import Robot
 from .cluster import StudyError
-from .sampling import limit_margin
+from .sampling import inward_axis, limit_margin
 
 __all__ = ["Setup", "port_setup", "neutral_q", "rotation_between"]
 
@@ -63,19 +64,22 @@ def neutral_q(robot: Robot) -> NDArray[np.float64]:
 
 def rotation_between(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     """The smallest rotation (3, 3) taking unit vector ``a`` to unit vector ``b``
-    (Rodrigues; a half turn about an axis normal to ``a`` when they are opposite)."""
+    (axis a × b; a half turn about an axis normal to ``a`` when they are opposite)."""
+    from scipy.spatial.transform import Rotation
+
     a = np.asarray(a, dtype=float) / np.linalg.norm(a)
     b = np.asarray(b, dtype=float) / np.linalg.norm(b)
     v = np.cross(a, b)
-    c = float(a @ b)
-    if c < -1.0 + 1e-12:
+    s = float(np.linalg.norm(v))
+    angle = math.atan2(s, float(a @ b))
+    if s < 1e-12:  # parallel or opposite: any axis normal to a
         axis = np.cross(a, [1.0, 0.0, 0.0])
         if np.linalg.norm(axis) < 1e-6:
             axis = np.cross(a, [0.0, 1.0, 0.0])
         axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return np.eye(3) + K + K @ K / (1.0 + c)
+    else:
+        axis = v / s
+    return np.asarray(Rotation.from_rotvec(axis * angle).as_matrix())
 
 
 def _unit(n: ArrayLike, what: str) -> NDArray[np.float64]:
@@ -117,7 +121,8 @@ def port_setup(robot: Robot, port: ArrayLike, normal: ArrayLike, *,
     T = _pose(base)
     q = neutral_q(robot)
     X = robot.fk(q)
-    u_home = X[arm.instrument_frame, :3, :3] @ arm.instrument_axis
+    axis = inward_axis(robot)
+    u_home = X[arm.instrument_frame, :3, :3] @ axis
     if not arm.cartesian:
         # place the base: the neutral direction onto -n, the RCM onto the port
         R = rotation_between(T[:3, :3] @ u_home, -n_out) @ T[:3, :3]
@@ -142,7 +147,7 @@ def port_setup(robot: Robot, port: ArrayLike, normal: ArrayLike, *,
         qq[cols] = x
         Xq = robot.fk(qq)
         r_p = Xq[arm.rcm_frame, :3, 3] - p_b
-        u = Xq[arm.instrument_frame, :3, :3] @ arm.instrument_axis
+        u = Xq[arm.instrument_frame, :3, :3] @ axis
         J = robot.jacobian(qq, arm.rcm_frame)[:, cols]
         Ju = np.cross(J[3:].T, u).T  # du/dq_j = w_j x u
         return r_p, u - want, J[:3], Ju
@@ -155,16 +160,17 @@ def port_setup(robot: Robot, port: ArrayLike, normal: ArrayLike, *,
         _, _, Jp, Ju = parts(x)
         return np.vstack([Jp, w * Ju])
 
-    # deterministic starts: home, and the revolute Cartesian joints at -1/2, 0, +1/2 range
+    # deterministic starts: home, and the revolute Cartesian joints (up to three) on a grid
+    # of -1/2, 0, +1/2 of their half-ranges about mid-range
     x0 = np.clip(q[cols], lo_f, hi_f)
     starts = [x0]
-    rev = [k for k, i in enumerate(cols) if robot.joint_types[i] != "prismatic"]
-    for k in rev:
-        for f in (-0.5, 0.5):
-            s = x0.copy()
-            s[k] = np.clip(f * (hi_f[k] - lo_f[k]) * 0.5 + 0.5 * (hi_f[k] + lo_f[k]),
-                           lo_f[k], hi_f[k])
-            starts.append(s)
+    rev = [k for k, i in enumerate(cols) if robot.joint_types[i] != "prismatic"][:3]
+    for fs in itertools.product((-0.5, 0.0, 0.5), repeat=len(rev)):
+        s = x0.copy()
+        for k, f in zip(rev, fs, strict=True):
+            mid, half = 0.5 * (hi_f[k] + lo_f[k]), 0.5 * (hi_f[k] - lo_f[k])
+            s[k] = np.clip(mid + f * half, lo_f[k], hi_f[k])
+        starts.append(s)
     best: tuple[tuple[int, float], float, float, NDArray[np.float64]] | None = None
     for s in starts:
         r1 = least_squares(fun, s, jac=jac, bounds=(lo_f, hi_f), args=(direction_weight,),

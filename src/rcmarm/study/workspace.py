@@ -39,6 +39,7 @@ from .sampling import (
     N_CELLS,
     SAMPLERS,
     direction_cell,
+    inward_axis,
     joint_indices,
     limit_margin,
     model_hash,
@@ -284,12 +285,12 @@ def _grid(robot: Robot, frame: int, idx: tuple[int, ...], q_fixed: NDArray[np.fl
 
 
 def _approach_axis(robot: Robot, frame: int) -> NDArray[np.float64]:
-    """The instrument's direction in the tip frame: the shaft's direction at home (so at
-    wrist zero the approach axis is the shaft)."""
+    """The instrument's direction into the body in the tip frame: the shaft's inward
+    direction at home (so at wrist zero the approach axis is the shaft)."""
     arm = robot.arm
     assert arm is not None
     X = robot.fk(arm.home)
-    u = X[arm.instrument_frame, :3, :3] @ arm.instrument_axis
+    u = X[arm.instrument_frame, :3, :3] @ inward_axis(robot)
     a = X[frame, :3, :3].T @ u
     return a / np.linalg.norm(a)
 
