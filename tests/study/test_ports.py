@@ -11,9 +11,9 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import PinRef, load_model
 
 import rcmarm
+from helpers import PinRef, load_model
 from rcmarm.study import (
     Box,
     Ellipsoid,

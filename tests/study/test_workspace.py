@@ -10,9 +10,9 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import PinRef, load_model
 
 import rcmarm
+from helpers import PinRef, load_model
 from rcmarm.study import StudyError, load_workspace, merge_workspaces, workspace
 from rcmarm.study.sampling import N_CELLS, direction_cell, direction_cells, popcount
 

@@ -7,10 +7,6 @@ are imported only when a study runs.
 
 from .cluster import StudyError as StudyError
 from .cluster import run_tasks as run_tasks
-from .workspace import WorkspaceMap as WorkspaceMap
-from .workspace import load_workspace as load_workspace
-from .workspace import merge_workspaces as merge_workspaces
-from .workspace import workspace as workspace
 from .ports import Box as Box
 from .ports import Ellipsoid as Ellipsoid
 from .ports import PortStudy as PortStudy
@@ -19,3 +15,7 @@ from .ports import ports as ports
 from .ports import sphere_ports as sphere_ports
 from .setup import Setup as Setup
 from .setup import port_setup as port_setup
+from .workspace import WorkspaceMap as WorkspaceMap
+from .workspace import load_workspace as load_workspace
+from .workspace import merge_workspaces as merge_workspaces
+from .workspace import workspace as workspace

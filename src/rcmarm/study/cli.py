@@ -29,6 +29,8 @@ def _cluster_args(p: argparse.ArgumentParser) -> None:
                         "wait for this many workers")
     g.add_argument("--single-process", action="store_true",
                    help="no Dask: run the tasks one after another in this process")
+    g.add_argument("--timeout", type=float, default=30.0,
+                   help="seconds to wait for the scheduler and the workers (default 30)")
     g.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -36,7 +38,8 @@ def _where(args: argparse.Namespace) -> dict[str, Any]:
     if args.single_process and args.scheduler:
         raise StudyError("give --scheduler or --single-process, not both")
     return {"scheduler": "process" if args.single_process else args.scheduler,
-            "workers": args.workers, "progress": False if args.no_progress else None}
+            "workers": args.workers, "progress": False if args.no_progress else None,
+            "timeout": args.timeout}
 
 
 def _model_arg(p: argparse.ArgumentParser) -> None:

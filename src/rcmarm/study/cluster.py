@@ -57,8 +57,14 @@ class Progress:
         self._bar: Any = None
         if enabled and total > 0:
             with require("study", "the progress bar", needs="rich"):
-                from rich.progress import (BarColumn, MofNCompleteColumn, Progress as _P,
-                                           TextColumn, TimeElapsedColumn, TimeRemainingColumn)
+                from rich.progress import (
+                    BarColumn,
+                    MofNCompleteColumn,
+                    TextColumn,
+                    TimeElapsedColumn,
+                    TimeRemainingColumn,
+                )
+                from rich.progress import Progress as _P
             from rich.console import Console
 
             self._bar = _P(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),

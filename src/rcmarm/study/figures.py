@@ -39,9 +39,9 @@ _PLANES = (("x", "y", 2), ("x", "z", 1), ("y", "z", 0))  # shown axes, the axis 
 def workspace_figure(wmap: WorkspaceMap, path: str | os.PathLike,
                      through: ArrayLike | None = None, dpi: int = 150) -> Path:
     """Slices of the map through ``through`` (3,) [m] (default: the RCM point of the map's
-    fixed joints, the xy slice at the samples' mean depth) in the xy, xz and yz planes: rows samples per voxel
-    (log scale), share of approach directions, best σ_min (when mapped), best joint-limit
-    margin. Unreached voxels are blank."""
+    fixed joints, the xy slice at the samples' mean depth) in the xy, xz and yz planes: rows
+    samples per voxel (log scale), share of approach directions, best σ_min (when mapped),
+    best joint-limit margin. Unreached voxels are blank."""
     with require("viz", "plotting", needs="matplotlib"):
         from matplotlib.colors import LogNorm
         from matplotlib.figure import Figure
@@ -71,7 +71,7 @@ def workspace_figure(wmap: WorkspaceMap, path: str | os.PathLike,
         vmax = float(arr[reached].max()) if reached.any() else 1.0
         for c, (a, b, cut) in enumerate(_PLANES):
             ax = axes[r, c]
-            sl = [slice(None)] * 3
+            sl: list[slice | int] = [slice(None)] * 3
             sl[cut] = int(ijk[cut])
             img = np.where(reached[tuple(sl)], arr[tuple(sl)], np.nan)
             ia, ib = names.index(a), names.index(b)

@@ -308,8 +308,8 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
           radius: float = 0.005, min_dexterity: float = 2 / N_CELLS, n_samples: int = 1 << 19,
           sampler: str = "sobol", seed: int = 0, sigma: bool = True, frame: str | int | None = None,
           ports_per_task: int = 8, scheduler: str | None = None, workers: int | None = None,
-          progress: bool | None = None, store: str | os.PathLike | None = None,
-          chunk: int = CHUNK) -> PortStudy:
+          progress: bool | None = None, timeout: float = 60.0,
+          store: str | os.PathLike | None = None, chunk: int = CHUNK) -> PortStudy:
     """Score and rank candidate ports for a target region.
 
     Args:
@@ -324,7 +324,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             needs to count as covered.
         n_samples, sampler, seed: the RCM arm's sample (the dexterity estimate grows with it).
         sigma: compute σ_min (else ``worst_sigma_min`` is 0).
-        ports_per_task: ports per Dask task. scheduler, workers, progress: see
+        ports_per_task: ports per Dask task. scheduler, workers, progress, timeout: see
             :func:`rcmarm.study.cluster.run_tasks`. store: a Zarr folder to write.
     """
     if robot.arm is None:
@@ -367,7 +367,8 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             rows[a + j] = row
 
     run_tasks(_ports_chunk, (robot, spec, targets, P, N, B), tasks, on_result,
-              scheduler=scheduler, workers=workers, progress=progress, description="ports")
+              scheduler=scheduler, workers=workers, progress=progress, description="ports",
+              timeout=timeout)
     table: dict[str, NDArray[np.float64]] = {}
     table["port"] = np.arange(K, dtype=float)
     for j, c in enumerate("xyz"):

@@ -174,7 +174,7 @@ def sigma_min(robot: Robot, Q: NDArray[np.float64], frame: int, idx: Sequence[in
     J = compiled_model(robot).jacobian_batch(Q, frame, threads=1)[:, :, list(idx)]
     if J.shape[2] > 6:
         J = np.swapaxes(J, 1, 2)
-    return np.linalg.svd(J, compute_uv=False)[:, -1]
+    return np.asarray(np.linalg.svd(J, compute_uv=False)[:, -1], dtype=np.float64)
 
 
 def inward_axis(robot: Robot) -> NDArray[np.float64]:

@@ -67,15 +67,15 @@ def rotation_between(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     (axis a × b; a half turn about an axis normal to ``a`` when they are opposite)."""
     from scipy.spatial.transform import Rotation
 
-    a = np.asarray(a, dtype=float) / np.linalg.norm(a)
-    b = np.asarray(b, dtype=float) / np.linalg.norm(b)
-    v = np.cross(a, b)
+    ua = np.asarray(a, dtype=float) / np.linalg.norm(a)
+    ub = np.asarray(b, dtype=float) / np.linalg.norm(b)
+    v = np.cross(ua, ub)
     s = float(np.linalg.norm(v))
-    angle = math.atan2(s, float(a @ b))
+    angle = math.atan2(s, float(ua @ ub))
     if s < 1e-12:  # parallel or opposite: any axis normal to a
-        axis = np.cross(a, [1.0, 0.0, 0.0])
+        axis = np.cross(ua, [1.0, 0.0, 0.0])
         if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(a, [0.0, 1.0, 0.0])
+            axis = np.cross(ua, [0.0, 1.0, 0.0])
         axis /= np.linalg.norm(axis)
     else:
         axis = v / s
@@ -184,6 +184,8 @@ def port_setup(robot: Robot, port: ArrayLike, normal: ArrayLike, *,
         key = (0, e_d) if e_p <= tol else (1, e_p)
         if best is None or key < best[0]:
             best = (key, e_p, e_d, r2.x)
+        if key[0] == 0 and e_d < 1e-9:  # on the port and pointing inward: done
+            break
     assert best is not None
     _, e_p, e_d, x = best
     qs = q.copy()

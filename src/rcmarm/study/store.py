@@ -37,10 +37,11 @@ def write_store(path: str | os.PathLike, arrays: Mapping[str, NDArray[Any]],
         root = zarr.open_group(str(tmp), mode="w")
         for name, a in arrays.items():
             a = np.ascontiguousarray(a)
-            ch = chunks if chunks is not None and len(chunks) == a.ndim else a.shape
-            ch = tuple(max(1, min(c, s)) for c, s in zip(ch, a.shape, strict=True)) or ()
-            arr = root.create_array(name, shape=a.shape, dtype=a.dtype, chunks=ch or None,
-                                    overwrite=True)
+            want = chunks if chunks is not None and len(chunks) == a.ndim else a.shape
+            ch: tuple[int, ...] = tuple(max(1, min(int(c), int(s)))
+                                        for c, s in zip(want, a.shape, strict=True))
+            arr = root.create_array(name, shape=a.shape, dtype=a.dtype,
+                                    chunks=ch if ch else "auto", overwrite=True)
             arr[...] = a
         root.attrs.update(dict(attrs))
         old = None

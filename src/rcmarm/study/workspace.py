@@ -302,7 +302,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
               blocks: Sequence[int] | None = None, store: str | os.PathLike | None = None,
               checkpoint: float = 60.0, scheduler: str | None = None,
               workers: int | None = None, progress: bool | None = None,
-              chunk: int = CHUNK) -> WorkspaceMap:
+              timeout: float = 60.0, chunk: int = CHUNK) -> WorkspaceMap:
     """Sample the arm's joints and map where its tip reaches.
 
     Args:
@@ -321,7 +321,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds
             and at the end); a store of the same study already there is resumed (its blocks
             are not run again).
-        scheduler, workers, progress: see :func:`rcmarm.study.cluster.run_tasks`.
+        scheduler, workers, progress, timeout: see :func:`rcmarm.study.cluster.run_tasks`.
 
     Returns:
         The :class:`WorkspaceMap` (base frame).
@@ -405,7 +405,8 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             state["saved"] = time.monotonic()
 
     run_tasks(_workspace_block, (robot, spec), tasks, on_result, scheduler=scheduler,
-              workers=workers, progress=progress, description="workspace")
+              workers=workers, progress=progress, description="workspace",
+              timeout=timeout)
     result = current()
     if store is not None:
         result.save(store)
