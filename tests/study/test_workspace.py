@@ -19,31 +19,47 @@ from rcmarm.study.sampling import N_CELLS, direction_cell, direction_cells, popc
 pytest.importorskip("zarr")
 
 
-def _independent_samples(robot, idx, q_fixed, seed, block, n):
-    """Block ``block`` as the documentation defines it, drawn here with scipy directly."""
+def _independent_samples(robot, idx, q_fixed, seed, block, n, sampler):
+    """Block ``block`` as the documentation defines it, drawn here with scipy/numpy directly."""
     from scipy.stats import qmc
 
     lo = np.array([robot.lower[i] if math.isfinite(robot.lower[i]) else -math.pi for i in idx])
     hi = np.array([robot.upper[i] if math.isfinite(robot.upper[i]) else math.pi for i in idx])
-    gen = qmc.Sobol(len(idx), scramble=True, seed=np.random.default_rng([seed, block]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        u = gen.random(n)
+    if sampler == "sobol":
+        gen = qmc.Sobol(len(idx), scramble=True, seed=np.random.default_rng([seed, block]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            u = gen.random(n)
+    else:  # drawn in chunks of 1000 rows by the study: the same stream
+        u = np.random.default_rng([seed, block]).random((n, len(idx)))
     Q = np.tile(q_fixed, (n, 1))
     Q[:, list(idx)] = lo + u * (hi - lo)
     return Q
 
 
-@pytest.mark.parametrize("name", ["arm_v1", "psm"])
-def test_grid_matches_pinocchio_oracle(name):
+def _cube_cell(d):
+    """The documented equal-angle cube-map cell, one direction at a time."""
+    out = []
+    for v in d:
+        ax = int(np.argmax(np.abs(v)))
+        face = 2 * ax + (1 if v[ax] < 0 else 0)
+        o = [i for i in range(3) if i != ax]
+        ij = [min(int((math.atan(v[i] / abs(v[ax])) / (math.pi / 4) + 1) * 1.5), 2) for i in o]
+        out.append(9 * face + 3 * ij[0] + ij[1])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name, sampler", [("arm_v1", "sobol"), ("psm", "sobol"),
+                                           ("arm_v1", "random")])
+def test_grid_matches_pinocchio_oracle(name, sampler):
     robot = load_model(name)
     arm = robot.arm
     n, block = 3000, 2048  # two blocks, the second partial
     m = workspace(robot, n=n, block=block, resolution=0.01, scheduler="process", seed=3,
-                  progress=False)
+                  progress=False, sampler=sampler, chunk=1000 if sampler == "random" else 512)
     idx = list(arm.spherical)
-    Q = np.vstack([_independent_samples(robot, idx, robot.home, 3, 0, 2048),
-                   _independent_samples(robot, idx, robot.home, 3, 1, n - 2048)])
+    Q = np.vstack([_independent_samples(robot, idx, robot.home, 3, 0, 2048, sampler),
+                   _independent_samples(robot, idx, robot.home, 3, 1, n - 2048, sampler)])
     pin = PinRef(robot)
     tip = robot.frame_names[arm.tip_frame]
     X = np.array([pin.poses(robot.q_urdf(q), [tip])[tip] for q in Q])
@@ -58,8 +74,7 @@ def test_grid_matches_pinocchio_oracle(name):
     a_tip = Xh[arm.tip_frame, :3, :3].T @ (Xh[arm.instrument_frame, :3, :3] @ arm.instrument_axis)
     d = X[:, :3, :3] @ a_tip
     cells = np.zeros(m.shape, np.uint64)
-    centres = direction_cells()
-    c = np.argmax(d @ centres.T, axis=1)
+    c = _cube_cell(d)
     for k in range(n):
         cells[tuple(ijk[k])] |= np.uint64(1) << np.uint64(c[k])
     assert np.array_equal(cells, m.cells)
@@ -84,7 +99,10 @@ def test_direction_cells_cover_the_sphere_evenly(rng):
     d = rng.normal(size=(200_000, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     share = np.bincount(direction_cell(d), minlength=N_CELLS) / len(d)
-    assert share.min() > 0.6 / N_CELLS and share.max() < 1.4 / N_CELLS
+    assert share.min() > 0.9 / N_CELLS and share.max() < 1.2 / N_CELLS
+    np.testing.assert_array_equal(direction_cell(d[:500]), _cube_cell(d[:500]))
+    np.testing.assert_array_equal(direction_cell(direction_cells()), np.arange(N_CELLS))
+    np.testing.assert_array_equal(direction_cell(3.0 * d[:100]), direction_cell(d[:100]))
     bits = np.array([0, 1, 2**63 + 5, 2**64 - 1], dtype=np.uint64)
     assert popcount(bits).tolist() == [0, 1, 3, 64]
 
@@ -121,7 +139,7 @@ def test_store_metadata_resume_and_merge(arm_v1, tmp_path):
     meta = load_workspace(s).meta
     assert meta["model_hash"] == full.meta["model_hash"] and len(meta["model_hash"]) == 64
     assert (meta["sampler"], meta["seed"], meta["n_samples"], meta["block"]) == \
-        ("sobol", 5, 2 * 2048, 2048)
+        ("random", 5, 2 * 2048, 2048)
     assert meta["blocks"] == {"0": 2048, "2": 2048}
     assert load_workspace(s).equal(part)
     # resumed: the blocks in the store are not run again, the result is the one-shot map

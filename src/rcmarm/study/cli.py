@@ -113,7 +113,8 @@ def _add_workspace(sub) -> None:
     p.add_argument("--joints", default="rcm", choices=["rcm", "all"],
                    help="rcm: the RCM arm's joints, the Cartesian set-up at home (default); "
                         "all: the Cartesian joints too")
-    p.add_argument("--sampler", default="sobol", choices=["sobol", "random"])
+    p.add_argument("--sampler", default="random", choices=["random", "sobol"],
+                   help="random (default, the fastest) or scrambled Sobol blocks")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--block", type=int, default=1 << 20, help="samples per task (a power of "
                                                               "two; default 2^20)")
@@ -243,9 +244,9 @@ def _ports_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("scoring")
     g.add_argument("--radius", type=float, default=0.005,
                    help="a target is reached within this distance [m] (default 0.005)")
-    g.add_argument("--min-dexterity", type=float, default=2 / 64,
+    g.add_argument("--min-dexterity", type=float, default=2 / 54,
                    help="share of the sphere of approach directions to count as covered "
-                        "(default 2/64)")
+                        "(default 2/54: two of the 54 direction cells)")
     g.add_argument("--samples", type=int, default=1 << 19,
                    help="configurations of the RCM arm sampled (default 2^19)")
     g.add_argument("--sampler", default="sobol", choices=["sobol", "random"])

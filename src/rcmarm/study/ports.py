@@ -6,7 +6,7 @@ For each candidate port (a point on the body surface and its outward normal, pat
 
 - ``coverage``: the fraction of target points reached with at least ``min_dexterity`` of the
   sphere of approach directions (a point is reached where some sampled configuration puts the
-  tip within ``radius`` of it; its dexterity is the share of the 64 direction cells
+  tip within ``radius`` of it; its dexterity is the share of the 54 direction cells
   (:func:`~rcmarm.study.sampling.direction_cell`) of those configurations' approach axes);
 - ``reach``: the fraction reached at all;
 - ``worst_sigma_min``: over the covered points, the smallest of each point's best σ_min
@@ -320,7 +320,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             outward normals there (any length); patient frame.
         base: the robot base's pose (4, 4) in the patient frame (default: the same frame).
         radius: a target is reached where a sampled tip falls within this distance [m].
-        min_dexterity: the share of the sphere of approach directions (of 64 cells) a point
+        min_dexterity: the share of the sphere of approach directions (of 54 cells) a point
             needs to count as covered.
         n_samples, sampler, seed: the RCM arm's sample (the dexterity estimate grows with it).
         sigma: compute σ_min (else ``worst_sigma_min`` is 0).

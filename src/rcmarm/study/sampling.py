@@ -36,30 +36,48 @@ __all__ = ["SAMPLERS", "BLOCK", "sample_block", "joint_indices", "sample_bounds"
 SAMPLERS = ("sobol", "random")
 #: Configurations per block (one task of a study): 2**20.
 BLOCK = 1 << 20
-#: Approach-direction cells: 64 near-equal-area cells of the unit sphere (a Fibonacci
-#: lattice's Voronoi cells), so that one voxel's set of cells is one uint64 bit mask.
-N_CELLS = 64
-
-
-def _fibonacci(n: int) -> NDArray[np.float64]:
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    r = np.sqrt(1.0 - z * z)
-    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
-
-
-_CELLS = _fibonacci(N_CELLS)
-
-
-def direction_cells() -> NDArray[np.float64]:
-    """The cells' centres (64, 3), unit vectors, base frame."""
-    return _CELLS.copy()
+#: Approach-direction cells: the 54 cells of an equal-angle cube map (6 faces of 3 x 3; the
+#: solid angles of the cells differ by at most 1.6x), so that one voxel's set of cells is one
+#: uint64 bit mask and a direction's cell costs a few vector operations.
+N_CELLS = 54
+_K = 3  # cells per face edge
 
 
 def direction_cell(d: NDArray[np.float64]) -> NDArray[np.int64]:
-    """The cell (0..63) of each unit direction ``d`` (c, 3): the nearest centre."""
-    return np.argmax(d @ _CELLS.T, axis=1).astype(np.int64)
+    """The cell (0..53) of each direction ``d`` (c, 3) (any length > 0): the cube face of its
+    largest component (+x, -x, +y, -y, +z, -z -> faces 0..5), then the 3 x 3 grid of equal
+    angles ``atan(u / |major|)`` over the face's two other axes (in x, y, z order)."""
+    d = np.asarray(d, dtype=float)
+    a = np.abs(d)
+    axis = np.argmax(a, axis=1)
+    rows = np.arange(len(d))
+    major = a[rows, axis]
+    neg = d[rows, axis] < 0
+    face = 2 * axis + neg
+    # the two other axes of each face, in increasing order
+    other = np.array([[1, 2], [0, 2], [0, 1]])[axis]
+    u = d[rows, other[:, 0]] / major
+    v = d[rows, other[:, 1]] / major
+    k = _K
+    iu = np.minimum((np.arctan(u) * (4 / np.pi) + 1) * (k / 2), k - 1).astype(np.int64)
+    iv = np.minimum((np.arctan(v) * (4 / np.pi) + 1) * (k / 2), k - 1).astype(np.int64)
+    return (face * k + iu) * k + iv
+
+
+def direction_cells() -> NDArray[np.float64]:
+    """The cells' central directions (54, 3), unit vectors, in cell order."""
+    out = np.empty((N_CELLS, 3))
+    centres = np.tan((np.arange(_K) + 0.5) / _K * (np.pi / 2) - np.pi / 4)
+    for face in range(6):
+        axis, neg = divmod(face, 2)
+        o = [i for i in range(3) if i != axis]
+        for iu in range(_K):
+            for iv in range(_K):
+                v = np.zeros(3)
+                v[axis] = -1.0 if neg else 1.0
+                v[o[0]], v[o[1]] = centres[iu], centres[iv]
+                out[(face * _K + iu) * _K + iv] = v / np.linalg.norm(v)
+    return out
 
 
 _POP8 = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)

@@ -6,7 +6,7 @@ compiled batched FK of the tip on each chunk of samples and folds the tip positi
 voxel grid (base frame, cubic voxels of side ``resolution`` [m]):
 
 - ``count`` (int64): samples whose tip fell in the voxel (reachability);
-- ``cells`` (uint64): the approach directions seen, as a bit mask of 64 near-equal-area cells
+- ``cells`` (uint64): the approach directions seen, as a bit mask of 54 near-equal-area cells
   of the sphere (:func:`~rcmarm.study.sampling.direction_cell`); ``direction_fraction`` is
   the share of the sphere they cover, 0..1;
 - ``sigma_min`` (float64): the best (largest) smallest singular value of the tip Jacobian
@@ -103,7 +103,7 @@ class WorkspaceMap:
 
     @property
     def direction_fraction(self) -> NDArray[np.float64]:
-        """Share (0..1) of the 64 approach-direction cells seen in each voxel."""
+        """Share (0..1) of the 54 approach-direction cells seen in each voxel."""
         return popcount(self.cells) / N_CELLS
 
     @property
@@ -248,7 +248,7 @@ def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
                           b, n, spec.chunk):
         flat, bits, m, s, out = _fold(robot, spec, Q)
         outside += out
-        count += np.bincount(flat, minlength=nvox)
+        np.add.at(count, flat, 1)  # O(chunk), not O(voxels) as a bincount would be
         np.bitwise_or.at(cells, flat, bits)
         np.maximum.at(margin, flat, m)
         if s is not None:
@@ -297,7 +297,7 @@ def _approach_axis(robot: Robot, frame: int) -> NDArray[np.float64]:
 
 def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
               bounds: ArrayLike | None = None, joints: str | Sequence[str] = "rcm",
-              sampler: str = "sobol", seed: int = 0, q: ArrayLike | None = None,
+              sampler: str = "random", seed: int = 0, q: ArrayLike | None = None,
               frame: str | int | None = None, sigma: bool = True, block: int = BLOCK,
               blocks: Sequence[int] | None = None, store: str | os.PathLike | None = None,
               checkpoint: float = 60.0, scheduler: str | None = None,
@@ -312,7 +312,9 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             [m], base frame (default: from a pilot sample, grown by 10 %).
         joints: ``"rcm"`` (the RCM arm: roll, pitch, insertion, instrument roll, wrist; the
             Cartesian set-up fixed at ``q``), ``"all"`` (the Cartesian joints too) or names.
-        sampler: ``"sobol"`` or ``"random"``; seed: the study's seed.
+        sampler: ``"random"`` (default; the fastest) or ``"sobol"`` (scrambled Sobol
+            blocks: a more even cover for small studies, about 10x the sampling cost);
+            seed: the study's seed.
         q: the joints not sampled (default: home). frame: the frame mapped (default: tip).
         sigma: also the best σ_min per voxel (a Jacobian and an SVD per sample: about 10×
             the cost of the FK; off for the largest studies).
