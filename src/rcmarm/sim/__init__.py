@@ -4,3 +4,6 @@ from .log import load_run as load_run
 from .log import save_run as save_run
 from .simulate import SimResult as SimResult
 from .simulate import simulate as simulate
+from .sweep import SweepResult as SweepResult
+from .sweep import load_sweep as load_sweep
+from .sweep import sweep as sweep

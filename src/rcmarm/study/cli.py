@@ -267,12 +267,82 @@ def _add_ports(sub) -> None:
     _cluster_args(p)
 
 
+# ---------------------------------------------------------------- sweep
+def _grid_arg(values: list[str] | None) -> dict[str, list[float]]:
+    grid: dict[str, list[float]] = {}
+    for item in values or []:
+        name, eq, vals = item.partition("=")
+        if not eq or not name.strip():
+            raise StudyError(f"--grid takes NAME=V1,V2,..., got {item!r}")
+        try:
+            grid[name.strip()] = [float(v) for v in vals.split(",") if v.strip()]
+        except ValueError:
+            raise StudyError(f"--grid {name}: the values must be numbers, got {vals!r}") \
+                from None
+        if not grid[name.strip()]:
+            raise StudyError(f"--grid {name}: no values")
+    return grid
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..sim.sweep import sweep
+
+    robot = _load(args)
+    if (args.offsets is None) == (args.random_offsets is None):
+        raise StudyError("give exactly one of --offsets FILE or --random-offsets K RADIUS")
+    if args.offsets is not None:
+        off = _points_file(args.offsets, 3, "an offset is three numbers dx dy dz")
+    else:
+        k, radius = args.random_offsets
+        if not (k >= 1 and float(k).is_integer() and radius > 0):
+            raise StudyError("--random-offsets needs K >= 1 (whole) and RADIUS > 0")
+        rng = np.random.default_rng(args.seed)
+        d = rng.normal(size=(int(k), 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        off = d * radius * rng.random((int(k), 1)) ** (1 / 3)  # uniform in the ball
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    out = Path(args.out)
+    if out.suffix.lower() != ".parquet":
+        raise StudyError(f"--out is a .parquet file, got {out.name!r}")
+    res = sweep(robot, off, relative=True, controllers=modes, params_grid=_grid_arg(args.grid),
+                max_time=args.max_time, out=out, **_where(args))
+    counts = res.counts()
+    summary = {"runs": len(res), "statuses": counts, "out": str(out.resolve())}
+    return _finish(args, summary, [
+        f"sweep of {robot.name}: {len(res)} runs ({len(off)} targets x {len(modes)} "
+        f"controllers x {len(res) // max(1, len(off) * len(modes))} parameter sets): "
+        + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())),
+        f"  wrote {out.resolve()}"])
+
+
+def _add_sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="simulate targets x controllers x parameter sets in "
+                                     "parallel; one Parquet table of outcomes")
+    _model_arg(p)
+    p.add_argument("--out", required=True, help="the Parquet table to write (.parquet)")
+    g = p.add_argument_group("targets: offsets of the driven frame from its start [m]")
+    g.add_argument("--offsets", metavar="FILE", help="one 'dx dy dz' a line")
+    g.add_argument("--random-offsets", type=float, nargs=2, metavar=("K", "RADIUS"),
+                   help="K offsets uniform in a ball of RADIUS [m] (--seed)")
+    g.add_argument("--seed", type=int, default=0)
+    p.add_argument("--modes", default="spherical",
+                   help="control modes, comma-separated (default: spherical)")
+    p.add_argument("--grid", action="append", metavar="NAME=V1,V2",
+                   help="a controller parameter and its values (repeatable), e.g. "
+                        "--grid v_max=0.02,0.05")
+    p.add_argument("--max-time", type=float, default=10.0, help="simulated time limit per "
+                                                                "run [s]")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    _cluster_args(p)
+
+
 def add_study_commands(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
     """Add ``workspace``, ``ports``, ``sweep`` and ``design`` to the CLI's subparsers; return
     their functions by name."""
     _add_workspace(sub)
     _add_ports(sub)
+    _add_sweep(sub)
     cmds: dict[str, Callable[[argparse.Namespace], int]] = {
-        "workspace": cmd_workspace, "ports": cmd_ports}
+        "workspace": cmd_workspace, "ports": cmd_ports, "sweep": cmd_sweep}
     return cmds
 
