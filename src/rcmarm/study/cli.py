@@ -336,13 +336,58 @@ def _add_sweep(sub) -> None:
     _cluster_args(p)
 
 
+# ---------------------------------------------------------------- design
+def cmd_design(args: argparse.Namespace) -> int:
+    from .design import design_sweep, read_sweep_file
+
+    params = read_sweep_file(args.sweep)
+    region = _region(args)
+    P, N = _candidates(args)
+    out = Path(args.out)
+    if out.suffix.lower() != ".parquet":
+        raise StudyError(f"--out is a .parquet file, got {out.name!r}")
+    st = design_sweep(args.model, params, region, P, N, n_targets=args.n_targets,
+                      radius=args.radius, min_dexterity=args.min_dexterity,
+                      n_samples=args.samples, sampler=args.sampler, seed=args.seed,
+                      sigma=not args.no_sigma, out=out, **_where(args))
+    c = st.columns
+    b = st.best
+    names = [p.name for p in params]
+    summary = {"designs": len(st), "params": names, "out": str(out.resolve()),
+               "best": {k: (v[b] if not isinstance(v[b], float) else float(v[b]))
+                        for k, v in c.items()}}
+    lines = [f"design sweep: {len(st)} designs x {len(P)} ports",
+             "  design " + " ".join(f"{n:>16}" for n in names)
+             + "  best_port  coverage  mean_cov  rcm_ok"]
+    for d in range(len(st)):
+        lines.append(f"  {d:6d} " + " ".join(f"{c[n][d]:16.4g}" for n in names)
+                     + f"  {c['best_port'][d]:9d}  {c['best_coverage'][d]:8.3f}  "
+                       f"{c['mean_coverage'][d]:8.3f}  {'yes' if c['rcm_ok'][d] else 'NO'}")
+    lines.append(f"  wrote {out.resolve()}")
+    return _finish(args, summary, lines)
+
+
+def _add_design(sub) -> None:
+    p = sub.add_parser("design", help="design sweep: URDF origins x the port study; a "
+                                      "Parquet table of designs and their coverage")
+    _model_arg(p)
+    p.add_argument("--sweep", required=True, metavar="FILE",
+                   help="TOML: [[origin]] joint = NAME, xyz = 0|1|2 (or rpy), values = [...]")
+    p.add_argument("--out", required=True, help="the Parquet table to write (.parquet)")
+    _ports_args(p)
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    _cluster_args(p)
+
+
 def add_study_commands(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
     """Add ``workspace``, ``ports``, ``sweep`` and ``design`` to the CLI's subparsers; return
     their functions by name."""
     _add_workspace(sub)
     _add_ports(sub)
     _add_sweep(sub)
+    _add_design(sub)
     cmds: dict[str, Callable[[argparse.Namespace], int]] = {
-        "workspace": cmd_workspace, "ports": cmd_ports, "sweep": cmd_sweep}
+        "workspace": cmd_workspace, "ports": cmd_ports, "sweep": cmd_sweep,
+        "design": cmd_design}
     return cmds
 

@@ -1,0 +1,254 @@
+"""Design sweeps: arm parameters × the port study -> a table of designs and their coverage.
+
+A design parameter is one component of a URDF joint's origin (``xyz`` [m] or ``rpy`` [rad],
+fixed-axis roll-pitch-yaw as in URDF), swept over values added to the URDF's own; the designs
+are every combination. Each design is one task (on the same Dask cluster as the other
+studies): the arm rebuilt with the changed origins, its RCM property checked
+(:meth:`rcmarm.Robot.check_rcm`), then :func:`rcmarm.study.ports` over the same target region
+and candidate ports (in the worker's process). A sweep file (TOML) names the parameters::
+
+    [[origin]]
+    joint = "Joint10"      # a URDF joint
+    xyz = 2                # the component: xyz = 0 | 1 | 2, or rpy = 0 | 1 | 2
+    values = [-0.02, 0.0, 0.02]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .. import __version__
+from ..model.arm import ArmDescription
+from ..model.urdf import UrdfModel
+from ..robot import Robot
+from .cluster import StudyError, run_tasks
+from .sampling import model_hash
+
+__all__ = ["DesignParam", "design_sweep", "DesignStudy", "read_sweep_file", "apply_design",
+           "load_designs"]
+
+
+@dataclass(frozen=True)
+class DesignParam:
+    """One swept value: ``joint``'s origin component ``kind`` (``"xyz"`` or ``"rpy"``)
+    ``index`` (0..2), offset by each of ``values`` [m or rad]."""
+
+    joint: str
+    kind: str
+    index: int
+    values: tuple[float, ...]
+
+    @property
+    def name(self) -> str:
+        return f"{self.joint}.{self.kind}[{self.index}]"
+
+
+def read_sweep_file(path: str | os.PathLike) -> list[DesignParam]:
+    """The design parameters of a sweep file (see the module docstring)."""
+    from ..arm_io import read_toml_table
+
+    p = Path(path)
+    data = read_toml_table(p, "sweep file", StudyError)
+    items = data.get("origin")
+    if not isinstance(items, list) or not items:
+        raise StudyError(f"{p}: a sweep file needs [[origin]] tables (joint, xyz or rpy, "
+                         "values)")
+    out = []
+    for k, it in enumerate(items, 1):
+        if not isinstance(it, dict) or not isinstance(it.get("joint"), str):
+            raise StudyError(f"{p}: [[origin]] {k}: needs joint = \"NAME\"")
+        kinds = [x for x in ("xyz", "rpy") if x in it]
+        if len(kinds) != 1:
+            raise StudyError(f"{p}: [[origin]] {k}: give one of xyz = 0|1|2 or rpy = 0|1|2")
+        idx = it[kinds[0]]
+        vals = it.get("values")
+        if isinstance(idx, bool) or idx not in (0, 1, 2):
+            raise StudyError(f"{p}: [[origin]] {k}: {kinds[0]} must be 0, 1 or 2")
+        if not isinstance(vals, list) or not vals or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                for v in vals):
+            raise StudyError(f"{p}: [[origin]] {k}: values must be a non-empty list of finite "
+                             "numbers")
+        out.append(DesignParam(it["joint"], kinds[0], int(idx), tuple(float(v) for v in vals)))
+    return out
+
+
+def _rpy(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    from scipy.spatial.transform import Rotation
+
+    return np.asarray(Rotation.from_matrix(R).as_euler("xyz"))
+
+
+def _from_rpy(rpy: ArrayLike) -> NDArray[np.float64]:
+    from scipy.spatial.transform import Rotation
+
+    return np.asarray(Rotation.from_euler("xyz", rpy).as_matrix())
+
+
+def apply_design(urdf: UrdfModel, changes: Mapping[tuple[str, str, int], float]) -> UrdfModel:
+    """The URDF with joint origins changed: ``(joint, "xyz" | "rpy", index) -> offset``."""
+    by_name = {j.name: j for j in urdf.joints}
+    joints = list(urdf.joints)
+    for (name, kind, i), dv in changes.items():
+        if name not in by_name:
+            raise StudyError(f"unknown URDF joint {name!r} in the design; joints: "
+                             f"{', '.join(by_name)}")
+        k = next(n for n, j in enumerate(joints) if j.name == name)
+        X = joints[k].origin.copy()
+        if kind == "xyz":
+            X[i, 3] += dv
+        else:
+            rpy = _rpy(X[:3, :3])
+            rpy[i] += dv
+            X[:3, :3] = _from_rpy(rpy)
+        joints[k] = dataclasses.replace(joints[k], origin=X)
+    return dataclasses.replace(urdf, joints=tuple(joints))
+
+
+@dataclass
+class DesignStudy:
+    """One row per design (``columns``: name -> list, in design order: the first parameter
+    varies slowest) and the per-port coverage ``coverage`` (D, K); ``meta`` the sweep."""
+
+    columns: dict[str, list[Any]]
+    coverage: NDArray[np.float64]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.columns["design"])
+
+    def to_arrow(self):
+        import pyarrow as pa
+
+        cols = dict(self.columns)
+        cols["coverage_by_port"] = [list(map(float, r)) for r in self.coverage]
+        return pa.table(cols).replace_schema_metadata({"rcmarm": json.dumps(self.meta)})
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """One Parquet file, whole or not at all."""
+        import pyarrow.parquet as pq
+
+        from ..sim.log import atomic_file
+
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_file(p, "wb") as f:
+            pq.write_table(self.to_arrow(), f)
+        return p
+
+    @property
+    def best(self) -> int:
+        """The design with the best coverage at its best port (ties: the first)."""
+        return int(np.argmax(self.columns["best_coverage"]))
+
+
+def load_designs(path: str | os.PathLike) -> DesignStudy:
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path)
+    cols = {k: t.column(k).to_pylist() for k in t.column_names if k != "coverage_by_port"}
+    cov = np.array(t.column("coverage_by_port").to_pylist(), dtype=float)
+    meta = json.loads((t.schema.metadata or {}).get(b"rcmarm", b"{}").decode())
+    return DesignStudy(cols, cov, meta)
+
+
+def _design_task(shared, d: int) -> dict[str, Any]:
+    from .ports import ports
+
+    urdf, desc, params, combos, region, P, N, kw = shared
+    changes = {(p.joint, p.kind, p.index): v for p, v in zip(params, combos[d], strict=True)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # missing meshes etc. were reported for the base model
+        robot = Robot(apply_design(urdf, changes), arm=desc)
+    check = robot.check_rcm(n_samples=100)
+    st = ports(robot, region, P, N, scheduler="process", progress=False, **kw)
+    t = st.table
+    b = st.best
+    return {"design": d, "model_hash": model_hash(robot), "rcm_ok": bool(check.ok),
+            "rcm_error": float(check.max_axis_distance),
+            "best_port": b, "best_coverage": float(t["coverage"][b]),
+            "mean_coverage": float(np.mean(t["coverage"])),
+            "best_worst_sigma_min": float(t["worst_sigma_min"][b]),
+            "best_margin": float(t["margin"][b]), "best_depth": float(t["depth"][b]),
+            "feasible_ports": int(np.sum(t["feasible"])),
+            "coverage": np.asarray(t["coverage"], dtype=float)}
+
+
+def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescription],
+                 params: Sequence[DesignParam], target_region, candidate_ports: ArrayLike,
+                 normals: ArrayLike, *, scheduler: str | None = None,
+                 workers: int | None = None, progress: bool | None = None,
+                 timeout: float = 60.0, out: str | os.PathLike | None = None,
+                 **port_kwargs: Any) -> DesignStudy:
+    """Run the port study for every design.
+
+    Args:
+        model: an arm description TOML (or a bundled name, None for Arm V1.0), or the
+            ``(UrdfModel, ArmDescription)`` pair of :func:`rcmarm.model.loader.read_model`.
+        params: the swept origins (:class:`DesignParam`, :func:`read_sweep_file`).
+        target_region, candidate_ports, normals, port_kwargs: as :func:`rcmarm.study.ports`
+            (one design's port study runs in one task's process).
+        scheduler, workers, progress, timeout: the designs' tasks (see
+            :func:`rcmarm.study.cluster.run_tasks`). out: a Parquet file to write.
+    """
+    from ..model.loader import read_model
+    from .ports import region_points
+
+    if isinstance(model, tuple):
+        urdf, desc = model
+    else:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            urdf, desc = read_model(model)
+    if desc is None:
+        raise StudyError("a design sweep needs an arm description (an arm .toml)")
+    if not params:
+        raise StudyError("a design sweep needs at least one parameter")
+    names = [p.name for p in params]
+    if len(set(names)) != len(names):
+        raise StudyError("each origin component may be swept once")
+    apply_design(urdf, {(p.joint, p.kind, p.index): 0.0 for p in params})  # names checked
+    combos = list(itertools.product(*(p.values for p in params)))
+    n_targets = int(port_kwargs.pop("n_targets", 1000))
+    targets = region_points(target_region, n_targets, int(port_kwargs.get("seed", 0)))
+    P = np.asarray(candidate_ports, dtype=float)
+    N = np.asarray(normals, dtype=float)
+    rows: list[dict[str, Any] | None] = [None] * len(combos)
+
+    def on_result(i: int, r: dict[str, Any]) -> None:
+        rows[r["design"]] = r
+
+    run_tasks(_design_task, (urdf, desc, tuple(params), combos, targets, P, N, port_kwargs),
+              list(range(len(combos))), on_result, scheduler=scheduler, workers=workers,
+              progress=progress, description="designs", timeout=timeout)
+    done = [r for r in rows if r is not None]
+    columns: dict[str, list[Any]] = {"design": [r["design"] for r in done]}
+    for j, name in enumerate(names):
+        columns[name] = [float(combos[r["design"]][j]) for r in done]
+    for k in ("model_hash", "rcm_ok", "rcm_error", "best_port", "best_coverage",
+              "mean_coverage", "best_worst_sigma_min", "best_margin", "best_depth",
+              "feasible_ports"):
+        columns[k] = [r[k] for r in done]
+    cov = np.array([r["coverage"] for r in done])
+    meta = {"kind": "design", "robot": urdf.name, "params": names,
+            "values": [list(p.values) for p in params], "ports": P.tolist(),
+            "normals": N.tolist(), "n_targets": len(targets),
+            "port_kwargs": {k: v for k, v in port_kwargs.items()
+                            if isinstance(v, (int, float, str, bool))},
+            "rcmarm_version": __version__}
+    study = DesignStudy(columns, cov, meta)
+    if out is not None:
+        study.save(out)
+    return study
