@@ -11,9 +11,9 @@ import warnings
 
 import numpy as np
 import pytest
-from helpers import PinRef
 
 import rcmarm
+from helpers import PinRef
 from rcmarm.cli import main
 from rcmarm.model.loader import read_model
 from rcmarm.study import Ellipsoid, StudyError, ports, sphere_ports
