@@ -186,7 +186,7 @@ def _design_task(shared, d: int) -> dict[str, Any]:
             "coverage": np.asarray(t["coverage"], dtype=float)}
 
 
-def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescription],
+def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescription | None],
                  params: Sequence[DesignParam], target_region, candidate_ports: ArrayLike,
                  normals: ArrayLike, *, scheduler: str | None = None,
                  workers: int | None = None, progress: bool | None = None,
@@ -206,6 +206,7 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
     from ..model.loader import read_model
     from .ports import region_points
 
+    desc: ArmDescription | None
     if isinstance(model, tuple):
         urdf, desc = model
     else:
