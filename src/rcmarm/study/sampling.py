@@ -31,7 +31,8 @@ from .cluster import StudyError
 
 __all__ = ["SAMPLERS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
            "direction_cells", "direction_cell", "N_CELLS", "popcount", "model_hash",
-           "limit_margin", "sigma_min", "tip_frame", "inward_axis"]
+           "limit_margin", "sigma_min", "tip_frame", "inward_axis",
+           "sample_block_u", "margin_from_unit"]
 
 SAMPLERS = ("sobol", "random")
 #: Configurations per block (one task of a study): 2**20.
@@ -43,25 +44,29 @@ N_CELLS = 54
 _K = 3  # cells per face edge
 
 
+_EDGE = math.tan(math.pi / 12)  # the 3 x 3 cells of a face: edges at atan(u) = -15, +15 deg
+
+
 def direction_cell(d: NDArray[np.float64]) -> NDArray[np.int64]:
     """The cell (0..53) of each direction ``d`` (c, 3) (any length > 0): the cube face of its
     largest component (+x, -x, +y, -y, +z, -z -> faces 0..5), then the 3 x 3 grid of equal
-    angles ``atan(u / |major|)`` over the face's two other axes (in x, y, z order)."""
+    angles ``atan(u / |major|)`` (edges at ±15°) over the face's two other axes (in x, y, z
+    order). Comparisons only (no trigonometry): it runs on every sample of a study."""
     d = np.asarray(d, dtype=float)
-    a = np.abs(d)
-    axis = np.argmax(a, axis=1)
-    rows = np.arange(len(d))
-    major = a[rows, axis]
-    neg = d[rows, axis] < 0
-    face = 2 * axis + neg
-    # the two other axes of each face, in increasing order
-    other = np.array([[1, 2], [0, 2], [0, 1]])[axis]
-    u = d[rows, other[:, 0]] / major
-    v = d[rows, other[:, 1]] / major
-    k = _K
-    iu = np.minimum((np.arctan(u) * (4 / np.pi) + 1) * (k / 2), k - 1).astype(np.int64)
-    iv = np.minimum((np.arctan(v) * (4 / np.pi) + 1) * (k / 2), k - 1).astype(np.int64)
-    return (face * k + iu) * k + iv
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    ax, ay, az = np.abs(x), np.abs(y), np.abs(z)
+    is_x = (ax >= ay) & (ax >= az)
+    is_y = ~is_x & (ay >= az)
+    is_z = ~is_x & ~is_y
+    major = np.where(is_x, ax, np.where(is_y, ay, az))
+    sign_neg = np.where(is_x, x, np.where(is_y, y, z)) < 0
+    face = np.where(is_x, 0, np.where(is_y, 2, 4)) + sign_neg
+    u = np.where(is_x, y, x)
+    v = np.where(is_z, y, z)
+    t = _EDGE * major
+    iu = (u > -t).astype(np.int64) + (u > t)
+    iv = (v > -t).astype(np.int64) + (v > t)
+    return (face * _K + iu) * _K + iv
 
 
 def direction_cells() -> NDArray[np.float64]:
@@ -143,11 +148,24 @@ def sample_block(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64],
     """The first ``n`` configurations (≤ the block size) of block ``block``, ``chunk`` rows
     at a time: (c, robot.n) arrays, the sampled joints ``idx`` within their bounds and the
     others at ``q_fixed``."""
+    for Q, _ in sample_block_u(robot, idx, q_fixed, sampler, seed, block, n, chunk):
+        yield Q
+
+
+def sample_block_u(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64],
+                   sampler: str, seed: int, block: int, n: int, chunk: int = CHUNK
+                   ) -> Iterator[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """As :func:`sample_block`, with the unit-cube sample U (c, len(idx)) each Q is made of
+    (``Q[:, idx] = lo + U (hi - lo)``)."""
     if sampler not in SAMPLERS:
         raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
     lo, hi = sample_bounds(robot, idx)
+    span = hi - lo
     d = len(idx)
     cols = list(idx)
+    # a contiguous run of joints is assigned as a slice (much cheaper than a fancy index)
+    where: slice | list[int] = (slice(cols[0], cols[-1] + 1)
+                                if cols == list(range(cols[0], cols[-1] + 1)) else cols)
     if sampler == "sobol":
         from scipy.stats import qmc
 
@@ -164,8 +182,20 @@ def sample_block(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64],
             u = rng.random((c, d))
         Q = np.empty((c, robot.n))
         Q[:] = q_fixed
-        Q[:, cols] = lo + u * (hi - lo)
-        yield Q
+        Q[:, where] = lo + u * span
+        yield Q, u
+
+
+def margin_from_unit(robot: Robot, U: NDArray[np.float64], idx: Sequence[int]
+                     ) -> NDArray[np.float64]:
+    """:func:`limit_margin` of sampled configurations from their unit sample U: the same
+    numbers (``(q - lo) / (hi - lo)`` is U), without indexing Q."""
+    bounded = [k for k, i in enumerate(idx)
+               if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
+    if not bounded:
+        return np.full(U.shape[0], 0.5)
+    V = U if len(bounded) == U.shape[1] else U[:, bounded]
+    return np.minimum(V, 1.0 - V).min(axis=1)
 
 
 def limit_margin(robot: Robot, Q: NDArray[np.float64], idx: Sequence[int]

@@ -41,10 +41,11 @@ from .sampling import (
     direction_cell,
     inward_axis,
     joint_indices,
-    limit_margin,
+    margin_from_unit,
     model_hash,
     popcount,
     sample_block,
+    sample_block_u,
     sigma_min,
     tip_frame,
 )
@@ -216,21 +217,32 @@ class _Spec:
     chunk: int
 
 
-def _fold(robot: Robot, spec: _Spec, Q: NDArray[np.float64]):
+def _fold(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64]):
     """One chunk's samples as voxel indices and per-sample values (inside the grid only)."""
     fm = compiled_model(robot)
     X = fm.fk_batch(Q, spec.frame, threads=1)
-    p = X[:, :3, 3]
-    ijk = np.floor((p - np.asarray(spec.origin)) / spec.resolution).astype(np.int64)
-    shape = np.asarray(spec.shape)
-    inside = np.all((ijk >= 0) & (ijk < shape), axis=1)
-    ijk = ijk[inside]
-    flat = (ijk[:, 0] * shape[1] + ijk[:, 1]) * shape[2] + ijk[:, 2]
-    d = X[inside, :3, :3] @ np.asarray(spec.approach)
+    ijk = np.floor((X[:, :3, 3] - np.asarray(spec.origin)) * (1.0 / spec.resolution)
+                   ).astype(np.int64)
+    sx, sy, sz = spec.shape
+    inside = ((ijk[:, 0] >= 0) & (ijk[:, 0] < sx) & (ijk[:, 1] >= 0) & (ijk[:, 1] < sy)
+              & (ijk[:, 2] >= 0) & (ijk[:, 2] < sz))
+    every = bool(inside.all())
+    if not every:
+        ijk = ijk[inside]
+    flat = (ijk[:, 0] * sy + ijk[:, 1]) * sz + ijk[:, 2]
+    # the approach axis R a, as a sum of R's columns (a is often a unit axis: one column)
+    d = np.zeros((len(X), 3))
+    for k, ak in enumerate(spec.approach):
+        if ak != 0.0:
+            d += ak * X[:, :3, k]
+    if not every:
+        d = d[inside]
     bits = np.left_shift(np.uint64(1), direction_cell(d).astype(np.uint64))
-    margin = limit_margin(robot, Q[inside], spec.idx)
-    sig = sigma_min(robot, Q[inside], spec.frame, spec.idx) if spec.sigma else None
-    return flat, bits, margin, sig, int((~inside).sum())
+    margin = margin_from_unit(robot, U if every else U[inside], spec.idx)
+    sig = None
+    if spec.sigma:
+        sig = sigma_min(robot, Q if every else Q[inside], spec.frame, spec.idx)
+    return flat, bits, margin, sig, int(len(X) - len(flat))
 
 
 def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
@@ -244,9 +256,9 @@ def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
     margin = np.zeros(nvox)
     sig = np.zeros(nvox)
     outside = 0
-    for Q in sample_block(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler, spec.seed,
-                          b, n, spec.chunk):
-        flat, bits, m, s, out = _fold(robot, spec, Q)
+    for Q, U in sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
+                               spec.seed, b, n, spec.chunk):
+        flat, bits, m, s, out = _fold(robot, spec, Q, U)
         outside += out
         np.add.at(count, flat, 1)  # O(chunk), not O(voxels) as a bincount would be
         np.bitwise_or.at(cells, flat, bits)
