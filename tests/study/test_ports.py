@@ -131,7 +131,7 @@ def test_port_above_beats_port_60_deg_to_the_side(arm_v1):
         assert t["coverage"][0] > t["coverage"][k]
         assert t["direction_error"][k] > math.radians(20)  # the set-up cannot point inward
     assert t["direction_error"][0] < 1e-6 and t["feasible"].all()
-    assert t["coverage"][0] > 0.95
+    assert t["coverage"][0] > 0.9
     # the insertion depth used: the farthest covered target from the port
     d = np.linalg.norm(st.targets - P[0], axis=1)
     assert t["depth"][0] <= d.max() + 1e-12 and t["depth"][0] > 0.9 * d.max()

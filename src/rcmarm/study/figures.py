@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -93,37 +94,43 @@ def workspace_figure(wmap: WorkspaceMap, path: str | os.PathLike,
     return _save(fig, path, dpi)
 
 
-def ports_figure(study: PortStudy, path: str | os.PathLike, quantity: str = "coverage",
-                 dpi: int = 150) -> Path:
-    """The candidate ports as a heat map of ``quantity`` (a column of the table: coverage,
-    reach, worst_sigma_min, margin, ...), seen from above (x, y) and from the side (x, z),
-    with the target region (grey) and the best port (a star)."""
+def ports_figure(study: PortStudy, path: str | os.PathLike,
+                 quantities: Sequence[str] = ("coverage", "margin"), dpi: int = 150) -> Path:
+    """The candidate ports as heat maps of ``quantities`` (columns of the table: coverage,
+    reach, worst_sigma_min, margin, direction_error, ...), one row each, seen from above
+    (x, y) and from the side (x, z), with the target region (grey), the inward normals and
+    the best port (a star)."""
     with require("viz", "plotting", needs="matplotlib"):
         from matplotlib.figure import Figure
-    if quantity not in study.table:
-        raise StudyError(f"unknown port quantity {quantity!r}; valid: "
-                         f"{', '.join(study.table)}")
-    v = study.table[quantity]
+    for q in quantities:
+        if q not in study.table:
+            raise StudyError(f"unknown port quantity {q!r}; valid: {', '.join(study.table)}")
     P, T = study.ports, study.targets
     best = study.best
-    fig = Figure(figsize=(12, 5.2), layout="constrained")
-    axes = fig.subplots(1, 2)
-    for ax, (a, b) in zip(axes, ((0, 1), (0, 2)), strict=True):
-        ax.scatter(T[:, a], T[:, b], s=3, c="0.75", label="target points")
-        sc = ax.scatter(P[:, a], P[:, b], c=v, s=90, cmap="RdYlGn", edgecolors="k",
-                        vmin=min(0.0, float(v.min())), vmax=max(float(v.max()), 1e-12))
-        ax.scatter([P[best, a]], [P[best, b]], marker="*", s=420, facecolors="none",
-                   edgecolors="blue", linewidths=1.8, label=f"best: port {best}")
-        scale = 0.03
-        ax.quiver(P[:, a], P[:, b], -study.normals[:, a] * scale, -study.normals[:, b] * scale,
-                  angles="xy", scale_units="xy", scale=1, width=0.003, color="0.3")
-        ax.set_xlabel("xyz"[a] + " [m]")
-        ax.set_ylabel("xyz"[b] + " [m]")
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(("top view" if b == 1 else "side view") + " (arrows: inward normals)",
-                     fontsize=10)
-        ax.legend(loc="best", fontsize=8)
-    fig.colorbar(sc, ax=axes, label=quantity.replace("_", " "), shrink=0.9)
+    fig = Figure(figsize=(12, 4.8 * len(quantities)), layout="constrained")
+    axes = fig.subplots(len(quantities), 2, squeeze=False)
+    for row, q in enumerate(quantities):
+        v = study.table[q]
+        sc = None
+        for ax, (a, b) in zip(axes[row], ((0, 1), (0, 2)), strict=True):
+            ax.scatter(T[:, a], T[:, b], s=3, c="0.75", label="target points")
+            sc = ax.scatter(P[:, a], P[:, b], c=v, s=90, cmap="RdYlGn", edgecolors="k",
+                            vmin=min(0.0, float(v.min())), vmax=max(float(v.max()), 1e-12))
+            ax.scatter([P[best, a]], [P[best, b]], marker="*", s=420, facecolors="none",
+                       edgecolors="blue", linewidths=1.8, label=f"best: port {best}")
+            scale = 0.03
+            ax.quiver(P[:, a], P[:, b], -study.normals[:, a] * scale,
+                      -study.normals[:, b] * scale, angles="xy", scale_units="xy", scale=1,
+                      width=0.003, color="0.3")
+            ax.set_xlabel("xyz"[a] + " [m]")
+            ax.set_ylabel("xyz"[b] + " [m]")
+            ax.set_aspect("equal", adjustable="datalim")
+            ax.set_title(f"{q.replace('_', ' ')}: " + ("top view" if b == 1 else "side view")
+                         + " (arrows: inward normals)", fontsize=10)
+            if b == 2:  # the side view has room below the ports
+                ax.legend(loc="lower left", fontsize=8, framealpha=0.8)
+        assert sc is not None
+        fig.colorbar(sc, ax=axes[row], label=q.replace("_", " "), shrink=0.9)
     fig.suptitle(f"port study of {study.meta.get('robot', '?')}: {len(P)} candidate ports, "
                  f"{len(T)} target points (patient frame)")
     return _save(fig, path, dpi)

@@ -15,7 +15,8 @@ For each candidate port (a point on the body surface and its outward normal, pat
   (the RCM arm's joints, and the Cartesian set-up's own margin);
 - ``depth``: the largest insertion depth used, the distance from the port to a covered point.
 
-Ports rank by coverage, then worst σ_min, then margin (infeasible set-ups last).
+Ports rank by coverage (to 1 %), then the joint-limit margin, then the worst σ_min
+(infeasible set-ups last).
 
 The RCM arm's configurations are one reproducible sample (``n_samples`` of the roll, pitch,
 insertion, instrument roll and wrist joints), its tip poses computed once per worker in the
@@ -297,7 +298,10 @@ def load_ports(path: str | os.PathLike) -> PortStudy:
 
 
 def _rank(t: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
-    order = np.lexsort((-t["margin"], -t["worst_sigma_min"], -t["coverage"], -t["feasible"]))
+    """Feasible first, then coverage (to 1 %: finer differences are sampling noise), then the
+    joint-limit margin, then the worst σ_min, then the port index."""
+    cov = np.round(t["coverage"] * 100.0)
+    order = np.lexsort((t["port"], -t["worst_sigma_min"], -t["margin"], -cov, -t["feasible"]))
     rank = np.empty(len(order))
     rank[order] = np.arange(len(order))
     return rank
