@@ -1,8 +1,8 @@
 """Port placement (issue #14.2): the Cartesian set-up that puts the RCM at a port (checked by
 FK and Pinocchio), the placement of an arm without Cartesian joints, the scores against
 closed-form cases, the hand-checked ranking (a port straight above the target region beats one
-60 degrees to the side), identical studies on one process and two Dask workers, the store and
-bad input."""
+60 degrees to the side), the store and bad input (one process against two Dask workers:
+test_study_cli.py, on the bundled arm and the PSM)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import rcmarm
-from helpers import PinRef, load_model
+from helpers import PinRef
 from rcmarm.study import (
     Box,
     Ellipsoid,
@@ -161,18 +161,6 @@ def test_scores_in_closed_form_cases(arm_v1):
     assert hi["coverage"][0] < lo["coverage"][0]
     assert 0 < lo["worst_sigma_min"][0] <= hi["worst_sigma_min"][0] + 1e-12 or \
         hi["coverage"][0] == 0
-
-
-@pytest.mark.parametrize("name", ["arm_v1", "psm"])
-def test_same_study_on_two_workers(name):
-    robot = load_model(name)
-    c, region = _scene(robot)
-    P, N = sphere_ports(c, 0.10, math.radians(45), n_ring=3, n_rings=2)
-    kw = dict(n_targets=200, n_samples=1 << 14, ports_per_task=2, progress=False)
-    a = ports(robot, region, P, N, scheduler="process", **kw)
-    b = ports(robot, region, P, N, workers=2, **kw)
-    assert a.equal(b)
-    assert a.table["reach"].max() > 0.5
 
 
 def test_store_round_trip(arm_v1, tmp_path):

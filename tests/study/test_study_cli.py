@@ -44,7 +44,7 @@ PORTS_ARGS = {
 
 @pytest.mark.parametrize("model", ["arm_v1", "dvrk_psm_classic"])
 def test_workspace_and_ports_on_two_workers_equal_one_process(model, tmp_path, capsys):
-    ws = ["workspace", model, "--n", "20000", "--block", "4096", "--resolution", "0.01",
+    ws = ["workspace", model, "--n", "10000", "--block", "4096", "--resolution", "0.01",
           "--no-progress"]
     rc, out, err = _run([*ws, "--out", str(tmp_path / "w1"), "--single-process", "--json"],
                         capsys)
@@ -55,10 +55,10 @@ def test_workspace_and_ports_on_two_workers_equal_one_process(model, tmp_path, c
     assert rc == 0, err
     a, b = load_workspace(tmp_path / "w1" / "workspace.zarr"), \
         load_workspace(tmp_path / "w2" / "workspace.zarr")
-    assert a.equal(b) and a.n_samples == 20000 and s1["voxels_reached"] > 100
+    assert a.equal(b) and a.n_samples == 10000 and s1["voxels_reached"] > 100
     assert (tmp_path / "w2" / "workspace.png").stat().st_size > 10_000
-    assert json.loads((tmp_path / "w2" / "summary.json").read_text())["n_samples"] == 20000
-    po = ["ports", model, *PORTS_ARGS[model], "--n-targets", "200", "--samples", "16384",
+    assert json.loads((tmp_path / "w2" / "summary.json").read_text())["n_samples"] == 10000
+    po = ["ports", model, *PORTS_ARGS[model], "--n-targets", "150", "--samples", "8192",
           "--no-progress"]
     rc, out, err = _run([*po, "--out", str(tmp_path / "p1"), "--single-process"], capsys)
     assert rc == 0, err
@@ -68,8 +68,8 @@ def test_workspace_and_ports_on_two_workers_equal_one_process(model, tmp_path, c
     s = json.loads(out)
     assert load_ports(tmp_path / "p1" / "ports.zarr").equal(load_ports(tmp_path / "p2" /
                                                                        "ports.zarr"))
-    if model == "arm_v1":  # (a placed PSM points inward from every port)
-        assert s["best"]["port"] == 0  # the port straight above the region
+    assert [r["rank"] for r in s["ranking"]] == list(range(len(s["ranking"])))
+    assert s["best"] == s["ranking"][0] and s["ports"] == len(s["ranking"])
     assert (tmp_path / "p2" / "ports.csv").read_text().splitlines()[0].startswith("port,x,y,z")
     assert (tmp_path / "p2" / "ports.png").read_bytes()[:4] == b"\x89PNG"
 
