@@ -280,3 +280,22 @@ def test_viewer_without_viser(blocked):
 def test_cli_view_without_viser(blocked):
     proc = blocked(("viser",), _cli("view", "--port", "0"), timeout=60)
     _one_line_error(proc, VIEWER_MSG)
+
+
+STUDY = ("dask", "distributed", "zarr", "pyarrow", "rich")
+
+
+def test_studies_without_the_study_extra(blocked, tmp_path):
+    """The core imports without Dask, Zarr, pyarrow and rich; a study names the extra."""
+    proc = blocked(VIZ + QP + STUDY, _python("""
+        import rcmarm, rcmarm.cli, rcmarm.study, rcmarm.sim
+        print("ok")
+    """))
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr
+    proc = blocked(STUDY, _cli("workspace", "--out", str(tmp_path / "w"), "--n", "1024"))
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == ("rcmarm: error: running a study on Dask needs dask and "
+                                   "distributed: pip install 'rcmarm[study]'"), proc.stderr
+    proc = blocked(STUDY, _cli("sweep", "--random-offsets", "2", "0.01", "--single-process",
+                               "--out", str(tmp_path / "s.parquet")))
+    assert proc.returncode == 2 and "pip install 'rcmarm[study]'" in proc.stderr, proc.stderr

@@ -36,6 +36,16 @@ SWEEP_COLUMNS = ("run", "target", "controller", "status", "reason", "converged",
                  "time", "final_position_error", "final_orientation_error", "rcm_drift",
                  "min_sigma", "tx", "ty", "tz")
 
+def parquet_modules():
+    """``(pyarrow, pyarrow.parquet)``, or MissingDependencyError naming the study extra."""
+    from .._optional import require
+
+    with require("study", "a Parquet table", needs="pyarrow"):
+        import pyarrow
+        import pyarrow.parquet
+    return pyarrow, pyarrow.parquet
+
+
 ControllerSpec = str | Mapping[str, Any] | Callable[[ResolvedRatesParams], Controller]
 
 
@@ -53,19 +63,15 @@ class SweepResult:
 
     def to_arrow(self):
         """The table as a ``pyarrow.Table`` (its schema metadata holds ``meta`` as JSON)."""
-        from .._optional import require
-
-        with require("study", "a sweep's table", needs="pyarrow"):
-            import pyarrow as pa
+        pa, _ = parquet_modules()
         t = pa.table(self.columns)
         return t.replace_schema_metadata({"rcmarm": json.dumps(self.meta)})
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the table as one Parquet file, whole or not at all."""
-        import pyarrow.parquet as pq
-
         from .log import atomic_file
 
+        _, pq = parquet_modules()
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         with atomic_file(p, "wb") as f:
@@ -86,10 +92,7 @@ class SweepResult:
 
 def load_sweep(path: str | os.PathLike) -> SweepResult:
     """A table written by :meth:`SweepResult.save` (or ``rcmarm sweep --out``)."""
-    from .._optional import require
-
-    with require("study", "reading a sweep's table", needs="pyarrow"):
-        import pyarrow.parquet as pq
+    _, pq = parquet_modules()
     t = pq.read_table(path)
     raw = (t.schema.metadata or {}).get(b"rcmarm", b"{}")
     return SweepResult({k: t.column(k).to_pylist() for k in t.column_names},
@@ -206,6 +209,8 @@ def sweep(robot: Robot, targets: ArrayLike, *,
 
     if robot.arm is None:
         raise ControlError("a sweep needs an arm description (load the arm from its TOML)")
+    if out is not None:
+        parquet_modules()  # a missing pyarrow fails before the runs, not after
     T = np.asarray(targets, dtype=float)
     if T.ndim == 2 and T.shape[1] == 3:
         pass

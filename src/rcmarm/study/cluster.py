@@ -89,7 +89,7 @@ def connect(scheduler: str | None = None, workers: int | None = None,
     """A ``distributed.Client``: on a new LocalCluster of ``workers`` processes (one thread
     each) when ``scheduler`` is None, else on the scheduler at ``scheduler``
     (``tcp://HOST:PORT``). Closed (and the local cluster shut down) on exit."""
-    with require("study", "running a study on Dask", needs="dask[distributed]"):
+    with require("study", "running a study on Dask", needs="dask and distributed"):
         import distributed
     if workers is not None and (isinstance(workers, bool) or int(workers) < 1):
         raise StudyError(f"workers must be >= 1, got {workers!r}")
@@ -148,7 +148,7 @@ def run_tasks(fn: Callable[[S, T], Any], shared: S, tasks: Sequence[T],
                 on_result(i, fn(shared, t))
                 bar.advance()
             return
-        with require("study", "running a study on Dask", needs="dask[distributed]"):
+        with require("study", "running a study on Dask", needs="dask and distributed"):
             from distributed import as_completed
         with connect(scheduler, workers, timeout) as client:
             n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))

@@ -130,18 +130,19 @@ class DesignStudy:
         return len(self.columns["design"])
 
     def to_arrow(self):
-        import pyarrow as pa
+        from ..sim.sweep import parquet_modules
 
+        pa, _ = parquet_modules()
         cols = dict(self.columns)
         cols["coverage_by_port"] = [list(map(float, r)) for r in self.coverage]
         return pa.table(cols).replace_schema_metadata({"rcmarm": json.dumps(self.meta)})
 
     def save(self, path: str | os.PathLike) -> Path:
         """One Parquet file, whole or not at all."""
-        import pyarrow.parquet as pq
-
         from ..sim.log import atomic_file
+        from ..sim.sweep import parquet_modules
 
+        _, pq = parquet_modules()
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         with atomic_file(p, "wb") as f:
@@ -155,8 +156,10 @@ class DesignStudy:
 
 
 def load_designs(path: str | os.PathLike) -> DesignStudy:
-    import pyarrow.parquet as pq
+    """A table written by :meth:`DesignStudy.save` (or ``rcmarm design --out``)."""
+    from ..sim.sweep import parquet_modules
 
+    _, pq = parquet_modules()
     t = pq.read_table(path)
     cols = {k: t.column(k).to_pylist() for k in t.column_names if k != "coverage_by_port"}
     cov = np.array(t.column("coverage_by_port").to_pylist(), dtype=float)
@@ -217,6 +220,10 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
         raise StudyError("a design sweep needs an arm description (an arm .toml)")
     if not params:
         raise StudyError("a design sweep needs at least one parameter")
+    if out is not None:
+        from ..sim.sweep import parquet_modules
+
+        parquet_modules()  # a missing pyarrow fails before the designs run
     names = [p.name for p in params]
     if len(set(names)) != len(names):
         raise StudyError("each origin component may be swept once")
