@@ -136,25 +136,28 @@ def main() -> None:
                                       dashboard_address=None,
                                       silence_logs=logging.CRITICAL) as cluster:
             start = time.perf_counter() - t
+            t = time.perf_counter()  # warm-up: the workers import rcmarm, build the model
+            workspace(robot, n=w << 20, scheduler=cluster.scheduler_address, **kw)
+            warm = time.perf_counter() - t
             t = time.perf_counter()
             workspace(robot, n=n, scheduler=cluster.scheduler_address, **kw)
             rates[w] = n / (time.perf_counter() - t)
-        rows.append((f"workspace on Dask, {w} worker(s), N={n:.3g} (cluster start "
-                     f"{start:.1f} s apart)", rates[w]))
+        rows.append((f"workspace on Dask, {w} worker(s), N={n:.3g} (apart: cluster start "
+                     f"{start:.1f} s, first blocks {warm:.1f} s)", rates[w]))
     t = time.perf_counter()
     workspace(robot, n=1 << 20, scheduler="process", resolution=0.005, sampler="sobol",
               progress=False)
     rows.append(("workspace, one process, 2^20, sobol, with sigma_min", 2 ** 20 /
                  (time.perf_counter() - t)))
-    print(f"{'case':<78} {'samples/s':>12}")
+    print(f"{'case':<92} {'samples/s':>12}")
     for name, r in rows:
-        print(f"{name:<78} {r / 1e6:>10.2f} M")
+        print(f"{name:<92} {r / 1e6:>10.2f} M")
     print(f"Dask 2 workers / fk_reduce same fold: {rates[2] / fold_rate:.2f}; "
           f"2 workers / 1 worker: {rates[2] / rates[1]:.2f}")
 
     if args.big:
         nb = int(args.big)
-        with PeakRSS() as mem:
+        with PeakRSS() as mem:  # as a user runs it: cluster start and warm-up included
             t = time.perf_counter()
             m = workspace(robot, n=nb, workers=2, **kw)
             dt = time.perf_counter() - t
