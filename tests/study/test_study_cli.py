@@ -183,3 +183,41 @@ def test_workspace_resumes_its_store(tmp_path, capsys):
     grown = load_workspace(tmp_path / "w" / "workspace.zarr")
     assert grown.n_samples == 16384 and set(grown.blocks) == {0, 1, 2, 3}
     assert np.all(grown.count >= first.count)
+
+
+def test_ports_base_option(tmp_path, capsys):
+    """--base: the robot base's pose in the patient frame; the same scene shifted and turned
+    with the base gives the same scores."""
+    import math as m
+
+    c = np.array([0.7136, 0.0, -0.994])
+    args = ["--n-targets", "60", "--samples", "4096", "--rings", "1", "--ring-size", "2",
+            "--single-process", "--no-figures", "--no-progress", "--json"]
+    rc = main(["ports", "--ellipsoid", *map(str, c), "0.02", "0.02", "0.01", "--cap",
+               *map(str, c), "0.1", "30", "--out", str(tmp_path / "a"), *args])
+    a = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    yaw, t = 0.5, np.array([0.2, -0.1, 0.3])
+    R = np.array([[m.cos(yaw), -m.sin(yaw), 0], [m.sin(yaw), m.cos(yaw), 0], [0, 0, 1]])
+    cp = R @ c + t
+    ports_file = tmp_path / "p.txt"
+    from rcmarm.study import sphere_ports
+
+    P, N = sphere_ports(c, 0.1, m.radians(30), n_ring=2, n_rings=1)
+    ports_file.write_text("".join(" ".join(f"{v:.17g}" for v in (*(R @ p + t), *(R @ n)))
+                                  + "\n" for p, n in zip(P, N, strict=True)))
+    targets = tmp_path / "t.txt"
+    from rcmarm.study import Ellipsoid
+    from rcmarm.study.ports import region_points
+
+    T = region_points(Ellipsoid(tuple(c), (0.02, 0.02, 0.01)), 60)
+    targets.write_text("".join(" ".join(f"{v:.17g}" for v in R @ q + t) + "\n" for q in T))
+    rc = main(["ports", "--targets", str(targets), "--ports", str(ports_file), "--base",
+               *map(str, t), "0", "0", str(yaw), "--out", str(tmp_path / "b"), *args])
+    b = json.loads(capsys.readouterr().out)
+    assert rc == 0 and cp.shape == (3,)
+    ka = sorted(a["ranking"], key=lambda r: r["port"])
+    kb = sorted(b["ranking"], key=lambda r: r["port"])
+    for ra, rb in zip(ka, kb, strict=True):
+        for k in ("feasible", "coverage", "reach", "depth"):
+            assert ra[k] == pytest.approx(rb[k], abs=0.02), k

@@ -157,8 +157,11 @@ def test_store_metadata_resume_and_merge(arm_v1, tmp_path):
     # a store of another study is not overwritten
     with pytest.raises(StudyError, match="another study"):
         workspace(arm_v1, store=s, **{**kw, "seed": 6})
-    # no temporary folders left beside the store
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ws.zarr"]
+    # checkpoints after every block (checkpoint=0): the same store at the end
+    ck = workspace(arm_v1, store=tmp_path / "ck.zarr", checkpoint=0.0, **kw)
+    assert ck.equal(full) and load_workspace(tmp_path / "ck.zarr").equal(full)
+    # no temporary folders left beside the stores
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ck.zarr", "ws.zarr"]
 
 
 def test_model_hash_tracks_the_model(arm_v1, psm):

@@ -178,6 +178,20 @@ def _candidates(args: argparse.Namespace):
                         n_rings=args.rings)
 
 
+def _base(args: argparse.Namespace) -> np.ndarray | None:
+    if args.base is None:
+        return None
+    from scipy.spatial.transform import Rotation
+
+    b = args.base
+    if not all(math.isfinite(v) for v in b):
+        raise StudyError("--base needs six finite numbers")
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", b[3:]).as_matrix()
+    T[:3, 3] = b[:3]
+    return T
+
+
 def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
     import csv
 
@@ -201,7 +215,8 @@ def cmd_ports(args: argparse.Namespace) -> int:
     P, N = _candidates(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    study = ports(robot, region, P, N, n_targets=args.n_targets, radius=args.radius,
+    study = ports(robot, region, P, N, base=_base(args), n_targets=args.n_targets,
+                  radius=args.radius,
                   min_dexterity=args.min_dexterity, n_samples=args.samples,
                   sampler=args.sampler, seed=args.seed, sigma=not args.no_sigma,
                   store=out / "ports.zarr", **_where(args))
@@ -252,6 +267,9 @@ def _ports_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sampler", default="sobol", choices=["sobol", "random"])
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--no-sigma", action="store_true", help="skip sigma_min")
+    g.add_argument("--base", type=float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"),
+                   help="the robot base's pose in the patient frame [m, rad; fixed-axis "
+                        "roll-pitch-yaw as in URDF] (default: the same frame)")
 
 
 def _add_ports(sub) -> None:
@@ -346,7 +364,8 @@ def cmd_design(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".parquet":
         raise StudyError(f"--out is a .parquet file, got {out.name!r}")
-    st = design_sweep(args.model, params, region, P, N, n_targets=args.n_targets,
+    st = design_sweep(args.model, params, region, P, N, base=_base(args),
+                      n_targets=args.n_targets,
                       radius=args.radius, min_dexterity=args.min_dexterity,
                       n_samples=args.samples, sampler=args.sampler, seed=args.seed,
                       sigma=not args.no_sigma, out=out, **_where(args))
