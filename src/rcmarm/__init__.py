@@ -6,6 +6,9 @@ motion (RCM).
 >>> X = robot.pose(robot.home, "Link13")  # 4×4 pose in the base frame
 """
 
+from .drive import Arm as Arm
+from .drive import Server as Server
+from .drive import connect as connect
 from .exceptions import ArmDescriptionError as ArmDescriptionError
 from .exceptions import ConfigurationError as ConfigurationError
 from .exceptions import ControlError as ControlError
