@@ -194,8 +194,13 @@ def margin_from_unit(robot: Robot, U: NDArray[np.float64], idx: Sequence[int]
                if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
     if not bounded:
         return np.full(U.shape[0], 0.5)
-    V = U if len(bounded) == U.shape[1] else U[:, bounded]
-    return np.minimum(V, 1.0 - V).min(axis=1)
+    # column by column: a min over a short axis of many rows is slow in numpy
+    out = np.minimum(U[:, bounded[0]], 1.0 - U[:, bounded[0]])
+    for k in bounded[1:]:
+        u = U[:, k]
+        np.minimum(out, u, out=out)
+        np.minimum(out, 1.0 - u, out=out)
+    return out
 
 
 def limit_margin(robot: Robot, Q: NDArray[np.float64], idx: Sequence[int]

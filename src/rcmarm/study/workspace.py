@@ -304,6 +304,8 @@ def _approach_axis(robot: Robot, frame: int) -> NDArray[np.float64]:
     X = robot.fk(arm.home)
     u = X[arm.instrument_frame, :3, :3] @ inward_axis(robot)
     a = X[frame, :3, :3].T @ u
+    a = a / np.linalg.norm(a)
+    a[np.abs(a) < 1e-12] = 0.0  # rounding of an axis-aligned axis: one column of R, not three
     return a / np.linalg.norm(a)
 
 
