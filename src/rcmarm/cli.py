@@ -673,6 +673,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .cli_physics import add_export_command
 
     add_export_command(sub)
+    from .study.cli import add_study_commands  # workspace, ports, sweep, design
+
+    _COMMANDS.update(add_study_commands(sub))
     return parser
 
 
