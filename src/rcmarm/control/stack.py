@@ -25,7 +25,8 @@ from ..exceptions import ControlError
 from .priority import PRIORITY_SOLVERS
 from .tasks import TASKS, Task
 
-__all__ = ["StackSpec", "build_stack", "make_task", "DEFAULT_STACK", "DEFAULT_ALGORITHM"]
+__all__ = ["StackSpec", "build_stack", "make_task", "below_rcm", "DEFAULT_STACK",
+           "DEFAULT_ALGORITHM"]
 
 #: The default stack: 1) RCM stationary, 2) end-effector pose, 3) joint-limit avoidance;
 #: the joint limits (an inequality) hold at every level.
@@ -174,3 +175,13 @@ def build_stack(spec: str | os.PathLike | Mapping | Sequence | None = None,
         raise ControlError(f"algorithm {algo!r}: unknown option(s) {', '.join(bad)}; valid: "
                            f"{', '.join(valid)}")
     return StackSpec(tuple(_unique_names(tasks)), str(algo), options)
+
+
+def below_rcm(tasks: Sequence[Task], safety: Sequence[Task]) -> tuple[Task, ...]:
+    """The stack ``tasks`` with the ``safety`` tasks inserted just below the RCM task (the
+    default place of the safety tasks, docs/safety.md), or at the top when it has none:
+    ``below_rcm(build_stack().tasks, [ForbiddenSphere(...)])`` is ``rcm, forbidden_sphere,
+    pose, limit_avoidance, joint_limits``."""
+    out = list(tasks)
+    at = next((i + 1 for i, t in enumerate(out) if t.type_name == "rcm"), 0)
+    return tuple(out[:at] + list(safety) + out[at:])

@@ -36,7 +36,7 @@ from .priority import PRIORITY_SOLVERS, Level, LevelResult, PrioritySolver
 from .priority.base import decompose, max_feasible_scale
 from .stack import DEFAULT_ALGORITHM, DEFAULT_STACK, build_stack
 from .tasks import JointLimits, RcmStationary, Task, TaskContext, TaskTerms
-from .tasks.task import INEQUALITY
+from .tasks.task import INEQUALITY, LEVEL_INEQUALITY
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -45,6 +45,8 @@ __all__ = ["TaskPriority", "TaskReport"]
 
 #: A task scale within this of 1 is 1 (not slowed) [-].
 SCALE_TOL = 1e-9
+#: A prioritized inequality's row is violated (and activated) beyond this [m/s, rad/s].
+ACTIVE_TOL = 1e-12
 #: An external change of q (the arm moved by something other than this controller): a joint
 #: moved more than JUMP_PERIODS control periods' worth of its velocity limit (of twice its last
 #: rate, at least 1, where it has none), plus JUMP_SLACK, since the last step.
@@ -377,9 +379,7 @@ class TaskPriority(Controller):
             return StepResult(q.copy(), np.zeros(n), t_eef, "converged", perr, oerr,
                               sigma_min, 0.0, 1.0, (), reports)
 
-        levels = [Level(t.name, tm.J, tm.t, t.is_objective)
-                  for t, tm in zip(self._levels, terms, strict=True)]
-        sol = self.solver.solve(levels, lb, ub)
+        sol, used = self._solve_active(terms, lb, ub)
         qd = sol.qd
         # The overall scaling (direction kept) that keeps every algorithm within the
         # limits; a no-op for the algorithms that handle the bounds themselves.
@@ -399,7 +399,7 @@ class TaskPriority(Controller):
         at_limit = (((q_next >= upper - tol) & (qd >= 0)) | ((q_next <= lower + tol) & (qd <= 0)))
         blocked = tuple(robot.actuated_joint_names[j] for j in np.flatnonzero(at_limit))
         moving_wanted = any(np.any(tm.t) for tm in terms)
-        reports = self._reports(terms, cons, qd, sol.levels, s_all)
+        reports = self._reports(terms, cons, qd, sol.levels, s_all, used)
         scale = min([r.scale for r in reports] + [s_all])
         if float(np.abs(qd).max()) == 0.0 and moving_wanted:
             status = "stalled"
@@ -411,17 +411,70 @@ class TaskPriority(Controller):
         return StepResult(q_next, qd, t_eef, status, perr, oerr, sigma_min, damping, scale,
                           blocked, reports)
 
+    def _solve_active(self, terms: list[TaskTerms], lb: NDArray[np.float64],
+                      ub: NDArray[np.float64]) -> tuple[Any, list[int | None]]:
+        """Solve the levels, with the prioritized inequalities (``LEVEL_INEQUALITY``) by
+        activation: a row enters its level as the equality ``J_i q̇ = bound_i`` once the
+        solution leaves that bound, and the levels are solved again, until no row is
+        violated (at most one pass per row: an active row stays active for the step).
+        Returns the solution and, per task of ``_levels``, its index among the solved
+        levels (None: an inequality with no active row)."""
+        active: list[NDArray[np.bool_] | None] = []
+        target: list[NDArray[np.float64] | None] = []
+        for t, tm in zip(self._levels, terms, strict=True):
+            ineq = t.kind == LEVEL_INEQUALITY
+            active.append(np.zeros(tm.J.shape[0], dtype=bool) if ineq else None)
+            target.append(np.zeros(tm.J.shape[0]) if ineq else None)
+        rows = sum(0 if a is None else a.size for a in active)
+        for _ in range(rows + 1):
+            levels, used = [], []
+            for t, tm, a, tg in zip(self._levels, terms, active, target, strict=True):
+                if a is None:
+                    used.append(len(levels))
+                    levels.append(Level(t.name, tm.J, tm.t, t.is_objective))
+                elif a.any():
+                    assert tg is not None
+                    used.append(len(levels))
+                    levels.append(Level(t.name, tm.J[a], tg[a], False))
+                else:
+                    used.append(None)
+            sol = self.solver.solve(levels, lb, ub)
+            more = False
+            for tm, a, tg in zip(terms, active, target, strict=True):
+                if a is None:
+                    continue
+                assert tm.lower is not None and tm.upper is not None and tg is not None
+                v = tm.J @ sol.qd
+                low, high = v < tm.lower - ACTIVE_TOL, v > tm.upper + ACTIVE_TOL
+                new = ~a & (low | high)
+                if new.any():
+                    tg[new & low], tg[new & high] = tm.lower[new & low], tm.upper[new & high]
+                    a |= new
+                    more = True
+            if not more:
+                break
+        return sol, used
+
     def _reports(self, terms: list[TaskTerms], cons: list[TaskTerms], qd: NDArray[np.float64],
-                 levels: tuple[LevelResult, ...] | None, s_all: float
-                 ) -> tuple[TaskReport, ...]:
-        """One report per task: equality tasks in order, then the inequality tasks."""
+                 levels: tuple[LevelResult, ...] | None, s_all: float,
+                 used: Sequence[int | None] | None = None) -> tuple[TaskReport, ...]:
+        """One report per task: equality tasks (and prioritized inequalities) in order, then
+        the inequality tasks. A prioritized inequality's residual is its largest bound
+        violation."""
         out = []
         for k, (t, tm) in enumerate(zip(self._levels, terms, strict=True)):
-            res = float(np.linalg.norm(tm.J @ qd - tm.t))
-            if levels is None:
+            if t.kind == LEVEL_INEQUALITY:
+                assert tm.lower is not None and tm.upper is not None
+                v = tm.J @ qd
+                res = float(max(0.0, np.max(tm.lower - v, initial=0.0),
+                                np.max(v - tm.upper, initial=0.0)))
+            else:
+                res = float(np.linalg.norm(tm.J @ qd - tm.t))
+            j = k if used is None else used[k]
+            if levels is None or j is None:
                 out.append(TaskReport(t.name, t.type_name, res))
             else:
-                lr = levels[k]
+                lr = levels[j]
                 out.append(TaskReport(t.name, t.type_name, res, lr.scale * s_all, lr.rank,
                                       lr.sigma_min, lr.damping))
         for c, ct in zip(self._constraints, cons, strict=True):

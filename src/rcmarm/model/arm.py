@@ -17,7 +17,8 @@ Optional keys: ``tip_frame``, ``pitch_joint``, ``insertion_joint``, ``instrument
 (a jaw: commanded on its own, never by the arm's controllers), ``held_joints`` (locked, e.g.
 set-up joints on brakes), ``home`` (n_act values, the start configuration) and ``[limits]``
 (``Joint = { lower = ..., upper = ..., velocity = ... }``, any subset: replaces the URDF's limits
-of that joint before they map to the actuated joints; :func:`rcmarm.model.urdf.limit_table`).
+of that joint before they map to the actuated joints; :func:`rcmarm.model.urdf.limit_table`)
+and ``[collision]`` (capsules per link for the safety tasks: :func:`collision_table`).
 
 Instead of ``urdf``, ``dh = "PSM.json"`` names a dVRK kinematic json and ``tool = "TOOL.json"``
 optionally its instrument (both relative to this file; :mod:`rcmarm.model.dh`).
@@ -51,7 +52,7 @@ from .urdf import Mimic, RcmarmWarning, UrdfModel, limit_table
 
 __all__ = ["ArmDescription", "read_arm_toml", "RcmArm", "RcmCheck", "ARM_JACOBIANS",
            "resolve_arm", "line_distances", "best_pivot",
-           "DEFAULT_RCM_TOLERANCE"]
+           "DEFAULT_RCM_TOLERANCE", "collision_table", "COLLISION_KEYS"]
 
 ARM_JACOBIANS = ("car5", "car6", "rcm", "all")
 #: [m] default ``rcm_tolerance``: how far the instrument line may pass from the RCM point
@@ -61,7 +62,7 @@ DEFAULT_RCM_TOLERANCE = 5e-4
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
          "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance", "dh", "tool",
-         "limits"}
+         "limits", "collision"}
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,10 @@ class ArmDescription:
     tool: Path | None = None
     #: ``[limits]``: per URDF joint, the limits that replace the URDF's (lower, upper, velocity)
     limits: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: ``[collision]``: capsules per frame name ``{a, b, radius}`` (frame coordinates, m), and
+    #: the default instrument capsules ``shaft = {radius, length}`` / ``tip = {radius}`` or
+    #: ``false`` to leave one out (:func:`rcmarm.geometry.arm_capsules`)
+    collision: dict[str, dict[str, object] | bool] = field(default_factory=dict)
 
 
 @overload
@@ -230,8 +235,57 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         model_format=fmt,
         tool=tool_path,
         limits=limit_table(d.get("limits", {}), str(p)),
+        collision=collision_table(d.get("collision", {}), p),
     )
     return desc, urdf
+
+
+#: The keys of a ``[collision]`` entry: a link's capsule, and the default instrument capsules.
+COLLISION_KEYS = {"capsule": ("a", "b", "radius"), "shaft": ("radius", "length"),
+                  "tip": ("radius",)}
+
+
+def collision_table(raw: object, p: Path) -> dict[str, dict[str, object] | bool]:
+    """The ``[collision]`` table, checked for its form (numbers, keys); the frame names are
+    resolved by :func:`rcmarm.geometry.arm_capsules`::
+
+        [collision]
+        Link9 = { a = [0, 0, 0], b = [0, 0, 0.2], radius = 0.03 }  # in Link9's coordinates [m]
+        shaft = { radius = 0.004, length = 0.3 }                   # the default instrument shaft
+        tip = false                                                # no tip capsule
+    """
+    if not isinstance(raw, dict):
+        raise ArmDescriptionError(f"{p}: [collision] must be a table")
+    out: dict[str, dict[str, object] | bool] = {}
+    for name, spec in raw.items():
+        kind = name if name in ("shaft", "tip") else "capsule"
+        if spec is False and kind != "capsule":
+            out[name] = False
+            continue
+        keys = COLLISION_KEYS[kind]
+        form = ", ".join(f"{k} = ..." for k in keys)
+        if not isinstance(spec, dict):
+            raise ArmDescriptionError(f"{p}: [collision] {name} must be {{ {form} }}"
+                                      + (" or false" if kind != "capsule" else ""))
+        extra = sorted(set(spec) - set(keys))
+        missing = sorted(set(keys) - set(spec)) if kind == "capsule" else []
+        if extra or missing:
+            raise ArmDescriptionError(f"{p}: [collision] {name}: unknown keys {extra} / missing "
+                                      f"keys {missing} (the form is {{ {form} }})")
+        entry: dict[str, object] = {}
+        for k, v in spec.items():
+            if k in ("a", "b"):
+                if not isinstance(v, list) or len(v) != 3:
+                    raise ArmDescriptionError(f"{p}: [collision] {name}.{k} must be 3 numbers")
+                entry[k] = tuple(_number(x, f"[collision] {name}.{k}", p) for x in v)
+            else:
+                x = _number(v, f"[collision] {name}.{k}", p)
+                if x < 0 or (k == "length" and x == 0):
+                    raise ArmDescriptionError(f"{p}: [collision] {name}.{k} must be "
+                                              f"{'> 0' if k == 'length' else '>= 0'}, got {x}")
+                entry[k] = x
+        out[name] = entry
+    return out
 
 
 def _spread(lo: float, hi: float, k: int = 5) -> NDArray[np.float64]:

@@ -77,6 +77,8 @@ class TaskContext:
         self.upper = np.asarray(robot.upper) if upper is None else upper
         self._jac: dict[tuple, NDArray[np.float64]] = {}
         self._twist: dict[tuple[int, int], tuple] = {}
+        #: per-step values a task computes once and reads several times (its distances)
+        self.cache: dict[tuple, tuple] = {}
 
     @property
     def n(self) -> int:

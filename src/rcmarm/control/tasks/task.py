@@ -8,6 +8,11 @@ A task of a task-priority stack is one row block of ``J q̇ = t``:
   the document's saturation zones (eqs. 17–20) override :meth:`Task.velocity`.
 - an **inequality** task gives bounds ``lower ≤ J q̇ ≤ upper`` (here on the joint rates) and
   is enforced at every priority level as a hard constraint, whatever its place in the stack.
+- a **prioritized inequality** (``kind = LEVEL_INEQUALITY``: the safety tasks of
+  :mod:`rcmarm.control.tasks.fixture`) gives bounds ``lower ≤ J q̇ ≤ upper`` on its own rows
+  and holds them *at its place in the stack*: the levels above may override it, the levels
+  below cannot. The controller activates a row (as the equality ``J_i q̇ = bound``) only when
+  the solution would leave the bound (docs/safety.md).
 - an **objective** is an equality task with ``J = I`` whose velocity is the gradient of a
   scalar criterion (joint-limit distance, manipulability, posture): the document's ``q̇₀``.
 
@@ -33,9 +38,9 @@ if TYPE_CHECKING:
     from ...robot import Robot
     from .context import TaskContext
 
-__all__ = ["Task", "TaskTerms", "EQUALITY", "INEQUALITY"]
+__all__ = ["Task", "TaskTerms", "EQUALITY", "INEQUALITY", "LEVEL_INEQUALITY"]
 
-EQUALITY, INEQUALITY = "equality", "inequality"
+EQUALITY, INEQUALITY, LEVEL_INEQUALITY = "equality", "inequality", "level_inequality"
 
 
 class TaskTerms(NamedTuple):
@@ -69,8 +74,10 @@ class Task(Immutable, ABC):
 
     #: registry key (``TASKS[type_name]``) and default label.
     type_name: ClassVar[str] = ""
-    #: ``equality`` or ``inequality``.
-    kind: ClassVar[str] = EQUALITY
+    #: ``equality``, ``inequality`` (joint-rate bounds at every level) or
+    #: ``level_inequality`` (bounds on ``J q̇`` at the task's level); a class may set it per
+    #: instance (a guidance task with a tolerance is an inequality, without one an equality).
+    kind: str = EQUALITY
     #: True for tasks that follow the controller's target (a step converges when all are met).
     tracks_target: ClassVar[bool] = False
     #: True for objectives (``J = I``, ``t = gain ∇w``): the document's ``q̇₀``.
@@ -133,7 +140,7 @@ class Task(Immutable, ABC):
     def compute(self, ctx: TaskContext) -> TaskTerms:
         """The solver terms at this step."""
         J = self.jacobian(ctx)
-        if self.kind == INEQUALITY:
+        if self.kind in (INEQUALITY, LEVEL_INEQUALITY):
             b = self.bounds(ctx)
             if b is None:
                 raise ControlError(f"inequality task {self.name!r} gives no bounds")

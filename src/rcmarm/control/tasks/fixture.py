@@ -1,0 +1,219 @@
+"""The base of the safety tasks: distances with a velocity damper (docs/safety.md).
+
+A safety task measures ``m`` distance-like quantities ``d_i`` [m] (to a forbidden region, to
+a workspace boundary, to a guidance set, between arms) and their Jacobians ``ḋ = J q̇``
+(m, n). As a prioritized inequality (``LEVEL_INEQUALITY``) at its place in the stack it
+bounds each row with the velocity damper of Faverjon & Tournassoud (1987):
+
+    ḋ_i ≥ −k (d_i − d_safe)       for d_i < d_safe + influence (no bound farther away)
+
+so ``d`` may shrink at most at rate ``k (d − d_safe)``. In discrete time, with ``k Δt ≤ 1``,
+``d_{t+Δt} − d_safe ≥ (1 − k Δt)(d_t − d_safe) ≥ 0`` to first order in Δt, whatever the
+speed the levels below ask for: the distance approaches ``d_safe`` exponentially and never
+crosses it; a row already below ``d_safe`` is pushed back out at rate ``k (d_safe − d)``.
+
+The body of a task is a set of the arm's capsules (:func:`rcmarm.geometry.arm_capsules`,
+``body = ["tip"]`` by default) or one point of a frame (``frame``/``point``, the guidance
+and workspace tasks).
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ...exceptions import ControlError
+from ...geometry.capsules import Capsule, arm_capsules
+from .task import LEVEL_INEQUALITY, Task, _number, _vector
+
+if TYPE_CHECKING:
+    from ...robot import Robot
+    from .context import TaskContext
+
+__all__ = ["DistanceTask", "CapsuleBodyTask", "PointBodyTask", "DEFAULT_DAMPER_GAIN",
+           "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE"]
+
+#: k of the velocity damper [1/s]: with k = 10/s the arm approaches d_safe with a time
+#: constant of 0.1 s (the distance may shrink at 5 cm/s = v_max at 5 mm from d_safe).
+DEFAULT_DAMPER_GAIN = 10.0
+#: d_safe of a forbidden region [m]: a margin beyond the body's own radius.
+DEFAULT_D_SAFE = 0.002
+#: rows farther than d_safe + influence [m] are not bounded.
+DEFAULT_INFLUENCE = 0.05
+
+F = NDArray[np.float64]
+
+
+class DistanceTask(Task):
+    """A prioritized inequality on distances ``d`` (m,) with the velocity damper.
+
+    Subclasses implement :meth:`distances` -> ``(d (m,), J (m, n))``. ``error`` is
+    ``d − d_safe`` (m,) [m] (negative: a violated row), ``bounds`` are the damper's.
+
+    Args:
+        gain: k of the damper [1/s], with ``k Δt ≤ 1``.
+        d_safe: the smallest distance allowed [m] (may be 0 or negative for a guidance set's
+            own tolerance).
+        influence: rows with ``d > d_safe + influence`` [m] are not bounded (> 0).
+        name: report label.
+    """
+
+    kind = LEVEL_INEQUALITY
+
+    def __init__(self, gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = DEFAULT_D_SAFE,
+                 influence: float = DEFAULT_INFLUENCE, name: str | None = None):
+        super().__init__(gain, name)
+        if self.gain <= 0:
+            raise ControlError(f"{self.type_name}: the damper gain must be > 0, got {self.gain}")
+        self.d_safe = _number(f"{self.type_name}: d_safe", d_safe)
+        self.influence = _number(f"{self.type_name}: influence", influence)
+        if self.influence <= 0:
+            raise ControlError(f"{self.type_name}: influence must be > 0, got {self.influence}")
+
+    @abstractmethod
+    def distances(self, ctx: TaskContext) -> tuple[F, F]:
+        """``(d (m,) [m], J (m, n))``: the distances and ``ḋ = J q̇``."""
+
+    def _cached(self, ctx: TaskContext) -> tuple[F, F]:
+        key = ("distances", id(self))
+        out = ctx.cache.get(key)  # one evaluation per step (error, jacobian, bounds)
+        if out is None or out[0] is not self:
+            out = (self, *self.distances(ctx))
+            ctx.cache[key] = out
+        return out[1], out[2]
+
+    def error(self, ctx: TaskContext) -> F:
+        """``d − d_safe`` (m,) [m]: negative where a row is violated."""
+        return self._cached(ctx)[0] - self.d_safe
+
+    def jacobian(self, ctx: TaskContext) -> F:
+        return self._cached(ctx)[1]
+
+    def check_gain(self, dt: float) -> None:
+        """ControlError unless ``k Δt ≤ 1`` (the discrete damper's guarantee)."""
+        if self.gain * dt > 1.0:
+            raise ControlError(f"{self.name}: the damper gain {self.gain}/s times dt {dt} s "
+                               "exceeds 1: the distance could cross d_safe in one step")
+
+    def bounds(self, ctx: TaskContext) -> tuple[F, F]:
+        """``(−k (d − d_safe), +inf)`` (m,) [m/s]; ``−inf`` beyond the influence distance."""
+        self.check_gain(ctx.params.dt)
+        e = self.error(ctx)
+        lower = np.where(e < self.influence, -self.gain * e, -np.inf)
+        return lower, np.full(e.shape, np.inf)
+
+    def _repr_args(self) -> dict[str, object]:
+        out = super()._repr_args()
+        out.update(d_safe=self.d_safe, influence=self.influence)
+        return out
+
+
+class CapsuleBodyTask(DistanceTask):
+    """A :class:`DistanceTask` on some of the arm's capsules (``body``, names of
+    :func:`rcmarm.geometry.arm_capsules`; default the ``tip``): one row per capsule, the
+    capsule's signed distance from a static obstacle. Subclasses implement
+    :meth:`segment_distance`."""
+
+    def __init__(self, body: Sequence[str] | str = ("tip",), gain: float = DEFAULT_DAMPER_GAIN,
+                 d_safe: float = DEFAULT_D_SAFE, influence: float = DEFAULT_INFLUENCE,
+                 name: str | None = None):
+        super().__init__(gain, d_safe, influence, name)
+        names = (body,) if isinstance(body, str) else tuple(body)
+        if not names or not all(isinstance(b, str) and b for b in names):
+            raise ControlError(f"{self.type_name}: body must be capsule names, got {body!r}")
+        self.body = names
+
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> tuple[Capsule, ...]:
+        """The body's capsules (the run's state: resolved once per robot)."""
+        caps = {c.name: c for c in arm_capsules(robot)}
+        missing = [b for b in self.body if b not in caps]
+        if missing:
+            raise ControlError(f"{self.name}: the arm has no capsule {missing} (it has "
+                               f"{', '.join(caps) or 'none'}; add them in its TOML [collision])")
+        return tuple(caps[b] for b in self.body)
+
+    @abstractmethod
+    def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
+        """Signed distance of segments ``[a, b]`` (k, 3) from the obstacle, before the radius:
+        ``(d (k,), witness on the segment (k, 3), unit normal (k, 3))``."""
+
+    def distances(self, ctx: TaskContext) -> tuple[F, F]:
+        caps: tuple[Capsule, ...] = ctx.state(self)
+        A = np.array([c.segment(ctx.X)[0] for c in caps])
+        B = np.array([c.segment(ctx.X)[1] for c in caps])
+        d, w, nrm = self.segment_distance(A, B)
+        J = np.array([nrm[i] @ ctx.jacobian(c.frame, w[i])[:3] for i, c in enumerate(caps)])
+        return d - np.array([c.radius for c in caps]), J
+
+    def _repr_args(self) -> dict[str, object]:
+        out = super()._repr_args()
+        out["body"] = list(self.body)
+        return out
+
+
+class PointBodyTask(DistanceTask):
+    """A task on one point fixed to a frame: ``frame`` (default the arm's tip frame, else its
+    end effector) and ``offset``, the point in that frame's coordinates [m] (default its
+    origin)."""
+
+    def __init__(self, frame: str | None = None, offset: ArrayLike | None = None,
+                 gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = 0.0,
+                 influence: float = DEFAULT_INFLUENCE, name: str | None = None):
+        super().__init__(gain, d_safe, influence, name)
+        self.frame = frame
+        self.offset = None if offset is None else _vector(f"{self.type_name}: offset", offset, 3)
+
+    def prepare(self, robot: Robot, q: NDArray[np.float64]) -> None:
+        if self.frame is not None:
+            robot.frame_id(self.frame)
+
+    def body_frame(self, ctx: TaskContext) -> int:
+        if self.frame is not None:
+            return ctx.robot.frame_id(self.frame)
+        arm = ctx.arm
+        return arm.eef_frame if arm.tip_frame is None else arm.tip_frame
+
+    def body_point(self, ctx: TaskContext) -> tuple[int, F, F]:
+        """``(frame, p (3,) base frame [m], J_p (3, n))``: the point and its linear Jacobian."""
+        f = self.body_frame(ctx)
+        T = ctx.X[f]
+        p = T[:3, 3] if self.offset is None else T[:3, :3] @ self.offset + T[:3, 3]
+        return f, p, ctx.jacobian(f, None if self.offset is None else p)[:3]
+
+    def _repr_args(self) -> dict[str, object]:
+        out = super()._repr_args()
+        if self.frame is not None:
+            out["frame"] = self.frame
+        if self.offset is not None:
+            out["offset"] = self.offset.tolist()
+        return out
+
+
+def unit(what: str, v: ArrayLike) -> F:
+    """A unit vector (3,) from ``v``, or ControlError (zero, NaN, wrong size)."""
+    a = np.array(_vector(what, v, 3))
+    n = float(np.linalg.norm(a))
+    if not n > 1e-12:
+        raise ControlError(f"{what} must be a nonzero vector, got {a.tolist()}")
+    out = a / n
+    out.setflags(write=False)
+    return out
+
+
+def pose_or_point(what: str, v: ArrayLike) -> F:
+    """A 4×4 pose from a pose or a point (3,) (the identity rotation), or ControlError."""
+    from .task import _pose_or_none
+
+    a = np.asarray(v, dtype=float) if not isinstance(v, np.ndarray) else v
+    if np.shape(a) == (3,):
+        X = np.eye(4)
+        X[:3, 3] = _vector(what, a, 3)
+        X.setflags(write=False)
+        return X
+    X2 = _pose_or_none(what, v)
+    assert X2 is not None
+    return X2
