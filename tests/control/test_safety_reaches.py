@@ -102,7 +102,7 @@ def test_guidance_line_holds_the_tip_while_the_pose_moves_along_it():
     arm = robot.arm
     q0 = robot.home.copy()
     X = robot.fk(q0)
-    tip, R = X[arm.tip_frame, :3, 3], X[arm.eef_frame, :3, :3]
+    tip = X[arm.tip_frame, :3, 3]
     u = np.array([1.0, 0.4, -0.3])
     u /= np.linalg.norm(u)
     line = GuidanceLine(tip, u)

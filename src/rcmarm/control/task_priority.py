@@ -427,7 +427,8 @@ class TaskPriority(Controller):
             target.append(np.zeros(tm.J.shape[0]) if ineq else None)
         rows = sum(0 if a is None else a.size for a in active)
         for _ in range(rows + 1):
-            levels, used = [], []
+            levels: list[Level] = []
+            used: list[int | None] = []
             for t, tm, a, tg in zip(self._levels, terms, active, target, strict=True):
                 if a is None:
                     used.append(len(levels))

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from ...exceptions import ControlError
 from ...geometry.capsules import Capsule, arm_capsules
 from ...geometry.distance import closest_segment_segment, unit_normal
-from .fixture import DEFAULT_DAMPER_GAIN, F, DistanceTask
+from .fixture import DEFAULT_DAMPER_GAIN, DistanceTask, F
 from .task import _number
 
 if TYPE_CHECKING:

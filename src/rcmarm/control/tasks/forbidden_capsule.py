@@ -8,7 +8,7 @@ from numpy.typing import ArrayLike
 
 from ...exceptions import ControlError
 from ...geometry.distance import segment_capsule
-from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, CapsuleBodyTask
+from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
 from .task import _number, _vector
 
 __all__ = ["ForbiddenCapsule"]

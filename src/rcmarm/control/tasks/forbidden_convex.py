@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from ..._optional import require
 from ...exceptions import ControlError
 from ...geometry.distance import convex_halfspaces, segment_convex
-from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, CapsuleBodyTask
+from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
 
 __all__ = ["ForbiddenConvex"]
 

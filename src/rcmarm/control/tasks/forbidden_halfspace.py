@@ -7,7 +7,14 @@ from collections.abc import Sequence
 from numpy.typing import ArrayLike
 
 from ...geometry.distance import segment_halfspace
-from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, CapsuleBodyTask, unit
+from .fixture import (
+    DEFAULT_D_SAFE,
+    DEFAULT_DAMPER_GAIN,
+    DEFAULT_INFLUENCE,
+    CapsuleBodyTask,
+    F,
+    unit,
+)
 from .task import _vector
 
 __all__ = ["ForbiddenHalfspace"]
