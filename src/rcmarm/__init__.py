@@ -19,5 +19,7 @@ from .model import ArmDescription as ArmDescription
 from .model import RcmarmWarning as RcmarmWarning
 from .robot import Robot as Robot
 from .robot import load_robot as load_robot
+from .scene import Scene as Scene
+from .scene import load_scene as load_scene
 
 __version__ = "0.1.0"

@@ -29,6 +29,11 @@ class ArmDescriptionError(RcmarmError, ValueError):
     """An arm description (TOML) is malformed or names parts the robot lacks."""
 
 
+class SceneError(RcmarmError, ValueError):
+    """A scene (several arms, fixtures; ``rcmarm.Scene``) is malformed: its TOML, an arm's
+    model or pose, a fixture."""
+
+
 class ConfigurationError(RcmarmError, ValueError):
     """A joint vector q has the wrong shape or holds NaN/inf."""
 

@@ -414,9 +414,10 @@ class TaskPriority(Controller):
     def _solve_active(self, terms: list[TaskTerms], lb: NDArray[np.float64],
                       ub: NDArray[np.float64]) -> tuple[Any, list[int | None]]:
         """Solve the levels, with the prioritized inequalities (``LEVEL_INEQUALITY``) by
-        activation: a row enters its level as the equality ``J_i q̇ = bound_i`` once the
-        solution leaves that bound, and the levels are solved again, until no row is
-        violated (at most one pass per row: an active row stays active for the step).
+        activation: the most violated row of each enters its level as the equality
+        ``J_i q̇ = bound_i`` when the solution leaves that bound, and the levels are solved
+        again, until no row is violated (at most one pass per row: an active row stays active
+        for the step).
         Returns the solution and, per task of ``_levels``, its index among the solved
         levels (None: an inequality with no active row)."""
         active: list[NDArray[np.bool_] | None] = []
@@ -440,17 +441,23 @@ class TaskPriority(Controller):
                 else:
                     used.append(None)
             sol = self.solver.solve(levels, lb, ub)
+            # the most violated inactive row of each prioritized inequality enters its level
+            # (one at a time: rows that move together, such as two capsules of one shaft, are
+            # then often met by the first, and pinning nearly parallel rows to different
+            # values would ask for large rates along their difference)
             more = False
             for tm, a, tg in zip(terms, active, target, strict=True):
                 if a is None:
                     continue
                 assert tm.lower is not None and tm.upper is not None and tg is not None
                 v = tm.J @ sol.qd
-                low, high = v < tm.lower - ACTIVE_TOL, v > tm.upper + ACTIVE_TOL
-                new = ~a & (low | high)
-                if new.any():
-                    tg[new & low], tg[new & high] = tm.lower[new & low], tm.upper[new & high]
-                    a |= new
+                with np.errstate(invalid="ignore"):
+                    viol = np.maximum(tm.lower - v, v - tm.upper)
+                viol = np.where(a | ~np.isfinite(viol), -np.inf, viol)
+                i = int(np.argmax(viol)) if viol.size else 0
+                if viol.size and viol[i] > ACTIVE_TOL:
+                    tg[i] = tm.lower[i] if v[i] < tm.lower[i] else tm.upper[i]
+                    a[i] = True
                     more = True
             if not more:
                 break

@@ -1,0 +1,134 @@
+"""Simulating a :class:`~rcmarm.scene.Scene`: all arms step together, each seeing the others'
+capsules at the same instant; and the safety report of a run (distances recomputed from the
+logged q)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..control.params import ResolvedRatesParams
+from ..control.tasks import TaskContext
+from ..control.tasks.task import EQUALITY, LEVEL_INEQUALITY
+from ..exceptions import SceneError
+from ..geometry.distance import closest_segment_segment
+from .scene import Scene
+
+__all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances"]
+
+F = NDArray[np.float64]
+
+
+@dataclass
+class SceneResult:
+    """A scene run, N samples (the start and one per step).
+
+    Attributes:
+        t: (N,) [s]. q: per arm name, (N, n) configurations. status: per arm, ``converged``
+        (its target reached) or ``max_time``. active: per arm, per safety task (prioritized
+        inequality) name, (N,) bool: its rows entered the solve at that step (the
+        constraint was active; False at the start sample). steps: control steps run.
+    """
+
+    t: F
+    q: dict[str, F]
+    status: dict[str, str]
+    active: dict[str, dict[str, NDArray[np.bool_]]] = field(default_factory=dict)
+    steps: int = 0
+
+
+def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
+                   max_time: float = 5.0, dt: float | None = None) -> SceneResult:
+    """Run all arms of ``scene`` toward their targets (world frame, 4×4 end-effector poses:
+    ``targets[name]``, else the arm's ``target``, else its start pose) until every arm has
+    converged or ``max_time`` [s] passed. At each step every arm's view of the others is
+    refreshed at the current q's, then every arm steps (kinematic: q follows q_des)."""
+    arms = scene.arms
+    targets = dict(targets or {})
+    bad = sorted(set(targets) - {a.name for a in arms})
+    if bad:
+        raise SceneError(f"targets for unknown arms {bad}")
+    X_ref = []
+    for a in arms:
+        T = targets.get(a.name, a.target)
+        if T is None:
+            X = a.robot.pose(a.q0, a.robot.arm.eef_frame)  # type: ignore[union-attr]
+        else:
+            X = a.to_base(np.asarray(T, dtype=float))
+        X_ref.append(a.controller.check_target(a.robot, a.q0, X))
+    step_dt = dt or arms[0].controller.params.dt
+    if not (np.isfinite(max_time) and max_time > 0):
+        raise SceneError(f"max_time must be a positive number of seconds, got {max_time}")
+    n_steps = int(round(max_time / step_dt))
+    Q = [a.q0.copy() for a in arms]
+    for a, q in zip(arms, Q, strict=True):
+        a.controller.reset(a.robot, q)
+    logs = [[q.copy()] for q in Q]
+    ineq = [[t.name for t in a.controller.tasks if t.kind == LEVEL_INEQUALITY] for a in arms]
+    act: list[dict[str, list[bool]]] = [{n: [False] for n in names} for names in ineq]
+    status = {a.name: "max_time" for a in arms}
+    k = 0
+    for k in range(1, n_steps + 1):
+        scene.refresh(Q)
+        steps = [a.controller.step(a.robot, q, X) for a, q, X in zip(arms, Q, X_ref, strict=True)]
+        for i, st in enumerate(steps):
+            Q[i] = st.q
+            logs[i].append(st.q.copy())
+            rep = {r.name: r for r in st.tasks}
+            for n in ineq[i]:
+                act[i][n].append(rep[n].rank > 0)
+        if all(st.status == "converged" for st in steps):
+            for a in arms:
+                status[a.name] = "converged"
+            break
+    t = np.arange(k + 1) * step_dt
+    return SceneResult(t, {a.name: np.array(lg) for a, lg in zip(arms, logs, strict=True)},
+                       status, {a.name: {n: np.array(v) for n, v in ac.items()}
+                                for a, ac in zip(arms, act, strict=True)}, k)
+
+
+def arm_distances(scene: Scene, result: SceneResult) -> dict[tuple[str, str], F]:
+    """The smallest capsule–capsule distance [m] between every two arms at every sample,
+    recomputed from the logged q: ``{(arm a, arm b): (N,)}``."""
+    out = {}
+    arms = scene.arms
+    for i in range(len(arms)):
+        for j in range(i + 1, len(arms)):
+            a, b = arms[i], arms[j]
+            d = []
+            for qa, qb in zip(result.q[a.name], result.q[b.name], strict=True):
+                A1, B1, R1 = a.world_segments(qa)
+                A2, B2, R2 = b.world_segments(qb)
+                p, m = len(R1), len(R2)
+                c1, c2, _, _ = closest_segment_segment(
+                    np.repeat(A1, m, axis=0), np.repeat(B1, m, axis=0), np.tile(A2, (p, 1)),
+                    np.tile(B2, (p, 1)))
+                dd = np.linalg.norm(c1 - c2, axis=1) - np.repeat(R1, m) - np.tile(R2, p)
+                d.append(dd.min())
+            out[(a.name, b.name)] = np.array(d)
+    return out
+
+
+def fixture_distances(robot, Q: ArrayLike, tasks, params: ResolvedRatesParams | None = None,
+                      ) -> dict[str, F]:
+    """Per safety task (a prioritized inequality, or a guidance equality), its smallest row
+    ``d − d_safe`` [m] at every configuration of ``Q`` (N, n) (negative: violated; for a
+    guidance equality, minus the largest offset): what a run's log says about its
+    constraints, recomputed from q."""
+    from ..control.tasks.fixture import DistanceTask
+
+    prm = params or ResolvedRatesParams()
+    out: dict[str, list[float]] = {}
+    Qa = np.asarray(Q, dtype=float)
+    safety = [t for t in tasks if isinstance(t, DistanceTask)]
+    states = {t.name: t.prepare(robot, Qa[0]) for t in safety}
+    for q in Qa:
+        ctx = TaskContext(robot, q, robot.fk(q), prm, states=states)
+        for t in safety:
+            e = t.error(ctx)
+            v = -float(np.max(np.abs(e))) if t.kind == EQUALITY else float(np.min(e, initial=np.inf))
+            out.setdefault(t.name, []).append(v)
+    return {k: np.array(v) for k, v in out.items()}
