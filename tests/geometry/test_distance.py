@@ -31,7 +31,9 @@ def _coal_capsule(a, b, r):
 
 
 def _coal_distance(o1, T1, o2, T2):
-    return coal.distance(o1, T1, o2, T2, coal.DistanceRequest(), coal.DistanceResult())
+    req = coal.DistanceRequest()
+    req.gjk_tolerance = 1e-12  # the default (1e-6) leaves 1e-7 m on near-parallel capsules
+    return coal.distance(o1, T1, o2, T2, req, coal.DistanceResult())
 
 
 def _segments(rng, k=N, scale=0.1):
