@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from ...exceptions import ControlError
 from ...geometry.capsules import Capsule, arm_capsules
 from ...geometry.distance import closest_segment_segment, unit_normal
-from .fixture import DEFAULT_DAMPER_GAIN, DistanceTask, F
+from .fixture import DEFAULT_DAMPER_GAIN, DistanceTask, F, point_jacobian
 from .task import _number
 
 if TYPE_CHECKING:
@@ -98,7 +98,7 @@ class ArmAvoidance(DistanceTask):
         J = np.zeros((d.size, ctx.n))
         near = np.flatnonzero(d - self.d_safe < self.influence)
         for r in near:
-            J[r] = n[r] @ ctx.jacobian(caps[idx[r]].frame, w[r])[:3]
+            J[r] = n[r] @ point_jacobian(ctx, caps[idx[r]].frame, w[r])
         return d, J
 
     def bounds(self, ctx: TaskContext) -> tuple[F, F]:

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from ...robot import Robot
     from .context import TaskContext
 
-__all__ = ["DistanceTask", "CapsuleBodyTask", "PointBodyTask", "DEFAULT_DAMPER_GAIN",
+__all__ = ["point_jacobian", "DistanceTask", "CapsuleBodyTask", "PointBodyTask", "DEFAULT_DAMPER_GAIN",
            "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE"]
 
 #: k of the velocity damper [1/s]: with k = 10/s the arm approaches d_safe with a time
@@ -46,6 +46,17 @@ DEFAULT_D_SAFE = 0.002
 DEFAULT_INFLUENCE = 0.05
 
 F = NDArray[np.float64]
+
+
+def point_jacobian(ctx: TaskContext, frame: int, w: F) -> F:
+    """(3, n) linear Jacobian of the point ``w`` (3,) [m, base frame] fixed to ``frame``:
+    ``J_v(w) = J_v(o) − [w − o]× J_ω`` from the frame's cached Jacobian (one per frame and
+    step, however many witness points)."""
+    J = ctx.jacobian(frame)
+    r = w - ctx.X[frame, :3, 3]
+    Jv, Jw = J[:3], J[3:]
+    return Jv + np.array([r[2] * Jw[1] - r[1] * Jw[2], r[0] * Jw[2] - r[2] * Jw[0],
+                          r[1] * Jw[0] - r[0] * Jw[1]])
 
 
 class DistanceTask(Task):
@@ -146,7 +157,7 @@ class CapsuleBodyTask(DistanceTask):
         A = np.array([c.segment(ctx.X)[0] for c in caps])
         B = np.array([c.segment(ctx.X)[1] for c in caps])
         d, w, nrm = self.segment_distance(A, B)
-        J = np.array([nrm[i] @ ctx.jacobian(c.frame, w[i])[:3] for i, c in enumerate(caps)])
+        J = np.array([nrm[i] @ point_jacobian(ctx, c.frame, w[i]) for i, c in enumerate(caps)])
         return d - np.array([c.radius for c in caps]), J
 
     def _repr_args(self) -> dict[str, object]:

@@ -1,0 +1,195 @@
+"""The safety tasks (issue #12): the cost of a control step, and random crossing reaches.
+
+    python benchmarks/bench_safety.py                    # ~1 min: step costs, 20 + 20 reaches
+    python benchmarks/bench_safety.py --reaches 500      # 500 + 500 reaches (~20 min)
+
+1. Cost of one ``TaskPriority.step`` on the bundled Arm V1.0, at a moving state, in one process
+   (the median of interleaved blocks): the default stack compiled (the anchor) and in numpy,
+   and the default stack in numpy with a forbidden sphere whose damper row is active, and with
+   arm–arm avoidance against 50 capsules of another arm (2 × 50 = 100 capsule pairs, 10 within
+   the influence distance). The safety tasks have no compiled form yet: they run in numpy.
+2. Random reaches whose straight tip path crosses a forbidden sphere or half-space (as
+   ``tests/control/test_safety_reaches.py``): the tip capsule's smallest distance over every
+   logged step (recomputed from q), the worst RCM drift, and how many converged, with and
+   without the fixture (same targets).
+
+Prints markdown tables (docs/safety.md, "Measured").
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+import warnings
+
+import numpy as np
+
+import rcmarm
+from rcmarm.control import TaskPriority
+from rcmarm.control.stack import below_rcm, build_stack
+from rcmarm.control.tasks import ArmAvoidance, ForbiddenHalfspace, ForbiddenSphere
+from rcmarm.geometry import arm_capsules
+from rcmarm.geometry.distance import segment_halfspace, segment_sphere
+from rcmarm.kinematics.so3 import exp_so3
+from rcmarm.sim import simulate
+
+
+class Fixed:
+    """Another arm's capsules, fixed."""
+
+    def __init__(self, A, B, R):
+        self.seg = (A, B, R)
+
+    def segments(self):
+        return self.seg
+
+
+def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
+    robot = rcmarm.load_robot()
+    arm = robot.arm
+    q = robot.home + 0.05
+    X = robot.pose(q, arm.eef_frame).copy()
+    X[:3, 3] += [0.01, -0.008, 0.012]
+    X[:3, :3] = exp_so3([0.1, -0.15, 0.1]) @ X[:3, :3]
+    tip = robot.pose(q, arm.tip_frame)[:3, 3]
+    u = (X[:3, 3] - robot.pose(q, arm.eef_frame)[:3, 3])
+    u /= np.linalg.norm(u)
+    sphere = ForbiddenSphere(tip + 0.012 * u, 0.004)  # in the way, within influence
+    rng = np.random.default_rng(0)
+    A = tip + rng.normal(size=(50, 3)) * 0.05 + [0.0, 0.12, 0.0]
+    A[:10] = tip + [0.0, 0.04, 0.0] + rng.normal(size=(10, 3)) * 0.005  # 10 near ones
+    B = A + rng.normal(size=(50, 3)) * 0.03
+    avoid = ArmAvoidance(Fixed(A, B, np.full(50, 0.01)), d_safe=0.01)
+    base = build_stack().tasks
+    ctrls = {
+        "default stack, compiled (anchor)": TaskPriority(),
+        "default stack, numpy": TaskPriority(backend="reference"),
+        "default + forbidden sphere (active), numpy": TaskPriority(below_rcm(base, [sphere])),
+        "default + sphere + arm avoidance (100 pairs), numpy":
+            TaskPriority(below_rcm(base, [avoid, sphere])),
+    }
+    times: dict[str, list[float]] = {k: [] for k in ctrls}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for c in ctrls.values():
+            c.reset(robot, q)
+            c.step(robot, q, X)
+        for _ in range(blocks):
+            for name, c in ctrls.items():
+                one = []
+                for _ in range(calls):
+                    c.reset(robot, q)
+                    t0 = time.perf_counter()
+                    c.step(robot, q, X)
+                    one.append(time.perf_counter() - t0)
+                times[name].append(statistics.median(one))
+    return [(k, 1e6 * statistics.median(v)) for k, v in times.items()]
+
+
+def _reach(robot, rng):
+    arm = robot.arm
+    sp = list(arm.spherical)
+    span = np.minimum(np.where(np.isfinite(robot.upper - robot.lower), robot.upper - robot.lower,
+                               2 * np.pi), 2 * np.pi)
+    while True:
+        q1 = robot.home.copy()
+        q1[sp] += rng.uniform(-0.1, 0.1, len(sp)) * span[sp]
+        q1 = np.clip(q1, robot.lower, robot.upper)
+        p0 = robot.pose(robot.home, arm.tip_frame)[:3, 3]
+        p1 = robot.pose(q1, arm.tip_frame)[:3, 3]
+        if np.linalg.norm(p1 - p0) >= 0.02:
+            return q1, robot.pose(q1, arm.eef_frame), p0, p1
+
+
+def reaches(kind: str, count: int, seed: int) -> dict:
+    robot = rcmarm.load_robot()
+    cap = {c.name: c for c in arm_capsules(robot)}["tip"]
+    rng = np.random.default_rng(seed)
+
+    def dist(Q, task):
+        out = []
+        for q in Q:
+            a, b = cap.segment(robot.fk(q))
+            if kind == "sphere":
+                d = segment_sphere(a, b, task.center, task.radius)[0]
+            else:
+                d = segment_halfspace(a, b, task.point, task.normal)[0]
+            out.append(float(d) - cap.radius)
+        return np.array(out)
+
+    st = {"runs": 0, "entered": 0, "min_d": np.inf, "drift": 0.0, "converged": 0,
+          "reachable": 0, "free_converged": 0, "free_entered": 0, "steps": []}
+    q0 = robot.home.copy()
+    while st["runs"] < count:
+        q1, X1, p0, p1 = _reach(robot, rng)
+        u = (p1 - p0) / np.linalg.norm(p1 - p0)
+        if kind == "sphere":
+            R = 0.25 * np.linalg.norm(p1 - p0) - 0.008
+            if R < 0.002:
+                continue
+            task = ForbiddenSphere(0.5 * (p0 + p1) + rng.normal(size=3) * 1e-3, R)
+        else:
+            n = -u + 0.3 * rng.normal(size=3)
+            task = ForbiddenHalfspace(p0 + 0.3 * (p1 - p0), n / np.linalg.norm(n))
+        d01 = dist([q0, q1], task)
+        if d01[0] < 0.004 or (kind == "sphere" and d01[1] < 0.004):
+            continue
+        st["runs"] += 1
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res = simulate(robot, q0, X1, controller=TaskPriority(below_rcm(build_stack().tasks,
+                                                                            [task])),
+                           max_time=6.0)
+            free = simulate(robot, q0, X1, controller=TaskPriority(), max_time=6.0)
+        d = dist(res.q, task)
+        st["entered"] += bool(d.min() < 0)
+        st["min_d"] = min(st["min_d"], float(d.min()))
+        st["drift"] = max(st["drift"], res.rcm_drift)
+        st["free_entered"] += bool(dist(free.q, task).min() < 0)
+        if d01[1] > task.d_safe:
+            st["reachable"] += 1
+            st["converged"] += res.status == "converged"
+            st["free_converged"] += free.status == "converged"
+            st["steps"].append(res.steps)
+        st["free_drift"] = max(st.get("free_drift", 0.0), free.rcm_drift)
+    return st
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reaches", type=int, default=20, help="reaches per region (default 20)")
+    ap.add_argument("--blocks", type=int, default=15)
+    ap.add_argument("--calls", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--skip-costs", action="store_true")
+    a = ap.parse_args()
+    print(f"rcmarm {rcmarm.__version__}, numpy {np.__version__}, {platform.machine()}, "
+          f"{platform.python_version()}\n")
+    if not a.skip_costs:
+        rows = step_costs(a.blocks, a.calls)
+        anchor = rows[0][1]
+        print("| step (TaskPriority.step, Arm V1.0) | µs (median) | × compiled default |")
+        print("|---|---|---|")
+        for name, us in rows:
+            print(f"| {name} | {us:.0f} | {us / anchor:.0f} |")
+        print()
+    if a.reaches:
+        print("| region | reaches | tip entered | smallest d − 0 [mm] (d_safe 2 mm) | worst RCM "
+              "drift [µm] (without fixture) | converged (target outside) | median steps | "
+              "without the fixture: entered / converged |")
+        print("|---|---|---|---|---|---|---|---|")
+        for k, kind in enumerate(("sphere", "halfspace")):
+            t0 = time.perf_counter()
+            st = reaches(kind, a.reaches, a.seed + k)
+            print(f"| {kind} | {st['runs']} | {st['entered']} | {1e3 * st['min_d']:.4f} | "
+                  f"{1e6 * st['drift']:.2f} ({1e6 * st['free_drift']:.2f}) | "
+                  f"{st['converged']}/{st['reachable']} | "
+                  f"{int(np.median(st['steps'])) if st['steps'] else 0} | "
+                  f"{st['free_entered']} / {st['free_converged']}/{st['reachable']} |"
+                  f"  <!-- {time.perf_counter() - t0:.0f} s -->", flush=True)
+
+
+if __name__ == "__main__":
+    main()
