@@ -313,6 +313,27 @@ class _Progress:
 
 
 @command("simulate")
+def _simulate_scene(args: argparse.Namespace) -> int:
+    """``rcmarm simulate --scene FILE``: every arm of the scene toward its target."""
+    from .scene import load_scene, save_scene_run, simulate_scene
+
+    if args.model is not None:
+        raise UsageError("rcmarm simulate: --scene names its arms' models; give no MODEL")
+    scene = load_scene(args.scene, backend=args.backend)
+    result = simulate_scene(scene, max_time=args.max_time)
+    summary = save_scene_run(scene, result, args.out, plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    for name, st in result.status.items():
+        print(f"{name}: {st}")
+    for k, v in summary["min_margin"].items():
+        print(f"  {k}: smallest margin to d_safe {1e3 * v:.3f} mm")
+    for f in summary["files"]:
+        print(f"  wrote {f}")
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -325,6 +346,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from .viz import plot_run
     if args.animate:
         from .viz import animate_run
+    if args.scene is not None:
+        return _simulate_scene(args)
     if (args.target is None) == (args.offset is None):
         raise UsageError("rcmarm simulate: give exactly one of --target or --offset")
     robot = _load(args)
@@ -503,6 +526,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--offset", nargs="+", type=float, metavar="V",
                    help="DX DY DZ [DR DP DY]: target relative to the start pose (translation "
                         "in the base frame; rotation about base axes)")
+    g.add_argument("--scene", metavar="FILE",
+                   help="a scene TOML (several arms, their targets and fixtures, arm-arm "
+                        "avoidance; docs/safety.md): simulate all its arms together")
     p.add_argument("--mode", default="spherical",
                    choices=["spherical", "cartesian5", "cartesian6", "full"],
                    help="control mode (default: spherical)")

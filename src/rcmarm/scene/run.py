@@ -4,8 +4,11 @@ logged q)."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -17,7 +20,8 @@ from ..exceptions import SceneError
 from ..geometry.distance import closest_segment_segment
 from .scene import Scene
 
-__all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances"]
+__all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances",
+           "scene_margins", "save_scene_run"]
 
 F = NDArray[np.float64]
 
@@ -71,7 +75,8 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
     act: list[dict[str, list[bool]]] = [{n: [False] for n in names} for names in ineq]
     status = {a.name: "max_time" for a in arms}
     k = 0
-    for k in range(1, n_steps + 1):
+    while k < n_steps:
+        k += 1
         scene.refresh(Q)
         steps = [a.controller.step(a.robot, q, X) for a, q, X in zip(arms, Q, X_ref, strict=True)]
         for i, st in enumerate(steps):
@@ -84,7 +89,7 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
             for a in arms:
                 status[a.name] = "converged"
             break
-    t = np.arange(k + 1) * step_dt
+    t = np.arange(k + 1, dtype=float) * step_dt
     return SceneResult(t, {a.name: np.array(lg) for a, lg in zip(arms, logs, strict=True)},
                        status, {a.name: {n: np.array(v) for n, v in ac.items()}
                                 for a, ac in zip(arms, act, strict=True)}, k)
@@ -129,6 +134,76 @@ def fixture_distances(robot, Q: ArrayLike, tasks, params: ResolvedRatesParams | 
         ctx = TaskContext(robot, q, robot.fk(q), prm, states=states)
         for t in safety:
             e = t.error(ctx)
-            v = -float(np.max(np.abs(e))) if t.kind == EQUALITY else float(np.min(e, initial=np.inf))
+            v = (-float(np.max(np.abs(e))) if t.kind == EQUALITY
+                 else float(np.min(e, initial=np.inf)))
             out.setdefault(t.name, []).append(v)
     return {k: np.array(v) for k, v in out.items()}
+
+
+def scene_margins(scene: Scene, result: SceneResult) -> dict[str, F]:
+    """Every constraint's margin ``d − d_safe`` [m] over the run, recomputed from the logged q:
+    ``arms A–B`` for each two arms (d_safe of the scene's avoidance), and ``<arm>: <task>``
+    for each fixture of each arm."""
+    out: dict[str, F] = {}
+    d_safe = (scene.avoidance or {}).get("d_safe", 0.0)
+    for (a, b), d in arm_distances(scene, result).items():
+        out[f"arms {a}-{b}"] = d - d_safe
+    for arm in scene.arms:
+        tasks = [t for t in arm.controller.tasks if t.type_name != "arm_avoidance"]
+        for name, m in fixture_distances(arm.robot, result.q[arm.name], tasks,
+                                         arm.controller.params).items():
+            out[f"{arm.name}: {name}"] = m
+    return out
+
+
+def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike,
+                   plots: bool = True) -> dict:
+    """Write a scene run to ``out_dir``: ``scene_run.npz`` (``t``, ``q_<arm>``, the margins
+    ``margin_<k>``), ``summary.json`` (per arm its status, per constraint its smallest margin
+    [m] and the share of steps it was active) and, with ``plots``, ``safety.png``. Each file is
+    written whole or not at all. Returns the summary."""
+    import io
+    import json
+
+    from ..sim.log import atomic_write
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SceneError(f"cannot create folder {out}: {e}") from None
+    margins = scene_margins(scene, result)
+    active: dict[str, NDArray[np.bool_]] = {}
+    for arm in scene.arms:
+        for name, a in result.active.get(arm.name, {}).items():
+            key = f"arms {arm.name}" if name == "arm_avoidance" else f"{arm.name}: {name}"
+            active[key] = a
+    summary = {
+        "steps": result.steps, "time": float(result.t[-1]),
+        "status": result.status,
+        "min_margin": {k: float(v.min()) for k, v in margins.items()},
+        "active_share": {k: float(np.mean(v)) for k, v in active.items()},
+        "avoidance": scene.avoidance,
+    }
+    buf = io.BytesIO()
+    arrays: dict[str, Any] = {"t": result.t} | {f"q_{k}": v for k, v in result.q.items()} | {
+        f"margin_{i}": v for i, v in enumerate(margins.values())}
+    np.savez(buf, **arrays)
+    atomic_write(out / "scene_run.npz", buf.getvalue())
+    files = [str((out / "scene_run.npz").resolve())]
+    if plots:
+        from ..viz.safety import plot_safety
+
+        # an arm pair's activity: either arm's avoidance task active
+        pair_active = {}
+        for k in margins:
+            if k.startswith("arms "):
+                x, y = k[5:].split("-", 1)
+                pair_active[k] = active.get(f"arms {x}", False) | active.get(f"arms {y}", False)
+            elif k in active:
+                pair_active[k] = active[k]
+        files.append(str(plot_safety(result.t, margins, out / "safety.png", pair_active,
+                                     title="scene: margins to d_safe").resolve()))
+    summary["files"] = files + [str((out / "summary.json").resolve())]
+    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
+    return summary

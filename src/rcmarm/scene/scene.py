@@ -328,12 +328,12 @@ def load_scene(path: str | os.PathLike, backend: str = "auto") -> Scene:
     if bad:
         raise SceneError(f"{p}: [avoidance]: unknown keys {bad} (valid: "
                          f"{', '.join(sorted(_AVOID_KEYS))})")
-    avoid = {"d_safe": 0.01, "gain": 10.0, "influence": 0.05, "level": None, "share": None,
-             "enabled": True} | avoid_raw
-    for k in ("d_safe", "gain", "influence"):
-        v = avoid[k]
+    avoid: dict[str, Any] = {"d_safe": 0.01, "gain": 10.0, "influence": 0.05, "level": None,
+                             "share": None, "enabled": True} | avoid_raw
+    for key in ("d_safe", "gain", "influence"):
+        v = avoid[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise SceneError(f"{p}: [avoidance] {k} must be a finite number, got {v!r}")
+            raise SceneError(f"{p}: [avoidance] {key} must be a finite number, got {v!r}")
     try:
         return Scene._build(raw, fixtures, avoid, None, backend)
     except SceneError as e:

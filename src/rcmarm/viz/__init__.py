@@ -26,11 +26,14 @@ if TYPE_CHECKING:
     from .meshes import MeshError as MeshError
     from .meshes import link_geometry as link_geometry
     from .meshes import load_stl as load_stl
+    from .safety import plot_safety as plot_safety
+    from .safety import safety_figure as safety_figure
 
 _LAZY = {
     "animate_run": "animation", "draw_arm": "figures", "draw_frame": "figures",
     "figure_home": "figures", "plot_run": "figures", "run_figures": "figures",
     "MeshError": "meshes", "link_geometry": "meshes", "load_stl": "meshes",
+    "plot_safety": "safety", "safety_figure": "safety",
 }
 __all__ = sorted(_LAZY)
 

@@ -34,8 +34,8 @@ if TYPE_CHECKING:
     from ...robot import Robot
     from .context import TaskContext
 
-__all__ = ["point_jacobian", "DistanceTask", "CapsuleBodyTask", "PointBodyTask", "DEFAULT_DAMPER_GAIN",
-           "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE"]
+__all__ = ["point_jacobian", "DistanceTask", "CapsuleBodyTask", "PointBodyTask",
+           "DEFAULT_DAMPER_GAIN", "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE"]
 
 #: k of the velocity damper [1/s]: with k = 10/s the arm approaches d_safe with a time
 #: constant of 0.1 s (the distance may shrink at 5 cm/s = v_max at 5 mm from d_safe).

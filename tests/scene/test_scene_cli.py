@@ -1,0 +1,65 @@
+"""``rcmarm simulate --scene``, the safety figure, and the compiled backend's refusal."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rcmarm
+from rcmarm.cli import main
+from rcmarm.control import TaskPriority
+from rcmarm.control.stack import below_rcm, build_stack
+from rcmarm.control.tasks import ForbiddenSphere
+from rcmarm.exceptions import NotCompilable
+
+EXAMPLE = Path(__file__).parents[2] / "examples" / "two_arms_scene.toml"
+
+
+def test_simulate_scene_writes_the_run(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["simulate", "--scene", str(EXAMPLE), "--max-time", "0.7", "--out", str(out),
+               "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary["status"]) == {"v1", "psm"}
+    assert summary["min_margin"]["arms v1-psm"] >= -1e-6  # never closer than d_safe
+    assert summary["active_share"]["arms v1"] > 0  # the crossing targets made it act
+    for name in ("scene_run.npz", "safety.png", "summary.json"):
+        assert (out / name).stat().st_size > 0
+    with np.load(out / "scene_run.npz") as z:
+        assert z["q_v1"].shape[1] == 11 and z["q_psm"].shape[1] == 7
+        assert z["t"].shape[0] == z["q_v1"].shape[0]
+    assert not list(out.glob("*.tmp*"))  # written whole: no temporary file left
+
+
+@pytest.mark.parametrize("argv, what", [
+    (["simulate", "--scene", "nope.toml"], "scene"),
+    (["simulate", "arm_v1", "--scene", str(EXAMPLE)], "give no MODEL"),
+    (["simulate", "--scene", str(EXAMPLE), "--target", "0", "0", "0"], "not allowed"),
+])
+def test_simulate_scene_bad_input_is_one_line(argv, what, capsys, tmp_path):
+    assert main(argv + ["--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert what in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_safety_figure_writes_a_png(tmp_path):
+    from rcmarm.viz.safety import plot_safety, sphere_path_figure
+
+    t = np.linspace(0, 1, 50)
+    p = plot_safety(t, {"a": 0.01 - 0.01 * t}, tmp_path / "s.png", {"a": t > 0.5})
+    assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    fig = sphere_path_figure({"tip": np.c_[t, t, t] * 0.01}, [0.005, 0.005, 0.0], 0.002)
+    assert len(fig.axes) == 1
+
+
+def test_fast_backend_names_the_safety_task():
+    robot = rcmarm.load_robot()
+    ctrl = TaskPriority(below_rcm(build_stack().tasks, [ForbiddenSphere([1, 0, 0], 0.01)]),
+                        backend="fast")
+    X = robot.pose(robot.home, robot.arm.eef_frame)
+    with pytest.raises(NotCompilable, match="forbidden_sphere"):
+        ctrl.step(robot, robot.home, X)
