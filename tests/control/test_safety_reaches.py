@@ -23,10 +23,16 @@ from tests.geometry.test_distance import _coal_capsule, _coal_distance  # noqa: 
 COUNT = 500 if os.environ.get("RCMARM_SLOW") else 10
 
 
+def _tip_frame(robot):
+    arm = robot.arm
+    return arm.eef_frame if arm.tip_frame is None else arm.tip_frame
+
+
 def _reach(robot, rng):
     """(q0, target pose, tip start, tip end): home and the pose of home with the spherical
     joints moved by up to ±10 % of their ranges, the tip moving at least 2 cm."""
     arm = robot.arm
+    tipf = _tip_frame(robot)
     sp = list(arm.spherical)
     span = np.minimum(np.where(np.isfinite(robot.upper - robot.lower), robot.upper - robot.lower,
                                2 * np.pi), 2 * np.pi)
@@ -34,8 +40,8 @@ def _reach(robot, rng):
         q1 = robot.home.copy()
         q1[sp] += rng.uniform(-0.1, 0.1, len(sp)) * span[sp]
         q1 = np.clip(q1, robot.lower, robot.upper)
-        p0 = robot.pose(robot.home, arm.tip_frame)[:3, 3]
-        p1 = robot.pose(q1, arm.tip_frame)[:3, 3]
+        p0 = robot.pose(robot.home, tipf)[:3, 3]
+        p1 = robot.pose(q1, tipf)[:3, 3]
         if np.linalg.norm(p1 - p0) >= 0.02:
             return robot.home.copy(), q1, robot.pose(q1, arm.eef_frame), p0, p1
 
@@ -50,13 +56,15 @@ def _tip_distances(robot, Q, shape, T):
     return np.array(out)
 
 
-@pytest.mark.parametrize("kind", ["sphere", "halfspace"])
-def test_crossing_reaches_never_enter(kind):
-    robot = rcmarm.load_robot()
+@pytest.mark.parametrize("kind, model, count", [
+    ("sphere", None, COUNT), ("halfspace", None, COUNT),
+    ("sphere", "dvrk_psm_si", 2), ("halfspace", "dvrk_ecm_classic", 2)])
+def test_crossing_reaches_never_enter(kind, model, count):
+    robot = rcmarm.load_robot(model)
     rng = np.random.default_rng({"sphere": 11, "halfspace": 12}[kind])
     done = converged = 0
     worst_drift = 0.0
-    while done < COUNT:
+    while done < count:
         q0, q1, X1, p0, p1 = _reach(robot, rng)
         u = (p1 - p0) / np.linalg.norm(p1 - p0)
         mid = 0.5 * (p0 + p1) + rng.normal(size=3) * 1e-3
@@ -82,7 +90,11 @@ def test_crossing_reaches_never_enter(kind):
         d = _tip_distances(robot, res.q, shape, T)
         assert d.min() >= 0.0, (kind, done, d.min())  # never enters
         assert d.min() >= task.d_safe - 1e-5  # and keeps d_safe up to second-order terms
-        worst_drift = max(worst_drift, res.rcm_drift)
+        # a mechanical RCM (no Cartesian joints) does not move; on Arm V1.0 the controller holds
+        # it. (The dVRK models' instrument lines pass up to 0.7 mm from their RCM frames at
+        # some q, without any fixture: the line's distance is not the measure there.)
+        worst_drift = max(worst_drift, res.rcm_drift if robot.arm.cartesian
+                          else res.rcm_frame_drift)
         # the target outside the region is reached (a half-space target beyond the plane is not)
         reachable = kind == "sphere" or d0[1] > task.d_safe
         if reachable:
@@ -92,7 +104,7 @@ def test_crossing_reaches_never_enter(kind):
     # the default stack's own second-order drift (docs/control.md: up to 7 µm without any
     # fixture); the fixture adds none of its own (docs/safety.md)
     assert worst_drift <= 1e-5
-    assert converged >= 0.9 * COUNT
+    assert converged >= 0.9 * count
 
 
 def test_guidance_line_holds_the_tip_while_the_pose_moves_along_it():

@@ -223,3 +223,33 @@ def test_damper_bound_holds_at_full_speed_in_one_step():
     assert d[0] - fx.d_safe == pytest.approx(0.003, abs=1e-9)
     rep = {r.name: r for r in st.tasks}
     assert rep["forbidden_halfspace"].residual < 1e-12 and rep["forbidden_halfspace"].rank == 1
+
+
+def test_gradient_algorithm_refuses_safety_tasks():
+    with pytest.raises(ControlError, match="no priority"):
+        TaskPriority(below_rcm(build_stack().tasks, [ForbiddenSphere([1, 0, 0], 0.01)]),
+                     algorithm="gradient")
+
+
+@pytest.mark.parametrize("algorithm", ["sns", "hqp", "robust", "nullspace"])
+def test_every_algorithm_keeps_the_damper_bound(algorithm):
+    """The activation works with every priority algorithm: ḋ ≥ −k(d − d_safe) in the step,
+    and the RCM task above is not disturbed."""
+    robot = rcmarm.load_robot()
+    arm = robot.arm
+    q = robot.home + 0.02
+    X = robot.fk(q)
+    tip = X[arm.tip_frame, :3, 3]
+    target = X[arm.eef_frame].copy()
+    target[:3, 3] += [0.01, 0.0, -0.05]
+    fx = ForbiddenSphere(tip + [0.0, 0.0, -0.012], 0.004)
+    ctrl = TaskPriority(below_rcm(build_stack().tasks, [fx]), algorithm=algorithm)
+    st = ctrl.step(robot, q, target)
+    ctx = _ctx(robot, q)
+    _, J = fx.distances(ctx)
+    lower = fx.bounds(ctx)[0]
+    assert J[0] @ st.qd >= lower[0] - 1e-9
+    free = TaskPriority(algorithm=algorithm).step(robot, q, target)
+    assert J[0] @ free.qd < lower[0] - 1e-4  # without the fixture the bound would be crossed
+    rcm = {r.name: r for r in st.tasks}["rcm"]
+    assert rcm.residual < 1e-9

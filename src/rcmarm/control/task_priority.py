@@ -148,6 +148,11 @@ class TaskPriority(Controller):
             tasks.append(JointLimits())
         self.tasks = tuple(tasks)
         self.solver = self._make_solver(algorithm, dict(options or {}))
+        safety = [t.name for t in tasks if t.kind == LEVEL_INEQUALITY]
+        if safety and self.solver.name == "gradient":
+            raise ControlError(f"the gradient algorithm stacks all tasks with no priority, so it "
+                               f"cannot hold the prioritized inequalities {safety}; use sns, "
+                               "hqp, robust or nullspace")
 
     def _make_solver(self, algorithm: str | PrioritySolver, options: dict) -> PrioritySolver:
         if isinstance(algorithm, PrioritySolver):
