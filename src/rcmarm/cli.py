@@ -312,7 +312,6 @@ class _Progress:
                 print(file=sys.stderr)
 
 
-@command("simulate")
 def _simulate_scene(args: argparse.Namespace) -> int:
     """``rcmarm simulate --scene FILE``: every arm of the scene toward its target."""
     from .scene import load_scene, save_scene_run, simulate_scene
@@ -334,6 +333,7 @@ def _simulate_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+@command("simulate")
 def cmd_simulate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -368,6 +368,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     files = [summary["log"], str((out / "summary.json").resolve())]
     if not args.no_plots:
         files += [str(p.resolve()) for p in plot_run(result, robot, out).values()]
+        from .viz.safety import plot_run_safety  # the safety tasks' margins (docs/safety.md)
+
+        if (sp := plot_run_safety(result, robot, ctrl, out)) is not None:
+            files.append(str(sp.resolve()))
     if args.animate:
         files.append(str(animate_run(result, robot, out / "animation.gif").resolve()))
     summary["files"] = files

@@ -63,3 +63,25 @@ def test_fast_backend_names_the_safety_task():
     X = robot.pose(robot.home, robot.arm.eef_frame)
     with pytest.raises(NotCompilable, match="forbidden_sphere"):
         ctrl.step(robot, robot.home, X)
+
+
+def test_simulate_with_a_safety_stack_plots_its_margins(tmp_path, capsys):
+    """A stack file with a half-space 2 cm below the tip, the target 3 cm below: the run
+    stops at the plane (no progress), and safety.png shows the margin."""
+    robot = rcmarm.load_robot()
+    z = float(robot.pose(robot.home, "tip")[2, 3]) - 0.02
+    stack = tmp_path / "stack.toml"
+    stack.write_text(f"""tasks = [{{ type = "rcm" }},
+  {{ type = "forbidden_halfspace", point = [0.0, 0.0, {z}], normal = [0.0, 0.0, 1.0] }},
+  {{ type = "pose" }}, {{ type = "limit_avoidance" }}, {{ type = "joint_limits" }}]
+""")
+    out = tmp_path / "run"
+    rc = main(["simulate", "--mode", "full", "--stack", str(stack), "--offset", "0.01", "0",
+               "-0.03", "--out", str(out), "--max-time", "2.5"])
+    assert rc == 0
+    assert (out / "safety.png").stat().st_size > 0
+    with np.load(out / "run.npz") as r:
+        Q = r["q"]
+    tip_z = robot.fk_batch(Q, "tip")[:, 2, 3]
+    assert tip_z.min() >= z + 0.004 + 0.002 - 1e-6  # the tip capsule's radius and d_safe
+    assert "no progress" in capsys.readouterr().out

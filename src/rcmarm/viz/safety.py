@@ -20,7 +20,7 @@ from .._optional import require
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["safety_figure", "plot_safety", "sphere_path_figure"]
+__all__ = ["safety_figure", "plot_safety", "plot_run_safety", "sphere_path_figure"]
 
 
 def safety_figure(t: ArrayLike, margins: Mapping[str, ArrayLike],
@@ -93,3 +93,20 @@ def sphere_path_figure(paths: Mapping[str, NDArray[np.float64]], center: ArrayLi
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(title, fontsize=11)
     return fig
+
+
+def plot_run_safety(result: object, robot: object, controller: object,
+                    out_dir: str | os.PathLike) -> Path | None:
+    """``<out_dir>/safety.png``: the margins of a single-arm run's safety tasks (recomputed
+    from its logged q), or None when the controller has none."""
+    from ..control.tasks.fixture import DistanceTask
+    from ..scene.run import fixture_distances
+
+    tasks = [t for t in getattr(controller, "tasks", ()) if isinstance(t, DistanceTask)]
+    if not tasks:
+        return None
+    q = result.q  # type: ignore[attr-defined]
+    margins = fixture_distances(robot, q, tasks,
+                                getattr(controller, "params", None))
+    return plot_safety(result.t, margins, Path(out_dir) / "safety.png",  # type: ignore[attr-defined]
+                       title="safety tasks: margin to d_safe")
