@@ -339,7 +339,13 @@ def test_compiled_forms_and_the_type_table():
     assert set(_core.TASK_TYPES) >= {"rcm", "pose", "position", "orientation", "posture",
                                      "limit_avoidance", "manipulability", "joint_limits"}
     assert sorted(_core.TASK_TYPES.values()) == list(range(len(_core.TASK_TYPES)))
+    # the safety tasks (docs/safety.md) have no compiled form yet: exactly those
+    uncompiled = {n for n, cls in rcmarm.control.tasks.TASKS.items() if not hasattr(cls, "compile")}
+    assert uncompiled == {n for n, cls in rcmarm.control.tasks.TASKS.items()
+                          if cls.kind == "level_inequality" or n.startswith("guidance_")}
     for cls in rcmarm.control.tasks.TASKS.values():
+        if cls.type_name in uncompiled:
+            continue
         name, floats, ints = cls().compile(robot)
         assert name in _core.TASK_TYPES, cls
         assert all(isinstance(x, float) for x in floats) and all(isinstance(i, int) for i in ints)

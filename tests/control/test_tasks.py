@@ -228,7 +228,11 @@ def test_joint_limits_reject_bad_parameters(kwargs):
 # ---------------------------------------------------------------- registry and parsing
 def test_registry_has_one_class_per_name():
     assert set(TASKS) == {"pose", "position", "orientation", "rcm", "rcm_pose", "joint_limits",
-                          "posture", "manipulability", "limit_avoidance"}
+                          "posture", "manipulability", "limit_avoidance",
+                          # the safety tasks (docs/safety.md)
+                          "forbidden_halfspace", "forbidden_sphere", "forbidden_capsule",
+                          "forbidden_convex", "guidance_line", "guidance_plane", "guidance_cone",
+                          "workspace_box", "workspace_ellipsoid", "arm_avoidance"}
     for name, cls in TASKS.items():
         assert cls.type_name == name
     assert len({cls.__module__ for cls in TASKS.values()}) == len(TASKS)  # one file each

@@ -119,7 +119,7 @@ half_extents = [0.1, 0.1, 0.1]
     # distances from the logged q: the box holds the start (inside: positive)
     res = simulate_scene(scene, max_time=0.01)
     fd = fixture_distances(right.robot, res.q["right"], right.controller.tasks)
-    assert set(fd) == {"arm_avoidance", "workspace_box"} and fd["workspace_box"][0] > 0
+    assert set(fd) == {"workspace_box"} and fd["workspace_box"][0] > 0
 
 
 @pytest.mark.parametrize("text, what", [

@@ -122,13 +122,15 @@ def fixture_distances(robot, Q: ArrayLike, tasks, params: ResolvedRatesParams | 
     """Per safety task (a prioritized inequality, or a guidance equality), its smallest row
     ``d − d_safe`` [m] at every configuration of ``Q`` (N, n) (negative: violated; for a
     guidance equality, minus the largest offset): what a run's log says about its
-    constraints, recomputed from q."""
+    constraints, recomputed from q. The arm–arm task is left out (see :func:`arm_distances`)."""
     from ..control.tasks.fixture import DistanceTask
 
     prm = params or ResolvedRatesParams()
     out: dict[str, list[float]] = {}
     Qa = np.asarray(Q, dtype=float)
-    safety = [t for t in tasks if isinstance(t, DistanceTask)]
+    # the arm-arm task reads the other arms *now*: its distances over a log are
+    # arm_distances's, from every arm's logged q
+    safety = [t for t in tasks if isinstance(t, DistanceTask) and t.type_name != "arm_avoidance"]
     states = {t.name: t.prepare(robot, Qa[0]) for t in safety}
     for q in Qa:
         ctx = TaskContext(robot, q, robot.fk(q), prm, states=states)
@@ -149,8 +151,7 @@ def scene_margins(scene: Scene, result: SceneResult) -> dict[str, F]:
     for (a, b), d in arm_distances(scene, result).items():
         out[f"arms {a}-{b}"] = d - d_safe
     for arm in scene.arms:
-        tasks = [t for t in arm.controller.tasks if t.type_name != "arm_avoidance"]
-        for name, m in fixture_distances(arm.robot, result.q[arm.name], tasks,
+        for name, m in fixture_distances(arm.robot, result.q[arm.name], arm.controller.tasks,
                                          arm.controller.params).items():
             out[f"{arm.name}: {name}"] = m
     return out
