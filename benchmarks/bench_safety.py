@@ -1,7 +1,8 @@
 """The safety tasks (issue #12): the cost of a control step, and random crossing reaches.
 
     python benchmarks/bench_safety.py                    # ~1 min: step costs, 20 + 20 reaches
-    python benchmarks/bench_safety.py --reaches 500      # 500 + 500 reaches (~20 min)
+    python benchmarks/bench_safety.py --reaches 500      # 500 + 500 reaches (~30 min)
+    python benchmarks/bench_safety.py --reaches 100 --rcm-gain 100 --skip-costs
 
 1. Cost of one ``TaskPriority.step`` on the bundled Arm V1.0, at a moving state, in one process
    (the median of interleaved blocks): the default stack compiled (the anchor) and in numpy,
@@ -103,7 +104,7 @@ def _reach(robot, rng):
             return q1, robot.pose(q1, arm.eef_frame), p0, p1
 
 
-def reaches(kind: str, count: int, seed: int) -> dict:
+def reaches(kind: str, count: int, seed: int, rcm_gain: float = 10.0) -> dict:
     robot = rcmarm.load_robot()
     cap = {c.name: c for c in arm_capsules(robot)}["tip"]
     rng = np.random.default_rng(seed)
@@ -139,10 +140,10 @@ def reaches(kind: str, count: int, seed: int) -> dict:
         st["runs"] += 1
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = simulate(robot, q0, X1, controller=TaskPriority(below_rcm(build_stack().tasks,
-                                                                            [task])),
+            stack = build_stack(f"rcm:gain={rcm_gain},pose,limit_avoidance,joint_limits").tasks
+            res = simulate(robot, q0, X1, controller=TaskPriority(below_rcm(stack, [task])),
                            max_time=6.0)
-            free = simulate(robot, q0, X1, controller=TaskPriority(), max_time=6.0)
+            free = simulate(robot, q0, X1, controller=TaskPriority(stack), max_time=6.0)
         d = dist(res.q, task)
         st["entered"] += bool(d.min() < 0)
         st["min_d"] = min(st["min_d"], float(d.min()))
@@ -164,6 +165,8 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-costs", action="store_true")
+    ap.add_argument("--rcm-gain", type=float, default=10.0,
+                    help="gain of the RCM task [1/s] (default 10, the default stack's)")
     a = ap.parse_args()
     print(f"rcmarm {rcmarm.__version__}, numpy {np.__version__}, {platform.machine()}, "
           f"{platform.python_version()}\n")
@@ -182,7 +185,7 @@ def main() -> None:
         print("|---|---|---|---|---|---|---|---|")
         for k, kind in enumerate(("sphere", "halfspace")):
             t0 = time.perf_counter()
-            st = reaches(kind, a.reaches, a.seed + k)
+            st = reaches(kind, a.reaches, a.seed + k, a.rcm_gain)
             print(f"| {kind} | {st['runs']} | {st['entered']} | {1e3 * st['min_d']:.4f} | "
                   f"{1e6 * st['drift']:.2f} ({1e6 * st['free_drift']:.2f}) | "
                   f"{st['converged']}/{st['reachable']} | "

@@ -1,7 +1,8 @@
 """Random reaches whose straight tip path crosses a forbidden sphere or half-space: the tip
 capsule never enters (distance recomputed from the logged q with coal, an independent GJK),
-the RCM is held, and the reach converges (issue #12's "done when"). 10 + 10 reaches by
-default (about 20 s, the numpy step); ``RCMARM_SLOW=1`` runs 500 + 500."""
+the RCM is held within 1 µm (with the RCM task's gain at 100/s), and the reach converges
+(issue #12's "done when"). 10 + 10 reaches on Arm V1.0 and 2 + 2 on the PSM Si and ECM by
+default (about 60 s, the numpy step); ``RCMARM_SLOW=1`` runs 500 + 500 on Arm V1.0."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ coal = pytest.importorskip("coal")
 from tests.geometry.test_distance import _coal_capsule, _coal_distance  # noqa: E402
 
 COUNT = 500 if os.environ.get("RCMARM_SLOW") else 10
+STACK = "rcm:gain=100,pose,limit_avoidance,joint_limits"
 
 
 def _tip_frame(robot):
@@ -85,7 +87,9 @@ def test_crossing_reaches_never_enter(kind, model, count):
         if kind == "halfspace" and d0[0] < 0.004:
             continue
         done += 1
-        ctrl = TaskPriority(below_rcm(build_stack().tasks, [task]))
+        # the RCM pull-back at 100/s (k dt = 0.1) instead of 10/s: the second-order drift of
+        # the integration is then 0.3 µm, not 3 µm (docs/safety.md)
+        ctrl = TaskPriority(below_rcm(build_stack(STACK).tasks, [task]))
         res = simulate(robot, q0, X1, controller=ctrl, max_time=6.0)
         d = _tip_distances(robot, res.q, shape, T)
         assert d.min() >= 0.0, (kind, done, d.min())  # never enters
@@ -101,9 +105,7 @@ def test_crossing_reaches_never_enter(kind, model, count):
             converged += res.status == "converged"
         else:
             converged += 1
-    # the default stack's own second-order drift (docs/control.md: up to 7 µm without any
-    # fixture); the fixture adds none of its own (docs/safety.md)
-    assert worst_drift <= 1e-5
+    assert worst_drift <= 1e-6
     assert converged >= 0.9 * count
 
 
