@@ -213,8 +213,8 @@ class Scene:
                   avoidance: bool = True, backend: str = "auto") -> Scene:
         """A scene from ``(name, robot, world_T_base)`` triples, each arm with the default
         stack (or ``stack``), the ``fixtures`` (world-frame tables as in the TOML) and the
-        arm–arm avoidance (``share`` default 1/(N − 1)) just below its RCM task (or at
-        ``level``)."""
+        arm–arm avoidance (``share`` default ½: a pair is two arms) just below its RCM task (or
+        at ``level``)."""
         raw = [{"name": n, "robot": r, "base": pose_from_spec(np.asarray(b, dtype=float).tolist(),
                                                               f"arm {n!r}: base")}
                for n, r, b in arms]
@@ -237,7 +237,7 @@ class Scene:
                                      f"{', '.join(names)})")
         n_arms = len(raw)
         use_avoid = n_arms > 1 and avoid.get("enabled", True)
-        share = avoid.get("share") or (1.0 / (n_arms - 1) if n_arms > 1 else 1.0)
+        share = avoid.get("share") or 0.5  # a pair's distance: two arms, half the budget each
         arms = []
         for r in raw:
             robot, base = r["robot"], r["base"]
