@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -142,3 +144,16 @@ def test_bad_scene_files_name_the_problem(tmp_path, text, what):
     p.write_text(text)
     with pytest.raises(SceneError, match=what):
         load_scene(p)
+
+
+def test_a_model_file_relative_to_the_scene(tmp_path):
+    import shutil
+
+    src = Path(rcmarm.__file__).parent / "models" / "dvrk_psm_classic"
+    shutil.copytree(src, tmp_path / "arms")
+    p = tmp_path / "scene.toml"
+    p.write_text('[[arm]]\nname = "psm"\nmodel = "arms/dvrk_psm_classic.toml"\n'
+                 'q0 = [0.1, 0.0, 0.12, 0.0, 0.0, 0.0, 0.0]\n')
+    scene = load_scene(p)
+    assert scene.arms[0].robot.n == 7 and scene.avoidance is None  # one arm: no avoidance
+    np.testing.assert_allclose(scene.arms[0].q0[:3], [0.1, 0.0, 0.12])
