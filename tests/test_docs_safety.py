@@ -35,6 +35,6 @@ def test_scene_file_is_the_example_and_runs(tmp_path, capsys):
     argv[argv.index("--scene") + 1] = str(p)
     argv[argv.index("--out") + 1] = str(tmp_path / "out")
     argv[argv.index("--max-time") + 1] = "0.2"
-    assert main(argv + ["--no-plots"]) == 0
+    assert main(argv + ["--no-plots", "--exit-zero"]) == 0
     assert "smallest margin" in capsys.readouterr().out
     assert "docs/safety.md" in (DOC.parents[1] / "README.md").read_text(encoding="utf-8")

@@ -13,6 +13,7 @@ import math
 import os
 from collections.abc import Mapping
 from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,9 +38,12 @@ from .model.coupling import (
     build_coupling,
     collect_mimics,
 )
-from .model.loader import read_model
+from .model.loader import model_source, read_model
 from .model.tree import KinematicTree
 from .model.urdf import UrdfModel, override_limits, warn_default_limits
+
+if TYPE_CHECKING:
+    from .control.ik import IKResult
 
 __all__ = ["Robot", "load_robot"]
 
@@ -56,7 +60,9 @@ def load_robot(path: str | os.PathLike | None = None) -> Robot:
             :class:`rcmarm.RcmarmError`).
     """
     urdf, desc = read_model(path)
-    return Robot(urdf, arm=desc)
+    robot = Robot(urdf, arm=desc)
+    robot.source = model_source(path)  # where it came from, for a run's recipe
+    return robot
 
 
 class Robot:
@@ -82,6 +88,9 @@ class Robot:
         warn_default_limits(urdf, stacklevel=2)
         self.urdf = urdf
         self.name = urdf.name
+        #: where :func:`load_robot` read the model (``{"model", "files": {path: sha256}}``);
+        #: None for a robot built otherwise.
+        self.source: dict | None = None
         mimics = collect_mimics(urdf, coupling, None if arm is None else arm.coupling)
         tree = KinematicTree.from_urdf(urdf)
         self.coupling: Coupling = build_coupling(tree.moving_joint_names, mimics)
@@ -288,6 +297,23 @@ class Robot:
         return line_distances(np.asarray(point, dtype=float), X[:, :3, 3],
                               X[:, :3, :3] @ arm.instrument_axis)
 
+    def ik(self, X: ArrayLike, q0: ArrayLike | None = None, mode: str = "spherical",
+           **options: Any) -> IKResult:
+        """Inverse kinematics with the RCM held: q with the mode's frame at ``X`` (4, 4, base
+        frame), from ``q0`` (default home), within the joint limits.
+
+        ``q, status, errors = robot.ik(X)``; the result is an
+        :class:`rcmarm.control.ik.IKResult` (also ``iterations``, ``restarts``,
+        ``incision_point``, ``incision_distance``...). ``mode``: ``spherical`` (the RCM arm's
+        joints, the RCM stays put), ``full`` (all the arm's joints, the RCM held at the
+        incision point), ``cartesian6`` / ``cartesian5`` (the RCM frame to X). ``options``:
+        ``incision``, ``params``, ``p_tol``, ``theta_tol``, ``rcm_tol``, ``max_iterations``,
+        ``restarts``, ``seed`` (:func:`rcmarm.control.ik.solve_ik`, docs/ik.md).
+        """
+        from .control.ik import solve_ik  # the control layer builds on this module
+
+        return solve_ik(self, X, q0, mode=mode, **options)
+
     def check_rcm(self, n_samples: int = 200, seed: int = 0) -> RcmCheck:
         """Sample the roll, pitch, insertion and instrument-roll joints; measure the RCM
         property on the instrument line (the instrument-roll axis: the shaft or scope).
@@ -323,4 +349,24 @@ class Robot:
     def __repr__(self) -> str:
         return (f"Robot(name={self.name!r}, n={self.n}, frames={self.n_frames}, "
                 f"arm={'yes' if self.arm else 'no'})")
+
+    def _repr_html_(self) -> str:
+        """A table of the actuated joints (notebooks)."""
+        import html
+
+        def num(x: float) -> str:
+            return f"{x:.4g}" if math.isfinite(x) else ("inf" if x > 0 else "-inf")
+
+        roles = ([self.arm.role(i) for i in range(self.n)] if self.arm is not None
+                 else [""] * self.n)
+        rows = "".join(
+            f"<tr><td>{i}</td><td>{html.escape(name)}</td><td>{self.joint_types[i]}</td>"
+            f"<td>{roles[i]}</td><td>{num(self.lower[i])}</td><td>{num(self.upper[i])}</td>"
+            f"<td>{num(self.velocity_limit[i])}</td></tr>"
+            for i, name in enumerate(self.actuated_joint_names))
+        head = ("<tr><th>q</th><th>joint</th><th>type</th><th>role</th><th>lower</th>"
+                "<th>upper</th><th>velocity</th></tr>")
+        cap = html.escape(f"{self.name}: {self.n} actuated joints, {self.n_frames} frames, "
+                          f"arm description: {'yes' if self.arm else 'no'}")
+        return f"<table><caption>{cap}</caption>{head}{rows}</table>"
 

@@ -22,7 +22,7 @@ def test_simulate_scene_writes_the_run(tmp_path, capsys):
     out = tmp_path / "run"
     rc = main(["simulate", "--scene", str(EXAMPLE), "--max-time", "0.7", "--out", str(out),
                "--json"])
-    assert rc == 0
+    assert rc == 3  # the arms cannot swap places: not reached (the exit code of a single run)
     summary = json.loads(capsys.readouterr().out)
     assert set(summary["status"]) == {"v1", "psm"}
     assert summary["min_margin"]["arms v1-psm"] >= -1e-6  # never closer than d_safe
@@ -77,7 +77,7 @@ def test_simulate_with_a_safety_stack_plots_its_margins(tmp_path, capsys):
 """)
     out = tmp_path / "run"
     rc = main(["simulate", "--mode", "full", "--stack", str(stack), "--offset", "0.01", "0",
-               "-0.03", "--out", str(out), "--max-time", "2.5"])
+               "-0.03", "--out", str(out), "--max-time", "2.5", "--exit-zero"])
     assert rc == 0
     assert (out / "safety.png").stat().st_size > 0
     with np.load(out / "run.npz") as r:

@@ -8,6 +8,7 @@ joint set-point. :class:`~rcmarm.control.ResolvedRates` (the document's modes, e
     ctrl.reset(robot, q)                       # start of a run (stateful tasks capture q)
     X_ref = ctrl.check_target(robot, q, X_ref) # TargetRefused / ControlError, or the pose
     step = ctrl.step(robot, q, X_ref)          # StepResult: q_des, rates, status, reports
+    step = ctrl.step(robot, q, X_ref, feedforward=twist)  # a moving reference: its velocity
 
 The safety rules are written once, here: the target's form (:func:`validate_pose`), the
 clearance of a tip target from the RCM point *at the current q* (:func:`check_clearance`), the
@@ -36,7 +37,7 @@ if TYPE_CHECKING:
 __all__ = ["Controller", "Controls", "StepResult", "STEP_STATUSES", "BACKENDS",
            "SlowPathWarning",
            "validate_pose",
-           "target_array", "check_clearance", "joint_bounds", "rcm_point"]
+           "target_array", "feedforward_array", "check_clearance", "joint_bounds", "rcm_point"]
 
 #: Per-step statuses: ``converged`` (inside p_eps and θ_eps: no motion), ``moving``,
 #: ``limited`` (the step was scaled down by a joint velocity or position limit),
@@ -91,6 +92,35 @@ class StepResult:
     blocked: tuple[str, ...] = field(default=())
     tasks: tuple = field(default=())
 
+    def __repr__(self) -> str:  # compact: one line, the arrays summarised
+        extra = f", blocked={list(self.blocked)}" if self.blocked else ""
+        if self.tasks:
+            extra += f", tasks=[{', '.join(getattr(t, 'name', '?') for t in self.tasks)}]"
+        return (f"StepResult(status={self.status!r}, n={len(self.q)}, "
+                f"|qd|={float(np.linalg.norm(self.qd)):.3g}, "
+                f"position_error={self.position_error:.3g} m, "
+                f"orientation_error={self.orientation_error:.3g} rad, "
+                f"sigma_min={self.sigma_min:.3g}, scale={self.scale:.3g}{extra})")
+
+    def _repr_html_(self) -> str:
+        return _html_table("StepResult", [
+            ("status", self.status), ("|q̇|", f"{float(np.linalg.norm(self.qd)):.4g}"),
+            ("position error", f"{self.position_error:.4g} m"),
+            ("orientation error", f"{self.orientation_error:.4g} rad"),
+            ("σ_min", f"{self.sigma_min:.4g}"), ("damping", f"{self.damping:.4g}"),
+            ("scale", f"{self.scale:.4g}"), ("blocked", ", ".join(self.blocked) or "-"),
+            ("tasks", ", ".join(getattr(t, "name", "?") for t in self.tasks) or "-")])
+
+
+def _html_table(caption: str, rows: list[tuple[str, object]]) -> str:
+    """A small HTML table for notebooks (``_repr_html_``), every cell escaped."""
+    import html
+
+    body = "".join(f"<tr><th style='text-align:left'>{html.escape(str(k))}</th>"
+                   f"<td style='text-align:left'>{html.escape(str(v))}</td></tr>"
+                   for k, v in rows)
+    return f"<table><caption>{html.escape(caption)}</caption>{body}</table>"
+
 
 class Controls(NamedTuple):
     """What a controller drives its target to (:meth:`Controller.controls`): whether the
@@ -140,8 +170,17 @@ class Controller(ABC):
         return X
 
     @abstractmethod
-    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike) -> StepResult:
-        """One control period from ``q`` (n,) toward ``X_ref`` (4, 4), base frame."""
+    def step(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike, *,
+             feedforward: ArrayLike | None = None) -> StepResult:
+        """One control period from ``q`` (n,) toward ``X_ref`` (4, 4), base frame.
+
+        ``feedforward``: the reference's velocity, a twist (6,) ``[v; ω]`` [m/s, rad/s] of the
+        driven frame in the base frame (``v`` the velocity of the reference frame's origin),
+        or None. It is added to the proportional term of every part that follows the target
+        (``t = feedforward + sat(error)``), then the sum is saturated at v_max / ω_max along
+        its direction and the usual joint limits apply; a step with a nonzero feedforward is
+        never ``converged`` (the reference moves). Malformed: :class:`ControlError`.
+        """
 
 
 # ---------------------------------------------------------------- shared safety functions
@@ -159,11 +198,29 @@ def target_array(X_ref: ArrayLike) -> NDArray[np.float64]:
     return X
 
 
+def feedforward_array(ff: ArrayLike | None) -> NDArray[np.float64] | None:
+    """A feedforward twist as a finite (6,) float array, None for None; else
+    :class:`ControlError` (the compiled steps' read_feedforward checks the same)."""
+    if ff is None:
+        return None
+    try:
+        a = np.asarray(ff, dtype=float)
+    except (TypeError, ValueError):
+        raise ControlError(f"feedforward must be a twist of 6 numbers [v; w], got {ff!r}"
+                           ) from None
+    if a.shape != (6,):
+        raise ControlError(f"feedforward must be a twist of 6 numbers [v; w], got shape "
+                           f"{a.shape}")
+    if not np.isfinite(a).all():
+        raise ControlError("feedforward twist holds NaN or inf")
+    return a
+
+
 def validate_pose(X_ref: ArrayLike) -> NDArray[np.float64]:
     """A rigid transform (4, 4): finite, bottom row ``[0 0 0 1]``, a proper rotation; else
     :class:`ControlError` saying which."""
     X = target_array(X_ref)
-    if np.abs(X[3] - (0.0, 0.0, 0.0, 1.0)).max() > 0.0:
+    if X[3].tolist() != [0.0, 0.0, 0.0, 1.0]:  # exactly (X is finite: target_array)
         raise ControlError(f"target pose: the bottom row must be [0 0 0 1], got {X[3].tolist()}")
     if not is_rotation(X[:3, :3], _ROT_TOL):
         raise ControlError("target rotation is not a proper rotation matrix")

@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 from ..arm_io import read_toml_table
 from ..exceptions import ArmDescriptionError
 from .coupling import Coupling, JointCoupling, LinearCoupling
+from .dynamics import DynamicsSpec, parse_dynamics
 from .tree import KinematicTree
 from .urdf import Mimic, RcmarmWarning, UrdfModel, limit_table
 
@@ -62,7 +63,7 @@ DEFAULT_RCM_TOLERANCE = 5e-4
 _KEYS = {"urdf", "eef_frame", "rcm_frame", "tip_frame", "cartesian_joints", "roll_joint",
          "pitch_joint", "insertion_joint", "instrument_roll_joint", "wrist_joints", "home",
          "coupling", "name", "gripper_joints", "held_joints", "rcm_tolerance", "dh", "tool",
-         "limits", "collision"}
+         "limits", "dynamics", "package_dirs", "collision"}
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,10 @@ class ArmDescription:
     tool: Path | None = None
     #: ``[limits]``: per URDF joint, the limits that replace the URDF's (lower, upper, velocity)
     limits: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: ``[dynamics]``: what a physics simulation needs beyond the URDF (defaults when absent)
+    dynamics: DynamicsSpec = field(default_factory=DynamicsSpec)
+    #: ``package_dirs``: folders (relative to the TOML) where ``package://`` meshes are found
+    package_dirs: tuple[Path, ...] = ()
     #: ``[collision]``: capsules per frame name ``{a, b, radius}`` (frame coordinates, m), and
     #: the default instrument capsules ``shaft = {radius, length}`` / ``tip = {radius}`` or
     #: ``false`` to leave one out (:func:`rcmarm.geometry.arm_capsules`)
@@ -235,9 +240,24 @@ def read_arm_toml(path: str | os.PathLike) -> tuple[ArmDescription, Path]:
         model_format=fmt,
         tool=tool_path,
         limits=limit_table(d.get("limits", {}), str(p)),
+        dynamics=parse_dynamics(d.get("dynamics", {}), str(p)),
+        package_dirs=_package_dirs(d, p),
         collision=collision_table(d.get("collision", {}), p),
     )
     return desc, urdf
+
+
+def _package_dirs(d: dict, p: Path) -> tuple[Path, ...]:
+    """``package_dirs``: a list of folder paths (strings), relative to the TOML's folder."""
+    v = d.get("package_dirs", [])
+    if isinstance(v, str):
+        v = [v]
+    if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+        raise ArmDescriptionError(f"{p}: 'package_dirs' must be a list of folder paths "
+                                  f"(strings), got {v!r}")
+    base = p.resolve().parent
+    return tuple(Path(x).expanduser() if Path(x).expanduser().is_absolute()
+                 else base / x for x in v)
 
 
 #: The keys of a ``[collision]`` entry: a link's capsule, and the default instrument capsules.

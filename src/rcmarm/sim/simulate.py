@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,6 +21,8 @@ from ..kinematics.fast import compiled_model
 from ..kinematics.se3 import pose_error
 from ..model.arm import line_distances
 from ..robot import Robot
+from .plant import KinematicPlant, Plant, make_plant
+from .sensing import Sensed
 from .targets import Target, as_target
 
 __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS", "Q_LIMIT_TOL",
@@ -27,9 +31,10 @@ __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS",
 #: ``converged`` (every target reached within p_eps/θ_eps), ``completed`` (a trajectory was
 #: tracked for the whole time), ``stalled`` (joints at their position limits block the way),
 #: ``singular`` (no progress near a singularity), ``no_progress``, ``max_time``, ``refused``
-#: (the target is unsafe, e.g. at the RCM point; nothing moved).
+#: (the target is unsafe, e.g. at the RCM point; nothing moved), ``plant_error`` (the plant
+#: failed: a physics simulation diverged; the reason says why).
 SIM_STATUSES = ("converged", "completed", "stalled", "singular", "no_progress", "max_time",
-                "refused")
+                "refused", "plant_error")
 
 #: The most control steps one run may take (``max_time / dt``): 1e8 steps are 28 h at 1 kHz,
 #: minutes of computing at a few µs per step and, every step logged, tens of GB of log (use
@@ -51,7 +56,7 @@ _LOG_ROWS0 = 4096
 _LOG_GROWTH = 1.25
 
 
-@dataclass
+@dataclass(repr=False)
 class SimResult:
     """Time series of a simulation (N samples: the initial state and one per step).
 
@@ -95,6 +100,59 @@ class SimResult:
     step_count: int | None = None
     log_every: int = 1
     incision_distance: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    #: the plant that ran (``kinematic``: the inline integrator, or a Plant's name) and, for a
+    #: Plant, its series per logged row: ``q_des`` (N, n) the set-point in force at row k
+    #: (commanded; ``q`` is measured), ``q_true`` (N, n) the true q when the measurement was
+    #: noisy or late with ``true_position_error`` (N,) [m] the driven frame's error there,
+    #: and the plant's own (:meth:`MujocoPlant.extras`: ``port_force`` [N],
+    #: ``shaft_distance`` [m], ``coupling_error``).
+    plant: str = "kinematic"
+    plant_series: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    recipe: dict | None = field(default=None, repr=False)
+
+    # ---------------------------------------------------------------- files
+    def save(self, out_dir: str | os.PathLike) -> dict:
+        """Write the run folder ``out_dir`` as a unit (``log.csv``, ``run.npz``,
+        ``summary.json`` with the recipe; :func:`rcmarm.sim.log.save_run`). Returns the
+        summary."""
+        from .log import save_run
+
+        return save_run(self, out_dir)
+
+    @classmethod
+    def load(cls, run_dir: str | os.PathLike) -> SimResult:
+        """Read a run folder written by :meth:`save` (or ``rcmarm simulate``)
+        (:func:`rcmarm.sim.log.load_result`)."""
+        from .log import load_result
+
+        return load_result(run_dir)
+
+    def export(self, path: str | os.PathLike, fmt: str | None = None) -> Path:
+        """Write the log as CSV, npz, Parquet or MATLAB ``.mat`` (by the suffix, or ``fmt``;
+        :func:`rcmarm.sim.log.export_log`)."""
+        from .log import export_log
+
+        return export_log(self, path, fmt)
+
+    # ---------------------------------------------------------------- display
+    def __repr__(self) -> str:
+        return (f"SimResult({self.robot_name!r}, mode={self.mode!r}, status={self.status!r}, "
+                f"steps={self.steps}, rows={len(self.t)}, time={float(self.t[-1]):.4g} s, "
+                f"position_error={self.final_position_error:.3g} m, "
+                f"orientation_error={self.final_orientation_error:.3g} rad, "
+                f"rcm_drift={self.rcm_drift:.3g} m)")
+
+    def _repr_html_(self) -> str:
+        from ..control.controller import _html_table
+
+        return _html_table("SimResult", [
+            ("robot", self.robot_name), ("mode", self.mode), ("status", self.status),
+            ("reason", self.reason), ("steps", f"{self.steps} ({len(self.t)} rows)"),
+            ("time", f"{float(self.t[-1]):.6g} s"),
+            ("final position error", f"{self.final_position_error:.4g} m"),
+            ("final orientation error", f"{self.final_orientation_error:.4g} rad"),
+            ("RCM drift", f"{self.rcm_drift:.4g} m"),
+            ("min σ_min", f"{float(np.min(self.sigma_min)):.4g}")])
 
     @property
     def steps(self) -> int:
@@ -145,12 +203,14 @@ class SimResult:
             "min_sigma": float(np.min(self.sigma_min)),
             "q_final": [float(v) for v in self.q[-1]],
             "joint_names": list(self.joint_names),
-            "params": {k: self.params[k] for k in ("dt", "v_max", "w_max", "p_eps",
-                                                   "theta_eps", "n_t", "n_r")},
+            "params": {k: self.params.get(k) for k in ("dt", "v_max", "w_max", "p_eps",
+                                                       "theta_eps", "n_t", "n_r")},
         }
         if self.task_errors:
             out["max_task_residual"] = {k: float(np.max(v)) for k, v in
                                         self.task_errors.items()}
+        if self.plant_series:
+            out.update(plant_summary(self))
         if self.target_kind == "trajectory":
             out["max_tracking_position_error"] = float(np.max(self.position_error))
             out["rms_tracking_position_error"] = float(np.sqrt(np.mean(
@@ -203,7 +263,10 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
              controller: Controller | None = None, max_time: float = 10.0,
              servo_tau: float | None = None, stall_window: float = 0.5,
              progress: Callable[[float], None] | None = None,
-             log_every: int = 1, jaw: float | ArrayLike | None = None) -> SimResult:
+             log_every: int = 1, jaw: float | ArrayLike | None = None,
+             feedforward: bool = True, plant: str | Plant | None = None,
+             noise: float | ArrayLike = 0.0, latency: int = 0,
+             seed: int | None = 0) -> SimResult:
     """Simulate the arm driven by a controller until it reaches the target.
 
     Args:
@@ -233,6 +296,25 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         jaw: a gripper command (:func:`rcmarm.control.gripper_step`): the arm's gripper joints
             move toward this value at their velocity limit while the controller drives the
             arm (None: they stay where they are; no controller ever moves them).
+        feedforward: on a trajectory, hand the controller the reference's velocity at each
+            step (``step(..., feedforward=twist)``): the target's ``velocity(t)`` when it
+            gives one (:class:`~rcmarm.sim.targets.Target`), else the finite difference of
+            the trajectory over the next period, ``(X(t + Δt) ⊖ X(t))/Δt``
+            (:meth:`Target.finite_difference`; the sample at t + Δt is the next step's
+            target, so it costs no extra call). It removes the proportional term's lag
+            ``n_t Δt v``. False: the proportional term alone (the controller's ``step`` is
+            then called without the keyword).
+        plant: None or ``"kinematic"``: the inline integrator above (q follows q_des, or the
+            ``servo_tau`` servo). A :class:`~rcmarm.sim.plant.Plant` or its name
+            (``"mujoco"``: :class:`~rcmarm.sim.mujoco_plant.MujocoPlant`): every period the
+            loop reads the measured q from it, runs the controller there, writes the
+            set-point q_des (the command stream integrated, within the limits) with the
+            rates as feed-forward, and advances it by dt. The run's ``plant_series`` log
+            q_des and what the plant measures (port force, RCM drift at the shaft line).
+        noise, latency, seed: the joint sensors (:class:`~rcmarm.sim.sensing.Sensed`):
+            Gaussian noise of this standard deviation [rad, m] on the measured q, which is
+            ``latency`` control periods old; with either, the run goes through a plant
+            (the kinematic one if ``plant`` is None).
 
     End of a run (``SimResult.status``):
 
@@ -249,6 +331,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
       only slowed by the velocity limits (status ``limited``, nothing blocked) never make a
       run ``stalled``.
     - ``refused``: a target the controller refuses (:class:`TargetRefused`); nothing moved.
+    - ``plant_error``: the plant failed (a physics simulation diverged); the log ends there.
 
     Raises:
         ControlError: a bad target (NaN, not a rigid transform), bad times, too many steps,
@@ -277,6 +360,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                            f"{MAX_LOG_ROWS:.0e} per run; log every {need}th step or fewer "
                            "(log_every, --log-every), or shorten max_time")
     window = max(1, int(round(min(stall_window / prm.dt, 2.0 * MAX_STEPS))))
+    sim_plant = _sim_plant(plant, servo_tau, noise, latency, seed)
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
     ctrl.reset(robot, q)  # e.g. the RCM task takes its incision point at the start
@@ -295,14 +379,23 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             refused = refused or str(e)
             poses.append(np.asarray(X, dtype=float))
 
+    recipe = _recipe(robot, ctrl, q, None if traj else tgt.poses, max_time, servo_tau,
+                     stall_window, every, jaw, feedforward=feedforward, plant=plant,
+                     noise=noise, latency=latency, seed=seed)
     log = _Log(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
                             n_steps + 1), traj)
     wp = 0
     X_ref = poses[0]
     if refused:
         log.add_refused(q, X_ref)
-        return log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
+        res = log.result(robot, ctrl, frame, poses, "refused", refused, tgt.kind, 0, every)
+        res.recipe = recipe
+        return res
 
+    plog: list[dict] = []
+    if sim_plant is not None:
+        sim_plant.start(robot, q)
+        q = sim_plant.read().q
     status, reason = "max_time", f"time limit {max_time:g} s reached"
     p_eps, theta_eps = prm.p_eps, prm.theta_eps
     controls = ctrl.controls(robot)  # what converges: the components the controller drives
@@ -317,12 +410,22 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     last_pct = -1
     lower, upper = robot.lower, robot.upper
     step = ctrl.step
+    use_ff = traj and bool(feedforward)
+    X_next: NDArray[np.float64] | None = None  # the trajectory sampled one period ahead
     k = 0
     for k in range(n_steps + 1):
         t = k * prm.dt
         if traj:
-            X_ref = tgt.at(t, 0)
-        st = step(robot, q, X_ref)
+            X_ref = tgt.at(t, 0) if X_next is None else X_next
+        if use_ff:
+            if tgt.velocity is not None:
+                ff = tgt.twist(t)
+            else:
+                X_next = tgt.at((k + 1) * prm.dt, 0)
+                ff = Target.finite_difference(X_ref, X_next, prm.dt)
+            st = step(robot, q, X_ref, feedforward=ff)
+        else:
+            st = step(robot, q, X_ref)
         end = k == n_steps
         reached = False
         if not traj:
@@ -352,6 +455,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                     end = True
         if end or reached or k % every == 0:
             log.add(t, q, st, wp, X_ref)
+            if sim_plant is not None:
+                plog.append(_plant_row(sim_plant, q_des))
         if end:
             break
         if reached:  # the next waypoint (the converged step did not move)
@@ -362,7 +467,22 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             continue
         if jaw is not None:  # the gripper's own command, beside the arm's
             st.q = gripper_step(robot, st.q, jaw, prm.dt)
-        if servo_tau is None:
+        if sim_plant is not None:
+            # The servo set-point: the command stream integrated from the measured rates.
+            q_des = np.clip(q_des + (st.q - q), lower, upper)
+            try:
+                sim_plant.write(q_des, st.qd)
+                sim_plant.advance(prm.dt)
+            except ConfigurationError:
+                raise  # a bad setting (say a period that is no whole number of physics steps)
+            except RcmarmError as e:
+                status, reason = "plant_error", f"{sim_plant.name} plant: {e}"
+                if not k % every == 0:
+                    log.add(t, q, st, wp, X_ref)
+                    plog.append(_plant_row(sim_plant, q_des))
+                break
+            q = sim_plant.read().q
+        elif servo_tau is None:
             q = st.q
         else:
             # A position-controlled drive: the controller integrates its command stream
@@ -378,7 +498,90 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         status, reason = "completed", f"trajectory tracked for {max_time:g} s"
     if progress is not None:
         progress(1.0)
-    return log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
+    result = log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
+    if sim_plant is not None:
+        sim_plant.close()
+        result.plant = sim_plant.name
+        ps = result.plant_series = {key: np.array([row[key] for row in plog], dtype=float)
+                                    for key in plog[0]} if plog else {}
+        if "q_true" in ps:  # the controller saw noisy or late q: the error the arm really has
+            X = robot.fk_batch(ps["q_true"], frame)
+            ps["true_position_error"] = np.linalg.norm(X[:, :3, 3] - result.target[:, :3, 3],
+                                                       axis=1)
+    result.recipe = recipe
+    return result
+
+
+def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> Plant | None:
+    """The Plant a run goes through, or None for the inline kinematic integrator."""
+    try:
+        quiet = bool(np.all(np.asarray(noise, dtype=float) == 0))
+    except (TypeError, ValueError):
+        quiet = False  # Sensed names the bad value
+    sensed = not (quiet and isinstance(latency, numbers.Integral) and latency == 0)
+    if (plant is None or plant == "kinematic") and not sensed:
+        return None
+    if plant is None or plant == "kinematic":
+        base: Plant = KinematicPlant(servo_tau)
+    else:
+        if servo_tau is not None:
+            raise ControlError("servo_tau is the kinematic plant's servo; a plant brings its "
+                               f"own (got plant={plant!r} and servo_tau={servo_tau:g})")
+        base = make_plant(plant)
+    return Sensed(base, noise, latency=latency, seed=seed) if sensed else base
+
+
+def _plant_row(plant: Plant, q_des: NDArray[np.float64]) -> dict:
+    """One logged row of a plant run: the set-point in force and the plant's measurements."""
+    get = getattr(plant, "extras", None)
+    row = dict(get()) if get is not None else {}
+    row["q_des"] = q_des.copy()
+    return row
+
+
+def plant_summary(r: SimResult) -> dict:
+    """The plant figures of a run (``plant_series``): ``max_tracking_error`` (largest
+    |q_des − q| over the joints and rows, rad or m; against the true q when measured with
+    noise or latency; then also ``final_true_position_error`` [m], the driven frame's error at
+    the true q), ``max_port_force`` [N], ``max_shaft_distance`` [m] (the RCM drift at
+    the shaft line measured in the plant), ``max_coupling_error``."""
+    ps = r.plant_series
+    out: dict[str, float | str] = {"plant": r.plant}
+    if "q_des" in ps:
+        q = ps.get("q_true", r.q)
+        out["max_tracking_error"] = float(np.max(np.abs(ps["q_des"] - q)))
+    if "true_position_error" in ps:
+        out["final_true_position_error"] = float(ps["true_position_error"][-1])
+    for key, name in (("port_force", "max_port_force"), ("shaft_distance",
+                      "max_shaft_distance"), ("coupling_error", "max_coupling_error")):
+        if key in ps and ps[key].size:
+            out[name] = float(np.max(ps[key]))
+    return out
+
+
+def _recipe(robot: Robot, ctrl: Controller, q0: NDArray[np.float64], poses, max_time: float,
+            servo_tau: float | None, stall_window: float, every: int, jaw, *,
+            feedforward: bool, plant, noise, latency, seed) -> dict | None:
+    """What the run needs to be run again (:mod:`rcmarm.sim.recipe`): JSON data. A plant
+    given as an object (not by name) is not data: ``plant_recorded`` is then False."""
+    from .recipe import RECIPE_VERSION, _jsonable, controller_spec, versions
+
+    try:
+        return {"version": RECIPE_VERSION, "model": robot.source,
+                "controller": controller_spec(ctrl), "q0": _jsonable(q0),
+                "target": None if poses is None else _jsonable(np.asarray(poses)),
+                "max_time": max_time, "servo_tau": servo_tau, "stall_window": stall_window,
+                "log_every": every,
+                "jaw": None if jaw is None else _jsonable(np.asarray(jaw)),
+                "feedforward": bool(feedforward),
+                "plant": plant if plant is None or isinstance(plant, str)
+                else type(plant).__name__,
+                "plant_recorded": plant is None or isinstance(plant, str),
+                "noise": _jsonable(np.asarray(noise, dtype=float)), "latency": int(latency),
+                "seed": None if seed is None else int(seed),  # the sensor noise's
+                "versions": versions()}
+    except (TypeError, ValueError):  # a value that is no data: the run is not recorded
+        return None
 
 
 def _tolerances(c: Controls) -> str:

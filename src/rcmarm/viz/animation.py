@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,7 +21,10 @@ from ..sim.log import atomic_write, set_default_mode
 from .figures import (
     _DPI,
     _Z_MARK,
+    AXIS_COLORS,
     PATH_COLOR,
+    RCM_COLOR,
+    SKELETON_COLOR,
     TARGET_COLOR,
     _check_result,
     _closeup_box,
@@ -45,7 +49,7 @@ if TYPE_CHECKING:
     from ..robot import Robot
     from ..sim.simulate import SimResult
 
-__all__ = ["animate_run", "frame_indices"]
+__all__ = ["animate_run", "frame_indices", "palette_frame", "key_colors"]
 
 _FORMATS = (".gif", ".mp4")
 
@@ -72,7 +76,8 @@ def _scene_bounds(robot: Robot, result: SimResult, idx: NDArray[np.intp]
 
 
 def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
-                   size_px: tuple[int, int], dpi: float, closeup: bool):
+                   size_px: tuple[int, int], dpi: float, closeup: bool,
+                   progress: Callable[[float], None] | None = None):
     """Yield each frame as an RGB array (H, W, 3) uint8."""
     fig = Figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
@@ -103,6 +108,7 @@ def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
     title = fig.suptitle("", fontsize=10, y=0.97)
     frames = ("base", "car", "rcm", "eef")
     dynamic: list = []
+    done = 0
     for k in idx:
         for a in dynamic:
             a.remove()
@@ -121,16 +127,53 @@ def _render_frames(result: SimResult, robot: Robot, idx: NDArray[np.intp],
                        f"{math.degrees(result.orientation_error[k]):.2f}°")
         canvas.draw()
         yield np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        if progress is not None:
+            done += 1
+            progress(done / len(idx))
+
+
+def key_colors() -> list[tuple[int, int, int]]:
+    """The figures' named colours (axes x, y, z, the path, the target, the RCM, the skeleton)
+    as 8-bit RGB: a GIF frame keeps them exactly."""
+    from matplotlib.colors import to_rgb
+
+    names = [*AXIS_COLORS, PATH_COLOR, TARGET_COLOR, RCM_COLOR, SKELETON_COLOR]
+    out: list[tuple[int, int, int]] = []
+    for c in names:
+        rgb = tuple(int(round(255 * v)) for v in to_rgb(c))
+        if rgb not in out:
+            out.append(rgb)  # type: ignore[arg-type]
+    return out
+
+
+def palette_frame(rgb: NDArray[np.uint8]):
+    """One frame (H, W, 3) as a 256-colour palette image: a median-cut palette of the frame
+    (the shading of the meshes, the antialiased edges) plus the figures' named colours
+    (:func:`key_colors`) exactly, for the pixels that have them. A palette of median cut alone
+    moved the x axis's red (214, 39, 40) by up to 38 levels, toward crimson."""
+    from PIL import Image
+
+    keys = key_colors()
+    n = 256 - len(keys)
+    base = Image.fromarray(rgb).quantize(n, method=Image.Quantize.MEDIANCUT,
+                                         dither=Image.Dither.NONE)
+    idx = np.array(base, dtype=np.uint8)
+    pal = (base.getpalette() or [])[:3 * n]
+    pal += [0] * (3 * n - len(pal))
+    for j, c in enumerate(keys):
+        idx[np.all(rgb == c, axis=-1)] = n + j
+        pal += list(c)
+    out = Image.fromarray(idx, mode="P")
+    out.putpalette(pal)
+    return out
 
 
 def _write_gif(frames, path: Path, fps: float) -> None:
     with require("viz", "writing a GIF", needs="pillow"):
-        from PIL import Image
+        pass
 
-    # Palette images (1 byte per pixel) keep the frames small in memory; an adaptive palette
-    # per frame keeps the axis colours true (a shared one drifted by ~2 levels per channel).
-    images = [Image.fromarray(rgb).convert("P", palette=Image.Palette.ADAPTIVE, colors=256)
-              for rgb in frames]
+    # Palette images (1 byte per pixel) keep the frames small in memory.
+    images = [palette_frame(rgb) for rgb in frames]
     buf = io.BytesIO()
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:],
                    duration=max(1, int(round(1000.0 / fps))), loop=0, optimize=False)
@@ -176,13 +219,16 @@ def _write_mp4(frames, path: Path, fps: float, ffmpeg: str) -> None:
 
 def animate_run(result: SimResult, robot: Robot, path: str | os.PathLike, fps: float = 20,
                 max_frames: int = 100, *, size_px: tuple[int, int] = (960, 480),
-                dpi: float = _DPI * 0.8, closeup: bool = True) -> Path:
+                dpi: float = _DPI * 0.8, closeup: bool = True,
+                progress: Callable[[float], None] | None = None) -> Path:
     """Animate a run: the arm at each frame, the end-effector path so far, the target triad.
 
     ``result.q`` is subsampled to at most ``max_frames`` evenly spaced frames (first and last
     included) shown at ``fps`` frames per second. ``path`` ending in ``.gif`` writes a GIF
     (Pillow); ``.mp4`` needs ``ffmpeg`` on the PATH. With ``closeup`` a second view shows the
-    instrument about the RCM. The file is written whole or not at all. Returns the path.
+    instrument about the RCM. ``progress`` is called with the fraction of frames rendered
+    (:func:`rcmarm.progress.progress_bar`). The file is written whole or not at all. Returns
+    the path.
 
     Raises:
         RcmarmError: unknown file type, no ffmpeg for MP4, bad ``fps``/``max_frames``, or a
@@ -209,7 +255,7 @@ def animate_run(result: SimResult, robot: Robot, path: str | os.PathLike, fps: f
     except OSError as e:
         raise RcmarmError(f"cannot create folder {p.parent}: {e}") from None
     idx = frame_indices(len(result.t), int(max_frames))
-    frames = _render_frames(result, robot, idx, size_px, dpi, closeup)
+    frames = _render_frames(result, robot, idx, size_px, dpi, closeup, progress)
     if suffix == ".gif":
         _write_gif(frames, p, fps)
     else:
