@@ -339,6 +339,30 @@ def _run_exit(status: str, exit_zero: bool) -> int:
     return EXIT_REFUSED if status == "refused" else EXIT_NOT_REACHED
 
 
+def _simulate_scene(args: argparse.Namespace) -> int:
+    """``rcmarm simulate --scene FILE``: every arm of the scene toward its target."""
+    from .scene import load_scene, save_scene_run, simulate_scene
+
+    if args.model is not None:
+        raise UsageError("rcmarm simulate: --scene names its arms' models; give no MODEL")
+    scene = load_scene(args.scene, backend=args.backend)
+    result = simulate_scene(scene, max_time=args.max_time)
+    summary = save_scene_run(scene, result, args.out, plots=not args.no_plots)
+    # as a single run: 0 when every arm reached its target (or --exit-zero), else not reached
+    rc = _run_exit("converged" if all(st == "converged" for st in result.status.values())
+                   else "max_time", args.exit_zero)
+    if args.json:
+        print(json.dumps(summary))
+        return rc
+    for name, st in result.status.items():
+        print(f"{name}: {st}")
+    for k, v in summary["min_margin"].items():
+        print(f"  {k}: smallest margin to d_safe {1e3 * v:.3f} mm")
+    for f in summary["files"]:
+        print(f"  wrote {f}")
+    return rc
+
+
 @command("simulate")
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .cli_physics import plant_from_args, plant_lines, write_plant_outputs
@@ -353,6 +377,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from .viz import plot_run
     if args.animate:
         from .viz import animate_run
+    if args.scene is not None:
+        return _simulate_scene(args)
     if (args.target is None) == (args.offset is None):
         raise UsageError("rcmarm simulate: give exactly one of --target or --offset")
     robot = _load(args)
@@ -381,6 +407,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 names += [p.name for p in plot_run(result, robot, stage, fmt=args.plot_format,
                                                    dpi=args.dpi, title=not args.no_title,
                                                    style=args.style).values()]
+                # the margins of the stack's safety tasks (docs/safety.md)
+                from .viz.safety import plot_run_safety
+
+                if (sp := plot_run_safety(result, robot, ctrl, stage)) is not None:
+                    names.append(sp.name)
             if args.animate:
                 with progress_bar("animating", unit="frame") as update:
                     names.append(animate_run(result, robot, stage / "animation.gif",
@@ -603,6 +634,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--offset", nargs="+", type=float, metavar="V",
                    help="DX DY DZ [DR DP DY]: target relative to the start pose (translation "
                         "in the base frame; rotation about base axes)")
+    g.add_argument("--scene", metavar="FILE",
+                   help="a scene TOML (several arms, their targets and fixtures, arm-arm "
+                        "avoidance; docs/safety.md): simulate all its arms together")
     p.add_argument("--mode", default="spherical",
                    choices=["spherical", "cartesian5", "cartesian6", "full"],
                    help="control mode (default: spherical)")

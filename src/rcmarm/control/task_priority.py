@@ -37,7 +37,7 @@ from .priority import PRIORITY_SOLVERS, Level, LevelResult, PrioritySolver
 from .priority.base import decompose, max_feasible_scale
 from .stack import DEFAULT_ALGORITHM, DEFAULT_STACK, build_stack
 from .tasks import JointLimits, RcmStationary, Task, TaskContext, TaskTerms
-from .tasks.task import INEQUALITY
+from .tasks.task import INEQUALITY, LEVEL_INEQUALITY
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -46,6 +46,8 @@ __all__ = ["TaskPriority", "TaskReport"]
 
 #: A task scale within this of 1 is 1 (not slowed) [-].
 SCALE_TOL = 1e-9
+#: A prioritized inequality's row is violated (and activated) beyond this [m/s, rad/s].
+ACTIVE_TOL = 1e-12
 #: An external change of q (the arm moved by something other than this controller): a joint
 #: moved more than JUMP_PERIODS control periods' worth of its velocity limit (of twice its last
 #: rate, at least 1, where it has none), plus JUMP_SLACK, since the last step.
@@ -104,9 +106,11 @@ class TaskPriority(Controller):
 
     Args:
         tasks: the stack, highest priority first (equality tasks in order; inequality tasks
-            are hard constraints at every level). None for the default stack
-            (:data:`rcmarm.control.stack.DEFAULT_STACK`). A :class:`JointLimits` is added
-            if the stack has no inequality task: the joint limits always hold.
+            are hard constraints at every level; prioritized inequalities, the safety tasks of
+            docs/safety.md, hold at their place in the order, activated row by row). None for
+            the default stack (:data:`rcmarm.control.stack.DEFAULT_STACK`). A
+            :class:`JointLimits` is added if the stack has no inequality task: the joint limits
+            always hold.
         algorithm: ``sns`` (default), ``hqp``, ``nullspace``, ``robust``, ``gradient`` or a
             :class:`PrioritySolver`.
         params: :class:`ResolvedRatesParams` (Δt, v_max, ω_max, ε's of the pose tasks; the
@@ -147,6 +151,11 @@ class TaskPriority(Controller):
             tasks.append(JointLimits())
         self.tasks = tuple(tasks)
         self.solver = self._make_solver(algorithm, dict(options or {}))
+        safety = [t.name for t in tasks if t.kind == LEVEL_INEQUALITY]
+        if safety and self.solver.name == "gradient":
+            raise ControlError(f"the gradient algorithm stacks all tasks with no priority, so it "
+                               f"cannot hold the prioritized inequalities {safety}; use sns, "
+                               "hqp, robust or nullspace")
 
     def _make_solver(self, algorithm: str | PrioritySolver, options: dict) -> PrioritySolver:
         if isinstance(algorithm, PrioritySolver):
@@ -387,9 +396,7 @@ class TaskPriority(Controller):
             return StepResult(q.copy(), np.zeros(n), t_eef, "converged", perr, oerr,
                               sigma_min, 0.0, 1.0, (), reports)
 
-        levels = [Level(t.name, tm.J, tm.t, t.is_objective)
-                  for t, tm in zip(self._levels, terms, strict=True)]
-        sol = self.solver.solve(levels, lb, ub)
+        sol, used = self._solve_active(terms, lb, ub)
         qd = sol.qd
         # The overall scaling (direction kept) that keeps every algorithm within the
         # limits; a no-op for the algorithms that handle the bounds themselves.
@@ -409,7 +416,7 @@ class TaskPriority(Controller):
         at_limit = (((q_next >= upper - tol) & (qd >= 0)) | ((q_next <= lower + tol) & (qd <= 0)))
         blocked = tuple(robot.actuated_joint_names[j] for j in np.flatnonzero(at_limit))
         moving_wanted = any(np.any(tm.t) for tm in terms)
-        reports = self._reports(terms, cons, qd, sol.levels, s_all)
+        reports = self._reports(terms, cons, qd, sol.levels, s_all, used)
         scale = min([r.scale for r in reports] + [s_all])
         if float(np.abs(qd).max()) == 0.0 and moving_wanted:
             status = "stalled"
@@ -421,17 +428,80 @@ class TaskPriority(Controller):
         return StepResult(q_next, qd, t_eef, status, perr, oerr, sigma_min, damping, scale,
                           blocked, reports)
 
+    def _solve_active(self, terms: list[TaskTerms], lb: NDArray[np.float64],
+                      ub: NDArray[np.float64]) -> tuple[Any, list[int | None]]:
+        """Solve the levels, with the prioritized inequalities (``LEVEL_INEQUALITY``) by
+        activation: the most violated row of each enters its level as the equality
+        ``J_i q̇ = bound_i`` when the solution leaves that bound, and the levels are solved
+        again, until no row is violated (at most one pass per row: an active row stays active
+        for the step).
+        Returns the solution and, per task of ``_levels``, its index among the solved
+        levels (None: an inequality with no active row)."""
+        active: list[NDArray[np.bool_] | None] = []
+        target: list[NDArray[np.float64] | None] = []
+        for t, tm in zip(self._levels, terms, strict=True):
+            ineq = t.kind == LEVEL_INEQUALITY
+            active.append(np.zeros(tm.J.shape[0], dtype=bool) if ineq else None)
+            target.append(np.zeros(tm.J.shape[0]) if ineq else None)
+        rows = sum(0 if a is None else a.size for a in active)
+        for _ in range(rows + 1):
+            levels: list[Level] = []
+            used: list[int | None] = []
+            for t, tm, a, tg in zip(self._levels, terms, active, target, strict=True):
+                if a is None:
+                    used.append(len(levels))
+                    levels.append(Level(t.name, tm.J, tm.t, t.is_objective))
+                elif a.any():
+                    assert tg is not None
+                    used.append(len(levels))
+                    levels.append(Level(t.name, tm.J[a], tg[a], False))
+                else:
+                    used.append(None)
+            sol = self.solver.solve(levels, lb, ub)
+            # the most violated inactive row of each prioritized inequality enters its level,
+            # one at a time: rows that move together (two capsules of one shaft) are often met
+            # by the first, and pinning nearly dependent rows to different values would ask
+            # for large rates along their difference, which the damped inverse then refuses,
+            # so that no row would be met (measured: 8.4 mm for d_safe = 10 mm with all the
+            # violated rows at once, 9.2 mm with those not parallel, 10 mm one at a time)
+            more = False
+            for tm, a, tg in zip(terms, active, target, strict=True):
+                if a is None:
+                    continue
+                assert tm.lower is not None and tm.upper is not None and tg is not None
+                v = tm.J @ sol.qd
+                with np.errstate(invalid="ignore"):
+                    viol = np.maximum(tm.lower - v, v - tm.upper)
+                viol = np.where(a | ~np.isfinite(viol), -np.inf, viol)
+                i = int(np.argmax(viol)) if viol.size else 0
+                if viol.size and viol[i] > ACTIVE_TOL:
+                    tg[i] = tm.lower[i] if v[i] < tm.lower[i] else tm.upper[i]
+                    a[i] = True
+                    more = True
+            if not more:
+                break
+        return sol, used
+
     def _reports(self, terms: list[TaskTerms], cons: list[TaskTerms], qd: NDArray[np.float64],
-                 levels: tuple[LevelResult, ...] | None, s_all: float
-                 ) -> tuple[TaskReport, ...]:
-        """One report per task: equality tasks in order, then the inequality tasks."""
+                 levels: tuple[LevelResult, ...] | None, s_all: float,
+                 used: Sequence[int | None] | None = None) -> tuple[TaskReport, ...]:
+        """One report per task: equality tasks (and prioritized inequalities) in order, then
+        the inequality tasks. A prioritized inequality's residual is its largest bound
+        violation."""
         out = []
         for k, (t, tm) in enumerate(zip(self._levels, terms, strict=True)):
-            res = float(np.linalg.norm(tm.J @ qd - tm.t))
-            if levels is None:
+            if t.kind == LEVEL_INEQUALITY:
+                assert tm.lower is not None and tm.upper is not None
+                v = tm.J @ qd
+                res = float(max(0.0, np.max(tm.lower - v, initial=0.0),
+                                np.max(v - tm.upper, initial=0.0)))
+            else:
+                res = float(np.linalg.norm(tm.J @ qd - tm.t))
+            j = k if used is None else used[k]
+            if levels is None or j is None:
                 out.append(TaskReport(t.name, t.type_name, res))
             else:
-                lr = levels[k]
+                lr = levels[j]
                 out.append(TaskReport(t.name, t.type_name, res, lr.scale * s_all, lr.rank,
                                       lr.sigma_min, lr.damping))
         for c, ct in zip(self._constraints, cons, strict=True):
