@@ -34,8 +34,26 @@ import numpy as np
 import rcmarm
 
 
-def loop_timing(seconds: float, stream: bool) -> dict:
-    with rcmarm.Arm() as arm:
+def sleep_loop(seconds: float) -> dict:
+    """The anchor: a bare Python loop sleeping to 1 kHz deadlines, nothing else (what the
+    machine's timers and scheduler give any thread here)."""
+    n = int(seconds * 1000)
+    starts = np.empty(n)
+    nxt = time.perf_counter()
+    for i in range(n):
+        starts[i] = time.perf_counter()
+        nxt += 1e-3
+        d = nxt - time.perf_counter()
+        if d > 0:
+            time.sleep(d)
+    p = np.diff(starts)
+    return {"total": n, "mean": p.mean(), "p50": np.median(p), "p99": np.quantile(p, 0.99),
+            "max": p.max(), "compute_mean": 0.0, "compute_p99": 0.0,
+            "overruns": int((p > 2e-3).sum())}
+
+
+def loop_timing(seconds: float, stream: bool, realtime: bool = False) -> dict:
+    with rcmarm.Arm(realtime=realtime) as arm:
         time.sleep(0.2)
         X0 = arm.measured_cp()
         arm.reset_timing()
@@ -50,7 +68,9 @@ def loop_timing(seconds: float, stream: bool) -> dict:
                 time.sleep(max(0.0, t0 + n * 1e-3 - time.perf_counter()))
             else:
                 time.sleep(0.1)
-        return arm.timing_stats().as_dict()
+        out = arm.timing_stats().as_dict()
+        out["realtime"] = arm.realtime_active
+        return out
 
 
 def start_server() -> tuple[subprocess.Popen, str]:
@@ -102,11 +122,18 @@ def main() -> None:
     idle_s = 3.0 if a.quick else 10.0
     print(f"# rcmarm drive benchmark ({platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()})\n")
+    bare = sleep_loop(idle_s)
     idle = loop_timing(idle_s, stream=False)
+    rt = loop_timing(idle_s, stream=False, realtime=True)
     busy = loop_timing(idle_s / 2, stream=True)
     print("| loop at 1 kHz | periods | mean | p50 | p99 | max | step mean | step p99 | overruns |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for name, s in ((f"idle, {idle_s:g} s", idle), ("servo_cp streamed in-process", busy)):
+    rows = (("anchor: a bare Python sleep loop (overruns: periods > 2 ms)", bare),
+            (f"Arm idle, {idle_s:g} s", idle),
+            (f"Arm idle, realtime=True (SCHED_FIFO {'on' if rt['realtime'] else 'refused'})",
+             rt),
+            ("Arm, servo_cp streamed in-process", busy))
+    for name, s in rows:
         print(f"| {name} | {s['total']} | {s['mean'] * 1e3:.3f} ms | {s['p50'] * 1e3:.3f} ms | "
               f"{s['p99'] * 1e3:.3f} ms | {s['max'] * 1e3:.3f} ms | "
               f"{s['compute_mean'] * 1e6:.1f} us | {s['compute_p99'] * 1e6:.1f} us | "

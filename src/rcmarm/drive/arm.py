@@ -24,6 +24,7 @@ gripper joints (``arm.joint_names``); the gripper is ``arm.jaw``, commanded on i
 from __future__ import annotations
 
 import math
+import os
 import sys
 import threading
 import time
@@ -57,6 +58,10 @@ _T_JERK = 0.05
 #: Streamed set-points that may wait for a period (see ``Arm._pending``): the latency they add
 #: is at most this many periods.
 SERVO_QUEUE = 2
+
+# SCHED_FIFO priority of a realtime loop thread: above normal threads, below the kernel's own
+# (threaded IRQs run at 50).
+_RT_PRIORITY = 40
 
 
 class JointState(NamedTuple):
@@ -101,6 +106,8 @@ class Arm:
         move_limits: :class:`~rcmarm.drive.moves.MoveLimits` of Cartesian moves.
         settle_time: after its trajectory a Cartesian move has this long [s] to come within
             p_eps / θ_eps of its goal, else it ends ``failed``.
+        realtime: run the loop thread under SCHED_FIFO where the process may (Linux, with
+            the privilege; ``arm.realtime_active`` tells): fewer late wake-ups under load.
 
     Raises:
         ArmDescriptionError: the model has no arm description.
@@ -111,7 +118,7 @@ class Arm:
                  rate: float | None = None, controller: Controller | None = None, *,
                  mode: str = "spherical", q0: ArrayLike | None = None, name: str = "arm",
                  stream_timeout: float = 0.05, move_limits: MoveLimits | None = None,
-                 settle_time: float = 2.0):
+                 settle_time: float = 2.0, realtime: bool = False):
         robot = model if isinstance(model, Robot) else load_robot(model)
         if robot.arm is None:
             raise ArmDescriptionError("an Arm needs an arm description (load the arm from its "
@@ -138,6 +145,8 @@ class Arm:
         self.plant = make_plant(plant)
         self.stream_timeout = float(stream_timeout)
         self.settle_time = float(settle_time)
+        self.realtime = bool(realtime)
+        self.realtime_active = False
         self.move_limits = move_limits or MoveLimits()
         arm = robot.arm
         self._gripper = list(arm.gripper)
@@ -490,6 +499,7 @@ class Arm:
             self._end_move_locked(status, reason)
 
     def _loop(self) -> None:
+        self.realtime_active = _tune_loop_thread(self.realtime)
         period = self.dt
         timing = self.timing
         clock = time.perf_counter
@@ -607,6 +617,28 @@ class Arm:
                                                               else ", disabled")
         return (f"Arm({self.name!r}, {self.robot.name}, {self.plant.name} plant, "
                 f"{self.rate:g} Hz, {self.controller.name}, {state})")
+
+
+def _tune_loop_thread(realtime: bool) -> bool:
+    """Tune the calling (loop) thread on Linux: a 1 µs timer slack (the default 50 µs is added
+    to every sleep's wake-up), and with ``realtime`` the SCHED_FIFO policy, which needs the
+    privilege (root, or CAP_SYS_NICE / an rtprio limit). Returns whether SCHED_FIFO is on;
+    elsewhere, or without the privilege, the loop runs as a normal thread."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:  # prctl(PR_SET_TIMERSLACK = 29, 1000 ns): no Python API for it
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if not realtime:
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(_RT_PRIORITY))
+    except (OSError, AttributeError):
+        return False
+    return True
 
 
 class Jaw:
