@@ -235,3 +235,24 @@ def test_rcmarm_serve_bad_flags():
     p = subprocess.run([sys.executable, "-m", "rcmarm.cli", "serve", "--arm", "x"],
                        capture_output=True, text=True, timeout=60, env=env)
     assert p.returncode == 2 and "NAME=MODEL" in p.stderr
+
+
+def test_rcmarm_serve_a_mujoco_arm():
+    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "serve", "--port", "0",
+                          "--plant", "mujoco"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        line = p.stdout.readline()
+        assert "mujoco plant" in line, line
+        arm = connect(line.split(" at ")[1].strip())
+        assert arm.info["plant"] == "mujoco"
+        X = arm.measured_cp()
+        X[:3, 3] += [0.0, 0.005, -0.005]
+        h = arm.move_cp(X)
+        assert h.wait(20.0), h.reason  # under gravity and servo lag
+        assert np.linalg.norm(arm.measured_cp()[:3, 3] - X[:3, 3]) <= 1e-4
+        arm.close()
+    finally:
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=20)
+    assert p.returncode == 0, err

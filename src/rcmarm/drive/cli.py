@@ -9,6 +9,7 @@ import sys
 import threading
 
 from ..exceptions import RcmarmError
+from ..sim.plant import PLANTS
 
 __all__ = ["add_drive_commands", "run_serve", "run_teleop"]
 
@@ -49,6 +50,11 @@ def _loop_args(p: argparse.ArgumentParser) -> None:
                    help="control mode of Cartesian commands (default: spherical)")
     p.add_argument("--rate", type=float, default=1000.0,
                    help="control loop rate [Hz] (default 1000)")
+    p.add_argument("--plant", default="kinematic", choices=list(PLANTS),
+                   help="what the loop drives: kinematic (default; q follows the set-point) or "
+                        "mujoco (physics: inertia, gravity, servos)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the loop thread under SCHED_FIFO where permitted")
 
 
 def _check_port(port: int) -> None:
@@ -91,15 +97,15 @@ def run_serve(args: argparse.Namespace) -> int:
 
     _check_port(args.port)
     _warn_host(args.host, "the arm server")
-    arms = [Arm(model, name=name, mode=args.mode, rate=args.rate)
-            for name, model in _arm_specs(args)]
+    arms = [Arm(model, name=name, mode=args.mode, rate=args.rate, plant=args.plant,
+                realtime=args.realtime) for name, model in _arm_specs(args)]
     host = f"[{args.host}]" if ":" in args.host else args.host
     server = Server(arms, f"tcp://{host}:{args.port}")
     address = server.bind()
     _stop_on_sigterm(server._stop.set)
     for a in arms:
         print(f"rcmarm serve: arm {a.name!r} ({a.robot.name}, {a.controller.name}, "
-              f"{a.rate:g} Hz) at {address}", flush=True)
+              f"{a.rate:g} Hz, {a.plant.name} plant) at {address}", flush=True)
     print("rcmarm serve: Ctrl-C to stop", flush=True)
     try:
         server.serve_forever()
@@ -117,7 +123,8 @@ def run_teleop(args: argparse.Namespace) -> int:
 
     _check_port(args.port)
     _warn_host(args.host, "the viewer")
-    arm = Arm(args.model, mode=args.mode, rate=args.rate)
+    arm = Arm(args.model, mode=args.mode, rate=args.rate, plant=args.plant,
+              realtime=args.realtime)
     viewer = Viewer(arm.robot, host=args.host, port=args.port, mode=args.mode)
     try:
         viewer.attach_teleop(arm, scale=args.scale)
