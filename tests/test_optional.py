@@ -282,11 +282,11 @@ def test_cli_view_without_viser(blocked):
     _one_line_error(proc, VIEWER_MSG)
 
 
-STUDY = ("dask", "distributed", "zarr", "pyarrow", "rich")
+STUDY = ("dask", "distributed", "zarr", "pyarrow")
 
 
 def test_studies_without_the_study_extra(blocked, tmp_path):
-    """The core imports without Dask, Zarr, pyarrow and rich; a study names the extra."""
+    """The core imports without Dask, Zarr and pyarrow; a study names the extra."""
     proc = blocked(VIZ + QP + STUDY, _python("""
         import rcmarm, rcmarm.cli, rcmarm.study, rcmarm.sim
         print("ok")

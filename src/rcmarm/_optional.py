@@ -28,7 +28,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "drive": ("ruckig", "pyzmq", "msgpack"),
     "physics": ("mujoco",),
     "data": ("pyarrow",),
-    "study": ("dask[distributed]", "zarr", "pyarrow", "rich"),
+    "study": ("dask[distributed]", "zarr", "pyarrow"),
 }
 
 # Top-level import names whose distribution (pip) name differs.

@@ -25,13 +25,13 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 from .._optional import require
 from ..exceptions import RcmarmError
 from ..kinematics.fast import default_threads
+from ..progress import progress_bar
 
 __all__ = ["run_tasks", "StudyError", "Progress", "connect"]
 
@@ -47,39 +47,26 @@ class StudyError(RcmarmError, ValueError):
 
 
 class Progress:
-    """A progress bar on stderr (rich) when stderr is a terminal; silent otherwise or when
-    ``enabled`` is False. ``advance(k)`` after each finished task."""
+    """A progress bar of tasks on stderr (:func:`rcmarm.progress.progress_bar`, tqdm) when
+    stderr is a terminal; silent otherwise or when ``enabled`` is False. ``advance(k)`` after
+    each finished task."""
 
     def __init__(self, total: int, description: str, enabled: bool | None = None):
         self.total = total
-        if enabled is None:
-            enabled = sys.stderr.isatty()
+        self._done = 0
         self._bar: Any = None
-        if enabled and total > 0:
-            with require("study", "the progress bar", needs="rich"):
-                from rich.progress import (
-                    BarColumn,
-                    MofNCompleteColumn,
-                    TextColumn,
-                    TimeElapsedColumn,
-                    TimeRemainingColumn,
-                )
-                from rich.progress import Progress as _P
-            from rich.console import Console
-
-            self._bar = _P(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                           TimeElapsedColumn(), TimeRemainingColumn(),
-                           console=Console(file=sys.stderr), transient=False)
-            self._bar.start()
-            self._task = self._bar.add_task(description, total=total)
+        if total > 0 and enabled is not False:
+            self._bar = progress_bar(description, total=total, unit="task", enabled=enabled)
+            self._update = self._bar.__enter__()
 
     def advance(self, k: int = 1) -> None:
         if self._bar is not None:
-            self._bar.advance(self._task, k)
+            self._done += k
+            self._update(self._done / self.total)
 
     def close(self) -> None:
         if self._bar is not None:
-            self._bar.stop()
+            self._bar.__exit__(None, None, None)
             self._bar = None
 
 
