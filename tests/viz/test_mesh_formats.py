@@ -7,6 +7,7 @@ from __future__ import annotations
 import re
 import shutil
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -175,7 +176,7 @@ def test_the_viewer_draws_capsules_and_warns_once():
         port = s.getsockname()[1]
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        v = Viewer("dvrk_psm_classic", port=port)
+        v = Viewer(Path(__file__).parents[1] / "data" / "dvrk_psm" / "psm.toml", port=port)
     try:
         msgs = [str(x.message) for x in w if "mesh" in str(x.message)]
         assert len(msgs) == 1 and "drawn as capsules" in msgs[0] and "package_dirs" in msgs[0]
@@ -183,3 +184,28 @@ def test_the_viewer_draws_capsules_and_warns_once():
         assert set(v.stick_frames) <= set(v.link_meshes)
     finally:
         v.close()
+
+
+def test_the_bundled_psm_classic_carries_its_arm_meshes():
+    """The bundled dVRK PSM Classic finds its Collada meshes through package_dirs: the seven
+    arm links and the instrument housing, at the size of the real arm (about half a metre)."""
+    from rcmarm.viz.meshes import link_geometry, transform_triangles
+
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        robot = rcmarm.load_robot("dvrk_psm_classic")
+    missing = [str(x.message) for x in w if "mesh" in str(x.message)]
+    assert len(missing) == 1 and missing[0].startswith("5 mesh file(s) not found")
+    geo = link_geometry(robot)
+    names = {robot.frame_names[f] for f in geo}
+    assert {"PSM1_base_link", "PSM1_yaw_link", "PSM1_pitch_2_link", "PSM1_pitch_3_link",
+            "PSM1_pitch_4_link", "PSM1_pitch_5_link", "PSM1_insertion_link",
+            "PSM1_housing_link"} <= names, sorted(names)
+    X = robot.fk(robot.home)
+    pts = np.concatenate([transform_triangles(X[f], t).reshape(-1, 3) for f, t in geo.items()])
+    assert len(pts) > 10_000
+    extent = pts.max(axis=0) - pts.min(axis=0)
+    assert 0.2 < extent.max() < 1.0, extent
+    # the RCM (the URDF's origin) lies outside the arm's body, in front of it
+    rcm = X[robot.frame_id(robot.arm.rcm_frame), :3, 3]
+    assert np.min(np.linalg.norm(pts - rcm, axis=1)) > 0.01
