@@ -46,6 +46,19 @@ def parquet_modules():
     return pyarrow, pyarrow.parquet
 
 
+def write_parquet(table, path: str | os.PathLike) -> Path:
+    """Write a pyarrow ``table`` as one Parquet file at ``path``, whole or not at all (a
+    temporary file renamed into place); its parent folders are made."""
+    from .log import atomic_file
+
+    _, pq = parquet_modules()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_file(p, "wb") as f:
+        pq.write_table(table, f)
+    return p
+
+
 ControllerSpec = str | Mapping[str, Any] | Callable[[ResolvedRatesParams], Controller]
 
 
@@ -69,14 +82,7 @@ class SweepResult:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the table as one Parquet file, whole or not at all."""
-        from .log import atomic_file
-
-        _, pq = parquet_modules()
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_file(p, "wb") as f:
-            pq.write_table(self.to_arrow(), f)
-        return p
+        return write_parquet(self.to_arrow(), path)
 
     def counts(self) -> dict[str, int]:
         """Runs per status."""

@@ -127,7 +127,7 @@ def _add_workspace(sub) -> None:
 
 # ---------------------------------------------------------------- ports
 def _region(args: argparse.Namespace):
-    from .ports import Box, Ellipsoid
+    from .ports import Box, Ellipsoid, read_rows
 
     given = [x for x in (args.targets, args.box, args.ellipsoid) if x is not None]
     if len(given) != 1:
@@ -138,38 +138,16 @@ def _region(args: argparse.Namespace):
     if args.ellipsoid is not None:
         e = args.ellipsoid
         return Ellipsoid((e[0], e[1], e[2]), (e[3], e[4], e[5]))
-    return _points_file(args.targets, 3, "a target point is three numbers x y z")
-
-
-def _points_file(path: str, width: int, what: str) -> np.ndarray:
-    rows: list[list[float]] = []
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise StudyError(f"{path}: not a text file") from None
-    for k, line in enumerate(text.splitlines(), 1):
-        line = line.split("#", 1)[0].replace(",", " ").strip()
-        if not line:
-            continue
-        try:
-            v = [float(x) for x in line.split()]
-        except ValueError:
-            raise StudyError(f"{path}:{k}: {what}") from None
-        if len(v) != width or not all(math.isfinite(x) for x in v):
-            raise StudyError(f"{path}:{k}: {what}")
-        rows.append(v)
-    if not rows:
-        raise StudyError(f"{path}: no rows")
-    return np.array(rows)
+    return read_rows(args.targets, 3, "a target point is three numbers x y z")
 
 
 def _candidates(args: argparse.Namespace):
-    from .ports import sphere_ports
+    from .ports import read_rows, sphere_ports
 
     if (args.ports is None) == (args.cap is None):
         raise StudyError("give exactly one of --ports FILE or --cap CX CY CZ RADIUS MAX_DEG")
     if args.ports is not None:
-        a = _points_file(args.ports, 6, "a port is six numbers x y z nx ny nz")
+        a = read_rows(args.ports, 6, "a port is six numbers x y z nx ny nz")
         return a[:, :3], a[:, 3:]
     c = args.cap
     if not (c[3] > 0 and 0 <= c[4] <= 180):
@@ -309,7 +287,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if (args.offsets is None) == (args.random_offsets is None):
         raise StudyError("give exactly one of --offsets FILE or --random-offsets K RADIUS")
     if args.offsets is not None:
-        off = _points_file(args.offsets, 3, "an offset is three numbers dx dy dz")
+        from .ports import read_rows
+
+        off = read_rows(args.offsets, 3, "an offset is three numbers dx dy dz")
     else:
         k, radius = args.random_offsets
         if not (k >= 1 and float(k).is_integer() and radius > 0):

@@ -139,15 +139,9 @@ class DesignStudy:
 
     def save(self, path: str | os.PathLike) -> Path:
         """One Parquet file, whole or not at all."""
-        from ..sim.log import atomic_file
-        from ..sim.sweep import parquet_modules
+        from ..sim.sweep import write_parquet
 
-        _, pq = parquet_modules()
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_file(p, "wb") as f:
-            pq.write_table(self.to_arrow(), f)
-        return p
+        return write_parquet(self.to_arrow(), path)
 
     @property
     def best(self) -> int:

@@ -392,23 +392,35 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
     return study
 
 
-def ports_from_file(path: str | os.PathLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Candidate ports from a text file: one port a line, ``x y z nx ny nz`` (commas or
-    blanks; ``#`` comments)."""
+def read_rows(path: str | os.PathLike, width: int, what: str) -> NDArray[np.float64]:
+    """Rows of ``width`` finite numbers from a text file (commas or blanks between them, ``#``
+    comments, blank lines skipped): (N, width). A bad line is a :class:`StudyError` naming
+    the file, the line and ``what`` a row is."""
     rows: list[list[float]] = []
-    for k, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise StudyError(f"{path}: not a text file") from None
+    for k, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].replace(",", " ").strip()
         if not line:
             continue
         try:
             v = [float(x) for x in line.split()]
         except ValueError:
-            raise StudyError(f"{path}:{k}: a port is six numbers x y z nx ny nz") from None
-        if len(v) != 6:
-            raise StudyError(f"{path}:{k}: a port is six numbers x y z nx ny nz, got {len(v)}")
+            raise StudyError(f"{path}:{k}: {what}") from None
+        if len(v) != width or not all(math.isfinite(x) for x in v):
+            raise StudyError(f"{path}:{k}: {what}, got {len(v)} value(s)"
+                             if len(v) != width else f"{path}:{k}: {what} (finite)")
         rows.append(v)
     if not rows:
-        raise StudyError(f"{path}: no ports")
-    a = np.array(rows)
+        raise StudyError(f"{path}: no rows")
+    return np.array(rows)
+
+
+def ports_from_file(path: str | os.PathLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Candidate ports from a text file: one port a line, ``x y z nx ny nz`` (commas or
+    blanks; ``#`` comments)."""
+    a = read_rows(path, 6, "a port is six numbers x y z nx ny nz")
     return a[:, :3], a[:, 3:]
 

@@ -93,6 +93,18 @@ def parse_stl(data: bytes, name: str = "<bytes>") -> NDArray[np.float64]:
                     f"at least {_HEADER} bytes or ASCII STL starting with 'solid')")
 
 
+def _mesh_stat(p: Path) -> os.stat_result:
+    """``p``'s stat, after the checks made before any read: a regular file, at most
+    MAX_MESH_BYTES (else MeshError naming the reason)."""
+    try:
+        st = p.stat()
+    except (OSError, ValueError) as e:
+        raise MeshError(f"cannot read mesh {p}: {e}") from None
+    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_MESH_BYTES:
+        read_bytes_limited(p, "mesh", MAX_MESH_BYTES, MeshError)  # raises, naming the reason
+    return st
+
+
 @functools.lru_cache(maxsize=256)
 def _load_stl_cached(path: str, mtime_ns: int, size: int) -> NDArray[np.float64]:
     # Keyed on mtime and size too, so a regenerated mesh file is read again.
@@ -111,12 +123,7 @@ def load_stl(path: str | os.PathLike) -> NDArray[np.float64]:
             (both refused before reading).
     """
     p = Path(path)
-    try:
-        st = p.stat()
-    except (OSError, ValueError) as e:
-        raise MeshError(f"cannot read mesh {p}: {e}") from None
-    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_MESH_BYTES:
-        read_bytes_limited(p, "mesh", MAX_MESH_BYTES, MeshError)  # raises, naming the reason
+    st = _mesh_stat(p)
     return _load_stl_cached(str(p.resolve()), st.st_mtime_ns, st.st_size).copy()
 
 
@@ -159,12 +166,7 @@ def load_mesh(path: str | os.PathLike) -> NDArray[np.float64]:
     if suffix not in MESH_SUFFIXES:
         raise MeshError(f"{p}: unknown mesh format {suffix!r}; readable: "
                         f"{', '.join(MESH_SUFFIXES)}")
-    try:
-        st = p.stat()
-    except (OSError, ValueError) as e:
-        raise MeshError(f"cannot read mesh {p}: {e}") from None
-    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_MESH_BYTES:
-        read_bytes_limited(p, "mesh", MAX_MESH_BYTES, MeshError)  # raises, naming the reason
+    st = _mesh_stat(p)
     return _load_trimesh_cached(str(p.resolve()), st.st_mtime_ns, st.st_size).copy()
 
 
