@@ -16,7 +16,8 @@
  *   2. sin/cos of many angles at once (a polynomial kernel the compiler can vectorize)
  *   3. the model: frames, plans (which frames to evaluate), FK and Jacobian kernels written
  *      over "lanes" (NL configurations side by side; NL = 1 for a single call)
- *   4. the Model type: pose, fk_all, poses, jacobian, fk_rows, jacobian_rows
+ *   4. the Model type: pose, fk_all, poses, jacobian, fk_rows, jacobian_rows, fold_rows (the
+ *      workspace study's fused FK + voxel fold)
  *   5. the resolved-rates step: twist (eqs. 16-20), damped least squares (eq. 21), limits,
  *      integration (eq. 23), as the Stepper type
  *   6. the task-priority step: (a) saturation in the null space over a null-space basis, (b) the
@@ -1285,6 +1286,238 @@ static PyObject *Model_jacobian_rows(ModelObject *self, PyObject *const *args,
     Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- the workspace fold
+ * fold_rows: the per-sample work of a workspace study (rcmarm/study/workspace.py, whose numpy
+ * _fold is the readable reference the tests hold this to, bit for bit) fused with the batch
+ * FK of the tip, so that the poses never leave the lane buffers: per sample the voxel of the
+ * tip, its count, the approach-direction cell (a bit of a uint64 mask), the joint-limit margin
+ * (from the unit sample U) and, when given, a per-sample sigma_min, folded into dense grids
+ * with exact reductions (count +1, cells |, margin and sigma max). Hand-written because it is
+ * the study's hot loop: the numpy fold (floor, masks, ufunc.at) cost twice the FK. */
+typedef struct {
+    double o[3], inv, a[3], edge;
+    npy_intp sx, sy, sz;
+    const int *bcol; /* the bounded columns of U (the margin's joints) */
+    int nb;
+    const char *U;
+    npy_intp urs, ucs;
+    const double *sv; /* per-sample sigma_min (contiguous) or NULL */
+    npy_int64 *count;
+    npy_uint64 *cells;
+    double *margin, *sig;
+    npy_intp outside;
+} Fold;
+
+/* Fold the cnt samples r .. r+cnt-1 whose tip poses are the lane block S (12 x RCM_LANES:
+ * R row-major, then p). Not inlined and compiled for the baseline ISA in both clones: no FMA
+ * contraction on x86, so the arithmetic is numpy's, operation for operation. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline))
+#endif
+static void fold_lanes(Fold *RCM_RESTRICT f, const double *RCM_RESTRICT S, npy_intp r,
+                             int cnt)
+{
+    for (int l = 0; l < cnt; ++l) {
+        const double *s = S + l;
+        const npy_intp row = r + l;
+        const double fx = floor((s[9 * RCM_LANES] - f->o[0]) * f->inv);
+        const double fy = floor((s[10 * RCM_LANES] - f->o[1]) * f->inv);
+        const double fz = floor((s[11 * RCM_LANES] - f->o[2]) * f->inv);
+        if (!(fx >= 0.0 && fx < (double)f->sx && fy >= 0.0 && fy < (double)f->sy && fz >= 0.0 &&
+              fz < (double)f->sz)) {
+            ++f->outside;
+            continue;
+        }
+        const npy_intp flat = ((npy_intp)fx * f->sy + (npy_intp)fy) * f->sz + (npy_intp)fz;
+        /* the approach axis R a as numpy sums it: 0 + a_k R[:, k] over the nonzero a_k */
+        double d[3] = {0.0, 0.0, 0.0};
+        for (int k = 0; k < 3; ++k)
+            if (f->a[k] != 0.0)
+                for (int i = 0; i < 3; ++i)
+                    d[i] += f->a[k] * s[(3 * i + k) * RCM_LANES];
+        /* its cell: sampling.direction_cell */
+        const double x = d[0], y = d[1], z = d[2];
+        const double ax = fabs(x), ay = fabs(y), az = fabs(z);
+        const int is_x = ax >= ay && ax >= az;
+        const int is_y = !is_x && ay >= az;
+        const int is_z = !is_x && !is_y;
+        const double major = is_x ? ax : (is_y ? ay : az);
+        const int neg = (is_x ? x : (is_y ? y : z)) < 0.0;
+        const int face = (is_x ? 0 : (is_y ? 2 : 4)) + neg;
+        const double u = is_x ? y : x, v = is_z ? y : z;
+        const double t = f->edge * major;
+        const int iu = (u > -t) + (u > t), iv = (v > -t) + (v > t);
+        const int cell = (face * 3 + iu) * 3 + iv;
+        /* the margin: sampling.margin_from_unit */
+        double mg = 0.5;
+        if (f->nb > 0) {
+            const char *urow = f->U + row * f->urs;
+            const double u0 = *(const double *)(urow + f->bcol[0] * f->ucs);
+            mg = u0 < 1.0 - u0 ? u0 : 1.0 - u0;
+            for (int b = 1; b < f->nb; ++b) {
+                const double ub = *(const double *)(urow + f->bcol[b] * f->ucs);
+                mg = ub < mg ? ub : mg;
+                mg = 1.0 - ub < mg ? 1.0 - ub : mg;
+            }
+        }
+        f->count[flat] += 1;
+        f->cells[flat] |= (npy_uint64)1 << cell;
+        if (mg > f->margin[flat])
+            f->margin[flat] = mg;
+        if (f->sv && f->sv[row] > f->sig[flat])
+            f->sig[flat] = f->sv[row];
+    }
+}
+
+RCM_INLINE int fold_rows_body(const ModelObject *m, const Plan *pl, const Rows *in, Fold *f,
+                              double *work)
+{
+    const int n = m->n;
+    double *T = work, *qL = T + (size_t)pl->nfr * 12 * RCM_LANES, *ts = qL + n * RCM_LANES,
+           *tc = ts + n * RCM_LANES;
+    const double *S = T + (size_t)(pl->nfr - 1) * 12 * RCM_LANES; /* the frame: last slot */
+    int bad = 0;
+    for (npy_intp r = 0; r < in->N; r += RCM_LANES) {
+        const int cnt = (int)((in->N - r) < RCM_LANES ? (in->N - r) : RCM_LANES);
+        bad |= gather(in, r, cnt, n, qL);
+        fk_lanes(m, pl, qL, T, ts, tc, RCM_LANES);
+        fold_lanes(f, S, r, cnt);
+    }
+    return bad;
+}
+
+static int fold_rows_base(const ModelObject *m, const Plan *pl, const Rows *in, Fold *f,
+                          double *work)
+{
+    return fold_rows_body(m, pl, in, f, work);
+}
+#if RCM_AVX2_CLONE
+RCM_TARGET_AVX2 static int fold_rows_avx2(const ModelObject *m, const Plan *pl, const Rows *in,
+                                          Fold *f, double *work)
+{
+    return fold_rows_body(m, pl, in, f, work);
+}
+#endif
+typedef int (*fold_rows_fn)(const ModelObject *, const Plan *, const Rows *, Fold *, double *);
+static fold_rows_fn fold_rows = fold_rows_base;
+
+/* A writable C-contiguous array of `type` with exactly `size` elements, or NULL + ValueError. */
+static void *read_grid(PyObject *obj, int type, npy_intp size, const char *name)
+{
+    if (!PyArray_Check(obj) || PyArray_TYPE((PyArrayObject *)obj) != type ||
+        !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)obj) ||
+        !PyArray_ISWRITEABLE((PyArrayObject *)obj) ||
+        !PyArray_ISNOTSWAPPED((PyArrayObject *)obj) || PyArray_SIZE((PyArrayObject *)obj) != size) {
+        PyErr_Format(PyExc_ValueError, "%s must be a writable C-contiguous %s array of %zd values",
+                     name, type == NPY_DOUBLE ? "float64" : (type == NPY_INT64 ? "int64" : "uint64"),
+                     (Py_ssize_t)size);
+        return NULL;
+    }
+    return PyArray_DATA((PyArrayObject *)obj);
+}
+
+/* fold_rows(Q, U, frame, origin, inv_res, shape, approach, edge, bounded, count, cells, margin,
+ * sig, sigma) -> outside. Releases the GIL. */
+static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
+{
+    PyObject *oQ, *oU, *oframe, *obounded, *ocount, *ocells, *omargin, *osig, *osv;
+    Fold f;
+    memset(&f, 0, sizeof f);
+    if (!PyArg_ParseTuple(args, "OOO(ddd)d(nnn)(ddd)dOOOOOO:fold_rows", &oQ, &oU, &oframe,
+                          &f.o[0], &f.o[1], &f.o[2], &f.inv, &f.sx, &f.sy, &f.sz, &f.a[0],
+                          &f.a[1], &f.a[2], &f.edge, &obounded, &ocount, &ocells, &omargin,
+                          &osig, &osv))
+        return NULL;
+    Rows in;
+    if (check_ready(self) < 0 || read_Q(self, oQ, &in) < 0)
+        return NULL;
+    const int fr = read_frame(self, oframe);
+    if (fr < 0)
+        return NULL;
+    if (!(f.inv > 0.0 && f.inv <= DBL_MAX) || f.sx < 1 || f.sy < 1 || f.sz < 1 ||
+        !(fabs(f.o[0]) <= DBL_MAX && fabs(f.o[1]) <= DBL_MAX && fabs(f.o[2]) <= DBL_MAX)) {
+        PyErr_SetString(PyExc_ValueError, "fold_rows: the grid needs a finite origin, "
+                                          "inv_res > 0 and a shape of at least 1 x 1 x 1");
+        return NULL;
+    }
+    if (!PyArray_Check(oU) || PyArray_TYPE((PyArrayObject *)oU) != NPY_DOUBLE ||
+        !PyArray_ISNOTSWAPPED((PyArrayObject *)oU) || !PyArray_ISALIGNED((PyArrayObject *)oU) ||
+        PyArray_NDIM((PyArrayObject *)oU) != 2 || PyArray_DIM((PyArrayObject *)oU, 0) != in.N) {
+        PyErr_SetString(PyExc_ValueError, "U must be an aligned float64 array (N, d), N the "
+                                          "rows of Q");
+        return NULL;
+    }
+    PyArrayObject *Ua = (PyArrayObject *)oU;
+    f.U = PyArray_BYTES(Ua);
+    f.urs = PyArray_STRIDE(Ua, 0);
+    f.ucs = PyArray_STRIDE(Ua, 1);
+    const npy_intp d = PyArray_DIM(Ua, 1);
+    const npy_intp nvox = f.sx * f.sy * f.sz;
+    if (!(f.count = (npy_int64 *)read_grid(ocount, NPY_INT64, nvox, "count")) ||
+        !(f.cells = (npy_uint64 *)read_grid(ocells, NPY_UINT64, nvox, "cells")) ||
+        !(f.margin = (double *)read_grid(omargin, NPY_DOUBLE, nvox, "margin")) ||
+        !(f.sig = (double *)read_grid(osig, NPY_DOUBLE, nvox, "sig")))
+        return NULL;
+    if (osv != Py_None) {
+        if (!PyArray_Check(osv) || PyArray_TYPE((PyArrayObject *)osv) != NPY_DOUBLE ||
+            !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)osv) ||
+            !PyArray_ISNOTSWAPPED((PyArrayObject *)osv) ||
+            PyArray_SIZE((PyArrayObject *)osv) != in.N) {
+            PyErr_SetString(PyExc_ValueError, "sigma must be None or a C-contiguous float64 "
+                                              "array of N values");
+            return NULL;
+        }
+        f.sv = (const double *)PyArray_DATA((PyArrayObject *)osv);
+    }
+    PyObject *seq = PySequence_Fast(obounded, "bounded must be a sequence of column indices");
+    if (!seq)
+        return NULL;
+    f.nb = (int)PySequence_Fast_GET_SIZE(seq);
+    int *bcol = (int *)malloc(sizeof(int) * (size_t)(f.nb + 1));
+    if (!bcol) {
+        Py_DECREF(seq);
+        return PyErr_NoMemory();
+    }
+    for (int b = 0; b < f.nb; ++b) {
+        const long c = PyLong_AsLong(PySequence_Fast_GET_ITEM(seq, b));
+        if (c < 0 || c >= d) {
+            if (!PyErr_Occurred())
+                PyErr_Format(PyExc_ValueError, "bounded: column %ld is not in 0..%zd", c,
+                             (Py_ssize_t)d - 1);
+            free(bcol);
+            Py_DECREF(seq);
+            return NULL;
+        }
+        bcol[b] = (int)c;
+    }
+    Py_DECREF(seq);
+    f.bcol = bcol;
+    const Plan *pl = chain_plan(self, fr);
+    if (!pl) {
+        free(bcol);
+        return NULL;
+    }
+    double *work = (double *)malloc(sizeof(double) * (size_t)(pl->nfr * 12 + 3 * self->n) *
+                                    RCM_LANES);
+    if (!work) {
+        free(bcol);
+        return PyErr_NoMemory();
+    }
+    int bad = 0;
+    if (in.N > 0) {
+        Py_BEGIN_ALLOW_THREADS
+        bad = fold_rows(self, pl, &in, &f, work);
+        Py_END_ALLOW_THREADS
+    }
+    free(work);
+    free(bcol);
+    if (bad) {
+        PyErr_SetString(ConfigurationError, "Q holds NaN or inf (the grids are partly folded)");
+        return NULL;
+    }
+    return PyLong_FromSsize_t((Py_ssize_t)f.outside);
+}
+
 static PyObject *Model_get_n(ModelObject *self, void *closure)
 {
     return PyLong_FromLong(self->n);
@@ -1310,6 +1543,10 @@ static PyMethodDef Model_methods[] = {
     {"jacobian_rows", (PyCFunction)(void (*)(void))Model_jacobian_rows, METH_FASTCALL,
      "jacobian_rows(Q, frame, out): Jacobians (N, 6, n) into out; one thread, releases the "
      "GIL."},
+    {"fold_rows", (PyCFunction)Model_fold_rows, METH_VARARGS,
+     "fold_rows(Q, U, frame, origin, inv_res, shape, approach, edge, bounded, count, cells, "
+     "margin, sig, sigma) -> outside: the workspace study's per-sample fold of the frame's "
+     "poses into the grids (rcmarm.study.workspace); one thread, releases the GIL."},
     {NULL, NULL, 0, NULL}};
 
 static PyGetSetDef Model_getset[] = {
@@ -4473,12 +4710,14 @@ static PyObject *set_simd(PyObject *mod, PyObject *arg)
         return NULL;
     fk_rows = fk_rows_base;
     jac_rows = jac_rows_base;
+    fold_rows = fold_rows_base;
     simd_avx2 = 0;
 #if RCM_AVX2_CLONE
     __builtin_cpu_init();
     if (want && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")) {
         fk_rows = fk_rows_avx2;
         jac_rows = jac_rows_avx2;
+        fold_rows = fold_rows_avx2;
         simd_avx2 = 1;
     }
 #endif

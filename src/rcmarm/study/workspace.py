@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -31,10 +32,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import __version__
-from ..kinematics.fast import CHUNK, compiled_model
+from ..kinematics.fast import CHUNK, _windowed_map, compiled_model, default_threads
 from ..robot import Robot
 from .cluster import StudyError, run_tasks
 from .sampling import (
+    _EDGE,
     BLOCK,
     N_CELLS,
     SAMPLERS,
@@ -215,10 +217,25 @@ class _Spec:
     sigma: bool
     approach: tuple[float, float, float]  # the approach axis in the tip frame
     chunk: int
+    threads: int = 1  # fold threads per block (the one-process path)
+    fold: str = "compiled"  # a key of FOLDS
 
 
-def _fold(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64]):
-    """One chunk's samples as voxel indices and per-sample values (inside the grid only)."""
+def _grids(spec: _Spec) -> tuple[NDArray[np.int64], NDArray[np.uint64], NDArray[np.float64],
+                                  NDArray[np.float64]]:
+    """Empty flat grids (count, cells, margin, sigma_min) of the spec's shape."""
+    nvox = int(np.prod(spec.shape))
+    return (np.zeros(nvox, np.int64), np.zeros(nvox, np.uint64), np.zeros(nvox),
+            np.zeros(nvox))
+
+
+def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64],
+                grids) -> int:
+    """The readable reference of the fold (numpy): one chunk's samples Q (c, n) with their
+    unit samples U (c, len(idx)) folded into the flat grids ``(count, cells, margin, sig)``
+    (each of the grid's voxels, C order). Returns the samples whose tip fell outside the grid.
+    :func:`_fold_compiled` is held to it bit for bit."""
+    count, cells, margin, sig = grids
     fm = compiled_model(robot)
     X = fm.fk_batch(Q, spec.frame, threads=1)
     ijk = np.floor((X[:, :3, 3] - np.asarray(spec.origin)) * (1.0 / spec.resolution)
@@ -238,33 +255,69 @@ def _fold(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float
     if not every:
         d = d[inside]
     bits = np.left_shift(np.uint64(1), direction_cell(d).astype(np.uint64))
-    margin = margin_from_unit(robot, U if every else U[inside], spec.idx)
-    sig = None
+    m = margin_from_unit(robot, U if every else U[inside], spec.idx)
+    np.add.at(count, flat, 1)  # O(chunk), not O(voxels) as a bincount would be
+    np.bitwise_or.at(cells, flat, bits)
+    np.maximum.at(margin, flat, m)
     if spec.sigma:
-        sig = sigma_min(robot, Q if every else Q[inside], spec.frame, spec.idx)
-    return flat, bits, margin, sig, int(len(X) - len(flat))
+        np.maximum.at(sig, flat, sigma_min(robot, Q if every else Q[inside], spec.frame,
+                                           spec.idx))
+    return int(len(X) - len(flat))
+
+
+def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64],
+                   grids) -> int:
+    """As :func:`_fold_numpy`, in the C core (``_core.Model.fold_rows``: the FK of the tip
+    and the fold fused, one thread, GIL released). σ_min per sample (``spec.sigma``) is the
+    numpy Jacobian + SVD of :func:`~rcmarm.study.sampling.sigma_min`, folded in C."""
+    count, cells, margin, sig = grids
+    bounded = [k for k, i in enumerate(spec.idx)
+               if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
+    sv = sigma_min(robot, Q, spec.frame, spec.idx) if spec.sigma else None
+    return int(compiled_model(robot).fold_rows(
+        Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
+        _EDGE, bounded, count, cells, margin, sig, sv))
+
+
+#: The folds: "compiled" (the default) and "numpy" (the reference).
+FOLDS = {"compiled": _fold_compiled, "numpy": _fold_numpy}
 
 
 def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
     """Task: block ``b``'s first ``n`` samples -> the sparse partial grid (voxel indices and
-    their count, cells, best σ_min, best margin) and the samples outside the grid."""
+    their count, cells, best σ_min, best margin) and the samples outside the grid.
+
+    With ``spec.threads`` > 1 (the one-process path) the chunks are folded on that many
+    threads, each into its own grids, reduced exactly at the end of the block."""
     robot, spec = shared
     b, n = task
-    nvox = int(np.prod(spec.shape))
-    count = np.zeros(nvox, np.int64)
-    cells = np.zeros(nvox, np.uint64)
-    margin = np.zeros(nvox)
-    sig = np.zeros(nvox)
-    outside = 0
-    for Q, U in sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
-                               spec.seed, b, n, spec.chunk):
-        flat, bits, m, s, out = _fold(robot, spec, Q, U)
-        outside += out
-        np.add.at(count, flat, 1)  # O(chunk), not O(voxels) as a bincount would be
-        np.bitwise_or.at(cells, flat, bits)
-        np.maximum.at(margin, flat, m)
-        if s is not None:
-            np.maximum.at(sig, flat, s)
+    fold = FOLDS[spec.fold]
+    chunks = sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
+                            spec.seed, b, n, spec.chunk)
+    if spec.threads <= 1:
+        grids = _grids(spec)
+        outside = sum(fold(robot, spec, Q, U, grids) for Q, U in chunks)
+    else:
+        local = threading.local()
+        every: list[tuple] = []
+        lock = threading.Lock()
+
+        def work(item) -> int:
+            g = getattr(local, "grids", None)
+            if g is None:
+                g = local.grids = _grids(spec)
+                with lock:
+                    every.append(g)
+            return fold(robot, spec, item[0], item[1], g)
+
+        outside = sum(_windowed_map(work, chunks, spec.threads))
+        grids = every[0]
+        for g in every[1:]:
+            np.add(grids[0], g[0], out=grids[0])
+            np.bitwise_or(grids[1], g[1], out=grids[1])
+            np.maximum(grids[2], g[2], out=grids[2])
+            np.maximum(grids[3], g[3], out=grids[3])
+    count, cells, margin, sig = grids
     nz = np.flatnonzero(count)
     return nz, count[nz], cells[nz], sig[nz], margin[nz], outside
 
@@ -316,7 +369,8 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
               blocks: Sequence[int] | None = None, store: str | os.PathLike | None = None,
               checkpoint: float = 60.0, scheduler: str | None = None,
               workers: int | None = None, progress: bool | None = None,
-              timeout: float = 60.0, chunk: int = CHUNK) -> WorkspaceMap:
+              timeout: float = 60.0, chunk: int = CHUNK, threads: int | None = None,
+              fold: str = "compiled") -> WorkspaceMap:
     """Sample the arm's joints and map where its tip reaches.
 
     Args:
@@ -338,6 +392,10 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             and at the end); a store of the same study already there is resumed (its blocks
             are not run again).
         scheduler, workers, progress, timeout: see :func:`rcmarm.study.cluster.run_tasks`.
+        threads: fold threads per block with ``scheduler="process"`` (default: the CPUs this
+            process may use); on Dask each worker process folds on one thread.
+        fold: ``"compiled"`` (default: the C core's fused FK + fold) or ``"numpy"`` (the
+            readable reference; the same map bit for bit, ~3x slower).
 
     Returns:
         The :class:`WorkspaceMap` (base frame).
@@ -349,6 +407,13 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         raise StudyError(f"block must be a power of two, got {block!r}")
     if sampler not in SAMPLERS:
         raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
+    if fold not in FOLDS:
+        raise StudyError(f"unknown fold {fold!r}; valid: {', '.join(FOLDS)}")
+    if threads is not None and (isinstance(threads, bool)
+                                or not isinstance(threads, (int, np.integer)) or threads < 1):
+        raise StudyError(f"threads must be a whole number >= 1, got {threads!r}")
+    n_threads = 1 if scheduler != "process" else (default_threads() if threads is None
+                                                  else int(threads))
     f = tip_frame(robot, frame)
     idx = joint_indices(robot, joints)
     q_fixed = robot.home if q is None else robot.check_q(q)
@@ -392,7 +457,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
                  (float(origin[0]), float(origin[1]), float(origin[2])), float(resolution),
                  (int(shape[0]), int(shape[1]), int(shape[2])), bool(sigma),
                  tuple(float(v) for v in _approach_axis(robot, f)),  # type: ignore[arg-type]
-                 int(chunk))
+                 int(chunk), n_threads, fold)
     count, cells = wmap.count.reshape(nvox), wmap.cells.reshape(nvox)
     sig, margin = wmap.sigma_min.reshape(nvox), wmap.margin.reshape(nvox)
     blocks_done = dict(done)
