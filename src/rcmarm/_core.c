@@ -1302,9 +1302,14 @@ typedef struct {
     const char *U;
     npy_intp urs, ucs;
     const double *sv; /* per-sample sigma_min (contiguous) or NULL */
-    npy_int64 *count;
-    npy_uint64 *cells;
-    double *margin, *sig;
+    /* Q from U (no Q given): q = qfix, then q[scol[k]] = lo[k] + U[:, k] span[k] */
+    const double *qfix, *lo, *span;
+    const int *scol;
+    npy_intp d;
+    /* the grid: one record of 4 x 8 bytes per voxel (one cache line holds two voxels whole,
+     * where four separate arrays would cost four misses a sample): count (int64), cells
+     * (uint64), margin and sigma_min (float64) */
+    char *grid;
     npy_intp outside;
 } Fold;
 
@@ -1360,13 +1365,41 @@ static void fold_lanes(Fold *RCM_RESTRICT f, const double *RCM_RESTRICT S, npy_i
                 mg = 1.0 - ub < mg ? 1.0 - ub : mg;
             }
         }
-        f->count[flat] += 1;
-        f->cells[flat] |= (npy_uint64)1 << cell;
-        if (mg > f->margin[flat])
-            f->margin[flat] = mg;
-        if (f->sv && f->sv[row] > f->sig[flat])
-            f->sig[flat] = f->sv[row];
+        char *rec = f->grid + flat * 32;
+        *(npy_int64 *)rec += 1;
+        *(npy_uint64 *)(rec + 8) |= (npy_uint64)1 << cell;
+        double *gm = (double *)(rec + 16);
+        if (mg > gm[0])
+            gm[0] = mg;
+        if (f->sv && f->sv[row] > gm[1])
+            gm[1] = f->sv[row];
     }
+}
+
+/* Lanes of configurations from the unit samples U (rows r .. r+cnt-1; missing lanes repeat
+ * the last row): q = qfix, the sampled joints lo + u span, as sampling.sample_block_u computes
+ * them (baseline ISA, not inlined: no FMA contraction, the same Q bit for bit). Returns 1 when
+ * a value is NaN or inf. */
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((noinline))
+#endif
+static int gather_unit(const Fold *RCM_RESTRICT f, npy_intp r, int cnt, int n,
+                       double *RCM_RESTRICT qL)
+{
+    int bad = 0;
+    for (int a = 0; a < n; ++a)
+        for (int l = 0; l < RCM_LANES; ++l)
+            qL[a * RCM_LANES + l] = f->qfix[a];
+    for (int l = 0; l < RCM_LANES; ++l) {
+        const char *row = f->U + (r + (l < cnt ? l : cnt - 1)) * f->urs;
+        for (npy_intp k = 0; k < f->d; ++k) {
+            const double u = *(const double *)(row + k * f->ucs);
+            const double v = f->lo[k] + u * f->span[k];
+            qL[f->scol[k] * RCM_LANES + l] = v;
+            bad |= !(fabs(v) <= DBL_MAX);
+        }
+    }
+    return bad;
 }
 
 RCM_INLINE int fold_rows_body(const ModelObject *m, const Plan *pl, const Rows *in, Fold *f,
@@ -1379,7 +1412,7 @@ RCM_INLINE int fold_rows_body(const ModelObject *m, const Plan *pl, const Rows *
     int bad = 0;
     for (npy_intp r = 0; r < in->N; r += RCM_LANES) {
         const int cnt = (int)((in->N - r) < RCM_LANES ? (in->N - r) : RCM_LANES);
-        bad |= gather(in, r, cnt, n, qL);
+        bad |= in->base ? gather(in, r, cnt, n, qL) : gather_unit(f, r, cnt, n, qL);
         fk_lanes(m, pl, qL, T, ts, tc, RCM_LANES);
         fold_lanes(f, S, r, cnt);
     }
@@ -1409,28 +1442,50 @@ static void *read_grid(PyObject *obj, int type, npy_intp size, const char *name)
         !PyArray_ISWRITEABLE((PyArrayObject *)obj) ||
         !PyArray_ISNOTSWAPPED((PyArrayObject *)obj) || PyArray_SIZE((PyArrayObject *)obj) != size) {
         PyErr_Format(PyExc_ValueError, "%s must be a writable C-contiguous %s array of %zd values",
-                     name, type == NPY_DOUBLE ? "float64" : (type == NPY_INT64 ? "int64" : "uint64"),
-                     (Py_ssize_t)size);
+                     name, type == NPY_DOUBLE ? "float64" : "int64", (Py_ssize_t)size);
         return NULL;
     }
     return PyArray_DATA((PyArrayObject *)obj);
 }
 
-/* fold_rows(Q, U, frame, origin, inv_res, shape, approach, edge, bounded, count, cells, margin,
- * sig, sigma) -> outside. Releases the GIL. */
+/* fold_rows(Q, U, frame, origin, inv_res, shape, approach, edge, bounded, grid, sigma[, sampled])
+ * -> outside. grid: int64 (nvox, 4) records [count, cells, margin, sigma_min] (the last two
+ * float64 bit patterns; numpy views of its columns). Q None: the configurations are made from U in the kernel,
+ * sampled = (cols, lo, span, q_fixed). Releases the GIL. */
 static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
 {
-    PyObject *oQ, *oU, *oframe, *obounded, *ocount, *ocells, *omargin, *osig, *osv;
+    PyObject *oQ, *oU, *oframe, *obounded, *ogrid, *osv;
+    PyObject *osampled = Py_None;
     Fold f;
     memset(&f, 0, sizeof f);
-    if (!PyArg_ParseTuple(args, "OOO(ddd)d(nnn)(ddd)dOOOOOO:fold_rows", &oQ, &oU, &oframe,
+    if (!PyArg_ParseTuple(args, "OOO(ddd)d(nnn)(ddd)dOOO|O:fold_rows", &oQ, &oU, &oframe,
                           &f.o[0], &f.o[1], &f.o[2], &f.inv, &f.sx, &f.sy, &f.sz, &f.a[0],
-                          &f.a[1], &f.a[2], &f.edge, &obounded, &ocount, &ocells, &omargin,
-                          &osig, &osv))
+                          &f.a[1], &f.a[2], &f.edge, &obounded, &ogrid, &osv, &osampled))
         return NULL;
+    if (check_ready(self) < 0)
+        return NULL;
+    if (!PyArray_Check(oU) || PyArray_TYPE((PyArrayObject *)oU) != NPY_DOUBLE ||
+        !PyArray_ISNOTSWAPPED((PyArrayObject *)oU) || !PyArray_ISALIGNED((PyArrayObject *)oU) ||
+        PyArray_NDIM((PyArrayObject *)oU) != 2) {
+        PyErr_SetString(PyExc_ValueError, "U must be an aligned float64 array (N, d)");
+        return NULL;
+    }
     Rows in;
-    if (check_ready(self) < 0 || read_Q(self, oQ, &in) < 0)
+    memset(&in, 0, sizeof in);
+    if (oQ == Py_None) {
+        in.N = PyArray_DIM((PyArrayObject *)oU, 0);
+        if (osampled == Py_None) {
+            PyErr_SetString(PyExc_TypeError, "fold_rows: without Q, sampled = (cols, lo, span, "
+                                             "q_fixed) is required");
+            return NULL;
+        }
+    } else if (read_Q(self, oQ, &in) < 0) {
         return NULL;
+    }
+    if (PyArray_DIM((PyArrayObject *)oU, 0) != in.N) {
+        PyErr_SetString(PyExc_ValueError, "U must have as many rows as Q");
+        return NULL;
+    }
     const int fr = read_frame(self, oframe);
     if (fr < 0)
         return NULL;
@@ -1440,23 +1495,13 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
                                           "inv_res > 0 and a shape of at least 1 x 1 x 1");
         return NULL;
     }
-    if (!PyArray_Check(oU) || PyArray_TYPE((PyArrayObject *)oU) != NPY_DOUBLE ||
-        !PyArray_ISNOTSWAPPED((PyArrayObject *)oU) || !PyArray_ISALIGNED((PyArrayObject *)oU) ||
-        PyArray_NDIM((PyArrayObject *)oU) != 2 || PyArray_DIM((PyArrayObject *)oU, 0) != in.N) {
-        PyErr_SetString(PyExc_ValueError, "U must be an aligned float64 array (N, d), N the "
-                                          "rows of Q");
-        return NULL;
-    }
     PyArrayObject *Ua = (PyArrayObject *)oU;
     f.U = PyArray_BYTES(Ua);
     f.urs = PyArray_STRIDE(Ua, 0);
     f.ucs = PyArray_STRIDE(Ua, 1);
     const npy_intp d = PyArray_DIM(Ua, 1);
     const npy_intp nvox = f.sx * f.sy * f.sz;
-    if (!(f.count = (npy_int64 *)read_grid(ocount, NPY_INT64, nvox, "count")) ||
-        !(f.cells = (npy_uint64 *)read_grid(ocells, NPY_UINT64, nvox, "cells")) ||
-        !(f.margin = (double *)read_grid(omargin, NPY_DOUBLE, nvox, "margin")) ||
-        !(f.sig = (double *)read_grid(osig, NPY_DOUBLE, nvox, "sig")))
+    if (!(f.grid = (char *)read_grid(ogrid, NPY_INT64, 4 * nvox, "grid")))
         return NULL;
     if (osv != Py_None) {
         if (!PyArray_Check(osv) || PyArray_TYPE((PyArrayObject *)osv) != NPY_DOUBLE ||
@@ -1492,14 +1537,62 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
     }
     Py_DECREF(seq);
     f.bcol = bcol;
+    double *samp = NULL; /* lo, span (d each), qfix (n), then the columns as ints */
+    if (oQ == Py_None) {
+        PyObject *cols = NULL, *lo = NULL, *span = NULL, *qf = NULL;
+        const int n = self->n;
+        int ok = PyTuple_Check(osampled) && PyTuple_GET_SIZE(osampled) == 4;
+        if (ok) {
+            cols = PySequence_Fast(PyTuple_GET_ITEM(osampled, 0), "cols");
+            lo = PySequence_Fast(PyTuple_GET_ITEM(osampled, 1), "lo");
+            span = PySequence_Fast(PyTuple_GET_ITEM(osampled, 2), "span");
+            qf = PySequence_Fast(PyTuple_GET_ITEM(osampled, 3), "q_fixed");
+            ok = cols && lo && span && qf && PySequence_Fast_GET_SIZE(cols) == d &&
+                 PySequence_Fast_GET_SIZE(lo) == d && PySequence_Fast_GET_SIZE(span) == d &&
+                 PySequence_Fast_GET_SIZE(qf) == n;
+        }
+        if (ok && !(samp = (double *)malloc(sizeof(double) * (size_t)(3 * d + n + 1))))
+            ok = 0;
+        for (npy_intp k = 0; ok && k < d; ++k) {
+            samp[k] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(lo, k));
+            samp[d + k] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(span, k));
+            const long c = PyLong_AsLong(PySequence_Fast_GET_ITEM(cols, k));
+            ((int *)(samp + 2 * d + n))[k] = (int)c;
+            ok = !PyErr_Occurred() && c >= 0 && c < n;
+        }
+        for (int a = 0; ok && a < n; ++a) {
+            samp[2 * d + a] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(qf, a));
+            ok = !PyErr_Occurred();
+        }
+        Py_XDECREF(cols);
+        Py_XDECREF(lo);
+        Py_XDECREF(span);
+        Py_XDECREF(qf);
+        if (!ok) {
+            PyErr_Clear();
+            PyErr_Format(PyExc_ValueError, "sampled must be (cols, lo, span, q_fixed): %zd "
+                         "joint indices in 0..%d, %zd and %zd numbers, and %d numbers",
+                         (Py_ssize_t)d, n - 1, (Py_ssize_t)d, (Py_ssize_t)d, n);
+            free(samp);
+            free(bcol);
+            return NULL;
+        }
+        f.d = d;
+        f.lo = samp;
+        f.span = samp + d;
+        f.qfix = samp + 2 * d;
+        f.scol = (const int *)(samp + 2 * d + n);
+    }
     const Plan *pl = chain_plan(self, fr);
     if (!pl) {
+        free(samp);
         free(bcol);
         return NULL;
     }
     double *work = (double *)malloc(sizeof(double) * (size_t)(pl->nfr * 12 + 3 * self->n) *
                                     RCM_LANES);
     if (!work) {
+        free(samp);
         free(bcol);
         return PyErr_NoMemory();
     }
@@ -1510,6 +1603,7 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
         Py_END_ALLOW_THREADS
     }
     free(work);
+    free(samp);
     free(bcol);
     if (bad) {
         PyErr_SetString(ConfigurationError, "Q holds NaN or inf (the grids are partly folded)");
@@ -1544,8 +1638,8 @@ static PyMethodDef Model_methods[] = {
      "jacobian_rows(Q, frame, out): Jacobians (N, 6, n) into out; one thread, releases the "
      "GIL."},
     {"fold_rows", (PyCFunction)Model_fold_rows, METH_VARARGS,
-     "fold_rows(Q, U, frame, origin, inv_res, shape, approach, edge, bounded, count, cells, "
-     "margin, sig, sigma) -> outside: the workspace study's per-sample fold of the frame's "
+     "fold_rows(Q, U, frame, origin, inv_res, shape, approach, edge, bounded, grid, sigma"
+     "[, sampled]) -> outside: the workspace study's per-sample fold of the frame's "
      "poses into the grids (rcmarm.study.workspace); one thread, releases the GIL."},
     {NULL, NULL, 0, NULL}};
 

@@ -32,7 +32,7 @@ from .cluster import StudyError
 __all__ = ["SAMPLERS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
            "direction_cells", "direction_cell", "N_CELLS", "popcount", "model_hash",
            "limit_margin", "sigma_min", "tip_frame", "inward_axis",
-           "sample_block_u", "margin_from_unit"]
+           "sample_block_u", "sample_block_unit", "margin_from_unit"]
 
 SAMPLERS = ("sobol", "random")
 #: Configurations per block (one task of a study): 2**20.
@@ -152,20 +152,13 @@ def sample_block(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64],
         yield Q
 
 
-def sample_block_u(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64],
-                   sampler: str, seed: int, block: int, n: int, chunk: int = CHUNK
-                   ) -> Iterator[tuple[NDArray[np.float64], NDArray[np.float64]]]:
-    """As :func:`sample_block`, with the unit-cube sample U (c, len(idx)) each Q is made of
-    (``Q[:, idx] = lo + U (hi - lo)``)."""
+def sample_block_unit(robot: Robot, idx: Sequence[int], sampler: str, seed: int, block: int,
+                      n: int, chunk: int = CHUNK) -> Iterator[NDArray[np.float64]]:
+    """The unit-cube samples U (c, len(idx)) of :func:`sample_block_u`, without making Q
+    (the compiled workspace fold makes the configurations from U itself)."""
     if sampler not in SAMPLERS:
         raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
-    lo, hi = sample_bounds(robot, idx)
-    span = hi - lo
     d = len(idx)
-    cols = list(idx)
-    # a contiguous run of joints is assigned as a slice (much cheaper than a fancy index)
-    where: slice | list[int] = (slice(cols[0], cols[-1] + 1)
-                                if cols == list(range(cols[0], cols[-1] + 1)) else cols)
     if sampler == "sobol":
         from scipy.stats import qmc
 
@@ -177,10 +170,24 @@ def sample_block_u(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64
         if sampler == "sobol":
             with warnings.catch_warnings():  # balance of a non-power-of-two tail
                 warnings.simplefilter("ignore", UserWarning)
-                u = gen.random(c)
+                yield gen.random(c)
         else:
-            u = rng.random((c, d))
-        Q = np.empty((c, robot.n))
+            yield rng.random((c, d))
+
+
+def sample_block_u(robot: Robot, idx: Sequence[int], q_fixed: NDArray[np.float64],
+                   sampler: str, seed: int, block: int, n: int, chunk: int = CHUNK
+                   ) -> Iterator[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """As :func:`sample_block`, with the unit-cube sample U (c, len(idx)) each Q is made of
+    (``Q[:, idx] = lo + U (hi - lo)``)."""
+    lo, hi = sample_bounds(robot, idx)
+    span = hi - lo
+    cols = list(idx)
+    # a contiguous run of joints is assigned as a slice (much cheaper than a fancy index)
+    where: slice | list[int] = (slice(cols[0], cols[-1] + 1)
+                                if cols == list(range(cols[0], cols[-1] + 1)) else cols)
+    for u in sample_block_unit(robot, idx, sampler, seed, block, n, chunk):
+        Q = np.empty((u.shape[0], robot.n))
         Q[:] = q_fixed
         Q[:, where] = lo + u * span
         yield Q, u

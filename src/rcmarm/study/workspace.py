@@ -23,7 +23,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,6 +48,8 @@ from .sampling import (
     popcount,
     sample_block,
     sample_block_u,
+    sample_block_unit,
+    sample_bounds,
     sigma_min,
     tip_frame,
 )
@@ -221,21 +223,41 @@ class _Spec:
     fold: str = "compiled"  # a key of FOLDS
 
 
-def _grids(spec: _Spec) -> tuple[NDArray[np.int64], NDArray[np.uint64], NDArray[np.float64],
-                                  NDArray[np.float64]]:
-    """Empty flat grids (count, cells, margin, sigma_min) of the spec's shape."""
-    nvox = int(np.prod(spec.shape))
-    return (np.zeros(nvox, np.int64), np.zeros(nvox, np.uint64), np.zeros(nvox),
-            np.zeros(nvox))
+class _Grids:
+    """A block's dense grids, one record of four 8-byte fields per voxel (flat, C order):
+    ``rec`` (nvox, 4) int64 and the views ``count`` (int64), ``cells`` (uint64), ``margin``
+    and ``sigma`` (float64) of its columns. The C fold updates a voxel's four fields in one
+    cache line."""
+
+    __slots__ = ("rec", "count", "cells", "margin", "sigma")
+
+    def __init__(self, nvox: int):
+        self.rec = np.zeros((nvox, 4), np.int64)
+        self.count = self.rec[:, 0]
+        self.cells = self.rec.view(np.uint64)[:, 1]
+        self.margin = self.rec.view(np.float64)[:, 2]
+        self.sigma = self.rec.view(np.float64)[:, 3]
+
+    def merge(self, other: _Grids) -> None:
+        """Fold another block's grids into these (exact: sum, or, max)."""
+        np.add(self.count, other.count, out=self.count)
+        np.bitwise_or(self.cells, other.cells, out=self.cells)
+        np.maximum(self.margin, other.margin, out=self.margin)
+        np.maximum(self.sigma, other.sigma, out=self.sigma)
+
+
+def _grids(spec: _Spec) -> _Grids:
+    """Empty grids of the spec's shape."""
+    return _Grids(int(np.prod(spec.shape)))
 
 
 def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64],
                 grids) -> int:
     """The readable reference of the fold (numpy): one chunk's samples Q (c, n) with their
-    unit samples U (c, len(idx)) folded into the flat grids ``(count, cells, margin, sig)``
-    (each of the grid's voxels, C order). Returns the samples whose tip fell outside the grid.
-    :func:`_fold_compiled` is held to it bit for bit."""
-    count, cells, margin, sig = grids
+    unit samples U (c, len(idx)) folded into the block's grids (:class:`_Grids`). Returns
+    the samples whose tip fell outside the grid. :func:`_fold_compiled` is held to it bit
+    for bit."""
+    count, cells, margin, sig = grids.count, grids.cells, grids.margin, grids.sigma
     fm = compiled_model(robot)
     X = fm.fk_batch(Q, spec.frame, threads=1)
     ijk = np.floor((X[:, :3, 3] - np.asarray(spec.origin)) * (1.0 / spec.resolution)
@@ -265,18 +287,23 @@ def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np
     return int(len(X) - len(flat))
 
 
-def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64],
-                   grids) -> int:
+def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
+                   U: NDArray[np.float64], grids) -> int:
     """As :func:`_fold_numpy`, in the C core (``_core.Model.fold_rows``: the FK of the tip
-    and the fold fused, one thread, GIL released). σ_min per sample (``spec.sigma``) is the
-    numpy Jacobian + SVD of :func:`~rcmarm.study.sampling.sigma_min`, folded in C."""
-    count, cells, margin, sig = grids
+    and the fold fused, one thread, GIL released). ``Q`` None: the kernel makes the
+    configurations from U (no (c, n) array; σ_min off only). σ_min per sample
+    (``spec.sigma``) is the numpy Jacobian + SVD of
+    :func:`~rcmarm.study.sampling.sigma_min`, folded in C."""
     bounded = [k for k, i in enumerate(spec.idx)
                if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
-    sv = sigma_min(robot, Q, spec.frame, spec.idx) if spec.sigma else None
+    sampled = None
+    if Q is None:  # the kernel makes Q from U (as sample_block_u does, bit for bit)
+        lo, hi = sample_bounds(robot, spec.idx)
+        sampled = (spec.idx, lo.tolist(), (hi - lo).tolist(), spec.q_fixed)
+    sv = sigma_min(robot, Q, spec.frame, spec.idx) if spec.sigma and Q is not None else None
     return int(compiled_model(robot).fold_rows(
         Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
-        _EDGE, bounded, count, cells, margin, sig, sv))
+        _EDGE, bounded, grids.rec, sv, sampled))
 
 
 #: The folds: "compiled" (the default) and "numpy" (the reference).
@@ -292,14 +319,19 @@ def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
     robot, spec = shared
     b, n = task
     fold = FOLDS[spec.fold]
-    chunks = sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
-                            spec.seed, b, n, spec.chunk)
+    chunks: Iterator[tuple[NDArray[np.float64] | None, NDArray[np.float64]]]
+    if spec.fold == "compiled" and not spec.sigma:  # no Q: the kernel makes it from U
+        chunks = ((None, u) for u in sample_block_unit(robot, spec.idx, spec.sampler,
+                                                       spec.seed, b, n, spec.chunk))
+    else:
+        chunks = sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
+                                spec.seed, b, n, spec.chunk)
     if spec.threads <= 1:
         grids = _grids(spec)
         outside = sum(fold(robot, spec, Q, U, grids) for Q, U in chunks)
     else:
         local = threading.local()
-        every: list[tuple] = []
+        every: list[_Grids] = []
         lock = threading.Lock()
 
         def work(item) -> int:
@@ -313,13 +345,10 @@ def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
         outside = sum(_windowed_map(work, chunks, spec.threads))
         grids = every[0]
         for g in every[1:]:
-            np.add(grids[0], g[0], out=grids[0])
-            np.bitwise_or(grids[1], g[1], out=grids[1])
-            np.maximum(grids[2], g[2], out=grids[2])
-            np.maximum(grids[3], g[3], out=grids[3])
-    count, cells, margin, sig = grids
-    nz = np.flatnonzero(count)
-    return nz, count[nz], cells[nz], sig[nz], margin[nz], outside
+            grids.merge(g)
+    nz = np.flatnonzero(grids.count)
+    return (nz, grids.count[nz], grids.cells[nz], grids.sigma[nz], grids.margin[nz],
+            outside)
 
 
 # ---------------------------------------------------------------- the study
