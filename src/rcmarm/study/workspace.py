@@ -300,7 +300,8 @@ def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
     if Q is None:  # the kernel makes Q from U (as sample_block_u does, bit for bit)
         lo, hi = sample_bounds(robot, spec.idx)
         sampled = (spec.idx, lo.tolist(), (hi - lo).tolist(), spec.q_fixed)
-    sv = sigma_min(robot, Q, spec.frame, spec.idx) if spec.sigma and Q is not None else None
+    sv = (np.ascontiguousarray(sigma_min(robot, Q, spec.frame, spec.idx))
+          if spec.sigma and Q is not None else None)
     return int(compiled_model(robot).fold_rows(
         Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
         _EDGE, bounded, grids.rec, sv, sampled))
