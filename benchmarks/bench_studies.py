@@ -1,5 +1,7 @@
 """Throughput of the studies (issue #14): prints a table.
 
+- workspace in one process: the numpy fold (the reference) against the compiled fold
+  (``_core.Model.fold_rows``) on 1 and 2 threads;
 - workspace through Dask (a LocalCluster of 1 and 2 worker processes) against the anchor
   measured in the same process: ``fk_reduce`` direct (2 threads) folding the same voxel grid
   (counts and direction cells; the study also keeps the joint-limit margin, so the ratio is
@@ -9,8 +11,8 @@
 - the port study: candidate ports per second for a 1,000-point target region (after each
   worker's one-off sample set, whose time is reported apart).
 
-Run: ``python benchmarks/bench_studies.py [--n 2**24] [--big 1e9]``. The machine is shared:
-compare the ratios, measured in one process, more than the absolute numbers.
+Run: ``python benchmarks/bench_studies.py [--n 2**24] [--big 1e9 [--big-process]]``. The
+machine is shared: compare the ratios, measured in one process, more than the absolute numbers.
 """
 
 from __future__ import annotations
@@ -111,16 +113,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=float, default=2 ** 24, help="samples per workspace run")
     ap.add_argument("--big", type=float, default=0, help="also a study of this many samples")
+    ap.add_argument("--big-process", action="store_true",
+                    help="the big study also in one process (scheduler='process')")
     ap.add_argument("--ports", type=int, default=64, help="candidate ports")
     args = ap.parse_args()
     robot = rcmarm.load_robot()
     n = int(args.n)
     kw = dict(resolution=0.005, sampler="random", sigma=False, progress=False)
     rows = []
-    t = time.perf_counter()
-    w_single = workspace(robot, n=1 << 20, scheduler="process", **kw)
-    rows.append(("workspace, one process, 2^20 (sigma off)", 2 ** 20 /
-                 (time.perf_counter() - t)))
+    w_single = workspace(robot, n=1 << 16, scheduler="process", **kw)  # warm-up
+    single = {}
+    for fold, th in (("numpy", 1), ("compiled", 1), ("compiled", 2)):
+        t = time.perf_counter()
+        workspace(robot, n=1 << 22, scheduler="process", fold=fold, threads=th, **kw)
+        single[fold, th] = 2 ** 22 / (time.perf_counter() - t)
+        rows.append((f"workspace, one process, 2^22 (sigma off), fold={fold}, {th} thread(s)",
+                     single[fold, th]))
     fold_rate, fk_rate = anchor(robot, n, 0.005, w_single)
     rows.append((f"anchor: fk_reduce direct, 2 threads, same fold (counts + cells), N={n:.3g}",
                  fold_rate))
@@ -149,11 +157,21 @@ def main() -> None:
               progress=False)
     rows.append(("workspace, one process, 2^20, sobol, with sigma_min", 2 ** 20 /
                  (time.perf_counter() - t)))
+    t = time.perf_counter()
+    workspace(robot, n=1 << 20, scheduler="process", resolution=0.005, sampler="random",
+              progress=False)
+    sig_rate = 2 ** 20 / (time.perf_counter() - t)
+    rows.append(("workspace, one process, 2^20, random, with sigma_min (2 threads)", sig_rate))
     print(f"{'case':<92} {'samples/s':>12}")
     for name, r in rows:
         print(f"{name:<92} {r / 1e6:>10.2f} M")
     print(f"Dask 2 workers / fk_reduce same fold: {rates[2] / fold_rate:.2f}; "
+          f"Dask 2 workers / fk_reduce trivial fold: {rates[2] / fk_rate:.2f}; "
           f"2 workers / 1 worker: {rates[2] / rates[1]:.2f}")
+    speedup = single["compiled", 1] / single["numpy", 1]
+    print(f"one process, 1 thread: compiled / numpy fold {speedup:.2f}; "
+          f"1 -> 2 threads {single['compiled', 2] / single['compiled', 1]:.2f}; "
+          f"sigma on / off (2 threads) {sig_rate / single['compiled', 2]:.3f}")
 
     if args.big:
         nb = int(args.big)
@@ -163,6 +181,13 @@ def main() -> None:
             dt = time.perf_counter() - t
         print(f"big study: {nb:.3g} samples in {dt:.1f} s ({nb / dt / 1e6:.2f} M/s), peak RSS "
               f"(driver + workers) {mem.peak / 2**20:.0f} MB; {m.reachable.sum():,} voxels")
+        if args.big_process:
+            with PeakRSS() as mem:
+                t = time.perf_counter()
+                m = workspace(robot, n=nb, scheduler="process", **kw)
+                dt = time.perf_counter() - t
+            print(f"big study, one process (2 fold threads): {nb:.3g} samples in {dt:.1f} s "
+                  f"({nb / dt / 1e6:.2f} M/s), peak RSS {mem.peak / 2**20:.0f} MB")
 
     # the port study
     c = robot.pose(robot.home, "rcm")[:3, 3] + [0, 0, -0.12]

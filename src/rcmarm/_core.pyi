@@ -61,6 +61,30 @@ class Model:
         self, Q: NDArray[np.float64], frame: SupportsIndex, out: NDArray[np.float64], /
     ) -> None:
         """Jacobians (N, 6, n) of the frame's origin into out; one thread, releases the GIL."""
+    def fold_rows(
+        self,
+        Q: NDArray[np.float64] | None,
+        U: NDArray[np.float64],
+        frame: SupportsIndex,
+        origin: tuple[float, float, float],
+        inv_res: float,
+        shape: tuple[int, int, int],
+        approach: tuple[float, float, float],
+        edge: float,
+        bounded: Sequence[int],
+        grid: NDArray[np.int64],
+        sigma: NDArray[np.float64] | None,
+        sampled: tuple[Sequence[int], Sequence[float], Sequence[float], Sequence[float]]
+        | None = None,
+        /,
+    ) -> int:
+        """The workspace study's fold (rcmarm/study/workspace.py): the FK of ``frame`` for the
+        rows of Q (or, Q None, of ``q_fixed`` with ``Q[:, cols] = lo + U span``, ``sampled =
+        (cols, lo, span, q_fixed)``) folded into ``grid`` (nvox, 4) int64 records [count,
+        cells bit mask, margin, sigma_min (float64 bits)]: voxel ``floor((p - origin) *
+        inv_res)`` of the grid ``shape``, direction cell of ``R approach`` (cube map, edges at
+        ``edge``), margin ``min(u, 1 - u)`` over the ``bounded`` columns of U, ``sigma`` (N,)
+        or None. Returns the samples outside the grid; one thread, releases the GIL."""
 
 class Stepper:
     """A resolved-rates step with the DLS solver, for one robot, mode and parameters."""

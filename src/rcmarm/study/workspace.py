@@ -23,7 +23,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -251,12 +251,13 @@ def _grids(spec: _Spec) -> _Grids:
     return _Grids(int(np.prod(spec.shape)))
 
 
-def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64],
-                grids) -> int:
+def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
+                U: NDArray[np.float64], grids: _Grids) -> int:
     """The readable reference of the fold (numpy): one chunk's samples Q (c, n) with their
     unit samples U (c, len(idx)) folded into the block's grids (:class:`_Grids`). Returns
     the samples whose tip fell outside the grid. :func:`_fold_compiled` is held to it bit
     for bit."""
+    assert Q is not None, "the numpy fold needs Q"
     count, cells, margin, sig = grids.count, grids.cells, grids.margin, grids.sigma
     fm = compiled_model(robot)
     X = fm.fk_batch(Q, spec.frame, threads=1)
@@ -288,7 +289,7 @@ def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np
 
 
 def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
-                   U: NDArray[np.float64], grids) -> int:
+                   U: NDArray[np.float64], grids: _Grids) -> int:
     """As :func:`_fold_numpy`, in the C core (``_core.Model.fold_rows``: the FK of the tip
     and the fold fused, one thread, GIL released). ``Q`` None: the kernel makes the
     configurations from U (no (c, n) array; σ_min off only). σ_min per sample
@@ -308,7 +309,8 @@ def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
 
 
 #: The folds: "compiled" (the default) and "numpy" (the reference).
-FOLDS = {"compiled": _fold_compiled, "numpy": _fold_numpy}
+FOLDS: dict[str, Callable[[Robot, _Spec, NDArray[np.float64] | None, NDArray[np.float64],
+                           _Grids], int]] = {"compiled": _fold_compiled, "numpy": _fold_numpy}
 
 
 def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
@@ -329,7 +331,9 @@ def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
                                 spec.seed, b, n, spec.chunk)
     if spec.threads <= 1:
         grids = _grids(spec)
-        outside = sum(fold(robot, spec, Q, U, grids) for Q, U in chunks)
+        outside = 0
+        for Q, U in chunks:
+            outside += fold(robot, spec, Q, U, grids)
     else:
         local = threading.local()
         every: list[_Grids] = []
