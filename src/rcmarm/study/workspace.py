@@ -1,9 +1,11 @@
 """Workspace maps: where the instrument tip reaches, and with what dexterity, as voxel grids.
 
 :func:`workspace` samples the arm's joints (the RCM arm with the Cartesian set-up fixed, or
-the Cartesian joints too) in reproducible blocks (:mod:`rcmarm.study.sampling`), runs the
-compiled batched FK of the tip on each chunk of samples and folds the tip positions into a
-voxel grid (base frame, cubic voxels of side ``resolution`` [m]):
+the Cartesian joints too) in reproducible blocks (:mod:`rcmarm.study.sampling`) and, chunk by
+chunk, runs the C core's fused fold (``_core.Model.fold_rows``: the batched FK of the tip and
+the per-sample voxel work, GIL released; :func:`_fold_numpy` is its readable reference, the
+same grids bit for bit) into a voxel grid (base frame, cubic voxels of side ``resolution``
+[m]):
 
 - ``count`` (int64): samples whose tip fell in the voxel (reachability);
 - ``cells`` (uint64): the approach directions seen, as a bit mask of 54 near-equal-area cells
