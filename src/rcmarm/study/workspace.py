@@ -1,9 +1,11 @@
 """Workspace maps: where the instrument tip reaches, and with what dexterity, as voxel grids.
 
 :func:`workspace` samples the arm's joints (the RCM arm with the Cartesian set-up fixed, or
-the Cartesian joints too) in reproducible blocks (:mod:`rcmarm.study.sampling`), runs the
-compiled batched FK of the tip on each chunk of samples and folds the tip positions into a
-voxel grid (base frame, cubic voxels of side ``resolution`` [m]):
+the Cartesian joints too) in reproducible blocks (:mod:`rcmarm.study.sampling`) and, chunk by
+chunk, runs the C core's fused fold (``_core.Model.fold_rows``: the batched FK of the tip and
+the per-sample voxel work, GIL released; :func:`_fold_numpy` is its readable reference, the
+same grids bit for bit) into a voxel grid (base frame, cubic voxels of side ``resolution``
+[m]):
 
 - ``count`` (int64): samples whose tip fell in the voxel (reachability);
 - ``cells`` (uint64): the approach directions seen, as a bit mask of 54 near-equal-area cells
@@ -21,8 +23,9 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,10 +34,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import __version__
-from ..kinematics.fast import CHUNK, compiled_model
+from ..kinematics.fast import CHUNK, _windowed_map, compiled_model, default_threads
 from ..robot import Robot
 from .cluster import StudyError, run_tasks
 from .sampling import (
+    _EDGE,
     BLOCK,
     N_CELLS,
     SAMPLERS,
@@ -46,6 +50,8 @@ from .sampling import (
     popcount,
     sample_block,
     sample_block_u,
+    sample_block_unit,
+    sample_bounds,
     sigma_min,
     tip_frame,
 )
@@ -215,10 +221,46 @@ class _Spec:
     sigma: bool
     approach: tuple[float, float, float]  # the approach axis in the tip frame
     chunk: int
+    threads: int = 1  # fold threads per block (the one-process path)
+    fold: str = "compiled"  # a key of FOLDS
 
 
-def _fold(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float64]):
-    """One chunk's samples as voxel indices and per-sample values (inside the grid only)."""
+class _Grids:
+    """A block's dense grids, one record of four 8-byte fields per voxel (flat, C order):
+    ``rec`` (nvox, 4) int64 and the views ``count`` (int64), ``cells`` (uint64), ``margin``
+    and ``sigma`` (float64) of its columns. The C fold updates a voxel's four fields in one
+    cache line."""
+
+    __slots__ = ("rec", "count", "cells", "margin", "sigma")
+
+    def __init__(self, nvox: int):
+        self.rec = np.zeros((nvox, 4), np.int64)
+        self.count = self.rec[:, 0]
+        self.cells = self.rec.view(np.uint64)[:, 1]
+        self.margin = self.rec.view(np.float64)[:, 2]
+        self.sigma = self.rec.view(np.float64)[:, 3]
+
+    def merge(self, other: _Grids) -> None:
+        """Fold another block's grids into these (exact: sum, or, max)."""
+        np.add(self.count, other.count, out=self.count)
+        np.bitwise_or(self.cells, other.cells, out=self.cells)
+        np.maximum(self.margin, other.margin, out=self.margin)
+        np.maximum(self.sigma, other.sigma, out=self.sigma)
+
+
+def _grids(spec: _Spec) -> _Grids:
+    """Empty grids of the spec's shape."""
+    return _Grids(int(np.prod(spec.shape)))
+
+
+def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
+                U: NDArray[np.float64], grids: _Grids) -> int:
+    """The readable reference of the fold (numpy): one chunk's samples Q (c, n) with their
+    unit samples U (c, len(idx)) folded into the block's grids (:class:`_Grids`). Returns
+    the samples whose tip fell outside the grid. :func:`_fold_compiled` is held to it bit
+    for bit."""
+    assert Q is not None, "the numpy fold needs Q"
+    count, cells, margin, sig = grids.count, grids.cells, grids.margin, grids.sigma
     fm = compiled_model(robot)
     X = fm.fk_batch(Q, spec.frame, threads=1)
     ijk = np.floor((X[:, :3, 3] - np.asarray(spec.origin)) * (1.0 / spec.resolution)
@@ -238,35 +280,82 @@ def _fold(robot: Robot, spec: _Spec, Q: NDArray[np.float64], U: NDArray[np.float
     if not every:
         d = d[inside]
     bits = np.left_shift(np.uint64(1), direction_cell(d).astype(np.uint64))
-    margin = margin_from_unit(robot, U if every else U[inside], spec.idx)
-    sig = None
+    m = margin_from_unit(robot, U if every else U[inside], spec.idx)
+    np.add.at(count, flat, 1)  # O(chunk), not O(voxels) as a bincount would be
+    np.bitwise_or.at(cells, flat, bits)
+    np.maximum.at(margin, flat, m)
     if spec.sigma:
-        sig = sigma_min(robot, Q if every else Q[inside], spec.frame, spec.idx)
-    return flat, bits, margin, sig, int(len(X) - len(flat))
+        np.maximum.at(sig, flat, sigma_min(robot, Q if every else Q[inside], spec.frame,
+                                           spec.idx))
+    return int(len(X) - len(flat))
+
+
+def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
+                   U: NDArray[np.float64], grids: _Grids) -> int:
+    """As :func:`_fold_numpy`, in the C core (``_core.Model.fold_rows``: the FK of the tip
+    and the fold fused, one thread, GIL released). ``Q`` None: the kernel makes the
+    configurations from U (no (c, n) array; σ_min off only). σ_min per sample
+    (``spec.sigma``) is the numpy Jacobian + SVD of
+    :func:`~rcmarm.study.sampling.sigma_min`, folded in C."""
+    bounded = [k for k, i in enumerate(spec.idx)
+               if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
+    sampled = None
+    if Q is None:  # the kernel makes Q from U (as sample_block_u does, bit for bit)
+        lo, hi = sample_bounds(robot, spec.idx)
+        sampled = (spec.idx, lo.tolist(), (hi - lo).tolist(), spec.q_fixed)
+    sv = (np.ascontiguousarray(sigma_min(robot, Q, spec.frame, spec.idx))
+          if spec.sigma and Q is not None else None)
+    return int(compiled_model(robot).fold_rows(
+        Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
+        _EDGE, bounded, grids.rec, sv, sampled))
+
+
+#: The folds: "compiled" (the default) and "numpy" (the reference).
+FOLDS: dict[str, Callable[[Robot, _Spec, NDArray[np.float64] | None, NDArray[np.float64],
+                           _Grids], int]] = {"compiled": _fold_compiled, "numpy": _fold_numpy}
 
 
 def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
     """Task: block ``b``'s first ``n`` samples -> the sparse partial grid (voxel indices and
-    their count, cells, best σ_min, best margin) and the samples outside the grid."""
+    their count, cells, best σ_min, best margin) and the samples outside the grid.
+
+    With ``spec.threads`` > 1 (the one-process path) the chunks are folded on that many
+    threads, each into its own grids, reduced exactly at the end of the block."""
     robot, spec = shared
     b, n = task
-    nvox = int(np.prod(spec.shape))
-    count = np.zeros(nvox, np.int64)
-    cells = np.zeros(nvox, np.uint64)
-    margin = np.zeros(nvox)
-    sig = np.zeros(nvox)
-    outside = 0
-    for Q, U in sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
-                               spec.seed, b, n, spec.chunk):
-        flat, bits, m, s, out = _fold(robot, spec, Q, U)
-        outside += out
-        np.add.at(count, flat, 1)  # O(chunk), not O(voxels) as a bincount would be
-        np.bitwise_or.at(cells, flat, bits)
-        np.maximum.at(margin, flat, m)
-        if s is not None:
-            np.maximum.at(sig, flat, s)
-    nz = np.flatnonzero(count)
-    return nz, count[nz], cells[nz], sig[nz], margin[nz], outside
+    fold = FOLDS[spec.fold]
+    chunks: Iterator[tuple[NDArray[np.float64] | None, NDArray[np.float64]]]
+    if spec.fold == "compiled" and not spec.sigma:  # no Q: the kernel makes it from U
+        chunks = ((None, u) for u in sample_block_unit(robot, spec.idx, spec.sampler,
+                                                       spec.seed, b, n, spec.chunk))
+    else:
+        chunks = sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
+                                spec.seed, b, n, spec.chunk)
+    if spec.threads <= 1:
+        grids = _grids(spec)
+        outside = 0
+        for Q, U in chunks:
+            outside += fold(robot, spec, Q, U, grids)
+    else:
+        local = threading.local()
+        every: list[_Grids] = []
+        lock = threading.Lock()
+
+        def work(item) -> int:
+            g = getattr(local, "grids", None)
+            if g is None:
+                g = local.grids = _grids(spec)
+                with lock:
+                    every.append(g)
+            return fold(robot, spec, item[0], item[1], g)
+
+        outside = sum(_windowed_map(work, chunks, spec.threads))
+        grids = every[0]
+        for g in every[1:]:
+            grids.merge(g)
+    nz = np.flatnonzero(grids.count)
+    return (nz, grids.count[nz], grids.cells[nz], grids.sigma[nz], grids.margin[nz],
+            outside)
 
 
 # ---------------------------------------------------------------- the study
@@ -316,7 +405,8 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
               blocks: Sequence[int] | None = None, store: str | os.PathLike | None = None,
               checkpoint: float = 60.0, scheduler: str | None = None,
               workers: int | None = None, progress: bool | None = None,
-              timeout: float = 60.0, chunk: int = CHUNK) -> WorkspaceMap:
+              timeout: float = 60.0, chunk: int = CHUNK, threads: int | None = None,
+              fold: str = "compiled") -> WorkspaceMap:
     """Sample the arm's joints and map where its tip reaches.
 
     Args:
@@ -338,6 +428,10 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             and at the end); a store of the same study already there is resumed (its blocks
             are not run again).
         scheduler, workers, progress, timeout: see :func:`rcmarm.study.cluster.run_tasks`.
+        threads: fold threads per block with ``scheduler="process"`` (default: the CPUs this
+            process may use); on Dask each worker process folds on one thread.
+        fold: ``"compiled"`` (default: the C core's fused FK + fold) or ``"numpy"`` (the
+            readable reference; the same map bit for bit, ~3x slower).
 
     Returns:
         The :class:`WorkspaceMap` (base frame).
@@ -349,6 +443,13 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         raise StudyError(f"block must be a power of two, got {block!r}")
     if sampler not in SAMPLERS:
         raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
+    if fold not in FOLDS:
+        raise StudyError(f"unknown fold {fold!r}; valid: {', '.join(FOLDS)}")
+    if threads is not None and (isinstance(threads, bool)
+                                or not isinstance(threads, (int, np.integer)) or threads < 1):
+        raise StudyError(f"threads must be a whole number >= 1, got {threads!r}")
+    n_threads = 1 if scheduler != "process" else (default_threads() if threads is None
+                                                  else int(threads))
     f = tip_frame(robot, frame)
     idx = joint_indices(robot, joints)
     q_fixed = robot.home if q is None else robot.check_q(q)
@@ -392,7 +493,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
                  (float(origin[0]), float(origin[1]), float(origin[2])), float(resolution),
                  (int(shape[0]), int(shape[1]), int(shape[2])), bool(sigma),
                  tuple(float(v) for v in _approach_axis(robot, f)),  # type: ignore[arg-type]
-                 int(chunk))
+                 int(chunk), n_threads, fold)
     count, cells = wmap.count.reshape(nvox), wmap.cells.reshape(nvox)
     sig, margin = wmap.sigma_min.reshape(nvox), wmap.margin.reshape(nvox)
     blocks_done = dict(done)
