@@ -51,3 +51,36 @@ def test_every_safety_task_is_drawn_in_the_world_and_colours_when_active():
         assert tuple(np.asarray(sphere.color).tolist()) == FIXTURE_COLOR
     finally:
         server.stop()
+
+
+def test_the_viewer_draws_its_controllers_fixtures_and_colours_the_active_one():
+    """A viewer whose controller holds a forbidden sphere in the tip's way draws it; while the
+    arm drives past it (the gizmo's target beyond), the sphere turns red; a mode switch to a
+    controller without fixtures removes it."""
+    import time
+
+    import rcmarm
+    from rcmarm.control import TaskPriority
+    from rcmarm.control.stack import below_rcm, build_stack
+    from rcmarm.viz.viewer import Viewer
+
+    robot = rcmarm.load_robot()
+    tip = robot.pose(robot.home, "tip")[:3, 3]
+    sphere = ForbiddenSphere(tip + [0.02, 0.004, -0.0025], radius=0.006)
+    ctrl = TaskPriority(below_rcm(build_stack().tasks, [sphere]))
+    with Viewer(robot, port=_port(), controller=ctrl) as v:
+        assert list(v.fixture_handles) == ["forbidden_sphere"]
+        (h,) = v.fixture_handles["forbidden_sphere"]
+        np.testing.assert_allclose(h.position, sphere.center)
+        assert tuple(np.asarray(h.color).tolist()) == FIXTURE_COLOR
+        X = robot.pose(robot.home, "Link13")
+        X[:3, 3] += [0.04, 0.01, -0.005]
+        v.set_target(X)
+        seen = False
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end and not seen:
+            seen = tuple(np.asarray(h.color).tolist()) == ACTIVE_COLOR
+            time.sleep(0.02)
+        assert seen, "the sphere never showed as active"
+        v.set_mode("spherical")  # resolved rates: no fixtures
+        assert v.fixture_handles == {}

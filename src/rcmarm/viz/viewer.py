@@ -318,6 +318,7 @@ class Viewer:
                 raise ViewerError(f"port {port} is in use on {host}; pick another with --port")
             self._build_scene()
             self._build_gui()
+            self._draw_fixtures()
             if self._replay is not None:
                 self._build_replay()
             elif self._has_arm:
@@ -442,6 +443,7 @@ class Viewer:
                 return
             self._ctrl = make_controller(mode, self.params, robot=self.robot)
             self._ctrl.reset(self.robot, self._q)
+            self._draw_fixtures()
             self._tracking = False
             self._rcm_anchor = self._rcm_point(self._q)
         self._tls.syncing = True
@@ -979,7 +981,29 @@ class Viewer:
                 self._set_gui_value(sl, c)
         return cb
 
+    def _draw_fixtures(self) -> None:
+        """The controller's safety tasks (forbidden regions, guidance sets, workspaces) drawn
+        in the scene (:func:`rcmarm.viz.fixtures3d.draw_fixtures`); :attr:`fixture_handles`."""
+        from .fixtures3d import draw_fixtures
+
+        for hs in getattr(self, "fixture_handles", {}).values():
+            for h in hs:
+                h.remove()
+        tasks = getattr(self._ctrl, "tasks", ())
+        self.fixture_handles: dict[str, list[Any]] = draw_fixtures(self._server.scene, tasks)
+
+    def _show_active_fixtures(self) -> None:
+        """Colour the safety constraints active at the last step (their row was taken: rank
+        > 0 in the step's task reports)."""
+        from .fixtures3d import show_active
+
+        if self.fixture_handles:
+            st = self.last_step
+            active = {rep.name: rep.rank > 0 for rep in st.tasks} if st is not None else {}
+            show_active(self.fixture_handles, active)
+
     def _push_readout(self) -> None:
+        self._show_active_fixtures()
         r = self.readout()
         names = self.robot.actuated_joint_names
 
