@@ -19,7 +19,14 @@ from rcmarm.control.tasks import (
     WorkspaceBox,
     WorkspaceEllipsoid,
 )
-from rcmarm.viz.fixtures3d import ACTIVE_COLOR, FIXTURE_COLOR, draw_fixtures, show_active
+from rcmarm.viz.fixtures3d import (
+    ACTIVE_COLOR,
+    FIXTURE_COLOR,
+    draw_fixtures,
+    fixture_anchor,
+    show_active,
+    translate_fixture,
+)
 
 viser = pytest.importorskip("viser")
 
@@ -82,5 +89,43 @@ def test_the_viewer_draws_its_controllers_fixtures_and_colours_the_active_one():
             seen = tuple(np.asarray(h.color).tolist()) == ACTIVE_COLOR
             time.sleep(0.02)
         assert seen, "the sphere never showed as active"
+        # its gizmo sits on it; moving it moves the drawing, the gizmo and the controller's task
+        g = v.fixture_gizmos["forbidden_sphere"]
+        np.testing.assert_allclose(g.position, sphere.center)
+        new = sphere.center + [0.0, 0.0, 0.05]
+        v.move_fixture("forbidden_sphere", new)
+        (moved,) = [t for t in v._ctrl.tasks if t.name == "forbidden_sphere"]
+        np.testing.assert_allclose(moved.center, new)
+        assert moved.radius == sphere.radius
+        np.testing.assert_allclose(v.fixture_handles["forbidden_sphere"][0].position, new)
+        np.testing.assert_allclose(g.position, new)
+        with pytest.raises(rcmarm.RcmarmError, match="3 finite numbers"):
+            v.move_fixture("forbidden_sphere", [np.nan, 0.0, 0.0])
+        with pytest.raises(rcmarm.RcmarmError, match="no fixture"):
+            v.move_fixture("nothing", new)
+        with pytest.raises(rcmarm.RcmarmError, match="not placed in space"):
+            v.move_fixture("rcm", new)
         v.set_mode("spherical")  # resolved rates: no fixtures
-        assert v.fixture_handles == {}
+        assert v.fixture_handles == {} and v.fixture_gizmos == {}
+
+
+def test_a_translated_fixture_moves_every_placing_point_and_keeps_its_shape():
+    rng = np.random.default_rng(4)
+    verts = rng.normal(size=(10, 3)) * 0.02
+    tasks = [ForbiddenSphere([0.1, 0, 0], 0.01), ForbiddenCapsule([0, 0, 0], [0, 0, 0.1], 0.01),
+             ForbiddenConvex(verts), ForbiddenHalfspace([0, 0, -0.1], [0, 0, 1]),
+             GuidanceLine([0, 0, 0], [1, 0, 0]), GuidancePlane([0, 0, 0], [0, 1, 0]),
+             GuidanceCone([0, 0, 0], [0, 0, -1], 0.3), WorkspaceBox([0, 0, 0], [0.1, 0.1, 0.1]),
+             WorkspaceEllipsoid([0, 0, 0], [0.1, 0.05, 0.02])]
+    d = np.array([0.01, -0.02, 0.03])
+    for t in tasks:
+        m = translate_fixture(t, d)
+        assert type(m) is type(t) and m.name == t.name
+        np.testing.assert_allclose(fixture_anchor(m) - fixture_anchor(t), d, atol=1e-15)
+        for attr in ("radius", "normal", "direction", "axis", "half_angle", "half_extents",
+                     "semi_axes"):
+            if hasattr(t, attr):
+                np.testing.assert_array_equal(getattr(m, attr), getattr(t, attr))
+    np.testing.assert_allclose(translate_fixture(tasks[2], d).vertices, verts + d)
+    np.testing.assert_allclose(translate_fixture(tasks[7], d).center[:3, :3], np.eye(3))
+    assert fixture_anchor(Posture()) is None

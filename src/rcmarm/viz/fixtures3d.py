@@ -16,7 +16,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
-__all__ = ["draw_fixtures", "show_active", "FIXTURE_COLOR", "ACTIVE_COLOR"]
+__all__ = ["draw_fixtures", "show_active", "fixture_anchor", "translate_fixture", "FIXTURE_COLOR",
+           "ACTIVE_COLOR"]
 
 FIXTURE_COLOR = (230, 120, 60)
 ACTIVE_COLOR = (220, 30, 30)
@@ -133,3 +134,43 @@ def show_active(handles: Mapping[str, list[Any]], active: Mapping[str, bool]) ->
                     pass
             if hasattr(h, "color") and base is not None:
                 h.color = ACTIVE_COLOR if on else base
+
+
+# The constructor parameters that place each safety task (points of the base frame [m]; a 4x4
+# pose's translation for the workspaces; every vertex of a convex region).
+_PLACE = {"forbidden_sphere": ("center",), "forbidden_halfspace": ("point",),
+          "forbidden_capsule": ("a", "b"), "forbidden_convex": ("vertices",),
+          "guidance_line": ("origin",), "guidance_plane": ("origin",), "guidance_cone": ("apex",),
+          "workspace_box": ("center",), "workspace_ellipsoid": ("center",)}
+
+
+def _points(task: Any, attr: str) -> F:
+    v = np.asarray(getattr(task, attr), dtype=float)
+    return v[:3, 3] if v.shape == (4, 4) else v
+
+
+def fixture_anchor(task: Any) -> F | None:
+    """The point (3,) [m, base frame] a safety task is moved by (its centre, point, origin,
+    apex; the mean of a capsule's ends or of a convex region's vertices); None for a task that
+    is not placed in space (arm avoidance, the other tasks)."""
+    attrs = _PLACE.get(getattr(task, "type_name", ""))
+    if attrs is None:
+        return None
+    pts = np.vstack([_points(task, a).reshape(-1, 3) for a in attrs])
+    return pts.mean(axis=0)
+
+
+def translate_fixture(task: Any, delta: ArrayLike) -> Any:
+    """A copy of the safety task moved by ``delta`` (3,) [m, base frame] (``task.replace``:
+    the same checks as a new task)."""
+    d = np.asarray(delta, dtype=float)
+    changes = {}
+    for a in _PLACE[task.type_name]:
+        v = np.asarray(getattr(task, a), dtype=float)
+        if v.shape == (4, 4):
+            v = v.copy()
+            v[:3, 3] += d
+        else:
+            v = v + d
+        changes[a] = v
+    return task.replace(**changes)

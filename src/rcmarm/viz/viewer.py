@@ -991,6 +991,63 @@ class Viewer:
                 h.remove()
         tasks = getattr(self._ctrl, "tasks", ())
         self.fixture_handles: dict[str, list[Any]] = draw_fixtures(self._server.scene, tasks)
+        self._fixture_gizmos()
+
+    def _fixture_gizmos(self) -> None:
+        """A small translation gizmo on each placed fixture: dragging it moves the fixture
+        (:meth:`move_fixture`)."""
+        from .fixtures3d import fixture_anchor
+
+        gizmos = self.__dict__.setdefault("fixture_gizmos", {})
+        tasks = {t.name: t for t in getattr(self._ctrl, "tasks", ())}
+        for name in [n for n in gizmos if n not in self.fixture_handles]:
+            gizmos.pop(name).remove()
+        for name in self.fixture_handles:
+            p = fixture_anchor(tasks[name])
+            if p is None:
+                continue
+            g = gizmos.get(name)
+            if g is None:
+                g = gizmos[name] = self._server.scene.add_transform_controls(
+                    f"/fixture_gizmos/{name}", scale=0.04, disable_rotations=True,
+                    depth_test=False, position=tuple(p))
+
+                def cb(event: Any, name: str = name) -> None:
+                    try:
+                        self.move_fixture(name, np.asarray(event.target.position, dtype=float))
+                    except RcmarmError as e:  # a bad place (NaN from the browser): kept out
+                        with self._lock:
+                            self._status, self._message = "refused", str(e)
+                g.on_update(cb)
+            elif not np.allclose(g.position, p):
+                g.position = tuple(p)
+
+    def move_fixture(self, name: str, position: ArrayLike) -> None:
+        """Move the safety task ``name`` of the controller so that its anchor (centre, point,
+        origin, apex) is at ``position`` (3,) [m, base frame], as a drag of its gizmo does: the
+        controller is rebuilt with the moved task (same algorithm, parameters, backend) and
+        reset at the current q; the drawing follows."""
+        from ..control.task_priority import TaskPriority
+        from .fixtures3d import fixture_anchor, translate_fixture
+
+        p = np.asarray(position, dtype=float)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ViewerError(f"a fixture position must be 3 finite numbers, got {position!r}")
+        with self._lock:
+            ctrl = self._ctrl
+            tasks = list(getattr(ctrl, "tasks", ()))
+            k = next((i for i, t in enumerate(tasks) if t.name == name), None)
+            if not isinstance(ctrl, TaskPriority) or k is None:
+                raise ViewerError(f"no fixture {name!r} in the controller")
+            anchor = fixture_anchor(tasks[k])
+            if anchor is None:
+                raise ViewerError(f"{name!r} is not placed in space")
+            tasks[k] = translate_fixture(tasks[k], p - anchor)
+            self._ctrl = TaskPriority(tasks, algorithm=ctrl.solver, params=ctrl.params,
+                                      backend=ctrl.backend)
+            self._ctrl.reset(self.robot, self._q)
+            self._draw_fixtures()
+        self._wake.set()
 
     def _show_active_fixtures(self) -> None:
         """Colour the safety constraints active at the last step (their row was taken: rank
