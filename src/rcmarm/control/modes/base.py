@@ -119,3 +119,23 @@ class ControlMode(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
+
+
+class EndEffectorMode(ControlMode):
+    """A mode whose joints (:meth:`joints`) drive the end effector's pose (:meth:`pose_task`):
+    ``spherical`` and ``full`` differ only in those joints."""
+
+    def frame(self, robot: Robot) -> int:
+        return self._arm(robot).eef_frame
+
+    def task(self, robot: Robot, X: NDArray[np.float64], X_ref: NDArray[np.float64],
+             prm: ResolvedRatesParams, feedforward: NDArray[np.float64] | None = None
+             ) -> ModeTask:
+        return self.pose_task(robot, X, X_ref, prm, self.frame(robot), self.joints(robot),
+                              feedforward)
+
+    def controls(self, robot: Robot) -> Controls:
+        return self.pose_controls(robot, self.joints(robot))
+
+    def compiled(self, robot: Robot) -> bool:
+        return len(self.joints(robot)) >= 6  # the compiled step's 6-D pose task
