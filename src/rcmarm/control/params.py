@@ -52,7 +52,7 @@ class ResolvedRatesParams:
         for f in fields(self):
             v = getattr(self, f.name)
             # A bool is an int to Python, not a number of seconds or metres: refused.
-            x = _finite_float(v)
+            x = finite_float(v)
             if x is None:
                 raise ControlError(f"controller parameter {f.name} must be a finite number"
                                    f"{' (not a bool)' if isinstance(v, (bool, np.bool_)) else ''}"
@@ -93,7 +93,7 @@ def _show(v) -> str:
     return r if len(r) <= 40 else r[:37] + "..."
 
 
-def _finite_float(v) -> float | None:
+def finite_float(v) -> float | None:
     """``v`` as a finite float if it is a real number other than a bool, else None."""
     if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
         return None

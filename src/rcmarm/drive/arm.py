@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.controller import Controller, StepResult
 from ..control.factory import make_controller
 from ..control.gripper import gripper_step
-from ..control.params import ResolvedRatesParams
+from ..control.params import ResolvedRatesParams, finite_float
 from ..exceptions import ArmDescriptionError, ArmDisabled, ConfigurationError, DriveError
 from ..model.arm import line_distances
 from ..robot import Robot, load_robot
@@ -123,8 +123,7 @@ class Arm:
         if robot.arm is None:
             raise ArmDescriptionError("an Arm needs an arm description (load the arm from its "
                                       "TOML)")
-        if rate is not None and not (isinstance(rate, (int, float)) and not isinstance(rate, bool)
-                                     and math.isfinite(rate) and 0 < rate <= 100_000):
+        if rate is not None and not 0 < (finite_float(rate) or 0.0) <= 100_000:
             raise ConfigurationError(f"rate must be a number of Hz in (0, 100000], got {rate!r}")
         if controller is None:
             dt = 1.0 / (1000.0 if rate is None else float(rate))
@@ -133,8 +132,7 @@ class Arm:
             raise ConfigurationError(f"the controller's dt ({controller.params.dt:g} s) is not "
                                      f"the loop's period (1 / {rate:g} Hz)")
         for v, what in ((stream_timeout, "stream_timeout"), (settle_time, "settle_time")):
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool)
-                    and math.isfinite(v) and v > 0):
+            if not (finite_float(v) or 0.0) > 0:
                 raise ConfigurationError(f"{what} must be a positive number of seconds, "
                                          f"got {v!r}")
         self.robot = robot

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._optional import require
+from ..control.params import finite_float
 from ..exceptions import DriveError
 from ..kinematics.so3 import exp_so3, log_so3
 
@@ -47,8 +48,7 @@ class MoveLimits:
     def __post_init__(self) -> None:
         for name in ("v", "a", "j", "w", "alpha", "jerk_w"):
             x = getattr(self, name)
-            if not (isinstance(x, (int, float)) and not isinstance(x, bool)
-                    and math.isfinite(x) and x > 0):
+            if not (finite_float(x) or 0.0) > 0:
                 raise DriveError(f"move limit {name} must be a positive number, got {x!r}")
 
 

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..control.controller import validate_pose
+from ..control.params import finite_float
 from ..exceptions import DriveError
 from ..kinematics.so3 import exp_so3, is_rotation, log_so3, rotation_angle
 
@@ -44,12 +45,11 @@ class TeleopRefused(DriveError):
 
 
 def _positive(x, what: str, zero: bool = False) -> float:
-    ok = (isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-          and (x >= 0 if zero else x > 0))
-    if not ok:
+    f = finite_float(x)
+    if f is None or not (f >= 0 if zero else f > 0):
         raise DriveError(f"{what} must be a {'non-negative' if zero else 'positive'} number, "
                          f"got {x!r}")
-    return float(x)
+    return f
 
 
 class Teleop:

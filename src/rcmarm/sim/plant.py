@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..control.params import finite_float
 from ..exceptions import ConfigurationError
 
 if TYPE_CHECKING:
@@ -84,9 +85,7 @@ class KinematicPlant(Plant):
     name = "kinematic"
 
     def __init__(self, servo_tau: float | None = None):
-        if servo_tau is not None and not (
-                isinstance(servo_tau, (int, float)) and not isinstance(servo_tau, bool)
-                and math.isfinite(servo_tau) and servo_tau > 0):
+        if servo_tau is not None and not (finite_float(servo_tau) or 0.0) > 0:
             raise ConfigurationError(f"servo_tau must be a positive number of seconds or None, "
                                      f"got {servo_tau!r}")
         self.servo_tau = servo_tau
