@@ -377,3 +377,16 @@ def browser():
     except ImportError:
         pytest.skip("playwright is not importable (pip install playwright)")
     return sync_playwright
+
+
+def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
+    """The bundled Arm V1.0 with its first set-up joint on its brake: ``held_joints =
+    ["Joint1"]``, the other four Cartesian joints as before."""
+    src = rcmarm.model.bundled_model_path()
+    text = src.read_text().replace('cartesian_joints = ["Joint1", "Joint2", "Joint3", "Joint4", '
+                                   '"Joint5"]', 'cartesian_joints = ["Joint2", "Joint3", '
+                                   '"Joint4", "Joint5"]\nheld_joints = ["Joint1"]')
+    assert "held_joints" in text
+    p = tmp_path / "arm.toml"
+    p.write_text(text.replace('urdf = "', f'urdf = "{src.parent}/'))
+    return rcmarm.load_robot(p)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import rcmarm
-from helpers import PinRef, load_model, reference_q_urdf, write_rcm_arm
+from helpers import PinRef, held_joint1_arm, load_model, reference_q_urdf, write_rcm_arm
 from rcmarm.control import ResolvedRatesParams
 from rcmarm.control.controller import joint_bounds
 from rcmarm.control.ik import IK_STATUSES, IKErrors, IKResult, solve_ik
@@ -290,14 +290,7 @@ def test_bad_input_is_a_clear_error(arm_v1, psm):
 def test_held_and_gripper_joints_are_never_moved(tmp_path, psm):
     """A set-up joint on its brake (held): full mode solves with the other Cartesian joints and
     leaves it exactly at q0, restarts included; the PSM's jaw stays where q0 has it."""
-    src = rcmarm.model.bundled_model_path()
-    text = src.read_text().replace('cartesian_joints = ["Joint1", "Joint2", "Joint3", "Joint4", '
-                                   '"Joint5"]', 'cartesian_joints = ["Joint2", "Joint3", '
-                                   '"Joint4", "Joint5"]\nheld_joints = ["Joint1"]')
-    assert "held_joints" in text
-    p = tmp_path / "arm.toml"
-    p.write_text(text.replace('urdf = "', f'urdf = "{src.parent}/'))
-    robot = rcmarm.load_robot(p)
+    robot = held_joint1_arm(tmp_path)
     j1 = robot.joint_id("Joint1")
     q0 = robot.home.copy()
     q0[j1] = 0.5 * robot.upper[j1]

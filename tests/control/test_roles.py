@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import rcmarm
-from helpers import PSM_DIR, PSM_TOML, load_model, random_q
+from helpers import PSM_DIR, PSM_TOML, held_joint1_arm, load_model, random_q
 from rcmarm.control import ResolvedRates, TaskPriority
 from rcmarm.sim import simulate
 
@@ -93,14 +93,7 @@ def test_a_task_that_names_the_jaw_drives_it(psm):
 
 def test_held_joints_are_never_driven(tmp_path):
     """A set-up joint on its brake: held, not Cartesian; full mode moves the rest."""
-    src = rcmarm.model.bundled_model_path()
-    text = src.read_text().replace('cartesian_joints = ["Joint1", "Joint2", "Joint3", "Joint4", '
-                                   '"Joint5"]', 'cartesian_joints = ["Joint2", "Joint3", '
-                                   '"Joint4", "Joint5"]\nheld_joints = ["Joint1"]')
-    assert "held_joints" in text
-    p = tmp_path / "arm.toml"
-    p.write_text(text.replace('urdf = "', f'urdf = "{src.parent}/'))
-    robot = rcmarm.load_robot(p)
+    robot = held_joint1_arm(tmp_path)
     j1 = robot.joint_id("Joint1")
     assert robot.arm.role(j1) == "held" and j1 not in robot.arm.driven
     X = robot.pose(robot.home, robot.arm.eef_frame)
