@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import signal
 import sys
 import threading
 
 from ..exceptions import RcmarmError
+from ..hosts import is_loopback
 from ..sim.plant import PLANTS
 
 __all__ = ["add_drive_commands", "run_serve", "run_teleop"]
@@ -63,11 +63,7 @@ def _check_port(port: int) -> None:
 
 
 def _warn_host(host: str, what: str) -> None:
-    try:
-        loopback = ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        loopback = host == "localhost"
-    if not loopback:
+    if not is_loopback(host):
         print(f"rcmarm: warning: {what} at {host} is reachable from the network; it has no "
               "authentication", file=sys.stderr)
 

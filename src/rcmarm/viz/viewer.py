@@ -23,7 +23,6 @@ import argparse
 import contextlib
 import errno
 import io
-import ipaddress
 import logging
 import math
 import os
@@ -45,6 +44,7 @@ from .._optional import require
 from ..control import MODES, Controller, ResolvedRatesParams, StepResult, make_controller
 from ..control.controller import validate_pose
 from ..exceptions import ConfigurationError, ControlError, RcmarmError
+from ..hosts import is_loopback
 from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
 from ..robot import Robot
@@ -163,16 +163,6 @@ def _rgb(rgba: tuple[float, float, float, float] | None) -> tuple[int, int, int]
     if rgba is None:
         return _DEFAULT_COLOR
     return tuple(int(round(255 * min(max(c, 0.0), 1.0))) for c in rgba[:3])  # type: ignore
-
-
-def is_loopback(host: str) -> bool:
-    """True for addresses only this machine can reach (``localhost``, 127.0.0.0/8, ``::1``)."""
-    if host.lower() == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
 
 
 def _check_port(host: str, port: int) -> None:
