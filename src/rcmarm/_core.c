@@ -3335,10 +3335,15 @@ static double sym_min_eig(double *A, int d, int ld)
  * here, and one row in TASK_TABLE.
  */
 
-enum { TK_EQUALITY = 0, TK_BOUNDS = 1 };
+enum { TK_EQUALITY = 0, TK_BOUNDS = 1, TK_LEVEL = 2 }; /* TK_LEVEL: a prioritized inequality */
+/* A prioritized inequality's row is violated (and activated) beyond this (task_priority.py
+ * ACTIVE_TOL) [m/s, rad/s]. */
+#define ACTIVE_TOL 1e-12
 /* The compiled task types: the rows of TASK_TABLE (their codes, exported as _core.TASK_TYPES). */
 enum { TT_RCM = 0, TT_POSE, TT_POSITION, TT_ORIENTATION, TT_POSTURE, TT_LIMIT_AVOIDANCE,
-       TT_MANIPULABILITY, TT_JOINT_LIMITS, N_TASK_TYPES };
+       TT_MANIPULABILITY, TT_JOINT_LIMITS, TT_FX_HALFSPACE, TT_FX_SPHERE, TT_FX_CAPSULE,
+       TT_FX_AVOID, TT_FX_LINE, TT_FX_PLANE, TT_FX_CONE, TT_FX_BOX, TT_FX_ELLIPSOID, N_TASK_TYPES };
+typedef struct Fx Fx; /* a safety task's rows (its block below) */
 
 typedef struct {
     int frame, slot;      /* the frame and its plan slot */
@@ -3350,6 +3355,7 @@ typedef struct {
 
 typedef struct {
     int type, kind, m;    /* TASK_TABLE row, TK_*, rows (equality) */
+    Fx *fx;               /* a safety task's geometry and rows, or NULL */
     int tracks;           /* follows the target: the step converges when every such task is met */
     int jac, slot;        /* its Jacobian request and frame slot (-1: none) */
     int identity;         /* J = I (an objective over all joints) */
@@ -3836,6 +3842,423 @@ static void run_joint_limits(const StackObject *s, TsTask *k, const StepCtx *c)
     }
 }
 
+/* ---- the safety tasks (tasks/fixture.py and one file each; docs/safety.md) ----------------
+ * A safety task measures m rows d_i [m], each with a witness point w_i (base frame) fixed to a
+ * frame (a Jacobian request of its origin o) and a direction g_i (3): the row of J is
+ *   J_i = g_i . J_v(w_i) = g_i . Jv + (r_i x g_i) . Jw,   r_i = w_i - o,
+ * the witness point's velocity along g_i (tasks/fixture.py point_jacobian). As a prioritized
+ * inequality (TK_LEVEL) each row is bounded below by the velocity damper -share k (d_i - d_safe)
+ * where d_i - d_safe < influence (-inf farther); its level holds the rows activated by the
+ * step (SS_step). As an equality (a guidance line or plane without tolerance), t = -k d.
+ * Floats: (k, d_safe, influence, share, the primitive's parameters, then 7 per body capsule
+ * (a, b in its frame, radius) or the point body's offset (3)); ints: (number of capsules,
+ * their frames) or (frame, has an offset). Reference: the numpy tasks, geometry/distance.py. */
+enum { FX_HALFSPACE = 0, FX_SPHERE, FX_CAPSULE, FX_AVOID, FX_LINE, FX_PLANE, FX_CONE, FX_BOX,
+       FX_ELLIPSOID };
+static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15}; /* primitive floats */
+static const char *FX_NAMES[] = {"forbidden_halfspace", "forbidden_sphere", "forbidden_capsule",
+                                 "arm_avoidance", "guidance_line", "guidance_plane",
+                                 "guidance_cone", "workspace_box", "workspace_ellipsoid"};
+#define FX_EPS 1e-18 /* geometry/distance.py EPS: a segment shorter than this is a point [m^2] */
+#define FX_HEAD 4
+
+struct Fx {
+    int prim;
+    double gain, d_safe, infl, share;
+    const double *P;     /* the primitive's parameters (into the task's floats) */
+    int nbody;           /* capsules of the body (0: a point body) */
+    int *bjac;           /* their frames' Jacobian requests */
+    const double *bgeo;  /* 7 per capsule: a, b (its frame), radius */
+    int pjac, has_off;   /* a point body: its frame's Jacobian request, the offset */
+    const double *off;
+    int m, mpt, cap;     /* rows this step; a point body's rows; the row capacity */
+    double *d, *lo, *J, *tg, *ta, *Ja; /* d, lower bounds, J (m x n); targets, active J and t */
+    int *act, nact, actcap, used;
+    double *obs;         /* arm avoidance: the other arms' capsules, 7 each (A, B, radius) */
+    int nobs, obscap;
+};
+
+static void fx_free(Fx *x)
+{
+    if (!x)
+        return;
+    free(x->bjac);
+    free(x->d);
+    free(x->act);
+    free(x->obs);
+    free(x);
+}
+
+/* Room for m rows (n joints each); -1 with MemoryError. */
+static int fx_reserve(Fx *x, int m, int n)
+{
+    if (m <= x->cap)
+        return 0;
+    const size_t r = (size_t)m;
+    double *b = (double *)calloc(r * (4 + 2 * (size_t)n) + 1, sizeof(double));
+    int *a = (int *)calloc(r + 1, sizeof(int));
+    if (!b || !a) {
+        free(b);
+        free(a);
+        PyErr_NoMemory();
+        return -1;
+    }
+    free(x->d);
+    free(x->act);
+    x->d = b, x->lo = b + r, x->tg = x->lo + r, x->ta = x->tg + r, x->J = x->ta + r;
+    x->Ja = x->J + r * (size_t)n;
+    x->act = a;
+    x->cap = m;
+    return 0;
+}
+
+static inline void fx_xform(const double *T, const double *a, double *out)
+{
+    for (int i = 0; i < 3; ++i)
+        out[i] = (T[3 * i] * a[0] + T[3 * i + 1] * a[1] + T[3 * i + 2] * a[2]) + T[9 + i];
+}
+
+/* |w - o| and the unit normal (w - o)/|w - o| (+z where they coincide): distance.py unit_normal */
+static double fx_normal(const double *w, const double *o, double *u)
+{
+    const double d[3] = {w[0] - o[0], w[1] - o[1], w[2] - o[2]};
+    const double nn = sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    if (nn > 1e-15) {
+        u[0] = d[0] / nn, u[1] = d[1] / nn, u[2] = d[2] / nn;
+    } else {
+        u[0] = 0.0, u[1] = 0.0, u[2] = 1.0;
+    }
+    return nn;
+}
+
+/* The closest points of segments [p1, q1] and [p2, q2]: Ericson, Real-Time Collision Detection
+ * (2005) 5.1.9, as distance.py closest_segment_segment (degenerate and parallel segments). */
+static void fx_segseg(const double *p1, const double *q1, const double *p2, const double *q2,
+                      double *c1, double *c2)
+{
+    double d1[3], d2[3], r[3];
+    for (int i = 0; i < 3; ++i)
+        d1[i] = q1[i] - p1[i], d2[i] = q2[i] - p2[i], r[i] = p1[i] - p2[i];
+    const double a = dot3(d1, d1), e = dot3(d2, d2), f = dot3(d2, r), c = dot3(d1, r),
+                 b = dot3(d1, d2);
+    const int a_ok = a > FX_EPS, e_ok = e > FX_EPS;
+    const double sa = a_ok ? a : 1.0, se = e_ok ? e : 1.0;
+    const double denom = a * e - b * b, ae = a * e;
+    const int par = denom <= 1e-12 * (ae > FX_EPS ? ae : FX_EPS);
+    double s = par ? 0.0 : clip((b * f - c * e) / denom, 0.0, 1.0);
+    double t = (b * s + f) / se;
+    if (t < 0.0)
+        s = clip(-c / sa, 0.0, 1.0);
+    else if (t > 1.0)
+        s = clip((b - c) / sa, 0.0, 1.0);
+    t = clip(t, 0.0, 1.0);
+    if (!a_ok) {
+        s = 0.0;
+        t = e_ok ? clip(f / se, 0.0, 1.0) : 0.0;
+    } else if (!e_ok) {
+        s = clip(-c / sa, 0.0, 1.0);
+        t = 0.0;
+    }
+    for (int i = 0; i < 3; ++i)
+        c1[i] = p1[i] + s * d1[i], c2[i] = p2[i] + t * d2[i];
+}
+
+/* The row g . J_v(w) of a point w fixed to the frame of Jacobian Jf (6 x n) and origin o. */
+static void fx_row(const double *Jf, int n, const double *o, const double *w, const double *g,
+                   double *row)
+{
+    const double r[3] = {w[0] - o[0], w[1] - o[1], w[2] - o[2]};
+    double h[3];
+    cross3(r, g, h);
+    for (int j = 0; j < n; ++j)
+        row[j] = (g[0] * Jf[j] + g[1] * Jf[n + j] + g[2] * Jf[2 * n + j]) +
+                 (h[0] * Jf[3 * n + j] + h[1] * Jf[4 * n + j] + h[2] * Jf[5 * n + j]);
+}
+
+
+/* A guidance line or plane is an equality without tolerance (its last primitive float). */
+static int fx_kind(int prim, const double *P)
+{
+    if (prim == FX_LINE)
+        return P[9] > 0.0 ? TK_LEVEL : TK_EQUALITY;
+    if (prim == FX_PLANE)
+        return P[6] > 0.0 ? TK_LEVEL : TK_EQUALITY;
+    return TK_LEVEL;
+}
+
+static int setup_fixture(StackObject *s, TsTask *k, int prim)
+{
+    const char *what = FX_NAMES[prim];
+    const int np = FX_NPRIM[prim];
+    if (k->nf < FX_HEAD + np || k->ni < 1) {
+        PyErr_Format(PyExc_ValueError, "StackStep: %s: unexpected parameters (%d floats, %d "
+                     "ints)", what, k->nf, k->ni);
+        return -1;
+    }
+    Fx *x = (Fx *)calloc(1, sizeof(Fx));
+    if (!x)
+        return (PyErr_NoMemory(), -1);
+    k->fx = x;
+    x->prim = prim;
+    x->gain = k->f[0], x->d_safe = k->f[1], x->infl = k->f[2], x->share = k->f[3];
+    x->P = k->f + FX_HEAD;
+    x->actcap = s->n; /* at most n rows active at once (rank n) */
+    const int capsules = prim <= FX_AVOID;
+    if (capsules) {
+        const int nb = k->ip[0];
+        if (nb < 0 || k->ni != 1 + nb || k->nf != FX_HEAD + np + 7 * nb || (nb == 0 && prim != FX_AVOID)) {
+            PyErr_Format(PyExc_ValueError, "StackStep: %s: unexpected body capsules", what);
+            return -1;
+        }
+        x->nbody = nb;
+        x->bgeo = x->P + np;
+        if (!(x->bjac = (int *)malloc(sizeof(int) * (size_t)(nb + 1))))
+            return (PyErr_NoMemory(), -1);
+        for (int b = 0; b < nb; ++b)
+            if ((x->bjac[b] = ts_jac(s, k->ip[1 + b], NULL)) < 0)
+                return -1;
+        x->mpt = prim == FX_AVOID ? 0 : nb;
+    } else {
+        if (k->ni != 2 || k->nf != FX_HEAD + np + 3) {
+            PyErr_Format(PyExc_ValueError, "StackStep: %s: unexpected parameters (%d floats, "
+                         "%d ints)", what, k->nf, k->ni);
+            return -1;
+        }
+        if ((x->pjac = ts_jac(s, k->ip[0], NULL)) < 0)
+            return -1;
+        x->has_off = k->ip[1] != 0;
+        x->off = x->P + np;
+        const int eq = fx_kind(prim, x->P) == TK_EQUALITY;
+        x->mpt = prim == FX_LINE ? (eq ? 2 : 1) : prim == FX_PLANE ? (eq ? 1 : 2) :
+                 prim == FX_BOX ? 6 : 1;
+    }
+    k->kind = fx_kind(prim, x->P);
+    k->m = k->kind == TK_EQUALITY ? x->mpt : 0; /* a level's rows are its active ones */
+    return fx_reserve(x, x->mpt > 0 ? x->mpt : 1, s->n);
+}
+
+static int setup_fx_halfspace(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_HALFSPACE); }
+static int setup_fx_sphere(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_SPHERE); }
+static int setup_fx_capsule(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_CAPSULE); }
+static int setup_fx_avoid(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_AVOID); }
+static int setup_fx_line(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_LINE); }
+static int setup_fx_plane(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_PLANE); }
+static int setup_fx_cone(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_CONE); }
+static int setup_fx_box(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_BOX); }
+static int setup_fx_ellipsoid(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_ELLIPSOID); }
+
+/* The rows of a capsule body: d (before d_safe), J. */
+static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
+{
+    const int n = s->n;
+    const double *P = x->P;
+    for (int b = 0; b < x->nbody; ++b) {
+        const JacReq *r = &s->jr[x->bjac[b]];
+        const double *T = c->T + 12 * r->slot, *o = T + 9, *geo = x->bgeo + 7 * b;
+        double A[3], B[3], w[3], g[3], d;
+        fx_xform(T, geo, A);
+        fx_xform(T, geo + 3, B);
+        const double rad = geo[6];
+        if (x->prim == FX_AVOID) { /* one row per (own capsule, other capsule), i-major */
+            for (int j = 0; j < x->nobs; ++j) {
+                const double *ob = x->obs + 7 * j;
+                double c2[3];
+                const int i = b * x->nobs + j;
+                fx_segseg(A, B, ob, ob + 3, w, c2);
+                x->d[i] = (fx_normal(w, c2, g) - rad) - ob[6];
+                if (x->d[i] - x->d_safe < x->infl) /* farther rows are not bounded */
+                    fx_row(r->J, n, o, w, g, x->J + (size_t)i * n);
+                else
+                    memset(x->J + (size_t)i * n, 0, sizeof(double) * (size_t)n);
+            }
+            continue;
+        }
+        if (x->prim == FX_HALFSPACE) { /* the lower end point along the normal */
+            const double *pt = P, *nn = P + 3;
+            const double da = (A[0] - pt[0]) * nn[0] + (A[1] - pt[1]) * nn[1] + (A[2] - pt[2]) * nn[2];
+            const double db = (B[0] - pt[0]) * nn[0] + (B[1] - pt[1]) * nn[1] + (B[2] - pt[2]) * nn[2];
+            memcpy(w, da <= db ? A : B, sizeof(w));
+            memcpy(g, nn, sizeof(g));
+            d = da <= db ? da : db;
+        } else if (x->prim == FX_SPHERE) { /* the segment's point closest to the center */
+            const double *ce = P;
+            double dv[3], pa[3];
+            for (int i = 0; i < 3; ++i)
+                dv[i] = B[i] - A[i], pa[i] = ce[i] - A[i];
+            const double dd = dot3(dv, dv);
+            const double sp = dd > FX_EPS ? clip(dot3(pa, dv) / dd, 0.0, 1.0) : 0.0;
+            for (int i = 0; i < 3; ++i)
+                w[i] = A[i] + sp * dv[i];
+            d = fx_normal(w, ce, g) - P[3];
+        } else { /* FX_CAPSULE */
+            double c2[3];
+            fx_segseg(A, B, P, P + 3, w, c2);
+            d = fx_normal(w, c2, g) - P[6];
+        }
+        x->d[b] = d - rad;
+        fx_row(r->J, n, o, w, g, x->J + (size_t)b * n);
+    }
+}
+
+/* The rows of a point body (guidance and workspace tasks). */
+static void fx_point_rows(const StackObject *s, Fx *x, const StepCtx *c)
+{
+    const int n = s->n;
+    const JacReq *r = &s->jr[x->pjac];
+    const double *T = c->T + 12 * r->slot, *o = T + 9, *P = x->P;
+    double p[3], g[6][3];
+    if (x->has_off)
+        fx_xform(T, x->off, p);
+    else
+        memcpy(p, o, sizeof(p));
+    const int eq = fx_kind(x->prim, P) == TK_EQUALITY;
+    switch (x->prim) {
+    case FX_LINE: { /* E (p - origin); tolerance - |E (p - origin)| */
+        const double *E = P + 3;
+        const double v[3] = {p[0] - P[0], p[1] - P[1], p[2] - P[2]};
+        const double e0 = dot3(E, v), e1 = dot3(E + 3, v);
+        if (eq) {
+            x->d[0] = e0, x->d[1] = e1;
+            memcpy(g[0], E, 3 * sizeof(double));
+            memcpy(g[1], E + 3, 3 * sizeof(double));
+        } else {
+            const double rho = sqrt(e0 * e0 + e1 * e1);
+            for (int i = 0; i < 3; ++i)
+                g[0][i] = rho > 1e-12 ? -(E[i] * (e0 / rho) + E[3 + i] * (e1 / rho)) : -0.0;
+            x->d[0] = P[9] - rho;
+        }
+        break;
+    }
+    case FX_PLANE: { /* n . (p - origin); tolerance -+ it */
+        const double *nn = P + 3;
+        const double h = (p[0] - P[0]) * nn[0] + (p[1] - P[1]) * nn[1] + (p[2] - P[2]) * nn[2];
+        if (eq) {
+            x->d[0] = h;
+            memcpy(g[0], nn, 3 * sizeof(double));
+        } else {
+            x->d[0] = P[6] - h, x->d[1] = P[6] + h;
+            for (int i = 0; i < 3; ++i)
+                g[0][i] = -nn[i], g[1][i] = nn[i];
+        }
+        break;
+    }
+    case FX_CONE: { /* z sin a - rho cos a */
+        const double *ax = P + 3, sa = P[6], ca = P[7];
+        const double wv[3] = {p[0] - P[0], p[1] - P[1], p[2] - P[2]};
+        const double z = dot3(ax, wv);
+        const double rr[3] = {wv[0] - z * ax[0], wv[1] - z * ax[1], wv[2] - z * ax[2]};
+        const double rho = sqrt(rr[0] * rr[0] + rr[1] * rr[1] + rr[2] * rr[2]);
+        for (int i = 0; i < 3; ++i)
+            g[0][i] = sa * ax[i] - (rho > 1e-12 ? ca * rr[i] / rho : 0.0);
+        x->d[0] = z * sa - rho * ca;
+        break;
+    }
+    case FX_BOX: { /* h -+ R^T (p - c) */
+        const double *R = P, *ce = P + 9, *hh = P + 12;
+        const double v[3] = {p[0] - ce[0], p[1] - ce[1], p[2] - ce[2]};
+        for (int i = 0; i < 3; ++i) {
+            const double xi = R[i] * v[0] + R[3 + i] * v[1] + R[6 + i] * v[2];
+            x->d[i] = hh[i] - xi, x->d[3 + i] = hh[i] + xi;
+            for (int j = 0; j < 3; ++j)
+                g[i][j] = -R[3 * j + i], g[3 + i][j] = R[3 * j + i];
+        }
+        break;
+    }
+    default: { /* FX_ELLIPSOID: (1 - |y|) min(s), y = R^T (p - c) / s */
+        const double *R = P, *ce = P + 9, *sx = P + 12;
+        const double v[3] = {p[0] - ce[0], p[1] - ce[1], p[2] - ce[2]};
+        double y[3], ys[3];
+        for (int i = 0; i < 3; ++i)
+            y[i] = (R[i] * v[0] + R[3 + i] * v[1] + R[6 + i] * v[2]) / sx[i];
+        const double f = sqrt(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
+        double smin = sx[0];
+        for (int i = 1; i < 3; ++i)
+            smin = sx[i] < smin ? sx[i] : smin;
+        for (int i = 0; i < 3; ++i)
+            ys[i] = y[i] / sx[i];
+        for (int i = 0; i < 3; ++i) {
+            const double gi = f > 1e-12 ? (R[3 * i] * ys[0] + R[3 * i + 1] * ys[1] +
+                                           R[3 * i + 2] * ys[2]) / f : 0.0;
+            g[0][i] = -smin * gi;
+        }
+        x->d[0] = (1.0 - f) * smin;
+        break;
+    }
+    }
+    for (int i = 0; i < x->mpt; ++i)
+        fx_row(r->J, n, o, p, g[i], x->J + (size_t)i * n);
+}
+
+static void run_fixture(const StackObject *s, TsTask *k, const StepCtx *c)
+{
+    Fx *x = k->fx;
+    x->m = x->prim == FX_AVOID ? x->nbody * x->nobs : x->mpt;
+    if (x->nbody)
+        fx_capsule_rows(s, x, c);
+    else
+        fx_point_rows(s, x, c);
+    if (k->kind == TK_EQUALITY) { /* t = -k e */
+        for (int i = 0; i < x->m; ++i)
+            k->t[i] = (-x->gain) * x->d[i];
+        k->J = x->J;
+        return;
+    }
+    for (int i = 0; i < x->m; ++i) { /* the velocity damper (DistanceTask.bounds) */
+        const double e = x->d[i] - x->d_safe;
+        x->lo[i] = e < x->infl ? x->share * ((-x->gain) * e) : -INFINITY;
+        x->act[i] = 0;
+    }
+    x->nact = 0;
+}
+
+/* The largest violation of a prioritized inequality's bounds by qd (0 when met). */
+static double fx_violation(const Fx *x, int n, const double *qd)
+{
+    double viol = 0.0;
+    for (int i = 0; i < x->m; ++i) {
+        if (!isfinite(x->lo[i]))
+            continue;
+        double v = 0.0;
+        for (int j = 0; j < n; ++j)
+            v += x->J[(size_t)i * n + j] * qd[j];
+        if (x->lo[i] - v > viol)
+            viol = x->lo[i] - v;
+    }
+    return viol;
+}
+
+/* Activate the most violated inactive row (TaskPriority._solve_active): 1 if one was. */
+static int fx_activate(Fx *x, int n, const double *qd, double tol)
+{
+    int best = -1;
+    double worst = -INFINITY;
+    if (x->nact >= x->actcap)
+        return 0;
+    for (int i = 0; i < x->m; ++i) {
+        if (x->act[i] || !isfinite(x->lo[i]))
+            continue;
+        double v = 0.0;
+        for (int j = 0; j < n; ++j)
+            v += x->J[(size_t)i * n + j] * qd[j];
+        const double viol = x->lo[i] - v;
+        if (viol > worst) {
+            worst = viol;
+            best = i;
+        }
+    }
+    if (best < 0 || !(worst > tol))
+        return 0;
+    x->act[best] = 1;
+    x->tg[best] = x->lo[best];
+    x->nact = 0; /* the level: the active rows in row order */
+    for (int i = 0; i < x->m; ++i)
+        if (x->act[i]) {
+            memcpy(x->Ja + (size_t)x->nact * n, x->J + (size_t)i * n, sizeof(double) * (size_t)n);
+            x->ta[x->nact++] = x->tg[i];
+        }
+    return 1;
+}
+
 typedef struct {
     const char *name;
     int kind;
@@ -3855,6 +4278,15 @@ static const TaskType TASK_TABLE[N_TASK_TYPES] = {
     [TT_MANIPULABILITY] = {"manipulability", TK_EQUALITY, setup_manipulability,
                            run_manipulability},
     [TT_JOINT_LIMITS] = {"joint_limits", TK_BOUNDS, setup_joint_limits, run_joint_limits},
+    [TT_FX_HALFSPACE] = {"forbidden_halfspace", TK_LEVEL, setup_fx_halfspace, run_fixture},
+    [TT_FX_SPHERE] = {"forbidden_sphere", TK_LEVEL, setup_fx_sphere, run_fixture},
+    [TT_FX_CAPSULE] = {"forbidden_capsule", TK_LEVEL, setup_fx_capsule, run_fixture},
+    [TT_FX_AVOID] = {"arm_avoidance", TK_LEVEL, setup_fx_avoid, run_fixture},
+    [TT_FX_LINE] = {"guidance_line", TK_LEVEL, setup_fx_line, run_fixture},
+    [TT_FX_PLANE] = {"guidance_plane", TK_LEVEL, setup_fx_plane, run_fixture},
+    [TT_FX_CONE] = {"guidance_cone", TK_LEVEL, setup_fx_cone, run_fixture},
+    [TT_FX_BOX] = {"workspace_box", TK_LEVEL, setup_fx_box, run_fixture},
+    [TT_FX_ELLIPSOID] = {"workspace_ellipsoid", TK_LEVEL, setup_fx_ellipsoid, run_fixture},
 };
 
 /* ---------------------------------------------------------------- the StackStep type */
@@ -3863,7 +4295,8 @@ static void task_clear(TsTask *k)
 {
     free(k->f);
     free(k->ip);
-    k->f = NULL, k->ip = NULL;
+    fx_free(k->fx);
+    k->f = NULL, k->ip = NULL, k->fx = NULL;
     Py_CLEAR(k->name);
     Py_CLEAR(k->type_name);
 }
@@ -3959,14 +4392,14 @@ fail:
     return NULL;
 }
 
-/* One stack entry (code, floats, ints[, name, type_name, tracks, inequality]) into k. */
+/* One stack entry (code, floats, ints[, name, type_name, tracks, kind]) into k. */
 static int task_from(StackObject *s, PyObject *entry, TsTask *k, int labelled)
 {
     PyObject *code, *fl, *in, *name = NULL, *tname = NULL;
-    int tracks = 0, ineq = 0;
+    int tracks = 0, kind = 0;
     if (labelled) {
-        if (!PyArg_ParseTuple(entry, "OOOUUpp:stack entry", &code, &fl, &in, &name, &tname,
-                              &tracks, &ineq))
+        if (!PyArg_ParseTuple(entry, "OOOUUpi:stack entry", &code, &fl, &in, &name, &tname,
+                              &tracks, &kind))
             return -1;
     } else if (!PyArg_ParseTuple(entry, "OOO:stack entry", &code, &fl, &in)) {
         return -1;
@@ -3979,12 +4412,7 @@ static int task_from(StackObject *s, PyObject *entry, TsTask *k, int labelled)
         return -1;
     }
     k->type = (int)c;
-    k->kind = TASK_TABLE[c].kind;
-    if (labelled && ineq != (k->kind == TK_BOUNDS)) {
-        PyErr_Format(PyExc_ValueError, "StackStep: task %U: the compiled %s is %s", name,
-                     TASK_TABLE[c].name, k->kind == TK_BOUNDS ? "a bound" : "an equality task");
-        return -1;
-    }
+    k->kind = TASK_TABLE[c].kind; /* a safety task's setup may make it an equality */
     k->tracks = tracks;
     k->jac = -1, k->slot = -1;
     if (!(k->f = (double *)read_params(fl, 0, &k->nf, "task floats")) ||
@@ -3993,7 +4421,15 @@ static int task_from(StackObject *s, PyObject *entry, TsTask *k, int labelled)
     Py_XINCREF(name);
     Py_XINCREF(tname);
     k->name = name, k->type_name = tname;
-    return TASK_TABLE[c].setup(s, k);
+    if (TASK_TABLE[c].setup(s, k) < 0)
+        return -1;
+    if (labelled && kind != k->kind) {
+        static const char *kinds[] = {"an equality task", "a bound", "a prioritized inequality"};
+        PyErr_Format(PyExc_ValueError, "StackStep: task %U: the compiled %s is %s", name,
+                     TASK_TABLE[c].name, kinds[k->kind]);
+        return -1;
+    }
+    return 0;
 }
 
 /*
@@ -4004,7 +4440,8 @@ static int task_from(StackObject *s, PyObject *entry, TsTask *k, int labelled)
  *              insertion axis (3))
  *   frames  = (eef frame, rcm frame, has an rcm task, sigma's rcond)
  *   solver  = SaturationInNullSpace.compile()[1]
- *   tasks   = ((code, floats, ints, name, type_name, tracks_target, inequality), ...) in stack
+ *   tasks   = ((code, floats, ints, name, type_name, tracks_target, kind), ...) in stack
+ *             (kind: TK_*)
  *             order (Task.compile; code from TASK_TYPES)
  *   hard    = None or (code, floats, ints) of JointLimits(), intersected with the stack's bounds
  *   records = (StepResult, its field names, TaskReport, its field names, STEP_STATUSES): the
@@ -4090,8 +4527,10 @@ static int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
     const int nt = (int)PyTuple_GET_SIZE(tasks);
     self->tasks = (TsTask *)calloc((size_t)nt + 1, sizeof(TsTask));
     self->lev = (int *)malloc(sizeof(int) * (size_t)(2 * nt + 2));
-    self->jr = (JacReq *)calloc((size_t)nt + 3, sizeof(JacReq));
-    self->fr_req = (int *)malloc(sizeof(int) * (size_t)(nt + 8));
+    /* Jacobian requests: one per task (a point of its own) and one per frame (the safety
+     * tasks' capsules); frames: each at most once */
+    self->jr = (JacReq *)calloc((size_t)nt + 3 + (size_t)model->nf, sizeof(JacReq));
+    self->fr_req = (int *)malloc(sizeof(int) * (size_t)(model->nf + 8));
     self->lres = (TpLevel *)calloc((size_t)nt + 1, sizeof(TpLevel));
     if (!self->tasks || !self->lev || !self->jr || !self->fr_req || !self->lres) {
         PyErr_NoMemory();
@@ -4449,6 +4888,10 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             if (k->identity)
                 for (int j = 0; j < self->nidle; ++j)
                     k->t[self->idle[j]] = 0.0;
+            if (k->fx) /* a safety task's rows were built from the frames' Jacobians */
+                for (int r = 0; r < k->fx->m; ++r)
+                    for (int j = 0; j < self->nidle; ++j)
+                        k->fx->J[(size_t)r * n + self->idle[j]] = 0.0;
         }
     }
     for (int i = 0; i < n; ++i)
@@ -4531,41 +4974,77 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         blocked = PyTuple_New(0);
         for (int l = 0; l < self->nlev; ++l) {
             const TsTask *k = &self->tasks[self->lev[l]];
-            PyTuple_SET_ITEM(reps, l, ss_report(self, k, norm_n(k->t, k->m), 1.0, 0, 0.0, 0.0));
+            const double res = k->kind == TK_LEVEL ? fx_violation(k->fx, n, qd)
+                                                   : norm_n(k->t, k->m);
+            PyTuple_SET_ITEM(reps, l, ss_report(self, k, res, 1.0, 0, 0.0, 0.0));
         }
     } else {
-        /* The levels, each in the null space N of those above (N = I, then V[:, rank:]). */
-        const double *N = NULL;
-        int c = n, vb = 0;
-        memset(qd, 0, sizeof(double) * (size_t)n);
+        /* The prioritized inequalities (TaskPriority._solve_active): the levels are solved,
+         * then the most violated inactive row of each such task enters its level as the
+         * equality J_i qd = its bound, and the levels are solved again, until no row is
+         * violated (at most one pass per row). */
+        int rows = 0;
         for (int l = 0; l < self->nlev; ++l) {
-            TsTask *k = &self->tasks[self->lev[l]];
-            TpDec d;
-            if (l == 0 && self->rcm_level0)
-                d = dr; /* computed above, in the level buffers */
-            else
-                tp_dec(&self->sol, &w, k->J, k->m, N, c, self->sol.rcond, w.sigl, w.Ul,
-                       w.Vl[vb], &d);
-            if (l == self->sigma_level)
-                sigma_min = d.p == 6 ? d.sig[5] : 0.0;
-            tp_level(&self->sol, &w, k->J, k->m, k->t, N, c, &d, qd, lb, ub, &self->lres[l]);
-            if (self->lres[l].scale < scale)
-                scale = self->lres[l].scale;
-            if (self->lres[l].lam > damping)
-                damping = self->lres[l].lam;
-            N = d.V + d.rank; /* the next null space: the rest of V */
-            c -= d.rank;
-            vb ^= 1;
+            const TsTask *k = &self->tasks[self->lev[l]];
+            rows += k->kind == TK_LEVEL ? k->fx->m : 0;
         }
-        /* Rates within bound_tol of 0 are the rounding of an exact 0 (sns.py solve). */
-        for (int i = 0; i < n; ++i)
-            if (fabs(qd[i]) <= self->sol.bound_tol)
-                qd[i] = 0.0;
+        for (int pass = 0; pass <= rows; ++pass) {
+            /* The levels, each in the null space N of those above (N = I, then V[:, rank:]). */
+            const double *N = NULL;
+            int c = n, vb = 0;
+            memset(qd, 0, sizeof(double) * (size_t)n);
+            scale = 1.0, damping = 0.0;
+            for (int l = 0; l < self->nlev; ++l) {
+                TsTask *k = &self->tasks[self->lev[l]];
+                const double *J = k->J, *t = k->t;
+                int mk = k->m;
+                if (k->kind == TK_LEVEL) { /* its active rows, if any */
+                    k->fx->used = k->fx->nact > 0;
+                    if (!k->fx->used)
+                        continue;
+                    J = k->fx->Ja, t = k->fx->ta, mk = k->fx->nact;
+                }
+                TpDec d;
+                if (l == 0 && self->rcm_level0 && pass == 0)
+                    d = dr; /* computed above, in the level buffers */
+                else
+                    tp_dec(&self->sol, &w, J, mk, N, c, self->sol.rcond, w.sigl, w.Ul,
+                           w.Vl[vb], &d);
+                if (l == self->sigma_level)
+                    sigma_min = d.p == 6 ? d.sig[5] : 0.0;
+                tp_level(&self->sol, &w, J, mk, t, N, c, &d, qd, lb, ub, &self->lres[l]);
+                if (self->lres[l].scale < scale)
+                    scale = self->lres[l].scale;
+                if (self->lres[l].lam > damping)
+                    damping = self->lres[l].lam;
+                N = d.V + d.rank; /* the next null space: the rest of V */
+                c -= d.rank;
+                vb ^= 1;
+            }
+            /* Rates within bound_tol of 0 are the rounding of an exact 0 (sns.py solve). */
+            for (int i = 0; i < n; ++i)
+                if (fabs(qd[i]) <= self->sol.bound_tol)
+                    qd[i] = 0.0;
+            int more = 0;
+            for (int l = 0; l < self->nlev; ++l) {
+                TsTask *k = &self->tasks[self->lev[l]];
+                if (k->kind == TK_LEVEL)
+                    more |= fx_activate(k->fx, n, qd, ACTIVE_TOL);
+            }
+            if (!more)
+                break;
+        }
         for (int l = 0; l < self->nlev; ++l) { /* the reports, with the final q̇ */
             const TsTask *k = &self->tasks[self->lev[l]];
             const TpLevel *r = &self->lres[l];
-            PyTuple_SET_ITEM(reps, l, ss_report(self, k, task_residual(k, n, qd), r->scale,
-                                                r->rank, r->smin, r->lam));
+            if (k->kind == TK_LEVEL && !k->fx->used)
+                PyTuple_SET_ITEM(reps, l, ss_report(self, k, fx_violation(k->fx, n, qd), 1.0,
+                                                    0, 0.0, 0.0));
+            else
+                PyTuple_SET_ITEM(reps, l, ss_report(
+                    self, k, k->kind == TK_LEVEL ? fx_violation(k->fx, n, qd)
+                                                 : task_residual(k, n, qd),
+                    r->scale, r->rank, r->smin, r->lam));
         }
         /* q_des = q + q̇ dt, clipped to the bounds (or to q where q is already outside). The
          * levels keep q̇ within [lb, ub], so the controller's overall scaling is 1. */
@@ -4631,6 +5110,80 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
                        PyFloat_FromDouble(sigma_min), PyFloat_FromDouble(damping),
                        PyFloat_FromDouble(scale), blocked, reps};
     return new_record(self, self->result_cls, self->result_keys, v, 11);
+}
+
+/* set_obstacles(k, A, B, radii): what arm_avoidance task k avoids from the next step on: the
+ * other arms' capsules now, in this arm's base frame (A, B (p, 3) [m], radii (p,) [m]). */
+static PyObject *SS_set_obstacles(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "set_obstacles(k, A, B, radii) takes 4 arguments");
+        return NULL;
+    }
+    const long k = PyLong_AsLong(args[0]);
+    if (k == -1 && PyErr_Occurred())
+        return NULL;
+    if (!self->tasks || k < 0 || k >= self->ntask) {
+        PyErr_Format(PyExc_IndexError, "set_obstacles: no task %ld in the stack", k);
+        return NULL;
+    }
+    TsTask *t = &self->tasks[k];
+    if (!t->fx || t->fx->prim != FX_AVOID) {
+        PyErr_Format(PyExc_ValueError, "set_obstacles: task %U (%s) avoids no other arm",
+                     t->name, TASK_TABLE[t->type].name);
+        return NULL;
+    }
+    PyArrayObject *R = (PyArrayObject *)PyArray_FROMANY(args[3], NPY_DOUBLE, 1, 1,
+                                                        NPY_ARRAY_IN_ARRAY);
+    if (!R)
+        return NULL;
+    const npy_intp p = PyArray_DIM(R, 0), d[2] = {p, 3};
+    PyArrayObject *A = as_array(args[1], NPY_DOUBLE, 2, d, "obstacle segment starts");
+    PyArrayObject *B = A ? as_array(args[2], NPY_DOUBLE, 2, d, "obstacle segment ends") : NULL;
+    Fx *x = t->fx;
+    int ok = B != NULL;
+    if (ok && p > (npy_intp)(INT_MAX / 8) / (x->nbody > 0 ? x->nbody : 1) / (self->n + 4)) {
+        PyErr_SetString(PyExc_ValueError, "set_obstacles: too many obstacle capsules");
+        ok = 0;
+    }
+    if (ok) {
+        const double *a = (const double *)PyArray_DATA(A), *b = (const double *)PyArray_DATA(B),
+                     *r = (const double *)PyArray_DATA(R);
+        for (npy_intp j = 0; j < p && ok; ++j)
+            ok = isfinite(a[3 * j]) && isfinite(a[3 * j + 1]) && isfinite(a[3 * j + 2]) &&
+                 isfinite(b[3 * j]) && isfinite(b[3 * j + 1]) && isfinite(b[3 * j + 2]) &&
+                 isfinite(r[j]) && r[j] >= 0.0;
+        if (!ok)
+            PyErr_SetString(PyExc_ValueError, "set_obstacles: the capsules hold NaN, inf or a "
+                                              "negative radius");
+        if (ok && (int)p > x->obscap) {
+            double *o = (double *)malloc(sizeof(double) * (size_t)(7 * p + 1));
+            if (!o) {
+                PyErr_NoMemory();
+                ok = 0;
+            } else {
+                free(x->obs);
+                x->obs = o;
+                x->obscap = (int)p;
+            }
+        }
+        if (ok && fx_reserve(x, x->nbody * (int)p, self->n) < 0)
+            ok = 0;
+        if (ok) {
+            for (npy_intp j = 0; j < p; ++j) {
+                memcpy(x->obs + 7 * j, a + 3 * j, 3 * sizeof(double));
+                memcpy(x->obs + 7 * j + 3, b + 3 * j, 3 * sizeof(double));
+                x->obs[7 * j + 6] = r[j];
+            }
+            x->nobs = (int)p;
+        }
+    }
+    Py_DECREF(R);
+    Py_XDECREF(A);
+    Py_XDECREF(B);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
 }
 
 /* watch(periods, slack, tasks): turn on the external-change watch (periods > 0; see
@@ -4759,6 +5312,9 @@ static PyMethodDef SS_methods[] = {
     {"step", (PyCFunction)(void (*)(void))SS_step, METH_FASTCALL,
      "step(q, X_ref[, feedforward]) -> StepResult: one task-priority control step (sns), "
      "reports included."},
+    {"set_obstacles", (PyCFunction)(void (*)(void))SS_set_obstacles, METH_FASTCALL,
+     "set_obstacles(k, A, B, radii): the other arms' capsules arm_avoidance task k avoids "
+     "from the next step on ((p, 3), (p, 3), (p,) [m], this arm's base frame)."},
     {"set_state", (PyCFunction)(void (*)(void))SS_set_state, METH_FASTCALL,
      "set_state(k, state): the run's state of task k (the rcm task's incision point (3,); "
      "None: the RCM point at the next step)."},

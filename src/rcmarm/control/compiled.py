@@ -39,12 +39,15 @@ from .task_priority import (
     idle_joints,
 )
 from .tasks import JointLimits, RcmStationary, Task
-from .tasks.task import INEQUALITY
+from .tasks.task import EQUALITY, INEQUALITY, LEVEL_INEQUALITY
 
 if TYPE_CHECKING:
     from ..robot import Robot
 
 __all__ = ["CompiledStack", "compile_stack"]
+
+#: The C step's task kinds (TK_* of _core.c): equality, bound, prioritized inequality.
+_KINDS = {EQUALITY: 0, INEQUALITY: 1, LEVEL_INEQUALITY: 2}
 
 #: A subclass of a compiled class may define these and still compile: they do not change the
 #: math (any other attribute, e.g. ``error`` or ``kind``, may, so such a subclass runs in numpy).
@@ -169,9 +172,12 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
     levels = []
     for t in tasks:
         code, floats, ints = _task_entry(robot, t)
-        ineq = t.kind == INEQUALITY
-        entries.append((code, floats, ints, t.name, t.type_name, bool(t.tracks_target), ineq))
-        if not ineq:
+        check = getattr(t, "check_gain", None)
+        if t.kind == LEVEL_INEQUALITY and check is not None:
+            check(params.dt)  # the damper's k dt <= 1, as the numpy step checks it
+        entries.append((code, floats, ints, t.name, t.type_name, bool(t.tracks_target),
+                        _KINDS[t.kind]))
+        if t.kind != INEQUALITY:
             levels.append(t)
     # The hard limits hold whatever the stack says: JointLimits() as well, unless the stack
     # holds the default ones.

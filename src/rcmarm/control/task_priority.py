@@ -280,6 +280,8 @@ class TaskPriority(Controller):
             k = self._build_kernel(robot)
         kern = k[2]
         if kern is not None:  # the compiled step watches for an external change itself
+            for i, obstacles in k[3]:  # the other arms, now (a Scene keeps them up to date)
+                kern.set_obstacles(i, *obstacles.segments())
             st = kern.step(q, X_ref) if feedforward is None else kern.step(q, X_ref, feedforward)
             if kern.restarts != run.restarts:  # it started a new run: take its states
                 self._sync_states(kern)
@@ -310,7 +312,8 @@ class TaskPriority(Controller):
 
     def _build_kernel(self, robot: Robot) -> tuple:
         """(robot, its compiled model, the compiled step or None when the numpy step
-        applies); the compiled step gets the external-change watch and the run's states."""
+        applies, the (index, obstacles) of its arm_avoidance tasks); the compiled step gets
+        the external-change watch and the run's states."""
         _arm(robot)
         kern = None
         if self.backend != "reference":
@@ -325,7 +328,10 @@ class TaskPriority(Controller):
         if kern is not None:
             kern.watch(JUMP_PERIODS, JUMP_SLACK,
                        [i for i, t in enumerate(self.tasks) if t.state_from_q])
-        k = (robot, compiled_model(robot), kern)
+        # the arm_avoidance tasks' obstacles, handed to the compiled step at every step
+        avoid = tuple((i, t.obstacles) for i, t in enumerate(self.tasks)
+                      if getattr(t, "obstacles", None) is not None and t.kind == LEVEL_INEQUALITY)
+        k = (robot, compiled_model(robot), kern, avoid if kern is not None else ())
         self._kernel = k
         if kern is not None and self._run is not None and self._run.robot is robot:
             self._load_states(kern)
@@ -335,8 +341,9 @@ class TaskPriority(Controller):
         """Hand the run's states and its start q to the compiled step."""
         run = self._run
         assert run is not None
-        for i, t in enumerate(self.tasks):
-            kern.set_state(i, run.states.get(t.name))
+        for i, t in enumerate(self.tasks):  # the rcm task's incision point: the only state
+            # the compiled step keeps (a safety task's capsules are compiled into it)
+            kern.set_state(i, run.states.get(t.name) if isinstance(t, RcmStationary) else None)
         if run.q_out is None:
             kern.begin(run.q_in)
         run.restarts = kern.restarts

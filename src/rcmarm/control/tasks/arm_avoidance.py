@@ -106,6 +106,15 @@ class ArmAvoidance(DistanceTask):
         lower, upper = super().bounds(ctx)
         return self.share * lower, upper
 
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): the damper with the
+        share, then the own capsules (a, b, radius each) and their frames; the obstacles are
+        handed to the compiled step at every step (``set_obstacles``)."""
+        caps = self.prepare(robot, robot.home)
+        geo = [x for c in caps for x in (*c.a, *c.b, c.radius)]
+        return ("arm_avoidance", (self.gain, self.d_safe, self.influence, self.share, *geo),
+                (len(caps), *(c.frame for c in caps)))
+
     def _repr_args(self) -> dict[str, object]:
         out = super()._repr_args()
         if self.body is not None:

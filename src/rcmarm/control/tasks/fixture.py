@@ -147,6 +147,17 @@ class CapsuleBodyTask(DistanceTask):
                                f"{', '.join(caps) or 'none'}; add them in its TOML [collision])")
         return tuple(caps[b] for b in self.body)
 
+    def compiled_form(self, robot: Robot, params: Sequence[float], share: float = 1.0
+                      ) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`) of a capsule-body task
+        with the obstacle's ``params``: floats ``(k, d_safe, influence, share, *params, then
+        a, b, radius of each body capsule)``, ints ``(number of capsules, their frames)``."""
+        caps = self.prepare(robot, robot.home)
+        geo = [x for c in caps for x in (*c.a, *c.b, c.radius)]
+        return (self.type_name,
+                (self.gain, self.d_safe, self.influence, share, *map(float, params), *geo),
+                (len(caps), *(c.frame for c in caps)))
+
     @abstractmethod
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
         """Signed distance of segments ``[a, b]`` (k, 3) from the obstacle, before the radius:
@@ -187,6 +198,23 @@ class PointBodyTask(DistanceTask):
             return ctx.robot.frame_id(self.frame)
         arm = ctx.arm
         return arm.eef_frame if arm.tip_frame is None else arm.tip_frame
+
+    def compiled_form(self, robot: Robot, params: Sequence[float]
+                      ) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`) of a point-body task
+        with the set's ``params``: floats ``(k, d_safe, influence, 1, *params, offset (3))``,
+        ints ``(frame, has an offset)``."""
+        arm = robot.arm
+        if self.frame is not None:
+            f = robot.frame_id(self.frame)
+        elif arm is None:
+            raise ControlError(f"{self.name}: the robot has no arm description")
+        else:
+            f = arm.eef_frame if arm.tip_frame is None else arm.tip_frame
+        off = (0.0, 0.0, 0.0) if self.offset is None else tuple(self.offset.tolist())
+        return (self.type_name,
+                (self.gain, self.d_safe, self.influence, 1.0, *map(float, params), *off),
+                (f, int(self.offset is not None)))
 
     def body_point(self, ctx: TaskContext) -> tuple[int, F, F]:
         """``(frame, p (3,) base frame [m], J_p (3, n))``: the point and its linear Jacobian."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from numpy.typing import ArrayLike
 
@@ -10,6 +11,9 @@ from ...exceptions import ControlError
 from ...geometry.distance import segment_capsule
 from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
 from .task import _number, _vector
+
+if TYPE_CHECKING:
+    from ...robot import Robot
 
 __all__ = ["ForbiddenCapsule"]
 
@@ -40,6 +44,10 @@ class ForbiddenCapsule(CapsuleBodyTask):
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
         d, w, _, n = segment_capsule(a, b, self.a, self.b, self.radius)
         return d, w, n
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the capsule's a, b and radius, then the body."""
+        return self.compiled_form(robot, (*self.a, *self.b, self.radius))
 
     def _repr_args(self) -> dict[str, object]:
         return {"a": self.a.tolist(), "b": self.b.tolist(), "radius": self.radius,

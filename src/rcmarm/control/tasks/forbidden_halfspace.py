@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from numpy.typing import ArrayLike
 
@@ -16,6 +17,9 @@ from .fixture import (
     unit,
 )
 from .task import _vector
+
+if TYPE_CHECKING:
+    from ...robot import Robot
 
 __all__ = ["ForbiddenHalfspace"]
 
@@ -42,6 +46,10 @@ class ForbiddenHalfspace(CapsuleBodyTask):
 
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
         return segment_halfspace(a, b, self.point, self.normal)
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the plane's point and normal, then the body."""
+        return self.compiled_form(robot, (*self.point, *self.normal))
 
     def _repr_args(self) -> dict[str, object]:
         return {"point": self.point.tolist(), "normal": self.normal.tolist(),

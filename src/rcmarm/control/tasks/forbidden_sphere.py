@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from numpy.typing import ArrayLike
 
@@ -10,6 +11,9 @@ from ...exceptions import ControlError
 from ...geometry.distance import segment_sphere
 from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
 from .task import _number, _vector
+
+if TYPE_CHECKING:
+    from ...robot import Robot
 
 __all__ = ["ForbiddenSphere"]
 
@@ -37,6 +41,10 @@ class ForbiddenSphere(CapsuleBodyTask):
 
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
         return segment_sphere(a, b, self.center, self.radius)
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the center and radius, then the body."""
+        return self.compiled_form(robot, (*self.center, self.radius))
 
     def _repr_args(self) -> dict[str, object]:
         return {"center": self.center.tolist(), "radius": self.radius, **super()._repr_args()}

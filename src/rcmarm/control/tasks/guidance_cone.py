@@ -13,6 +13,7 @@ from .fixture import DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, PointBodyTask, u
 from .task import _number, _vector
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["GuidanceCone"]
@@ -63,6 +64,11 @@ class GuidanceCone(PointBodyTask):
         _, p, Jp = self.body_point(ctx)
         d, g = self.cone_distance(p)
         return np.array([d]), (g @ Jp)[None, :]
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the apex, the axis, sin α and cos α."""
+        return self.compiled_form(robot, (*self.apex, *self.axis, math.sin(self.half_angle),
+                                          math.cos(self.half_angle)))
 
     def _repr_args(self) -> dict[str, object]:
         return {"apex": self.apex.tolist(), "axis": self.axis.tolist(),

@@ -12,6 +12,7 @@ from .fixture import DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, PointBodyTask, u
 from .task import EQUALITY, LEVEL_INEQUALITY, _number, _vector
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["GuidanceLine"]
@@ -73,6 +74,11 @@ class GuidanceLine(PointBodyTask):
     def error(self, ctx: TaskContext) -> F:
         """Equality: the offset (2,) [m]; inequality: ``tolerance − |offset|`` (1,) [m]."""
         return self._cached(ctx)[0] - (0.0 if self.kind == EQUALITY else self.d_safe)
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the origin, the basis E (2, 3) normal to the line and the
+        tolerance (0: the equality)."""
+        return self.compiled_form(robot, (*self.origin, *self._E.ravel(), self.tolerance))
 
     def _repr_args(self) -> dict[str, object]:
         out: dict[str, object] = {"origin": self.origin.tolist(),

@@ -12,6 +12,7 @@ from .fixture import DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, PointBodyTask, u
 from .task import EQUALITY, LEVEL_INEQUALITY, _number, _vector
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["GuidancePlane"]
@@ -50,6 +51,11 @@ class GuidancePlane(PointBodyTask):
         if self.kind == EQUALITY:
             return np.array([h]), Jh[None, :]
         return np.array([self.tolerance - h, self.tolerance + h]), np.array([-Jh, Jh])
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the origin, the normal and the tolerance (0: the
+        equality)."""
+        return self.compiled_form(robot, (*self.origin, *self.normal, self.tolerance))
 
     def _repr_args(self) -> dict[str, object]:
         out: dict[str, object] = {"origin": self.origin.tolist(), "normal": self.normal.tolist()}

@@ -12,6 +12,7 @@ from .fixture import DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, PointBodyTask, p
 from .task import _vector
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["WorkspaceBox"]
@@ -49,6 +50,12 @@ class WorkspaceBox(PointBodyTask):
         Jx = R.T @ Jp
         d = np.concatenate([self.half_extents - x, self.half_extents + x])
         return d, np.vstack([-Jx, Jx])
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the box's rotation (row-major), center and half
+        extents."""
+        return self.compiled_form(robot, (*self.center[:3, :3].ravel(), *self.center[:3, 3],
+                                          *self.half_extents))
 
     def _repr_args(self) -> dict[str, object]:
         return {"center": self.center.tolist(), "half_extents": self.half_extents.tolist(),

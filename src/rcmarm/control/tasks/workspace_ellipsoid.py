@@ -12,6 +12,7 @@ from .fixture import DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, PointBodyTask, p
 from .task import _vector
 
 if TYPE_CHECKING:
+    from ...robot import Robot
     from .context import TaskContext
 
 __all__ = ["WorkspaceEllipsoid"]
@@ -52,6 +53,12 @@ class WorkspaceEllipsoid(PointBodyTask):
         smin = float(self.semi_axes.min())
         g = (R @ (y / self.semi_axes)) / f if f > 1e-12 else np.zeros(3)  # ∂f/∂p
         return np.array([(1.0 - f) * smin]), (-smin * g @ Jp)[None, :]
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the ellipsoid's rotation (row-major), center and
+        semi-axes."""
+        return self.compiled_form(robot, (*self.center[:3, :3].ravel(), *self.center[:3, 3],
+                                          *self.semi_axes))
 
     def _repr_args(self) -> dict[str, object]:
         return {"center": self.center.tolist(), "semi_axes": self.semi_axes.tolist(),
