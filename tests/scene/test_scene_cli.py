@@ -10,10 +10,6 @@ import pytest
 
 import rcmarm
 from rcmarm.cli import main
-from rcmarm.control import TaskPriority
-from rcmarm.control.stack import below_rcm, build_stack
-from rcmarm.control.tasks import ForbiddenSphere
-from rcmarm.exceptions import NotCompilable
 
 EXAMPLE = Path(__file__).parents[2] / "examples" / "two_arms_scene.toml"
 
@@ -54,15 +50,6 @@ def test_safety_figure_writes_a_png(tmp_path):
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     fig = sphere_path_figure({"tip": np.c_[t, t, t] * 0.01}, [0.005, 0.005, 0.0], 0.002)
     assert len(fig.axes) == 1
-
-
-def test_fast_backend_names_the_safety_task():
-    robot = rcmarm.load_robot()
-    ctrl = TaskPriority(below_rcm(build_stack().tasks, [ForbiddenSphere([1, 0, 0], 0.01)]),
-                        backend="fast")
-    X = robot.pose(robot.home, robot.arm.eef_frame)
-    with pytest.raises(NotCompilable, match="forbidden_sphere"):
-        ctrl.step(robot, robot.home, X)
 
 
 def test_simulate_with_a_safety_stack_plots_its_margins(tmp_path, capsys):

@@ -36,7 +36,7 @@ from .params import ResolvedRatesParams
 from .priority import PRIORITY_SOLVERS, Level, LevelResult, PrioritySolver
 from .priority.base import decompose, max_feasible_scale
 from .stack import DEFAULT_ALGORITHM, DEFAULT_STACK, build_stack
-from .tasks import JointLimits, RcmStationary, Task, TaskContext, TaskTerms
+from .tasks import ArmAvoidance, JointLimits, RcmStationary, Task, TaskContext, TaskTerms
 from .tasks.task import INEQUALITY, LEVEL_INEQUALITY
 
 if TYPE_CHECKING:
@@ -330,7 +330,7 @@ class TaskPriority(Controller):
                        [i for i, t in enumerate(self.tasks) if t.state_from_q])
         # the arm_avoidance tasks' obstacles, handed to the compiled step at every step
         avoid = tuple((i, t.obstacles) for i, t in enumerate(self.tasks)
-                      if getattr(t, "obstacles", None) is not None and t.kind == LEVEL_INEQUALITY)
+                      if isinstance(t, ArmAvoidance) and t.obstacles is not None)
         k = (robot, compiled_model(robot), kern, avoid if kern is not None else ())
         self._kernel = k
         if kern is not None and self._run is not None and self._run.robot is robot:
@@ -440,8 +440,8 @@ class TaskPriority(Controller):
         """Solve the levels, with the prioritized inequalities (``LEVEL_INEQUALITY``) by
         activation: the most violated row of each enters its level as the equality
         ``J_i q̇ = bound_i`` when the solution leaves that bound, and the levels are solved
-        again, until no row is violated (at most one pass per row: an active row stays active
-        for the step).
+        again, until no row is violated (at most one pass per row and n active rows per task:
+        an active row stays active for the step).
         Returns the solution and, per task of ``_levels``, its index among the solved
         levels (None: an inequality with no active row)."""
         active: list[NDArray[np.bool_] | None] = []
@@ -481,7 +481,9 @@ class TaskPriority(Controller):
                     viol = np.maximum(tm.lower - v, v - tm.upper)
                 viol = np.where(a | ~np.isfinite(viol), -np.inf, viol)
                 i = int(np.argmax(viol)) if viol.size else 0
-                if viol.size and viol[i] > ACTIVE_TOL:
+                # at most n rows of a task active (n joints: more cannot add rank; a row the
+                # damped solve could not meet would otherwise draw in the rest one by one)
+                if viol.size and viol[i] > ACTIVE_TOL and a.sum() < tm.J.shape[1]:
                     tg[i] = tm.lower[i] if v[i] < tm.lower[i] else tm.upper[i]
                     a[i] = True
                     more = True

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from ...exceptions import ControlError
 from ...geometry.capsules import Capsule, arm_capsules
 from ...geometry.distance import closest_segment_segment, unit_normal
-from .fixture import DEFAULT_DAMPER_GAIN, DistanceTask, F, point_jacobian
+from .fixture import DEFAULT_DAMPER_GAIN, DistanceTask, F, compiled_capsules, point_jacobian
 from .task import _number
 
 if TYPE_CHECKING:
@@ -110,10 +110,7 @@ class ArmAvoidance(DistanceTask):
         """The compiled core's form (:mod:`rcmarm.control.compiled`): the damper with the
         share, then the own capsules (a, b, radius each) and their frames; the obstacles are
         handed to the compiled step at every step (``set_obstacles``)."""
-        caps = self.prepare(robot, robot.home)
-        geo = [x for c in caps for x in (*c.a, *c.b, c.radius)]
-        return ("arm_avoidance", (self.gain, self.d_safe, self.influence, self.share, *geo),
-                (len(caps), *(c.frame for c in caps)))
+        return compiled_capsules(self, self.prepare(robot, robot.home), (), self.share)
 
     def _repr_args(self) -> dict[str, object]:
         out = super()._repr_args()

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from .context import TaskContext
 
 __all__ = ["point_jacobian", "DistanceTask", "CapsuleBodyTask", "PointBodyTask",
-           "DEFAULT_DAMPER_GAIN", "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE"]
+           "DEFAULT_DAMPER_GAIN", "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE", "compiled_capsules"]
 
 #: k of the velocity damper [1/s]: with k = 10/s the arm approaches d_safe with a time
 #: constant of 0.1 s (the distance may shrink at 5 cm/s = v_max at 5 mm from d_safe).
@@ -152,11 +152,7 @@ class CapsuleBodyTask(DistanceTask):
         """The compiled core's form (:mod:`rcmarm.control.compiled`) of a capsule-body task
         with the obstacle's ``params``: floats ``(k, d_safe, influence, share, *params, then
         a, b, radius of each body capsule)``, ints ``(number of capsules, their frames)``."""
-        caps = self.prepare(robot, robot.home)
-        geo = [x for c in caps for x in (*c.a, *c.b, c.radius)]
-        return (self.type_name,
-                (self.gain, self.d_safe, self.influence, share, *map(float, params), *geo),
-                (len(caps), *(c.frame for c in caps)))
+        return compiled_capsules(self, self.prepare(robot, robot.home), params, share)
 
     @abstractmethod
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
@@ -230,6 +226,17 @@ class PointBodyTask(DistanceTask):
         if self.offset is not None:
             out["offset"] = self.offset.tolist()
         return out
+
+
+def compiled_capsules(task: DistanceTask, caps: Sequence[Capsule], params: Sequence[float],
+                      share: float = 1.0) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+    """The compiled form of a safety task on the capsules ``caps``: floats ``(k, d_safe,
+    influence, share, *params, then a, b, radius of each capsule)``, ints ``(number of
+    capsules, their frames)``."""
+    geo = [x for c in caps for x in (*c.a, *c.b, c.radius)]
+    return (task.type_name,
+            (task.gain, task.d_safe, task.influence, share, *map(float, params), *geo),
+            (len(caps), *(c.frame for c in caps)))
 
 
 def unit(what: str, v: ArrayLike) -> F:
