@@ -368,8 +368,8 @@ def test_set_state_and_bad_input(arm_v1):
     st = kern.step(q, X)
     np.testing.assert_allclose(st.tasks[0].residual, 0.0, atol=1e-12)
     J = robot.jacobian(q, robot.arm.rcm_frame)[:3]
-    np.testing.assert_allclose(J @ st.qd, 10.0 * np.array([0.001, 0.0, 0.0]) * st.tasks[0].scale,
-                               atol=1e-12)
+    np.testing.assert_allclose(J @ st.qd, ctrl.tasks[0].gain * np.array([0.001, 0.0, 0.0])
+                               * st.tasks[0].scale, atol=1e-12)
     kern.set_state(0, None)  # None: the RCM point at the next step
     np.testing.assert_allclose(J @ kern.step(q, X).qd, 0.0, atol=1e-14)
     with pytest.raises(ValueError, match="no state"):

@@ -140,7 +140,7 @@ def test_rcm_correction_pulls_back_to_the_incision_point(arm_v1):
     q2 = q1.copy()
     q2[1] += 0.01  # the arm moved: the task pulls back to the run's incision point
     v = t2.velocity(ctx_at(arm_v1, q2, states={"rcm": p1}))
-    np.testing.assert_allclose(v, 10.0 * (p1 - arm_v1.pose(q2, "rcm")[:3, 3]), atol=1e-15)
+    np.testing.assert_allclose(v, t2.gain * (p1 - arm_v1.pose(q2, "rcm")[:3, 3]), atol=1e-15)
     assert np.linalg.norm(v) > 1e-3
 
 

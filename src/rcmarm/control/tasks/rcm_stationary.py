@@ -13,7 +13,11 @@ if TYPE_CHECKING:
     from ...robot import Robot
     from .context import TaskContext
 
-__all__ = ["RcmStationary"]
+__all__ = ["RcmStationary", "DEFAULT_RCM_GAIN"]
+
+#: The RCM task's drift-correction gain [1/s] (kΔt = 0.01 at 1 kHz): higher holds a kinematic
+#: arm's RCM closer, but makes the loop over a dynamic plant unstable (docs/control.md).
+DEFAULT_RCM_GAIN = 10.0
 
 
 class RcmStationary(Task):
@@ -29,13 +33,16 @@ class RcmStationary(Task):
         point: the incision point p_rcm0 (3,) [m] in the base frame; None takes the RCM
             point at the start of each run (:meth:`prepare`: the controller's ``reset``, or its
             first step after the arm was moved from outside).
-        gain: drift-correction gain [1/s]; ``gain · Δt`` must stay well below 1.
+        gain: drift-correction gain [1/s]; ``gain · Δt`` must stay well below 1. 100/s
+            (``kΔt = 0.1`` at 1 kHz) holds a kinematic arm's RCM within 1 µm where the default
+            10/s leaves up to 7 µm, but over a plant with dynamics (MuJoCo) it fights the
+            tracking lag: docs/control.md, "The RCM drift correction".
         name: report label.
     """
 
     type_name = "rcm"
 
-    def __init__(self, point: ArrayLike | None = None, gain: float = 10.0,
+    def __init__(self, point: ArrayLike | None = None, gain: float = DEFAULT_RCM_GAIN,
                  name: str | None = None):
         super().__init__(gain, name)
         self.point = None if point is None else _vector("rcm: point", point, 3)
