@@ -6,9 +6,11 @@
 
 1. Cost of one ``TaskPriority.step`` on the bundled Arm V1.0, at a moving state, in one process
    (the median of interleaved blocks): the default stack compiled (the anchor) and in numpy,
-   and the default stack in numpy with a forbidden sphere whose damper row is active, and with
-   arm–arm avoidance against 50 capsules of another arm (2 × 50 = 100 capsule pairs, 10 within
-   the influence distance). The safety tasks have no compiled form yet: they run in numpy.
+   and the default stack with a forbidden sphere whose damper row is active, and with arm–arm
+   avoidance against 50 capsules of another arm (2 × 50 = 100 capsule pairs, 10 within the
+   influence distance; or none, the other arm 30 cm farther), in numpy and compiled. Each
+   activated row costs one more solve of the levels (TaskPriority._solve_active): the table
+   gives the rows activated.
 2. Random reaches whose straight tip path crosses a forbidden sphere or half-space (as
    ``tests/control/test_safety_reaches.py``): the tip capsule's smallest distance over every
    logged step (recomputed from q), the worst RCM drift, and how many converged, with and
@@ -64,19 +66,31 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
     B = A + rng.normal(size=(50, 3)) * 0.03
     avoid = ArmAvoidance(Fixed(A, B, np.full(50, 0.01)), d_safe=0.01)
     base = build_stack().tasks
+    far = ArmAvoidance(Fixed(A + [0.0, 0.3, 0.0], B + [0.0, 0.3, 0.0], np.full(50, 0.01)),
+                       d_safe=0.01)  # the other arm 30 cm farther: no pair within influence
     ctrls = {
         "default stack, compiled (anchor)": TaskPriority(),
         "default stack, numpy": TaskPriority(backend="reference"),
-        "default + forbidden sphere (active), numpy": TaskPriority(below_rcm(base, [sphere])),
+        "default + forbidden sphere (active), numpy":
+            TaskPriority(below_rcm(base, [sphere]), backend="reference"),
         "default + sphere + arm avoidance (100 pairs), numpy":
-            TaskPriority(below_rcm(base, [avoid, sphere])),
+            TaskPriority(below_rcm(base, [avoid, sphere]), backend="reference"),
+        "default + forbidden sphere (active), compiled":
+            TaskPriority(below_rcm(base, [sphere]), backend="fast"),
+        "default + sphere + arm avoidance (100 pairs, none near), compiled":
+            TaskPriority(below_rcm(base, [far, sphere]), backend="fast"),
+        "default + sphere + arm avoidance (100 pairs), compiled":
+            TaskPriority(below_rcm(base, [avoid, sphere]), backend="fast"),
     }
     times: dict[str, list[float]] = {k: [] for k in ctrls}
+    active: dict[str, int] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for c in ctrls.values():
+        for k, c in ctrls.items():
             c.reset(robot, q)
-            c.step(robot, q, X)
+            st = c.step(robot, q, X)
+            active[k] = sum(r.rank for r, t in zip(st.tasks, c.tasks, strict=False)
+                            if t.kind == "level_inequality")
         for _ in range(blocks):
             for name, c in ctrls.items():
                 one = []
@@ -86,7 +100,7 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
                     c.step(robot, q, X)
                     one.append(time.perf_counter() - t0)
                 times[name].append(statistics.median(one))
-    return [(k, 1e6 * statistics.median(v)) for k, v in times.items()]
+    return [(k, 1e6 * statistics.median(v), active[k]) for k, v in times.items()]
 
 
 def _reach(robot, rng):
@@ -173,10 +187,11 @@ def main() -> None:
     if not a.skip_costs:
         rows = step_costs(a.blocks, a.calls)
         anchor = rows[0][1]
-        print("| step (TaskPriority.step, Arm V1.0) | µs (median) | × compiled default |")
-        print("|---|---|---|")
-        for name, us in rows:
-            print(f"| {name} | {us:.0f} | {us / anchor:.0f} |")
+        print("| step (TaskPriority.step, Arm V1.0) | rows activated | µs (median) | "
+              "× compiled default |")
+        print("|---|---|---|---|")
+        for name, us, act in rows:
+            print(f"| {name} | {act} | {us:.1f} | {us / anchor:.1f} |")
         print()
     if a.reaches:
         print("| region | reaches | tip entered | smallest d − 0 [mm] (d_safe 2 mm) | worst RCM "

@@ -3052,7 +3052,27 @@ static void tp_dec(const TpSolver *s, TpWork *w, const double *J, int m, const d
                 w->B[i * n + j] = i == j ? 1.0 : 0.0;
         B = w->B, ldb = n;
     } else if (!J) {
-        B = N, ldb = n; /* I N = N */
+        /* I N = N: N's columns are orthonormal (a basis of the levels' null space, V's last
+         * columns), so its SVD is N = N I I: the singular values 1, U = N, W = I, V = N. (A
+         * Jacobi SVD of it would find that to rounding, at the cost of its sweeps.) */
+        const int p = c < m ? c : m;
+        d->p = p, d->c = c, d->sig = sig, d->U = U, d->V = V;
+        d->rank = 0;
+        if (c == 0 || m == 0)
+            return;
+        for (int i = 0; i < p; ++i) {
+            sig[i] = 1.0;
+            for (int r = 0; r < m; ++r)
+                U[i * m + r] = N[r * n + i];
+        }
+        for (int i = 0; i < c; ++i)
+            for (int k = 0; k < c; ++k)
+                w->W[i * c + k] = i == k ? 1.0 : 0.0;
+        for (int x = 0; x < n; ++x)
+            for (int k = 0; k < c; ++k)
+                V[x * n + k] = N[x * n + k];
+        d->rank = p;
+        return;
     } else if (!N) {
         B = J, ldb = n; /* J I = J */
     } else {
