@@ -3362,7 +3362,8 @@ enum { TK_EQUALITY = 0, TK_BOUNDS = 1, TK_LEVEL = 2 }; /* TK_LEVEL: a prioritize
 /* The compiled task types: the rows of TASK_TABLE (their codes, exported as _core.TASK_TYPES). */
 enum { TT_RCM = 0, TT_POSE, TT_POSITION, TT_ORIENTATION, TT_POSTURE, TT_LIMIT_AVOIDANCE,
        TT_MANIPULABILITY, TT_JOINT_LIMITS, TT_FX_HALFSPACE, TT_FX_SPHERE, TT_FX_CAPSULE,
-       TT_FX_AVOID, TT_FX_LINE, TT_FX_PLANE, TT_FX_CONE, TT_FX_BOX, TT_FX_ELLIPSOID, N_TASK_TYPES };
+       TT_FX_AVOID, TT_FX_LINE, TT_FX_PLANE, TT_FX_CONE, TT_FX_BOX, TT_FX_ELLIPSOID, TT_FX_CONVEX,
+       N_TASK_TYPES };
 typedef struct Fx Fx; /* a safety task's rows (its block below) */
 
 typedef struct {
@@ -3874,13 +3875,16 @@ static void run_joint_limits(const StackObject *s, TsTask *k, const StepCtx *c)
  * (a, b in its frame, radius) or the point body's offset (3)); ints: (number of capsules,
  * their frames) or (frame, has an offset). Reference: the numpy tasks, geometry/distance.py. */
 enum { FX_HALFSPACE = 0, FX_SPHERE, FX_CAPSULE, FX_AVOID, FX_LINE, FX_PLANE, FX_CONE, FX_BOX,
-       FX_ELLIPSOID };
-static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15}; /* primitive floats */
+       FX_ELLIPSOID, FX_CONVEX };
+/* primitive floats; the convex hull's: (m, T, m facets (normal, offset), T triangles (9)) */
+static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2};
 static const char *FX_NAMES[] = {"forbidden_halfspace", "forbidden_sphere", "forbidden_capsule",
                                  "arm_avoidance", "guidance_line", "guidance_plane",
-                                 "guidance_cone", "workspace_box", "workspace_ellipsoid"};
+                                 "guidance_cone", "workspace_box", "workspace_ellipsoid",
+                                 "forbidden_convex"};
 #define FX_EPS 1e-18 /* geometry/distance.py EPS: a segment shorter than this is a point [m^2] */
 #define FX_HEAD 4
+#define FX_TIE 1e-12 /* distance.py TIE: facet values this close are a tie [m] */
 
 struct Fx {
     int prim;
@@ -3896,6 +3900,9 @@ struct Fx {
     int *act, nact, actcap, used;
     double *obs;         /* arm avoidance: the other arms' capsules, 7 each (A, B, radius) */
     int nobs, obscap;
+    int nfacet, ntri;    /* forbidden_convex: the hull's facets and boundary triangles */
+    const double *facets, *tris;
+    double *scr;         /* its scratch (2 per facet) */
 };
 
 static void fx_free(Fx *x)
@@ -3906,6 +3913,7 @@ static void fx_free(Fx *x)
     free(x->d);
     free(x->act);
     free(x->obs);
+    free(x->scr);
     free(x);
 }
 
@@ -3996,6 +4004,150 @@ static void fx_row(const double *Jf, int n, const double *o, const double *w, co
 }
 
 
+/* The point of triangle (a, b, c) closest to p: Ericson, Real-Time Collision Detection (2005)
+ * 5.1.5 (Voronoi regions of the vertices, edges and face). */
+static void fx_point_triangle(const double *p, const double *a, const double *b,
+                              const double *c, double *out)
+{
+    double ab[3], ac[3], ap[3], bp[3], cp[3];
+    for (int i = 0; i < 3; ++i)
+        ab[i] = b[i] - a[i], ac[i] = c[i] - a[i], ap[i] = p[i] - a[i];
+    const double d1 = dot3(ab, ap), d2 = dot3(ac, ap);
+    if (d1 <= 0.0 && d2 <= 0.0) {
+        memcpy(out, a, 3 * sizeof(double));
+        return;
+    }
+    for (int i = 0; i < 3; ++i)
+        bp[i] = p[i] - b[i];
+    const double d3 = dot3(ab, bp), d4 = dot3(ac, bp);
+    if (d3 >= 0.0 && d4 <= d3) {
+        memcpy(out, b, 3 * sizeof(double));
+        return;
+    }
+    const double vc = d1 * d4 - d3 * d2;
+    if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) {
+        const double v = d1 / (d1 - d3);
+        for (int i = 0; i < 3; ++i)
+            out[i] = a[i] + v * ab[i];
+        return;
+    }
+    for (int i = 0; i < 3; ++i)
+        cp[i] = p[i] - c[i];
+    const double d5 = dot3(ab, cp), d6 = dot3(ac, cp);
+    if (d6 >= 0.0 && d5 <= d6) {
+        memcpy(out, c, 3 * sizeof(double));
+        return;
+    }
+    const double vb = d5 * d2 - d1 * d6;
+    if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) {
+        const double w = d2 / (d2 - d6);
+        for (int i = 0; i < 3; ++i)
+            out[i] = a[i] + w * ac[i];
+        return;
+    }
+    const double va = d3 * d6 - d5 * d4;
+    if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0) {
+        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        for (int i = 0; i < 3; ++i)
+            out[i] = b[i] + w * (c[i] - b[i]);
+        return;
+    }
+    const double den = 1.0 / (va + vb + vc), v = vb * den, w = vc * den;
+    for (int i = 0; i < 3; ++i)
+        out[i] = a[i] + ab[i] * v + ac[i] * w;
+}
+
+/* Signed distance of segment [A, B] from the polytope {y : F_i . y <= c_i} (m facets, unit
+ * normals; 4 floats each) whose boundary is the T triangles tri (9 floats each), as
+ * distance.py segment_convex: where the segment touches or enters it, min over the segment of
+ * max_i (F_i x - c_i) (<= 0) with that facet's normal; outside, the exact distance: the
+ * closest points of the segment and the hull's boundary triangles (the segment against each
+ * triangle's edges, its end points against each triangle), in closed form. */
+static double fx_convex(const double *A, const double *B, const double *F, int m,
+                        const double *tri, int T, double *scr, double *w, double *g)
+{
+    double dv[3], *alpha = scr, *beta = scr + m;
+    for (int i = 0; i < 3; ++i)
+        dv[i] = B[i] - A[i];
+    for (int i = 0; i < m; ++i) {
+        const double *f = F + 4 * i;
+        alpha[i] = f[0] * dv[0] + f[1] * dv[1] + f[2] * dv[2];
+        beta[i] = (f[0] * A[0] + f[1] * A[1] + f[2] * A[2]) - f[3];
+    }
+    /* the deepest point of the segment: s in {0, 1} and where two facet planes cross */
+    double best_s = 0.0, depth = INFINITY;
+    for (int pass = 0; pass < 2; ++pass) {
+        const double sv = (double)pass;
+        double v = -INFINITY;
+        for (int i = 0; i < m; ++i) {
+            const double x = beta[i] + sv * alpha[i];
+            v = x > v ? x : v;
+        }
+        if (v < depth)
+            depth = v, best_s = sv;
+    }
+    for (int i = 0; i < m; ++i)
+        for (int j = i + 1; j < m; ++j) {
+            const double den = alpha[i] - alpha[j];
+            if (!(fabs(den) > 1e-15))
+                continue;
+            const double sv = (beta[j] - beta[i]) / den;
+            if (!(sv > 0.0 && sv < 1.0))
+                continue;
+            double v = -INFINITY;
+            for (int k = 0; k < m; ++k) {
+                const double x = beta[k] + sv * alpha[k];
+                v = x > v ? x : v;
+            }
+            if (v < depth)
+                depth = v, best_s = sv;
+        }
+    if (depth <= 0.0) { /* touches or enters: the facet of the largest value at best_s */
+        /* (best_s is often where two facet planes cross, a tie: the first facet within
+         * FX_TIE of the largest, as distance.py, so that rounding does not choose) */
+        int fi = 0;
+        double v = -INFINITY;
+        for (int k = 0; k < m; ++k) {
+            const double x = beta[k] + best_s * alpha[k];
+            v = x > v ? x : v;
+        }
+        for (int k = m - 1; k >= 0; --k)
+            if (beta[k] + best_s * alpha[k] >= v - FX_TIE)
+                fi = k;
+        for (int i = 0; i < 3; ++i)
+            w[i] = A[i] + best_s * dv[i], g[i] = F[4 * fi + i];
+        return depth;
+    }
+    double dmin = INFINITY, y[3] = {0.0, 0.0, 0.0};
+    for (int t = 0; t < T; ++t) {
+        const double *v0 = tri + 9 * t, *v1 = v0 + 3, *v2 = v0 + 6;
+        const double *ea[3] = {v0, v1, v2}, *eb[3] = {v1, v2, v0}, *ends[2] = {A, B};
+        double c1[3], c2[3];
+        for (int e = 0; e < 3; ++e) {
+            fx_segseg(A, B, ea[e], eb[e], c1, c2);
+            const double dd = (c1[0] - c2[0]) * (c1[0] - c2[0]) + (c1[1] - c2[1]) * (c1[1] - c2[1]) +
+                              (c1[2] - c2[2]) * (c1[2] - c2[2]);
+            if (dd < dmin) {
+                dmin = dd;
+                memcpy(w, c1, sizeof(c1));
+                memcpy(y, c2, sizeof(c2));
+            }
+        }
+        for (int e = 0; e < 2; ++e) {
+            fx_point_triangle(ends[e], v0, v1, v2, c2);
+            const double *p = ends[e];
+            const double dd = (p[0] - c2[0]) * (p[0] - c2[0]) + (p[1] - c2[1]) * (p[1] - c2[1]) +
+                              (p[2] - c2[2]) * (p[2] - c2[2]);
+            if (dd < dmin) {
+                dmin = dd;
+                memcpy(w, p, 3 * sizeof(double));
+                memcpy(y, c2, sizeof(c2));
+            }
+        }
+    }
+    return fx_normal(w, y, g);
+}
+
 /* A guidance line or plane is an equality without tolerance (its last primitive float). */
 static int fx_kind(int prim, const double *P)
 {
@@ -4009,7 +4161,15 @@ static int fx_kind(int prim, const double *P)
 static int setup_fixture(StackObject *s, TsTask *k, int prim)
 {
     const char *what = FX_NAMES[prim];
-    const int np = FX_NPRIM[prim];
+    int np = FX_NPRIM[prim];
+    if (prim == FX_CONVEX && k->nf >= FX_HEAD + 2) { /* its hull's size comes first */
+        const double m = k->f[FX_HEAD], T = k->f[FX_HEAD + 1];
+        if (!(m >= 4 && m <= 100000 && T >= 4 && T <= 200000 && m == floor(m) && T == floor(T))) {
+            PyErr_SetString(PyExc_ValueError, "StackStep: forbidden_convex: bad hull sizes");
+            return -1;
+        }
+        np = 2 + 4 * (int)m + 9 * (int)T;
+    }
     if (k->nf < FX_HEAD + np || k->ni < 1) {
         PyErr_Format(PyExc_ValueError, "StackStep: %s: unexpected parameters (%d floats, %d "
                      "ints)", what, k->nf, k->ni);
@@ -4023,7 +4183,13 @@ static int setup_fixture(StackObject *s, TsTask *k, int prim)
     x->gain = k->f[0], x->d_safe = k->f[1], x->infl = k->f[2], x->share = k->f[3];
     x->P = k->f + FX_HEAD;
     x->actcap = s->n; /* at most n rows active at once (rank n) */
-    const int capsules = prim <= FX_AVOID;
+    if (prim == FX_CONVEX) {
+        x->nfacet = (int)x->P[0], x->ntri = (int)x->P[1];
+        x->facets = x->P + 2, x->tris = x->facets + 4 * x->nfacet;
+        if (!(x->scr = (double *)malloc(sizeof(double) * (size_t)(2 * x->nfacet + 1))))
+            return (PyErr_NoMemory(), -1);
+    }
+    const int capsules = prim <= FX_AVOID || prim == FX_CONVEX;
     if (capsules) {
         const int nb = k->ip[0];
         if (nb < 0 || k->ni != 1 + nb || k->nf != FX_HEAD + np + 7 * nb || (nb == 0 && prim != FX_AVOID)) {
@@ -4066,6 +4232,7 @@ static int setup_fx_plane(StackObject *s, TsTask *k) { return setup_fixture(s, k
 static int setup_fx_cone(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_CONE); }
 static int setup_fx_box(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_BOX); }
 static int setup_fx_ellipsoid(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_ELLIPSOID); }
+static int setup_fx_convex(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_CONVEX); }
 
 /* The rows of a capsule body: d (before d_safe), J. */
 static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
@@ -4110,10 +4277,12 @@ static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
             for (int i = 0; i < 3; ++i)
                 w[i] = A[i] + sp * dv[i];
             d = fx_normal(w, ce, g) - P[3];
-        } else { /* FX_CAPSULE */
+        } else if (x->prim == FX_CAPSULE) {
             double c2[3];
             fx_segseg(A, B, P, P + 3, w, c2);
             d = fx_normal(w, c2, g) - P[6];
+        } else { /* FX_CONVEX */
+            d = fx_convex(A, B, x->facets, x->nfacet, x->tris, x->ntri, x->scr, w, g);
         }
         x->d[b] = d - rad;
         fx_row(r->J, n, o, w, g, x->J + (size_t)b * n);
@@ -4307,6 +4476,7 @@ static const TaskType TASK_TABLE[N_TASK_TYPES] = {
     [TT_FX_CONE] = {"guidance_cone", TK_LEVEL, setup_fx_cone, run_fixture},
     [TT_FX_BOX] = {"workspace_box", TK_LEVEL, setup_fx_box, run_fixture},
     [TT_FX_ELLIPSOID] = {"workspace_ellipsoid", TK_LEVEL, setup_fx_ellipsoid, run_fixture},
+    [TT_FX_CONVEX] = {"forbidden_convex", TK_LEVEL, setup_fx_convex, run_fixture},
 };
 
 /* ---------------------------------------------------------------- the StackStep type */

@@ -39,7 +39,7 @@ from rcmarm.exceptions import ControlError, NotCompilable
 from rcmarm.kinematics.so3 import exp_so3
 from rcmarm.sim import simulate
 
-KINDS = ("sphere", "halfspace", "capsule", "line", "line_tol", "plane", "plane_tol", "cone",
+KINDS = ("sphere", "halfspace", "capsule", "convex", "line", "line_tol", "plane", "plane_tol", "cone",
          "box", "ellipsoid", "avoid", "two")
 
 
@@ -82,6 +82,10 @@ def _fixture(kind: str, robot, q, X, rng):
         c = p + (0.007 + gap) * u
         e = _unit(np.cross(u, rng.normal(size=3))) * rng.uniform(0.0, 0.02)
         return ForbiddenCapsule(c - e, c + e, rng.uniform(0.0, 0.003), body=body)
+    if kind == "convex":  # a random polytope (8 to 20 points' hull) in the way
+        c = p + (0.008 + gap) * u
+        V = c + rng.normal(size=(rng.integers(8, 21), 3)) * rng.uniform(0.002, 0.005)
+        return ForbiddenConvex(V, body=body)
     if kind in ("line", "line_tol"):
         d = u + rng.normal(size=3) * 0.5
         off = rng.normal(size=3) * 1e-3
@@ -243,12 +247,17 @@ def test_the_crossing_reach_is_the_same_compiled(arm_v1):
 def test_what_does_not_compile_and_bad_input(arm_v1):
     robot = arm_v1
     X = robot.pose(robot.home, robot.arm.eef_frame)
-    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)]) * 0.01 + 1.0
-    ctrl = TaskPriority(below_rcm(build_stack().tasks, [ForbiddenConvex(cube)]), backend="fast")
-    with pytest.raises(NotCompilable, match="forbidden_convex"):
+
+    class MySphere(ForbiddenSphere):  # its own distance: not the compiled math
+        def segment_distance(self, a, b):
+            return super().segment_distance(a, b)
+
+    ctrl = TaskPriority(below_rcm(build_stack().tasks, [MySphere([1, 0, 0], 0.01)]),
+                        backend="fast")
+    with pytest.raises(NotCompilable, match="MySphere"):
         ctrl.step(robot, robot.home, X)
-    auto = TaskPriority(below_rcm(build_stack().tasks, [ForbiddenConvex(cube)]))
-    with pytest.warns(SlowPathWarning, match="forbidden_convex"):
+    auto = TaskPriority(below_rcm(build_stack().tasks, [MySphere([1, 0, 0], 0.01)]))
+    with pytest.warns(SlowPathWarning, match="MySphere"):
         auto.step(robot, robot.home, X)
     # the damper's k dt <= 1 is checked when compiling, as the numpy step checks it
     with pytest.raises(ControlError, match="exceeds 1"):

@@ -339,11 +339,10 @@ def test_compiled_forms_and_the_type_table():
     assert set(_core.TASK_TYPES) >= {"rcm", "pose", "position", "orientation", "posture",
                                      "limit_avoidance", "manipulability", "joint_limits"}
     assert sorted(_core.TASK_TYPES.values()) == list(range(len(_core.TASK_TYPES)))
-    # every task compiles but forbidden_convex (its exact distance is a QP: numpy, quadprog)
-    uncompiled = {n for n, cls in rcmarm.control.tasks.TASKS.items() if not hasattr(cls, "compile")}
-    assert uncompiled == {"forbidden_convex"}
+    # every task of the registry compiles
+    assert all(hasattr(cls, "compile") for cls in rcmarm.control.tasks.TASKS.values())
     for cls in rcmarm.control.tasks.TASKS.values():
-        if cls.type_name in uncompiled or cls.kind == "level_inequality":
+        if cls.kind == "level_inequality":
             continue  # (the safety tasks need their geometry: tests/control/test_compiled_safety)
         name, floats, ints = cls().compile(robot)
         assert name in _core.TASK_TYPES, cls

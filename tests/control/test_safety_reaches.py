@@ -1,12 +1,10 @@
 """Random reaches whose straight tip path crosses a forbidden sphere or half-space: the tip
 capsule never enters (distance recomputed from the logged q with coal, an independent GJK),
 the RCM is held within 1 µm (with the RCM task's gain at 100/s), and the reach converges
-(issue #12's "done when"). 10 + 10 reaches on Arm V1.0 and 2 + 2 on the PSM Si and ECM by
-default (about 60 s, the numpy step); ``RCMARM_SLOW=1`` runs 500 + 500 on Arm V1.0."""
+(issue #12's "done when"): 500 + 500 reaches on Arm V1.0 (about 3 minutes with the compiled
+step) and 2 + 2 on the PSM Si and ECM."""
 
 from __future__ import annotations
-
-import os
 
 import numpy as np
 import pytest
@@ -21,7 +19,7 @@ from rcmarm.sim import simulate
 coal = pytest.importorskip("coal")
 from tests.geometry.test_distance import _coal_capsule, _coal_distance  # noqa: E402
 
-COUNT = 500 if os.environ.get("RCMARM_SLOW") else 10
+COUNT = 500
 STACK = "rcm:gain=100,pose,limit_avoidance,joint_limits"
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from rcmarm.geometry.distance import (
     closest_segment_segment,
-    convex_halfspaces,
+    convex_hull,
     segment_capsule,
     segment_convex,
     segment_halfspace,
@@ -116,7 +116,7 @@ def test_segment_sphere_capsule_halfspace_against_coal():
 def test_segment_convex_against_coal():
     rng = np.random.default_rng(3)
     V = rng.normal(size=(30, 3)) * 0.03
-    A, c = convex_halfspaces(V)
+    A, c, tris = convex_hull(V)
     pts = coal.StdVec_Vec3s()
     for v in V:
         pts.append(v)
@@ -124,7 +124,7 @@ def test_segment_convex_against_coal():
     p1, q1, _, _ = _segments(rng, 100)
     inside = 0
     for i in range(100):
-        d, w, n = segment_convex(p1[i], q1[i], A, c)
+        d, w, n = segment_convex(p1[i], q1[i], A, c, tris)
         o1, T1 = _coal_capsule(p1[i], q1[i], 1e-9)
         dc = _coal_distance(o1, T1, hull, coal.Transform3s())
         if d > 0:
@@ -138,10 +138,10 @@ def test_segment_convex_against_coal():
 
 def test_convex_inside_depth_of_a_point_is_exact():
     V = np.array([[x, y, z] for x in (-1, 1) for y in (-2, 2) for z in (-3, 3)], dtype=float)
-    A, c = convex_halfspaces(V)
+    A, c, tris = convex_hull(V)
     p = np.array([0.5, 0.0, 0.0])
-    d, w, n = segment_convex(p, p, A, c)
+    d, w, n = segment_convex(p, p, A, c, tris)
     assert d == pytest.approx(-0.5, abs=1e-12)
     np.testing.assert_allclose(n, [1, 0, 0], atol=1e-12)
-    d, _, _ = segment_convex(np.array([3.0, 0, 0]), np.array([3.0, 0, 0]), A, c)
+    d, _, _ = segment_convex(np.array([3.0, 0, 0]), np.array([3.0, 0, 0]), A, c, tris)
     assert d == pytest.approx(2.0, abs=1e-9)

@@ -18,12 +18,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["closest_point_segment", "closest_segment_segment", "unit_normal",
-           "segment_halfspace", "segment_sphere", "segment_capsule", "segment_convex",
-           "convex_halfspaces", "EPS"]
+__all__ = ["closest_point_segment", "closest_segment_segment", "closest_point_triangle",
+           "unit_normal", "segment_halfspace", "segment_sphere", "segment_capsule",
+           "segment_convex", "convex_hull", "EPS", "TIE"]
 
 #: Squared lengths below this are degenerate (a segment that is a point) [m²].
 EPS = 1e-18
+#: Facet values of a polytope this close are a tie (segment_convex) [m].
+TIE = 1e-12
 
 F = NDArray[np.float64]
 
@@ -112,24 +114,56 @@ def segment_capsule(a: F, b: F, c0: F, c1: F, radius: F | float) -> tuple[F, F, 
     return dist - radius, w, o, n
 
 
-def convex_halfspaces(vertices: F) -> tuple[F, F]:
-    """The facets of the convex hull of ``vertices`` (k, 3) [m] (scipy's Qhull):
-    ``(A (m, 3) unit normals, c (m,))`` with the hull ``{x : A x ≤ c}``."""
+def convex_hull(vertices: F) -> tuple[F, F, F]:
+    """The convex hull of ``vertices`` (k, 3) [m] (scipy's Qhull): ``(A (m, 3) unit normals,
+    c (m,), triangles (T, 3, 3))`` with the hull ``{x : A x ≤ c}`` and its boundary the
+    triangles."""
     from scipy.spatial import ConvexHull
 
-    eq = ConvexHull(vertices).equations  # (m, 4): n·x + off ≤ 0 inside, |n| = 1
-    return np.ascontiguousarray(eq[:, :3]), -eq[:, 3]
+    h = ConvexHull(vertices)
+    eq = h.equations  # (m, 4): n·x + off ≤ 0 inside, |n| = 1
+    return (np.ascontiguousarray(eq[:, :3]), -eq[:, 3],
+            np.ascontiguousarray(np.asarray(vertices, dtype=float)[h.simplices]))
 
 
-def segment_convex(a: F, b: F, A: F, c: F) -> tuple[float, F, F]:
+def closest_point_triangle(p: F, tri: F) -> F:
+    """The points of triangles ``tri`` (..., 3, 3) closest to ``p`` (3,) or (..., 3):
+    Ericson, Real-Time Collision Detection (2005) §5.1.5, the Voronoi regions of the vertices,
+    edges and face in turn (the first that holds)."""
+    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
+    p = np.broadcast_to(p, a.shape)
+    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
+    d1, d2, d3, d4 = _dot(ab, ap), _dot(ac, ap), _dot(ab, bp), _dot(ac, bp)
+    d5, d6 = _dot(ab, cp), _dot(ac, cp)
+    vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+    with np.errstate(divide="ignore", invalid="ignore"):
+        on_ab = a + (d1 / (d1 - d3))[..., None] * ab
+        on_ac = a + (d2 / (d2 - d6))[..., None] * ac
+        w_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        on_bc = b + w_bc[..., None] * (c - b)
+        den = 1.0 / (va + vb + vc)
+        face = a + ab * (vb * den)[..., None] + ac * (vc * den)[..., None]
+    regions = [(d1 <= 0.0) & (d2 <= 0.0), (d3 >= 0.0) & (d4 <= d3),
+               (vc <= 0.0) & (d1 >= 0.0) & (d3 <= 0.0), (d6 >= 0.0) & (d5 <= d6),
+               (vb <= 0.0) & (d2 >= 0.0) & (d6 <= 0.0),
+               (va <= 0.0) & ((d4 - d3) >= 0.0) & ((d5 - d6) >= 0.0)]
+    out = face
+    for cond, pt in reversed(list(zip(regions, (a, b, on_ab, c, on_ac, on_bc), strict=True))):
+        out = np.where(cond[..., None], pt, out)
+    return out
+
+
+def segment_convex(a: F, b: F, A: F, c: F, triangles: F) -> tuple[float, F, F]:
     """Signed distance of segment ``[a, b]`` ((3,) each) from the polytope ``{y : A y ≤ c}``
-    (unit rows of A): ``(d, witness on the segment (3,), unit normal (3,))``.
+    (unit rows of A) whose boundary is ``triangles`` (T, 3, 3) (:func:`convex_hull`):
+    ``(d, witness on the segment (3,), unit normal (3,))``.
 
-    Outside, ``d`` is the exact Euclidean distance, from the QP ``min |a + s(b − a) − y|²``
-    over ``s ∈ [0, 1]`` and ``A y ≤ c`` (quadprog; the normal is from the polytope's closest
-    point to the segment's). Where they overlap, ``d = min over the segment of max_i (A_i x −
-    c_i) ≤ 0`` (minus the depth of the segment's deepest point below the nearest facet plane;
-    exact for a point), with that facet's normal.
+    Outside, ``d`` is the exact Euclidean distance: the closest points of the segment and the
+    boundary triangles (the segment against each triangle's edges, its end points against each
+    triangle; the normal from the polytope's closest point to the segment's). Where they
+    overlap, ``d = min over the segment of max_i (A_i x − c_i) ≤ 0`` (minus the depth of the
+    segment's deepest point below the nearest facet plane; exact for a point), with that
+    facet's normal.
     """
     d = b - a
     alpha, beta = A @ d, A @ a - c  # facet i at a + s d: beta_i + s alpha_i
@@ -148,19 +182,22 @@ def segment_convex(a: F, b: F, A: F, c: F) -> tuple[float, F, F]:
     depth = float(vals[k])
     if depth <= 0.0:  # the segment touches or enters the polytope
         s = sv[k]
-        i = int(np.argmax(beta + s * alpha))
+        # the facet of the largest value at s; s is often where two facet planes cross, a tie:
+        # the first within TIE of the largest, so that rounding does not choose
+        v = beta + s * alpha
+        i = int(np.argmax(v >= v.max() - TIE))
         return depth, a + s * d, A[i].copy()
-    import quadprog
-
-    G = 2.0 * np.block([[np.eye(3), -d[:, None]], [-d[None, :], np.array([[d @ d]])]])
-    G += 1e-12 * np.eye(4)
-    q = np.concatenate([2.0 * a, [-2.0 * float(a @ d)]])
-    C = np.zeros((4, m + 2))
-    C[:3, :m] = -A.T
-    C[3, m], C[3, m + 1] = 1.0, -1.0
-    lo = np.concatenate([-c, [0.0, -1.0]])
-    z = quadprog.solve_qp(G, q, C, lo)[0]
-    y, s = z[:3], float(np.clip(z[3], 0.0, 1.0))
-    w = a + s * d
+    T = len(triangles)
+    P = triangles
+    Q = np.roll(triangles, -1, axis=1)  # the edges (v0 v1), (v1 v2), (v2 v0)
+    c1, c2, _, _ = closest_segment_segment(np.broadcast_to(a, (T, 3, 3)),
+                                           np.broadcast_to(b, (T, 3, 3)), P, Q)
+    ya, yb = closest_point_triangle(a, triangles), closest_point_triangle(b, triangles)
+    W = np.concatenate([c1, np.broadcast_to(a, (T, 1, 3)), np.broadcast_to(b, (T, 1, 3))],
+                       axis=1)  # (T, 5, 3): per triangle its 3 edges, then the two end points
+    Y = np.concatenate([c2, ya[:, None], yb[:, None]], axis=1)
+    dd = ((W - Y) ** 2).sum(axis=-1).ravel()
+    j = int(np.argmin(dd))
+    w, y = W.reshape(-1, 3)[j], Y.reshape(-1, 3)[j]
     dist, n = unit_normal(w, y)
-    return float(dist), w, n
+    return float(dist), w.copy(), n

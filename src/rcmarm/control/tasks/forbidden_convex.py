@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..._optional import require
 from ...exceptions import ControlError
-from ...geometry.distance import convex_halfspaces, segment_convex
+from ...geometry.distance import convex_hull, segment_convex
 from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
+
+if TYPE_CHECKING:
+    from ...robot import Robot
 
 __all__ = ["ForbiddenConvex"]
 
@@ -18,8 +21,8 @@ __all__ = ["ForbiddenConvex"]
 class ForbiddenConvex(CapsuleBodyTask):
     """A forbidden convex polytope, the convex hull of ``vertices`` (e.g. a mesh's vertices):
     each body capsule keeps its exact distance from it minus its radius ``≥ d_safe`` (one row
-    per capsule; :func:`rcmarm.geometry.distance.segment_convex`, a small QP per capsule with
-    quadprog, the ``qp`` extra).
+    per capsule; :func:`rcmarm.geometry.distance.segment_convex`: the closest points of the
+    capsule's segment and the hull's boundary triangles, in closed form).
 
     Args:
         vertices: (k, 3) [m], base frame, k ≥ 4 not coplanar.
@@ -40,19 +43,24 @@ class ForbiddenConvex(CapsuleBodyTask):
             raise ControlError(f"{self.type_name}: vertices must be (k >= 4, 3) finite numbers, "
                                f"got shape {V.shape}")
         try:
-            A, c = convex_halfspaces(V)
+            A, c, tris = convex_hull(V)
         except Exception as e:  # scipy's QhullError: flat or degenerate points
             raise ControlError(f"{self.type_name}: the vertices span no volume ({e})") from None
-        with require("qp", f"the {self.type_name} task", needs="quadprog"):
-            import quadprog  # noqa: F401
         V.setflags(write=False)
         self.vertices = V
-        self._A, self._c = A, c
+        self._A, self._c, self._tris = A, c, tris
 
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
-        out = [segment_convex(a[i], b[i], self._A, self._c) for i in range(len(a))]
+        out = [segment_convex(a[i], b[i], self._A, self._c, self._tris) for i in range(len(a))]
         return (np.array([o[0] for o in out]), np.array([o[1] for o in out]),
                 np.array([o[2] for o in out]))
+
+    def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
+        """The compiled core's form: the hull's facets (unit normal, offset) and its boundary
+        triangles, then the body."""
+        facets = np.column_stack([self._A, self._c])
+        return self.compiled_form(robot, (len(facets), len(self._tris), *facets.ravel(),
+                                          *self._tris.ravel()))
 
     def _repr_args(self) -> dict[str, object]:
         return {"vertices": self.vertices.tolist(), **super()._repr_args()}
