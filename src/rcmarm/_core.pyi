@@ -172,6 +172,9 @@ class StackStep:
         step)."""
     def get_state(self, k: int, /) -> NDArray[np.float64] | None:
         """Task k's state now, or None."""
+    def set_obstacles(self, k: int, A: ArrayLike, B: ArrayLike, radii: ArrayLike, /) -> None:
+        """The other arms' capsules arm_avoidance task k avoids from the next step on: their
+        segments A, B (p, 3) and radii (p,) [m], in this arm's base frame."""
     def watch(self, periods: float, slack: float, tasks: Sequence[int], /) -> None:
         """The external-change watch: a joint that moved more than periods * dt * its velocity
         limit + slack since the last step starts a new run (tasks take their state again)."""
