@@ -13,6 +13,11 @@ default, two for the instrument:
 
 ``shaft = { radius = ..., length = ... }`` / ``tip = { radius = ... }`` in ``[collision]``
 change them and ``shaft = false`` leaves one out.
+
+Capsules fitted to the links' geometry (:func:`rcmarm.geometry.link_capsules`): ``Link7 =
+"mesh"`` fits that link, ``auto = true`` every link with geometry that has no entry of its own
+(``Link8 = false``: no capsule) except the RCM frame (a point in space, not a body); ``margin =
+0.002`` [m] inflates the fitted radii.
 """
 
 from __future__ import annotations
@@ -74,9 +79,13 @@ def _tuple3(v: ArrayLike) -> tuple[float, float, float]:
 
 
 def arm_capsules(robot: Robot) -> tuple[Capsule, ...]:
-    """The arm's capsules: the instrument's ``shaft`` and ``tip`` (unless left out) and those
-    of the arm TOML's ``[collision]`` table, in that order. ArmDescriptionError names a frame
-    that the robot does not have."""
+    """The arm's capsules: the instrument's ``shaft`` and ``tip`` (unless left out), those
+    given in the arm TOML's ``[collision]`` table, those it asks fitted (``Link7 = "mesh"``,
+    in its order), then with ``auto = true`` those fitted to every other link with geometry
+    (the URDF's order; :func:`rcmarm.geometry.link_capsules`, cached per robot).
+    ArmDescriptionError names a frame that the robot does not have, or a ``"mesh"`` link
+    without geometry (or whose mesh file is missing); with ``auto`` the links whose mesh is
+    missing are skipped with a warning."""
     arm = robot.arm
     if arm is None:
         raise ArmDescriptionError("capsules need an arm description (load the arm from its TOML)")
@@ -104,8 +113,13 @@ def arm_capsules(robot: Robot) -> tuple[Capsule, ...]:
             b = _point(X, e, X[arm.tip_frame, :3, 3])
         out.append(Capsule("tip", e, (0.0, 0.0, 0.0), _tuple3(b),
                            float(tip.get("radius", DEFAULT_TIP_RADIUS))))  # type: ignore[arg-type]
+    margin = float(table.get("margin", 0.0))  # type: ignore[arg-type]
+    fitted: list[str] = []
     for name, spec in table.items():
-        if name in ("shaft", "tip"):
+        if name in ("shaft", "tip", "auto", "margin") or spec is False:
+            continue
+        if spec == "mesh":
+            fitted.append(name)
             continue
         assert isinstance(spec, dict)
         try:
@@ -114,6 +128,13 @@ def arm_capsules(robot: Robot) -> tuple[Capsule, ...]:
             raise ArmDescriptionError(f"[collision] {name}: the robot has no frame {name!r} "
                                       f"(frames: {', '.join(robot.frame_names)})") from None
         out.append(Capsule(name, f, spec["a"], spec["b"], float(spec["radius"])))  # type: ignore[arg-type]
+    from .links import link_capsules
+
+    out.extend(link_capsules(robot, fitted, margin, context='[collision] {link} = "mesh": '))
+    if table.get("auto") is True:
+        named = set(table) | {robot.frame_names[arm.rcm_frame]}
+        out.extend(c for c in link_capsules(robot, None, margin)
+                   if c.name not in named)
     return tuple(out)
 
 

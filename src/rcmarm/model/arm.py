@@ -53,7 +53,7 @@ from .urdf import Mimic, RcmarmWarning, UrdfModel, limit_table
 
 __all__ = ["ArmDescription", "read_arm_toml", "RcmArm", "RcmCheck", "ARM_JACOBIANS",
            "resolve_arm", "line_distances", "best_pivot",
-           "DEFAULT_RCM_TOLERANCE", "collision_table", "COLLISION_KEYS"]
+           "DEFAULT_RCM_TOLERANCE", "collision_table", "COLLISION_KEYS", "COLLISION_OPTIONS"]
 
 ARM_JACOBIANS = ("car5", "car6", "rcm", "all")
 #: [m] default ``rcm_tolerance``: how far the instrument line may pass from the RCM point
@@ -95,8 +95,9 @@ class ArmDescription:
     package_dirs: tuple[Path, ...] = ()
     #: ``[collision]``: capsules per frame name ``{a, b, radius}`` (frame coordinates, m), and
     #: the default instrument capsules ``shaft = {radius, length}`` / ``tip = {radius}`` or
-    #: ``false`` to leave one out (:func:`rcmarm.geometry.arm_capsules`)
-    collision: dict[str, dict[str, object] | bool] = field(default_factory=dict)
+    #: ``false`` to leave one out; a link's ``"mesh"`` (fitted to its geometry) or ``false``
+    #: (none), ``auto`` (bool) and ``margin`` (m) (:func:`rcmarm.geometry.arm_capsules`)
+    collision: dict[str, dict[str, object] | bool | str | float] = field(default_factory=dict)
 
 
 @overload
@@ -263,30 +264,54 @@ def _package_dirs(d: dict, p: Path) -> tuple[Path, ...]:
 #: The keys of a ``[collision]`` entry: a link's capsule, and the default instrument capsules.
 COLLISION_KEYS = {"capsule": ("a", "b", "radius"), "shaft": ("radius", "length"),
                   "tip": ("radius",)}
+#: ``[collision]`` keys that are options, not capsules: fit every link (``auto``), inflate the
+#: fitted radii (``margin``, m).
+COLLISION_OPTIONS = ("auto", "margin")
 
 
-def collision_table(raw: object, p: Path) -> dict[str, dict[str, object] | bool]:
+def collision_table(raw: object, p: Path) -> dict[str, dict[str, object] | bool | str | float]:
     """The ``[collision]`` table, checked for its form (numbers, keys); the frame names are
     resolved by :func:`rcmarm.geometry.arm_capsules`::
 
         [collision]
         Link9 = { a = [0, 0, 0], b = [0, 0, 0.2], radius = 0.03 }  # in Link9's coordinates [m]
+        Link7 = "mesh"                                             # fitted to Link7's geometry
+        Link8 = false                                              # no capsule (not even auto)
+        auto = true               # fit every link with geometry and no entry here
+        margin = 0.002            # [m] added to the fitted radii
         shaft = { radius = 0.004, length = 0.3 }                   # the default instrument shaft
         tip = false                                                # no tip capsule
     """
     if not isinstance(raw, dict):
         raise ArmDescriptionError(f"{p}: [collision] must be a table")
-    out: dict[str, dict[str, object] | bool] = {}
+    out: dict[str, dict[str, object] | bool | str | float] = {}
     for name, spec in raw.items():
+        if name == "auto":
+            if not isinstance(spec, bool):
+                raise ArmDescriptionError(f"{p}: [collision] auto must be true or false, "
+                                          f"got {spec!r}")
+            out[name] = spec
+            continue
+        if name == "margin":
+            x = _number(spec, "[collision] margin", p)
+            if x < 0:
+                raise ArmDescriptionError(f"{p}: [collision] margin must be >= 0 [m], got {x}")
+            out[name] = x
+            continue
         kind = name if name in ("shaft", "tip") else "capsule"
-        if spec is False and kind != "capsule":
+        if spec is False:
             out[name] = False
+            continue
+        if kind == "capsule" and spec == "mesh":
+            out[name] = "mesh"
             continue
         keys = COLLISION_KEYS[kind]
         form = ", ".join(f"{k} = ..." for k in keys)
         if not isinstance(spec, dict):
-            raise ArmDescriptionError(f"{p}: [collision] {name} must be {{ {form} }}"
-                                      + (" or false" if kind != "capsule" else ""))
+            raise ArmDescriptionError(
+                f"{p}: [collision] {name} must be {{ {form} }}"
+                + (', "mesh" (fitted to the link\'s geometry)' if kind == "capsule" else "")
+                + f" or false; got {spec!r}")
         extra = sorted(set(spec) - set(keys))
         missing = sorted(set(keys) - set(spec)) if kind == "capsule" else []
         if extra or missing:

@@ -89,6 +89,9 @@ class UrdfLink:
     name: str
     visuals: tuple[Visual, ...] = ()
     inertial: Inertial | None = None
+    #: the ``<collision>`` elements, read as the visuals are (their mesh files are not
+    #: warned about when missing: :func:`rcmarm.geometry.link_capsules` does, if it needs them)
+    collisions: tuple[Visual, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -348,11 +351,13 @@ def _inertial(link_el: Element, link: str) -> Inertial | None:
 
 
 def _visuals(link_el: Element, scope: _MeshScope, materials: dict[str, _Rgba],
-             missing: list[str], refused: list[str]) -> tuple[Visual, ...]:
+             missing: list[str], refused: list[str], tag: str = "visual"
+             ) -> tuple[Visual, ...]:
+    """The link's ``<visual>`` (or, ``tag="collision"``, ``<collision>``) elements."""
     out: list[Visual] = []
     lname = link_el.get("name")
-    for v in link_el.findall("visual"):
-        origin = _origin(v.find("origin"), f"link {lname!r} visual")
+    for v in link_el.findall(tag):
+        origin = _origin(v.find("origin"), f"link {lname!r} {tag}")
         geom = v.find("geometry")
         if geom is None or len(geom) == 0:
             continue
@@ -557,7 +562,8 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
     missing: list[str] = []
     refused: list[str] = []
     names = {fn[len("package://"):].partition("/")[0]
-             for m in root.findall("link/visual/geometry/mesh")
+             for tag in ("visual", "collision")
+             for m in root.findall(f"link/{tag}/geometry/mesh")
              if (fn := m.get("filename") or "").startswith("package://")}
     scope = _mesh_scope(Path(base_dir) if base_dir is not None else None, names,
                         tuple(package_dirs))
@@ -578,7 +584,8 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
             raise URDFError(f"duplicate link name {name!r}")
         seen_links.add(name)
         links.append(UrdfLink(name, _visuals(le, scope, materials, missing, refused),
-                              _inertial(le, name)))
+                              _inertial(le, name),
+                              _visuals(le, scope, materials, [], [], tag="collision")))
     if not links:
         raise URDFError("the URDF has no <link>")
     if refused:
