@@ -23,6 +23,9 @@ from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 import rcmarm
+from rcmarm.control import TaskPriority
+from rcmarm.control.stack import below_rcm, build_stack
+from rcmarm.control.tasks import ArmAvoidance
 from rcmarm.exceptions import ArmDescriptionError, ConfigurationError
 from rcmarm.geometry import (
     arm_capsules,
@@ -33,6 +36,7 @@ from rcmarm.geometry import (
 )
 from rcmarm.geometry.fit import _enclosing_circle
 from rcmarm.model.urdf import RcmarmWarning
+from rcmarm.sim import simulate
 from rcmarm.viz.meshes import (
     box_triangles,
     cylinder_triangles,
@@ -476,3 +480,56 @@ def test_toml_mesh_links_without_geometry_are_named(tmp_path, entry, what):
     robot = _load(_psm_toml(tmp_path, entry))
     with pytest.raises(ArmDescriptionError, match=what):
         arm_capsules(robot)
+
+
+# ------------------------------------------------------------- the safety tasks use them
+class _Fixed:
+    """Obstacles: a fixed sphere (a stand-in for another arm's capsule, real geometry)."""
+
+    def __init__(self, p, r):
+        self.A, self.R = np.atleast_2d(p), np.atleast_1d(r)
+
+    def segments(self):
+        return self.A, self.A.copy(), self.R
+
+
+def _point_segment(p, a, b):
+    d = b - a
+    s = np.clip((p - a) @ d / (d @ d), 0, 1) if d @ d > 0 else 0.0
+    return float(np.linalg.norm(p - a - s * d))
+
+
+def test_arm_avoidance_keeps_d_safe_from_the_fitted_capsules(tmp_path):
+    """The PSM Classic with ``auto = true`` reaches 3 cm along x; its instrument housing
+    (a fitted capsule) swings through a sphere placed on its way. With ``arm_avoidance`` below
+    the RCM task every capsule keeps d_safe = 1 cm from it (recomputed here from the logged q);
+    without, the housing goes through it."""
+    robot = _load(_psm_toml(tmp_path, "auto = true"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RcmarmWarning)
+        caps = arm_capsules(robot)
+    q0 = robot.home
+    target = robot.pose(q0, robot.arm.eef_frame)
+    target[:3, 3] += [0.03, 0.0, 0.0]
+    free = simulate(robot, q0, target, controller=TaskPriority(build_stack().tasks))
+    assert free.status == "converged"
+    housing = next(c for c in caps if c.name == "PSM1_housing_link")
+    B0, B1 = housing.segment(robot.fk(q0))[1], housing.segment(robot.fk(free.q[-1]))[1]
+    center, radius = B0 + 0.9 * (B1 - B0), 0.005
+
+    def distance(q):
+        X = robot.fk(q)
+        return min(_point_segment(center, *c.segment(X)) - c.radius - radius for c in caps)
+
+    assert distance(q0) > 0.02
+    assert min(distance(q) for q in free.q[::10]) < -0.02  # without the task: through it
+    task = ArmAvoidance(_Fixed(center, radius), d_safe=0.01)
+    ctrl = TaskPriority(below_rcm(build_stack().tasks, [task]))
+    res = simulate(robot, q0, target, controller=ctrl, max_time=1.0)
+    d = np.array([distance(q) for q in res.q])
+    assert d.min() >= 0.01 - 1e-6, d.min()
+    assert d.min() < 0.0105  # it was the binding constraint (approaching d_safe at 1/k)
+    X = robot.fk(res.q[int(np.argmin(d))])
+    closest = min(caps, key=lambda c: _point_segment(center, *c.segment(X)) - c.radius)
+    assert closest.name in PSM_MESH_LINKS  # a fitted capsule was the one held off
+    assert res.rcm_drift < 1e-5
