@@ -353,6 +353,10 @@ _PRIMS = """<robot name="prims">
     <visual><geometry><cylinder radius="0.01" length="0.2"/></geometry></visual>
     <collision><geometry><mesh filename="missing.stl"/></geometry></collision>
   </link>
+  <link name="escape">
+    <visual><geometry><sphere radius="0.02"/></geometry></visual>
+    <collision><geometry><mesh filename="../outside.stl"/></geometry></collision>
+  </link>
   <link name="lost"><visual><geometry><mesh filename="lost.stl"/></geometry></visual></link>
   <link name="empty"/>
   <link name="zero"><visual><geometry><box size="0 0 0"/></geometry></visual></link>
@@ -361,10 +365,14 @@ _PRIMS = """<robot name="prims">
 
 
 def _prims_robot(tmp_path):
-    names = ["cyl", "box", "scaled", "fallback", "lost", "empty", "zero"]
+    names = ["cyl", "box", "scaled", "fallback", "escape", "lost", "empty", "zero"]
     joints = "".join(f'  <joint name="j{i}" type="revolute"><parent link="base"/><child '
                      f'link="{n}"/><axis xyz="0 0 1"/><limit lower="-1" upper="1" '
                      f'velocity="1" effort="1"/></joint>\n' for i, n in enumerate(names))
+    # a model folder, and beside it a mesh that the model may not read (outside its folder)
+    _write_stl(tmp_path / "outside.stl", box_triangles((5.0, 5.0, 5.0)))
+    tmp_path = tmp_path / "model"
+    tmp_path.mkdir()
     (tmp_path / "prims.urdf").write_text(_PRIMS.format(joints=joints))
     _write_stl(tmp_path / "cube.stl", box_triangles((1.0, 1.0, 1.0)))
     with warnings.catch_warnings():
@@ -376,14 +384,16 @@ def test_primitives_origins_scales_and_sources(tmp_path):
     """Primitives placed by their origins, a mesh scaled: the closed forms in the link frame;
     <collision> before <visual>; a missing collision mesh falls back to the visual (warned);
     a link whose only mesh is missing is skipped (warned), so are links without geometry or
-    with a zero-size box."""
+    with a zero-size box; a collision mesh outside the model's folder is never read."""
     robot = _prims_robot(tmp_path)
     with pytest.warns(RcmarmWarning) as rec:
         caps = {c.name: c for c in link_capsules(robot)}
     text = " ".join(str(w.message) for w in rec)
     assert "'fallback'" in text and "missing.stl" in text and "<visual>" in text
     assert "lost" in text
-    assert set(caps) == {"cyl", "box", "scaled", "fallback"}
+    assert "'escape'" in text
+    assert set(caps) == {"cyl", "box", "scaled", "fallback", "escape"}
+    assert caps["escape"].radius == pytest.approx(0.02, rel=0.01)  # its visual, not the 5 m box
 
     def check(c, center, axis, r, L):
         assert c.radius == pytest.approx(r, rel=1e-5)

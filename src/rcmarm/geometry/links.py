@@ -80,7 +80,8 @@ def fit_link(robot: Robot, name: str) -> LinkFit:
                 continue
             V, bad = _triangles(parts)
             if V is None:
-                notes.append(f"{source} mesh {bad[0]!r} not found or not readable")
+                notes.append(f"{source} mesh {bad[0]!r} not found (or outside the model's "
+                             "folder and package, or of no readable format)")
                 continue
             if len(V) == 0 or float(np.max(np.ptp(V, axis=0))) == 0.0:
                 notes.append(f"{source} geometry of zero size")
