@@ -543,3 +543,21 @@ def test_arm_avoidance_keeps_d_safe_from_the_fitted_capsules(tmp_path):
     closest = min(caps, key=lambda c: _point_segment(center, *c.segment(X)) - c.radius)
     assert closest.name in PSM_MESH_LINKS  # a fitted capsule was the one held off
     assert res.rcm_drift < 1e-5
+
+
+def test_the_docs_example_table_works(tmp_path):
+    """docs/safety.md's [collision] example, appended to the PSM Classic's TOML, loads and
+    gives what its comments say."""
+    doc = (Path(__file__).parents[2] / "docs" / "safety.md").read_text(encoding="utf-8")
+    section = doc.split("### Capsules fitted to the links' geometry", 1)[1]
+    body = section.split("```toml\n", 1)[1].split("```", 1)[0]
+    assert body.startswith("[collision]\n")
+    robot = _load(_psm_toml(tmp_path, body.split("\n", 1)[1]))
+    with pytest.warns(RcmarmWarning):
+        caps = {c.name: c for c in arm_capsules(robot)}
+    fitted = {c.name: c for c in link_capsules(robot, ["PSM1_RCM_link", "PSM1_insertion_link"])}
+    assert set(caps) == {"shaft", "tip", *PSM_MESH_LINKS} - {"PSM1_yaw_link"} | {"PSM1_RCM_link"}
+    assert caps["PSM1_base_link"].radius == 0.15
+    assert caps["PSM1_RCM_link"].radius == pytest.approx(fitted["PSM1_RCM_link"].radius + 0.002)
+    assert caps["PSM1_insertion_link"].radius == pytest.approx(
+        fitted["PSM1_insertion_link"].radius + 0.002)
