@@ -561,3 +561,36 @@ def test_the_docs_example_table_works(tmp_path):
     assert caps["PSM1_RCM_link"].radius == pytest.approx(fitted["PSM1_RCM_link"].radius + 0.002)
     assert caps["PSM1_insertion_link"].radius == pytest.approx(
         fitted["PSM1_insertion_link"].radius + 0.002)
+
+
+@pytest.mark.parametrize("model, toml, missing", [
+    ("dvrk_psm_si", "dvrk_psm_si.toml", "PSM1_base_link"),
+    ("dvrk_ecm_classic", "dvrk_ecm_classic.toml", "ECM_base_link"),
+    ("dvrk_psm_si", "dvrk_psm_si_dh.toml", None),
+    ("dvrk_ecm_classic", "dvrk_ecm_classic_dh.toml", None),
+    ("arm_v1", "arm_v1.toml", None),
+])
+def test_auto_on_the_other_bundled_arms(tmp_path, model, toml, missing):
+    """The family: the dVRK Si PSM and the Classic ECM ship their URDFs without meshes (every
+    link skipped, one warning naming them; the RCM marker is not fitted), their DH models have no
+    geometry (nothing fitted, no warning), Arm V1.0 fits its fourteen collision meshes; the
+    shaft and tip stay."""
+    import shutil
+
+    shutil.copytree(MODELS / model, tmp_path / model)
+    p = tmp_path / model / toml
+    p.write_text(p.read_text() + "\n[collision]\nauto = true\n")
+    robot = _load(p)
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        names = [c.name for c in arm_capsules(robot)]
+    texts = [str(w.message) for w in rec if issubclass(w.category, RcmarmWarning)]
+    assert names[:2] == ["shaft", "tip"]
+    if model == "arm_v1":
+        assert len(names) == 2 + 14 and not texts
+    else:
+        assert names == ["shaft", "tip"]
+        if missing is None:
+            assert not texts
+        else:
+            assert len(texts) == 1 and missing in texts[0]
