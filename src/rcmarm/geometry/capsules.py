@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ArmDescriptionError, ConfigurationError
+from ..model.arm import COLLISION_OPTIONS
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -116,7 +117,7 @@ def arm_capsules(robot: Robot) -> tuple[Capsule, ...]:
     margin = float(table.get("margin", 0.0))  # type: ignore[arg-type]
     fitted: list[str] = []
     for name, spec in table.items():
-        if name in ("shaft", "tip", "auto", "margin") or spec is False:
+        if name in ("shaft", "tip", *COLLISION_OPTIONS) or spec is False:
             continue
         if spec == "mesh":
             fitted.append(name)

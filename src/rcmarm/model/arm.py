@@ -18,7 +18,8 @@ Optional keys: ``tip_frame``, ``pitch_joint``, ``insertion_joint``, ``instrument
 set-up joints on brakes), ``home`` (n_act values, the start configuration) and ``[limits]``
 (``Joint = { lower = ..., upper = ..., velocity = ... }``, any subset: replaces the URDF's limits
 of that joint before they map to the actuated joints; :func:`rcmarm.model.urdf.limit_table`)
-and ``[collision]`` (capsules per link for the safety tasks: :func:`collision_table`).
+and ``[collision]`` (capsules per link for the safety tasks, given or fitted to the link's
+meshes: :func:`collision_table`).
 
 Instead of ``urdf``, ``dh = "PSM.json"`` names a dVRK kinematic json and ``tool = "TOOL.json"``
 optionally its instrument (both relative to this file; :mod:`rcmarm.model.dh`).
