@@ -36,16 +36,20 @@ __all__ = ["link_capsules", "LinkFit", "fit_link"]
 class LinkFit:
     """The fit of one link: its ``capsule`` (radius without margin; None when the link has no
     usable geometry), the ``source`` (``"collision"`` or ``"visual"``, None without geometry),
-    the number of ``vertices`` fitted and ``problem``: why there is no capsule, or what was
-    worked around (a missing collision mesh), "" when nothing."""
+    the ``vertices`` fitted ((N, 3) in the link frame [m], None without a capsule) and
+    ``problem``: why there is no capsule, or what was worked around (a missing collision
+    mesh), "" when nothing; ``missing`` the mesh files that could not be read."""
 
     capsule: Capsule | None
     source: str | None
     vertices: NDArray[np.float64] | None
     problem: str = ""
+    missing: tuple[str, ...] = ()
 
 
 _FITS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: why a mesh file is reported missing
+_WHY = "not found, outside the model's folder and package, or of no readable format"
 
 
 def _triangles(parts: Sequence[Visual]) -> tuple[NDArray[np.float64] | None, list[str]]:
@@ -74,25 +78,26 @@ def fit_link(robot: Robot, name: str) -> LinkFit:
     link = links.get(name)
     fit = LinkFit(None, None, None, "no geometry (no <collision> or <visual>)")
     if link is not None:
-        notes = []
+        notes: list[str] = []
+        missing: list[str] = []
         for source, parts in (("collision", link.collisions), ("visual", link.visuals)):
             if not parts:
                 continue
             V, bad = _triangles(parts)
             if V is None:
-                notes.append(f"{source} mesh {bad[0]!r} not found (or outside the model's "
-                             "folder and package, or of no readable format)")
+                notes.append(f"{source} mesh {bad[0]!r} missing ({_WHY})")
+                missing += [m for m in bad if m not in missing]
                 continue
             if len(V) == 0 or float(np.max(np.ptp(V, axis=0))) == 0.0:
                 notes.append(f"{source} geometry of zero size")
                 continue
             a, b, r = fit_capsule(V)
             cap = Capsule(name, robot.frame_id(name), _tuple3(a), _tuple3(b), float(r))
-            fit = LinkFit(cap, source, V, "; ".join(notes))
+            fit = LinkFit(cap, source, V, "; ".join(notes), tuple(missing))
             break
         else:
             if notes:
-                fit = LinkFit(None, None, None, "; ".join(notes))
+                fit = LinkFit(None, None, None, "; ".join(notes), tuple(missing))
     cache[name] = fit
     return fit
 
@@ -134,18 +139,18 @@ def link_capsules(robot: Robot, links: Sequence[str] | None = None,
                                           f"{', '.join(names)})")
             f = fit_link(robot, n)
             if f.capsule is None:
-                raise ArmDescriptionError(f"{where}link {n!r} has no geometry to fit a capsule "
-                                          f"to: {f.problem}")
+                raise ArmDescriptionError(f"{where}link {n!r} has no complete geometry to fit a "
+                                          f"capsule to: {f.problem}")
             _warn_fallback(robot, [f])
             out.append(_inflate(f.capsule, margin))
         return tuple(out)
     fits = [fit_link(robot, n) for n in names]
     _warn_fallback(robot, fits)
-    skipped = [f"{n} ({f.problem})" for n, f in zip(names, fits, strict=True)
-               if f.capsule is None and "not found" in f.problem]
+    skipped = [f"{n} ({', '.join(map(repr, f.missing))})"
+               for n, f in zip(names, fits, strict=True) if f.capsule is None and f.missing]
     if skipped:
         _warn_once(robot, "skipped", f"no capsule fitted for {len(skipped)} link(s) whose mesh "
-                   f"is missing: {'; '.join(skipped)}")
+                   f"files are missing ({_WHY}): {'; '.join(skipped)}")
     return tuple(_inflate(f.capsule, margin) for f in fits if f.capsule is not None)
 
 
