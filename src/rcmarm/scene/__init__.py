@@ -9,4 +9,5 @@ from .run import simulate_scene as simulate_scene
 from .scene import ArmView as ArmView
 from .scene import Scene as Scene
 from .scene import SceneArm as SceneArm
+from .scene import SceneFixture as SceneFixture
 from .scene import load_scene as load_scene

@@ -48,7 +48,7 @@ from ..exceptions import RcmarmError, SceneError
 from ..geometry.capsules import Capsule, arm_capsules
 from ..robot import Robot, load_robot
 
-__all__ = ["Scene", "SceneArm", "ArmView", "load_scene", "pose_from_spec"]
+__all__ = ["Scene", "SceneArm", "SceneFixture", "ArmView", "load_scene", "pose_from_spec"]
 
 F = NDArray[np.float64]
 
@@ -144,6 +144,21 @@ class SceneArm:
         return _inverse(self.base) @ X_world
 
 
+@dataclass(frozen=True)
+class SceneFixture:
+    """One ``[[fixture]]`` of a scene: its world-frame table (``spec``, as in the TOML) and,
+    per arm that has it, the name of its task in that arm's controller (``tasks``: arm name ->
+    task name; the task's geometry is the table's, moved to that arm's base frame)."""
+
+    spec: Mapping[str, Any]
+    tasks: Mapping[str, str]
+
+    @property
+    def name(self) -> str:
+        """The task's name in the first arm that has it."""
+        return next(iter(self.tasks.values()))
+
+
 def _fixture_in_base(spec: Mapping[str, Any], base: F, what: str) -> Task:
     """A fixture task from its world-frame table, moved to an arm's base frame."""
     if "type" not in spec:
@@ -178,10 +193,13 @@ class Scene:
         arms: the :class:`SceneArm` s, in order.
         avoidance: the arm–arm task's parameters (d_safe, gain, influence, level, share), or
             None when the scene has fewer than two arms or it is disabled.
+        fixtures: the :class:`SceneFixture` s (world-frame tables, and each one's task name
+            in every arm that has it), in the file's order.
     """
 
     arms: list[SceneArm]
     avoidance: dict[str, Any] | None = None
+    fixtures: list[SceneFixture] = field(default_factory=list)
 
     def arm(self, name: str) -> SceneArm:
         for a in self.arms:
@@ -239,17 +257,22 @@ class Scene:
         use_avoid = n_arms > 1 and avoid.get("enabled", True)
         share = avoid.get("share") or 0.5  # a pair's distance: two arms, half the budget each
         arms = []
+        fx_names: list[dict[str, str]] = [{} for _ in fixtures]
         for r in raw:
             robot, base = r["robot"], r["base"]
             view = ArmView()
             stack_spec = r.get("stack", default_stack)
             try:
                 tasks = list(build_stack(stack_spec).tasks)
-                fx_tasks = [_fixture_in_base(fx, base, f"fixture {k} ({fx.get('type')})")
-                            for k, fx in enumerate(fixtures) if r["name"] in fx.get("arms", names)]
+                mine = [k for k, fx in enumerate(fixtures) if r["name"] in fx.get("arms", names)]
+                fx_tasks = [_fixture_in_base(fixtures[k], base,
+                                             f"fixture {k} ({fixtures[k].get('type')})")
+                            for k in mine]
                 fx_tasks = [t.replace(name=f"{t.name}_{k}") if any(
                     u.name == t.name for u in fx_tasks[:k]) else t
                     for k, t in enumerate(fx_tasks)]
+                for k, t in zip(mine, fx_tasks, strict=True):
+                    fx_names[k][r["name"]] = t.name
                 safety = list(fx_tasks)
                 if use_avoid:
                     safety.insert(0, ArmAvoidance(view, d_safe=avoid["d_safe"],
@@ -269,7 +292,8 @@ class Scene:
                                  target, arm_capsules(robot), view))
         avoidance = ({k: v for k, v in avoid.items() if k != "enabled"} | {"share": share}
                      if use_avoid else None)
-        return cls(arms, avoidance)
+        return cls(arms, avoidance, [SceneFixture(dict(fx), n)
+                                     for fx, n in zip(fixtures, fx_names, strict=True) if n])
 
 
 def load_scene(path: str | os.PathLike, backend: str = "auto") -> Scene:

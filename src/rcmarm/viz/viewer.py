@@ -26,7 +26,6 @@ import io
 import logging
 import math
 import os
-import re
 import socket
 import sys
 import threading
@@ -48,7 +47,10 @@ from ..hosts import is_loopback
 from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
 from ..robot import Robot
-from .meshes import MESH_SUFFIXES, link_geometry, stick_geometry
+from .arm3d import add_link_meshes, add_stage, arm_geometry, geometry_points, set_link_poses
+from .arm3d import node_name as _node
+from .arm3d import wxyz as _wxyz
+from .playback import Playback, browser_float
 
 if TYPE_CHECKING:  # pragma: no cover
     import viser
@@ -61,8 +63,6 @@ __all__ = ["Viewer", "ViewerError", "Readout", "add_view_command", "run_view", "
 NEAR_LIMIT_FRACTION = 0.05
 
 _FIG1 = (("base", "base"), ("car", "p_car"), ("rcm", "RCM"), ("eef", "end effector"))
-_DEFAULT_COLOR = (200, 200, 210)
-_STICK_COLOR = (120, 130, 150)
 _TARGET_COLOR = (230, 120, 20)
 _PATH_COLOR = (220, 0, 170)
 
@@ -138,18 +138,6 @@ class Readout:
 
 
 # ------------------------------------------------------------------------------ helpers
-def _node(name: str) -> str:
-    """A scene-node path component from a frame name."""
-    return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "_"
-
-
-def _wxyz(R: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Quaternions (w, x, y, z) of rotation matrices (..., 3, 3) → (..., 4)."""
-    from scipy.spatial.transform import Rotation  # lazy: keeps `rcmarm` start-up quick
-    xyzw = Rotation.from_matrix(R).as_quat()
-    return np.roll(xyzw, 1, axis=-1)
-
-
 def _pose_from_wxyz(wxyz: ArrayLike, position: ArrayLike) -> NDArray[np.float64]:
     w, x, y, z = np.asarray(wxyz, dtype=float)
     X = np.eye(4)
@@ -157,12 +145,6 @@ def _pose_from_wxyz(wxyz: ArrayLike, position: ArrayLike) -> NDArray[np.float64]
     X[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
     X[:3, 3] = np.asarray(position, dtype=float)
     return X
-
-
-def _rgb(rgba: tuple[float, float, float, float] | None) -> tuple[int, int, int]:
-    if rgba is None:
-        return _DEFAULT_COLOR
-    return tuple(int(round(255 * min(max(c, 0.0), 1.0))) for c in rgba[:3])  # type: ignore
 
 
 def _check_port(host: str, port: int) -> None:
@@ -689,65 +671,16 @@ class Viewer:
     def _build_scene(self) -> None:
         s = self._server
         robot = self.robot
-        geom = dict(link_geometry(robot))
-        # Links whose meshes are missing (or a model without any geometry) are drawn as
-        # capsules along the links: a stick figure, not frames floating in space.
-        missing = [v for link in robot.urdf.links for v in link.visuals
-                   if v.kind == "mesh" and (v.path is None
-                                            or v.path.suffix.lower() not in MESH_SUFFIXES)]
-        self.stick_frames: tuple[int, ...] = ()
-        if missing or not geom:
-            sticks = stick_geometry(robot, skip=set(geom))
-            geom.update(sticks)
-            self.stick_frames = tuple(sorted(sticks))
-            if missing:
-                self._warn_once(f"{len(missing)} mesh file(s) of {robot.name!r} not found or "
-                                f"unreadable (first: {missing[0].filename!r}): the links "
-                                "without a mesh are drawn as capsules; point the arm "
-                                "description's package_dirs (or ROS_PACKAGE_PATH) at the "
-                                "meshes' package")
-        X0 = robot.fk(self._q)
+        geometry = arm_geometry(robot)
+        self.stick_frames: tuple[int, ...] = geometry.stick_frames
+        if geometry.missing:
+            self._warn_once(geometry.missing)
         # Camera and floor from the arm's extent at home.
-        pts = [X0[:, :3, 3]]
-        for f, tris in geom.items():
-            pts.append(tris.reshape(-1, 3) @ X0[f, :3, :3].T + X0[f, :3, 3])
-        allp = np.concatenate(pts)
+        allp = geometry_points(geometry, robot.fk(self._q))
         lo, hi = allp.min(axis=0), allp.max(axis=0)
-        center = (lo + hi) / 2
-        size = float(max(np.max(hi - lo), 0.2))
         self._extent = (lo, hi)
-        cam = s.initial_camera
-        # From the front-right, a little above; the look-at point sits right of the arm's
-        # centre so that the GUI panel (on the right of the page) does not cover it.
-        look = center + size * np.array([0.12, 0.0, 0.0])
-        cam.look_at = tuple(look)
-        cam.position = tuple(look + size * np.array([0.55, -0.95, 0.16]))
-        cam.up = (0.0, 0.0, 1.0)
-        s.scene.add_grid("/floor", width=2 * size, height=2 * size, cell_size=0.1,
-                         section_size=0.5, position=(center[0], center[1], lo[2] - 0.02))
-        # Plain lights instead of an HDRI environment map: a software-rendered browser (no GPU)
-        # spends seconds pre-filtering the map before it draws the first frame.
-        s.scene.configure_environment_map(None)
-        s.scene.configure_default_lights(False)
-        s.scene.add_light_ambient("/lights/ambient", intensity=0.5)
-        s.scene.add_light_directional("/lights/key", intensity=2.5,
-                                      position=tuple(center + size * np.array([1.0, -2.0, 1.5])))
-        s.scene.add_light_directional("/lights/fill", intensity=0.8,
-                                      position=tuple(center + size * np.array([-1.5, 1.0, 0.5])))
-
-        colors = {}
-        for link in robot.urdf.links:
-            rgba = next((v.rgba for v in link.visuals if v.rgba is not None), None)
-            colors[link.name] = _rgb(rgba)
-        self.link_meshes: dict[int, Any] = {}
-        for f, tris in geom.items():
-            name = robot.frame_names[f]
-            verts = np.ascontiguousarray(tris.reshape(-1, 3), dtype=np.float32)
-            faces = np.arange(len(verts), dtype=np.uint32).reshape(-1, 3)
-            color = _STICK_COLOR if f in self.stick_frames else colors.get(name, _DEFAULT_COLOR)
-            self.link_meshes[f] = s.scene.add_mesh_simple(
-                f"/robot/{_node(name)}", verts, faces, color=color,
-                flat_shading=True, side="double", cast_shadow=False, receive_shadow=False)
+        add_stage(s, lo, hi)
+        self.link_meshes: dict[int, Any] = add_link_meshes(s.scene, robot, geometry, "/robot")
         self.link_frames: dict[int, Any] = {
             f: s.scene.add_frame(f"/link_frames/{_node(n)}", axes_length=0.05,
                                  axes_radius=0.002, origin_radius=0.004, visible=False)
@@ -800,8 +733,7 @@ class Viewer:
         Q = _wxyz(X[:, :3, :3])
         P = X[:, :3, 3]
         with self._server.atomic():
-            for f, h in self.link_meshes.items():
-                h.wxyz, h.position = Q[f], P[f]
+            set_link_poses(self.link_meshes, X)
             if self.link_frames_checkbox.value:
                 for f, h in self.link_frames.items():
                     h.wxyz, h.position = Q[f], P[f]
@@ -1099,67 +1031,22 @@ class Viewer:
         if np.ptp(tp, axis=0).max() > 1e-9:
             s.scene.add_line_segments("/replay/target_path", _polyline(tp), _TARGET_COLOR,
                                       thickness=2.0, thickness_units="screen")
-        dt = float(np.median(np.diff(rp.t))) if len(rp.t) > 1 else 1e-3
-        t_end = float(rp.t[-1]) if rp.t[-1] > 0 else dt
-        with g.add_folder("Replay", order=0.0):
-            g.add_markdown(rp.describe())
-            self.time_slider = g.add_slider("Time [s]", 0.0, t_end, max(dt, t_end / 2000),
-                                            0.0)
-            self.play_button = g.add_button("Play", icon=None)
-            self.speed_number = g.add_number("Speed ×", 1.0, min=0.01, max=100.0, step=0.1)
-
-        @self.time_slider.on_update
-        def _(_event: Any) -> None:
-            if getattr(self._tls, "syncing", False):
-                return
-            t = browser_float(self.time_slider.value)
-            if t is None:  # NaN or text from the browser: show the current sample again
-                self._set_gui_value(self.time_slider, float(rp.t[rp.k]))
-                return
-            self._show_replay_sample(rp.index(t))
-            rp.clock = float(rp.t[rp.k])
-
-        @self.play_button.on_click
-        def _(_event: Any) -> None:
-            rp.wall = time.monotonic()  # before playing turns on: the scene thread reads both
-            if not rp.playing and rp.k >= len(rp.t) - 1:
-                rp.clock = 0.0
-                self._show_replay_sample(0)
-            rp.playing = not rp.playing
-            self.play_button.label = "Pause" if rp.playing else "Play"
-
-        self._show_replay_sample(0)
+        rp.playback = Playback(g, rp.t, self._show_replay_sample, rp.describe())
+        pb = rp.playback
+        self.time_slider, self.play_button, self.speed_number = (
+            pb.time_slider, pb.play_button, pb.speed_number)
+        pb.show(0)
 
     def _show_replay_sample(self, k: int) -> None:
         rp = self._replay
         assert rp is not None
-        rp.k = int(k)
         with self._lock:
-            self._q = rp.q[rp.k].copy()
+            self._q = rp.q[int(k)].copy()
             self._version += 1
 
     def _advance_replay(self) -> None:
-        rp = self._replay
-        assert rp is not None
-        if not rp.playing:
-            return
-        now = time.monotonic()
-        speed = browser_float(self.speed_number.value)
-        speed = 1.0 if speed is None else min(max(speed, 0.0), 100.0)
-        rp.clock += (now - rp.wall) * speed
-        rp.wall = now
-        end = rp.clock >= rp.t[-1]
-        if end:
-            rp.clock = float(rp.t[-1])
-        self._show_replay_sample(rp.index(rp.clock))
-        self._tls.syncing = True
-        try:
-            self.time_slider.value = float(rp.t[rp.k])  # type: ignore[misc]  # viser's setter
-        finally:
-            self._tls.syncing = False
-        if end:  # stopped only once the last sample is shown (a reader of `playing` sees it)
-            rp.playing = False
-            self.play_button.label = "Play"
+        assert self._replay is not None and self._replay.playback is not None
+        self._replay.playback.advance()
 
 
 #: [m] The labels' offset from their frames' origins, and the step between the labels of
@@ -1179,18 +1066,6 @@ def label_positions(points: dict[str, NDArray[np.float64]]) -> dict[str, NDArray
         placed.append(p)
         out[key] = p + [0.6 * LABEL_GAP, 0.0, LABEL_GAP * (0.6 + rank)]
     return out
-
-
-def browser_float(value: Any) -> float | None:
-    """A value that came from the browser as a finite float, or None (NaN, inf, text, None,
-    a bool: a hostile or broken client)."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        return None
-    try:
-        x = float(value)
-    except (TypeError, ValueError, OverflowError):
-        return None
-    return x if math.isfinite(x) else None
 
 
 def _polyline(p: NDArray[np.float64], max_points: int = 2000) -> NDArray[np.float64]:
@@ -1217,10 +1092,20 @@ class _Replay:
         self.orientation_error = arrays.get("orientation_error")
         self.sigma_min = arrays.get("sigma_min")
         self.mode = str(summary.get("mode", ""))
-        self.k = 0
-        self.clock = 0.0
-        self.wall = time.monotonic()
-        self.playing = False
+        self.playback: Playback | None = None  # the viewer's replay controls, once built
+
+    @property
+    def k(self) -> int:
+        """The sample shown."""
+        return 0 if self.playback is None else self.playback.k
+
+    @property
+    def clock(self) -> float:
+        return 0.0 if self.playback is None else self.playback.clock
+
+    @property
+    def playing(self) -> bool:
+        return self.playback is not None and self.playback.playing
 
     @classmethod
     def load(cls, run_dir: str | os.PathLike, robot: Robot) -> _Replay:
@@ -1255,11 +1140,6 @@ class _Replay:
         if np.any(np.diff(arrays["t"]) < 0):
             raise ViewerError(f"{d / 'run.npz'}: times are not increasing")
         return cls(d, summary, arrays, robot)
-
-    def index(self, t: float) -> int:
-        """The last sample at or before time t."""
-        return int(np.clip(np.searchsorted(self.t, t + 1e-12, side="right") - 1, 0,
-                           len(self.t) - 1))
 
     def describe(self) -> str:
         s = self.summary
