@@ -158,6 +158,23 @@ class SceneFixture:
         """The task's name in the first arm that has it."""
         return next(iter(self.tasks.values()))
 
+    def translated(self, delta: ArrayLike) -> SceneFixture:
+        """This fixture moved by ``delta`` (3,) [m, world frame]: its points, vertices and
+        centre (a pose's translation) move, its directions stay."""
+        d = np.asarray(delta, dtype=float)
+        spec: dict[str, Any] = dict(self.spec)
+        for k, v in self.spec.items():
+            if k in _POINTS or k == "vertices":
+                spec[k] = (np.asarray(v, dtype=float) + d).tolist()
+            elif k == "center":
+                a = np.array(v, dtype=float)
+                if a.shape == (4, 4):
+                    a[:3, 3] += d
+                else:
+                    a = a + d
+                spec[k] = a.tolist()
+        return SceneFixture(spec, self.tasks)
+
 
 def _fixture_in_base(spec: Mapping[str, Any], base: F, what: str) -> Task:
     """A fixture task from its world-frame table, moved to an arm's base frame."""

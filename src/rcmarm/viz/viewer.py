@@ -197,6 +197,31 @@ def _import_viser() -> Any:
     return viser
 
 
+def _check_host(host: str, port: int) -> None:
+    """Warn for a host reachable from other machines; ViewerError for a port that is taken."""
+    if not is_loopback(host):
+        warnings.warn(f"the viewer is reachable from other machines at {host}:{port}; it "
+                      "has no login: anyone who can reach it can move the arm",
+                      RcmarmWarning, stacklevel=3)
+    _check_port(host, port)
+
+
+def start_server(host: str, port: int, label: str, verbose: bool = False) -> viser.ViserServer:
+    """A viser server on (host, port) (port 0: a free one), its banner kept off stdout unless
+    ``verbose``, its connection errors reported once (:func:`quiet_connection_errors`).
+    Check the host first (:func:`_check_host`). ViewerError if the port was taken."""
+    viser_module = _import_viser()
+    quiet_connection_errors()
+    quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO())
+    with quiet:
+        server = viser_module.ViserServer(host=host, port=port, label=label, verbose=verbose)
+    if port != 0 and int(server.get_port()) != port:  # taken between the check and the bind
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+        raise ViewerError(f"port {port} is in use on {host}; pick another with --port")
+    return server
+
+
 # ------------------------------------------------------------------------------ the viewer
 class Viewer:
     """An interactive web viewer of an RCM arm: meshes, frames, joint sliders, a target gizmo.
@@ -252,13 +277,7 @@ class Viewer:
             if not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0):
                 raise ViewerError(f"{name} must be a positive number of Hz, got {r!r}")
         self.control_rate, self.scene_rate = float(rate), float(scene_rate)
-        if not is_loopback(host):
-            warnings.warn(f"the viewer is reachable from other machines at {host}:{port}; it "
-                          "has no login: anyone who can reach it can move the arm",
-                          RcmarmWarning, stacklevel=2)
-        _check_port(host, port)
-        viser_module = _import_viser()
-        quiet_connection_errors()
+        _check_host(host, port)
 
         # ---- state (guarded by _lock)
         self._lock = threading.RLock()
@@ -280,14 +299,11 @@ class Viewer:
 
         # ---- server and scene
         self._verbose = verbose
-        with self._quiet():
-            self._server: viser.ViserServer = viser_module.ViserServer(
-                host=host, port=port, label=f"rcmarm · {self.robot.name}", verbose=verbose)
+        self._server: viser.ViserServer = start_server(host, port, f"rcmarm · {self.robot.name}",
+                                                       verbose)
         try:
             self.host = host
             self.port = int(self._server.get_port())
-            if port != 0 and self.port != port:  # taken between the check and the bind
-                raise ViewerError(f"port {port} is in use on {host}; pick another with --port")
             self._build_scene()
             self._build_gui()
             self._draw_fixtures()
@@ -1181,6 +1197,15 @@ def add_view_command(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=tuple(MODES), default=None,
                    help="control mode of the target gizmo (default spherical; with --log, "
                         "the run's)")
+    g = p.add_argument_group("scenes (several arms, docs/viewer.md)")
+    g.add_argument("--scene", metavar="FILE", default=None,
+                   help="a scene TOML: every arm at its base pose, the fixtures (give no MODEL)")
+    g.add_argument("--run", action="store_true",
+                   help="with --scene: simulate the scene (rcmarm simulate --scene) and play it")
+    g.add_argument("--max-time", type=float, default=5.0,
+                   help="with --run: simulated time limit [s] (default 5)")
+    g.add_argument("--capsules", action="store_true",
+                   help="with --scene: draw each arm's collision capsules")
     p.set_defaults(func=run_view)
 
 
@@ -1190,6 +1215,13 @@ def run_view(args: argparse.Namespace) -> int:
     Raises:
         RcmarmError: bad model, port in use, malformed run (the CLI prints one line, exit 2).
     """
+    if getattr(args, "scene", None) is not None:
+        from .scene_viewer import run_scene_view
+
+        return run_scene_view(args)
+    for opt in ("run", "capsules"):
+        if getattr(args, opt, False):
+            raise ViewerError(f"rcmarm view: --{opt} needs --scene FILE")
     viewer = Viewer(args.model, host=args.host, port=args.port,
                     mode=args.mode or "spherical", run=args.log)
     what = f"replaying {args.log}" if args.log else f"mode {viewer.mode or '-'}"

@@ -1,0 +1,511 @@
+"""``rcmarm view --scene``: every arm of a :class:`~rcmarm.scene.Scene` in one browser page
+(viser), at its base pose in the world frame, with the scene's fixtures; the playback of a
+:func:`~rcmarm.scene.simulate_scene` run; fixtures moved by their gizmos (docs/viewer.md,
+"Scenes").
+
+The scene graph (world frame, m)::
+
+    /arms/<arm>                    a frame at world_T_base of the arm (its axes: the base)
+    /arms/<arm>/robot/<link>       each link's mesh (or capsule sticks), at its pose in the base
+    /arms/<arm>/capsules/<name>    the arm's collision capsules (``capsules=True``)
+    /arms/<arm>/rcm_point          the RCM point
+    /fixtures/<name>               each [[fixture]], drawn in the world frame
+    /fixture_gizmos/<name>         its translation gizmo (at its anchor, world frame)
+
+>>> from rcmarm.scene import load_scene, simulate_scene
+>>> scene = load_scene("examples/two_arms_scene.toml")              # doctest: +SKIP
+>>> with SceneViewer(scene, port=0, result=simulate_scene(scene)) as v:   # doctest: +SKIP
+...     v.play(); v.serve_forever()
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import warnings
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..control.task_priority import TaskPriority
+from ..exceptions import RcmarmError
+from ..model.urdf import RcmarmWarning
+from ..scene import Scene, SceneResult, load_scene
+from .arm3d import (
+    add_link_meshes,
+    add_stage,
+    arm_geometry,
+    geometry_points,
+    node_name,
+    set_link_poses,
+    wxyz,
+)
+from .fixtures3d import draw_fixtures, fixture_anchor, show_active, translate_fixture
+from .meshes import capsule_triangles
+from .playback import Playback
+from .viewer import ViewerError, _check_host, start_server
+
+if TYPE_CHECKING:  # pragma: no cover
+    import viser
+
+__all__ = ["SceneViewer"]
+
+F = NDArray[np.float64]
+
+_CAPSULE_COLOR = (40, 170, 90)
+_RCM_COLOR = (220, 30, 30)
+
+
+class SceneViewer:
+    """Every arm of ``scene`` drawn in the world frame, its fixtures, and the playback of a run.
+
+    Args:
+        scene: a :class:`~rcmarm.scene.Scene`, or the path of a scene TOML.
+        host, port: where to serve (port 0: a free one; see :attr:`port`); any non-loopback
+            host warns (the page has no login).
+        result: a :func:`~rcmarm.scene.simulate_scene` run of this scene to play (a "Replay"
+            panel: time slider, Play, speed); without one the arms stand at their ``q0``.
+        capsules: draw each arm's collision capsules (half-transparent green).
+        scene_rate: scene updates per second [Hz] (the playback's clock).
+        verbose: let viser print its banner.
+
+    Raises:
+        ViewerError: the port is in use, the run does not fit the scene (arms, joints).
+        SceneError: a malformed scene file (:func:`~rcmarm.scene.load_scene`).
+        MissingDependencyError: viser is not installed.
+
+    The arms' configurations are :attr:`q` (per arm name); :meth:`move_fixture` moves a
+    fixture (world frame) in the task of every arm that has it, as its gizmo does.
+    """
+
+    def __init__(self, scene: Scene | str | os.PathLike, host: str = "127.0.0.1",
+                 port: int = 8080, *, result: SceneResult | None = None,
+                 capsules: bool = False, scene_rate: float = 30.0, verbose: bool = False):
+        if not isinstance(scene, Scene):
+            p = Path(scene)
+            if not p.is_file():
+                raise ViewerError(f"scene file not found: {p}")
+            with warnings.catch_warnings():  # missing meshes: said once by the viewer
+                warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
+                                        category=RcmarmWarning)
+                scene = load_scene(p)
+        self.scene: Scene = scene
+        if result is not None:
+            _check_result(scene, result)
+        self.result = result
+        if not (isinstance(scene_rate, (int, float)) and np.isfinite(scene_rate)
+                and scene_rate > 0):
+            raise ViewerError(f"scene_rate must be a positive number of Hz, got {scene_rate!r}")
+        self.scene_rate = float(scene_rate)
+        _check_host(host, port)
+        self._lock = threading.RLock()
+        self._q = {a.name: a.q0.copy() for a in scene.arms}
+        self._version = 0
+        self._pushed = -1
+        self._stop = threading.Event()
+        self._closed = False
+        self._verbose = verbose
+        self.playback: Playback | None = None
+        self.message = ""
+        self._server = start_server(host, port, "rcmarm · scene of " + ", ".join(
+            a.name for a in scene.arms), verbose)
+        try:
+            self.host, self.port = host, int(self._server.get_port())
+            self._build_arms(capsules)
+            self._build_gui()
+            self._draw_fixtures()
+            if result is not None:
+                self.playback = Playback(self._server.gui, result.t, self._show_sample,
+                                         self._describe(result))
+                self.playback.show(0)
+            self._push(force=True)
+        except BaseException:
+            self._server.stop()
+            raise
+        self._thread = threading.Thread(target=self._loop, name="rcmarm-scene-view",
+                                        daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def url(self) -> str:
+        """The page's address, e.g. ``http://127.0.0.1:8080``."""
+        host = "localhost" if self.host in ("0.0.0.0", "::") else self.host
+        return f"http://[{host}]:{self.port}" if ":" in host else f"http://{host}:{self.port}"
+
+    @property
+    def server(self) -> viser.ViserServer:
+        """The underlying :class:`viser.ViserServer`."""
+        return self._server
+
+    @property
+    def q(self) -> dict[str, F]:
+        """Every arm's configuration shown, by arm name ((n,) each, a copy)."""
+        with self._lock:
+            return {k: v.copy() for k, v in self._q.items()}
+
+    def set_q(self, name: str, q: ArrayLike) -> None:
+        """Show arm ``name`` at ``q`` (n,) (checked: shape, finite)."""
+        arm = self.scene.arm(name)
+        qa = arm.robot.check_q(q)
+        with self._lock:
+            self._q[name] = qa.copy()
+            self._version += 1
+
+    def refresh(self) -> None:
+        """Push the current configurations to the scene now (the scene thread does it at
+        ``scene_rate``)."""
+        self._push(force=True)
+
+    def fixture_position(self, name: str) -> F:
+        """The anchor (centre, point, origin, apex; :func:`~rcmarm.viz.fixtures3d.
+        fixture_anchor`) of fixture ``name`` (3,) [m, world frame]."""
+        arm, task = self._fixture_task(name)
+        p = fixture_anchor(task)
+        if p is None:  # pragma: no cover - every drawn fixture is placed
+            raise ViewerError(f"{name!r} is not placed in space")
+        return arm.base[:3, :3] @ p + arm.base[:3, 3]
+
+    def move_fixture(self, name: str, position: ArrayLike) -> None:
+        """Move fixture ``name`` so that its anchor is at ``position`` (3,) [m, world frame],
+        as a drag of its gizmo does: in every arm that has it, its task is translated by the
+        move expressed in that arm's base frame (``R_baseᵀ Δ``) and the arm's controller is
+        rebuilt with it (same algorithm, parameters, backend); the scene's fixture table, the
+        drawing and the gizmo follow. A run being played was simulated with the old place:
+        run the scene again to see the new one act."""
+        p = np.asarray(position, dtype=float)
+        if p.shape != (3,) or not np.isfinite(p).all():
+            raise ViewerError(f"a fixture position must be 3 finite numbers, got {position!r}")
+        with self._lock:
+            k = self._fixture_index(name)
+            fx = self.scene.fixtures[k]
+            delta = p - self.fixture_position(name)
+            for arm_name, task_name in fx.tasks.items():
+                arm = self.scene.arm(arm_name)
+                ctrl = arm.controller
+                tasks = list(ctrl.tasks)
+                i = next(j for j, t in enumerate(tasks) if t.name == task_name)
+                tasks[i] = translate_fixture(tasks[i], arm.base[:3, :3].T @ delta)
+                arm.controller = TaskPriority(tasks, algorithm=ctrl.solver, params=ctrl.params,
+                                              backend=ctrl.backend)
+            self.scene.fixtures[k] = fx.translated(delta)
+            self._draw_fixtures()
+            if self.playback is not None:
+                self._show_active(self.playback.k)
+
+    def play(self, playing: bool = True) -> None:
+        """Start (or with False pause) the playback."""
+        pb = self._need_playback()
+        if playing != pb.playing:
+            pb.play_button.value = True  # a click toggles
+
+    @property
+    def playing(self) -> bool:
+        return self.playback is not None and self.playback.playing
+
+    def set_time(self, t: float) -> None:
+        """Show the run at time ``t`` [s] (clamped to the run)."""
+        self._need_playback().set_time(t)
+
+    @property
+    def time(self) -> float | None:
+        """The time [s] of the sample shown, None without a run."""
+        return None if self.playback is None else float(self.playback.t[self.playback.k])
+
+    def serve_forever(self) -> None:
+        """Block until :meth:`close` is called (from another thread) or Ctrl-C."""
+        try:
+            while not self._stop.wait(0.5):
+                pass
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Stop the scene thread and the server (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        import contextlib
+        import io
+
+        with contextlib.redirect_stdout(io.StringIO()):
+            self._server.stop()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> SceneViewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else self.url
+        return f"SceneViewer({[a.name for a in self.scene.arms]}, {state})"
+
+    # ------------------------------------------------------------------ building
+    def _build_arms(self, capsules: bool) -> None:
+        s = self._server
+        self.arm_nodes: dict[str, Any] = {}
+        self.link_meshes: dict[str, dict[int, Any]] = {}
+        self.capsule_meshes: dict[str, dict[str, Any]] = {}
+        self.rcm_spheres: dict[str, Any] = {}
+        notes = []
+        pts = []
+        for arm in self.scene.arms:
+            node = f"/arms/{node_name(arm.name)}"
+            geometry = arm_geometry(arm.robot)
+            if geometry.missing:
+                notes.append(geometry.missing)
+            X = arm.robot.fk(arm.q0)
+            pts.append(geometry_points(geometry, X, arm.base))
+            self.arm_nodes[arm.name] = s.scene.add_frame(
+                node, wxyz=tuple(wxyz(arm.base[:3, :3])), position=tuple(arm.base[:3, 3]),
+                axes_length=0.06, axes_radius=0.003)
+            s.scene.add_label(f"{node}/label", arm.name, position=(0.0, 0.0, 0.03))
+            self.link_meshes[arm.name] = add_link_meshes(s.scene, arm.robot, geometry,
+                                                         f"{node}/robot")
+            self.capsule_meshes[arm.name] = {}
+            if capsules:
+                for c in arm.capsules:
+                    tris = capsule_triangles(np.asarray(c.a), np.asarray(c.b),
+                                             max(c.radius, 1e-4))
+                    v = np.ascontiguousarray(tris.reshape(-1, 3), dtype=np.float32)
+                    self.capsule_meshes[arm.name][c.name] = s.scene.add_mesh_simple(
+                        f"{node}/capsules/{node_name(c.name)}", v,
+                        np.arange(len(v), dtype=np.uint32).reshape(-1, 3),
+                        color=_CAPSULE_COLOR, opacity=0.45, side="double",
+                        cast_shadow=False, receive_shadow=False)
+            assert arm.robot.arm is not None  # a scene's arms have an arm description
+            self.rcm_spheres[arm.name] = s.scene.add_icosphere(
+                f"{node}/rcm_point", radius=0.008, color=_RCM_COLOR, cast_shadow=False)
+        if notes:
+            warnings.warn(notes[0] + (f" (and {len(notes) - 1} more arm(s))"
+                                      if len(notes) > 1 else ""), RcmarmWarning, stacklevel=3)
+        allp = np.concatenate(pts)
+        add_stage(s, allp.min(axis=0), allp.max(axis=0))
+
+    def _build_gui(self) -> None:
+        g = self._server.gui
+        with g.add_folder("Scene", order=1.0):
+            rows = "\n".join(
+                f"| `{a.name}` | {a.robot.name} | {np.round(a.base[:3, 3], 4).tolist()} |"
+                for a in self.scene.arms)
+            g.add_markdown("| arm | model | base [m] |\n|---|---|---|\n" + rows)
+            self.meshes_checkbox = g.add_checkbox("Meshes", True)
+            self.capsules_checkbox = g.add_checkbox(
+                "Capsules", True, disabled=not any(self.capsule_meshes.values()))
+            self.status_markdown = g.add_markdown("")
+
+        @self.meshes_checkbox.on_update
+        def _(_event: Any) -> None:
+            for hs in self.link_meshes.values():
+                for h in hs.values():
+                    h.visible = bool(self.meshes_checkbox.value)
+
+        @self.capsules_checkbox.on_update
+        def _(_event: Any) -> None:
+            for hs in self.capsule_meshes.values():
+                for h in hs.values():
+                    h.visible = bool(self.capsules_checkbox.value)
+
+    def _fixture_index(self, name: str) -> int:
+        for k in range(len(self.scene.fixtures)):
+            if self._fixture_name(k) == name:
+                return k
+        raise ViewerError(f"no fixture {name!r} in the scene (fixtures: "
+                          f"{', '.join(self.fixture_names) or 'none'})")
+
+    def _fixture_name(self, k: int) -> str:
+        """A fixture's name: its task's in the first arm that has it (made unique with
+        ``@k`` when two fixtures of different arms share it)."""
+        fx = self.scene.fixtures[k]
+        earlier = {f.name for f in self.scene.fixtures[:k]}
+        return fx.name if fx.name not in earlier else f"{fx.name}@{k}"
+
+    @property
+    def fixture_names(self) -> list[str]:
+        """The scene's fixtures, in the file's order (the names of :meth:`move_fixture`)."""
+        return [self._fixture_name(k) for k in range(len(self.scene.fixtures))]
+
+    def _fixture_task(self, name: str) -> tuple[Any, Any]:
+        fx = self.scene.fixtures[self._fixture_index(name)]
+        arm_name, task_name = next(iter(fx.tasks.items()))
+        arm = self.scene.arm(arm_name)
+        return arm, next(t for t in arm.controller.tasks if t.name == task_name)
+
+    def _draw_fixtures(self) -> None:
+        """Each fixture once, in the world frame (its task in the first arm that has it,
+        drawn through that arm's base pose), and its translation gizmo."""
+        for hs in getattr(self, "fixture_handles", {}).values():
+            for h in hs:
+                h.remove()
+        self.fixture_handles: dict[str, list[Any]] = {}
+        gizmos: dict[str, Any] = self.__dict__.setdefault("fixture_gizmos", {})
+        for name in self.fixture_names:
+            arm, task = self._fixture_task(name)
+            drawn = draw_fixtures(self._server.scene, [task.replace(name=name)], base=arm.base)
+            self.fixture_handles.update(drawn)
+            if name not in drawn:
+                continue
+            p = self.fixture_position(name)
+            g = gizmos.get(name)
+            if g is None:
+                g = gizmos[name] = self._server.scene.add_transform_controls(
+                    f"/fixture_gizmos/{node_name(name)}", scale=0.06, disable_rotations=True,
+                    depth_test=False, position=tuple(p))
+
+                def cb(event: Any, name: str = name) -> None:
+                    try:
+                        self.move_fixture(name, np.asarray(event.target.position, dtype=float))
+                    except RcmarmError as e:  # a bad place (NaN from the browser): kept out
+                        self.message = str(e)
+                g.on_update(cb)
+            elif not np.allclose(g.position, p):
+                g.position = tuple(p)
+
+    # ------------------------------------------------------------------ playback
+    @staticmethod
+    def _describe(result: SceneResult) -> str:
+        st = ", ".join(f"`{k}` {v}" for k, v in result.status.items())
+        return (f"Scene run: {len(result.t)} samples over {result.t[-1]:.3g} s; {st}. Active "
+                "constraints are drawn red.")
+
+    def _need_playback(self) -> Playback:
+        if self.playback is None:
+            raise ViewerError("no run to play (give result=simulate_scene(scene))")
+        return self.playback
+
+    def _show_sample(self, k: int) -> None:
+        assert self.result is not None
+        with self._lock:
+            for name in self._q:
+                self._q[name] = np.asarray(self.result.q[name][k], dtype=float).copy()
+            self._version += 1
+        self._show_active(k)
+
+    def active_fixtures(self, k: int) -> dict[str, bool]:
+        """Per fixture, whether its rows entered the solve of any arm at sample ``k`` of the
+        run (``SceneResult.active``); all False without a run."""
+        out = {}
+        for i, fx in enumerate(self.scene.fixtures):
+            on = False
+            if self.result is not None:
+                for arm_name, task_name in fx.tasks.items():
+                    a = self.result.active.get(arm_name, {}).get(task_name)
+                    on |= a is not None and bool(a[k])
+            out[self._fixture_name(i)] = on
+        return out
+
+    def _show_active(self, k: int) -> None:
+        show_active(self.fixture_handles, self.active_fixtures(k))
+
+    # ------------------------------------------------------------------ the scene thread
+    def _push(self, force: bool = False) -> None:
+        with self._lock:
+            Q, v = {k: q.copy() for k, q in self._q.items()}, self._version
+        if not force and v == self._pushed:
+            return
+        with self._server.atomic():
+            for arm in self.scene.arms:
+                X = arm.robot.fk(Q[arm.name])
+                set_link_poses(self.link_meshes[arm.name], X)
+                for c in arm.capsules:
+                    h = self.capsule_meshes[arm.name].get(c.name)
+                    if h is not None:
+                        h.wxyz, h.position = wxyz(X[c.frame, :3, :3]), X[c.frame, :3, 3]
+                assert arm.robot.arm is not None
+                self.rcm_spheres[arm.name].position = X[arm.robot.arm.rcm_frame, :3, 3]
+        self._pushed = v
+        text = self.message or ""
+        if self.status_markdown.content != text:
+            self.status_markdown.content = text
+
+    def _loop(self) -> None:
+        period = 1.0 / self.scene_rate
+        warned = False
+        while not self._stop.wait(period):
+            try:
+                if self.playback is not None:
+                    self.playback.advance()
+                self._push()
+            except Exception as e:  # keep serving: one failed update is not the end
+                if self._stop.is_set():
+                    return
+                if not warned:
+                    warned = True
+                    warnings.warn(f"scene update failed ({type(e).__name__}: {e}); still "
+                                  "serving", RcmarmWarning, stacklevel=2)
+
+
+def _check_result(scene: Scene, result: SceneResult) -> None:
+    """ViewerError unless ``result`` is a run of ``scene``'s arms (names, joints, samples)."""
+    names = [a.name for a in scene.arms]
+    if not isinstance(result, SceneResult):
+        raise ViewerError(f"result must be a SceneResult (simulate_scene), got {result!r}")
+    if sorted(result.q) != sorted(names):
+        raise ViewerError(f"the run's arms ({', '.join(result.q)}) are not the scene's "
+                          f"({', '.join(names)})")
+    t = np.asarray(result.t, dtype=float)
+    if t.ndim != 1 or len(t) == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+        raise ViewerError("the run's times must be finite and increasing, at least one sample")
+    for a in scene.arms:
+        q = np.asarray(result.q[a.name])
+        if q.shape != (len(t), a.robot.n) or not np.all(np.isfinite(q)):
+            raise ViewerError(f"arm {a.name!r}: the run's q has shape {q.shape}, expected "
+                              f"({len(t)}, {a.robot.n}), finite")
+
+
+def run_scene_view(args: Any) -> int:
+    """``rcmarm view --scene FILE [--run [--max-time T]] [--capsules]``: serve the scene
+    (simulated first with ``--run``) until Ctrl-C. Returns 0.
+
+    Raises:
+        RcmarmError: a model with --scene, --log or --mode with --scene, a bad scene file, a
+            bad --max-time, a port in use (the CLI prints one line, exit 2).
+    """
+    import sys
+
+    from ..exceptions import SceneError
+    from ..scene import simulate_scene
+
+    for opt, bad in (("MODEL", args.model is not None), ("--log", args.log is not None),
+                     ("--mode", args.mode is not None)):
+        if bad:
+            raise ViewerError(f"rcmarm view: --scene names its arms' models and has no "
+                              f"{opt}; give only the scene file")
+    if args.run and not (np.isfinite(args.max_time) and args.max_time > 0):
+        raise ViewerError(f"rcmarm view: --max-time must be a positive number of seconds, got "
+                          f"{args.max_time}")
+    p = Path(args.scene)
+    if not p.is_file():
+        raise SceneError(f"scene file not found: {p}")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
+                                category=RcmarmWarning)
+        scene = load_scene(p)
+    result = None
+    if args.run:
+        print(f"rcmarm view: simulating {p.name} ({args.max_time:g} s)...", file=sys.stderr,
+              flush=True)
+        result = simulate_scene(scene, max_time=args.max_time)
+    viewer = SceneViewer(scene, host=args.host, port=args.port, result=result,
+                         capsules=args.capsules)
+    arms = ", ".join(a.name for a in scene.arms)
+    what = f"playing a {result.t[-1]:.3g} s run" if result is not None else "at q0"
+    print(f"rcmarm view: scene {p.name} ({arms}; {what}) at {viewer.url}  (Ctrl-C to stop)",
+          flush=True)
+    try:
+        viewer.serve_forever()
+    except KeyboardInterrupt:
+        print("rcmarm view: stopped", file=sys.stderr)
+    finally:
+        viewer.close()
+    return 0
