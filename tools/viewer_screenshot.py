@@ -2,6 +2,7 @@
 
     python tools/viewer_screenshot.py docs/img/viewer.png
     python tools/viewer_screenshot.py docs/img/viewer_psm_capsules.png dvrk_psm_classic
+    python tools/viewer_screenshot.py docs/img/viewer_scene.png --scene examples/two_arms_scene.toml
 
 Needs Debian's chromium (/usr/bin/chromium) and the test extra (playwright). Not a check: the
 browser test in tests/viz/test_viewer.py checks what the page shows.
@@ -55,7 +56,35 @@ def main(out: Path, model: str | None = None) -> None:
             browser.close()
 
 
+def main_scene(out: Path, scene_file: str, t: float = 0.6) -> None:
+    """The scene viewer with the scene simulated for 1.5 s, shown at time ``t`` [s], the
+    capsules drawn."""
+    from playwright.sync_api import sync_playwright
+
+    from rcmarm.scene import load_scene, simulate_scene
+    from rcmarm.viz.scene_viewer import SceneViewer
+
+    scene = load_scene(scene_file)
+    result = simulate_scene(scene, max_time=1.5)
+    with SceneViewer(scene, port=_free_port(), result=result, capsules=True) as v, \
+            sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(v.url)
+            page.wait_for_selector("canvas", timeout=20_000)
+            page.add_style_tag(content=".mantine-Notification-root{display:none!important}")
+            v.set_time(t)
+            time.sleep(3.0)
+            page.screenshot(path=str(out))
+        finally:
+            browser.close()
+
+
 if __name__ == "__main__":
-    if len(sys.argv) not in (2, 3):
-        sys.exit("usage: python tools/viewer_screenshot.py OUT.png [MODEL]")
-    main(Path(sys.argv[1]), sys.argv[2] if len(sys.argv) == 3 else None)
+    if len(sys.argv) == 4 and sys.argv[2] == "--scene":
+        main_scene(Path(sys.argv[1]), sys.argv[3])
+    elif len(sys.argv) in (2, 3):
+        main(Path(sys.argv[1]), sys.argv[2] if len(sys.argv) == 3 else None)
+    else:
+        sys.exit("usage: python tools/viewer_screenshot.py OUT.png [MODEL | --scene FILE]")

@@ -33,7 +33,6 @@ from rcmarm.viz.fixtures3d import ACTIVE_COLOR, FIXTURE_COLOR  # noqa: E402
 from rcmarm.viz.scene_viewer import SceneViewer  # noqa: E402
 from rcmarm.viz.viewer import ViewerError  # noqa: E402
 
-
 # the dVRK models' LFS meshes are missing: drawn as capsules, said once per viewer
 pytestmark = pytest.mark.filterwarnings("ignore:.*mesh file:rcmarm.RcmarmWarning")
 
@@ -279,15 +278,28 @@ def test_playback_sets_every_arm_to_the_logged_q_and_colours_the_active_fixture(
 
 def test_a_moved_fixture_acts_in_the_next_run(reach):
     """The sphere moved out of the way (by move_fixture) is no longer met when the scene is
-    simulated again with the arms' rebuilt controllers."""
+    simulated again with the arms' rebuilt controllers (the Simulate button), and the new run
+    is played; its margins are shown."""
+    _, _, _, first = reach
     scene, targets, center = _reach_scene()
-    with SceneViewer(scene, port=free_port()) as v:
+    with SceneViewer(scene, port=free_port(), result=first, targets=targets) as v:
+        assert v.max_time == pytest.approx(first.t[-1])
+        k = int(np.argmax(first.active["v1"]["forbidden_sphere"]))
+        v.set_time(float(first.t[k]))
+        text = v.status_text()
+        m = v.margins["v1: forbidden_sphere"][k]
+        assert f"| v1: forbidden_sphere | {1e3 * m:.3f} |" in text and "| arms v1-psm |" in text
         v.move_fixture("forbidden_sphere", center + [0.0, 0.0, 0.2])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", rcmarm.RcmarmWarning)
-        again = simulate_scene(scene, targets, max_time=2.0)
-    assert not again.active["v1"]["forbidden_sphere"].any()
-    assert again.status["v1"] == "converged"
+        assert "simulated with the fixtures where they were" in v.status_text()
+        v.simulate_button.value = True  # a click: the run is simulated in a thread
+        assert wait_for(lambda: v.result is not first and not v.simulate_button.disabled,
+                        60.0)
+        again = v.result
+        assert v.time == 0.0 and v.message == ""
+        assert not again.active["v1"]["forbidden_sphere"].any()
+        assert again.status["v1"] == "converged"
+        assert v.margins["v1: forbidden_sphere"].min() > 0.1  # 20 cm away, less the radii
+        np.testing.assert_array_equal(v.playback.t, again.t)
 
 
 def test_bad_runs_and_bad_input(reach, tmp_path):

@@ -54,7 +54,8 @@ class Playback:
         t_arr = self.t
         dt = float(np.median(np.diff(t_arr))) if len(t_arr) > 1 else 1e-3
         t_end = float(t_arr[-1]) if t_arr[-1] > 0 else dt
-        with gui.add_folder("Replay", order=order):
+        self.folder = gui.add_folder("Replay", order=order)
+        with self.folder:
             if description:
                 gui.add_markdown(description)
             self.time_slider = gui.add_slider("Time [s]", 0.0, t_end, max(dt, t_end / 2000), 0.0)
@@ -62,6 +63,11 @@ class Playback:
             self.speed_number = gui.add_number("Speed ×", 1.0, min=0.01, max=100.0, step=0.1)
         self.time_slider.on_update(self._on_slider)
         self.play_button.on_click(self._on_play)
+
+    def remove(self) -> None:
+        """Remove the controls from the page (the clock stops)."""
+        self.playing = False
+        self.folder.remove()
 
     def index(self, t: float) -> int:
         """The last sample at or before time t."""

@@ -23,16 +23,18 @@ from __future__ import annotations
 import os
 import threading
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..control.controller import SlowPathWarning
 from ..control.task_priority import TaskPriority
 from ..exceptions import RcmarmError
 from ..model.urdf import RcmarmWarning
-from ..scene import Scene, SceneResult, load_scene
+from ..scene import Scene, SceneResult, load_scene, scene_margins, simulate_scene
 from .arm3d import (
     add_link_meshes,
     add_stage,
@@ -67,6 +69,9 @@ class SceneViewer:
             host warns (the page has no login).
         result: a :func:`~rcmarm.scene.simulate_scene` run of this scene to play (a "Replay"
             panel: time slider, Play, speed); without one the arms stand at their ``q0``.
+        targets, max_time: what the "Simulate" button (:meth:`simulate`) runs the scene
+            with (``simulate_scene(scene, targets, max_time)``; default: the arms' own targets;
+            the time of ``result`` when one is given, else 5 s).
         capsules: draw each arm's collision capsules (half-transparent green).
         scene_rate: scene updates per second [Hz] (the playback's clock).
         verbose: let viser print its banner.
@@ -82,6 +87,7 @@ class SceneViewer:
 
     def __init__(self, scene: Scene | str | os.PathLike, host: str = "127.0.0.1",
                  port: int = 8080, *, result: SceneResult | None = None,
+                 targets: Mapping[str, ArrayLike] | None = None, max_time: float = 5.0,
                  capsules: bool = False, scene_rate: float = 30.0, verbose: bool = False):
         if not isinstance(scene, Scene):
             p = Path(scene)
@@ -95,6 +101,13 @@ class SceneViewer:
         if result is not None:
             _check_result(scene, result)
         self.result = result
+        self.targets = dict(targets) if targets is not None else None
+        mt = float(result.t[-1]) if result is not None and result.t[-1] > 0 else max_time
+        if not (isinstance(mt, (int, float)) and np.isfinite(mt) and mt > 0):
+            raise ViewerError(f"max_time must be a positive number of seconds, got {mt!r}")
+        self.max_time = float(mt)
+        self._sim_lock = threading.Lock()  # one simulation or fixture move at a time
+        self._sim_thread: threading.Thread | None = None
         if not (isinstance(scene_rate, (int, float)) and np.isfinite(scene_rate)
                 and scene_rate > 0):
             raise ViewerError(f"scene_rate must be a positive number of Hz, got {scene_rate!r}")
@@ -108,6 +121,8 @@ class SceneViewer:
         self._closed = False
         self._verbose = verbose
         self.playback: Playback | None = None
+        #: every constraint's margin d − d_safe [m] over the run (``scene_margins``), by name
+        self.margins: dict[str, F] = {}
         self.message = ""
         self._server = start_server(host, port, "rcmarm · scene of " + ", ".join(
             a.name for a in scene.arms), verbose)
@@ -117,9 +132,7 @@ class SceneViewer:
             self._build_gui()
             self._draw_fixtures()
             if result is not None:
-                self.playback = Playback(self._server.gui, result.t, self._show_sample,
-                                         self._describe(result))
-                self.playback.show(0)
+                self._set_result(result)
             self._push(force=True)
         except BaseException:
             self._server.stop()
@@ -178,7 +191,7 @@ class SceneViewer:
         p = np.asarray(position, dtype=float)
         if p.shape != (3,) or not np.isfinite(p).all():
             raise ViewerError(f"a fixture position must be 3 finite numbers, got {position!r}")
-        with self._lock:
+        with self._sim_lock, self._lock:
             k = self._fixture_index(name)
             fx = self.scene.fixtures[k]
             delta = p - self.fixture_position(name)
@@ -194,6 +207,52 @@ class SceneViewer:
             self._draw_fixtures()
             if self.playback is not None:
                 self._show_active(self.playback.k)
+                self.message = (f"{name} moved: the run shown (and its margins) was simulated "
+                                "with the fixtures where they were")
+            self._version += 1  # the status panel is refreshed with the next push
+
+    def simulate(self) -> SceneResult:
+        """Run the scene again (``simulate_scene(scene, targets, max_time)``, with the
+        fixtures where they are now) and play the new run from its start, as the "Simulate"
+        button does. Returns the run."""
+        with self._sim_lock:
+            with warnings.catch_warnings():  # the numpy safety step: known, not news here
+                warnings.simplefilter("ignore", SlowPathWarning)
+                result = simulate_scene(self.scene, self.targets, max_time=self.max_time)
+            self._set_result(result)
+            self.message = ""
+        return result
+
+    def _set_result(self, result: SceneResult) -> None:
+        """Play ``result`` (replacing the run played, if any)."""
+        margins = scene_margins(self.scene, result)
+        with self._lock:
+            if self.playback is not None:
+                self.playback.remove()
+            self.result, self.margins = result, margins
+            self.playback = Playback(self._server.gui, result.t, self._show_sample,
+                                     self._describe(result))
+            self.playback.show(0)
+
+    def _on_simulate(self, _event: Any) -> None:
+        if self._sim_thread is not None and self._sim_thread.is_alive():
+            return  # one at a time
+
+        def run() -> None:
+            self.simulate_button.disabled = True
+            self.message = f"simulating {self.max_time:g} s..."
+            self._version += 1
+            try:
+                self.simulate()
+            except RcmarmError as e:  # a target refused, say: shown, still serving
+                self.message = f"simulation failed: {e}"
+            finally:
+                self.simulate_button.disabled = False
+                self._version += 1
+
+        self._sim_thread = threading.Thread(target=run, name="rcmarm-scene-simulate",
+                                            daemon=True)
+        self._sim_thread.start()
 
     def play(self, playing: bool = True) -> None:
         """Start (or with False pause) the playback."""
@@ -228,6 +287,8 @@ class SceneViewer:
             return
         self._closed = True
         self._stop.set()
+        if self._sim_thread is not None:
+            self._sim_thread.join(timeout=60.0)  # a simulation is not interrupted
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
         import contextlib
@@ -302,7 +363,11 @@ class SceneViewer:
             self.meshes_checkbox = g.add_checkbox("Meshes", True)
             self.capsules_checkbox = g.add_checkbox(
                 "Capsules", True, disabled=not any(self.capsule_meshes.values()))
+            self.simulate_button = g.add_button(
+                "Simulate", hint="run the scene again with the fixtures where they are now, "
+                                 "and play it")
             self.status_markdown = g.add_markdown("")
+        self.simulate_button.on_click(self._on_simulate)
 
         @self.meshes_checkbox.on_update
         def _(_event: Any) -> None:
@@ -424,9 +489,22 @@ class SceneViewer:
                 assert arm.robot.arm is not None
                 self.rcm_spheres[arm.name].position = X[arm.robot.arm.rcm_frame, :3, 3]
         self._pushed = v
-        text = self.message or ""
+        text = self.status_text()
         if self.status_markdown.content != text:
             self.status_markdown.content = text
+
+    def status_text(self) -> str:
+        """The status panel: at the sample shown, every constraint's margin to d_safe (from
+        the run's q, as ``rcmarm simulate --scene`` reports them) and the last message."""
+        lines = []
+        if self.playback is not None and self.margins:
+            k = self.playback.k
+            lines += [f"At t = {self.playback.t[k]:.3f} s, margin to d_safe:", "",
+                      "| constraint | mm |", "|---|---|"]
+            lines += [f"| {name} | {1e3 * float(m[k]):.3f} |" for name, m in self.margins.items()]
+        if self.message:
+            lines += ["", f"*{self.message}*"]
+        return "\n".join(lines)
 
     def _loop(self) -> None:
         period = 1.0 / self.scene_rate
@@ -474,7 +552,6 @@ def run_scene_view(args: Any) -> int:
     import sys
 
     from ..exceptions import SceneError
-    from ..scene import simulate_scene
 
     for opt, bad in (("MODEL", args.model is not None), ("--log", args.log is not None),
                      ("--mode", args.mode is not None)):
@@ -497,7 +574,7 @@ def run_scene_view(args: Any) -> int:
               flush=True)
         result = simulate_scene(scene, max_time=args.max_time)
     viewer = SceneViewer(scene, host=args.host, port=args.port, result=result,
-                         capsules=args.capsules)
+                         max_time=args.max_time, capsules=args.capsules)
     arms = ", ".join(a.name for a in scene.arms)
     what = f"playing a {result.t[-1]:.3g} s run" if result is not None else "at q0"
     print(f"rcmarm view: scene {p.name} ({arms}; {what}) at {viewer.url}  (Ctrl-C to stop)",

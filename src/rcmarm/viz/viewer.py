@@ -1203,7 +1203,8 @@ def add_view_command(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--run", action="store_true",
                    help="with --scene: simulate the scene (rcmarm simulate --scene) and play it")
     g.add_argument("--max-time", type=float, default=5.0,
-                   help="with --run: simulated time limit [s] (default 5)")
+                   help="with --scene: simulated time of --run and of the Simulate button [s] "
+                        "(default 5)")
     g.add_argument("--capsules", action="store_true",
                    help="with --scene: draw each arm's collision capsules")
     p.set_defaults(func=run_view)
