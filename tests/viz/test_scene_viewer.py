@@ -363,11 +363,56 @@ def test_view_scene_run_simulates_and_plays(monkeypatch, capsys):
         np.testing.assert_array_equal(seen["q"][arm.name], arm.q0)  # the first sample
 
 
+def test_a_saved_scene_run_is_read_back_and_replayed(reach, tmp_path, monkeypatch, capsys):
+    """save_scene_run → load_scene_run gives the run back (t, q, status, active); `rcmarm view
+    --scene FILE --log DIR` plays it; a folder that is no scene run exits 2 in one line."""
+    from rcmarm import cli
+    from rcmarm.scene import load_scene_run, save_scene_run
+
+    scene, _, _, result = reach
+    save_scene_run(scene, result, tmp_path / "run", plots=False)
+    back = load_scene_run(tmp_path / "run")
+    np.testing.assert_array_equal(back.t, result.t)
+    assert back.status == result.status and back.steps == result.steps
+    for arm in scene.arms:
+        np.testing.assert_array_equal(back.q[arm.name], result.q[arm.name])
+        for task, a in result.active[arm.name].items():
+            np.testing.assert_array_equal(back.active[arm.name][task], a)
+
+    # the CLI plays a saved run of the example scene
+    ex = load_scene(EXAMPLE)
+    save_scene_run(ex, simulate_scene(ex, max_time=0.05), tmp_path / "ex", plots=False)
+    seen = {}
+
+    def fake_serve(self):
+        seen["viewer"] = self
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(SceneViewer, "serve_forever", fake_serve)
+    argv = ["view", "--scene", str(EXAMPLE), "--log", str(tmp_path / "ex"), "--port", "0"]
+    assert viewer_mod.run_view(_parse(argv)) == 0
+    v = seen["viewer"]
+    assert len(v.result.t) == 51 and v.result.active["v1"]["forbidden_halfspace"].shape == (51,)
+    assert "playing run" in capsys.readouterr().out
+    # a run of another scene, a folder that is no scene run
+    other = Scene.from_arms([("x", ROBOTS["arm_v1"], np.eye(4))])
+    save_scene_run(other, simulate_scene(other, max_time=0.01), tmp_path / "other", plots=False)
+    for d, what in ((tmp_path / "other", "the run's arms (x)"),
+                    (tmp_path, "summary.json missing")):
+        assert cli.main(argv[:3] + ["--log", str(d), "--port", str(free_port())]) == 2
+        err = capsys.readouterr().err
+        assert what in err and len(err.strip().splitlines()) == 1, err
+    (tmp_path / "ex" / "scene_run.npz").write_bytes(b"not a zip")
+    with pytest.raises(rcmarm.exceptions.SceneError, match="scene_run.npz"):
+        load_scene_run(tmp_path / "ex")
+
+
 @pytest.mark.parametrize("argv, what", [
     (["view", "--scene", "nope.toml"], "scene file not found: nope.toml"),
     (["view", "arm_v1", "--scene", str(EXAMPLE)], "has no MODEL"),
     (["view", "--scene", str(EXAMPLE), "--mode", "full"], "has no --mode"),
-    (["view", "--scene", str(EXAMPLE), "--log", "runs/a"], "has no --log"),
+    (["view", "--scene", str(EXAMPLE), "--log", "runs/a", "--run"], "give one"),
+    (["view", "--scene", str(EXAMPLE), "--log", "nope_dir"], "scene run folder not found"),
     (["view", "--scene", str(EXAMPLE), "--run", "--max-time", "-1"], "--max-time must be"),
     (["view", "--run"], "--run needs --scene"),
 ])

@@ -3,6 +3,7 @@
 from .run import SceneResult as SceneResult
 from .run import arm_distances as arm_distances
 from .run import fixture_distances as fixture_distances
+from .run import load_scene_run as load_scene_run
 from .run import save_scene_run as save_scene_run
 from .run import scene_margins as scene_margins
 from .run import simulate_scene as simulate_scene

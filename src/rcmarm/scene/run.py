@@ -21,7 +21,7 @@ from ..geometry.distance import closest_segment_segment
 from .scene import Scene
 
 __all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances",
-           "scene_margins", "save_scene_run"]
+           "scene_margins", "save_scene_run", "load_scene_run"]
 
 F = NDArray[np.float64]
 
@@ -186,9 +186,13 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
         "active_share": {k: float(np.mean(v)) for k, v in active.items()},
         "avoidance": scene.avoidance,
     }
+    # which safety task was active at each step, per arm (the viewer's playback colours them)
+    acts = [(arm, task, a) for arm, tasks in result.active.items() for task, a in tasks.items()]
+    summary["active_tasks"] = [[arm, task] for arm, task, _ in acts]
     buf = io.BytesIO()
     arrays: dict[str, Any] = {"t": result.t} | {f"q_{k}": v for k, v in result.q.items()} | {
-        f"margin_{i}": v for i, v in enumerate(margins.values())}
+        f"margin_{i}": v for i, v in enumerate(margins.values())} | {
+        f"active_{i}": a for i, (_, _, a) in enumerate(acts)}
     np.savez(buf, **arrays)
     atomic_write(out / "scene_run.npz", buf.getvalue())
     files = [str((out / "scene_run.npz").resolve())]
@@ -208,3 +212,63 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
     summary["files"] = files + [str((out / "summary.json").resolve())]
     atomic_write(out / "summary.json", json.dumps(summary, indent=2))
     return summary
+
+
+def load_scene_run(run_dir: str | os.PathLike) -> SceneResult:
+    """A scene run saved by :func:`save_scene_run` (``rcmarm simulate --scene --out DIR``) as
+    a :class:`SceneResult` (``active`` is empty for a run saved before it was recorded).
+    SceneError naming what is missing or malformed; the arrays' declared sizes are checked
+    before anything is decompressed (as :func:`rcmarm.sim.load_run` does)."""
+    import zipfile
+
+    from ..exceptions import RcmarmError
+    from ..sim.log import _npz_headers, _read_summary  # the run reader's size checks
+
+    d = Path(run_dir)
+    if not d.is_dir():
+        raise SceneError(f"scene run folder not found: {d}")
+    try:
+        summary = _read_summary(d)
+    except RcmarmError as e:
+        raise SceneError(str(e)) from None
+    status = summary.get("status")
+    if not isinstance(status, dict) or not status:
+        raise SceneError(f"{d / 'summary.json'}: not a scene run (no per-arm 'status')")
+    npz = d / "scene_run.npz"
+    try:
+        heads = _npz_headers(npz)
+    except FileNotFoundError:
+        raise SceneError(f"{d} is not a complete scene run: scene_run.npz missing") from None
+    except RcmarmError as e:
+        raise SceneError(str(e)) from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise SceneError(f"{npz}: unreadable: {e}") from None
+    names = [str(k) for k in status]
+    need = ["t"] + [f"q_{k}" for k in names]
+    missing = [k for k in need if k not in heads]
+    if missing:
+        raise SceneError(f"{npz}: arrays {', '.join(missing)} missing")
+    rows = heads["t"][0][0] if heads["t"][0] else -1
+    bad = [k for k, (shape, _) in heads.items() if not shape or shape[0] != rows]
+    if rows < 1 or bad:
+        raise SceneError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
+                         f"sample of t")
+    try:
+        with np.load(npz, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise SceneError(f"{npz}: unreadable: {e}") from None
+    active: dict[str, dict[str, NDArray[np.bool_]]] = {}
+    keys = summary.get("active_tasks", [])
+    if not isinstance(keys, list):
+        raise SceneError(f"{d / 'summary.json'}: 'active_tasks' must be a list")
+    for i, key in enumerate(keys):
+        if (not isinstance(key, list) or len(key) != 2 or f"active_{i}" not in arrays
+                or not all(isinstance(x, str) for x in key)):
+            raise SceneError(f"{d}: active task {i} ({key!r}) malformed or its array missing")
+        active.setdefault(key[0], {})[key[1]] = np.asarray(arrays[f"active_{i}"], dtype=bool)
+    steps = summary.get("steps")
+    return SceneResult(np.asarray(arrays["t"], dtype=float),
+                       {k: np.asarray(arrays[f"q_{k}"], dtype=float) for k in names},
+                       {k: str(v) for k, v in status.items()}, active,
+                       steps if isinstance(steps, int) else rows - 1)

@@ -34,7 +34,7 @@ from ..control.controller import SlowPathWarning
 from ..control.task_priority import TaskPriority
 from ..exceptions import RcmarmError
 from ..model.urdf import RcmarmWarning
-from ..scene import Scene, SceneResult, load_scene, scene_margins, simulate_scene
+from ..scene import Scene, SceneResult, load_scene, load_scene_run, scene_margins, simulate_scene
 from .arm3d import (
     add_link_meshes,
     add_stage,
@@ -542,8 +542,9 @@ def _check_result(scene: Scene, result: SceneResult) -> None:
 
 
 def run_scene_view(args: Any) -> int:
-    """``rcmarm view --scene FILE [--run [--max-time T]] [--capsules]``: serve the scene
-    (simulated first with ``--run``) until Ctrl-C. Returns 0.
+    """``rcmarm view --scene FILE [--run [--max-time T] | --log RUN_DIR] [--capsules]``: serve
+    the scene (simulated first with ``--run``; a saved ``rcmarm simulate --scene`` run played
+    with ``--log``) until Ctrl-C. Returns 0.
 
     Raises:
         RcmarmError: a model with --scene, --log or --mode with --scene, a bad scene file, a
@@ -553,11 +554,13 @@ def run_scene_view(args: Any) -> int:
 
     from ..exceptions import SceneError
 
-    for opt, bad in (("MODEL", args.model is not None), ("--log", args.log is not None),
-                     ("--mode", args.mode is not None)):
+    for opt, bad in (("MODEL", args.model is not None), ("--mode", args.mode is not None)):
         if bad:
             raise ViewerError(f"rcmarm view: --scene names its arms' models and has no "
                               f"{opt}; give only the scene file")
+    if args.run and args.log is not None:
+        raise ViewerError("rcmarm view: --run simulates the scene, --log replays a saved run; "
+                          "give one")
     if args.run and not (np.isfinite(args.max_time) and args.max_time > 0):
         raise ViewerError(f"rcmarm view: --max-time must be a positive number of seconds, got "
                           f"{args.max_time}")
@@ -569,6 +572,8 @@ def run_scene_view(args: Any) -> int:
                                 category=RcmarmWarning)
         scene = load_scene(p)
     result = None
+    if args.log is not None:
+        result = load_scene_run(args.log)
     if args.run:
         print(f"rcmarm view: simulating {p.name} ({args.max_time:g} s)...", file=sys.stderr,
               flush=True)
@@ -576,7 +581,8 @@ def run_scene_view(args: Any) -> int:
     viewer = SceneViewer(scene, host=args.host, port=args.port, result=result,
                          max_time=args.max_time, capsules=args.capsules)
     arms = ", ".join(a.name for a in scene.arms)
-    what = f"playing a {result.t[-1]:.3g} s run" if result is not None else "at q0"
+    what = (f"playing {'run ' + str(args.log) if args.log else 'a run'} of {result.t[-1]:.3g} s"
+            if result is not None else "at q0")
     print(f"rcmarm view: scene {p.name} ({arms}; {what}) at {viewer.url}  (Ctrl-C to stop)",
           flush=True)
     try:

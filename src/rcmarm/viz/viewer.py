@@ -1193,7 +1193,8 @@ def add_view_command(subparsers: argparse._SubParsersAction) -> None:
                    help="address to bind (default 127.0.0.1; others are reachable from the "
                         "network and warn)")
     p.add_argument("--log", metavar="RUN_DIR", default=None,
-                   help="replay a saved `rcmarm simulate` output folder")
+                   help="replay a saved `rcmarm simulate` output folder (with --scene: of "
+                        "`rcmarm simulate --scene`)")
     p.add_argument("--mode", choices=tuple(MODES), default=None,
                    help="control mode of the target gizmo (default spherical; with --log, "
                         "the run's)")
