@@ -276,6 +276,27 @@ def test_playback_sets_every_arm_to_the_logged_q_and_colours_the_active_fixture(
         assert v.time == pytest.approx(result.t[-1])
 
 
+def test_the_capsules_of_an_arm_whose_avoidance_acts_are_red():
+    from rcmarm.scene import SceneResult
+    from rcmarm.viz.scene_viewer import _CAPSULE_COLOR
+
+    scene, _ = _family_scene(0)
+    t = np.array([0.0, 0.001, 0.002])
+    q = {a.name: np.tile(a.q0, (3, 1)) for a in scene.arms}
+    on = np.array([False, True, False])
+    result = SceneResult(t, q, {a.name: "max_time" for a in scene.arms},
+                         {"si": {"arm_avoidance": on}, "v1": {"arm_avoidance": ~on}}, 2)
+    with SceneViewer(scene, port=free_port(), result=result, capsules=True) as v:
+        def colours(arm):
+            return {tuple(np.asarray(h.color).tolist()) for h in v.capsule_meshes[arm].values()}
+
+        for k in range(3):
+            v.set_time(float(t[k]))
+            assert colours("si") == {ACTIVE_COLOR if on[k] else _CAPSULE_COLOR}
+            assert colours("v1") == {_CAPSULE_COLOR if on[k] else ACTIVE_COLOR}
+            assert colours("ecm") == {_CAPSULE_COLOR}  # nothing logged for it
+
+
 def test_a_moved_fixture_acts_in_the_next_run(reach):
     """The sphere moved out of the way (by move_fixture) is no longer met when the scene is
     simulated again with the arms' rebuilt controllers (the Simulate button), and the new run

@@ -72,7 +72,8 @@ class SceneViewer:
         targets, max_time: what the "Simulate" button (:meth:`simulate`) runs the scene
             with (``simulate_scene(scene, targets, max_time)``; default: the arms' own targets;
             the time of ``result`` when one is given, else 5 s).
-        capsules: draw each arm's collision capsules (half-transparent green).
+        capsules: draw each arm's collision capsules (half-transparent green; red at the
+            samples where the arm's arm-arm avoidance acts).
         scene_rate: scene updates per second [Hz] (the playback's clock).
         verbose: let viser print its banner.
 
@@ -471,6 +472,11 @@ class SceneViewer:
 
     def _show_active(self, k: int) -> None:
         show_active(self.fixture_handles, self.active_fixtures(k))
+        # an arm whose arm-arm avoidance acts at this sample: its capsules red
+        caps = {a: list(hs.values()) for a, hs in self.capsule_meshes.items() if hs}
+        if caps and self.result is not None:
+            show_active(caps, {a: bool(self.result.active.get(a, {}).get(
+                "arm_avoidance", np.zeros(k + 1, dtype=bool))[k]) for a in caps})
 
     # ------------------------------------------------------------------ the scene thread
     def _push(self, force: bool = False) -> None:
