@@ -206,6 +206,13 @@ def test_moving_a_fixture_moves_the_task_of_every_arm_in_its_base_frame(seed):
         expect = np.linalg.inv(scene.arm("si").base) @ np.r_[new + [0.0, 0.0, 0.01], 1.0]
         np.testing.assert_allclose(t.center, expect[:3], atol=1e-12)
 
+        # NaN from a browser's gizmo: refused, said in the panel, the fixture kept
+        g.position = (np.nan, 0.0, 0.0)
+        for cb in g._impl_aux.update_cb:
+            cb(types.SimpleNamespace(target=g, phase="update", client=None, client_id=None))
+        assert "3 finite numbers" in v.status_text()
+        np.testing.assert_allclose(t.center, expect[:3], atol=1e-12)
+        np.testing.assert_allclose(g.position, new + [0.0, 0.0, 0.01], atol=1e-12)  # put back
         with pytest.raises(ViewerError, match="3 finite numbers"):
             v.move_fixture("forbidden_sphere", [np.nan, 0.0, 0.0])
         with pytest.raises(ViewerError, match="no fixture 'nope'.*forbidden_sphere"):
@@ -563,3 +570,25 @@ def test_browser_drag_in_the_scene_viewer_moves_every_arms_task():
                                            atol=1e-9)
         finally:
             browser.close()
+
+
+# --------------------------------------------------------------------------- the doc
+def test_the_docs_python_example_runs(monkeypatch, capsys):
+    """docs/viewer.md's scene example runs as written (a shorter run, no serve_forever)."""
+    import re
+
+    doc = (Path(__file__).parents[2] / "docs" / "viewer.md").read_text(encoding="utf-8")
+    section = doc[doc.index("## Scenes"):]
+    code = re.findall(r"```python\n(.*?)```", section, re.S)[0]
+    assert "max_time=1.5" in code and "v.serve_forever()" in code
+    code = code.replace("max_time=1.5", "max_time=0.2").replace("v.serve_forever()", "pass")
+    code = code.replace("port=0", f"port={free_port()}")
+    monkeypatch.chdir(Path(__file__).parents[2])
+    ns: dict = {}
+    exec(compile(code, "docs/viewer.md", "exec"), ns)  # noqa: S102 - the doc's own code
+    assert "['forbidden_halfspace']" in capsys.readouterr().out
+    v, scene = ns["v"], ns["scene"]
+    assert v.closed and v.result is ns["run"]
+    (t,) = [t for t in scene.arm("psm").controller.tasks if t.name == "forbidden_halfspace"]
+    np.testing.assert_allclose(t.point, np.array([0.7, 0.05, -1.04]) - scene.arm("psm").base[:3, 3],
+                               atol=1e-12)  # the PSM's base is not rotated: a shift

@@ -239,17 +239,22 @@ class SceneViewer:
         if self._sim_thread is not None and self._sim_thread.is_alive():
             return  # one at a time
 
+        def say(message: str | None) -> None:
+            with self._lock:
+                if message is not None:
+                    self.message = message
+                self._version += 1  # the status panel is refreshed with the next push
+
         def run() -> None:
             self.simulate_button.disabled = True
-            self.message = f"simulating {self.max_time:g} s..."
-            self._version += 1
+            say(f"simulating {self.max_time:g} s...")
             try:
                 self.simulate()
             except RcmarmError as e:  # a target refused, say: shown, still serving
-                self.message = f"simulation failed: {e}"
+                say(f"simulation failed: {e}")
             finally:
                 self.simulate_button.disabled = False
-                self._version += 1
+                say(None)
 
         self._sim_thread = threading.Thread(target=run, name="rcmarm-scene-simulate",
                                             daemon=True)
@@ -432,7 +437,10 @@ class SceneViewer:
                     try:
                         self.move_fixture(name, np.asarray(event.target.position, dtype=float))
                     except RcmarmError as e:  # a bad place (NaN from the browser): kept out
-                        self.message = str(e)
+                        with self._lock:
+                            self.message = str(e)
+                            self._version += 1
+                        event.target.position = tuple(self.fixture_position(name))
                 g.on_update(cb)
             elif not np.allclose(g.position, p):
                 g.position = tuple(p)
