@@ -124,6 +124,14 @@ def test_every_arm_node_at_its_base_and_its_links_at_base_fk(family):
             rcm = arm.base @ X[arm.robot.arm.rcm_frame]
             np.testing.assert_allclose(node[:3, :3] @ v.rcm_spheres[arm.name].position
                                        + node[:3, 3], rcm[:3, 3], atol=1e-6)
+        # the checkboxes hide the meshes and the capsules of every arm
+        v.meshes_checkbox.value = False
+        v.capsules_checkbox.value = False
+        for arm in scene.arms:
+            assert not any(h.visible for h in v.link_meshes[arm.name].values())
+            assert not any(h.visible for h in v.capsule_meshes[arm.name].values())
+        v.meshes_checkbox.value = True
+        assert all(h.visible for hs in v.link_meshes.values() for h in hs.values())
 
 
 def test_fixtures_are_drawn_once_at_their_world_places(family):
