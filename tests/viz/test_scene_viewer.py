@@ -286,9 +286,14 @@ def test_playback_sets_every_arm_to_the_logged_q_and_colours_the_active_fixture(
         assert v.time == pytest.approx(result.t[-1])
         for arm in scene.arms:
             np.testing.assert_array_equal(v.q[arm.name], result.q[arm.name][-1])
-        # NaN from the browser's time box keeps the sample
+        # NaN from the browser's time box keeps the sample; a NaN speed plays at 1x
         v.playback.time_slider.value = float("nan")
         assert v.time == pytest.approx(result.t[-1])
+        v.set_time(float(result.t[-1]) - 0.2)
+        v.playback.speed_number.value = float("nan")
+        v.play()
+        assert wait_for(lambda: not v.playing, timeout=10.0)
+        assert v.time == pytest.approx(result.t[-1]) and np.isfinite(v.playback.clock)
 
 
 def test_the_capsules_of_an_arm_whose_avoidance_acts_are_red():
