@@ -11,7 +11,9 @@
    influence distance; or none, the other arm 30 cm farther), in numpy and compiled. Each
    activated row costs one more solve of the levels (TaskPriority._solve_active): the table
    gives the rows activated.
-2. Random reaches whose straight tip path crosses a forbidden sphere or half-space (as
+2. A two-arm scene: two PSM Classic arms with capsules fitted to their meshes (100 pairs per
+   arm) crossing over a forbidden sphere, every control step of the run timed.
+3. Random reaches whose straight tip path crosses a forbidden sphere or half-space (as
    ``tests/control/test_safety_reaches.py``): the tip capsule's smallest distance over every
    logged step (recomputed from q), the worst RCM drift, and how many converged, with and
    without the fixture (same targets).
@@ -103,6 +105,83 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
     return [(k, 1e6 * statistics.median(v), active[k]) for k, v in times.items()]
 
 
+def _psm_with_fitted_capsules(folder: str):
+    """The bundled PSM Classic with ``[collision] auto = true``: its shaft and tip and one
+    capsule fitted to each of its 8 link meshes (10 capsules)."""
+    import importlib.resources
+    import pathlib
+
+    src = pathlib.Path(str(importlib.resources.files("rcmarm") / "models" / "dvrk_psm_classic"))
+    text = (src / "dvrk_psm_classic.toml").read_text()
+    text = text.replace('urdf = "psm.urdf"', f'urdf = "{src / "psm.urdf"}"')
+    text = text.replace('package_dirs = ["."]', f'package_dirs = ["{src}"]')
+    p = pathlib.Path(folder) / "psm_fitted.toml"
+    p.write_text(text + "\n[collision]\nauto = true\n")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        robot = rcmarm.load_robot(p)
+        arm_capsules(robot)  # fitted once (the meshes read)
+    return robot
+
+
+def scene_costs(max_time: float) -> list[tuple[str, str, float, float, float, float]]:
+    """Two PSM Classic arms with fitted capsules (10 each: 100 pairs per arm), tips 5 cm apart,
+    driven to each other's place, a forbidden sphere above the middle; every control step of
+    the run timed (each arm's ``TaskPriority.step``, compiled and numpy) with the rows its safety
+    tasks activated."""
+    import tempfile
+
+    from rcmarm.scene import Scene, simulate_scene
+
+    out = []
+    with tempfile.TemporaryDirectory() as tmp:
+        robot = _psm_with_fitted_capsules(tmp)
+        tip = robot.pose(robot.home, robot.arm.tip_frame)[:3, 3]
+        # the second arm turned 150° about a vertical axis 2.5 cm beside the first one's tip:
+        # the tips 5 cm apart, the arms' bodies on opposite sides (as on a patient cart)
+        c = tip + [0.0, 0.025, 0.0]
+        th = np.radians(150.0)
+        TB = np.eye(4)
+        TB[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
+                      [0.0, 0.0, 1.0]]
+        TB[:3, 3] = c - TB[:3, :3] @ c
+        tip_b = TB[:3, :3] @ tip + TB[:3, 3]
+        for backend in ("fast", "reference"):
+            fx = [{"type": "forbidden_sphere", "center": (0.5 * (tip + tip_b) + [0.0, 0.0, 0.012]
+                                                          ).tolist(), "radius": 0.006}]
+            scene = Scene.from_arms([("a", robot, np.eye(4)), ("b", robot, TB)], fixtures=fx,
+                                    backend=backend)
+            pairs = len(scene.arms[0].capsules) * len(scene.arms[1].capsules)
+            targets = {}  # each tip to where the other one starts (orientations kept)
+            for arm, move in zip(scene.arms, (tip_b - tip, tip - tip_b), strict=True):
+                T = arm.base @ robot.pose(robot.home, robot.arm.eef_frame)
+                T[:3, 3] += move
+                targets[arm.name] = T
+            times: list[float] = []
+            rows: list[int] = []
+            for arm in scene.arms:
+                ctrl = arm.controller
+                step = ctrl.step
+
+                def timed(robot_, q, X, *a, _step=step, _t=times, _r=rows, **k):
+                    t0 = time.perf_counter()
+                    st = _step(robot_, q, X, *a, **k)
+                    _t.append(time.perf_counter() - t0)
+                    _r.append(sum(r.rank for r in st.tasks[1:3]))  # avoidance, sphere
+                    return st
+
+                ctrl.step = timed  # type: ignore[method-assign]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                simulate_scene(scene, targets, max_time=max_time if backend == "fast" else 0.3)
+            t = np.array(times) * 1e6
+            out.append((backend, f"{pairs} pairs, {len(t)} steps, rows active in "
+                        f"{np.mean(np.array(rows) > 0):.0%} (at most {max(rows)})",
+                        float(np.median(t)), float(np.percentile(t, 99)), float(t.max()),
+                        float(np.median(t[np.array(rows) > 0])) if any(rows) else 0.0))
+    return out
+
+
 def _reach(robot, rng):
     arm = robot.arm
     sp = list(arm.spherical)
@@ -179,6 +258,8 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-costs", action="store_true")
+    ap.add_argument("--scene-time", type=float, default=2.0,
+                    help="simulated seconds of the two-PSM scene (0: skip)")
     ap.add_argument("--rcm-gain", type=float, default=10.0,
                     help="gain of the RCM task [1/s] (default 10, the default stack's)")
     a = ap.parse_args()
@@ -192,6 +273,13 @@ def main() -> None:
         print("|---|---|---|---|")
         for name, us, act in rows:
             print(f"| {name} | {act} | {us:.1f} | {us / anchor:.1f} |")
+        print()
+    if a.scene_time > 0:
+        print("| two PSM Classic, fitted capsules (scene step of one arm) | backend | µs median | "
+              "p99 | max | median with rows active |")
+        print("|---|---|---|---|---|---|")
+        for backend, what, med, p99, mx, act in scene_costs(a.scene_time):
+            print(f"| {what} | {backend} | {med:.1f} | {p99:.1f} | {mx:.1f} | {act:.1f} |")
         print()
     if a.reaches:
         print("| region | reaches | tip entered | smallest d − 0 [mm] (d_safe 2 mm) | worst RCM "
