@@ -183,6 +183,15 @@ def test_on_the_psm_with_its_idle_jaw(psm, kind):
     assert seen["active"] > 10, seen
 
 
+@pytest.mark.parametrize("model", ["dvrk_ecm_classic", "dvrk_psm_si"])
+@pytest.mark.parametrize("kind", ["convex", "plane_tol", "ellipsoid", "two"])
+def test_on_the_endoscope_and_the_si_psm(model, kind):
+    """The family: the 4-joint ECM (the pose task cannot be met, only its position and roll)
+    and the Si PSM."""
+    seen = _run(rcmarm.load_robot(model), kind, 40)
+    assert seen["active"] > 4, seen
+
+
 @pytest.mark.parametrize("kind", ["sphere", "avoid", "cone"])
 def test_fast_speeds_and_the_insertion_depth_bound(arm_v1, kind):
     params = ResolvedRatesParams(v_max=0.5, w_max=5.0, n_t=2.0, n_r=2.0,
