@@ -3863,6 +3863,16 @@ static void run_joint_limits(const StackObject *s, TsTask *k, const StepCtx *c)
     }
 }
 
+typedef struct {
+    const char *name;
+    int kind;
+    int (*setup)(StackObject *, TsTask *);
+    void (*run)(const StackObject *, TsTask *, const StepCtx *);
+} TaskType;
+/* The compiled task types, defined below; the name is the Python task's type_name
+ * (Task.compile returns it). */
+static const TaskType TASK_TABLE[N_TASK_TYPES];
+
 /* ---- the safety tasks (tasks/fixture.py and one file each; docs/safety.md) ----------------
  * A safety task measures m rows d_i [m], each with a witness point w_i (base frame) fixed to a
  * frame (a Jacobian request of its origin o) and a direction g_i (3): the row of J is
@@ -3878,10 +3888,10 @@ enum { FX_HALFSPACE = 0, FX_SPHERE, FX_CAPSULE, FX_AVOID, FX_LINE, FX_PLANE, FX_
        FX_ELLIPSOID, FX_CONVEX };
 /* primitive floats; the convex hull's: (m, T, m facets (normal, offset), T triangles (9)) */
 static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2};
-static const char *FX_NAMES[] = {"forbidden_halfspace", "forbidden_sphere", "forbidden_capsule",
-                                 "arm_avoidance", "guidance_line", "guidance_plane",
-                                 "guidance_cone", "workspace_box", "workspace_ellipsoid",
-                                 "forbidden_convex"};
+/* the safety tasks' rows of TASK_TABLE are TT_FX_HALFSPACE + FX_* */
+_Static_assert(TT_FX_CONVEX - TT_FX_HALFSPACE == FX_CONVEX && TT_FX_ELLIPSOID - TT_FX_HALFSPACE ==
+               FX_ELLIPSOID && TT_FX_AVOID - TT_FX_HALFSPACE == FX_AVOID,
+               "the FX_* primitives follow the TT_FX_* task types");
 #define FX_EPS 1e-18 /* geometry/distance.py EPS: a segment shorter than this is a point [m^2] */
 #define FX_HEAD 4
 #define FX_TIE 1e-12 /* distance.py TIE: facet values this close are a tie [m] */
@@ -4158,9 +4168,10 @@ static int fx_kind(int prim, const double *P)
     return TK_LEVEL;
 }
 
-static int setup_fixture(StackObject *s, TsTask *k, int prim)
+static int setup_fixture(StackObject *s, TsTask *k)
 {
-    const char *what = FX_NAMES[prim];
+    const int prim = k->type - TT_FX_HALFSPACE;
+    const char *what = TASK_TABLE[k->type].name;
     int np = FX_NPRIM[prim];
     if (prim == FX_CONVEX && k->nf >= FX_HEAD + 2) { /* its hull's size comes first */
         const double m = k->f[FX_HEAD], T = k->f[FX_HEAD + 1];
@@ -4223,16 +4234,6 @@ static int setup_fixture(StackObject *s, TsTask *k, int prim)
     return fx_reserve(x, x->mpt > 0 ? x->mpt : 1, s->n);
 }
 
-static int setup_fx_halfspace(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_HALFSPACE); }
-static int setup_fx_sphere(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_SPHERE); }
-static int setup_fx_capsule(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_CAPSULE); }
-static int setup_fx_avoid(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_AVOID); }
-static int setup_fx_line(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_LINE); }
-static int setup_fx_plane(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_PLANE); }
-static int setup_fx_cone(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_CONE); }
-static int setup_fx_box(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_BOX); }
-static int setup_fx_ellipsoid(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_ELLIPSOID); }
-static int setup_fx_convex(StackObject *s, TsTask *k) { return setup_fixture(s, k, FX_CONVEX); }
 
 /* The rows of a capsule body: d (before d_safe), J. */
 static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
@@ -4448,14 +4449,7 @@ static int fx_activate(Fx *x, int n, const double *qd, double tol)
     return 1;
 }
 
-typedef struct {
-    const char *name;
-    int kind;
-    int (*setup)(StackObject *, TsTask *);
-    void (*run)(const StackObject *, TsTask *, const StepCtx *);
-} TaskType;
 
-/* The compiled task types; the name is the Python task's type_name (Task.compile returns it). */
 static const TaskType TASK_TABLE[N_TASK_TYPES] = {
     [TT_RCM] = {"rcm", TK_EQUALITY, setup_rcm, run_rcm},
     [TT_POSE] = {"pose", TK_EQUALITY, setup_pose, run_pose},
@@ -4467,16 +4461,16 @@ static const TaskType TASK_TABLE[N_TASK_TYPES] = {
     [TT_MANIPULABILITY] = {"manipulability", TK_EQUALITY, setup_manipulability,
                            run_manipulability},
     [TT_JOINT_LIMITS] = {"joint_limits", TK_BOUNDS, setup_joint_limits, run_joint_limits},
-    [TT_FX_HALFSPACE] = {"forbidden_halfspace", TK_LEVEL, setup_fx_halfspace, run_fixture},
-    [TT_FX_SPHERE] = {"forbidden_sphere", TK_LEVEL, setup_fx_sphere, run_fixture},
-    [TT_FX_CAPSULE] = {"forbidden_capsule", TK_LEVEL, setup_fx_capsule, run_fixture},
-    [TT_FX_AVOID] = {"arm_avoidance", TK_LEVEL, setup_fx_avoid, run_fixture},
-    [TT_FX_LINE] = {"guidance_line", TK_LEVEL, setup_fx_line, run_fixture},
-    [TT_FX_PLANE] = {"guidance_plane", TK_LEVEL, setup_fx_plane, run_fixture},
-    [TT_FX_CONE] = {"guidance_cone", TK_LEVEL, setup_fx_cone, run_fixture},
-    [TT_FX_BOX] = {"workspace_box", TK_LEVEL, setup_fx_box, run_fixture},
-    [TT_FX_ELLIPSOID] = {"workspace_ellipsoid", TK_LEVEL, setup_fx_ellipsoid, run_fixture},
-    [TT_FX_CONVEX] = {"forbidden_convex", TK_LEVEL, setup_fx_convex, run_fixture},
+    [TT_FX_HALFSPACE] = {"forbidden_halfspace", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_SPHERE] = {"forbidden_sphere", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_CAPSULE] = {"forbidden_capsule", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_AVOID] = {"arm_avoidance", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_LINE] = {"guidance_line", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_PLANE] = {"guidance_plane", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_CONE] = {"guidance_cone", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_BOX] = {"workspace_box", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_ELLIPSOID] = {"workspace_ellipsoid", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_CONVEX] = {"forbidden_convex", TK_LEVEL, setup_fixture, run_fixture},
 };
 
 /* ---------------------------------------------------------------- the StackStep type */
