@@ -38,7 +38,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from ..arm_io import read_toml_table
 from ..control.stack import below_rcm, build_stack, make_task
@@ -46,6 +45,8 @@ from ..control.task_priority import TaskPriority
 from ..control.tasks import ArmAvoidance, Task
 from ..exceptions import RcmarmError, SceneError
 from ..geometry.capsules import Capsule, arm_capsules
+from ..kinematics.se3 import inverse, transform_from_xyz_rpy
+from ..kinematics.so3 import is_rotation
 from ..robot import Robot, load_robot
 
 __all__ = ["Scene", "SceneArm", "SceneFixture", "ArmView", "load_scene", "pose_from_spec"]
@@ -76,28 +77,16 @@ def pose_from_spec(spec: object, what: str) -> F:
         if xyz.shape != (3,) or rpy.shape != (3,) or not (np.all(np.isfinite(xyz))
                                                           and np.all(np.isfinite(rpy))):
             raise SceneError(f"{what}: xyz and rpy must be 3 finite numbers each")
-        X = np.eye(4)
-        X[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
-        X[:3, 3] = xyz
-        return X
+        return transform_from_xyz_rpy(xyz, rpy)
     try:
         X = np.array(spec, dtype=float)
     except (TypeError, ValueError):
         raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list") from None
     if X.shape != (4, 4) or not np.all(np.isfinite(X)):
         raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list")
-    R = X[:3, :3]
-    if (np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0
-            or np.any(X[3] != [0, 0, 0, 1])):
+    if not is_rotation(X[:3, :3]) or np.any(X[3] != [0, 0, 0, 1]):
         raise SceneError(f"{what}: not a rigid transform")
     return X
-
-
-def _inverse(X: F) -> F:
-    out = np.eye(4)
-    out[:3, :3] = X[:3, :3].T
-    out[:3, 3] = -X[:3, :3].T @ X[:3, 3]
-    return out
 
 
 class ArmView:
@@ -141,7 +130,7 @@ class SceneArm:
 
     def to_base(self, X_world: F) -> F:
         """A world pose in this arm's base frame."""
-        return _inverse(self.base) @ X_world
+        return inverse(self.base) @ X_world
 
 
 @dataclass(frozen=True)
@@ -180,7 +169,7 @@ def _fixture_in_base(spec: Mapping[str, Any], base: F, what: str) -> Task:
     """A fixture task from its world-frame table, moved to an arm's base frame."""
     if "type" not in spec:
         raise SceneError(f"{what}: a fixture needs a 'type'")
-    Tinv = _inverse(base)
+    Tinv = inverse(base)
     R, p = Tinv[:3, :3], Tinv[:3, 3]
     params: dict[str, Any] = {}
     try:
@@ -234,7 +223,7 @@ class Scene:
             if not others:
                 a.view.set(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
                 continue
-            Tinv = _inverse(a.base)
+            Tinv = inverse(a.base)
             R, p = Tinv[:3, :3], Tinv[:3, 3]
             A = np.vstack([o[0] for o in others]) @ R.T + p
             B = np.vstack([o[1] for o in others]) @ R.T + p

@@ -147,12 +147,11 @@ class CapsuleBodyTask(DistanceTask):
                                f"{', '.join(caps) or 'none'}; add them in its TOML [collision])")
         return tuple(caps[b] for b in self.body)
 
-    def compiled_form(self, robot: Robot, params: Sequence[float], share: float = 1.0
+    def compiled_form(self, robot: Robot, params: Sequence[float]
                       ) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
         """The compiled core's form (:mod:`rcmarm.control.compiled`) of a capsule-body task
-        with the obstacle's ``params``: floats ``(k, d_safe, influence, share, *params, then
-        a, b, radius of each body capsule)``, ints ``(number of capsules, their frames)``."""
-        return compiled_capsules(self, self.prepare(robot, robot.home), params, share)
+        with the obstacle's ``params``: :func:`compiled_capsules` of its body."""
+        return compiled_capsules(self, self.prepare(robot, robot.home), params)
 
     @abstractmethod
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
