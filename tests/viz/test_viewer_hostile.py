@@ -15,25 +15,11 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import free_port
 
 pytest.importorskip("viser", reason="the viewer needs viser (pip install viser)")
 
 from rcmarm.viz.viewer import Viewer, browser_float  # noqa: E402
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return bool(pred())
 
 
 @pytest.fixture(scope="module")

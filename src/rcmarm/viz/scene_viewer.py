@@ -47,7 +47,7 @@ from .arm3d import (
 from .fixtures3d import draw_fixtures, fixture_anchor, show_active, translate_fixture
 from .meshes import capsule_triangles
 from .playback import Playback
-from .viewer import ViewerError, _check_host, start_server
+from .viewer import ViewerError, _check_host, serve_until_closed, start_server, stop_server
 
 if TYPE_CHECKING:  # pragma: no cover
     import viser
@@ -281,11 +281,7 @@ class SceneViewer:
 
     def serve_forever(self) -> None:
         """Block until :meth:`close` is called (from another thread) or Ctrl-C."""
-        try:
-            while not self._stop.wait(0.5):
-                pass
-        finally:
-            self.close()
+        serve_until_closed(self._stop, self.close)
 
     def close(self) -> None:
         """Stop the scene thread and the server (idempotent)."""
@@ -297,11 +293,7 @@ class SceneViewer:
             self._sim_thread.join(timeout=60.0)  # a simulation is not interrupted
         if self._thread is not threading.current_thread():
             self._thread.join(timeout=5.0)
-        import contextlib
-        import io
-
-        with contextlib.redirect_stdout(io.StringIO()):
-            self._server.stop()
+        stop_server(self._server)
 
     @property
     def closed(self) -> bool:

@@ -222,6 +222,22 @@ def start_server(host: str, port: int, label: str, verbose: bool = False) -> vis
     return server
 
 
+def stop_server(server: viser.ViserServer, verbose: bool = False) -> None:
+    """Stop a server of :func:`start_server`, its banner kept off stdout unless ``verbose``."""
+    with contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO()):
+        server.stop()
+
+
+def serve_until_closed(stop: threading.Event, close: Callable[[], None]) -> None:
+    """Block until ``stop`` is set (a viewer's ``close`` from another thread) or Ctrl-C, then
+    ``close()``: a viewer's ``serve_forever``."""
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        close()
+
+
 # ------------------------------------------------------------------------------ the viewer
 class Viewer:
     """An interactive web viewer of an RCM arm: meshes, frames, joint sliders, a target gizmo.
@@ -510,11 +526,7 @@ class Viewer:
 
     def serve_forever(self) -> None:
         """Block until :meth:`close` is called (from another thread) or Ctrl-C."""
-        try:
-            while not self._stop.wait(0.5):
-                pass
-        finally:
-            self.close()
+        serve_until_closed(self._stop, self.close)
 
     def close(self) -> None:
         """Stop the threads and the server (idempotent)."""
@@ -526,8 +538,7 @@ class Viewer:
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=5.0)
-        with self._quiet():
-            self._server.stop()
+        stop_server(self._server, self._verbose)
 
     def __enter__(self) -> Viewer:
         return self
