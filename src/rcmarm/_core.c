@@ -142,10 +142,17 @@ RCM_INLINE void sincos_lanes(const double *RCM_RESTRICT x, double *RCM_RESTRICT 
 enum { J_FIXED = 0, J_REV_X, J_REV_Y, J_REV_Z, J_REV, J_PRISM };
 
 #define RCM_LANES 8      /* configurations per batch block: 2 AVX2 registers a quantity */
-/* A joint within LIMIT_TOL of a position limit is at it; it blocks when its rate pushes outward
- * by more than RATE_TOL. Exported (_core.LIMIT_TOL, RATE_TOL): the numpy steps read them. */
+/* The tolerances of every decision at a bound, shared by both backends (exported as
+ * _core.LIMIT_TOL and RATE_TOL; the numpy steps read them, priority/base.py's BOUND_TOL is
+ * RATE_TOL). A joint within LIMIT_TOL [rad, m] of a position limit is at it. A rate within
+ * RATE_TOL [rad/s, m/s] of a bound (or of 0) is at it: it blocks a joint, violates a bound or
+ * activates a row only beyond it. RATE_TOL sits far above the rounding noise of the rates
+ * (observed up to 4.4e-11 between backends and CPUs with plain pseudo-inverses near a
+ * singularity: a rate that is exactly 0 or at a bound in exact arithmetic) and far below any
+ * motion that matters (1e-12 rad in a 1 ms period), so no decision hinges on the last bits of a
+ * float, whichever CPU, libm or SIMD build computed it. */
 #define LIMIT_TOL 1e-12
-#define RATE_TOL 1e-12
+#define RATE_TOL 1e-9
 /* The thresholds that the numpy reference shares (exported in _core.CONSTANTS, read there):
  * log(R) by its series below SO3_SMALL, by its axis within SO3_NEAR_PI of pi; a denominator
  * that is no more than TINY is zero; cartesian5's axes are parallel when |z x z_ref| < PARALLEL. */
@@ -2551,10 +2558,12 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
     }
     double s_pos = INFINITY;
     for (int c = 0; c < k; ++c) {
+        /* a joint at a limit (within LIMIT_TOL, a hair outside included) scales nothing: the
+         * blocking rule above governs it, the clip below holds it (resolved_rates.py) */
         const double dq = qd[c] * scale * self->dt;
         const double nxt = qj[c] + dq;
-        const double ov = nxt > hi[c] ? (hi[c] - qj[c]) / dq : 1.0;
-        const double un = nxt < lo[c] ? (lo[c] - qj[c]) / dq : 1.0;
+        const double ov = nxt > hi[c] && qj[c] < hi[c] - LIMIT_TOL ? (hi[c] - qj[c]) / dq : 1.0;
+        const double un = nxt < lo[c] && qj[c] > lo[c] + LIMIT_TOL ? (lo[c] - qj[c]) / dq : 1.0;
         if (ov < s_pos)
             s_pos = ov;
         if (un < s_pos)
@@ -3358,7 +3367,7 @@ static double sym_min_eig(double *A, int d, int ld)
 enum { TK_EQUALITY = 0, TK_BOUNDS = 1, TK_LEVEL = 2 }; /* TK_LEVEL: a prioritized inequality */
 /* A prioritized inequality's row is violated (and activated) beyond this (task_priority.py
  * ACTIVE_TOL) [m/s, rad/s]. */
-#define ACTIVE_TOL 1e-12
+#define ACTIVE_TOL RATE_TOL
 /* The compiled task types: the rows of TASK_TABLE (their codes, exported as _core.TASK_TYPES). */
 enum { TT_RCM = 0, TT_POSE, TT_POSITION, TT_ORIENTATION, TT_POSTURE, TT_LIMIT_AVOIDANCE,
        TT_MANIPULABILITY, TT_JOINT_LIMITS, TT_FX_HALFSPACE, TT_FX_SPHERE, TT_FX_CAPSULE,
@@ -5241,8 +5250,8 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             if (fabs(qd[i]) > amax)
                 amax = fabs(qd[i]);
             /* joints that end the step at a position limit (they hold the motion there) */
-            w.free_[i] = ((q_next[i] >= upper[i] - LIMIT_TOL) && (qd[i] >= 0.0)) ||
-                         ((q_next[i] <= lower[i] + LIMIT_TOL) && (qd[i] <= 0.0));
+            w.free_[i] = ((q_next[i] >= upper[i] - LIMIT_TOL) && (qd[i] >= -RATE_TOL)) ||
+                         ((q_next[i] <= lower[i] + LIMIT_TOL) && (qd[i] <= RATE_TOL));
             nb += w.free_[i];
         }
         blocked = PyTuple_New(nb);
@@ -5535,13 +5544,34 @@ static PyObject *set_errors(PyObject *mod, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* The environment variable RCMARM_SIMD caps the batch kernels at import: "baseline" forces the
+ * portable build (as on a CPU without AVX2+FMA: tests/test_simd_builds.py runs the suite's
+ * compiled paths so), "avx2" or unset allows the AVX2+FMA clone where the CPU has it. */
+static int simd_allowed = 1;
+
+static int read_simd_env(void)
+{
+    const char *e = getenv("RCMARM_SIMD");
+    if (!e || !*e || !strcmp(e, "avx2"))
+        simd_allowed = 1;
+    else if (!strcmp(e, "baseline"))
+        simd_allowed = 0;
+    else {
+        PyErr_Format(PyExc_ImportError,
+                     "RCMARM_SIMD must be 'baseline' or 'avx2' (or unset), got '%s'", e);
+        return -1;
+    }
+    return 0;
+}
+
 /* _set_simd(use_avx2) -> bool: choose the batch kernels (tests compare both); returns the
- * resulting choice (AVX2 only where the CPU has it). */
+ * resulting choice (AVX2 only where the CPU has it and RCMARM_SIMD allows it). */
 static PyObject *set_simd(PyObject *mod, PyObject *arg)
 {
     int want = PyObject_IsTrue(arg);
     if (want < 0)
         return NULL;
+    want = want && simd_allowed;
     fk_rows = fk_rows_base;
     jac_rows = jac_rows_base;
     fold_rows = fold_rows_base;
@@ -5733,7 +5763,7 @@ PyMODINIT_FUNC PyInit__core(void)
         Py_DECREF(m);
         return NULL;
     }
-    PyObject *r = set_simd(m, Py_True);
+    PyObject *r = read_simd_env() < 0 ? NULL : set_simd(m, Py_True);
     if (!r) {
         Py_DECREF(m);
         return NULL;

@@ -193,10 +193,10 @@ def set_errors(
 
 def _set_simd(use_avx2: object, /) -> bool:
     """Choose the batch kernels; returns the resulting choice (AVX2 only where the CPU has
-    it)."""
+    it and the environment variable RCMARM_SIMD is not ``baseline``)."""
 
 def simd() -> Literal["avx2+fma", "baseline"]:
-    """The batch kernels in use."""
+    """The batch kernels in use (capped by the environment variable RCMARM_SIMD=baseline)."""
 
 def _sincos(x: ArrayLike, /) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(sin x, cos x) with the FK's kernel, x 1-D (tests)."""

@@ -4,7 +4,7 @@ Many random (q, target) pairs in all four modes on the bundled arm and the PSM, 
 their limits (blocked and re-solved), velocity- and position-scaled steps, damping near
 singularities, converged steps, the minimum-insertion-depth bound, and stalls: the same status and
 blocked joints, q_next, q̇ and the twist to 1e-12, σ_min to 1e-9. A joint at a limit blocks only
-for an outward rate above 1e-12 (``_RATE_TOL``), so no choice depends on rounding noise and the
+for an outward rate above 1e-9 (``_RATE_TOL``), so no choice depends on rounding noise and the
 statuses are always equal. Also the DLS kernel on its own, the backend selection, errors (the same
 messages) and a whole simulated reach.
 """

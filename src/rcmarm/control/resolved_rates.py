@@ -227,9 +227,11 @@ class ResolvedRates(Controller):
         scale = min(scale, float(rv.min()) if rv.size else 1.0)
         dq = qd * scale * prm.dt
         nxt = qj + dq
+        # A joint at a limit (within _LIMIT_TOL, a hair outside included) scales nothing: the
+        # blocking rule above governs it, the clip below holds it.
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # unused entries
-            over = np.where(nxt > hi, (hi - qj) / dq, 1.0)
-            under = np.where(nxt < lo, (lo - qj) / dq, 1.0)
+            over = np.where((nxt > hi) & (qj < hi - _LIMIT_TOL), (hi - qj) / dq, 1.0)
+            under = np.where((nxt < lo) & (qj > lo + _LIMIT_TOL), (lo - qj) / dq, 1.0)
         s_pos = float(min(over.min(), under.min())) if len(joints) else 1.0
         scale *= max(0.0, min(1.0, s_pos))
         qd_full = np.zeros(n)

@@ -46,8 +46,9 @@ __all__ = ["TaskPriority", "TaskReport"]
 
 #: A task scale within this of 1 is 1 (not slowed) [-].
 SCALE_TOL = 1e-9
-#: A prioritized inequality's row is violated (and activated) beyond this [m/s, rad/s].
-ACTIVE_TOL = 1e-12
+#: A prioritized inequality's row is violated (and activated) beyond this [m/s, rad/s]: the
+#: compiled core's RATE_TOL, far above rounding noise (see _core.c).
+ACTIVE_TOL = _core.RATE_TOL
 #: An external change of q (the arm moved by something other than this controller): a joint
 #: moved more than JUMP_PERIODS control periods' worth of its velocity limit (of twice its last
 #: rate, at least 1, where it has none), plus JUMP_SLACK, since the last step.
@@ -419,8 +420,10 @@ class TaskPriority(Controller):
         q_next = np.clip(q + qd * prm.dt, np.minimum(lower, q), np.maximum(upper, q))
 
         # joints that end the step at a position limit (they hold the motion there)
-        tol = _core.LIMIT_TOL
-        at_limit = (((q_next >= upper - tol) & (qd >= 0)) | ((q_next <= lower + tol) & (qd <= 0)))
+        # (not leaving it faster than RATE_TOL: an exact 0 may come out as rounding noise)
+        tol, rtol = _core.LIMIT_TOL, _core.RATE_TOL
+        at_limit = (((q_next >= upper - tol) & (qd >= -rtol))
+                    | ((q_next <= lower + tol) & (qd <= rtol)))
         blocked = tuple(robot.actuated_joint_names[j] for j in np.flatnonzero(at_limit))
         moving_wanted = any(np.any(tm.t) for tm in terms)
         reports = self._reports(terms, cons, qd, sol.levels, s_all, used)

@@ -17,6 +17,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ... import _core
 from ..frozen import Immutable
 from ..solvers.dls import damping_factor  # the one damping law of rcmarm
 
@@ -26,8 +27,10 @@ __all__ = ["Level", "LevelResult", "PrioritySolution", "PrioritySolver", "Decomp
 
 #: Singular values below ``RCOND · max(1, σ_max)`` count as zero (rank decisions).
 RCOND = 1e-10
-#: Bound violations up to this many rad/s (m/s) are rounding, not violations.
-BOUND_TOL = 1e-12
+#: Bound violations up to this many rad/s (m/s) are rounding, not violations; a margin or a
+#: rate this close to 0 is 0. The compiled core's RATE_TOL (1e-9): far above the rounding noise
+#: of rates near a singularity, so both backends, on any CPU, decide the same (see _core.c).
+BOUND_TOL = _core.RATE_TOL
 
 
 class Level(NamedTuple):

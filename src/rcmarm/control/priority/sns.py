@@ -41,10 +41,11 @@ __all__ = ["SaturationInNullSpace", "MOVE_TOL", "SCALE_GAP", "task_scale"]
 
 #: A joint moves with the level (counts in the task scale) when ``|a_j|`` exceeds this share
 #: of the largest ``|a|`` of the free joints. An exact 0 (a joint parallel to a saturated one)
-#: comes out as rounding noise of ~1e-16 of it: relative, so the decision never depends on it.
-MOVE_TOL = 1e-11
+#: comes out as rounding noise of ~1e-16 of it, up to ~4e-11 with plain pseudo-inverses near
+#: a singularity: relative, and far above that, so the decision never depends on it.
+MOVE_TOL = 1e-8
 #: A feasible interval of task scales ``[s_lo, s_hi]`` empty by less than this is rounding.
-SCALE_GAP = 1e-12
+SCALE_GAP = 1e-9
 
 
 def _in_basis(B: NDArray[np.float64], N: NDArray[np.float64], rcond: float) -> Decomposition:
