@@ -368,8 +368,12 @@ class _Scripted(Controller):
     # sigma_min between sigma_singular (1e-3) and sigma_damping (0.02): not singular
     (_Scripted("limited", 5e-3), "no_progress", []),
     (_Scripted("moving", 0.1), "no_progress", []),
-    # a joint blocked at a limit in one step of the window: stalled, named
-    (_Scripted("limited", 5e-4, ("Joint7",), 300), "stalled", ["blocked by Joint7"]),
+    # a joint blocked at a limit in one step of the window, near a singularity: singular
+    # first (a pseudo-inverse that blows up drives joints into their limits), the joint named
+    (_Scripted("limited", 5e-4, ("Joint7",), 300), "singular",
+     ["sigma_min 0.0005", "at a position limit meanwhile: Joint7"]),
+    # the same away from a singularity: stalled, named
+    (_Scripted("limited", 5e-3, ("Joint7",), 300), "stalled", ["blocked by Joint7"]),
     (_Scripted("limited", 0.1, ("Joint7", "Joint10"), -2), "stalled",
      ["blocked by Joint7, Joint10"]),
     # nothing could move at all
@@ -414,3 +418,23 @@ def test_pinv_near_a_singularity_ends_singular_not_stalled(psm):
     assert "limited" in r.step_status and "blocked" not in r.reason
     assert np.all(np.isfinite(r.q))
 
+
+
+@pytest.mark.parametrize("d", [1e-4, 1e-3])
+def test_pinv_drives_joints_into_limits_near_a_singularity_singular(psm, d):
+    """The PSM 1e-4 / 1e-3 m (insertion) off the singular configuration above, the literal
+    pseudo-inverse: the blown-up rates drive the pitch and roll into their limits, and the run
+    said 'stalled: blocked by pitch, roll' (issue 22.4). Near-singular runs say singular,
+    whatever the solver, and name the joints at their limits."""
+    q0 = np.array([-1.4670705, 0.04597642, 0.0057215, -4.03717881, 0.39966191, 0.9815404, 0.0])
+    q0[2] += d
+    prm = ResolvedRatesParams(min_insertion_depth=0.0)
+    X = psm.pose(q0, psm.arm.eef_frame)
+    X[:3, 3] += [0.0, 0.0, 0.01]
+    for solver in ("pinv", "dls"):
+        r = simulate(psm, q0, X, controller=ResolvedRates("spherical", prm, solver=solver),
+                     max_time=3.0)
+        assert r.status in ("singular", "max_time", "converged"), (solver, r.reason)
+        assert "blocked by" not in r.reason, (solver, r.reason)
+        if r.status == "singular":
+            assert float(np.min(r.sigma_min)) < prm.sigma_singular

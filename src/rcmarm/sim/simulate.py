@@ -323,11 +323,14 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
       the last target (each waypoint is passed the same way). A step that says converged
       outside them does not end the run.
     - ``completed`` / ``max_time``: the time ran out, on a trajectory / on a pose target.
-    - no progress for ``stall_window``: ``stalled`` if some step in that window had joints at
-      a position limit blocking the commanded direction (``StepResult.blocked`` non-empty,
-      or a step status ``stalled``), naming those joints; else ``singular`` if the smallest
-      ``sigma_min`` in the window is below ``params.sigma_singular`` (1e-3 by default: the
-      DLS damping threshold ``sigma_damping`` plays no part); else ``no_progress``. Steps
+    - no progress for ``stall_window``: ``singular`` if the smallest ``sigma_min`` in the
+      window is below ``params.sigma_singular`` (1e-3 by default: the DLS damping threshold
+      ``sigma_damping`` plays no part), whatever the solver (a pseudo-inverse that blows up
+      near a singularity drives joints into their limits: the reason names them too), or if
+      joints are blocked and the reach's smallest ``sigma_min`` was below it; else
+      ``stalled`` if some step in that window had joints at a position limit blocking the
+      commanded direction (``StepResult.blocked`` non-empty, or a step status ``stalled``),
+      naming those joints; else ``no_progress``. Steps
       only slowed by the velocity limits (status ``limited``, nothing blocked) never make a
       run ``stalled``.
     - ``refused``: a target the controller refuses (:class:`TargetRefused`); nothing moved.
@@ -406,6 +409,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     win_blocked: dict[str, None] = {}
     win_stalled = False
     win_sigma = math.inf
+    reach_sigma = math.inf  # the smallest σ_min since this waypoint's reach began
     q_des = q.copy()
     last_pct = -1
     lower, upper = robot.lower, robot.upper
@@ -441,6 +445,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                 # Progress: the error (in units of the tolerances) must fall over each window.
                 err = (st.position_error / p_eps * controls.position
                        + st.orientation_error / theta_eps * controls.orientation)
+                reach_sigma = min(reach_sigma, st.sigma_min)
                 if err < 0.999 * best:
                     best, best_step = err, k
                     win_blocked, win_stalled, win_sigma = {}, False, math.inf
@@ -451,7 +456,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                     win_sigma = min(win_sigma, st.sigma_min)
                 if k - best_step >= window:
                     status, reason = _no_progress(st, prm, stall_window, win_blocked,
-                                                  win_stalled, win_sigma)
+                                                  win_stalled, win_sigma, reach_sigma)
                     end = True
         if end or reached or k % every == 0:
             log.add(t, q, st, wp, X_ref)
@@ -464,6 +469,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             X_ref = poses[wp]
             best, best_step = math.inf, k
             win_blocked, win_stalled, win_sigma = {}, False, math.inf
+            reach_sigma = math.inf
             continue
         if jaw is not None:  # the gripper's own command, beside the arm's
             st.q = gripper_step(robot, st.q, jaw, prm.dt)
@@ -590,19 +596,29 @@ def _tolerances(c: Controls) -> str:
 
 
 def _no_progress(st, prm, stall_window: float, blocked: dict[str, None], stalled: bool,
-                 sigma: float) -> tuple[str, str]:
-    """The status and reason of a run that made no progress for ``stall_window``."""
+                 sigma: float, reach_sigma: float = math.inf) -> tuple[str, str]:
+    """The status and reason of a run that made no progress for ``stall_window``: ``sigma``
+    the smallest σ_min in that window, ``reach_sigma`` since the reach began."""
     head = f"no progress for {stall_window:g} s"
     if st.status == "converged":  # the controller stopped outside the tolerances
         head += (f" (the controller stopped {st.position_error:.3g} m / "
                  f"{st.orientation_error:.3g} rad from the target, outside p_eps "
                  f"{prm.p_eps:g} m / theta_eps {prm.theta_eps:g} rad)")
+    # Near a singularity first, whatever the solver: a pseudo-inverse that blows up there
+    # drives joints into their limits, and "blocked by" them would send the user to the
+    # limits instead of the singularity (the joints are still named).
+    if sigma < prm.sigma_singular:
+        also = f"; at a position limit meanwhile: {', '.join(blocked)}" if blocked else ""
+        return "singular", (f"{head} near a singularity (sigma_min {sigma:.3g} < "
+                            f"sigma_singular {prm.sigma_singular:g}){also}")
+    if (blocked or stalled) and reach_sigma < prm.sigma_singular:
+        names = ", ".join(blocked) or "joints"
+        return "singular", (f"{head}: the reach passed near a singularity (sigma_min "
+                            f"{reach_sigma:.3g} < sigma_singular {prm.sigma_singular:g}), and "
+                            f"the rates it called for drove {names} into their position limits")
     if blocked or stalled:
         names = ", ".join(blocked) or "joints at their position limits"
         return "stalled", f"{head}: blocked by {names}"
-    if sigma < prm.sigma_singular:
-        return "singular", (f"{head} near a singularity (sigma_min {sigma:.3g} < "
-                            f"sigma_singular {prm.sigma_singular:g})")
     return "no_progress", head
 
 
