@@ -109,6 +109,45 @@ def anchor(robot, n: int, resolution: float, wmap) -> tuple[float, float]:
     return fold_rate, n / (time.perf_counter() - t)
 
 
+def sigma_rates(robot, n: int = 1 << 20, repeats: int = 3) -> tuple[float, float]:
+    """Samples/s of a one-process, one-thread study with sigma_min per sample, the way it was
+    computed until issue 22.7 (numpy's batched Jacobian + LAPACK SVD, folded by the kernel)
+    and in the kernel (one-sided Jacobi in lanes), alternated; the best of ``repeats``."""
+    import importlib
+
+    from rcmarm.kinematics.fast import compiled_model
+    from rcmarm.study.sampling import sigma_min
+
+    ws = importlib.import_module("rcmarm.study.workspace")  # the module, not the function
+
+    def numpy_sigma(robot, spec, Q, U, grids):  # the fold as it was: the SVD in numpy
+        bounded = [k for k, i in enumerate(spec.idx)
+                   if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
+        sv = np.ascontiguousarray(sigma_min(robot, Q, spec.frame, spec.idx))
+        return int(compiled_model(robot).fold_rows(
+            Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
+            ws._EDGE, bounded, grids.rec, sv, None))
+
+    ws.FOLDS["numpy_sigma"] = numpy_sigma
+    kw = dict(n=n, scheduler="process", threads=1, resolution=0.005, sampler="random",
+              progress=False, sigma=True)
+    best = {"numpy_sigma": 0.0, "compiled": 0.0}
+    maps = {}
+    try:
+        for _ in range(repeats):
+            for fold in best:
+                t = time.perf_counter()
+                maps[fold] = workspace(robot, fold=fold, **kw)
+                best[fold] = max(best[fold], n / (time.perf_counter() - t))
+    finally:
+        del ws.FOLDS["numpy_sigma"]
+    a, b = maps["numpy_sigma"], maps["compiled"]
+    assert np.array_equal(a.count, b.count) and np.array_equal(a.cells, b.cells)
+    print(f"sigma_min in the kernel vs numpy's SVD: max |difference| "
+          f"{float(np.abs(a.sigma_min - b.sigma_min).max()):.2g}")
+    return best["numpy_sigma"], best["compiled"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=float, default=2 ** 24, help="samples per workspace run")
@@ -162,6 +201,11 @@ def main() -> None:
               progress=False)
     sig_rate = 2 ** 20 / (time.perf_counter() - t)
     rows.append(("workspace, one process, 2^20, random, with sigma_min (2 threads)", sig_rate))
+    sig_np, sig_c = sigma_rates(robot)
+    rows.append(("workspace, one process, 2^20, random, sigma_min by numpy's SVD (until 22.7), "
+                 "1 thread", sig_np))
+    rows.append(("workspace, one process, 2^20, random, sigma_min in the kernel, 1 thread",
+                 sig_c))
     print(f"{'case':<92} {'samples/s':>12}")
     for name, r in rows:
         print(f"{name:<92} {r / 1e6:>10.2f} M")
@@ -171,7 +215,8 @@ def main() -> None:
     speedup = single["compiled", 1] / single["numpy", 1]
     print(f"one process, 1 thread: compiled / numpy fold {speedup:.2f}; "
           f"1 -> 2 threads {single['compiled', 2] / single['compiled', 1]:.2f}; "
-          f"sigma on / off (2 threads) {sig_rate / single['compiled', 2]:.3f}")
+          f"sigma on / off (2 threads) {sig_rate / single['compiled', 2]:.3f}; "
+          f"sigma_min in the kernel / by numpy's SVD {sig_c / sig_np:.2f}")
 
     if args.big:
         nb = int(args.big)

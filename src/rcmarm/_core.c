@@ -69,6 +69,7 @@
 #if (defined(__GNUC__) || defined(__clang__)) && (defined(__x86_64__) || defined(__i386__))
 #define RCM_AVX2_CLONE 1
 #define RCM_TARGET_AVX2 __attribute__((target("avx2,fma")))
+#include <immintrin.h>
 #else
 #define RCM_AVX2_CLONE 0
 #endif
@@ -1301,6 +1302,217 @@ static PyObject *Model_jacobian_rows(ModelObject *self, PyObject *const *args,
  * (from the unit sample U) and, when given, a per-sample sigma_min, folded into dense grids
  * with exact reductions (count +1, cells |, margin and sigma max). Hand-written because it is
  * the study's hot loop: the numpy fold (floor, masks, ufunc.at) cost twice the FK. */
+/* ---- sigma_min per sample, in lanes (issue 22.7): the smallest singular value of the frame's
+ * Jacobian J (6 x n, rows [v; w]) restricted to the columns cols[0..nc), for RCM_LANES
+ * configurations at once, by one-sided (Hestenes) Jacobi: the c = min(nc, 6) columns of J[:,
+ * cols] (or, for nc > 6, the 6 rows, so that c <= 6) are rotated pairwise until each pair is
+ * orthogonal to 1e-15 relative ((w_p . w_q)^2 <= 1e-30 |w_p|^2 |w_q|^2, as the DLS solver's
+ * stage);
+ * the singular values are then the columns' norms. One-sided Jacobi has high relative accuracy
+ * (Demmel & Veselic 1992): sigma_min to ~1e-15 sigma_max of LAPACK's, 0 where J loses rank.
+ * Every lane takes every rotation, a converged lane with (c, s) = (1, 0), so the inner loops
+ * run over the lanes and vectorize; the sweeps stop when no lane rotated. Hand-written because
+ * it is the study's hot loop: numpy's batched SVD cost ~2 us a sample, 4x the FK and Jacobian.
+ * W: scratch of 6 * max(nc, 6) * RCM_LANES doubles. */
+#define SIGMA_MAX_SWEEPS 60
+#if defined(__GNUC__) && !defined(__clang__)
+#define RCM_NO_UNROLL _Pragma("GCC unroll 1")
+#else
+#define RCM_NO_UNROLL
+#endif
+/* (w_p, w_q) <- (c w_p - s w_q, s w_p + c w_q), lane by lane; two distinct columns */
+RCM_INLINE void rotate_lanes(double *RCM_RESTRICT wp, double *RCM_RESTRICT wq,
+                             const double *RCM_RESTRICT cs, const double *RCM_RESTRICT sn,
+                             int len)
+{
+    for (int i = 0; i < len; ++i)
+        for (int l = 0; l < RCM_LANES; ++l) {
+            const double x = wp[i * RCM_LANES + l], y = wq[i * RCM_LANES + l];
+            wp[i * RCM_LANES + l] = cs[l] * x - sn[l] * y;
+            wq[i * RCM_LANES + l] = sn[l] * x + cs[l] * y;
+        }
+}
+
+RCM_INLINE void sigma_lanes(const double *RCM_RESTRICT JL, int n, const int *cols, int nc,
+                            double *RCM_RESTRICT W, double *RCM_RESTRICT sig)
+{
+    const int rows_as_cols = nc > 6;
+    const int c = rows_as_cols ? 6 : nc, len = rows_as_cols ? nc : 6;
+    /* W[(k * len + i) * LANES + l]: column k, entry i */
+    for (int k = 0; k < c; ++k)
+        for (int i = 0; i < len; ++i) {
+            const int r = rows_as_cols ? k : i, col = rows_as_cols ? cols[i] : cols[k];
+            const double *src = JL + (size_t)(r * n + col) * RCM_LANES;
+            double *dst = W + (size_t)(k * len + i) * RCM_LANES;
+            for (int l = 0; l < RCM_LANES; ++l)
+                dst[l] = src[l];
+        }
+    double nrm[6 * RCM_LANES]; /* |w_k|^2: recomputed each sweep, updated by each rotation */
+    for (int sweep = 0; sweep < SIGMA_MAX_SWEEPS; ++sweep) {
+        int rotated = 0;
+        for (int k = 0; k < c; ++k) {
+            double *nk = nrm + k * RCM_LANES;
+            const double *wk = W + (size_t)k * len * RCM_LANES;
+            for (int l = 0; l < RCM_LANES; ++l)
+                nk[l] = 0.0;
+            for (int i = 0; i < len; ++i)
+                for (int l = 0; l < RCM_LANES; ++l)
+                    nk[l] += wk[i * RCM_LANES + l] * wk[i * RCM_LANES + l];
+        }
+        for (int p = 0; p < c - 1; ++p)
+            for (int q = p + 1; q < c; ++q) {
+                double *wp = W + (size_t)p * len * RCM_LANES, *wq = W + (size_t)q * len * RCM_LANES;
+                double *al = nrm + p * RCM_LANES, *be = nrm + q * RCM_LANES;
+                double ga[RCM_LANES], cs[RCM_LANES], sn[RCM_LANES], tg[RCM_LANES];
+                for (int l = 0; l < RCM_LANES; ++l)
+                    ga[l] = 0.0;
+                for (int i = 0; i < len; ++i)
+                    for (int l = 0; l < RCM_LANES; ++l)
+                        ga[l] += wp[i * RCM_LANES + l] * wq[i * RCM_LANES + l];
+                /* t = sign(z) / (|z| + sqrt(1 + z^2)) with z = (b - a) / 2g, the smaller root
+                 * of t^2 + 2 z t - 1 = 0 (the rotation that makes w_p . w_q 0), multiplied
+                 * through by 2|g|: no division by g, and no branch (so that the lanes
+                 * vectorize; a conditional division does not). A lane that needs no rotation
+                 * ((w_p . w_q)^2 <= 1e-30 a b) has rot = 0, so t = 0 and (c, s) = (1, 0).
+                 * The rotation changes the squared norms by -t g and +t g (Rutishauser). */
+                double any = 0.0;
+                RCM_NO_UNROLL /* complete unrolling first would leave it scalar */
+                for (int l = 0; l < RCM_LANES; ++l) {
+                    const double rot = ga[l] * ga[l] > 1e-30 * (al[l] * be[l]);
+                    const double d = be[l] - al[l];
+                    const double den = fabs(d) + sqrt(d * d + 4.0 * ga[l] * ga[l]) + 1e-300;
+                    const double t = rot * (copysign(1.0, d) * 2.0 * ga[l]) / den;
+                    const double cc = 1.0 / sqrt(1.0 + t * t);
+                    cs[l] = cc;
+                    sn[l] = cc * t;
+                    tg[l] = t * ga[l];
+                    any += rot;
+                }
+                if (any == 0.0)
+                    continue;
+                rotated = 1;
+                for (int l = 0; l < RCM_LANES; ++l) {
+                    al[l] -= tg[l];
+                    be[l] += tg[l];
+                }
+                rotate_lanes(wp, wq, cs, sn, len);
+            }
+        if (!rotated)
+            break;
+    }
+    for (int l = 0; l < RCM_LANES; ++l)
+        sig[l] = c > 0 ? INFINITY : 0.0;
+    for (int k = 0; k < c; ++k) {
+        double nr[RCM_LANES];
+        for (int l = 0; l < RCM_LANES; ++l)
+            nr[l] = 0.0;
+        for (int i = 0; i < len; ++i)
+            for (int l = 0; l < RCM_LANES; ++l) {
+                const double x = W[(size_t)(k * len + i) * RCM_LANES + l];
+                nr[l] += x * x;
+            }
+        for (int l = 0; l < RCM_LANES; ++l)
+            sig[l] = nr[l] < sig[l] ? nr[l] : sig[l];
+    }
+    for (int l = 0; l < RCM_LANES; ++l)
+        sig[l] = sqrt(sig[l]);
+}
+
+#if RCM_AVX2_CLONE
+/* sigma_lanes for the AVX2+FMA build, written with intrinsics: the same algorithm, operation
+ * for operation (two 4-wide registers a quantity), because GCC leaves the generic version's
+ * rotation and update loops scalar (they are fully unrolled before the vectorizer sees them):
+ * 2.4x faster here. Results differ from the generic build's in the last bits (FMA). Not
+ * inlined: it is called from the AVX2 clone only. */
+RCM_TARGET_AVX2 static void sigma_lanes_avx2(const double *RCM_RESTRICT JL, int n,
+                                             const int *cols, int nc, double *RCM_RESTRICT W,
+                                             double *RCM_RESTRICT sig)
+{
+    const int rows_as_cols = nc > 6;
+    const int c = rows_as_cols ? 6 : nc, len = rows_as_cols ? nc : 6;
+    for (int k = 0; k < c; ++k)
+        for (int i = 0; i < len; ++i) {
+            const int r = rows_as_cols ? k : i, col = rows_as_cols ? cols[i] : cols[k];
+            const double *src = JL + (size_t)(r * n + col) * RCM_LANES;
+            double *dst = W + (size_t)(k * len + i) * RCM_LANES;
+            for (int h = 0; h < RCM_LANES; h += 4)
+                _mm256_storeu_pd(dst + h, _mm256_loadu_pd(src + h));
+        }
+    const __m256d tol = _mm256_set1_pd(1e-30), four = _mm256_set1_pd(4.0),
+                  one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0),
+                  tiny = _mm256_set1_pd(1e-300), signbit = _mm256_set1_pd(-0.0);
+    __m256d nrm[6][RCM_LANES / 4];
+    for (int sweep = 0; sweep < SIGMA_MAX_SWEEPS; ++sweep) {
+        int rotated = 0;
+        for (int k = 0; k < c; ++k)
+            for (int h = 0; h < RCM_LANES / 4; ++h) {
+                __m256d acc = _mm256_setzero_pd();
+                for (int i = 0; i < len; ++i) {
+                    const __m256d x = _mm256_loadu_pd(W + (size_t)(k * len + i) * RCM_LANES + 4 * h);
+                    acc = _mm256_fmadd_pd(x, x, acc);
+                }
+                nrm[k][h] = acc;
+            }
+        for (int p = 0; p < c - 1; ++p)
+            for (int q = p + 1; q < c; ++q) {
+                double *wp = W + (size_t)p * len * RCM_LANES, *wq = W + (size_t)q * len * RCM_LANES;
+                __m256d cs[RCM_LANES / 4], sn[RCM_LANES / 4];
+                int any = 0;
+                for (int h = 0; h < RCM_LANES / 4; ++h) {
+                    __m256d g = _mm256_setzero_pd();
+                    for (int i = 0; i < len; ++i)
+                        g = _mm256_fmadd_pd(_mm256_loadu_pd(wp + i * RCM_LANES + 4 * h),
+                                            _mm256_loadu_pd(wq + i * RCM_LANES + 4 * h), g);
+                    const __m256d a = nrm[p][h], b = nrm[q][h];
+                    const __m256d rot = _mm256_cmp_pd(_mm256_mul_pd(g, g),
+                                                      _mm256_mul_pd(tol, _mm256_mul_pd(a, b)),
+                                                      _CMP_GT_OQ);
+                    const __m256d d = _mm256_sub_pd(b, a);
+                    const __m256d den = _mm256_add_pd(
+                        _mm256_add_pd(_mm256_andnot_pd(signbit, d),
+                                      _mm256_sqrt_pd(_mm256_fmadd_pd(
+                                          d, d, _mm256_mul_pd(four, _mm256_mul_pd(g, g))))),
+                        tiny);
+                    const __m256d sgn = _mm256_or_pd(_mm256_and_pd(signbit, d), one);
+                    const __m256d t = _mm256_and_pd(
+                        _mm256_div_pd(_mm256_mul_pd(_mm256_mul_pd(sgn, two), g), den), rot);
+                    const __m256d cc = _mm256_div_pd(one, _mm256_sqrt_pd(_mm256_fmadd_pd(t, t, one)));
+                    cs[h] = cc;
+                    sn[h] = _mm256_mul_pd(cc, t);
+                    const __m256d tg = _mm256_mul_pd(t, g);
+                    nrm[p][h] = _mm256_sub_pd(a, tg);
+                    nrm[q][h] = _mm256_add_pd(b, tg);
+                    any |= _mm256_movemask_pd(rot);
+                }
+                if (!any)
+                    continue;
+                rotated = 1;
+                for (int i = 0; i < len; ++i)
+                    for (int h = 0; h < RCM_LANES / 4; ++h) {
+                        double *xp = wp + i * RCM_LANES + 4 * h, *yp = wq + i * RCM_LANES + 4 * h;
+                        const __m256d x = _mm256_loadu_pd(xp), y = _mm256_loadu_pd(yp);
+                        _mm256_storeu_pd(xp, _mm256_fmsub_pd(cs[h], x, _mm256_mul_pd(sn[h], y)));
+                        _mm256_storeu_pd(yp, _mm256_fmadd_pd(sn[h], x, _mm256_mul_pd(cs[h], y)));
+                    }
+            }
+        if (!rotated)
+            break;
+    }
+    for (int h = 0; h < RCM_LANES / 4; ++h) {
+        __m256d m = _mm256_set1_pd(c > 0 ? INFINITY : 0.0);
+        for (int k = 0; k < c; ++k) {
+            __m256d acc = _mm256_setzero_pd();
+            for (int i = 0; i < len; ++i) {
+                const __m256d x = _mm256_loadu_pd(W + (size_t)(k * len + i) * RCM_LANES + 4 * h);
+                acc = _mm256_fmadd_pd(x, x, acc);
+            }
+            m = _mm256_min_pd(acc, m);
+        }
+        _mm256_storeu_pd(sig + 4 * h, _mm256_sqrt_pd(m));
+    }
+}
+#endif
+
 typedef struct {
     double o[3], inv, a[3], edge;
     npy_intp sx, sy, sz;
@@ -1309,6 +1521,8 @@ typedef struct {
     const char *U;
     npy_intp urs, ucs;
     const double *sv; /* per-sample sigma_min (contiguous) or NULL */
+    const int *scol_sigma; /* sigma_min computed here over these Jacobian columns (nsig > 0) */
+    int nsig;
     /* Q from U (no Q given): q = qfix, then q[scol[k]] = lo[k] + U[:, k] span[k] */
     const double *qfix, *lo, *span;
     const int *scol;
@@ -1327,7 +1541,7 @@ typedef struct {
 __attribute__((noinline))
 #endif
 static void fold_lanes(Fold *RCM_RESTRICT f, const double *RCM_RESTRICT S, npy_intp r,
-                             int cnt)
+                             int cnt, const double *RCM_RESTRICT sl)
 {
     for (int l = 0; l < cnt; ++l) {
         const double *s = S + l;
@@ -1378,7 +1592,9 @@ static void fold_lanes(Fold *RCM_RESTRICT f, const double *RCM_RESTRICT S, npy_i
         double *gm = (double *)(rec + 16);
         if (mg > gm[0])
             gm[0] = mg;
-        if (f->sv && f->sv[row] > gm[1])
+        if (sl && sl[l] > gm[1])
+            gm[1] = sl[l];
+        else if (f->sv && f->sv[row] > gm[1])
             gm[1] = f->sv[row];
     }
 }
@@ -1410,18 +1626,29 @@ static int gather_unit(const Fold *RCM_RESTRICT f, npy_intp r, int cnt, int n,
 }
 
 RCM_INLINE int fold_rows_body(const ModelObject *m, const Plan *pl, const Rows *in, Fold *f,
-                              double *work)
+                              double *work, const int avx2)
 {
     const int n = m->n;
     double *T = work, *qL = T + (size_t)pl->nfr * 12 * RCM_LANES, *ts = qL + n * RCM_LANES,
            *tc = ts + n * RCM_LANES;
     const double *S = T + (size_t)(pl->nfr - 1) * 12 * RCM_LANES; /* the frame: last slot */
+    double *JL = tc + n * RCM_LANES, *W = JL + 6 * n * RCM_LANES; /* used with nsig > 0 */
+    double sl[RCM_LANES];
     int bad = 0;
     for (npy_intp r = 0; r < in->N; r += RCM_LANES) {
         const int cnt = (int)((in->N - r) < RCM_LANES ? (in->N - r) : RCM_LANES);
         bad |= in->base ? gather(in, r, cnt, n, qL) : gather_unit(f, r, cnt, n, qL);
         fk_lanes(m, pl, qL, T, ts, tc, RCM_LANES);
-        fold_lanes(f, S, r, cnt);
+        if (f->nsig > 0) {
+            jac_lanes(m, pl, T, NULL, pl->nfr, pl->nfr - 1, NULL, JL, RCM_LANES);
+#if RCM_AVX2_CLONE
+            if (avx2)
+                sigma_lanes_avx2(JL, n, f->scol_sigma, f->nsig, W, sl);
+            else
+#endif
+                sigma_lanes(JL, n, f->scol_sigma, f->nsig, W, sl);
+        }
+        fold_lanes(f, S, r, cnt, f->nsig > 0 ? sl : NULL);
     }
     return bad;
 }
@@ -1429,13 +1656,13 @@ RCM_INLINE int fold_rows_body(const ModelObject *m, const Plan *pl, const Rows *
 static int fold_rows_base(const ModelObject *m, const Plan *pl, const Rows *in, Fold *f,
                           double *work)
 {
-    return fold_rows_body(m, pl, in, f, work);
+    return fold_rows_body(m, pl, in, f, work, 0);
 }
 #if RCM_AVX2_CLONE
 RCM_TARGET_AVX2 static int fold_rows_avx2(const ModelObject *m, const Plan *pl, const Rows *in,
                                           Fold *f, double *work)
 {
-    return fold_rows_body(m, pl, in, f, work);
+    return fold_rows_body(m, pl, in, f, work, 1);
 }
 #endif
 typedef int (*fold_rows_fn)(const ModelObject *, const Plan *, const Rows *, Fold *, double *);
@@ -1510,24 +1737,51 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
     const npy_intp nvox = f.sx * f.sy * f.sz;
     if (!(f.grid = (char *)read_grid(ogrid, NPY_INT64, 4 * nvox, "grid")))
         return NULL;
-    if (osv != Py_None) {
+    int *sigcols = NULL;
+    if (osv != Py_None && !PyArray_Check(osv)) { /* column indices: sigma_min computed here */
+        PyObject *sq = PySequence_Fast(osv, "sigma must be None, an array or column indices");
+        if (!sq)
+            return NULL;
+        const Py_ssize_t nsc = PySequence_Fast_GET_SIZE(sq);
+        sigcols = (int *)malloc(sizeof(int) * (size_t)(nsc + 1));
+        int ok = sigcols != NULL && nsc > 0;
+        for (Py_ssize_t k = 0; ok && k < nsc; ++k) {
+            const long c = PyLong_AsLong(PySequence_Fast_GET_ITEM(sq, k));
+            ok = !PyErr_Occurred() && c >= 0 && c < self->n;
+            if (ok)
+                sigcols[k] = (int)c;
+        }
+        Py_DECREF(sq);
+        if (!ok) {
+            PyErr_Clear();
+            free(sigcols);
+            PyErr_Format(PyExc_ValueError, "sigma: the Jacobian columns must be 1 or more joint "
+                         "indices in 0..%d", self->n - 1);
+            return NULL;
+        }
+        f.scol_sigma = sigcols;
+        f.nsig = (int)nsc;
+    } else if (osv != Py_None) {
         if (!PyArray_Check(osv) || PyArray_TYPE((PyArrayObject *)osv) != NPY_DOUBLE ||
             !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)osv) ||
             !PyArray_ISNOTSWAPPED((PyArrayObject *)osv) ||
             PyArray_SIZE((PyArrayObject *)osv) != in.N) {
-            PyErr_SetString(PyExc_ValueError, "sigma must be None or a C-contiguous float64 "
-                                              "array of N values");
+            PyErr_SetString(PyExc_ValueError, "sigma must be None, a C-contiguous float64 "
+                                              "array of N values or Jacobian column indices");
             return NULL;
         }
         f.sv = (const double *)PyArray_DATA((PyArrayObject *)osv);
     }
     PyObject *seq = PySequence_Fast(obounded, "bounded must be a sequence of column indices");
-    if (!seq)
+    if (!seq) {
+        free(sigcols);
         return NULL;
+    }
     f.nb = (int)PySequence_Fast_GET_SIZE(seq);
     int *bcol = (int *)malloc(sizeof(int) * (size_t)(f.nb + 1));
     if (!bcol) {
         Py_DECREF(seq);
+        free(sigcols);
         return PyErr_NoMemory();
     }
     for (int b = 0; b < f.nb; ++b) {
@@ -1537,6 +1791,7 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
                 PyErr_Format(PyExc_ValueError, "bounded: column %ld is not in 0..%zd", c,
                              (Py_ssize_t)d - 1);
             free(bcol);
+            free(sigcols);
             Py_DECREF(seq);
             return NULL;
         }
@@ -1582,6 +1837,7 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
                          (Py_ssize_t)d, n - 1, (Py_ssize_t)d, (Py_ssize_t)d, n);
             free(samp);
             free(bcol);
+            free(sigcols);
             return NULL;
         }
         f.d = d;
@@ -1594,13 +1850,17 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
     if (!pl) {
         free(samp);
         free(bcol);
+        free(sigcols);
         return NULL;
     }
-    double *work = (double *)malloc(sizeof(double) * (size_t)(pl->nfr * 12 + 3 * self->n) *
+    const int wlen = f.nsig > 6 ? f.nsig : 6; /* sigma_lanes' scratch: J, then W */
+    double *work = (double *)malloc(sizeof(double) * (size_t)(pl->nfr * 12 + 3 * self->n +
+                                                              6 * self->n + 6 * wlen) *
                                     RCM_LANES);
     if (!work) {
         free(samp);
         free(bcol);
+        free(sigcols);
         return PyErr_NoMemory();
     }
     int bad = 0;
@@ -1612,6 +1872,7 @@ static PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
     free(work);
     free(samp);
     free(bcol);
+    free(sigcols);
     if (bad) {
         PyErr_SetString(ConfigurationError, "Q holds NaN or inf (the grids are partly folded)");
         return NULL;

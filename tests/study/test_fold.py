@@ -1,12 +1,15 @@
 """The compiled workspace fold (``_core.Model.fold_rows``, issue #14's 1e9-sample goal) against
 its numpy reference (``study.workspace._fold_numpy``): the same grids bit for bit (counts,
-direction-cell masks, and the float64 margin and σ_min compared as bit patterns) on random
-blocks of several arms, both batch kernels (baseline and AVX2+FMA), Q given or made from U in
-the kernel, tips outside the grid, an approach axis that mixes the tip frame's three columns,
-any number of fold threads; then bad input."""
+direction-cell masks, and the float64 margin compared as bit patterns) on random blocks of
+several arms, both batch kernels (baseline and AVX2+FMA), Q given or made from U in the kernel,
+tips outside the grid, an approach axis that mixes the tip frame's three columns, any number of
+fold threads; σ_min per sample, computed in the kernel since issue 22.7 (one-sided Jacobi),
+against numpy's LAPACK SVD to 1e-14 σ_max, rank-deficient Jacobians and more than six columns
+included; then bad input."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -75,11 +78,18 @@ def _both(robot, spec, block, n, *, from_u):
     return g_ref, out_ref, g_c, out_c
 
 
+SIGMA_TOL = 1e-14  # σ_min in the kernel vs LAPACK, relative to the largest σ_min
+
+
 def _assert_same(g_ref, out_ref, g_c, out_c):
     assert out_c == out_ref
     assert g_ref.count.sum() > 0
-    # the records as int64: the float64 margin and σ_min compared as bit patterns
-    np.testing.assert_array_equal(g_c.rec, g_ref.rec)
+    # the records as int64: count, cells and the float64 margin compared as bit patterns
+    np.testing.assert_array_equal(g_c.rec[:, :3], g_ref.rec[:, :3])
+    # σ_min: the kernel's one-sided Jacobi against numpy's SVD (0 where nothing was folded)
+    top = max(float(g_ref.sigma.max()), 1e-300)
+    np.testing.assert_allclose(g_c.sigma, g_ref.sigma, rtol=0, atol=SIGMA_TOL * top)
+    np.testing.assert_array_equal(g_c.sigma == 0, g_ref.sigma == 0)
 
 
 @pytest.mark.parametrize("name, joints", [("arm_v1", "rcm"), ("arm_v1", "all"), ("psm", "rcm"),
@@ -100,16 +110,59 @@ def test_kernel_equals_numpy_reference_bit_for_bit(name, joints, rng, both_simd)
                 assert np.all(g_c.margin <= 0.5)
 
 
-@pytest.mark.parametrize("name", ["arm_v1", "psm"])
-def test_kernel_with_sigma_min_equals_reference(name, rng, both_simd):
+@pytest.mark.parametrize("name, joints", [("arm_v1", "rcm"), ("arm_v1", "all"), ("psm", "rcm"),
+                                          ("dvrk_ecm_classic", "rcm")])
+def test_kernel_with_sigma_min_equals_reference(name, joints, rng, both_simd):
+    """σ_min in the kernel (Q given or made from U) against numpy's SVD; "all" on Arm V1.0 is
+    11 columns (the kernel then rotates the Jacobian's 6 rows)."""
     robot = _robot(name)
     for simd in both_simd:
         _core._set_simd(simd)
-        spec = _spec(robot, rng, "rcm", sigma=True, tight=True)
-        g_ref, out_ref, g_c, out_c = _both(robot, spec, 3, 3001, from_u=False)
-        _assert_same(g_ref, out_ref, g_c, out_c)
-        reached = g_c.count > 0
-        assert np.all(g_c.sigma[reached] > 0) and np.all(g_c.sigma[~reached] == 0)
+        spec = _spec(robot, rng, joints, sigma=True, tight=True)
+        for from_u in (False, True):
+            g_ref, out_ref, g_c, out_c = _both(robot, spec, 3, 3001, from_u=from_u)
+            _assert_same(g_ref, out_ref, g_c, out_c)
+            reached = g_c.count > 0
+            assert np.all(g_c.sigma[reached] > 0) and np.all(g_c.sigma[~reached] == 0)
+
+
+def _sigma_of_one_voxel(robot, spec, Q):
+    """σ_min of each row of Q through the kernel: a grid of one voxel that holds every tip,
+    one row at a time (the voxel keeps the max)."""
+    big = dataclasses.replace(spec, origin=(-1e3, -1e3, -1e3), resolution=2e3, shape=(1, 1, 1))
+    out = []
+    for q in Q:
+        g = _grids(big)
+        _fold_compiled(robot, big, q[None, :], np.full((1, len(spec.idx)), 0.5), g)
+        out.append(float(g.sigma[0]))
+    return np.array(out)
+
+
+def test_sigma_min_at_singular_and_graded_jacobians(arm_v1, psm, rng, both_simd):
+    """Rank-deficient Jacobians (aligned axes, a pitch or wrist at 0, a zero column) give
+    σ_min 0 to 1e-14 σ_max, as LAPACK does; graded ones (σ_min 1e-6 σ_max) keep their small
+    value to the same absolute tolerance."""
+    from rcmarm.study.sampling import sigma_min
+
+    for robot in (arm_v1, psm):
+        arm = robot.arm
+        for joints in ("rcm", "all"):
+            spec = _spec(robot, rng, joints, sigma=True)
+            Q = np.tile(robot.home, (40, 1))
+            Q[:, list(spec.idx)] += rng.uniform(-0.3, 0.3, (40, len(spec.idx)))
+            Q = np.clip(Q, robot.lower, robot.upper)
+            Q[:10, arm.pitch] = 0.0  # singular or nearly so
+            Q[10:20, list(arm.wrist)] = 0.0
+            Q[20:25, arm.pitch] = 1e-6
+            Q[25:30, list(arm.wrist)] = 1e-7
+            ref = sigma_min(robot, Q, spec.frame, spec.idx)
+            for simd in both_simd:
+                _core._set_simd(simd)
+                got = _sigma_of_one_voxel(robot, spec, Q)
+                top = float(np.linalg.svd(robot.jacobian_batch(Q, spec.frame)[:, :, list(
+                    spec.idx)], compute_uv=False).max())
+                np.testing.assert_allclose(got, ref, rtol=0, atol=SIGMA_TOL * top)
+                assert np.all(np.isfinite(got)) and np.all(got >= 0)
 
 
 def test_a_mixed_approach_axis_and_the_sobol_sampler(arm_v1, rng, both_simd):
@@ -158,8 +211,14 @@ def test_fold_threads_and_workers_do_not_change_the_map(arm_v1):
     for th in (1, 2, 3):
         assert workspace(arm_v1, scheduler="process", threads=th, **kw).equal(ref)
     with_sigma = dict(kw, sigma=True)
-    assert workspace(arm_v1, scheduler="process", threads=2, **with_sigma).equal(
-        workspace(arm_v1, scheduler="process", fold="numpy", **with_sigma))
+    c1 = workspace(arm_v1, scheduler="process", threads=1, **with_sigma)
+    c2 = workspace(arm_v1, scheduler="process", threads=2, **with_sigma)
+    assert c1.equal(c2)  # the kernel's σ_min does not depend on the threads
+    ref = workspace(arm_v1, scheduler="process", fold="numpy", **with_sigma)
+    for k in ("count", "cells", "margin"):
+        np.testing.assert_array_equal(getattr(c2, k), getattr(ref, k))
+    np.testing.assert_allclose(c2.sigma_min, ref.sigma_min, rtol=0,
+                               atol=SIGMA_TOL * float(ref.sigma_min.max()))
 
 
 def test_bad_input(arm_v1, rng):
@@ -194,3 +253,7 @@ def test_bad_input(arm_v1, rng):
         fm.fold_rows(*args[:-1], [d], rec, None, ok)
     with pytest.raises(ValueError, match="rows"):
         fm.fold_rows(np.zeros((3, arm_v1.n)), *args[1:], rec, None)
+    for cols in ([], [arm_v1.n], [-1], ["a"]):  # σ_min's Jacobian columns
+        with pytest.raises(ValueError, match="sigma: the Jacobian columns"):
+            fm.fold_rows(*args, rec, cols, ok)
+    assert fm.fold_rows(*args, rec, list(spec.idx), ok) >= 0

@@ -294,17 +294,17 @@ def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
                    U: NDArray[np.float64], grids: _Grids) -> int:
     """As :func:`_fold_numpy`, in the C core (``_core.Model.fold_rows``: the FK of the tip
     and the fold fused, one thread, GIL released). ``Q`` None: the kernel makes the
-    configurations from U (no (c, n) array; σ_min off only). σ_min per sample
-    (``spec.sigma``) is the numpy Jacobian + SVD of
-    :func:`~rcmarm.study.sampling.sigma_min`, folded in C."""
+    configurations from U (no (c, n) array). σ_min per sample (``spec.sigma``) is computed
+    there too: the tip's Jacobian over ``spec.idx`` and its smallest singular value by
+    one-sided Jacobi, in lanes (to ~1e-15 σ_max of :func:`~rcmarm.study.sampling.sigma_min`'s
+    LAPACK SVD, which the numpy fold uses)."""
     bounded = [k for k, i in enumerate(spec.idx)
                if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
     sampled = None
     if Q is None:  # the kernel makes Q from U (as sample_block_u does, bit for bit)
         lo, hi = sample_bounds(robot, spec.idx)
         sampled = (spec.idx, lo.tolist(), (hi - lo).tolist(), spec.q_fixed)
-    sv = (np.ascontiguousarray(sigma_min(robot, Q, spec.frame, spec.idx))
-          if spec.sigma and Q is not None else None)
+    sv = tuple(spec.idx) if spec.sigma else None  # the Jacobian's columns
     return int(compiled_model(robot).fold_rows(
         Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
         _EDGE, bounded, grids.rec, sv, sampled))
@@ -325,7 +325,7 @@ def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
     b, n = task
     fold = FOLDS[spec.fold]
     chunks: Iterator[tuple[NDArray[np.float64] | None, NDArray[np.float64]]]
-    if spec.fold == "compiled" and not spec.sigma:  # no Q: the kernel makes it from U
+    if spec.fold == "compiled":  # no Q: the kernel makes it from U
         chunks = ((None, u) for u in sample_block_unit(robot, spec.idx, spec.sampler,
                                                        spec.seed, b, n, spec.chunk))
     else:
@@ -420,8 +420,8 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             blocks: a more even cover for small studies, about 10x the sampling cost);
             seed: the study's seed.
         q: the joints not sampled (default: home). frame: the frame mapped (default: tip).
-        sigma: also the best σ_min per voxel (a Jacobian and an SVD per sample: about 10×
-            the cost of the FK; off for the largest studies).
+        sigma: also the best σ_min per voxel (a Jacobian and a one-sided Jacobi SVD per
+            sample in the kernel: about 3× the cost of the FK; off for the largest studies).
         blocks: run only these blocks of the study (e.g. one machine's share, merged later
             with :func:`merge_workspaces`); default all ``ceil(n / block)``.
         store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds
