@@ -73,7 +73,7 @@ class Model:
         edge: float,
         bounded: Sequence[int],
         grid: NDArray[np.int64],
-        sigma: NDArray[np.float64] | None,
+        sigma: NDArray[np.float64] | Sequence[int] | None,
         sampled: tuple[Sequence[int], Sequence[float], Sequence[float], Sequence[float]]
         | None = None,
         /,
@@ -83,8 +83,10 @@ class Model:
         (cols, lo, span, q_fixed)``) folded into ``grid`` (nvox, 4) int64 records [count,
         cells bit mask, margin, sigma_min (float64 bits)]: voxel ``floor((p - origin) *
         inv_res)`` of the grid ``shape``, direction cell of ``R approach`` (cube map, edges at
-        ``edge``), margin ``min(u, 1 - u)`` over the ``bounded`` columns of U, ``sigma`` (N,)
-        or None. Returns the samples outside the grid; one thread, releases the GIL."""
+        ``edge``), margin ``min(u, 1 - u)`` over the ``bounded`` columns of U; ``sigma``: the
+        per-sample σ_min (N,), or the Jacobian columns (joint indices) whose σ_min the kernel
+        computes (one-sided Jacobi), or None. Returns the samples outside the grid; one
+        thread, releases the GIL."""
 
 class Stepper:
     """A resolved-rates step with the DLS solver, for one robot, mode and parameters."""
