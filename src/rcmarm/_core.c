@@ -1333,12 +1333,13 @@ RCM_INLINE void rotate_lanes(double *RCM_RESTRICT wp, double *RCM_RESTRICT wq,
         }
 }
 
-RCM_INLINE void sigma_lanes(const double *RCM_RESTRICT JL, int n, const int *cols, int nc,
-                            double *RCM_RESTRICT W, double *RCM_RESTRICT sig)
+/* The c columns of length len that sigma_lanes rotates, from the lane Jacobian JL (6 x n):
+ * W[(k * len + i) * LANES + l], column k, entry i. Returns c; *len_out = len. */
+RCM_INLINE int sigma_load(const double *RCM_RESTRICT JL, int n, const int *cols, int nc,
+                          double *RCM_RESTRICT W, int *len_out)
 {
     const int rows_as_cols = nc > 6;
     const int c = rows_as_cols ? 6 : nc, len = rows_as_cols ? nc : 6;
-    /* W[(k * len + i) * LANES + l]: column k, entry i */
     for (int k = 0; k < c; ++k)
         for (int i = 0; i < len; ++i) {
             const int r = rows_as_cols ? k : i, col = rows_as_cols ? cols[i] : cols[k];
@@ -1347,6 +1348,15 @@ RCM_INLINE void sigma_lanes(const double *RCM_RESTRICT JL, int n, const int *col
             for (int l = 0; l < RCM_LANES; ++l)
                 dst[l] = src[l];
         }
+    *len_out = len;
+    return c;
+}
+
+RCM_INLINE void sigma_lanes(const double *RCM_RESTRICT JL, int n, const int *cols, int nc,
+                            double *RCM_RESTRICT W, double *RCM_RESTRICT sig)
+{
+    int len;
+    const int c = sigma_load(JL, n, cols, nc, W, &len);
     double nrm[6 * RCM_LANES]; /* |w_k|^2: recomputed each sweep, updated by each rotation */
     for (int sweep = 0; sweep < SIGMA_MAX_SWEEPS; ++sweep) {
         int rotated = 0;
@@ -1428,16 +1438,8 @@ RCM_TARGET_AVX2 static void sigma_lanes_avx2(const double *RCM_RESTRICT JL, int 
                                              const int *cols, int nc, double *RCM_RESTRICT W,
                                              double *RCM_RESTRICT sig)
 {
-    const int rows_as_cols = nc > 6;
-    const int c = rows_as_cols ? 6 : nc, len = rows_as_cols ? nc : 6;
-    for (int k = 0; k < c; ++k)
-        for (int i = 0; i < len; ++i) {
-            const int r = rows_as_cols ? k : i, col = rows_as_cols ? cols[i] : cols[k];
-            const double *src = JL + (size_t)(r * n + col) * RCM_LANES;
-            double *dst = W + (size_t)(k * len + i) * RCM_LANES;
-            for (int h = 0; h < RCM_LANES; h += 4)
-                _mm256_storeu_pd(dst + h, _mm256_loadu_pd(src + h));
-        }
+    int len;
+    const int c = sigma_load(JL, n, cols, nc, W, &len);
     const __m256d tol = _mm256_set1_pd(1e-30), four = _mm256_set1_pd(4.0),
                   one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0),
                   tiny = _mm256_set1_pd(1e-300), signbit = _mm256_set1_pd(-0.0);
