@@ -14,7 +14,12 @@ import numpy as np
 import pytest
 
 import rcmarm
-from helpers import ARM_MODELS, MODELS, load_model  # tests/ is on sys.path (rootdir conftest)
+from helpers import (  # tests/ is on sys.path (rootdir conftest)
+    ARM_MODELS,
+    MODELS,
+    SLOW_TESTS,
+    load_model,
+)
 
 
 @pytest.fixture(params=MODELS)
@@ -43,3 +48,13 @@ def psm() -> rcmarm.Robot:
 def rng(request) -> np.random.Generator:
     """A generator seeded from the test's id, so that reruns are reproducible."""
     return np.random.default_rng(zlib.crc32(request.node.nodeid.encode()))
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark the tests of :data:`helpers.SLOW_TESTS` ``slow``."""
+    root = config.rootpath
+    for item in items:
+        rel = item.path.relative_to(root).as_posix() if item.path.is_relative_to(root) else ""
+        name = getattr(item, "originalname", None) or item.name
+        if name in SLOW_TESTS.get(rel, ()):
+            item.add_marker(pytest.mark.slow)

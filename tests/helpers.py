@@ -390,3 +390,140 @@ def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
     p = tmp_path / "arm.toml"
     p.write_text(text.replace('urdf = "', f'urdf = "{src.parent}/'))
     return rcmarm.load_robot(p)
+
+
+# ---------------------------------------------------------------- the quick tier
+#: The slow tier: test functions (all their parametrizations) that took 2.5 s or more on two
+#: loaded cores (``pytest --durations=0``). The quick command, ``pytest -m "not slow"``, leaves
+#: them out; the full command (CI's) runs everything. One list; tests/test_tiers.py checks that
+#: every entry names a test that exists.
+SLOW_TESTS: dict[str, tuple[str, ...]] = {
+    "tests/control/test_compiled_safety.py": (
+        "test_fast_speeds_and_the_insertion_depth_bound",
+        "test_on_the_endoscope_and_the_si_psm",
+        "test_on_the_psm_with_its_idle_jaw",
+        "test_scene_arms_run_compiled",
+        "test_the_compiled_safety_tasks_equal_the_reference",
+        "test_the_crossing_reach_is_the_same_compiled",
+    ),
+    "tests/control/test_compiled_stack.py": (
+        "test_any_stack_equals_the_reference_on_the_bundled_arm",
+        "test_any_stack_equals_the_reference_on_the_psm",
+        "test_fast_speeds_and_the_insertion_depth_bound",
+        "test_the_controller_runs_the_compiled_step",
+    ),
+    "tests/control/test_endoscope.py": (
+        "test_spherical_mode_reaches_position_targets",
+    ),
+    "tests/control/test_fast_task_priority.py": (
+        "test_parameters_equal_reference",
+        "test_simulations_are_the_same",
+    ),
+    "tests/control/test_limit_decisions.py": (
+        "test_decisions_at_every_limit",
+    ),
+    "tests/control/test_resolved_rates.py": (
+        "test_converges_to_reachable_targets",
+    ),
+    "tests/control/test_safety_reaches.py": (
+        "test_crossing_reaches_never_enter",
+    ),
+    "tests/control/test_task_priority.py": (
+        "test_default_stack_reaches_targets_and_holds_the_rcm",
+        "test_every_algorithm_reaches",
+    ),
+    "tests/drive/test_server.py": (
+        "test_a_killed_client_leaves_the_arm_holding",
+        "test_rcmarm_serve_command",
+        "test_remote_servo_cp_circle",
+    ),
+    "tests/geometry/test_capsule_fit.py": (
+        "test_arm_avoidance_keeps_d_safe_from_the_fitted_capsules",
+        "test_bundled_meshes_every_vertex_inside",
+        "test_every_point_inside_on_random_clouds",
+        "test_nothing_smaller_about_the_axis_holds_the_points",
+        "test_the_docs_example_table_works",
+        "test_toml_auto_mesh_false_margin_and_explicit_entries",
+    ),
+    "tests/kinematics/test_random_chains.py": (
+        "test_fk_matches_pinocchio",
+        "test_jacobian_matches_fd_and_pinocchio",
+    ),
+    "tests/model/test_compare.py": (
+        "test_a_model_against_itself",
+        "test_classic_ecm_urdf_against_its_dh_table",
+        "test_classic_psm_urdf_against_the_si_dh_geometry",
+        "test_cli_compare_table_and_json",
+        "test_recovers_a_mirrored_joint_an_offset_and_a_base_transform",
+        "test_si_urdf_against_the_dvrk_kinematics",
+    ),
+    "tests/model/test_hostile.py": (
+        "test_cli_refuses_a_deep_toml",
+        "test_cli_refuses_a_huge_origin",
+        "test_every_bad_model_ends_in_an_rcmarm_error",
+    ),
+    "tests/scene/test_scene.py": (
+        "test_crossing_targets_keep_d_safe",
+    ),
+    "tests/scene/test_scene_cli.py": (
+        "test_simulate_with_a_safety_stack_plots_its_margins",
+    ),
+    "tests/sim/test_recipe.py": (
+        "test_cli_rerun_subprocess_exit_codes",
+    ),
+    "tests/sim/test_run_folder.py": (
+        "test_a_new_run_replaces_the_folder_whole_no_stale_plots",
+        "test_a_signal_leaves_the_previous_run_and_no_temp_files",
+        "test_concurrent_runs_into_one_folder_leave_one_whole_run",
+        "test_view_of_a_zip_bomb_is_one_line_exit_2",
+    ),
+    "tests/sim/test_simulate.py": (
+        "test_cli_target_at_rcm_is_refused",
+    ),
+    "tests/sim/test_sweep.py": (
+        "test_cli_sweep",
+        "test_two_workers_write_the_same_parquet",
+    ),
+    "tests/study/test_design.py": (
+        "test_zero_design_is_the_port_study_and_workers_agree",
+    ),
+    "tests/study/test_study_cli.py": (
+        "test_study_through_an_existing_scheduler",
+        "test_workspace_and_ports_on_two_workers_equal_one_process",
+    ),
+    "tests/study/test_workspace.py": (
+        "test_same_map_on_a_local_cluster_of_two_workers",
+    ),
+    "tests/test_cli.py": (
+        "test_bad_input_subprocess",
+    ),
+    "tests/test_cli_physics.py": (
+        "test_simulate_mujoco_reaches_the_readme_target",
+    ),
+    "tests/test_docs_arms.py": (
+        "test_command_runs",
+    ),
+    "tests/test_docs_physics.py": (
+        "test_command_runs",
+    ),
+    "tests/test_examples.py": (
+        "test_example_runs",
+    ),
+    "tests/test_manners.py": (
+        "test_cli_simulation_progress_on_a_terminal_only",
+    ),
+    "tests/test_optional.py": (
+        "test_cli_works_without_extras",
+        "test_studies_without_the_study_extra",
+    ),
+    "tests/test_simd_builds.py": (
+        "test_compiled_paths_with_simd_build_forced",
+    ),
+    "tests/viz/test_figures_for_papers.py": (
+        "test_simulate_plot_options",
+    ),
+    "tests/viz/test_viz_figures.py": (
+        "test_plot_run_writes_pngs",
+    ),
+}
+
