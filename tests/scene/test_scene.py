@@ -124,6 +124,10 @@ half_extents = [0.1, 0.1, 0.1]
     assert set(fd) == {"workspace_box"} and fd["workspace_box"][0] > 0
 
 
+TWO = ("[[arm]]\nname = 'a'\nmodel = 'arm_v1'\n[[arm]]\nname = 'b'\nmodel = 'dvrk_psm_classic'\n"
+       "base = { xyz = [0.7, 0.06, -0.9], rpy = [0.0, 0.0, 0.0] }\n")
+
+
 @pytest.mark.parametrize("text, what", [
     ("", "at least one"),
     ("[[arm]]\nmodel = 'no_such_arm'\n", "no bundled model"),
@@ -138,6 +142,21 @@ half_extents = [0.1, 0.1, 0.1]
     ("[avoidance]\nd_safe = 'far'\n[[arm]]\n", "finite number"),
     ("[[arm]]\nmodel = 'arm_v1'\nq0 = [0, 0]\n", "q0"),
     ("not toml = = 1", "malformed"),
+    # issue 20.8: values that were accepted (or a traceback)
+    (TWO + "[avoidance]\nlevel = -100\n", r"level must be a whole number >= 1"),
+    (TWO + "[avoidance]\nlevel = 0\n", r"above the RCM task"),
+    (TWO + "[avoidance]\nlevel = 1.5\n", r"level must be a whole number"),
+    (TWO + "[avoidance]\nlevel = true\n", r"level must be a whole number"),
+    (TWO + "[avoidance]\nlevel = 'x'\n", r"level must be a whole number"),
+    (TWO + "[avoidance]\nlevel = 99\n", r"level 99 is beyond the stack"),
+    (TWO + "[avoidance]\nd_safe = -1\n", r"d_safe must be >= 0"),
+    (TWO + "[avoidance]\nshare = 0\n", r"share must be a number in \(0, 1\]"),
+    (TWO + "[avoidance]\nshare = 1.5\n", r"share must be a number in \(0, 1\]"),
+    (TWO + "[avoidance]\nenabled = 'yes'\n", r"enabled must be true or false"),
+    ("[[arm]]\n[[fixture]]\ntype = 'forbidden_sphere'\ncenter = [0, 0, 0]\nradius = true\n",
+     "radius must be a number, got True"),
+    ("[[arm]]\nmodel = 'arm_v1'\nq0 = [5, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]\n",
+     "q0 is outside the joint limits at Joint1"),
 ])
 def test_bad_scene_files_name_the_problem(tmp_path, text, what):
     p = tmp_path / "scene.toml"

@@ -4,17 +4,19 @@ and fixtures, and the arm–arm avoidance between them (docs/safety.md, "Scenes"
 A scene file (TOML)::
 
     [avoidance]                  # optional: the arm-arm task of every arm
-    d_safe = 0.01                # [m] between the capsules of two arms
-    gain = 10.0                  # k of the velocity damper [1/s]
-    influence = 0.05             # [m]
-    level = 1                    # index in each arm's stack (default: just below the RCM)
+    d_safe = 0.01                # [m] between the capsules of two arms (>= 0)
+    gain = 10.0                  # k of the velocity damper [1/s] (> 0)
+    influence = 0.05             # [m] (> 0)
+    level = 1                    # index in each arm's stack, >= 1 (default: just below the RCM)
+    share = 0.5                  # the own part of a pair's damper budget, in (0, 1]
+    enabled = true
 
     [[arm]]
     name = "left"
     model = "arm_v1"             # a bundled name, or a file relative to the scene file
     base = { xyz = [0, -0.1, 0], rpy = [0, 0, 0] }   # world_T_base (or a 4x4 list)
     stack = "rcm,pose,limit_avoidance,joint_limits"  # optional (the default stack)
-    q0 = [...]                   # optional (home)
+    q0 = [...]                   # optional (home), within the joint limits
     target = { xyz = [...], rpy = [...] }            # optional end-effector target, world frame
 
     [[fixture]]                  # world frame; every arm gets it just below its RCM task
@@ -261,7 +263,20 @@ class Scene:
                                      f"{', '.join(names)})")
         n_arms = len(raw)
         use_avoid = n_arms > 1 and avoid.get("enabled", True)
-        share = avoid.get("share") or 0.5  # a pair's distance: two arms, half the budget each
+        if not isinstance(avoid.get("enabled", True), bool):
+            raise SceneError(f"[avoidance] enabled must be true or false, got "
+                             f"{avoid['enabled']!r}")
+        share = avoid.get("share")
+        share = 0.5 if share is None else share  # a pair: two arms, half the budget each
+        if isinstance(share, bool) or not isinstance(share, (int, float)) \
+                or not 0.0 < share <= 1.0:
+            raise SceneError(f"[avoidance] share must be a number in (0, 1], got {share!r}")
+        level = avoid.get("level")
+        if level is not None and (isinstance(level, bool) or not isinstance(level, int)
+                                  or level < 1):
+            raise SceneError(f"[avoidance] level must be a whole number >= 1 (its index in "
+                             f"each arm's stack; 0 would put it above the RCM task), got "
+                             f"{level!r}")
         arms = []
         fx_names: list[dict[str, str]] = [{} for _ in fixtures]
         for r in raw:
@@ -284,15 +299,22 @@ class Scene:
                     safety.insert(0, ArmAvoidance(view, d_safe=avoid["d_safe"],
                                                   gain=avoid["gain"],
                                                   influence=avoid["influence"], share=share))
-                if avoid.get("level") is None:
+                if level is None:
                     tasks = list(below_rcm(tasks, safety))
+                elif level > len(tasks):
+                    raise SceneError(f"[avoidance] level {level} is beyond the stack's "
+                                     f"{len(tasks)} tasks")
                 else:
-                    lv = int(avoid["level"])
-                    tasks = tasks[:lv] + safety + tasks[lv:]
+                    tasks = tasks[:level] + safety + tasks[level:]
                 ctrl = TaskPriority(tasks, backend=backend)
             except RcmarmError as e:
                 raise SceneError(f"arm {r['name']!r}: {e}") from None
             q0 = robot.home.copy() if r.get("q0") is None else robot.check_q(r["q0"])
+            out = [robot.actuated_joint_names[j] for j in range(robot.n)
+                   if not robot.lower[j] - 1e-9 <= q0[j] <= robot.upper[j] + 1e-9]
+            if out:
+                raise SceneError(f"arm {r['name']!r}: q0 is outside the joint limits at "
+                                 f"{', '.join(out)}")
             target = r.get("target")
             arms.append(SceneArm(r["name"], robot, base, ctrl, np.array(q0, dtype=float),
                                  target, arm_capsules(robot), view))

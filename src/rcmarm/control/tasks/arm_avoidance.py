@@ -42,7 +42,7 @@ class ArmAvoidance(DistanceTask):
     Args:
         obstacles: an :class:`Obstacles` (the scene's view of the other arms); None: none.
         body: the own capsules (names; None for all of :func:`rcmarm.geometry.arm_capsules`).
-        gain, d_safe, influence: the damper (see :class:`DistanceTask`).
+        gain, d_safe, influence: the damper (see :class:`DistanceTask`); d_safe >= 0.
         share: the own part of the damper budget, in (0, 1] (½ for two arms).
         name: report label.
     """
@@ -53,6 +53,8 @@ class ArmAvoidance(DistanceTask):
                  gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = 0.01,
                  influence: float = 0.05, share: float = 0.5, name: str | None = None):
         super().__init__(gain, d_safe, influence, name)
+        if self.d_safe < 0:  # a negative clearance between two arms would let them collide
+            raise ControlError(f"{self.type_name}: d_safe must be >= 0 m, got {self.d_safe}")
         self.obstacles = obstacles
         self.body = None if body is None else tuple(body)
         self.share = _number(f"{self.type_name}: share", share)

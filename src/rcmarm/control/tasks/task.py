@@ -173,7 +173,10 @@ def _norm(v: NDArray[np.float64]) -> float:
 
 
 def _number(what: str, v: object) -> float:
-    """A finite float, or ControlError naming the parameter."""
+    """A finite float, or ControlError naming the parameter (a bool is no number: a TOML
+    ``radius = true`` would otherwise be 1 m)."""
+    if isinstance(v, (bool, np.bool_)):
+        raise ControlError(f"{what} must be a number, got {v!r}")
     try:
         f = float(v)  # type: ignore[arg-type]
     except (TypeError, ValueError):
