@@ -6,23 +6,40 @@ motion (RCM).
 >>> X = robot.pose(robot.home, "Link13")  # 4×4 pose in the base frame
 """
 
+from ._version import __version__ as __version__
 from .drive import Arm as Arm
 from .drive import Server as Server
 from .drive import connect as connect
 from .exceptions import ArmDescriptionError as ArmDescriptionError
+from .exceptions import ArmDisabled as ArmDisabled
 from .exceptions import ConfigurationError as ConfigurationError
 from .exceptions import ControlError as ControlError
 from .exceptions import CouplingError as CouplingError
+from .exceptions import DriveError as DriveError
 from .exceptions import FrameNotFoundError as FrameNotFoundError
+from .exceptions import InvalidArgumentError as InvalidArgumentError
 from .exceptions import JointNotFoundError as JointNotFoundError
+from .exceptions import MeshError as MeshError
+from .exceptions import MissingDependencyError as MissingDependencyError
+from .exceptions import ModelMismatchError as ModelMismatchError
+from .exceptions import NotCompilable as NotCompilable
+from .exceptions import PlantDiverged as PlantDiverged
+from .exceptions import ProtocolError as ProtocolError
 from .exceptions import RcmarmError as RcmarmError
+from .exceptions import RcmarmWarning as RcmarmWarning
+from .exceptions import RemoteError as RemoteError
+from .exceptions import RerunError as RerunError
+from .exceptions import SceneError as SceneError
+from .exceptions import SlowPathWarning as SlowPathWarning
+from .exceptions import StudyError as StudyError
+from .exceptions import TargetRefused as TargetRefused
+from .exceptions import TeleopRefused as TeleopRefused
+from .exceptions import UnknownChoiceError as UnknownChoiceError
 from .exceptions import UnsupportedJointError as UnsupportedJointError
 from .exceptions import URDFError as URDFError
+from .exceptions import ViewerError as ViewerError
 from .model import ArmDescription as ArmDescription
-from .model import RcmarmWarning as RcmarmWarning
 from .robot import Robot as Robot
 from .robot import load_robot as load_robot
 from .scene import Scene as Scene
 from .scene import load_scene as load_scene
-
-__version__ = "0.1.0"

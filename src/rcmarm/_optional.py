@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
-from .exceptions import MissingDependencyError
+from .exceptions import MissingDependencyError, UnknownChoiceError
 
 __all__ = ["require", "EXTRAS"]
 
@@ -50,7 +50,7 @@ def require(extra: str, what: str, needs: str | None = None) -> Iterator[None]:
     error follows in parentheses, since it tells what is really wrong.
     """
     if extra not in EXTRAS:  # pragma: no cover - a programming error
-        raise ValueError(f"unknown extra {extra!r}; known: {', '.join(EXTRAS)}")
+        raise UnknownChoiceError("extra", extra, EXTRAS)
     try:
         yield
     except MissingDependencyError:

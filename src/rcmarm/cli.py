@@ -583,7 +583,7 @@ def _figure_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from ._version import __version__
 
     parser = _Parser(prog="rcmarm", description="Kinematics, control and simulation of "
                      "surgical robot arms with a remote center of motion.")

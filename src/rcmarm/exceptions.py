@@ -1,11 +1,18 @@
 """One exception tree for rcmarm.
 
 Every error rcmarm raises derives from :class:`RcmarmError`; the subclasses also inherit the
-matching builtin (``ValueError``, ``KeyError``, ...) so that generic handlers keep working.
+matching builtin (``ValueError``, ``KeyError``, ``RuntimeError``...) so that generic handlers
+keep working. Every class is defined here (and exported by :mod:`rcmarm`); the modules that
+raise them import them from here (the older import paths, e.g.
+``rcmarm.viz.meshes.MeshError``, name the same classes). The warnings rcmarm issues are at the
+end (:class:`RcmarmWarning`).
+
+This module is the lowest layer: it imports nothing of rcmarm (docs/architecture.md, "Layers").
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 
 
@@ -63,6 +70,33 @@ class JointNotFoundError(RcmarmError, KeyError):
         return f"unknown joint {self.name!r}; valid joints: {', '.join(self.valid)}"
 
 
+class InvalidArgumentError(RcmarmError, ValueError):
+    """An argument of an rcmarm function is outside its domain (an output buffer of the wrong
+    shape, a count below 1, a matrix of the wrong shape); the message names the argument and
+    what it must be."""
+
+
+class UnknownChoiceError(InvalidArgumentError):
+    """A name that is none of the valid choices (an arm Jacobian, a Jacobian method, a plant,
+    a solver...); ``what`` says what was asked for, ``name`` the name given and ``valid`` the
+    choices, which the message lists."""
+
+    def __init__(self, what: str, name: object, valid: Iterable[str]):
+        self.what = what
+        self.name = name
+        self.valid = list(valid)
+        super().__init__(f"unknown {what} {name!r}; valid: {', '.join(self.valid)}")
+
+
+class ModelMismatchError(RcmarmError, ValueError):
+    """The two models cannot be matched (different joint counts or types along the chains)."""
+
+
+class MeshError(RcmarmError, ValueError):
+    """A mesh file is missing, truncated, not an STL file, not a regular file, or larger than
+    :data:`rcmarm.arm_io.MAX_MESH_BYTES`."""
+
+
 class ControlError(RcmarmError, ValueError):
     """Bad controller parameters or a bad target (NaN, target at the RCM...)."""
 
@@ -76,6 +110,24 @@ class TargetRefused(ControlError):
         super().__init__(message)
         self.reason = reason
         self.distance = distance
+
+
+class RerunError(RcmarmError, ValueError):
+    """A saved run that cannot be run again: no recipe, a controller not written as data, a
+    model file changed since (its hash differs) or missing."""
+
+
+class PlantDiverged(RcmarmError, RuntimeError):
+    """The physics blew up (MuJoCo's accelerations went bad or the state is not finite): the
+    gains are too high for the timestep, or the model is ill-conditioned."""
+
+
+class StudyError(RcmarmError, ValueError):
+    """A study's parameters are wrong, its store does not match, or its cluster failed."""
+
+
+class ViewerError(RcmarmError, RuntimeError):
+    """The viewer cannot start or was given bad input (port in use, bad run)."""
 
 
 class MissingDependencyError(RcmarmError, ImportError):
@@ -97,6 +149,20 @@ class ArmDisabled(DriveError):
     """A motion command sent to a disabled arm (:meth:`rcmarm.Arm.enable` it first)."""
 
 
+class TeleopRefused(DriveError):
+    """Teleoperation cannot engage: master and tool orientations differ by ``angle`` [rad],
+    more than the alignment tolerance."""
+
+    def __init__(self, message: str, angle: float = math.nan):
+        super().__init__(message)
+        self.angle = angle
+
+
+class ProtocolError(DriveError, ValueError):
+    """A message that is not a well-formed message of this protocol (an unknown arm or
+    command, wrong arguments, not msgpack)."""
+
+
 class RemoteError(DriveError):
     """An error raised on an rcmarm server, of a type the client does not know; ``kind`` is
     its type name there."""
@@ -104,3 +170,18 @@ class RemoteError(DriveError):
     def __init__(self, message: str, kind: str = ""):
         super().__init__(message)
         self.kind = kind
+
+
+# ---------------------------------------------------------------- warnings
+class RcmarmWarning(UserWarning):
+    """Something rcmarm accepted but that the user should know about (a missing mesh...)."""
+
+
+class SlowPathWarning(RcmarmWarning):
+    """``backend="auto"`` runs the numpy step: the controller holds a part with no compiled
+    form (a speed notice; ``backend="reference"`` asks for numpy without it)."""
+
+
+#: Every error class of rcmarm (each derives from :class:`RcmarmError`).
+ERRORS: tuple[type[RcmarmError], ...] = tuple(
+    v for v in list(globals().values()) if isinstance(v, type) and issubclass(v, RcmarmError))

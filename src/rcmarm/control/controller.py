@@ -27,8 +27,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
 from ..exceptions import ArmDescriptionError, ControlError, TargetRefused
+from ..exceptions import SlowPathWarning as SlowPathWarning
 from ..kinematics.so3 import is_rotation
-from ..model.urdf import RcmarmWarning
 from .params import ResolvedRatesParams
 
 if TYPE_CHECKING:
@@ -48,11 +48,6 @@ STEP_STATUSES: tuple[str, ...] = _core.STEP_STATUSES  # the compiled steps' stat
 #: ``fast``: the compiled core, or an error naming what cannot be compiled; ``auto``: the
 #: compiled core where possible, else numpy with a warning; ``reference``: always numpy.
 BACKENDS = ("fast", "auto", "reference")
-
-
-class SlowPathWarning(RcmarmWarning):
-    """``backend="auto"`` runs the numpy step: the controller holds a part with no compiled
-    form (a speed notice; ``backend="reference"`` asks for numpy without it)."""
 
 
 #: A target's rotation may differ from a rotation matrix by this much (|RᵀR − I|, det).

@@ -18,7 +18,7 @@ import math
 from typing import Any
 
 from .._optional import require
-from ..exceptions import DriveError
+from ..exceptions import ProtocolError as ProtocolError
 
 __all__ = ["VERSION", "ARM_COMMANDS", "SERVER_COMMANDS", "MAX_MESSAGE_BYTES", "pack", "unpack",
            "to_wire", "ProtocolError"]
@@ -67,11 +67,6 @@ SERVER_COMMANDS: dict[str, tuple[int | tuple[int, int], str]] = {
     "ping": (0, "map: version, arms"),
     "list_arms": (0, "list of arm names"),
 }
-
-
-class ProtocolError(DriveError, ValueError):
-    """A message that is not a well-formed message of this protocol (an unknown arm or
-    command, wrong arguments, not msgpack)."""
 
 
 def _msgpack():

@@ -30,18 +30,10 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.controller import validate_pose
 from ..control.params import finite_float
 from ..exceptions import DriveError
+from ..exceptions import TeleopRefused as TeleopRefused
 from ..kinematics.so3 import exp_so3, is_rotation, log_so3, rotation_angle
 
 __all__ = ["Teleop", "TeleopRefused"]
-
-
-class TeleopRefused(DriveError):
-    """Teleoperation cannot engage: master and tool orientations differ by ``angle`` [rad],
-    more than the alignment tolerance."""
-
-    def __init__(self, message: str, angle: float = math.nan):
-        super().__init__(message)
-        self.angle = angle
 
 
 def _positive(x, what: str, zero: bool = False) -> float:

@@ -21,12 +21,16 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from ..exceptions import UnknownChoiceError
 from ..model.arm import RcmArm
 from ..model.coupling import Coupling
 from ..model.tree import PRISMATIC, KinematicTree
 from .jacobian import frame_jacobian
 
-__all__ = ["arm_jacobian"]
+__all__ = ["arm_jacobian", "JACOBIAN_METHODS"]
+
+#: The forms of the arm Jacobians (:meth:`rcmarm.Robot.arm_jacobian`'s ``method``).
+JACOBIAN_METHODS = ("geometric", "literal")
 
 
 def _coupled_axes(tree: KinematicTree, c: Coupling, X: NDArray[np.float64], eef: int):
@@ -72,8 +76,8 @@ def arm_jacobian(tree: KinematicTree, coupling: Coupling, arm: RcmArm,
     """See :meth:`rcmarm.Robot.arm_jacobian`. ``X``: poses of all frames (n_frames, 4, 4);
     ``joint_types``: the URDF type of each actuated joint."""
     idx = arm.indices(which)  # validates `which`
-    if method not in ("geometric", "literal"):
-        raise ValueError(f"unknown method {method!r}; valid: geometric, literal")
+    if method not in JACOBIAN_METHODS:
+        raise UnknownChoiceError("arm Jacobian method", method, JACOBIAN_METHODS)
     p_car = X[arm.car_frame, :3, 3]
     p_eef = X[arm.eef_frame, :3, 3]
     p_rcm = X[arm.rcm_frame, :3, 3]

@@ -37,7 +37,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
-from ..exceptions import ConfigurationError, ControlError, FrameNotFoundError
+from ..exceptions import (
+    ConfigurationError,
+    ControlError,
+    FrameNotFoundError,
+    InvalidArgumentError,
+)
 from ..model.coupling import Coupling
 from ..model.tree import KinematicTree
 
@@ -175,8 +180,10 @@ class FastModel(_core.Model):
             return np.empty(shape)
         if (not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64
                 or not out.flags.c_contiguous or not out.flags.writeable):
-            raise ValueError(f"out must be a writable C-contiguous float64 array of shape "
-                             f"{shape}")
+            got = (f"{out.dtype} array of shape {out.shape}" if isinstance(out, np.ndarray)
+                   else type(out).__name__)
+            raise InvalidArgumentError(f"out must be a writable C-contiguous float64 array of "
+                                       f"shape {shape}, got {got}")
         return out
 
     def fk_batch(self, Q: ArrayLike, frames: int | Sequence[int] | None = None,
@@ -222,11 +229,11 @@ def _chunks(robot: Robot, source: Source, n_configs: int | None, chunk: int
             ) -> Iterator[tuple[int, int, Callable[[], NDArray[Any]]]]:
     """(start, stop, load) per chunk of configurations: rows of an array or a sampler."""
     if chunk < 1:
-        raise ValueError("chunk must be >= 1")
+        raise InvalidArgumentError(f"chunk must be >= 1, got {chunk}")
     fm = compiled_model(robot)
     if callable(source):
         if n_configs is None:
-            raise ValueError("a sampler source needs n_configs")
+            raise InvalidArgumentError("a sampler source needs n_configs")
         N = int(n_configs)
 
         def load_fn(s: int, e: int) -> Callable[[], NDArray[Any]]:

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
+from ..exceptions import InvalidArgumentError
 
 # log(R)'s branch thresholds, shared with the compiled core (one source: _core.CONSTANTS).
 _SMALL = _core.CONSTANTS["so3_small_angle"]
@@ -41,7 +42,7 @@ def is_rotation(R: NDArray[np.float64], tol: float = 1e-6) -> bool:
     """
     a = np.asarray(R, dtype=float)
     if a.shape != (3, 3):
-        raise ValueError(f"is_rotation: expected a 3x3 matrix, got shape {a.shape}")
+        raise InvalidArgumentError(f"is_rotation: expected a 3x3 matrix, got shape {a.shape}")
     c0, c1, c2 = a.T.tolist()  # the columns
     for i, u in enumerate((c0, c1, c2)):
         for j, v in enumerate((c0, c1, c2)):

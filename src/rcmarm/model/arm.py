@@ -46,7 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..arm_io import read_toml_table
-from ..exceptions import ArmDescriptionError
+from ..exceptions import ArmDescriptionError, UnknownChoiceError
 from .coupling import Coupling, JointCoupling, LinearCoupling
 from .dynamics import DynamicsSpec, parse_dynamics
 from .tree import KinematicTree
@@ -437,7 +437,7 @@ class RcmArm:
             return self.spherical
         if which == "all":
             return (*self.cartesian, *self.spherical)
-        raise ValueError(f"unknown arm Jacobian {which!r}; valid: {', '.join(ARM_JACOBIANS)}")
+        raise UnknownChoiceError("arm Jacobian", which, ARM_JACOBIANS)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from ..exceptions import RcmarmError
+from ..exceptions import ModelMismatchError as ModelMismatchError
 
 __all__ = ["compare_models", "ModelComparison", "JointMatch", "Alternative",
            "ModelMismatchError"]
@@ -45,10 +45,6 @@ _CANDIDATES = 8
 #: among equivalent fits, those whose joint ranges match A's within this (a fraction of the
 #: ranges) of the best match are kept; of those the fewest mirrored joints wins.
 _OVERLAP_SLACK = 0.05
-
-
-class ModelMismatchError(RcmarmError, ValueError):
-    """The two models cannot be matched (different joint counts or types along the chains)."""
 
 
 class _Robot(Protocol):  # what compare_models reads of a robot (rcmarm.Robot has it)

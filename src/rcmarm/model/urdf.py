@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from ..arm_io import MAX_MODEL_BYTES, read_bytes_limited
 from ..exceptions import ArmDescriptionError, UnsupportedJointError, URDFError
+from ..exceptions import RcmarmWarning as RcmarmWarning
 
 __all__ = ["RcmarmWarning", "Inertial", "UrdfJoint", "UrdfLink", "UrdfModel", "Visual", "Mimic",
            "parse_urdf", "parse_urdf_string", "resolve_mesh_path", "limit_table",
@@ -43,10 +44,6 @@ SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 #: whose sums along a chain (and products in a Jacobian) overflow to inf.
 MAX_ORIGIN = 1e6
 UNSUPPORTED_JOINT_TYPES = ("floating", "planar")
-
-
-class RcmarmWarning(UserWarning):
-    """Something rcmarm accepted but that the user should know about (a missing mesh...)."""
 
 
 @dataclass(frozen=True)

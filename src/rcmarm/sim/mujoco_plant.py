@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
 from ..exceptions import ConfigurationError, RcmarmError
+from ..exceptions import PlantDiverged as PlantDiverged
 from ..model.dynamics import DynamicsSpec
 from .plant import Plant, PlantState
 
@@ -33,11 +34,6 @@ if TYPE_CHECKING:
     from ..robot import Robot
 
 __all__ = ["MujocoPlant", "PlantDiverged"]
-
-
-class PlantDiverged(RcmarmError):
-    """The physics blew up (MuJoCo's accelerations went bad or the state is not finite): the
-    gains are too high for the timestep, or the model is ill-conditioned."""
 
 
 class MujocoPlant(Plant):

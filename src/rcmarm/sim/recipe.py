@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..exceptions import RcmarmError
+from ..exceptions import RerunError as RerunError
 from ..model.loader import _sha256, model_source
 
 if TYPE_CHECKING:
@@ -33,11 +33,6 @@ __all__ = ["RECIPE_VERSION", "controller_spec", "build_controller", "model_sourc
 
 #: The recipe's format version (``summary.json``'s ``recipe.version``).
 RECIPE_VERSION = 1
-
-
-class RerunError(RcmarmError):
-    """A saved run that cannot be run again: no recipe, a controller not written as data, a
-    model file changed since (its hash differs) or missing."""
 
 
 def _jsonable(v: Any) -> Any:
@@ -144,7 +139,7 @@ def versions() -> dict[str, str]:
     """The versions that make a run: rcmarm, numpy, scipy, Python, the platform."""
     import scipy
 
-    from .. import __version__
+    from .._version import __version__
 
     return {"rcmarm": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
             "python": platform.python_version(), "platform": platform.platform()}

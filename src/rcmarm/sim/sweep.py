@@ -260,7 +260,7 @@ def sweep(robot: Robot, targets: ArrayLike, *,
             "params_grid": {k: [float(v) for v in vs] for k, vs in (params_grid or {}).items()},
             "q0": [float(v) for v in q], "max_time": float(max_time),
             "servo_tau": servo_tau, "relative": bool(relative), "n_targets": len(T)}
-    from .. import __version__
+    from .._version import __version__
 
     meta["rcmarm_version"] = __version__
     result = SweepResult(columns, meta)

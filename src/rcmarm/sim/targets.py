@@ -57,7 +57,7 @@ class Target:
     def at(self, t: float, index: int) -> NDArray[np.float64]:
         if self.kind == "trajectory":
             if self.fn is None:  # a Target built by hand without its function
-                raise TypeError("a trajectory Target needs fn(t) -> (4, 4)")
+                raise ControlError("a trajectory Target needs fn(t) -> (4, 4)")
             X = np.asarray(self.fn(t), dtype=float)
             if X.shape != (4, 4) or not np.all(np.isfinite(X)):
                 raise ControlError(f"trajectory returned a bad pose at t = {t:g} s (expected a "

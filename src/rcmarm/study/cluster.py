@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 from .._optional import require
-from ..exceptions import RcmarmError
+from ..exceptions import StudyError as StudyError
 from ..kinematics.fast import default_threads
 from ..progress import progress_bar
 
@@ -40,10 +40,6 @@ S = TypeVar("S")
 
 #: Tasks in flight per worker (the rest wait on the caller's side as task descriptions).
 IN_FLIGHT_PER_WORKER = 3
-
-
-class StudyError(RcmarmError, ValueError):
-    """A study's parameters are wrong, its store does not match, or its cluster failed."""
 
 
 class Progress:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .. import __version__
+from .._version import __version__
 from ..model.arm import ArmDescription
 from ..model.urdf import UrdfModel
 from ..robot import Robot

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .. import __version__
+from .._version import __version__
 from ..kinematics.fast import CHUNK, _windowed_map, compiled_model, default_threads
 from ..robot import Robot
 from .cluster import StudyError, run_tasks

@@ -22,8 +22,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..arm_io import MAX_MESH_BYTES, read_bytes_limited
-from ..exceptions import RcmarmError
-from ..model.urdf import RcmarmWarning, Visual
+from ..exceptions import MeshError as MeshError
+from ..exceptions import RcmarmWarning
+from ..model.urdf import Visual
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -40,11 +41,6 @@ MESH_SUFFIXES = (".stl", ".dae", ".obj", ".ply", ".glb", ".gltf", ".off")
 _STL_FACET = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 _HEADER = 84
 _VERTEX_RE = re.compile(rb"^\s*vertex\s+(\S+)\s+(\S+)\s+(\S+)\s*$", re.MULTILINE)
-
-
-class MeshError(RcmarmError, ValueError):
-    """A mesh file is missing, truncated, not an STL file, not a regular file, or larger than
-    :data:`rcmarm.arm_io.MAX_MESH_BYTES`."""
 
 
 def _parse_binary(data: bytes) -> NDArray[np.float64]:

@@ -42,10 +42,10 @@ from numpy.typing import ArrayLike, NDArray
 from .._optional import require
 from ..control import MODES, Controller, ResolvedRatesParams, StepResult, make_controller
 from ..control.controller import validate_pose
-from ..exceptions import ConfigurationError, ControlError, RcmarmError
+from ..exceptions import ConfigurationError, ControlError, RcmarmError, RcmarmWarning
+from ..exceptions import ViewerError as ViewerError
 from ..hosts import is_loopback
 from ..kinematics.se3 import pose_error
-from ..model.urdf import RcmarmWarning
 from ..robot import Robot
 from .arm3d import add_link_meshes, add_stage, arm_geometry, geometry_points, set_link_poses
 from .arm3d import node_name as _node
@@ -106,10 +106,6 @@ def quiet_connection_errors() -> _ConnectionErrorsOnce:
         log.addHandler(h)
     log.propagate = False
     return flt
-
-
-class ViewerError(RcmarmError, RuntimeError):
-    """The viewer cannot start or was given bad input (port in use, bad run)."""
 
 
 @dataclass(frozen=True)

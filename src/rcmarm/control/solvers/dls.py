@@ -6,7 +6,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ... import _core
+from ...exceptions import ControlError
 from .base import Solution, Solver
+
+
+def _finite(x: object) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and bool(np.isfinite(x))
 
 
 def damping_factor(sigma_min: float, sigma0: float, lambda_max: float) -> float:
@@ -29,8 +34,10 @@ class DampedLeastSquares(Solver):
     name = "dls"
 
     def __init__(self, sigma0: float = 0.02, lambda_max: float = 0.02):
-        if sigma0 <= 0 or lambda_max < 0:
-            raise ValueError("sigma0 must be > 0 and lambda_max >= 0")
+        # NaN and inf fail these tests too
+        if not (_finite(sigma0) and sigma0 > 0 and _finite(lambda_max) and lambda_max >= 0):
+            raise ControlError(f"DampedLeastSquares: sigma0 must be > 0 and lambda_max >= 0, got "
+                               f"sigma0={sigma0!r}, lambda_max={lambda_max!r}")
         self.sigma0 = sigma0
         self.lambda_max = lambda_max
 
