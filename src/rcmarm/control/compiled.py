@@ -31,7 +31,7 @@ from ..kinematics.fast import compiled_model
 from .controller import STEP_STATUSES, StepResult
 from .params import ResolvedRatesParams
 from .priority.base import RCOND, PrioritySolver
-from .task_priority import (
+from .task_report import (
     REPORT_FIELDS,
     SCALE_TOL,
     TaskReport,

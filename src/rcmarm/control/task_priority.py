@@ -13,15 +13,15 @@ import inspect
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
-from ..exceptions import ArmDescriptionError, ControlError, NotCompilable
+from ..exceptions import ControlError, NotCompilable
 from ..kinematics.fast import compiled_model
+from .compiled import compile_stack
 from .controller import (
     Controller,
     Controls,
@@ -36,6 +36,10 @@ from .params import ResolvedRatesParams
 from .priority import PRIORITY_SOLVERS, Level, LevelResult, PrioritySolver
 from .priority.base import decompose, max_feasible_scale
 from .stack import DEFAULT_ALGORITHM, DEFAULT_STACK, build_stack
+from .task_report import REPORT_FIELDS as REPORT_FIELDS
+from .task_report import SCALE_TOL as SCALE_TOL
+from .task_report import TaskReport as TaskReport
+from .task_report import _arm, holds_default_limits, idle_joints
 from .tasks import ArmAvoidance, JointLimits, RcmStationary, Task, TaskContext, TaskTerms
 from .tasks.task import INEQUALITY, LEVEL_INEQUALITY
 
@@ -44,8 +48,6 @@ if TYPE_CHECKING:
 
 __all__ = ["TaskPriority", "TaskReport"]
 
-#: A task scale within this of 1 is 1 (not slowed) [-].
-SCALE_TOL = 1e-9
 #: A prioritized inequality's row is violated (and activated) beyond this [m/s, rad/s].
 ACTIVE_TOL = 1e-12
 #: An external change of q (the arm moved by something other than this controller): a joint
@@ -53,31 +55,6 @@ ACTIVE_TOL = 1e-12
 #: rate, at least 1, where it has none), plus JUMP_SLACK, since the last step.
 JUMP_PERIODS = 1.5
 JUMP_SLACK = 1e-9
-
-
-@dataclass(frozen=True)
-class TaskReport:
-    """What one task got at one step (``StepResult.tasks``).
-
-    Attributes:
-        name: the task's label.
-        type: its registry name (``rcm``, ``pose``, ...).
-        residual: ``|J_k q̇ − t_k|`` with the commanded q̇ [task units: m/s, rad/s, ...]; for
-            an inequality task, the largest bound violation (0 when met).
-        scale: factor in [0, 1] its velocity was slowed by to respect the limits (the
-            solver's task scaling times the controller's overall scaling); 1 if not slowed.
-        rank: rank of its Jacobian projected into the null space of the tasks above.
-        sigma_min: smallest nonzero singular value of that projected Jacobian.
-        damping: λ the solver used for it.
-    """
-
-    name: str
-    type: str
-    residual: float
-    scale: float = 1.0
-    rank: int = 0
-    sigma_min: float = 0.0
-    damping: float = 0.0
 
 
 class _Run:
@@ -317,7 +294,6 @@ class TaskPriority(Controller):
         _arm(robot)
         kern = None
         if self.backend != "reference":
-            from .compiled import compile_stack  # imports this module: a late import
             try:
                 kern = compile_stack(robot, self.tasks, self.params, self.solver)
             except NotCompilable as e:
@@ -539,15 +515,6 @@ class TaskPriority(Controller):
         return float(np.sqrt(max(ev[0], 0.0)))
 
 
-def idle_joints(robot: Robot, tasks: Sequence[Task]) -> tuple[int, ...]:
-    """The actuated joints a stack never drives: no arm role to drive (not in
-    :attr:`RcmArm.driven`) and named by no task."""
-    driven = set(_arm(robot).driven)
-    for t in tasks:
-        driven.update(t.named_joints(robot))
-    return tuple(j for j in range(robot.n) if j not in driven)
-
-
 def _without(J: NDArray[np.float64], idle: tuple[int, ...]) -> NDArray[np.float64]:
     """J with the columns of the idle joints zeroed (a copy when there are any)."""
     if not idle:
@@ -567,22 +534,3 @@ def _hold(task: Task, tm: TaskTerms, idle: tuple[int, ...], n: int) -> TaskTerms
         t[list(idle)] = 0.0
         return tm._replace(t=t)
     return tm._replace(J=_without(tm.J, idle))
-
-
-def holds_default_limits(tasks: Sequence[Task]) -> bool:
-    """Does the stack hold the default joint limits (a JointLimits of gain 1 and full
-    velocity)? If not, ``JointLimits()`` holds as well: the hard limits hold whatever the stack
-    says."""
-    return any(type(c) is JointLimits and c.gain == 1.0 and c.velocity_scale == 1.0
-               for c in tasks if c.kind == INEQUALITY)
-
-
-def _arm(robot: Robot):
-    if robot.arm is None:
-        raise ArmDescriptionError("task-priority control needs an arm description (load the "
-                                  "arm from its TOML)")
-    return robot.arm
-
-
-#: The TaskReport fields, in order (the compiled step fills them).
-REPORT_FIELDS = tuple(f.name for f in fields(TaskReport))

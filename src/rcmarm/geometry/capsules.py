@@ -22,14 +22,16 @@ Capsules fitted to the links' geometry (:func:`rcmarm.geometry.link_capsules`): 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..exceptions import ArmDescriptionError, ConfigurationError
+from ..exceptions import ArmDescriptionError
 from ..model.arm import COLLISION_OPTIONS
+from .links import link_capsules
+from .primitives import Capsule as Capsule
+from .primitives import _tuple3
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -42,41 +44,10 @@ DEFAULT_SHAFT_LENGTH = 0.3
 DEFAULT_TIP_RADIUS = 0.004
 
 
-@dataclass(frozen=True)
-class Capsule:
-    """A capsule fixed to frame ``frame`` (index into ``robot.frame_names``): the points
-    within ``radius`` [m] of the segment ``[a, b]`` ((3,) each, in the frame's coordinates
-    [m]). A sphere has ``a == b``; a point, radius 0 as well."""
-
-    name: str
-    frame: int
-    a: tuple[float, float, float]
-    b: tuple[float, float, float]
-    radius: float
-
-    def __post_init__(self) -> None:
-        for v in (*self.a, *self.b, self.radius):
-            if not np.isfinite(v):
-                raise ConfigurationError(f"capsule {self.name!r}: NaN or inf")
-        if self.radius < 0:
-            raise ConfigurationError(f"capsule {self.name!r}: radius must be >= 0")
-
-    def segment(self, X: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The segment's end points in the base frame ((3,), (3,)) at the poses ``X``
-        (n_frames, 4, 4)."""
-        T = X[self.frame]
-        return T[:3, :3] @ np.asarray(self.a) + T[:3, 3], T[:3, :3] @ np.asarray(self.b) + T[:3, 3]
-
-
 def _point(X: NDArray[np.float64], frame: int, p: ArrayLike) -> NDArray[np.float64]:
     """Base-frame point ``p`` (3,) expressed in ``frame``'s coordinates."""
     T = X[frame]
     return T[:3, :3].T @ (np.asarray(p, dtype=float) - T[:3, 3])
-
-
-def _tuple3(v: ArrayLike) -> tuple[float, float, float]:
-    a = np.asarray(v, dtype=float)
-    return float(a[0]), float(a[1]), float(a[2])
 
 
 def arm_capsules(robot: Robot) -> tuple[Capsule, ...]:
@@ -129,8 +100,6 @@ def arm_capsules(robot: Robot) -> tuple[Capsule, ...]:
             raise ArmDescriptionError(f"[collision] {name}: the robot has no frame {name!r} "
                                       f"(frames: {', '.join(robot.frame_names)})") from None
         out.append(Capsule(name, f, spec["a"], spec["b"], float(spec["radius"])))  # type: ignore[arg-type]
-    from .links import link_capsules
-
     out.extend(link_capsules(robot, fitted, margin, context='[collision] {link} = "mesh": '))
     if table.get("auto") is True:
         named = set(table) | {robot.frame_names[arm.rcm_frame]}

@@ -3,7 +3,7 @@
 A link's geometry, in its frame [m], is that of its URDF ``<collision>`` elements when it has
 any, else of its ``<visual>`` elements: meshes (STL, and through trimesh Collada, OBJ, PLY,
 glTF: the ``viz`` extra) and the primitives box, cylinder and sphere, with their origins and
-scales (read and placed by :func:`rcmarm.viz.meshes.visual_triangles`, imported on first use:
+scales (read and placed by :func:`rcmarm.geometry.meshes.visual_triangles`, imported on first use:
 plain numpy, no drawing). When a ``<collision>`` mesh file is missing the link falls back to
 its ``<visual>`` geometry, with a warning; when neither is complete the link is not fitted (a
 capsule of part of a link would not bound it). :func:`rcmarm.geometry.fit.fit_capsule` fits
@@ -23,8 +23,8 @@ from numpy.typing import NDArray
 
 from ..exceptions import ArmDescriptionError
 from ..model.urdf import RcmarmWarning, Visual
-from .capsules import Capsule, _tuple3
 from .fit import fit_capsule
+from .primitives import Capsule, _tuple3
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -54,7 +54,7 @@ _WHY = "not found, outside the model's folder and package, or of no readable for
 
 def _triangles(parts: Sequence[Visual]) -> tuple[NDArray[np.float64] | None, list[str]]:
     """All the elements' triangles in the link frame, or None with the unreadable files."""
-    from ..viz.meshes import visual_triangles  # the mesh readers (numpy; trimesh for .dae...)
+    from .meshes import visual_triangles  # the mesh readers (numpy; trimesh for .dae...)
 
     tris, bad = [], []
     for v in parts:

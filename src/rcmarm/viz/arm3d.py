@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..geometry.meshes import MESH_SUFFIXES, link_geometry, stick_geometry
 from ..robot import Robot
-from .meshes import MESH_SUFFIXES, link_geometry, stick_geometry
 
 __all__ = ["ArmGeometry", "arm_geometry", "add_link_meshes", "set_link_poses", "add_stage",
            "geometry_points", "node_name", "wxyz"]

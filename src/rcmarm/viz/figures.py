@@ -20,8 +20,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
 from ..exceptions import RcmarmError
+from ..geometry.meshes import link_geometry
 from ..sim.log import atomic_write
-from .meshes import link_geometry
 
 with require("viz", "plotting", needs="matplotlib"):
     from matplotlib.artist import Artist

@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.controller import SlowPathWarning
 from ..control.task_priority import TaskPriority
 from ..exceptions import RcmarmError
+from ..geometry.meshes import capsule_triangles
 from ..model.urdf import RcmarmWarning
 from ..scene import Scene, SceneResult, load_scene, load_scene_run, scene_margins, simulate_scene
 from .arm3d import (
@@ -45,7 +46,6 @@ from .arm3d import (
     wxyz,
 )
 from .fixtures3d import draw_fixtures, fixture_anchor, show_active, translate_fixture
-from .meshes import capsule_triangles
 from .playback import Playback
 from .viewer import ViewerError, _check_host, serve_until_closed, start_server, stop_server
 
