@@ -27,7 +27,9 @@ The extension is required: there is no silent fallback to the reference path.
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
+import pickle
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -51,8 +53,8 @@ if TYPE_CHECKING:
 
     from ..robot import Robot
 
-__all__ = ["FastModel", "compiled_model", "CHUNK", "fk_chunks", "jacobian_chunks", "fk_reduce",
-           "default_threads"]
+__all__ = ["FastModel", "compiled_model", "model_hash", "CHUNK", "fk_chunks", "jacobian_chunks",
+           "fk_reduce", "default_threads"]
 
 _core.set_errors(ConfigurationError, FrameNotFoundError, ControlError)
 
@@ -298,3 +300,19 @@ def fk_reduce(robot: Robot, source: Source, frame: str | int,
     """
     parts = _iter(robot, "fk", source, frame, n_configs, chunk, threads, fn)
     return functools.reduce(combine, parts)
+
+
+def model_hash(robot: Robot) -> str:
+    """A content hash (sha256 hex) of the robot's kinematics: the compiled tree and coupling,
+    the joint limits and the arm's parts. The same model loaded twice gives the same hash; a
+    changed link length, limit or part gives another."""
+    fm = compiled_model(robot)
+    h = hashlib.sha256()
+    h.update(pickle.dumps(fm.__reduce__()[1], protocol=4))
+    h.update(np.asarray(robot.lower, dtype=float).tobytes())
+    h.update(np.asarray(robot.upper, dtype=float).tobytes())
+    if robot.arm is not None:
+        a = robot.arm
+        h.update(repr((a.eef_frame, a.rcm_frame, a.tip_frame, a.cartesian, a.spherical,
+                       a.home.tolist())).encode())
+    return h.hexdigest()

@@ -1,5 +1,5 @@
 """Sweeps: many simulated reaches, targets × controllers × parameter sets, run in parallel
-processes (the studies' chunked tasks, :func:`rcmarm.study.cluster.run_tasks`: a local Dask
+processes (the studies' chunked tasks, :func:`rcmarm.cluster.run_tasks`: a local Dask
 cluster by default, an existing one, or this process) into one table of outcomes, written as
 Parquet (pyarrow).
 
@@ -22,10 +22,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..cluster import run_tasks
 from ..control.controller import Controller
 from ..control.factory import make_controller
 from ..control.params import ResolvedRatesParams
 from ..exceptions import ControlError
+from ..kinematics.fast import model_hash
 from ..robot import Robot
 from .simulate import check_within_limits, simulate
 
@@ -204,15 +206,12 @@ def sweep(robot: Robot, targets: ArrayLike, *,
         q0: the start configuration (default home), within the limits.
         max_time, servo_tau: as :func:`~rcmarm.sim.simulate`.
         runs_per_task, scheduler, workers, progress, timeout: the tasks (see
-            :func:`rcmarm.study.cluster.run_tasks`; ``scheduler="process"`` runs here).
+            :func:`rcmarm.cluster.run_tasks`; ``scheduler="process"`` runs here).
         out: a Parquet file to write the table to.
 
     Returns:
         The :class:`SweepResult` (``.to_arrow()``, ``.save(path)``).
     """
-    from ..study.cluster import run_tasks
-    from ..study.sampling import model_hash
-
     if robot.arm is None:
         raise ControlError("a sweep needs an arm description (load the arm from its TOML)")
     if out is not None:

@@ -5,8 +5,8 @@ Dask, Zarr and pyarrow come with the ``study`` extra (``pip install 'rcmarm[stud
 are imported only when a study runs.
 """
 
-from .cluster import StudyError as StudyError
-from .cluster import run_tasks as run_tasks
+from ..cluster import run_tasks as run_tasks
+from ..exceptions import StudyError as StudyError
 from .ports import Box as Box
 from .ports import Ellipsoid as Ellipsoid
 from .ports import PortStudy as PortStudy

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .cluster import StudyError
+from ..exceptions import StudyError
 
 __all__ = ["add_study_commands"]
 

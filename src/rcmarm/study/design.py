@@ -30,10 +30,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._version import __version__
+from ..cluster import StudyError, run_tasks
 from ..model.arm import ArmDescription
 from ..model.urdf import UrdfModel
 from ..robot import Robot
-from .cluster import StudyError, run_tasks
 from .sampling import model_hash
 
 __all__ = ["DesignParam", "design_sweep", "DesignStudy", "read_sweep_file", "apply_design",
@@ -198,7 +198,7 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
         target_region, candidate_ports, normals, port_kwargs: as :func:`rcmarm.study.ports`
             (one design's port study runs in one task's process).
         scheduler, workers, progress, timeout: the designs' tasks (see
-            :func:`rcmarm.study.cluster.run_tasks`). out: a Parquet file to write.
+            :func:`rcmarm.cluster.run_tasks`). out: a Parquet file to write.
     """
     from ..model.loader import read_model
     from .ports import region_points

@@ -13,8 +13,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._optional import require
+from ..exceptions import StudyError
 from ..sim.log import atomic_write
-from .cluster import StudyError
 from .ports import PortStudy
 from .workspace import WorkspaceMap
 

@@ -38,9 +38,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._version import __version__
+from ..cluster import StudyError, run_tasks
 from ..kinematics.fast import CHUNK, compiled_model
 from ..robot import Robot
-from .cluster import StudyError, run_tasks
 from .sampling import (
     N_CELLS,
     SAMPLERS,
@@ -329,7 +329,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
         n_samples, sampler, seed: the RCM arm's sample (the dexterity estimate grows with it).
         sigma: compute σ_min (else ``worst_sigma_min`` is 0).
         ports_per_task: ports per Dask task. scheduler, workers, progress, timeout: see
-            :func:`rcmarm.study.cluster.run_tasks`. store: a Zarr folder to write.
+            :func:`rcmarm.cluster.run_tasks`. store: a Zarr folder to write.
     """
     if robot.arm is None:
         raise StudyError("a port study needs an arm description")

@@ -16,18 +16,17 @@ the same samples on any worker.
 
 from __future__ import annotations
 
-import hashlib
 import math
-import pickle
 import warnings
 from collections.abc import Iterator, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..exceptions import StudyError
 from ..kinematics.fast import CHUNK, compiled_model
+from ..kinematics.fast import model_hash as model_hash
 from ..robot import Robot
-from .cluster import StudyError
 
 __all__ = ["SAMPLERS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
            "direction_cells", "direction_cell", "N_CELLS", "popcount", "model_hash",
@@ -250,19 +249,3 @@ def inward_axis(robot: Robot) -> NDArray[np.float64]:
     depth = X[arm.eef_frame, :3, 3] - X[arm.rcm_frame, :3, 3]
     a = np.asarray(arm.instrument_axis, dtype=float)
     return -a if float(u @ depth) < 0 else a.copy()
-
-
-def model_hash(robot: Robot) -> str:
-    """A content hash (sha256 hex) of the robot's kinematics: the compiled tree and coupling,
-    the joint limits and the arm's parts. The same model loaded twice gives the same hash; a
-    changed link length, limit or part gives another."""
-    fm = compiled_model(robot)
-    h = hashlib.sha256()
-    h.update(pickle.dumps(fm.__reduce__()[1], protocol=4))
-    h.update(np.asarray(robot.lower, dtype=float).tobytes())
-    h.update(np.asarray(robot.upper, dtype=float).tobytes())
-    if robot.arm is not None:
-        a = robot.arm
-        h.update(repr((a.eef_frame, a.rcm_frame, a.tip_frame, a.cartesian, a.spherical,
-                       a.home.tolist())).encode())
-    return h.hexdigest()

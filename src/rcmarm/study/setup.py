@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..exceptions import StudyError
 from ..robot import Robot
-from .cluster import StudyError
 from .sampling import inward_axis, limit_margin
 
 __all__ = ["Setup", "port_setup", "neutral_q", "rotation_between"]

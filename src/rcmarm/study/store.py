@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .._optional import require
-from .cluster import StudyError
+from ..exceptions import StudyError
 
 __all__ = ["write_store", "read_store"]
 

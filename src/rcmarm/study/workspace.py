@@ -34,9 +34,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._version import __version__
+from ..cluster import StudyError, run_tasks
 from ..kinematics.fast import CHUNK, _windowed_map, compiled_model, default_threads
 from ..robot import Robot
-from .cluster import StudyError, run_tasks
 from .sampling import (
     _EDGE,
     BLOCK,
@@ -427,7 +427,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds
             and at the end); a store of the same study already there is resumed (its blocks
             are not run again).
-        scheduler, workers, progress, timeout: see :func:`rcmarm.study.cluster.run_tasks`.
+        scheduler, workers, progress, timeout: see :func:`rcmarm.cluster.run_tasks`.
         threads: fold threads per block with ``scheduler="process"`` (default: the CPUs this
             process may use); on Dask each worker process folds on one thread.
         fold: ``"compiled"`` (default: the C core's fused FK + fold) or ``"numpy"`` (the
