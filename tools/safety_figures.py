@@ -51,7 +51,7 @@ def main() -> None:
                       title="the tip capsule's margin to d_safe = 2 mm (shaded: within 0.1 mm)"))
     scene = load_scene(ROOT / "examples" / "two_arms_scene.toml")
     sres = simulate_scene(scene, max_time=1.5)
-    summary = save_scene_run(scene, sres, out / "two_arms_run")
+    summary = save_scene_run(scene, sres, out / "two_arms_run", plots=plot_safety)
     src = Path(summary["files"][1])
     (out / "safety_two_arms.png").write_bytes(src.read_bytes())
     for f in (out / "two_arms_run").iterdir():

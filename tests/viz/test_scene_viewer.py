@@ -28,7 +28,7 @@ pytest.importorskip("viser", reason="the viewer needs viser (pip install viser)"
 
 from helpers import CHROMIUM, CHROMIUM_ARGS, free_port, wait_for  # noqa: E402
 from helpers import browser as _browser  # noqa: E402
-from rcmarm.viz import viewer as viewer_mod  # noqa: E402
+from rcmarm.cli import view as view_cli  # noqa: E402
 from rcmarm.viz.fixtures3d import ACTIVE_COLOR, FIXTURE_COLOR  # noqa: E402
 from rcmarm.viz.scene_viewer import SceneViewer  # noqa: E402
 from rcmarm.viz.viewer import ViewerError  # noqa: E402
@@ -378,7 +378,7 @@ EXAMPLE = Path(__file__).parents[2] / "examples" / "two_arms_scene.toml"
 
 def _parse(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="rcmarm")
-    viewer_mod.add_view_command(parser.add_subparsers(dest="command"))
+    view_cli.register(parser.add_subparsers(dest="command"))
     return parser.parse_args(argv)
 
 
@@ -393,7 +393,7 @@ def test_view_scene_run_simulates_and_plays(monkeypatch, capsys):
     monkeypatch.setattr(SceneViewer, "serve_forever", fake_serve)
     argv = ["view", "--scene", str(EXAMPLE), "--run", "--max-time", "0.05", "--port", "0",
             "--capsules"]
-    assert viewer_mod.run_view(_parse(argv)) == 0
+    assert view_cli.run_view(_parse(argv)) == 0
     out = capsys.readouterr()
     v = seen["viewer"]
     assert v.closed and f"at {v.url}" in out.out and "v1, psm" in out.out
@@ -431,7 +431,7 @@ def test_a_saved_scene_run_is_read_back_and_replayed(reach, tmp_path, monkeypatc
 
     monkeypatch.setattr(SceneViewer, "serve_forever", fake_serve)
     argv = ["view", "--scene", str(EXAMPLE), "--log", str(tmp_path / "ex"), "--port", "0"]
-    assert viewer_mod.run_view(_parse(argv)) == 0
+    assert view_cli.run_view(_parse(argv)) == 0
     v = seen["viewer"]
     assert len(v.result.t) == 51 and v.result.active["v1"]["forbidden_halfspace"].shape == (51,)
     assert "playing run" in capsys.readouterr().out

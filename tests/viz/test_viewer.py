@@ -25,6 +25,7 @@ pytest.importorskip("viser", reason="the viewer needs viser (pip install viser)"
 
 from helpers import CHROMIUM, CHROMIUM_ARGS, free_port, wait_for  # noqa: E402
 from helpers import browser as _browser  # noqa: E402
+from rcmarm.cli import view as view_cli  # noqa: E402
 from rcmarm.viz import viewer as viewer_mod  # noqa: E402
 from rcmarm.viz.viewer import Viewer, ViewerError  # noqa: E402
 
@@ -368,7 +369,7 @@ def test_is_loopback():
 # --------------------------------------------------------------------------- CLI hooks
 def _parse(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="rcmarm")
-    viewer_mod.add_view_command(parser.add_subparsers(dest="command"))
+    view_cli.register(parser.add_subparsers(dest="command"))
     return parser.parse_args(argv)
 
 
@@ -376,7 +377,7 @@ def test_add_view_command_parses_the_options():
     a = _parse(["view", "m.toml", "--port", "9000", "--host", "::1", "--log", "runs/a",
                 "--mode", "full"])
     assert (a.model, a.port, a.host, a.log, a.mode) == ("m.toml", 9000, "::1", "runs/a", "full")
-    assert a.func is viewer_mod.run_view
+    assert a.func is view_cli.run_view
     a = _parse(["view"])
     assert (a.model, a.port, a.host, a.log, a.mode) == (None, 8080, "127.0.0.1", None, None)
     with pytest.raises(SystemExit):
@@ -392,7 +393,7 @@ def test_run_view_prints_the_url_and_stops_cleanly(monkeypatch, capsys):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(Viewer, "serve_forever", fake_serve)
-    assert viewer_mod.run_view(_parse(["view", "--port", str(port)])) == 0
+    assert view_cli.run_view(_parse(["view", "--port", str(port)])) == 0
     out = capsys.readouterr()
     assert f"http://127.0.0.1:{port}" in out.out and served["url"] in out.out
     assert "viser" not in out.out  # viser's own banner is kept out of the CLI's output
@@ -404,9 +405,9 @@ def test_run_view_bad_input_raises_rcmarm_errors(tmp_path):
         s.listen()
         port = s.getsockname()[1]
         with pytest.raises(rcmarm.RcmarmError, match=f"port {port} is in use"):
-            viewer_mod.run_view(_parse(["view", "--port", str(port)]))
+            view_cli.run_view(_parse(["view", "--port", str(port)]))
     with pytest.raises(rcmarm.RcmarmError, match="summary.json missing"):
-        viewer_mod.run_view(_parse(["view", "--port", str(free_port()), "--log",
+        view_cli.run_view(_parse(["view", "--port", str(free_port()), "--log",
                                     str(tmp_path)]))
 
 

@@ -5,7 +5,7 @@ logged q)."""
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,7 @@ from ..geometry.distance import closest_segment_segment
 from .scene import Scene
 
 __all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances",
-           "scene_margins", "save_scene_run", "load_scene_run"]
+           "scene_margins", "save_scene_run", "load_scene_run", "PlotMargins"]
 
 F = NDArray[np.float64]
 
@@ -157,17 +157,27 @@ def scene_margins(scene: Scene, result: SceneResult) -> dict[str, F]:
     return out
 
 
+#: What draws a scene run's ``safety.png``: ``plot(t (N,) [s], margins {name: (N,) [m]}, path,
+#: active {name: (N,) bool}, title=...) -> path``, e.g. :func:`rcmarm.viz.safety.plot_safety`
+#: (this layer computes the margins; the figures are the viz layer's).
+PlotMargins = Callable[..., Path]
+
+
 def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike,
-                   plots: bool = True) -> dict:
+                   plots: PlotMargins | None | bool = None) -> dict:
     """Write a scene run to ``out_dir``: ``scene_run.npz`` (``t``, ``q_<arm>``, the margins
     ``margin_<k>``), ``summary.json`` (per arm its status, per constraint its smallest margin
-    [m] and the share of steps it was active) and, with ``plots``, ``safety.png``. Each file is
-    written whole or not at all. Returns the summary."""
+    [m] and the share of steps it was active) and, with ``plots`` (a :data:`PlotMargins`, e.g.
+    ``rcmarm.viz.safety.plot_safety``), ``safety.png``. Each file is written whole or not at
+    all. Returns the summary. ``plots`` None or False: no figure."""
     import io
     import json
 
     from ..sim.log import atomic_write
 
+    if plots is True:
+        raise SceneError("save_scene_run: plots= takes the function that draws the figure "
+                         "(rcmarm.viz.safety.plot_safety), or None for none")
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -197,8 +207,6 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
     atomic_write(out / "scene_run.npz", buf.getvalue())
     files = [str((out / "scene_run.npz").resolve())]
     if plots:
-        from ..viz.safety import plot_safety
-
         # an arm pair's activity: either arm's avoidance task active
         pair_active = {}
         for k in margins:
@@ -207,8 +215,8 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
                 pair_active[k] = active.get(f"arms {x}", False) | active.get(f"arms {y}", False)
             elif k in active:
                 pair_active[k] = active[k]
-        files.append(str(plot_safety(result.t, margins, out / "safety.png", pair_active,
-                                     title="scene: margins to d_safe").resolve()))
+        files.append(str(plots(result.t, margins, out / "safety.png", pair_active,
+                               title="scene: margins to d_safe").resolve()))
     summary["files"] = files + [str((out / "summary.json").resolve())]
     atomic_write(out / "summary.json", json.dumps(summary, indent=2))
     return summary

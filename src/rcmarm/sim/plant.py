@@ -24,12 +24,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..control.params import finite_float
-from ..exceptions import ConfigurationError
+from ..exceptions import ConfigurationError, InvalidArgumentError
 
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["Plant", "PlantState", "KinematicPlant", "make_plant", "PLANTS", "PLANT_REGISTRY"]
+__all__ = ["Plant", "PlantState", "KinematicPlant", "make_plant", "PLANTS", "PLANT_REGISTRY",
+           "plant_names", "register_plant"]
 
 
 class PlantState(NamedTuple):
@@ -119,25 +120,47 @@ class KinematicPlant(Plant):
         self._t += dt
 
 
-#: The plants that can be named (``Arm(plant="kinematic")``): name -> "module:Class", imported
-#: when asked for (a plant that needs an optional package costs nothing until used). A new plant
-#: is one file with one class, registered here.
-PLANT_REGISTRY: dict[str, str] = {
+#: The plants that can be named (``Arm(plant="kinematic")``): name -> "module:Class" (imported
+#: when asked for: a plant that needs an optional package costs nothing until used) or the
+#: class. A new plant is one file with one class, registered here or with
+#: :func:`register_plant`; every name here is a choice of ``rcmarm simulate --plant`` and
+#: ``rcmarm serve --plant``.
+PLANT_REGISTRY: dict[str, str | type[Plant]] = {
     "kinematic": "rcmarm.sim.plant:KinematicPlant",
     "mujoco": "rcmarm.sim.mujoco_plant:MujocoPlant",
 }
+#: The built-in plants' names (:func:`plant_names` also gives those registered later).
 PLANTS = tuple(PLANT_REGISTRY)
 
 
+def plant_names() -> tuple[str, ...]:
+    """The names :func:`make_plant` takes now (the registry's, in order)."""
+    return tuple(PLANT_REGISTRY)
+
+
+def register_plant(name: str, plant: str | type[Plant]) -> None:
+    """Make ``name`` a plant :func:`make_plant` (``Arm(plant=name)``, ``simulate(...,
+    plant=name)``, ``--plant name``) builds: a :class:`Plant` subclass, or ``"module:Class"``
+    imported when first asked for. InvalidArgumentError for anything else."""
+    ok = (isinstance(plant, str) and plant.count(":") == 1 and all(plant.split(":"))) or (
+        isinstance(plant, type) and issubclass(plant, Plant))
+    if not isinstance(name, str) or not name or not ok:
+        raise InvalidArgumentError(f"register_plant: a name and a Plant subclass or "
+                                   f"'module:Class', got {name!r}, {plant!r}")
+    PLANT_REGISTRY[name] = plant
+
+
 def make_plant(plant: str | Plant | None, **options) -> Plant:
-    """A :class:`Plant` from a name in :data:`PLANTS` (``None``: ``kinematic``), built with
-    ``options``, or the plant itself."""
+    """A :class:`Plant` from a name of :func:`plant_names` (``None``: ``kinematic``), built
+    with ``options``, or the plant itself."""
     if isinstance(plant, Plant):
         return plant
     name = "kinematic" if plant is None else plant
     where = PLANT_REGISTRY.get(name) if isinstance(name, str) else None
     if where is None:
-        raise ConfigurationError(f"unknown plant {plant!r}; choose one of {', '.join(PLANTS)} "
-                                 "or pass a rcmarm.sim.Plant")
+        raise ConfigurationError(f"unknown plant {plant!r}; choose one of "
+                                 f"{', '.join(PLANT_REGISTRY)} or pass a rcmarm.sim.Plant")
+    if isinstance(where, type):
+        return where(**options)
     module, cls = where.split(":")
     return getattr(importlib.import_module(module), cls)(**options)

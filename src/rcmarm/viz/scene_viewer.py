@@ -32,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..control.controller import SlowPathWarning
 from ..control.task_priority import TaskPriority
-from ..exceptions import RcmarmError
+from ..exceptions import RcmarmError, ViewerError
 from ..geometry.meshes import capsule_triangles
 from ..model.urdf import RcmarmWarning
 from ..scene import Scene, SceneResult, load_scene, load_scene_run, scene_margins, simulate_scene
@@ -47,7 +47,7 @@ from .arm3d import (
 )
 from .fixtures3d import draw_fixtures, fixture_anchor, show_active, translate_fixture
 from .playback import Playback
-from .viewer import ViewerError, _check_host, serve_until_closed, start_server, stop_server
+from .server import _check_host, serve_until_closed, start_server, stop_server
 
 if TYPE_CHECKING:  # pragma: no cover
     import viser

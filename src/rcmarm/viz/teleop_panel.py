@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..drive.teleop import Teleop
-from ..exceptions import RcmarmError
-from .viewer import ViewerError, _wxyz
+from ..exceptions import RcmarmError, ViewerError
+from .arm3d import wxyz as _wxyz
 
 if TYPE_CHECKING:
     from .viewer import Viewer

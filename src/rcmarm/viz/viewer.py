@@ -19,15 +19,10 @@ Units: q in rad or m (as ``robot.q``), poses 4×4 in the base frame, errors in m
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import errno
 import io
-import logging
 import math
 import os
-import socket
-import sys
 import threading
 import time
 import warnings
@@ -39,7 +34,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._optional import require
 from ..control import MODES, Controller, ResolvedRatesParams, StepResult, make_controller
 from ..control.controller import validate_pose
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, RcmarmWarning
@@ -51,11 +45,14 @@ from .arm3d import add_link_meshes, add_stage, arm_geometry, geometry_points, se
 from .arm3d import node_name as _node
 from .arm3d import wxyz as _wxyz
 from .playback import Playback, browser_float
+from .server import _check_host, quiet_connection_errors, serve_until_closed
+from .server import start_server as start_server
+from .server import stop_server as stop_server
 
 if TYPE_CHECKING:  # pragma: no cover
     import viser
 
-__all__ = ["Viewer", "ViewerError", "Readout", "add_view_command", "run_view", "is_loopback",
+__all__ = ["Viewer", "ViewerError", "Readout", "is_loopback",
            "NEAR_LIMIT_FRACTION", "LABEL_GAP", "label_positions", "browser_float",
            "quiet_connection_errors"]
 
@@ -65,47 +62,6 @@ NEAR_LIMIT_FRACTION = 0.05
 _FIG1 = (("base", "base"), ("car", "p_car"), ("rcm", "RCM"), ("eef", "end effector"))
 _TARGET_COLOR = (230, 120, 20)
 _PATH_COLOR = (220, 0, 170)
-
-
-class _ConnectionErrorsOnce(logging.Filter):
-    """The websocket server's reports of aborted connections (a port scan, a closed tab, a
-    client that is not a browser): one line the first time, nothing after, no traceback. A
-    server's stderr that nobody reads would otherwise fill its pipe and block the server."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.seen = 0
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        if record.levelno < logging.ERROR:
-            return False
-        self.seen += 1
-        if self.seen > 1:
-            return False
-        exc = record.exc_info[1] if record.exc_info else None
-        why = f" ({type(exc).__name__}: {exc})" if exc is not None else ""
-        record.msg = (f"rcmarm view: a connection failed: {record.getMessage()}{why}; further "
-                      "connection errors are not reported")
-        record.args, record.exc_info, record.exc_text = (), None, None
-        return True
-
-
-def quiet_connection_errors() -> _ConnectionErrorsOnce:
-    """Report the websocket server's connection errors once, in one line (idempotent)."""
-    log = logging.getLogger("websockets.server")
-    for f in log.filters:
-        if isinstance(f, _ConnectionErrorsOnce):
-            return f
-    flt = _ConnectionErrorsOnce()
-    log.addFilter(flt)
-    if not any(isinstance(h, logging.StreamHandler) and getattr(h, "_rcmarm", False)
-               for h in log.handlers):
-        h = logging.StreamHandler()  # stderr, one line per record
-        h.setFormatter(logging.Formatter("%(message)s"))
-        h._rcmarm = True  # type: ignore[attr-defined]
-        log.addHandler(h)
-    log.propagate = False
-    return flt
 
 
 @dataclass(frozen=True)
@@ -143,30 +99,6 @@ def _pose_from_wxyz(wxyz: ArrayLike, position: ArrayLike) -> NDArray[np.float64]
     return X
 
 
-def _check_port(host: str, port: int) -> None:
-    """Bind (host, port) once, the way the server will, to report a taken port clearly."""
-    if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
-        raise ViewerError(f"port must be an integer in 0..65535, got {port!r}")
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror as e:
-        raise ViewerError(f"cannot resolve host {host!r}: {e.strerror}") from None
-    family, _, _, _, addr = infos[0]
-    s = socket.socket(family, socket.SOCK_STREAM)
-    try:
-        # asyncio (which viser uses) sets SO_REUSEADDR: do the same, so that a port left in
-        # TIME_WAIT by a previous viewer is not reported as taken.
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        s.bind(addr)
-    except OSError as e:
-        if e.errno == errno.EADDRINUSE:
-            raise ViewerError(f"port {port} is in use on {host}; pick another with --port") \
-                from None
-        raise ViewerError(f"cannot bind {host}:{port}: {e.strerror or e}") from None
-    finally:
-        s.close()
-
-
 def _load_model(model: Robot | str | os.PathLike | None) -> Robot:
     if isinstance(model, Robot):
         return model
@@ -185,53 +117,6 @@ def _load_model(model: Robot | str | os.PathLike | None) -> Robot:
         warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
                                 category=RcmarmWarning)
         return load_robot(model)
-
-
-def _import_viser() -> Any:
-    with require("viz", "the viewer", needs="viser"):
-        import viser
-    return viser
-
-
-def _check_host(host: str, port: int) -> None:
-    """Warn for a host reachable from other machines; ViewerError for a port that is taken."""
-    if not is_loopback(host):
-        warnings.warn(f"the viewer is reachable from other machines at {host}:{port}; it "
-                      "has no login: anyone who can reach it can move the arm",
-                      RcmarmWarning, stacklevel=3)
-    _check_port(host, port)
-
-
-def start_server(host: str, port: int, label: str, verbose: bool = False) -> viser.ViserServer:
-    """A viser server on (host, port) (port 0: a free one), its banner kept off stdout unless
-    ``verbose``, its connection errors reported once (:func:`quiet_connection_errors`).
-    Check the host first (:func:`_check_host`). ViewerError if the port was taken."""
-    viser_module = _import_viser()
-    quiet_connection_errors()
-    quiet = contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO())
-    with quiet:
-        server = viser_module.ViserServer(host=host, port=port, label=label, verbose=verbose)
-    if port != 0 and int(server.get_port()) != port:  # taken between the check and the bind
-        with contextlib.redirect_stdout(io.StringIO()):
-            server.stop()
-        raise ViewerError(f"port {port} is in use on {host}; pick another with --port")
-    return server
-
-
-def stop_server(server: viser.ViserServer, verbose: bool = False) -> None:
-    """Stop a server of :func:`start_server`, its banner kept off stdout unless ``verbose``."""
-    with contextlib.nullcontext() if verbose else contextlib.redirect_stdout(io.StringIO()):
-        server.stop()
-
-
-def serve_until_closed(stop: threading.Event, close: Callable[[], None]) -> None:
-    """Block until ``stop`` is set (a viewer's ``close`` from another thread) or Ctrl-C, then
-    ``close()``: a viewer's ``serve_forever``."""
-    try:
-        while not stop.wait(0.5):
-            pass
-    finally:
-        close()
 
 
 # ------------------------------------------------------------------------------ the viewer
@@ -1183,63 +1068,3 @@ class _Replay:
         return Readout(at(self.position_error), at(self.orientation_error),
                        at(self.sigma_min), drift, near, "replay",
                        f"t = {self.t[k]:.3f} s of {self.t[-1]:.3f} s")
-
-
-# ------------------------------------------------------------------------------ CLI
-def add_view_command(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``rcmarm view`` to the CLI's subparsers (call ``run_view`` with the parsed args)."""
-    p = subparsers.add_parser(
-        "view", help="interactive 3-D viewer in the browser (viser)",
-        description="Serve a web page showing the arm: joint sliders, a draggable target the "
-                    "arm follows with resolved rates, frames, the RCM point; or replay a "
-                    "saved run. Serves until Ctrl-C.")
-    p.add_argument("model", nargs="?", default=None,
-                   help="URDF or arm description (.toml); default: the bundled Arm V1.0")
-    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0: any)")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to bind (default 127.0.0.1; others are reachable from the "
-                        "network and warn)")
-    p.add_argument("--log", metavar="RUN_DIR", default=None,
-                   help="replay a saved `rcmarm simulate` output folder (with --scene: of "
-                        "`rcmarm simulate --scene`)")
-    p.add_argument("--mode", choices=tuple(MODES), default=None,
-                   help="control mode of the target gizmo (default spherical; with --log, "
-                        "the run's)")
-    g = p.add_argument_group("scenes (several arms, docs/viewer.md)")
-    g.add_argument("--scene", metavar="FILE", default=None,
-                   help="a scene TOML: every arm at its base pose, the fixtures (give no MODEL)")
-    g.add_argument("--run", action="store_true",
-                   help="with --scene: simulate the scene (rcmarm simulate --scene) and play it")
-    g.add_argument("--max-time", type=float, default=5.0,
-                   help="with --scene: simulated time of --run and of the Simulate button [s] "
-                        "(default 5)")
-    g.add_argument("--capsules", action="store_true",
-                   help="with --scene: draw each arm's collision capsules")
-    p.set_defaults(func=run_view)
-
-
-def run_view(args: argparse.Namespace) -> int:
-    """Run ``rcmarm view``: start the viewer, print its URL, serve until Ctrl-C. Returns 0.
-
-    Raises:
-        RcmarmError: bad model, port in use, malformed run (the CLI prints one line, exit 2).
-    """
-    if getattr(args, "scene", None) is not None:
-        from .scene_viewer import run_scene_view
-
-        return run_scene_view(args)
-    for opt in ("run", "capsules"):
-        if getattr(args, opt, False):
-            raise ViewerError(f"rcmarm view: --{opt} needs --scene FILE")
-    viewer = Viewer(args.model, host=args.host, port=args.port,
-                    mode=args.mode or "spherical", run=args.log)
-    what = f"replaying {args.log}" if args.log else f"mode {viewer.mode or '-'}"
-    print(f"rcmarm view: {viewer.robot.name} ({what}) at {viewer.url}  (Ctrl-C to stop)",
-          flush=True)
-    try:
-        viewer.serve_forever()
-    except KeyboardInterrupt:
-        print("rcmarm view: stopped", file=sys.stderr)
-    finally:
-        viewer.close()
-    return 0

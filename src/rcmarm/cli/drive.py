@@ -1,4 +1,4 @@
-"""``rcmarm serve`` and ``rcmarm teleop``: the drive commands of the CLI."""
+"""``rcmarm serve`` and ``rcmarm teleop``: the drive commands of the CLI (:func:`register`)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import threading
 
 from ..exceptions import RcmarmError
 from ..hosts import is_loopback
-from ..sim.plant import PLANTS
+from ._base import plants, tool_modes
 
-__all__ = ["add_drive_commands", "run_serve", "run_teleop"]
+__all__ = ["register", "add_drive_commands", "run_serve", "run_teleop"]
 
 
 def add_drive_commands(sub: argparse._SubParsersAction) -> None:
@@ -46,11 +46,11 @@ def add_drive_commands(sub: argparse._SubParsersAction) -> None:
 
 
 def _loop_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mode", default="spherical", choices=["spherical", "full"],
+    p.add_argument("--mode", default="spherical", choices=tool_modes(),
                    help="control mode of Cartesian commands (default: spherical)")
     p.add_argument("--rate", type=float, default=1000.0,
                    help="control loop rate [Hz] (default 1000)")
-    p.add_argument("--plant", default="kinematic", choices=list(PLANTS),
+    p.add_argument("--plant", default="kinematic", choices=plants(),
                    help="what the loop drives: kinematic (default; q follows the set-point) or "
                         "mujoco (physics: inertia, gravity, servos)")
     p.add_argument("--realtime", action="store_true",
@@ -88,8 +88,8 @@ def _stop_on_sigterm(stop) -> None:
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    from .arm import Arm
-    from .server import Server
+    from ..drive.arm import Arm
+    from ..drive.server import Server
 
     _check_port(args.port)
     _warn_host(args.host, "the arm server")
@@ -114,8 +114,8 @@ def run_serve(args: argparse.Namespace) -> int:
 
 
 def run_teleop(args: argparse.Namespace) -> int:
+    from ..drive.arm import Arm
     from ..viz.viewer import Viewer
-    from .arm import Arm
 
     _check_port(args.port)
     _warn_host(args.host, "the viewer")
@@ -135,3 +135,7 @@ def run_teleop(args: argparse.Namespace) -> int:
         arm.stop()
     print("rcmarm teleop: stopped", file=sys.stderr)
     return 0
+
+
+#: The CLI's registration of this module's commands (:mod:`rcmarm.cli`).
+register = add_drive_commands

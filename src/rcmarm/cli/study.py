@@ -1,7 +1,6 @@
 """The studies' subcommands of the ``rcmarm`` CLI: ``workspace``, ``ports``, ``sweep`` and
-``design``. :func:`add_study_commands` adds their parsers and returns their functions (the CLI
-registers them); nothing here is imported until a command is parsed, and Dask, Zarr and
-pyarrow only when a study runs."""
+``design``. :func:`register` adds their parsers (:mod:`rcmarm.cli` calls it); the studies are
+imported when a command runs, and Dask, Zarr and pyarrow only when a study runs."""
 
 from __future__ import annotations
 
@@ -16,7 +15,7 @@ import numpy as np
 
 from ..exceptions import StudyError
 
-__all__ = ["add_study_commands"]
+__all__ = ["register", "add_study_commands"]
 
 
 def _cluster_args(p: argparse.ArgumentParser) -> None:
@@ -40,6 +39,13 @@ def _where(args: argparse.Namespace) -> dict[str, Any]:
     return {"scheduler": "process" if args.single_process else args.scheduler,
             "workers": args.workers, "progress": False if args.no_progress else None,
             "timeout": args.timeout}
+
+
+def _samplers() -> tuple[str, ...]:
+    """The samplers of the studies (:data:`rcmarm.study.sampling.SAMPLERS`)."""
+    from ..study.sampling import SAMPLERS
+
+    return tuple(SAMPLERS)
 
 
 def _model_arg(p: argparse.ArgumentParser) -> None:
@@ -73,10 +79,10 @@ def _finish(args: argparse.Namespace, summary: dict[str, Any], lines: list[str])
 
 # ---------------------------------------------------------------- workspace
 def cmd_workspace(args: argparse.Namespace) -> int:
-    from .workspace import workspace
+    from ..study.workspace import workspace
 
     if not args.no_figures:
-        from .figures import workspace_figure
+        from ..study.figures import workspace_figure
     robot = _load(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -113,7 +119,7 @@ def _add_workspace(sub) -> None:
     p.add_argument("--joints", default="rcm", choices=["rcm", "all"],
                    help="rcm: the RCM arm's joints, the Cartesian set-up at home (default); "
                         "all: the Cartesian joints too")
-    p.add_argument("--sampler", default="random", choices=["random", "sobol"],
+    p.add_argument("--sampler", default="random", choices=_samplers(),
                    help="random (default, the fastest) or scrambled Sobol blocks")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--block", type=int, default=1 << 20, help="samples per task (a power of "
@@ -127,7 +133,7 @@ def _add_workspace(sub) -> None:
 
 # ---------------------------------------------------------------- ports
 def _region(args: argparse.Namespace):
-    from .ports import Box, Ellipsoid, read_rows
+    from ..study.ports import Box, Ellipsoid, read_rows
 
     given = [x for x in (args.targets, args.box, args.ellipsoid) if x is not None]
     if len(given) != 1:
@@ -142,7 +148,7 @@ def _region(args: argparse.Namespace):
 
 
 def _candidates(args: argparse.Namespace):
-    from .ports import read_rows, sphere_ports
+    from ..study.ports import read_rows, sphere_ports
 
     if (args.ports is None) == (args.cap is None):
         raise StudyError("give exactly one of --ports FILE or --cap CX CY CZ RADIUS MAX_DEG")
@@ -184,10 +190,10 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
 
 
 def cmd_ports(args: argparse.Namespace) -> int:
-    from .ports import ports
+    from ..study.ports import ports
 
     if not args.no_figures:
-        from .figures import ports_figure
+        from ..study.figures import ports_figure
     robot = _load(args)
     region = _region(args)
     P, N = _candidates(args)
@@ -242,7 +248,7 @@ def _ports_args(p: argparse.ArgumentParser) -> None:
                         "(default 2/54: two of the 54 direction cells)")
     g.add_argument("--samples", type=int, default=1 << 19,
                    help="configurations of the RCM arm sampled (default 2^19)")
-    g.add_argument("--sampler", default="sobol", choices=["sobol", "random"])
+    g.add_argument("--sampler", default="sobol", choices=_samplers())
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--no-sigma", action="store_true", help="skip sigma_min")
     g.add_argument("--base", type=float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"),
@@ -287,7 +293,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if (args.offsets is None) == (args.random_offsets is None):
         raise StudyError("give exactly one of --offsets FILE or --random-offsets K RADIUS")
     if args.offsets is not None:
-        from .ports import read_rows
+        from ..study.ports import read_rows
 
         off = read_rows(args.offsets, 3, "an offset is three numbers dx dy dz")
     else:
@@ -336,7 +342,7 @@ def _add_sweep(sub) -> None:
 
 # ---------------------------------------------------------------- design
 def cmd_design(args: argparse.Namespace) -> int:
-    from .design import design_sweep, read_sweep_file
+    from ..study.design import design_sweep, read_sweep_file
 
     params = read_sweep_file(args.sweep)
     region = _region(args)
@@ -378,15 +384,19 @@ def _add_design(sub) -> None:
     _cluster_args(p)
 
 
-def add_study_commands(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
-    """Add ``workspace``, ``ports``, ``sweep`` and ``design`` to the CLI's subparsers; return
-    their functions by name."""
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``workspace``, ``ports``, ``sweep`` and ``design`` to the CLI's subparsers."""
     _add_workspace(sub)
     _add_ports(sub)
     _add_sweep(sub)
     _add_design(sub)
-    cmds: dict[str, Callable[[argparse.Namespace], int]] = {
-        "workspace": cmd_workspace, "ports": cmd_ports, "sweep": cmd_sweep,
-        "design": cmd_design}
-    return cmds
+    for name, fn in (("workspace", cmd_workspace), ("ports", cmd_ports), ("sweep", cmd_sweep),
+                     ("design", cmd_design)):
+        sub.choices[name].set_defaults(func=fn)
 
+
+def add_study_commands(sub) -> dict[str, Callable[[argparse.Namespace], int]]:
+    """:func:`register`, returning the commands' functions by name (the older interface)."""
+    register(sub)
+    return {"workspace": cmd_workspace, "ports": cmd_ports, "sweep": cmd_sweep,
+            "design": cmd_design}

@@ -1,6 +1,6 @@
 """The physics parts of the command line: ``rcmarm simulate --plant mujoco ...`` (its options
-and outputs) and ``rcmarm export mjcf [MODEL] --out DIR``. Kept beside :mod:`rcmarm.cli`,
-which calls these."""
+and outputs, which :mod:`rcmarm.cli.simulate` adds) and ``rcmarm export mjcf [MODEL] --out DIR``
+(:func:`register`)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import RcmarmError
+from ..exceptions import RcmarmError
+from ._base import actuators, plants
 
 __all__ = ["add_plant_arguments", "plant_from_args", "write_plant_outputs",
-           "add_export_command", "run_export"]
+           "register", "add_export_command", "run_export"]
 
 # flag -> DynamicsSpec key of the MuJoCo plant
 _MUJOCO_FLAGS = {"gravity_compensation": "gravity_compensation", "port_stiffness":
@@ -25,7 +26,7 @@ _MUJOCO_FLAGS = {"gravity_compensation": "gravity_compensation", "port_stiffness
 def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     """The ``simulate`` options of the plant and of the joint sensors."""
     g = p.add_argument_group("plant (physics in the loop)")
-    g.add_argument("--plant", default="kinematic", choices=["kinematic", "mujoco"],
+    g.add_argument("--plant", default="kinematic", choices=plants(),
                    help="kinematic (default: q follows q_des) or mujoco (the arm in MuJoCo: "
                         "inertia, gravity, servos; needs rcmarm[physics])")
     g.add_argument("--gravity-compensation", action="store_true", default=None,
@@ -36,7 +37,7 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                    help="mujoco: the incision's damping [N s/m]")
     g.add_argument("--servo-bandwidth", type=float, metavar="HZ",
                    help="mujoco: the servo bandwidth of the default gains [Hz] (default 20)")
-    g.add_argument("--actuator", choices=["position", "velocity", "torque"],
+    g.add_argument("--actuator", choices=actuators(),
                    help="mujoco: the servo kind (default: the arm TOML's, else position)")
     g.add_argument("--physics-dt", type=float, metavar="S",
                    help="mujoco: the physics step [s] (default 0.0005)")
@@ -62,7 +63,7 @@ def plant_from_args(args: argparse.Namespace) -> Any:
     if args.servo_tau is not None:
         raise RcmarmError("--servo-tau is the kinematic plant's servo; --plant mujoco has its "
                           "own (see --servo-bandwidth)")
-    from .sim.mujoco_plant import MujocoPlant
+    from ..sim.mujoco_plant import MujocoPlant
 
     return MujocoPlant(**given)
 
@@ -71,14 +72,14 @@ def write_plant_outputs(result, out: Path, plots: bool) -> list[str]:
     """``plant.npz`` (t and the plant series) and, with plots, ``plant.png``; the paths."""
     if not result.plant_series:
         return []
-    from .sim.log import atomic_file
+    from ..sim.log import atomic_file
 
     files = []
     with atomic_file(out / "plant.npz", "wb") as f:
         np.savez_compressed(f, t=result.t, **result.plant_series)
     files.append(str((out / "plant.npz").resolve()))
     if plots:
-        from .viz.physics import plot_plant
+        from ..viz.physics import plot_plant
 
         files.append(str(plot_plant(result, out / "plant.png").resolve()))
     return files
@@ -97,23 +98,27 @@ def plant_lines(summary: dict) -> list[str]:
     return out
 
 
-def add_export_command(sub) -> None:
+def register(sub) -> None:
+    """Add ``export``."""
     p = sub.add_parser("export", help="export the arm to another tool's format (mjcf: MuJoCo)")
-    p.add_argument("format", choices=["mjcf"], help="mjcf: a MuJoCo model (needs "
-                                                    "rcmarm[physics])")
+    from ..export import FORMATS
+
+    p.add_argument("format", choices=tuple(FORMATS),
+                   help="; ".join(f"{k}: {v}" for k, v in FORMATS.items()))
     p.add_argument("model", nargs="?", default=None,
                    help="arm description (.toml) or a bundled model's name; default: the "
                         "bundled Arm V1.0")
     p.add_argument("--out", required=True, help="folder to write (<name>.xml, meshes/)")
     p.add_argument("--gravity-compensation", action="store_true", default=None,
                    help="bodies compensated for gravity (MuJoCo gravcomp)")
-    p.add_argument("--actuator", choices=["position", "velocity", "torque"])
+    p.add_argument("--actuator", choices=actuators())
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run_export)
 
 
 def run_export(args: argparse.Namespace) -> int:
-    from .export import to_mjcf
-    from .robot import load_robot
+    from ..export import to_mjcf
+    from ..robot import load_robot
 
     robot = load_robot(args.model)
     changes = {k: getattr(args, k) for k in ("gravity_compensation", "actuator")
@@ -133,3 +138,7 @@ def run_export(args: argparse.Namespace) -> int:
         print(f"  no <inertial> in the URDF for {', '.join(mj.default_inertial)}: given "
               f"{mj.dynamics.default_link_mass:g} kg each ([dynamics] default_link_mass)")
     return 0
+
+
+#: The name this module's registration had in ``rcmarm.cli_physics``.
+add_export_command = register
