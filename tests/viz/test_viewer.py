@@ -414,8 +414,6 @@ def test_run_view_bad_input_raises_rcmarm_errors(tmp_path):
 def test_cli_view_errors_exit_2(capsys):
     from rcmarm import cli
 
-    if "view" not in cli._COMMANDS:
-        pytest.skip("`rcmarm view` is not wired into rcmarm.cli yet")
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()

@@ -100,16 +100,16 @@ def export_formats() -> tuple[str, ...]:
 
 
 def figure_formats() -> tuple[str, ...]:
-    """The figures' file formats (:data:`rcmarm.viz.figures.FIGURE_FORMATS`; matplotlib is
+    """The figures' file formats (:data:`rcmarm.viz.styles.FIGURE_FORMATS`; matplotlib is
     not imported)."""
-    from ..viz.figures import FIGURE_FORMATS
+    from ..viz.styles import FIGURE_FORMATS
 
     return tuple(dict.fromkeys(FIGURE_FORMATS.values()))
 
 
 def figure_styles() -> tuple[str, ...]:
-    """The figure styles (:data:`rcmarm.viz.figures.STYLES`)."""
-    from ..viz.figures import STYLES
+    """The figure styles (:data:`rcmarm.viz.styles.STYLES`)."""
+    from ..viz.styles import STYLES
 
     return tuple(STYLES)
 

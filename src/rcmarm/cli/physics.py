@@ -49,8 +49,9 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def plant_from_args(args: argparse.Namespace) -> Any:
-    """``None``/``"kinematic"`` or a MujocoPlant built from the options; a MuJoCo option
-    without ``--plant mujoco`` is refused (RcmarmError)."""
+    """``None`` (the kinematic plant), a MujocoPlant built from the options, or the name of
+    another registered plant (:func:`rcmarm.sim.plant.register_plant`: the run builds it); a
+    MuJoCo option without ``--plant mujoco`` is refused (RcmarmError)."""
     given = {key: getattr(args, flag) for flag, key in _MUJOCO_FLAGS.items()
              if getattr(args, flag, None) is not None}
     if args.plant != "mujoco":
@@ -59,7 +60,12 @@ def plant_from_args(args: argparse.Namespace) -> Any:
                      if getattr(args, f, None) is not None]
             raise RcmarmError(f"{', '.join(flags)} {'needs' if len(flags) == 1 else 'need'} "
                               "--plant mujoco")
-        return None
+        if args.plant in (None, "kinematic"):
+            return None
+        if args.servo_tau is not None:
+            raise RcmarmError(f"--servo-tau is the kinematic plant's servo; --plant "
+                              f"{args.plant} has its own")
+        return args.plant
     if args.servo_tau is not None:
         raise RcmarmError("--servo-tau is the kinematic plant's servo; --plant mujoco has its "
                           "own (see --servo-bandwidth)")

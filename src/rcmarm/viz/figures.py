@@ -22,6 +22,8 @@ from .._optional import require
 from ..exceptions import RcmarmError
 from ..geometry.meshes import link_geometry
 from ..sim.log import atomic_write
+from .styles import FIGURE_FORMATS as FIGURE_FORMATS
+from .styles import STYLES as STYLES
 
 with require("viz", "plotting", needs="matplotlib"):
     from matplotlib.artist import Artist
@@ -386,11 +388,6 @@ def _legend_handles(target: bool = False, path: bool = False, start: bool = Fals
     return h
 
 
-#: The file formats of the figures, by suffix (matplotlib's backends: Agg, PDF, SVG).
-FIGURE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
-#: Figure styles: the width [in] a figure is laid out for (None: its own size, for a screen).
-#: ``column``: one journal column (3.5 in, IEEE); ``page``: a full text width (7.16 in).
-STYLES: dict[str, float | None] = {"screen": None, "column": 3.5, "page": 7.16}
 #: The smallest font a styled figure keeps [pt].
 _MIN_FONT = 6.5
 
