@@ -87,10 +87,10 @@ def _simulate_scene(args: argparse.Namespace) -> int:
         raise UsageError("rcmarm simulate: --scene names its arms' models; give no MODEL")
     scene = load_scene(args.scene, backend=args.backend)
     result = simulate_scene(scene, max_time=args.max_time)
-    plots = None
-    if not args.no_plots:
-        from ..viz.safety import plot_safety as plots
-    summary = save_scene_run(scene, result, args.out, plots=plots)
+    from ..viz.safety import plot_safety  # matplotlib is imported when it draws
+
+    summary = save_scene_run(scene, result, args.out,
+                             plots=None if args.no_plots else plot_safety)
     # as a single run: 0 when every arm reached its target (or --exit-zero), else not reached
     rc = _run_exit("converged" if all(st == "converged" for st in result.status.values())
                    else "max_time", args.exit_zero)
