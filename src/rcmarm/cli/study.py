@@ -48,6 +48,13 @@ def _samplers() -> tuple[str, ...]:
     return tuple(SAMPLERS)
 
 
+def _joint_sets() -> tuple[str, ...]:
+    """The named joint sets of the studies (:data:`rcmarm.study.sampling.JOINT_SETS`)."""
+    from ..study.sampling import JOINT_SETS
+
+    return tuple(JOINT_SETS)
+
+
 def _model_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="?", default=None,
                    help="arm description (.toml) or a bundled model's name (default: the "
@@ -116,7 +123,7 @@ def _add_workspace(sub) -> None:
                                                                    "(default 0.005)")
     p.add_argument("--bounds", type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
                    help="the grid's box [m], base frame (default: from a pilot sample)")
-    p.add_argument("--joints", default="rcm", choices=["rcm", "all"],
+    p.add_argument("--joints", default="rcm", choices=_joint_sets(),
                    help="rcm: the RCM arm's joints, the Cartesian set-up at home (default); "
                         "all: the Cartesian joints too")
     p.add_argument("--sampler", default="random", choices=_samplers(),

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
 
 from ._base import control_modes
 
-__all__ = ["register", "run_view", "add_view_command"]
+__all__ = ["register", "run_view", "run_scene_view", "add_view_command"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -53,8 +57,6 @@ def run_view(args: argparse.Namespace) -> int:
     from ..viz.viewer import Viewer
 
     if getattr(args, "scene", None) is not None:
-        from ..viz.scene_viewer import run_scene_view
-
         return run_scene_view(args)
     for opt in ("run", "capsules"):
         if getattr(args, opt, False):
@@ -63,6 +65,59 @@ def run_view(args: argparse.Namespace) -> int:
                     mode=args.mode or "spherical", run=args.log)
     what = f"replaying {args.log}" if args.log else f"mode {viewer.mode or '-'}"
     print(f"rcmarm view: {viewer.robot.name} ({what}) at {viewer.url}  (Ctrl-C to stop)",
+          flush=True)
+    try:
+        viewer.serve_forever()
+    except KeyboardInterrupt:
+        print("rcmarm view: stopped", file=sys.stderr)
+    finally:
+        viewer.close()
+    return 0
+
+
+def run_scene_view(args: argparse.Namespace) -> int:
+    """``rcmarm view --scene FILE [--run [--max-time T] | --log RUN_DIR] [--capsules]``: serve
+    the scene (simulated first with ``--run``; a saved ``rcmarm simulate --scene`` run played
+    with ``--log``) until Ctrl-C. Returns 0.
+
+    Raises:
+        RcmarmError: a model with --scene, --log or --mode with --scene, a bad scene file, a
+            bad --max-time, a port in use (the CLI prints one line, exit 2).
+    """
+    from ..exceptions import RcmarmWarning, SceneError, ViewerError
+    from ..scene import load_scene, load_scene_run, simulate_scene
+    from ..viz.scene_viewer import SceneViewer
+
+    for opt, bad in (("MODEL", args.model is not None), ("--mode", args.mode is not None)):
+        if bad:
+            raise ViewerError(f"rcmarm view: --scene names its arms' models and has no "
+                              f"{opt}; give only the scene file")
+    if args.run and args.log is not None:
+        raise ViewerError("rcmarm view: --run simulates the scene, --log replays a saved run; "
+                          "give one")
+    if args.run and not (np.isfinite(args.max_time) and args.max_time > 0):
+        raise ViewerError(f"rcmarm view: --max-time must be a positive number of seconds, got "
+                          f"{args.max_time}")
+    p = Path(args.scene)
+    if not p.is_file():
+        raise SceneError(f"scene file not found: {p}")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
+                                category=RcmarmWarning)
+        scene = load_scene(p)
+    result = None
+    if args.log is not None:
+        result = load_scene_run(args.log)
+    if args.run:
+        print(f"rcmarm view: simulating {p.name} ({args.max_time:g} s)...", file=sys.stderr,
+              flush=True)
+        result = simulate_scene(scene, max_time=args.max_time)
+    viewer = SceneViewer(scene, host=args.host, port=args.port, result=result,
+                         max_time=args.max_time, capsules=args.capsules)
+    arms = ", ".join(a.name for a in scene.arms)
+    what = (f"playing {'run ' + str(args.log) if args.log else 'a run'} of {result.t[-1]:.3g} s"
+            if result is not None else "at q0")
+    print(f"rcmarm view: scene {p.name} ({arms}; {what}) at {viewer.url}  (Ctrl-C to stop)",
           flush=True)
     try:
         viewer.serve_forever()

@@ -28,12 +28,14 @@ from ..kinematics.fast import CHUNK, compiled_model
 from ..kinematics.fast import model_hash as model_hash
 from ..robot import Robot
 
-__all__ = ["SAMPLERS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
+__all__ = ["SAMPLERS", "JOINT_SETS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
            "direction_cells", "direction_cell", "N_CELLS", "popcount", "model_hash",
            "limit_margin", "sigma_min", "tip_frame", "inward_axis",
            "sample_block_u", "sample_block_unit", "margin_from_unit"]
 
 SAMPLERS = ("sobol", "random")
+#: The named joint sets a study samples (:func:`joint_indices`; else a list of joint names).
+JOINT_SETS = ("rcm", "all")
 #: Configurations per block (one task of a study): 2**20.
 BLOCK = 1 << 20
 #: Approach-direction cells: the 54 cells of an equal-angle cube map (6 faces of 3 x 3; the

@@ -35,7 +35,7 @@ from ..control.task_priority import TaskPriority
 from ..exceptions import RcmarmError, ViewerError
 from ..geometry.meshes import capsule_triangles
 from ..model.urdf import RcmarmWarning
-from ..scene import Scene, SceneResult, load_scene, load_scene_run, scene_margins, simulate_scene
+from ..scene import Scene, SceneResult, load_scene, scene_margins, simulate_scene
 from .arm3d import (
     add_link_meshes,
     add_stage,
@@ -545,56 +545,3 @@ def _check_result(scene: Scene, result: SceneResult) -> None:
         if q.shape != (len(t), a.robot.n) or not np.all(np.isfinite(q)):
             raise ViewerError(f"arm {a.name!r}: the run's q has shape {q.shape}, expected "
                               f"({len(t)}, {a.robot.n}), finite")
-
-
-def run_scene_view(args: Any) -> int:
-    """``rcmarm view --scene FILE [--run [--max-time T] | --log RUN_DIR] [--capsules]``: serve
-    the scene (simulated first with ``--run``; a saved ``rcmarm simulate --scene`` run played
-    with ``--log``) until Ctrl-C. Returns 0.
-
-    Raises:
-        RcmarmError: a model with --scene, --log or --mode with --scene, a bad scene file, a
-            bad --max-time, a port in use (the CLI prints one line, exit 2).
-    """
-    import sys
-
-    from ..exceptions import SceneError
-
-    for opt, bad in (("MODEL", args.model is not None), ("--mode", args.mode is not None)):
-        if bad:
-            raise ViewerError(f"rcmarm view: --scene names its arms' models and has no "
-                              f"{opt}; give only the scene file")
-    if args.run and args.log is not None:
-        raise ViewerError("rcmarm view: --run simulates the scene, --log replays a saved run; "
-                          "give one")
-    if args.run and not (np.isfinite(args.max_time) and args.max_time > 0):
-        raise ViewerError(f"rcmarm view: --max-time must be a positive number of seconds, got "
-                          f"{args.max_time}")
-    p = Path(args.scene)
-    if not p.is_file():
-        raise SceneError(f"scene file not found: {p}")
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
-                                category=RcmarmWarning)
-        scene = load_scene(p)
-    result = None
-    if args.log is not None:
-        result = load_scene_run(args.log)
-    if args.run:
-        print(f"rcmarm view: simulating {p.name} ({args.max_time:g} s)...", file=sys.stderr,
-              flush=True)
-        result = simulate_scene(scene, max_time=args.max_time)
-    viewer = SceneViewer(scene, host=args.host, port=args.port, result=result,
-                         max_time=args.max_time, capsules=args.capsules)
-    arms = ", ".join(a.name for a in scene.arms)
-    what = (f"playing {'run ' + str(args.log) if args.log else 'a run'} of {result.t[-1]:.3g} s"
-            if result is not None else "at q0")
-    print(f"rcmarm view: scene {p.name} ({arms}; {what}) at {viewer.url}  (Ctrl-C to stop)",
-          flush=True)
-    try:
-        viewer.serve_forever()
-    except KeyboardInterrupt:
-        print("rcmarm view: stopped", file=sys.stderr)
-    finally:
-        viewer.close()
-    return 0
