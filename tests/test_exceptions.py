@@ -64,7 +64,7 @@ def test_every_class_is_exported_with_a_builtin_base():
         if issubclass(c, exc.RcmarmError) and c is not exc.RcmarmError:
             assert issubclass(c, BUILTINS), f"{c.__name__} has no builtin base"
     assert issubclass(exc.RcmarmWarning, UserWarning)
-    assert set(exc.ERRORS) == {c for c in classes if issubclass(c, exc.RcmarmError)}
+    assert set(exc.error_classes()) == {c for c in classes if issubclass(c, exc.RcmarmError)}
 
 
 def test_the_older_paths_name_the_same_classes():

@@ -4,8 +4,8 @@ Every error rcmarm raises derives from :class:`RcmarmError`; the subclasses also
 matching builtin (``ValueError``, ``KeyError``, ``RuntimeError``...) so that generic handlers
 keep working. Every class is defined here (and exported by :mod:`rcmarm`); the modules that
 raise them import them from here (the older import paths, e.g.
-``rcmarm.viz.meshes.MeshError``, name the same classes). The warnings rcmarm issues are at the
-end (:class:`RcmarmWarning`).
+``rcmarm.viz.meshes.MeshError``, name the same classes). The warnings rcmarm issues come first
+(:class:`RcmarmWarning`), then the errors.
 
 This module is the lowest layer: it imports nothing of rcmarm (docs/architecture.md, "Layers").
 """
@@ -20,6 +20,24 @@ class RcmarmError(Exception):
     """Base class of every rcmarm error."""
 
 
+def error_classes() -> tuple[type[RcmarmError], ...]:
+    """Every error class of rcmarm (each derives from :class:`RcmarmError`), in the order
+    they are defined here."""
+    return tuple(v for v in globals().values()
+                 if isinstance(v, type) and issubclass(v, RcmarmError))
+
+
+# ---------------------------------------------------------------- warnings
+class RcmarmWarning(UserWarning):
+    """Something rcmarm accepted but that the user should know about (a missing mesh...)."""
+
+
+class SlowPathWarning(RcmarmWarning):
+    """``backend="auto"`` runs the numpy step: the controller holds a part with no compiled
+    form (a speed notice; ``backend="reference"`` asks for numpy without it)."""
+
+
+# ---------------------------------------------------------------- errors
 class URDFError(RcmarmError, ValueError):
     """A URDF file is malformed or describes something rcmarm cannot model."""
 
@@ -170,18 +188,3 @@ class RemoteError(DriveError):
     def __init__(self, message: str, kind: str = ""):
         super().__init__(message)
         self.kind = kind
-
-
-# ---------------------------------------------------------------- warnings
-class RcmarmWarning(UserWarning):
-    """Something rcmarm accepted but that the user should know about (a missing mesh...)."""
-
-
-class SlowPathWarning(RcmarmWarning):
-    """``backend="auto"`` runs the numpy step: the controller holds a part with no compiled
-    form (a speed notice; ``backend="reference"`` asks for numpy without it)."""
-
-
-#: Every error class of rcmarm (each derives from :class:`RcmarmError`).
-ERRORS: tuple[type[RcmarmError], ...] = tuple(
-    v for v in list(globals().values()) if isinstance(v, type) and issubclass(v, RcmarmError))
