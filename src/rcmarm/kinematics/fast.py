@@ -27,7 +27,9 @@ The extension is required: there is no silent fallback to the reference path.
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
+import pickle
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -37,7 +39,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import _core
-from ..exceptions import ConfigurationError, ControlError, FrameNotFoundError
+from ..exceptions import (
+    ConfigurationError,
+    ControlError,
+    FrameNotFoundError,
+    InvalidArgumentError,
+)
 from ..model.coupling import Coupling
 from ..model.tree import KinematicTree
 
@@ -46,8 +53,8 @@ if TYPE_CHECKING:
 
     from ..robot import Robot
 
-__all__ = ["FastModel", "compiled_model", "CHUNK", "fk_chunks", "jacobian_chunks", "fk_reduce",
-           "default_threads"]
+__all__ = ["FastModel", "compiled_model", "model_hash", "CHUNK", "fk_chunks", "jacobian_chunks",
+           "fk_reduce", "default_threads"]
 
 _core.set_errors(ConfigurationError, FrameNotFoundError, ControlError)
 
@@ -175,8 +182,10 @@ class FastModel(_core.Model):
             return np.empty(shape)
         if (not isinstance(out, np.ndarray) or out.shape != shape or out.dtype != np.float64
                 or not out.flags.c_contiguous or not out.flags.writeable):
-            raise ValueError(f"out must be a writable C-contiguous float64 array of shape "
-                             f"{shape}")
+            got = (f"{out.dtype} array of shape {out.shape}" if isinstance(out, np.ndarray)
+                   else type(out).__name__)
+            raise InvalidArgumentError(f"out must be a writable C-contiguous float64 array of "
+                                       f"shape {shape}, got {got}")
         return out
 
     def fk_batch(self, Q: ArrayLike, frames: int | Sequence[int] | None = None,
@@ -222,11 +231,11 @@ def _chunks(robot: Robot, source: Source, n_configs: int | None, chunk: int
             ) -> Iterator[tuple[int, int, Callable[[], NDArray[Any]]]]:
     """(start, stop, load) per chunk of configurations: rows of an array or a sampler."""
     if chunk < 1:
-        raise ValueError("chunk must be >= 1")
+        raise InvalidArgumentError(f"chunk must be >= 1, got {chunk}")
     fm = compiled_model(robot)
     if callable(source):
         if n_configs is None:
-            raise ValueError("a sampler source needs n_configs")
+            raise InvalidArgumentError("a sampler source needs n_configs")
         N = int(n_configs)
 
         def load_fn(s: int, e: int) -> Callable[[], NDArray[Any]]:
@@ -291,3 +300,19 @@ def fk_reduce(robot: Robot, source: Source, frame: str | int,
     """
     parts = _iter(robot, "fk", source, frame, n_configs, chunk, threads, fn)
     return functools.reduce(combine, parts)
+
+
+def model_hash(robot: Robot) -> str:
+    """A content hash (sha256 hex) of the robot's kinematics: the compiled tree and coupling,
+    the joint limits and the arm's parts. The same model loaded twice gives the same hash; a
+    changed link length, limit or part gives another."""
+    fm = compiled_model(robot)
+    h = hashlib.sha256()
+    h.update(pickle.dumps(fm.__reduce__()[1], protocol=4))
+    h.update(np.asarray(robot.lower, dtype=float).tobytes())
+    h.update(np.asarray(robot.upper, dtype=float).tobytes())
+    if robot.arm is not None:
+        a = robot.arm
+        h.update(repr((a.eef_frame, a.rcm_frame, a.tip_frame, a.cartesian, a.spherical,
+                       a.home.tolist())).encode())
+    return h.hexdigest()
