@@ -93,10 +93,6 @@ class DriveError(RcmarmError, RuntimeError):
     move that cannot be planned, a lost connection to a server."""
 
 
-class ArmDisabled(DriveError):
-    """A motion command sent to a disabled arm (:meth:`rcmarm.Arm.enable` it first)."""
-
-
 class RemoteError(DriveError):
     """An error raised on an rcmarm server, of a type the client does not know; ``kind`` is
     its type name there."""
@@ -104,3 +100,34 @@ class RemoteError(DriveError):
     def __init__(self, message: str, kind: str = ""):
         super().__init__(message)
         self.kind = kind
+
+
+class ArmNotReady(DriveError):
+    """A motion command sent to an arm outside the CRTK ``ENABLED`` state (or not homed);
+    ``state`` is the arm's operating state (``DISABLED``, ``PAUSED``, ``FAULT``)."""
+
+    def __init__(self, message: str, state: str = ""):
+        super().__init__(message)
+        self.state = state
+
+
+class ArmFault(ArmNotReady):
+    """The arm is in ``FAULT``: it stopped where it was. ``fault`` names the kind
+    (``tracking_error``, ``plant``, ``rcm_drift``, ``joint_limit``); the message says what was
+    measured. ``disable()`` acknowledges it, ``enable()`` then resumes."""
+
+    def __init__(self, message: str, fault: str = ""):
+        super().__init__(message, "FAULT")
+        self.fault = fault
+
+
+class ArmDisabled(ArmNotReady):
+    """A motion command sent to a disabled arm (:meth:`rcmarm.Arm.enable` it first)."""
+
+    def __init__(self, message: str, state: str = "DISABLED"):
+        super().__init__(message, state)
+
+
+class ArmOwned(DriveError):
+    """A command that moves or configures a served arm, from a client that does not own it
+    (another client holds the arm's lease: it reads only)."""

@@ -112,7 +112,7 @@ def test_move_jp_within_velocity_limits_and_exact(robot):
     arm = manual(robot)
     q1 = arm.measured_jp()
     q1[:] = np.clip(q1 + np.linspace(-0.05, 0.05, len(q1)), robot.lower + 1e-3, robot.upper - 1e-3)
-    h = arm.move_jp(q1)
+    h = arm.move_jp(q1, instrument_out=True)  # the Cartesian stage moves too: the RCM with it
     Q = [arm.setpoint_jp()]
     run_until_done(arm, h, every=lambda a: Q.append(a.setpoint_jp()))
     V = np.diff(np.array(Q), axis=0) / arm.dt
@@ -154,21 +154,32 @@ def test_a_stopped_stream_settles_and_holds(robot):
         X[0, 3] += 0.02 * arm.dt
         arm.servo_cp(X, tw)
         arm.step()
-    arm.step(1000)  # the stream stopped: no more set-points
+    # the stream stops: after stream_timeout the arm holds where it IS (set-point = measured)
+    n = round(arm.stream_timeout / arm.dt)
+    arm.step(n)
+    p_at_timeout = arm.measured_cp()[:3, 3]
+    arm.step(2)
+    assert arm.stream_stats()["timed_out"] == 1 and arm._cmd.kind == "hold"
+    last, held = arm.last_stream_timeout
+    assert (held - last) * arm.dt == pytest.approx(arm.stream_timeout + arm.dt)
     p = arm.measured_cp()[:3, 3]
     arm.step(500)
     np.testing.assert_array_equal(arm.measured_cp()[:3, 3], p)  # holding
-    assert np.linalg.norm(p - X[:3, 3]) <= arm.controller.params.p_eps  # at the last set-point
+    np.testing.assert_allclose(arm.setpoint_jp(), arm.measured_jp())
+    # where it was when the stream timed out, and no farther from the last set-point than
+    # the stream's speed for one stream timeout (no run-away)
+    assert np.linalg.norm(p - p_at_timeout) <= 1e-9
+    assert np.linalg.norm(p - X[:3, 3]) <= 0.02 * arm.stream_timeout
 
 
 def test_servo_jp_is_rate_limited(robot):
     arm = manual(robot)
     q = arm.measured_jp()
     q1 = q.copy()
-    q1[0] = min(robot.upper[0], q[0] + 0.05)
+    q1[5] = q[5] + 0.05  # the pitch (within the servo step, 0.1 rad)
     arm.servo_jp(q1)
     arm.step(10)
-    assert arm.measured_jp()[0] - q[0] == pytest.approx(10 * arm.dt * arm.velocity_limit[0])
+    assert arm.measured_jp()[5] - q[5] == pytest.approx(10 * arm.dt * arm.velocity_limit[5])
 
 
 def test_disable_refuses_and_enable_resumes(robot):
@@ -321,7 +332,8 @@ def test_streamed_set_points_are_applied_one_per_period(robot):
     expect = [targets[0][0, 3], *[t[0, 3] for t in targets[-SERVO_QUEUE:]]]
     assert applied[:SERVO_QUEUE + 1] == expect
     assert applied[-1] == targets[-1][0, 3]
-    assert arm.stream_stats() == {"received": SERVO_QUEUE + 2, "applied": SERVO_QUEUE + 1}
+    assert arm.stream_stats() == {"received": SERVO_QUEUE + 2, "applied": SERVO_QUEUE + 1,
+                                  "timed_out": 0}
 
 
 @pytest.mark.parametrize("mode", ["spherical", "full"])

@@ -71,7 +71,9 @@ def test_orientation_follows_one_to_one(arm):
         X[:3, :3] = rot_z(0.2 * k / 1000) @ Xm0[:3, :3]
         tele.update(X)
         arm.step()
-    arm.step(1500)
+    for _ in range(1500):  # the master holds still, still streaming (a stopped stream holds)
+        tele.update(X)
+        arm.step()
     R = arm.measured_cp()[:3, :3]
     assert rotation_angle(R.T @ rot_z(0.2) @ R0) <= 2 * arm.controller.params.theta_eps
 

@@ -171,8 +171,8 @@ class RemoteArm:
         from .arm import JointState
 
         d = self._call("measured_js")
-        return JointState(tuple(d["name"]), _vec(d["position"]), _vec(d["velocity"]),
-                          float(d["t"]))
+        return JointState(_vec(d["position"]), _vec(d["velocity"]), _vec(d["effort"]),
+                          float(d["time"]), tuple(d["name"]))
 
     def measured_jp(self) -> NDArray[np.float64]:
         return _vec(self._call("measured_jp"))

@@ -93,6 +93,17 @@ def _ruckig():
     return ruckig
 
 
+def _calculate(rk, m: int, inp, traj, what: str):
+    """Ruckig's plan, its own errors (a multi-line text for values it cannot take, such as
+    1e308) as one :class:`DriveError` line."""
+    try:
+        return rk.Ruckig(m).calculate(inp, traj)
+    except (RuntimeError, ValueError, OverflowError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise DriveError(f"{what} could not be planned: the values are out of range for the "
+                         f"trajectory generator (ruckig: {first[:200]})") from None
+
+
 class JointMove:
     """A rest-to-rest, jerk-limited, time-synchronised move of the joints ``q0 → q1`` (m,)
     within ``v_max``, ``a_max``, ``j_max`` (m,) (positive, finite)."""
@@ -114,7 +125,7 @@ class JointMove:
         inp.max_acceleration = np.asarray(a_max, dtype=float).tolist()
         inp.max_jerk = np.asarray(j_max, dtype=float).tolist()
         self._traj = rk.Trajectory(m)
-        res = rk.Ruckig(m).calculate(inp, self._traj)
+        res = _calculate(rk, m, inp, self._traj, "joint move")
         if res not in (rk.Result.Working, rk.Result.Finished):
             raise DriveError(f"joint move could not be planned (ruckig: {res})")
         self.duration = float(self._traj.duration)
@@ -158,7 +169,7 @@ class CartesianMove:
             inp.max_acceleration = [lim(limits.a, limits.alpha)]
             inp.max_jerk = [lim(limits.j, limits.jerk_w)]
             self._traj = rk.Trajectory(1)
-            res = rk.Ruckig(1).calculate(inp, self._traj)
+            res = _calculate(rk, 1, inp, self._traj, "Cartesian move")
             if res not in (rk.Result.Working, rk.Result.Finished):
                 raise DriveError(f"Cartesian move could not be planned (ruckig: {res})")
             self.duration = float(self._traj.duration)

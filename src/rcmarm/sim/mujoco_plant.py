@@ -174,6 +174,13 @@ class MujocoPlant(Plant):
         self.model = self.data = None
 
     # ------------------------------------------------------------------ measurements
+    def effort(self) -> NDArray[np.float64]:
+        """The actuators' generalized forces (n,) [N m, N] on the actuated joints, now (what
+        ``Arm.measured_jf`` reports)."""
+        if self.data is None:
+            raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
+        return self.data.qfrc_actuator[self._va]  # (a copy: fancy indexing)
+
     def extras(self) -> dict[str, float]:
         """What MuJoCo measures beside q, q̇, now: ``port_force`` [N] the lateral force on
         the tissue (0 without a port), ``shaft_distance`` [m] the distance of the shaft line
