@@ -98,7 +98,7 @@ def _calculate(rk, m: int, inp, traj, what: str):
     1e308) as one :class:`DriveError` line."""
     try:
         return rk.Ruckig(m).calculate(inp, traj)
-    except (RuntimeError, ValueError, OverflowError) as e:
+    except Exception as e:  # noqa: BLE001 - ruckig.RuckigError and whatever it raises
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise DriveError(f"{what} could not be planned: the values are out of range for the "
                          f"trajectory generator (ruckig: {first[:200]})") from None
@@ -149,7 +149,9 @@ class CartesianMove:
         self.p0, self.dp = self.X0[:3, 3], self.X1[:3, 3] - self.X0[:3, 3]
         self.R0 = self.X0[:3, :3]
         self.rotvec = log_so3(self.R0.T @ self.X1[:3, :3])  # body-frame rotation of the slerp
-        L = float(np.linalg.norm(self.dp))
+        L = math.hypot(*self.dp.tolist())  # (no overflow warning: 1e308 gives inf)
+        if not math.isfinite(L):
+            raise DriveError(f"Cartesian move could not be planned: its length is {L} m")
         th = float(np.linalg.norm(self.rotvec))
         # limits of s: the tighter of the linear and the angular one (a zero length: none)
         inf = math.inf
