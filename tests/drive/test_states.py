@@ -203,3 +203,32 @@ def test_a_plant_exception_is_a_fault_that_needs_a_restart(robot):
     arm.start(thread=False)
     assert arm.operating_state() == ("ENABLED", True, False, "")
     assert FAULT_KINDS == ("tracking_error", "plant", "rcm_drift", "joint_limit")
+
+
+def test_start_from_many_threads_starts_one_loop(robot):
+    import threading
+
+    for _ in range(5):
+        arm = Arm(robot)
+        barrier = threading.Barrier(16)
+        outcome = []
+
+        def go(arm=arm, barrier=barrier, outcome=outcome):
+            barrier.wait()
+            try:
+                arm.start()
+                outcome.append("started")
+            except DriveError as e:
+                outcome.append(str(e))
+
+        threads = [threading.Thread(target=go) for _ in range(16)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        loops = [t for t in threading.enumerate() if t.name == f"rcmarm-arm-{arm.name}"]
+        assert outcome.count("started") == 1, outcome
+        assert all("already started" in o for o in outcome if o != "started")
+        assert len(loops) == 1
+        arm.stop()
+        assert not any(t.name == f"rcmarm-arm-{arm.name}" for t in threading.enumerate())
