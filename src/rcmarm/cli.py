@@ -558,6 +558,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 @command("serve")
 @command("teleop")
+@command("keys")
 def cmd_drive(args: argparse.Namespace) -> int:
     return args.func(args)
 

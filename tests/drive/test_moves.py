@@ -81,3 +81,16 @@ def test_pure_rotation_and_zero_moves():
 def test_bad_limits(bad):
     with pytest.raises(DriveError, match="move limit v"):
         MoveLimits(v=bad)
+
+
+def test_a_move_at_a_profile_boundary_is_planned():
+    # 2 mm at the default limits: ruckig 0.19 alone fails ("error in step 1"), both limits
+    # being met at the same instant
+    from rcmarm.drive.moves import CartesianMove, MoveLimits
+
+    X0, X1 = np.eye(4), np.eye(4)
+    X1[2, 3] = -0.0020000000000000018
+    mv = CartesianMove(X0, X1, MoveLimits())
+    assert 0.4 <= mv.duration <= 0.401
+    X, tw = mv.at(mv.duration / 2)
+    assert abs(X[2, 3] - X1[2, 3] / 2) <= 1e-9 and np.linalg.norm(tw[:3]) <= 0.02 * (1 + 1e-9)

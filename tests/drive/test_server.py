@@ -15,7 +15,9 @@ import pytest
 import zmq
 
 import rcmarm
+from helpers import wait_for
 from rcmarm.drive import Arm, Server, connect
+from rcmarm.drive.protocol import ProtocolError
 from rcmarm.exceptions import ArmDisabled, DriveError, RemoteError, TargetRefused
 
 
@@ -114,10 +116,28 @@ def test_errors_come_back_as_rcmarm_errors(served):
     with pytest.raises(ArmDisabled):
         client.servo_jp(client.measured_jp())
     client.enable()
-    with pytest.raises(RemoteError, match="unknown command"):
+    with pytest.raises(ProtocolError, match="unknown command"):
         client._call("self_destruct")
-    with pytest.raises(RemoteError, match="unknown arm"):
+    with pytest.raises(ProtocolError, match="unknown arm"):
         connect(served[1].address, "ecm")
+    with pytest.raises(RemoteError, match="Weird: x"):  # a type the client does not know
+        raise_remote(client, {"type": "Weird", "message": "x"})
+
+
+def raise_remote(client, err):
+    """Raise as the client does for the error reply ``err`` (a fake reply)."""
+    ch = client._ch
+    rid = next(ch._ids) + 1
+    fake = rcmarm.drive.protocol.pack({"id": rid, "ok": False, "error": err})
+    orig_send, orig_recv, orig_poll = ch._sock.send, ch._sock.recv, ch._sock.poll
+    try:
+        ch._sock.send = lambda data: None
+        ch._sock.poll = lambda *a: True
+        ch._sock.recv = lambda: fake
+        ch._ids = iter([rid])
+        ch.call(client.name, "info")
+    finally:
+        ch._sock.send, ch._sock.recv, ch._sock.poll = orig_send, orig_recv, orig_poll
 
 
 @pytest.mark.parametrize("payload, word", [
@@ -199,7 +219,10 @@ def test_a_killed_client_leaves_the_arm_holding(served, tmp_path):
     time.sleep(0.3)
     np.testing.assert_array_equal(client.measured_cp(), X1)  # holding
     assert client.incision_distance() <= 1e-6
-    X1[2, 3] -= 0.005  # and still obeys the next client
+    # the killed client's lease expires (its last request was its last renewal); then the
+    # arm obeys the next client
+    assert wait_for(lambda: server.owner("psm1") is None, 10.0)
+    X1[2, 3] -= 0.005
     assert client.move_cp(X1).wait(10.0)
 
 

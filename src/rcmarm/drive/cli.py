@@ -1,4 +1,4 @@
-"""``rcmarm serve`` and ``rcmarm teleop``: the drive commands of the CLI."""
+"""``rcmarm serve``, ``rcmarm teleop`` and ``rcmarm keys``: the drive commands of the CLI."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from ..exceptions import RcmarmError
 from ..hosts import is_loopback
 from ..sim.plant import PLANTS
 
-__all__ = ["add_drive_commands", "run_serve", "run_teleop"]
+__all__ = ["add_drive_commands", "run_serve", "run_teleop", "run_keys"]
 
 
 def add_drive_commands(sub: argparse._SubParsersAction) -> None:
@@ -26,10 +26,30 @@ def add_drive_commands(sub: argparse._SubParsersAction) -> None:
                    help="another arm to serve (repeatable), e.g. psm2=dvrk_psm_si")
     p.add_argument("--port", type=int, default=5555, help="TCP port (default 5555; 0: any)")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address to bind (default 127.0.0.1; others are reachable from the "
-                        "network and warn)")
+                   help="address to bind (default 127.0.0.1; ::1 for IPv6 loopback; others "
+                        "are reachable from the network and need --keys or --insecure)")
+    p.add_argument("--keys", default=None, metavar="DIR",
+                   help="CURVE keys written by `rcmarm keys DIR`: clients are authenticated "
+                        "(DIR/clients/*.key) and every message is encrypted")
+    p.add_argument("--insecure", action="store_true",
+                   help="serve beyond loopback without keys (no authentication, no "
+                        "encryption: anyone on the network can drive the arm)")
+    p.add_argument("--lease", type=float, default=2.0,
+                   help="seconds a client keeps control of an arm after its last request "
+                        "(default 2)")
     _loop_args(p)
     p.set_defaults(func=run_serve)
+
+    p = sub.add_parser(
+        "keys", help="write CURVE keys for `rcmarm serve --keys DIR` and its clients",
+        description="Write DIR/server.key (public: give it to every client), "
+                    "DIR/server.key_secret (the server's), DIR/clients/NAME.key (the allowed "
+                    "clients) and DIR/NAME.key_secret (give each to its client).")
+    p.add_argument("dir", help="directory to write the keys into")
+    p.add_argument("--client", action="append", default=[], metavar="NAME",
+                   help="a client to allow (repeatable; default: one named 'client')")
+    p.add_argument("--force", action="store_true", help="replace existing keys")
+    p.set_defaults(func=run_keys)
 
     p = sub.add_parser(
         "teleop", help="teleoperate an arm from the browser viewer's gizmo (the master)",
@@ -68,6 +88,17 @@ def _warn_host(host: str, what: str) -> None:
               "authentication", file=sys.stderr)
 
 
+def run_keys(args: argparse.Namespace) -> int:
+    from .keys import make_keys
+
+    clients = args.client or ["client"]
+    d = make_keys(args.dir, clients, force=args.force)
+    print(f"rcmarm keys: server key pair and {len(clients)} client key pair(s) "
+          f"({', '.join(clients)}) in {d}")
+    print(f"  server: --keys {d}; each client: {d / 'server.key'} and its NAME.key_secret")
+    return 0
+
+
 def _arm_specs(args: argparse.Namespace) -> list[tuple[str, str | None]]:
     specs: list[tuple[str, str | None]] = [(args.name, args.model)]
     for s in args.arm:
@@ -92,16 +123,22 @@ def run_serve(args: argparse.Namespace) -> int:
     from .server import Server
 
     _check_port(args.port)
-    _warn_host(args.host, "the arm server")
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    if not is_loopback(args.host) and args.keys is None and not args.insecure:
+        raise RcmarmError(f"refusing to serve at {args.host} without keys: it is reachable "
+                          "from the network; pass --keys DIR (rcmarm keys DIR) or --insecure")
+    if args.keys is None:
+        _warn_host(args.host, "the arm server")
     arms = [Arm(model, name=name, mode=args.mode, rate=args.rate, plant=args.plant,
                 realtime=args.realtime) for name, model in _arm_specs(args)]
-    host = f"[{args.host}]" if ":" in args.host else args.host
-    server = Server(arms, f"tcp://{host}:{args.port}")
+    server = Server(arms, f"tcp://{host}:{args.port}", keys=args.keys,
+                    insecure=args.insecure, lease=args.lease)
     address = server.bind()
     _stop_on_sigterm(server._stop.set)
     for a in arms:
         print(f"rcmarm serve: arm {a.name!r} ({a.robot.name}, {a.controller.name}, "
-              f"{a.rate:g} Hz, {a.plant.name} plant) at {address}", flush=True)
+              f"{a.rate:g} Hz, {a.plant.name} plant) at {address}"
+              + (" (CURVE)" if args.keys else ""), flush=True)
     print("rcmarm serve: Ctrl-C to stop", flush=True)
     try:
         server.serve_forever()

@@ -95,13 +95,22 @@ def _ruckig():
 
 def _calculate(rk, m: int, inp, traj, what: str):
     """Ruckig's plan, its own errors (a multi-line text for values it cannot take, such as
-    1e308) as one :class:`DriveError` line."""
-    try:
-        return rk.Ruckig(m).calculate(inp, traj)
-    except Exception as e:  # noqa: BLE001 - ruckig.RuckigError and whatever it raises
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise DriveError(f"{what} could not be planned: the values are out of range for the "
-                         f"trajectory generator (ruckig: {first[:200]})") from None
+    1e308) as one :class:`DriveError` line.
+
+    Ruckig 0.19 fails on some inputs where two limits are reached at the same instant (a
+    rest-to-rest move of 2 mm at the default MoveLimits: the jerk phase ends exactly as the
+    velocity limit is met); the plan is retried once with the jerk limit 0.1 % lower, which
+    moves the profile off that boundary (and never above a limit)."""
+    first = ""
+    for attempt in range(2):
+        try:
+            return rk.Ruckig(m).calculate(inp, traj)
+        except Exception as e:  # noqa: BLE001 - ruckig.RuckigError and whatever it raises
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            if attempt == 0:
+                inp.max_jerk = [0.999 * x for x in inp.max_jerk]
+    raise DriveError(f"{what} could not be planned: the values are out of range for the "
+                     f"trajectory generator (ruckig: {first[:200]})")
 
 
 class JointMove:
