@@ -45,16 +45,17 @@ def test_scale_clutch_and_release(arm):
     moved = arm.measured_cp()[:3, 3] - p0
     assert moved[0] == pytest.approx(0.010, abs=0.5e-3)  # 50 mm of master: 10 mm of tool
     assert np.linalg.norm(moved[1:]) <= 0.2e-3
-    # clutch: the master moves 30 mm, the tool does not
+    # clutch: the master moves 30 mm, the tool does not (it holds its commanded pose)
     tele.clutch(True)
-    p1 = arm.measured_cp()[:3, 3]
+    p1 = tele.target[:3, 3].copy()
+    eps = arm.controller.params.p_eps
     Xm = drive(arm, tele, Xm, [0.0, 0.03, 0.0], settle=200)
-    np.testing.assert_array_equal(arm.measured_cp()[:3, 3], p1)
-    # release: no jump, then motion continues from there
+    assert np.linalg.norm(arm.measured_cp()[:3, 3] - p1) <= eps
+    # release: no jump, then motion continues from the commanded pose
     tele.clutch(False)
-    tele.update(Xm)
+    np.testing.assert_allclose(tele.update(Xm)[:3, 3], p1, atol=1e-12)
     arm.step(300)
-    assert np.linalg.norm(arm.measured_cp()[:3, 3] - p1) <= 1e-6
+    assert np.linalg.norm(arm.measured_cp()[:3, 3] - p1) <= eps
     drive(arm, tele, Xm, [0.0, 0.0, -0.02])
     dz = arm.measured_cp()[2, 3] - p1[2]
     assert dz == pytest.approx(-0.004, abs=0.5e-3)
@@ -176,3 +177,29 @@ def test_browser_teleop_panel():
         finally:
             b.close()
     arm.stop()
+
+
+def test_clutch_strokes_add_up(arm):
+    # ten 1 mm master strokes, clutching each time before the tool has caught up: the tool
+    # re-anchors to its commanded pose, so the strokes add up to 10 mm (re-anchoring where the
+    # lagging tool was lost ~11 %)
+    tele = Teleop(arm, scale=1.0)
+    Xm = arm.measured_cp()
+    tele.engage(Xm)
+    p0 = arm.measured_cp()[:3, 3].copy()
+    for _ in range(10):
+        for k in range(1, 21):  # 1 mm in 20 ms
+            X = Xm.copy()
+            X[0, 3] += 0.001 * k / 20
+            tele.update(X)
+            arm.step()
+        tele.clutch(True)
+        assert arm.measured_cp()[0, 3] - p0[0] < tele.target[0, 3] - p0[0] - 1e-4  # lagging
+        tele.update(Xm)  # the master goes back while clutched
+        tele.clutch(False)
+    for _ in range(1500):  # the master still, streaming
+        tele.update(Xm)
+        arm.step()
+    moved = arm.measured_cp()[:3, 3] - p0
+    assert moved[0] == pytest.approx(0.010, abs=0.1e-3)
+    assert np.linalg.norm(moved[1:]) <= 0.1e-3

@@ -6,11 +6,12 @@
     tele.engage(X_master)           # refused if master and tool orientations differ too much
     tele.update(X_master)           # at the master's rate: the arm's servo_cp follows
     tele.clutch(True)               # master motion ignored ...
-    tele.clutch(False)              # ... and on release the tool continues from where it is
+    tele.clutch(False)              # ... and on release the tool continues from its command
 
 The increments are taken in the arm's base frame: ``registration`` (3, 3) is the rotation of
 the master's base frame in the arm's base frame (identity by default). With ``p_m0, R_m0`` the
-master pose and ``p_t0, R_t0`` the tool's set-point when engaged (or on clutch release)::
+master pose and ``p_t0, R_t0`` the tool's set-point when engaged (on clutch release: the
+tool's last commanded pose)::
 
     p_t = p_t0 + scale · R_reg (p_m − p_m0)
     R_t = exp(k · log(ΔR)) R_t0,   ΔR = R_reg (R_m R_m0ᵀ) R_regᵀ,   k = orientation_scale
@@ -107,6 +108,7 @@ class Teleop:
         self._master = Xm
         self._anchor = (Xm, np.asarray(self.arm.setpoint_cp(), dtype=float))
         self.engaged, self.clutched, self._reanchor = True, False, False
+        self.target = None
 
     def disengage(self) -> None:
         """Stop following (the arm holds where its last set-point took it)."""
@@ -114,13 +116,24 @@ class Teleop:
         self._anchor = None
 
     def clutch(self, on: bool) -> None:
-        """``True``: master motion is ignored. ``False``: follow again, from the master's and
-        the tool's poses at release (no jump)."""
+        """``True``: master motion is ignored. ``False``: follow again, from the master's pose
+        at release and the tool's last commanded pose (no jump, and no stroke lost to the
+        tool's lag)."""
         if on:
             self.clutched = True
         elif self.clutched:
             self.clutched = False
             self._reanchor = True
+            if self._master is not None and self.engaged:  # the master's pose at release
+                self._anchor_now(self._master)
+
+    def _anchor_now(self, Xm: NDArray[np.float64]) -> None:
+        # from the master's pose and from where the tool was *commanded* (not where it is: a
+        # tool still catching up would lose that lag at every stroke — ten 1 mm strokes made
+        # 8.9 mm)
+        tool = self.target if self.target is not None else self.arm.setpoint_cp()
+        self._anchor = (Xm, np.asarray(tool, dtype=float))
+        self._reanchor = False
 
     def tool_target(self, X_master: NDArray[np.float64]) -> NDArray[np.float64]:
         """The tool pose (4, 4) that ``X_master`` asks for (no command sent)."""
@@ -141,14 +154,19 @@ class Teleop:
 
     def update(self, X_master: ArrayLike) -> NDArray[np.float64] | None:
         """A new master pose (4, 4): the arm's ``servo_cp`` gets the tool target (returned);
-        None while not engaged or clutched."""
+        None while not engaged or clutched (clutched, the last target is sent again)."""
         Xm = validate_pose(X_master)
         self._master = Xm
-        if not self.engaged or self.clutched:
+        if not self.engaged:
             return None
-        if self._reanchor:  # clutch released: continue from where master and tool are now
-            self._anchor = (Xm, np.asarray(self.arm.setpoint_cp(), dtype=float))
-            self._reanchor = False
+        if self.clutched:
+            # the tool holds its commanded pose: the stream stays alive while the master
+            # does (a master that stops updating lets the arm's stream timeout hold it)
+            if self.target is not None:
+                self.arm.servo_cp(self.target)
+            return None
+        if self._reanchor:  # released before any master pose was known
+            self._anchor_now(Xm)
         X = self.tool_target(Xm)
         self.arm.servo_cp(X)
         self.target = X
