@@ -73,8 +73,8 @@ def loop_timing(seconds: float, stream: bool, realtime: bool = False) -> dict:
         return out
 
 
-def start_server() -> tuple[subprocess.Popen, str]:
-    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "serve", "--port", "0"],
+def start_server(*flags: str) -> tuple[subprocess.Popen, str]:
+    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "serve", "--port", "0", *flags],
                          stdout=subprocess.PIPE, text=True)
     assert p.stdout is not None
     line = p.stdout.readline()
@@ -115,10 +115,71 @@ def stream(arm, seconds: float) -> dict:
             "applied": end["applied"] - start["applied"]}
 
 
+_FLOOD = """
+import sys, time, rcmarm
+arm = rcmarm.connect(sys.argv[1], timeout=10.0)
+n, t0 = 0, time.perf_counter()
+while time.perf_counter() - t0 < float(sys.argv[2]):
+    arm.measured_cp()
+    n += 1
+print(n / (time.perf_counter() - t0), flush=True)
+"""
+
+_CROWD = """
+import sys, time, rcmarm
+arms = [rcmarm.connect(sys.argv[1], timeout=10.0) for _ in range(int(sys.argv[3]))]
+n, t0 = 0, time.perf_counter()
+while time.perf_counter() - t0 < float(sys.argv[2]):  # each polls at ~20 Hz
+    for a in arms:
+        a.measured_jp()
+        n += 1
+    time.sleep(0.05)
+print(n / (time.perf_counter() - t0), flush=True)
+"""
+
+
+def starvation(seconds: float, rounds: int = 2, realtime: bool = False
+               ) -> list[tuple[str, dict, float]]:
+    """The served loop's timing idle, then with 50 clients polling at ~20 Hz each and one
+    client polling ``measured_cp`` as fast as it can (each in its own process), alternated
+    ``rounds`` times: (label, timing, request rate [1/s])."""
+    server, address = start_server(*(["--realtime"] if realtime else []))
+    out = []
+    try:
+        mon = rcmarm.connect(address, timeout=10.0)
+        time.sleep(0.5)
+        for _ in range(rounds):
+            mon.reset_timing()
+            time.sleep(seconds)
+            out.append(("idle", mon.timing_stats(), 0.0))
+            procs = [subprocess.Popen([sys.executable, "-c", _CROWD, address,
+                                       str(seconds + 1.0), "50"], stdout=subprocess.PIPE,
+                                      text=True),
+                     subprocess.Popen([sys.executable, "-c", _FLOOD, address,
+                                       str(seconds + 1.0)], stdout=subprocess.PIPE, text=True)]
+            time.sleep(1.0)  # connected and polling
+            mon.reset_timing()
+            time.sleep(seconds)
+            st = mon.timing_stats()
+            rates = [float(p.communicate(timeout=60)[0].strip() or 0) for p in procs]
+            out.append(("50 clients + 1 flooding", st, sum(rates)))
+        mon.close()
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--starvation", action="store_true",
+                    help="only the served loop idle vs flooded by clients")
     a = ap.parse_args()
+    if a.starvation:
+        print_starvation(3.0 if a.quick else 8.0)
+        print_starvation(3.0 if a.quick else 8.0, realtime=True)
+        return
     idle_s = 3.0 if a.quick else 10.0
     print(f"# rcmarm drive benchmark ({platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cores, Python {platform.python_version()})\n")
@@ -161,6 +222,22 @@ def main() -> None:
     print(f"| through the server | {res['sent']} | {res['received']} | {res['applied']} "
           f"({100 * res['applied'] / res['sent']:.2f} %) | {res['sent'] - res['received']} | "
           f"{stats['p99'] * 1e3:.3f} ms | {stats['overruns']} |")
+
+
+def print_starvation(seconds: float, realtime: bool = False) -> None:
+    rows = starvation(seconds, realtime=realtime)
+    print(f"\n| the served loop{' (--realtime)' if realtime else ''}, {seconds:g} s each, "
+          "alternated | periods | p99 | max | overruns "
+          "| client requests/s |")
+    print("|---|---|---|---|---|---|")
+    for name, s, rate in rows:
+        print(f"| {name} | {s['total']} | {s['p99'] * 1e3:.3f} ms | {s['max'] * 1e3:.3f} ms | "
+              f"{s['overruns']} | {rate:.0f} |")
+    idle = [s for n, s, _ in rows if n == "idle"]
+    busy = [s for n, s, _ in rows if n != "idle"]
+    p_i, p_b = max(s["p99"] for s in idle), max(s["p99"] for s in busy)
+    print(f"\nflooded / idle p99: {p_b / p_i:.2f}x (goal <= 1.2x); overruns "
+          f"{sum(s['overruns'] for s in busy)} vs {sum(s['overruns'] for s in idle)}")
 
 
 if __name__ == "__main__":

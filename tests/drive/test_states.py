@@ -232,3 +232,20 @@ def test_start_from_many_threads_starts_one_loop(robot):
         assert len(loops) == 1
         arm.stop()
         assert not any(t.name == f"rcmarm-arm-{arm.name}" for t in threading.enumerate())
+
+
+def test_quiet_windows(robot):
+    # a manual arm has no loop to keep off: always quiet; a running loop gives bounded,
+    # non-negative windows (the server's Python work happens only inside them)
+    arm = manual(robot)
+    assert arm.quiet() == float("inf")
+    arm.stop()
+    with Arm(robot) as arm:
+        lefts, waited = [], 0
+        tick0 = arm._tick
+        while arm._tick < tick0 + 100 and len(lefts) < 1_000_000:
+            t = arm._tick
+            lefts.append(arm.quiet())
+            waited += arm._tick != t  # it waited for a period to run
+        assert all(0.0 <= x < arm.dt for x in lefts)
+        assert waited > 0

@@ -284,6 +284,8 @@ class Arm:
         self._homed = False
         self._plant_dead = False  # the plant raised: the loop stopped (stop() and start())
         self._tick = 0
+        self._due = 0.0  # the loop's next period start (time.perf_counter)
+        self._period_done = threading.Event()  # set after each period (see quiet())
         self._last_servo_tick = 0  # the period the newest streamed set-point arrived in
         self._q_des = self._q0.copy()
         self._qd_des = np.zeros(robot.n)
@@ -345,6 +347,28 @@ class Arm:
                                             daemon=True)
             self._thread.start()
         return self
+
+    def quiet(self, guard: float | None = None) -> float:
+        """Wait (blocked, without the interpreter lock) while the loop's period is due within
+        ``guard`` [s] (default 0.3 periods) or running; return the time [s] left before it
+        must be quiet again (``inf`` for an arm without a loop thread).
+
+        A thread that does its Python work only inside these windows (the server, between
+        the loop's periods) never holds or asks for the interpreter lock while a period runs:
+        the loop is not delayed by the switch interval, whatever that thread's traffic."""
+        if self._thread is None or not self._thread.is_alive():
+            return math.inf
+        g = 0.3 * self.dt if guard is None else guard
+        clock = time.perf_counter
+        left = self._due - clock() - g
+        if left > 0:
+            return left
+        ev = self._period_done
+        tick = self._tick
+        ev.clear()
+        if self._tick == tick:  # (the loop sets it after each period: no lost wake-up)
+            ev.wait(3 * self.dt)  # bounded: a stalled loop does not stall the caller
+        return max(self._due - clock() - g, 0.0)
 
     def stop(self) -> None:
         """Stop the loop (the arm holds its last set-point) and close the plant."""
@@ -923,6 +947,7 @@ class Arm:
         nxt = clock()
         last = None
         while not self._stop.is_set():
+            self._due = nxt  # this period's start: other threads keep off the GIL around it
             t0 = clock()
             try:
                 self._period()
@@ -935,10 +960,13 @@ class Arm:
             if last is not None:
                 timing.add(t0 - last, t1 - t0, overrun)
             last = t0
+            self._due = nxt
             if overrun:
                 if t1 > nxt + period:  # more than a period late: do not try to catch up
-                    nxt = t1
+                    nxt = self._due = t1
+                self._period_done.set()
                 continue
+            self._period_done.set()  # a window for the threads waiting in quiet()
             delay = nxt - clock()
             if delay > 0:
                 time.sleep(delay)

@@ -30,7 +30,7 @@ from typing import Any
 from .._optional import require
 from ..exceptions import ArmOwned, RcmarmError, TargetRefused
 from ..hosts import is_loopback
-from .arm import Arm
+from .arm import _RT_PRIORITY, Arm
 from .moves import MoveHandle
 from .protocol import (
     ARM_COMMANDS,
@@ -188,10 +188,19 @@ class Server:
         sock = self._sock
         poller = zmq.Poller()
         poller.register(sock, zmq.POLLIN)
+        arms = list(self.arms.values())
+        if any(a.realtime for a in arms):  # (requested: the loop sets realtime_active later)
+            _realtime_below_the_loops()
+
+        def window() -> float:
+            # Python work only between the loops' periods: wait (without the interpreter
+            # lock) while one is due or running; the time left before the next
+            return min((a.quiet() for a in arms), default=math.inf)
+
         while not self._stop.is_set():
             if not poller.poll(50):
                 continue
-            while True:
+            while window() > 0:
                 try:
                     frames = sock.recv_multipart(zmq.NOBLOCK)
                 except zmq.Again:
@@ -362,6 +371,17 @@ class Server:
         while len(self._handles) > _MAX_HANDLES:
             self._handles.popitem(last=False)
         return i
+
+
+def _realtime_below_the_loops() -> None:
+    """With realtime loops (SCHED_FIFO), serve under SCHED_FIFO too, below them: a server
+    thread preempted by an ordinary process while it holds the interpreter lock would stall
+    the loop behind it (priority inversion). It still does its Python work only between the
+    loops' periods (Arm.quiet)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(_RT_PRIORITY - 10))
+    except (OSError, AttributeError):
+        pass
 
 
 def _info(arm: Arm) -> dict:
