@@ -350,7 +350,7 @@ class Arm:
 
     def quiet(self, guard: float | None = None) -> float:
         """Wait (blocked, without the interpreter lock) while the loop's period is due within
-        ``guard`` [s] (default 0.3 periods) or running; return the time [s] left before it
+        ``guard`` [s] (default 0.15 periods) or running; return the time [s] left before it
         must be quiet again (``inf`` for an arm without a loop thread).
 
         A thread that does its Python work only inside these windows (the server, between
@@ -358,7 +358,7 @@ class Arm:
         the loop is not delayed by the switch interval, whatever that thread's traffic."""
         if self._thread is None or not self._thread.is_alive():
             return math.inf
-        g = 0.3 * self.dt if guard is None else guard
+        g = 0.15 * self.dt if guard is None else guard
         clock = time.perf_counter
         left = self._due - clock() - g
         if left > 0:
