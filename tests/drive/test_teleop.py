@@ -138,6 +138,8 @@ def test_viewer_gizmo_is_the_master():
         time.sleep(1.0)
         assert tele.engaged
         moved = arm.measured_cp()[:3, 3] - p0
+        # the gizmo at rest is still streamed (a keep-alive): the tool reaches its target
+        assert np.linalg.norm(arm.measured_cp()[:3, 3] - tele.target[:3, 3]) <= 2e-4
         assert moved[0] == pytest.approx(0.010, abs=0.5e-3)
         time.sleep(0.2)
         np.testing.assert_allclose(viewer.q, arm.measured_q())  # shows the arm as measured

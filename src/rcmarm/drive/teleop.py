@@ -82,6 +82,7 @@ class Teleop:
         self._anchor: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._master: NDArray[np.float64] | None = None  # the latest master pose
         self._reanchor = False
+        self._lock = threading.RLock()
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         #: The last tool target sent to the arm (4, 4), or None.
@@ -119,13 +120,14 @@ class Teleop:
         """``True``: master motion is ignored. ``False``: follow again, from the master's pose
         at release and the tool's last commanded pose (no jump, and no stroke lost to the
         tool's lag)."""
-        if on:
-            self.clutched = True
-        elif self.clutched:
-            self.clutched = False
-            self._reanchor = True
-            if self._master is not None and self.engaged:  # the master's pose at release
-                self._anchor_now(self._master)
+        with self._lock:
+            if on:
+                self.clutched = True
+            elif self.clutched:
+                self.clutched = False
+                self._reanchor = True
+                if self._master is not None and self.engaged:  # the master's pose at release
+                    self._anchor_now(self._master)
 
     def _anchor_now(self, Xm: NDArray[np.float64]) -> None:
         # from the master's pose and from where the tool was *commanded* (not where it is: a
@@ -156,6 +158,10 @@ class Teleop:
         """A new master pose (4, 4): the arm's ``servo_cp`` gets the tool target (returned);
         None while not engaged or clutched (clutched, the last target is sent again)."""
         Xm = validate_pose(X_master)
+        with self._lock:  # (a master's thread and a keep-alive may both update)
+            return self._update(Xm)
+
+    def _update(self, Xm: NDArray[np.float64]) -> NDArray[np.float64] | None:
         self._master = Xm
         if not self.engaged:
             return None

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -84,6 +85,18 @@ class TeleopPanel:
 
     def _sync(self) -> None:
         period = 1.0 / self.viewer.scene_rate
-        while not self._stop.wait(period) and not self.viewer.closed:
-            if self.arm.running:
+        # a gizmo at rest still masters the arm: its pose is streamed again at 50 Hz (the
+        # arm ends a stream that sends nothing for its stream_timeout and holds where it is)
+        beat = min(period, 0.02)
+        shown = 0.0
+        while not self._stop.wait(beat) and not self.viewer.closed:
+            t = self.teleop
+            if self.arm.running and t.engaged and t._master is not None:
+                try:
+                    t.update(t._master)
+                except RcmarmError:
+                    pass  # shown by the gizmo's own update
+            now = time.monotonic()
+            if self.arm.running and now - shown >= period:
+                shown = now
                 self.viewer._show_measured(self.arm.measured_q())
