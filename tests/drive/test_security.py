@@ -228,3 +228,23 @@ def test_keys_command(tmp_path):
     p = subprocess.run([sys.executable, "-m", "rcmarm.cli", "keys", str(k)],
                        capture_output=True, text=True, timeout=60, env=env)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "exists" in p.stderr
+
+
+def test_rcmarm_serve_with_keys(tmp_path):
+    keys = make_keys(tmp_path / "keys", ["console"])
+    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "serve", "--port", "0",
+                          "--keys", str(keys)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        line = p.stdout.readline()
+        assert "(CURVE)" in line, line
+        address = line.split(" at ")[1].split()[0]
+        c = connect(address, keys=keys, client="console", timeout=10.0)
+        assert c.operating_state().state == "ENABLED"
+        c.close()
+        with pytest.raises(DriveError, match="no reply"):
+            connect(address, timeout=SHORT)
+    finally:
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=20)
+    assert p.returncode == 0, err

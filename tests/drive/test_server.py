@@ -151,6 +151,9 @@ def raise_remote(client, err):
     (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "move_status", "args": [999]}), "no move"),
     (msgpack.packb({"id": "x", "arm": "psm1", "cmd": "hold", "args": []}), "id"),
     (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "__init__", "args": []}), "unknown command"),
+    (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "move_jp", "args": [[0.0] * 11, "yes"]}),
+     "instrument_out must be true or false"),
+    (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "acquire", "args": [-1]}), "lease"),
 ])
 def test_malformed_messages_get_error_replies_and_change_nothing(served, payload, word):
     arm, server, client = served
