@@ -12,6 +12,9 @@ from .drive import Server as Server
 from .drive import connect as connect
 from .exceptions import ArmDescriptionError as ArmDescriptionError
 from .exceptions import ArmDisabled as ArmDisabled
+from .exceptions import ArmFault as ArmFault
+from .exceptions import ArmNotReady as ArmNotReady
+from .exceptions import ArmOwned as ArmOwned
 from .exceptions import ConfigurationError as ConfigurationError
 from .exceptions import ControlError as ControlError
 from .exceptions import CouplingError as CouplingError
