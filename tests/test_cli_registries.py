@@ -149,8 +149,8 @@ def test_one_registration_mechanism():
             seen[name] = m.__name__
             assert callable(sub.choices[name].get_default("func")), name
     assert set(seen) == {"info", "compare", "fk", "jacobian", "simulate", "rerun", "figure",
-                         "view", "serve", "teleop", "export", "workspace", "ports", "sweep",
-                         "design"}
+                         "view", "serve", "teleop", "keys", "export", "workspace", "ports",
+                         "sweep", "design"}
     assert all(v.startswith("rcmarm.cli.") for v in seen.values())
 
 
