@@ -34,6 +34,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--mode", choices=control_modes(), default=None,
                    help="control mode of the target gizmo (default spherical; with --log, "
                         "the run's)")
+    c = p.add_argument_group("a live arm (docs/viewer.md)")
+    c.add_argument("--connect", metavar="ADDRESS", default=None,
+                   help="follow an arm served by `rcmarm serve` (tcp://HOST:PORT): its measured "
+                        "joints, live (give its MODEL unless it is the bundled one)")
+    c.add_argument("--arm", default="arm", help="with --connect: the served arm's name "
+                                               "(default arm)")
+    c.add_argument("--keys", metavar="DIR", default=None,
+                   help="with --connect: the CURVE keys of `rcmarm keys DIR`")
+    c.add_argument("--client", default="client",
+                   help="with --connect and --keys: this client's key name (default client)")
     g = p.add_argument_group("scenes (several arms, docs/viewer.md)")
     g.add_argument("--scene", metavar="FILE", default=None,
                    help="a scene TOML: every arm at its base pose, the fixtures (give no MODEL)")
@@ -61,9 +71,32 @@ def run_view(args: argparse.Namespace) -> int:
     for opt in ("run", "capsules"):
         if getattr(args, opt, False):
             raise ViewerError(f"rcmarm view: --{opt} needs --scene FILE")
-    viewer = Viewer(args.model, host=args.host, port=args.port,
-                    mode=args.mode or "spherical", run=args.log)
+    remote = None
+    if args.connect is not None:
+        if args.log is not None:
+            raise ViewerError("rcmarm view: --connect follows a live arm, --log replays a saved "
+                              "run; give one")
+        from ..drive.client import connect
+
+        remote = connect(args.connect, args.arm, keys=args.keys, client=args.client)
+    elif args.keys is not None or args.arm != "arm":
+        raise ViewerError("rcmarm view: --arm and --keys need --connect ADDRESS")
+    try:
+        viewer = Viewer(args.model, host=args.host, port=args.port,
+                        mode=args.mode or "spherical", run=args.log)
+    except BaseException:
+        if remote is not None:
+            remote.close()
+        raise
     what = f"replaying {args.log}" if args.log else f"mode {viewer.mode or '-'}"
+    if remote is not None:
+        try:
+            viewer.follow(remote)
+        except BaseException:
+            viewer.close()
+            remote.close()
+            raise
+        what = f"following {args.arm} at {args.connect}"
     print(f"rcmarm view: {viewer.robot.name} ({what}) at {viewer.url}  (Ctrl-C to stop)",
           flush=True)
     try:
@@ -72,6 +105,8 @@ def run_view(args: argparse.Namespace) -> int:
         print("rcmarm view: stopped", file=sys.stderr)
     finally:
         viewer.close()
+        if remote is not None:
+            remote.close()
     return 0
 
 

@@ -274,11 +274,23 @@ class Viewer:
         return self._closed
 
     def set_q(self, q: ArrayLike) -> None:
-        """Put the arm at ``q`` (n,): stops tracking and places the target at the new pose.
+        """Put the arm at ``q``: stops tracking and places the target at the new pose. ``q``
+        (n,) all actuated joints, or the arm's joints without the gripper (what
+        :meth:`rcmarm.Arm.measured_jp` returns, e.g. a PSM's six; the gripper keeps its value).
 
         Raises:
             ConfigurationError: wrong shape, NaN, or a value outside the joint limits.
         """
+        arm = self.robot.arm
+        try:
+            qv: NDArray[np.float64] | None = np.asarray(q, dtype=float)
+        except (TypeError, ValueError):
+            qv = None  # check_q names the problem
+        if (qv is not None and arm is not None and arm.gripper
+                and qv.shape == (self.robot.n - len(arm.gripper),)):
+            full = self.q
+            full[[i for i in range(self.robot.n) if i not in arm.gripper]] = qv
+            q = full
         qa = self.robot.check_q(q)
         r = self.robot
         bad = [f"{n} = {v:g} (limits {lo:g} .. {hi:g})" for n, v, lo, hi in
@@ -765,6 +777,25 @@ class Viewer:
         from .teleop_panel import TeleopPanel
 
         return TeleopPanel(self, arm, scale).teleop
+
+    def follow(self, arm: Any, rate: float = 30.0) -> Any:
+        """Show a live arm: its measured joints at ``rate`` [Hz] until the returned
+        :class:`~rcmarm.viz.follow.Follower` is stopped or the viewer closes. ``arm``: an
+        :class:`rcmarm.Arm` in this process or a served one (:func:`rcmarm.connect`) of this
+        viewer's model (joints matched by name, the jaw's too).
+
+        Raises:
+            ViewerError: a joint the model does not have, a bad rate, a bad first sample.
+        """
+        from .follow import Follower
+
+        return Follower(self, arm, rate)
+
+    def _say(self, status: str, message: str) -> None:
+        """Show a status and a message in the panel (from another thread)."""
+        with self._lock:
+            self._status, self._message = status, message
+            self._version += 1
 
     def _show_measured(self, q: NDArray[np.float64]) -> None:
         """Show ``q`` (n,) measured elsewhere (a teleoperated arm): no tracking, no reset."""
