@@ -78,13 +78,19 @@ def test_remote_move_cp_and_move_jp(served):
 
 
 def test_remote_servo_cp_circle(served):
+    """A 1 kHz servo_cp stream of a 1 cm circle with its feedforward twist: the tool stays on
+    the circle, close behind the newest set-point, the incision held. The circle runs on the
+    arm's clock (measured_js's time), not the wall clock: on a loaded machine the loop runs
+    late, and a wall-clock circle ran ahead of an arm that could not have kept up (this failed
+    under load: a median 0.526 mm behind for 0.5 mm)."""
     arm, _, client = served
     X0 = client.measured_cp()
     c, r, w = X0[:3, 3] - [0.01, 0, 0], 0.01, 3.1
     errs, path = [], []
+    t_arm0 = client.measured_js().time
     t0 = time.perf_counter()
     n = 0
-    while (t := time.perf_counter() - t0) < 2.5:
+    while (t := client.measured_js().time - t_arm0) < 2.5:
         X = X0.copy()
         X[:3, 3] = c + r * np.array([math.cos(w * t), math.sin(w * t), 0.0])
         tw = [*(r * w * np.array([-math.sin(w * t), math.cos(w * t), 0.0])), 0, 0, 0]
@@ -94,10 +100,9 @@ def test_remote_servo_cp_circle(served):
             p = client.measured_cp()[:3, 3]
             errs.append(np.linalg.norm(p - X[:3, 3]))  # behind the newest set-point
             path.append(np.hypot(abs(np.hypot(*(p - c)[:2]) - r), (p - c)[2]))  # off the circle
-        nxt = t0 + n * 1e-3  # a 1 kHz stream
+        nxt = t0 + n * 1e-3  # at most a 1 kHz stream
         time.sleep(max(0.0, nxt - time.perf_counter()))
-    # the tool stays on the circle; how far behind the newest set-point it is depends on the
-    # transport and on the scheduling of a shared machine: most samples, not all, are on time
+    assert len(errs) > 100
     assert np.quantile(path, 0.99) <= 0.5e-3
     assert np.median(errs) <= 0.5e-3
     assert client.incision_distance() <= 1e-6
