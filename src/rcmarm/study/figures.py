@@ -30,7 +30,12 @@ def _save(fig, path: str | os.PathLike, dpi: int = 150) -> Path:
         raise StudyError(f"a figure is .png, .pdf or .svg, got {p.name!r}")
     p.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
-    fig.savefig(buf, format=fmt, dpi=dpi)
+    from matplotlib import rc_context
+
+    from ..viz.figures import SAVE_RC
+
+    with rc_context(SAVE_RC):  # TrueType fonts in a PDF, not Type 3
+        fig.savefig(buf, format=fmt, dpi=dpi)
     return atomic_write(p, buf.getvalue())
 
 

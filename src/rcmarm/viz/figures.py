@@ -13,7 +13,7 @@ import os
 import weakref
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,20 +24,23 @@ from ..sim.log import atomic_write
 from .meshes import link_geometry
 
 with require("viz", "plotting", needs="matplotlib"):
+    from matplotlib import rc_context
     from matplotlib.artist import Artist
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.ticker import MaxNLocator
+    from matplotlib.ticker import MaxNLocator, MultipleLocator
     from mpl_toolkits.mplot3d import art3d
 
 if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
     from mpl_toolkits.mplot3d.axes3d import Axes3D
 
     from ..robot import Robot
     from ..sim.simulate import SimResult
 
-__all__ = ["draw_arm", "draw_frame", "figure_home", "home_figure", "plot_run", "run_figures",
-           "set_equal_aspect", "instrument_line", "skeleton_segments", "auto_view",
+__all__ = ["distinct_colors", "draw_arm", "draw_frame", "figure_home", "home_figure", "plot_run",
+           "run_figures", "SAVE_RC", "set_equal_aspect", "instrument_line", "skeleton_segments",
+           "auto_view",
            "instrument_axis_distance", "DEFAULT_FRAMES", "FRAME_LABELS", "RUN_FIGURES",
            "FIGURE_FORMATS", "STYLES", "figure_format", "finish_figure", "si_scale",
            "inequality_tasks", "POSITION_FLOOR", "ANGLE_FLOOR", "RESIDUAL_FLOOR"]
@@ -64,6 +67,23 @@ _BOUNDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 # ----------------------------------------------------------------------------- geometry helpers
+def distinct_colors(n: int) -> list[tuple[float, float, float]]:
+    """``n`` distinct RGB colours in [0, 1]: matplotlib's ten (tab10) for up to ten series,
+    then tab20's lighter shades, then evenly spaced hues (a figure with more series than
+    ten must not draw two of them in one colour, as a repeating 10-colour cycle does)."""
+    from matplotlib import colormaps
+    from matplotlib.colors import hsv_to_rgb
+
+    def rgb(c) -> tuple[float, float, float]:
+        return float(c[0]), float(c[1]), float(c[2])
+
+    tab20 = colormaps["tab20"]
+    cols = [rgb(tab20(i)) for i in (*range(0, 20, 2), *range(1, 20, 2))]
+    if n <= len(cols):
+        return cols[:n]
+    return [rgb(hsv_to_rgb((k / n, 0.75, 0.8))) for k in range(n)]
+
+
 def _frame_index(robot: Robot, key: str | int) -> int | None:
     """Frame index of a DEFAULT_FRAMES key (or of a frame name); None if the robot lacks it."""
     arm = robot.arm
@@ -190,14 +210,14 @@ def _update_bounds(ax: Axes3D, pts: NDArray[np.float64]) -> None:
 def _style_3d(ax: Axes3D, elev: float, azim: float) -> None:
     ax.view_init(elev=elev, azim=azim)
     ax.computed_zorder = False
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
+    ax.set_xlabel("x [m]", labelpad=7)  # beyond the tick labels, moved out by their pad
+    ax.set_ylabel("y [m]", labelpad=7)
     ax.zaxis.set_rotate_label(False)  # reads bottom-up on either side of the box
-    ax.set_zlabel("z [m]", rotation=90)
+    ax.set_zlabel("z [m]", rotation=90, labelpad=7)
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
         axis.set_pane_color((0.96, 0.96, 0.97, 1.0))
         axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
-    ax.tick_params(labelsize=8, pad=1)
+    ax.tick_params(labelsize=8, pad=4)  # clear of the tick marks (a minus ran into them)
 
 
 # ----------------------------------------------------------------------------- drawing
@@ -393,6 +413,11 @@ FIGURE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
 STYLES: dict[str, float | None] = {"screen": None, "column": 3.5, "page": 7.16}
 #: The smallest font a styled figure keeps [pt].
 _MIN_FONT = 6.5
+#: matplotlib settings in force while a figure is written (not set globally): TrueType
+#: (Type 42) fonts in PDF and PostScript, since IEEE PDF eXpress and many publishers reject
+#: Type 3 fonts; SVG text as paths (it then looks the same without the font installed).
+SAVE_RC: dict[RcKeyType, Any] = {"pdf.fonttype": 42, "ps.fonttype": 42, "svg.fonttype": "path",
+                              "axes.unicode_minus": True}
 
 
 def figure_format(path: str | os.PathLike) -> str:
@@ -445,10 +470,88 @@ def finish_figure(fig: Figure, *, title: bool = True, style: str = "screen") -> 
             t.set_fontsize(max(_MIN_FONT, t.get_fontsize() * k))
         for ax in fig.axes:
             ax.tick_params(labelsize=max(_MIN_FONT, 9 * k), length=3)
+            if hasattr(ax, "zaxis"):
+                # The 3-D tick labels sit nearer their tick marks at a larger font for the
+                # size: the minus of "−0.25" ran into the mark and read "0.25".
+                ax.tick_params(pad=4)
             for ln in ax.get_lines():
                 ln.set_linewidth(max(0.6, ln.get_linewidth() * k ** 0.5))
         fig.set_dpi(300 if fig.dpi < 300 else fig.dpi)
+        relayout = fig.__dict__.get("_rcmarm_relayout")
+        if relayout is not None:
+            relayout(fig)
+        _declutter(fig)
     return fig
+
+
+def _renderer(fig: Figure):
+    """A renderer of the figure after a draw: the text extents are then final."""
+    fig.draw_without_rendering()
+    return getattr(fig, "_get_renderer")()  # noqa: B009 (private: the renderer just used)
+
+
+def _drawn_ticklabels(axis) -> list:
+    """The tick labels an axis drew in the last draw (its major ticks in its view, labelled;
+    read without updating the ticks, which would move the 3-D ones)."""
+    locs = axis.get_majorticklocs()
+    lo, hi = sorted(axis.get_view_interval())
+    eps = 1e-9 * max(abs(hi - lo), 1e-300)
+    return [t.label1 for t, v in zip(axis.majorTicks, locs, strict=False)
+            if lo - eps <= v <= hi + eps and t.label1.get_visible()
+            and t.label1.get_text().strip()]
+
+
+def _crowded(labels: list, renderer) -> bool:
+    boxes = [lb.get_window_extent(renderer) for lb in labels]
+    return any(boxes[i].overlaps(boxes[j]) for i in range(len(boxes))
+               for j in range(i + 1, len(boxes)))
+
+
+def _declutter(fig: Figure, rounds: int = 6) -> None:
+    """Move the 3-D axes clear of a legend below them, then thin the ticks of every axis
+    whose tick labels run into each other (a styled figure's fonts are larger for its size
+    than on the screen)."""
+    renderer = _renderer(fig)
+    moved = False
+    for lg in (lg for lg in fig.legends if lg.get_visible()):
+        lb = lg.get_window_extent(renderer)
+        for ax in fig.axes:
+            if not hasattr(ax, "zaxis"):
+                continue
+            tb = ax.get_tightbbox(renderer)
+            if tb is None or not tb.overlaps(lb) or lb.y1 >= tb.y1:
+                continue
+            # The legend is below: raise the axes' bottom above it, keeping their top.
+            pos = ax.get_position()
+            dy = (lb.y1 - tb.y0) / fig.bbox.height + 0.01
+            ax.set_position((pos.x0, pos.y0 + dy, pos.width, max(pos.height - dy, 0.2)))
+            moved = True
+    if moved:
+        renderer = _renderer(fig)
+    for _ in range(rounds):
+        changed = False
+        for ax in fig.axes:
+            axes = [ax.xaxis, ax.yaxis] + ([ax.zaxis] if hasattr(ax, "zaxis") else [])
+            for axis in axes:
+                loc = axis.get_major_locator()
+                labels = _drawn_ticklabels(axis)
+                if not isinstance(loc, MaxNLocator | MultipleLocator) or len(labels) < 2 \
+                        or not _crowded(labels, renderer):
+                    continue
+                # Fewer intervals than shown now (nbins is an upper bound); below two, every
+                # other tick (MaxNLocator keeps two ticks in view however short the axis).
+                nbins = getattr(loc, "_nbins", 9)
+                nbins = min(nbins if isinstance(nbins, int) else 9, len(labels) - 1)
+                if isinstance(loc, MaxNLocator) and nbins > 2:
+                    axis.set_major_locator(MaxNLocator(nbins=nbins - 1,
+                                                       steps=[1, 2, 2.5, 5, 10]))
+                else:
+                    locs = axis.get_majorticklocs()
+                    axis.set_major_locator(MultipleLocator(2 * float(np.min(np.diff(locs)))))
+                changed = True
+        if not changed:
+            break
+        renderer = _renderer(fig)
 
 
 def _save(fig: Figure, path: str | os.PathLike, dpi: float | None = None) -> Path:
@@ -464,7 +567,8 @@ def _save(fig: Figure, path: str | os.PathLike, dpi: float | None = None) -> Pat
         raise RcmarmError(f"cannot create folder {p.parent}: {e}") from None
     buf = io.BytesIO()
     meta = {"Creator": "rcmarm"} if fmt in ("pdf", "svg") else None
-    fig.savefig(buf, format=fmt, dpi=dpi or fig.dpi, metadata=meta)
+    with rc_context(SAVE_RC):
+        fig.savefig(buf, format=fmt, dpi=dpi or fig.dpi, metadata=meta)
     return atomic_write(p, buf.getvalue())
 
 
@@ -701,6 +805,10 @@ def _si(value: float, unit: str = "m") -> tuple[float, str]:
     return value * k, u
 
 
+#: A note on a plot stays legible over the curves at the noise floor.
+_NOTE_BOX = {"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.75}
+
+
 def _floored(ax, y: NDArray[np.float64], floor: float, unit: str, log: bool = True
              ) -> NDArray[np.float64]:
     """Plot values: on a log axis, values below the noise floor sit at the floor (the axis
@@ -715,7 +823,7 @@ def _floored(ax, y: NDArray[np.float64], floor: float, unit: str, log: bool = Tr
         ax.set_yscale("log")
         if np.any(y < floor):
             ax.text(0.01, 0.03, f"values below {floor:g} {unit} shown at {floor:g}",
-                    fontsize=8, color="0.35", transform=ax.transAxes)
+                    fontsize=8, color="0.35", transform=ax.transAxes, bbox=_NOTE_BOX)
         return np.maximum(y, floor)
     return np.where(y < floor, 0.0, y)
 
@@ -776,11 +884,14 @@ def _joints_figure(result: SimResult, robot: Robot) -> Figure:
                           top=1 - 0.8 / h, wspace=0.42, hspace=0.45)
     t = result.t
     moving = _mode_joints(result, robot)
+    cells: dict[str, list] = {}
+    labels = {}
     for r, (group, js) in enumerate(rows):
         if group:  # the arm part, written down the left edge of its first row
             top_y = 1 - (0.8 + r * 3.1 + 0.2) / h
-            fig.text(0.12 / w, top_y, group, rotation=90, ha="left", va="top", fontsize=11,
-                     weight="bold", color="0.3")
+            labels[group] = fig.text(0.12 / w, top_y, group, rotation=90, ha="left", va="top",
+                                     fontsize=11, weight="bold", color="0.3")
+            cur = cells.setdefault(group, [])
         for c, j in enumerate(js):
             sub = gs[r, c].subgridspec(2, 1, hspace=0.08)
             ax_q = fig.add_subplot(sub[0])
@@ -811,10 +922,74 @@ def _joints_figure(result: SimResult, robot: Robot) -> Figure:
                 ax.yaxis.set_major_locator(MaxNLocator(4))
             ax_q.tick_params(labelbottom=False)
             ax_v.set_xlabel("time [s]", fontsize=9)
+            cur.append((ax_q, ax_v))
+    fig.__dict__["_rcmarm_joint_cells"] = [(labels[g], c) for g, c in cells.items()]
+    fig.__dict__["_rcmarm_relayout"] = _relayout_joints
     _suptitle(fig, f"{result.robot_name}, {result.mode} mode: joint positions (top) and "
                    "velocities (bottom) by arm part; dashed: limits", fontsize=12,
               y=1 - 0.2 / h)
     return fig
+
+
+def _relayout_joints(fig: Figure) -> None:
+    """Lay the joints figure out again for its (styled) width: the margins and gaps from the
+    measured extents of its tick labels, axis labels and titles at their final fonts, as many
+    columns as the titles leave room for, each arm part under a heading line, and the height
+    that follows. The screen style keeps its fixed grid (a draw for measuring costs time)."""
+    groups = fig.__dict__["_rcmarm_joint_cells"]
+    pairs = [p for _, cs in groups for p in cs]
+    for ax_q, ax_v in pairs:
+        for ax in (ax_q, ax_v):
+            ax.yaxis.set_major_locator(MaxNLocator(3))
+            ax.xaxis.set_major_locator(MaxNLocator(4))
+    renderer = _renderer(fig)
+    dpi = fig.dpi
+
+    def over(ax) -> tuple[float, float, float, float]:  # left, right, top, bottom [in]
+        bb, tb = ax.get_window_extent(renderer), ax.get_tightbbox(renderer)
+        return ((bb.x0 - tb.x0) / dpi, (tb.x1 - bb.x1) / dpi, (tb.y1 - bb.y1) / dpi,
+                (bb.y0 - tb.y0) / dpi)
+
+    oq = np.array([over(a) for a, _ in pairs]).max(axis=0)
+    ov = np.array([over(a) for _, a in pairs]).max(axis=0)
+    left, right = max(oq[0], ov[0]), max(oq[1], ov[1])
+    title_w = max(a.title.get_window_extent(renderer).width / dpi for a, _ in pairs)
+    heading = max(t.get_fontsize() for t, _ in groups) / 72 * 1.35
+    pad, gap = 0.05, 0.12
+    W = fig.get_size_inches()[0]
+    most = max(len(cs) for _, cs in groups)
+    for ncols in range(min(5, most), 0, -1):
+        w_ax = (W - 2 * pad - ncols * (left + right) - (ncols - 1) * gap) / ncols
+        if w_ax + left + right + gap >= title_w + 0.05 and w_ax >= 0.75:
+            break
+    tick_pt = max(max(lb.get_fontsize() for lb in a.get_yticklabels() or [a.title])
+                  for a, _ in pairs)
+    h_ax = max(0.42, 5.5 * tick_pt / 72)
+    inner = oq[3] + ov[2] + 0.03
+    row_h = oq[2] + h_ax + inner + h_ax + ov[3] + gap
+    sup = getattr(fig, "_suptitle", None)
+    top = pad + (sup.get_fontsize() / 72 * 1.5 if sup is not None and sup.get_visible() else 0)
+    n_rows = sum(math.ceil(len(cs) / ncols) for _, cs in groups)
+    H = top + len(groups) * heading + n_rows * row_h + pad - gap
+    fig.set_size_inches(W, H)
+    if sup is not None:
+        sup.set_y(1 - pad / H)
+        sup.set_va("top")
+    y = top  # from the top [in]
+    for text, cs in groups:
+        text.set_rotation(0)
+        text.set_position((pad / W, 1 - y / H))
+        y += heading
+        for k, (ax_q, ax_v) in enumerate(cs):
+            c = k % ncols
+            if c == 0 and k:
+                y += row_h
+            x0 = pad + left + c * (w_ax + left + right + gap)
+            yq = y + oq[2]
+            ax_q.set_position((x0 / W, 1 - (yq + h_ax) / H, w_ax / W, h_ax / H))
+            yv = yq + h_ax + inner
+            ax_v.set_position((x0 / W, 1 - (yv + h_ax) / H, w_ax / W, h_ax / H))
+        y += row_h
 
 
 def _mode_joints(result: SimResult, robot: Robot) -> set[int]:
@@ -906,17 +1081,19 @@ def _tasks_figure(result: SimResult) -> Figure:
     n = len(result.t) - 1 if len(result.t) > 1 else len(result.t)
     shown = [(i, k, r) for i, (k, r) in enumerate(result.task_errors.items()) if k not in skip]
     all_r = np.concatenate([r[:n] for _, _, r in shown]) if shown else np.zeros(1)
+    notes = []
     if np.any(all_r > RESIDUAL_FLOOR):
         ax.set_yscale("log")
-        ax.text(0.99, 0.03, f"values below {RESIDUAL_FLOOR:g} shown at {RESIDUAL_FLOOR:g}",
-                fontsize=8, color="0.35", transform=ax.transAxes, ha="right")
+        notes.append(f"values below {RESIDUAL_FLOOR:g} shown at {RESIDUAL_FLOOR:g}")
     for i, name, r in shown:
         y = r[:n]
         y = np.maximum(y, RESIDUAL_FLOOR) if ax.get_yscale() == "log" else np.zeros_like(y)
         ax.plot(result.t[:n], y, lw=1.5, label=f"{i + 1}: {name}", color=f"C{i}")
     if skip:
-        ax.text(0.01, 0.03, f"not shown (bounds, no residual): {', '.join(sorted(skip))}",
-                fontsize=8, color="0.35", transform=ax.transAxes)
+        notes.append(f"not shown (bounds, no residual): {', '.join(sorted(skip))}")
+    if notes:  # one text, one note a line: two corner notes ran into each other in a column
+        ax.text(0.01, 0.03, "\n".join(notes), fontsize=8, color="0.35", transform=ax.transAxes,
+                bbox=_NOTE_BOX)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"residual $|J_k \dot q - t_k|$")
     ax.grid(True, which="both", alpha=0.3)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._optional import require
 from ..exceptions import RcmarmError
-from .figures import _save
+from .figures import _save, distinct_colors
 
 with require("viz", "plotting", needs="matplotlib"):
     from matplotlib.figure import Figure
@@ -35,8 +35,9 @@ def plant_figure(result: SimResult) -> Figure:
     ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True)
     q = ps.get("q_true", result.q)
     err = np.abs(ps["q_des"] - q) * 1e3
+    colors = distinct_colors(len(result.joint_names))  # 11+ joints: no repeated colour
     for k, name in enumerate(result.joint_names):
-        ax1.plot(t, err[:, k], lw=1, label=name)
+        ax1.plot(t, err[:, k], lw=1, label=name, color=colors[k])
     ax1.set_ylabel("|q_des − q| [mrad, mm]")
     ax1.set_title(f"{result.robot_name}, {result.mode}, plant {result.plant}: {result.status}")
     ax1.legend(ncol=4, fontsize=7)
