@@ -207,6 +207,8 @@ class Robot:
         return self.coupling.check_Q(Q)
 
     def within_limits(self, q: ArrayLike, tol: float = 0.0) -> bool:
+        """True if every joint of ``q`` (n,) [rad or m] is within its limits, widened by
+        ``tol`` [rad or m]."""
         a = self.check_q(q)
         return bool(np.all(a >= self.lower - tol) and np.all(a <= self.upper + tol))
 

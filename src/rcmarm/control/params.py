@@ -71,6 +71,7 @@ class ResolvedRatesParams:
             raise ControlError("n_t and n_r must be >= 1 (cycles)")
 
     def as_dict(self) -> dict[str, float]:
+        """The parameters by name (the inverse of :meth:`from_dict`)."""
         return asdict(self)
 
     @classmethod

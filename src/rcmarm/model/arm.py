@@ -445,7 +445,9 @@ class RcmCheck:
     """Result of :meth:`Robot.check_rcm`: how well the instrument line keeps to the RCM point.
 
     The instrument line is the instrument-roll axis (the shaft, the scope): the line an
-    incision sees. Attributes:
+    incision sees.
+
+    Attributes:
         max_axis_distance: [m] largest distance of the instrument line from the RCM point.
         max_rcm_motion: [m] largest motion of the RCM point (the ``rcm_frame`` origin).
         n_samples: configurations sampled.

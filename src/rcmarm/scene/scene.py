@@ -99,9 +99,12 @@ class ArmView:
         self._seg: tuple[F, F, F] = (z, z.copy(), np.zeros(0))
 
     def set(self, A: F, B: F, R: F) -> None:
+        """Set the capsules: segment ends ``A``, ``B`` (K, 3) [m] and radii ``R`` (K,) [m], in
+        this arm's base frame."""
         self._seg = (A, B, R)
 
     def segments(self) -> tuple[F, F, F]:
+        """The capsules (A (K, 3), B (K, 3), R (K,)) [m], this arm's base frame."""
         return self._seg
 
 
@@ -208,6 +211,7 @@ class Scene:
     fixtures: list[SceneFixture] = field(default_factory=list)
 
     def arm(self, name: str) -> SceneArm:
+        """The arm named ``name``; SceneError naming the scene's arms if none is."""
         for a in self.arms:
             if a.name == name:
                 return a

@@ -55,6 +55,8 @@ class Target:
                                log_so3(X1[:3, :3] @ X0[:3, :3].T) / dt])
 
     def at(self, t: float, index: int) -> NDArray[np.float64]:
+        """The target pose (4, 4), base frame, at time ``t`` [s]: a trajectory's sample (checked
+        finite, with the bottom row [0 0 0 1]), or waypoint ``index``'s pose."""
         if self.kind == "trajectory":
             if self.fn is None:  # a Target built by hand without its function
                 raise TypeError("a trajectory Target needs fn(t) -> (4, 4)")

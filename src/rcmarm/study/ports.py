@@ -271,6 +271,7 @@ class PortStudy:
         return [{k: float(self.table[k][i]) for k in COLUMNS} for i in self.order]
 
     def equal(self, other: PortStudy) -> bool:
+        """The same table, bit for bit, in every column."""
         return all(np.array_equal(self.table[k], other.table[k]) for k in COLUMNS)
 
     def save(self, path: str | os.PathLike) -> Path:

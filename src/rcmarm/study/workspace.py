@@ -131,6 +131,9 @@ class WorkspaceMap:
         return float(self.reachable.sum()) * self.resolution ** 3
 
     def summary(self) -> dict[str, Any]:
+        """The map in numbers (JSON-ready): samples and those outside the grid, voxels reached,
+        volume [m³], resolution [m], grid shape and origin [m], the mean direction share of the
+        reached voxels, the largest σ_min and joint-limit margin."""
         r = self.reachable
         return {
             "n_samples": self.n_samples, "outside": self.outside,

@@ -1123,7 +1123,7 @@ def run_figures(result: SimResult, robot: Robot, which: Iterable[str] | None = N
     :data:`POSITION_FLOOR` / :data:`ANGLE_FLOOR` at the floor), ``joints`` (per joint,
     grouped by arm part: position [rad or m] and velocity with the limits dashed; axes
     labelled ``q:<joint>`` and ``qd:<joint>``), ``sigma`` (σ_min vs time), ``rcm`` (RCM
-    drift |rcm − rcm[0]| and the instrument line's distance from the incision vs time, in
+    drift ``|rcm − rcm[0]|`` and the instrument line's distance from the incision vs time, in
     the unit of the largest value; rounding below 1 nm is zero), and for task-priority runs
     ``tasks`` (each equality task's residual vs time; the inequality tasks are bounds, not
     plotted). ``which=None``: all that apply.

@@ -24,7 +24,7 @@ __all__ = ["plant_figure", "compare_figure", "plot_plant", "plot_compare"]
 
 
 def plant_figure(result: SimResult) -> Figure:
-    """Three panels over time [s]: the tracking error |q_des − q| of every actuated joint
+    """Three panels over time [s]: the tracking error ``|q_des − q|`` of every actuated joint
     [mrad, mm], the RCM drift [mm] (rcmarm's, from the measured q; and the plant's own at
     the shaft line when it reports one) and the port's lateral force on the tissue [N]."""
     ps = result.plant_series
