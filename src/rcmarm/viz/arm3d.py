@@ -20,6 +20,7 @@ from ..robot import Robot
 from .meshes import MESH_SUFFIXES, link_geometry, stick_geometry
 
 __all__ = ["ArmGeometry", "arm_geometry", "add_link_meshes", "set_link_poses", "add_stage",
+           "instrument_box", "camera_pose", "gizmo_scale",
            "geometry_points", "node_name", "wxyz"]
 
 F = NDArray[np.float64]
@@ -122,19 +123,64 @@ def set_link_poses(handles: dict[int, Any], X: F) -> None:
         h.wxyz, h.position = Q[f], X[f, :3, 3]
 
 
-def add_stage(server: Any, lo: ArrayLike, hi: ArrayLike) -> None:
+def instrument_box(robot: Robot, q: ArrayLike, base: ArrayLike | None = None
+                   ) -> tuple[F, F] | None:
+    """The box (lo (3,), hi (3,)) [m, world] around the instrument and the incision at ``q``:
+    the RCM point, the end effector (and the tip), and 40 % of the shaft above the RCM, at
+    least 8 cm wide; ``base`` (4, 4) places the robot in the world. None without an arm."""
+    arm = robot.arm
+    if arm is None:
+        return None
+    X = robot.fk(robot.check_q(q))
+    if base is not None:
+        X = np.asarray(base, dtype=float) @ X
+    p_rcm, p_eef = X[arm.rcm_frame, :3, 3], X[arm.eef_frame, :3, 3]
+    pts = [p_rcm, p_eef, p_rcm + 0.4 * (p_rcm - p_eef)]
+    if arm.tip_frame is not None:
+        pts.append(X[arm.tip_frame, :3, 3])
+    P = np.array(pts)
+    c = (P.min(axis=0) + P.max(axis=0)) / 2
+    half = max(float(np.max(P.max(axis=0) - P.min(axis=0))) / 2 * 1.2, 0.04)
+    return c - half, c + half
+
+
+Point3 = tuple[float, float, float]
+
+
+def camera_pose(lo: ArrayLike, hi: ArrayLike, min_size: float = 0.2) -> tuple[Point3, Point3]:
+    """(look_at, position) [m, world] of a camera that frames the box ``lo``..``hi``: from the
+    front-right, a little above, the look-at point right of the box's centre so that the GUI
+    panel (on the right of the page) does not cover it. ``min_size`` [m]: the closest framing."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    center = (lo + hi) / 2
+    size = float(max(np.max(hi - lo), min_size))
+    look = center + size * np.array([0.12, 0.0, 0.0])
+    pos = look + size * np.array([0.55, -0.95, 0.16])
+    return ((float(look[0]), float(look[1]), float(look[2])),
+            (float(pos[0]), float(pos[1]), float(pos[2])))
+
+
+def gizmo_scale(lo: ArrayLike, hi: ArrayLike) -> float:
+    """The size [m] of a target gizmo for a view of the box ``lo``..``hi``: a quarter of it,
+    between 2 and 15 cm (a 15 cm gizmo hid a 6 mm fixture near the instrument)."""
+    size = float(np.max(np.asarray(hi, dtype=float) - np.asarray(lo, dtype=float)))
+    return float(np.clip(0.25 * size, 0.02, 0.15))
+
+
+def add_stage(server: Any, lo: ArrayLike, hi: ArrayLike,
+              focus: tuple[ArrayLike, ArrayLike] | None = None) -> None:
     """Camera, floor and lights for a scene whose drawn points span the box ``lo``..``hi``
-    (3,) [m, world]."""
+    (3,) [m, world]. The camera frames ``focus`` (a box, e.g. :func:`instrument_box`) when
+    given, else the whole scene."""
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     s = server
     center = (lo + hi) / 2
     size = float(max(np.max(hi - lo), 0.2))
     cam = s.initial_camera
-    # From the front-right, a little above; the look-at point sits right of the arm's
-    # centre so that the GUI panel (on the right of the page) does not cover it.
-    look = center + size * np.array([0.12, 0.0, 0.0])
-    cam.look_at = tuple(look)
-    cam.position = tuple(look + size * np.array([0.55, -0.95, 0.16]))
+    if focus is None:
+        cam.look_at, cam.position = camera_pose(lo, hi)
+    else:
+        cam.look_at, cam.position = camera_pose(*focus, min_size=0.08)
     cam.up = (0.0, 0.0, 1.0)
     s.scene.add_grid("/floor", width=2 * size, height=2 * size, cell_size=0.1,
                      section_size=0.5, position=(center[0], center[1], lo[2] - 0.02))

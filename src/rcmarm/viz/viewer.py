@@ -47,7 +47,16 @@ from ..hosts import is_loopback
 from ..kinematics.se3 import pose_error
 from ..model.urdf import RcmarmWarning
 from ..robot import Robot
-from .arm3d import add_link_meshes, add_stage, arm_geometry, geometry_points, set_link_poses
+from .arm3d import (
+    add_link_meshes,
+    add_stage,
+    arm_geometry,
+    camera_pose,
+    geometry_points,
+    gizmo_scale,
+    instrument_box,
+    set_link_poses,
+)
 from .arm3d import node_name as _node
 from .arm3d import wxyz as _wxyz
 from .playback import Playback, browser_float
@@ -407,6 +416,26 @@ class Viewer:
             raise ConfigurationError(f"q outside the joint limits: {'; '.join(bad)}")
         self._user_q(np.clip(qa, self.robot.lower, self.robot.upper), sync_sliders=True)
 
+    def focus(self, what: str = "instrument"
+              ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Point the camera (of every connected browser, and of those that connect later) at
+        the instrument and the incision at the current joints (``"instrument"``), or at the
+        whole arm (``"arm"``). Returns (look_at, position) [m, base frame]."""
+        if what not in ("instrument", "arm"):
+            raise RcmarmError(f"unknown focus {what!r}; valid: instrument, arm")
+        with self._lock:
+            q = self._q.copy()
+        box = instrument_box(self.robot, q) if what == "instrument" else None
+        look, pos = (camera_pose(*box, min_size=0.08) if box is not None
+                     else camera_pose(*self._extent))
+        cam = self._server.initial_camera
+        cam.look_at, cam.position = look, pos
+        for client in self._server.get_clients().values():
+            with client.atomic():
+                client.camera.look_at, client.camera.position = look, pos
+                client.camera.up_direction = (0.0, 0.0, 1.0)
+        return look, pos
+
     def go_home(self) -> None:
         """Put the arm at ``robot.home`` (the Home button)."""
         self._user_q(self.robot.home, sync_sliders=True)
@@ -706,7 +735,12 @@ class Viewer:
         allp = geometry_points(geometry, robot.fk(self._q))
         lo, hi = allp.min(axis=0), allp.max(axis=0)
         self._extent = (lo, hi)
-        add_stage(s, lo, hi)
+        # The camera frames the instrument and the incision (the whole 1.3 m arm left a 6 mm
+        # fixture and the RCM a few pixels); "Whole arm" in the panel frames everything.
+        focus = instrument_box(robot, self._q)
+        self._focus_box = focus
+        add_stage(s, lo, hi, focus=focus)
+        self.gizmo_scale = gizmo_scale(*(focus or (lo, hi)))
         self.link_meshes: dict[int, Any] = add_link_meshes(s.scene, robot, geometry, "/robot")
         self.link_frames: dict[int, Any] = {
             f: s.scene.add_frame(f"/link_frames/{_node(n)}", axes_length=0.05,
@@ -736,7 +770,10 @@ class Viewer:
         self.rcm_sphere = None
         self.instrument_axis = None
         if arm is not None:
-            self.rcm_sphere = s.scene.add_icosphere("/rcm_point", radius=0.012,
+            # Sized to the instrument's view (12 mm at most): it marks the point, it does
+            # not hide what is near it.
+            r = float(np.clip(0.04 * self.gizmo_scale, 0.002, 0.012))
+            self.rcm_sphere = s.scene.add_icosphere("/rcm_point", radius=r,
                                                     color=(220, 30, 30), cast_shadow=False)
             self.instrument_axis = s.scene.add_frame("/instrument_axis", show_axes=False)
             L = 0.35
@@ -809,6 +846,10 @@ class Viewer:
                 disabled=not live, hint="resolved-rates mode of the target gizmo")
             self.home_button = g.add_button("Home", disabled=self._replay is not None,
                                             hint="put the arm at its home configuration")
+            self.focus_button = g.add_button(
+                "Focus on instrument", disabled=not self._has_arm,
+                hint="frame the instrument and the incision at the current joints")
+            self.whole_arm_button = g.add_button("Whole arm", hint="frame the whole arm")
             self.link_frames_checkbox = g.add_checkbox("Link frames", False,
                                                        hint="axes of every link frame")
             self.meshes_checkbox = g.add_checkbox("Meshes", True)
@@ -836,6 +877,14 @@ class Viewer:
         def _(_event: Any) -> None:
             if self._replay is None:
                 self.go_home()
+
+        @self.focus_button.on_click
+        def _(_event: Any) -> None:
+            self.focus("instrument")
+
+        @self.whole_arm_button.on_click
+        def _(_event: Any) -> None:
+            self.focus("arm")
 
         @self.mode_dropdown.on_update
         def _(_event: Any) -> None:
@@ -866,7 +915,7 @@ class Viewer:
         self._gizmo = None
         if live:
             self._gizmo = self._server.scene.add_transform_controls(
-                "/target", scale=0.15, line_width=3.0, depth_test=False)
+                "/target", scale=self.gizmo_scale, line_width=3.0, depth_test=False)
             # World space, below the target (the end effector's label sits above its frame).
             self.target_label = self._server.scene.add_label("/target_label", "target",
                                                              anchor="top-right")
