@@ -194,3 +194,20 @@ def test_plant_figure_draws_every_joint_in_its_own_colour():
     lines = plant_figure(res).axes[0].get_lines()
     assert len(lines) == robot.n == 11
     assert len({to_rgb(ln.get_color()) for ln in lines}) == 11
+
+
+def test_study_figures_embed_truetype_fonts(tmp_path):
+    pytest.importorskip("dask")
+    from rcmarm.study.figures import ports_figure
+    from rcmarm.study.ports import COLUMNS, PortStudy
+
+    rng = np.random.default_rng(0)
+    k = 6
+    table = {c: rng.uniform(0.1, 1.0, k) for c in COLUMNS}
+    ports = np.column_stack([rng.uniform(0.6, 0.8, k), rng.uniform(-0.1, 0.1, k),
+                             np.full(k, -1.0)])
+    normals = np.tile([0.0, 0.0, -1.0], (k, 1))
+    targets = ports[:3] + [0.0, 0.0, -0.1]
+    p = ports_figure(PortStudy(table, targets, ports, normals), tmp_path / "ports.pdf")
+    subtypes = _fonts(p.read_bytes())
+    assert subtypes and b"Type3" not in subtypes, subtypes
