@@ -149,6 +149,7 @@ def test_one_registration_mechanism():
             seen[name] = m.__name__
             assert callable(sub.choices[name].get_default("func")), name
     assert set(seen) == {"info", "compare", "fk", "jacobian", "simulate", "rerun", "figure",
+                         "reproduce",
                          "view", "serve", "teleop", "keys", "export", "workspace", "ports",
                          "sweep", "design"}
     assert all(v.startswith("rcmarm.cli.") for v in seen.values())

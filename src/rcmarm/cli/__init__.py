@@ -30,7 +30,7 @@ import warnings
 from collections.abc import Sequence
 
 from ..exceptions import RcmarmError
-from . import drive, figure, model, physics, simulate, study, view
+from . import drive, figure, model, physics, reproduce, simulate, study, view
 from ._base import ERROR_PREFIX as ERROR_PREFIX
 from ._base import EXIT_BROKEN_PIPE as EXIT_BROKEN_PIPE
 from ._base import EXIT_CODES as EXIT_CODES
@@ -48,9 +48,10 @@ from ._base import _Parser
 __all__ = ["main", "build_parser", "COMMAND_MODULES", "EXIT_CODES", "UsageError"]
 
 #: The command modules, each with ``register(subparsers)``, in the order of ``rcmarm --help``:
-#: info, compare, fk, jacobian; simulate, rerun; figure; view; serve, teleop; export;
+#: info, compare, fk, jacobian; simulate, rerun; figure; reproduce; view; serve, teleop, keys;
+#: export;
 #: workspace, ports, sweep, design.
-COMMAND_MODULES = (model, simulate, figure, view, drive, physics, study)
+COMMAND_MODULES = (model, simulate, figure, reproduce, view, drive, physics, study)
 
 
 def build_parser() -> argparse.ArgumentParser:

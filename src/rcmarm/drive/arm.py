@@ -392,6 +392,7 @@ class Arm:
 
     @property
     def running(self) -> bool:
+        """True while the arm's control loop runs (between :meth:`start` and :meth:`stop`)."""
         return self._manual or (self._thread is not None and self._thread.is_alive())
 
     def step(self, periods: int = 1) -> None:
@@ -422,10 +423,12 @@ class Arm:
 
     @property
     def enabled(self) -> bool:
+        """True in the CRTK ``ENABLED`` state (motion commands are accepted)."""
         return self._state_name == "ENABLED"
 
     @property
     def is_homed(self) -> bool:
+        """True once the arm has been homed (:meth:`home`), until :meth:`unhome`."""
         return self._homed
 
     def state_command(self, command: str) -> MoveHandle | None:
@@ -590,6 +593,7 @@ class Arm:
         return self.timing.stats()
 
     def reset_timing(self) -> None:
+        """Forget the loop's period statistics (:meth:`timing_stats` starts anew)."""
         self.timing.reset()
 
     def stream_stats(self) -> dict[str, int]:
@@ -1195,9 +1199,11 @@ class Jaw:
         self.joint_names = tuple(arm.robot.actuated_joint_names[i] for i in arm._gripper)
 
     def measured_jp(self) -> NDArray[np.float64]:
+        """Measured jaw joint positions (k,) [rad]."""
         return self._arm._state().q[self._arm._gripper]
 
     def setpoint_jp(self) -> NDArray[np.float64]:
+        """The jaw's current set-point (k,) [rad] (a copy)."""
         return self._arm._q_des[self._arm._gripper].copy()
 
     def _target(self, v: float | ArrayLike) -> NDArray[np.float64]:

@@ -162,9 +162,12 @@ class RemoteMoveHandle:
         return s
 
     def is_busy(self) -> bool:
+        """True while the served move runs (asks the server)."""
         return bool(self._poll()["busy"])
 
     def wait(self, timeout: float | None = None) -> bool:
+        """Wait until the move ends or ``timeout`` [s] passes; True if it ended (as
+        :meth:`rcmarm.drive.moves.MoveHandle.wait`)."""
         end = None if timeout is None else time.monotonic() + timeout
         while self.is_busy():
             if end is not None and time.monotonic() >= end:
@@ -173,6 +176,7 @@ class RemoteMoveHandle:
         return self.status == "done"
 
     def cancel(self) -> None:
+        """Cancel the served move; the arm holds where it is."""
         self._arm._call("move_cancel", self.id)
 
     def __repr__(self) -> str:
@@ -187,15 +191,19 @@ class RemoteJaw:
         self._arm, self.joint_names = arm, names
 
     def measured_jp(self) -> NDArray[np.float64]:
+        """Measured jaw joint positions (k,) [rad] of the served arm."""
         return _vec(self._arm._call("jaw.measured_jp"), (len(self.joint_names),), "jaw")
 
     def setpoint_jp(self) -> NDArray[np.float64]:
+        """The served jaw's set-point (k,) [rad]."""
         return _vec(self._arm._call("jaw.setpoint_jp"), (len(self.joint_names),), "jaw")
 
     def servo_jp(self, v: float | ArrayLike) -> None:
+        """Stream a jaw set-point [rad] (one value or k), as :class:`rcmarm.drive.arm.Jaw`."""
         self._arm._call("jaw.servo_jp", _wire(v))
 
     def move_jp(self, v: float | ArrayLike) -> RemoteMoveHandle:
+        """A smooth jaw move to ``v`` [rad]; returns its :class:`RemoteMoveHandle`."""
         return self._arm._handle("jaw.move_jp", _wire(v))
 
 
@@ -271,43 +279,68 @@ class RemoteArm:
         return self._js("measured_js")
 
     def setpoint_js(self):
+        """The set-point as a CRTK joint state: as :meth:`rcmarm.Arm.setpoint_js`, on the served
+        arm."""
         return self._js("setpoint_js")
 
     def measured_jp(self) -> NDArray[np.float64]:
+        """Measured joint positions (m,) [rad, m]: as :meth:`rcmarm.Arm.measured_jp`, on the served
+        arm."""
         return self._jv("measured_jp")
 
     def measured_jv(self) -> NDArray[np.float64]:
+        """Measured joint velocities (m,) [rad/s, m/s]: as :meth:`rcmarm.Arm.measured_jv`, on the
+        served arm."""
         return self._jv("measured_jv")
 
     def measured_jf(self) -> NDArray[np.float64]:
+        """Measured joint efforts (m,) [N m, N] (a plant with efforts: MuJoCo): as
+        :meth:`rcmarm.Arm.measured_jf`, on the served arm."""
         return self._jv("measured_jf")
 
     def measured_cp(self) -> NDArray[np.float64]:
+        """Measured end-effector pose (4, 4), base frame: as :meth:`rcmarm.Arm.measured_cp`, on the
+        served arm."""
         return self._pose("measured_cp")
 
     def measured_cv(self) -> NDArray[np.float64]:
+        """Measured end-effector twist (6,) [v; w], base frame: as :meth:`rcmarm.Arm.measured_cv`,
+        on the served arm."""
         return _vec(self._call("measured_cv"), (6,), "measured_cv")
 
     def setpoint_jp(self) -> NDArray[np.float64]:
+        """Joint set-point (m,) [rad, m]: as :meth:`rcmarm.Arm.setpoint_jp`, on the served arm."""
         return self._jv("setpoint_jp")
 
     def setpoint_cp(self) -> NDArray[np.float64]:
+        """End-effector pose (4, 4) of the set-point, base frame: as :meth:`rcmarm.Arm.setpoint_cp`,
+        on the served arm."""
         return self._pose("setpoint_cp")
 
     def measured_rcm(self) -> NDArray[np.float64]:
+        """The RCM point (3,) [m] of the measured configuration, base frame: as
+        :meth:`rcmarm.Arm.measured_rcm`, on the served arm."""
         return _vec(self._call("measured_rcm"), (3,), "measured_rcm")
 
     def incision_distance(self) -> float:
+        """Distance [m] of the instrument line from the incision point: as
+        :meth:`rcmarm.Arm.incision_distance`, on the served arm."""
         return _num(self._call("incision_distance"), "incision_distance")
 
     def timing_stats(self) -> dict:
+        """The loop's period statistics (a dict of :class:`rcmarm.drive.timing.TimingStats`'
+        fields): as :meth:`rcmarm.Arm.timing_stats`, on the served arm."""
         return dict(_map(self._call("timing_stats"), ("rate", "p99", "overruns"),
                          "timing_stats"))
 
     def reset_timing(self) -> None:
+        """Forget the loop's period statistics: as :meth:`rcmarm.Arm.reset_timing`, on the served
+        arm."""
         self._call("reset_timing")
 
     def stream_stats(self) -> dict[str, int]:
+        """Counts of the servo stream (received, applied, timed out): as
+        :meth:`rcmarm.Arm.stream_stats`, on the served arm."""
         d = _map(self._call("stream_stats"), ("received", "applied"), "stream_stats")
         return {k: _num(v, k, int) for k, v in d.items()}
 
@@ -322,75 +355,110 @@ class RemoteArm:
                               str(d["fault"]))
 
     def is_busy(self) -> bool:
+        """True while a move runs: as :meth:`rcmarm.Arm.is_busy`, on the served arm."""
         return bool(self._call("is_busy"))
 
     @property
     def enabled(self) -> bool:
+        """True in the CRTK ``ENABLED`` state: as :meth:`rcmarm.Arm.enabled`, on the served arm."""
         return bool(_map(self._call("info"), ("enabled",), "info")["enabled"])
 
     # commands
     def servo_jp(self, q: ArrayLike, instrument_out: bool = False) -> None:
+        """Stream a joint set-point (m,) [rad, m]: as :meth:`rcmarm.Arm.servo_jp`, on the served
+        arm."""
         self._call("servo_jp", _wire(q), bool(instrument_out))
 
     def servo_jr(self, dq: ArrayLike, instrument_out: bool = False) -> None:
+        """Stream a joint set-point relative to the current one (m,): as
+        :meth:`rcmarm.Arm.servo_jr`, on the served arm."""
         self._call("servo_jr", _wire(dq), bool(instrument_out))
 
     def servo_jv(self, v: ArrayLike, instrument_out: bool = False) -> None:
+        """Stream joint velocities (m,) [rad/s, m/s]: as :meth:`rcmarm.Arm.servo_jv`, on the served
+        arm."""
         self._call("servo_jv", _wire(v), bool(instrument_out))
 
     def servo_cp(self, X: ArrayLike, twist: ArrayLike | None = None) -> None:
+        """Stream an end-effector pose (4, 4) (and its twist (6,)): as :meth:`rcmarm.Arm.servo_cp`,
+        on the served arm."""
         if twist is None:
             self._call("servo_cp", _wire(X))
         else:
             self._call("servo_cp", _wire(X), _wire(twist))
 
     def servo_cr(self, dX: ArrayLike, twist: ArrayLike | None = None) -> None:
+        """Stream a pose relative to the current set-point (4, 4): as :meth:`rcmarm.Arm.servo_cr`,
+        on the served arm."""
         if twist is None:
             self._call("servo_cr", _wire(dX))
         else:
             self._call("servo_cr", _wire(dX), _wire(twist))
 
     def servo_cv(self, twist: ArrayLike) -> None:
+        """Stream an end-effector twist (6,) [v; w]: as :meth:`rcmarm.Arm.servo_cv`, on the served
+        arm."""
         self._call("servo_cv", _wire(twist))
 
     def _handle(self, kind: str, *args: Any) -> RemoteMoveHandle:
         return RemoteMoveHandle(self, _num(self._call(kind, *args), "move id", int), kind)
 
     def move_jp(self, q: ArrayLike, instrument_out: bool = False) -> RemoteMoveHandle:
+        """A smooth joint move; returns its :class:`RemoteMoveHandle`: as
+        :meth:`rcmarm.Arm.move_jp`, on the served arm."""
         return self._handle("move_jp", _wire(q), bool(instrument_out))
 
     def move_jr(self, dq: ArrayLike, instrument_out: bool = False) -> RemoteMoveHandle:
+        """A smooth joint move relative to the set-point; returns its handle: as
+        :meth:`rcmarm.Arm.move_jr`, on the served arm."""
         return self._handle("move_jr", _wire(dq), bool(instrument_out))
 
     def move_cp(self, X: ArrayLike) -> RemoteMoveHandle:
+        """A smooth Cartesian move (goal checked first); returns its handle: as
+        :meth:`rcmarm.Arm.move_cp`, on the served arm."""
         return self._handle("move_cp", _wire(X))
 
     def move_cr(self, dX: ArrayLike) -> RemoteMoveHandle:
+        """A smooth Cartesian move relative to the set-point; returns its handle: as
+        :meth:`rcmarm.Arm.move_cr`, on the served arm."""
         return self._handle("move_cr", _wire(dX))
 
     def home(self, instrument_out: bool = False) -> RemoteMoveHandle:
+        """Move to home and mark the arm homed; returns the move's handle: as
+        :meth:`rcmarm.Arm.home`, on the served arm."""
         return self._handle("home", bool(instrument_out))
 
     def state_command(self, command: str) -> RemoteMoveHandle | None:
+        """A CRTK state command (``enable``, ``disable``, ``pause``, ``resume``, ``home``,
+        ``unhome``): as :meth:`rcmarm.Arm.state_command`, on the served arm."""
         r = self._call("state_command", str(command))
         return None if r is None else RemoteMoveHandle(self, _num(r, "move id", int), "home")
 
     def hold(self) -> None:
+        """Hold where the arm is (ends a stream or a move): as :meth:`rcmarm.Arm.hold`, on the
+        served arm."""
         self._call("hold")
 
     def enable(self) -> None:
+        """Enable the arm (CRTK ``ENABLED``): as :meth:`rcmarm.Arm.enable`, on the served arm."""
         self._call("enable")
 
     def disable(self) -> None:
+        """Disable the arm (it holds; clears a fault): as :meth:`rcmarm.Arm.disable`, on the served
+        arm."""
         self._call("disable")
 
     def pause(self) -> None:
+        """Pause the arm (CRTK ``PAUSED``: it holds, commands are refused): as
+        :meth:`rcmarm.Arm.pause`, on the served arm."""
         self._call("pause")
 
     def resume(self) -> None:
+        """Resume a paused arm: as :meth:`rcmarm.Arm.resume`, on the served arm."""
         self._call("resume")
 
     def unhome(self) -> None:
+        """Mark the arm not homed: as :meth:`rcmarm.Arm.unhome`, on the served arm."""
         self._call("unhome")
 
     def __repr__(self) -> str:

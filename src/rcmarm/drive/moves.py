@@ -76,6 +76,7 @@ class MoveHandle:
         return self.status == "done"
 
     def is_busy(self) -> bool:
+        """True while the move runs (CRTK ``is_busy``)."""
         return not self._done.is_set()
 
     def cancel(self) -> None:

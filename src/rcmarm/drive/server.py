@@ -174,6 +174,7 @@ class Server:
         return self.address
 
     def start(self) -> Server:
+        """Bind and start answering clients on a background thread; returns the server."""
         self.bind()
         self._stop.clear()
         self._thread = threading.Thread(target=self.serve_forever, name="rcmarm-server",
@@ -225,6 +226,8 @@ class Server:
                 a.stop()
 
     def close(self) -> None:
+        """Stop serving and the arms (:meth:`stop`), then end the authenticator and the ZeroMQ
+        context."""
         self.stop()
         if self._auth is not None:
             self._auth.stop()

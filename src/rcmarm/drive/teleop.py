@@ -198,6 +198,8 @@ class Teleop:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop the thread that :meth:`run` started (the tool then holds where it is once its
+        stream times out)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join()

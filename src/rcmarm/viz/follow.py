@@ -4,7 +4,8 @@ The arm is an :class:`rcmarm.Arm` in this process or a served one (:func:`rcmarm
 both have the CRTK names this reads, ``joint_names`` and ``measured_jp()`` (the arm's joints
 without the gripper) and ``jaw`` (``joint_names``, ``measured_jp()``) or None. Joints are
 matched by name into the viewer's model, so a served PSM shows on a PSM model whatever order
-its joints come in; a name the model does not have is a :class:`ViewerError`.
+its joints come in; a name the model does not have is a
+:class:`rcmarm.exceptions.ViewerError`.
 """
 
 from __future__ import annotations
