@@ -29,6 +29,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "physics": ("mujoco",),
     "data": ("pyarrow",),
     "study": ("dask[distributed]", "zarr", "pyarrow"),
+    "ros": ("rosbags",),
 }
 
 # Top-level import names whose distribution (pip) name differs.

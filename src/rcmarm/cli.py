@@ -377,6 +377,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from .viz import plot_run
     if args.animate:
         from .viz import animate_run
+    if args.bag:  # docs/ros.md
+        from .ros import bags
+        bags.check_available()
     if args.scene is not None:
         return _simulate_scene(args)
     if (args.target is None) == (args.offset is None):
@@ -419,6 +422,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             names += [Path(f).name for f in write_plant_outputs(result, stage,
                                                                  not args.no_plots)]
     files = [str(out / n) for n in names]
+    if args.bag:
+        files.append(str(bags.write_run(result, args.bag, robot).resolve()))
     summary["files"] = files
     rc = _run_exit(result.status, args.exit_zero)
     if result.status == "refused":
@@ -679,6 +684,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--exit-zero", action="store_true",
                    help="exit 0 when the target is not reached or refused (default: 3 / 4)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--bag", help="also record the run as a ROS bag with the dVRK's topics: "
+                                 "FILE.mcap (ROS 2), FILE.bag (ROS 1) or a folder (docs/ros.md)")
     from .cli_physics import add_plant_arguments
 
     add_plant_arguments(p)
@@ -710,6 +717,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .study.cli import add_study_commands  # workspace, ports, sweep, design
 
     _COMMANDS.update(add_study_commands(sub))
+    from .ros.cli import add_ros_commands  # replay, ros
+
+    _COMMANDS.update(add_ros_commands(sub))
     return parser
 
 

@@ -104,3 +104,8 @@ class RemoteError(DriveError):
     def __init__(self, message: str, kind: str = ""):
         super().__init__(message)
         self.kind = kind
+
+
+class BagError(RcmarmError, ValueError):
+    """A ROS bag that cannot be read or written: not a bag, truncated, a declared size past the
+    file's end, a topic of the wrong or an unknown message type (the message names it)."""
