@@ -576,8 +576,8 @@ def replay(rec: Recording, robot) -> ReplayReport:
     Q = np.tile(np.asarray(robot.home, dtype=float), (N, 1))
     Q[:, idx] = P
     if grip and len(rec.jaw_t) and rec.jaw.shape[1] == len(grip):
-        k = np.clip(np.searchsorted(rec.jaw_t, rec.js_t), 0, len(rec.jaw_t) - 1)
-        Q[:, grip] = rec.jaw[k]
+        kj = np.clip(np.searchsorted(rec.jaw_t, rec.js_t), 0, len(rec.jaw_t) - 1)
+        Q[:, grip] = rec.jaw[kj]
     # FK of every joint sample: the end effector, the instrument line
     X = np.array([robot.pose(q, arm.eef_frame) for q in Q])
     Xi = np.array([robot.pose(q, arm.instrument_frame) for q in Q])
