@@ -1,0 +1,103 @@
+"""``rcmarm ros`` over a real roscore, driven by a dVRK-style rospy client that knows only the
+dVRK's topic names and message types (tests/ros/dvrk_client.py, run under the system Python
+as a dVRK script is): disable refuses a move, enable, home, move_jp and move_cp complete
+with ``is_busy`` as on a dVRK, a servo_cp stream is followed, NaN / far / stale set-points
+are refused with a message on ``error`` while the arm holds, the RCM stays at the incision.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rcmarm
+from rcmarm.control.params import ResolvedRatesParams
+
+HERE = Path(__file__).parent
+SRC = str(Path(rcmarm.__file__).parents[1])
+
+
+def _serve(env, *args):
+    env = dict(env, PYTHONPATH=os.pathsep.join(p for p in (SRC, env.get("PYTHONPATH")) if p))
+    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "ros", *args], env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    end = time.monotonic() + 60
+    while time.monotonic() < end:
+        line = p.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "Ctrl-C to stop" in line:
+            return p, lines
+    p.kill()
+    pytest.fail("rcmarm ros did not start:\n" + "".join(lines))
+
+
+def _stop(p, lines):
+    p.send_signal(signal.SIGINT)
+    try:
+        out, _ = p.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, _ = p.communicate()
+        pytest.fail("rcmarm ros did not stop on SIGINT:\n" + "".join(lines) + out)
+    return p.returncode, "".join(lines) + out
+
+
+@pytest.fixture
+def served_psm(ros_env):
+    p, lines = _serve(ros_env, "dvrk_psm_classic")
+    yield ros_env
+    rc, out = _stop(p, lines)
+    assert rc == 0, out
+    assert "rcmarm ros: stopped" in out
+
+
+def test_dvrk_client_drives_a_served_psm(served_psm):
+    env = served_psm
+    c = subprocess.run(["/usr/bin/python3", str(HERE / "dvrk_client.py"), "/PSM1"], env=env,
+                       capture_output=True, text=True, timeout=240)
+    assert c.returncode == 0, c.stderr
+    out = json.loads(c.stdout.strip().splitlines()[-1])
+    assert out["connected"]
+    robot = rcmarm.load_robot("dvrk_psm_classic")
+    idx = [i for i in range(robot.n) if i not in robot.arm.gripper]
+    assert out["joint_names"] == [robot.actuated_joint_names[i] for i in idx]
+    assert out["initial_state"] == ["ENABLED", True, False]
+    # disabled: the move is refused, the arm does not move, the refusal is on /PSM1/error
+    assert out["disabled"]
+    assert out["moved_while_disabled"] < 1e-12
+    assert any("move_jp" in e and "disabled" in e.lower() for e in out["errors_while_disabled"])
+    assert out["enabled"] and out["homed"]
+    # move_jp: busy, then done at the goal (a joint move ends exactly there)
+    assert out["move_jp_done"] and out["move_jp_saw_busy"]
+    np.testing.assert_allclose(out["move_jp_measured"], out["move_jp_goal"], atol=1e-9)
+    # move_cp: done within the controller's p_eps of the goal
+    p_eps = ResolvedRatesParams().p_eps
+    assert out["move_cp_done"] and out["move_cp_saw_busy"]
+    err = np.linalg.norm(np.subtract(out["move_cp_measured"], out["move_cp_goal"]))
+    assert err <= p_eps + 1e-9
+    # the servo_cp stream (5 mm/s) is followed: when it stops, the arm holds where it is, at
+    # most the stream's speed times the arm's stream timeout behind its last set-point
+    lag = 0.005 * rcmarm.Arm(robot).stream_timeout
+    err = np.linalg.norm(np.subtract(out["servo_cp_measured"], out["servo_cp_last"]))
+    assert err <= lag + p_eps
+    # hostile set-points: refused, named, the arm holds
+    assert out["hostile_moved"] < 1e-9
+    errs = " | ".join(out["hostile_errors"])
+    assert "NaN" in errs, errs
+    assert "servo_step" in errs or "servo step" in errs, errs
+    assert "stale header stamp" in errs, errs
+    # the RCM stayed at the incision the whole time (the spherical mode holds it)
+    assert out["incision_samples"] > 100
+    assert out["incision_max"] < 1e-9
+    assert out["final_state"] == ["ENABLED", True, False]
