@@ -115,7 +115,7 @@ class Client:
 
 
 def dist(a, b):
-    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b)))
+    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b, strict=True)))
 
 
 def main():
@@ -138,7 +138,7 @@ def main():
     c.state_command("disable")
     out["disabled"] = c.wait(lambda s: s.state == "DISABLED")
     q0 = list(c.js.position)
-    t0 = c.move_jp([q + 0.05 for q in q0])
+    c.move_jp([q + 0.05 for q in q0])
     time.sleep(1.0)
     out["moved_while_disabled"] = dist(c.js.position, q0)
     out["errors_while_disabled"] = list(c.errors)
