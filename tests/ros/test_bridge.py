@@ -8,56 +8,24 @@ are refused with a message on ``error`` while the arm holds, the RCM stays at th
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_helpers import serve, stop
 
 import rcmarm
 from rcmarm.control.params import ResolvedRatesParams
 
 HERE = Path(__file__).parent
-SRC = str(Path(rcmarm.__file__).parents[1])
-
-
-def _serve(env, *args):
-    env = dict(env, PYTHONPATH=os.pathsep.join(p for p in (SRC, env.get("PYTHONPATH")) if p))
-    p = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "ros", *args], env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    end = time.monotonic() + 60
-    while time.monotonic() < end:
-        line = p.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if "Ctrl-C to stop" in line:
-            return p, lines
-    p.kill()
-    pytest.fail("rcmarm ros did not start:\n" + "".join(lines))
-
-
-def _stop(p, lines):
-    p.send_signal(signal.SIGINT)
-    try:
-        out, _ = p.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        p.kill()
-        out, _ = p.communicate()
-        pytest.fail("rcmarm ros did not stop on SIGINT:\n" + "".join(lines) + out)
-    return p.returncode, "".join(lines) + out
 
 
 @pytest.fixture
 def served_psm(ros_env):
-    p, lines = _serve(ros_env, "dvrk_psm_classic")
+    p, lines = serve(ros_env, "dvrk_psm_classic")
     yield ros_env
-    rc, out = _stop(p, lines)
+    rc, out = stop(p, lines)
     assert rc == 0, out
     assert "rcmarm ros: stopped" in out
 

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import ConfigurationError, RcmarmError
+from ..model.arm import line_distances
 from .rosenv import crtk_classes, import_rospy
 from .topics import check_namespace, fields_to_pose, pose_to_fields
 
@@ -65,6 +66,9 @@ class _ArmTopics:
         self.last_state: tuple | None = None
         self.owners: dict[str, _Owner] = {}
         self.handles: list[Any] = []
+        grip = list(arm.robot.arm.gripper)
+        self.grip = grip
+        self.idx = [i for i in range(arm.robot.n) if i not in grip]
 
 
 class RosBridge:
@@ -358,24 +362,39 @@ class RosBridge:
              m.pose.orientation.w) = map(float, q)
             return m
 
+        # one snapshot: measured_js, measured_cp/cv, the RCM and the incision distance all
+        # of the same state (the loop runs on while we publish)
         P = at.pubs
+        rob = arm.robot
+        desc = rob.arm
         mjs = arm.measured_js()
+        q = np.asarray(rob.home, dtype=float).copy()
+        q[at.idx] = mjs.position
+        qs = q.copy()
+        qs[at.idx] = arm.setpoint_jp()
+        qd = np.zeros_like(q)
+        qd[at.idx] = mjs.velocity
+        if arm.jaw is not None:
+            jaw_m, jaw_s = arm.jaw.measured_jp(), arm.jaw.setpoint_jp()
+            q[at.grip], qs[at.grip] = jaw_m, jaw_s
         P["measured_js"].publish(js(mjs.position, mjs.velocity, mjs.effort))
-        P["measured_cp"].publish(ps(arm.measured_cp()))
-        tw = arm.measured_cv()
+        P["measured_cp"].publish(ps(rob.pose(q, desc.eef_frame)))
+        tw = rob.jacobian(q, desc.eef_frame) @ qd
         m = gm.TwistStamped()
         m.header.stamp, m.header.frame_id = stamp, at.frame
         m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = map(float, tw[:3])
         m.twist.angular.x, m.twist.angular.y, m.twist.angular.z = map(float, tw[3:])
         P["measured_cv"].publish(m)
-        P["setpoint_js"].publish(js(arm.setpoint_jp(), ()))
-        P["setpoint_cp"].publish(ps(arm.setpoint_cp()))
-        rob = arm.robot
-        P["rcm/measured_cp"].publish(ps(rob.pose(arm.measured_q(), rob.arm.rcm_frame)))
-        P["rcm/incision_distance"].publish(float(arm.incision_distance()))
+        P["setpoint_js"].publish(js(qs[at.idx], ()))
+        P["setpoint_cp"].publish(ps(rob.pose(qs, desc.eef_frame)))
+        P["rcm/measured_cp"].publish(ps(rob.pose(q, desc.rcm_frame)))
+        Xi = rob.pose(q, desc.instrument_frame)
+        d = line_distances(np.asarray(arm.incision_point, dtype=float), Xi[None, :3, 3],
+                           (Xi[:3, :3] @ desc.instrument_axis)[None])[0]
+        P["rcm/incision_distance"].publish(float(d))
         if arm.jaw is not None:
-            P["jaw/measured_js"].publish(js(arm.jaw.measured_jp(), (), (), arm.jaw.joint_names))
-            P["jaw/setpoint_js"].publish(js(arm.jaw.setpoint_jp(), (), (), arm.jaw.joint_names))
+            P["jaw/measured_js"].publish(js(jaw_m, (), (), arm.jaw.joint_names))
+            P["jaw/setpoint_js"].publish(js(jaw_s, (), (), arm.jaw.joint_names))
         self._publish_state(at)
 
     def _publish_loop(self) -> None:

@@ -125,6 +125,7 @@ class KinematicPlant(Plant):
 PLANT_REGISTRY: dict[str, str] = {
     "kinematic": "rcmarm.sim.plant:KinematicPlant",
     "mujoco": "rcmarm.sim.mujoco_plant:MujocoPlant",
+    "ros": "rcmarm.ros.plant:RosPlant",  # an arm on a ROS 1 graph (docs/ros.md)
 }
 PLANTS = tuple(PLANT_REGISTRY)
 
