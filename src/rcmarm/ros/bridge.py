@@ -37,7 +37,11 @@ from ..model.arm import line_distances
 from .rosenv import crtk_classes, import_rospy
 from .topics import check_namespace, fields_to_pose, pose_to_fields
 
-__all__ = ["RosBridge", "add_ros_parser", "run_ros"]
+__all__ = ["RosBridge", "add_ros_parser", "run_ros", "SLOW_RATE"]
+
+#: The rate [Hz] of the state topics other than measured_js, measured_cp and setpoint_js
+#: (measured_cv, setpoint_cp, the jaw's, the RCM's) when ``publish_rate`` is higher.
+SLOW_RATE = 100.0
 
 
 class _Owner:
@@ -338,7 +342,9 @@ class RosBridge:
         if os_.fault and os_.state == "FAULT":
             self.log(f"{at.ns}:fault", f"{at.ns} FAULT: {os_.fault}", period=5.0)
 
-    def _publish_arm(self, at: _ArmTopics) -> None:
+    def _publish_arm(self, at: _ArmTopics, full: bool = True) -> None:
+        """measured_js, measured_cp and setpoint_js; with ``full`` the other state topics
+        too (at most :data:`SLOW_RATE`: the servo topics are what a fast loop needs)."""
         import geometry_msgs.msg as gm
         import sensor_msgs.msg as sm
 
@@ -379,13 +385,16 @@ class RosBridge:
             q[at.grip], qs[at.grip] = jaw_m, jaw_s
         P["measured_js"].publish(js(mjs.position, mjs.velocity, mjs.effort))
         P["measured_cp"].publish(ps(rob.pose(q, desc.eef_frame)))
+        P["setpoint_js"].publish(js(qs[at.idx], ()))
+        if not full:
+            self._publish_state(at)
+            return
         tw = rob.jacobian(q, desc.eef_frame) @ qd
         m = gm.TwistStamped()
         m.header.stamp, m.header.frame_id = stamp, at.frame
         m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = map(float, tw[:3])
         m.twist.angular.x, m.twist.angular.y, m.twist.angular.z = map(float, tw[3:])
         P["measured_cv"].publish(m)
-        P["setpoint_js"].publish(js(qs[at.idx], ()))
         P["setpoint_cp"].publish(ps(rob.pose(qs, desc.eef_frame)))
         P["rcm/measured_cp"].publish(ps(rob.pose(q, desc.rcm_frame)))
         Xi = rob.pose(q, desc.instrument_frame)
@@ -399,19 +408,23 @@ class RosBridge:
 
     def _publish_loop(self) -> None:
         period = 1.0 / self.publish_rate
+        every = max(1, round(self.publish_rate / SLOW_RATE))
         nxt = time.perf_counter()
+        k = 0
         while not self._stop.is_set():
+            full = k % every == 0
+            k += 1
             for at in self.arms.values():
                 try:
                     if at.pubs:
-                        self._publish_arm(at)
+                        self._publish_arm(at, full)
                 except Exception as e:  # noqa: BLE001 - publishing never kills the bridge
                     self.log(f"{at.ns}:publish", f"{at.ns}: publishing failed: "
                                                  f"{type(e).__name__}: {e}")
             nxt += period
             delay = nxt - time.perf_counter()
             if delay > 0:
-                self._stop.wait(delay)
+                time.sleep(delay)
             else:
                 nxt = time.perf_counter()
 
@@ -519,5 +532,9 @@ def run_ros(args: argparse.Namespace) -> int:
         pass
     finally:
         bridge.close()
+        for ns, a in arms.items():
+            st = a.stream_stats()
+            print(f"rcmarm ros: {ns}: servo set-points received {st['received']}, applied "
+                  f"{st['applied']}", flush=True)
     print("rcmarm ros: stopped", flush=True)
     return 0
