@@ -12,24 +12,16 @@ import shutil
 import signal
 import subprocess
 import time
-import xmlrpc.client
 from pathlib import Path
 
 import pytest
+from ros_helpers import online
 
 from helpers import free_port
 
 SYSTEM_PY = "/usr/bin/python3"
 INSTALL = ("ROS 1 is not installed: apt-get install ros-core python3-rospy python3-genpy "
            "python3-sensor-msgs python3-geometry-msgs python3-std-msgs")
-
-
-def _online(uri: str) -> bool:
-    try:
-        code, _, _ = xmlrpc.client.ServerProxy(uri).getPid("/rcmarm_test")
-        return code == 1
-    except (OSError, xmlrpc.client.Error):
-        return False
 
 
 def _ros_installed() -> bool:
@@ -56,7 +48,7 @@ def ros_env(tmp_path_factory):
     env.setdefault("ROS_LOG_DIR", str(tmp_path_factory.mktemp("roslog")))
     uri = env.get("ROS_MASTER_URI")
     proc = None
-    if not (uri and _online(uri)):
+    if not (uri and online(uri)):
         port = free_port()
         uri = f"http://127.0.0.1:{port}"
         env["ROS_MASTER_URI"] = uri
@@ -64,7 +56,7 @@ def ros_env(tmp_path_factory):
         proc = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
         end = time.monotonic() + 30
-        while not _online(uri):
+        while not online(uri):
             if proc.poll() is not None or time.monotonic() > end:
                 proc.kill()
                 pytest.fail(f"roscore did not start at {uri} (see {log.name})")

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+import xmlrpc.client
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,15 @@ import pytest
 import rcmarm
 
 SRC = str(Path(rcmarm.__file__).parents[1])
+
+
+def online(uri: str) -> bool:
+    """Whether a ROS master answers at ``uri``."""
+    try:
+        code, _, _ = xmlrpc.client.ServerProxy(uri).getPid("/rcmarm_test")
+        return code == 1
+    except (OSError, xmlrpc.client.Error):
+        return False
 
 
 def serve(env, *args):
