@@ -69,3 +69,19 @@ def test_dvrk_client_drives_a_served_psm(served_psm):
     assert out["incision_samples"] > 100
     assert out["incision_max"] < 1e-9
     assert out["final_state"] == ["ENABLED", True, False]
+
+
+def test_written_crtk_msgs_let_rostopic_read_operating_state(served_psm, tmp_path, capsys):
+    """``rcmarm ros --write-msgs DIR``: Debian's rostopic (no catkin workspace) imports
+    crtk_msgs.msg from DIR and echoes the served arm's operating_state and state_command."""
+    from rcmarm.cli import main
+
+    assert main(["ros", "--write-msgs", str(tmp_path)]) == 0
+    env = dict(served_psm, PYTHONPATH=str(tmp_path))
+    p = subprocess.run(["rostopic", "echo", "-n", "1", "/PSM1/operating_state"], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert 'state: "ENABLED"' in p.stdout and "is_homed: True" in p.stdout
+    info = subprocess.run(["rostopic", "info", "/PSM1/state_command"], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert "Type: crtk_msgs/StringStamped" in info.stdout, info.stdout

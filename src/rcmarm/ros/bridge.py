@@ -487,6 +487,10 @@ def add_ros_parser(sub) -> None:
     p.add_argument("--ip", default="127.0.0.1",
                    help="this node's address on the graph (ROS_IP; default 127.0.0.1: this "
                         "machine only)")
+    p.add_argument("--write-msgs", metavar="DIR",
+                   help="only write the Python package crtk_msgs (OperatingState, "
+                        "StringStamped) into DIR and exit: PYTHONPATH=DIR lets a dVRK script "
+                        "import crtk_msgs.msg without a catkin workspace")
     p.set_defaults(func=run_ros)
 
 
@@ -506,6 +510,11 @@ def run_ros(args: argparse.Namespace) -> int:
     from ..drive.arm import Arm
     from ..robot import load_robot
 
+    if args.write_msgs:
+        from .rosenv import write_crtk_msgs
+
+        print(f"rcmarm ros: wrote {write_crtk_msgs(args.write_msgs)}")
+        return 0
     os.environ.setdefault("ROS_IP", args.ip)
     import_rospy()  # fails here, naming what to install, before anything starts
     arms: dict[str, Any] = {}

@@ -24,7 +24,8 @@ from typing import Any
 from ..exceptions import MissingDependencyError
 from .topics import CRTK_MSGS
 
-__all__ = ["import_rospy", "crtk_classes", "ros_available", "INSTALL_HINT", "DEBIAN_PATH"]
+__all__ = ["import_rospy", "crtk_classes", "ros_available", "write_crtk_msgs", "INSTALL_HINT",
+           "DEBIAN_PATH"]
 
 DEBIAN_PATH = "/usr/lib/python3/dist-packages"
 #: What to install where ROS 1 is missing (one line).
@@ -89,3 +90,30 @@ def crtk_classes() -> dict[str, Any]:
                    + std_msgs.msg.Header._full_text)
             _CRTK[name.split("/")[1]] = genpy.dynamic.generate_dynamic(name, cat)[name]
     return _CRTK
+
+
+_PKG_MSG = '''"""crtk_msgs 1.x message classes, generated at import with genpy (written by
+rcmarm ros --write-msgs; no build step, no rcmarm import). For an unchanged dVRK / crtk script on a
+machine without a catkin workspace: PYTHONPATH=THIS_FOLDER'S_PARENT."""
+
+import genpy.dynamic
+import std_msgs.msg
+
+_DEFS = {defs!r}
+_HDR = "\\n" + "=" * 80 + "\\nMSG: std_msgs/Header\\n" + std_msgs.msg.Header._full_text
+for _name, _text in _DEFS.items():
+    globals()[_name.split("/")[1]] = genpy.dynamic.generate_dynamic(_name, _text + _HDR)[_name]
+'''
+
+
+def write_crtk_msgs(folder: str | os.PathLike) -> str:
+    """Write a Python package ``crtk_msgs`` (``crtk_msgs.msg.OperatingState``,
+    ``StringStamped``) into ``folder``: with ``folder`` on PYTHONPATH, a script that does
+    ``import crtk_msgs.msg`` runs with Debian's rospy alone. Returns the package's path."""
+    from pathlib import Path
+
+    pkg = Path(folder) / "crtk_msgs"
+    (pkg / "msg").mkdir(parents=True, exist_ok=True)
+    (pkg / "__init__.py").write_text('"""crtk_msgs (messages only), written by rcmarm."""\n')
+    (pkg / "msg" / "__init__.py").write_text(_PKG_MSG.format(defs=dict(CRTK_MSGS)))
+    return str(pkg)
