@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -85,3 +86,39 @@ def test_written_crtk_msgs_let_rostopic_read_operating_state(served_psm, tmp_pat
     info = subprocess.run(["rostopic", "info", "/PSM1/state_command"], env=env,
                           capture_output=True, text=True, timeout=60)
     assert "Type: crtk_msgs/StringStamped" in info.stdout, info.stdout
+
+
+def test_record_a_served_arm(ros_env, tmp_path):
+    """``rcmarm ros --record BAG``: a move_jp sent with rostopic, the bag read back: the FK of
+    its measured_js is its measured_cp, the move's goal is in it, and operating_state went
+    busy and back."""
+    pytest.importorskip("rosbags")
+    from rosbags.highlevel import AnyReader
+
+    from rcmarm.ros.bags import read_bag, replay
+
+    bag = tmp_path / "served.mcap"
+    p, lines = serve(ros_env, "dvrk_psm_classic", "--record", str(bag))
+    robot = rcmarm.load_robot("dvrk_psm_classic")
+    idx = [i for i in range(robot.n) if i not in robot.arm.gripper]
+    goal = np.asarray(robot.home)[idx]
+    goal[0] += 0.1
+    try:
+        pub = subprocess.run(
+            ["rostopic", "pub", "-1", "/PSM1/move_jp", "sensor_msgs/JointState",
+             "{position: [" + ", ".join(f"{x:.6f}" for x in goal) + "]}"],
+            env=ros_env, capture_output=True, text=True, timeout=60)
+        assert pub.returncode == 0, pub.stderr
+        time.sleep(3.0)  # the move (0.1 rad at 0.4 rad/s, jerk-limited) and a rest
+    finally:
+        rc, out = stop(p, lines)
+    assert rc == 0, out
+    assert f"wrote {bag}" in out
+    rec = read_bag(bag)
+    rep = replay(rec, robot)
+    assert rep.summary["fk_position_error"]["max"] < 1e-15
+    np.testing.assert_allclose(rec.position[-1], np.round(goal, 6), atol=1e-9)
+    with AnyReader([bag]) as r:
+        c = [c for c in r.connections if c.topic == "/PSM1/operating_state"]
+        busy = [r.deserialize(raw, c[0].msgtype).is_busy for _, _, raw in r.messages(c)]
+    assert True in busy and busy[-1] is False

@@ -34,8 +34,8 @@ from ..kinematics.so3 import rotation_angle
 from ..model.arm import line_distances
 from .topics import CRTK_MSGS, check_namespace, fields_to_pose, pose_to_fields, ros2_type
 
-__all__ = ["write_run", "read_bag", "replay", "plot_replay", "check_available", "Recording",
-           "ReplayReport", "MAX_CHUNK", "LIMIT_TOL"]
+__all__ = ["write_run", "write_series", "read_bag", "replay", "plot_replay", "check_available",
+           "Recording", "ReplayReport", "MAX_CHUNK", "LIMIT_TOL"]
 
 #: The largest chunk (uncompressed) a bag may declare [bytes]: more is refused as hostile.
 MAX_CHUNK = 1 << 30
@@ -103,8 +103,9 @@ class _Msgs:
         return self.OS(header=self.header(ns), state=state, is_homed=homed, is_busy=busy)
 
 
-def _run_messages(result, robot, namespace: str, start: float, M: _Msgs):
-    """The messages of a run, as (topic, ROS 2 type, time [ns], message), in time order."""
+def _run_messages(result, robot, namespace: str, start: float, M: _Msgs, states=None):
+    """The messages of a run, as (topic, ROS 2 type, time [ns], message), in time order;
+    ``states``: the operating_state events (t [s], state, homed, busy), else the run's own."""
     arm = robot.arm
     if arm is None:
         raise BagError("recording a run needs the arm's description (the model's .toml)")
@@ -123,8 +124,14 @@ def _run_messages(result, robot, namespace: str, start: float, M: _Msgs):
     out: list[tuple[str, str, int, Any]] = []
     t_ns = [ns0 + int(round(float(t) * 1e9)) for t in result.t]
     busy = result.status not in ("refused",)
-    out.append((f"{namespace}/operating_state", "crtk_msgs/msg/OperatingState", t_ns[0],
-                M.state(t_ns[0], "ENABLED", True, busy)))
+    if states is None:
+        states = [(float(result.t[0]), "ENABLED", True, busy)]
+        if busy:
+            states.append((float(result.t[-1]), "ENABLED", True, False))
+    for ts_, st, homed, b in states:
+        tn = ns0 + int(round(ts_ * 1e9))
+        out.append((f"{namespace}/operating_state", "crtk_msgs/msg/OperatingState", tn,
+                    M.state(tn, st, bool(homed), bool(b))))
     for k, tk in enumerate(t_ns):
         qk = q[k]
         out.append((f"{namespace}/measured_js", _JS, tk, M.js(tk, names, qk[idx], qd[k][idx])))
@@ -152,14 +159,30 @@ def _run_messages(result, robot, namespace: str, start: float, M: _Msgs):
                         M.js(tk, gnames, qk[grip], qd[k][grip])))
             out.append((f"{namespace}/jaw/setpoint_js", _JS, tk,
                         M.js(tk, gnames, q_des[k][grip], np.zeros(0))))
-    if busy:
-        out.append((f"{namespace}/operating_state", "crtk_msgs/msg/OperatingState", t_ns[-1],
-                    M.state(t_ns[-1], "ENABLED", True, False)))
+    out.sort(key=lambda m: m[2])  # stable: a period's messages keep their order
     return out
 
 
+def write_series(path: str | os.PathLike, robot, t, q, qd, q_des=None, *,
+                 states=None, namespace: str | None = None, start: float = 0.0) -> Path:
+    """Record joint series as a bag with the dVRK's topics, as :func:`write_run` does: ``t``
+    (N,) [s], ``q``, ``qd``, ``q_des`` (N, n) of every actuated joint (the gripper's
+    included); ``states``: operating_state events (t [s], state, is_homed, is_busy)."""
+    from types import SimpleNamespace
+
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[0] == 0:
+        raise BagError("nothing to record (no samples)")
+    res = SimpleNamespace(joint_names=tuple(robot.actuated_joint_names), q=q,
+                          qd=np.asarray(qd, dtype=float), t=np.asarray(t, dtype=float),
+                          plant_series={} if q_des is None else {"q_des": np.asarray(q_des)},
+                          incision_distance=np.zeros(0), status="recorded")
+    return write_run(res, path, robot, namespace=namespace, start=start,
+                     _states=states or [])
+
+
 def write_run(result, path: str | os.PathLike, robot=None, *, namespace: str | None = None,
-              start: float = 0.0) -> Path:
+              start: float = 0.0, _states=None) -> Path:
     """Record a run as a ROS bag with the dVRK's topics (docs/ros.md's table).
 
     Args:
@@ -191,7 +214,7 @@ def write_run(result, path: str | os.PathLike, robot=None, *, namespace: str | N
     ts = _typestores(ros1)
     ns = check_namespace(namespace or robot.name)
     M = _Msgs(ts, ros1, f"{ns[1:]}_base")
-    msgs = _run_messages(result, robot, ns, start, M)
+    msgs = _run_messages(result, robot, ns, start, M, _states)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".rcmarm-bag-", dir=path.parent))
     try:

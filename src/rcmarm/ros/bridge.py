@@ -70,6 +70,8 @@ class _ArmTopics:
         self.last_state: tuple | None = None
         self.owners: dict[str, _Owner] = {}
         self.handles: list[Any] = []
+        self.rec: list[tuple[float, Any, Any, Any]] = []  # --record: (t, q, qd, q_des)
+        self.rec_states: list[tuple[float, str, bool, bool]] = []
         grip = list(arm.robot.arm.gripper)
         self.grip = grip
         self.idx = [i for i in range(arm.robot.n) if i not in grip]
@@ -86,10 +88,14 @@ class RosBridge:
         owner_timeout: a command topic's first publisher keeps it while it sends at least
             this often [s].
         node_name: the ROS node's name.
+        record: record each arm's state (the full-rate cycles of at most SLOW_RATE) into
+            this bag when the bridge closes (``.mcap``: ROS 2; ``.bag``: ROS 1; several
+            arms: one bag each, the namespace added to the name).
     """
 
     def __init__(self, arms: dict[str, Any], *, publish_rate: float = 100.0, stale: float = 1.0,
-                 owner_timeout: float = 1.0, node_name: str = "rcmarm"):
+                 owner_timeout: float = 1.0, node_name: str = "rcmarm",
+                 record: str | None = None):
         if not arms:
             raise ConfigurationError("a ROS bridge needs at least one arm")
         if not 0 < publish_rate <= 10_000:
@@ -100,6 +106,11 @@ class RosBridge:
         self.stale = float(stale)
         self.owner_timeout = float(owner_timeout)
         self.node_name = node_name
+        self.record = record
+        if record:
+            from .bags import check_available
+
+            check_available()
         self.arms = {check_namespace(ns): _ArmTopics(self, a, check_namespace(ns))
                      for ns, a in arms.items()}
         self._stop = threading.Event()
@@ -108,6 +119,8 @@ class RosBridge:
         self.master_up = True
         #: log lines of refused input, the newest last (also sent to rospy's log)
         self.events: list[str] = []
+        #: the bags written by close() (``record``)
+        self.written: list[str] = []
 
     # ------------------------------------------------------------------ logging
     def log(self, key: str, text: str, period: float = 1.0) -> None:
@@ -142,6 +155,30 @@ class RosBridge:
             self._unregister(at)
             at.arm.stop()
         self.rospy.signal_shutdown("rcmarm ros stopped")
+        if self.record:
+            self.written = self._write_records()
+
+    def _write_records(self) -> list[str]:
+        from pathlib import Path
+
+        from .bags import write_series
+
+        out = []
+        base = Path(self.record or "")
+        for at in self.arms.values():
+            if not at.rec:
+                continue
+            path = base if len(self.arms) == 1 else base.with_name(
+                f"{base.stem}_{at.ns[1:].replace('/', '_')}{base.suffix}")
+            t0 = at.rec[0][0]
+            t = np.array([r[0] for r in at.rec]) - t0
+            q = np.array([r[1] for r in at.rec])
+            qd = np.array([r[2] for r in at.rec])
+            qs = np.array([r[3] for r in at.rec])
+            states = [(ts - t0, st, h, b) for ts, st, h, b in at.rec_states if ts >= t0]
+            out.append(str(write_series(path, at.arm.robot, t, q, qd, qs, states=states,
+                                        namespace=at.ns, start=t0)))
+        return out
 
     def __enter__(self) -> RosBridge:
         return self.start()
@@ -338,6 +375,8 @@ class RosBridge:
         msg.header.stamp = self.rospy.Time.now()
         msg.state, msg.is_homed, msg.is_busy = key
         at.last_state = key
+        if self.record:
+            at.rec_states.append((time.time(), *key))
         pub.publish(msg)
         if os_.fault and os_.state == "FAULT":
             self.log(f"{at.ns}:fault", f"{at.ns} FAULT: {os_.fault}", period=5.0)
@@ -395,6 +434,8 @@ class RosBridge:
         m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = map(float, tw[:3])
         m.twist.angular.x, m.twist.angular.y, m.twist.angular.z = map(float, tw[3:])
         P["measured_cv"].publish(m)
+        if self.record:
+            at.rec.append((stamp.to_sec(), q, qd, qs))
         P["setpoint_cp"].publish(ps(rob.pose(qs, desc.eef_frame)))
         P["rcm/measured_cp"].publish(ps(rob.pose(q, desc.rcm_frame)))
         Xi = rob.pose(q, desc.instrument_frame)
@@ -487,6 +528,9 @@ def add_ros_parser(sub) -> None:
     p.add_argument("--ip", default="127.0.0.1",
                    help="this node's address on the graph (ROS_IP; default 127.0.0.1: this "
                         "machine only)")
+    p.add_argument("--record", metavar="BAG",
+                   help="record each arm's state topics into BAG when stopped (.mcap: ROS 2, "
+                        ".bag: ROS 1; the full-state cycles, at most 100 Hz)")
     p.add_argument("--write-msgs", metavar="DIR",
                    help="only write the Python package crtk_msgs (OperatingState, "
                         "StringStamped) into DIR and exit: PYTHONPATH=DIR lets a dVRK script "
@@ -527,7 +571,7 @@ def run_ros(args: argparse.Namespace) -> int:
                          plant=args.plant)
     for a in arms.values():
         a.start(enable=not args.disabled)
-    bridge = RosBridge(arms, publish_rate=args.publish_rate)
+    bridge = RosBridge(arms, publish_rate=args.publish_rate, record=args.record)
     try:
         bridge.start()
         uri = os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
@@ -545,5 +589,7 @@ def run_ros(args: argparse.Namespace) -> int:
             st = a.stream_stats()
             print(f"rcmarm ros: {ns}: servo set-points received {st['received']}, applied "
                   f"{st['applied']}", flush=True)
+        for f in bridge.written:
+            print(f"rcmarm ros: wrote {f}", flush=True)
     print("rcmarm ros: stopped", flush=True)
     return 0
