@@ -74,7 +74,7 @@ time.sleep(0.5)
 with lock:
     q0 = list(state["js"].position)
 t0 = time.perf_counter()
-for k in range(1, N + 1):
+for k in range(1, N + 1):  # N = 0: no round trips
     m = sensor_msgs.msg.JointState()
     q = list(q0)
     q[0] += k * STEP
@@ -145,6 +145,29 @@ def bench_bags(quick):
     return n, n / t_ours, m / t_rb, len(res.t)
 
 
+def _run(env, n, stream):
+    """One served arm, one client run (n round trips, then a stream of ``stream`` s); the
+    client's JSON and the arm's (received, applied) servo counts."""
+    srv = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "ros", "dvrk_psm_classic",
+                            "--publish-rate", "1000"], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
+    try:
+        for line in srv.stdout:
+            if "Ctrl-C" in line:
+                break
+        c = subprocess.run(["/usr/bin/python3", "-c", CLIENT, str(n), str(stream)], env=env,
+                           capture_output=True, text=True, timeout=600)
+        if c.returncode:
+            sys.exit(c.stderr)
+        out = json.loads(c.stdout.strip().splitlines()[-1])
+    finally:
+        srv.send_signal(signal.SIGINT)
+        log, _ = srv.communicate(timeout=60)
+    stats = [ln for ln in log.splitlines() if "received" in ln]
+    w = stats[-1].replace(",", "").split()
+    return out, int(w[w.index("received") + 1]), int(w[w.index("applied") + 1])
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -158,39 +181,22 @@ def main():
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         while not _online(env["ROS_MASTER_URI"]):
             time.sleep(0.2)
-    srv = subprocess.Popen([sys.executable, "-m", "rcmarm.cli", "ros", "dvrk_psm_classic",
-                            "--publish-rate", "1000"], env=env, stdout=subprocess.PIPE,
-                           stderr=subprocess.STDOUT, text=True)
     try:
-        for line in srv.stdout:
-            if "Ctrl-C" in line:
-                break
-        n = 1000 if a.quick else 5000
-        c = subprocess.run(["/usr/bin/python3", "-c", CLIENT, str(n), "2" if a.quick else "5"],
-                           env=env, capture_output=True, text=True, timeout=600)
-        if c.returncode:
-            sys.exit(c.stderr)
-        out = json.loads(c.stdout.strip().splitlines()[-1])
+        out, _, _ = _run(env, 1000 if a.quick else 5000, 0)
+        stream, rec, app = _run(env, 0, 2 if a.quick else 5)
     finally:
-        srv.send_signal(signal.SIGINT)
-        log, _ = srv.communicate(timeout=60)
         if core is not None:
             os.killpg(core.pid, signal.SIGINT)
             core.wait(timeout=30)
-    stats = [ln for ln in log.splitlines() if "received" in ln]
-    rec = app = 0
-    if stats:
-        w = stats[-1].replace(",", "").split()
-        rec, app = int(w[w.index("received") + 1]), int(w[w.index("applied") + 1])
     lat = np.asarray(out["lat"]) * 1e3
     nb, ours, theirs, rows = bench_bags(a.quick)
     print("| measure | value |\n|---|---|")
     print(f"| servo_jp → measured_js round trip at 1 kHz (n = {len(lat)}, {out['lost']} "
           f"never seen) | p50 {np.median(lat):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms, "
           f"max {lat.max():.2f} ms |")
-    sent = out["cp_sent"]
-    print(f"| servo_cp at 1 kHz: sent / received / applied (servo_jp included in the "
-          f"arm's counts) | {sent} / {rec} / {app} |")
+    sent = stream["cp_sent"]
+    print(f"| servo_cp streamed at 1 kHz: sent / received by the arm / applied by its loop | "
+          f"{sent} / {rec} ({rec / sent:.0%}) / {app} ({app / sent:.0%}) |")
     print(f"| bag replay ({rows} rows, {nb} messages): read_bag + replay | {ours:,.0f} msg/s |")
     print(f"| rosbags' own read + deserialize of the same messages | {theirs:,.0f} msg/s |")
 
