@@ -48,12 +48,12 @@ _JS, _PS = "sensor_msgs/msg/JointState", "geometry_msgs/msg/PoseStamped"
 
 def check_available() -> None:
     """Raise MissingDependencyError (naming the ``ros`` extra) unless rosbags is installed."""
-    with require("ros", "ROS bags", needs="rosbags"):
+    with require("ros", "the ROS bag support", needs="rosbags"):
         import rosbags.typesys  # noqa: F401
 
 
 def _typestores(ros1: bool):
-    with require("ros", "ROS bags", needs="rosbags"):
+    with require("ros", "the ROS bag support", needs="rosbags"):
         from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     for name, text in CRTK_MSGS.items():
