@@ -122,3 +122,23 @@ def test_record_a_served_arm(ros_env, tmp_path):
         c = [c for c in r.connections if c.topic == "/PSM1/operating_state"]
         busy = [r.deserialize(raw, c[0].msgtype).is_busy for _, _, raw in r.messages(c)]
     assert True in busy and busy[-1] is False
+
+
+def test_two_arms_in_their_namespaces(ros_env):
+    """``--arm PSM2=dvrk_psm_si``: each arm under its namespace, each at its own home."""
+    p, lines = serve(ros_env, "dvrk_psm_classic", "--arm", "PSM2=dvrk_psm_si")
+    try:
+        got = {}
+        for ns in ("PSM1", "PSM2"):
+            r = subprocess.run(["/usr/bin/python3", str(HERE / "ros_probe.py"),
+                                f"/{ns}/measured_js"], env=ros_env, capture_output=True,
+                               text=True, timeout=60)
+            assert r.returncode == 0, r.stderr
+            got[ns] = np.array(json.loads(r.stdout))
+    finally:
+        rc, out = stop(p, lines)
+    assert rc == 0, out
+    for ns, model in (("PSM1", "dvrk_psm_classic"), ("PSM2", "dvrk_psm_si")):
+        robot = rcmarm.load_robot(model)
+        idx = [i for i in range(robot.n) if i not in robot.arm.gripper]
+        np.testing.assert_array_equal(got[ns], np.asarray(robot.home)[idx])

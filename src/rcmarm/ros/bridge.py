@@ -549,6 +549,17 @@ def _specs(args: argparse.Namespace) -> list[tuple[str | None, str]]:
 
 
 def run_ros(args: argparse.Namespace) -> int:
+    import warnings
+
+    with warnings.catch_warnings():
+        # rospy's own (Debian's, Python 3.11): notifyAll(), sockets left to the GC at shutdown
+        warnings.filterwarnings("ignore", category=DeprecationWarning,
+                                module=r"(rospy|rosgraph|genpy|roslib)(\..*)?$")
+        warnings.simplefilter("ignore", ResourceWarning)
+        return _run_ros(args)
+
+
+def _run_ros(args: argparse.Namespace) -> int:
     import os
 
     from ..drive.arm import Arm
