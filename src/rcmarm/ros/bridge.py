@@ -25,6 +25,7 @@ so the dVRK client's ``wait_while_busy`` / ``handle.wait()`` works unchanged.
 from __future__ import annotations
 
 import argparse
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -525,9 +526,9 @@ def add_ros_parser(sub) -> None:
                    help="what the loop drives: kinematic (default) or mujoco")
     p.add_argument("--disabled", action="store_true",
                    help="start DISABLED (a dVRK script enables it with state_command)")
-    p.add_argument("--ip", default="127.0.0.1",
-                   help="this node's address on the graph (ROS_IP; default 127.0.0.1: this "
-                        "machine only)")
+    p.add_argument("--ip", default=None,
+                   help="this node's address on the graph (sets ROS_IP; default: ROS_IP from "
+                        "the environment, else 127.0.0.1, this machine only)")
     p.add_argument("--record", metavar="BAG",
                    help="record each arm's state topics into BAG when stopped (.mcap: ROS 2, "
                         ".bag: ROS 1; the full-state cycles, at most 100 Hz)")
@@ -570,7 +571,16 @@ def _run_ros(args: argparse.Namespace) -> int:
 
         print(f"rcmarm ros: wrote {write_crtk_msgs(args.write_msgs)}")
         return 0
-    os.environ.setdefault("ROS_IP", args.ip)
+    if args.ip:
+        os.environ["ROS_IP"] = args.ip
+    elif not os.environ.get("ROS_HOSTNAME"):
+        os.environ.setdefault("ROS_IP", "127.0.0.1")
+    from ..hosts import is_loopback
+
+    ip = os.environ.get("ROS_IP") or os.environ.get("ROS_HOSTNAME", "")
+    if not is_loopback(ip):
+        print(f"rcmarm: warning: the arms on ROS at {ip} are reachable from the network; ROS 1 "
+              "has no authentication", file=sys.stderr)
     import_rospy()  # fails here, naming what to install, before anything starts
     arms: dict[str, Any] = {}
     for ns, model in _specs(args):
