@@ -47,3 +47,18 @@ def test_bags_without_rosbags_name_the_extra(tmp_path):
     assert p.returncode == 2
     assert "rcmarm: error: the ROS bag support needs rosbags: pip install 'rcmarm[ros]'" in p.stderr
     assert not (tmp_path / "r").exists()  # refused before the simulation
+
+
+def test_ros_without_a_master_says_so(ros_env, tmp_path):
+    """No roscore at ROS_MASTER_URI: one line, exit 2 (rospy alone would wait forever)."""
+    from helpers import free_port
+
+    uri = f"http://127.0.0.1:{free_port()}"
+    env = dict(ros_env, ROS_MASTER_URI=uri,
+               PYTHONPATH=str(Path(rcmarm.__file__).parents[1]))
+    p = subprocess.run([sys.executable, "-m", "rcmarm.cli", "ros", "dvrk_psm_classic"],
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    err = [ln for ln in p.stderr.splitlines() if ln.startswith("rcmarm: error:")]
+    assert err == [f"rcmarm: error: no ROS master answers at {uri}: start roscore, or set "
+                   "ROS_MASTER_URI"]

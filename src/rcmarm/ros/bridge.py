@@ -35,7 +35,7 @@ import numpy as np
 
 from ..exceptions import ConfigurationError, RcmarmError
 from ..model.arm import line_distances
-from .rosenv import crtk_classes, import_rospy
+from .rosenv import check_master, crtk_classes, import_rospy
 from .topics import check_namespace, fields_to_pose, pose_to_fields
 
 __all__ = ["RosBridge", "add_ros_parser", "run_ros", "SLOW_RATE"]
@@ -137,6 +137,7 @@ class RosBridge:
     # ------------------------------------------------------------------ life cycle
     def start(self) -> RosBridge:
         rospy = self.rospy
+        check_master()
         rospy.init_node(self.node_name, anonymous=False, disable_signals=True)
         for at in self.arms.values():
             if not at.arm.running:
@@ -582,6 +583,7 @@ def _run_ros(args: argparse.Namespace) -> int:
         print(f"rcmarm: warning: the arms on ROS at {ip} are reachable from the network; ROS 1 "
               "has no authentication", file=sys.stderr)
     import_rospy()  # fails here, naming what to install, before anything starts
+    check_master()
     arms: dict[str, Any] = {}
     for ns, model in _specs(args):
         robot = load_robot(model)

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ConfigurationError, DriveError
 from ..sim.plant import Plant, PlantState
-from .rosenv import crtk_classes, import_rospy
+from .rosenv import check_master, crtk_classes, import_rospy
 from .topics import check_namespace
 
 if TYPE_CHECKING:
@@ -81,6 +81,7 @@ class RosPlant(Plant):
         self._idx = [i for i in range(robot.n) if i not in self._grip]
         self._q = np.array(robot.check_q(q0), dtype=float)
         if not rospy.core.is_initialized():
+            check_master()
             rospy.init_node(self.node_name, anonymous=True, disable_signals=True)
         self._pubs = {"servo_jp": rospy.Publisher(f"{ns}/servo_jp", sm.JointState,
                                                   queue_size=1, tcp_nodelay=True)}

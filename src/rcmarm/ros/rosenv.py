@@ -24,8 +24,8 @@ from typing import Any
 from ..exceptions import MissingDependencyError
 from .topics import CRTK_MSGS
 
-__all__ = ["import_rospy", "crtk_classes", "ros_available", "write_crtk_msgs", "INSTALL_HINT",
-           "DEBIAN_PATH"]
+__all__ = ["import_rospy", "crtk_classes", "ros_available", "write_crtk_msgs", "check_master",
+           "INSTALL_HINT", "DEBIAN_PATH"]
 
 DEBIAN_PATH = "/usr/lib/python3/dist-packages"
 #: What to install where ROS 1 is missing (one line).
@@ -117,3 +117,26 @@ def write_crtk_msgs(folder: str | os.PathLike) -> str:
     (pkg / "__init__.py").write_text('"""crtk_msgs (messages only), written by rcmarm."""\n')
     (pkg / "msg" / "__init__.py").write_text(_PKG_MSG.format(defs=dict(CRTK_MSGS)))
     return str(pkg)
+
+
+def check_master(timeout: float = 3.0) -> str:
+    """The ROS master's URI (``ROS_MASTER_URI``, default ``http://localhost:11311``) if it
+    answers within ``timeout`` [s]; else DriveError saying so (rospy would wait for it
+    forever)."""
+    import socket
+    import xmlrpc.client
+
+    from ..exceptions import DriveError
+
+    uri = os.environ.get("ROS_MASTER_URI") or "http://localhost:11311"
+    old = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(timeout)
+    try:
+        reply: Any = xmlrpc.client.ServerProxy(uri).getPid("/rcmarm")
+        if reply[0] == 1:
+            return uri
+    except (OSError, xmlrpc.client.Error, ValueError, TypeError, IndexError):
+        pass
+    finally:
+        socket.setdefaulttimeout(old)
+    raise DriveError(f"no ROS master answers at {uri}: start roscore, or set ROS_MASTER_URI")
