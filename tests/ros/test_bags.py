@@ -157,7 +157,7 @@ DVRK_NAMES = ["outer_yaw", "outer_pitch", "outer_insertion", "outer_roll", "oute
 
 
 def _write_recording(path: Path, Q, t, poses, *, ns="/PSM1", names=DVRK_NAMES, velocity=None,
-                     js_type="sensor_msgs/msg/JointState", ros1=None):
+                     js_type="sensor_msgs/msg/JointState", ros1=None, drop_js=(), cp_shift=0):
     """A recording as the dVRK makes it: measured_js and measured_cp at the same stamps."""
     ros1 = path.suffix == ".bag" if ros1 is None else ros1
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
@@ -182,7 +182,9 @@ def _write_recording(path: Path, Q, t, poses, *, ns="/PSM1", names=DVRK_NAMES, v
                                effort=np.zeros(0))
             else:
                 m = T[js_type](data="not joints")
-            w.write(cj, tn, ser(m, js_type))
+            if k not in drop_js:
+                w.write(cj, tn, ser(m, js_type))
+            tn += cp_shift
             X = poses[k]
             from scipy.spatial.transform import Rotation
 
@@ -237,6 +239,24 @@ def test_replay_finds_a_known_pose_offset(tmp_path, psm, suffix):
     # no velocity recorded: finite differences; yaw's 0.2 sin(s) over 0.49 s
     assert s["velocity_source"].startswith("finite")
     np.testing.assert_allclose(rep.velocity[:, 0], np.gradient(Q[:, 0], t), rtol=1e-12)
+
+
+def test_pairing_by_equal_stamps(tmp_path, psm):
+    """Lost measured_js messages leave their measured_cp unpaired (never paired with a
+    neighbour 10 ms away); without equal stamps, the nearest within half a period."""
+    t, Q, X = _trajectory(psm)
+    rep = replay(read_bag(_write_recording(tmp_path / "a.bag", Q, t, X, drop_js={5, 6, 30})),
+                 psm)
+    s = rep.summary["measured_cp"]
+    assert (s["paired"], s["unpaired"], s["pairing"]) == (47, 3, "equal stamps")
+    assert rep.summary["fk_position_error"]["max"] < 1e-12
+    # cp stamped 3 ms after its js (another recorder's clock): nearest within 5 ms
+    rep = replay(read_bag(_write_recording(tmp_path / "b.bag", Q, t, X, cp_shift=3_000_000)),
+                 psm)
+    s = rep.summary["measured_cp"]
+    assert (s["paired"], s["unpaired"]) == (50, 0)
+    assert s["pairing"].startswith("nearest")
+    assert rep.summary["fk_position_error"]["max"] < 1e-12
 
 
 def test_replay_counts_limits_and_velocities(tmp_path, psm):

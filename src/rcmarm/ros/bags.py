@@ -396,6 +396,10 @@ class Recording:
     topics: dict[str, tuple[str, int]] = field(default_factory=dict)
     jaw_t: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     jaw: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 0)))
+    #: the stamps as integer nanoseconds (``js_t``, ``cp_t`` are float seconds: 0.2 µs
+    #: resolution at today's epoch)
+    js_ns: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    cp_ns: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 def _stamp(msg, t_bag: int) -> int:
@@ -541,6 +545,7 @@ def _read_series(r, path: Path, want: dict[str, str], js_topic: str, cp_topic: s
         names=names or (), js_t=secs(js_t, o),
         position=np.asarray(pos)[o], velocity=None if np.isnan(V).any() else V,
         cp_t=secs(cp_t, oc),
+        js_ns=np.asarray(js_t, dtype=np.int64)[o], cp_ns=np.asarray(cp_t, dtype=np.int64)[oc],
         cp=np.asarray(cps).reshape(-1, 4, 4)[oc], cp_frame=frame,
         jaw_t=secs(jaw_t, oj),
         jaw=np.asarray(jaw).reshape(len(jaw_t), -1)[oj] if jaw else np.zeros((0, 0)))
@@ -584,8 +589,9 @@ def replay(rec: Recording, robot) -> ReplayReport:
     ``measured_cp``; the instrument line's distance from the RCM; the joint limits (past them
     by more than :data:`LIMIT_TOL`) and velocities (above the URDF's limit).
 
-    A ``measured_cp`` sample is paired with the ``measured_js`` sample nearest in time, within
-    half the median ``measured_js`` period; others are counted as unpaired.
+    A ``measured_cp`` sample is paired with the ``measured_js`` sample of the same stamp where
+    the recording has such pairs (both stamped from one sample), else with the one nearest in
+    time within half the median ``measured_js`` period; others are counted as unpaired.
     """
     arm = robot.arm
     if arm is None:
@@ -608,10 +614,15 @@ def replay(rec: Recording, robot) -> ReplayReport:
     u = np.einsum("nij,j->ni", Xi[:, :3, :3], np.asarray(arm.instrument_axis, dtype=float))
     inc = line_distances(incision, Xi[:, :3, 3], u)
     # pair measured_cp with measured_js (integer nanoseconds: no float ties)
-    tj = np.round(rec.js_t * 1e9).astype(np.int64)
-    tc = np.round(rec.cp_t * 1e9).astype(np.int64)
+    tj = rec.js_ns if len(rec.js_ns) == N else np.round(rec.js_t * 1e9).astype(np.int64)
+    tc = (rec.cp_ns if len(rec.cp_ns) == len(rec.cp_t)
+          else np.round(rec.cp_t * 1e9).astype(np.int64))
     period = int(np.median(np.diff(tj))) if N > 1 else 0
     tol = max(period // 2, 0)
+    # A recorder that stamps both topics from one sample (the dVRK, rcmarm) gives equal
+    # stamps: then only those pairs are simultaneous (a message lost on one topic leaves its
+    # partner unpaired, not paired with a neighbour); otherwise the nearest within tol.
+    exact = bool(np.isin(tc, tj).any())
     t_pair: list[float] = []
     perr: list[float] = []
     oerr: list[float] = []
@@ -620,7 +631,7 @@ def replay(rec: Recording, robot) -> ReplayReport:
         tn = int(tci)
         k = int(np.searchsorted(tj, tn))
         best = min((j for j in (k - 1, k) if 0 <= j < N), key=lambda j: abs(int(tj[j]) - tn))
-        if abs(int(tj[best]) - tn) > tol:
+        if abs(int(tj[best]) - tn) > (0 if exact else tol):
             unpaired += 1
             continue
         Xr, Xf = rec.cp[i], X[best]
@@ -660,7 +671,8 @@ def replay(rec: Recording, robot) -> ReplayReport:
         "measured_js": {"topic": rec.js_topic, "messages": N,
                         "duration": float(rec.js_t[-1] - rec.js_t[0]) if N else 0.0},
         "measured_cp": {"topic": rec.cp_topic, "messages": len(rec.cp_t), "paired": len(pe),
-                        "unpaired": unpaired, "frame": rec.cp_frame},
+                        "unpaired": unpaired, "frame": rec.cp_frame,
+                        "pairing": "equal stamps" if exact else "nearest within half a period"},
         "joint_order": how,
         "fk_position_error": {"max": float(pe.max()) if pe.size else None,
                               "rms": float(np.sqrt(np.mean(pe**2))) if pe.size else None},

@@ -201,8 +201,10 @@ class RosBridge:
         import std_msgs.msg as stdm
 
         rospy, ns = self.rospy, at.ns
+        # a queue of 10 per connection (rospy writes each from its own thread): a slow reader
+        # (a recorder under load) loses fewer messages, a stuck one still blocks no one
         P = lambda name, typ, latch=False: rospy.Publisher(  # noqa: E731
-            f"{ns}/{name}", typ, queue_size=1, latch=latch, tcp_nodelay=True)
+            f"{ns}/{name}", typ, queue_size=10, latch=latch, tcp_nodelay=True)
         at.pubs = {
             "measured_js": P("measured_js", sm.JointState),
             "measured_cp": P("measured_cp", gm.PoseStamped),

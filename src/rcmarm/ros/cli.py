@@ -77,9 +77,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         return 0
     js, cp = s["measured_js"], s["measured_cp"]
     print(f"{s['bag']} ({s['format']}), arm {s['namespace']}: {js['messages']} measured_js "
-          f"over {js['duration']:.3f} s, {cp['messages']} measured_cp ({cp['paired']} paired"
-          + (f", {cp['unpaired']} without a joint sample within half a period" if cp["unpaired"]
-             else "") + ")")
+          f"over {js['duration']:.3f} s, {cp['messages']} measured_cp ({cp['paired']} paired by "
+          f"{cp.get('pairing', 'time')}" + (f", {cp['unpaired']} without a joint sample"
+                                            if cp["unpaired"] else "") + ")")
     print(f"  joints matched {s['joint_order']}")
     fp, fo = s["fk_position_error"], s["fk_orientation_error"]
     print(f"  FK of measured_js vs measured_cp: position max {_mm(fp['max'])}, rms "
