@@ -132,3 +132,18 @@ def test_master_dies_and_comes_back(ros_env):
     assert rc == 0, log
     assert "the ROS master is unreachable: the arms hold" in log
     assert "the ROS master is back: topics registered again" in log
+
+
+def test_a_second_server_for_the_same_arm_replaces_the_first(ros_env):
+    """ROS 1 shuts a node down when another takes its name: the first ``rcmarm ros`` for
+    /PSM1 then stops in one line (exit 2) instead of serving a dead node."""
+    p1, l1 = serve(ros_env, "dvrk_psm_classic")
+    p2, l2 = serve(ros_env, "dvrk_psm_classic")
+    try:
+        out1, _ = p1.communicate(timeout=60)
+    finally:
+        rc2, log2 = stop(p2, l2)
+    assert p1.returncode == 2
+    assert ("rcmarm: error: ROS shut the node /rcmarm_PSM1 down (another node took its "
+            "name?): the arms are stopped") in out1
+    assert rc2 == 0, log2

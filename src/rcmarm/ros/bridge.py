@@ -88,14 +88,16 @@ class RosBridge:
         stale: a command whose header stamp is older than this [s] is ignored (0 stamps: now).
         owner_timeout: a command topic's first publisher keeps it while it sends at least
             this often [s].
-        node_name: the ROS node's name.
+        node_name: the ROS node's name (default ``rcmarm_`` and the namespaces, e.g.
+            ``rcmarm_PSM1``: a second bridge for other arms on the same master is another node;
+            one for the same arms replaces this one, as ROS 1 does with a name taken twice).
         record: record each arm's state (the full-rate cycles of at most SLOW_RATE) into
             this bag when the bridge closes (``.mcap``: ROS 2; ``.bag``: ROS 1; several
             arms: one bag each, the namespace added to the name).
     """
 
     def __init__(self, arms: dict[str, Any], *, publish_rate: float = 100.0, stale: float = 1.0,
-                 owner_timeout: float = 1.0, node_name: str = "rcmarm",
+                 owner_timeout: float = 1.0, node_name: str | None = None,
                  record: str | None = None):
         if not arms:
             raise ConfigurationError("a ROS bridge needs at least one arm")
@@ -106,7 +108,8 @@ class RosBridge:
         self.publish_rate = float(publish_rate)
         self.stale = float(stale)
         self.owner_timeout = float(owner_timeout)
-        self.node_name = node_name
+        self.node_name = node_name or "rcmarm_" + "_".join(
+            check_namespace(ns)[1:].replace("/", "_") for ns in arms)
         self.record = record
         if record:
             from .bags import check_available
@@ -189,10 +192,15 @@ class RosBridge:
         self.close()
 
     def spin(self, stop: threading.Event | None = None) -> None:
-        """Serve until ``stop`` is set (or forever): Ctrl-C / SIGTERM end it in the CLI."""
+        """Serve until ``stop`` is set (or forever): Ctrl-C / SIGTERM end it in the CLI.
+        Raises DriveError when ROS shuts the node down (another node took its name)."""
         ev = stop or self._stop
         while not ev.wait(0.2):
-            pass
+            if self.rospy.is_shutdown():
+                from ..exceptions import DriveError
+
+                raise DriveError(f"ROS shut the node /{self.node_name} down (another node "
+                                 "took its name?): the arms are stopped")
 
     # ------------------------------------------------------------------ topics
     def _register(self, at: _ArmTopics) -> None:
