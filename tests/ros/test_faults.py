@@ -147,3 +147,26 @@ def test_a_second_server_for_the_same_arm_replaces_the_first(ros_env):
     assert ("rcmarm: error: ROS shut the node /rcmarm_PSM1 down (another node took its "
             "name?): the arms are stopped") in out1
     assert rc2 == 0, log2
+
+
+def test_a_subscriber_that_never_reads_slows_no_one(ros_env):
+    """A reader stuck in its callbacks on three 1 kHz topics: 8 s later another reader still
+    gets measured_js at most of its rate (a queue of 10 and a thread per connection)."""
+    server, lines = serve(ros_env, "dvrk_psm_classic", "--publish-rate", "1000")
+    stuck = subprocess.Popen(["/usr/bin/python3", str(HERE / "ros_readers.py"), "stuck",
+                              "/PSM1"], env=ros_env, stdout=subprocess.PIPE, text=True,
+                             start_new_session=True)
+    try:
+        assert stuck.stdout.readline().strip() == "stuck"
+        time.sleep(8.0)  # its sockets' buffers fill
+        c = subprocess.run(["/usr/bin/python3", str(HERE / "ros_readers.py"), "count", "/PSM1",
+                            "3"], env=ros_env, capture_output=True, text=True, timeout=60)
+        assert c.returncode == 0, c.stderr
+        n = int(c.stdout.strip().splitlines()[-1])
+    finally:
+        os.killpg(stuck.pid, signal.SIGKILL)
+        stuck.wait()
+        rc, log = stop(server, lines)
+    assert rc == 0, log
+    print(f"measured_js beside a stuck reader: {n} in 3 s")
+    assert n >= 1000, n  # of the 3000 published in 3 s; nothing at all if the publisher blocked
