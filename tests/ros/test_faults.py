@@ -170,3 +170,31 @@ def test_a_subscriber_that_never_reads_slows_no_one(ros_env):
     assert rc == 0, log
     print(f"measured_js beside a stuck reader: {n} in 3 s")
     assert n >= 1000, n  # of the 3000 published in 3 s; nothing at all if the publisher blocked
+
+
+def test_malformed_messages_are_dropped(ros_env):
+    """JointState-typed bytes that are no JointState (an array declaring 2^30 elements): rospy
+    fails to deserialize them and drops them; the arm does not move and the bridge serves on
+    (a valid servo_jp afterwards is followed)."""
+    server, lines = serve(ros_env, "dvrk_psm_classic")
+    try:
+        q0 = _js(ros_env)
+        m = subprocess.run(["/usr/bin/python3", str(HERE / "malformed_pub.py"),
+                            "/PSM1/servo_jp"], env=ros_env, capture_output=True, text=True,
+                           timeout=120)
+        assert m.returncode == 0, m.stderr
+        assert m.stdout.startswith("connected 1")  # the bridge was connected (rospy then drops
+        # the connection on the bytes it cannot read: in its log file, not on the console)
+        time.sleep(1.0)
+        np.testing.assert_array_equal(_js(ros_env), q0)
+        goal = q0.copy()
+        goal[0] += 0.01
+        ok = subprocess.run(["rostopic", "pub", "-1", "/PSM1/servo_jp", "sensor_msgs/JointState",
+                             "{position: [" + ", ".join(f"{x:.6f}" for x in goal) + "]}"],
+                            env=ros_env, capture_output=True, timeout=60)
+        assert ok.returncode == 0
+        assert _until(lambda: abs(_js(ros_env)[0] - round(goal[0], 6)) < 1e-9)
+    finally:
+        rc, log = stop(server, lines)
+    assert rc == 0, log
+    assert "servo set-points received 1, applied 1" in log  # the valid one only
