@@ -215,3 +215,8 @@ class ArmDisabled(ArmNotReady):
 class ArmOwned(DriveError):
     """A command that moves or configures a served arm, from a client that does not own it
     (another client holds the arm's lease: it reads only)."""
+
+
+class BagError(RcmarmError, ValueError):
+    """A ROS bag that cannot be read or written: not a bag, truncated, a declared size past the
+    file's end, a topic of the wrong or an unknown message type (the message names it)."""

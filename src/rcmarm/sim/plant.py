@@ -128,6 +128,7 @@ class KinematicPlant(Plant):
 PLANT_REGISTRY: dict[str, str | type[Plant]] = {
     "kinematic": "rcmarm.sim.plant:KinematicPlant",
     "mujoco": "rcmarm.sim.mujoco_plant:MujocoPlant",
+    "ros": "rcmarm.ros.plant:RosPlant",  # an arm on a ROS 1 graph (docs/ros.md)
 }
 #: The built-in plants' names (:func:`plant_names` also gives those registered later).
 PLANTS = tuple(PLANT_REGISTRY)
