@@ -68,7 +68,7 @@ def test_a_registered_plant_and_solver_are_choices_of_simulate_and_serve(registe
     parser = cli.build_parser()
     for command in ("simulate", "serve", "teleop"):
         assert "toy" in _choices(parser, command, "plant")
-        assert "{kinematic,mujoco,toy}" in _help(parser, command)
+        assert "{kinematic,mujoco,ros,toy}" in _help(parser, command)
     assert "toy_pinv" in _choices(parser, "simulate", "solver")
     assert "toy_pinv" in _help(parser, "simulate")
     args = parser.parse_args(["simulate", "--offset", "0", "0", "0", "--plant", "toy",

@@ -15,6 +15,7 @@ from .exceptions import ArmDisabled as ArmDisabled
 from .exceptions import ArmFault as ArmFault
 from .exceptions import ArmNotReady as ArmNotReady
 from .exceptions import ArmOwned as ArmOwned
+from .exceptions import BagError as BagError
 from .exceptions import ConfigurationError as ConfigurationError
 from .exceptions import ControlError as ControlError
 from .exceptions import CouplingError as CouplingError

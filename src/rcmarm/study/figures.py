@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike
 
 from .._optional import require
 from ..exceptions import StudyError
+from ..figure_rc import SAVE_RC
 from ..sim.log import atomic_write
 from .ports import PortStudy
 from .workspace import WorkspaceMap
@@ -31,8 +32,6 @@ def _save(fig, path: str | os.PathLike, dpi: int = 150) -> Path:
     p.parent.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     from matplotlib import rc_context
-
-    from ..viz.figures import SAVE_RC
 
     with rc_context(SAVE_RC):  # TrueType fonts in a PDF, not Type 3
         fig.savefig(buf, format=fmt, dpi=dpi)

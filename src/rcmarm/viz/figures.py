@@ -13,13 +13,14 @@ import os
 import weakref
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
 from ..exceptions import RcmarmError
+from ..figure_rc import SAVE_RC as SAVE_RC  # the settings of every figure file
 from ..geometry.meshes import link_geometry
 from ..sim.log import atomic_write
 from .styles import FIGURE_FORMATS as FIGURE_FORMATS
@@ -34,7 +35,6 @@ with require("viz", "plotting", needs="matplotlib"):
     from mpl_toolkits.mplot3d import art3d
 
 if TYPE_CHECKING:
-    from matplotlib.typing import RcKeyType
     from mpl_toolkits.mplot3d.axes3d import Axes3D
 
     from ..robot import Robot
@@ -410,11 +410,6 @@ def _legend_handles(target: bool = False, path: bool = False, start: bool = Fals
 
 #: The smallest font a styled figure keeps [pt].
 _MIN_FONT = 6.5
-#: matplotlib settings in force while a figure is written (not set globally): TrueType
-#: (Type 42) fonts in PDF and PostScript, since IEEE PDF eXpress and many publishers reject
-#: Type 3 fonts; SVG text as paths (it then looks the same without the font installed).
-SAVE_RC: dict[RcKeyType, Any] = {"pdf.fonttype": 42, "ps.fonttype": 42, "svg.fonttype": "path",
-                              "axes.unicode_minus": True}
 
 
 def figure_format(path: str | os.PathLike) -> str:

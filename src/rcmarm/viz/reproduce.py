@@ -103,12 +103,12 @@ _ROOT = Path(__file__).resolve().parents[3]  # the source tree (docs/, examples/
 def main_job(robot: Robot | None = None) -> SimResult:
     """The README's main job on the bundled arm (``rcmarm simulate --offset 0.02 0.01 -0.03 0
     0 0.3``): from home, the spherical mode's frame moved by :data:`MAIN_JOB_OFFSET`."""
-    import rcmarm
-    from rcmarm.control import make_controller
-    from rcmarm.kinematics.so3 import rpy_to_matrix
-    from rcmarm.sim import simulate
+    from ..control import make_controller
+    from ..kinematics.so3 import rpy_to_matrix
+    from ..robot import load_robot
+    from ..sim import simulate
 
-    robot = rcmarm.load_robot() if robot is None else robot
+    robot = load_robot() if robot is None else robot
     ctrl = make_controller("spherical")
     q0 = robot.home
     X = robot.fk(q0)[ctrl.frame(robot)].copy()
@@ -119,17 +119,16 @@ def main_job(robot: Robot | None = None) -> SimResult:
 
 def _safety_figures(out: Path) -> dict[str, Path]:
     """The figures of docs/safety.md (as tools/safety_figures.py wrote them)."""
-    import rcmarm
-    from rcmarm.control import TaskPriority
-    from rcmarm.control.stack import below_rcm, build_stack
-    from rcmarm.control.tasks import ForbiddenSphere
-    from rcmarm.scene import fixture_distances, load_scene, save_scene_run, simulate_scene
-    from rcmarm.sim import simulate
-
+    from ..control import TaskPriority
+    from ..control.stack import below_rcm, build_stack
+    from ..control.tasks import ForbiddenSphere
+    from ..robot import load_robot
+    from ..scene import fixture_distances, load_scene, save_scene_run, simulate_scene
+    from ..sim import simulate
     from .figures import _save
     from .safety import plot_safety, sphere_path_figure
 
-    robot = rcmarm.load_robot()
+    robot = load_robot()
     arm = robot.arm
     assert arm is not None
     q0 = robot.home.copy()
@@ -181,14 +180,13 @@ def _keys(which: Iterable[str] | None) -> list[str]:
 def _write_all(out: Path, keys: list[str], name: Callable[[DocFigure], str],
                style: str = "screen", fmt: str = "png") -> dict[str, Path]:
     """Write the figures ``keys`` into ``out`` under ``name(figure)``; returns key -> path."""
-    import rcmarm
-
+    from ..robot import load_robot
     from .figures import _save, figure_home, finish_figure, run_figures
 
     by_key = {f.key: f for f in DOC_FIGURES}
     out.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
-    robot = rcmarm.load_robot()
+    robot = load_robot()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # e.g. missing meshes of other models: not the point
         if "home" in keys:
