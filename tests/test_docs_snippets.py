@@ -10,7 +10,10 @@ the reason:
 - ``<!-- snippet: serves until Ctrl-C (why) -->``: it is run, and interrupted with SIGINT once it
   has printed its address (a viewer's ``serve_forever``);
 - ``<!-- snippet: needs the server above: COMMAND -->``: COMMAND is started first, on a free
-  port that replaces the snippet's port.
+  port that replaces the snippet's port;
+- ``<!-- snippet: needs a ROS graph: COMMAND -->``: COMMAND (``rcmarm ros ...``) is started
+  first on the roscore at ``ROS_MASTER_URI`` (CI starts one; elsewhere the snippet is skipped
+  when no master answers, saying so).
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 _FENCE = re.compile(r"^(?P<indent> *)```python\n(?P<code>.*?)^(?P=indent)```", re.M | re.S)
-_MARK = re.compile(r"<!-- snippet: (?P<kind>serves until Ctrl-C|needs the server above)"
+_MARK = re.compile(r"<!-- snippet: (?P<kind>serves until Ctrl-C|needs the server above"
+                   r"|needs a ROS graph)"
                    r"(?P<rest>[^>]*)-->\s*$")
 #: Extras a snippet needs, by a module it imports (skipped where one is not installed).
 _NEEDS = {"mujoco": "mujoco", "rcmarm.study": "dask", "sweep": "dask", "rcmarm.Arm": "ruckig",
@@ -80,6 +84,31 @@ def _skip_missing(code: str) -> None:
             pytest.skip(f"needs {module}")
 
 
+def _start_ros(rest: str, cwd: Path) -> subprocess.Popen:
+    """Start ``rcmarm ros ...`` (the marker's COMMAND) on the master at ROS_MASTER_URI, once it
+    serves; skip when no master answers (outside CI, where .ci/run starts one)."""
+    import xmlrpc.client
+
+    uri = os.environ.get("ROS_MASTER_URI", "http://127.0.0.1:11311")
+    try:
+        xmlrpc.client.ServerProxy(uri).getPid("/rcmarm_docs")
+    except OSError:
+        if os.environ.get("CI"):
+            raise
+        pytest.skip(f"no ROS master at {uri} (roscore; docs/ros.md)")
+    cmd = rest.split("`")[1] if "`" in rest else rest
+    argv = [a for a in cmd.split() if a]
+    assert argv[:2] == ["rcmarm", "ros"], cmd
+    server = subprocess.Popen([sys.executable, "-c", _CLI, *argv[1:]], cwd=cwd, env=_env(),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert server.stdout is not None
+    for line in server.stdout:
+        if "Ctrl-C" in line:
+            return server
+    server.kill()
+    raise AssertionError(f"{cmd} did not start: {server.stderr and server.stderr.read()}")
+
+
 def test_every_doc_has_its_snippets_collected():
     assert len(SNIPPETS) >= 17
     for sid, code, kind, rest in SNIPPETS:
@@ -113,6 +142,8 @@ def test_snippet_runs_as_a_script(tmp_path, sid, code, kind, rest):
                     address = a.group(0)
             assert address, "the server printed no address"
             code = code.replace(m.group(0), address)
+        if kind == "needs a ROS graph":
+            server = _start_ros(rest, cwd)
         script = cwd / "snippet.py"
         script.write_text(code, encoding="utf-8")
         if kind == "serves until Ctrl-C":
