@@ -115,7 +115,12 @@ def test_package_dirs_point_at_the_meshes(tmp_path):
     assert mesh_links <= set(geom)  # every link with a mesh has its (box) geometry
     # without package_dirs the same model misses them, and says so
     robot2, msgs2 = _load(_psm_copy(tmp_path / "b", None))
-    assert any("mesh file(s) not found" in m for m in msgs2)
+    assert not any("mesh file(s) not found" in m for m in msgs2)  # said where drawn, not here
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        link_geometry(robot2)
+        link_geometry(robot2)  # once per robot
+    assert sum("mesh file(s) not found" in str(x.message) for x in w) == 1
     assert all(v.path is None for link in robot2.urdf.links for v in link.visuals
                if v.kind == "mesh")
 
@@ -194,9 +199,12 @@ def test_the_bundled_psm_classic_carries_its_arm_meshes():
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
         robot = rcmarm.load_robot("dvrk_psm_classic")
+    assert not [str(x.message) for x in w if "mesh" in str(x.message)]  # loading: no word
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        geo = link_geometry(robot)
     missing = [str(x.message) for x in w if "mesh" in str(x.message)]
     assert len(missing) == 1 and missing[0].startswith("5 mesh file(s) not found")
-    geo = link_geometry(robot)
     names = {robot.frame_names[f] for f in geo}
     assert {"PSM1_base_link", "PSM1_yaw_link", "PSM1_pitch_2_link", "PSM1_pitch_3_link",
             "PSM1_pitch_4_link", "PSM1_pitch_5_link", "PSM1_insertion_link",
@@ -209,3 +217,15 @@ def test_the_bundled_psm_classic_carries_its_arm_meshes():
     # the RCM (the URDF's origin) lies outside the arm's body, in front of it
     rcm = X[robot.frame_id(robot.arm.rcm_frame), :3, 3]
     assert np.min(np.linalg.norm(pts - rcm, axis=1)) > 0.01
+
+
+def test_info_of_a_model_without_some_meshes_says_nothing_about_them():
+    """`rcmarm info dvrk_psm_classic` warned "5 mesh file(s) not found" though it draws nothing
+    (issue 25.6): the meshes are mentioned where they are drawn, not on every load."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "rcmarm.cli", "info", "dvrk_psm_classic"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "mesh" not in r.stderr, r.stderr

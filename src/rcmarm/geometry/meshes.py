@@ -281,6 +281,16 @@ def link_geometry(robot: Robot) -> dict[int, NDArray[np.float64]]:
         warnings.warn(f"{len(unreadable)} mesh file(s) are not of a readable format "
                       f"({', '.join(MESH_SUFFIXES)}) and are drawn without their mesh; first: "
                       f"{unreadable[0]}", RcmarmWarning, stacklevel=2)
+    # Said here, once per robot, where the meshes matter (a figure, the viewer, a capsule fit),
+    # not on every load: a model without its meshes has all its kinematics (issue 25.6).
+    refused = [w for w in robot.urdf.warnings if w.endswith("refused")]  # warned at load
+    missing = [(link.name, v.filename) for link in robot.urdf.links for v in link.visuals
+               if v.kind == "mesh" and v.path is None and v.filename
+               and not any(v.filename in w for w in refused)]
+    if missing:
+        warnings.warn(f"{len(missing)} mesh file(s) not found (drawn without them); first: "
+                      f"link {missing[0][0]!r}: mesh {missing[0][1]!r} not found",
+                      RcmarmWarning, stacklevel=2)
     _GEOMETRY[robot] = out
     return out
 

@@ -593,10 +593,9 @@ def parse_urdf_string(text: str | bytes, base_dir: str | os.PathLike | None = No
                       f"{str(scope.base)!r} and its package: refused, not read (drawn "
                       f"without them): {shown}", RcmarmWarning, stacklevel=3)
     if missing:
-        # One warning for the file: a model without its meshes still has its kinematics.
+        # Noted, not warned: a model without its meshes still has its kinematics; the warning
+        # comes where the meshes are drawn or fitted (geometry.meshes.link_geometry).
         notes.extend(missing)
-        warnings.warn(f"{len(missing)} mesh file(s) not found (drawn without them); first: "
-                      f"{missing[0]}", RcmarmWarning, stacklevel=3)
 
     joints: list[UrdfJoint] = []
     seen_joints: set[str] = set()

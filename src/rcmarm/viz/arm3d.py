@@ -10,12 +10,14 @@ arm's own base node in a scene).
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..exceptions import RcmarmWarning
 from ..geometry.meshes import MESH_SUFFIXES, link_geometry, stick_geometry
 from ..robot import Robot
 
@@ -65,7 +67,10 @@ class ArmGeometry:
 def arm_geometry(robot: Robot) -> ArmGeometry:
     """The link meshes of ``robot``; links whose mesh file is not found (or a model without any
     geometry) get capsules along the links: a stick figure, not frames floating in space."""
-    geom = dict(link_geometry(robot))
+    with warnings.catch_warnings():  # the note below says it, with what to do about it
+        warnings.filterwarnings("ignore", message=r".*mesh file\(s\) not found",
+                                category=RcmarmWarning)
+        geom = dict(link_geometry(robot))
     missing = [v for link in robot.urdf.links for v in link.visuals
                if v.kind == "mesh" and (v.path is None
                                         or v.path.suffix.lower() not in MESH_SUFFIXES)]
