@@ -23,6 +23,7 @@ from .exceptions import MeshError as MeshError
 from .exceptions import MissingDependencyError as MissingDependencyError
 from .exceptions import ModelMismatchError as ModelMismatchError
 from .exceptions import NotCompilable as NotCompilable
+from .exceptions import OutputFolderError as OutputFolderError
 from .exceptions import PlantDiverged as PlantDiverged
 from .exceptions import ProtocolError as ProtocolError
 from .exceptions import RcmarmError as RcmarmError
@@ -31,6 +32,7 @@ from .exceptions import RemoteError as RemoteError
 from .exceptions import RerunError as RerunError
 from .exceptions import SceneError as SceneError
 from .exceptions import SlowPathWarning as SlowPathWarning
+from .exceptions import StoreIntegrityError as StoreIntegrityError
 from .exceptions import StudyError as StudyError
 from .exceptions import TargetRefused as TargetRefused
 from .exceptions import TeleopRefused as TeleopRefused

@@ -188,3 +188,20 @@ class RemoteError(DriveError):
     def __init__(self, message: str, kind: str = ""):
         super().__init__(message)
         self.kind = kind
+
+
+class OutputFolderError(RcmarmError, ValueError):
+    """An output folder rcmarm may not write or replace: a folder of another kind (a
+    workspace study given to ``simulate --out``), or one it did not write (not empty, no
+    ``rcmarm.json`` marker); nothing there is touched (:mod:`rcmarm.outdir`)."""
+
+
+class StoreIntegrityError(StudyError):
+    """A study store whose content does not match what was recorded when it was written: a
+    chunk missing, substituted or truncated (its checksum or sample count differs), a forged
+    ``blocks`` attribute, counts that do not add up to ``n_samples``. ``block`` names the
+    chunk or block (``count[1,0,2]``, ``block 3``)."""
+
+    def __init__(self, message: str, block: str = ""):
+        super().__init__(message)
+        self.block = block

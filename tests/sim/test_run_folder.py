@@ -107,7 +107,7 @@ def test_a_new_run_replaces_the_folder_whole_no_stale_plots(tmp_path, capsys):
     assert (out / "joints.png").is_file()
     assert main(["simulate", "--offset", "0", "0.01", "0", "--out", str(out),
                  "--no-plots"]) == 0
-    assert sorted(os.listdir(out)) == ["log.csv", "run.npz", "summary.json"]
+    assert sorted(os.listdir(out)) == ["log.csv", "rcmarm.json", "run.npz", "summary.json"]
     _consistent(out)
     assert sorted(os.listdir(tmp_path)) == ["r"]
     capsys.readouterr()
@@ -119,7 +119,7 @@ def test_a_folder_that_is_not_a_run_is_not_replaced(tmp_path, capsys):
     rc = main(["simulate", "--offset", "0.01", "0", "0", "--out", str(tmp_path / "mine"),
                "--no-plots"])
     err = capsys.readouterr().err
-    assert rc == 2 and "not a rcmarm run folder" in err
+    assert rc == 2 and "not written by rcmarm" in err
     assert os.listdir(tmp_path / "mine") == ["thesis.tex"]
     assert sorted(os.listdir(tmp_path)) == ["mine"]
 

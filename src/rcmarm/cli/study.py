@@ -91,8 +91,9 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     if not args.no_figures:
         from ..study.figures import workspace_figure
     robot = _load(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from ..outdir import claim_folder
+
+    out = claim_folder(args.out, "workspace", "--out")
     bounds = None if args.bounds is None else np.reshape(args.bounds, (2, 3))
     wmap = workspace(robot, n=args.n, resolution=args.resolution, bounds=bounds,
                      joints=args.joints, sampler=args.sampler, seed=args.seed,
@@ -204,8 +205,9 @@ def cmd_ports(args: argparse.Namespace) -> int:
     robot = _load(args)
     region = _region(args)
     P, N = _candidates(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from ..outdir import claim_folder
+
+    out = claim_folder(args.out, "ports", "--out")
     study = ports(robot, region, P, N, base=_base(args), n_targets=args.n_targets,
                   radius=args.radius,
                   min_dexterity=args.min_dexterity, n_samples=args.samples,

@@ -178,11 +178,9 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
     if plots is True:
         raise SceneError("save_scene_run: plots= takes the function that draws the figure "
                          "(rcmarm.viz.safety.plot_safety), or None for none")
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise SceneError(f"cannot create folder {out}: {e}") from None
+    from ..outdir import claim_folder
+
+    out = claim_folder(out_dir, "scene-run")  # refuses a folder of another kind
     margins = scene_margins(scene, result)
     active: dict[str, NDArray[np.bool_]] = {}
     for arm in scene.arms:

@@ -12,15 +12,11 @@ the archive declares before it decompresses anything (no decompression bombs).
 from __future__ import annotations
 
 import csv
-import fcntl
 import json
 import math
 import os
 import shutil
-import signal
 import tempfile
-import threading
-import uuid
 import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -272,79 +268,28 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
 
 
 # ---------------------------------------------------------------- the run folder as a unit
-def _is_run_folder(d: Path) -> bool:
-    """An empty folder, or one holding a rcmarm run (its summary.json)."""
-    try:
-        return (d / "summary.json").is_file() or not any(d.iterdir())
-    except OSError:
-        return False
-
-
 @contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the block (the swap of two folders is not cut in
-    the middle); in the main thread only, where Python handles signals."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-def _swap_in(stage: Path, out: Path) -> None:
-    """Put the complete folder ``stage`` in the place of ``out`` (renames in one parent
-    folder, under an exclusive lock on it, so concurrent writers take turns)."""
-    parent = out.parent
-    fd = os.open(parent, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        old = None
-        if os.path.lexists(out):
-            if not out.is_dir() or not _is_run_folder(out):
-                raise RcmarmError(f"{out} exists and is not a rcmarm run folder (no "
-                                  "summary.json): not replaced; choose another output folder")
-            old = parent / f".{out.name}.{uuid.uuid4().hex[:8]}.old"
-            os.rename(out, old)
-        try:
-            os.rename(stage, out)
-        except BaseException:
-            if old is not None:
-                os.rename(old, out)
-            raise
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        os.close(fd)  # releases the lock
-
-
-@contextmanager
-def run_folder(out_dir: str | os.PathLike) -> Iterator[Path]:
+def run_folder(out_dir: str | os.PathLike, kind: str = "run") -> Iterator[Path]:
     """Write a run folder as a unit: the block writes its files into the folder it is given
-    (a new hidden folder beside ``out_dir``); when the block ends, that folder replaces
-    ``out_dir`` whole (an earlier run there is removed, stale plots with it); if the block
-    raises (an error, Ctrl-C, SIGTERM under the CLI), the new folder is removed and
-    ``out_dir`` is left as it was. ``out_dir`` must be absent, empty or a run folder (a
-    folder with a summary.json): any other folder is not replaced (RcmarmError)."""
+    (a new hidden stage beside ``out_dir``, its ``rcmarm.json`` marker written first); when
+    the block ends, that folder replaces ``out_dir`` whole (an earlier run there is removed,
+    stale plots with it); if the block raises (an error, Ctrl-C, SIGTERM under the CLI), the
+    new folder is removed and ``out_dir`` is left as it was. ``out_dir`` must be absent,
+    empty or a folder of the same kind (its marker): any other folder, a workspace study's,
+    or one rcmarm did not write, is not replaced (:class:`~rcmarm.OutputFolderError`,
+    checked before the block runs and again under the lock of the swap). Stale stages of
+    killed writers beside it are removed (:func:`rcmarm.outdir.clean_stale`)."""
+    from ..outdir import check_folder, stage, swap_in
+
     out = Path(os.path.abspath(out_dir))
-    if os.path.lexists(out) and not (out.is_dir() and _is_run_folder(out)):
-        raise RcmarmError(f"{out_dir} exists and is not a rcmarm run folder (no summary.json):"
-                          " not replaced; choose another output folder")
+    check_folder(out, kind)
+    st = stage(out, kind)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    except OSError as e:
-        raise RcmarmError(f"cannot create output folder {out_dir}: {e}") from None
-    try:
-        set_default_mode(stage, 0o777)
-        yield stage
-        with _signals_held():
-            _swap_in(stage, out)
+        yield st.path
+        swap_in(st, out, kind)
     except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
+        st.close()
+        shutil.rmtree(st.path, ignore_errors=True)
         raise
 
 

@@ -48,12 +48,42 @@ def parquet_modules():
     return pyarrow, pyarrow.parquet
 
 
+def check_table_out(path: str | os.PathLike, kind: str) -> None:
+    """Check that ``path`` may be written as the Parquet table of a ``kind`` study
+    (``sweep``, ``design``): absent, or a table rcmarm wrote of that kind (its schema
+    metadata ``rcmarm`` names it). OutputFolderError otherwise (a folder, another file, a
+    table of another kind): nothing is replaced."""
+    from ..exceptions import OutputFolderError
+
+    p = Path(path)
+    if not os.path.lexists(p):
+        return
+    if p.is_symlink() or not p.is_file():
+        raise OutputFolderError(f"--out {p} exists and is not a file: not replaced; choose "
+                                "another output file")
+    _, pq = parquet_modules()
+    found = None
+    try:
+        raw = (pq.read_schema(p).metadata or {}).get(b"rcmarm")
+        found = json.loads(raw).get("kind") if raw else None
+    except Exception:  # noqa: BLE001 - any unreadable file is not one of ours
+        found = None
+    if found != kind:
+        what = f"a rcmarm {found} table" if isinstance(found, str) else \
+            "not a table rcmarm wrote"
+        raise OutputFolderError(f"--out {p} exists and is {what}, not a {kind} table: not "
+                                "replaced; choose another output file")
+
+
 def write_parquet(table, path: str | os.PathLike) -> Path:
     """Write a pyarrow ``table`` as one Parquet file at ``path``, whole or not at all (a
-    temporary file renamed into place); its parent folders are made."""
+    temporary file renamed into place); its parent folders are made. A file already there is
+    replaced only if it is a table of the same kind (:func:`check_table_out`)."""
     from .log import atomic_file
 
     _, pq = parquet_modules()
+    raw = (table.schema.metadata or {}).get(b"rcmarm")
+    check_table_out(path, json.loads(raw).get("kind", "") if raw else "")
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     with atomic_file(p, "wb") as f:
@@ -216,6 +246,7 @@ def sweep(robot: Robot, targets: ArrayLike, *,
         raise ControlError("a sweep needs an arm description (load the arm from its TOML)")
     if out is not None:
         parquet_modules()  # a missing pyarrow fails before the runs, not after
+        check_table_out(out, "sweep")
     T = np.asarray(targets, dtype=float)
     if T.ndim == 2 and T.shape[1] == 3:
         pass

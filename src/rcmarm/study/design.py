@@ -215,9 +215,10 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
     if not params:
         raise StudyError("a design sweep needs at least one parameter")
     if out is not None:
-        from ..sim.sweep import parquet_modules
+        from ..sim.sweep import check_table_out, parquet_modules
 
         parquet_modules()  # a missing pyarrow fails before the designs run
+        check_table_out(out, "design")
     names = [p.name for p in params]
     if len(set(names)) != len(names):
         raise StudyError("each origin component may be swept once")

@@ -354,6 +354,10 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
         raise StudyError("n_samples must be >= 1")
     if int(ports_per_task) < 1:
         raise StudyError("ports_per_task must be >= 1")
+    if store is not None:
+        from ..outdir import check_folder
+
+        check_folder(store, "ports-store", "study store")  # before any work
     f = tip_frame(robot, frame)
     B = np.eye(4) if base is None else np.asarray(base, dtype=float)
     mh = model_hash(robot)
