@@ -149,9 +149,39 @@ class WorkspaceMap:
                 and all(np.array_equal(getattr(self, k), getattr(other, k))
                         for k in ("count", "cells", "sigma_min", "margin")))
 
+    def check(self, where: str = "workspace map") -> None:
+        """Check the map's sample counts: every block's samples a whole number from 1 to
+        ``block``, only the last block of a study short, ``n_samples`` their sum, and
+        ``count.sum() + outside == n_samples`` (each sample counted once, in a voxel or
+        outside). StoreIntegrityError naming what does not add up."""
+        from ..exceptions import StoreIntegrityError
+
+        try:
+            raw = self.meta.get("blocks", {})
+            blocks = {int(k): int(v) for k, v in raw.items()}
+            n, outside, block = (int(self.meta["n_samples"]), int(self.meta.get("outside", 0)),
+                                 int(self.meta["block"]))
+        except (TypeError, ValueError, KeyError, AttributeError) as e:
+            raise StoreIntegrityError(f"{where}: malformed blocks, n_samples, outside or "
+                                      f"block ({e})", "blocks") from None
+        for b, nb in sorted(blocks.items()):
+            if b < 0 or not 1 <= nb <= block:
+                raise StoreIntegrityError(f"{where}: block {b} claims {nb} samples (a block "
+                                          f"holds 1..{block}); refused", f"block {b}")
+        if n != sum(blocks.values()):
+            raise StoreIntegrityError(f"{where}: n_samples is {n}, its blocks hold "
+                                      f"{sum(blocks.values())}; refused", "n_samples")
+        held = int(self.count.sum())
+        if held + outside != n:
+            raise StoreIntegrityError(f"{where}: the grid holds {held} samples and {outside} "
+                                      f"fell outside, {held + outside} in all, but the map "
+                                      f"claims n_samples = {n}; refused", "count")
+
     def merge(self, other: WorkspaceMap) -> WorkspaceMap:
         """The map of both studies' samples: the same study (model, joints, sampler, seed,
         grid) over disjoint blocks. StudyError otherwise."""
+        self.check()
+        other.check()
         for k in IDENTITY:
             if self.meta.get(k) != other.meta.get(k):
                 raise StudyError(f"cannot merge workspace maps: their {k} differ "
@@ -186,11 +216,13 @@ def load_workspace(path: str | os.PathLike) -> WorkspaceMap:
     if attrs.get("kind") != "workspace":
         raise StudyError(f"{path} is not a workspace store (kind {attrs.get('kind')!r})")
     try:
-        return WorkspaceMap(arrays["count"].astype(np.int64), arrays["cells"].astype(np.uint64),
+        wmap = WorkspaceMap(arrays["count"].astype(np.int64), arrays["cells"].astype(np.uint64),
                             arrays["sigma_min"].astype(float), arrays["margin"].astype(float),
                             attrs)
     except KeyError as e:
         raise StudyError(f"{path}: the workspace store lacks the array {e}") from None
+    wmap.check(str(path))
+    return wmap
 
 
 def merge_workspaces(maps: Sequence[WorkspaceMap | str | os.PathLike]) -> WorkspaceMap:
@@ -475,6 +507,10 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
     wmap = WorkspaceMap(np.zeros(shape, np.int64), np.zeros(shape, np.uint64),
                         np.zeros(shape), np.zeros(shape),
                         {**meta, "blocks": {}, "n_samples": 0, "outside": 0})
+    if store is not None:
+        from ..outdir import check_folder
+
+        check_folder(store, "workspace-store", "study store")  # before any work
     if store is not None and Path(store).exists():
         old = load_workspace(store)
         for k in IDENTITY:
