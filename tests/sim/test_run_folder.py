@@ -223,7 +223,8 @@ def test_a_zip_bomb_run_is_refused_before_it_is_decompressed(small_run, tmp_path
     _copy_run(small_run, d, drop="q")
     _bomb(d / "run.npz", "q", (4_000_000, 11))  # 352 MB of zeros, ~0.4 MB on disk
     assert (d / "run.npz").stat().st_size < 4 << 20
-    with pytest.raises(rcmarm.RcmarmError, match="do not have one row per sample"):
+    # the ratio of declared to compressed bytes refuses it first (issue 23.3)
+    with pytest.raises(rcmarm.RcmarmError, match="decompression bomb"):
         load_run(d)
 
 
@@ -239,8 +240,10 @@ def test_the_total_declared_size_is_bounded(small_run, tmp_path, monkeypatch):
     import rcmarm.sim.log as log
 
     monkeypatch.setattr(log, "MAX_RUN_BYTES", 10_000)
-    with pytest.raises(rcmarm.RcmarmError, match="more than"):
-        load_run(small_run)
+    with pytest.raises(rcmarm.RcmarmError, match="above the limit of 10000 bytes"):
+        load_run(small_run)  # the file's size, then the declared sizes (below)
+    with pytest.raises(rcmarm.RcmarmError, match="declares .* above the limit"):
+        log._npz_headers(__import__("io").BytesIO((small_run / "run.npz").read_bytes()))
 
 
 def test_a_member_that_lies_about_its_size_is_refused(small_run, tmp_path):

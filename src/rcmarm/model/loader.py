@@ -96,8 +96,10 @@ def read_model(path: str | os.PathLike | None = None
 
 
 def _sha256(path: Path) -> str:
+    from ..arm_io import MAX_MESH_BYTES, open_regular
+
     h = hashlib.sha256()
-    with open(path, "rb") as f:
+    with open_regular(path, "model file", MAX_MESH_BYTES) as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()

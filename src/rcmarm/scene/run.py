@@ -225,10 +225,9 @@ def load_scene_run(run_dir: str | os.PathLike) -> SceneResult:
     a :class:`SceneResult` (``active`` is empty for a run saved before it was recorded).
     SceneError naming what is missing or malformed; the arrays' declared sizes are checked
     before anything is decompressed (as :func:`rcmarm.sim.load_run` does)."""
-    import zipfile
 
     from ..exceptions import RcmarmError
-    from ..sim.log import _npz_headers, _read_summary  # the run reader's size checks
+    from ..sim.log import _read_summary  # the run reader's size checks
 
     d = Path(run_dir)
     if not d.is_dir():
@@ -240,11 +239,24 @@ def load_scene_run(run_dir: str | os.PathLike) -> SceneResult:
     status = summary.get("status")
     if not isinstance(status, dict) or not status:
         raise SceneError(f"{d / 'summary.json'}: not a scene run (no per-arm 'status')")
+    from ..arm_io import open_regular
+    from ..sim.log import MAX_RUN_BYTES
+
     npz = d / "scene_run.npz"
+    if not os.path.lexists(npz):
+        raise SceneError(f"{d} is not a complete scene run: scene_run.npz missing")
+    with open_regular(npz, "scene run arrays", MAX_RUN_BYTES, SceneError) as fz:
+        return _load_scene_npz(d, npz, fz, summary, status)
+
+
+def _load_scene_npz(d: Path, npz: Path, fz, summary: dict, status: dict) -> SceneResult:
+    import zipfile
+
+    from ..exceptions import RcmarmError
+    from ..sim.log import _npz_headers
+
     try:
-        heads = _npz_headers(npz)
-    except FileNotFoundError:
-        raise SceneError(f"{d} is not a complete scene run: scene_run.npz missing") from None
+        heads = _npz_headers(fz, npz)
     except RcmarmError as e:
         raise SceneError(str(e)) from None
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
@@ -260,9 +272,10 @@ def load_scene_run(run_dir: str | os.PathLike) -> SceneResult:
         raise SceneError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
                          f"sample of t")
     try:
-        with np.load(npz, allow_pickle=False) as z:
+        fz.seek(0)
+        with np.load(fz, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as e:
         raise SceneError(f"{npz}: unreadable: {e}") from None
     active: dict[str, dict[str, NDArray[np.bool_]]] = {}
     keys = summary.get("active_tasks", [])

@@ -384,16 +384,26 @@ def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
 
 
 # ---------------------------------------------------------------- reading
-def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
-    """The shape and dtype of each array of an ``.npz``, read from the archive's directory
-    and each array's header only, after checking that the sizes the archive declares add up
-    (an array's declared size is its header plus its data; the reader never reads past it)."""
+def _npz_headers(path: Path | IO[bytes], where: str | os.PathLike | None = None
+                 ) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """The shape and dtype of each array of an ``.npz`` (a path, or a file open on it), read
+    from the archive's directory and each array's header only, after checking that it is a
+    regular file, that the sizes the archive declares add up (an array's declared size is its
+    header plus its data; the reader never reads past it) and are not a decompression bomb
+    (:func:`rcmarm.arm_io.check_zip`)."""
+    from ..arm_io import check_zip, open_regular
+
     out = {}
+    if isinstance(path, (str, os.PathLike)):
+        with open_regular(path, "arrays", MAX_RUN_BYTES) as f:
+            return _npz_headers(f, path)
+    path_name = str(where) if where is not None else "archive"
+    check_zip(path, path_name, MAX_RUN_BYTES)
     with zipfile.ZipFile(path) as z:
         total = 0
         for info in z.infolist():
             if not info.filename.endswith(".npy"):
-                raise RcmarmError(f"{path}: unexpected member {info.filename!r}")
+                raise RcmarmError(f"{path_name}: unexpected member {info.filename!r}")
             with z.open(info) as f:
                 version = np.lib.format.read_magic(f)
                 if version == (1, 0):
@@ -402,15 +412,15 @@ def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
                     shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
                 header = f.tell()
             if dtype.hasobject:
-                raise RcmarmError(f"{path}: array {info.filename[:-4]!r} holds Python "
+                raise RcmarmError(f"{path_name}: array {info.filename[:-4]!r} holds Python "
                                   "objects (not a rcmarm run)")
             nbytes = math.prod(shape) * dtype.itemsize
             if info.file_size != header + nbytes:
-                raise RcmarmError(f"{path}: array {info.filename[:-4]!r} declares "
+                raise RcmarmError(f"{path_name}: array {info.filename[:-4]!r} declares "
                                   f"{info.file_size} bytes for a {shape} {dtype} array")
             total += nbytes
             if total > MAX_RUN_BYTES:
-                raise RcmarmError(f"{path}: the arrays would take more than "
+                raise RcmarmError(f"{path_name}: the arrays would take more than "
                                   f"{MAX_RUN_BYTES / 2**30:g} GiB (declared sizes; not "
                                   "loaded)")
             out[info.filename[:-4]] = (tuple(shape), dtype)
@@ -418,20 +428,18 @@ def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
 
 
 def _read_summary(d: Path) -> dict:
+    from ..arm_io import read_bytes_limited
+
     p = d / "summary.json"
+    if not os.path.lexists(p):
+        raise RcmarmError(f"{d} is not a rcmarm run: summary.json missing")
+    raw = read_bytes_limited(p, "run summary", MAX_SUMMARY_BYTES)
     try:
-        size = p.stat().st_size
-    except FileNotFoundError:
-        raise RcmarmError(f"{d} is not a rcmarm run: summary.json missing") from None
-    if size > MAX_SUMMARY_BYTES:
-        raise RcmarmError(f"{p}: {size} bytes, above the limit of {MAX_SUMMARY_BYTES} for a "
-                          "summary (not read)")
-    try:
-        summary = json.loads(p.read_bytes())
+        summary = json.loads(raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise RcmarmError(f"{p}: malformed JSON: {e}") from None
-    except OSError as e:
-        raise RcmarmError(f"{p}: unreadable: {e}") from None
+    except RecursionError:
+        raise RcmarmError(f"{p}: JSON nested too deeply") from None
     if not isinstance(summary, dict):
         raise RcmarmError(f"{p}: expected a JSON object")
     return summary
@@ -452,11 +460,18 @@ def load_run(run_dir: str | os.PathLike, arrays: bool = True
     summary = _read_summary(d)
     if not arrays:
         return summary, {}
+    from ..arm_io import open_regular
+
     npz = d / "run.npz"
+    if not os.path.lexists(npz):
+        raise RcmarmError(f"{d} is not a complete rcmarm run: run.npz missing")
+    with open_regular(npz, "run arrays", MAX_RUN_BYTES) as fz:
+        return summary, _load_npz(npz, fz, summary)
+
+
+def _load_npz(npz: Path, fz: IO[bytes], summary: dict) -> dict[str, np.ndarray]:
     try:
-        heads = _npz_headers(npz)
-    except FileNotFoundError:
-        raise RcmarmError(f"{d} is not a complete rcmarm run: run.npz missing") from None
+        heads = _npz_headers(fz, npz)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
         raise RcmarmError(f"{npz}: unreadable: {e}") from None
     for k in ("t", "q", "eef", "target", "rcm"):
@@ -473,11 +488,12 @@ def load_run(run_dir: str | os.PathLike, arrays: bool = True
         raise RcmarmError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
                           f"sample of t ({rows})")
     try:
-        with np.load(npz, allow_pickle=False) as z:
+        fz.seek(0)
+        with np.load(fz, allow_pickle=False) as z:
             out = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise RcmarmError(f"{npz}: unreadable: {e}") from None
-    return summary, out
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as e:
+        raise RcmarmError(f"{npz}: unreadable: {type(e).__name__}: {e}") from None
+    return out
 
 
 def load_result(run_dir: str | os.PathLike) -> SimResult:

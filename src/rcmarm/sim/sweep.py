@@ -48,6 +48,25 @@ def parquet_modules():
     return pyarrow, pyarrow.parquet
 
 
+#: The largest Parquet table read [bytes].
+MAX_TABLE_BYTES = 4 << 30
+
+
+def read_parquet(path: str | os.PathLike, what: str):
+    """A Parquet table rcmarm wrote, read through the bounded gate (a regular file of at most
+    :data:`MAX_TABLE_BYTES`; a FIFO does not hang); ControlError naming the file otherwise."""
+    from ..arm_io import open_regular
+    from ..exceptions import ControlError
+
+    _, pq = parquet_modules()
+    with open_regular(path, what, MAX_TABLE_BYTES, ControlError) as f:
+        try:
+            return pq.read_table(f)
+        except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
+            raise ControlError(f"{what}: {path}: not a readable Parquet table "
+                               f"({type(e).__name__})") from None
+
+
 def check_table_out(path: str | os.PathLike, kind: str) -> None:
     """Check that ``path`` may be written as the Parquet table of a ``kind`` study
     (``sweep``, ``design``): absent, or a table rcmarm wrote of that kind (its schema
@@ -61,10 +80,13 @@ def check_table_out(path: str | os.PathLike, kind: str) -> None:
     if p.is_symlink() or not p.is_file():
         raise OutputFolderError(f"--out {p} exists and is not a file: not replaced; choose "
                                 "another output file")
+    from ..arm_io import open_regular
+
     _, pq = parquet_modules()
     found = None
     try:
-        raw = (pq.read_schema(p).metadata or {}).get(b"rcmarm")
+        with open_regular(p, "--out", MAX_TABLE_BYTES, OutputFolderError) as f:
+            raw = (pq.read_schema(f).metadata or {}).get(b"rcmarm")
         found = json.loads(raw).get("kind") if raw else None
     except Exception:  # noqa: BLE001 - any unreadable file is not one of ours
         found = None
@@ -130,8 +152,7 @@ class SweepResult:
 
 def load_sweep(path: str | os.PathLike) -> SweepResult:
     """A table written by :meth:`SweepResult.save` (or ``rcmarm sweep --out``)."""
-    _, pq = parquet_modules()
-    t = pq.read_table(path)
+    t = read_parquet(path, "sweep table")
     raw = (t.schema.metadata or {}).get(b"rcmarm", b"{}")
     return SweepResult({k: t.column(k).to_pylist() for k in t.column_names},
                        json.loads(raw.decode()))

@@ -151,10 +151,9 @@ class DesignStudy:
 
 def load_designs(path: str | os.PathLike) -> DesignStudy:
     """A table written by :meth:`DesignStudy.save` (or ``rcmarm design --out``)."""
-    from ..sim.sweep import parquet_modules
+    from ..sim.sweep import read_parquet
 
-    _, pq = parquet_modules()
-    t = pq.read_table(path)
+    t = read_parquet(path, "design table")
     cols = {k: t.column(k).to_pylist() for k in t.column_names if k != "coverage_by_port"}
     cov = np.array(t.column("coverage_by_port").to_pylist(), dtype=float)
     meta = json.loads((t.schema.metadata or {}).get(b"rcmarm", b"{}").decode())

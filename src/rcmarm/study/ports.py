@@ -396,15 +396,18 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
     return study
 
 
+#: The largest text file of rows (targets, ports, offsets) read [bytes].
+MAX_ROWS_BYTES = 64 << 20
+
+
 def read_rows(path: str | os.PathLike, width: int, what: str) -> NDArray[np.float64]:
     """Rows of ``width`` finite numbers from a text file (commas or blanks between them, ``#``
     comments, blank lines skipped): (N, width). A bad line is a :class:`StudyError` naming
     the file, the line and ``what`` a row is."""
+    from ..arm_io import read_text_limited
+
     rows: list[list[float]] = []
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise StudyError(f"{path}: not a text file") from None
+    text = read_text_limited(path, "rows file", MAX_ROWS_BYTES, StudyError)
     for k, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].replace(",", " ").strip()
         if not line:

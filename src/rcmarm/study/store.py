@@ -176,6 +176,40 @@ def _verify(p: Path, root: Any, attrs: Mapping[str, Any]) -> dict[str, NDArray[A
     return out
 
 
+#: The largest file of a store read (a chunk, or an array's metadata) [bytes].
+MAX_STORE_FILE_BYTES = 2 << 30
+
+
+def _check_tree(p: Path) -> None:
+    """Every entry of the store a folder or a regular file of at most
+    :data:`MAX_STORE_FILE_BYTES` (no FIFO to hang on, no link to a device), before Zarr opens
+    any of it."""
+    import stat
+
+    for top, dirs, files in os.walk(p, followlinks=False):
+        for name in dirs + files:
+            f = Path(top) / name
+            try:
+                st = f.stat()  # a link is followed: what Zarr would open
+            except OSError as e:
+                raise StoreIntegrityError(f"{p}: {f.relative_to(p)} is unreadable "
+                                          f"({e.strerror or e})", str(f.relative_to(p))) \
+                    from None
+            if stat.S_ISDIR(st.st_mode):
+                if f.is_symlink():
+                    raise StoreIntegrityError(f"{p}: {f.relative_to(p)} is a link to a "
+                                              "folder; refused", str(f.relative_to(p)))
+                continue
+            if not stat.S_ISREG(st.st_mode):
+                raise StoreIntegrityError(f"{p}: {f.relative_to(p)} is not a regular file (a "
+                                          "FIFO, device or socket); refused",
+                                          str(f.relative_to(p)))
+            if st.st_size > MAX_STORE_FILE_BYTES:
+                raise StoreIntegrityError(f"{p}: {f.relative_to(p)} has {st.st_size} bytes, "
+                                          "above the limit for a chunk; refused",
+                                          str(f.relative_to(p)))
+
+
 def read_store(path: str | os.PathLike) -> tuple[dict[str, NDArray[Any]], dict[str, Any]]:
     """The arrays and attributes of a store written by :func:`write_store`, every chunk
     verified (StoreIntegrityError naming the chunk or attribute that does not match; StudyError
@@ -185,6 +219,7 @@ def read_store(path: str | os.PathLike) -> tuple[dict[str, NDArray[Any]], dict[s
     p = Path(path)
     if not p.is_dir():
         raise StudyError(f"no study store at {p}")
+    _check_tree(p)
     z = p / "zarr.json"
     try:
         if not z.is_file() or z.is_symlink() or z.stat().st_size > (64 << 20):
