@@ -107,6 +107,32 @@ def connect(scheduler: str | None = None, workers: int | None = None,
         client.close()
 
 
+#: Attempts at sending the shared data to the workers (a worker lost during one is retried).
+SCATTER_ATTEMPTS = 2
+
+
+def _scatter(client: Any, shared: Any, timeout: float) -> Any:
+    """``shared`` on every worker (``client.scatter(broadcast=True)``); a worker that dies
+    meanwhile (its connection closed: ``CommClosedError``) is waited for and the scatter
+    tried again, :data:`SCATTER_ATTEMPTS` times in all; then a StudyError that says so (not
+    the raw error of the connection)."""
+    last: BaseException | None = None
+    for attempt in range(SCATTER_ATTEMPTS):
+        try:
+            if attempt:
+                client.wait_for_workers(1, timeout=timeout)
+            return client.scatter(shared, broadcast=True, hash=False, timeout=timeout)
+        except (StudyError, KeyboardInterrupt):
+            raise
+        except Exception as e:  # noqa: BLE001 - CommClosedError, TimeoutError, OSError...
+            last = e
+    raise StudyError(f"a Dask worker died or was unreachable while the study's data (the "
+                     f"robot) were sent to the workers, {SCATTER_ATTEMPTS} times "
+                     f"({type(last).__name__}: {' '.join(str(last).split())[:160]}); check "
+                     "the workers (their memory, their logs) and run the study again") \
+        from None
+
+
 def run_tasks(fn: Callable[[S, T], Any], shared: S, tasks: Sequence[T],
               on_result: Callable[[int, Any], None], *, scheduler: str | None = None,
               workers: int | None = None, progress: bool | None = None,
@@ -136,7 +162,7 @@ def run_tasks(fn: Callable[[S, T], Any], shared: S, tasks: Sequence[T],
             from distributed import as_completed
         with connect(scheduler, workers, timeout) as client:
             n_workers = max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
-            shared_f = client.scatter(shared, broadcast=True, hash=False)
+            shared_f = _scatter(client, shared, timeout)
             window = IN_FLIGHT_PER_WORKER * n_workers
             todo = iter(enumerate(tasks))
             index: dict[Any, int] = {}

@@ -98,7 +98,7 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     wmap = workspace(robot, n=args.n, resolution=args.resolution, bounds=bounds,
                      joints=args.joints, sampler=args.sampler, seed=args.seed,
                      sigma=not args.no_sigma, block=args.block, store=out / "workspace.zarr",
-                     **_where(args))
+                     checkpoint=args.checkpoint, **_where(args))
     summary = {**wmap.summary(), "store": str((out / "workspace.zarr").resolve())}
     files = [summary["store"]]
     if not args.no_figures:
@@ -134,6 +134,9 @@ def _add_workspace(sub) -> None:
                                                               "two; default 2^20)")
     p.add_argument("--no-sigma", action="store_true", help="skip the per-voxel sigma_min "
                                                             "(about 10x faster)")
+    p.add_argument("--checkpoint", type=float, default=60.0, metavar="SECONDS",
+                   help="write the store every SECONDS (default 60); Ctrl-C writes it too "
+                        "before exiting, and the next run with the same --out resumes")
     p.add_argument("--no-figures", action="store_true", help="write the store only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _cluster_args(p)

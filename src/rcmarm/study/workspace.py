@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._version import __version__
 from ..cluster import StudyError, run_tasks
 from ..kinematics.fast import CHUNK, _windowed_map, compiled_model, default_threads
+from ..outdir import signals_deferred
 from ..robot import Robot
 from .sampling import (
     _EDGE,
@@ -456,9 +457,11 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             sample in the kernel: about 3× the cost of the FK; off for the largest studies).
         blocks: run only these blocks of the study (e.g. one machine's share, merged later
             with :func:`merge_workspaces`); default all ``ceil(n / block)``.
-        store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds
-            and at the end); a store of the same study already there is resumed (its blocks
-            are not run again).
+        store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds,
+            at the end, and when the study is interrupted: Ctrl-C, SIGTERM under the CLI, an
+            error); a store of the same study already there is resumed (its blocks are not
+            run again).
+        checkpoint: seconds between two writes of the store (> 0).
         scheduler, workers, progress, timeout: see :func:`rcmarm.cluster.run_tasks`.
         threads: fold threads per block with ``scheduler="process"`` (default: the CPUs this
             process may use); on Dask each worker process folds on one thread.
@@ -475,6 +478,10 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         raise StudyError(f"block must be a power of two, got {block!r}")
     if sampler not in SAMPLERS:
         raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
+    if isinstance(checkpoint, bool) or not isinstance(checkpoint, (int, float)) \
+            or not checkpoint > 0 or not math.isfinite(checkpoint):
+        raise StudyError(f"checkpoint must be a finite number of seconds > 0, got "
+                         f"{checkpoint!r}")
     if fold not in FOLDS:
         raise StudyError(f"unknown fold {fold!r}; valid: {', '.join(FOLDS)}")
     if threads is not None and (isinstance(threads, bool)
@@ -533,7 +540,8 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
     count, cells = wmap.count.reshape(nvox), wmap.cells.reshape(nvox)
     sig, margin = wmap.sigma_min.reshape(nvox), wmap.margin.reshape(nvox)
     blocks_done = dict(done)
-    state = {"outside": wmap.outside, "saved": time.monotonic()}
+    state: dict[str, Any] = {"outside": wmap.outside, "saved": time.monotonic(),
+                             "dirty": False}
 
     def current() -> WorkspaceMap:
         m = dict(wmap.meta)
@@ -544,22 +552,33 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
 
     def on_result(i: int, r) -> None:
         nz, c, bits, s, mg, out = r
-        count[nz] += c
-        cells[nz] |= bits
-        np.maximum(sig[nz], s, out=s)
-        sig[nz] = s
-        np.maximum(margin[nz], mg, out=mg)
-        margin[nz] = mg
-        state["outside"] += out
-        b, nb = tasks[i]
-        blocks_done[b] = nb
+        # a block is folded whole or not at all: Ctrl-C waits for the end of the fold (the
+        # grid and blocks_done stay consistent, so the checkpoint on Ctrl-C is valid)
+        with signals_deferred():
+            count[nz] += c
+            cells[nz] |= bits
+            np.maximum(sig[nz], s, out=s)
+            sig[nz] = s
+            np.maximum(margin[nz], mg, out=mg)
+            margin[nz] = mg
+            state["outside"] += out
+            b, nb = tasks[i]
+            blocks_done[b] = nb
+            state["dirty"] = True
         if store is not None and time.monotonic() - state["saved"] > checkpoint:
             current().save(store)
             state["saved"] = time.monotonic()
+            state["dirty"] = False
 
-    run_tasks(_workspace_block, (robot, spec), tasks, on_result, scheduler=scheduler,
-              workers=workers, progress=progress, description="workspace",
-              timeout=timeout)
+    try:
+        run_tasks(_workspace_block, (robot, spec), tasks, on_result, scheduler=scheduler,
+                  workers=workers, progress=progress, description="workspace",
+                  timeout=timeout)
+    except BaseException:
+        # Ctrl-C, SIGTERM (the CLI's), a lost cluster: the blocks folded so far are kept
+        if store is not None and state.get("dirty"):
+            current().save(store)
+        raise
     result = current()
     if store is not None:
         result.save(store)
