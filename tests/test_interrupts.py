@@ -66,8 +66,8 @@ def test_ctrl_c_checkpoints_the_workspace_store_and_the_next_run_resumes(tmp_pat
         load_workspace(tmp_path / "full" / "workspace.zarr"))
 
 
-@pytest.mark.parametrize("bad", ["0", "-1", "nan", "inf"])
-def test_checkpoint_must_be_positive(tmp_path, bad):
+@pytest.mark.parametrize("bad", ["-1", "nan", "inf"])
+def test_checkpoint_must_be_finite_and_not_negative(tmp_path, bad):
     r = _py("import sys\nfrom rcmarm.cli import main\nsys.exit(main(sys.argv[1:]))", *WS,
             "--checkpoint", bad, "--out", str(tmp_path / "W"))
     assert r.returncode == 2 and "checkpoint" in r.stderr

@@ -34,7 +34,7 @@ from .exceptions import StudyError as StudyError
 from .kinematics.fast import default_threads
 from .progress import progress_bar
 
-__all__ = ["run_tasks", "StudyError", "Progress", "connect"]
+__all__ = ["run_tasks", "StudyError", "Progress", "connect", "probe_scheduler"]
 
 T = TypeVar("T")
 S = TypeVar("S")
@@ -67,6 +67,68 @@ class Progress:
             self._bar = None
 
 
+#: The largest first message a Dask scheduler sends (its handshake is ~60 bytes).
+_HANDSHAKE_LIMIT = 1 << 16
+
+
+def probe_scheduler(address: str, timeout: float) -> None:
+    """Check that ``tcp://HOST:PORT`` is a Dask scheduler before a client connects to it,
+    within ``timeout`` seconds: a scheduler greets a new connection at once with a small
+    handshake (a length-prefixed msgpack frame naming ``pickle-protocol``). A port where
+    nothing listens, a listener that says nothing (a client would wait forever), an HTTP
+    server (its reply, read as a Dask frame length, would be an allocation of exabytes) are
+    refused with a StudyError saying so. Addresses of other schemes (``tls://``...) are left
+    to the client."""
+    import socket
+    import struct
+    import time
+
+    if not address.startswith("tcp://"):
+        return
+    hostport = address[len("tcp://"):].rstrip("/")
+    host, sep, port_s = hostport.rpartition(":")
+    if not sep or not port_s.isdigit() or not 0 < int(port_s) < 65536:
+        raise StudyError(f"scheduler must be an address like tcp://127.0.0.1:8786, got "
+                         f"{address!r}")
+    host = host.strip("[]")
+    if not (isinstance(timeout, (int, float)) and 0 < timeout < float("inf")):
+        raise StudyError(f"timeout must be a finite number of seconds > 0, got {timeout!r}")
+    deadline = time.monotonic() + float(timeout)
+    try:
+        sock = socket.create_connection((host, int(port_s)), timeout=float(timeout))
+    except OSError as e:
+        raise StudyError(f"cannot reach the Dask scheduler at {address}: "
+                         f"{e.strerror or e}") from None
+    data = b""
+    try:
+        while len(data) < 8 or len(data) < 8 + struct.unpack("<Q", data[:8])[0]:
+            if len(data) >= 8 and struct.unpack("<Q", data[:8])[0] > _HANDSHAKE_LIMIT:
+                break
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            sock.settimeout(left)
+            try:
+                chunk = sock.recv(4096)
+            except TimeoutError:
+                break
+            if not chunk:
+                break
+            data += chunk
+    except OSError:
+        pass
+    finally:
+        sock.close()
+    if not data:
+        raise StudyError(f"{address} is not a Dask scheduler: it accepted the connection but "
+                         f"sent nothing in {timeout:g} s (a scheduler greets at once)")
+    if len(data) < 8 or struct.unpack("<Q", data[:8])[0] > _HANDSHAKE_LIMIT \
+            or b"pickle-protocol" not in data:
+        head = data[:24].decode("latin-1").encode("unicode_escape").decode()
+        raise StudyError(f"{address} is not a Dask scheduler: its first bytes are not a Dask "
+                         f"handshake ({head!r}...)")
+
+
 @contextlib.contextmanager
 def connect(scheduler: str | None = None, workers: int | None = None,
             timeout: float = 60.0) -> Iterator[Any]:
@@ -95,9 +157,10 @@ def connect(scheduler: str | None = None, workers: int | None = None,
     if not isinstance(scheduler, str) or "://" not in scheduler:
         raise StudyError(f"scheduler must be an address like tcp://127.0.0.1:8786, got "
                          f"{scheduler!r}")
+    probe_scheduler(scheduler, timeout)
     try:
         client = distributed.Client(scheduler, timeout=timeout)
-    except OSError as e:
+    except (OSError, TimeoutError) as e:
         raise StudyError(f"cannot reach the Dask scheduler at {scheduler}: {e}") from None
     try:
         if workers is not None:

@@ -155,6 +155,25 @@ def _print_matrix(a: np.ndarray, indent: str = "  ") -> None:
 
 
 # ---------------------------------------------------------------- common arguments
+#: The largest seed (numpy's generators take any whole number >= 0; a bound keeps the recipe's
+#: JSON an exact integer everywhere).
+MAX_SEED = (1 << 63) - 1
+
+
+def seed_type(text: str) -> int:
+    """An argparse type: a seed, a whole number from 0 to 2^63 - 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number >= 0, got {text!r}") \
+            from None
+    if not 0 <= v <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number from 0 to 2^63 - 1, got "
+                                         f"{text}")
+    return v
+
+
+
 def _model_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", nargs="?", default=None,
                    help="URDF, dVRK DH json, arm description (.toml) or a bundled model's name "

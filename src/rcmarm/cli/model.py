@@ -21,6 +21,7 @@ from ._base import (
     _q,
     _q_arg,
     arm_jacobians,
+    seed_type,
 )
 
 __all__ = ["register"]
@@ -298,7 +299,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--frame-b", help="B's frame to align (default: as for A)")
     p.add_argument("--samples", type=int, default=60,
                    help="configurations fitted, and as many for the residuals (default 60)")
-    p.add_argument("--seed", type=int, default=0, help="of the random configurations")
+    p.add_argument("--seed", type=seed_type, default=0, help="of the random configurations")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_compare)
 

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import RcmarmError
-from ._base import actuators, plants
+from ._base import actuators, plants, seed_type
 
 __all__ = ["add_plant_arguments", "plant_from_args", "write_plant_outputs",
            "register", "add_export_command", "run_export"]
@@ -45,7 +45,7 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
                    help="joint sensor noise, standard deviation [rad, m]")
     g.add_argument("--latency", type=int, default=0, metavar="N",
                    help="joint sensor latency [control periods]")
-    g.add_argument("--seed", type=int, default=0, help="of the sensor noise")
+    g.add_argument("--seed", type=seed_type, default=0, help="of the sensor noise")
 
 
 def plant_from_args(args: argparse.Namespace) -> Any:

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import StudyError
+from ._base import seed_type
 
 __all__ = ["register", "add_study_commands"]
 
@@ -129,14 +130,15 @@ def _add_workspace(sub) -> None:
                         "all: the Cartesian joints too")
     p.add_argument("--sampler", default="random", choices=_samplers(),
                    help="random (default, the fastest) or scrambled Sobol blocks")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_type, default=0)
     p.add_argument("--block", type=int, default=1 << 20, help="samples per task (a power of "
                                                               "two; default 2^20)")
     p.add_argument("--no-sigma", action="store_true", help="skip the per-voxel sigma_min "
                                                             "(about 10x faster)")
     p.add_argument("--checkpoint", type=float, default=60.0, metavar="SECONDS",
-                   help="write the store every SECONDS (default 60); Ctrl-C writes it too "
-                        "before exiting, and the next run with the same --out resumes")
+                   help="write the store every SECONDS (default 60; 0: after every block); "
+                        "Ctrl-C writes it too before exiting, and the next run with the same "
+                        "--out resumes")
     p.add_argument("--no-figures", action="store_true", help="write the store only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _cluster_args(p)
@@ -261,7 +263,7 @@ def _ports_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--samples", type=int, default=1 << 19,
                    help="configurations of the RCM arm sampled (default 2^19)")
     g.add_argument("--sampler", default="sobol", choices=_samplers())
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=seed_type, default=0)
     g.add_argument("--no-sigma", action="store_true", help="skip sigma_min")
     g.add_argument("--base", type=float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"),
                    help="the robot base's pose in the patient frame [m, rad; fixed-axis "
@@ -309,9 +311,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         off = read_rows(args.offsets, 3, "an offset is three numbers dx dy dz")
     else:
+        from ..sim.sweep import MAX_SWEEP_RUNS
+
         k, radius = args.random_offsets
-        if not (k >= 1 and float(k).is_integer() and radius > 0):
-            raise StudyError("--random-offsets needs K >= 1 (whole) and RADIUS > 0")
+        if not (1 <= k <= MAX_SWEEP_RUNS and float(k).is_integer() and 0 < radius < math.inf):
+            raise StudyError(f"--random-offsets needs K from 1 to {MAX_SWEEP_RUNS} (whole) and "
+                             "a finite RADIUS > 0")
         rng = np.random.default_rng(args.seed)
         d = rng.normal(size=(int(k), 3))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -340,7 +345,7 @@ def _add_sweep(sub) -> None:
     g.add_argument("--offsets", metavar="FILE", help="one 'dx dy dz' a line")
     g.add_argument("--random-offsets", type=float, nargs=2, metavar=("K", "RADIUS"),
                    help="K offsets uniform in a ball of RADIUS [m] (--seed)")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=seed_type, default=0)
     p.add_argument("--modes", default="spherical",
                    help="control modes, comma-separated (default: spherical)")
     p.add_argument("--grid", action="append", metavar="NAME=V1,V2",

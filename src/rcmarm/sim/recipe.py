@@ -21,7 +21,7 @@ from ..robot import Robot
 from .log import load_run
 from .simulate import SimResult, simulate
 from .spec import RECIPE_VERSION as RECIPE_VERSION
-from .spec import _unjson, build_controller, check_model
+from .spec import _unjson, build_controller, check_model, check_recipe, check_robot
 from .spec import compare_results as compare_results
 from .spec import controller_spec as controller_spec
 from .spec import model_source as model_source
@@ -31,21 +31,28 @@ __all__ = ["RECIPE_VERSION", "controller_spec", "build_controller", "model_sourc
            "versions", "rerun", "compare_results", "check_model", "RerunError"]
 
 
-def rerun(run_dir: str | os.PathLike, robot: Robot | None = None) -> SimResult:
+def rerun(run_dir: str | os.PathLike, robot: Robot | None = None,
+          model: str | os.PathLike | None = None) -> SimResult:
     """Run a saved run again from its recipe; the result is bit for bit the saved one on the
     same machine and versions (compare with :func:`compare_results`).
 
     Args:
         run_dir: a run folder written by :meth:`SimResult.save` or ``rcmarm simulate``.
-        robot: the model (None: loaded from the recipe, checked against its hashes).
+        robot: the model (None: loaded from the recipe); its kinematic hash is checked
+            against the recipe's.
+        model: where the model is (a path or a bundled name: the run's model copied
+            elsewhere; ``rcmarm rerun --model``), checked against the recipe's file hashes.
+            Without it the model is found by its bundled name, its recorded path, or its path
+            relative to the run folder (:func:`rcmarm.sim.spec.check_model`).
 
     Raises:
         RerunError: no recipe, a controller or target that was not recorded, a changed model.
     """
     summary, _ = load_run(run_dir, arrays=False)
     rec = summary.get("recipe")
-    if not isinstance(rec, dict):
+    if rec is None:
         raise RerunError(f"{run_dir}: the run has no recipe (written by an older rcmarm)")
+    check_recipe(rec, f"{run_dir}: the recipe")
     if rec.get("controller") is None:
         raise RerunError(f"{run_dir}: the run's controller was not recorded (a user-defined "
                          "task, mode or solver): it cannot be rebuilt")
@@ -56,15 +63,20 @@ def rerun(run_dir: str | os.PathLike, robot: Robot | None = None) -> SimResult:
         if rec.get("model") is None:
             raise RerunError(f"{run_dir}: the run's model was not loaded from a file: pass "
                              "robot=")
-        robot = check_model(rec["model"])
+        robot = check_model(rec["model"], run_dir, model)
+    check_robot(robot, rec)  # the hash always: a robot given, or loaded
     if not rec.get("plant_recorded", True):
         raise RerunError(f"{run_dir}: the run's plant was an object ({rec.get('plant')}), "
                          "not a name: it cannot be rebuilt")
     ctrl = build_controller(rec["controller"])
+    q0 = np.asarray(_unjson(rec["q0"]), dtype=float)
+    if q0.shape != (robot.n,):
+        raise RerunError(f"{run_dir}: the recipe is malformed: q0 has {q0.size} values, the "
+                         f"model {robot.n} joints")
     poses = np.asarray(_unjson(rec["target"]), dtype=float)
     target = poses[0] if len(poses) == 1 else list(poses)
     jaw = rec.get("jaw")
-    return simulate(robot, np.asarray(rec["q0"], dtype=float), target, controller=ctrl,
+    return simulate(robot, q0, target, controller=ctrl,
                     max_time=rec["max_time"], servo_tau=rec.get("servo_tau"),
                     stall_window=rec["stall_window"], log_every=rec["log_every"],
                     jaw=None if jaw is None else np.asarray(jaw, dtype=float),

@@ -14,7 +14,7 @@ from ..control.factory import make_controller
 from ..control.gripper import gripper_step
 from ..control.params import _show
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
-from ..kinematics.fast import compiled_model
+from ..kinematics.fast import compiled_model, model_hash
 from ..kinematics.se3 import pose_error
 from ..model.arm import line_distances
 from ..robot import Robot
@@ -23,7 +23,7 @@ from .log import SimResult as SimResult
 from .log import plant_summary as plant_summary
 from .plant import KinematicPlant, Plant, make_plant
 from .sensing import Sensed
-from .spec import RECIPE_VERSION, _jsonable, controller_spec, versions
+from .spec import RECIPE_VERSION, _jsonable, controller_spec, kernel_info, versions
 from .targets import Target, as_target
 
 __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS", "Q_LIMIT_TOL",
@@ -197,6 +197,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                            f"{MAX_LOG_ROWS:.0e} per run; log every {need}th step or fewer "
                            "(log_every, --log-every), or shorten max_time")
     window = max(1, int(round(min(stall_window / prm.dt, 2.0 * MAX_STEPS))))
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                             or seed < 0):
+        raise ControlError(f"seed must be None or a whole number >= 0, got {seed!r}")
     sim_plant = _sim_plant(plant, servo_tau, noise, latency, seed)
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
@@ -397,6 +400,7 @@ def _recipe(robot: Robot, ctrl: Controller, q0: NDArray[np.float64], poses, max_
                 "plant_recorded": plant is None or isinstance(plant, str),
                 "noise": _jsonable(np.asarray(noise, dtype=float)), "latency": int(latency),
                 "seed": None if seed is None else int(seed),  # the sensor noise's
+                "model_hash": model_hash(robot), "kernel": kernel_info(),
                 "versions": versions()}
     except (TypeError, ValueError):  # a value that is no data: the run is not recorded
         return None

@@ -14,15 +14,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import platform
 from collections.abc import Mapping
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..exceptions import RcmarmError
 from ..exceptions import RerunError as RerunError
-from ..model.loader import _sha256, model_source
+from ..model.loader import model_source
 
 if TYPE_CHECKING:
     from ..control.controller import Controller
@@ -30,7 +31,8 @@ if TYPE_CHECKING:
     from .simulate import SimResult
 
 __all__ = ["RECIPE_VERSION", "controller_spec", "build_controller", "model_source",
-           "versions", "compare_results", "check_model", "RerunError"]
+           "versions", "compare_results", "check_model", "check_recipe", "check_robot",
+           "kernel_info", "kernel_changes", "RerunError"]
 
 #: The recipe's format version (``summary.json``'s ``recipe.version``).
 RECIPE_VERSION = 1
@@ -131,9 +133,120 @@ def build_controller(spec: Mapping[str, Any]) -> Controller:
         if spec["class"] == "TaskPriority":
             st = _unjson(dict(spec["stack"]))
             return TaskPriority.from_spec(st, params=params, backend=spec["backend"])
-    except (KeyError, TypeError, AttributeError) as e:
+    except (KeyError, TypeError, AttributeError, ValueError) as e:
+        if isinstance(e, RcmarmError):
+            raise RerunError(f"the recipe's controller: {e}") from None
         raise RerunError(f"malformed controller in the recipe: {e!r}") from None
     raise RerunError(f"unknown controller class {spec.get('class')!r} in the recipe")
+
+
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _numbers(v: Any) -> np.ndarray | None:
+    """A nested list of finite numbers as a float array, or None."""
+    def ok(x: Any) -> bool:
+        return all(ok(y) for y in x) if isinstance(x, list) else _is_num(x)
+
+    if not isinstance(v, list) or not ok(v):
+        return None
+    try:
+        a = np.asarray(v, dtype=float)
+    except ValueError:  # ragged
+        return None
+    return a
+
+
+def check_recipe(rec: Any, where: str = "the recipe") -> dict:
+    """Validate a recipe as data before anything is built from it (a tampered or damaged
+    ``summary.json``): every field of the right type and range. RerunError naming every bad
+    field (``q0: not a list of finite numbers``...) otherwise. Returns ``rec``."""
+    if not isinstance(rec, dict):
+        raise RerunError(f"{where}: not a JSON object")
+    bad: list[str] = []
+    if rec.get("version", RECIPE_VERSION) != RECIPE_VERSION:
+        bad.append(f"version: {rec.get('version')!r}, this rcmarm reads {RECIPE_VERSION}")
+    m = rec.get("model")
+    if m is not None:
+        if not isinstance(m, dict):
+            bad.append("model: not an object")
+        else:
+            if not isinstance(m.get("model"), str):
+                bad.append("model.model: not a string (a bundled name or a path)")
+            files = m.get("files", {})
+            if not isinstance(files, dict) or not all(
+                    isinstance(k, str) and isinstance(v, str) and len(v) == 64
+                    and all(c in "0123456789abcdef" for c in v) for k, v in files.items()):
+                bad.append("model.files: not an object of path -> sha256 (64 hex digits)")
+            for key in ("relative", "bundled"):
+                if key in m and m[key] is not None and not isinstance(m[key], (str, dict)):
+                    bad.append(f"model.{key}: malformed")
+    c = rec.get("controller")
+    if c is not None:
+        if not isinstance(c, dict) or c.get("class") not in ("ResolvedRates", "TaskPriority"):
+            bad.append("controller: not an object with class ResolvedRates or TaskPriority")
+        else:
+            if not isinstance(c.get("params"), dict):
+                bad.append("controller.params: not an object")
+            if c["class"] == "ResolvedRates" and (
+                    not isinstance(c.get("mode"), str) or not isinstance(c.get("solver"), dict)
+                    or not isinstance(c["solver"].get("name"), str)
+                    or not isinstance(c["solver"].get("options", {}), dict)):
+                bad.append("controller: mode must be a string and solver an object with a "
+                           "name and options")
+            if c["class"] == "TaskPriority" and (
+                    not isinstance(c.get("stack"), dict)
+                    or not isinstance(c["stack"].get("tasks"), list)
+                    or not all(isinstance(t, dict) for t in c["stack"]["tasks"])):
+                bad.append("controller.stack: not an object with a list of tasks")
+            if not isinstance(c.get("backend", "auto"), str):
+                bad.append("controller.backend: not a string")
+    q0 = _numbers(_unjson(rec.get("q0")))
+    if q0 is None or q0.ndim != 1 or q0.size == 0:
+        bad.append("q0: not a list of finite numbers")
+    t = rec.get("target")
+    if t is not None:
+        a = _numbers(_unjson(t))
+        if a is None or a.ndim not in (2, 3) or a.shape[-2:] != (4, 4) or a.size == 0:
+            bad.append("target: not a 4x4 pose or a list of them (finite numbers)")
+    mt: Any = rec.get("max_time")
+    if not _is_num(mt) or mt <= 0:
+        bad.append("max_time: not a finite number > 0 [s]")
+    sw: Any = rec.get("stall_window")
+    if not _is_num(sw) or sw <= 0:
+        bad.append("stall_window: not a finite number > 0 [s]")
+    le: Any = rec.get("log_every")
+    if not _is_int(le) or le < 1:
+        bad.append("log_every: not a whole number >= 1")
+    st: Any = rec.get("servo_tau")
+    if st is not None and (not _is_num(st) or st < 0):
+        bad.append("servo_tau: not null or a finite number >= 0 [s]")
+    jaw = rec.get("jaw")
+    if jaw is not None and not _is_num(jaw) and _numbers(jaw) is None:
+        bad.append("jaw: not null or finite numbers")
+    if not isinstance(rec.get("feedforward", True), bool):
+        bad.append("feedforward: not true or false")
+    pl = rec.get("plant")
+    if pl is not None and not isinstance(pl, str):
+        bad.append("plant: not null or a plant's name")
+    nz = rec.get("noise", 0.0)
+    na = np.asarray(nz, dtype=float) if _is_num(nz) else _numbers(nz)
+    if na is None or np.any(na < 0):
+        bad.append("noise: not finite numbers >= 0")
+    la: Any = rec.get("latency", 0)
+    if not _is_int(la) or la < 0:
+        bad.append("latency: not a whole number >= 0 [steps]")
+    sd: Any = rec.get("seed", 0)
+    if sd is not None and (not _is_int(sd) or sd < 0):
+        bad.append("seed: not null or a whole number >= 0")
+    if bad:
+        raise RerunError(f"{where} is malformed: " + "; ".join(bad))
+    return rec
 
 
 def versions() -> dict[str, str]:
@@ -146,20 +259,113 @@ def versions() -> dict[str, str]:
             "python": platform.python_version(), "platform": platform.platform()}
 
 
-def check_model(source: Mapping[str, Any]) -> Robot:
-    """Load the model a recipe names, after checking that every file it read still has its
-    hash (RerunError naming the file otherwise)."""
+def kernel_info() -> dict[str, str]:
+    """What computed the run, beyond the versions: the batch kernels of the compiled core
+    (``avx2+fma`` or ``baseline``, :func:`rcmarm._core.simd`), the machine and processor."""
+    from .. import _core
+
+    return {"simd": str(_core.simd()), "machine": platform.machine(),
+            "processor": platform.processor() or platform.machine()}
+
+
+def kernel_changes(recipe: Mapping[str, Any]) -> list[str]:
+    """How this process's kernels and versions differ from the ones a recipe records
+    (``simd: avx2+fma -> baseline``...); empty when the same (or not recorded)."""
+    out = []
+    rec_k, now_k = recipe.get("kernel") or {}, kernel_info()
+    rec_v, now_v = recipe.get("versions") or {}, versions()
+    for rec, now in ((rec_k, now_k), (rec_v, now_v)):
+        if not isinstance(rec, Mapping):
+            continue
+        for k, v in now.items():
+            if k in rec and rec[k] != v:
+                out.append(f"{k}: {rec[k]} -> {v}")
+    return out
+
+
+def _digests(files: Mapping[str, Any]) -> list[str]:
+    return [str(v) for v in files.values()]
+
+
+def _candidate(model: str | os.PathLike) -> tuple[dict, str]:
+    """The model source of a candidate (a bundled name or a path), or RerunError."""
+    try:
+        src = model_source(model)
+    except (RcmarmError, OSError) as e:
+        raise RerunError(f"cannot read the model {model}: {e}") from None
+    return src, str(src["model"])
+
+
+def check_model(source: Mapping[str, Any], run_dir: str | os.PathLike | None = None,
+                model: str | os.PathLike | None = None) -> Robot:
+    """Load the model a recipe names, after checking that the files read have the hashes the
+    run recorded (RerunError naming the file otherwise). Where it is found, in order:
+    ``model`` (``rerun --model``: a path or a bundled name, e.g. the run's model copied to a
+    colleague), the bundled model of that name in this install, the absolute path recorded,
+    the path relative to the run folder recorded (a project moved as a whole). The files are
+    compared by their SHA-256, in order (the arm TOML, then the URDF it names)."""
     from ..robot import load_robot
 
     files = source.get("files", {})
-    for f, digest in files.items():
-        p = Path(f)
-        if not p.is_file():
-            raise RerunError(f"model file missing: {f} (the run was made with it)")
-        if _sha256(p) != digest:
-            raise RerunError(f"model file changed since the run: {f} (sha256 {_sha256(p)[:12]}"
-                             f"..., the run's {str(digest)[:12]}...)")
-    return load_robot(source["model"])
+    want = _digests(files)
+    name = str(source.get("model", ""))
+    bundled = bool(name) and "/" not in name and os.sep not in name and not name.endswith(
+        (".toml", ".urdf", ".json"))
+    cands: list[tuple[str | os.PathLike, str]] = []
+    if model is not None:
+        cands.append((model, "given"))
+    elif bundled:
+        cands.append((name, "bundled"))  # found in this install, wherever it is
+    else:
+        cands.append((name, "recorded"))
+        rel = source.get("relative")
+        if isinstance(rel, str) and run_dir is not None:
+            cands.append((os.path.normpath(os.path.join(os.fspath(run_dir), rel)), "relative"))
+    tried: list[str] = []
+    for c, kind in cands:
+        if kind in ("recorded", "relative") and not os.path.isfile(c):
+            tried.append(f"{c} (missing)")
+            continue
+        src, arg = _candidate(c)
+        got = _digests(src["files"])
+        if got == want:
+            return load_robot(arg)
+        bad = next((str(f) for f, d, w in zip(src["files"], got, want, strict=False)
+                    if d != w), str(c))
+        msg = (f"model file changed since the run: {bad} (its sha256 is not the run's)"
+               if len(got) == len(want) else
+               f"the model {c} reads {len(got)} file(s), the run's read {len(want)}")
+        if kind == "given":
+            raise RerunError(f"--model {model}: not the run's model: {msg}")
+        if kind in ("recorded", "bundled"):
+            raise RerunError(msg)
+        tried.append(f"{c} ({msg})")
+    first = next(iter(files), name)
+    raise RerunError(f"model file missing: {first} (the run was made with it; tried "
+                     f"{'; '.join(tried) or 'nothing'}): give the model with --model PATH")
+
+
+def check_robot(robot: Robot, recipe: Mapping[str, Any]) -> None:
+    """The robot given to a rerun (``robot=``) is the run's model: its kinematic hash
+    (:func:`rcmarm.kinematics.fast.model_hash`) is the one recorded, or, for a recipe without
+    it, the hashes of its files. RerunError otherwise, or when neither can be checked."""
+    from ..kinematics.fast import model_hash
+
+    rec = recipe.get("model_hash")
+    if isinstance(rec, str):
+        got = model_hash(robot)
+        if got != rec:
+            raise RerunError(f"the robot given is not the run's model (model hash {got[:12]}"
+                             f"..., the run's {rec[:12]}...)")
+        return
+    src = getattr(robot, "source", None)
+    m = recipe.get("model")
+    if isinstance(src, Mapping) and isinstance(m, Mapping):
+        if _digests(src.get("files", {})) == _digests(m.get("files", {})):
+            return
+        raise RerunError("the robot given is not the run's model (its files' sha256 differ)")
+    raise RerunError("the robot given cannot be checked against the run (the recipe records "
+                     "no model hash and the robot no files): load it from its file")
 
 
 def compare_results(a: SimResult, b: SimResult) -> dict[str, float]:

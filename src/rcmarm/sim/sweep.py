@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -32,6 +33,10 @@ from ..robot import Robot
 from .simulate import check_within_limits, simulate
 
 __all__ = ["sweep", "SweepResult", "SWEEP_COLUMNS", "load_sweep"]
+
+#: The most runs of one sweep (targets x controllers x parameter sets; each a row held in
+#: memory): checked before any runs.
+MAX_SWEEP_RUNS = 1_000_000
 
 #: The outcome columns of every row (the parameter columns follow, one per swept parameter).
 SWEEP_COLUMNS = ("run", "target", "controller", "status", "reason", "converged", "steps",
@@ -227,6 +232,9 @@ def _grid(params_grid: Mapping[str, Sequence[float]] | None) -> tuple[dict[str, 
         v = params_grid[k]
         if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) == 0:
             raise ControlError(f"params_grid[{k!r}] must be a non-empty list of values")
+    size = math.prod(len(params_grid[k]) for k in keys)
+    if size > MAX_SWEEP_RUNS:
+        raise ControlError(f"params_grid has {size} parameter sets, above {MAX_SWEEP_RUNS}")
     combos = tuple(dict(zip(keys, vals, strict=True))
                    for vals in itertools.product(*(params_grid[k] for k in keys)))
     for c in combos:
@@ -292,6 +300,9 @@ def sweep(robot: Robot, targets: ArrayLike, *,
         raise ControlError("runs_per_task must be >= 1")
     job = _Job(robot, T, bool(relative), ctrls, grid, q, float(max_time), servo_tau)
     n = len(T) * len(ctrls) * len(grid)
+    if n > MAX_SWEEP_RUNS:
+        raise ControlError(f"a sweep of {len(T)} targets x {len(ctrls)} controllers x "
+                           f"{len(grid)} parameter sets is {n} runs, above {MAX_SWEEP_RUNS}")
     k = int(runs_per_task)
     tasks = [(a, min(a + k, n)) for a in range(0, n, k)]
     rows: list[dict[str, Any] | None] = [None] * n

@@ -55,6 +55,10 @@ class DesignParam:
         return f"{self.joint}.{self.kind}[{self.index}]"
 
 
+#: The most designs (combinations of the swept values) of one sweep, each a port study.
+MAX_DESIGNS = 100_000
+
+
 def read_sweep_file(path: str | os.PathLike) -> list[DesignParam]:
     """The design parameters of a sweep file (see the module docstring)."""
     from ..arm_io import read_toml_table
@@ -222,6 +226,10 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
     if len(set(names)) != len(names):
         raise StudyError("each origin component may be swept once")
     apply_design(urdf, {(p.joint, p.kind, p.index): 0.0 for p in params})  # names checked
+    size = math.prod(len(p.values) for p in params)
+    if size > MAX_DESIGNS:
+        raise StudyError(f"the design sweep has {size} combinations of values, above "
+                         f"{MAX_DESIGNS}: sweep fewer values")
     combos = list(itertools.product(*(p.values for p in params)))
     n_targets = int(port_kwargs.pop("n_targets", 1000))
     targets = region_points(target_region, n_targets, int(port_kwargs.get("seed", 0)))

@@ -83,8 +83,10 @@ def region_points(region: Box | Ellipsoid | ArrayLike, n: int = 1000, seed: int 
     if isinstance(region, (Box, Ellipsoid)):
         from scipy.stats import qmc
 
-        if isinstance(n, bool) or int(n) < 1:
-            raise StudyError("a region needs n >= 1 points")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) \
+                or not 1 <= n <= MAX_TARGETS:
+            raise StudyError(f"a region needs a whole number of points from 1 to "
+                             f"{MAX_TARGETS}, got {n!r}")
         gen = qmc.Sobol(3, scramble=True, seed=np.random.default_rng([seed, 7]))
         if isinstance(region, Box):
             lo, hi = np.asarray(region.lo, float), np.asarray(region.hi, float)
@@ -350,8 +352,12 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             raise StudyError(f"{name} must be a finite number >= 0, got {v!r}")
     if radius <= 0:
         raise StudyError("radius must be > 0 [m]")
-    if isinstance(n_samples, bool) or int(n_samples) < 1:
-        raise StudyError("n_samples must be >= 1")
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) \
+            or not 1 <= n_samples <= MAX_PORT_SAMPLES:
+        raise StudyError(f"n_samples must be a whole number from 1 to 2^26, got "
+                         f"{n_samples!r}")
+    if len(P) > MAX_PORTS:
+        raise StudyError(f"{len(P)} candidate ports, above {MAX_PORTS}")
     if int(ports_per_task) < 1:
         raise StudyError("ports_per_task must be >= 1")
     if store is not None:
@@ -395,6 +401,13 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
         study.save(store)
     return study
 
+
+#: The most configurations sampled per port study (each port's set of samples is held in
+#: memory: 2^26 of the bundled arm are ~5 GB).
+MAX_PORT_SAMPLES = 1 << 26
+#: The most candidate ports, and target points, of a study.
+MAX_PORTS = 100_000
+MAX_TARGETS = 1_000_000
 
 #: The largest text file of rows (targets, ports, offsets) read [bytes].
 MAX_ROWS_BYTES = 64 << 20

@@ -58,10 +58,17 @@ from .sampling import (
 )
 from .store import read_store, write_store
 
-__all__ = ["workspace", "WorkspaceMap", "load_workspace", "merge_workspaces", "MAX_VOXELS"]
+__all__ = ["workspace", "WorkspaceMap", "load_workspace", "merge_workspaces", "MAX_VOXELS",
+           "MAX_SAMPLES", "MAX_BLOCKS", "MAX_BLOCK"]
 
 #: The largest grid a study may hold (voxels): 5e7 voxels are 1.6 GB of arrays.
 MAX_VOXELS = 50_000_000
+#: The most samples a study may draw: 2^40 (1.1e12; days of computing on a cluster).
+MAX_SAMPLES = 1 << 40
+#: The most blocks of a study (its task list, and its record in the store).
+MAX_BLOCKS = 1 << 20
+#: The largest block (samples per task).
+MAX_BLOCK = 1 << 30
 
 #: The metadata that must match for two maps to be merged or a store resumed.
 IDENTITY = ("kind", "model_hash", "frame", "joints", "q_fixed", "sampler", "seed", "block",
@@ -410,11 +417,18 @@ def _grid(robot: Robot, frame: int, idx: tuple[int, ...], q_fixed: NDArray[np.fl
             raise StudyError("bounds must be [[xmin, ymin, zmin], [xmax, ymax, zmax]] [m], "
                              "finite, max > min")
         lo, hi = b[0], b[1]
-    origin = np.floor(lo / resolution) * resolution
-    shape = np.maximum(1, np.ceil((hi - origin) / resolution - 1e-9)).astype(int)
-    if int(np.prod(shape)) > MAX_VOXELS:
-        raise StudyError(f"a grid of {' x '.join(map(str, shape))} voxels exceeds "
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        origin = np.floor(lo / resolution) * resolution
+    # the voxel count in floats first: a fine resolution overflows int64 (1e-7 m over a
+    # metre is 1e21 voxels; 1e-300 m is inf), which must not wrap round below the cap
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        sides = np.maximum(1.0, np.ceil((hi - origin) / resolution - 1e-9))
+        n_float = float(np.prod(sides))
+    if not np.all(np.isfinite(origin)) or not math.isfinite(n_float) or n_float > MAX_VOXELS:
+        shown = " x ".join(f"{v:.3g}" for v in sides)
+        raise StudyError(f"a grid of {shown} voxels (resolution {resolution:g} m) exceeds "
                          f"{MAX_VOXELS:.0e}: use a coarser resolution or smaller bounds")
+    shape = sides.astype(np.int64)
     return origin, shape
 
 
@@ -461,7 +475,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             at the end, and when the study is interrupted: Ctrl-C, SIGTERM under the CLI, an
             error); a store of the same study already there is resumed (its blocks are not
             run again).
-        checkpoint: seconds between two writes of the store (> 0).
+        checkpoint: seconds between two writes of the store (>= 0; 0: after every block).
         scheduler, workers, progress, timeout: see :func:`rcmarm.cluster.run_tasks`.
         threads: fold threads per block with ``scheduler="process"`` (default: the CPUs this
             process may use); on Dask each worker process folds on one thread.
@@ -471,16 +485,20 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
     Returns:
         The :class:`WorkspaceMap` (base frame).
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise StudyError(f"n must be a whole number of samples >= 1, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_SAMPLES:
+        raise StudyError(f"n must be a whole number of samples from 1 to {MAX_SAMPLES:.3g} "
+                         f"(2^40), got {n!r}")
     if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1 \
-            or block & (block - 1):
-        raise StudyError(f"block must be a power of two, got {block!r}")
+            or block & (block - 1) or block > MAX_BLOCK:
+        raise StudyError(f"block must be a power of two from 1 to 2^30, got {block!r}")
+    if -(-int(n) // int(block)) > MAX_BLOCKS:
+        raise StudyError(f"n = {n} in blocks of {block} is {-(-int(n) // int(block))} blocks, "
+                         f"above {MAX_BLOCKS} (2^20): use a larger block")
     if sampler not in SAMPLERS:
         raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
     if isinstance(checkpoint, bool) or not isinstance(checkpoint, (int, float)) \
-            or not checkpoint > 0 or not math.isfinite(checkpoint):
-        raise StudyError(f"checkpoint must be a finite number of seconds > 0, got "
+            or not checkpoint >= 0 or not math.isfinite(checkpoint):
+        raise StudyError(f"checkpoint must be a finite number of seconds >= 0, got "
                          f"{checkpoint!r}")
     if fold not in FOLDS:
         raise StudyError(f"unknown fold {fold!r}; valid: {', '.join(FOLDS)}")
