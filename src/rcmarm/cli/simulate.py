@@ -186,15 +186,18 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_rerun(args: argparse.Namespace) -> int:
     from ..sim.log import load_result
     from ..sim.recipe import compare_results, rerun
+    from ..sim.spec import kernel_changes
 
     saved = load_result(args.run_dir)
-    again = rerun(args.run_dir)
+    again = rerun(args.run_dir, model=args.model)
     diff = compare_results(saved, again)
+    changes = kernel_changes(saved.recipe or {})
     if args.out is not None:
         again.save(args.out)
     same = not diff
     if args.json:
         print(json.dumps({"identical": same, "rows": len(saved.t), "status": again.status,
+                          "changed_since_the_run": changes,
                           "differences": {k: (None if math.isinf(v) else v)
                                           for k, v in diff.items()}}))
     elif same:
@@ -202,6 +205,8 @@ def cmd_rerun(args: argparse.Namespace) -> int:
               f"{again.status}, {again.steps} steps)")
     else:
         print(f"differs: {', '.join(f'{k} (max {v:.3g})' for k, v in diff.items())}")
+        print("  since the run: " + (", ".join(changes) if changes else
+                                     "the same kernels and versions"))
     if args.out is not None and not args.json:
         print(f"  wrote {Path(args.out).resolve()}")
     return EXIT_OK if same else EXIT_DIFFERS
@@ -271,5 +276,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                                      "the log is the same bit for bit")
     p.add_argument("run_dir", metavar="DIR", help="a run folder (rcmarm simulate --out)")
     p.add_argument("--out", help="also write the new run into this folder")
+    p.add_argument("--model", metavar="PATH",
+                   help="the run's model, where it is now (a path or a bundled name); its "
+                        "files' sha256 must be the run's (default: the bundled model of the "
+                        "run's name, its recorded path, or its path relative to DIR)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_rerun)
