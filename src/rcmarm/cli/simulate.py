@@ -142,7 +142,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         summary = write_run(result, stage, out)
         names = ["log.csv", "summary.json"]
         for fmt in args.export or ():
-            names.append(export_log(result, stage / f"log.{fmt}", fmt).name)
+            names.append(export_log(result, stage / f"log.{fmt}", fmt,
+                                    robot.joint_types).name)
         if result.status != "refused":
             if not args.no_plots:
                 names += [p.name for p in plot_run(result, robot, stage, fmt=args.plot_format,

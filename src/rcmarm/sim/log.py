@@ -18,7 +18,7 @@ import os
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +32,8 @@ from .spec import versions
 
 __all__ = ["SimResult", "MAX_STEPS", "plant_summary", "atomic_file", "atomic_write",
            "set_default_mode", "save_run", "load_run", "load_result", "log_columns", "log_table",
-           "run_folder", "write_run", "export_log", "EXPORT_FORMATS", "MAX_RUN_BYTES",
+           "run_folder", "write_run", "export_log", "log_units", "mat_names", "MAT_NAME_MAX",
+           "EXPORT_FORMATS", "MAX_RUN_BYTES",
            "MAX_SUMMARY_BYTES"]
 
 #: The largest run a reader loads: the arrays' sizes as the archive declares them (checked
@@ -117,10 +118,11 @@ class SimResult:
         (:func:`rcmarm.sim.log.load_result`)."""
         return load_result(run_dir)
 
-    def export(self, path: str | os.PathLike, fmt: str | None = None) -> Path:
+    def export(self, path: str | os.PathLike, fmt: str | None = None,
+               joint_types: Sequence[str] | None = None) -> Path:
         """Write the log as CSV, npz, Parquet or MATLAB ``.mat`` (by the suffix, or ``fmt``;
-        :func:`rcmarm.sim.log.export_log`)."""
-        return export_log(self, path, fmt)
+        with units; :func:`rcmarm.sim.log.export_log`)."""
+        return export_log(self, path, fmt, joint_types)
 
     # ---------------------------------------------------------------- display
     def __repr__(self) -> str:
@@ -597,41 +599,121 @@ def log_table(result: SimResult) -> dict[str, NDArray]:
     return cols
 
 
-def _write_parquet(result: SimResult, path: Path) -> None:
+def log_units(result: SimResult, joint_types: Sequence[str] | None = None) -> dict[str, str]:
+    """The unit of each column of :func:`log_table` (SI): ``s``, ``m``, ``rad``, ``m/s``,
+    ``rad/s``, ``1`` (a count or index), ``""`` (text). A joint's column is ``rad`` or ``m``
+    by its type (``joint_types``, e.g. ``robot.joint_types``; without them ``rad|m``);
+    ``sigma_min`` is ``1|m`` (a singular value of a Jacobian whose rows are m/rad and rad/rad:
+    no one unit); a task's residual is in its task's units (``task``)."""
+    names = list(result.joint_names)
+    types: list[str | None] = list(joint_types) if joint_types is not None else []
+    if len(types) != len(names):
+        types = [None] * len(names)
+    units: dict[str, str] = {"t": "s"}
+    q_unit = ["m" if t == "prismatic" else "rad" if t is not None else "rad|m" for t in types]
+    for n, u in zip(names, q_unit, strict=True):
+        units[n] = u
+    for n, u in zip(names, q_unit, strict=True):
+        units[f"qd_{n}"] = f"{u}/s" if "|" not in u else "rad/s|m/s"
+    for ax in "xyz":
+        units[f"eef_{ax}"] = "m"
+    units["position_error"] = "m"
+    units["orientation_error"] = "rad"
+    m = result.twist.shape[1]
+    tw = log_columns(result)[len(units):len(units) + m]
+    for i, n in enumerate(tw):
+        units[n] = ("m/s" if i < 3 else "rad/s") if m == 6 else "task"
+    units["sigma_min"] = "1|m"
+    for ax in "xyz":
+        units[f"rcm_{ax}"] = "m"
+    units["incision_distance"] = "m"
+    for k in result.task_errors:
+        units[f"task_{k}"] = "task"
+    units["waypoint"] = "1"
+    units["step_status"] = ""
+    return units
+
+
+def _write_parquet(result: SimResult, path: Path,
+                   joint_types: Sequence[str] | None = None) -> None:
     from .._optional import require
 
     with require("data", "the Parquet export"):
         import pyarrow as pa
         import pyarrow.parquet as pq
     cols = log_table(result)
-    table = pa.table({k: pa.array(v.tolist() if v.dtype.kind == "U" else v)
-                      for k, v in cols.items()})
-    meta = {"rcmarm.summary": json.dumps(_summary(result, path))}
+    units = log_units(result, joint_types)
+    arrays = [pa.array(v.tolist() if v.dtype.kind == "U" else v) for v in cols.values()]
+    fields = [pa.field(k, a.type, metadata={"unit": units.get(k, "")})
+              for k, a in zip(cols, arrays, strict=True)]
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    meta = {"rcmarm.summary": json.dumps(_summary(result, path)),
+            "rcmarm.units": json.dumps(units)}
     table = table.replace_schema_metadata(meta)
     with atomic_file(path, "wb") as f:
         pq.write_table(table, f)
 
 
-def _write_mat(result: SimResult, path: Path) -> None:
+#: The longest MATLAB name written (MATLAB's namelengthmax).
+MAT_NAME_MAX = 63
+
+
+def mat_names(names: Sequence[str]) -> dict[str, str]:
+    """MATLAB names for ``names``, unique and at most :data:`MAT_NAME_MAX` characters, by one
+    rule: every character but a letter, digit or underscore becomes ``_``; a name that does
+    not start with a letter gets ``c_`` in front; a name that is then longer than 63, or the
+    same as an earlier one (``instrument-roll`` after ``instrument_roll``), is cut to 54
+    characters and ends in ``_`` and the first 8 hex digits of the SHA-1 of the original
+    name. Returns original -> MATLAB name, in order (the first of two that clash keeps the
+    plain name)."""
+    import hashlib
+
+    out: dict[str, str] = {}
+    used: set[str] = set()
+    for k in names:
+        name = "".join(c if (c.isascii() and c.isalnum()) or c == "_" else "_" for c in k)
+        if not name[:1].isalpha():
+            name = "c_" + name
+        if len(name) > MAT_NAME_MAX or name in used:
+            tag = hashlib.sha1(k.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+            name = f"{name[:MAT_NAME_MAX - 9]}_{tag}"
+            i = 0
+            while name in used:  # two originals with the same 8 hex digits: practically never
+                i += 1
+                name = f"{name[:MAT_NAME_MAX - 9 - len(str(i))]}{i}_{tag}"
+        used.add(name)
+        out[k] = name
+    return out
+
+
+def _write_mat(result: SimResult, path: Path, joint_types: Sequence[str] | None = None) -> None:
     from scipy.io import savemat
 
     cols = log_table(result)
-    # MATLAB names: letters, digits, underscores, starting with a letter, at most 63.
-    log = {}
-    for k, v in cols.items():
-        name = "".join(c if c.isalnum() or c == "_" else "_" for c in k)
-        if not name[:1].isalpha():
-            name = "c_" + name
-        log[name[:63]] = v.reshape(-1, 1) if v.dtype.kind != "U" else v.astype(object)
-    full = {k: v for k, v in _arrays(result).items() if k != "step_status"}
+    units = log_units(result, joint_types)
+    names = mat_names(list(cols))
+    log = {names[k]: (v.reshape(-1, 1) if v.dtype.kind != "U" else v.astype(object))
+           for k, v in cols.items()}
+    full_arrays = {k: v for k, v in _arrays(result).items() if k != "step_status"}
+    run_names = mat_names(list(full_arrays))
+    full = {run_names[k]: v for k, v in full_arrays.items()}
+    table = np.empty((len(cols), 3), dtype=object)  # MATLAB name, column, unit
+    for i, k in enumerate(cols):
+        table[i] = (names[k], k, units.get(k, ""))
+    run_table = np.empty((len(full_arrays), 2), dtype=object)
+    for i, k in enumerate(full_arrays):
+        run_table[i] = (run_names[k], k)
     data = {"log": log, "run": full,
+            "log_columns": table, "run_arrays": run_table,
+            "units": {names[k]: units.get(k, "") for k in cols},
             "joint_names": np.asarray(result.joint_names, dtype=object),
             "summary_json": json.dumps(_summary(result, path))}
     with atomic_file(path, "wb") as f:
-        savemat(f, data, do_compression=True, oned_as="column")
+        savemat(f, data, do_compression=True, oned_as="column", long_field_names=True)
 
 
-def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = None) -> Path:
+def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = None,
+               joint_types: Sequence[str] | None = None) -> Path:
     """Write the log in one format, whole or not at all, and return its path.
 
     Args:
@@ -642,6 +724,14 @@ def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = Non
             ``rcmarm.summary``; needs pyarrow, the ``data`` extra) or ``mat`` (MATLAB 5: a
             struct ``log`` of column vectors named as the CSV's columns, a struct ``run`` of
             the full arrays (N×4×4 poses), ``joint_names`` and ``summary_json``; scipy.io).
+        joint_types: the joints' URDF types (``robot.joint_types``): the joint columns' units
+            (``rad`` or ``m``; without them ``rad|m``).
+
+    Units (:func:`log_units`): Parquet carries each column's unit in its field metadata
+    (``unit``) and all of them as JSON in the schema metadata ``rcmarm.units``; ``.mat``
+    carries ``units`` (a struct: MATLAB name -> unit) and ``log_columns`` (a cell array of
+    MATLAB name, column name, unit). ``.mat`` names follow :func:`mat_names` (unique, at most
+    63 characters), ``run_arrays`` maps the ``run`` struct's names back.
     """
     p = Path(path)
     if fmt is None:
@@ -659,8 +749,8 @@ def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = Non
         with atomic_file(p, "wb") as f:
             np.savez_compressed(f, **_arrays(result))
     elif fmt == "parquet":
-        _write_parquet(result, p)
+        _write_parquet(result, p, joint_types)
     else:
-        _write_mat(result, p)
+        _write_mat(result, p, joint_types)
     return p
 
