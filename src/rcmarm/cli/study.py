@@ -189,6 +189,13 @@ def _base(args: argparse.Namespace) -> np.ndarray | None:
     return T
 
 
+def _entry(args: argparse.Namespace) -> float:
+    d = args.max_entry_deg
+    if not (0 < d <= 90):
+        raise StudyError(f"--max-entry-deg must be in (0, 90], got {d:g}")
+    return math.radians(d)
+
+
 def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
     import csv
 
@@ -216,6 +223,7 @@ def cmd_ports(args: argparse.Namespace) -> int:
     study = ports(robot, region, P, N, base=_base(args), n_targets=args.n_targets,
                   radius=args.radius,
                   min_dexterity=args.min_dexterity, n_samples=args.samples,
+                  max_entry_angle=_entry(args),
                   sampler=args.sampler, seed=args.seed, sigma=not args.no_sigma,
                   store=out / "ports.zarr", **_where(args))
     rows = study.rows()
@@ -265,6 +273,10 @@ def _ports_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sampler", default="sobol", choices=_samplers())
     g.add_argument("--seed", type=seed_type, default=0)
     g.add_argument("--no-sigma", action="store_true", help="skip sigma_min")
+    g.add_argument("--max-entry-deg", type=float, default=60.0, metavar="DEG",
+                   help="a target counts through a port only within DEG of the inward normal "
+                        "(the insertion axis, port to target; default 60); a port with none "
+                        "is infeasible (a flipped normal)")
     g.add_argument("--base", type=float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"),
                    help="the robot base's pose in the patient frame [m, rad; fixed-axis "
                         "roll-pitch-yaw as in URDF] (default: the same frame)")
@@ -370,14 +382,15 @@ def cmd_design(args: argparse.Namespace) -> int:
     st = design_sweep(args.model, params, region, P, N, base=_base(args),
                       n_targets=args.n_targets,
                       radius=args.radius, min_dexterity=args.min_dexterity,
+                      max_entry_angle=_entry(args),
                       n_samples=args.samples, sampler=args.sampler, seed=args.seed,
                       sigma=not args.no_sigma, out=out, **_where(args))
     c = st.columns
     b = st.best
     names = [p.name for p in params]
     summary = {"designs": len(st), "params": names, "out": str(out.resolve()),
-               "best": {k: (v[b] if not isinstance(v[b], float) else float(v[b]))
-                        for k, v in c.items()}}
+               "best": None if b is None else
+               {k: (v[b] if not isinstance(v[b], float) else float(v[b])) for k, v in c.items()}}
     lines = [f"design sweep: {len(st)} designs x {len(P)} ports",
              "  design " + " ".join(f"{n:>16}" for n in names)
              + "  best_port  coverage  mean_cov  rcm_ok"]
@@ -385,6 +398,8 @@ def cmd_design(args: argparse.Namespace) -> int:
         lines.append(f"  {d:6d} " + " ".join(f"{c[n][d]:16.4g}" for n in names)
                      + f"  {c['best_port'][d]:9d}  {c['best_coverage'][d]:8.3f}  "
                        f"{c['mean_coverage'][d]:8.3f}  {'yes' if c['rcm_ok'][d] else 'NO'}")
+    lines.append("  best: " + (f"design {b}" if b is not None else
+                               "none (no design with rcm_ok and a feasible port)"))
     lines.append(f"  wrote {out.resolve()}")
     return _finish(args, summary, lines)
 

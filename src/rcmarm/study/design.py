@@ -148,9 +148,22 @@ class DesignStudy:
         return write_parquet(self.to_arrow(), path)
 
     @property
-    def best(self) -> int:
-        """The design with the best coverage at its best port (ties: the first)."""
-        return int(np.argmax(self.columns["best_coverage"]))
+    def feasible(self) -> NDArray[np.bool_]:
+        """The designs that can be recommended: the RCM holds (``rcm_ok``: the instrument
+        passes through the pivot) and at least one port is feasible."""
+        return (np.asarray(self.columns["rcm_ok"], dtype=bool)
+                & (np.asarray(self.columns["feasible_ports"]) > 0))
+
+    @property
+    def best(self) -> int | None:
+        """Among the feasible designs (:attr:`feasible`), the one with the best coverage at
+        its best port (ties: the first); None when none is feasible (a design whose RCM
+        misses the pivot is never recommended)."""
+        ok = self.feasible
+        if not ok.any():
+            return None
+        cov = np.where(ok, np.asarray(self.columns["best_coverage"], dtype=float), -np.inf)
+        return int(np.argmax(cov))
 
 
 def load_designs(path: str | os.PathLike) -> DesignStudy:

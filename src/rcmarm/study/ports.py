@@ -151,6 +151,7 @@ class _Spec:
     radius: float
     min_dexterity: float
     sigma: bool
+    max_entry: float = math.radians(60.0)  # the largest entry angle [rad]
 
 
 _CACHE: dict[str, Any] = {}
@@ -221,10 +222,24 @@ def _score_port(robot: Robot, spec: _Spec, targets: NDArray[np.float64], port, n
         best_sig[~reached] = 0.0
         best_mar[~reached] = 0.0
         best_mar = np.minimum(best_mar, s.margin)
-    covered = reached & (dex >= spec.min_dexterity - 1e-12) & s.feasible
-    ok = reached & s.feasible
-    dist = np.linalg.norm(targets - np.asarray(port, dtype=float), axis=1)
+    # the entry direction: a target counts through this port only if it lies on the inward
+    # side, within max_entry of the inward normal (the angle between the insertion axis,
+    # port -> target, and -normal); a port with none is infeasible (a flipped normal, an
+    # entry along the skin)
+    v = targets - np.asarray(port, dtype=float)
+    dist = np.linalg.norm(v, axis=1)
+    n_out = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_in = np.where(dist > 0, -(v @ n_out) / np.where(dist > 0, dist, 1.0), 1.0)
+    entry = np.arccos(np.clip(cos_in, -1.0, 1.0))
+    inward = entry <= spec.max_entry
+    feasible = bool(s.feasible) and bool(inward.any())
+    row["feasible"] = float(feasible)
+    covered = reached & (dex >= spec.min_dexterity - 1e-12) & feasible & inward
+    ok = reached & feasible & inward
     row.update({
+        "inward": float(inward.mean()),
+        "entry_angle": float(entry[covered].max()) if covered.any() else math.pi,
         "coverage": float(covered.mean()),
         "reach": float(ok.mean()),
         "mean_dexterity": float(dex[ok].mean()) if ok.any() else 0.0,
@@ -243,8 +258,8 @@ def _ports_chunk(shared, task: tuple[int, int]) -> list[dict[str, float]]:
 
 # ---------------------------------------------------------------- the study
 COLUMNS = ("port", "x", "y", "z", "nx", "ny", "nz", "feasible", "rcm_error",
-           "direction_error", "setup_margin", "coverage", "reach", "mean_dexterity",
-           "worst_sigma_min", "margin", "depth", "rank")
+           "direction_error", "setup_margin", "inward", "entry_angle", "coverage", "reach",
+           "mean_dexterity", "worst_sigma_min", "margin", "depth", "rank")
 
 
 @dataclass
@@ -300,10 +315,14 @@ def load_ports(path: str | os.PathLike) -> PortStudy:
 
 
 def _rank(t: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
-    """Feasible first, then coverage (to 1 %: finer differences are sampling noise), then the
-    joint-limit margin, then the worst σ_min, then the port index."""
+    """Feasible first (a set-up, and targets within the entry cone), then coverage (to 1 %:
+    finer differences are sampling noise), then the worst entry angle (to 1 degree: the more
+    nearly along the normal, the better), then the joint-limit margin, then the worst σ_min,
+    then the port index."""
     cov = np.round(t["coverage"] * 100.0)
-    order = np.lexsort((t["port"], -t["worst_sigma_min"], -t["margin"], -cov, -t["feasible"]))
+    ent = np.round(np.degrees(t["entry_angle"]))
+    order = np.lexsort((t["port"], -t["worst_sigma_min"], -t["margin"], ent, -cov,
+                        -t["feasible"]))
     rank = np.empty(len(order))
     rank[order] = np.arange(len(order))
     return rank
@@ -313,6 +332,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
           normals: ArrayLike, *, base: ArrayLike | None = None, n_targets: int = 1000,
           radius: float = 0.005, min_dexterity: float = 2 / N_CELLS, n_samples: int = 1 << 19,
           sampler: str = "sobol", seed: int = 0, sigma: bool = True, frame: str | int | None = None,
+          max_entry_angle: float = math.radians(60.0),
           ports_per_task: int = 8, scheduler: str | None = None, workers: int | None = None,
           progress: bool | None = None, timeout: float = 60.0,
           store: str | os.PathLike | None = None, chunk: int = CHUNK) -> PortStudy:
@@ -330,6 +350,10 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             needs to count as covered.
         n_samples, sampler, seed: the RCM arm's sample (the dexterity estimate grows with it).
         sigma: compute σ_min (else ``worst_sigma_min`` is 0).
+        max_entry_angle: the largest angle [rad] between the insertion axis (port -> target)
+            and the inward normal for a target to count through a port (default 60°); a
+            port with no target within it is infeasible (a flipped normal: every target
+            behind it).
         ports_per_task: ports per Dask task. scheduler, workers, progress, timeout: see
             :func:`rcmarm.cluster.run_tasks`. store: a Zarr folder to write.
     """
@@ -352,6 +376,9 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             raise StudyError(f"{name} must be a finite number >= 0, got {v!r}")
     if radius <= 0:
         raise StudyError("radius must be > 0 [m]")
+    if isinstance(max_entry_angle, bool) or not isinstance(max_entry_angle, (int, float)) \
+            or not 0 < max_entry_angle <= math.pi / 2:
+        raise StudyError(f"max_entry_angle must be in (0, pi/2] [rad], got {max_entry_angle!r}")
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) \
             or not 1 <= n_samples <= MAX_PORT_SAMPLES:
         raise StudyError(f"n_samples must be a whole number from 1 to 2^26, got "
@@ -369,7 +396,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
     mh = model_hash(robot)
     token = f"{mh}:{f}:{int(n_samples)}:{sampler}:{int(seed)}:{int(chunk)}:{bool(sigma)}"
     spec = _Spec(token, f, int(n_samples), sampler, int(seed), int(chunk), float(radius),
-                 float(min_dexterity), bool(sigma))
+                 float(min_dexterity), bool(sigma), float(max_entry_angle))
     K = len(P)
     k = int(ports_per_task)
     tasks = [(a, min(a + k, K)) for a in range(0, K, k)]
@@ -395,6 +422,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             "frame": robot.frame_names[f], "n_samples": int(n_samples), "sampler": sampler,
             "seed": int(seed), "radius": float(radius), "min_dexterity": float(min_dexterity),
             "sigma": bool(sigma), "base": B.tolist(), "n_targets": len(targets),
+            "max_entry_angle": float(max_entry_angle),
             "rcmarm_version": __version__, "units": "m, rad", "frame_of_points": "patient"}
     study = PortStudy(table, targets, P, N, meta)
     if store is not None:
