@@ -64,3 +64,19 @@ def test_best_design_is_only_among_feasible_ones():
     assert st.best == 3
     assert list(st.feasible) == [False, False, True, True]
     assert _designs([False, True], [1, 0], [0.9, 0.8]).best is None
+
+
+def test_every_port_carries_a_convergence_estimate(arm_v1):
+    """coverage_gain (what the second half of the sample added to the halves' mean) and
+    coverage_spread (|half a - half b|): the first half is the study of n/2 samples, its
+    coverage the same to the last bit."""
+    c, region = _scene(arm_v1)
+    P, N = np.array([c + [0, 0, 0.1]]), np.array([[0, 0, 1.0]])
+    kw = dict(n_targets=300, scheduler="process", progress=False)
+    half = ports(arm_v1, region, P, N, n_samples=1 << 13, **kw).table
+    full = ports(arm_v1, region, P, N, n_samples=1 << 14, **kw).table
+    cov, gain, spread = full["coverage"][0], full["coverage_gain"][0], full["coverage_spread"][0]
+    mean = cov - gain
+    assert min(abs(mean - spread / 2 - half["coverage"][0]),
+               abs(mean + spread / 2 - half["coverage"][0])) < 1e-12
+    assert 0 <= spread <= 1 and -1 <= gain <= 1

@@ -237,7 +237,21 @@ def _score_port(robot: Robot, spec: _Spec, targets: NDArray[np.float64], port, n
     row["feasible"] = float(feasible)
     covered = reached & (dex >= spec.min_dexterity - 1e-12) & feasible & inward
     ok = reached & feasible & inward
+    # a convergence estimate: the coverage of each half of the sample (the first and the
+    # second n/2 configurations, independent draws of the same sampler)
+    halves = []
+    for h in range(2):
+        cov_h = 0.0
+        if reached.any() and feasible:
+            sel = (ids < len(P) // 2) if h == 0 else (ids >= len(P) // 2)
+            key_h = np.unique(who[sel] * N_CELLS + cell[sel])
+            dex_h = np.bincount(key_h // N_CELLS, minlength=m) / N_CELLS
+            reach_h = np.bincount(who[sel], minlength=m) > 0
+            cov_h = float((reach_h & (dex_h >= spec.min_dexterity - 1e-12) & inward).mean())
+        halves.append(cov_h)
     row.update({
+        "coverage_gain": float(covered.mean()) - 0.5 * (halves[0] + halves[1]),
+        "coverage_spread": abs(halves[0] - halves[1]),
         "inward": float(inward.mean()),
         "entry_angle": float(entry[covered].max()) if covered.any() else math.pi,
         "coverage": float(covered.mean()),
@@ -259,7 +273,8 @@ def _ports_chunk(shared, task: tuple[int, int]) -> list[dict[str, float]]:
 # ---------------------------------------------------------------- the study
 COLUMNS = ("port", "x", "y", "z", "nx", "ny", "nz", "feasible", "rcm_error",
            "direction_error", "setup_margin", "inward", "entry_angle", "coverage", "reach",
-           "mean_dexterity", "worst_sigma_min", "margin", "depth", "rank")
+           "coverage_gain", "coverage_spread", "mean_dexterity", "worst_sigma_min", "margin",
+           "depth", "rank")
 
 
 @dataclass
