@@ -48,10 +48,11 @@ def test_the_recipe_records_the_model_hash_the_kernels_and_a_relative_path(tmp_p
     from rcmarm.kinematics.fast import model_hash
 
     m, run = _project(tmp_path / "p")
-    rec = json.loads((run / "summary.json").read_text())["recipe"]
+    summary = json.loads((run / "summary.json").read_text())
+    rec = summary["recipe"]
     assert rec["model_hash"] == model_hash(load_robot(m / "arm_v1.toml"))
     assert rec["kernel"]["simd"] == _core.simd() in ("avx2+fma", "baseline")
-    assert rec["model"]["relative"] == os.path.join("..", "..", "model", "arm_v1.toml")
+    assert summary["model_relative"] == os.path.join("..", "..", "model", "arm_v1.toml")
 
 
 def test_a_moved_project_reruns_bit_for_bit(tmp_path):

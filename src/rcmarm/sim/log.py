@@ -338,26 +338,28 @@ def _incision(r: SimResult) -> NDArray[np.float64]:
     return np.linalg.norm(r.rcm - r.rcm[0], axis=1)
 
 
-def _with_relative(recipe: dict | None, run_dir: Path) -> dict | None:
-    """The recipe with the model's path relative to the run folder (``model.relative``), so
-    that a project moved as a whole reruns (a bundled model needs none)."""
+def _model_relative(recipe: dict | None, run_dir: Path) -> str | None:
+    """The path of the recipe's model relative to the run folder (the summary's
+    ``model_relative``), so that a project moved as a whole reruns; None for a bundled model
+    or none."""
     if not isinstance(recipe, dict) or not isinstance(recipe.get("model"), dict):
-        return recipe
-    m = recipe["model"]
-    path = m.get("model")
+        return None
+    path = recipe["model"].get("model")
     if not isinstance(path, str) or not os.path.isabs(path):
-        return recipe
+        return None
     try:
-        rel = os.path.relpath(path, run_dir)
+        return os.path.relpath(path, run_dir)
     except ValueError:  # another drive
-        return recipe
-    return {**recipe, "model": {**m, "relative": rel}}
+        return None
 
 
 def _summary(result: SimResult, log_path: Path) -> dict:
     extra: dict[str, Any] = {"rows": len(result.t), "log": str(log_path)}
     extra["params_all"] = dict(result.params)
-    extra["recipe"] = _with_relative(result.recipe, log_path.parent)
+    extra["recipe"] = result.recipe
+    rel = _model_relative(result.recipe, log_path.parent)
+    if rel is not None:
+        extra["model_relative"] = rel
     if result.recipe is None:
         extra["versions"] = versions()
     return {**result.summary(), **extra}

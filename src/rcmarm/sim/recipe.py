@@ -63,7 +63,8 @@ def rerun(run_dir: str | os.PathLike, robot: Robot | None = None,
         if rec.get("model") is None:
             raise RerunError(f"{run_dir}: the run's model was not loaded from a file: pass "
                              "robot=")
-        robot = check_model(rec["model"], run_dir, model)
+        rel = summary.get("model_relative")
+        robot = check_model(rec["model"], run_dir, model, rel if isinstance(rel, str) else None)
     check_robot(robot, rec)  # the hash always: a robot given, or loaded
     if not rec.get("plant_recorded", True):
         raise RerunError(f"{run_dir}: the run's plant was an object ({rec.get('plant')}), "

@@ -183,9 +183,6 @@ def check_recipe(rec: Any, where: str = "the recipe") -> dict:
                     isinstance(k, str) and isinstance(v, str) and len(v) == 64
                     and all(c in "0123456789abcdef" for c in v) for k, v in files.items()):
                 bad.append("model.files: not an object of path -> sha256 (64 hex digits)")
-            for key in ("relative", "bundled"):
-                if key in m and m[key] is not None and not isinstance(m[key], (str, dict)):
-                    bad.append(f"model.{key}: malformed")
     c = rec.get("controller")
     if c is not None:
         if not isinstance(c, dict) or c.get("class") not in ("ResolvedRates", "TaskPriority"):
@@ -297,12 +294,13 @@ def _candidate(model: str | os.PathLike) -> tuple[dict, str]:
 
 
 def check_model(source: Mapping[str, Any], run_dir: str | os.PathLike | None = None,
-                model: str | os.PathLike | None = None) -> Robot:
+                model: str | os.PathLike | None = None, relative: str | None = None) -> Robot:
     """Load the model a recipe names, after checking that the files read have the hashes the
     run recorded (RerunError naming the file otherwise). Where it is found, in order:
     ``model`` (``rerun --model``: a path or a bundled name, e.g. the run's model copied to a
     colleague), the bundled model of that name in this install, the absolute path recorded,
-    the path relative to the run folder recorded (a project moved as a whole). The files are
+    the path relative to the run folder (``relative``: the summary's ``model_relative``; a
+    project moved as a whole). The files are
     compared by their SHA-256, in order (the arm TOML, then the URDF it names)."""
     from ..robot import load_robot
 
@@ -318,9 +316,9 @@ def check_model(source: Mapping[str, Any], run_dir: str | os.PathLike | None = N
         cands.append((name, "bundled"))  # found in this install, wherever it is
     else:
         cands.append((name, "recorded"))
-        rel = source.get("relative")
-        if isinstance(rel, str) and run_dir is not None:
-            cands.append((os.path.normpath(os.path.join(os.fspath(run_dir), rel)), "relative"))
+        if isinstance(relative, str) and run_dir is not None:
+            cands.append((os.path.normpath(os.path.join(os.fspath(run_dir), relative)),
+                          "relative"))
     tried: list[str] = []
     for c, kind in cands:
         if kind in ("recorded", "relative") and not os.path.isfile(c):
