@@ -62,8 +62,7 @@ def test_sample_counts_are_bounded(robot, tmp_path):
         workspace(robot, n=1 << 40, block=1 << 10, scheduler="process")
     _one_line(_cli("workspace", "--n", str(10 ** 15), "--out", str(tmp_path / "W"),
                    "--single-process"), "2^40")
-    assert not (tmp_path / "W").exists() or not any(
-        p.name != "rcmarm.json" for p in (tmp_path / "W").iterdir())
+    assert not (tmp_path / "W").exists()  # a refused study leaves no folder behind
     from rcmarm.study import ports
 
     c = robot.pose(robot.home, "rcm")[:3, 3]

@@ -36,7 +36,8 @@ from pathlib import Path
 from ._version import __version__
 from .exceptions import OutputFolderError
 
-__all__ = ["MARKER", "KINDS", "folder_kind", "check_folder", "claim_folder", "write_marker",
+__all__ = ["MARKER", "KINDS", "folder_kind", "check_folder", "claim_folder", "claimed",
+           "write_marker",
            "stage", "swap_in", "clean_stale", "remove_tree", "signals_deferred"]
 
 #: The marker file of every folder rcmarm writes.
@@ -150,6 +151,24 @@ def claim_folder(path: str | os.PathLike, kind: str, what: str = "output folder"
     except OSError as e:
         raise OutputFolderError(f"cannot create {what} {d}: {e.strerror or e}") from None
     return d
+
+
+@contextmanager
+def claimed(path: str | os.PathLike, kind: str, what: str = "output folder") -> Iterator[Path]:
+    """:func:`claim_folder` for the block; if the block raises and the folder was new and
+    still holds only its marker, it is removed (a refused parameter leaves no folder)."""
+    d = Path(path)
+    new = not os.path.lexists(d)
+    out = claim_folder(d, kind, what)
+    try:
+        yield out
+    except BaseException:
+        try:
+            if new and [p.name for p in out.iterdir()] == [MARKER]:
+                remove_tree(out)
+        except OSError:
+            pass
+        raise
 
 
 def remove_tree(d: str | os.PathLike) -> None:

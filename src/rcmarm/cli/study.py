@@ -87,14 +87,19 @@ def _finish(args: argparse.Namespace, summary: dict[str, Any], lines: list[str])
 
 # ---------------------------------------------------------------- workspace
 def cmd_workspace(args: argparse.Namespace) -> int:
-    from ..study.workspace import workspace
+    from ..outdir import claimed
 
     if not args.no_figures:
-        from ..study.figures import workspace_figure
+        from ..study.figures import workspace_figure  # noqa: F401 - a missing extra fails now
     robot = _load(args)
-    from ..outdir import claim_folder
 
-    out = claim_folder(args.out, "workspace", "--out")
+    with claimed(args.out, "workspace", "--out") as out:
+        return _workspace_in(args, robot, out)
+
+
+def _workspace_in(args: argparse.Namespace, robot, out: Path) -> int:
+    from ..study.workspace import workspace
+
     bounds = None if args.bounds is None else np.reshape(args.bounds, (2, 3))
     wmap = workspace(robot, n=args.n, resolution=args.resolution, bounds=bounds,
                      joints=args.joints, sampler=args.sampler, seed=args.seed,
@@ -103,6 +108,8 @@ def cmd_workspace(args: argparse.Namespace) -> int:
     summary = {**wmap.summary(), "store": str((out / "workspace.zarr").resolve())}
     files = [summary["store"]]
     if not args.no_figures:
+        from ..study.figures import workspace_figure
+
         files.append(str(workspace_figure(wmap, out / "workspace.png").resolve()))
     summary["files"] = files
     _write_json(out / "summary.json", summary)
@@ -210,16 +217,20 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
 
 
 def cmd_ports(args: argparse.Namespace) -> int:
-    from ..study.ports import ports
+    from ..outdir import claimed
 
     if not args.no_figures:
-        from ..study.figures import ports_figure
+        from ..study.figures import ports_figure  # noqa: F401 - a missing extra fails now
     robot = _load(args)
     region = _region(args)
     P, N = _candidates(args)
-    from ..outdir import claim_folder
+    with claimed(args.out, "ports", "--out") as out:
+        return _ports_in(args, robot, out, region, P, N)
 
-    out = claim_folder(args.out, "ports", "--out")
+
+def _ports_in(args: argparse.Namespace, robot, out: Path, region, P, N) -> int:
+    from ..study.ports import ports
+
     study = ports(robot, region, P, N, base=_base(args), n_targets=args.n_targets,
                   radius=args.radius,
                   min_dexterity=args.min_dexterity, n_samples=args.samples,
@@ -230,6 +241,8 @@ def cmd_ports(args: argparse.Namespace) -> int:
     _write_csv(out / "ports.csv", rows)
     files = [str((out / "ports.zarr").resolve()), str((out / "ports.csv").resolve())]
     if not args.no_figures:
+        from ..study.figures import ports_figure
+
         files.append(str(ports_figure(study, out / "ports.png").resolve()))
     summary = {"robot": robot.name, "ports": len(P), "targets": len(study.targets),
                "best": rows[0], "ranking": rows, "files": files}
