@@ -121,7 +121,7 @@ def test_cli_sweep(tmp_path, capsys):
                "--workers", "2", "--max-time", "3", "--no-progress"])
     o, e = capsys.readouterr()
     assert rc == 0, e and "6 runs" in o
-    for argv, msg in ((["--random-offsets", "0", "0.02"], "K >= 1"),
+    for argv, msg in ((["--random-offsets", "0", "0.02"], "K from 1 to"),
                       (["--offsets", str(tmp_path / "off.txt"), "--grid", "v_max"], "NAME=V1"),
                       (["--random-offsets", "2", "0.02", "--modes", "x"], "unknown control"),
                       ([], "exactly one of --offsets")):
