@@ -220,3 +220,20 @@ class ArmOwned(DriveError):
 class BagError(RcmarmError, ValueError):
     """A ROS bag that cannot be read or written: not a bag, truncated, a declared size past the
     file's end, a topic of the wrong or an unknown message type (the message names it)."""
+
+
+class OutputFolderError(RcmarmError, ValueError):
+    """An output folder rcmarm may not write or replace: a folder of another kind (a
+    workspace study given to ``simulate --out``), or one it did not write (not empty, no
+    ``rcmarm.json`` marker); nothing there is touched (:mod:`rcmarm.outdir`)."""
+
+
+class StoreIntegrityError(StudyError):
+    """A study store whose content does not match what was recorded when it was written: a
+    chunk missing, substituted or truncated (its checksum or sample count differs), a forged
+    ``blocks`` attribute, counts that do not add up to ``n_samples``. ``block`` names the
+    chunk or block (``count[1,0,2]``, ``block 3``)."""
+
+    def __init__(self, message: str, block: str = ""):
+        super().__init__(message)
+        self.block = block

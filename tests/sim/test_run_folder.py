@@ -107,7 +107,7 @@ def test_a_new_run_replaces_the_folder_whole_no_stale_plots(tmp_path, capsys):
     assert (out / "joints.png").is_file()
     assert main(["simulate", "--offset", "0", "0.01", "0", "--out", str(out),
                  "--no-plots"]) == 0
-    assert sorted(os.listdir(out)) == ["log.csv", "run.npz", "summary.json"]
+    assert sorted(os.listdir(out)) == ["log.csv", "rcmarm.json", "run.npz", "summary.json"]
     _consistent(out)
     assert sorted(os.listdir(tmp_path)) == ["r"]
     capsys.readouterr()
@@ -119,7 +119,7 @@ def test_a_folder_that_is_not_a_run_is_not_replaced(tmp_path, capsys):
     rc = main(["simulate", "--offset", "0.01", "0", "0", "--out", str(tmp_path / "mine"),
                "--no-plots"])
     err = capsys.readouterr().err
-    assert rc == 2 and "not a rcmarm run folder" in err
+    assert rc == 2 and "not written by rcmarm" in err
     assert os.listdir(tmp_path / "mine") == ["thesis.tex"]
     assert sorted(os.listdir(tmp_path)) == ["mine"]
 
@@ -223,7 +223,8 @@ def test_a_zip_bomb_run_is_refused_before_it_is_decompressed(small_run, tmp_path
     _copy_run(small_run, d, drop="q")
     _bomb(d / "run.npz", "q", (4_000_000, 11))  # 352 MB of zeros, ~0.4 MB on disk
     assert (d / "run.npz").stat().st_size < 4 << 20
-    with pytest.raises(rcmarm.RcmarmError, match="do not have one row per sample"):
+    # the ratio of declared to compressed bytes refuses it first (issue 23.3)
+    with pytest.raises(rcmarm.RcmarmError, match="decompression bomb"):
         load_run(d)
 
 
@@ -239,8 +240,10 @@ def test_the_total_declared_size_is_bounded(small_run, tmp_path, monkeypatch):
     import rcmarm.sim.log as log
 
     monkeypatch.setattr(log, "MAX_RUN_BYTES", 10_000)
-    with pytest.raises(rcmarm.RcmarmError, match="more than"):
-        load_run(small_run)
+    with pytest.raises(rcmarm.RcmarmError, match="above the limit of 10000 bytes"):
+        load_run(small_run)  # the file's size, then the declared sizes (below)
+    with pytest.raises(rcmarm.RcmarmError, match="declares .* above the limit"):
+        log._npz_headers(__import__("io").BytesIO((small_run / "run.npz").read_bytes()))
 
 
 def test_a_member_that_lies_about_its_size_is_refused(small_run, tmp_path):

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import StudyError
+from ._base import seed_type
 
 __all__ = ["register", "add_study_commands"]
 
@@ -86,21 +87,29 @@ def _finish(args: argparse.Namespace, summary: dict[str, Any], lines: list[str])
 
 # ---------------------------------------------------------------- workspace
 def cmd_workspace(args: argparse.Namespace) -> int:
-    from ..study.workspace import workspace
+    from ..outdir import claimed
 
     if not args.no_figures:
-        from ..study.figures import workspace_figure
+        from ..study.figures import workspace_figure  # noqa: F401 - a missing extra fails now
     robot = _load(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+
+    with claimed(args.out, "workspace", "--out") as out:
+        return _workspace_in(args, robot, out)
+
+
+def _workspace_in(args: argparse.Namespace, robot, out: Path) -> int:
+    from ..study.workspace import workspace
+
     bounds = None if args.bounds is None else np.reshape(args.bounds, (2, 3))
     wmap = workspace(robot, n=args.n, resolution=args.resolution, bounds=bounds,
                      joints=args.joints, sampler=args.sampler, seed=args.seed,
                      sigma=not args.no_sigma, block=args.block, store=out / "workspace.zarr",
-                     **_where(args))
+                     checkpoint=args.checkpoint, **_where(args))
     summary = {**wmap.summary(), "store": str((out / "workspace.zarr").resolve())}
     files = [summary["store"]]
     if not args.no_figures:
+        from ..study.figures import workspace_figure
+
         files.append(str(workspace_figure(wmap, out / "workspace.png").resolve()))
     summary["files"] = files
     _write_json(out / "summary.json", summary)
@@ -128,11 +137,15 @@ def _add_workspace(sub) -> None:
                         "all: the Cartesian joints too")
     p.add_argument("--sampler", default="random", choices=_samplers(),
                    help="random (default, the fastest) or scrambled Sobol blocks")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_type, default=0)
     p.add_argument("--block", type=int, default=1 << 20, help="samples per task (a power of "
                                                               "two; default 2^20)")
     p.add_argument("--no-sigma", action="store_true", help="skip the per-voxel sigma_min "
                                                             "(about 10x faster)")
+    p.add_argument("--checkpoint", type=float, default=60.0, metavar="SECONDS",
+                   help="write the store every SECONDS (default 60; 0: after every block); "
+                        "Ctrl-C writes it too before exiting, and the next run with the same "
+                        "--out resumes")
     p.add_argument("--no-figures", action="store_true", help="write the store only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _cluster_args(p)
@@ -183,6 +196,13 @@ def _base(args: argparse.Namespace) -> np.ndarray | None:
     return T
 
 
+def _entry(args: argparse.Namespace) -> float:
+    d = args.max_entry_deg
+    if not (0 < d <= 90):
+        raise StudyError(f"--max-entry-deg must be in (0, 90], got {d:g}")
+    return math.radians(d)
+
+
 def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
     import csv
 
@@ -197,24 +217,32 @@ def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
 
 
 def cmd_ports(args: argparse.Namespace) -> int:
-    from ..study.ports import ports
+    from ..outdir import claimed
 
     if not args.no_figures:
-        from ..study.figures import ports_figure
+        from ..study.figures import ports_figure  # noqa: F401 - a missing extra fails now
     robot = _load(args)
     region = _region(args)
     P, N = _candidates(args)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    with claimed(args.out, "ports", "--out") as out:
+        return _ports_in(args, robot, out, region, P, N)
+
+
+def _ports_in(args: argparse.Namespace, robot, out: Path, region, P, N) -> int:
+    from ..study.ports import ports
+
     study = ports(robot, region, P, N, base=_base(args), n_targets=args.n_targets,
                   radius=args.radius,
                   min_dexterity=args.min_dexterity, n_samples=args.samples,
+                  max_entry_angle=_entry(args),
                   sampler=args.sampler, seed=args.seed, sigma=not args.no_sigma,
                   store=out / "ports.zarr", **_where(args))
     rows = study.rows()
     _write_csv(out / "ports.csv", rows)
     files = [str((out / "ports.zarr").resolve()), str((out / "ports.csv").resolve())]
     if not args.no_figures:
+        from ..study.figures import ports_figure
+
         files.append(str(ports_figure(study, out / "ports.png").resolve()))
     summary = {"robot": robot.name, "ports": len(P), "targets": len(study.targets),
                "best": rows[0], "ranking": rows, "files": files}
@@ -256,8 +284,12 @@ def _ports_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--samples", type=int, default=1 << 19,
                    help="configurations of the RCM arm sampled (default 2^19)")
     g.add_argument("--sampler", default="sobol", choices=_samplers())
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=seed_type, default=0)
     g.add_argument("--no-sigma", action="store_true", help="skip sigma_min")
+    g.add_argument("--max-entry-deg", type=float, default=60.0, metavar="DEG",
+                   help="a target counts through a port only within DEG of the inward normal "
+                        "(the insertion axis, port to target; default 60); a port with none "
+                        "is infeasible (a flipped normal)")
     g.add_argument("--base", type=float, nargs=6, metavar=("X", "Y", "Z", "R", "P", "YAW"),
                    help="the robot base's pose in the patient frame [m, rad; fixed-axis "
                         "roll-pitch-yaw as in URDF] (default: the same frame)")
@@ -304,9 +336,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         off = read_rows(args.offsets, 3, "an offset is three numbers dx dy dz")
     else:
+        from ..sim.sweep import MAX_SWEEP_RUNS
+
         k, radius = args.random_offsets
-        if not (k >= 1 and float(k).is_integer() and radius > 0):
-            raise StudyError("--random-offsets needs K >= 1 (whole) and RADIUS > 0")
+        if not (1 <= k <= MAX_SWEEP_RUNS and float(k).is_integer() and 0 < radius < math.inf):
+            raise StudyError(f"--random-offsets needs K from 1 to {MAX_SWEEP_RUNS} (whole) and "
+                             "a finite RADIUS > 0")
         rng = np.random.default_rng(args.seed)
         d = rng.normal(size=(int(k), 3))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -335,7 +370,7 @@ def _add_sweep(sub) -> None:
     g.add_argument("--offsets", metavar="FILE", help="one 'dx dy dz' a line")
     g.add_argument("--random-offsets", type=float, nargs=2, metavar=("K", "RADIUS"),
                    help="K offsets uniform in a ball of RADIUS [m] (--seed)")
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--seed", type=seed_type, default=0)
     p.add_argument("--modes", default="spherical",
                    help="control modes, comma-separated (default: spherical)")
     p.add_argument("--grid", action="append", metavar="NAME=V1,V2",
@@ -360,14 +395,15 @@ def cmd_design(args: argparse.Namespace) -> int:
     st = design_sweep(args.model, params, region, P, N, base=_base(args),
                       n_targets=args.n_targets,
                       radius=args.radius, min_dexterity=args.min_dexterity,
+                      max_entry_angle=_entry(args),
                       n_samples=args.samples, sampler=args.sampler, seed=args.seed,
                       sigma=not args.no_sigma, out=out, **_where(args))
     c = st.columns
     b = st.best
     names = [p.name for p in params]
     summary = {"designs": len(st), "params": names, "out": str(out.resolve()),
-               "best": {k: (v[b] if not isinstance(v[b], float) else float(v[b]))
-                        for k, v in c.items()}}
+               "best": None if b is None else
+               {k: (v[b] if not isinstance(v[b], float) else float(v[b])) for k, v in c.items()}}
     lines = [f"design sweep: {len(st)} designs x {len(P)} ports",
              "  design " + " ".join(f"{n:>16}" for n in names)
              + "  best_port  coverage  mean_cov  rcm_ok"]
@@ -375,6 +411,8 @@ def cmd_design(args: argparse.Namespace) -> int:
         lines.append(f"  {d:6d} " + " ".join(f"{c[n][d]:16.4g}" for n in names)
                      + f"  {c['best_port'][d]:9d}  {c['best_coverage'][d]:8.3f}  "
                        f"{c['mean_coverage'][d]:8.3f}  {'yes' if c['rcm_ok'][d] else 'NO'}")
+    lines.append("  best: " + (f"design {b}" if b is not None else
+                               "none (no design with rcm_ok and a feasible port)"))
     lines.append(f"  wrote {out.resolve()}")
     return _finish(args, summary, lines)
 

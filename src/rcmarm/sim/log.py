@@ -12,17 +12,13 @@ the archive declares before it decompresses anything (no decompression bombs).
 from __future__ import annotations
 
 import csv
-import fcntl
 import json
 import math
 import os
 import shutil
-import signal
 import tempfile
-import threading
-import uuid
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +32,8 @@ from .spec import versions
 
 __all__ = ["SimResult", "MAX_STEPS", "plant_summary", "atomic_file", "atomic_write",
            "set_default_mode", "save_run", "load_run", "load_result", "log_columns", "log_table",
-           "run_folder", "write_run", "export_log", "EXPORT_FORMATS", "MAX_RUN_BYTES",
+           "run_folder", "write_run", "export_log", "log_units", "mat_names", "MAT_NAME_MAX",
+           "EXPORT_FORMATS", "MAX_RUN_BYTES",
            "MAX_SUMMARY_BYTES"]
 
 #: The largest run a reader loads: the arrays' sizes as the archive declares them (checked
@@ -121,10 +118,11 @@ class SimResult:
         (:func:`rcmarm.sim.log.load_result`)."""
         return load_result(run_dir)
 
-    def export(self, path: str | os.PathLike, fmt: str | None = None) -> Path:
+    def export(self, path: str | os.PathLike, fmt: str | None = None,
+               joint_types: Sequence[str] | None = None) -> Path:
         """Write the log as CSV, npz, Parquet or MATLAB ``.mat`` (by the suffix, or ``fmt``;
-        :func:`rcmarm.sim.log.export_log`)."""
-        return export_log(self, path, fmt)
+        with units; :func:`rcmarm.sim.log.export_log`)."""
+        return export_log(self, path, fmt, joint_types)
 
     # ---------------------------------------------------------------- display
     def __repr__(self) -> str:
@@ -272,79 +270,28 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
 
 
 # ---------------------------------------------------------------- the run folder as a unit
-def _is_run_folder(d: Path) -> bool:
-    """An empty folder, or one holding a rcmarm run (its summary.json)."""
-    try:
-        return (d / "summary.json").is_file() or not any(d.iterdir())
-    except OSError:
-        return False
-
-
 @contextmanager
-def _signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back for the block (the swap of two folders is not cut in
-    the middle); in the main thread only, where Python handles signals."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    sigs = {signal.SIGINT, signal.SIGTERM}
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-def _swap_in(stage: Path, out: Path) -> None:
-    """Put the complete folder ``stage`` in the place of ``out`` (renames in one parent
-    folder, under an exclusive lock on it, so concurrent writers take turns)."""
-    parent = out.parent
-    fd = os.open(parent, os.O_RDONLY)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        old = None
-        if os.path.lexists(out):
-            if not out.is_dir() or not _is_run_folder(out):
-                raise RcmarmError(f"{out} exists and is not a rcmarm run folder (no "
-                                  "summary.json): not replaced; choose another output folder")
-            old = parent / f".{out.name}.{uuid.uuid4().hex[:8]}.old"
-            os.rename(out, old)
-        try:
-            os.rename(stage, out)
-        except BaseException:
-            if old is not None:
-                os.rename(old, out)
-            raise
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    finally:
-        os.close(fd)  # releases the lock
-
-
-@contextmanager
-def run_folder(out_dir: str | os.PathLike) -> Iterator[Path]:
+def run_folder(out_dir: str | os.PathLike, kind: str = "run") -> Iterator[Path]:
     """Write a run folder as a unit: the block writes its files into the folder it is given
-    (a new hidden folder beside ``out_dir``); when the block ends, that folder replaces
-    ``out_dir`` whole (an earlier run there is removed, stale plots with it); if the block
-    raises (an error, Ctrl-C, SIGTERM under the CLI), the new folder is removed and
-    ``out_dir`` is left as it was. ``out_dir`` must be absent, empty or a run folder (a
-    folder with a summary.json): any other folder is not replaced (RcmarmError)."""
+    (a new hidden stage beside ``out_dir``, its ``rcmarm.json`` marker written first); when
+    the block ends, that folder replaces ``out_dir`` whole (an earlier run there is removed,
+    stale plots with it); if the block raises (an error, Ctrl-C, SIGTERM under the CLI), the
+    new folder is removed and ``out_dir`` is left as it was. ``out_dir`` must be absent,
+    empty or a folder of the same kind (its marker): any other folder, a workspace study's,
+    or one rcmarm did not write, is not replaced (:class:`~rcmarm.OutputFolderError`,
+    checked before the block runs and again under the lock of the swap). Stale stages of
+    killed writers beside it are removed (:func:`rcmarm.outdir.clean_stale`)."""
+    from ..outdir import check_folder, stage, swap_in
+
     out = Path(os.path.abspath(out_dir))
-    if os.path.lexists(out) and not (out.is_dir() and _is_run_folder(out)):
-        raise RcmarmError(f"{out_dir} exists and is not a rcmarm run folder (no summary.json):"
-                          " not replaced; choose another output folder")
+    check_folder(out, kind)
+    st = stage(out, kind)
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    except OSError as e:
-        raise RcmarmError(f"cannot create output folder {out_dir}: {e}") from None
-    try:
-        set_default_mode(stage, 0o777)
-        yield stage
-        with _signals_held():
-            _swap_in(stage, out)
+        yield st.path
+        swap_in(st, out, kind)
     except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
+        st.close()
+        shutil.rmtree(st.path, ignore_errors=True)
         raise
 
 
@@ -391,10 +338,28 @@ def _incision(r: SimResult) -> NDArray[np.float64]:
     return np.linalg.norm(r.rcm - r.rcm[0], axis=1)
 
 
+def _model_relative(recipe: dict | None, run_dir: Path) -> str | None:
+    """The path of the recipe's model relative to the run folder (the summary's
+    ``model_relative``), so that a project moved as a whole reruns; None for a bundled model
+    or none."""
+    if not isinstance(recipe, dict) or not isinstance(recipe.get("model"), dict):
+        return None
+    path = recipe["model"].get("model")
+    if not isinstance(path, str) or not os.path.isabs(path):
+        return None
+    try:
+        return os.path.relpath(path, run_dir)
+    except ValueError:  # another drive
+        return None
+
+
 def _summary(result: SimResult, log_path: Path) -> dict:
     extra: dict[str, Any] = {"rows": len(result.t), "log": str(log_path)}
     extra["params_all"] = dict(result.params)
     extra["recipe"] = result.recipe
+    rel = _model_relative(result.recipe, log_path.parent)
+    if rel is not None:
+        extra["model_relative"] = rel
     if result.recipe is None:
         extra["versions"] = versions()
     return {**result.summary(), **extra}
@@ -439,16 +404,26 @@ def save_run(result: SimResult, out_dir: str | os.PathLike) -> dict:
 
 
 # ---------------------------------------------------------------- reading
-def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
-    """The shape and dtype of each array of an ``.npz``, read from the archive's directory
-    and each array's header only, after checking that the sizes the archive declares add up
-    (an array's declared size is its header plus its data; the reader never reads past it)."""
+def _npz_headers(path: Path | IO[bytes], where: str | os.PathLike | None = None
+                 ) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+    """The shape and dtype of each array of an ``.npz`` (a path, or a file open on it), read
+    from the archive's directory and each array's header only, after checking that it is a
+    regular file, that the sizes the archive declares add up (an array's declared size is its
+    header plus its data; the reader never reads past it) and are not a decompression bomb
+    (:func:`rcmarm.arm_io.check_zip`)."""
+    from ..arm_io import check_zip, open_regular
+
     out = {}
+    if isinstance(path, (str, os.PathLike)):
+        with open_regular(path, "arrays", MAX_RUN_BYTES) as f:
+            return _npz_headers(f, path)
+    path_name = str(where) if where is not None else "archive"
+    check_zip(path, path_name, MAX_RUN_BYTES)
     with zipfile.ZipFile(path) as z:
         total = 0
         for info in z.infolist():
             if not info.filename.endswith(".npy"):
-                raise RcmarmError(f"{path}: unexpected member {info.filename!r}")
+                raise RcmarmError(f"{path_name}: unexpected member {info.filename!r}")
             with z.open(info) as f:
                 version = np.lib.format.read_magic(f)
                 if version == (1, 0):
@@ -457,15 +432,15 @@ def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
                     shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
                 header = f.tell()
             if dtype.hasobject:
-                raise RcmarmError(f"{path}: array {info.filename[:-4]!r} holds Python "
+                raise RcmarmError(f"{path_name}: array {info.filename[:-4]!r} holds Python "
                                   "objects (not a rcmarm run)")
             nbytes = math.prod(shape) * dtype.itemsize
             if info.file_size != header + nbytes:
-                raise RcmarmError(f"{path}: array {info.filename[:-4]!r} declares "
+                raise RcmarmError(f"{path_name}: array {info.filename[:-4]!r} declares "
                                   f"{info.file_size} bytes for a {shape} {dtype} array")
             total += nbytes
             if total > MAX_RUN_BYTES:
-                raise RcmarmError(f"{path}: the arrays would take more than "
+                raise RcmarmError(f"{path_name}: the arrays would take more than "
                                   f"{MAX_RUN_BYTES / 2**30:g} GiB (declared sizes; not "
                                   "loaded)")
             out[info.filename[:-4]] = (tuple(shape), dtype)
@@ -473,20 +448,18 @@ def _npz_headers(path: Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
 
 
 def _read_summary(d: Path) -> dict:
+    from ..arm_io import read_bytes_limited
+
     p = d / "summary.json"
+    if not os.path.lexists(p):
+        raise RcmarmError(f"{d} is not a rcmarm run: summary.json missing")
+    raw = read_bytes_limited(p, "run summary", MAX_SUMMARY_BYTES)
     try:
-        size = p.stat().st_size
-    except FileNotFoundError:
-        raise RcmarmError(f"{d} is not a rcmarm run: summary.json missing") from None
-    if size > MAX_SUMMARY_BYTES:
-        raise RcmarmError(f"{p}: {size} bytes, above the limit of {MAX_SUMMARY_BYTES} for a "
-                          "summary (not read)")
-    try:
-        summary = json.loads(p.read_bytes())
+        summary = json.loads(raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise RcmarmError(f"{p}: malformed JSON: {e}") from None
-    except OSError as e:
-        raise RcmarmError(f"{p}: unreadable: {e}") from None
+    except RecursionError:
+        raise RcmarmError(f"{p}: JSON nested too deeply") from None
     if not isinstance(summary, dict):
         raise RcmarmError(f"{p}: expected a JSON object")
     return summary
@@ -507,11 +480,18 @@ def load_run(run_dir: str | os.PathLike, arrays: bool = True
     summary = _read_summary(d)
     if not arrays:
         return summary, {}
+    from ..arm_io import open_regular
+
     npz = d / "run.npz"
+    if not os.path.lexists(npz):
+        raise RcmarmError(f"{d} is not a complete rcmarm run: run.npz missing")
+    with open_regular(npz, "run arrays", MAX_RUN_BYTES) as fz:
+        return summary, _load_npz(npz, fz, summary)
+
+
+def _load_npz(npz: Path, fz: IO[bytes], summary: dict) -> dict[str, np.ndarray]:
     try:
-        heads = _npz_headers(npz)
-    except FileNotFoundError:
-        raise RcmarmError(f"{d} is not a complete rcmarm run: run.npz missing") from None
+        heads = _npz_headers(fz, npz)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
         raise RcmarmError(f"{npz}: unreadable: {e}") from None
     for k in ("t", "q", "eef", "target", "rcm"):
@@ -528,11 +508,12 @@ def load_run(run_dir: str | os.PathLike, arrays: bool = True
         raise RcmarmError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
                           f"sample of t ({rows})")
     try:
-        with np.load(npz, allow_pickle=False) as z:
+        fz.seek(0)
+        with np.load(fz, allow_pickle=False) as z:
             out = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise RcmarmError(f"{npz}: unreadable: {e}") from None
-    return summary, out
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as e:
+        raise RcmarmError(f"{npz}: unreadable: {type(e).__name__}: {e}") from None
+    return out
 
 
 def load_result(run_dir: str | os.PathLike) -> SimResult:
@@ -620,41 +601,121 @@ def log_table(result: SimResult) -> dict[str, NDArray]:
     return cols
 
 
-def _write_parquet(result: SimResult, path: Path) -> None:
+def log_units(result: SimResult, joint_types: Sequence[str] | None = None) -> dict[str, str]:
+    """The unit of each column of :func:`log_table` (SI): ``s``, ``m``, ``rad``, ``m/s``,
+    ``rad/s``, ``1`` (a count or index), ``""`` (text). A joint's column is ``rad`` or ``m``
+    by its type (``joint_types``, e.g. ``robot.joint_types``; without them ``rad|m``);
+    ``sigma_min`` is ``1|m`` (a singular value of a Jacobian whose rows are m/rad and rad/rad:
+    no one unit); a task's residual is in its task's units (``task``)."""
+    names = list(result.joint_names)
+    types: list[str | None] = list(joint_types) if joint_types is not None else []
+    if len(types) != len(names):
+        types = [None] * len(names)
+    units: dict[str, str] = {"t": "s"}
+    q_unit = ["m" if t == "prismatic" else "rad" if t is not None else "rad|m" for t in types]
+    for n, u in zip(names, q_unit, strict=True):
+        units[n] = u
+    for n, u in zip(names, q_unit, strict=True):
+        units[f"qd_{n}"] = f"{u}/s" if "|" not in u else "rad/s|m/s"
+    for ax in "xyz":
+        units[f"eef_{ax}"] = "m"
+    units["position_error"] = "m"
+    units["orientation_error"] = "rad"
+    m = result.twist.shape[1]
+    tw = log_columns(result)[len(units):len(units) + m]
+    for i, n in enumerate(tw):
+        units[n] = ("m/s" if i < 3 else "rad/s") if m == 6 else "task"
+    units["sigma_min"] = "1|m"
+    for ax in "xyz":
+        units[f"rcm_{ax}"] = "m"
+    units["incision_distance"] = "m"
+    for k in result.task_errors:
+        units[f"task_{k}"] = "task"
+    units["waypoint"] = "1"
+    units["step_status"] = ""
+    return units
+
+
+def _write_parquet(result: SimResult, path: Path,
+                   joint_types: Sequence[str] | None = None) -> None:
     from .._optional import require
 
     with require("data", "the Parquet export"):
         import pyarrow as pa
         import pyarrow.parquet as pq
     cols = log_table(result)
-    table = pa.table({k: pa.array(v.tolist() if v.dtype.kind == "U" else v)
-                      for k, v in cols.items()})
-    meta = {"rcmarm.summary": json.dumps(_summary(result, path))}
+    units = log_units(result, joint_types)
+    arrays = [pa.array(v.tolist() if v.dtype.kind == "U" else v) for v in cols.values()]
+    fields = [pa.field(k, a.type, metadata={"unit": units.get(k, "")})
+              for k, a in zip(cols, arrays, strict=True)]
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    meta = {"rcmarm.summary": json.dumps(_summary(result, path)),
+            "rcmarm.units": json.dumps(units)}
     table = table.replace_schema_metadata(meta)
     with atomic_file(path, "wb") as f:
         pq.write_table(table, f)
 
 
-def _write_mat(result: SimResult, path: Path) -> None:
+#: The longest MATLAB name written (MATLAB's namelengthmax).
+MAT_NAME_MAX = 63
+
+
+def mat_names(names: Sequence[str]) -> dict[str, str]:
+    """MATLAB names for ``names``, unique and at most :data:`MAT_NAME_MAX` characters, by one
+    rule: every character but a letter, digit or underscore becomes ``_``; a name that does
+    not start with a letter gets ``c_`` in front; a name that is then longer than 63, or the
+    same as an earlier one (``instrument-roll`` after ``instrument_roll``), is cut to 54
+    characters and ends in ``_`` and the first 8 hex digits of the SHA-1 of the original
+    name. Returns original -> MATLAB name, in order (the first of two that clash keeps the
+    plain name)."""
+    import hashlib
+
+    out: dict[str, str] = {}
+    used: set[str] = set()
+    for k in names:
+        name = "".join(c if (c.isascii() and c.isalnum()) or c == "_" else "_" for c in k)
+        if not name[:1].isalpha():
+            name = "c_" + name
+        if len(name) > MAT_NAME_MAX or name in used:
+            tag = hashlib.sha1(k.encode("utf-8", "surrogatepass")).hexdigest()[:8]
+            name = f"{name[:MAT_NAME_MAX - 9]}_{tag}"
+            i = 0
+            while name in used:  # two originals with the same 8 hex digits: practically never
+                i += 1
+                name = f"{name[:MAT_NAME_MAX - 9 - len(str(i))]}{i}_{tag}"
+        used.add(name)
+        out[k] = name
+    return out
+
+
+def _write_mat(result: SimResult, path: Path, joint_types: Sequence[str] | None = None) -> None:
     from scipy.io import savemat
 
     cols = log_table(result)
-    # MATLAB names: letters, digits, underscores, starting with a letter, at most 63.
-    log = {}
-    for k, v in cols.items():
-        name = "".join(c if c.isalnum() or c == "_" else "_" for c in k)
-        if not name[:1].isalpha():
-            name = "c_" + name
-        log[name[:63]] = v.reshape(-1, 1) if v.dtype.kind != "U" else v.astype(object)
-    full = {k: v for k, v in _arrays(result).items() if k != "step_status"}
+    units = log_units(result, joint_types)
+    names = mat_names(list(cols))
+    log = {names[k]: (v.reshape(-1, 1) if v.dtype.kind != "U" else v.astype(object))
+           for k, v in cols.items()}
+    full_arrays = {k: v for k, v in _arrays(result).items() if k != "step_status"}
+    run_names = mat_names(list(full_arrays))
+    full = {run_names[k]: v for k, v in full_arrays.items()}
+    table = np.empty((len(cols), 3), dtype=object)  # MATLAB name, column, unit
+    for i, k in enumerate(cols):
+        table[i] = (names[k], k, units.get(k, ""))
+    run_table = np.empty((len(full_arrays), 2), dtype=object)
+    for i, k in enumerate(full_arrays):
+        run_table[i] = (run_names[k], k)
     data = {"log": log, "run": full,
+            "log_columns": table, "run_arrays": run_table,
+            "units": {names[k]: units.get(k, "") for k in cols},
             "joint_names": np.asarray(result.joint_names, dtype=object),
             "summary_json": json.dumps(_summary(result, path))}
     with atomic_file(path, "wb") as f:
-        savemat(f, data, do_compression=True, oned_as="column")
+        savemat(f, data, do_compression=True, oned_as="column", long_field_names=True)
 
 
-def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = None) -> Path:
+def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = None,
+               joint_types: Sequence[str] | None = None) -> Path:
     """Write the log in one format, whole or not at all, and return its path.
 
     Args:
@@ -665,6 +726,14 @@ def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = Non
             ``rcmarm.summary``; needs pyarrow, the ``data`` extra) or ``mat`` (MATLAB 5: a
             struct ``log`` of column vectors named as the CSV's columns, a struct ``run`` of
             the full arrays (N×4×4 poses), ``joint_names`` and ``summary_json``; scipy.io).
+        joint_types: the joints' URDF types (``robot.joint_types``): the joint columns' units
+            (``rad`` or ``m``; without them ``rad|m``).
+
+    Units (:func:`log_units`): Parquet carries each column's unit in its field metadata
+    (``unit``) and all of them as JSON in the schema metadata ``rcmarm.units``; ``.mat``
+    carries ``units`` (a struct: MATLAB name -> unit) and ``log_columns`` (a cell array of
+    MATLAB name, column name, unit). ``.mat`` names follow :func:`mat_names` (unique, at most
+    63 characters), ``run_arrays`` maps the ``run`` struct's names back.
     """
     p = Path(path)
     if fmt is None:
@@ -682,8 +751,8 @@ def export_log(result: SimResult, path: str | os.PathLike, fmt: str | None = Non
         with atomic_file(p, "wb") as f:
             np.savez_compressed(f, **_arrays(result))
     elif fmt == "parquet":
-        _write_parquet(result, p)
+        _write_parquet(result, p, joint_types)
     else:
-        _write_mat(result, p)
+        _write_mat(result, p, joint_types)
     return p
 

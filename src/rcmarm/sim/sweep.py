@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
@@ -33,6 +34,10 @@ from .simulate import check_within_limits, simulate
 
 __all__ = ["sweep", "SweepResult", "SWEEP_COLUMNS", "load_sweep"]
 
+#: The most runs of one sweep (targets x controllers x parameter sets; each a row held in
+#: memory): checked before any runs.
+MAX_SWEEP_RUNS = 1_000_000
+
 #: The outcome columns of every row (the parameter columns follow, one per swept parameter).
 SWEEP_COLUMNS = ("run", "target", "controller", "status", "reason", "converged", "steps",
                  "time", "final_position_error", "final_orientation_error", "rcm_drift",
@@ -48,12 +53,64 @@ def parquet_modules():
     return pyarrow, pyarrow.parquet
 
 
+#: The largest Parquet table read [bytes].
+MAX_TABLE_BYTES = 4 << 30
+
+
+def read_parquet(path: str | os.PathLike, what: str):
+    """A Parquet table rcmarm wrote, read through the bounded gate (a regular file of at most
+    :data:`MAX_TABLE_BYTES`; a FIFO does not hang); ControlError naming the file otherwise."""
+    from ..arm_io import open_regular
+    from ..exceptions import ControlError
+
+    _, pq = parquet_modules()
+    with open_regular(path, what, MAX_TABLE_BYTES, ControlError) as f:
+        try:
+            return pq.read_table(f)
+        except Exception as e:  # noqa: BLE001 - pyarrow raises many kinds
+            raise ControlError(f"{what}: {path}: not a readable Parquet table "
+                               f"({type(e).__name__})") from None
+
+
+def check_table_out(path: str | os.PathLike, kind: str) -> None:
+    """Check that ``path`` may be written as the Parquet table of a ``kind`` study
+    (``sweep``, ``design``): absent, or a table rcmarm wrote of that kind (its schema
+    metadata ``rcmarm`` names it). OutputFolderError otherwise (a folder, another file, a
+    table of another kind): nothing is replaced."""
+    from ..exceptions import OutputFolderError
+
+    p = Path(path)
+    if not os.path.lexists(p):
+        return
+    if p.is_symlink() or not p.is_file():
+        raise OutputFolderError(f"--out {p} exists and is not a file: not replaced; choose "
+                                "another output file")
+    from ..arm_io import open_regular
+
+    _, pq = parquet_modules()
+    found = None
+    try:
+        with open_regular(p, "--out", MAX_TABLE_BYTES, OutputFolderError) as f:
+            raw = (pq.read_schema(f).metadata or {}).get(b"rcmarm")
+        found = json.loads(raw).get("kind") if raw else None
+    except Exception:  # noqa: BLE001 - any unreadable file is not one of ours
+        found = None
+    if found != kind:
+        what = f"a rcmarm {found} table" if isinstance(found, str) else \
+            "not a table rcmarm wrote"
+        raise OutputFolderError(f"--out {p} exists and is {what}, not a {kind} table: not "
+                                "replaced; choose another output file")
+
+
 def write_parquet(table, path: str | os.PathLike) -> Path:
     """Write a pyarrow ``table`` as one Parquet file at ``path``, whole or not at all (a
-    temporary file renamed into place); its parent folders are made."""
+    temporary file renamed into place); its parent folders are made. A file already there is
+    replaced only if it is a table of the same kind (:func:`check_table_out`)."""
     from .log import atomic_file
 
     _, pq = parquet_modules()
+    raw = (table.schema.metadata or {}).get(b"rcmarm")
+    check_table_out(path, json.loads(raw).get("kind", "") if raw else "")
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     with atomic_file(p, "wb") as f:
@@ -100,8 +157,7 @@ class SweepResult:
 
 def load_sweep(path: str | os.PathLike) -> SweepResult:
     """A table written by :meth:`SweepResult.save` (or ``rcmarm sweep --out``)."""
-    _, pq = parquet_modules()
-    t = pq.read_table(path)
+    t = read_parquet(path, "sweep table")
     raw = (t.schema.metadata or {}).get(b"rcmarm", b"{}")
     return SweepResult({k: t.column(k).to_pylist() for k in t.column_names},
                        json.loads(raw.decode()))
@@ -176,6 +232,9 @@ def _grid(params_grid: Mapping[str, Sequence[float]] | None) -> tuple[dict[str, 
         v = params_grid[k]
         if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) or len(v) == 0:
             raise ControlError(f"params_grid[{k!r}] must be a non-empty list of values")
+    size = math.prod(len(params_grid[k]) for k in keys)
+    if size > MAX_SWEEP_RUNS:
+        raise ControlError(f"params_grid has {size} parameter sets, above {MAX_SWEEP_RUNS}")
     combos = tuple(dict(zip(keys, vals, strict=True))
                    for vals in itertools.product(*(params_grid[k] for k in keys)))
     for c in combos:
@@ -216,6 +275,7 @@ def sweep(robot: Robot, targets: ArrayLike, *,
         raise ControlError("a sweep needs an arm description (load the arm from its TOML)")
     if out is not None:
         parquet_modules()  # a missing pyarrow fails before the runs, not after
+        check_table_out(out, "sweep")
     T = np.asarray(targets, dtype=float)
     if T.ndim == 2 and T.shape[1] == 3:
         pass
@@ -240,6 +300,9 @@ def sweep(robot: Robot, targets: ArrayLike, *,
         raise ControlError("runs_per_task must be >= 1")
     job = _Job(robot, T, bool(relative), ctrls, grid, q, float(max_time), servo_tau)
     n = len(T) * len(ctrls) * len(grid)
+    if n > MAX_SWEEP_RUNS:
+        raise ControlError(f"a sweep of {len(T)} targets x {len(ctrls)} controllers x "
+                           f"{len(grid)} parameter sets is {n} runs, above {MAX_SWEEP_RUNS}")
     k = int(runs_per_task)
     tasks = [(a, min(a + k, n)) for a in range(0, n, k)]
     rows: list[dict[str, Any] | None] = [None] * n

@@ -55,6 +55,10 @@ class DesignParam:
         return f"{self.joint}.{self.kind}[{self.index}]"
 
 
+#: The most designs (combinations of the swept values) of one sweep, each a port study.
+MAX_DESIGNS = 100_000
+
+
 def read_sweep_file(path: str | os.PathLike) -> list[DesignParam]:
     """The design parameters of a sweep file (see the module docstring)."""
     from ..arm_io import read_toml_table
@@ -144,17 +148,29 @@ class DesignStudy:
         return write_parquet(self.to_arrow(), path)
 
     @property
-    def best(self) -> int:
-        """The design with the best coverage at its best port (ties: the first)."""
-        return int(np.argmax(self.columns["best_coverage"]))
+    def feasible(self) -> NDArray[np.bool_]:
+        """The designs that can be recommended: the RCM holds (``rcm_ok``: the instrument
+        passes through the pivot) and at least one port is feasible."""
+        return (np.asarray(self.columns["rcm_ok"], dtype=bool)
+                & (np.asarray(self.columns["feasible_ports"]) > 0))
+
+    @property
+    def best(self) -> int | None:
+        """Among the feasible designs (:attr:`feasible`), the one with the best coverage at
+        its best port (ties: the first); None when none is feasible (a design whose RCM
+        misses the pivot is never recommended)."""
+        ok = self.feasible
+        if not ok.any():
+            return None
+        cov = np.where(ok, np.asarray(self.columns["best_coverage"], dtype=float), -np.inf)
+        return int(np.argmax(cov))
 
 
 def load_designs(path: str | os.PathLike) -> DesignStudy:
     """A table written by :meth:`DesignStudy.save` (or ``rcmarm design --out``)."""
-    from ..sim.sweep import parquet_modules
+    from ..sim.sweep import read_parquet
 
-    _, pq = parquet_modules()
-    t = pq.read_table(path)
+    t = read_parquet(path, "design table")
     cols = {k: t.column(k).to_pylist() for k in t.column_names if k != "coverage_by_port"}
     cov = np.array(t.column("coverage_by_port").to_pylist(), dtype=float)
     meta = json.loads((t.schema.metadata or {}).get(b"rcmarm", b"{}").decode())
@@ -215,13 +231,18 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
     if not params:
         raise StudyError("a design sweep needs at least one parameter")
     if out is not None:
-        from ..sim.sweep import parquet_modules
+        from ..sim.sweep import check_table_out, parquet_modules
 
         parquet_modules()  # a missing pyarrow fails before the designs run
+        check_table_out(out, "design")
     names = [p.name for p in params]
     if len(set(names)) != len(names):
         raise StudyError("each origin component may be swept once")
     apply_design(urdf, {(p.joint, p.kind, p.index): 0.0 for p in params})  # names checked
+    size = math.prod(len(p.values) for p in params)
+    if size > MAX_DESIGNS:
+        raise StudyError(f"the design sweep has {size} combinations of values, above "
+                         f"{MAX_DESIGNS}: sweep fewer values")
     combos = list(itertools.product(*(p.values for p in params)))
     n_targets = int(port_kwargs.pop("n_targets", 1000))
     targets = region_points(target_region, n_targets, int(port_kwargs.get("seed", 0)))

@@ -83,8 +83,10 @@ def region_points(region: Box | Ellipsoid | ArrayLike, n: int = 1000, seed: int 
     if isinstance(region, (Box, Ellipsoid)):
         from scipy.stats import qmc
 
-        if isinstance(n, bool) or int(n) < 1:
-            raise StudyError("a region needs n >= 1 points")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) \
+                or not 1 <= n <= MAX_TARGETS:
+            raise StudyError(f"a region needs a whole number of points from 1 to "
+                             f"{MAX_TARGETS}, got {n!r}")
         gen = qmc.Sobol(3, scramble=True, seed=np.random.default_rng([seed, 7]))
         if isinstance(region, Box):
             lo, hi = np.asarray(region.lo, float), np.asarray(region.hi, float)
@@ -149,6 +151,7 @@ class _Spec:
     radius: float
     min_dexterity: float
     sigma: bool
+    max_entry: float = math.radians(60.0)  # the largest entry angle [rad]
 
 
 _CACHE: dict[str, Any] = {}
@@ -219,10 +222,38 @@ def _score_port(robot: Robot, spec: _Spec, targets: NDArray[np.float64], port, n
         best_sig[~reached] = 0.0
         best_mar[~reached] = 0.0
         best_mar = np.minimum(best_mar, s.margin)
-    covered = reached & (dex >= spec.min_dexterity - 1e-12) & s.feasible
-    ok = reached & s.feasible
-    dist = np.linalg.norm(targets - np.asarray(port, dtype=float), axis=1)
+    # the entry direction: a target counts through this port only if it lies on the inward
+    # side, within max_entry of the inward normal (the angle between the insertion axis,
+    # port -> target, and -normal); a port with none is infeasible (a flipped normal, an
+    # entry along the skin)
+    v = targets - np.asarray(port, dtype=float)
+    dist = np.linalg.norm(v, axis=1)
+    n_out = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_in = np.where(dist > 0, -(v @ n_out) / np.where(dist > 0, dist, 1.0), 1.0)
+    entry = np.arccos(np.clip(cos_in, -1.0, 1.0))
+    inward = entry <= spec.max_entry
+    feasible = bool(s.feasible) and bool(inward.any())
+    row["feasible"] = float(feasible)
+    covered = reached & (dex >= spec.min_dexterity - 1e-12) & feasible & inward
+    ok = reached & feasible & inward
+    # a convergence estimate: the coverage of each half of the sample (the first and the
+    # second n/2 configurations, independent draws of the same sampler)
+    halves = []
+    for h in range(2):
+        cov_h = 0.0
+        if reached.any() and feasible:
+            sel = (ids < len(P) // 2) if h == 0 else (ids >= len(P) // 2)
+            key_h = np.unique(who[sel] * N_CELLS + cell[sel])
+            dex_h = np.bincount(key_h // N_CELLS, minlength=m) / N_CELLS
+            reach_h = np.bincount(who[sel], minlength=m) > 0
+            cov_h = float((reach_h & (dex_h >= spec.min_dexterity - 1e-12) & inward).mean())
+        halves.append(cov_h)
     row.update({
+        "coverage_gain": float(covered.mean()) - 0.5 * (halves[0] + halves[1]),
+        "coverage_spread": abs(halves[0] - halves[1]),
+        "inward": float(inward.mean()),
+        "entry_angle": float(entry[covered].max()) if covered.any() else math.pi,
         "coverage": float(covered.mean()),
         "reach": float(ok.mean()),
         "mean_dexterity": float(dex[ok].mean()) if ok.any() else 0.0,
@@ -241,8 +272,9 @@ def _ports_chunk(shared, task: tuple[int, int]) -> list[dict[str, float]]:
 
 # ---------------------------------------------------------------- the study
 COLUMNS = ("port", "x", "y", "z", "nx", "ny", "nz", "feasible", "rcm_error",
-           "direction_error", "setup_margin", "coverage", "reach", "mean_dexterity",
-           "worst_sigma_min", "margin", "depth", "rank")
+           "direction_error", "setup_margin", "inward", "entry_angle", "coverage", "reach",
+           "coverage_gain", "coverage_spread", "mean_dexterity", "worst_sigma_min", "margin",
+           "depth", "rank")
 
 
 @dataclass
@@ -299,10 +331,14 @@ def load_ports(path: str | os.PathLike) -> PortStudy:
 
 
 def _rank(t: dict[str, NDArray[np.float64]]) -> NDArray[np.float64]:
-    """Feasible first, then coverage (to 1 %: finer differences are sampling noise), then the
-    joint-limit margin, then the worst σ_min, then the port index."""
+    """Feasible first (a set-up, and targets within the entry cone), then coverage (to 1 %:
+    finer differences are sampling noise), then the worst entry angle (to 1 degree: the more
+    nearly along the normal, the better), then the joint-limit margin, then the worst σ_min,
+    then the port index."""
     cov = np.round(t["coverage"] * 100.0)
-    order = np.lexsort((t["port"], -t["worst_sigma_min"], -t["margin"], -cov, -t["feasible"]))
+    ent = np.round(np.degrees(t["entry_angle"]))
+    order = np.lexsort((t["port"], -t["worst_sigma_min"], -t["margin"], ent, -cov,
+                        -t["feasible"]))
     rank = np.empty(len(order))
     rank[order] = np.arange(len(order))
     return rank
@@ -312,6 +348,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
           normals: ArrayLike, *, base: ArrayLike | None = None, n_targets: int = 1000,
           radius: float = 0.005, min_dexterity: float = 2 / N_CELLS, n_samples: int = 1 << 19,
           sampler: str = "sobol", seed: int = 0, sigma: bool = True, frame: str | int | None = None,
+          max_entry_angle: float = math.radians(60.0),
           ports_per_task: int = 8, scheduler: str | None = None, workers: int | None = None,
           progress: bool | None = None, timeout: float = 60.0,
           store: str | os.PathLike | None = None, chunk: int = CHUNK) -> PortStudy:
@@ -329,6 +366,10 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             needs to count as covered.
         n_samples, sampler, seed: the RCM arm's sample (the dexterity estimate grows with it).
         sigma: compute σ_min (else ``worst_sigma_min`` is 0).
+        max_entry_angle: the largest angle [rad] between the insertion axis (port -> target)
+            and the inward normal for a target to count through a port (default 60°); a
+            port with no target within it is infeasible (a flipped normal: every target
+            behind it).
         ports_per_task: ports per Dask task. scheduler, workers, progress, timeout: see
             :func:`rcmarm.cluster.run_tasks`. store: a Zarr folder to write.
     """
@@ -351,16 +392,27 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             raise StudyError(f"{name} must be a finite number >= 0, got {v!r}")
     if radius <= 0:
         raise StudyError("radius must be > 0 [m]")
-    if isinstance(n_samples, bool) or int(n_samples) < 1:
-        raise StudyError("n_samples must be >= 1")
+    if isinstance(max_entry_angle, bool) or not isinstance(max_entry_angle, (int, float)) \
+            or not 0 < max_entry_angle <= math.pi / 2:
+        raise StudyError(f"max_entry_angle must be in (0, pi/2] [rad], got {max_entry_angle!r}")
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) \
+            or not 1 <= n_samples <= MAX_PORT_SAMPLES:
+        raise StudyError(f"n_samples must be a whole number from 1 to 2^26, got "
+                         f"{n_samples!r}")
+    if len(P) > MAX_PORTS:
+        raise StudyError(f"{len(P)} candidate ports, above {MAX_PORTS}")
     if int(ports_per_task) < 1:
         raise StudyError("ports_per_task must be >= 1")
+    if store is not None:
+        from ..outdir import check_folder
+
+        check_folder(store, "ports-store", "study store")  # before any work
     f = tip_frame(robot, frame)
     B = np.eye(4) if base is None else np.asarray(base, dtype=float)
     mh = model_hash(robot)
     token = f"{mh}:{f}:{int(n_samples)}:{sampler}:{int(seed)}:{int(chunk)}:{bool(sigma)}"
     spec = _Spec(token, f, int(n_samples), sampler, int(seed), int(chunk), float(radius),
-                 float(min_dexterity), bool(sigma))
+                 float(min_dexterity), bool(sigma), float(max_entry_angle))
     K = len(P)
     k = int(ports_per_task)
     tasks = [(a, min(a + k, K)) for a in range(0, K, k)]
@@ -386,6 +438,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             "frame": robot.frame_names[f], "n_samples": int(n_samples), "sampler": sampler,
             "seed": int(seed), "radius": float(radius), "min_dexterity": float(min_dexterity),
             "sigma": bool(sigma), "base": B.tolist(), "n_targets": len(targets),
+            "max_entry_angle": float(max_entry_angle),
             "rcmarm_version": __version__, "units": "m, rad", "frame_of_points": "patient"}
     study = PortStudy(table, targets, P, N, meta)
     if store is not None:
@@ -393,15 +446,25 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
     return study
 
 
+#: The most configurations sampled per port study (each port's set of samples is held in
+#: memory: 2^26 of the bundled arm are ~5 GB).
+MAX_PORT_SAMPLES = 1 << 26
+#: The most candidate ports, and target points, of a study.
+MAX_PORTS = 100_000
+MAX_TARGETS = 1_000_000
+
+#: The largest text file of rows (targets, ports, offsets) read [bytes].
+MAX_ROWS_BYTES = 64 << 20
+
+
 def read_rows(path: str | os.PathLike, width: int, what: str) -> NDArray[np.float64]:
     """Rows of ``width`` finite numbers from a text file (commas or blanks between them, ``#``
     comments, blank lines skipped): (N, width). A bad line is a :class:`StudyError` naming
     the file, the line and ``what`` a row is."""
+    from ..arm_io import read_text_limited
+
     rows: list[list[float]] = []
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise StudyError(f"{path}: not a text file") from None
+    text = read_text_limited(path, "rows file", MAX_ROWS_BYTES, StudyError)
     for k, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].replace(",", " ").strip()
         if not line:

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._version import __version__
 from ..cluster import StudyError, run_tasks
 from ..kinematics.fast import CHUNK, _windowed_map, compiled_model, default_threads
+from ..outdir import signals_deferred
 from ..robot import Robot
 from .sampling import (
     _EDGE,
@@ -57,10 +58,17 @@ from .sampling import (
 )
 from .store import read_store, write_store
 
-__all__ = ["workspace", "WorkspaceMap", "load_workspace", "merge_workspaces", "MAX_VOXELS"]
+__all__ = ["workspace", "WorkspaceMap", "load_workspace", "merge_workspaces", "MAX_VOXELS",
+           "MAX_SAMPLES", "MAX_BLOCKS", "MAX_BLOCK"]
 
 #: The largest grid a study may hold (voxels): 5e7 voxels are 1.6 GB of arrays.
 MAX_VOXELS = 50_000_000
+#: The most samples a study may draw: 2^40 (1.1e12; days of computing on a cluster).
+MAX_SAMPLES = 1 << 40
+#: The most blocks of a study (its task list, and its record in the store).
+MAX_BLOCKS = 1 << 20
+#: The largest block (samples per task).
+MAX_BLOCK = 1 << 30
 
 #: The metadata that must match for two maps to be merged or a store resumed.
 IDENTITY = ("kind", "model_hash", "frame", "joints", "q_fixed", "sampler", "seed", "block",
@@ -152,9 +160,39 @@ class WorkspaceMap:
                 and all(np.array_equal(getattr(self, k), getattr(other, k))
                         for k in ("count", "cells", "sigma_min", "margin")))
 
+    def check(self, where: str = "workspace map") -> None:
+        """Check the map's sample counts: every block's samples a whole number from 1 to
+        ``block``, only the last block of a study short, ``n_samples`` their sum, and
+        ``count.sum() + outside == n_samples`` (each sample counted once, in a voxel or
+        outside). StoreIntegrityError naming what does not add up."""
+        from ..exceptions import StoreIntegrityError
+
+        try:
+            raw = self.meta.get("blocks", {})
+            blocks = {int(k): int(v) for k, v in raw.items()}
+            n, outside, block = (int(self.meta["n_samples"]), int(self.meta.get("outside", 0)),
+                                 int(self.meta["block"]))
+        except (TypeError, ValueError, KeyError, AttributeError) as e:
+            raise StoreIntegrityError(f"{where}: malformed blocks, n_samples, outside or "
+                                      f"block ({e})", "blocks") from None
+        for b, nb in sorted(blocks.items()):
+            if b < 0 or not 1 <= nb <= block:
+                raise StoreIntegrityError(f"{where}: block {b} claims {nb} samples (a block "
+                                          f"holds 1..{block}); refused", f"block {b}")
+        if n != sum(blocks.values()):
+            raise StoreIntegrityError(f"{where}: n_samples is {n}, its blocks hold "
+                                      f"{sum(blocks.values())}; refused", "n_samples")
+        held = int(self.count.sum())
+        if held + outside != n:
+            raise StoreIntegrityError(f"{where}: the grid holds {held} samples and {outside} "
+                                      f"fell outside, {held + outside} in all, but the map "
+                                      f"claims n_samples = {n}; refused", "count")
+
     def merge(self, other: WorkspaceMap) -> WorkspaceMap:
         """The map of both studies' samples: the same study (model, joints, sampler, seed,
         grid) over disjoint blocks. StudyError otherwise."""
+        self.check()
+        other.check()
         for k in IDENTITY:
             if self.meta.get(k) != other.meta.get(k):
                 raise StudyError(f"cannot merge workspace maps: their {k} differ "
@@ -189,11 +227,13 @@ def load_workspace(path: str | os.PathLike) -> WorkspaceMap:
     if attrs.get("kind") != "workspace":
         raise StudyError(f"{path} is not a workspace store (kind {attrs.get('kind')!r})")
     try:
-        return WorkspaceMap(arrays["count"].astype(np.int64), arrays["cells"].astype(np.uint64),
+        wmap = WorkspaceMap(arrays["count"].astype(np.int64), arrays["cells"].astype(np.uint64),
                             arrays["sigma_min"].astype(float), arrays["margin"].astype(float),
                             attrs)
     except KeyError as e:
         raise StudyError(f"{path}: the workspace store lacks the array {e}") from None
+    wmap.check(str(path))
+    return wmap
 
 
 def merge_workspaces(maps: Sequence[WorkspaceMap | str | os.PathLike]) -> WorkspaceMap:
@@ -380,11 +420,18 @@ def _grid(robot: Robot, frame: int, idx: tuple[int, ...], q_fixed: NDArray[np.fl
             raise StudyError("bounds must be [[xmin, ymin, zmin], [xmax, ymax, zmax]] [m], "
                              "finite, max > min")
         lo, hi = b[0], b[1]
-    origin = np.floor(lo / resolution) * resolution
-    shape = np.maximum(1, np.ceil((hi - origin) / resolution - 1e-9)).astype(int)
-    if int(np.prod(shape)) > MAX_VOXELS:
-        raise StudyError(f"a grid of {' x '.join(map(str, shape))} voxels exceeds "
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        origin = np.floor(lo / resolution) * resolution
+    # the voxel count in floats first: a fine resolution overflows int64 (1e-7 m over a
+    # metre is 1e21 voxels; 1e-300 m is inf), which must not wrap round below the cap
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        sides = np.maximum(1.0, np.ceil((hi - origin) / resolution - 1e-9))
+        n_float = float(np.prod(sides))
+    if not np.all(np.isfinite(origin)) or not math.isfinite(n_float) or n_float > MAX_VOXELS:
+        shown = " x ".join(f"{v:.3g}" for v in sides)
+        raise StudyError(f"a grid of {shown} voxels (resolution {resolution:g} m) exceeds "
                          f"{MAX_VOXELS:.0e}: use a coarser resolution or smaller bounds")
+    shape = sides.astype(np.int64)
     return origin, shape
 
 
@@ -427,9 +474,11 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             sample in the kernel: about 3× the cost of the FK; off for the largest studies).
         blocks: run only these blocks of the study (e.g. one machine's share, merged later
             with :func:`merge_workspaces`); default all ``ceil(n / block)``.
-        store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds
-            and at the end); a store of the same study already there is resumed (its blocks
-            are not run again).
+        store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds,
+            at the end, and when the study is interrupted: Ctrl-C, SIGTERM under the CLI, an
+            error); a store of the same study already there is resumed (its blocks are not
+            run again).
+        checkpoint: seconds between two writes of the store (>= 0; 0: after every block).
         scheduler, workers, progress, timeout: see :func:`rcmarm.cluster.run_tasks`.
         threads: fold threads per block with ``scheduler="process"`` (default: the CPUs this
             process may use); on Dask each worker process folds on one thread.
@@ -439,13 +488,21 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
     Returns:
         The :class:`WorkspaceMap` (base frame).
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise StudyError(f"n must be a whole number of samples >= 1, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_SAMPLES:
+        raise StudyError(f"n must be a whole number of samples from 1 to {MAX_SAMPLES:.3g} "
+                         f"(2^40), got {n!r}")
     if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1 \
-            or block & (block - 1):
-        raise StudyError(f"block must be a power of two, got {block!r}")
+            or block & (block - 1) or block > MAX_BLOCK:
+        raise StudyError(f"block must be a power of two from 1 to 2^30, got {block!r}")
+    if -(-int(n) // int(block)) > MAX_BLOCKS:
+        raise StudyError(f"n = {n} in blocks of {block} is {-(-int(n) // int(block))} blocks, "
+                         f"above {MAX_BLOCKS} (2^20): use a larger block")
     if sampler not in SAMPLERS:
         raise StudyError(f"unknown sampler {sampler!r}; valid: {', '.join(SAMPLERS)}")
+    if isinstance(checkpoint, bool) or not isinstance(checkpoint, (int, float)) \
+            or not checkpoint >= 0 or not math.isfinite(checkpoint):
+        raise StudyError(f"checkpoint must be a finite number of seconds >= 0, got "
+                         f"{checkpoint!r}")
     if fold not in FOLDS:
         raise StudyError(f"unknown fold {fold!r}; valid: {', '.join(FOLDS)}")
     if threads is not None and (isinstance(threads, bool)
@@ -478,6 +535,10 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
     wmap = WorkspaceMap(np.zeros(shape, np.int64), np.zeros(shape, np.uint64),
                         np.zeros(shape), np.zeros(shape),
                         {**meta, "blocks": {}, "n_samples": 0, "outside": 0})
+    if store is not None:
+        from ..outdir import check_folder
+
+        check_folder(store, "workspace-store", "study store")  # before any work
     if store is not None and Path(store).exists():
         old = load_workspace(store)
         for k in IDENTITY:
@@ -500,7 +561,8 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
     count, cells = wmap.count.reshape(nvox), wmap.cells.reshape(nvox)
     sig, margin = wmap.sigma_min.reshape(nvox), wmap.margin.reshape(nvox)
     blocks_done = dict(done)
-    state = {"outside": wmap.outside, "saved": time.monotonic()}
+    state: dict[str, Any] = {"outside": wmap.outside, "saved": time.monotonic(),
+                             "dirty": False}
 
     def current() -> WorkspaceMap:
         m = dict(wmap.meta)
@@ -511,22 +573,33 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
 
     def on_result(i: int, r) -> None:
         nz, c, bits, s, mg, out = r
-        count[nz] += c
-        cells[nz] |= bits
-        np.maximum(sig[nz], s, out=s)
-        sig[nz] = s
-        np.maximum(margin[nz], mg, out=mg)
-        margin[nz] = mg
-        state["outside"] += out
-        b, nb = tasks[i]
-        blocks_done[b] = nb
+        # a block is folded whole or not at all: Ctrl-C waits for the end of the fold (the
+        # grid and blocks_done stay consistent, so the checkpoint on Ctrl-C is valid)
+        with signals_deferred():
+            count[nz] += c
+            cells[nz] |= bits
+            np.maximum(sig[nz], s, out=s)
+            sig[nz] = s
+            np.maximum(margin[nz], mg, out=mg)
+            margin[nz] = mg
+            state["outside"] += out
+            b, nb = tasks[i]
+            blocks_done[b] = nb
+            state["dirty"] = True
         if store is not None and time.monotonic() - state["saved"] > checkpoint:
             current().save(store)
             state["saved"] = time.monotonic()
+            state["dirty"] = False
 
-    run_tasks(_workspace_block, (robot, spec), tasks, on_result, scheduler=scheduler,
-              workers=workers, progress=progress, description="workspace",
-              timeout=timeout)
+    try:
+        run_tasks(_workspace_block, (robot, spec), tasks, on_result, scheduler=scheduler,
+                  workers=workers, progress=progress, description="workspace",
+                  timeout=timeout)
+    except BaseException:
+        # Ctrl-C, SIGTERM (the CLI's), a lost cluster: the blocks folded so far are kept
+        if store is not None and state.get("dirty"):
+            current().save(store)
+        raise
     result = current()
     if store is not None:
         result.save(store)
