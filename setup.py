@@ -1,5 +1,7 @@
 """Build of the C extension rcmarm._core (everything else is in pyproject.toml)."""
 
+from pathlib import Path
+
 import numpy
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
@@ -31,9 +33,17 @@ class BuildExt(build_ext):
         super().build_extensions()
 
 
+# The units of the compiled core, one per concern (docs/architecture.md, "The compiled core"):
+# every .c of src/rcmarm/_core/, in a fixed order; their shared headers are in the same folder
+# (MANIFEST.in ships them in the sdist).
+CORE = "src/rcmarm/_core"
+SOURCES = sorted(p.as_posix() for p in Path(CORE).glob("*.c"))
+HEADERS = sorted(p.as_posix() for p in Path(CORE).glob("*.h"))
+
 setup(
     ext_modules=[
-        Extension("rcmarm._core", ["src/rcmarm/_core.c"], include_dirs=[numpy.get_include()])
+        Extension("rcmarm._core", SOURCES, depends=HEADERS,
+                  include_dirs=[numpy.get_include(), CORE])
     ],
     cmdclass={"build_ext": BuildExt},
 )

@@ -6,6 +6,14 @@ motion (RCM).
 >>> X = robot.pose(robot.home, "Link13")  # 4×4 pose in the base frame
 """
 
+from . import _core
+
+# Without the built extension, the folder of its C sources (src/rcmarm/_core/, no __init__.py)
+# imports as an empty namespace package: say what is missing instead of failing later.
+if not hasattr(_core, "Model"):
+    raise ImportError("rcmarm._core, the compiled core, is not built: run `pip install -e .` "
+                      "(or `python setup.py build_ext --inplace`) in the source tree")
+
 from .drive import Arm as Arm
 from .drive import Server as Server
 from .drive import connect as connect

@@ -1,8 +1,9 @@
 """Type stub of ``rcmarm._core``, the compiled kinematics and resolved-rates kernels
-(src/rcmarm/_core.c; the Python side is rcmarm/kinematics/fast.py).
+(src/rcmarm/_core/, one C unit per concern: docs/architecture.md; the Python side is
+rcmarm/kinematics/fast.py).
 
 Typed here: ``Model``, ``Stepper`` and the module functions of ``module_methods``. Any other
-name of the extension (types being added to _core.c) types as ``Any`` through the module
+name of the extension (types being added to the C units) types as ``Any`` through the module
 ``__getattr__`` below.
 """
 

@@ -1,4 +1,4 @@
-"""The compiled safety tasks (``_core.c``'s prioritized inequalities and guidance equalities)
+"""The compiled safety tasks (``_core/tasks_fixtures.c``'s prioritized inequalities and guidance equalities)
 against the numpy reference, on hard samples: the fixture placed at random about the tip, so
 that its rows are far, within the influence distance, violated by the motion the levels below
 ask for, or already crossed; the arm avoidance against random capsules near the instrument.

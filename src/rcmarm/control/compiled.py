@@ -46,7 +46,7 @@ if TYPE_CHECKING:
 
 __all__ = ["CompiledStack", "compile_stack"]
 
-#: The C step's task kinds (TK_* of _core.c): equality, bound, prioritized inequality.
+#: The C step's task kinds (TK_* of _core/stack.h): equality, bound, prioritized inequality.
 _KINDS = {EQUALITY: 0, INEQUALITY: 1, LEVEL_INEQUALITY: 2}
 
 #: A subclass of a compiled class may define these and still compile: they do not change the

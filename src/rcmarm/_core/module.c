@@ -1,0 +1,232 @@
+/*
+ * rcmarm._core: the Python module (PyInit__core) and its functions.
+ *
+ * Fills the NumPy C API table (RCM_IMPORT_ARRAY), adds the types of model.c, stepper.c and
+ * stack.c, the task types (TASK_TABLE), the kernels' constants; _set_simd chooses the batch
+ * kernels (batch.c, fold.c).
+ */
+#define RCM_IMPORT_ARRAY
+#include "kinematics.h"
+#include "linalg.h"
+#include "sns.h"
+#include "stack.h"
+
+PyObject *ConfigurationError = NULL;
+PyObject *FrameNotFoundError = NULL;
+PyObject *ControlError = NULL;
+
+static int simd_avx2 = 0; /* the batch kernels in use: the AVX2+FMA clones */
+
+static PyObject *set_errors(PyObject *mod, PyObject *args)
+{
+    PyObject *a, *b, *c;
+    if (!PyArg_ParseTuple(args, "OOO:set_errors", &a, &b, &c))
+        return NULL;
+    Py_INCREF(a);
+    Py_INCREF(b);
+    Py_INCREF(c);
+    Py_XSETREF(ConfigurationError, a);
+    Py_XSETREF(FrameNotFoundError, b);
+    Py_XSETREF(ControlError, c);
+    Py_RETURN_NONE;
+}
+
+/* _set_simd(use_avx2) -> bool: choose the batch kernels (tests compare both); returns the
+ * resulting choice (AVX2 only where the CPU has it). */
+static PyObject *set_simd(PyObject *mod, PyObject *arg)
+{
+    int want = PyObject_IsTrue(arg);
+    if (want < 0)
+        return NULL;
+    int avx2 = 0;
+#if RCM_AVX2_CLONE
+    __builtin_cpu_init();
+    avx2 = want && __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#endif
+    simd_avx2 = batch_select(avx2) & fold_select(avx2);
+    return PyBool_FromLong(simd_avx2);
+}
+
+static PyObject *get_simd(PyObject *mod, PyObject *unused)
+{
+    return PyUnicode_FromString(simd_avx2 ? "avx2+fma" : "baseline");
+}
+
+/* sincos(x) -> (sin, cos) arrays of the kernel above (tests compare it with numpy). */
+static PyObject *py_sincos(PyObject *mod, PyObject *arg)
+{
+    PyArrayObject *a = (PyArrayObject *)PyArray_FROMANY(arg, NPY_DOUBLE, 1, 1, NPY_ARRAY_CARRAY_RO);
+    if (!a)
+        return NULL;
+    npy_intp n = PyArray_DIM(a, 0);
+    PyObject *s = PyArray_SimpleNew(1, &n, NPY_DOUBLE), *c = PyArray_SimpleNew(1, &n, NPY_DOUBLE);
+    if (!s || !c) {
+        Py_XDECREF(s);
+        Py_XDECREF(c);
+        Py_DECREF(a);
+        return NULL;
+    }
+    const double *x = (const double *)PyArray_DATA(a);
+    double *ps = (double *)PyArray_DATA((PyArrayObject *)s),
+           *pc = (double *)PyArray_DATA((PyArrayObject *)c);
+    for (npy_intp i = 0; i < n; ++i)
+        sincos_lanes(x + i, ps + i, pc + i, 1);
+    Py_DECREF(a);
+    return Py_BuildValue("(NN)", s, c);
+}
+
+/* _dls(J, t, sigma0, lambda_max) -> (qd, sigma_min, lambda): the step's DLS solve (tests). */
+static PyObject *py_dls(PyObject *mod, PyObject *args)
+{
+    PyObject *oJ, *ot;
+    double sigma0, lambda_max;
+    if (!PyArg_ParseTuple(args, "OOdd:_dls", &oJ, &ot, &sigma0, &lambda_max))
+        return NULL;
+    npy_intp dJ[2] = {-1, -1}, dt[1] = {-1};
+    PyArrayObject *J = as_array(oJ, NPY_DOUBLE, 2, dJ, "J");
+    if (!J)
+        return NULL;
+    const int m = (int)PyArray_DIM(J, 0), k = (int)PyArray_DIM(J, 1);
+    dt[0] = m;
+    PyArrayObject *t = as_array(ot, NPY_DOUBLE, 1, dt, "t");
+    if (!t || m > GRAM_MAX) {
+        if (t)
+            PyErr_SetString(PyExc_ValueError, "_dls: at most 6 rows");
+        Py_DECREF(J);
+        Py_XDECREF(t);
+        return NULL;
+    }
+    npy_intp dq[1] = {k};
+    PyObject *qd = PyArray_SimpleNew(1, dq, NPY_DOUBLE);
+    double *work = (double *)malloc(sizeof(double) * (size_t)(GRAM_MAX * (k + GRAM_MAX)));
+    double smin = 0.0, lam = 0.0;
+    if (qd && work)
+        dls_solve(sigma0, lambda_max, (const double *)PyArray_DATA(J), m, k, k,
+                  (const double *)PyArray_DATA(t), (double *)PyArray_DATA((PyArrayObject *)qd),
+                  &smin, &lam, work);
+    free(work);
+    Py_DECREF(J);
+    Py_DECREF(t);
+    if (!qd)
+        return NULL;
+    if (!work) {
+        Py_DECREF(qd);
+        return PyErr_NoMemory();
+    }
+    return Py_BuildValue("(Ndd)", qd, smin, lam);
+}
+
+/* _svd_full(B) -> (sig, U, W): the task-priority step's SVD with the complete right factor
+ * (tests): B (m x c) = U[:, :p] diag(sig) W[:, :p]^T, W (c x c) orthogonal. */
+static PyObject *py_svd_full(PyObject *mod, PyObject *arg)
+{
+    npy_intp dB[2] = {-1, -1};
+    PyArrayObject *B = as_array(arg, NPY_DOUBLE, 2, dB, "B");
+    if (!B)
+        return NULL;
+    const int m = (int)PyArray_DIM(B, 0), c = (int)PyArray_DIM(B, 1), p = m < c ? m : c;
+    if (m > 64 || c > 64) {
+        Py_DECREF(B);
+        PyErr_SetString(PyExc_ValueError, "_svd_full: at most 64 x 64");
+        return NULL;
+    }
+    const int nmax = m > c ? m : c;
+    npy_intp ds[1] = {p}, dU[2] = {p, m}, dW[2] = {c, c};
+    PyObject *sig = PyArray_SimpleNew(1, ds, NPY_DOUBLE), *U = PyArray_SimpleNew(2, dU, NPY_DOUBLE),
+             *W = PyArray_SimpleNew(2, dW, NPY_DOUBLE);
+    double *work = (double *)malloc(sizeof(double) * tp_work_size(nmax, nmax));
+    if (sig && U && W && work)
+        svd_full((const double *)PyArray_DATA(B), m, c, c,
+                 (double *)PyArray_DATA((PyArrayObject *)sig),
+                 (double *)PyArray_DATA((PyArrayObject *)U),
+                 (double *)PyArray_DATA((PyArrayObject *)W), c, work);
+    free(work);
+    Py_DECREF(B);
+    if (!sig || !U || !W || !work) {
+        Py_XDECREF(sig);
+        Py_XDECREF(U);
+        Py_XDECREF(W);
+        return work ? NULL : PyErr_NoMemory();
+    }
+    return Py_BuildValue("(NNN)", sig, U, W); /* U returned as (p, m): its columns as rows */
+}
+
+static PyMethodDef module_methods[] = {
+    {"_svd_full", py_svd_full, METH_O,
+     "_svd_full(B) -> (sig, Ut, W): the task-priority step's SVD, B = Ut.T diag(sig) "
+     "W[:, :p].T (tests)."},
+    {"_dls", py_dls, METH_VARARGS,
+     "_dls(J, t, sigma0, lambda_max) -> (qd, sigma_min, lambda): the step's DLS (tests)."},
+    {"set_errors", set_errors, METH_VARARGS,
+     "set_errors(ConfigurationError, FrameNotFoundError, ControlError): the exception classes."},
+    {"_set_simd", set_simd, METH_O, "_set_simd(use_avx2) -> bool (tests and benchmarks)."},
+    {"simd", get_simd, METH_NOARGS, "simd() -> 'avx2+fma' or 'baseline': the batch kernels."},
+    {"_sincos", py_sincos, METH_O, "_sincos(x) -> (sin x, cos x) with the FK's kernel (tests)."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef core_module = {
+    PyModuleDef_HEAD_INIT, "_core",
+    "rcmarm's compiled kinematics and resolved-rates kernels (see docs/performance.md).", -1,
+    module_methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__core(void)
+{
+    import_array();
+    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&StepperType) < 0 ||
+        PyType_Ready(&SSType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&core_module);
+    if (!m)
+        return NULL;
+    /* Until set_errors runs, errors are the builtins the rcmarm classes derive from. */
+    if (!ConfigurationError) {
+        Py_INCREF(PyExc_ValueError);
+        ConfigurationError = PyExc_ValueError;
+        Py_INCREF(PyExc_KeyError);
+        FrameNotFoundError = PyExc_KeyError;
+        Py_INCREF(PyExc_ValueError);
+        ControlError = PyExc_ValueError;
+    }
+    Py_INCREF(&ModelType);
+    Py_INCREF(&StepperType);
+    Py_INCREF(&SSType);
+    if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0 ||
+        PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0 ||
+        PyModule_AddObject(m, "StackStep", (PyObject *)&SSType) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    { /* TASK_TYPES: {type_name: code} of the compiled task types (TASK_TABLE's rows) */
+        PyObject *types = PyDict_New();
+        int ok = types != NULL;
+        for (int i = 0; ok && i < N_TASK_TYPES; ++i) {
+            PyObject *code = PyLong_FromLong(i);
+            ok = code && PyDict_SetItemString(types, TASK_TABLE[i].name, code) == 0;
+            Py_XDECREF(code);
+        }
+        if (!ok || PyModule_AddObject(m, "TASK_TYPES", types) < 0) {
+            Py_XDECREF(types);
+            Py_DECREF(m);
+            return NULL;
+        }
+    }
+    /* The kernels' own tolerances and status order, read by the Python side (one source). */
+    if (PyModule_AddObject(m, "CONSTANTS",
+                           Py_BuildValue("{sdsdsdsd}", "so3_small_angle", SO3_SMALL,
+                                         "so3_near_pi", SO3_NEAR_PI, "tiny", TINY, "parallel",
+                                         PARALLEL)) < 0 ||
+        PyModule_AddObject(m, "LIMIT_TOL", PyFloat_FromDouble(LIMIT_TOL)) < 0 ||
+        PyModule_AddObject(m, "RATE_TOL", PyFloat_FromDouble(RATE_TOL)) < 0 ||
+        PyModule_AddObject(m, "STEP_STATUSES", Py_BuildValue("(ssss)", "converged", "moving",
+                                                             "limited", "stalled")) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    PyObject *r = set_simd(m, Py_True);
+    if (!r) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_DECREF(r);
+    return m;
+}
