@@ -78,10 +78,17 @@ RCM_API extern PyTypeObject SSType;      /* stack.c */
 
 /* ---------------------------------------------------------------- tolerances */
 
-/* A joint within LIMIT_TOL of a position limit is at it; it blocks when its rate pushes outward
- * by more than RATE_TOL. Exported (_core.LIMIT_TOL, RATE_TOL): the numpy steps read them. */
+/* The tolerances of every decision at a bound, shared by both backends (exported as
+ * _core.LIMIT_TOL and RATE_TOL; the numpy steps read them, priority/base.py's BOUND_TOL is
+ * RATE_TOL). A joint within LIMIT_TOL [rad, m] of a position limit is at it. A rate within
+ * RATE_TOL [rad/s, m/s] of a bound (or of 0) is at it: it blocks a joint, violates a bound or
+ * activates a row only beyond it. RATE_TOL sits far above the rounding noise of the rates
+ * (observed up to 4.4e-11 between backends and CPUs with plain pseudo-inverses near a
+ * singularity: a rate that is exactly 0 or at a bound in exact arithmetic) and far below any
+ * motion that matters (1e-12 rad in a 1 ms period), so no decision hinges on the last bits of a
+ * float, whichever CPU, libm or SIMD build computed it. */
 #define LIMIT_TOL 1e-12
-#define RATE_TOL 1e-12
+#define RATE_TOL 1e-9
 /* The thresholds that the numpy reference shares (exported in _core.CONSTANTS, read there):
  * log(R) by its series below SO3_SMALL, by its axis within SO3_NEAR_PI of pi; a denominator
  * that is no more than TINY is zero; cartesian5's axes are parallel when |z x z_ref| < PARALLEL. */

@@ -31,13 +31,34 @@ static PyObject *set_errors(PyObject *mod, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* The environment variable RCMARM_SIMD caps the batch kernels at import: "baseline" forces the
+ * portable build (as on a CPU without AVX2+FMA: tests/test_simd_builds.py runs the suite's
+ * compiled paths so), "avx2" or unset allows the AVX2+FMA clone where the CPU has it. */
+static int simd_allowed = 1;
+
+static int read_simd_env(void)
+{
+    const char *e = getenv("RCMARM_SIMD");
+    if (!e || !*e || !strcmp(e, "avx2"))
+        simd_allowed = 1;
+    else if (!strcmp(e, "baseline"))
+        simd_allowed = 0;
+    else {
+        PyErr_Format(PyExc_ImportError,
+                     "RCMARM_SIMD must be 'baseline' or 'avx2' (or unset), got '%s'", e);
+        return -1;
+    }
+    return 0;
+}
+
 /* _set_simd(use_avx2) -> bool: choose the batch kernels (tests compare both); returns the
- * resulting choice (AVX2 only where the CPU has it). */
+ * resulting choice (AVX2 only where the CPU has it and RCMARM_SIMD allows it). */
 static PyObject *set_simd(PyObject *mod, PyObject *arg)
 {
     int want = PyObject_IsTrue(arg);
     if (want < 0)
         return NULL;
+    want = want && simd_allowed;
     int avx2 = 0;
 #if RCM_AVX2_CLONE
     __builtin_cpu_init();
@@ -222,7 +243,7 @@ PyMODINIT_FUNC PyInit__core(void)
         Py_DECREF(m);
         return NULL;
     }
-    PyObject *r = set_simd(m, Py_True);
+    PyObject *r = read_simd_env() < 0 ? NULL : set_simd(m, Py_True);
     if (!r) {
         Py_DECREF(m);
         return NULL;

@@ -392,8 +392,8 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             if (fabs(qd[i]) > amax)
                 amax = fabs(qd[i]);
             /* joints that end the step at a position limit (they hold the motion there) */
-            w.free_[i] = ((q_next[i] >= upper[i] - LIMIT_TOL) && (qd[i] >= 0.0)) ||
-                         ((q_next[i] <= lower[i] + LIMIT_TOL) && (qd[i] <= 0.0));
+            w.free_[i] = ((q_next[i] >= upper[i] - LIMIT_TOL) && (qd[i] >= -RATE_TOL)) ||
+                         ((q_next[i] <= lower[i] + LIMIT_TOL) && (qd[i] <= RATE_TOL));
             nb += w.free_[i];
         }
         blocked = PyTuple_New(nb);

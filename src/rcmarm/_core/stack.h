@@ -25,7 +25,7 @@
 enum { TK_EQUALITY = 0, TK_BOUNDS = 1, TK_LEVEL = 2 }; /* TK_LEVEL: a prioritized inequality */
 /* A prioritized inequality's row is violated (and activated) beyond this (task_priority.py
  * ACTIVE_TOL) [m/s, rad/s]. */
-#define ACTIVE_TOL 1e-12
+#define ACTIVE_TOL RATE_TOL
 /* The compiled task types: the rows of TASK_TABLE (their codes, exported as _core.TASK_TYPES). */
 enum { TT_RCM = 0, TT_POSE, TT_POSITION, TT_ORIENTATION, TT_POSTURE, TT_LIMIT_AVOIDANCE,
        TT_MANIPULABILITY, TT_JOINT_LIMITS, TT_FX_HALFSPACE, TT_FX_SPHERE, TT_FX_CAPSULE,

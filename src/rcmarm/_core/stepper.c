@@ -399,10 +399,12 @@ static PyObject *Stepper_step(StepperObject *self, PyObject *const *args, Py_ssi
     }
     double s_pos = INFINITY;
     for (int c = 0; c < k; ++c) {
+        /* a joint at a limit (within LIMIT_TOL, a hair outside included) scales nothing: the
+         * blocking rule above governs it, the clip below holds it (resolved_rates.py) */
         const double dq = qd[c] * scale * self->dt;
         const double nxt = qj[c] + dq;
-        const double ov = nxt > hi[c] ? (hi[c] - qj[c]) / dq : 1.0;
-        const double un = nxt < lo[c] ? (lo[c] - qj[c]) / dq : 1.0;
+        const double ov = nxt > hi[c] && qj[c] < hi[c] - LIMIT_TOL ? (hi[c] - qj[c]) / dq : 1.0;
+        const double un = nxt < lo[c] && qj[c] > lo[c] + LIMIT_TOL ? (lo[c] - qj[c]) / dq : 1.0;
         if (ov < s_pos)
             s_pos = ov;
         if (un < s_pos)
