@@ -58,26 +58,52 @@ static inline void schur2(double app, double aqq, double apq, double *c, double 
     *t = tt;
 }
 
-/* Stage 1: A (d x d symmetric, stride GRAM_MAX) -> near-diagonal; P: eigenvectors (columns).
- * Rotations skip pairs with |a_pq| <= 1e-8 sqrt(a_pp a_qq). Jacobi converges quadratically, so
- * after a sweep whose largest relative |a_pq| was below 1e-4 the rest is ~1e-8: the loop stops
- * there, without a verification sweep, and stage 2 finishes the job. Inlined with a constant d
- * for the common d = 6 (fully unrolled loops). */
-RCM_INLINE void jacobi_gram_d(double *A, double *P, const int d)
+/* The pairs (p, q) of one sweep of the Jacobi stages below, in rounds of disjoint pairs whose
+ * rotation angles are computed side by side: small (d <= GRAM_MAX), the 15 pairs of six indices
+ * round-robin, three a round (RR6; pairs with q >= d skipped); else (unusual stacks or arms:
+ * large null spaces), cyclic by row, one pair a round. The stages are inlined with small a
+ * constant (and d, ld too for the common d = 6): the choice folds away and the loops unroll. */
+RCM_INLINE int sweep_rounds(const int small, const int d)
 {
-#define AA(i, j) A[(i) * GRAM_MAX + (j)]
-#define PP(i, j) P[(i) * GRAM_MAX + (j)]
+    return small ? 5 : d * (d - 1) / 2;
+}
+
+RCM_INLINE int sweep_pairs(const int small, const int d, const int r, int *cp, int *cq,
+                           int pq[3][2])
+{
+    if (small) {
+        for (int k = 0; k < 3; ++k)
+            pq[k][0] = RR6[r][k][0], pq[k][1] = RR6[r][k][1];
+        return 3;
+    }
+    pq[0][0] = *cp, pq[0][1] = *cq;
+    if (++*cq == d)
+        ++*cp, *cq = *cp + 1;
+    return 1;
+}
+
+/* Stage 1: A (d x d symmetric, leading dimension ld) -> near-diagonal; P (d x d, ld): its
+ * eigenvectors (columns). Rotations skip pairs with |a_pq| <= 1e-8 sqrt(a_pp a_qq). Jacobi
+ * converges quadratically, so after a sweep whose largest relative |a_pq| was below 1e-4 the
+ * rest is ~1e-8: the loop stops there, without a verification sweep, and stage 2 finishes the
+ * job. Inlined with constants for the common d = 6, ld = GRAM_MAX (fully unrolled loops). */
+RCM_INLINE void jacobi_gram_d(double *A, double *P, const int d, const int ld, const int small)
+{
+#define AA(i, j) A[(i) * ld + (j)]
+#define PP(i, j) P[(i) * ld + (j)]
     for (int i = 0; i < d; ++i)
         for (int j = 0; j < d; ++j)
             PP(i, j) = i == j ? 1.0 : 0.0;
+    const int nr = sweep_rounds(small, d);
     for (int sweep = 0; sweep < 40; ++sweep) {
-        int rotated = 0;
+        int rotated = 0, cp = 0, cq = 1;
         double worst = 0.0; /* the largest |a_pq| / sqrt(a_pp a_qq) met in this sweep */
-        for (int r = 0; r < 5; ++r) {
+        for (int r = 0; r < nr; ++r) {
             double c[3], s[3], t[3];
-            int on[3];
-            for (int k = 0; k < 3; ++k) {
-                const int p = RR6[r][k][0], q = RR6[r][k][1];
+            int on[3], pq[3][2];
+            const int np = sweep_pairs(small, d, r, &cp, &cq, pq);
+            for (int k = 0; k < np; ++k) {
+                const int p = pq[k][0], q = pq[k][1];
                 on[k] = 0;
                 if (q >= d)
                     continue;
@@ -88,11 +114,11 @@ RCM_INLINE void jacobi_gram_d(double *A, double *P, const int d)
                 schur2(AA(p, p), AA(q, q), apq, &c[k], &s[k], &t[k]);
                 on[k] = 1;
             }
-            for (int k = 0; k < 3; ++k) {
+            for (int k = 0; k < np; ++k) {
                 if (!on[k])
                     continue;
                 rotated = 1;
-                const int p = RR6[r][k][0], q = RR6[r][k][1];
+                const int p = pq[k][0], q = pq[k][1];
                 const double cc = c[k], ss = s[k], apq = AA(p, q);
                 AA(p, p) -= t[k] * apq;
                 AA(q, q) += t[k] * apq;
@@ -116,34 +142,40 @@ RCM_INLINE void jacobi_gram_d(double *A, double *P, const int d)
 #undef PP
 }
 
-static void jacobi_gram(double *A, double *P, int d)
+static void jacobi_gram(double *A, double *P, int d, int ld)
 {
-    if (d == 6)
-        jacobi_gram_d(A, P, 6);
+    if (d == 6 && ld == GRAM_MAX)
+        jacobi_gram_d(A, P, 6, GRAM_MAX, 1);
+    else if (d <= GRAM_MAX && ld == GRAM_MAX)
+        jacobi_gram_d(A, P, d, GRAM_MAX, 1);
+    else if (d <= GRAM_MAX)
+        jacobi_gram_d(A, P, d, ld, 1);
     else
-        jacobi_gram_d(A, P, d);
+        jacobi_gram_d(A, P, d, ld, 0);
 }
 
 /* Stage 2: orthogonalize the d columns of W (each L long, column i at W + i * L), rotating the
- * columns of P (d x d, stride GRAM_MAX) alike, until every pair has
- * |w_p . w_q| <= 1e-15 |w_p| |w_q|. The norms are recomputed after each rotation (an updated
- * norm would lose the relative accuracy of a tiny singular value). */
-RCM_INLINE void jacobi_onesided_d(double *W, const int L, double *P, const int d)
+ * columns of P (d x d, leading dimension ld) alike, until every pair has
+ * |w_p . w_q| <= 1e-15 |w_p| |w_q|. The norms (nrm, d doubles) are recomputed after each
+ * rotation (an updated norm would lose the relative accuracy of a tiny singular value). */
+RCM_INLINE void jacobi_onesided_d(double *W, const int L, double *P, const int d, const int ld,
+                                  const int small, double *nrm)
 {
-    double nrm[GRAM_MAX];
     for (int i = 0; i < d; ++i) {
         double a = 0.0;
         for (int r = 0; r < L; ++r)
             a += W[i * L + r] * W[i * L + r];
         nrm[i] = a;
     }
+    const int nr = sweep_rounds(small, d);
     for (int sweep = 0; sweep < 30; ++sweep) {
-        int rotated = 0;
-        for (int r = 0; r < 5; ++r) {
+        int rotated = 0, cp = 0, cq = 1;
+        for (int r = 0; r < nr; ++r) {
             double c[3], s[3], t[3];
-            int on[3];
-            for (int k = 0; k < 3; ++k) { /* the three angles of a round, side by side */
-                const int p = RR6[r][k][0], q = RR6[r][k][1];
+            int on[3], pq[3][2];
+            const int np = sweep_pairs(small, d, r, &cp, &cq, pq);
+            for (int k = 0; k < np; ++k) { /* the angles of a round, side by side */
+                const int p = pq[k][0], q = pq[k][1];
                 on[k] = 0;
                 if (q >= d)
                     continue;
@@ -156,10 +188,10 @@ RCM_INLINE void jacobi_onesided_d(double *W, const int L, double *P, const int d
                 schur2(nrm[p], nrm[q], g, &c[k], &s[k], &t[k]);
                 on[k] = 1;
             }
-            for (int k = 0; k < 3; ++k) {
+            for (int k = 0; k < np; ++k) {
                 if (!on[k])
                     continue;
-                const int p = RR6[r][k][0], q = RR6[r][k][1];
+                const int p = pq[k][0], q = pq[k][1];
                 double *wp = W + p * L, *wq = W + q * L;
                 const double cc = c[k], ss = s[k];
                 rotated = 1;
@@ -173,9 +205,9 @@ RCM_INLINE void jacobi_onesided_d(double *W, const int L, double *P, const int d
                 }
                 nrm[p] = a, nrm[q] = b;
                 for (int i = 0; i < d; ++i) {
-                    const double x = P[i * GRAM_MAX + p], y = P[i * GRAM_MAX + q];
-                    P[i * GRAM_MAX + p] = cc * x - ss * y;
-                    P[i * GRAM_MAX + q] = ss * x + cc * y;
+                    const double x = P[i * ld + p], y = P[i * ld + q];
+                    P[i * ld + p] = cc * x - ss * y;
+                    P[i * ld + q] = ss * x + cc * y;
                 }
             }
         }
@@ -184,14 +216,22 @@ RCM_INLINE void jacobi_onesided_d(double *W, const int L, double *P, const int d
     }
 }
 
-static void jacobi_onesided(double *W, int L, double *P, int d)
+/* nrm: d doubles of scratch (for d <= GRAM_MAX a local array serves). */
+static void jacobi_onesided(double *W, int L, double *P, int d, int ld, double *nrm)
 {
-    if (d == 6 && L == 6)
-        jacobi_onesided_d(W, 6, P, 6); /* spherical, cartesian6 */
-    else if (d == 6 && L == 11)
-        jacobi_onesided_d(W, 11, P, 6); /* full on an 11-joint arm */
+    double nl[GRAM_MAX];
+    if (d <= GRAM_MAX)
+        nrm = nl;
+    if (d == 6 && L == 6 && ld == GRAM_MAX)
+        jacobi_onesided_d(W, 6, P, 6, GRAM_MAX, 1, nrm); /* spherical, cartesian6 */
+    else if (d == 6 && L == 11 && ld == GRAM_MAX)
+        jacobi_onesided_d(W, 11, P, 6, GRAM_MAX, 1, nrm); /* full on an 11-joint arm */
+    else if (d <= GRAM_MAX && ld == GRAM_MAX)
+        jacobi_onesided_d(W, L, P, d, GRAM_MAX, 1, nrm);
+    else if (d <= GRAM_MAX)
+        jacobi_onesided_d(W, L, P, d, ld, 1, nrm);
     else
-        jacobi_onesided_d(W, L, P, d);
+        jacobi_onesided_d(W, L, P, d, ld, 0, nrm);
 }
 
 /* control/solvers/dls.py: lambda = lambda_max sqrt(1 - (sigma_min / sigma0)^2) below sigma0. */
@@ -233,7 +273,7 @@ void dls_solve(double sigma0, double lambda_max, const double *J, int m, int k, 
                     acc += J[r * ld + i] * J[r * ld + j];
             G[i * GRAM_MAX + j] = G[j * GRAM_MAX + i] = acc;
         }
-    jacobi_gram(G, P, d);
+    jacobi_gram(G, P, d, GRAM_MAX);
     double *W = work; /* d columns of length L */
     for (int i = 0; i < d; ++i)
         for (int x = 0; x < L; ++x) {
@@ -246,7 +286,7 @@ void dls_solve(double sigma0, double lambda_max, const double *J, int m, int k, 
                     acc += J[x * ld + c] * P[c * GRAM_MAX + i];
             W[i * L + x] = acc;
         }
-    jacobi_onesided(W, L, P, d);
+    jacobi_onesided(W, L, P, d, GRAM_MAX, NULL);
     double smin2 = INFINITY;
     for (int i = 0; i < d; ++i) {
         double a = 0.0, pt = 0.0;
@@ -282,86 +322,6 @@ void dls_solve(double sigma0, double lambda_max, const double *J, int m, int k, 
     *lam_out = lam;
 }
 
-/* Jacobi stages for d > GRAM_MAX (cyclic-by-row order; the stopping rules of jacobi_gram_d and
- * jacobi_onesided_d). Reached only by unusual stacks or arms (large null spaces). */
-static void jacobi_gram_g(double *A, double *P, const int d, const int ld)
-{
-    for (int i = 0; i < d; ++i)
-        for (int j = 0; j < d; ++j)
-            P[i * ld + j] = i == j ? 1.0 : 0.0;
-    for (int sweep = 0; sweep < 40; ++sweep) {
-        int rotated = 0;
-        double worst = 0.0;
-        for (int p = 0; p < d - 1; ++p)
-            for (int q = p + 1; q < d; ++q) {
-                const double apq = A[p * ld + q], scale = sqrt(fabs(A[p * ld + p] * A[q * ld + q]));
-                if (!(fabs(apq) > 1e-8 * scale) || apq == 0.0)
-                    continue;
-                worst = fabs(apq) > worst * scale ? fabs(apq) / scale : worst;
-                double c, s, t;
-                schur2(A[p * ld + p], A[q * ld + q], apq, &c, &s, &t);
-                rotated = 1;
-                A[p * ld + p] -= t * apq;
-                A[q * ld + q] += t * apq;
-                A[p * ld + q] = A[q * ld + p] = 0.0;
-                for (int i = 0; i < d; ++i) {
-                    if (i != p && i != q) {
-                        const double aip = A[i * ld + p], aiq = A[i * ld + q];
-                        A[i * ld + p] = A[p * ld + i] = c * aip - s * aiq;
-                        A[i * ld + q] = A[q * ld + i] = s * aip + c * aiq;
-                    }
-                    const double pip = P[i * ld + p], piq = P[i * ld + q];
-                    P[i * ld + p] = c * pip - s * piq;
-                    P[i * ld + q] = s * pip + c * piq;
-                }
-            }
-        if (!rotated || worst < 1e-4)
-            break;
-    }
-}
-
-static void jacobi_onesided_g(double *W, const int L, double *P, const int d, const int ld)
-{
-    double *nrm = W + (size_t)d * L; /* d more doubles after the columns */
-    for (int i = 0; i < d; ++i) {
-        double a = 0.0;
-        for (int r = 0; r < L; ++r)
-            a += W[i * L + r] * W[i * L + r];
-        nrm[i] = a;
-    }
-    for (int sweep = 0; sweep < 30; ++sweep) {
-        int rotated = 0;
-        for (int p = 0; p < d - 1; ++p)
-            for (int q = p + 1; q < d; ++q) {
-                double *wp = W + p * L, *wq = W + q * L;
-                double g = 0.0;
-                for (int i = 0; i < L; ++i)
-                    g += wp[i] * wq[i];
-                if (!(fabs(g) > 1e-15 * sqrt(nrm[p] * nrm[q])) || g == 0.0)
-                    continue;
-                double c, s, t;
-                schur2(nrm[p], nrm[q], g, &c, &s, &t);
-                rotated = 1;
-                double a = 0.0, b = 0.0;
-                for (int i = 0; i < L; ++i) {
-                    const double x = wp[i], y = wq[i];
-                    wp[i] = c * x - s * y;
-                    wq[i] = s * x + c * y;
-                    a += wp[i] * wp[i];
-                    b += wq[i] * wq[i];
-                }
-                nrm[p] = a, nrm[q] = b;
-                for (int i = 0; i < d; ++i) {
-                    const double x = P[i * ld + p], y = P[i * ld + q];
-                    P[i * ld + p] = c * x - s * y;
-                    P[i * ld + q] = s * x + c * y;
-                }
-            }
-        if (!rotated)
-            break;
-    }
-}
-
 /*
  * SVD of a tall A (m x d, m >= d, row-major, leading dimension lda): A Z = [s_0 u_0, ...],
  * s descending. sig (d), U (column i at U + i * m), Z (d x d, row-major, ldz), orthogonal.
@@ -386,10 +346,7 @@ static void svd_tall(const double *A, int m, int d, int lda, double *sig, double
                     acc += A[r * lda + i] * A[r * lda + j];
                 G[i * gs + j] = G[j * gs + i] = acc;
             }
-        if (d <= GRAM_MAX)
-            jacobi_gram(G, P, d);
-        else
-            jacobi_gram_g(G, P, d, gs);
+        jacobi_gram(G, P, d, gs);
     } else {
         for (int i = 0; i < d; ++i)
             for (int j = 0; j < d; ++j)
@@ -408,10 +365,7 @@ static void svd_tall(const double *A, int m, int d, int lda, double *sig, double
         for (int i = 0; i < d; ++i)
             C[i * m + x] = row[i];
     }
-    if (d <= GRAM_MAX)
-        jacobi_onesided(C, m, P, d);
-    else
-        jacobi_onesided_g(C, m, P, d, gs);
+    jacobi_onesided(C, m, P, d, gs, C + (size_t)d * m); /* d more after the columns */
     for (int i = 0; i < d; ++i) {
         double a = 0.0;
         for (int x = 0; x < m; ++x)
