@@ -44,8 +44,9 @@ def test_the_folder_has_units_and_headers():
     # the concerns of the issue: model and FK, batches, the fold, linear algebra, the twist,
     # the steppers, the stack and its task families, the module glue
     for expected in ("module.c", "model.c", "batch.c", "fold.c", "linalg.c", "twist.c",
-                     "stack.c", "tasks_motion.c", "tasks_fixtures.c"):
+                     "stack.c", "tasks_motion.c", "tasks_fixtures.c", "tasks_rates.c"):
         assert expected in names, expected
+    assert "stepper.c" not in names  # resolved rates run on the stack's step (one SVD, one core)
     assert {"core.h", "kinematics.h", "linalg.h", "stack.h"} <= {p.name for p in _headers()}
     assert not (ROOT / "src" / "rcmarm" / "_core.c").exists(), "the monolith is back"
 
@@ -99,11 +100,12 @@ def test_the_extension_is_built_from_the_units():
     from rcmarm import _core
 
     # one name from each unit's share of the Python API
-    for name in ("Model", "Stepper", "StackStep", "TASK_TYPES", "_dls", "_svd_full", "_sincos",
+    for name in ("Model", "StackStep", "TASK_TYPES", "_dls", "_svd_full", "_sincos",
                  "simd", "_set_simd", "set_errors", "CONSTANTS", "STEP_STATUSES"):
         assert hasattr(_core, name), name
     assert set(_core.Model.__dict__) >= {"pose", "fk_all", "poses", "jacobian", "fk_rows",
                                           "jacobian_rows", "fold_rows"}
+    assert not hasattr(_core, "Stepper")  # resolved rates: StackStep's DLS row
 
 
 def test_an_unbuilt_core_says_so(tmp_path):

@@ -1,8 +1,8 @@
-"""Type stub of ``rcmarm._core``, the compiled kinematics and resolved-rates kernels
+"""Type stub of ``rcmarm._core``, the compiled kinematics and control steps
 (src/rcmarm/_core/, one C unit per concern: docs/architecture.md; the Python side is
 rcmarm/kinematics/fast.py).
 
-Typed here: ``Model``, ``Stepper`` and the module functions of ``module_methods``. Any other
+Typed here: ``Model``, ``StackStep`` and the module functions of ``module_methods``. Any other
 name of the extension (types being added to the C units) types as ``Any`` through the module
 ``__getattr__`` below.
 """
@@ -87,54 +87,6 @@ class Model:
         ``edge``), margin ``min(u, 1 - u)`` over the ``bounded`` columns of U, ``sigma`` (N,)
         or None. Returns the samples outside the grid; one thread, releases the GIL."""
 
-class Stepper:
-    """A resolved-rates step with the DLS solver, for one robot, mode and parameters."""
-
-    def __init__(
-        self,
-        model: Model,
-        kind: int,
-        frame: int,
-        joints: ArrayLike,
-        lower: ArrayLike,
-        upper: ArrayLike,
-        velocity: ArrayLike,
-        params: tuple[float, float, float, float, float, float, float, float, float, float],
-        ins: int,
-        ins_frame: int,
-        wrist_frame: int,
-        rcm_frame: int,
-        car_frame: int,
-        ins_axis: ArrayLike,
-        car_axis: ArrayLike,
-        /,
-    ) -> None:
-        """``params``: (dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, sigma0, lambda_max,
-        min_depth); ``ins`` -1 for no depth bound."""
-    def step(
-        self,
-        q: ArrayLike,
-        X_ref: ArrayLike,
-        q_next: NDArray[np.float64] | None = None,
-        qd: NDArray[np.float64] | None = None,
-        twist: NDArray[np.float64] | None = None,
-        feedforward: ArrayLike | None = None,
-        /,
-    ) -> tuple[
-        NDArray[np.float64],
-        NDArray[np.float64],
-        NDArray[np.float64],
-        int,
-        float,
-        float,
-        float,
-        float,
-        float,
-        tuple[str, ...],
-    ]:
-        """(q_next, qd, twist, status, position_error, orientation_error, sigma_min, damping,
-        scale, blocked): status indexes STEP_STATUSES, blocked the joint names."""
-
 #: Thresholds the numpy reference shares: so3_small_angle, so3_near_pi, tiny, parallel.
 CONSTANTS: dict[str, float]
 LIMIT_TOL: float
@@ -145,29 +97,46 @@ STEP_STATUSES: tuple[str, str, str, str]
 TASK_TYPES: dict[str, int]
 
 class StackStep:
-    """A task-priority step (sns) over a table of levels of built-in task types
-    (rcmarm.control.compiled.compile_stack builds it)."""
+    """A control step over a table of levels of built-in task types, with one of two solver
+    rows: ``sns`` (task priority: rcmarm.control.compiled.compile_stack builds it) or ``dls``
+    (resolved rates: one ``rates`` task, the mode's Jacobian columns and twist, solved by damped
+    least squares as ResolvedRates._step_reference; ResolvedRates._build_stepper builds it)."""
 
-    def __init__(
-        self,
-        model: Model,
-        limits: tuple[ArrayLike, ArrayLike, ArrayLike],
-        params: tuple[float, float, float, float, float, float, float, float],
-        depth: tuple[float, int, int, int, ArrayLike],
-        frames: tuple[int, int, bool, float],
-        solver: tuple[float, ...],
-        tasks: tuple[tuple[Any, ...], ...],
-        hard: tuple[int, tuple[float, ...], tuple[int, ...]] | None,
-        records: tuple[Any, ...],
-        /,
-    ) -> None: ...
+    def __init__(self, model: Model, spec: dict[str, Any], /) -> None:
+        """``spec`` (rcmarm.control.compiled.step_spec), a dict of plain values; a missing or
+        an unknown key is a ValueError naming it:
+
+        - ``lower``, ``upper``, ``velocity``: (n,) the joint limits [rad, m, rad/s, m/s];
+        - ``dt``, ``v_max``, ``w_max``, ``p_eps``, ``theta_eps``, ``n_t``, ``n_r``,
+          ``scale_tol``: the controller's parameters (ResolvedRatesParams; SCALE_TOL);
+        - ``min_depth`` [m], ``insertion`` (the joint, -1: no depth bound),
+          ``insertion_frame``, ``depth_frame``, ``insertion_axis`` (3,): the depth bound;
+        - ``eef``, ``rcm``: frame indices; ``has_rcm``: the stack holds an rcm task;
+          ``sigma_rcond``: sigma_min's rank threshold;
+        - ``solver``: ``{"algorithm": "sns", "sigma0", "lambda_max", "rcond", "rcond_sat",
+          "bound_tol", "move_tol", "s_gap"}`` (SaturationInNullSpace.compile) or
+          ``{"algorithm": "dls", "sigma0", "lambda_max"}``;
+        - ``tasks``: a tuple of ``{"type": TASK_TYPES code, "floats", "ints"
+          (Task.compile), "name", "type_name", "tracks" (follows the target), "kind" (0
+          equality, 1 bound, 2 prioritized inequality)}`` in stack order (the dls row: exactly
+          one ``rates`` task, floats the Cartesian frame's roll axis (3), ints (0: a 6-D pose,
+          1: cartesian5; the mode's frame; the Cartesian frame; the mode's joints...));
+        - ``hard``: None or ``{"type", "floats", "ints"}`` of JointLimits(), intersected with
+          the stack's bounds.
+        """
     @property
     def restarts(self) -> int:
         """New runs started by the external-change watch."""
     def step(self, q: ArrayLike, X_ref: ArrayLike, feedforward: ArrayLike | None = None, /
-             ) -> Any:
-        """One control step: a StepResult (the records' class); ``feedforward`` the target's
-        twist (6,) [v; w] added to the tasks that follow the target."""
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], int,
+                        float, float, float, float, float, tuple[str, ...],
+                        tuple[tuple[str, str, float, float, int, float, float], ...]]:
+        """One control step, as plain values: ``(q_next, qd, twist, status, position_error,
+        orientation_error, sigma_min, damping, scale, blocked, reports)``, status an index of
+        STEP_STATUSES, blocked the joint names, a report ``(name, type, residual, scale, rank,
+        sigma_min, damping)`` (TaskReport's fields; none with the dls row, whose twist and
+        errors are the mode's). rcmarm.control.compiled.step_result wraps them.
+        ``feedforward`` the target's twist (6,) [v; w] added to the tasks that follow it."""
     def set_state(self, k: int, state: ArrayLike | None, /) -> None:
         """Task k's run state (the rcm task's incision point (3,); None: taken at the next
         step)."""

@@ -1,4 +1,5 @@
-"""The compiled resolved-rates step (``rcmarm._core.Stepper``) against ``_step_reference``.
+"""The compiled resolved-rates step (``rcmarm._core.StackStep`` as a one-level stack: one
+``rates`` task on the DLS solver row) against ``_step_reference``.
 
 Many random (q, target) pairs in all four modes on the bundled arm and the PSM, covering joints at
 their limits (blocked and re-solved), velocity- and position-scaled steps, damping near
@@ -20,7 +21,7 @@ import pytest
 import rcmarm
 from helpers import random_q
 from rcmarm import _core
-from rcmarm.control import ResolvedRates, ResolvedRatesParams
+from rcmarm.control import STEP_STATUSES, ResolvedRates, ResolvedRatesParams
 from rcmarm.control.controller import joint_bounds
 from rcmarm.control.modes import Spherical
 from rcmarm.control.resolved_rates import _RATE_TOL
@@ -168,7 +169,7 @@ def test_all_mode_joints_blocked_stalls(arm_v1):
         compare(arm_v1, ctrl, q, Xr)
 
 
-def test_results_are_fresh_arrays_and_outputs_can_be_given(arm_v1):
+def test_results_are_fresh_arrays_and_plain_values(arm_v1):
     ctrl = ResolvedRates("full")
     q = arm_v1.home + 0.05
     Xr = arm_v1.pose(q, 13)
@@ -176,13 +177,17 @@ def test_results_are_fresh_arrays_and_outputs_can_be_given(arm_v1):
     a = ctrl.step(arm_v1, q, Xr)
     b = ctrl.step(arm_v1, q, Xr)
     assert a.q is not b.q and a.qd is not b.qd and np.array_equal(a.q, b.q)
+    # the compiled step: the task-priority core's, one rates task on the DLS solver row; it
+    # returns plain values (compiled.step_result's order), no task reports
     st = ctrl._fast_cache[2]
-    outs = (np.empty(11), np.empty(11), np.empty(6))
-    res = st.step(q, Xr, *outs)
-    assert all(x is y for x, y in zip(res[:3], outs, strict=True))
-    np.testing.assert_array_equal(outs[0], a.q)
-    with pytest.raises(ValueError, match="out must be"):
-        st.step(q, Xr, np.empty(3))
+    assert type(st) is _core.StackStep
+    qn, qd, tw, code, pe, oe, smin, lam, scale, blocked, reports = st.step(q, Xr)
+    np.testing.assert_array_equal(qn, a.q)
+    np.testing.assert_array_equal(qd, a.qd)
+    assert (STEP_STATUSES[code], pe, oe, smin, lam, scale, blocked, reports) == \
+        (a.status, a.position_error, a.orientation_error, a.sigma_min, a.damping, a.scale,
+         a.blocked, ())
+    assert tw.shape == (6,) and a.tasks == ()
 
 
 # ---------------------------------------------------------------- the DLS kernel
@@ -270,3 +275,48 @@ def test_a_simulated_reach_is_the_same(arm_v1):
     assert fast.step_status == ref.step_status
     np.testing.assert_allclose(fast.q, ref.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(fast.eef, ref.eef, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------- the set-up across the boundary
+def test_step_spec_errors_name_the_key(arm_v1):
+    """StackStep(model, spec): a dict of named values; a missing, unknown or malformed entry is
+    a clear error naming it, never a silent default."""
+    from rcmarm.kinematics.fast import compiled_model
+
+    ctrl = ResolvedRates("spherical")
+    q = arm_v1.home + 0.05
+    X = arm_v1.pose(q, 13)
+    ctrl.step(arm_v1, q, X)
+    model = compiled_model(arm_v1)
+    from rcmarm.control.compiled import step_spec
+
+    sol = ctrl.solver
+    task = {"type": _core.TASK_TYPES["rates"], "floats": (0.0, 0.0, 1.0),
+            "ints": (0, arm_v1.arm.eef_frame, arm_v1.arm.car_frame,
+                     *ctrl.mode.joints(arm_v1)),
+            "name": "spherical", "type_name": "rates", "tracks": True, "kind": 0}
+    dls = {"algorithm": "dls", "sigma0": sol.sigma0, "lambda_max": sol.lambda_max}
+    good = step_spec(arm_v1, ctrl.params, dls, (task,))
+    res = _core.StackStep(model, good).step(q, X)
+    ref = ctrl._step_reference(arm_v1, q, X)
+    np.testing.assert_allclose(res[0], ref.q, rtol=0, atol=TOL)
+    cases = [
+        ({k: v for k, v in good.items() if k != "v_max"}, "no 'v_max'"),
+        ({**good, "vmax": 1.0}, "unknown key 'vmax'"),
+        ({**good, "solver": {**dls, "algorithm": "qp"}}, "unknown algorithm 'qp'"),
+        ({**good, "solver": {**dls, "rcond": 1e-6}}, "solver: unknown key 'rcond'"),
+        ({**good, "solver": {"algorithm": "dls", "sigma0": 0.1}}, "solver: no 'lambda_max'"),
+        ({**good, "tasks": ({**task, "ints": (5, 0, 0)},)}, "rates: ints"),
+        ({**good, "tasks": ({**task, "ints": (*task["ints"], 99)},)}, "joint index 99"),
+        ({**good, "tasks": (task, task)}, "one rates task"),
+        ({**good, "tasks": ({k: v for k, v in task.items() if k != "kind"},)}, "task: no 'kind'"),
+    ]
+    for spec, msg in cases:
+        with pytest.raises(ValueError, match=msg):
+            _core.StackStep(model, spec)
+    sns = {"algorithm": "sns", "sigma0": 0.1, "lambda_max": 0.0, "rcond": 1e-10,
+           "rcond_sat": 1e-10, "bound_tol": 1e-9, "move_tol": 1e-8, "s_gap": 1e-9}
+    with pytest.raises(ValueError, match="rates task needs the dls"):
+        _core.StackStep(model, {**good, "solver": sns})
+    with pytest.raises(TypeError, match="must be a dict"):
+        _core.StackStep(model, {**good, "solver": ("dls", 0.1, 0.1)})

@@ -345,6 +345,36 @@ def test_reports_and_results(arm_v1):
     assert a2.q is not a3.q and a2.qd is not a3.qd and np.array_equal(a2.q, a3.q)
 
 
+
+def test_reports_are_plain_values_until_read(arm_v1):
+    """The C step returns plain values; the StepResult holds its reports as PlainReports and
+    makes them TaskReports when ``tasks`` is first read, equal to the TaskReport constructor's
+    and to the reference's field for field (the decisions exactly, the numbers to 1e-10)."""
+    import pickle
+
+    from rcmarm.control.controller import PlainReports
+
+    robot = arm_v1
+    q = robot.home + 0.05
+    X = robot.pose(q, "Link13")
+    X[:3, 3] += 0.01
+    ctrl = TaskPriority()
+    ctrl.reset(robot, q)
+    a = ctrl.step(robot, q, X)
+    raw = vars(a)["_tasks"]
+    assert type(raw) is PlainReports and all(type(x) is tuple for x in raw)
+    assert a.tasks == tuple(TaskReport(*x) for x in raw)
+    assert type(vars(a)["_tasks"]) is tuple  # made once, kept
+    assert a.tasks is a.tasks
+    b = ctrl._step_reference(robot, q, X)
+    for x, y in zip(a.tasks, b.tasks, strict=True):
+        assert (x.name, x.type, x.rank) == (y.name, y.type, y.rank)
+        for f in ("residual", "scale", "sigma_min", "damping"):
+            assert abs(getattr(x, f) - getattr(y, f)) <= 1e-10
+    c = pickle.loads(pickle.dumps(ctrl.step(robot, q, X)))  # unread reports survive a pickle
+    assert c.tasks == a.tasks
+    assert dataclasses.replace(a, scale=0.5).tasks == a.tasks
+
 def test_a_controller_pickles_and_copies(arm_v1):
     """The compiled step is not part of the state: copies rebuild it on their first step."""
     robot = arm_v1

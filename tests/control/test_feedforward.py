@@ -1,7 +1,7 @@
 """The feedforward twist of ``step(robot, q, X_ref, feedforward=twist)`` (issue #11.4).
 
-- the compiled steps (resolved rates: ``_core.Stepper``, every mode; task priority:
-  ``_core.StackStep``, several stacks) equal the numpy references with a feedforward, to 1e-12;
+- the compiled steps (resolved rates: ``_core.StackStep`` with one rates task, every mode;
+  task priority: ``_core.StackStep``, several stacks) equal the numpy references with a feedforward, to 1e-12;
 - the law itself, checked by hand: at the target the commanded twist is the feedforward; the sum
   saturates at v_max / ω_max along its direction; a moving reference is never ``converged``;
   a zero feedforward is the plain step; a task with a fixed target ignores it;

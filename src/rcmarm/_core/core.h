@@ -73,7 +73,6 @@ RCM_API extern PyObject *ControlError;
 
 /* The extension's types (module.c adds them to the module). */
 RCM_API extern PyTypeObject ModelType;   /* model.c */
-RCM_API extern PyTypeObject StepperType; /* stepper.c */
 RCM_API extern PyTypeObject SSType;      /* stack.c */
 
 /* ---------------------------------------------------------------- tolerances */

@@ -1,6 +1,6 @@
 /*
  * rcmarm._core: the model and its kernels, shared by the units that evaluate it (model.c,
- * batch.c, fold.c, stepper.c, the stack): sin/cos of many angles, the model's frames and plans,
+ * batch.c, fold.c, the stack): sin/cos of many angles, the model's frames and plans,
  * the FK and Jacobian kernels written over "lanes" (NL configurations side by side; NL = 1 for a
  * single call), and the model's input checks (model.c).
  *

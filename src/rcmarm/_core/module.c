@@ -1,7 +1,7 @@
 /*
  * rcmarm._core: the Python module (PyInit__core) and its functions.
  *
- * Fills the NumPy C API table (RCM_IMPORT_ARRAY), adds the types of model.c, stepper.c and
+ * Fills the NumPy C API table (RCM_IMPORT_ARRAY), adds the types of model.c and
  * stack.c, the task types (TASK_TABLE), the kernels' constants; _set_simd chooses the batch
  * kernels (batch.c, fold.c).
  */
@@ -193,8 +193,7 @@ static struct PyModuleDef core_module = {
 PyMODINIT_FUNC PyInit__core(void)
 {
     import_array();
-    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&StepperType) < 0 ||
-        PyType_Ready(&SSType) < 0)
+    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&SSType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&core_module);
     if (!m)
@@ -209,10 +208,8 @@ PyMODINIT_FUNC PyInit__core(void)
         ControlError = PyExc_ValueError;
     }
     Py_INCREF(&ModelType);
-    Py_INCREF(&StepperType);
     Py_INCREF(&SSType);
     if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0 ||
-        PyModule_AddObject(m, "Stepper", (PyObject *)&StepperType) < 0 ||
         PyModule_AddObject(m, "StackStep", (PyObject *)&SSType) < 0) {
         Py_DECREF(m);
         return NULL;

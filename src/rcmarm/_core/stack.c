@@ -50,39 +50,47 @@ static PyObject *SS_set_state(StackObject *self, PyObject *const *args, Py_ssize
     Py_RETURN_NONE;
 }
 
-/* An instance of the record class cls with the fields keys[i] = vals[i] (references stolen),
- * built as object.__new__(cls) and its __dict__ filled (the dataclass's __init__ is not run). */
-static PyObject *new_record(const StackObject *s, PyObject *cls, PyObject *keys, PyObject **vals,
-                            int nv)
+/* A tuple of the n new references v (stolen): all released, and NULL, when one is NULL. */
+static PyObject *tuple_steal(PyObject **v, int n)
 {
-    PyObject *obj = NULL, *dict = NULL;
-    int ok = 1;
-    for (int i = 0; i < nv; ++i)
-        ok &= vals[i] != NULL;
-    if (ok)
-        obj = ((PyTypeObject *)cls)->tp_new((PyTypeObject *)cls, s->empty, NULL);
-    if (obj)
-        dict = PyObject_GenericGetDict(obj, NULL);
-    ok = dict != NULL;
-    for (int i = 0; i < nv; ++i) {
-        if (ok && PyDict_SetItem(dict, PyTuple_GET_ITEM(keys, i), vals[i]) < 0)
-            ok = 0;
-        Py_XDECREF(vals[i]);
+    PyObject *r = PyTuple_New(n);
+    int ok = r != NULL;
+    for (int i = 0; i < n; ++i)
+        ok &= v[i] != NULL;
+    if (!ok) {
+        for (int i = 0; i < n; ++i)
+            Py_XDECREF(v[i]);
+        Py_XDECREF(r);
+        return NULL;
     }
-    Py_XDECREF(dict);
-    if (!ok)
-        Py_CLEAR(obj);
-    return obj;
+    for (int i = 0; i < n; ++i)
+        PyTuple_SET_ITEM(r, i, v[i]);
+    return r;
 }
 
-static PyObject *ss_report(const StackObject *s, const TsTask *k, double res, double scale,
-                           int rank, double smin, double lam)
+/* A task's report, as plain data: (name, type, residual, scale, rank, sigma_min, damping),
+ * TaskReport's fields in order (control/compiled.py wraps it). */
+static PyObject *ss_report(const TsTask *k, double res, double scale, int rank, double smin,
+                           double lam)
 {
     Py_INCREF(k->name);
     Py_INCREF(k->type_name);
     PyObject *v[7] = {k->name, k->type_name, PyFloat_FromDouble(res), PyFloat_FromDouble(scale),
                       PyLong_FromLong(rank), PyFloat_FromDouble(smin), PyFloat_FromDouble(lam)};
-    return new_record(s, s->report_cls, s->report_keys, v, 7);
+    return tuple_steal(v, 7);
+}
+
+/* The names of the count joints listed in idx. */
+static PyObject *joint_names(const ModelObject *m, const int *idx, int count)
+{
+    PyObject *b = PyTuple_New(count);
+    if (b)
+        for (int k = 0; k < count; ++k) {
+            PyObject *name = PyTuple_GET_ITEM(m->joint_names, idx[k]);
+            Py_INCREF(name);
+            PyTuple_SET_ITEM(b, k, name);
+        }
+    return b;
 }
 
 static inline double norm_n(const double *x, int n)
@@ -113,7 +121,12 @@ static double task_residual(const TsTask *k, int n, const double *qd)
 }
 
 /*
- * step(q, X_ref) -> StepResult: TaskPriority._step_reference with the sns solver, in one call.
+ * step(q, X_ref[, feedforward]) -> (q_next, qd, twist, status, position_error,
+ * orientation_error, sigma_min, damping, scale, blocked, reports): plain values (control/
+ * compiled.py wraps them into a StepResult): status indexes STEP_STATUSES, blocked the joint
+ * names, reports ss_report's tuples. With the sns row: TaskPriority._step_reference in one
+ * call; with the dls row: ResolvedRates._step_reference on its one rates task (twist and errors
+ * are then the mode's, no reports).
  */
 static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -128,7 +141,6 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     }
     const int n = self->n;
     TpWork w;
-    tp_carve(self->scr, n, self->M, &w);
     double *T = self->scr + tp_work_size(n, self->M), *q = T + 12 * self->plan.nfr, *ts = q + n,
            *tc = ts + n, *lower = tc + n, *lb = lower + n, *ub = lb + n;
     const double *upper = self->upper;
@@ -139,7 +151,7 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     if (has_ff < 0)
         return NULL;
     const int ff_on = has_ff && ff_moves(ff);
-    npy_intp dn[1] = {n}, d6[1] = {6};
+    npy_intp dn[1] = {n}, d6[1] = {self->rates ? self->tasks[0].m : 6};
     PyArrayObject *o_qn = (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE);
     PyArrayObject *o_qd = o_qn ? (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE) : NULL;
     PyArrayObject *o_tw = o_qd ? (PyArrayObject *)PyArray_SimpleNew(1, d6, NPY_DOUBLE) : NULL;
@@ -192,16 +204,22 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     const StepCtx ctx = {q, Xr, T, lower, upper, has_ff ? ff : NULL};
 
     /* The end effector's twist and errors (the StepResult's). */
-    double pe[3], rv[3];
-    pose_twist(self, T + 12 * self->s_eef, Xr, tw, pe, rv);
-    if (has_ff) {
-        add_feedforward(tw, ff, self->v_max);
-        add_feedforward(tw + 3, ff + 3, self->w_max);
+    double perr = 0.0, oerr = 0.0;
+    if (!self->rates) { /* (the rates task's are the mode's, below) */
+        double pe[3], rv[3];
+        pose_twist(self, T + 12 * self->s_eef, Xr, tw, pe, rv);
+        if (has_ff) {
+            add_feedforward(tw, ff, self->v_max);
+            add_feedforward(tw + 3, ff + 3, self->w_max);
+        }
+        perr = norm3(pe), oerr = norm3(rv);
     }
-    const double perr = norm3(pe), oerr = norm3(rv);
 
     /* The tasks: each level's J and t; the bounds, intersected (and JointLimits()). */
     int ntrack = 0, nmet = 0, moving_wanted = 0;
+    int status;
+    double sigma_min = 0.0, damping = 0.0, scale = 1.0;
+    PyObject *reps = NULL, *blocked = NULL;
     for (int l = 0; l < self->nlev; ++l) {
         TsTask *k = &self->tasks[self->lev[l]];
         k->met = 0;
@@ -211,6 +229,20 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         for (int r = 0; r < k->m; ++r)
             moving_wanted |= k->t[r] != 0.0;
     }
+    if (self->rates) { /* the dls row: resolved rates on the one rates task */
+        const TsTask *k = &self->tasks[0];
+        double out[3];
+        int nb = 0;
+        int *held = (int *)(ub + n); /* n ints, then the solve's work */
+        status = rates_solve(self, k, &ctx, ff_on, q_next, qd, out, held, &nb, ub + 2 * n);
+        sigma_min = out[0], damping = out[1], scale = out[2];
+        memcpy(tw, k->t, sizeof(double) * (size_t)k->m);
+        perr = k->err[0], oerr = k->err[1];
+        blocked = joint_names(m, held, nb);
+        reps = PyTuple_New(0);
+        goto done;
+    }
+    tp_carve(self->scr, n, self->M, &w); /* the sns row's scratch */
     /* The idle joints (hold()): out of every Jacobian the levels read, and out of the rates an
      * objective over all joints asks for (TaskPriority._hold). */
     if (self->nidle) {
@@ -242,6 +274,7 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     for (int j = 0; j < self->nidle; ++j) /* a joint with no arm role is never driven */
         lb[self->idle[j]] = ub[self->idle[j]] = 0.0;
 
+
     /* sigma_min: the 6th singular value of J_eef projected into the null space of the RCM task's
      * rows (TaskPriority._sigma_min). With the rcm task first at the same rcond, its
      * decomposition is level 1's, and when the next level is the end-effector pose (or the first
@@ -259,7 +292,6 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     }
     /* A reference that moves (a nonzero feedforward) is followed, never "converged". */
     const int converged = ntrack > 0 && nmet == ntrack && !ff_on;
-    double sigma_min = 0.0;
     if (converged || self->sigma_level < 0) {
         const double *Je = self->jr[self->jr_eef].J;
         double G[36];
@@ -293,15 +325,13 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     }
 
     const int nrep = self->nlev + self->ncon;
-    PyObject *reps = PyTuple_New(nrep), *blocked = NULL;
+    reps = PyTuple_New(nrep);
     if (!reps) {
         Py_DECREF(o_qn);
         Py_DECREF(o_qd);
         Py_DECREF(o_tw);
         return NULL;
     }
-    int status;
-    double damping = 0.0, scale = 1.0;
     if (converged) { /* no motion; residuals |t_k| */
         memcpy(q_next, q, sizeof(double) * (size_t)n);
         memset(qd, 0, sizeof(double) * (size_t)n);
@@ -311,7 +341,7 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             const TsTask *k = &self->tasks[self->lev[l]];
             const double res = k->kind == TK_LEVEL ? fx_violation(k->fx, n, qd)
                                                    : norm_n(k->t, k->m);
-            PyTuple_SET_ITEM(reps, l, ss_report(self, k, res, 1.0, 0, 0.0, 0.0));
+            PyTuple_SET_ITEM(reps, l, ss_report(k, res, 1.0, 0, 0.0, 0.0));
         }
     } else {
         /* The prioritized inequalities (TaskPriority._solve_active): the levels are solved,
@@ -373,11 +403,11 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             const TsTask *k = &self->tasks[self->lev[l]];
             const TpLevel *r = &self->lres[l];
             if (k->kind == TK_LEVEL && !k->fx->used)
-                PyTuple_SET_ITEM(reps, l, ss_report(self, k, fx_violation(k->fx, n, qd), 1.0,
+                PyTuple_SET_ITEM(reps, l, ss_report(k, fx_violation(k->fx, n, qd), 1.0,
                                                     0, 0.0, 0.0));
             else
                 PyTuple_SET_ITEM(reps, l, ss_report(
-                    self, k, k->kind == TK_LEVEL ? fx_violation(k->fx, n, qd)
+                    k, k->kind == TK_LEVEL ? fx_violation(k->fx, n, qd)
                                                  : task_residual(k, n, qd),
                     r->scale, r->rank, r->smin, r->lam));
         }
@@ -396,14 +426,10 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
                          ((q_next[i] <= lower[i] + LIMIT_TOL) && (qd[i] <= RATE_TOL));
             nb += w.free_[i];
         }
-        blocked = PyTuple_New(nb);
-        if (blocked)
-            for (int i = 0, k = 0; i < n; ++i)
-                if (w.free_[i]) {
-                    PyObject *name = PyTuple_GET_ITEM(m->joint_names, i);
-                    Py_INCREF(name);
-                    PyTuple_SET_ITEM(blocked, k++, name);
-                }
+        for (int i = 0, k = 0; i < n; ++i) /* the flags to their joints, in order */
+            if (w.free_[i])
+                w.free_[k++] = i;
+        blocked = joint_names(m, w.free_, nb);
         if (amax == 0.0 && moving_wanted)
             status = 3;
         else if (scale < 1.0 - self->scale_tol)
@@ -420,14 +446,15 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             if (qd[i] - k->hi[i] > viol)
                 viol = qd[i] - k->hi[i];
         }
-        PyTuple_SET_ITEM(reps, self->nlev + l, ss_report(self, k, viol, 1.0, 0, 0.0, 0.0));
+        PyTuple_SET_ITEM(reps, self->nlev + l, ss_report(k, viol, 1.0, 0, 0.0, 0.0));
     }
-    int ok = blocked != NULL;
-    for (int i = 0; i < nrep; ++i)
+done:;
+    int ok = blocked != NULL && reps != NULL;
+    for (Py_ssize_t i = 0; ok && i < PyTuple_GET_SIZE(reps); ++i)
         ok &= PyTuple_GET_ITEM(reps, i) != NULL;
     if (!ok) {
         Py_XDECREF(blocked);
-        Py_DECREF(reps);
+        Py_XDECREF(reps);
         Py_DECREF(o_qn);
         Py_DECREF(o_qd);
         Py_DECREF(o_tw);
@@ -438,13 +465,11 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         memcpy(self->watch_qd, qd, sizeof(double) * (size_t)n);
         self->watch_have = 1;
     }
-    PyObject *st = PyTuple_GET_ITEM(self->statuses, status);
-    Py_INCREF(st);
-    PyObject *v[11] = {(PyObject *)o_qn, (PyObject *)o_qd, (PyObject *)o_tw, st,
-                       PyFloat_FromDouble(perr), PyFloat_FromDouble(oerr),
-                       PyFloat_FromDouble(sigma_min), PyFloat_FromDouble(damping),
-                       PyFloat_FromDouble(scale), blocked, reps};
-    return new_record(self, self->result_cls, self->result_keys, v, 11);
+    PyObject *v[11] = {(PyObject *)o_qn, (PyObject *)o_qd, (PyObject *)o_tw,
+                       PyLong_FromLong(status), PyFloat_FromDouble(perr),
+                       PyFloat_FromDouble(oerr), PyFloat_FromDouble(sigma_min),
+                       PyFloat_FromDouble(damping), PyFloat_FromDouble(scale), blocked, reps};
+    return tuple_steal(v, 11);
 }
 
 /* set_obstacles(k, A, B, radii): what arm_avoidance task k avoids from the next step on: the

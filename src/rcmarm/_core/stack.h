@@ -30,7 +30,7 @@ enum { TK_EQUALITY = 0, TK_BOUNDS = 1, TK_LEVEL = 2 }; /* TK_LEVEL: a prioritize
 enum { TT_RCM = 0, TT_POSE, TT_POSITION, TT_ORIENTATION, TT_POSTURE, TT_LIMIT_AVOIDANCE,
        TT_MANIPULABILITY, TT_JOINT_LIMITS, TT_FX_HALFSPACE, TT_FX_SPHERE, TT_FX_CAPSULE,
        TT_FX_AVOID, TT_FX_LINE, TT_FX_PLANE, TT_FX_CONE, TT_FX_BOX, TT_FX_ELLIPSOID, TT_FX_CONVEX,
-       N_TASK_TYPES };
+       TT_RATES, N_TASK_TYPES };
 typedef struct Fx Fx; /* a safety task's rows (struct Fx below) */
 
 typedef struct {
@@ -56,6 +56,7 @@ typedef struct {
     double state[3];
     int has_state;        /* the run's state was given (set_state) or captured */
     int met;              /* this step: within p_eps / theta_eps (a task that tracks) */
+    double err[2];        /* a rates task: this step's position and orientation errors */
     PyObject *name, *type_name;
 } TsTask;
 
@@ -74,6 +75,7 @@ typedef struct {
     int sigma_level;          /* the level whose singular values give sigma_min, or -1 */
     double sigma_rcond;       /* _sigma_min's rank threshold (priority/base.py RCOND) */
     TpSolver sol;
+    int rates;                /* the solver row: DLS on one rates level (tasks_rates.c), not sns */
     TpLevel *lres;            /* this step's level results (nlev) */
     double dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, scale_tol, min_depth;
     int eef, rcm, ins, ins_frame, depth_frame;
@@ -82,7 +84,6 @@ typedef struct {
     double *lower, *upper, *vlim, *mid, *inv; /* (n): URDF limits; limit_avoidance's centre, 1/span */
     Plan plan;
     double *scr, *blk;        /* per-step scratch; per-task buffers */
-    PyObject *result_cls, *result_keys, *report_cls, *report_keys, *statuses, *empty;
     /* The external-change watch (TaskPriority's rule, set by watch()): a joint that moved more
      * than periods * dt * cap + slack since the last step (cap: its velocity limit, or
      * max(1, 2 |last rate|) where it has none) starts a new run: the tasks of watch_tasks take
@@ -161,7 +162,6 @@ RCM_TASK(joint_limits)
 /* ---------------------------------------------------------------- tasks_fixtures.c */
 
 RCM_TASK(fixture)
-#undef RCM_TASK
 RCM_API void fx_free(Fx *x);
 /* Room for m rows of n joints (0, or -1 with MemoryError). */
 RCM_API int fx_reserve(Fx *x, int m, int n);
@@ -169,6 +169,18 @@ RCM_API int fx_reserve(Fx *x, int m, int n);
  * most violated row (1 when a row was activated). */
 RCM_API double fx_violation(const Fx *x, int n, const double *qd);
 RCM_API int fx_activate(Fx *x, int n, const double *qd, double tol);
+
+/* ---------------------------------------------------------------- tasks_rates.c */
+
+RCM_TASK(rates)
+#undef RCM_TASK
+/* The DLS solver row on the one rates level k (ResolvedRates' step): q_next, qd (n), out =
+ * (sigma_min, lambda, scale), blocked (the joints held at a limit, their count in *nblocked);
+ * returns the status (STEP_STATUSES order). work: rates_work_size(n) doubles. */
+RCM_API size_t rates_work_size(int n);
+RCM_API int rates_solve(const StackObject *s, const TsTask *k, const StepCtx *c, int ff_on,
+                        double *q_next, double *qd_full, double *out, int *blocked,
+                        int *nblocked, double *work);
 
 /* ---------------------------------------------------------------- stack_setup.c */
 

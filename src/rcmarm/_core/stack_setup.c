@@ -27,6 +27,7 @@ const TaskType TASK_TABLE[N_TASK_TYPES] = {
     [TT_FX_BOX] = {"workspace_box", TK_LEVEL, setup_fixture, run_fixture},
     [TT_FX_ELLIPSOID] = {"workspace_ellipsoid", TK_LEVEL, setup_fixture, run_fixture},
     [TT_FX_CONVEX] = {"forbidden_convex", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_RATES] = {"rates", TK_EQUALITY, setup_rates, run_rates},
 };
 
 /* ---------------------------------------------------------------- the StackStep type */
@@ -78,12 +79,6 @@ void SS_clear_data(StackObject *self)
     self->watch_on = self->watch_have = self->nwatch = 0;
     plan_free(&self->plan);
     Py_CLEAR(self->model);
-    Py_CLEAR(self->result_cls);
-    Py_CLEAR(self->result_keys);
-    Py_CLEAR(self->report_cls);
-    Py_CLEAR(self->report_keys);
-    Py_CLEAR(self->statuses);
-    Py_CLEAR(self->empty);
 }
 
 void SS_dealloc(StackObject *self)
@@ -133,25 +128,103 @@ fail:
 }
 
 /* One stack entry (code, floats, ints[, name, type_name, tracks, kind]) into k. */
+/* ---------------------------------------------------------------- the set-up's dicts
+ * StackStep(model, spec) takes its set-up as plain data: dicts of named values (_core.pyi
+ * documents the keys). A missing or an unknown key is a ValueError naming it. */
+
+/* Every key of d is one of keys (NULL-terminated): a misspelt key is no silent default. */
+static int spec_keys(PyObject *d, const char *what, const char *const *keys)
+{
+    if (!PyDict_Check(d)) {
+        PyErr_Format(PyExc_TypeError, "StackStep: %s must be a dict, got %R", what, d);
+        return -1;
+    }
+    Py_ssize_t pos = 0;
+    PyObject *key, *val;
+    while (PyDict_Next(d, &pos, &key, &val)) {
+        const char *s = PyUnicode_Check(key) ? PyUnicode_AsUTF8(key) : NULL;
+        int known = 0;
+        for (int i = 0; s && keys[i] && !known; ++i)
+            known = !strcmp(s, keys[i]);
+        if (!known) {
+            PyErr_Clear();
+            PyErr_Format(PyExc_ValueError, "StackStep: %s: unknown key %R", what, key);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* d[key] (borrowed), or NULL with ValueError. */
+static PyObject *spec_get(PyObject *d, const char *what, const char *key)
+{
+    PyObject *v = PyDict_GetItemString(d, key);
+    if (!v)
+        PyErr_Format(PyExc_ValueError, "StackStep: %s: no '%s'", what, key);
+    return v;
+}
+
+static int spec_double(PyObject *d, const char *what, const char *key, double *out)
+{
+    PyObject *v = spec_get(d, what, key);
+    if (!v)
+        return -1;
+    *out = PyFloat_AsDouble(v);
+    if (*out == -1.0 && PyErr_Occurred())
+        return -1;
+    return 0;
+}
+
+static int spec_int(PyObject *d, const char *what, const char *key, int *out)
+{
+    PyObject *v = spec_get(d, what, key);
+    if (!v)
+        return -1;
+    const long x = PyLong_AsLong(v);
+    if (x == -1 && PyErr_Occurred())
+        return -1;
+    if (x < INT_MIN || x > INT_MAX) {
+        PyErr_Format(PyExc_ValueError, "StackStep: %s: '%s' out of range", what, key);
+        return -1;
+    }
+    *out = (int)x;
+    return 0;
+}
+
+static int spec_bool(PyObject *d, const char *what, const char *key, int *out)
+{
+    PyObject *v = spec_get(d, what, key);
+    return v ? ((*out = PyObject_IsTrue(v)) < 0 ? -1 : 0) : -1;
+}
+
 static int task_from(StackObject *s, PyObject *entry, TsTask *k, int labelled)
 {
-    PyObject *code, *fl, *in, *name = NULL, *tname = NULL;
-    int tracks = 0, kind = 0;
+    static const char *const keys[] = {"type", "floats", "ints", "name", "type_name", "tracks",
+                                       "kind", NULL};
+    static const char *const hard_keys[] = {"type", "floats", "ints", NULL};
+    const char *what = labelled ? "task" : "hard";
+    PyObject *fl, *in, *name = NULL, *tname = NULL;
+    int c, tracks = 0, kind = 0;
+    if (spec_keys(entry, what, labelled ? keys : hard_keys) < 0 ||
+        spec_int(entry, what, "type", &c) < 0 || !(fl = spec_get(entry, what, "floats")) ||
+        !(in = spec_get(entry, what, "ints")))
+        return -1;
     if (labelled) {
-        if (!PyArg_ParseTuple(entry, "OOOUUpi:stack entry", &code, &fl, &in, &name, &tname,
-                              &tracks, &kind))
+        if (!(name = spec_get(entry, what, "name")) ||
+            !(tname = spec_get(entry, what, "type_name")) ||
+            spec_bool(entry, what, "tracks", &tracks) < 0 ||
+            spec_int(entry, what, "kind", &kind) < 0)
             return -1;
-    } else if (!PyArg_ParseTuple(entry, "OOO:stack entry", &code, &fl, &in)) {
-        return -1;
+        if (!PyUnicode_Check(name) || !PyUnicode_Check(tname)) {
+            PyErr_SetString(PyExc_TypeError, "StackStep: a task's name and type_name are str");
+            return -1;
+        }
     }
-    const long c = PyLong_AsLong(code);
-    if (c == -1 && PyErr_Occurred())
-        return -1;
     if (c < 0 || c >= N_TASK_TYPES) {
-        PyErr_Format(PyExc_ValueError, "StackStep: unknown task type code %ld", c);
+        PyErr_Format(PyExc_ValueError, "StackStep: unknown task type code %d", c);
         return -1;
     }
-    k->type = (int)c;
+    k->type = c;
     k->kind = TASK_TABLE[c].kind; /* a safety task's setup may make it an equality */
     k->tracks = tracks;
     k->jac = -1, k->slot = -1;
@@ -173,37 +246,41 @@ static int task_from(StackObject *s, PyObject *entry, TsTask *k, int labelled)
 }
 
 /*
- * StackStep(model, limits, params, depth, frames, solver, tasks, hard, records)
- *   limits  = (lower, upper, velocity): the URDF limits (n each)
- *   params  = (dt, v_max, w_max, p_eps, theta_eps, n_t, n_r, scale_tol)
- *   depth   = (min_depth, insertion joint (-1: no bound), insertion frame, depth frame,
- *              insertion axis (3))
- *   frames  = (eef frame, rcm frame, has an rcm task, sigma's rcond)
- *   solver  = SaturationInNullSpace.compile()[1]
- *   tasks   = ((code, floats, ints, name, type_name, tracks_target, kind), ...) in stack
- *             (kind: TK_*)
- *             order (Task.compile; code from TASK_TYPES)
- *   hard    = None or (code, floats, ints) of JointLimits(), intersected with the stack's bounds
- *   records = (StepResult, its field names, TaskReport, its field names, STEP_STATUSES): the
- *             results are built as those classes' instances with these fields, in the order of
- *             their positional constructors.
+ * StackStep(model, spec): spec a dict (the keys in _core.pyi):
+ *   lower, upper, velocity: the URDF limits (n each); dt, v_max, w_max, p_eps, theta_eps, n_t,
+ *   n_r, scale_tol: the controller's parameters; min_depth, insertion (the joint, -1: no depth
+ *   bound), insertion_frame, depth_frame, insertion_axis (3): the insertion-depth bound;
+ *   eef, rcm: frames; has_rcm: the stack holds an rcm task; sigma_rcond: sigma_min's rank
+ *   threshold;
+ *   solver: {"algorithm": "sns", sigma0, lambda_max, rcond, rcond_sat, bound_tol, move_tol,
+ *            s_gap} (SaturationInNullSpace.compile) or {"algorithm": "dls", sigma0, lambda_max}
+ *            (resolved rates: one rates task);
+ *   tasks: ({type (TASK_TYPES), floats, ints (Task.compile), name, type_name, tracks (the
+ *           target), kind (TK_*)}, ...) in stack order;
+ *   hard: None or {type, floats, ints} of JointLimits(), intersected with the stack's bounds.
  */
 int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
 {
+    static const char *const keys[] = {
+        "lower", "upper", "velocity", "dt", "v_max", "w_max", "p_eps", "theta_eps", "n_t", "n_r",
+        "scale_tol", "min_depth", "insertion", "insertion_frame", "depth_frame", "insertion_axis",
+        "eef", "rcm", "has_rcm", "sigma_rcond", "solver", "tasks", "hard", NULL};
+    static const char *const sns_keys[] = {"algorithm", "sigma0", "lambda_max", "rcond",
+                                           "rcond_sat", "bound_tol", "move_tol", "s_gap", NULL};
+    static const char *const dls_keys[] = {"algorithm", "sigma0", "lambda_max", NULL};
     ModelObject *model;
-    PyObject *limits, *o_ia, *frames, *solver, *tasks, *hard, *records;
-    double prm[8], depth_d;
-    int ins, ins_frame, depth_frame;
-    if (!PyArg_ParseTuple(args, "O!O(dddddddd)(diiiO)OOO!OO!:StackStep", &ModelType, &model,
-                          &limits, &prm[0], &prm[1], &prm[2], &prm[3], &prm[4], &prm[5],
-                          &prm[6], &prm[7], &depth_d, &ins, &ins_frame, &depth_frame, &o_ia,
-                          &frames, &solver, &PyTuple_Type, &tasks, &hard, &PyTuple_Type,
-                          &records))
+    PyObject *spec, *solver, *tasks, *hard, *alg;
+    if (!PyArg_ParseTuple(args, "O!O!:StackStep", &ModelType, &model, &PyDict_Type, &spec))
         return -1;
     SS_clear_data(self);
-    if (check_ready(model) < 0)
+    if (check_ready(model) < 0 || spec_keys(spec, "spec", keys) < 0)
         return -1;
     const int n = model->n;
+    int ins, ins_frame, depth_frame;
+    if (spec_int(spec, "spec", "insertion", &ins) < 0 ||
+        spec_int(spec, "spec", "insertion_frame", &ins_frame) < 0 ||
+        spec_int(spec, "spec", "depth_frame", &depth_frame) < 0)
+        return -1;
     if (n < 1 || n > 64 || ins >= n) {
         PyErr_SetString(PyExc_ValueError, "StackStep: 1 to 64 joints (and an insertion joint "
                                           "among them) expected");
@@ -213,19 +290,60 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
     self->model = model;
     self->n = n;
     self->sol.n = n;
-    self->dt = prm[0], self->v_max = prm[1], self->w_max = prm[2], self->p_eps = prm[3];
-    self->theta_eps = prm[4], self->n_t = prm[5], self->n_r = prm[6], self->scale_tol = prm[7];
-    self->min_depth = depth_d, self->ins = ins;
-    self->ins_frame = ins_frame, self->depth_frame = depth_frame;
-    if (!PyArg_ParseTuple(frames, "iipd:frames", &self->eef, &self->rcm, &self->has_rcm,
-                          &self->sigma_rcond) ||
-        !PyArg_ParseTuple(solver, "ddddddd:solver", &self->sol.sigma0, &self->sol.lambda_max,
-                          &self->sol.rcond, &self->sol.rcond_sat, &self->sol.bound_tol,
-                          &self->sol.move_tol, &self->sol.s_gap))
+    struct {
+        const char *key;
+        double *dst;
+    } dbl[] = {{"dt", &self->dt}, {"v_max", &self->v_max}, {"w_max", &self->w_max},
+               {"p_eps", &self->p_eps}, {"theta_eps", &self->theta_eps}, {"n_t", &self->n_t},
+               {"n_r", &self->n_r}, {"scale_tol", &self->scale_tol},
+               {"min_depth", &self->min_depth}, {"sigma_rcond", &self->sigma_rcond}};
+    for (size_t i = 0; i < sizeof(dbl) / sizeof(dbl[0]); ++i)
+        if (spec_double(spec, "spec", dbl[i].key, dbl[i].dst) < 0)
+            return -1;
+    self->ins = ins, self->ins_frame = ins_frame, self->depth_frame = depth_frame;
+    if (spec_int(spec, "spec", "eef", &self->eef) < 0 ||
+        spec_int(spec, "spec", "rcm", &self->rcm) < 0 ||
+        spec_bool(spec, "spec", "has_rcm", &self->has_rcm) < 0 ||
+        !(solver = spec_get(spec, "spec", "solver")) || !(tasks = spec_get(spec, "spec", "tasks")) ||
+        !(hard = spec_get(spec, "spec", "hard")))
         return -1;
+    /* The solver row: sns (saturation in the null space, sns.c) over the levels, or DLS over
+     * one rates level (resolved rates, tasks_rates.c). */
+    if (!PyDict_Check(solver)) {
+        PyErr_Format(PyExc_TypeError, "StackStep: solver must be a dict, got %R", solver);
+        return -1;
+    }
+    if (!(alg = spec_get(solver, "solver", "algorithm")))
+        return -1;
+    if (!PyUnicode_Check(alg)) {
+        PyErr_Format(PyExc_TypeError, "StackStep: solver: algorithm must be a str, got %R", alg);
+        return -1;
+    }
+    self->rates = PyUnicode_CompareWithASCIIString(alg, "dls") == 0;
+    if (!self->rates && PyUnicode_CompareWithASCIIString(alg, "sns") != 0) {
+        PyErr_Format(PyExc_ValueError, "StackStep: solver: unknown algorithm %R (sns, dls)", alg);
+        return -1;
+    }
+    if (spec_keys(solver, "solver", self->rates ? dls_keys : sns_keys) < 0 ||
+        spec_double(solver, "solver", "sigma0", &self->sol.sigma0) < 0 ||
+        spec_double(solver, "solver", "lambda_max", &self->sol.lambda_max) < 0)
+        return -1;
+    if (!self->rates &&
+        (spec_double(solver, "solver", "rcond", &self->sol.rcond) < 0 ||
+         spec_double(solver, "solver", "rcond_sat", &self->sol.rcond_sat) < 0 ||
+         spec_double(solver, "solver", "bound_tol", &self->sol.bound_tol) < 0 ||
+         spec_double(solver, "solver", "move_tol", &self->sol.move_tol) < 0 ||
+         spec_double(solver, "solver", "s_gap", &self->sol.s_gap) < 0))
+        return -1;
+    if (!PyTuple_Check(tasks)) {
+        PyErr_SetString(PyExc_TypeError, "StackStep: tasks must be a tuple of dicts");
+        return -1;
+    }
     {
-        PyObject *lo, *hi, *vel;
-        if (!PyArg_ParseTuple(limits, "OOO:limits", &lo, &hi, &vel))
+        PyObject *lo, *hi, *vel, *o_ia;
+        if (!(lo = spec_get(spec, "spec", "lower")) || !(hi = spec_get(spec, "spec", "upper")) ||
+            !(vel = spec_get(spec, "spec", "velocity")) ||
+            !(o_ia = spec_get(spec, "spec", "insertion_axis")))
             return -1;
         self->lower = (double *)malloc(sizeof(double) * (size_t)(5 * n + 1));
         if (!self->lower) {
@@ -245,23 +363,6 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
             self->mid[i] = fin ? 0.5 * (self->lower[i] + self->upper[i]) : 0.0;
             self->inv[i] = fin ? 1.0 / span : 0.0;
         }
-    }
-    {
-        PyObject *rc, *rk, *pc, *pk, *st;
-        if (!PyArg_ParseTuple(records, "OO!OO!O!:records", &rc, &PyTuple_Type, &rk, &pc,
-                              &PyTuple_Type, &pk, &PyTuple_Type, &st))
-            return -1;
-        if (!PyType_Check(rc) || !PyType_Check(pc) || PyTuple_GET_SIZE(rk) != 11 ||
-            PyTuple_GET_SIZE(pk) != 7 || PyTuple_GET_SIZE(st) != 4) {
-            PyErr_SetString(PyExc_ValueError, "StackStep: records: (StepResult, 11 field "
-                                              "names, TaskReport, 7 field names, 4 statuses)");
-            return -1;
-        }
-        Py_INCREF(rc), Py_INCREF(rk), Py_INCREF(pc), Py_INCREF(pk), Py_INCREF(st);
-        self->result_cls = rc, self->result_keys = rk, self->report_cls = pc;
-        self->report_keys = pk, self->statuses = st;
-        if (!(self->empty = PyTuple_New(0)))
-            return -1;
     }
     /* The tasks: parameters, frames, Jacobians. */
     const int nt = (int)PyTuple_GET_SIZE(tasks);
@@ -296,6 +397,16 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
         PyErr_SetString(PyExc_ValueError, "StackStep: the stack needs an equality task");
         return -1;
     }
+    if (self->rates && (nt != 1 || self->tasks[0].type != TT_RATES || hard != Py_None)) {
+        PyErr_SetString(PyExc_ValueError, "StackStep: the dls solver row solves one rates task "
+                                          "(resolved rates), without hard limits");
+        return -1;
+    }
+    for (int i = 0; i < nt; ++i)
+        if (self->tasks[i].type == TT_RATES && !self->rates) {
+            PyErr_SetString(PyExc_ValueError, "StackStep: a rates task needs the dls solver row");
+            return -1;
+        }
     if (maxm > 64) {
         PyErr_SetString(PyExc_ValueError, "StackStep: at most 64 rows a task");
         return -1;
@@ -312,7 +423,9 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
     }
     /* sigma_min (and the twist of the StepResult) read the end effector; the depth bound the
      * insertion and depth frames and the RCM. */
-    if ((self->jr_eef = ts_jac(self, self->eef, NULL)) < 0 || ts_frame(self, self->rcm) < 0)
+    self->jr_eef = -1; /* (the dls row reads the mode's frame only: its task's request) */
+    if ((!self->rates && (self->jr_eef = ts_jac(self, self->eef, NULL)) < 0) ||
+        ts_frame(self, self->rcm) < 0)
         return -1;
     self->jr_rcm = -1;
     if (self->has_rcm && (self->jr_rcm = ts_jac(self, self->rcm, NULL)) < 0)
@@ -344,6 +457,9 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
     self->s_eef = slot_of[self->eef], self->s_rcm = slot_of[self->rcm];
     self->s_ins = ins >= 0 ? slot_of[ins_frame] : -1;
     self->s_dep = ins >= 0 ? slot_of[depth_frame] : -1;
+    for (int i = 0; i < nt; ++i) /* a rates task's second frame: cartesian5's Cartesian frame */
+        if (self->tasks[i].type == TT_RATES)
+            self->tasks[i].slot = slot_of[self->tasks[i].ip[2]];
     int rc = 0;
     for (int i = 0; i < self->njr && rc == 0; ++i) {
         JacReq *r = &self->jr[i];
@@ -371,7 +487,8 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
     for (int i = 0; i < nt + self->has_hard; ++i) {
         const TsTask *k = i < nt ? &self->tasks[i] : &self->hard;
         nb += (size_t)k->m + 1 + (k->kind == TK_BOUNDS ? 2 * (size_t)n : 0) +
-              (k->type == TT_POSTURE && !k->identity ? (size_t)k->m * n : 0);
+              (k->type == TT_POSTURE && !k->identity ? (size_t)k->m * n : 0) +
+              (k->type == TT_RATES ? 6 * (size_t)n : 0);
     }
     if (!(self->blk = (double *)calloc(nb + 1, sizeof(double))))
         return (PyErr_NoMemory(), -1);
@@ -384,6 +501,9 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
         if (k->kind == TK_BOUNDS) {
             k->lo = p, p += n;
             k->hi = p, p += n;
+        }
+        if (k->type == TT_RATES) { /* cartesian5's rows [J_v; E J_w] */
+            k->Jc = p, p += 6 * (size_t)n;
         }
         if (k->type == TT_POSTURE && !k->identity) { /* posture rows: J constant */
             k->Jc = p, p += (size_t)k->m * n;
@@ -406,7 +526,8 @@ int SS_init(StackObject *self, PyObject *args, PyObject *kwds)
             return -1;
         }
     }
-    self->scr = (double *)calloc(tp_work_size(n, maxm) + (size_t)(12 * self->plan.nfr + 16 * n + 64),
+    self->scr = (double *)calloc(tp_work_size(n, maxm) + rates_work_size(n) +
+                                     (size_t)(12 * self->plan.nfr + 16 * n + 64),
                                  sizeof(double));
     if (!self->scr)
         return (PyErr_NoMemory(), -1);

@@ -2,7 +2,7 @@
  * rcmarm._core: the twist of eqs. 16-20 (control/twist.py).
  *
  * The rotation log, the saturated zones of eqs. 17 and 19, the feedforward; shared by the
- * resolved-rates step (stepper.c) and the stack's tasks (tasks_motion.c, stack.c).
+ * stack's tasks (tasks_motion.c, tasks_rates.c: resolved rates) and the step (stack.c).
  */
 #include "twist.h"
 

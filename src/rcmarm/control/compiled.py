@@ -20,7 +20,6 @@ the numpy step.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import fields
 from typing import TYPE_CHECKING, Any
 
 from numpy.typing import ArrayLike
@@ -28,23 +27,17 @@ from numpy.typing import ArrayLike
 from .. import _core
 from ..exceptions import NotCompilable
 from ..kinematics.fast import compiled_model
-from .controller import STEP_STATUSES, StepResult
+from .controller import STEP_STATUSES, PlainReports, StepResult
 from .params import ResolvedRatesParams
 from .priority.base import RCOND, PrioritySolver
-from .task_priority import (
-    REPORT_FIELDS,
-    SCALE_TOL,
-    TaskReport,
-    holds_default_limits,
-    idle_joints,
-)
+from .task_priority import SCALE_TOL, holds_default_limits, idle_joints
 from .tasks import JointLimits, RcmStationary, Task
 from .tasks.task import EQUALITY, INEQUALITY, LEVEL_INEQUALITY
 
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["CompiledStack", "compile_stack"]
+__all__ = ["CompiledStack", "compile_stack", "step_spec", "step_result"]
 
 #: The C step's task kinds (TK_* of _core/stack.h): equality, bound, prioritized inequality.
 _KINDS = {EQUALITY: 0, INEQUALITY: 1, LEVEL_INEQUALITY: 2}
@@ -59,13 +52,31 @@ class CompiledStack(_core.StackStep):
 
     ``step(q, X_ref) -> StepResult`` runs one control period (the reports in
     ``StepResult.tasks``, one :class:`~rcmarm.control.task_priority.TaskReport` per task:
-    equality tasks in order, then the inequality tasks); ``set_state(k, state)`` gives task k
-    (its index in the stack) its run state: the rcm task's incision point (3,), None for the
-    others (for the rcm task, None takes the RCM point at the next step). Both are the C
-    methods themselves. Built by :func:`compile_stack`.
+    equality tasks in order, then the inequality tasks): the C step's plain values wrapped by
+    :func:`step_result`. ``set_state(k, state)`` gives task k (its index in the stack) its run
+    state: the rcm task's incision point (3,), None for the others (for the rcm task, None
+    takes the RCM point at the next step). Built by :func:`compile_stack`.
     """
 
     __slots__ = ()
+
+    def step(self, q: ArrayLike, X_ref: ArrayLike,  # type: ignore[override]
+             feedforward: ArrayLike | None = None) -> StepResult:
+        return step_result(_step(self, q, X_ref) if feedforward is None
+                           else _step(self, q, X_ref, feedforward))
+
+
+_step = _core.StackStep.step
+
+
+def step_result(out: tuple) -> StepResult:
+    """The :class:`StepResult` of the C step's plain values ``(q_next, qd, twist, status code,
+    position_error, orientation_error, sigma_min, damping, scale, blocked, reports)``: the
+    reports ``(name, type, residual, scale, rank, sigma_min, damping)`` given as
+    :class:`~rcmarm.control.controller.PlainReports` (TaskReports when first read)."""
+    q, qd, tw, code, pe, oe, smin, lam, scale, blocked, reports = out
+    return StepResult(q, qd, tw, STEP_STATUSES[code], pe, oe, smin, lam, scale, blocked,
+                      PlainReports(reports))
 
 
 def _owner(cls: type, attr: str) -> type | None:
@@ -110,7 +121,7 @@ def _task_entry(robot: Robot, task: Task) -> tuple[int, tuple[float, ...], tuple
     return code, tuple(float(x) for x in floats), tuple(int(i) for i in ints)
 
 
-def _solver_entry(solver: PrioritySolver) -> tuple[float, ...]:
+def _solver_entry(solver: PrioritySolver) -> dict[str, Any]:
     """The compiled form of the solver (sns), or NotCompilable naming the algorithm."""
     label = f"algorithm {solver.name!r} ({type(solver).__name__})"
     owner = _owner(type(solver), "compile")
@@ -122,28 +133,33 @@ def _solver_entry(solver: PrioritySolver) -> tuple[float, ...]:
     changed = _overridden(solver, owner)
     if changed is not None:
         raise NotCompilable(f"{label} overrides {changed} of {owner.__name__}; it runs in numpy")
-    kind, floats = solver.compile()  # type: ignore[attr-defined]  # checked above
+    kind, values = solver.compile()  # type: ignore[attr-defined]  # checked above
     if kind != "sns":
         raise NotCompilable(f"{label}: the compiled core has no algorithm {kind!r}")
-    return tuple(float(x) for x in floats)
+    return {"algorithm": "sns", **{k: float(v) for k, v in values.items()}}
 
 
-def _records() -> tuple:
-    """The result classes the C step builds, with their fields in constructor order (the C
-    fills the values of ``StepResult(q, qd, twist, status, position_error, orientation_error,
-    sigma_min, damping, scale, blocked, tasks)`` and ``TaskReport(name, type, residual, scale,
-    rank, sigma_min, damping)``, the reference's positional calls)."""
-    result_keys = tuple(f.name for f in fields(StepResult))
-    if len(result_keys) != 11 or len(REPORT_FIELDS) != 7:
-        raise NotCompilable("StepResult or TaskReport has other fields than the compiled step "
-                            "fills (11 and 7)")
-    for cls in (StepResult, TaskReport):
-        # The C step fills each instance's __dict__ (object.__new__, no __init__ call): that
-        # is the same object only for a plain dataclass.
-        if hasattr(cls, "__post_init__") or hasattr(cls, "__slots__"):
-            raise NotCompilable(f"{cls.__name__} has __post_init__ or __slots__: the compiled "
-                                "step cannot build it")
-    return StepResult, result_keys, TaskReport, REPORT_FIELDS, STEP_STATUSES
+def step_spec(robot: Robot, params: ResolvedRatesParams, solver: dict[str, Any],
+              tasks: Sequence[dict[str, Any]], hard: dict[str, Any] | None = None, *,
+              has_rcm: bool = False, velocity_limit: ArrayLike | None = None) -> dict[str, Any]:
+    """The set-up of ``_core.StackStep(model, spec)`` (its keys in ``_core.pyi``): the robot's
+    limits (``velocity_limit`` in place of its velocity limits), the controller's parameters,
+    the insertion-depth bound, the frames, the solver row and the tasks."""
+    arm = robot.arm
+    assert arm is not None
+    depth = params.min_insertion_depth
+    return {
+        "lower": robot.lower, "upper": robot.upper,
+        "velocity": robot.velocity_limit if velocity_limit is None else velocity_limit,
+        "dt": params.dt, "v_max": params.v_max, "w_max": params.w_max, "p_eps": params.p_eps,
+        "theta_eps": params.theta_eps, "n_t": params.n_t, "n_r": params.n_r,
+        "scale_tol": SCALE_TOL, "min_depth": depth,
+        "insertion": arm.insertion if depth > 0 else -1,
+        "insertion_frame": arm.insertion_frame, "depth_frame": arm.depth_frame,
+        "insertion_axis": arm.insertion_axis,
+        "eef": arm.eef_frame, "rcm": arm.rcm_frame, "has_rcm": has_rcm, "sigma_rcond": RCOND,
+        "solver": solver, "tasks": tuple(tasks), "hard": hard,
+    }
 
 
 def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesParams,
@@ -175,24 +191,19 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
         check = getattr(t, "check_gain", None)
         if t.kind == LEVEL_INEQUALITY and check is not None:
             check(params.dt)  # the damper's k dt <= 1, as the numpy step checks it
-        entries.append((code, floats, ints, t.name, t.type_name, bool(t.tracks_target),
-                        _KINDS[t.kind]))
+        entries.append({"type": code, "floats": floats, "ints": ints, "name": t.name,
+                        "type_name": t.type_name, "tracks": bool(t.tracks_target),
+                        "kind": _KINDS[t.kind]})
         if t.kind != INEQUALITY:
             levels.append(t)
     # The hard limits hold whatever the stack says: JointLimits() as well, unless the stack
     # holds the default ones.
-    hard = None if holds_default_limits(tasks) else _task_entry(robot, JointLimits())
+    hard = None
+    if not holds_default_limits(tasks):
+        code, floats, ints = _task_entry(robot, JointLimits())
+        hard = {"type": code, "floats": floats, "ints": ints}
     has_rcm = any(isinstance(t, RcmStationary) for t in levels)  # as TaskPriority._sigma_min
-    depth = params.min_insertion_depth
-    kern = CompiledStack(
-        compiled_model(robot),
-        (robot.lower, robot.upper,
-         robot.velocity_limit if velocity_limit is None else velocity_limit),
-        (params.dt, params.v_max, params.w_max, params.p_eps, params.theta_eps, params.n_t,
-         params.n_r, SCALE_TOL),
-        (depth, arm.insertion if depth > 0 else -1, arm.insertion_frame, arm.depth_frame,
-         arm.insertion_axis),
-        (arm.eef_frame, arm.rcm_frame, has_rcm, RCOND),
-        sol, tuple(entries), hard, _records())
+    kern = CompiledStack(compiled_model(robot), step_spec(
+        robot, params, sol, entries, hard, has_rcm=has_rcm, velocity_limit=velocity_limit))
     kern.hold(idle_joints(robot, tasks))  # joints with no arm role: never driven
     return kern

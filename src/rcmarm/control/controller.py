@@ -59,7 +59,34 @@ class SlowPathWarning(RcmarmWarning):
 _ROT_TOL = 1e-6
 
 
-@dataclass
+class PlainReports(tuple):
+    """Task reports as the compiled step returns them: one plain tuple per task, a
+    :class:`~rcmarm.control.task_priority.TaskReport`'s fields in order. Given as a
+    :class:`StepResult`'s ``tasks``, they become TaskReports when ``tasks`` is first read (a
+    control loop that never reads them never pays for the objects)."""
+
+    __slots__ = ()
+
+
+class _Tasks:
+    """The descriptor of :attr:`StepResult.tasks` (a dataclass field with a descriptor
+    default): stores the value, makes :class:`PlainReports` TaskReports on first read."""
+
+    def __get__(self, obj: StepResult | None, objtype: type | None = None) -> tuple:
+        if obj is None:
+            return ()  # the field's default
+        v = obj.__dict__.get("_tasks", ())
+        if type(v) is PlainReports:
+            from .task_priority import TaskReport  # imports this module: a late import
+
+            v = obj.__dict__["_tasks"] = tuple([TaskReport(*x) for x in v])
+        return v
+
+    def __set__(self, obj: StepResult, value: tuple) -> None:
+        obj.__dict__["_tasks"] = value
+
+
+@dataclass(init=False)
 class StepResult:
     """One control step.
 
@@ -77,7 +104,9 @@ class StepResult:
         scale: factor (0..1] applied to the step by the limits.
         blocked: names of joints at a position limit that the step pushes against (they are
             held there); empty when no position limit acts.
-        tasks: per-task reports of a task-priority controller (empty for resolved rates).
+        tasks: per-task reports of a task-priority controller (empty for resolved rates):
+            one :class:`~rcmarm.control.task_priority.TaskReport` per task (given as
+            :class:`PlainReports`, they are made TaskReports when first read).
     """
 
     q: NDArray[np.float64]
@@ -90,7 +119,25 @@ class StepResult:
     damping: float = 0.0
     scale: float = 1.0
     blocked: tuple[str, ...] = field(default=())
-    tasks: tuple = field(default=())
+    tasks: tuple = _Tasks()  # type: ignore[assignment]  # a descriptor-typed field
+
+    def __init__(self, q: NDArray[np.float64], qd: NDArray[np.float64],
+                 twist: NDArray[np.float64], status: str, position_error: float,
+                 orientation_error: float, sigma_min: float, damping: float = 0.0,
+                 scale: float = 1.0, blocked: tuple[str, ...] = (), tasks: tuple = ()):
+        # the dataclass's own __init__, but tasks stored past its descriptor (_Tasks): a
+        # Python __set__ per step would cost a control loop ~0.1-0.3 µs
+        self.q = q
+        self.qd = qd
+        self.twist = twist
+        self.status = status
+        self.position_error = position_error
+        self.orientation_error = orientation_error
+        self.sigma_min = sigma_min
+        self.damping = damping
+        self.scale = scale
+        self.blocked = blocked
+        self._tasks = tasks
 
     def __repr__(self) -> str:  # compact: one line, the arrays summarised
         extra = f", blocked={list(self.blocked)}" if self.blocked else ""

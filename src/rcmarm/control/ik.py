@@ -11,7 +11,7 @@ method:
   iteration: :data:`MAX_STEP`) bound how far one iteration moves the frame (a trust
   region), the joint position limits clip it exactly as in control (a blocked joint is
   removed and the step re-solved; the step is scaled so no joint crosses a limit);
-- ``spherical`` (and ``full`` on an arm without Cartesian joints): the ``_core.Stepper`` of
+- ``spherical`` (and ``full`` on an arm without Cartesian joints): the compiled step of
   :class:`ResolvedRates` over the RCM arm's joints; the Cartesian joints do not move, so the
   RCM point stays exactly where it is at ``q0``;
 - ``full``: first the RCM arm alone (as ``spherical``) when the incision is the RCM point at
@@ -19,7 +19,7 @@ method:
   at every level) over the Cartesian and RCM-arm joints; the rcm task, at gain 1 per
   iteration, is a Newton step on the RCM's distance from the incision point;
 - ``cartesian6`` / ``cartesian5``: the RCM frame to a pose (the Cartesian set-up), the
-  resolved-rates Stepper of those modes;
+  compiled resolved-rates step of those modes;
 - an arm or mode the compiled steps do not cover (an endoscope arm's 4-joint spherical mode:
   the tip position and the roll about the scope axis) iterates the numpy step of the same
   controller.
@@ -166,7 +166,8 @@ def _count(name: str, v: object, least: int = 0) -> int:
 
 class _Kernel:
     """One iteration of one mode on one robot: the compiled step (the resolved-rates
-    ``Stepper`` or the ``rcm > pose`` stack), or the numpy step where none compiles."""
+    step, a one-level ``StackStep`` on its DLS row, or the ``rcm > pose`` stack on sns), or the
+    numpy step where none compiles."""
 
     def __init__(self, robot: Robot, mode: str, prm: ResolvedRatesParams):
         arm = robot.arm
@@ -208,7 +209,7 @@ class _Kernel:
             st = self.kernel.step(q, X)
             return st.q, st.status == "stalled", st.position_error, st.orientation_error, \
                 st.blocked
-        qn, _, _, code, pe, oe, _, _, _, blocked = self.kernel.step(q, X)
+        qn, _, _, code, pe, oe, _, _, _, blocked, _ = self.kernel.step(q, X)
         return qn, code == _STEP_STALLED, pe, oe, blocked
 
 

@@ -37,8 +37,9 @@ _LIMIT_TOL = _core.LIMIT_TOL
 #: a rate at rounding level (e.g. an exact 0 computed as ±1e-17) is no push, so the choice does
 #: not depend on rounding noise (both backends).
 _RATE_TOL = _core.RATE_TOL
-# The built-in modes the compiled step implements (kind 0: a 6D pose task of the mode's frame;
-# kind 1: cartesian5's RCM point and roll-axis direction).
+# The built-in modes the compiled step implements, as the rows of its "rates" task (kind 0: a 6D
+# pose task of the mode's frame; kind 1: cartesian5's RCM point and roll-axis direction). A
+# subclass may change the math (its task()), so the match is by exact type.
 _FAST_MODES = {Spherical: 0, Full: 0, Cartesian6: 0, Cartesian5: 1}
 
 
@@ -121,17 +122,19 @@ class ResolvedRates(Controller):
             c = self._fast_cache = self._build_stepper(robot)
         if c[2] is None:
             return self._step_reference(robot, q, X_ref, feedforward=feedforward)
-        if feedforward is None:
-            out = c[2].step(q, X_ref)
-        else:
-            out = c[2].step(q, X_ref, None, None, None, feedforward)
-        qn, qd, t, code, pe, oe, smin, lam, scale, blocked = out
+        out = c[2].step(q, X_ref) if feedforward is None else c[2].step(q, X_ref, feedforward)
+        qn, qd, t, code, pe, oe, smin, lam, scale, blocked, _ = out  # no task reports
         return StepResult(qn, qd, t, STEP_STATUSES[code], pe, oe, smin, lam, scale, blocked)
 
     def _build_stepper(self, robot: Robot, velocity_limit: ArrayLike | None = None) -> tuple:
         """(robot, its compiled model, the compiled step or None when the numpy step
         applies). ``velocity_limit`` (n,) replaces the robot's joint velocity limits (the IK
-        iteration's per-step caps, :mod:`rcmarm.control.ik`)."""
+        iteration's per-step caps, :mod:`rcmarm.control.ik`).
+
+        The compiled step is the task-priority core's (``_core.StackStep``) as a one-level
+        stack: one "rates" task (the mode's Jacobian columns and twist) solved by its DLS
+        solver row, ResolvedRates._step_reference's algorithm; its ``step(q, X_ref[,
+        feedforward])`` returns plain values (compiled.step_result's order; no reports)."""
         model = compiled_model(robot)
         arm = self.mode._arm(robot)
         if isinstance(self.mode, (Cartesian5, Cartesian6)) and not arm.cartesian:
@@ -155,19 +158,19 @@ class ResolvedRates(Controller):
             warnings.warn(f"ResolvedRates: {why}; the step runs in numpy (slower)",
                           SlowPathWarning, stacklevel=3)
             return (robot, model, None)
-        prm, sol = self.params, self.solver
+        from .compiled import step_spec  # imports task_priority: a late import
+
+        sol = self.solver
         assert isinstance(sol, DampedLeastSquares) and kind is not None
-        ins = arm.insertion if prm.min_insertion_depth > 0 else -1
-        stepper = _core.Stepper(
-            model, kind, self.mode.frame(robot),
-            np.array(self.mode.joints(robot), dtype=np.int64),
-            robot.lower, robot.upper,
-            robot.velocity_limit if velocity_limit is None else velocity_limit,
-            (prm.dt, prm.v_max, prm.w_max, prm.p_eps, prm.theta_eps, prm.n_t, prm.n_r,
-             sol.sigma0, sol.lambda_max, prm.min_insertion_depth),
-            ins, arm.insertion_frame, arm.depth_frame, arm.rcm_frame, arm.car_frame,
-            arm.insertion_axis, arm.roll_axis)
-        return (robot, model, stepper)
+        task = {"type": _core.TASK_TYPES["rates"],
+                "floats": tuple(float(x) for x in arm.roll_axis),
+                "ints": (kind, self.mode.frame(robot), arm.car_frame,
+                         *(int(j) for j in self.mode.joints(robot))),
+                "name": self.mode.name, "type_name": "rates", "tracks": True, "kind": 0}
+        spec = step_spec(robot, self.params,
+                         {"algorithm": "dls", "sigma0": sol.sigma0, "lambda_max": sol.lambda_max},
+                         (task,), velocity_limit=velocity_limit)
+        return (robot, model, _core.StackStep(model, spec))
 
     def _step_reference(self, robot: Robot, q: ArrayLike, X_ref: ArrayLike, *,
                         feedforward: ArrayLike | None = None) -> StepResult:

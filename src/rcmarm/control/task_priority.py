@@ -587,5 +587,5 @@ def _arm(robot: Robot):
     return robot.arm
 
 
-#: The TaskReport fields, in order (the compiled step fills them).
+#: The TaskReport fields, in order (the compiled step's report tuples hold them so).
 REPORT_FIELDS = tuple(f.name for f in fields(TaskReport))

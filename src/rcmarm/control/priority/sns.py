@@ -182,11 +182,13 @@ class SaturationInNullSpace(PrioritySolver):
                                f"{', '.join(bad)}; valid: sigma0, lambda_max, damping, rcond")
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]  # names checked
 
-    def compile(self) -> tuple[str, tuple[float, ...]]:
-        """The compiled core's form (:mod:`rcmarm.control.compiled`): ``("sns", (σ₀, λ_max
-        in use, rcond, the saturation's rcond, BOUND_TOL, MOVE_TOL, SCALE_GAP))``."""
-        return "sns", (self.sigma0, self.lambda_in_use, self.rcond, RCOND, BOUND_TOL, MOVE_TOL,
-                       SCALE_GAP)
+    def compile(self) -> tuple[str, dict[str, float]]:
+        """The compiled core's form (:mod:`rcmarm.control.compiled`): ``("sns", {sigma0, the
+        lambda_max in use, rcond, the saturation's rcond_sat, bound_tol (BOUND_TOL), move_tol
+        (MOVE_TOL), s_gap (SCALE_GAP)})``, the keys of ``_core.StackStep``'s solver row."""
+        return "sns", {"sigma0": self.sigma0, "lambda_max": self.lambda_in_use,
+                       "rcond": self.rcond, "rcond_sat": RCOND, "bound_tol": BOUND_TOL,
+                       "move_tol": MOVE_TOL, "s_gap": SCALE_GAP}
 
     def solve(self, levels: Sequence[Level], lower: NDArray[np.float64] | None = None,
               upper: NDArray[np.float64] | None = None) -> PrioritySolution:
