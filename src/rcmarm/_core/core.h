@@ -61,6 +61,7 @@
 #if (defined(__GNUC__) || defined(__clang__)) && (defined(__x86_64__) || defined(__i386__))
 #define RCM_AVX2_CLONE 1
 #define RCM_TARGET_AVX2 __attribute__((target("avx2,fma")))
+#include <immintrin.h>
 #else
 #define RCM_AVX2_CLONE 0
 #endif

@@ -30,7 +30,7 @@ from ..kinematics.fast import compiled_model
 from .controller import STEP_STATUSES, PlainReports, StepResult
 from .params import ResolvedRatesParams
 from .priority.base import RCOND, PrioritySolver
-from .task_priority import SCALE_TOL, holds_default_limits, idle_joints
+from .task_report import SCALE_TOL, holds_default_limits, idle_joints
 from .tasks import JointLimits, RcmStationary, Task
 from .tasks.task import EQUALITY, INEQUALITY, LEVEL_INEQUALITY
 
