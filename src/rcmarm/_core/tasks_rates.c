@@ -32,7 +32,7 @@ int setup_rates(StackObject *s, TsTask *k)
                          k->ip[i]);
             return -1;
         }
-    if ((k->jac = ts_jac(s, k->ip[1], NULL)) < 0 ||
+    if ((k->jac = ts_jac(s, k->ip[1], NULL)) < 0 || ts_check_frame(s, k->ip[2]) < 0 ||
         (k->ip[0] == RATES_CART5 && ts_frame(s, k->ip[2]) < 0))
         return -1;
     k->m = k->ip[0] == RATES_POSE6 ? 6 : 5;
