@@ -15,7 +15,9 @@ import pytest
 import zmq
 
 import rcmarm
+from helpers import wait_for
 from rcmarm.drive import Arm, Server, connect
+from rcmarm.drive.protocol import ProtocolError
 from rcmarm.exceptions import ArmDisabled, DriveError, RemoteError, TargetRefused
 
 
@@ -76,13 +78,19 @@ def test_remote_move_cp_and_move_jp(served):
 
 
 def test_remote_servo_cp_circle(served):
+    """A 1 kHz servo_cp stream of a 1 cm circle with its feedforward twist: the tool stays on
+    the circle, close behind the newest set-point, the incision held. The circle runs on the
+    arm's clock (measured_js's time), not the wall clock: on a loaded machine the loop runs
+    late, and a wall-clock circle ran ahead of an arm that could not have kept up (this failed
+    under load: a median 0.526 mm behind for 0.5 mm)."""
     arm, _, client = served
     X0 = client.measured_cp()
     c, r, w = X0[:3, 3] - [0.01, 0, 0], 0.01, 3.1
     errs, path = [], []
+    t_arm0 = client.measured_js().time
     t0 = time.perf_counter()
     n = 0
-    while (t := time.perf_counter() - t0) < 2.5:
+    while (t := client.measured_js().time - t_arm0) < 2.5:
         X = X0.copy()
         X[:3, 3] = c + r * np.array([math.cos(w * t), math.sin(w * t), 0.0])
         tw = [*(r * w * np.array([-math.sin(w * t), math.cos(w * t), 0.0])), 0, 0, 0]
@@ -92,10 +100,9 @@ def test_remote_servo_cp_circle(served):
             p = client.measured_cp()[:3, 3]
             errs.append(np.linalg.norm(p - X[:3, 3]))  # behind the newest set-point
             path.append(np.hypot(abs(np.hypot(*(p - c)[:2]) - r), (p - c)[2]))  # off the circle
-        nxt = t0 + n * 1e-3  # a 1 kHz stream
+        nxt = t0 + n * 1e-3  # at most a 1 kHz stream
         time.sleep(max(0.0, nxt - time.perf_counter()))
-    # the tool stays on the circle; how far behind the newest set-point it is depends on the
-    # transport and on the scheduling of a shared machine: most samples, not all, are on time
+    assert len(errs) > 100
     assert np.quantile(path, 0.99) <= 0.5e-3
     assert np.median(errs) <= 0.5e-3
     assert client.incision_distance() <= 1e-6
@@ -114,10 +121,28 @@ def test_errors_come_back_as_rcmarm_errors(served):
     with pytest.raises(ArmDisabled):
         client.servo_jp(client.measured_jp())
     client.enable()
-    with pytest.raises(RemoteError, match="unknown command"):
+    with pytest.raises(ProtocolError, match="unknown command"):
         client._call("self_destruct")
-    with pytest.raises(RemoteError, match="unknown arm"):
+    with pytest.raises(ProtocolError, match="unknown arm"):
         connect(served[1].address, "ecm")
+    with pytest.raises(RemoteError, match="Weird: x"):  # a type the client does not know
+        raise_remote(client, {"type": "Weird", "message": "x"})
+
+
+def raise_remote(client, err):
+    """Raise as the client does for the error reply ``err`` (a fake reply)."""
+    ch = client._ch
+    rid = next(ch._ids) + 1
+    fake = rcmarm.drive.protocol.pack({"id": rid, "ok": False, "error": err})
+    orig_send, orig_recv, orig_poll = ch._sock.send, ch._sock.recv, ch._sock.poll
+    try:
+        ch._sock.send = lambda data: None
+        ch._sock.poll = lambda *a: True
+        ch._sock.recv = lambda: fake
+        ch._ids = iter([rid])
+        ch.call(client.name, "info")
+    finally:
+        ch._sock.send, ch._sock.recv, ch._sock.poll = orig_send, orig_recv, orig_poll
 
 
 @pytest.mark.parametrize("payload, word", [
@@ -131,6 +156,9 @@ def test_errors_come_back_as_rcmarm_errors(served):
     (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "move_status", "args": [999]}), "no move"),
     (msgpack.packb({"id": "x", "arm": "psm1", "cmd": "hold", "args": []}), "id"),
     (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "__init__", "args": []}), "unknown command"),
+    (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "move_jp", "args": [[0.0] * 11, "yes"]}),
+     "instrument_out must be true or false"),
+    (msgpack.packb({"id": 1, "arm": "psm1", "cmd": "acquire", "args": [-1]}), "lease"),
 ])
 def test_malformed_messages_get_error_replies_and_change_nothing(served, payload, word):
     arm, server, client = served
@@ -199,7 +227,10 @@ def test_a_killed_client_leaves_the_arm_holding(served, tmp_path):
     time.sleep(0.3)
     np.testing.assert_array_equal(client.measured_cp(), X1)  # holding
     assert client.incision_distance() <= 1e-6
-    X1[2, 3] -= 0.005  # and still obeys the next client
+    # the killed client's lease expires (its last request was its last renewal); then the
+    # arm obeys the next client
+    assert wait_for(lambda: server.owner("psm1") is None, 10.0)
+    X1[2, 3] -= 0.005
     assert client.move_cp(X1).wait(10.0)
 
 

@@ -36,6 +36,7 @@ class TimingStats:
     total: int
 
     def as_dict(self) -> dict:
+        """The statistics as a plain dict (JSON data)."""
         return dict(self.__dict__)
 
     def __str__(self) -> str:
@@ -58,6 +59,8 @@ class LoopTiming:
         self._lock = threading.Lock()
 
     def add(self, period: float, compute: float, overrun: bool) -> None:
+        """Record one period: its length ``period`` [s], the time its work took ``compute`` [s]
+        and whether it overran."""
         i = self._n % len(self._period)
         self._period[i] = period
         self._compute[i] = compute
@@ -65,11 +68,13 @@ class LoopTiming:
         self.overruns += overrun
 
     def reset(self) -> None:
+        """Forget the recorded periods."""
         with self._lock:
             self._n = 0
             self.overruns = 0
 
     def stats(self) -> TimingStats:
+        """The statistics of the recorded periods (:class:`TimingStats`)."""
         with self._lock:
             n = min(self._n, len(self._period))
             p = self._period[:n].copy()

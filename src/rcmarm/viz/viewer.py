@@ -37,11 +37,20 @@ from numpy.typing import ArrayLike, NDArray
 from ..control import MODES, Controller, ResolvedRatesParams, StepResult, make_controller
 from ..control.controller import validate_pose
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, RcmarmWarning
-from ..exceptions import ViewerError as ViewerError
+from ..exceptions import ViewerError as ViewerError  # its older import path
 from ..hosts import is_loopback
 from ..kinematics.se3 import pose_error
 from ..robot import Robot
-from .arm3d import add_link_meshes, add_stage, arm_geometry, geometry_points, set_link_poses
+from .arm3d import (
+    add_link_meshes,
+    add_stage,
+    arm_geometry,
+    camera_pose,
+    geometry_points,
+    gizmo_scale,
+    instrument_box,
+    set_link_poses,
+)
 from .arm3d import node_name as _node
 from .arm3d import wxyz as _wxyz
 from .playback import Playback, browser_float
@@ -52,7 +61,7 @@ from .server import stop_server as stop_server
 if TYPE_CHECKING:  # pragma: no cover
     import viser
 
-__all__ = ["Viewer", "ViewerError", "Readout", "is_loopback",
+__all__ = ["Viewer", "Readout", "is_loopback",
            "NEAR_LIMIT_FRACTION", "LABEL_GAP", "label_positions", "browser_float",
            "quiet_connection_errors"]
 
@@ -274,11 +283,23 @@ class Viewer:
         return self._closed
 
     def set_q(self, q: ArrayLike) -> None:
-        """Put the arm at ``q`` (n,): stops tracking and places the target at the new pose.
+        """Put the arm at ``q``: stops tracking and places the target at the new pose. ``q``
+        (n,) all actuated joints, or the arm's joints without the gripper (what
+        :meth:`rcmarm.Arm.measured_jp` returns, e.g. a PSM's six; the gripper keeps its value).
 
         Raises:
             ConfigurationError: wrong shape, NaN, or a value outside the joint limits.
         """
+        arm = self.robot.arm
+        try:
+            qv: NDArray[np.float64] | None = np.asarray(q, dtype=float)
+        except (TypeError, ValueError):
+            qv = None  # check_q names the problem
+        if (qv is not None and arm is not None and arm.gripper
+                and qv.shape == (self.robot.n - len(arm.gripper),)):
+            full = self.q
+            full[[i for i in range(self.robot.n) if i not in arm.gripper]] = qv
+            q = full
         qa = self.robot.check_q(q)
         r = self.robot
         bad = [f"{n} = {v:g} (limits {lo:g} .. {hi:g})" for n, v, lo, hi in
@@ -287,6 +308,26 @@ class Viewer:
         if bad:
             raise ConfigurationError(f"q outside the joint limits: {'; '.join(bad)}")
         self._user_q(np.clip(qa, self.robot.lower, self.robot.upper), sync_sliders=True)
+
+    def focus(self, what: str = "instrument"
+              ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """Point the camera (of every connected browser, and of those that connect later) at
+        the instrument and the incision at the current joints (``"instrument"``), or at the
+        whole arm (``"arm"``). Returns (look_at, position) [m, base frame]."""
+        if what not in ("instrument", "arm"):
+            raise RcmarmError(f"unknown focus {what!r}; valid: instrument, arm")
+        with self._lock:
+            q = self._q.copy()
+        box = instrument_box(self.robot, q) if what == "instrument" else None
+        look, pos = (camera_pose(*box, min_size=0.08) if box is not None
+                     else camera_pose(*self._extent))
+        cam = self._server.initial_camera
+        cam.look_at, cam.position = look, pos
+        for client in self._server.get_clients().values():
+            with client.atomic():
+                client.camera.look_at, client.camera.position = look, pos
+                client.camera.up_direction = (0.0, 0.0, 1.0)
+        return look, pos
 
     def go_home(self) -> None:
         """Put the arm at ``robot.home`` (the Home button)."""
@@ -587,7 +628,12 @@ class Viewer:
         allp = geometry_points(geometry, robot.fk(self._q))
         lo, hi = allp.min(axis=0), allp.max(axis=0)
         self._extent = (lo, hi)
-        add_stage(s, lo, hi)
+        # The camera frames the instrument and the incision (the whole 1.3 m arm left a 6 mm
+        # fixture and the RCM a few pixels); "Whole arm" in the panel frames everything.
+        focus = instrument_box(robot, self._q)
+        self._focus_box = focus
+        add_stage(s, lo, hi, focus=focus)
+        self.gizmo_scale = gizmo_scale(*(focus or (lo, hi)))
         self.link_meshes: dict[int, Any] = add_link_meshes(s.scene, robot, geometry, "/robot")
         self.link_frames: dict[int, Any] = {
             f: s.scene.add_frame(f"/link_frames/{_node(n)}", axes_length=0.05,
@@ -617,7 +663,10 @@ class Viewer:
         self.rcm_sphere = None
         self.instrument_axis = None
         if arm is not None:
-            self.rcm_sphere = s.scene.add_icosphere("/rcm_point", radius=0.012,
+            # Sized to the instrument's view (12 mm at most): it marks the point, it does
+            # not hide what is near it.
+            r = float(np.clip(0.04 * self.gizmo_scale, 0.002, 0.012))
+            self.rcm_sphere = s.scene.add_icosphere("/rcm_point", radius=r,
                                                     color=(220, 30, 30), cast_shadow=False)
             self.instrument_axis = s.scene.add_frame("/instrument_axis", show_axes=False)
             L = 0.35
@@ -690,6 +739,10 @@ class Viewer:
                 disabled=not live, hint="resolved-rates mode of the target gizmo")
             self.home_button = g.add_button("Home", disabled=self._replay is not None,
                                             hint="put the arm at its home configuration")
+            self.focus_button = g.add_button(
+                "Focus on instrument", disabled=not self._has_arm,
+                hint="frame the instrument and the incision at the current joints")
+            self.whole_arm_button = g.add_button("Whole arm", hint="frame the whole arm")
             self.link_frames_checkbox = g.add_checkbox("Link frames", False,
                                                        hint="axes of every link frame")
             self.meshes_checkbox = g.add_checkbox("Meshes", True)
@@ -717,6 +770,14 @@ class Viewer:
         def _(_event: Any) -> None:
             if self._replay is None:
                 self.go_home()
+
+        @self.focus_button.on_click
+        def _(_event: Any) -> None:
+            self.focus("instrument")
+
+        @self.whole_arm_button.on_click
+        def _(_event: Any) -> None:
+            self.focus("arm")
 
         @self.mode_dropdown.on_update
         def _(_event: Any) -> None:
@@ -747,7 +808,7 @@ class Viewer:
         self._gizmo = None
         if live:
             self._gizmo = self._server.scene.add_transform_controls(
-                "/target", scale=0.15, line_width=3.0, depth_test=False)
+                "/target", scale=self.gizmo_scale, line_width=3.0, depth_test=False)
             # World space, below the target (the end effector's label sits above its frame).
             self.target_label = self._server.scene.add_label("/target_label", "target",
                                                              anchor="top-right")
@@ -765,6 +826,26 @@ class Viewer:
         from .teleop_panel import TeleopPanel
 
         return TeleopPanel(self, arm, scale).teleop
+
+    def follow(self, arm: Any, rate: float = 30.0) -> Any:
+        """Show a live arm: its measured joints at ``rate`` [Hz] until the returned
+        :class:`~rcmarm.viz.follow.Follower` is stopped or the viewer closes. ``arm``: an
+        :class:`rcmarm.Arm` in this process or a served one (:func:`rcmarm.connect`) of this
+        viewer's model (joints matched by name, the jaw's too).
+
+        Raises:
+            rcmarm.exceptions.ViewerError: a joint the model does not have, a bad rate, a bad
+                first sample.
+        """
+        from .follow import Follower
+
+        return Follower(self, arm, rate)
+
+    def _say(self, status: str, message: str) -> None:
+        """Show a status and a message in the panel (from another thread)."""
+        with self._lock:
+            self._status, self._message = status, message
+            self._version += 1
 
     def _show_measured(self, q: NDArray[np.float64]) -> None:
         """Show ``q`` (n,) measured elsewhere (a teleoperated arm): no tracking, no reset."""
