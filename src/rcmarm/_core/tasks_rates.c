@@ -104,8 +104,9 @@ void run_rates(const StackObject *s, TsTask *k, const StepCtx *c)
         k->t[i] = v[i];
     k->t[3] = dot3(E, w);
     k->t[4] = dot3(E + 3, w);
-    double *J = k->Jc;
-    for (int a = 0; a < n; ++a) {
+    double *J = k->Jc; /* the mode's columns (the others stay 0: the solve reads these) */
+    for (int j = 3; j < k->ni; ++j) {
+        const int a = k->ip[j];
         for (int r0 = 0; r0 < 3; ++r0)
             J[r0 * n + a] = Jf[r0 * n + a];
         const double jw[3] = {Jf[3 * n + a], Jf[4 * n + a], Jf[5 * n + a]};
