@@ -118,7 +118,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from ..viz import plot_run
     if args.animate:
         from ..viz import animate_run
+    if args.bag:  # docs/ros.md: checked before the simulation
+        from ..ros import bags
+
+        bags.check_available()
     if args.scene is not None:
+        if args.bag:
+            raise UsageError("rcmarm simulate: --bag records a single arm's run, not a scene")
         return _simulate_scene(args)
     if (args.target is None) == (args.offset is None):
         raise UsageError("rcmarm simulate: give exactly one of --target or --offset")
@@ -160,6 +166,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             names += [Path(f).name for f in write_plant_outputs(result, stage,
                                                                  not args.no_plots)]
     files = [str(out / n) for n in names]
+    if args.bag:
+        files.append(str(bags.write_run(result, args.bag, robot).resolve()))
     summary["files"] = files
     rc = _run_exit(result.status, args.exit_zero)
     if result.status == "refused":
@@ -264,6 +272,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--exit-zero", action="store_true",
                    help="exit 0 when the target is not reached or refused (default: 3 / 4)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--bag", help="also record the run as a ROS bag with the dVRK's topics: "
+                                 "FILE.mcap (ROS 2), FILE.bag (ROS 1) or a folder (docs/ros.md)")
     add_plant_arguments(p)
     p.set_defaults(func=cmd_simulate)
 
