@@ -49,7 +49,7 @@ if TYPE_CHECKING:
 __all__ = ["TaskPriority", "TaskReport"]
 
 #: A prioritized inequality's row is violated (and activated) beyond this [m/s, rad/s]: the
-#: compiled core's RATE_TOL, far above rounding noise (see _core.c).
+#: compiled core's RATE_TOL, far above rounding noise (see _core/core.h).
 ACTIVE_TOL = _core.RATE_TOL
 #: An external change of q (the arm moved by something other than this controller): a joint
 #: moved more than JUMP_PERIODS control periods' worth of its velocity limit (of twice its last

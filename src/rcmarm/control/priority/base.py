@@ -29,7 +29,7 @@ __all__ = ["Level", "LevelResult", "PrioritySolution", "PrioritySolver", "Decomp
 RCOND = 1e-10
 #: Bound violations up to this many rad/s (m/s) are rounding, not violations; a margin or a
 #: rate this close to 0 is 0. The compiled core's RATE_TOL (1e-9): far above the rounding noise
-#: of rates near a singularity, so both backends, on any CPU, decide the same (see _core.c).
+#: of rates near a singularity, so both backends, on any CPU, decide the same (see _core/core.h).
 BOUND_TOL = _core.RATE_TOL
 
 
