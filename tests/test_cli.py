@@ -237,3 +237,50 @@ def test_version(capsys):
         main(["--version"])
     assert info.value.code == 0
     assert rcmarm.__version__ in capsys.readouterr().out
+
+
+def test_simulate_says_every_file_it_wrote_and_warns_of_degrees(tmp_path):
+    """Issue 25.6: the "wrote" line named log.csv and summary.json, not run.npz; an --offset
+    of 90 (degrees meant) converged to 90 rad without a word."""
+    out = tmp_path / "r"
+    r = subprocess.run([sys.executable, "-m", "rcmarm.cli", "simulate", "--offset", "0", "0",
+                        "0", "0", "0", "90", "--out", str(out), "--no-plots", "--max-time",
+                        "0.05", "--exit-zero"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    wrote = [ln for ln in r.stdout.splitlines() if "wrote" in ln][0]
+    assert all(str(out / n) in wrote for n in ("log.csv", "run.npz", "summary.json"))
+    assert "rcmarm: warning: --offset: the angles are in radians and 90 is beyond 2 pi" \
+        in r.stderr
+    assert "1.571 rad" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "rcmarm.cli", "simulate", "--offset", "0", "0",
+                        "0", "0", "0", "0.3", "--out", str(out), "--no-plots", "--max-time",
+                        "0.05", "--exit-zero"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "radians" not in r.stderr, r.stderr
+
+
+def test_other_packages_warnings_are_not_rcmarm_warnings(capsys):
+    """Issue 25.6: Dask's "Port 8787 is already in use" and unclosed-socket notices printed as
+    ``rcmarm: warning:``, reading like rcmarm bugs. Another package's warning is named as its;
+    its resource and deprecation notices are not shown."""
+    import os
+
+    import rcmarm.cli as cli
+    from rcmarm.exceptions import RcmarmWarning
+
+    site = os.path.join(os.sep, "venv", "lib", "python3.11", "site-packages")
+    own = os.path.join(os.path.dirname(rcmarm.__file__), "sim", "simulate.py")
+
+    def w(msg, cat, filename):
+        return warnings.WarningMessage(cat(msg), cat, filename, 1)
+
+    cli._print_warnings([
+        w("kept at the limit", RcmarmWarning, os.path.join(site, "distributed", "x.py")),
+        w("an rcmarm UserWarning", UserWarning, own),
+        w("Port 8787 is already in use", UserWarning, os.path.join(site, "distributed", "node.py")),
+        w("unclosed <socket>", ResourceWarning, os.path.join(site, "zmq", "sugar", "socket.py")),
+        w("old API", DeprecationWarning, os.path.join(site, "dask", "base.py")),
+        w("kept at the limit", RcmarmWarning, own),  # the same message once
+    ])
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["rcmarm: warning: kept at the limit", "rcmarm: warning: an rcmarm UserWarning",
+                   "rcmarm: warning (from distributed): Port 8787 is already in use"]

@@ -91,6 +91,6 @@ def test_cli_export_option(tmp_path, capsys):
     assert main(["simulate", "--offset", "0.004", "0", "0", "--out", str(out), "--no-plots",
                  "--export", "parquet", "mat", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
-    assert [f.rsplit("/", 1)[1] for f in s["files"]] == ["log.csv", "summary.json",
+    assert [f.rsplit("/", 1)[1] for f in s["files"]] == ["log.csv", "run.npz", "summary.json",
                                                           "log.parquet", "log.mat"]
     assert all((out / n).is_file() for n in ("log.parquet", "log.mat"))

@@ -67,13 +67,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _origin(w: warnings.WarningMessage) -> str | None:
+    """None for a warning of rcmarm's own (its class or its code), else the package that
+    raised it (``distributed``, ``zmq``, ...) or ``""`` when that is not known."""
+    from ..exceptions import RcmarmWarning
+
+    f = os.path.abspath(w.filename) if w.filename else ""
+    if isinstance(w.category, type) and issubclass(w.category, RcmarmWarning) or \
+            not f or f.startswith(_PACKAGE_DIR + os.sep):
+        return None
+    parts = f.split(os.sep)
+    if "site-packages" in parts and parts.index("site-packages") + 1 < len(parts):
+        return parts[parts.index("site-packages") + 1].removesuffix(".py")
+    return ""
+
+
 def _print_warnings(caught: list[warnings.WarningMessage]) -> None:
+    """Each warning once: rcmarm's as ``rcmarm: warning: ...``; another package's named as
+    its (a Dask port or an unclosed socket must not read like an rcmarm bug), and other
+    packages' resource and deprecation notices, which say nothing to a user, not at all."""
     seen = set()
     for w in caught:
         msg = str(w.message)
+        origin = _origin(w)
+        if origin is not None and isinstance(w.category, type) and issubclass(
+                w.category, (ResourceWarning, DeprecationWarning, PendingDeprecationWarning)):
+            continue
         if msg not in seen:
             seen.add(msg)
-            print(f"rcmarm: warning: {msg}", file=sys.stderr)
+            where = "" if origin is None else f" (from {origin or 'another package'})"
+            print(f"rcmarm: warning{where}: {msg}", file=sys.stderr)
 
 
 def _error_line(e: BaseException) -> str:

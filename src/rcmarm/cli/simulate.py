@@ -7,11 +7,13 @@ import json
 import math
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..control.stack import DEFAULT_ALGORITHM
+from ..exceptions import RcmarmWarning
 from ._base import (
     ERROR_PREFIX,
     EXIT_DIFFERS,
@@ -60,6 +62,13 @@ def _target_pose(robot, args, q0: np.ndarray, frame: int) -> np.ndarray:
                          f"got {len(vals)}")
     if not all(math.isfinite(v) for v in vals):
         raise UsageError("rcmarm simulate: the target holds NaN or inf")
+    if len(vals) == 6 and (big := [v for v in vals[3:] if abs(v) > 2 * math.pi]):
+        # radians: 90 is 14 turns, not a quarter turn (a slip into degrees converged silently)
+        v = big[0]
+        flag = "--target" if args.target is not None else "--offset"
+        warnings.warn(f"{flag}: the angles are in radians and {v:g} is beyond 2 pi "
+                      f"({math.degrees(v):.4g} deg; {v:g} deg would be "
+                      f"{math.radians(v):.4g} rad)", RcmarmWarning, stacklevel=2)
     X = X0.copy()
     if args.target is not None:
         X[:3, 3] = vals[:3]
@@ -146,7 +155,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     # Everything is written into a new folder, which then replaces --out whole.
     with run_folder(out) as stage:
         summary = write_run(result, stage, out)
-        names = ["log.csv", "summary.json"]
+        names = ["log.csv", "run.npz", "summary.json"]  # every file written (issue 25.6)
         for fmt in args.export or ():
             names.append(export_log(result, stage / f"log.{fmt}", fmt,
                                     robot.joint_types).name)
