@@ -63,7 +63,7 @@ def test_info_psm_and_plain_urdf(capsys):
     assert rc == 0
     assert "pitch_4" in out and "= -1·pitch" in out
     assert "RCM frame          : PSM1_RCM_link" in out
-    assert err.startswith("rcmarm: warning:") and "mesh" in err  # the PSM's meshes are absent
+    assert "mesh" not in err  # the PSM's meshes are absent: said where they are drawn (25.6)
     d = run_json(capsys, "info", UR5)
     assert d["n_actuated"] == 6 and "arm" not in d
 

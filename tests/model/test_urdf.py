@@ -11,6 +11,7 @@ import pytest
 import rcmarm
 from helpers import PinRef, random_q
 from rcmarm import Robot
+from rcmarm.geometry.meshes import link_geometry
 from rcmarm.model import parse_urdf, parse_urdf_string
 
 SW_HEADER = """<?xml version="1.0" encoding="utf-8"?>
@@ -114,7 +115,11 @@ def test_solidworks_file_loads(tmp_path, rng):
         robot = rcmarm.load_robot(path)
     messages = [str(w.message) for w in record]
     assert any("Joint1" in m and "lower = upper = 0" in m for m in messages), messages
-    assert any("mesh" in m and "not found" in m for m in messages), messages
+    # the missing meshes: noted at load, said where they are drawn (issue 25.6)
+    assert not any("mesh" in m for m in messages), messages
+    assert any("mesh" in m and "not found" in m for m in robot.urdf.warnings)
+    with pytest.warns(rcmarm.RcmarmWarning, match="mesh file\\(s\\) not found"):
+        link_geometry(robot)
     assert robot.actuated_joint_names == ("Joint1", "Joint2", "Joint3", "Joint4")
     assert robot.frame_names == ("base_link", "Link1", "Link2", "Link3", "Link4", "tip")
     # lower = upper = 0 is the exporter's "no limit entered": unlimited, not locked at 0.
@@ -244,8 +249,12 @@ def test_package_path_beside_the_urdf(tmp_path):
 def test_missing_mesh_is_a_warning_not_an_error(tmp_path):
     (tmp_path / "r.urdf").write_text(_mesh_urdf(["package://my_pkg/meshes/gone.STL",
                                                  "gone_too.stl"]))
-    with pytest.warns(rcmarm.RcmarmWarning, match="not found") as record:
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
         robot = rcmarm.load_robot(tmp_path / "r.urdf")
+    assert not record  # noted at load (robot.urdf.warnings), said where they are drawn
+    with pytest.warns(rcmarm.RcmarmWarning, match="not found") as record:
+        link_geometry(robot)
     assert len([w for w in record if issubclass(w.category, rcmarm.RcmarmWarning)]) == 1
     assert "2 mesh file(s)" in str(record[0].message)
     assert all(v.path is None for v in robot.urdf.links[0].visuals)
@@ -256,8 +265,9 @@ def test_missing_mesh_is_a_warning_not_an_error(tmp_path):
 def test_psm_loads_with_mesh_warning():
     from helpers import PSM_URDF
 
-    with pytest.warns(rcmarm.RcmarmWarning, match="mesh"):
-        robot = rcmarm.load_robot(PSM_URDF)
+    robot = rcmarm.load_robot(PSM_URDF)
+    with pytest.warns(rcmarm.RcmarmWarning, match="mesh"):  # where the meshes are drawn
+        link_geometry(robot)
     assert robot.n == 7 and len(robot.joint_names) == 14 and len(robot.frame_names) == 19
 
 

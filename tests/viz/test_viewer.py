@@ -447,6 +447,7 @@ def test_browser_draws_the_arm(robot):
     loses nothing."""
     sync_playwright = _browser()
     with Viewer(robot, port=free_port()) as v, sync_playwright() as p:
+        v.focus("arm")  # the whole arm (the default camera frames the instrument)
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 1100, "height": 800})
