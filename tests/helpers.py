@@ -7,8 +7,10 @@ differentiated), so a test comparing rcmarm against these can fail.
 from __future__ import annotations
 
 import math
+import os
 import site
 import socket
+import subprocess
 import sys
 import time
 import warnings
@@ -351,6 +353,24 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
                  "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync"]
+
+
+def cli_run(*argv: str) -> subprocess.CompletedProcess:
+    """``rcmarm ARGV...`` in a fresh interpreter (this checkout's src first), captured."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
+    return subprocess.run([sys.executable, "-m", "rcmarm.cli", *argv], capture_output=True,
+                          text=True, env=env, timeout=300)
+
+
+def one_error_line(r: subprocess.CompletedProcess, *words: str) -> str:
+    """The CLI failed as a user is told: exit 2, one line ``rcmarm: error: ...`` holding every
+    one of ``words``; returns it."""
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rcmarm: error: "), r.stderr[-2000:]
+    for w in words:
+        assert w in lines[0], lines[0]
+    return lines[0]
 
 
 def free_port() -> int:

@@ -20,26 +20,13 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import cli_run, one_error_line
 from rcmarm import RcmarmError, load_robot
 from rcmarm.arm_io import check_zip, open_regular
 from rcmarm.sim.log import load_run
 
-SRC = Path(__file__).resolve().parents[1] / "src"
-ENV = dict(os.environ, PYTHONPATH=str(SRC))
-
-
-def _cli(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rcmarm.cli", *argv], capture_output=True,
-                          text=True, env=ENV, timeout=300)
-
-
-def _one_line(r: subprocess.CompletedProcess, *words: str) -> str:
-    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rcmarm: error: "), r.stderr[-2000:]
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
+_cli, _one_line = cli_run, one_error_line
+ENV = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
 
 
 @pytest.fixture(scope="module")

@@ -6,11 +6,8 @@ as data, every bad field named; a malformed seed exit 2, not a traceback."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import socket
-import subprocess
-import sys
 import threading
 from pathlib import Path
 
@@ -18,27 +15,13 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import cli_run, one_error_line
 from rcmarm import ControlError, RerunError, StudyError, load_robot
 from rcmarm.cluster import probe_scheduler
 from rcmarm.sim.recipe import rerun
 from rcmarm.study import workspace
 
-SRC = Path(__file__).resolve().parents[1] / "src"
-ENV = dict(os.environ, PYTHONPATH=str(SRC))
-
-
-def _cli(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rcmarm.cli", *argv], capture_output=True,
-                          text=True, env=ENV, timeout=300)
-
-
-def _one_line(r: subprocess.CompletedProcess, *words: str) -> str:
-    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("rcmarm: error: "), r.stderr[-2000:]
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
+_cli, _one_line = cli_run, one_error_line
 
 
 @pytest.fixture(scope="module")

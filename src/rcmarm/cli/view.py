@@ -7,6 +7,7 @@ import argparse
 import sys
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +58,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_view)
 
 
+def _serve(viewer: Any, remote: Any = None) -> int:
+    """Serve ``viewer`` until Ctrl-C, then close it (and the followed ``remote`` arm); 0."""
+    try:
+        viewer.serve_forever()
+    except KeyboardInterrupt:
+        print("rcmarm view: stopped", file=sys.stderr)
+    finally:
+        viewer.close()
+        if remote is not None:
+            remote.close()
+    return 0
+
+
 def run_view(args: argparse.Namespace) -> int:
     """Run ``rcmarm view``: start the viewer, print its URL, serve until Ctrl-C. Returns 0.
 
@@ -99,15 +113,7 @@ def run_view(args: argparse.Namespace) -> int:
         what = f"following {args.arm} at {args.connect}"
     print(f"rcmarm view: {viewer.robot.name} ({what}) at {viewer.url}  (Ctrl-C to stop)",
           flush=True)
-    try:
-        viewer.serve_forever()
-    except KeyboardInterrupt:
-        print("rcmarm view: stopped", file=sys.stderr)
-    finally:
-        viewer.close()
-        if remote is not None:
-            remote.close()
-    return 0
+    return _serve(viewer, remote)
 
 
 def run_scene_view(args: argparse.Namespace) -> int:
@@ -154,13 +160,7 @@ def run_scene_view(args: argparse.Namespace) -> int:
             if result is not None else "at q0")
     print(f"rcmarm view: scene {p.name} ({arms}; {what}) at {viewer.url}  (Ctrl-C to stop)",
           flush=True)
-    try:
-        viewer.serve_forever()
-    except KeyboardInterrupt:
-        print("rcmarm view: stopped", file=sys.stderr)
-    finally:
-        viewer.close()
-    return 0
+    return _serve(viewer)
 
 
 #: The name this command's registration had in ``rcmarm.viz.viewer``.
