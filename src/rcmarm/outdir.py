@@ -269,14 +269,11 @@ def stage(out: str | os.PathLike, kind: str, marker: bool = True) -> Stage:
     whose group attributes name its kind) (stale stages of earlier writers are removed first,
     :func:`clean_stale`)."""
     o = Path(os.path.abspath(out))
+    d: Path | None = None
     try:
         o.parent.mkdir(parents=True, exist_ok=True)
         clean_stale(o)
         d = Path(tempfile.mkdtemp(prefix=f".{o.name}.", suffix=".tmp", dir=o.parent))
-    except OSError as e:
-        raise OutputFolderError(f"cannot create output folder {out}: {e.strerror or e}") \
-            from None
-    try:
         fd = os.open(d, os.O_RDONLY | os.O_DIRECTORY)
         fcntl.flock(fd, fcntl.LOCK_EX)
         umask = os.umask(0)
@@ -284,8 +281,12 @@ def stage(out: str | os.PathLike, kind: str, marker: bool = True) -> Stage:
         os.chmod(d, 0o777 & ~umask)
         if marker:
             write_marker(d, kind)
-    except BaseException:
-        shutil.rmtree(d, ignore_errors=True)
+    except BaseException as e:  # a signal included: the stage goes with it
+        if d is not None:
+            shutil.rmtree(d, ignore_errors=True)
+        if isinstance(e, OSError):
+            raise OutputFolderError(f"cannot create output folder {out}: "
+                                    f"{e.strerror or e}") from None
         raise
     return Stage(d, fd)
 

@@ -285,13 +285,15 @@ def run_folder(out_dir: str | os.PathLike, kind: str = "run") -> Iterator[Path]:
 
     out = Path(os.path.abspath(out_dir))
     check_folder(out, kind)
-    st = stage(out, kind)
-    try:
+    st = None
+    try:  # the stage is made inside: a signal right after it leaves no stage behind
+        st = stage(out, kind)
         yield st.path
         swap_in(st, out, kind)
     except BaseException:
-        st.close()
-        shutil.rmtree(st.path, ignore_errors=True)
+        if st is not None:
+            st.close()
+            shutil.rmtree(st.path, ignore_errors=True)
         raise
 
 
