@@ -98,8 +98,9 @@ class Client:
     def move_jp(self, q):
         m = sensor_msgs.msg.JointState()
         m.position = list(q)
+        start = rospy.Time.now()  # before the command: the arm's busy state can come first
         self.p_move_jp.publish(m)
-        return rospy.Time.now()
+        return start
 
     def pose(self, p, quat):
         m = geometry_msgs.msg.PoseStamped()
