@@ -355,6 +355,21 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
                  "--disable-component-update", "--disable-sync"]
 
 
+def manual_arm(model, **kw) -> rcmarm.Arm:
+    """An :class:`rcmarm.Arm` started without its thread: the test steps it (``arm.step()``)."""
+    return rcmarm.Arm(model, **kw).start(thread=False)
+
+
+def run_move(arm, h, limit: int = 40000) -> None:
+    """Step a manually started ``arm`` until its move ``h`` is done (at most ``limit``
+    periods, else AssertionError)."""
+    for _ in range(limit):
+        if not h.is_busy():
+            return
+        arm.step()
+    raise AssertionError(f"move not done after {limit} periods: {h}")
+
+
 def cli_run(*argv: str) -> subprocess.CompletedProcess:
     """``rcmarm ARGV...`` in a fresh interpreter (this checkout's src first), captured."""
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))

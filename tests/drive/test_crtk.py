@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import manual_arm as manual
+from helpers import run_move as run
 from rcmarm.drive import Arm, Server, connect
 from rcmarm.exceptions import DriveError, TargetRefused
 from rcmarm.kinematics.so3 import rot_z, rotation_angle
@@ -16,18 +18,6 @@ from rcmarm.kinematics.so3 import rot_z, rotation_angle
 @pytest.fixture(scope="module")
 def robot():
     return rcmarm.load_robot()
-
-
-def manual(model, **kw) -> Arm:
-    return Arm(model, **kw).start(thread=False)
-
-
-def run(arm, h, limit=40000):
-    for _ in range(limit):
-        if not h.is_busy():
-            return
-        arm.step()
-    raise AssertionError(f"move not done after {limit} periods: {h}")
 
 
 def test_measured_js_unpacks_as_the_dvrk_s(robot):

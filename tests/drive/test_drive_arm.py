@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import manual_arm as manual
 from rcmarm.drive import Arm
 from rcmarm.exceptions import ArmDisabled, ConfigurationError, DriveError, TargetRefused
 from rcmarm.sim import KinematicPlant
@@ -30,10 +31,6 @@ def psm(request):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", rcmarm.RcmarmWarning)  # meshes not bundled
         return rcmarm.load_robot(request.param)
-
-
-def manual(model, **kw) -> Arm:
-    return Arm(model, **kw).start(thread=False)
 
 
 def run_until_done(arm, h, limit=20000, every=None):

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import manual_arm as manual
+from helpers import run_move as run
 from rcmarm.drive import Arm
 from rcmarm.drive.moves import CartesianMove, JointMove, MoveLimits
 from rcmarm.exceptions import ConfigurationError, DriveError, RcmarmError, TargetRefused
@@ -18,18 +20,6 @@ from rcmarm.sim import KinematicPlant
 @pytest.fixture(scope="module")
 def robot():
     return rcmarm.load_robot()
-
-
-def manual(model, **kw) -> Arm:
-    return Arm(model, **kw).start(thread=False)
-
-
-def run(arm, h, limit=40000):
-    for _ in range(limit):
-        if not h.is_busy():
-            return
-        arm.step()
-    raise AssertionError(f"move not done after {limit} periods: {h}")
 
 
 def _refused(fn, reason):

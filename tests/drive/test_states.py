@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import manual_arm as manual
 from rcmarm.drive import Arm
 from rcmarm.drive.arm import FAULT_KINDS, OPERATING_STATES
 from rcmarm.exceptions import ArmDisabled, ArmFault, ArmNotReady, ConfigurationError, DriveError
@@ -19,10 +20,6 @@ from rcmarm.sim import KinematicPlant
 @pytest.fixture(scope="module")
 def robot():
     return rcmarm.load_robot()
-
-
-def manual(model, **kw) -> Arm:
-    return Arm(model, **kw).start(thread=False)
 
 
 def goal(arm, dp=(0.01, 0.0, -0.01)):
