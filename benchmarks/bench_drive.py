@@ -138,11 +138,49 @@ print(n / (time.perf_counter() - t0), flush=True)
 """
 
 
+# The anchor load: the same request/reply traffic between two processes that have nothing to
+# do with the arm (a msgpack echo doing a 4x4 product, flooded by one client), beside the
+# served loop. What it does to the loop is the machine's scheduling, not the server's.
+_ECHO = """
+import sys, time, zmq, msgpack, numpy as np
+s = zmq.Context().socket(zmq.ROUTER)
+s.bind(sys.argv[1])
+t0 = time.perf_counter()
+while time.perf_counter() - t0 < float(sys.argv[2]):
+    if s.poll(50):
+        f = s.recv_multipart()
+        m = msgpack.unpackb(f[-1])
+        s.send_multipart([f[0], b"", msgpack.packb({"id": m["id"], "ok": True,
+                                                    "result": (np.eye(4) @ np.eye(4)).tolist()})])
+"""
+
+_ECHO_FLOOD = """
+import sys, time, zmq, msgpack
+s = zmq.Context().socket(zmq.REQ)
+s.connect(sys.argv[1])
+n, t0 = 0, time.perf_counter()
+while time.perf_counter() - t0 < float(sys.argv[2]):
+    s.send(msgpack.packb({"id": n, "arm": "arm", "cmd": "measured_cp", "args": []}))
+    s.recv()
+    n += 1
+print(n / (time.perf_counter() - t0), flush=True)
+"""
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def starvation(seconds: float, rounds: int = 2, realtime: bool = False
                ) -> list[tuple[str, dict, float]]:
     """The served loop's timing idle, then with 50 clients polling at ~20 Hz each and one
-    client polling ``measured_cp`` as fast as it can (each in its own process), alternated
-    ``rounds`` times: (label, timing, request rate [1/s])."""
+    client polling ``measured_cp`` as fast as it can (each in its own process), then beside
+    the anchor load (the same flood between two unrelated processes), alternated ``rounds``
+    times: (label, timing, request rate [1/s])."""
     server, address = start_server(*(["--realtime"] if realtime else []))
     out = []
     try:
@@ -163,6 +201,17 @@ def starvation(seconds: float, rounds: int = 2, realtime: bool = False
             st = mon.timing_stats()
             rates = [float(p.communicate(timeout=60)[0].strip() or 0) for p in procs]
             out.append(("50 clients + 1 flooding", st, sum(rates)))
+            echo = f"tcp://127.0.0.1:{_free_port()}"
+            procs = [subprocess.Popen([sys.executable, "-c", _ECHO, echo, str(seconds + 2.0)]),
+                     subprocess.Popen([sys.executable, "-c", _ECHO_FLOOD, echo,
+                                       str(seconds + 1.0)], stdout=subprocess.PIPE, text=True)]
+            time.sleep(1.0)
+            mon.reset_timing()
+            time.sleep(seconds)
+            st = mon.timing_stats()
+            rate = float(procs[1].communicate(timeout=60)[0].strip() or 0)
+            procs[0].wait(timeout=60)
+            out.append(("anchor: unrelated processes flooding each other", st, rate))
         mon.close()
     finally:
         server.terminate()
@@ -177,8 +226,9 @@ def main() -> None:
                     help="only the served loop idle vs flooded by clients")
     a = ap.parse_args()
     if a.starvation:
-        print_starvation(3.0 if a.quick else 8.0)
-        print_starvation(3.0 if a.quick else 8.0, realtime=True)
+        seconds, rounds = (2.0, 3) if a.quick else (3.0, 6)
+        print_starvation(seconds, rounds)
+        print_starvation(seconds, rounds, realtime=True)
         return
     idle_s = 3.0 if a.quick else 10.0
     print(f"# rcmarm drive benchmark ({platform.processor() or platform.machine()}, "
@@ -224,8 +274,8 @@ def main() -> None:
           f"{stats['p99'] * 1e3:.3f} ms | {stats['overruns']} |")
 
 
-def print_starvation(seconds: float, realtime: bool = False) -> None:
-    rows = starvation(seconds, realtime=realtime)
+def print_starvation(seconds: float, rounds: int, realtime: bool = False) -> None:
+    rows = starvation(seconds, rounds, realtime=realtime)
     print(f"\n| the served loop{' (--realtime)' if realtime else ''}, {seconds:g} s each, "
           "alternated | periods | p99 | max | overruns "
           "| client requests/s |")
@@ -234,10 +284,18 @@ def print_starvation(seconds: float, realtime: bool = False) -> None:
         print(f"| {name} | {s['total']} | {s['p99'] * 1e3:.3f} ms | {s['max'] * 1e3:.3f} ms | "
               f"{s['overruns']} | {rate:.0f} |")
     idle = [s for n, s, _ in rows if n == "idle"]
-    busy = [s for n, s, _ in rows if n != "idle"]
-    p_i, p_b = max(s["p99"] for s in idle), max(s["p99"] for s in busy)
-    print(f"\nflooded / idle p99: {p_b / p_i:.2f}x (goal <= 1.2x); overruns "
-          f"{sum(s['overruns'] for s in busy)} vs {sum(s['overruns'] for s in idle)}")
+    busy = [s for n, s, _ in rows if n.startswith("50")]
+    anchor = [s for n, s, _ in rows if n.startswith("anchor")]
+    # Each flooded window against the idle one just before it: the machine's own load drifts
+    # over a run (other jobs), so pairs of neighbours, and their median, compare like with like
+    ratios = [b["p99"] / i["p99"] for i, b in zip(idle, busy, strict=True)]
+    print(f"\nflooded / idle p99, per pair: {', '.join(f'{r:.2f}x' for r in ratios)}; "
+          f"median {float(np.median(ratios)):.2f}x (goal <= 1.2x); overruns "
+          f"{sum(s['overruns'] for s in busy)} flooded vs {sum(s['overruns'] for s in idle)} idle")
+    ratios = [a["p99"] / i["p99"] for i, a in zip(idle, anchor, strict=True)]
+    print(f"anchor (unrelated processes) / idle p99, per pair: "
+          f"{', '.join(f'{r:.2f}x' for r in ratios)}; median {float(np.median(ratios)):.2f}x; "
+          f"overruns {sum(s['overruns'] for s in anchor)}")
 
 
 if __name__ == "__main__":
