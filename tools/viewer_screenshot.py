@@ -1,6 +1,7 @@
 """Write the picture of docs/viewer.md: the viewer in headless Chromium (Playwright).
 
     python tools/viewer_screenshot.py docs/img/viewer.png
+    python tools/viewer_screenshot.py docs/img/viewer_instrument.png --focus instrument
     python tools/viewer_screenshot.py docs/img/viewer_psm_capsules.png dvrk_psm_classic
     python tools/viewer_screenshot.py docs/img/viewer_scene.png --scene examples/two_arms_scene.toml
 
@@ -29,7 +30,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def main(out: Path, model: str | None = None) -> None:
+def main(out: Path, model: str | None = None, focus: str = "arm") -> None:
+    """The viewer after a target move, the camera on the whole arm or on the instrument."""
     from playwright.sync_api import sync_playwright
 
     robot = rcmarm.load_robot(model)
@@ -50,6 +52,7 @@ def main(out: Path, model: str | None = None) -> None:
                 X[:3, 3] += [0.03, 0.02, 0.02] if model is None else [0.01, 0.01, 0.0]
                 v.set_target(X)
                 v.wait_idle(8.0)
+            v.focus(focus)
             time.sleep(3.0)
             page.screenshot(path=str(out))
         finally:
@@ -84,7 +87,10 @@ def main_scene(out: Path, scene_file: str, t: float = 0.6) -> None:
 if __name__ == "__main__":
     if len(sys.argv) == 4 and sys.argv[2] == "--scene":
         main_scene(Path(sys.argv[1]), sys.argv[3])
+    elif len(sys.argv) == 4 and sys.argv[2] == "--focus":
+        main(Path(sys.argv[1]), None, sys.argv[3])
     elif len(sys.argv) in (2, 3):
         main(Path(sys.argv[1]), sys.argv[2] if len(sys.argv) == 3 else None)
     else:
-        sys.exit("usage: python tools/viewer_screenshot.py OUT.png [MODEL | --scene FILE]")
+        sys.exit("usage: python tools/viewer_screenshot.py OUT.png "
+                 "[MODEL | --scene FILE | --focus WHAT]")

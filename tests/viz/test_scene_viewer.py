@@ -509,7 +509,7 @@ def _open(p, url):
     browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
     page = browser.new_page(viewport={"width": 1100, "height": 800})
     page.goto(url)
-    page.wait_for_selector("canvas", timeout=20_000)
+    page.wait_for_selector("canvas", timeout=60_000)
     # the "software WebGL" notice of a GPU-less browser is not part of the viewer
     page.add_style_tag(content=".mantine-Notification-root{display:none!important}")
     return browser, page

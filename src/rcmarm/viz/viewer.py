@@ -325,7 +325,10 @@ class Viewer:
         cam.look_at, cam.position = look, pos
         for client in self._server.get_clients().values():
             with client.atomic():
-                client.camera.look_at, client.camera.position = look, pos
+                # position first, then look_at (each keeps the other): look_at first left a
+                # connected browser looking at a point between the old and the new view
+                client.camera.position = pos
+                client.camera.look_at = look
                 client.camera.up_direction = (0.0, 0.0, 1.0)
         return look, pos
 
