@@ -557,6 +557,10 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     "tests/viz/test_figures_for_papers.py": (
         "test_simulate_plot_options",
     ),
+    "tests/viz/test_viewer.py": (
+        "test_browser_draws_the_arm",
+        "test_focus_moves_the_camera_of_a_connected_browser",
+    ),
     "tests/viz/test_viz_figures.py": (
         "test_plot_run_writes_pngs",
     ),
