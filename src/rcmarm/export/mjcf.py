@@ -22,6 +22,7 @@ import os
 import re
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -31,6 +32,7 @@ from numpy.typing import NDArray
 
 from .._optional import require
 from ..exceptions import ArmDescriptionError, JointNotFoundError, RcmarmError
+from ..geometry.primitives import Capsule
 from ..kinematics.fk import fk_all
 from ..model.dynamics import DynamicsSpec
 
@@ -170,7 +172,7 @@ def _default_inertial(robot: Robot, frame: int, Xz: NDArray[np.float64]
 
 
 def to_mjcf(robot: Robot, dynamics: DynamicsSpec | None = None, *, meshes: bool = True,
-            **changes) -> MjcfModel:
+            collision: bool | Sequence[Capsule] = False, **changes) -> MjcfModel:
     """The robot as a MuJoCo model (see the module docstring).
 
     Args:
@@ -178,6 +180,14 @@ def to_mjcf(robot: Robot, dynamics: DynamicsSpec | None = None, *, meshes: bool 
             sites ``rcm``, ``eef``, ``tip``, ``instrument``).
         dynamics: the settings (default: the arm TOML's ``[dynamics]`` table).
         meshes: include the visual meshes (STL, OBJ found on disk) as geoms without contact.
+        collision: the collision geometry: False none; True the arm's capsules
+            (:func:`rcmarm.geometry.arm_capsules`: the instrument's shaft and tip, the arm
+            TOML's ``[collision]`` entries and the capsules it asks fitted to the links,
+            :func:`rcmarm.geometry.link_capsules`); or the capsules to use. Each is a
+            ``capsule`` geom named ``capsule_<name>`` in its frame's body (a ``sphere`` when
+            its segment is a point), massless (the inertials are the URDF's), ``group`` 2,
+            ``contype = 2``, ``conaffinity = 1``: it touches a default geom (contype 1) but
+            not the arm's own capsules (:func:`scene_mjcf` gives every arm its own bits).
         changes: keys of :class:`DynamicsSpec` to change (``gravity_compensation=True``...).
 
     The servo gains a joint's ``[dynamics.joints]`` entry does not set are derived from the
@@ -206,7 +216,8 @@ def to_mjcf(robot: Robot, dynamics: DynamicsSpec | None = None, *, meshes: bool 
     n = robot.n
     # Pass 1 with unit gains, to measure the inertia the servos see; pass 2 with the gains.
     kp1, kv1 = np.ones(n), np.ones(n)
-    xml, mesh_files, default_links = _build(robot, spec, kp1, kv1, meshes)
+    caps = _collision_capsules(robot, collision)
+    xml, mesh_files, default_links = _build(robot, spec, kp1, kv1, meshes, caps)
     m = _compile(mujoco, xml, mesh_files)
     d = mujoco.MjData(m)
     A = robot.coupling.A
@@ -221,7 +232,7 @@ def to_mjcf(robot: Robot, dynamics: DynamicsSpec | None = None, *, meshes: bool 
         jd = spec.joint(name)
         kp[k] = kp[k] if jd.kp is None else jd.kp
         kv[k] = kv[k] if jd.kv is None else jd.kv
-    xml, mesh_files, default_links = _build(robot, spec, kp, kv, meshes)
+    xml, mesh_files, default_links = _build(robot, spec, kp, kv, meshes, caps)
     act = set(robot.actuated_joint_names)
     return MjcfModel(xml, mesh_files, robot.actuated_joint_names,
                      tuple(j for j in robot.joint_names if j not in act), spec, kp, kv,
@@ -247,8 +258,25 @@ def _compile(mujoco, xml: str, mesh_files: dict[str, Path]):
         raise RcmarmError(f"MuJoCo refused the exported model: {e}") from e
 
 
+def _collision_capsules(robot: Robot, collision: bool | Sequence[Capsule]
+                        ) -> tuple[Capsule, ...]:
+    if collision is True:
+        from ..geometry.capsules import arm_capsules
+
+        return arm_capsules(robot)
+    if collision is False:
+        return ()
+    caps = tuple(collision)
+    for c in caps:
+        if not isinstance(c, Capsule) or not 0 <= c.frame < robot.n_frames:
+            raise ArmDescriptionError(f"collision: a capsule of one of the robot's "
+                                      f"{robot.n_frames} frames expected, got {c!r}")
+    return caps
+
+
 def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArray[np.float64],
-           with_meshes: bool) -> tuple[str, dict[str, Path], tuple[str, ...]]:
+           with_meshes: bool, capsules: Sequence[Capsule] = ()
+           ) -> tuple[str, dict[str, Path], tuple[str, ...]]:
     arm = robot.arm
     assert arm is not None
     # Placements at q_urdf = 0, where every joint motion is the identity: X0[f] is the pose
@@ -331,6 +359,10 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
         b, X = in_body[sf]
         s = ET.SubElement(body_of[b], "site", name=sname, size="0.002", group="3")
         _place(s, X)
+    used: set[str] = set()
+    for c in capsules:
+        b, X = in_body[c.frame]
+        _capsule_geom(body_of[b], c, X, used)
     # The coupling: every coupled URDF joint held at A q + b.
     equality = ET.SubElement(root, "equality")
     tendons = None
@@ -384,6 +416,26 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
             a_el.set("forcerange", _v([-jd.effort, jd.effort]))
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n", mesh_files, tuple(default_links)
+
+
+def _capsule_geom(body: ET.Element, c: Capsule, X: NDArray[np.float64], used: set[str]) -> None:
+    """Capsule ``c`` as a contact geom of ``body``; ``X`` the pose of its frame in the body."""
+    if c.radius <= 0:
+        return  # a point touches nothing (MuJoCo refuses a geom of size 0)
+    name = f"capsule_{c.name}"
+    k = 1
+    while name in used:  # two capsules of one name (say two "shaft" entries): both kept
+        k += 1
+        name = f"capsule_{c.name}_{k}"
+    used.add(name)
+    a = X[:3, :3] @ np.asarray(c.a) + X[:3, 3]
+    b = X[:3, :3] @ np.asarray(c.b) + X[:3, 3]
+    attrs = {"name": name, "group": "2", "mass": "0", "contype": "2", "conaffinity": "1",
+             "rgba": "0.9 0.5 0.1 0.4", "size": _f(c.radius)}
+    if np.array_equal(a, b):
+        ET.SubElement(body, "geom", attrs, type="sphere", pos=_v(a))
+    else:
+        ET.SubElement(body, "geom", attrs, type="capsule", fromto=_v(np.concatenate([a, b])))
 
 
 def _first(*values: float | None) -> float:
