@@ -33,7 +33,125 @@ if TYPE_CHECKING:
     from ..export.mjcf import MjcfModel
     from ..robot import Robot
 
-__all__ = ["MujocoPlant", "PlantDiverged"]
+__all__ = ["MujocoPlant", "PlantDiverged", "ArmIO", "Substeps", "run_steps"]
+
+
+class ArmIO:
+    """One arm's joints and servos in a MuJoCo model (its joints named ``prefix`` + the URDF
+    names, its actuators named ``prefix`` + the actuated joint names): what a plant reads and
+    writes. ``kp``, ``kv`` (n,) are the export's servo gains, ``actuator`` its kind."""
+
+    def __init__(self, mujoco, m, robot: Robot, kp: NDArray[np.float64],
+                 kv: NDArray[np.float64], actuator: str, prefix: str = ""):
+        def jid(name: str) -> int:
+            return int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, prefix + name))
+
+        ids = [jid(j) for j in robot.joint_names]
+        self.qadr = np.array([m.jnt_qposadr[j] for j in ids], dtype=np.intp)  # q_urdf order
+        self.vadr = np.array([m.jnt_dofadr[j] for j in ids], dtype=np.intp)
+        act = [robot.joint_names.index(j) for j in robot.actuated_joint_names]
+        self.qa, self.va = self.qadr[act], self.vadr[act]
+        aid = [int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, prefix + j))
+               for j in robot.actuated_joint_names]
+        # a block of ctrl (a slice: no copy on assignment)
+        self.ctrl = slice(aid[0], aid[0] + robot.n)
+        if aid != list(range(aid[0], aid[0] + robot.n)):
+            raise RcmarmError(f"the actuators of {prefix or 'the arm'} are not one block")
+        self.n = robot.n
+        self.robot = robot
+        self.coupling = robot.coupling
+        self.actuator = actuator
+        self.kp, self.kv = np.array(kp, dtype=float), np.array(kv, dtype=float)
+        # position servos: ctrl = q_des + kv/kp q̇_des gives kp (q_des − q) + kv (q̇_des − q̇)
+        self.ff = np.divide(self.kv, self.kp, out=np.zeros(robot.n), where=self.kp > 0)
+        self.q_des, self.qd_des = np.zeros(robot.n), np.zeros(robot.n)
+
+    def place(self, d, q: NDArray[np.float64]) -> None:
+        """The arm at ``q`` (n,) at rest, its set-point there (call ``mj_forward`` after)."""
+        d.qpos[self.qadr] = self.robot.q_urdf(q)
+        d.qvel[self.vadr] = 0.0
+        self.q_des, self.qd_des = np.array(q, dtype=float), np.zeros(self.n)
+        self.set_ctrl(d)
+
+    def read(self, d) -> PlantState:
+        return PlantState(float(d.time), d.qpos[self.qa], d.qvel[self.va])  # (copies)
+
+    def write(self, d, q_des: NDArray[np.float64], qd_des: NDArray[np.float64]) -> None:
+        q_des = np.asarray(q_des, dtype=float)
+        qd_des = np.asarray(qd_des, dtype=float)
+        n = self.n
+        # (a sum is finite only when every term is: one reduction instead of two scans)
+        if q_des.shape != (n,) or qd_des.shape != (n,) or not math.isfinite(
+                float(q_des.sum() + qd_des.sum())):
+            raise ConfigurationError(f"set-point must be finite ({n},) vectors q_des, qd_des; "
+                                     f"got shapes {q_des.shape}, {qd_des.shape}")
+        self.q_des, self.qd_des = q_des.copy(), qd_des.copy()
+        self.set_ctrl(d)
+
+    def set_ctrl(self, d) -> None:
+        act = self.actuator
+        if act == "position":  # kp (c − q) − kv q̇ with c = q_des + kv/kp q̇_des
+            d.ctrl[self.ctrl] = self.q_des + self.ff * self.qd_des
+        elif act == "velocity":
+            d.ctrl[self.ctrl] = self.qd_des
+        else:  # torque: the PD law at the measured state, held over the period
+            q, qd = d.qpos[self.qa], d.qvel[self.va]
+            d.ctrl[self.ctrl] = self.kp * (self.q_des - q) + self.kv * (self.qd_des - qd)
+
+    def effort(self, d) -> NDArray[np.float64]:
+        """The actuators' generalized forces (n,) [N m, N] on the actuated joints."""
+        return d.qfrc_actuator[self.va]  # (a copy: fancy indexing)
+
+    def coupling_error(self, d) -> float:
+        """The largest violation of ``q_urdf = A q + b`` in MuJoCo's joint values [rad, m]."""
+        return float(np.abs(d.qpos[self.qadr] - self.coupling.to_urdf(d.qpos[self.qa])).max())
+
+
+class Substeps:
+    """The number of physics steps of ``timestep`` [s] in a control period (cached per
+    period; ConfigurationError for a period that is no whole number of them)."""
+
+    def __init__(self, timestep: float):
+        self.timestep = timestep
+        self._of: dict[float, int] = {}
+
+    def of(self, dt: float) -> int:
+        ns = self._of.get(dt)
+        if ns is None:
+            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+                raise ConfigurationError(f"dt must be a positive number of seconds, got {dt!r}")
+            ns = max(1, int(round(dt / self.timestep)))
+            if abs(ns * self.timestep - dt) > 1e-9 * max(1.0, dt):
+                raise ConfigurationError(
+                    f"the control period {dt:g} s is no whole number of physics steps of "
+                    f"{self.timestep:g} s ([dynamics] timestep)")
+            self._of[dt] = ns
+        return ns
+
+
+def run_steps(mujoco, m, d, ns: int, hook, timestep: float) -> None:
+    """``ns`` physics steps; with ``hook`` (a callable) it runs between ``mj_step1`` and
+    ``mj_step2`` of each (applied forces of the state now). MuJoCo's warnings come here, not
+    to its MUJOCO_LOG.TXT in the working folder: PlantDiverged on one, or a state not
+    finite."""
+    said: list[str] = []
+    before = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(said.append)
+    try:
+        if hook is None:
+            mujoco.mj_step(m, d, ns)
+        else:
+            for _ in range(ns):
+                mujoco.mj_step1(m, d)
+                hook()
+                mujoco.mj_step2(m, d)
+    finally:
+        mujoco.set_mju_user_warning(before)
+    if said or not math.isfinite(float(d.qpos.sum())):
+        what = said[0].strip() if said else "the state is not finite"
+        raise PlantDiverged(f"the MuJoCo simulation diverged at t = {d.time:.4g} s "
+                            f"({what}): the servo gains are too high for the timestep "
+                            f"{timestep:g} s, or the model is ill-conditioned")
 
 
 class MujocoPlant(Plant):
@@ -69,7 +187,6 @@ class MujocoPlant(Plant):
         self.data: Any = None
         self.mjcf: MjcfModel | None = None
         self.incision_point = np.zeros(3)
-        self._n = 0
 
     # ------------------------------------------------------------------ the contract
     def start(self, robot: Robot, q0: ArrayLike) -> None:
@@ -81,20 +198,8 @@ class MujocoPlant(Plant):
         self.spec = spec = mj.dynamics
         m = self.model = mj.compile()
         d = self.data = mujoco.MjData(m)
-        self._coupling = robot.coupling
-        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.joint_names]
-        self._qadr = np.array([m.jnt_qposadr[j] for j in jid], dtype=np.intp)  # q_urdf order
-        self._vadr = np.array([m.jnt_dofadr[j] for j in jid], dtype=np.intp)
-        act = [robot.joint_names.index(j) for j in robot.actuated_joint_names]
-        self._qa, self._va = self._qadr[act], self._vadr[act]
-        self._n = robot.n
-        self._kp, self._kv = mj.kp.copy(), mj.kv.copy()
-        # position servos: ctrl = q_des + kv/kp q̇_des gives kp (q_des − q) + kv (q̇_des − q̇)
-        self._ff = np.divide(self._kv, self._kp, out=np.zeros(robot.n), where=self._kp > 0)
-        d.qpos[self._qadr] = robot.q_urdf(q)
-        d.qvel[:] = 0.0
-        self._q_des, self._qd_des = q.copy(), np.zeros_like(q)
-        self._set_ctrl()
+        self._io = io = ArmIO(mujoco, m, robot, mj.kp, mj.kv, spec.actuator)
+        io.place(d, q)
         mujoco.mj_forward(m, d)
         self._site = {s: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, s)
                       for s in ("rcm", "instrument")}
@@ -108,63 +213,27 @@ class MujocoPlant(Plant):
         self._port = spec.port_stiffness > 0 or spec.port_damping > 0
         self._force = 0.0  # |F| of the last substep [N]
         self._vel, self._zero3 = np.empty(6), np.zeros(3)
-        self._substeps_of: dict[float, int] = {}
+        self._steps = Substeps(spec.timestep)
 
     def read(self) -> PlantState:
         d = self.data
         if d is None:
             raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
-        return PlantState(float(d.time), d.qpos[self._qa], d.qvel[self._va])  # (copies)
+        return self._io.read(d)
 
     def write(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64]) -> None:
         if self.data is None:
             raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
-        q_des = np.asarray(q_des, dtype=float)
-        qd_des = np.asarray(qd_des, dtype=float)
-        n = self._n
-        # (a sum is finite only when every term is: one reduction instead of two scans)
-        if q_des.shape != (n,) or qd_des.shape != (n,) or not math.isfinite(
-                float(q_des.sum() + qd_des.sum())):
-            raise ConfigurationError(f"set-point must be finite ({n},) vectors q_des, qd_des; "
-                                     f"got shapes {q_des.shape}, {qd_des.shape}")
-        self._q_des, self._qd_des = q_des.copy(), qd_des.copy()
-        self._set_ctrl()
+        self._io.write(self.data, q_des, qd_des)
 
     def advance(self, dt: float) -> None:
         if self.data is None:
             raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
-        ns = self._substeps_of.get(dt)
-        if ns is None:
-            if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-                raise ConfigurationError(f"dt must be a positive number of seconds, got {dt!r}")
-            ns = max(1, int(round(dt / self.spec.timestep)))
-            if abs(ns * self.spec.timestep - dt) > 1e-9 * max(1.0, dt):
-                raise ConfigurationError(
-                    f"the control period {dt:g} s is no whole number of physics steps of "
-                    f"{self.spec.timestep:g} s ([dynamics] timestep)")
-            self._substeps_of[dt] = ns
-        mujoco, m, d = self._mj, self.model, self.data
+        ns = self._steps.of(dt)
         if self.spec.actuator == "torque":  # the PD law of this period, held
-            self._set_ctrl()
-        # MuJoCo's warnings come here, not to its MUJOCO_LOG.TXT in the working folder.
-        said: list[str] = []
-        before = mujoco.get_mju_user_warning()
-        mujoco.set_mju_user_warning(said.append)
-        try:
-            if not self._port:
-                mujoco.mj_step(m, d, ns)
-            else:
-                for _ in range(ns):
-                    mujoco.mj_step1(m, d)
-                    self._apply_port()
-                    mujoco.mj_step2(m, d)
-        finally:
-            mujoco.set_mju_user_warning(before)
-        if said or not math.isfinite(float(d.qpos.sum())):
-            what = said[0].strip() if said else "the state is not finite"
-            raise PlantDiverged(f"the MuJoCo simulation diverged at t = {d.time:.4g} s "
-                                f"({what}): the servo gains are too high for the timestep "
-                                f"{self.spec.timestep:g} s, or the model is ill-conditioned")
+            self._io.set_ctrl(self.data)
+        run_steps(self._mj, self.model, self.data, ns, self._apply_port if self._port else None,
+                  self.spec.timestep)
 
     def close(self) -> None:
         self.model = self.data = None
@@ -175,7 +244,7 @@ class MujocoPlant(Plant):
         ``Arm.measured_jf`` reports)."""
         if self.data is None:
             raise RcmarmError("the MuJoCo plant is not running: call start(robot, q0) first")
-        return self.data.qfrc_actuator[self._va]  # (a copy: fancy indexing)
+        return self._io.effort(self.data)
 
     def extras(self) -> dict[str, float]:
         """What MuJoCo measures beside q, q̇, now: ``port_force`` [N] the lateral force on
@@ -185,23 +254,12 @@ class MujocoPlant(Plant):
         d = self.data
         self._mj.mj_kinematics(self.model, d)  # the state now (a step ends integrated)
         e = self._lateral()[0]
-        qa = d.qpos[self._qa]
-        coupling = float(np.abs(d.qpos[self._qadr] - self._coupling.to_urdf(qa)).max())
+        coupling = self._io.coupling_error(d)
         return {"port_force": self._force,  # as applied over the last substep
                 "shaft_distance": math.sqrt(float(e @ e)),
                 "coupling_error": coupling}
 
     # ------------------------------------------------------------------ internals
-    def _set_ctrl(self) -> None:
-        d, act = self.data, self.spec.actuator
-        if act == "position":  # kp (c − q) − kv q̇ with c = q_des + kv/kp q̇_des
-            d.ctrl[:] = self._q_des + self._ff * self._qd_des
-        elif act == "velocity":
-            d.ctrl[:] = self._qd_des
-        else:  # torque: the PD law at the measured state, held over the period
-            q, qd = d.qpos[self._qa], d.qvel[self._va]
-            d.ctrl[:] = self._kp * (self._q_des - q) + self._kv * (self._qd_des - qd)
-
     def _lateral(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """``e`` (3,) from the incision point to the closest point ``c`` of the shaft line,
         ``c`` and the shaft direction ``u`` (from the kinematics in ``data``)."""
