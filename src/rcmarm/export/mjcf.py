@@ -360,9 +360,9 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
         s = ET.SubElement(body_of[b], "site", name=sname, size="0.002", group="3")
         _place(s, X)
     used: set[str] = set()
-    for c in capsules:
-        b, X = in_body[c.frame]
-        _capsule_geom(body_of[b], c, X, used)
+    for cap in capsules:
+        b, X = in_body[cap.frame]
+        _capsule_geom(body_of[b], cap, X, used)
     # The coupling: every coupled URDF joint held at A q + b.
     equality = ET.SubElement(root, "equality")
     tendons = None

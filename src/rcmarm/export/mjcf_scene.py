@@ -144,8 +144,8 @@ class Tissue:
             raise ConfigurationError(f"tissue {name!r}: scale must be [x, y, z]")
         return cls(name, table.get("shape", "box"), np.asarray(pose, dtype=float),
                    table["stiffness"], table.get("damping", 0.0),
-                   None if size is None else tuple(size),  # type: ignore[arg-type]
-                   table.get("radius"), mesh, tuple(scale))  # type: ignore[arg-type]
+                   None if size is None else tuple(size),
+                   table.get("radius"), mesh, tuple(scale))
 
     def geom(self, parent: ET.Element, asset: ET.Element, meshes: dict[str, Path]) -> None:
         """The tissue as a body of ``parent`` (the world body), its mesh asset in ``asset``."""
@@ -218,6 +218,8 @@ def scene_mjcf(arms: Sequence[tuple[str, MjcfModel, ArrayLike]], tissues: Sequen
                                                  for n in names):
         raise ConfigurationError(f"arm names must be unique non-empty strings without '/', got "
                                  f"{names}")
+    if "tissue" in names:
+        raise ConfigurationError("an arm may not be named 'tissue' (the tissue bodies' prefix)")
     tnames = [t.name for t in tissues]
     if len(set(tnames)) != len(tnames):
         raise ConfigurationError(f"tissue names must be unique, got {tnames}")

@@ -16,12 +16,13 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.params import ResolvedRatesParams
 from ..control.tasks import TaskContext
 from ..control.tasks.task import EQUALITY, LEVEL_INEQUALITY
-from ..exceptions import SceneError
+from ..exceptions import ConfigurationError, RcmarmError, SceneError
 from ..geometry.distance import closest_segment_segment
 from .scene import Scene
 
-__all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances",
-           "scene_margins", "save_scene_run", "load_scene_run", "PlotMargins"]
+__all__ = ["SceneResult", "simulate_scene", "scene_plant", "CONTACT_KEYS", "contact_summary",
+           "arm_distances", "fixture_distances", "scene_margins", "save_scene_run",
+           "load_scene_run", "PlotMargins"]
 
 F = NDArray[np.float64]
 
@@ -31,10 +32,16 @@ class SceneResult:
     """A scene run, N samples (the start and one per step).
 
     Attributes:
-        t: (N,) [s]. q: per arm name, (N, n) configurations. status: per arm, ``converged``
-        (its target reached) or ``max_time``. active: per arm, per safety task (prioritized
-        inequality) name, (N,) bool: its rows entered the solve at that step (the
-        constraint was active; False at the start sample). steps: control steps run.
+        t: (N,) [s]. q: per arm name, (N, n) configurations (the plant's measured q on the
+        MuJoCo plant). status: per arm, ``converged`` (its target reached), ``max_time`` or
+        ``plant_error`` (the physics diverged; ``reason`` says how). active: per arm, per
+        safety task (prioritized inequality) name, (N,) bool: its rows entered the solve at
+        that step (the constraint was active; False at the start sample). steps: control
+        steps run. plant: ``kinematic`` or ``mujoco``. contacts: the MuJoCo plant's contacts,
+        K rows over the run (:data:`CONTACT_KEYS`: ``step`` (K,) the control step whose physics
+        ended with it, ``kind`` (K,) ``arm-arm``/``arm-tissue``, ``body1``, ``body2`` (K,),
+        ``pos``, ``normal`` (K, 3) [m] world frame, ``force`` (K,) [N] normal force,
+        ``depth`` (K,) [m] penetration); empty on the kinematic plant.
     """
 
     t: F
@@ -42,14 +49,67 @@ class SceneResult:
     status: dict[str, str]
     active: dict[str, dict[str, NDArray[np.bool_]]] = field(default_factory=dict)
     steps: int = 0
+    plant: str = "kinematic"
+    contacts: dict[str, NDArray[Any]] = field(default_factory=dict)
+    reason: str = ""
+
+
+#: The arrays of :attr:`SceneResult.contacts`.
+CONTACT_KEYS = ("step", "kind", "body1", "body2", "pos", "normal", "force", "depth")
+
+
+def _contact_arrays(rows: list[tuple[int, Any]]) -> dict[str, NDArray[Any]]:
+    """:attr:`SceneResult.contacts` from ``(step, Contact)`` rows."""
+    def strings(i: int) -> NDArray[Any]:
+        return np.array([c[i] for _, c in rows], dtype=str) if rows else np.zeros(0, dtype="<U1")
+
+    return {"step": np.array([k for k, _ in rows], dtype=np.int64),
+            "kind": strings(0), "body1": strings(1), "body2": strings(2),
+            "pos": np.array([c.pos for _, c in rows], dtype=float).reshape(-1, 3),
+            "normal": np.array([c.normal for _, c in rows], dtype=float).reshape(-1, 3),
+            "force": np.array([c.force for _, c in rows], dtype=float),
+            "depth": np.array([c.depth for _, c in rows], dtype=float)}
+
+
+def scene_plant(scene: Scene, plant: Any = None, options: Mapping[str, Any] | None = None
+                ) -> Any:
+    """The plant a scene runs on: None for the kinematic one (q follows q_des), a
+    :class:`rcmarm.sim.mujoco_scene.MujocoScene` of the scene's arms (their capsules as
+    collision geometry) and tissues for ``"mujoco"`` (built with ``options``: keys of
+    :class:`~rcmarm.model.dynamics.DynamicsSpec`), or the MujocoScene given."""
+    options = dict(options or {})
+    if plant is None or plant == "kinematic":
+        if options:
+            raise SceneError(f"plant options {sorted(options)} need plant='mujoco'")
+        return None
+    if plant == "mujoco":
+        from ..sim.mujoco_scene import MujocoScene
+
+        try:
+            return MujocoScene([(a.name, a.robot, a.base, a.capsules) for a in scene.arms],
+                               scene.tissues, **options)
+        except ConfigurationError as e:
+            raise SceneError(f"the MuJoCo scene plant: {e}") from None
+    if hasattr(plant, "arm") and hasattr(plant, "contacts") and not options:
+        missing = [a.name for a in scene.arms if a.name not in getattr(plant, "views", {})]
+        if missing:
+            raise SceneError(f"the scene plant has no arms {missing}")
+        return plant
+    raise SceneError(f"a scene runs on plant 'kinematic' or 'mujoco' (or a MujocoScene), got "
+                     f"{plant!r}")
 
 
 def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
-                   max_time: float = 5.0, dt: float | None = None) -> SceneResult:
+                   max_time: float = 5.0, dt: float | None = None, plant: Any = None,
+                   plant_options: Mapping[str, Any] | None = None) -> SceneResult:
     """Run all arms of ``scene`` toward their targets (world frame, 4×4 end-effector poses:
     ``targets[name]``, else the arm's ``target``, else its start pose) until every arm has
     converged or ``max_time`` [s] passed. At each step every arm's view of the others is
-    refreshed at the current q's, then every arm steps (kinematic: q follows q_des)."""
+    refreshed at the current q's, then every arm steps. ``plant`` (:func:`scene_plant`):
+    kinematic (q follows q_des), or ``"mujoco"``: all arms in one MuJoCo model, each
+    controller run at its arm's measured q, its set-point (the command stream integrated
+    within the limits, the rates as feed-forward) written to its servos, then one physics
+    advance of dt for all; the contacts are logged (:attr:`SceneResult.contacts`)."""
     arms = scene.arms
     targets = dict(targets or {})
     bad = sorted(set(targets) - {a.name for a in arms})
@@ -67,32 +127,91 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
     if not (np.isfinite(max_time) and max_time > 0):
         raise SceneError(f"max_time must be a positive number of seconds, got {max_time}")
     n_steps = int(round(max_time / step_dt))
+    sp = scene_plant(scene, plant, plant_options)
     Q = [a.q0.copy() for a in arms]
+    views: list[Any] = []
+    if sp is not None:
+        sp.start({a.name: q for a, q in zip(arms, Q, strict=True)})
+        views = [sp.arm(a.name) for a in arms]
+        Q = [v.read().q for v in views]
+    q_des = [q.copy() for q in Q]
     for a, q in zip(arms, Q, strict=True):
         a.controller.reset(a.robot, q)
     logs = [[q.copy()] for q in Q]
     ineq = [[t.name for t in a.controller.tasks if t.kind == LEVEL_INEQUALITY] for a in arms]
     act: list[dict[str, list[bool]]] = [{n: [False] for n in names} for names in ineq]
     status = {a.name: "max_time" for a in arms}
+    contacts: list[tuple[int, Any]] = []
+    reason = ""
     k = 0
     while k < n_steps:
         k += 1
         scene.refresh(Q)
         steps = [a.controller.step(a.robot, q, X) for a, q, X in zip(arms, Q, X_ref, strict=True)]
         for i, st in enumerate(steps):
-            Q[i] = st.q
-            logs[i].append(st.q.copy())
             rep = {r.name: r for r in st.tasks}
             for n in ineq[i]:
                 act[i][n].append(rep[n].rank > 0)
-        if all(st.status == "converged" for st in steps):
+        done = all(st.status == "converged" for st in steps)
+        if sp is None:
+            Q = [st.q for st in steps]
+        elif not done:
+            try:
+                Q = _plant_step(sp, views, arms, steps, Q, q_des, step_dt)
+            except ConfigurationError:
+                raise  # a bad setting (a period that is no whole number of physics steps)
+            except RcmarmError as e:  # the physics diverged
+                status = {a.name: "plant_error" for a in arms}
+                reason = str(e)
+                k -= 1
+                for ac in act:
+                    for v in ac.values():
+                        v.pop()
+                break
+            contacts += [(k, c) for c in sp.contacts()]
+        for i, q in enumerate(Q):
+            logs[i].append(q.copy())
+        if done:
             for a in arms:
                 status[a.name] = "converged"
             break
     t = np.arange(k + 1, dtype=float) * step_dt
     return SceneResult(t, {a.name: np.array(lg) for a, lg in zip(arms, logs, strict=True)},
                        status, {a.name: {n: np.array(v) for n, v in ac.items()}
-                                for a, ac in zip(arms, act, strict=True)}, k)
+                                for a, ac in zip(arms, act, strict=True)}, k,
+                       "kinematic" if sp is None else "mujoco",
+                       _contact_arrays(contacts) if sp is not None else {}, reason)
+
+
+def contact_summary(result: SceneResult) -> dict[str, Any]:
+    """The contacts of a MuJoCo scene run in numbers: ``count`` (contact rows), ``steps``
+    (control steps that ended with a contact) and per pair (``A-B`` for two arms, ``A-tissue/
+    liver`` for an arm and a tissue) its ``max_force`` [N], ``max_depth`` [m] and ``steps``."""
+    c = result.contacts
+    if not c or not len(c["step"]):
+        return {"count": 0, "steps": 0, "pairs": {}}
+    pairs: dict[str, dict[str, Any]] = {}
+    for i in range(len(c["step"])):
+        a1 = str(c["body1"][i]).split("/", 1)[0]
+        b2 = str(c["body2"][i])
+        other = b2 if b2.startswith("tissue/") else b2.split("/", 1)[0]
+        key = "-".join(sorted((a1, other))) if not other.startswith("tissue/") else f"{a1}-{other}"
+        e = pairs.setdefault(key, {"max_force": 0.0, "max_depth": 0.0, "steps": set()})
+        e["max_force"] = max(e["max_force"], float(c["force"][i]))
+        e["max_depth"] = max(e["max_depth"], float(c["depth"][i]))
+        e["steps"].add(int(c["step"][i]))
+    return {"count": int(len(c["step"])), "steps": int(len(set(c["step"].tolist()))),
+            "pairs": {k: v | {"steps": len(v["steps"])} for k, v in sorted(pairs.items())}}
+
+
+def _plant_step(sp, views, arms, steps, Q, q_des, dt: float) -> list[F]:
+    """One period on the plant: every arm's set-point written, one physics advance, the
+    measured q's."""
+    for i, (a, st, v) in enumerate(zip(arms, steps, views, strict=True)):
+        q_des[i] = np.clip(q_des[i] + (st.q - Q[i]), a.robot.lower, a.robot.upper)
+        v.write(q_des[i], st.qd)
+    sp.advance(dt)
+    return [v.read().q for v in views]
 
 
 def arm_distances(scene: Scene, result: SceneResult) -> dict[tuple[str, str], F]:
@@ -193,14 +312,20 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
         "min_margin": {k: float(v.min()) for k, v in margins.items()},
         "active_share": {k: float(np.mean(v)) for k, v in active.items()},
         "avoidance": scene.avoidance,
+        "plant": result.plant,
     }
+    if result.plant != "kinematic":
+        summary["contacts"] = contact_summary(result)
+        if result.reason:
+            summary["reason"] = result.reason
     # which safety task was active at each step, per arm (the viewer's playback colours them)
     acts = [(arm, task, a) for arm, tasks in result.active.items() for task, a in tasks.items()]
     summary["active_tasks"] = [[arm, task] for arm, task, _ in acts]
     buf = io.BytesIO()
     arrays: dict[str, Any] = {"t": result.t} | {f"q_{k}": v for k, v in result.q.items()} | {
         f"margin_{i}": v for i, v in enumerate(margins.values())} | {
-        f"active_{i}": a for i, (_, _, a) in enumerate(acts)}
+        f"active_{i}": a for i, (_, _, a) in enumerate(acts)} | {
+        f"contact_{k}": v for k, v in result.contacts.items()}
     np.savez(buf, **arrays)
     atomic_write(out / "scene_run.npz", buf.getvalue())
     files = [str((out / "scene_run.npz").resolve())]
@@ -267,7 +392,9 @@ def _load_scene_npz(d: Path, npz: Path, fz, summary: dict, status: dict) -> Scen
     if missing:
         raise SceneError(f"{npz}: arrays {', '.join(missing)} missing")
     rows = heads["t"][0][0] if heads["t"][0] else -1
-    bad = [k for k, (shape, _) in heads.items() if not shape or shape[0] != rows]
+    # (the contact rows are per contact, not per sample)
+    bad = [k for k, (shape, _) in heads.items()
+           if not k.startswith("contact_") and (not shape or shape[0] != rows)]
     if rows < 1 or bad:
         raise SceneError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
                          f"sample of t")
@@ -287,7 +414,14 @@ def _load_scene_npz(d: Path, npz: Path, fz, summary: dict, status: dict) -> Scen
             raise SceneError(f"{d}: active task {i} ({key!r}) malformed or its array missing")
         active.setdefault(key[0], {})[key[1]] = np.asarray(arrays[f"active_{i}"], dtype=bool)
     steps = summary.get("steps")
+    contacts = {k: arrays[f"contact_{k}"] for k in CONTACT_KEYS if f"contact_{k}" in arrays}
+    if contacts and (len(contacts) != len(CONTACT_KEYS)
+                     or len({len(v) for v in contacts.values()}) != 1):
+        raise SceneError(f"{npz}: the contact arrays are incomplete or of different lengths")
+    plant = summary.get("plant", "kinematic")
     return SceneResult(np.asarray(arrays["t"], dtype=float),
                        {k: np.asarray(arrays[f"q_{k}"], dtype=float) for k in names},
                        {k: str(v) for k, v in status.items()}, active,
-                       steps if isinstance(steps, int) else rows - 1)
+                       steps if isinstance(steps, int) else rows - 1,
+                       plant if isinstance(plant, str) else "kinematic", contacts,
+                       str(summary.get("reason", "")))

@@ -25,8 +25,18 @@ A scene file (TOML)::
     radius = 0.01
     arms = ["left"]              # optional: the arms it applies to (default: all)
 
+    [[tissue]]                   # a soft body the instruments can touch (the MuJoCo plant)
+    name = "liver"
+    shape = "box"                # box (size = edge lengths [m]), sphere (radius), mesh (mesh =
+    size = [0.1, 0.1, 0.04]      #   an STL/OBJ file relative to the scene file, scale)
+    pose = { xyz = [0.7, 0.0, -1.05], rpy = [0, 0, 0] }   # world_T_tissue
+    stiffness = 200.0            # [N/m] normal force per metre of penetration
+    damping = 2.0                # [N s/m] per m/s of penetration rate
+
 Fixtures and targets are given in the world frame; each arm's tasks get them in its base
-frame (the controllers work there).
+frame (the controllers work there). Tissues act on the MuJoCo plant only
+(``simulate_scene(..., plant="mujoco")``, docs/physics.md): the kinematic plant has no
+contact.
 """
 
 from __future__ import annotations
@@ -45,7 +55,8 @@ from ..arm_io import read_toml_table
 from ..control.stack import below_rcm, build_stack, make_task
 from ..control.task_priority import TaskPriority
 from ..control.tasks import ArmAvoidance, Task
-from ..exceptions import RcmarmError, SceneError
+from ..exceptions import ConfigurationError, RcmarmError, SceneError
+from ..export.mjcf_scene import Tissue
 from ..geometry.capsules import Capsule, arm_capsules
 from ..kinematics.se3 import inverse, transform_from_xyz_rpy
 from ..kinematics.so3 import is_rotation
@@ -59,7 +70,7 @@ F = NDArray[np.float64]
 #: points (the workspace tasks' ``center``): how they move from the world to an arm's base.
 _POINTS = {"point", "origin", "apex", "a", "b"}
 _DIRECTIONS = {"normal", "direction", "axis"}
-_SCENE_KEYS = {"arm", "fixture", "avoidance"}
+_SCENE_KEYS = {"arm", "fixture", "avoidance", "tissue"}
 _ARM_KEYS = {"name", "model", "base", "stack", "q0", "target"}
 _AVOID_KEYS = {"d_safe", "gain", "influence", "level", "share", "enabled"}
 
@@ -206,11 +217,14 @@ class Scene:
             None when the scene has fewer than two arms or it is disabled.
         fixtures: the :class:`SceneFixture` s (world-frame tables, and each one's task name
             in every arm that has it), in the file's order.
+        tissues: the soft bodies (:class:`rcmarm.export.mjcf_scene.Tissue`, world frame) the
+            MuJoCo plant puts in the scene.
     """
 
     arms: list[SceneArm]
     avoidance: dict[str, Any] | None = None
     fixtures: list[SceneFixture] = field(default_factory=list)
+    tissues: list[Tissue] = field(default_factory=list)
 
     def arm(self, name: str) -> SceneArm:
         """The arm named ``name``; SceneError naming the scene's arms if none is."""
@@ -240,17 +254,20 @@ class Scene:
                   fixtures: Sequence[Mapping[str, Any]] = (), d_safe: float = 0.01,
                   gain: float = 10.0, influence: float = 0.05, level: int | None = None,
                   share: float | None = None, stack: str | None = None,
-                  avoidance: bool = True, backend: str = "auto") -> Scene:
+                  avoidance: bool = True, backend: str = "auto",
+                  tissues: Sequence[Tissue] = ()) -> Scene:
         """A scene from ``(name, robot, world_T_base)`` triples, each arm with the default
         stack (or ``stack``), the ``fixtures`` (world-frame tables as in the TOML) and the
         arm–arm avoidance (``share`` default ½: a pair is two arms) just below its RCM task (or
-        at ``level``)."""
+        at ``level``), and the ``tissues`` (for the MuJoCo plant)."""
         raw = [{"name": n, "robot": r, "base": pose_from_spec(np.asarray(b, dtype=float).tolist(),
                                                               f"arm {n!r}: base")}
                for n, r, b in arms]
         avoid = {"d_safe": d_safe, "gain": gain, "influence": influence, "level": level,
                  "share": share, "enabled": avoidance}
-        return cls._build(raw, list(fixtures), avoid, stack, backend)
+        scene = cls._build(raw, list(fixtures), avoid, stack, backend)
+        scene.tissues = list(tissues)
+        return scene
 
     @classmethod
     def _build(cls, raw: list[dict[str, Any]], fixtures: list[Mapping[str, Any]],
@@ -390,7 +407,28 @@ def load_scene(path: str | os.PathLike, backend: str = "auto") -> Scene:
         v = avoid[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise SceneError(f"{p}: [avoidance] {key} must be a finite number, got {v!r}")
+    tissues = _tissues(p, d.get("tissue", []))
     try:
-        return Scene._build(raw, fixtures, avoid, None, backend)
+        scene = Scene._build(raw, fixtures, avoid, None, backend)
     except SceneError as e:
         raise SceneError(f"{p}: {e}") from None
+    scene.tissues = tissues
+    return scene
+
+
+def _tissues(p: Path, raw: object) -> list[Tissue]:
+    """The ``[[tissue]]`` tables of scene file ``p``."""
+    if not isinstance(raw, list) or not all(isinstance(t, dict) for t in raw):
+        raise SceneError(f"{p}: [[tissue]] entries must be tables")
+    out: list[Tissue] = []
+    for k, t in enumerate(raw):
+        name = t.get("name", f"tissue{k}")
+        pose = pose_from_spec(t.get("pose", {}), f"{p}: tissue {name!r}: pose")
+        try:
+            out.append(Tissue.from_table(t, pose, p.resolve().parent, f"tissue{k}"))
+        except ConfigurationError as e:
+            raise SceneError(f"{p}: {e}") from None
+    names = [t.name for t in out]
+    if len(set(names)) != len(names):
+        raise SceneError(f"{p}: tissue names must be unique, got {names}")
+    return out
