@@ -14,7 +14,7 @@ import numpy as np
 from ..exceptions import RcmarmError
 from ._base import actuators, plants, seed_type
 
-__all__ = ["add_plant_arguments", "plant_from_args", "write_plant_outputs",
+__all__ = ["add_plant_arguments", "plant_from_args", "scene_plant_from_args", "write_plant_outputs",
            "register", "add_export_command", "run_export"]
 
 # flag -> DynamicsSpec key of the MuJoCo plant
@@ -48,10 +48,9 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=seed_type, default=0, help="of the sensor noise")
 
 
-def plant_from_args(args: argparse.Namespace) -> Any:
-    """``None`` (the kinematic plant), a MujocoPlant built from the options, or the name of
-    another registered plant (:func:`rcmarm.sim.plant.register_plant`: the run builds it); a
-    MuJoCo option without ``--plant mujoco`` is refused (RcmarmError)."""
+def _mujoco_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The MuJoCo options given; RcmarmError for one without ``--plant mujoco`` and for
+    ``--servo-tau`` with it."""
     given = {key: getattr(args, flag) for flag, key in _MUJOCO_FLAGS.items()
              if getattr(args, flag, None) is not None}
     if args.plant != "mujoco":
@@ -60,18 +59,47 @@ def plant_from_args(args: argparse.Namespace) -> Any:
                      if getattr(args, f, None) is not None]
             raise RcmarmError(f"{', '.join(flags)} {'needs' if len(flags) == 1 else 'need'} "
                               "--plant mujoco")
+    elif args.servo_tau is not None:
+        raise RcmarmError("--servo-tau is the kinematic plant's servo; --plant mujoco has its "
+                          "own (see --servo-bandwidth)")
+    return given
+
+
+def plant_from_args(args: argparse.Namespace) -> Any:
+    """``None`` (the kinematic plant), a MujocoPlant built from the options, or the name of
+    another registered plant (:func:`rcmarm.sim.plant.register_plant`: the run builds it); a
+    MuJoCo option without ``--plant mujoco`` is refused (RcmarmError)."""
+    given = _mujoco_options(args)
+    if args.plant != "mujoco":
         if args.plant in (None, "kinematic"):
             return None
         if args.servo_tau is not None:
             raise RcmarmError(f"--servo-tau is the kinematic plant's servo; --plant "
                               f"{args.plant} has its own")
         return args.plant
-    if args.servo_tau is not None:
-        raise RcmarmError("--servo-tau is the kinematic plant's servo; --plant mujoco has its "
-                          "own (see --servo-bandwidth)")
     from ..sim.mujoco_plant import MujocoPlant
 
     return MujocoPlant(**given)
+
+
+def scene_plant_from_args(args: argparse.Namespace) -> tuple[str | None, dict[str, Any]]:
+    """``rcmarm simulate --scene``'s plant: ``(None, {})`` (kinematic) or ``("mujoco",
+    options)`` (:func:`rcmarm.scene.simulate_scene`'s ``plant``, ``plant_options``).
+    RcmarmError for another plant, the port (a scene's arms touch its ``[[tissue]]`` bodies
+    instead) and the sensor options (a scene run has no sensor model)."""
+    given = _mujoco_options(args)
+    if args.plant not in (None, "kinematic", "mujoco"):
+        raise RcmarmError(f"--plant {args.plant}: a scene runs on the kinematic or the mujoco "
+                          f"plant")
+    port = [f"--{k.replace('_', '-')}" for k in ("port_stiffness", "port_damping") if k in given]
+    if port:
+        raise RcmarmError(f"{', '.join(port)}: the port is the single-arm plant's; a scene's "
+                          f"instruments touch its [[tissue]] bodies")
+    sensed = [f for f in ("noise", "latency") if getattr(args, f, 0)]
+    if sensed:
+        raise RcmarmError(f"{', '.join('--' + f for f in sensed)}: a scene run has no sensor "
+                          f"model (single-arm runs only)")
+    return ("mujoco", given) if args.plant == "mujoco" else (None, {})
 
 
 def write_plant_outputs(result, out: Path, plots: bool) -> list[str]:

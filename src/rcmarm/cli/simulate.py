@@ -32,7 +32,13 @@ from ._base import (
     priority_algorithms,
     solvers,
 )
-from .physics import add_plant_arguments, plant_from_args, plant_lines, write_plant_outputs
+from .physics import (
+    add_plant_arguments,
+    plant_from_args,
+    plant_lines,
+    scene_plant_from_args,
+    write_plant_outputs,
+)
 
 __all__ = ["register"]
 
@@ -94,8 +100,9 @@ def _simulate_scene(args: argparse.Namespace) -> int:
 
     if args.model is not None:
         raise UsageError("rcmarm simulate: --scene names its arms' models; give no MODEL")
+    plant, options = scene_plant_from_args(args)
     scene = load_scene(args.scene, backend=args.backend)
-    result = simulate_scene(scene, max_time=args.max_time)
+    result = simulate_scene(scene, max_time=args.max_time, plant=plant, plant_options=options)
     from ..viz.safety import plot_safety  # matplotlib is imported when it draws
 
     summary = save_scene_run(scene, result, args.out,
@@ -110,6 +117,13 @@ def _simulate_scene(args: argparse.Namespace) -> int:
         print(f"{name}: {st}")
     for k, v in summary["min_margin"].items():
         print(f"  {k}: smallest margin to d_safe {1e3 * v:.3f} mm")
+    if "contacts" in summary:
+        c = summary["contacts"]
+        print(f"  plant {summary['plant']}: {c['count']} contacts in {c['steps']} steps"
+              + (f" ({summary['reason']})" if summary.get("reason") else ""))
+        for pair, e in c["pairs"].items():
+            print(f"    {pair}: peak normal force {e['max_force']:.3g} N, deepest "
+                  f"{1e3 * e['max_depth']:.3g} mm, in {e['steps']} steps")
     for f in summary["files"]:
         print(f"  wrote {f}")
     return rc

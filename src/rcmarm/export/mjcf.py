@@ -360,9 +360,12 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
         s = ET.SubElement(body_of[b], "site", name=sname, size="0.002", group="3")
         _place(s, X)
     used: set[str] = set()
+    # contacts as stiff as the step allows (MuJoCo's advice: a time constant of at least two
+    # steps; its default, 20 ms, lets servos push one arm's capsule 4 mm into another's)
+    solref = _v([4.0 * spec.timestep, 1.0])
     for cap in capsules:
         b, X = in_body[cap.frame]
-        _capsule_geom(body_of[b], cap, X, used)
+        _capsule_geom(body_of[b], cap, X, used, solref)
     # The coupling: every coupled URDF joint held at A q + b.
     equality = ET.SubElement(root, "equality")
     tendons = None
@@ -418,7 +421,8 @@ def _build(robot: Robot, spec: DynamicsSpec, kp: NDArray[np.float64], kv: NDArra
     return ET.tostring(root, encoding="unicode") + "\n", mesh_files, tuple(default_links)
 
 
-def _capsule_geom(body: ET.Element, c: Capsule, X: NDArray[np.float64], used: set[str]) -> None:
+def _capsule_geom(body: ET.Element, c: Capsule, X: NDArray[np.float64], used: set[str],
+                  solref: str) -> None:
     """Capsule ``c`` as a contact geom of ``body``; ``X`` the pose of its frame in the body."""
     if c.radius <= 0:
         return  # a point touches nothing (MuJoCo refuses a geom of size 0)
@@ -431,7 +435,7 @@ def _capsule_geom(body: ET.Element, c: Capsule, X: NDArray[np.float64], used: se
     a = X[:3, :3] @ np.asarray(c.a) + X[:3, 3]
     b = X[:3, :3] @ np.asarray(c.b) + X[:3, 3]
     attrs = {"name": name, "group": "2", "mass": "0", "contype": "2", "conaffinity": "1",
-             "rgba": "0.9 0.5 0.1 0.4", "size": _f(c.radius)}
+             "rgba": "0.9 0.5 0.1 0.4", "size": _f(c.radius), "solref": solref}
     if np.array_equal(a, b):
         ET.SubElement(body, "geom", attrs, type="sphere", pos=_v(a))
     else:

@@ -38,8 +38,8 @@ class SceneResult:
         safety task (prioritized inequality) name, (N,) bool: its rows entered the solve at
         that step (the constraint was active; False at the start sample). steps: control
         steps run. plant: ``kinematic`` or ``mujoco``. contacts: the MuJoCo plant's contacts,
-        K rows over the run (:data:`CONTACT_KEYS`: ``step`` (K,) the control step whose physics
-        ended with it, ``kind`` (K,) ``arm-arm``/``arm-tissue``, ``body1``, ``body2`` (K,),
+        K rows over the run (:data:`CONTACT_KEYS`: ``step`` (K,) the sample (≥ 1) whose state
+        has it, ``kind`` (K,) ``arm-arm``/``arm-tissue``, ``body1``, ``body2`` (K,),
         ``pos``, ``normal`` (K, 3) [m] world frame, ``force`` (K,) [N] normal force,
         ``depth`` (K,) [m] penetration); empty on the kinematic plant.
     """
@@ -168,6 +168,7 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
                     for v in ac.values():
                         v.pop()
                 break
+        if sp is not None:  # the contacts of the state of sample k
             contacts += [(k, c) for c in sp.contacts()]
         for i, q in enumerate(Q):
             logs[i].append(q.copy())

@@ -4,8 +4,8 @@ all of them, and a per-arm view (:class:`MujocoArmView`) with the single-arm
 
 The model is :func:`rcmarm.export.mjcf_scene.scene_mjcf` of the arms' exports, each with its
 collision capsules (the scene's: the geometry its arm–arm avoidance uses), and the tissues.
-Contacts after every :meth:`MujocoScene.advance` (those of its last physics step,
-:meth:`MujocoScene.contacts`):
+Contacts of the state after every :meth:`MujocoScene.advance` (:meth:`MujocoScene.contacts`,
+computed by one ``mj_forward`` at the state the arms then read):
 
 - **arm–arm**: MuJoCo's contacts between two arms' capsules (its constraint solver keeps them
   apart); the normal force from ``mj_contactForce`` [N].
@@ -43,7 +43,7 @@ ARM_TISSUE = "arm-tissue"
 
 
 class Contact(NamedTuple):
-    """One contact of a physics step.
+    """One contact of a state.
 
     Attributes:
         kind: :data:`ARM_ARM` or :data:`ARM_TISSUE`.
@@ -159,26 +159,35 @@ class MujocoScene:
         for name, io in self._io.items():
             robot = self.robots[name]
             io.place(self.data, np.array(robot.check_q(q0.get(name, robot.home)), dtype=float))
-        self._mj.mj_forward(self.model, self.data)
+        self._forward()
         self._pending.clear()
+
+    def _forward(self) -> None:
+        """The state now computed (``mj_forward``) and its contacts."""
+        self._mj.mj_forward(self.model, self.data)
+        self._tissue_contacts = []
+        if self._pairs:
+            self._tissue_force()
+        self._contacts = self._arm_contacts() + self._tissue_contacts
 
     def advance(self, dt: float) -> None:
         """Run ``dt`` [s] of physics for all arms under their set-points (whole physics
-        steps); the contacts of its last step are then :meth:`contacts`. PlantDiverged when
-        MuJoCo warns or the state is not finite."""
+        steps); :meth:`contacts` are then those of the state reached (one ``mj_forward``:
+        the state the arms read). PlantDiverged when MuJoCo warns or the state is not
+        finite."""
         self._check_running()
         ns = self._steps.of(dt)
         if self.spec.actuator == "torque":
             for io in self._io.values():
                 io.set_ctrl(self.data)
-        self._tissue_contacts = []
         run_steps(self._mj, self.model, self.data, ns, self._tissue_force if self._pairs
                   else None, self.spec.timestep)
-        self._contacts = self._arm_contacts() + self._tissue_contacts
+        self._forward()  # the contacts of the state the arms read now
         self._pending.clear()
 
     def contacts(self) -> list[Contact]:
-        """The contacts of the last physics step (arm–arm, then arm–tissue)."""
+        """The contacts of the state now (after :meth:`start` or :meth:`advance`): arm–arm,
+        then arm–tissue."""
         return list(self._contacts)
 
     def close(self) -> None:
@@ -273,7 +282,7 @@ class MujocoArmView(Plant):
         s = self.scene
         s._check_running()
         s._io[self.arm].place(s.data, np.array(own.check_q(q0), dtype=float))
-        s._mj.mj_forward(s.model, s.data)
+        s._forward()
 
     def read(self) -> PlantState:
         self.scene._check_running()
