@@ -37,10 +37,24 @@ def test_python_example_runs(tmp_path):
 @pytest.mark.parametrize("command", _commands())
 def test_command_runs(command, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert main(shlex.split(command)[1:]) == 0
+    examples = str(DOC.parents[1] / "examples") + "/"  # the repository's, from any folder
+    argv = [a.replace("examples/", examples, 1) if a.startswith("examples/") else a
+            for a in shlex.split(command)[1:]]
+    assert main(argv) == 0
     assert capsys.readouterr().out.strip()
 
 
 def test_the_doc_is_linked():
-    assert len(_commands()) == 2
+    assert len(_commands()) == 3
     assert "docs/physics.md" in (DOC.parents[1] / "README.md").read_text(encoding="utf-8")
+
+
+def test_the_tissue_table_is_the_examples():
+    """The [[tissue]] of section 4 is examples/tissue_scene.toml's (which the doc's command
+    runs)."""
+    import tomllib
+
+    body = re.findall(r"<!-- file: tissue_scene.toml -->\n```toml\n(.*?)```", TEXT, re.S)[0]
+    example = DOC.parents[1] / "examples" / "tissue_scene.toml"
+    assert tomllib.loads(body)["tissue"] == tomllib.loads(
+        example.read_text(encoding="utf-8"))["tissue"]

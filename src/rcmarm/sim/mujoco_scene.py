@@ -97,6 +97,9 @@ class MujocoScene:
         self._mj = mujoco
         if dynamics is not None and not isinstance(dynamics, DynamicsSpec):
             raise ConfigurationError(f"dynamics must be a DynamicsSpec, got {dynamics!r}")
+        if tissues and not hasattr(mujoco, "mj_geomDistance"):
+            raise ConfigurationError(f"a tissue's contact needs mujoco.mj_geomDistance, which "
+                                     f"MuJoCo {mujoco.__version__} lacks: upgrade MuJoCo")
         for key in ("port_stiffness", "port_damping"):
             if changes.get(key):
                 raise ConfigurationError(f"{key}: the port is the single-arm MuJoCo plant's; a "
