@@ -32,16 +32,21 @@ class SceneResult:
     """A scene run, N samples (the start and one per step).
 
     Attributes:
-        t: (N,) [s]. q: per arm name, (N, n) configurations (the plant's measured q on the
-        MuJoCo plant). status: per arm, ``converged`` (its target reached), ``max_time`` or
-        ``plant_error`` (the physics diverged; ``reason`` says how). active: per arm, per
-        safety task (prioritized inequality) name, (N,) bool: its rows entered the solve at
-        that step (the constraint was active; False at the start sample). steps: control
-        steps run. plant: ``kinematic`` or ``mujoco``. contacts: the MuJoCo plant's contacts,
-        K rows over the run (:data:`CONTACT_KEYS`: ``step`` (K,) the sample (≥ 1) whose state
-        has it, ``kind`` (K,) ``arm-arm``/``arm-tissue``, ``body1``, ``body2`` (K,),
-        ``pos``, ``normal`` (K, 3) [m] world frame, ``force`` (K,) [N] normal force,
-        ``depth`` (K,) [m] penetration); empty on the kinematic plant.
+        t: (N,) [s].
+        q: per arm name, (N, n) configurations (the plant's measured q on the MuJoCo plant).
+        status: per arm, ``converged`` (its target reached), ``max_time`` or ``plant_error``
+            (the physics diverged; ``reason`` says how).
+        active: per arm, per safety task (prioritized inequality) name, (N,) bool: its rows
+            entered the solve at that step (the constraint was active; False at the start
+            sample).
+        steps: control steps run.
+        plant: ``kinematic`` or ``mujoco``.
+        contacts: the MuJoCo plant's contacts, K rows over the run (:data:`CONTACT_KEYS`):
+            ``step`` (K,) the sample (≥ 1) whose state has it, ``kind`` (K,) ``arm-arm`` or
+            ``arm-tissue``, ``body1``, ``body2`` (K,), ``pos``, ``normal`` (K, 3) [m] world
+            frame, ``force`` (K,) [N] normal force, ``depth`` (K,) [m] penetration; empty on
+            the kinematic plant.
+        reason: why the run ended early (``plant_error``), else "".
     """
 
     t: F
