@@ -12,6 +12,7 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
+from tests.scene.test_scene import _crossing_scene  # Arm V1.0 and a PSM swapping tips
 
 import rcmarm
 from helpers import fd_point_jacobian, random_q
@@ -165,25 +166,6 @@ def test_contacts_are_reported_when_capsules_overlap(overlap):
     assert _capsule_distance(A1, B1, 0.004, A2, B2, 0.004) > -overlap
 
 
-def _crossing(avoidance: bool):
-    """tests/scene/test_scene.py's crossing scene: Arm V1.0 and a PSM Classic whose tips start
-    5 cm apart, their targets swapped."""
-    a = rcmarm.load_robot()
-    b = _load("dvrk_psm_classic")
-    tipA = a.pose(a.home, a.arm.tip_frame)[:3, 3]
-    tipB = b.pose(b.home, b.arm.tip_frame)[:3, 3]
-    c, s = np.cos(0.3), np.sin(0.3)
-    TB = np.eye(4)
-    TB[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
-    TB[:3, 3] = tipA + [0.0, 0.05, 0.0] - TB[:3, :3] @ tipB
-    scene = Scene.from_arms([("A", a, np.eye(4)), ("B", b, TB)], avoidance=avoidance)
-    tA = a.pose(a.home, a.arm.eef_frame)
-    tB = TB @ b.pose(b.home, b.arm.eef_frame)
-    tA[:3, 3] += [0.0, 0.05, -0.005]
-    tB[:3, 3] += [0.0, -0.05, 0.005]
-    return scene, {"A": tA, "B": tB}
-
-
 def _min_distances(scene, res):
     """Per logged sample, the smallest distance between the two arms' capsules [m]."""
     a, b = scene.arms
@@ -197,10 +179,13 @@ def _min_distances(scene, res):
 
 
 def test_scene_without_avoidance_collides_and_reports_the_contacts():
-    """Without the arm-arm task the arms run into each other on MuJoCo: every step that ends
+    """tests/scene/test_scene.py's crossing scene (Arm V1.0 and a PSM Classic whose tips start
+    5 cm apart, driven to swap places) without the arm-arm task: on MuJoCo they run into each other: every step that ends
     with the capsules overlapping (recomputed from the logged q) has an arm-arm contact, and
     no step with them apart has one; the solver keeps the overlap small."""
-    scene, targets = _crossing(avoidance=False)
+    scene, targets = _crossing_scene("dvrk_psm_classic", 0.05)
+    a, b = scene.arms
+    scene = Scene.from_arms([("A", a.robot, a.base), ("B", b.robot, b.base)], avoidance=False)
     res = simulate_scene(scene, targets, max_time=1.0, plant="mujoco",
                          plant_options={"gravity_compensation": True})
     assert res.plant == "mujoco"
