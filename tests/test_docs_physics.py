@@ -45,7 +45,7 @@ def test_command_runs(command, tmp_path, monkeypatch, capsys):
 
 
 def test_the_doc_is_linked():
-    assert len(_commands()) == 3
+    assert len(_commands()) == 4
     assert "docs/physics.md" in (DOC.parents[1] / "README.md").read_text(encoding="utf-8")
 
 

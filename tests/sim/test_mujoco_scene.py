@@ -443,3 +443,22 @@ def test_scene_cli_plant_options_refused(tmp_path, capsys, argv, what):
     assert main(["simulate", "--scene", str(f), "--out", str(tmp_path / "o"), *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert what in err and len(err.splitlines()) == 1
+
+
+def test_export_cli_writes_the_scene_model(tmp_path, capsys):
+    """``rcmarm export mjcf --scene FILE``: one model file MuJoCo loads from disk, with every
+    arm's bodies prefixed and the tissue; ``--collision`` for one arm adds its capsules."""
+    f = tmp_path / "tissue.toml"
+    f.write_text(TISSUE_SCENE.format(z=-1.1))
+    assert main(["export", "mjcf", "--scene", str(f), "--out", str(tmp_path / "x"),
+                 "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["arms"] == ["v1"] and info["tissues"] == ["liver"]
+    m = mujoco.MjModel.from_xml_path(info["xml"])
+    names = {m.body(b).name for b in range(m.nbody)}
+    assert {"v1/Link13", "tissue/liver"} <= names
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "v1/capsule_tip") >= 0
+    assert main(["export", "mjcf", "--collision", "--out", str(tmp_path / "y"), "--json"]) == 0
+    one = mujoco.MjModel.from_xml_path(json.loads(capsys.readouterr().out)["xml"])
+    assert mujoco.mj_name2id(one, mujoco.mjtObj.mjOBJ_GEOM, "capsule_shaft") >= 0
+    assert main(["export", "mjcf", "arm_v1", "--scene", str(f), "--out", str(tmp_path / "z")]) == 2

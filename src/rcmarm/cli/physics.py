@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import RcmarmError
-from ._base import actuators, plants, seed_type
+from ._base import UsageError, actuators, plants, seed_type
 
 __all__ = ["add_plant_arguments", "plant_from_args", "scene_plant_from_args", "write_plant_outputs",
            "register", "add_export_command", "run_export"]
@@ -146,18 +146,47 @@ def register(sub) -> None:
     p.add_argument("--gravity-compensation", action="store_true", default=None,
                    help="bodies compensated for gravity (MuJoCo gravcomp)")
     p.add_argument("--actuator", choices=actuators())
+    p.add_argument("--collision", action="store_true",
+                   help="the arm's capsules as contact geoms (always with --scene)")
+    p.add_argument("--scene", metavar="FILE",
+                   help="a scene TOML: all its arms (at their bases, names prefixed <arm>/) "
+                        "and tissues in one model; give no MODEL")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run_export)
+
+
+def _export_scene(args: argparse.Namespace, changes: dict[str, Any]) -> int:
+    from ..export import to_mjcf
+    from ..export.mjcf_scene import scene_mjcf
+    from ..scene import load_scene
+
+    if args.model is not None:
+        raise UsageError("rcmarm export: --scene names its arms' models; give no MODEL")
+    scene = load_scene(args.scene)
+    sm = scene_mjcf([(a.name, to_mjcf(a.robot, collision=a.capsules, **changes), a.base)
+                     for a in scene.arms], scene.tissues, name=Path(args.scene).stem)
+    sm.compile()  # MuJoCo loads it, or the error says why
+    path = sm.write(args.out, name=Path(args.scene).stem)
+    info = {"xml": str(path.resolve()), "meshes": len(sm.meshes), "arms": list(sm.arms),
+            "tissues": [t.name for t in sm.tissues]}
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(f"wrote {info['xml']} ({len(sm.arms)} arms, {len(sm.tissues)} tissues, "
+              f"{len(sm.meshes)} meshes)")
+    return 0
 
 
 def run_export(args: argparse.Namespace) -> int:
     from ..export import to_mjcf
     from ..robot import load_robot
 
-    robot = load_robot(args.model)
     changes = {k: getattr(args, k) for k in ("gravity_compensation", "actuator")
                if getattr(args, k) is not None}
-    mj = to_mjcf(robot, **changes)
+    if args.scene is not None:
+        return _export_scene(args, changes)
+    robot = load_robot(args.model)
+    mj = to_mjcf(robot, collision=args.collision, **changes)
     mj.compile()  # MuJoCo loads it, or the error says why
     path = mj.write(args.out, name=robot.name)
     info = {"xml": str(path.resolve()), "meshes": len(mj.meshes), "joints": list(mj.joint_names),

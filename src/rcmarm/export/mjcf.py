@@ -129,16 +129,23 @@ class MjcfModel:
     def write(self, out_dir: str | os.PathLike, name: str = "robot") -> Path:
         """Write ``out_dir/<name>.xml`` and ``out_dir/meshes/*`` (each file whole: written
         to a temporary file, then renamed); returns the XML path."""
-        out = Path(out_dir)
-        try:
-            (out / "meshes").mkdir(parents=True, exist_ok=True)
-            for k, p in self.meshes.items():
-                _write_whole(out / "meshes" / k, p.read_bytes())
-            xml_path = out / f"{_file_name(name)}.xml"
-            _write_whole(xml_path, self.xml.encode("utf-8"))
-        except OSError as e:
-            raise RcmarmError(f"cannot write the MJCF export to {out}: {e}") from e
-        return xml_path
+        return write_model(out_dir, name, self.xml, self.meshes)
+
+
+def write_model(out_dir: str | os.PathLike, name: str, xml: str, meshes: dict[str, Path]
+                ) -> Path:
+    """Write ``out_dir/<name>.xml`` and the ``meshes`` (asset name -> file) to
+    ``out_dir/meshes/``, each file whole; the XML's path."""
+    out = Path(out_dir)
+    try:
+        (out / "meshes").mkdir(parents=True, exist_ok=True)
+        for k, p in meshes.items():
+            _write_whole(out / "meshes" / k, p.read_bytes())
+        xml_path = out / f"{_file_name(name)}.xml"
+        _write_whole(xml_path, xml.encode("utf-8"))
+    except OSError as e:
+        raise RcmarmError(f"cannot write the MJCF export to {out}: {e}") from e
+    return xml_path
 
 
 def _file_name(name: str) -> str:

@@ -21,6 +21,7 @@ convex hull (MuJoCo's mesh collisions).
 from __future__ import annotations
 
 import math
+import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
 from ..exceptions import ConfigurationError, RcmarmError
-from .mjcf import MESH_FORMATS, MjcfModel, _f, _file_name, _place, _v
+from .mjcf import MESH_FORMATS, MjcfModel, _f, _file_name, _place, _v, write_model
 
 __all__ = ["Tissue", "SceneMjcf", "scene_mjcf", "TISSUE_SHAPES", "MAX_ARMS"]
 
@@ -196,6 +197,11 @@ class SceneMjcf:
                 self.xml, {f"meshes/{k}": p.read_bytes() for k, p in self.meshes.items()})
         except ValueError as e:
             raise RcmarmError(f"MuJoCo refused the scene model: {e}") from e
+
+    def write(self, out_dir: str | os.PathLike, name: str = "scene") -> Path:
+        """Write ``out_dir/<name>.xml`` and ``out_dir/meshes/*`` (each file whole); the XML's
+        path."""
+        return write_model(out_dir, name, self.xml, self.meshes)
 
 
 def scene_mjcf(arms: Sequence[tuple[str, MjcfModel, ArrayLike]], tissues: Sequence[Tissue] = (),

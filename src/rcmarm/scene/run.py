@@ -181,6 +181,8 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
             for a in arms:
                 status[a.name] = "converged"
             break
+    if sp is not None and sp is not plant:  # built here: released here
+        sp.close()
     t = np.arange(k + 1, dtype=float) * step_dt
     return SceneResult(t, {a.name: np.array(lg) for a, lg in zip(arms, logs, strict=True)},
                        status, {a.name: {n: np.array(v) for n, v in ac.items()}
