@@ -31,9 +31,10 @@ LAYERS: tuple[tuple[tuple[str, str], ...], ...] = (
     (("geometry", "capsules, meshes, distances"),),
     (("control", "modes, solvers, tasks, controllers, IK"),),
     (("robot", "the Robot facade over model, kinematics and control.ik"),),
-    (("export", "MJCF"),
+    (("export", "MJCF: one arm, or a scene's arms and tissues in one model"),
      ("cluster", "chunked tasks on dask.distributed")),
-    (("sim", "plants, the simulation, run logs and recipes, sweeps"),),
+    (("sim", "plants (one arm; several arms in one MuJoCo model), the simulation, run logs "
+             "and recipes, sweeps"),),
     (("scene", "several arms and fixtures, simulated together"),
      ("study", "workspace, port and design studies"),
      ("drive", "the driven arm, its server and client, teleoperation")),

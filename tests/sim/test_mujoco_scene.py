@@ -462,3 +462,30 @@ def test_export_cli_writes_the_scene_model(tmp_path, capsys):
     one = mujoco.MjModel.from_xml_path(json.loads(capsys.readouterr().out)["xml"])
     assert mujoco.mj_name2id(one, mujoco.mjtObj.mjOBJ_GEOM, "capsule_shaft") >= 0
     assert main(["export", "mjcf", "arm_v1", "--scene", str(f), "--out", str(tmp_path / "z")]) == 2
+
+
+def test_a_diverging_scene_ends_with_plant_error(apart_scene):
+    """Torque servos of 200 Hz held over 1 ms periods blow up: the run stops at the step the
+    physics diverged, every arm ``plant_error``, MuJoCo's reason kept, the log whole up to
+    there."""
+    scene, targets = apart_scene
+    res = simulate_scene(scene, targets, max_time=0.5, plant="mujoco",
+                         plant_options={"servo_bandwidth": 200.0, "actuator": "torque"})
+    assert set(res.status.values()) == {"plant_error"}
+    assert "diverged" in res.reason and res.steps < 50
+    assert all(len(q) == len(res.t) == res.steps + 1 for q in res.q.values())
+    assert all(np.isfinite(q).all() for q in res.q.values())
+    for arm in res.active.values():
+        assert all(len(v) == len(res.t) for v in arm.values())
+
+
+@pytest.mark.parametrize("plant, options, what", [
+    ("mujoco", {"nope": 1.0}, "nope"),
+    ("ros", None, "kinematic' or 'mujoco"),
+    (None, {"gravity_compensation": True}, "need plant='mujoco'"),
+    ("mujoco", {"port_stiffness": 100.0}, "port"),
+])
+def test_bad_scene_plant_is_refused(apart_scene, plant, options, what):
+    scene, targets = apart_scene
+    with pytest.raises(SceneError, match=what):
+        simulate_scene(scene, targets, max_time=0.1, plant=plant, plant_options=options)

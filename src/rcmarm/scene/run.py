@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.params import ResolvedRatesParams
 from ..control.tasks import TaskContext
 from ..control.tasks.task import EQUALITY, LEVEL_INEQUALITY
-from ..exceptions import ConfigurationError, RcmarmError, SceneError
+from ..exceptions import ArmDescriptionError, ConfigurationError, RcmarmError, SceneError
 from ..geometry.distance import closest_segment_segment
 from .scene import Scene
 
@@ -93,7 +93,7 @@ def scene_plant(scene: Scene, plant: Any = None, options: Mapping[str, Any] | No
         try:
             return MujocoScene([(a.name, a.robot, a.base, a.capsules) for a in scene.arms],
                                scene.tissues, **options)
-        except ConfigurationError as e:
+        except (ConfigurationError, ArmDescriptionError) as e:  # a bad option, an arm's table
             raise SceneError(f"the MuJoCo scene plant: {e}") from None
     if hasattr(plant, "arm") and hasattr(plant, "contacts") and not options:
         missing = [a.name for a in scene.arms if a.name not in getattr(plant, "views", {})]
