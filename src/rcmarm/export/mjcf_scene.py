@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
 from ..exceptions import ConfigurationError, RcmarmError
+from ..kinematics.so3 import is_rotation
 from .mjcf import MESH_FORMATS, MjcfModel, _f, _file_name, _place, _v, write_model
 
 __all__ = ["Tissue", "SceneMjcf", "scene_mjcf", "TISSUE_SHAPES", "MAX_ARMS"]
@@ -97,8 +98,9 @@ class Tissue:
                                      f"got {self.shape!r}")
         X = np.asarray(self.pose, dtype=float)
         if X.shape != (4, 4) or not np.all(np.isfinite(X)) or \
-                float(np.abs(X[:3, 3]).max()) > MAX_COORDINATE:
-            raise ConfigurationError(f"{what}: pose must be a finite 4x4 transform within "
+                float(np.abs(X[:3, 3]).max()) > MAX_COORDINATE or \
+                not is_rotation(X[:3, :3]) or np.any(X[3] != [0, 0, 0, 1]):
+            raise ConfigurationError(f"{what}: pose must be a rigid 4x4 transform within "
                                      f"{MAX_COORDINATE:g} m of the origin")
         _bounded(self.stiffness, f"{what}: stiffness [N/m]", 0.0, MAX_STIFFNESS, open_lo=True)
         _bounded(self.damping, f"{what}: damping [N s/m]", 0.0, MAX_DAMPING)
@@ -240,8 +242,7 @@ def scene_mjcf(arms: Sequence[tuple[str, MjcfModel, ArrayLike]], tissues: Sequen
     first_option: str | None = None
     for i, (arm, mj, base) in enumerate(arms):
         X = np.asarray(base, dtype=float)
-        if X.shape != (4, 4) or not np.all(np.isfinite(X)) or not np.allclose(
-                X[:3, :3] @ X[:3, :3].T, np.eye(3), atol=1e-9):
+        if X.shape != (4, 4) or not np.all(np.isfinite(X)) or not is_rotation(X[:3, :3]):
             raise ConfigurationError(f"arm {arm!r}: the base must be a rigid 4x4 transform")
         bases[arm] = X
         src = ET.fromstring(mj.xml)
