@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import RcmarmError
-from ._base import actuators, plants, seed_type
+from ._base import UsageError, actuators, plants, seed_type
 
-__all__ = ["add_plant_arguments", "plant_from_args", "write_plant_outputs",
+__all__ = ["add_plant_arguments", "plant_from_args", "scene_plant_from_args", "write_plant_outputs",
            "register", "add_export_command", "run_export"]
 
 # flag -> DynamicsSpec key of the MuJoCo plant
@@ -48,10 +48,9 @@ def add_plant_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=seed_type, default=0, help="of the sensor noise")
 
 
-def plant_from_args(args: argparse.Namespace) -> Any:
-    """``None`` (the kinematic plant), a MujocoPlant built from the options, or the name of
-    another registered plant (:func:`rcmarm.sim.plant.register_plant`: the run builds it); a
-    MuJoCo option without ``--plant mujoco`` is refused (RcmarmError)."""
+def _mujoco_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The MuJoCo options given; RcmarmError for one without ``--plant mujoco`` and for
+    ``--servo-tau`` with it."""
     given = {key: getattr(args, flag) for flag, key in _MUJOCO_FLAGS.items()
              if getattr(args, flag, None) is not None}
     if args.plant != "mujoco":
@@ -60,18 +59,47 @@ def plant_from_args(args: argparse.Namespace) -> Any:
                      if getattr(args, f, None) is not None]
             raise RcmarmError(f"{', '.join(flags)} {'needs' if len(flags) == 1 else 'need'} "
                               "--plant mujoco")
+    elif args.servo_tau is not None:
+        raise RcmarmError("--servo-tau is the kinematic plant's servo; --plant mujoco has its "
+                          "own (see --servo-bandwidth)")
+    return given
+
+
+def plant_from_args(args: argparse.Namespace) -> Any:
+    """``None`` (the kinematic plant), a MujocoPlant built from the options, or the name of
+    another registered plant (:func:`rcmarm.sim.plant.register_plant`: the run builds it); a
+    MuJoCo option without ``--plant mujoco`` is refused (RcmarmError)."""
+    given = _mujoco_options(args)
+    if args.plant != "mujoco":
         if args.plant in (None, "kinematic"):
             return None
         if args.servo_tau is not None:
             raise RcmarmError(f"--servo-tau is the kinematic plant's servo; --plant "
                               f"{args.plant} has its own")
         return args.plant
-    if args.servo_tau is not None:
-        raise RcmarmError("--servo-tau is the kinematic plant's servo; --plant mujoco has its "
-                          "own (see --servo-bandwidth)")
     from ..sim.mujoco_plant import MujocoPlant
 
     return MujocoPlant(**given)
+
+
+def scene_plant_from_args(args: argparse.Namespace) -> tuple[str | None, dict[str, Any]]:
+    """``rcmarm simulate --scene``'s plant: ``(None, {})`` (kinematic) or ``("mujoco",
+    options)`` (:func:`rcmarm.scene.simulate_scene`'s ``plant``, ``plant_options``).
+    RcmarmError for another plant, the port (a scene's arms touch its ``[[tissue]]`` bodies
+    instead) and the sensor options (a scene run has no sensor model)."""
+    given = _mujoco_options(args)
+    if args.plant not in (None, "kinematic", "mujoco"):
+        raise RcmarmError(f"--plant {args.plant}: a scene runs on the kinematic or the mujoco "
+                          f"plant")
+    port = [f"--{k.replace('_', '-')}" for k in ("port_stiffness", "port_damping") if k in given]
+    if port:
+        raise RcmarmError(f"{', '.join(port)}: the port is the single-arm plant's; a scene's "
+                          f"instruments touch its [[tissue]] bodies")
+    sensed = [f for f in ("noise", "latency") if getattr(args, f, 0)]
+    if sensed:
+        raise RcmarmError(f"{', '.join('--' + f for f in sensed)}: a scene run has no sensor "
+                          f"model (single-arm runs only)")
+    return ("mujoco", given) if args.plant == "mujoco" else (None, {})
 
 
 def write_plant_outputs(result, out: Path, plots: bool) -> list[str]:
@@ -118,18 +146,47 @@ def register(sub) -> None:
     p.add_argument("--gravity-compensation", action="store_true", default=None,
                    help="bodies compensated for gravity (MuJoCo gravcomp)")
     p.add_argument("--actuator", choices=actuators())
+    p.add_argument("--collision", action="store_true",
+                   help="the arm's capsules as contact geoms (always with --scene)")
+    p.add_argument("--scene", metavar="FILE",
+                   help="a scene TOML: all its arms (at their bases, names prefixed <arm>/) "
+                        "and tissues in one model; give no MODEL")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run_export)
+
+
+def _export_scene(args: argparse.Namespace, changes: dict[str, Any]) -> int:
+    from ..export import to_mjcf
+    from ..export.mjcf_scene import scene_mjcf
+    from ..scene import load_scene
+
+    if args.model is not None:
+        raise UsageError("rcmarm export: --scene names its arms' models; give no MODEL")
+    scene = load_scene(args.scene)
+    sm = scene_mjcf([(a.name, to_mjcf(a.robot, collision=a.capsules, **changes), a.base)
+                     for a in scene.arms], scene.tissues, name=Path(args.scene).stem)
+    sm.compile()  # MuJoCo loads it, or the error says why
+    path = sm.write(args.out, name=Path(args.scene).stem)
+    info = {"xml": str(path.resolve()), "meshes": len(sm.meshes), "arms": list(sm.arms),
+            "tissues": [t.name for t in sm.tissues]}
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(f"wrote {info['xml']} ({len(sm.arms)} arms, {len(sm.tissues)} tissues, "
+              f"{len(sm.meshes)} meshes)")
+    return 0
 
 
 def run_export(args: argparse.Namespace) -> int:
     from ..export import to_mjcf
     from ..robot import load_robot
 
-    robot = load_robot(args.model)
     changes = {k: getattr(args, k) for k in ("gravity_compensation", "actuator")
                if getattr(args, k) is not None}
-    mj = to_mjcf(robot, **changes)
+    if args.scene is not None:
+        return _export_scene(args, changes)
+    robot = load_robot(args.model)
+    mj = to_mjcf(robot, collision=args.collision, **changes)
     mj.compile()  # MuJoCo loads it, or the error says why
     path = mj.write(args.out, name=robot.name)
     info = {"xml": str(path.resolve()), "meshes": len(mj.meshes), "joints": list(mj.joint_names),
