@@ -45,6 +45,7 @@ from .exceptions import RerunError as RerunError
 from .exceptions import SceneError as SceneError
 from .exceptions import SlowPathWarning as SlowPathWarning
 from .exceptions import StoreIntegrityError as StoreIntegrityError
+from .exceptions import PlanError as PlanError
 from .exceptions import StudyError as StudyError
 from .exceptions import TargetRefused as TargetRefused
 from .exceptions import TeleopRefused as TeleopRefused

@@ -144,6 +144,12 @@ class StudyError(RcmarmError, ValueError):
     """A study's parameters are wrong, its store does not match, or its cluster failed."""
 
 
+class PlanError(RcmarmError, ValueError):
+    """A procedure plan's input is wrong (an open or inverted body mesh, a target outside the
+    body, a port off the surface or with a flipped normal, a bad parameter) or its store does
+    not match (``rcmarm.plan``)."""
+
+
 class ViewerError(RcmarmError, RuntimeError):
     """The viewer cannot start or was given bad input (port in use, bad run)."""
 
