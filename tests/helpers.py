@@ -433,6 +433,12 @@ def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
 #: them out; the full command (CI's) runs everything. One list; tests/test_tiers.py checks that
 #: every entry names a test that exists.
 SLOW_TESTS: dict[str, tuple[str, ...]] = {
+    "tests/plan/test_planning.py": (
+        "test_a_larger_clearance_rejects_the_plans_that_come_closer",
+        "test_moving_the_target_moves_the_plan",
+        "test_the_first_plan_is_the_known_answer",
+        "test_the_result_is_the_same_on_two_workers_and_resumes",
+    ),
     "tests/control/test_compiled_safety.py": (
         "test_fast_speeds_and_the_insertion_depth_bound",
         "test_on_the_endoscope_and_the_si_psm",

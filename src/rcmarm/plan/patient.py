@@ -94,7 +94,8 @@ class Body:
         out_p, out_d, out_f = np.empty((len(P), 3)), np.empty(len(P)), np.empty(len(P), int)
         step = max(1, 2_000_000 // max(1, len(tri)))
         for a in range(0, len(P), step):
-            c = closest_point_triangle(P[a:a + step, None, :], tri[None, :, :, :])
+            q = P[a:a + step, None, :]
+            c = closest_point_triangle(q, np.broadcast_to(tri[None], (len(q), *tri.shape)))
             d = np.linalg.norm(c - P[a:a + step, None, :], axis=2)
             k = np.argmin(d, axis=1)
             r = np.arange(len(k))
@@ -141,8 +142,14 @@ class Body:
         tree, pts, nrm = self._sample()
         flat = P.reshape(-1, 3)
         d, k = tree.query(flat)
-        s = np.sign(np.einsum("ij,ij->i", flat - pts[k], nrm[k]))
-        return (np.where(s == 0, 1.0, s) * d).reshape(P.shape[:-1])
+        dot = np.einsum("ij,ij->i", flat - pts[k], nrm[k])
+        s = np.where(dot < 0, -1.0, 1.0)
+        # near an edge the nearest sample's normal may be the other face's: the exact
+        # winding number decides where the normal does not clearly
+        amb = np.flatnonzero(np.abs(dot) < 0.5 * d)
+        if len(amb):
+            s[amb] = np.where(self.inside(flat[amb]), -1.0, 1.0)
+        return (s * d).reshape(P.shape[:-1])
 
     def to_world(self, points: ArrayLike) -> F:
         P = np.asarray(points, dtype=float)
@@ -330,7 +337,14 @@ def check_ports(body: Body, points: ArrayLike, inward: ArrayLike, *,
         k = int(off[0])
         raise PlanError(f"port {k} at {np.round(P[k], 4).tolist()} is {d[k] * 1000:.1f} mm off "
                         f"the body surface (tolerance {tol * 1000:g} mm); {len(off)} port(s) off")
+    # on an edge or a corner several faces are closest: the normal may be any one of theirs
     c = np.einsum("ij,ij->i", N, -body.face_normals[f])
+    tri, fn = body.triangles, body.face_normals
+    for k in range(len(P)):
+        q = np.broadcast_to(P[k], (len(tri), 3))
+        dk = np.linalg.norm(closest_point_triangle(q, tri) - P[k], axis=1)
+        near = dk <= d[k] + 1e-9
+        c[k] = float(np.max(-fn[near] @ N[k]))
     flipped = np.flatnonzero(c < 0)
     if len(flipped):
         k = int(flipped[0])
@@ -355,7 +369,7 @@ def targets_in(body: Body, targets: Box | Ellipsoid | Body | ArrayLike, n: int =
 
     if isinstance(targets, Body):
         lo, hi = targets.vertices.min(axis=0), targets.vertices.max(axis=0)
-        cand = region_points(Box(tuple(lo), tuple(hi)), max(4 * n, 64), seed)  # type: ignore[arg-type]
+        cand = region_points(Box(tuple(lo), tuple(hi)), max(4 * n, 64), seed)
         inner = cand[targets.inside(cand)][:n]
         T = np.concatenate([targets.vertices, inner])
     else:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,8 +34,8 @@ __all__ = ["Suj", "SujSetup", "suj_setup", "dvrk_suj"]
 F = NDArray[np.float64]
 
 
-def _frame(Rt: object) -> F:
-    R, t = Rt  # type: ignore[misc]
+def _frame(Rt: Any) -> F:
+    R, t = Rt[0], Rt[1]
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = np.asarray(R, dtype=float), np.asarray(t, dtype=float)
     return T
