@@ -43,7 +43,8 @@ __all__ = ["MARKER", "KINDS", "folder_kind", "check_folder", "claim_folder", "cl
 #: The marker file of every folder rcmarm writes.
 MARKER = "rcmarm.json"
 #: The kinds of folders rcmarm writes.
-KINDS = ("run", "scene-run", "workspace", "ports", "workspace-store", "ports-store")
+KINDS = ("run", "scene-run", "workspace", "ports", "workspace-store", "ports-store", "plan",
+         "plan-store", "plan-part-store")
 #: The largest marker read [bytes].
 _MAX_MARKER = 1 << 16
 
@@ -63,7 +64,8 @@ def _read_json(p: Path, limit: int) -> object:
 
 
 #: A study's Zarr store: the kind in its group attributes -> the folder kind.
-_STORE_KINDS = {"workspace": "workspace-store", "ports": "ports-store"}
+_STORE_KINDS = {"workspace": "workspace-store", "ports": "ports-store", "plan": "plan-store",
+                "plan-part": "plan-part-store"}
 
 
 def _marker_kind(d: Path) -> str | None:

@@ -30,7 +30,7 @@ import warnings
 from collections.abc import Sequence
 
 from ..exceptions import RcmarmError
-from . import drive, figure, model, physics, reproduce, ros, simulate, study, view
+from . import drive, figure, model, physics, plan, reproduce, ros, simulate, study, view
 from ._base import ERROR_PREFIX as ERROR_PREFIX
 from ._base import EXIT_BROKEN_PIPE as EXIT_BROKEN_PIPE
 from ._base import EXIT_CODES as EXIT_CODES
@@ -49,8 +49,8 @@ __all__ = ["main", "build_parser", "COMMAND_MODULES", "EXIT_CODES", "UsageError"
 
 #: The command modules, each with ``register(subparsers)``, in the order of ``rcmarm --help``:
 #: info, compare, fk, jacobian; simulate, rerun; figure; reproduce; view; serve, teleop, keys;
-#: export; workspace, ports, sweep, design; replay, ros.
-COMMAND_MODULES = (model, simulate, figure, reproduce, view, drive, physics, study, ros)
+#: export; workspace, ports, sweep, design; replay, ros; plan.
+COMMAND_MODULES = (model, simulate, figure, reproduce, view, drive, physics, study, ros, plan)
 
 
 def build_parser() -> argparse.ArgumentParser:
