@@ -151,7 +151,7 @@ def test_one_registration_mechanism():
     assert set(seen) == {"info", "compare", "fk", "jacobian", "simulate", "rerun", "figure",
                          "reproduce",
                          "view", "serve", "teleop", "keys", "export", "workspace", "ports",
-                         "sweep", "design", "replay", "ros"}
+                         "sweep", "design", "replay", "ros", "plan"}
     assert all(v.startswith("rcmarm.cli.") for v in seen.values())
 
 
