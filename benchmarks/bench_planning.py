@@ -50,6 +50,7 @@ def main() -> None:
         r = plan_procedure(body, ports, tg, arms, params, **kw)
         dt = time.perf_counter() - t
         out[label] = r
+        print(f"{label:>10}: {dt:7.1f} s, stages {r.meta['seconds']}")
         print(f"{label:>10}: {dt:7.1f} s, {r.meta['n_feasible']} feasible plans of "
               f"{r.meta['survivors']} surviving ports: {r.meta['n_feasible'] / dt:,.0f} plans/s")
     print("same table on both:", out["1 process"].equal(out["2 workers"]))

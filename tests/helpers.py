@@ -439,6 +439,11 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
         "test_the_first_plan_is_the_known_answer",
         "test_the_result_is_the_same_on_two_workers_and_resumes",
     ),
+    "tests/plan/test_plan_output.py": (
+        "test_the_cli_writes_the_plan",
+        "test_the_figure_and_the_viewer_drawing",
+        "test_the_scene_puts_each_rcm_on_its_port_and_runs",
+    ),
     "tests/control/test_compiled_safety.py": (
         "test_fast_speeds_and_the_insertion_depth_bound",
         "test_on_the_endoscope_and_the_si_psm",

@@ -250,3 +250,24 @@ def test_the_suj_solve_finds_a_port_it_reached(robots):
     assert not suj_setup(narrow, psm, port + [0.0, 0.1, 0.0], n).feasible
     with pytest.raises(PlanError, match="no dVRK SUJ"):
         dvrk_suj("PSM9")
+
+
+def test_the_broad_phase_gives_the_brute_force_clearance():
+    from rcmarm.plan.search import capsule_clearance, min_clearance
+
+    rng = np.random.default_rng(3)
+    A1 = rng.normal(size=(2, 3, 5, 3)) * 0.1
+    B1 = A1 + rng.normal(size=A1.shape) * 0.05
+    A2 = rng.normal(size=(40, 2, 3, 4, 3)) * 0.1
+    B2 = A2 + rng.normal(size=A2.shape) * 0.05
+    R1, R2 = rng.uniform(0.001, 0.03, 5), rng.uniform(0.001, 0.03, 4)
+    ref = capsule_clearance(A1[None], B1[None], R1, A2, B2, R2).reshape(40, -1).min(axis=1)
+    got = min_clearance(A1, B1, R1, A2, B2, R2)
+    assert np.any(ref < 0) and np.any(ref > 0)  # some intersect, some do not
+    np.testing.assert_array_equal(got, ref)
+    # and the brute force against one pair by hand: two parallel capsules 5 cm apart
+    a = np.array([[[0.0, 0, 0]]])
+    b = np.array([[[0.0, 0, 1]]])
+    c = capsule_clearance(a, b, np.array([0.01]), a + [0.05, 0, 0], b + [0.05, 0, 0],
+                          np.array([0.02]))
+    assert float(c.min()) == pytest.approx(0.02, abs=1e-15)

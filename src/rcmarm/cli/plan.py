@@ -1,6 +1,7 @@
 """``rcmarm plan``: plan a procedure on a body mesh (docs/planning.md): the endoscope's and
 the instruments' ports, ranked, written as plans.csv, plan.zarr (a verified store), the best
-plan as scene.toml (``rcmarm simulate --scene`` / ``rcmarm view --scene``) and summary.json."""
+plan as scene.toml (``rcmarm simulate --scene`` / ``rcmarm view --scene``), plan.png and
+summary.json; ``--view`` then shows the best plan on the body mesh in the browser."""
 
 from __future__ import annotations
 
@@ -45,7 +46,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
         files = [out / "plan.zarr"]
         if len(res):
             _write_csv(out / "plans.csv", res.rows())
-            files += [out / "plans.csv", plan_scene(res, arms, body, out / "scene.toml")]
+            from ..plan.figures import plan_figure
+
+            files += [out / "plans.csv", plan_scene(res, arms, body, out / "scene.toml"),
+                      plan_figure(res, out / "plan.png")]
         summary = {"body": str(args.body), "bounds": [lo.tolist(), hi.tolist()],
                    "ports": len(ports), "targets": len(tgt), "plans": len(res),
                    "n_feasible": res.meta["n_feasible"], "survivors": res.meta["survivors"],
@@ -64,7 +68,22 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if not len(res):
         print("  no feasible plan (see summary.json's survivors: the ports left per arm)")
     print(f"wrote {out}")
+    if args.view and len(res):
+        return _view(args, out / "scene.toml", body, res)
     return 0
+
+
+def _view(args: argparse.Namespace, scene_file, body, res) -> int:
+    """The best plan in the scene viewer, on the body mesh, until Ctrl-C."""
+    from ..viz.plan3d import draw_plan
+    from ..viz.scene_viewer import SceneViewer
+    from .view import _serve
+
+    viewer = SceneViewer(scene_file, host="127.0.0.1", port=args.port)
+    draw_plan(viewer.server.scene, body.vertices, body.faces, res.ports, res.plan(0),
+              res.targets, frame=body.frame, camera=res.arm_names[0])
+    print(f"rcmarm plan: the best plan at {viewer.url}  (Ctrl-C to stop)", flush=True)
+    return _serve(viewer)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -102,4 +121,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", default="process",
                    help="'process' (default), or tcp://HOST:PORT of a Dask scheduler")
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--view", action="store_true",
+                   help="then show the best plan in the browser viewer, on the body mesh")
+    p.add_argument("--port", type=int, default=8080, help="the viewer's port (default 8080)")
     p.set_defaults(func=cmd_plan)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -147,6 +148,35 @@ def capsule_clearance(A1: F, B1: F, R1: F, A2: F, B2: F, R2: F) -> F:
                                            A2[..., None, :, :], B2[..., None, :, :])
     d = np.linalg.norm(c1 - c2, axis=-1) - R1[:, None] - R2[None, :]
     return d.reshape(*d.shape[:-2], -1).min(axis=-1)
+
+
+def min_clearance(A1: F, B1: F, R1: F, A2: F, B2: F, R2: F) -> F:
+    """:func:`capsule_clearance` reduced over everything but the first axis: ``A1, B1``
+    (..., k1, 3) against ``A2, B2`` (n, ..., k2, 3) -> (n,) [m], the same numbers with a broad
+    phase: each capsule bounded by the sphere about its segment's midpoint, a pair's clearance
+    lies between ``|m1 - m2| - h1 - h2 - r1 - r2`` and ``|m1 - m2| - r1 - r2``; the exact
+    distance is computed only for the pairs whose lower bound is below the least upper bound
+    of their row (the others cannot be the least)."""
+    n = len(A2)
+    M1, H1 = 0.5 * (A1 + B1), 0.5 * np.linalg.norm(B1 - A1, axis=-1)
+    M2, H2 = 0.5 * (A2 + B2), 0.5 * np.linalg.norm(B2 - A2, axis=-1)
+    d = np.linalg.norm(M1[None, ..., :, None, :] - M2[..., None, :, :], axis=-1)
+    rr = R1[:, None] + R2[None, :]
+    ub = (d - rr).reshape(n, -1)
+    lb = (d - H1[None, ..., :, None] - H2[..., None, :] - rr).reshape(n, -1)
+    cand = np.nonzero(lb <= ub.min(axis=1)[:, None])
+    shape = d.shape[1:]  # (..., k1, k2)
+    idx = np.unravel_index(cand[1], shape)
+    lead, k1, k2 = idx[:-2], idx[-2], idx[-1]
+    a1 = A1[(*lead, k1)]
+    b1 = B1[(*lead, k1)]
+    a2 = A2[(cand[0], *lead, k2)]
+    b2 = B2[(cand[0], *lead, k2)]
+    c1, c2, _, _ = closest_segment_segment(a1, b1, a2, b2)
+    exact = np.linalg.norm(c1 - c2, axis=-1) - R1[k1] - R2[k2]
+    out = np.full(n, np.inf)
+    np.minimum.at(out, cand[0], exact)
+    return out
 
 
 def _capsules(arm: PlanArm) -> tuple[Capsule, ...]:
@@ -335,9 +365,8 @@ def _pair_chunk(shared: tuple, task: tuple[int, int, int, int]) -> tuple[F, F]:
         A1, B1, R1 = segs[r][0][x + a], segs[r][1][x + a], segs[r][2]
         for y0 in range(0, len(sel), 64):  # bounded memory: 64 partner ports at a time
             ys = sel[y0:y0 + 64]
-            c = capsule_clearance(A1[None], B1[None], R1, segs[s][0][ys], segs[s][1][ys],
-                                  segs[s][2])
-            cl[x, ys] = c.reshape(len(ys), -1).min(axis=1)
+            cl[x, ys] = min_clearance(A1, B1, R1, segs[s][0][ys], segs[s][1][ys],
+                                      segs[s][2])
         if cams is not None and r == cams[0]:
             lens, axis = cams[1][x + a], cams[2][x + a]
             for y in sel:
@@ -585,6 +614,13 @@ def plan_procedure(body: Body, ports: Ports, targets: ArrayLike, arms: Sequence[
     K = len(P)
     where: dict[str, Any] = {"scheduler": scheduler, "workers": workers, "progress": progress,
              "timeout": timeout}
+    clock = [time.perf_counter()]
+    seconds: dict[str, float] = {}
+
+    def lap(name: str) -> None:
+        clock.append(time.perf_counter())
+        seconds[name] = clock[-1] - clock[-2]
+
     # 1. the port study of each arm (reach, dexterity, entry angle over the targets)
     studies = []
     for a in arms:
@@ -592,7 +628,9 @@ def plan_procedure(body: Body, ports: Ports, targets: ArrayLike, arms: Sequence[
                         radius=params.radius, max_entry_angle=params.max_entry,
                         sigma=False, ports_per_task=ports_per_task, **where)
         studies.append(st)
+    lap("port_study")
     caps = [_capsules(a) for a in arms]
+    lap("capsules")
     # 2. per port and arm
     study_rows = [[{k: float(st.table[k][i]) for k in ("feasible", "reach")}
                    for i in range(K)] for st in studies]
@@ -615,6 +653,7 @@ def plan_procedure(body: Body, ports: Ports, targets: ArrayLike, arms: Sequence[
 
         run_tasks(_port_chunk, shared2[:7] + (study_rows[r],), sub, got_sub,
                   description=f"plan ports ({arms[r].name})", **where)
+    lap("ports")
     rows = [[x for x in p if x is not None] for p in per]
     flags = [np.array([x["flags"] for x in rw], dtype=np.int64) for rw in rows]
     surv = [np.flatnonzero(f == 0) for f in flags]
@@ -653,6 +692,7 @@ def plan_procedure(body: Body, ports: Ports, targets: ArrayLike, arms: Sequence[
     if pair_tasks and all(len(s) for s in surv):
         run_tasks(_pair_chunk, (surv, segs, P, params, (0, lens, axis, tips)), pair_tasks,
                   got_pair, description="plan pairs", **where)
+    lap("pairs")
     # the targets in the camera's view, its entry angle
     v = T[None, :, :] - lens[:, None, :]
     nv = np.linalg.norm(v, axis=2)
@@ -686,6 +726,7 @@ def plan_procedure(body: Body, ports: Ports, targets: ArrayLike, arms: Sequence[
         run_tasks(_combo_chunk, (list(range(len(arms))), surv, P, N, T, clear, view,
                                  cam_view_t, cam_entry, dex, params), todo, got_combo,
                   description="plan combinations", **where)
+    lap("combinations")
     cols = [k for k in PLAN_COLUMNS if k != "rank"] + [f"port_{j}" for j in range(len(arms))]
     table = {k: np.concatenate([r[k] for r in results if r is not None and k in r]
                                or [np.zeros(0)]) for k in cols}
@@ -703,7 +744,7 @@ def plan_procedure(body: Body, ports: Ports, targets: ArrayLike, arms: Sequence[
                       "suj": None if a.suj is None else a.suj.name,
                       "suj_source": None if a.suj is None else a.suj.source}
                      for a in arms],
-            "units": "m, rad", "frame": "patient", "body": body.source,
+            "units": "m, rad", "frame": "patient", "body": body.source, "seconds": seconds,
             "patient_frame": body.frame.tolist()}
     bases = {a.name: np.array([x["base"] for x in rw]) for a, rw in zip(arms, rows, strict=True)}
     suj_q = {a.name: np.array([x["q_suj"] for x in rw])
