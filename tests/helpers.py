@@ -435,6 +435,7 @@ def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
 SLOW_TESTS: dict[str, tuple[str, ...]] = {
     "tests/plan/test_planning.py": (
         "test_a_larger_clearance_rejects_the_plans_that_come_closer",
+        "test_a_plan_on_set_up_joints_puts_each_rcm_on_its_port",
         "test_moving_the_target_moves_the_plan",
         "test_the_first_plan_is_the_known_answer",
         "test_the_result_is_the_same_on_two_workers_and_resumes",

@@ -271,3 +271,27 @@ def test_the_broad_phase_gives_the_brute_force_clearance():
     c = capsule_clearance(a, b, np.array([0.01]), a + [0.05, 0, 0], b + [0.05, 0, 0],
                           np.array([0.02]))
     assert float(c.min()) == pytest.approx(0.02, abs=1e-15)
+
+
+def test_a_plan_on_set_up_joints_puts_each_rcm_on_its_port(robots):
+    ecm, psm = robots
+    body = box_body()
+    g = np.arange(-3, 4) * 0.03
+    P = np.array([[x, 0.0, TOP] for x in g] + [[0.0, y, TOP] for y in g if y != 0])
+    ports = check_ports(body, P, np.tile([0.0, 0.0, -1.0], (len(P), 1)))
+    arms = [PlanArm("ecm", ecm, camera=True, side=(1.0, 0.0, 0.0)),
+            PlanArm("psm1", psm, suj=dvrk_suj("PSM1")),
+            PlanArm("psm2", psm, suj=dvrk_suj("PSM2"))]
+    res = plan_procedure(body, ports, targets_in(body, [[0.0, 0.0, 0.0]]), arms,
+                         PlanParams(n_samples=1024, top=5))
+    assert len(res) > 0
+    plan = res.plan(0)
+    X = psm.fk(neutral_q(psm))
+    for name, suj in (("psm1", arms[1].suj), ("psm2", arms[2].suj)):
+        k = plan[name]
+        q = res.suj_q[name][k]
+        assert np.all(q >= suj.lower) and np.all(q <= suj.upper)
+        B = suj.base(q)  # the cart is the patient frame here
+        np.testing.assert_allclose(B, res.bases[name][k], atol=1e-12)
+        np.testing.assert_allclose(B[:3, :3] @ X[psm.arm.rcm_frame, :3, 3] + B[:3, 3],
+                                   ports.points[k], atol=1e-4)

@@ -281,7 +281,9 @@ def _port_chunk(shared: tuple, task: tuple[int, int, int]) -> list[dict[str, Any
         if st["feasible"] < 0.5:
             flags |= PRUNE["setup"]
         if arm.suj is not None:
-            s = suj_setup(arm.suj, robot, port, inward, arm.cart)
+            # the RCM on the port exactly; the neutral direction as near the normal as the
+            # SUJ allows, within the entry cone (the motions below use the base found)
+            s = suj_setup(arm.suj, robot, port, inward, arm.cart, angle_tol=params.max_entry)
             B, q_suj = s.base, s.q
             if not s.feasible:
                 flags |= PRUNE["setup"]

@@ -146,8 +146,9 @@ def suj_setup(suj: Suj, robot: Robot, port: ArrayLike, inward: ArrayLike,
         cost = float(np.linalg.norm(r.fun))
         if best is None or cost < best[0] - 1e-12:
             best = (cost, r.x)
-        if cost < 1e-9:
-            break
+        if np.linalg.norm(r.fun[:3]) <= 0.1 * tol \
+                and np.linalg.norm(r.fun[3:]) / 0.3 <= 0.1 * angle_tol:
+            break  # on the port and along the normal: no other start can do better enough
     assert best is not None
     q = np.clip(best[1], suj.lower, suj.upper)
     B = suj.base(q)
