@@ -10,15 +10,12 @@ from __future__ import annotations
 
 import resource
 import time
-import warnings
 
 import numpy as np
 import trimesh
 
-import rcmarm
-from rcmarm.exceptions import RcmarmWarning
 from rcmarm.plan.patient import body_from_mesh, check_ports, targets_in
-from rcmarm.plan.search import PlanArm, PlanParams, plan_procedure
+from rcmarm.plan.search import PlanParams, dvrk_plan_arms, plan_procedure
 
 
 def problem():
@@ -31,12 +28,7 @@ def problem():
                        [-0.15, 0.0, 0.15]]])
     ports = check_ports(body, P, np.tile([0.0, 0.0, -1.0], (len(P), 1)))
     tg = targets_in(body, np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RcmarmWarning)
-        ecm, psm = rcmarm.load_robot("dvrk_ecm_classic"), rcmarm.load_robot("dvrk_psm_classic")
-    arms = [PlanArm("ecm", ecm, camera=True, side=(1.0, 0.0, 0.0)),
-            PlanArm("psm1", psm, side=(0.0, -1.0, 0.0)),
-            PlanArm("psm2", psm, side=(0.0, 1.0, 0.0))]
+    arms = dvrk_plan_arms()
     return body, ports, tg, arms
 
 

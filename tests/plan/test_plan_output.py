@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import json
-import warnings
 
 import numpy as np
 import pytest
 
-import rcmarm
-from rcmarm.exceptions import RcmarmWarning
 from rcmarm.plan.export import plan_scene
 from rcmarm.plan.figures import plan_figure
 from rcmarm.plan.patient import body_from_mesh, check_ports, targets_in
-from rcmarm.plan.search import PlanArm, PlanParams, plan_procedure
+from rcmarm.plan.search import PlanParams, dvrk_plan_arms, plan_procedure
 from rcmarm.scene import load_scene, simulate_scene
 
 trimesh = pytest.importorskip("trimesh")
@@ -27,12 +24,7 @@ def small():
     P = np.array([[x, 0.0, 0.15] for x in g] + [[0.0, y, 0.15] for y in g if y != 0])
     ports = check_ports(body, P, np.tile([0, 0, -1.0], (len(P), 1)))
     tg = targets_in(body, [[0.0, 0.0, 0.0]])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RcmarmWarning)
-        ecm, psm = rcmarm.load_robot("dvrk_ecm_classic"), rcmarm.load_robot("dvrk_psm_classic")
-    arms = [PlanArm("ecm", ecm, camera=True, side=(1.0, 0.0, 0.0)),
-            PlanArm("psm1", psm, side=(0.0, -1.0, 0.0)),
-            PlanArm("psm2", psm, side=(0.0, 1.0, 0.0))]
+    arms = dvrk_plan_arms()
     res = plan_procedure(body, ports, tg, arms, PlanParams(n_samples=1024, top=5))
     return body, ports, tg, arms, res
 

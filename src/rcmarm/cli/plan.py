@@ -18,8 +18,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from ..outdir import claimed
     from ..plan.export import plan_scene
     from ..plan.patient import load_body, sample_ports, targets_in
-    from ..plan.search import PlanArm, PlanParams, plan_procedure
-    from ..robot import load_robot
+    from ..plan.search import PlanParams, dvrk_plan_arms, plan_procedure
     from ..study.ports import Box, Ellipsoid
     from .study import _write_csv
 
@@ -31,12 +30,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     c = args.target
     tgt = targets_in(body, Ellipsoid(tuple(c[:3]), (c[3], c[3], c[3])) if c[3] > 0
                      else np.array([c[:3]]), n=args.n_targets)
-    ecm = load_robot(args.camera)
-    arms = [PlanArm("ecm", ecm, camera=True, side=(0.0, 1.0, 0.0))]
-    psm = load_robot(args.instrument)
-    sides = [(-1.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, -1.0, 0.0)]
-    for k in range(args.instruments):
-        arms.append(PlanArm(f"psm{k + 1}", psm, side=sides[k % 3]))
+    arms = dvrk_plan_arms(args.instruments, args.camera, args.instrument)
     params = PlanParams(min_spacing=args.min_spacing, n_samples=args.samples, top=args.top,
                         triangulation=(math.radians(args.band[0]), math.radians(args.band[1])))
     with claimed(args.out, "plan", "--out") as out:

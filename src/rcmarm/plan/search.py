@@ -56,8 +56,9 @@ from ..study.store import read_store, write_store
 from .patient import Body, Ports
 from .suj import Suj, suj_setup
 
-__all__ = ["PlanArm", "PlanParams", "PlanResult", "plan_procedure", "load_plan",
-           "PLAN_COLUMNS", "capsule_clearance", "INTUITIVE_SPACING", "TRIANGULATION_BAND"]
+__all__ = ["PlanArm", "PlanParams", "dvrk_plan_arms", "min_clearance", "PlanResult",
+           "plan_procedure", "load_plan", "PLAN_COLUMNS", "capsule_clearance",
+           "INTUITIVE_SPACING", "TRIANGULATION_BAND"]
 
 F = NDArray[np.float64]
 
@@ -139,6 +140,26 @@ class PlanParams:
             raise PlanError("weights must be four finite numbers >= 0")
 
 
+#: The sides the instruments' bodies lie toward in :func:`dvrk_plan_arms` (patient frame).
+INSTRUMENT_SIDES = ((0.0, -1.0, 0.0), (0.0, 1.0, 0.0), (-1.0, 0.0, 0.0))
+
+
+def dvrk_plan_arms(instruments: int = 2, camera_model: str = "dvrk_ecm_classic",
+                   instrument_model: str = "dvrk_psm_classic") -> list[PlanArm]:
+    """The usual arms of a plan: the endoscope ``ecm`` (its body toward +x) and
+    ``instruments`` (1..3) ``psm1``, ``psm2``, ``psm3`` (toward -y, +y, -x), placed at their
+    ports by the port placement; the models' missing-mesh warnings are not repeated."""
+    from ..robot import load_robot
+
+    if isinstance(instruments, bool) or instruments not in (1, 2, 3):
+        raise PlanError(f"instruments must be 1, 2 or 3, got {instruments!r}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RcmarmWarning)
+        ecm, psm = load_robot(camera_model), load_robot(instrument_model)
+    return [PlanArm("ecm", ecm, camera=True, side=(1.0, 0.0, 0.0))] + [
+        PlanArm(f"psm{k + 1}", psm, side=INSTRUMENT_SIDES[k]) for k in range(instruments)]
+
+
 # ---------------------------------------------------------------- capsules and distances
 def capsule_clearance(A1: F, B1: F, R1: F, A2: F, B2: F, R2: F) -> F:
     """The clearance [m] of two sets of capsules: segments ``A1, B1`` (..., k1, 3) with radii
@@ -168,10 +189,9 @@ def min_clearance(A1: F, B1: F, R1: F, A2: F, B2: F, R2: F) -> F:
     shape = d.shape[1:]  # (..., k1, k2)
     idx = np.unravel_index(cand[1], shape)
     lead, k1, k2 = idx[:-2], idx[-2], idx[-1]
-    a1 = A1[(*lead, k1)]
-    b1 = B1[(*lead, k1)]
-    a2 = A2[(cand[0], *lead, k2)]
-    b2 = B2[(cand[0], *lead, k2)]
+    i1 = tuple(lead) + (k1,)
+    i2 = (cand[0],) + tuple(lead) + (k2,)
+    a1, b1, a2, b2 = A1[i1], B1[i1], A2[i2], B2[i2]
     c1, c2, _, _ = closest_segment_segment(a1, b1, a2, b2)
     exact = np.linalg.norm(c1 - c2, axis=-1) - R1[k1] - R2[k2]
     out = np.full(n, np.inf)
