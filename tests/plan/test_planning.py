@@ -295,3 +295,23 @@ def test_a_plan_on_set_up_joints_puts_each_rcm_on_its_port(robots):
         np.testing.assert_allclose(B, res.bases[name][k], atol=1e-12)
         np.testing.assert_allclose(B[:3, :3] @ X[psm.arm.rcm_frame, :3, 3] + B[:3, 3],
                                    ports.points[k], atol=1e-4)
+
+
+def test_the_planner_refuses_bad_input(robots):
+    from rcmarm.plan.patient import Ports
+
+    body = box_body()
+    ports = grid_ports(body, half=1)
+    T = sphere_targets(body, [0, 0, 0])
+    arms = the_arms(robots)
+    flipped = Ports(ports.points, -ports.inward)
+    with pytest.raises(PlanError, match="flipped"):
+        plan_procedure(body, flipped, T, arms, PARAMS)
+    with pytest.raises(PlanError, match="outside the body"):
+        plan_procedure(body, ports, [[0.0, 0.0, 0.3]], arms, PARAMS)
+    with pytest.raises(PlanError, match="min_spacing"):
+        plan_procedure(body, ports, T, arms, PlanParams(min_spacing=-0.01))
+    with pytest.raises(PlanError, match="triangulation band"):
+        plan_procedure(body, ports, T, arms, PlanParams(triangulation=(1.0, 0.5)))
+    with pytest.raises(PlanError, match="exactly one camera"):
+        plan_procedure(body, ports, T, [arms[1], arms[2]], PARAMS)

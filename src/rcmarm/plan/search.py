@@ -53,7 +53,7 @@ from ..robot import Robot
 from ..study.ports import ports as port_study
 from ..study.setup import neutral_q, port_setup
 from ..study.store import read_store, write_store
-from .patient import Body, Ports
+from .patient import Body, Ports, check_ports
 from .suj import Suj, suj_setup
 
 __all__ = ["PlanArm", "PlanParams", "dvrk_plan_arms", "min_clearance", "PlanResult",
@@ -311,12 +311,11 @@ def _port_chunk(shared: tuple, task: tuple[int, int, int]) -> list[dict[str, Any
             s2 = port_setup(robot, port, -inward, base=arm.base)
             if not s2.feasible:
                 flags |= PRUNE["setup"]
-            q0 = s2.q.copy() if s2.mode == "joints" else q0
-            B = _turn(s2.base, port, inward, robot, caps,
-                      None if arm.side is None or s2.mode == "joints"
-                      else np.asarray(arm.side, dtype=float))
-            if s2.mode == "joints":
-                B = s2.base @ robot.pose(s2.q, 0)
+            if s2.mode == "joints":  # the arm's own Cartesian joints put the RCM there
+                q0, B = s2.q.copy(), s2.base
+            else:
+                B = _turn(s2.base, port, inward, robot, caps,
+                          None if arm.side is None else np.asarray(arm.side, dtype=float))
             q_suj = np.zeros(0)
         goals = (centroid[None, :] if arm.camera else targets)
         u = goals - port
@@ -608,6 +607,7 @@ def plan_procedure(body: Body, ports: Ports, targets: ArrayLike, arms: Sequence[
     if not isinstance(ports, Ports) or len(ports) < len(arms):
         raise PlanError("ports must be a Ports (sample_ports or check_ports) with at least one "
                         "port per arm")
+    ports = check_ports(body, ports.points, ports.inward)  # on the surface, normals inward
     cams = [i for i, a in enumerate(arms) if a.camera]
     if len(cams) != 1 or len(arms) < 2:
         raise PlanError(f"a plan needs exactly one camera arm and at least one instrument, "
