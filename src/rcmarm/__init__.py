@@ -36,6 +36,7 @@ from .exceptions import MissingDependencyError as MissingDependencyError
 from .exceptions import ModelMismatchError as ModelMismatchError
 from .exceptions import NotCompilable as NotCompilable
 from .exceptions import OutputFolderError as OutputFolderError
+from .exceptions import PlanError as PlanError
 from .exceptions import PlantDiverged as PlantDiverged
 from .exceptions import ProtocolError as ProtocolError
 from .exceptions import RcmarmError as RcmarmError
