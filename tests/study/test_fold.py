@@ -155,7 +155,7 @@ def test_sigma_min_at_singular_and_graded_jacobians(arm_v1, psm, rng, both_simd)
             Q[10:20, list(arm.wrist)] = 0.0
             Q[20:25, arm.pitch] = 1e-6
             Q[25:30, list(arm.wrist)] = 1e-7
-            ref = sigma_min(robot, Q, spec.frame, spec.idx)
+            ref = sigma_min(robot, Q, spec.frame, spec.idx, spec.length_scale)
             for simd in both_simd:
                 _core._set_simd(simd)
                 got = _sigma_of_one_voxel(robot, spec, Q)
@@ -253,7 +253,11 @@ def test_bad_input(arm_v1, rng):
         fm.fold_rows(*args[:-1], [d], rec, None, ok)
     with pytest.raises(ValueError, match="rows"):
         fm.fold_rows(np.zeros((3, arm_v1.n)), *args[1:], rec, None)
-    for cols in ([], [arm_v1.n], [-1], ["a"]):  # σ_min's Jacobian columns
-        with pytest.raises(ValueError, match="sigma: the Jacobian columns"):
-            fm.fold_rows(*args, rec, cols, ok)
-    assert fm.fold_rows(*args, rec, list(spec.idx), ok) >= 0
+    one = [1.0] * d
+    for sv in (([], [], []), ([arm_v1.n], [1.0], [1.0]), ([-1], [1.0], [1.0]),
+               (["a"], [1.0], [1.0]), (list(spec.idx), one[1:], one),
+               (list(spec.idx), one, [0.0] * d), (list(spec.idx), [math.nan] * d, one),
+               list(spec.idx)):  # σ_min's Jacobian columns and weights
+        with pytest.raises(ValueError, match="sigma: give"):
+            fm.fold_rows(*args, rec, sv, ok)
+    assert fm.fold_rows(*args, rec, (list(spec.idx), one, one), ok) >= 0

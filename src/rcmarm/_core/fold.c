@@ -15,7 +15,8 @@
  * with exact reductions (count +1, cells |, margin and sigma max). Hand-written because it is
  * the study's hot loop: the numpy fold (floor, masks, ufunc.at) cost twice the FK. */
 /* ---- sigma_min per sample, in lanes (issue 22.7): the smallest singular value of the frame's
- * Jacobian J (6 x n, rows [v; w]) restricted to the columns cols[0..nc), for RCM_LANES
+ * Jacobian J (6 x n, rows [v; w]) restricted to the columns cols[0..nc) and weighted to be
+ * dimensionless (sigma_load: [v / L; w], a prismatic column times L; issue 23.8), for RCM_LANES
  * configurations at once, by one-sided (Hestenes) Jacobi: the c = min(nc, 6) columns of J[:,
  * cols] (or, for nc > 6, the 6 rows, so that c <= 6) are rotated pairwise until each pair is
  * orthogonal to 1e-15 relative ((w_p . w_q)^2 <= 1e-30 |w_p|^2 |w_q|^2, as the DLS solver's
@@ -46,29 +47,34 @@ RCM_INLINE void rotate_lanes(double *RCM_RESTRICT wp, double *RCM_RESTRICT wq,
 }
 
 /* The c columns of length len that sigma_lanes rotates, from the lane Jacobian JL (6 x n):
- * W[(k * len + i) * LANES + l], column k, entry i. Returns c; *len_out = len. */
+ * W[(k * len + i) * LANES + l], column k, entry i. Returns c; *len_out = len. The entries are
+ * weighted (the normalized Jacobian, issue 23.8): column j of J[:, cols] times wl[j] in its
+ * linear rows and wa[j] in its angular rows, one product an entry (numpy's J *= w). */
 RCM_INLINE int sigma_load(const double *RCM_RESTRICT JL, int n, const int *cols, int nc,
-                          double *RCM_RESTRICT W, int *len_out)
+                          const double *wl, const double *wa, double *RCM_RESTRICT W,
+                          int *len_out)
 {
     const int rows_as_cols = nc > 6;
     const int c = rows_as_cols ? 6 : nc, len = rows_as_cols ? nc : 6;
     for (int k = 0; k < c; ++k)
         for (int i = 0; i < len; ++i) {
-            const int r = rows_as_cols ? k : i, col = rows_as_cols ? cols[i] : cols[k];
+            const int r = rows_as_cols ? k : i, j = rows_as_cols ? i : k, col = cols[j];
+            const double w = r < 3 ? wl[j] : wa[j];
             const double *src = JL + (size_t)(r * n + col) * RCM_LANES;
             double *dst = W + (size_t)(k * len + i) * RCM_LANES;
             for (int l = 0; l < RCM_LANES; ++l)
-                dst[l] = src[l];
+                dst[l] = src[l] * w;
         }
     *len_out = len;
     return c;
 }
 
 RCM_INLINE void sigma_lanes(const double *RCM_RESTRICT JL, int n, const int *cols, int nc,
-                            double *RCM_RESTRICT W, double *RCM_RESTRICT sig)
+                            const double *wl, const double *wa, double *RCM_RESTRICT W,
+                            double *RCM_RESTRICT sig)
 {
     int len;
-    const int c = sigma_load(JL, n, cols, nc, W, &len);
+    const int c = sigma_load(JL, n, cols, nc, wl, wa, W, &len);
     double nrm[6 * RCM_LANES]; /* |w_k|^2: recomputed each sweep, updated by each rotation */
     for (int sweep = 0; sweep < SIGMA_MAX_SWEEPS; ++sweep) {
         int rotated = 0;
@@ -147,11 +153,12 @@ RCM_INLINE void sigma_lanes(const double *RCM_RESTRICT JL, int n, const int *col
  * 2.4x faster here. Results differ from the generic build's in the last bits (FMA). Not
  * inlined: it is called from the AVX2 clone only. */
 RCM_TARGET_AVX2 static void sigma_lanes_avx2(const double *RCM_RESTRICT JL, int n,
-                                             const int *cols, int nc, double *RCM_RESTRICT W,
+                                             const int *cols, int nc, const double *wl,
+                                             const double *wa, double *RCM_RESTRICT W,
                                              double *RCM_RESTRICT sig)
 {
     int len;
-    const int c = sigma_load(JL, n, cols, nc, W, &len);
+    const int c = sigma_load(JL, n, cols, nc, wl, wa, W, &len);
     const __m256d tol = _mm256_set1_pd(1e-30), four = _mm256_set1_pd(4.0),
                   one = _mm256_set1_pd(1.0), two = _mm256_set1_pd(2.0),
                   tiny = _mm256_set1_pd(1e-300), signbit = _mm256_set1_pd(-0.0);
@@ -236,6 +243,7 @@ typedef struct {
     npy_intp urs, ucs;
     const double *sv; /* per-sample sigma_min (contiguous) or NULL */
     const int *scol_sigma; /* sigma_min computed here over these Jacobian columns (nsig > 0) */
+    const double *sw_lin, *sw_ang; /* their weights: linear rows, angular rows (nsig each) */
     int nsig;
     /* Q from U (no Q given): q = qfix, then q[scol[k]] = lo[k] + U[:, k] span[k] */
     const double *qfix, *lo, *span;
@@ -357,10 +365,10 @@ RCM_INLINE int fold_rows_body(const ModelObject *m, const Plan *pl, const Rows *
             jac_lanes(m, pl, T, NULL, pl->nfr, pl->nfr - 1, NULL, JL, RCM_LANES);
 #if RCM_AVX2_CLONE
             if (avx2)
-                sigma_lanes_avx2(JL, n, f->scol_sigma, f->nsig, W, sl);
+                sigma_lanes_avx2(JL, n, f->scol_sigma, f->nsig, f->sw_lin, f->sw_ang, W, sl);
             else
 #endif
-                sigma_lanes(JL, n, f->scol_sigma, f->nsig, W, sl);
+                sigma_lanes(JL, n, f->scol_sigma, f->nsig, f->sw_lin, f->sw_ang, W, sl);
         }
         fold_lanes(f, S, r, cnt, f->nsig > 0 ? sl : NULL);
     }
@@ -397,7 +405,8 @@ static void *read_grid(PyObject *obj, int type, npy_intp size, const char *name)
 }
 
 /* fold_rows(Q, U, frame, origin, inv_res, shape, approach, edge, bounded, grid, sigma[, sampled])
- * -> outside. grid: int64 (nvox, 4) records [count, cells, margin, sigma_min] (the last two
+ * -> outside. sigma: None, the per-sample sigma_min (N,), or (cols, w_lin, w_ang): computed
+ * here, the Jacobian's columns cols weighted (sigma_load). grid: int64 (nvox, 4) records [count, cells, margin, sigma_min] (the last two
  * float64 bit patterns; numpy views of its columns). Q None: the configurations are made from U in the kernel,
  * sampled = (cols, lo, span, q_fixed). Releases the GIL. */
 PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
@@ -451,29 +460,49 @@ PyObject *Model_fold_rows(ModelObject *self, PyObject *args)
     const npy_intp nvox = f.sx * f.sy * f.sz;
     if (!(f.grid = (char *)read_grid(ogrid, NPY_INT64, 4 * nvox, "grid")))
         return NULL;
-    int *sigcols = NULL;
-    if (osv != Py_None && !PyArray_Check(osv)) { /* column indices: sigma_min computed here */
-        PyObject *sq = PySequence_Fast(osv, "sigma must be None, an array or column indices");
-        if (!sq)
-            return NULL;
-        const Py_ssize_t nsc = PySequence_Fast_GET_SIZE(sq);
-        sigcols = (int *)malloc(sizeof(int) * (size_t)(nsc + 1));
-        int ok = sigcols != NULL && nsc > 0;
+    int *sigcols = NULL; /* nsig columns, then 2 * nsig weights (as doubles) */
+    if (osv != Py_None && !PyArray_Check(osv)) { /* (cols, w_lin, w_ang): sigma_min here */
+        PyObject *sq = NULL, *wl = NULL, *wa = NULL;
+        Py_ssize_t nsc = 0;
+        int ok = PyTuple_Check(osv) && PyTuple_GET_SIZE(osv) == 3;
+        if (ok) {
+            sq = PySequence_Fast(PyTuple_GET_ITEM(osv, 0), "cols");
+            wl = PySequence_Fast(PyTuple_GET_ITEM(osv, 1), "w_lin");
+            wa = PySequence_Fast(PyTuple_GET_ITEM(osv, 2), "w_ang");
+            ok = sq && wl && wa;
+        }
+        if (ok) {
+            nsc = PySequence_Fast_GET_SIZE(sq);
+            ok = nsc > 0 && PySequence_Fast_GET_SIZE(wl) == nsc &&
+                 PySequence_Fast_GET_SIZE(wa) == nsc;
+        }
+        /* the columns (ints), then the weights: room for nsc ints and 2 nsc doubles */
+        if (ok)
+            ok = (sigcols = (int *)malloc(sizeof(double) * (size_t)(3 * nsc + 1))) != NULL;
+        double *wts = ok ? (double *)sigcols + nsc : NULL;
         for (Py_ssize_t k = 0; ok && k < nsc; ++k) {
             const long c = PyLong_AsLong(PySequence_Fast_GET_ITEM(sq, k));
-            ok = !PyErr_Occurred() && c >= 0 && c < self->n;
+            wts[k] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(wl, k));
+            wts[nsc + k] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(wa, k));
+            ok = !PyErr_Occurred() && c >= 0 && c < self->n && wts[k] > 0.0 &&
+                 wts[k] <= DBL_MAX && wts[nsc + k] > 0.0 && wts[nsc + k] <= DBL_MAX;
             if (ok)
                 sigcols[k] = (int)c;
         }
-        Py_DECREF(sq);
+        Py_XDECREF(sq);
+        Py_XDECREF(wl);
+        Py_XDECREF(wa);
         if (!ok) {
             PyErr_Clear();
             free(sigcols);
-            PyErr_Format(PyExc_ValueError, "sigma: the Jacobian columns must be 1 or more joint "
-                         "indices in 0..%d", self->n - 1);
+            PyErr_Format(PyExc_ValueError, "sigma: give (cols, w_lin, w_ang): 1 or more "
+                         "Jacobian columns (joint indices in 0..%d) and as many finite weights "
+                         "> 0 of their linear and angular rows", self->n - 1);
             return NULL;
         }
         f.scol_sigma = sigcols;
+        f.sw_lin = wts;
+        f.sw_ang = wts + nsc;
         f.nsig = (int)nsc;
     } else if (osv != Py_None) {
         if (!PyArray_Check(osv) || PyArray_TYPE((PyArrayObject *)osv) != NPY_DOUBLE ||

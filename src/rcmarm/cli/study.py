@@ -104,7 +104,8 @@ def _workspace_in(args: argparse.Namespace, robot, out: Path) -> int:
     wmap = workspace(robot, n=args.n, resolution=args.resolution, bounds=bounds,
                      joints=args.joints, sampler=args.sampler, seed=args.seed,
                      sigma=not args.no_sigma, block=args.block, store=out / "workspace.zarr",
-                     checkpoint=args.checkpoint, **_where(args))
+                     checkpoint=args.checkpoint, length_scale=args.length_scale,
+                     **_where(args))
     summary = {**wmap.summary(), "store": str((out / "workspace.zarr").resolve())}
     files = [summary["store"]]
     if not args.no_figures:
@@ -117,7 +118,26 @@ def _workspace_in(args: argparse.Namespace, robot, out: Path) -> int:
         f"workspace of {robot.name}: {wmap.n_samples:,} samples, "
         f"{summary['voxels_reached']:,} voxels of {args.resolution * 1e3:g} mm reached "
         f"({summary['volume_m3'] * 1e6:.0f} cm^3), {wmap.outside:,} samples outside the grid",
+        *_convergence_lines(summary),
         "  wrote " + ", ".join(files)])
+
+
+def _convergence_lines(summary: dict[str, Any]) -> list[str]:
+    """The map's convergence estimate and σ_min's length scale, for the terminal."""
+    c = summary["convergence"]
+    out = [f"  convergence (each half {c['n_half'][0]:,} / {c['n_half'][1]:,} samples; gain: "
+           "what the last doubling added, spread: |half a - half b|):"]
+    names = {"voxels_reached": ("voxels reached", "{:,.0f}"),
+             "mean_direction_fraction": ("mean direction share", "{:.4f}"),
+             "mean_sigma_min": ("mean sigma_min", "{:.4f}")}
+    for k, (label, fmt) in names.items():
+        if k in c:
+            e = c[k]
+            out.append(f"    {label:<21} {fmt.format(e['value'])}  gain {fmt.format(e['gain'])}"
+                       f"  spread {fmt.format(e['spread'])}")
+    if "mean_sigma_min" in c:
+        out.append(f"  sigma_min of [v / L; w] with L = {summary['length_scale']:.4g} m")
+    return out
 
 
 def _add_workspace(sub) -> None:
@@ -141,7 +161,8 @@ def _add_workspace(sub) -> None:
     p.add_argument("--block", type=int, default=1 << 20, help="samples per task (a power of "
                                                               "two; default 2^20)")
     p.add_argument("--no-sigma", action="store_true", help="skip the per-voxel sigma_min "
-                                                            "(about 10x faster)")
+                                                            "(about 3x faster)")
+    _length_scale_arg(p)
     p.add_argument("--checkpoint", type=float, default=60.0, metavar="SECONDS",
                    help="write the store every SECONDS (default 60; 0: after every block); "
                         "Ctrl-C writes it too before exiting, and the next run with the same "
@@ -149,6 +170,12 @@ def _add_workspace(sub) -> None:
     p.add_argument("--no-figures", action="store_true", help="write the store only")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     _cluster_args(p)
+
+
+def _length_scale_arg(p) -> None:
+    p.add_argument("--length-scale", type=float, default=None, metavar="L",
+                   help="the characteristic length [m] of sigma_min, whose Jacobian rows are "
+                        "[v / L; w] (dimensionless; default: the insertion joint's travel)")
 
 
 # ---------------------------------------------------------------- ports
@@ -236,7 +263,7 @@ def _ports_in(args: argparse.Namespace, robot, out: Path, region, P, N) -> int:
                   min_dexterity=args.min_dexterity, n_samples=args.samples,
                   max_entry_angle=_entry(args),
                   sampler=args.sampler, seed=args.seed, sigma=not args.no_sigma,
-                  store=out / "ports.zarr", **_where(args))
+                  length_scale=args.length_scale, store=out / "ports.zarr", **_where(args))
     rows = study.rows()
     _write_csv(out / "ports.csv", rows)
     files = [str((out / "ports.zarr").resolve()), str((out / "ports.csv").resolve())]
@@ -245,7 +272,8 @@ def _ports_in(args: argparse.Namespace, robot, out: Path, region, P, N) -> int:
 
         files.append(str(ports_figure(study, out / "ports.png").resolve()))
     summary = {"robot": robot.name, "ports": len(P), "targets": len(study.targets),
-               "best": rows[0], "ranking": rows, "files": files}
+               "length_scale": study.meta["length_scale"], "best": rows[0], "ranking": rows,
+               "files": files}
     _write_json(out / "summary.json", summary)
     head = "  rank port      x      y      z  coverage  reach  sigma_min  margin  depth"
     lines = [f"port study of {robot.name}: {len(P)} ports, {len(study.targets)} target points",
@@ -255,6 +283,7 @@ def _ports_in(args: argparse.Namespace, robot, out: Path, region, P, N) -> int:
                      f"{r['z']:6.3f}  {r['coverage']:8.3f}  {r['reach']:5.3f}  "
                      f"{r['worst_sigma_min']:9.4f}  {r['margin']:6.3f}  {r['depth']:5.3f}"
                      + ("" if r["feasible"] else "  (no set-up)"))
+    lines.append(f"  sigma_min of [v / L; w] with L = {study.meta['length_scale']:.4g} m")
     lines.append("  wrote " + ", ".join(files))
     return _finish(args, summary, lines)
 
@@ -286,6 +315,7 @@ def _ports_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--sampler", default="sobol", choices=_samplers())
     g.add_argument("--seed", type=seed_type, default=0)
     g.add_argument("--no-sigma", action="store_true", help="skip sigma_min")
+    _length_scale_arg(g)
     g.add_argument("--max-entry-deg", type=float, default=60.0, metavar="DEG",
                    help="a target counts through a port only within DEG of the inward normal "
                         "(the insertion axis, port to target; default 60); a port with none "
@@ -397,7 +427,8 @@ def cmd_design(args: argparse.Namespace) -> int:
                       radius=args.radius, min_dexterity=args.min_dexterity,
                       max_entry_angle=_entry(args),
                       n_samples=args.samples, sampler=args.sampler, seed=args.seed,
-                      sigma=not args.no_sigma, out=out, **_where(args))
+                      sigma=not args.no_sigma, length_scale=args.length_scale, out=out,
+                      **_where(args))
     c = st.columns
     b = st.best
     names = [p.name for p in params]

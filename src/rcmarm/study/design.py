@@ -196,6 +196,7 @@ def _design_task(shared, d: int) -> dict[str, Any]:
             "best_worst_sigma_min": float(t["worst_sigma_min"][b]),
             "best_margin": float(t["margin"][b]), "best_depth": float(t["depth"][b]),
             "feasible_ports": int(np.sum(t["feasible"])),
+            "length_scale": float(st.meta["length_scale"]),
             "coverage": np.asarray(t["coverage"], dtype=float)}
 
 
@@ -212,7 +213,9 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
             ``(UrdfModel, ArmDescription)`` pair of :func:`rcmarm.model.loader.read_model`.
         params: the swept origins (:class:`DesignParam`, :func:`read_sweep_file`).
         target_region, candidate_ports, normals, port_kwargs: as :func:`rcmarm.study.ports`
-            (one design's port study runs in one task's process).
+            (one design's port study runs in one task's process; ``length_scale``, the L [m]
+            of σ_min, by default each design's insertion travel, is the column
+            ``length_scale``).
         scheduler, workers, progress, timeout: the designs' tasks (see
             :func:`rcmarm.cluster.run_tasks`). out: a Parquet file to write.
     """
@@ -262,7 +265,7 @@ def design_sweep(model: str | os.PathLike | None | tuple[UrdfModel, ArmDescripti
         columns[name] = [float(combos[r["design"]][j]) for r in done]
     for k in ("model_hash", "rcm_ok", "rcm_error", "best_port", "best_coverage",
               "mean_coverage", "best_worst_sigma_min", "best_margin", "best_depth",
-              "feasible_ports"):
+              "feasible_ports", "length_scale"):
         columns[k] = [r[k] for r in done]
     cov = np.array([r["coverage"] for r in done])
     meta = {"kind": "design", "robot": urdf.name, "params": names,

@@ -10,7 +10,8 @@ For each candidate port (a point on the body surface and its outward normal, pat
   (:func:`~rcmarm.study.sampling.direction_cell`) of those configurations' approach axes);
 - ``reach``: the fraction reached at all;
 - ``worst_sigma_min``: over the covered points, the smallest of each point's best σ_min
-  (the tip Jacobian over the RCM arm's joints);
+  (the tip's normalized Jacobian over the RCM arm's joints, rows [v / L; ω] with the
+  characteristic length L, ``length_scale``: dimensionless);
 - ``margin``: over the covered points, the smallest of each point's best joint-limit margin
   (the RCM arm's joints, and the Cartesian set-up's own margin);
 - ``depth``: the largest insertion depth used, the distance from the port to a covered point.
@@ -44,7 +45,10 @@ from ..robot import Robot
 from .sampling import (
     N_CELLS,
     SAMPLERS,
+    check_length_scale,
+    convergence,
     direction_cell,
+    half_split,
     limit_margin,
     model_hash,
     sample_block,
@@ -152,6 +156,7 @@ class _Spec:
     min_dexterity: float
     sigma: bool
     max_entry: float = math.radians(60.0)  # the largest entry angle [rad]
+    length_scale: float = 1.0  # L [m] of σ_min's normalized Jacobian
 
 
 _CACHE: dict[str, Any] = {}
@@ -159,7 +164,8 @@ _CACHE: dict[str, Any] = {}
 
 def _sample_set(robot: Robot, spec: _Spec):
     """The RCM arm's sampled tip positions, approach axes, σ_min, margins (in the frame L
-    that carries the RCM arm), and a k-d tree of the positions: built once per worker."""
+    that carries the RCM arm), each sample's half (True: half b, :func:`half_split` of its
+    block) and a k-d tree of the positions: built once per worker."""
     hit = _CACHE.get(spec.token)
     if hit is not None:
         return hit
@@ -174,18 +180,20 @@ def _sample_set(robot: Robot, spec: _Spec):
     X_L = robot.pose(q0, L)  # the Cartesian set-up does not change the RCM arm in L
     Li = np.linalg.inv(X_L)
     approach = _approach_axis(robot, spec.frame)
-    pos, app, sig, mar = [], [], [], []
+    pos, app, sig, mar, half = [], [], [], [], []
     for b in range(-(-spec.n_samples // (1 << 20))):
         nb = min(1 << 20, spec.n_samples - b * (1 << 20))
+        half.append(np.arange(nb) >= half_split(nb))
         for Q in sample_block(robot, idx, q0, spec.sampler, spec.seed, b, nb, spec.chunk):
             X = fm.fk_batch(Q, spec.frame, threads=1)
             pos.append(X[:, :3, 3] @ Li[:3, :3].T + Li[:3, 3])
             app.append((X[:, :3, :3] @ approach) @ Li[:3, :3].T)
             mar.append(limit_margin(robot, Q, idx))
-            sig.append(sigma_min(robot, Q, spec.frame, idx) if spec.sigma
+            sig.append(sigma_min(robot, Q, spec.frame, idx, spec.length_scale) if spec.sigma
                        else np.zeros(len(Q)))
     P = np.concatenate(pos)
-    out = (X_L, P, np.concatenate(app), np.concatenate(sig), np.concatenate(mar), cKDTree(P))
+    out = (X_L, P, np.concatenate(app), np.concatenate(sig), np.concatenate(mar),
+           np.concatenate(half), cKDTree(P))
     _CACHE.clear()  # one study at a time per worker
     _CACHE[spec.token] = out
     return out
@@ -196,7 +204,7 @@ def _score_port(robot: Robot, spec: _Spec, targets: NDArray[np.float64], port, n
     s = port_setup(robot, port, normal, base=base)
     row: dict[str, float] = {"feasible": float(s.feasible), "rcm_error": s.rcm_error,
                              "direction_error": s.direction_error, "setup_margin": s.margin}
-    X_L0, P, A, S, M, tree = _sample_set(robot, spec)
+    X_L0, P, A, S, M, H, tree = _sample_set(robot, spec)
     L = robot.parent_frame(robot.arm.car_frame)  # type: ignore[union-attr]
     X_PL = s.base @ robot.pose(s.q, L)  # the RCM arm's frame in the patient frame
     Ri, ti = X_PL[:3, :3].T, -X_PL[:3, :3].T @ X_PL[:3, 3]
@@ -237,21 +245,22 @@ def _score_port(robot: Robot, spec: _Spec, targets: NDArray[np.float64], port, n
     row["feasible"] = float(feasible)
     covered = reached & (dex >= spec.min_dexterity - 1e-12) & feasible & inward
     ok = reached & feasible & inward
-    # a convergence estimate: the coverage of each half of the sample (the first and the
-    # second n/2 configurations, independent draws of the same sampler)
+    # a convergence estimate: the coverage of each half of the sample (each block's first
+    # half and the rest: independent draws of the same sampler; sampling.convergence)
     halves = []
     for h in range(2):
         cov_h = 0.0
         if reached.any() and feasible:
-            sel = (ids < len(P) // 2) if h == 0 else (ids >= len(P) // 2)
+            sel = H[ids] if h else ~H[ids]
             key_h = np.unique(who[sel] * N_CELLS + cell[sel])
             dex_h = np.bincount(key_h // N_CELLS, minlength=m) / N_CELLS
             reach_h = np.bincount(who[sel], minlength=m) > 0
             cov_h = float((reach_h & (dex_h >= spec.min_dexterity - 1e-12) & inward).mean())
         halves.append(cov_h)
+    est = convergence(float(covered.mean()), halves[0], halves[1])
     row.update({
-        "coverage_gain": float(covered.mean()) - 0.5 * (halves[0] + halves[1]),
-        "coverage_spread": abs(halves[0] - halves[1]),
+        "coverage_gain": est["gain"],
+        "coverage_spread": est["spread"],
         "inward": float(inward.mean()),
         "entry_angle": float(entry[covered].max()) if covered.any() else math.pi,
         "coverage": float(covered.mean()),
@@ -348,7 +357,7 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
           normals: ArrayLike, *, base: ArrayLike | None = None, n_targets: int = 1000,
           radius: float = 0.005, min_dexterity: float = 2 / N_CELLS, n_samples: int = 1 << 19,
           sampler: str = "sobol", seed: int = 0, sigma: bool = True, frame: str | int | None = None,
-          max_entry_angle: float = math.radians(60.0),
+          max_entry_angle: float = math.radians(60.0), length_scale: float | None = None,
           ports_per_task: int = 8, scheduler: str | None = None, workers: int | None = None,
           progress: bool | None = None, timeout: float = 60.0,
           store: str | os.PathLike | None = None, chunk: int = CHUNK) -> PortStudy:
@@ -365,7 +374,10 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
         min_dexterity: the share of the sphere of approach directions (of 54 cells) a point
             needs to count as covered.
         n_samples, sampler, seed: the RCM arm's sample (the dexterity estimate grows with it).
-        sigma: compute σ_min (else ``worst_sigma_min`` is 0).
+        sigma: compute σ_min (else ``worst_sigma_min`` is 0), of the normalized Jacobian
+            (rows [v / L; ω], a prismatic column times L: dimensionless).
+        length_scale: L [m] (default: the insertion joint's travel,
+            :func:`~rcmarm.study.sampling.default_length_scale`); recorded in ``meta``.
         max_entry_angle: the largest angle [rad] between the insertion axis (port -> target)
             and the inward normal for a target to count through a port (default 60°); a
             port with no target within it is infeasible (a flipped normal: every target
@@ -408,11 +420,13 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
 
         check_folder(store, "ports-store", "study store")  # before any work
     f = tip_frame(robot, frame)
+    L = check_length_scale(robot, length_scale)
     B = np.eye(4) if base is None else np.asarray(base, dtype=float)
     mh = model_hash(robot)
-    token = f"{mh}:{f}:{int(n_samples)}:{sampler}:{int(seed)}:{int(chunk)}:{bool(sigma)}"
+    token = (f"{mh}:{f}:{int(n_samples)}:{sampler}:{int(seed)}:{int(chunk)}:{bool(sigma)}:"
+             f"{L!r}")
     spec = _Spec(token, f, int(n_samples), sampler, int(seed), int(chunk), float(radius),
-                 float(min_dexterity), bool(sigma), float(max_entry_angle))
+                 float(min_dexterity), bool(sigma), float(max_entry_angle), L)
     K = len(P)
     k = int(ports_per_task)
     tasks = [(a, min(a + k, K)) for a in range(0, K, k)]
@@ -438,8 +452,11 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
             "frame": robot.frame_names[f], "n_samples": int(n_samples), "sampler": sampler,
             "seed": int(seed), "radius": float(radius), "min_dexterity": float(min_dexterity),
             "sigma": bool(sigma), "base": B.tolist(), "n_targets": len(targets),
-            "max_entry_angle": float(max_entry_angle),
-            "rcmarm_version": __version__, "units": "m, rad", "frame_of_points": "patient"}
+            "max_entry_angle": float(max_entry_angle), "length_scale": L,
+            "length_scale_rule": "insertion joint travel" if length_scale is None else "given",
+            "dexterity": "sigma_min of the tip Jacobian [v / L; w], prismatic columns times L",
+            "rcmarm_version": __version__, "units": "m, rad; sigma_min dimensionless",
+            "frame_of_points": "patient"}
     study = PortStudy(table, targets, P, N, meta)
     if store is not None:
         study.save(store)

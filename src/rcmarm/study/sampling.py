@@ -30,7 +30,8 @@ from ..robot import Robot
 
 __all__ = ["SAMPLERS", "JOINT_SETS", "BLOCK", "sample_block", "joint_indices", "sample_bounds",
            "direction_cells", "direction_cell", "N_CELLS", "popcount", "model_hash",
-           "limit_margin", "sigma_min", "tip_frame", "inward_axis",
+           "limit_margin", "sigma_min", "tip_frame", "inward_axis", "default_length_scale",
+           "check_length_scale", "jacobian_weights", "half_split", "convergence",
            "sample_block_u", "sample_block_unit", "margin_from_unit"]
 
 SAMPLERS = ("sobol", "random")
@@ -227,15 +228,83 @@ def limit_margin(robot: Robot, Q: NDArray[np.float64], idx: Sequence[int]
     return np.minimum(x, 1.0 - x).min(axis=1)
 
 
-def sigma_min(robot: Robot, Q: NDArray[np.float64], frame: int, idx: Sequence[int]
-              ) -> NDArray[np.float64]:
-    """The smallest singular value (c,) of the frame's Jacobian (rows [v; ω], columns the
-    joints ``idx``) at the configurations Q: 0 at a singularity. Invariant under a rotation of
-    the base frame (the Jacobian's rows rotate by an orthogonal 6×6)."""
+def default_length_scale(robot: Robot) -> float:
+    """The default characteristic length L [m] of the studies' dexterity (the unit of
+    :func:`sigma_min`'s linear rows): the insertion joint's travel, ``upper - lower``, as the
+    studies sample it (:func:`sample_bounds`: [-π, π] for a joint without limits), so defined
+    for every RCM arm. It is the largest depth the instrument moves through the RCM, the
+    lever arm of the roll and pitch joints' tip velocity (0.25 m on Arm V1.0, 0.24-0.30 m on
+    the dVRK PSMs, 0.25 m on the ECM)."""
+    arm = _arm(robot)
+    lo, hi = sample_bounds(robot, [arm.insertion])
+    L = float(hi[0] - lo[0])
+    if not (math.isfinite(L) and L > 0):
+        raise StudyError(f"the insertion joint has no travel ({lo[0]:g} .. {hi[0]:g}): give "
+                         "length_scale (the characteristic length [m] of the dexterity)")
+    return L
+
+
+def check_length_scale(robot: Robot, length_scale: float | None) -> float:
+    """``length_scale`` checked (a finite length > 0 [m]), or the default
+    (:func:`default_length_scale`) when None."""
+    if length_scale is None:
+        return default_length_scale(robot)
+    if isinstance(length_scale, bool) or not isinstance(length_scale, (int, float, np.floating)) \
+            or not (math.isfinite(length_scale) and length_scale > 0):
+        raise StudyError(f"length_scale must be a finite length > 0 [m], got {length_scale!r}")
+    return float(length_scale)
+
+
+
+def jacobian_weights(robot: Robot, idx: Sequence[int], length_scale: float
+                     ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The weights that make the Jacobian over the joints ``idx`` dimensionless (the
+    normalized Jacobian of Angeles' characteristic length): per column, the factor of its
+    linear rows and of its angular rows. The linear rows [m/s] are divided by L and a
+    prismatic joint's rate [m/s] is counted in L per second, so a revolute column is
+    ``[v / L; ω]`` and a prismatic one ``[v; ω L]`` (ω is 0 there): 1/L and 1 for a revolute
+    column, 1 and L for a prismatic one. Each entry is multiplied by one factor (no
+    ``(1/L) L``), so a prismatic column's unit direction stays exact."""
+    lin, ang = [], []
+    for i in idx:
+        pris = robot.joint_types[i] == "prismatic"
+        lin.append(1.0 if pris else 1.0 / length_scale)
+        ang.append(length_scale if pris else 1.0)
+    return tuple(lin), tuple(ang)
+
+
+def sigma_min(robot: Robot, Q: NDArray[np.float64], frame: int, idx: Sequence[int],
+              length_scale: float) -> NDArray[np.float64]:
+    """The smallest singular value (c,) of the frame's normalized Jacobian at the
+    configurations Q: rows [v / L; ω], columns the joints ``idx``, a prismatic joint's column
+    times L (:func:`jacobian_weights`; L = ``length_scale`` [m], by default
+    :func:`default_length_scale`). Dimensionless, so the same whatever the unit of length (a model
+    in mm with L in mm gives the same values, and the same rankings); 0 at a singularity.
+    Invariant under a rotation of the base frame (the rows rotate by an orthogonal 6×6)."""
     J = compiled_model(robot).jacobian_batch(Q, frame, threads=1)[:, :, list(idx)]
+    lin, ang = jacobian_weights(robot, idx, length_scale)
+    J[:, :3, :] *= np.asarray(lin)
+    J[:, 3:, :] *= np.asarray(ang)
     if J.shape[2] > 6:
         J = np.swapaxes(J, 1, 2)
     return np.asarray(np.linalg.svd(J, compute_uv=False)[:, -1], dtype=np.float64)
+
+
+def half_split(n: int) -> int:
+    """The samples of a block of ``n`` in its first half: ``n // 2`` (half a: the block's
+    first ``n // 2`` samples, half b the rest). For Sobol blocks of 2^m samples each half is
+    itself a scrambled (0, m-1, s)-net; for the random sampler both are independent draws."""
+    return int(n) // 2
+
+
+def convergence(value: float, half_a: float, half_b: float) -> dict[str, float]:
+    """The convergence estimate of a sample statistic (a study's coverage, volume, mean
+    dexterity) from its value over the whole sample and over each half
+    (:func:`half_split`): ``gain`` = value - the halves' mean, what the last doubling of
+    samples added (near 0 when converged), and ``spread`` = |half a - half b|, the sampling
+    noise at half the samples. The port study and the workspace map both report it."""
+    return {"gain": float(value) - 0.5 * (float(half_a) + float(half_b)),
+            "spread": abs(float(half_a) - float(half_b))}
 
 
 def inward_axis(robot: Robot) -> NDArray[np.float64]:

@@ -11,12 +11,18 @@ same grids bit for bit) into a voxel grid (base frame, cubic voxels of side ``re
 - ``cells`` (uint64): the approach directions seen, as a bit mask of 54 near-equal-area cells
   of the sphere (:func:`~rcmarm.study.sampling.direction_cell`); ``direction_fraction`` is
   the share of the sphere they cover, 0..1;
-- ``sigma_min`` (float64): the best (largest) smallest singular value of the tip Jacobian
-  over the sampled joints seen in the voxel (``sigma=True``);
+- ``sigma_min`` (float64): the best (largest) smallest singular value of the tip's
+  normalized Jacobian over the sampled joints seen in the voxel (``sigma=True``):
+  dimensionless, rows [v / L; ω] with the characteristic length L (``length_scale``; default
+  the insertion joint's travel, :func:`~rcmarm.study.sampling.default_length_scale`);
 - ``margin`` (float64): the best joint-limit margin seen (0 at a limit .. 0.5 mid-range).
 
 Where ``count`` is 0 the other arrays are 0. Every block's partial grid is reduced exactly
 (sums of integers, max, bitwise or), so the map is the same whatever the number of workers.
+
+The map also keeps the count, cells and σ_min of each half of the sample (``halves``: each
+block's first half and the rest, :func:`~rcmarm.study.sampling.half_split`), from which
+:meth:`WorkspaceMap.convergence` estimates how converged its numbers are.
 """
 
 from __future__ import annotations
@@ -56,6 +62,7 @@ from .sampling import (
     sigma_min,
     tip_frame,
 )
+from .sampling import check_length_scale, convergence, half_split, jacobian_weights
 from .store import read_store, write_store
 
 __all__ = ["workspace", "WorkspaceMap", "load_workspace", "merge_workspaces", "MAX_VOXELS",
@@ -72,7 +79,13 @@ MAX_BLOCK = 1 << 30
 
 #: The metadata that must match for two maps to be merged or a store resumed.
 IDENTITY = ("kind", "model_hash", "frame", "joints", "q_fixed", "sampler", "seed", "block",
-            "origin", "resolution", "shape", "sigma")
+            "origin", "resolution", "shape", "sigma", "length_scale")
+
+#: The per-half arrays of a map (:attr:`WorkspaceMap.halves`): half b's count is
+#: ``count - count_a``.
+HALVES = ("count_a", "cells_a", "cells_b", "sigma_min_a", "sigma_min_b")
+#: The map's statistics that :meth:`WorkspaceMap.convergence` estimates.
+CONVERGENCE_STATS = ("voxels_reached", "mean_direction_fraction", "mean_sigma_min")
 
 
 @dataclass
@@ -81,7 +94,9 @@ class WorkspaceMap:
     ``origin + resolution * [i, j, k]`` .. ``+ resolution`` in the base frame [m].
 
     ``meta``: the study's metadata (model hash, frame, joints, sampler, seed, block, N, the
-    blocks done, rcmarm version, ...). ``outside``: samples whose tip fell outside the grid.
+    blocks done, the length scale L of σ_min, rcmarm version, ...). ``outside``: samples
+    whose tip fell outside the grid. ``halves``: the arrays of :data:`HALVES`, the count,
+    cells and σ_min of each half of the sample (:meth:`convergence`).
     """
 
     count: NDArray[np.int64]
@@ -89,6 +104,7 @@ class WorkspaceMap:
     sigma_min: NDArray[np.float64]
     margin: NDArray[np.float64]
     meta: dict[str, Any] = field(default_factory=dict)
+    halves: dict[str, NDArray[Any]] = field(default_factory=dict)
 
     @property
     def origin(self) -> NDArray[np.float64]:
@@ -138,10 +154,47 @@ class WorkspaceMap:
         """Volume [m³] of the reached voxels."""
         return float(self.reachable.sum()) * self.resolution ** 3
 
+    @property
+    def length_scale(self) -> float:
+        """The characteristic length L [m] of σ_min (rows [v / L; ω])."""
+        return float(self.meta["length_scale"])
+
+    def _stats(self, count: NDArray[np.int64], cells: NDArray[np.uint64],
+               sig: NDArray[np.float64]) -> dict[str, float]:
+        """:data:`CONVERGENCE_STATS` of one sample's arrays."""
+        r = count > 0
+        any_r = bool(r.any())
+        return {"voxels_reached": float(r.sum()),
+                "mean_direction_fraction": float((popcount(cells[r]) / N_CELLS).mean())
+                if any_r else 0.0,
+                "mean_sigma_min": float(sig[r].mean()) if any_r else 0.0}
+
+    def convergence(self) -> dict[str, Any]:
+        """How converged the map's numbers are (:func:`~rcmarm.study.sampling.convergence`,
+        the port study's estimate): for each of :data:`CONVERGENCE_STATS` (the voxels reached,
+        the mean direction share and the mean best σ_min of the reached voxels) its value over
+        the whole sample and over each half (``half_a``: each block's first half,
+        ``half_b``: the rest), ``gain`` (value - the halves' mean: what the last doubling of
+        samples added) and ``spread`` (\|half a - half b\|). ``n_half``: the samples of
+        each half."""
+        h = self.halves
+        full = self._stats(self.count, self.cells, self.sigma_min)
+        a = self._stats(h["count_a"], h["cells_a"], h["sigma_min_a"])
+        b = self._stats(self.count - h["count_a"], h["cells_b"], h["sigma_min_b"])
+        n_a = sum(half_split(nb) for nb in self.blocks.values())
+        out: dict[str, Any] = {"n_half": [n_a, self.n_samples - n_a]}
+        for k in CONVERGENCE_STATS:
+            if k == "mean_sigma_min" and not self.meta.get("sigma"):
+                continue
+            out[k] = {"value": full[k], "half_a": a[k], "half_b": b[k],
+                      **convergence(full[k], a[k], b[k])}
+        return out
+
     def summary(self) -> dict[str, Any]:
         """The map in numbers (JSON-ready): samples and those outside the grid, voxels reached,
         volume [m³], resolution [m], grid shape and origin [m], the mean direction share of the
-        reached voxels, the largest σ_min and joint-limit margin."""
+        reached voxels, the mean and largest σ_min (dimensionless) and its length scale L [m],
+        the largest joint-limit margin, and the convergence estimate (:meth:`convergence`)."""
         r = self.reachable
         return {
             "n_samples": self.n_samples, "outside": self.outside,
@@ -150,15 +203,20 @@ class WorkspaceMap:
             "origin": [float(v) for v in self.origin],
             "mean_direction_fraction": float(self.direction_fraction[r].mean()) if r.any()
             else 0.0,
+            "mean_sigma_min": float(self.sigma_min[r].mean()) if r.any() else 0.0,
             "max_sigma_min": float(self.sigma_min.max()) if r.any() else 0.0,
+            "length_scale": self.length_scale,
             "max_margin": float(self.margin.max()) if r.any() else 0.0,
+            "convergence": self.convergence(),
         }
 
     def equal(self, other: WorkspaceMap) -> bool:
         """The same grid, bit for bit (the arrays and the blocks)."""
         return (self.shape == other.shape and self.blocks == other.blocks
                 and all(np.array_equal(getattr(self, k), getattr(other, k))
-                        for k in ("count", "cells", "sigma_min", "margin")))
+                        for k in ("count", "cells", "sigma_min", "margin"))
+                and all(np.array_equal(self.halves.get(k), other.halves.get(k))
+                        for k in HALVES))
 
     def check(self, where: str = "workspace map") -> None:
         """Check the map's sample counts: every block's samples a whole number from 1 to
@@ -187,6 +245,17 @@ class WorkspaceMap:
             raise StoreIntegrityError(f"{where}: the grid holds {held} samples and {outside} "
                                       f"fell outside, {held + outside} in all, but the map "
                                       f"claims n_samples = {n}; refused", "count")
+        h = self.halves
+        if set(h) != set(HALVES) or any(v.shape != self.count.shape for v in h.values()):
+            raise StoreIntegrityError(f"{where}: the halves' arrays are missing or of another "
+                                      "shape; refused", "halves")
+        # the whole map is the union of its halves (exact: sum, or, max)
+        if not (np.all(h["count_a"] >= 0) and np.all(h["count_a"] <= self.count)
+                and np.array_equal(h["cells_a"] | h["cells_b"], self.cells)
+                and np.array_equal(np.maximum(h["sigma_min_a"], h["sigma_min_b"]),
+                                   self.sigma_min)):
+            raise StoreIntegrityError(f"{where}: the halves' count, cells or sigma_min do not "
+                                      "add up to the map's; refused", "halves")
 
     def merge(self, other: WorkspaceMap) -> WorkspaceMap:
         """The map of both studies' samples: the same study (model, joints, sampler, seed,
@@ -206,14 +275,19 @@ class WorkspaceMap:
         meta["blocks"] = {str(k): v for k, v in sorted(blocks.items())}
         meta["n_samples"] = int(sum(blocks.values()))
         meta["outside"] = self.outside + other.outside
+        h, g = self.halves, other.halves
+        halves = {"count_a": h["count_a"] + g["count_a"], "cells_a": h["cells_a"] | g["cells_a"],
+                  "cells_b": h["cells_b"] | g["cells_b"],
+                  "sigma_min_a": np.maximum(h["sigma_min_a"], g["sigma_min_a"]),
+                  "sigma_min_b": np.maximum(h["sigma_min_b"], g["sigma_min_b"])}
         return WorkspaceMap(self.count + other.count, self.cells | other.cells,
                             np.maximum(self.sigma_min, other.sigma_min),
-                            np.maximum(self.margin, other.margin), meta)
+                            np.maximum(self.margin, other.margin), meta, halves)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the map as a Zarr store (a folder), whole or not at all."""
         arrays = {"count": self.count, "cells": self.cells, "sigma_min": self.sigma_min,
-                  "margin": self.margin}
+                  "margin": self.margin, **self.halves}
         return write_store(path, arrays, self.meta, chunks=(64, 64, 64))
 
     def __repr__(self) -> str:
@@ -226,10 +300,15 @@ def load_workspace(path: str | os.PathLike) -> WorkspaceMap:
     arrays, attrs = read_store(path)
     if attrs.get("kind") != "workspace":
         raise StudyError(f"{path} is not a workspace store (kind {attrs.get('kind')!r})")
+    if "length_scale" not in attrs or any(k not in arrays for k in HALVES):
+        raise StudyError(f"{path}: a workspace store of an rcmarm before the unit-consistent "
+                         "sigma_min and the halves' convergence estimate: run the study again")
     try:
+        halves = {k: arrays[k].astype(np.int64 if k == "count_a" else np.uint64
+                                      if k.startswith("cells") else float) for k in HALVES}
         wmap = WorkspaceMap(arrays["count"].astype(np.int64), arrays["cells"].astype(np.uint64),
                             arrays["sigma_min"].astype(float), arrays["margin"].astype(float),
-                            attrs)
+                            attrs, halves)
     except KeyError as e:
         raise StudyError(f"{path}: the workspace store lacks the array {e}") from None
     wmap.check(str(path))
@@ -266,6 +345,7 @@ class _Spec:
     chunk: int
     threads: int = 1  # fold threads per block (the one-process path)
     fold: str = "compiled"  # a key of FOLDS
+    length_scale: float = 1.0  # L [m] of σ_min's normalized Jacobian (jacobian_weights)
 
 
 class _Grids:
@@ -329,7 +409,7 @@ def _fold_numpy(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
     np.maximum.at(margin, flat, m)
     if spec.sigma:
         np.maximum.at(sig, flat, sigma_min(robot, Q if every else Q[inside], spec.frame,
-                                           spec.idx))
+                                           spec.idx, spec.length_scale))
     return int(len(X) - len(flat))
 
 
@@ -338,8 +418,8 @@ def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
     """As :func:`_fold_numpy`, in the C core (``_core.Model.fold_rows``: the FK of the tip
     and the fold fused, one thread, GIL released). ``Q`` None: the kernel makes the
     configurations from U (no (c, n) array). σ_min per sample (``spec.sigma``) is computed
-    there too: the tip's Jacobian over ``spec.idx`` and its smallest singular value by
-    one-sided Jacobi, in lanes (to ~1e-15 σ_max of :func:`~rcmarm.study.sampling.sigma_min`'s
+    there too: the tip's normalized Jacobian over ``spec.idx`` (:func:`jacobian_weights`) and its
+    smallest singular value by one-sided Jacobi, in lanes (to ~1e-15 σ_max of :func:`~rcmarm.study.sampling.sigma_min`'s
     LAPACK SVD, which the numpy fold uses)."""
     bounded = [k for k, i in enumerate(spec.idx)
                if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
@@ -347,7 +427,8 @@ def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
     if Q is None:  # the kernel makes Q from U (as sample_block_u does, bit for bit)
         lo, hi = sample_bounds(robot, spec.idx)
         sampled = (spec.idx, lo.tolist(), (hi - lo).tolist(), spec.q_fixed)
-    sv = tuple(spec.idx) if spec.sigma else None  # the Jacobian's columns
+    sv = ((tuple(spec.idx), *jacobian_weights(robot, spec.idx, spec.length_scale))
+          if spec.sigma else None)  # the Jacobian's columns and their weights
     return int(compiled_model(robot).fold_rows(
         Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
         _EDGE, bounded, grids.rec, sv, sampled))
@@ -358,9 +439,26 @@ FOLDS: dict[str, Callable[[Robot, _Spec, NDArray[np.float64] | None, NDArray[np.
                            _Grids], int]] = {"compiled": _fold_compiled, "numpy": _fold_numpy}
 
 
+def _halved(chunks: Iterator[tuple[NDArray[np.float64] | None, NDArray[np.float64]]],
+            n: int) -> Iterator[tuple[NDArray[np.float64] | None, NDArray[np.float64], int]]:
+    """A block's chunks (Q, U) of its ``n`` samples, each with its half (0: the block's first
+    :func:`half_split` samples, 1: the rest); the chunk across the boundary split in two."""
+    h, s = half_split(n), 0
+    for Q, U in chunks:
+        c = U.shape[0]
+        if s + c <= h or s >= h:
+            yield Q, U, 0 if s + c <= h else 1
+        else:
+            k = h - s
+            yield (None if Q is None else Q[:k]), U[:k], 0
+            yield (None if Q is None else Q[k:]), U[k:], 1
+        s += c
+
+
 def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
-    """Task: block ``b``'s first ``n`` samples -> the sparse partial grid (voxel indices and
-    their count, cells, best σ_min, best margin) and the samples outside the grid.
+    """Task: block ``b``'s first ``n`` samples -> the sparse partial grids of its two halves
+    (voxel indices; each half's count, cells and best σ_min; the best margin) and the samples
+    outside the grid.
 
     With ``spec.threads`` > 1 (the one-process path) the chunks are folded on that many
     threads, each into its own grids, reduced exactly at the end of the block."""
@@ -375,30 +473,32 @@ def _workspace_block(shared: tuple[Robot, _Spec], task: tuple[int, int]):
         chunks = sample_block_u(robot, spec.idx, np.asarray(spec.q_fixed), spec.sampler,
                                 spec.seed, b, n, spec.chunk)
     if spec.threads <= 1:
-        grids = _grids(spec)
+        grids = (_grids(spec), _grids(spec))
         outside = 0
-        for Q, U in chunks:
-            outside += fold(robot, spec, Q, U, grids)
+        for Q, U, half in _halved(chunks, n):
+            outside += fold(robot, spec, Q, U, grids[half])
     else:
         local = threading.local()
-        every: list[_Grids] = []
+        every: list[tuple[_Grids, _Grids]] = []
         lock = threading.Lock()
 
         def work(item) -> int:
             g = getattr(local, "grids", None)
             if g is None:
-                g = local.grids = _grids(spec)
+                g = local.grids = (_grids(spec), _grids(spec))
                 with lock:
                     every.append(g)
-            return fold(robot, spec, item[0], item[1], g)
+            return fold(robot, spec, item[0], item[1], g[item[2]])
 
-        outside = sum(_windowed_map(work, chunks, spec.threads))
+        outside = sum(_windowed_map(work, _halved(chunks, n), spec.threads))
         grids = every[0]
         for g in every[1:]:
-            grids.merge(g)
-    nz = np.flatnonzero(grids.count)
-    return (nz, grids.count[nz], grids.cells[nz], grids.sigma[nz], grids.margin[nz],
-            outside)
+            grids[0].merge(g[0])
+            grids[1].merge(g[1])
+    a, z = grids
+    nz = np.flatnonzero(a.count | z.count)
+    return (nz, a.count[nz], z.count[nz], a.cells[nz], z.cells[nz], a.sigma[nz], z.sigma[nz],
+            np.maximum(a.margin[nz], z.margin[nz]), outside)
 
 
 # ---------------------------------------------------------------- the study
@@ -456,7 +556,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
               checkpoint: float = 60.0, scheduler: str | None = None,
               workers: int | None = None, progress: bool | None = None,
               timeout: float = 60.0, chunk: int = CHUNK, threads: int | None = None,
-              fold: str = "compiled") -> WorkspaceMap:
+              fold: str = "compiled", length_scale: float | None = None) -> WorkspaceMap:
     """Sample the arm's joints and map where its tip reaches.
 
     Args:
@@ -471,7 +571,11 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             seed: the study's seed.
         q: the joints not sampled (default: home). frame: the frame mapped (default: tip).
         sigma: also the best σ_min per voxel (a Jacobian and a one-sided Jacobi SVD per
-            sample in the kernel: about 3× the cost of the FK; off for the largest studies).
+            sample in the kernel: about 3× the cost of the FK; off for the largest studies),
+            of the normalized Jacobian (rows [v / L; ω], a prismatic column times L:
+            dimensionless, the same in any unit of length).
+        length_scale: L [m] (default: the insertion joint's travel,
+            :func:`~rcmarm.study.sampling.default_length_scale`); recorded in ``meta``.
         blocks: run only these blocks of the study (e.g. one machine's share, merged later
             with :func:`merge_workspaces`); default all ``ceil(n / block)``.
         store: a Zarr folder: the map is written there (whole, every ``checkpoint`` seconds,
@@ -486,7 +590,8 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
             readable reference; the same map bit for bit, ~3x slower).
 
     Returns:
-        The :class:`WorkspaceMap` (base frame).
+        The :class:`WorkspaceMap` (base frame), with its convergence estimate
+        (:meth:`WorkspaceMap.convergence`).
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= MAX_SAMPLES:
         raise StudyError(f"n must be a whole number of samples from 1 to {MAX_SAMPLES:.3g} "
@@ -512,6 +617,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
                                                   else int(threads))
     f = tip_frame(robot, frame)
     idx = joint_indices(robot, joints)
+    L = check_length_scale(robot, length_scale)
     q_fixed = robot.home if q is None else robot.check_q(q)
     if not robot.within_limits(q_fixed, 1e-9):
         raise StudyError("q (the joints not sampled) is outside the joint limits")
@@ -528,13 +634,18 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         "q_fixed": [float(v) for v in q_fixed], "sampler": sampler, "seed": int(seed),
         "block": block, "origin": [float(v) for v in origin], "resolution": float(resolution),
         "shape": [int(v) for v in shape], "sigma": bool(sigma), "rcmarm_version": __version__,
-        "frame_of_grid": "base", "units": "m",
+        "frame_of_grid": "base", "units": "m; sigma_min dimensionless",
+        "length_scale": L, "length_scale_rule": "insertion joint travel" if length_scale is None
+        else "given", "dexterity": "sigma_min of the tip Jacobian [v / L; w], prismatic "
+        "columns times L",
         "rcm_point": [float(v) for v in robot.pose(q_fixed, robot.arm.rcm_frame)[:3, 3]],  # type: ignore[union-attr]
     }
     nvox = int(np.prod(shape))
     wmap = WorkspaceMap(np.zeros(shape, np.int64), np.zeros(shape, np.uint64),
                         np.zeros(shape), np.zeros(shape),
-                        {**meta, "blocks": {}, "n_samples": 0, "outside": 0})
+                        {**meta, "blocks": {}, "n_samples": 0, "outside": 0},
+                        {k: np.zeros(shape, np.int64 if k == "count_a" else np.uint64
+                                     if k.startswith("cells") else float) for k in HALVES})
     if store is not None:
         from ..outdir import check_folder
 
@@ -557,9 +668,10 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
                  (float(origin[0]), float(origin[1]), float(origin[2])), float(resolution),
                  (int(shape[0]), int(shape[1]), int(shape[2])), bool(sigma),
                  tuple(float(v) for v in _approach_axis(robot, f)),  # type: ignore[arg-type]
-                 int(chunk), n_threads, fold)
+                 int(chunk), n_threads, fold, L)
     count, cells = wmap.count.reshape(nvox), wmap.cells.reshape(nvox)
     sig, margin = wmap.sigma_min.reshape(nvox), wmap.margin.reshape(nvox)
+    half = {k: v.reshape(nvox) for k, v in wmap.halves.items()}
     blocks_done = dict(done)
     state: dict[str, Any] = {"outside": wmap.outside, "saved": time.monotonic(),
                              "dirty": False}
@@ -569,17 +681,21 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
         m["blocks"] = {str(k): v for k, v in sorted(blocks_done.items())}
         m["n_samples"] = int(sum(blocks_done.values()))
         m["outside"] = int(state["outside"])
-        return WorkspaceMap(wmap.count, wmap.cells, wmap.sigma_min, wmap.margin, m)
+        return WorkspaceMap(wmap.count, wmap.cells, wmap.sigma_min, wmap.margin, m, wmap.halves)
 
     def on_result(i: int, r) -> None:
-        nz, c, bits, s, mg, out = r
+        nz, ca, cb, bits_a, bits_b, sa, sb, mg, out = r
         # a block is folded whole or not at all: Ctrl-C waits for the end of the fold (the
         # grid and blocks_done stay consistent, so the checkpoint on Ctrl-C is valid)
         with signals_deferred():
-            count[nz] += c
-            cells[nz] |= bits
-            np.maximum(sig[nz], s, out=s)
-            sig[nz] = s
+            count[nz] += ca + cb
+            half["count_a"][nz] += ca
+            cells[nz] |= bits_a | bits_b
+            half["cells_a"][nz] |= bits_a
+            half["cells_b"][nz] |= bits_b
+            sig[nz] = np.maximum(sig[nz], np.maximum(sa, sb))
+            half["sigma_min_a"][nz] = np.maximum(half["sigma_min_a"][nz], sa)
+            half["sigma_min_b"][nz] = np.maximum(half["sigma_min_b"][nz], sb)
             np.maximum(margin[nz], mg, out=mg)
             margin[nz] = mg
             state["outside"] += out
