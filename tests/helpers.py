@@ -427,6 +427,60 @@ def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
     return rcmarm.load_robot(p)
 
 
+def scaled_model(name: str | None, k: float) -> rcmarm.Robot:
+    """A bundled arm with every length times ``k`` (``k = 1000``: the model in mm): the URDF
+    joints' origins, a prismatic joint's limits and speed, a mimic's offset of one, the arm
+    description's home (prismatic entries), limits and RCM tolerance. Angles unchanged."""
+    import dataclasses
+
+    from rcmarm.model.loader import read_model
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        urdf, desc = read_model(name)
+    assert desc is not None
+    pris = {j.name for j in urdf.joints if j.type == "prismatic"}
+    joints = []
+    for j in urdf.joints:
+        X = j.origin.copy()
+        X[:3, 3] *= k
+        ch: dict = {"origin": X}
+        if j.name in pris:
+            ch.update(lower=j.lower * k, upper=j.upper * k, velocity=j.velocity * k)
+            if j.mimic is not None:
+                ch["mimic"] = dataclasses.replace(j.mimic, offset=j.mimic.offset * k)
+        joints.append(dataclasses.replace(j, **ch))
+    limits = {n: {f: (v * k if n in pris else v) for f, v in lim.items()}
+              for n, lim in desc.limits.items()}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r1 = rcmarm.Robot(urdf, arm=desc)  # the joint order of the home vector
+        home = desc.home if desc.home is None else tuple(
+            v * k if t == "prismatic" else v for v, t in zip(desc.home, r1.joint_types,
+                                                             strict=True))
+        desc = dataclasses.replace(desc, home=home, limits=limits,
+                                   rcm_tolerance=desc.rcm_tolerance * k)
+        return rcmarm.Robot(dataclasses.replace(urdf, joints=tuple(joints)), arm=desc)
+
+
+def kernel_sigma_min(robot: rcmarm.Robot, spec, Q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """σ_min of each row of Q through the compiled workspace fold: a grid of one voxel that
+    holds every tip, one row at a time (the voxel keeps the max). ``spec``: a study's
+    ``rcmarm.study.workspace._Spec`` (its frame, joints and length scale)."""
+    import dataclasses
+
+    from rcmarm.study.workspace import _fold_compiled, _grids
+
+    big = dataclasses.replace(spec, origin=(-1e9, -1e9, -1e9), resolution=2e9, shape=(1, 1, 1),
+                              sigma=True)
+    out = []
+    for q in Q:
+        g = _grids(big)
+        _fold_compiled(robot, big, q[None, :], np.full((1, len(spec.idx)), 0.5), g)
+        out.append(float(g.sigma[0]))
+    return np.array(out)
+
+
 # ---------------------------------------------------------------- the quick tier
 #: The slow tier: test functions (all their parametrizations) that took 2.5 s or more on two
 #: loaded cores (``pytest --durations=0``). The quick command, ``pytest -m "not slow"``, leaves

@@ -9,7 +9,6 @@ included; then bad input."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 
@@ -17,7 +16,7 @@ import numpy as np
 import pytest
 
 import rcmarm
-from helpers import load_model
+from helpers import kernel_sigma_min, load_model
 from rcmarm import _core
 from rcmarm.exceptions import ConfigurationError
 from rcmarm.study import StudyError, workspace
@@ -64,7 +63,8 @@ def _spec(robot, rng, joints, *, sigma, approach=None, tight=False, sampler="ran
     if approach is None:
         approach = tuple(float(v) for v in _approach_axis(robot, f))
     return _Spec(f, idx, tuple(float(v) for v in robot.home), sampler, int(rng.integers(1 << 30)),
-                 1 << 20, origin, res, shape, sigma, approach, 997)  # type: ignore[arg-type]
+                 1 << 20, origin, res, shape, sigma, approach, 997,  # type: ignore[arg-type]
+                 length_scale=float(rng.uniform(0.05, 0.5)))  # σ_min's weights not all 1
 
 
 def _both(robot, spec, block, n, *, from_u):
@@ -126,18 +126,6 @@ def test_kernel_with_sigma_min_equals_reference(name, joints, rng, both_simd):
             assert np.all(g_c.sigma[reached] > 0) and np.all(g_c.sigma[~reached] == 0)
 
 
-def _sigma_of_one_voxel(robot, spec, Q):
-    """σ_min of each row of Q through the kernel: a grid of one voxel that holds every tip,
-    one row at a time (the voxel keeps the max)."""
-    big = dataclasses.replace(spec, origin=(-1e3, -1e3, -1e3), resolution=2e3, shape=(1, 1, 1))
-    out = []
-    for q in Q:
-        g = _grids(big)
-        _fold_compiled(robot, big, q[None, :], np.full((1, len(spec.idx)), 0.5), g)
-        out.append(float(g.sigma[0]))
-    return np.array(out)
-
-
 def test_sigma_min_at_singular_and_graded_jacobians(arm_v1, psm, rng, both_simd):
     """Rank-deficient Jacobians (aligned axes, a pitch or wrist at 0, a zero column) give
     σ_min 0 to 1e-14 σ_max, as LAPACK does; graded ones (σ_min 1e-6 σ_max) keep their small
@@ -158,7 +146,7 @@ def test_sigma_min_at_singular_and_graded_jacobians(arm_v1, psm, rng, both_simd)
             ref = sigma_min(robot, Q, spec.frame, spec.idx, spec.length_scale)
             for simd in both_simd:
                 _core._set_simd(simd)
-                got = _sigma_of_one_voxel(robot, spec, Q)
+                got = kernel_sigma_min(robot, spec, Q)
                 top = float(np.linalg.svd(robot.jacobian_batch(Q, spec.frame)[:, :, list(
                     spec.idx)], compute_uv=False).max())
                 np.testing.assert_allclose(got, ref, rtol=0, atol=SIGMA_TOL * top)

@@ -175,7 +175,7 @@ class WorkspaceMap:
         the mean direction share and the mean best σ_min of the reached voxels) its value over
         the whole sample and over each half (``half_a``: each block's first half,
         ``half_b``: the rest), ``gain`` (value - the halves' mean: what the last doubling of
-        samples added) and ``spread`` (\|half a - half b\|). ``n_half``: the samples of
+        samples added) and ``spread`` (abs(half a - half b)). ``n_half``: the samples of
         each half."""
         h = self.halves
         full = self._stats(self.count, self.cells, self.sigma_min)
