@@ -74,7 +74,9 @@ class Model:
         edge: float,
         bounded: Sequence[int],
         grid: NDArray[np.int64],
-        sigma: NDArray[np.float64] | Sequence[int] | None,
+        sigma: NDArray[np.float64]
+        | tuple[Sequence[int], Sequence[float], Sequence[float]]
+        | None,
         sampled: tuple[Sequence[int], Sequence[float], Sequence[float], Sequence[float]]
         | None = None,
         /,
@@ -85,9 +87,11 @@ class Model:
         cells bit mask, margin, sigma_min (float64 bits)]: voxel ``floor((p - origin) *
         inv_res)`` of the grid ``shape``, direction cell of ``R approach`` (cube map, edges at
         ``edge``), margin ``min(u, 1 - u)`` over the ``bounded`` columns of U; ``sigma``: the
-        per-sample σ_min (N,), or the Jacobian columns (joint indices) whose σ_min the kernel
-        computes (one-sided Jacobi), or None. Returns the samples outside the grid; one
-        thread, releases the GIL."""
+        per-sample σ_min (N,), or ``(cols, w_lin, w_ang)``: the Jacobian columns (joint
+        indices) whose σ_min the kernel computes (one-sided Jacobi), column k's linear rows
+        times ``w_lin[k]`` and angular rows times ``w_ang[k]`` (the normalized Jacobian of
+        ``rcmarm.study.sampling.jacobian_weights``), or None. Returns the samples outside the
+        grid; one thread, releases the GIL."""
 
 #: Thresholds the numpy reference shares: so3_small_angle, so3_near_pi, tiny, parallel.
 CONSTANTS: dict[str, float]

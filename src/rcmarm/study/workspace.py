@@ -49,8 +49,12 @@ from .sampling import (
     BLOCK,
     N_CELLS,
     SAMPLERS,
+    check_length_scale,
+    convergence,
     direction_cell,
+    half_split,
     inward_axis,
+    jacobian_weights,
     joint_indices,
     margin_from_unit,
     model_hash,
@@ -62,7 +66,6 @@ from .sampling import (
     sigma_min,
     tip_frame,
 )
-from .sampling import check_length_scale, convergence, half_split, jacobian_weights
 from .store import read_store, write_store
 
 __all__ = ["workspace", "WorkspaceMap", "load_workspace", "merge_workspaces", "MAX_VOXELS",
@@ -215,8 +218,8 @@ class WorkspaceMap:
         return (self.shape == other.shape and self.blocks == other.blocks
                 and all(np.array_equal(getattr(self, k), getattr(other, k))
                         for k in ("count", "cells", "sigma_min", "margin"))
-                and all(np.array_equal(self.halves.get(k), other.halves.get(k))
-                        for k in HALVES))
+                and all(k in self.halves and k in other.halves
+                        and np.array_equal(self.halves[k], other.halves[k]) for k in HALVES))
 
     def check(self, where: str = "workspace map") -> None:
         """Check the map's sample counts: every block's samples a whole number from 1 to
@@ -418,9 +421,9 @@ def _fold_compiled(robot: Robot, spec: _Spec, Q: NDArray[np.float64] | None,
     """As :func:`_fold_numpy`, in the C core (``_core.Model.fold_rows``: the FK of the tip
     and the fold fused, one thread, GIL released). ``Q`` None: the kernel makes the
     configurations from U (no (c, n) array). σ_min per sample (``spec.sigma``) is computed
-    there too: the tip's normalized Jacobian over ``spec.idx`` (:func:`jacobian_weights`) and its
-    smallest singular value by one-sided Jacobi, in lanes (to ~1e-15 σ_max of :func:`~rcmarm.study.sampling.sigma_min`'s
-    LAPACK SVD, which the numpy fold uses)."""
+    there too: the tip's normalized Jacobian over ``spec.idx`` (:func:`jacobian_weights`)
+    and its smallest singular value by one-sided Jacobi, in lanes (to ~1e-15 σ_max of
+    :func:`~rcmarm.study.sampling.sigma_min`'s LAPACK SVD, which the numpy fold uses)."""
     bounded = [k for k, i in enumerate(spec.idx)
                if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
     sampled = None
