@@ -123,7 +123,8 @@ def sigma_rates(robot, n: int = 1 << 20, repeats: int = 3) -> tuple[float, float
     def numpy_sigma(robot, spec, Q, U, grids):  # the fold as it was: the SVD in numpy
         bounded = [k for k, i in enumerate(spec.idx)
                    if math.isfinite(robot.lower[i]) and math.isfinite(robot.upper[i])]
-        sv = np.ascontiguousarray(sigma_min(robot, Q, spec.frame, spec.idx))
+        sv = np.ascontiguousarray(sigma_min(robot, Q, spec.frame, spec.idx,
+                                            spec.length_scale))
         return int(compiled_model(robot).fold_rows(
             Q, U, spec.frame, spec.origin, 1.0 / spec.resolution, spec.shape, spec.approach,
             ws._EDGE, bounded, grids.rec, sv, None))

@@ -64,7 +64,9 @@ def workspace_figure(wmap: WorkspaceMap, path: str | os.PathLike,
     rows = [("samples per voxel", wmap.count.astype(float), "viridis", True),
             ("approach directions (share of sphere)", wmap.direction_fraction, "magma", False)]
     if wmap.meta.get("sigma"):
-        rows.append(("best σ_min", wmap.sigma_min, "cividis", False))
+        L = wmap.meta.get("length_scale")
+        rows.append((f"best σ_min of [v / L; ω], L = {L:.3g} m" if L else "best σ_min",
+                     wmap.sigma_min, "cividis", False))
     rows.append(("best joint-limit margin", wmap.margin, "plasma", False))
     fig = Figure(figsize=(13, 3.6 * len(rows)), layout="constrained")
     axes = fig.subplots(len(rows), 3, squeeze=False)
