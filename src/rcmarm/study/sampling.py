@@ -293,7 +293,7 @@ def sigma_min(robot: Robot, Q: NDArray[np.float64], frame: int, idx: Sequence[in
 def half_split(n: int) -> int:
     """The samples of a block of ``n`` in its first half: ``n // 2`` (half a: the block's
     first ``n // 2`` samples, half b the rest). For Sobol blocks of 2^m samples each half is
-    itself a scrambled (0, m-1, s)-net; for the random sampler both are independent draws."""
+    itself a scrambled (t, m-1, s)-net; for the random sampler both are independent draws."""
     return int(n) // 2
 
 

@@ -87,6 +87,13 @@ IDENTITY = ("kind", "model_hash", "frame", "joints", "q_fixed", "sampler", "seed
 #: The per-half arrays of a map (:attr:`WorkspaceMap.halves`): half b's count is
 #: ``count - count_a``.
 HALVES = ("count_a", "cells_a", "cells_b", "sigma_min_a", "sigma_min_b")
+
+
+def _half_dtype(name: str) -> type:
+    """The dtype of the half array ``name`` (that of the map's array it halves)."""
+    return np.int64 if name == "count_a" else np.uint64 if name.startswith("cells") else float
+
+
 #: The map's statistics that :meth:`WorkspaceMap.convergence` estimates.
 CONVERGENCE_STATS = ("voxels_reached", "mean_direction_fraction", "mean_sigma_min")
 
@@ -307,8 +314,7 @@ def load_workspace(path: str | os.PathLike) -> WorkspaceMap:
         raise StudyError(f"{path}: a workspace store of an rcmarm before the unit-consistent "
                          "sigma_min and the halves' convergence estimate: run the study again")
     try:
-        halves = {k: arrays[k].astype(np.int64 if k == "count_a" else np.uint64
-                                      if k.startswith("cells") else float) for k in HALVES}
+        halves: dict[str, NDArray[Any]] = {k: arrays[k].astype(_half_dtype(k)) for k in HALVES}
         wmap = WorkspaceMap(arrays["count"].astype(np.int64), arrays["cells"].astype(np.uint64),
                             arrays["sigma_min"].astype(float), arrays["margin"].astype(float),
                             attrs, halves)
@@ -647,8 +653,7 @@ def workspace(robot: Robot, *, n: int = 1 << 22, resolution: float = 0.005,
     wmap = WorkspaceMap(np.zeros(shape, np.int64), np.zeros(shape, np.uint64),
                         np.zeros(shape), np.zeros(shape),
                         {**meta, "blocks": {}, "n_samples": 0, "outside": 0},
-                        {k: np.zeros(shape, np.int64 if k == "count_a" else np.uint64
-                                     if k.startswith("cells") else float) for k in HALVES})
+                        {k: np.zeros(shape, _half_dtype(k)) for k in HALVES})
     if store is not None:
         from ..outdir import check_folder
 
