@@ -427,6 +427,16 @@ def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
     return rcmarm.load_robot(p)
 
 
+def offset_pose(robot: rcmarm.Robot, dp, mode: str = "spherical") -> NDArray[np.float64]:
+    """The home pose (4, 4) of the frame a control ``mode`` drives, moved by ``dp`` (3,) [m]
+    (base frame): a reach target."""
+    from rcmarm.control import make_controller
+
+    X = robot.pose(robot.home, make_controller(mode).frame(robot)).copy()
+    X[:3, 3] += dp
+    return X
+
+
 def scaled_model(name: str | None, k: float) -> rcmarm.Robot:
     """A bundled arm with every length times ``k`` (``k = 1000``: the model in mm): the URDF
     joints' origins, a prismatic joint's limits and speed, a mimic's offset of one, the arm

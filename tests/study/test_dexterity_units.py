@@ -272,3 +272,39 @@ def test_the_halves_add_up_for_any_worker_count_and_merge(arm_v1, tmp_path):
                     {**one.halves, "cells_b": np.zeros_like(one.cells)})
     with pytest.raises(StoreIntegrityError, match="halves"):
         bad.check()
+
+
+def test_the_cli_prints_the_estimate_and_records_l(tmp_path, capsys):
+    """``rcmarm workspace`` prints the convergence estimate and L; summary.json and the store
+    hold them; ``--length-scale`` is recorded as given; the port table's CSV carries L."""
+    import csv
+    import json
+
+    from rcmarm.cli import main
+    from rcmarm.study import load_workspace
+
+    ws = ["workspace", "--n", "4096", "--block", "2048", "--resolution", "0.02",
+          "--single-process", "--no-progress", "--no-figures"]
+    assert main([*ws, "--out", str(tmp_path / "w")]) == 0
+    out = capsys.readouterr().out
+    assert "convergence (each half 2,048 / 2,048 samples" in out
+    assert "voxels reached" in out and "mean sigma_min" in out and "L = 0.25 m" in out
+    summary = json.loads((tmp_path / "w" / "summary.json").read_text())
+    m = load_workspace(tmp_path / "w" / "workspace.zarr")
+    assert summary["convergence"] == m.convergence()
+    assert summary["length_scale"] == m.meta["length_scale"] == pytest.approx(0.25)
+    vr = summary["convergence"]["voxels_reached"]
+    assert vr["value"] == summary["voxels_reached"]
+    assert vr["gain"] == vr["value"] - (vr["half_a"] + vr["half_b"]) / 2
+    assert main([*ws, "--out", str(tmp_path / "w2"), "--length-scale", "0.1"]) == 0
+    capsys.readouterr()
+    m2 = load_workspace(tmp_path / "w2" / "workspace.zarr")
+    assert m2.meta["length_scale"] == 0.1 and m2.meta["length_scale_rule"] == "given"
+    assert main(["ports", "--out", str(tmp_path / "p"), "--ellipsoid", "0.7136", "0", "-0.994",
+                 "0.025", "0.025", "0.015", "--cap", "0.7136", "0", "-0.994", "0.10", "60",
+                 "--rings", "1", "--ring-size", "2", "--samples", "1024", "--n-targets", "50",
+                 "--single-process", "--no-progress", "--no-figures"]) == 0
+    assert "L = 0.25 m" in capsys.readouterr().out
+    with open(tmp_path / "p" / "ports.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows and all(float(r["length_scale"]) == pytest.approx(0.25) for r in rows)

@@ -12,6 +12,7 @@ import pytest
 pytest.importorskip("matplotlib")
 
 import rcmarm  # noqa: E402
+from helpers import offset_pose  # noqa: E402
 from rcmarm.cli import main  # noqa: E402
 from rcmarm.control import TaskPriority  # noqa: E402
 from rcmarm.sim import simulate  # noqa: E402
@@ -25,28 +26,15 @@ from rcmarm.viz.figures import (  # noqa: E402
 )
 
 
-def _offset(robot, dp, mode="spherical"):
-    from rcmarm.control import make_controller
-
-    X = robot.pose(robot.home, make_controller(mode).frame(robot)).copy()
-    X[:3, 3] += dp
-    return X
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return rcmarm.load_robot()
-
-
 @pytest.fixture(scope="module")
 def c5(robot):  # a pure translation in cartesian5: orientation error is float noise
-    return simulate(robot, None, _offset(robot, [0.01, 0.005, -0.01], "cartesian5"),
+    return simulate(robot, None, offset_pose(robot, [0.01, 0.005, -0.01], "cartesian5"),
                     mode="cartesian5")
 
 
 @pytest.fixture(scope="module")
 def full(robot):  # task priority: the RCM drifts by a few hundred nm
-    return simulate(robot, None, _offset(robot, [0.01, 0.005, -0.01]),
+    return simulate(robot, None, offset_pose(robot, [0.01, 0.005, -0.01]),
                     controller=TaskPriority())
 
 
@@ -161,7 +149,7 @@ def test_tasks_figure_leaves_out_the_unrun_last_row_and_the_bounds(full, robot):
 
 def test_arm_3d_legend_is_clear_of_the_axis_labels(robot):
     for mode in ("cartesian5", "spherical", "full"):
-        res = simulate(robot, None, _offset(robot, [0.01, 0.005, -0.01], mode), mode=mode,
+        res = simulate(robot, None, offset_pose(robot, [0.01, 0.005, -0.01], mode), mode=mode,
                        max_time=0.05)
         fig = run_figures(res, robot, ("arm_3d",))["arm_3d"]
         from matplotlib.backends.backend_agg import FigureCanvasAgg

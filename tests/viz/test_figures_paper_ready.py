@@ -24,7 +24,8 @@ from matplotlib.colors import to_rgb  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 
 import rcmarm  # noqa: E402
-from rcmarm.control import TaskPriority, make_controller  # noqa: E402
+from helpers import offset_pose  # noqa: E402
+from rcmarm.control import TaskPriority  # noqa: E402
 from rcmarm.sim import simulate  # noqa: E402
 from rcmarm.viz import plot_run, run_figures  # noqa: E402
 from rcmarm.viz.figures import (  # noqa: E402
@@ -63,23 +64,12 @@ def overlapping(fig) -> list[tuple[str, str]]:
             if A.overlaps(B)]
 
 
-def _offset(robot, dp, mode):
-    X = robot.pose(robot.home, make_controller(mode).frame(robot)).copy()
-    X[:3, 3] += dp
-    return X
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return rcmarm.load_robot()
-
-
 @pytest.fixture(scope="module")
 def runs(robot):
     dp = [0.01, 0.005, -0.01]
-    return {"cartesian5": simulate(robot, None, _offset(robot, dp, "cartesian5"),
+    return {"cartesian5": simulate(robot, None, offset_pose(robot, dp, "cartesian5"),
                                    mode="cartesian5"),
-            "task_priority": simulate(robot, None, _offset(robot, dp, "spherical"),
+            "task_priority": simulate(robot, None, offset_pose(robot, dp, "spherical"),
                                       controller=TaskPriority())}
 
 

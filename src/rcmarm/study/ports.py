@@ -283,7 +283,7 @@ def _ports_chunk(shared, task: tuple[int, int]) -> list[dict[str, float]]:
 COLUMNS = ("port", "x", "y", "z", "nx", "ny", "nz", "feasible", "rcm_error",
            "direction_error", "setup_margin", "inward", "entry_angle", "coverage", "reach",
            "coverage_gain", "coverage_spread", "mean_dexterity", "worst_sigma_min", "margin",
-           "depth", "rank")
+           "depth", "length_scale", "rank")
 
 
 @dataclass
@@ -445,8 +445,9 @@ def ports(robot: Robot, target_region: Box | Ellipsoid | ArrayLike, candidate_po
     for j, c in enumerate("xyz"):
         table[c] = P[:, j]
         table["n" + c] = N[:, j]
-    for c in COLUMNS[7:-1]:
+    for c in COLUMNS[7:-2]:
         table[c] = np.array([r[c] for r in rows if r is not None])
+    table["length_scale"] = np.full(K, L)  # σ_min's L [m], in every row of every export
     table["rank"] = _rank(table)
     meta = {"kind": "ports", "model_hash": mh, "robot": robot.name,
             "frame": robot.frame_names[f], "n_samples": int(n_samples), "sampler": sampler,
