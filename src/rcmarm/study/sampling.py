@@ -255,7 +255,6 @@ def check_length_scale(robot: Robot, length_scale: float | None) -> float:
     return float(length_scale)
 
 
-
 def jacobian_weights(robot: Robot, idx: Sequence[int], length_scale: float
                      ) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """The weights that make the Jacobian over the joints ``idx`` dimensionless (the
