@@ -586,6 +586,10 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     "tests/study/test_design.py": (
         "test_zero_design_is_the_port_study_and_workers_agree",
     ),
+    "tests/study/test_dexterity_units.py": (
+        "test_a_port_ranking_is_the_same_in_mm",
+        "test_the_cli_prints_the_estimate_and_records_l",
+    ),
     "tests/study/test_study_cli.py": (
         "test_study_through_an_existing_scheduler",
         "test_workspace_and_ports_on_two_workers_equal_one_process",

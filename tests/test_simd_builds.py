@@ -39,6 +39,7 @@ COMPILED_VS_REFERENCE = [
     "tests/kinematics/test_fast.py",
     "tests/model/test_general_coupling.py",
     "tests/study/test_fold.py",
+    "tests/study/test_dexterity_units.py",
 ]
 
 _NUMPY_ABOVE_V2 = "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"
