@@ -32,13 +32,15 @@ import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import IO
 
 from ._version import __version__
 from .exceptions import OutputFolderError
 
 __all__ = ["MARKER", "KINDS", "folder_kind", "check_folder", "claim_folder", "claimed",
            "write_marker",
-           "stage", "swap_in", "clean_stale", "remove_tree", "signals_deferred"]
+           "stage", "swap_in", "clean_stale", "remove_tree", "signals_deferred",
+           "replaced_whole", "atomic_file", "atomic_write", "set_default_mode"]
 
 #: The marker file of every folder rcmarm writes.
 MARKER = "rcmarm.json"
@@ -354,3 +356,64 @@ def swap_in(st: Stage, out: str | os.PathLike, kind: str) -> None:
     finally:
         st.close()
         os.close(fd)  # releases the lock
+
+
+# ---------------------------------------------------------------- files written whole
+def set_default_mode(path: str | os.PathLike, mode: int = 0o666) -> None:
+    """Give a file (or folder: ``mode=0o777``) made by mkstemp/mkdtemp (private) the mode a
+    plain ``open``/``mkdir`` would (umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, mode & ~umask)
+
+
+class Staged:
+    """What :func:`replaced_whole` gives the block: ``dir``, a private scratch folder beside
+    the destination, and ``path``, what replaces the destination when the block ends (by
+    default ``dir / NAME``; a writer that makes a folder of its own may point it elsewhere in
+    ``dir``)."""
+
+    def __init__(self, d: Path, name: str):
+        self.dir = d
+        self.path = d / name
+
+
+@contextmanager
+def replaced_whole(path: str | os.PathLike) -> Iterator[Staged]:
+    """Write ``path`` (a file, or a folder) whole or not at all, with writers that take a path
+    (not a file object): the block writes it at ``staged.path``, in a new private folder in
+    ``path``'s folder, which replaces ``path`` (``os.replace``; a folder there is removed
+    first) once the block ends; if the block raises (SIGTERM too, under the CLI) the scratch
+    folder is removed and ``path`` is left as it was. The one helper behind
+    :func:`atomic_file` and the ROS bags' writer."""
+    p = Path(path)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent))
+    try:
+        st = Staged(tmp, p.name)
+        yield st
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        os.replace(st.path, p)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
+    """A file written whole or not at all (:func:`replaced_whole`): the block writes a file
+    in a scratch folder beside ``path``, which replaces ``path`` once it is complete and on
+    disk; if the block raises, ``path`` is left as it was."""
+    with replaced_whole(path) as st:
+        with (open(st.path, mode) if "b" in mode
+              else open(st.path, mode, newline="", encoding="utf-8")) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
+    """Write a file whole or not at all (:func:`atomic_file`)."""
+    raw = data.encode() if isinstance(data, str) else data
+    with atomic_file(path, "wb") as f:
+        f.write(raw)
+    return Path(path)

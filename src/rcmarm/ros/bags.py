@@ -17,9 +17,7 @@ bag that is truncated, hostile or of the wrong types is refused with a :class:`B
 from __future__ import annotations
 
 import os
-import shutil
 import struct
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +30,7 @@ from .._optional import require
 from ..exceptions import BagError
 from ..kinematics.so3 import rotation_angle
 from ..model.arm import line_distances
+from ..outdir import replaced_whole
 from .topics import CRTK_MSGS, check_namespace, fields_to_pose, pose_to_fields, ros2_type
 
 __all__ = ["write_run", "write_series", "read_bag", "replay", "plot_replay", "check_available",
@@ -216,13 +215,11 @@ def write_run(result, path: str | os.PathLike, robot=None, *, namespace: str | N
     M = _Msgs(ts, ros1, f"{ns[1:]}_base")
     msgs = _run_messages(result, robot, ns, start, M, _states)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".rcmarm-bag-", dir=path.parent))
-    try:
+    with replaced_whole(path) as st:  # the bag (a file, or a rosbag2 folder) whole
         if ros1:
             from rosbags.rosbag1 import Writer as Writer1
 
-            staged = tmp / path.name
-            with Writer1(staged) as w:
+            with Writer1(st.path) as w:
                 conns: dict[str, Any] = {}
                 for topic, typ, tns, msg in msgs:
                     c = conns.get(topic)
@@ -233,21 +230,15 @@ def write_run(result, path: str | os.PathLike, robot=None, *, namespace: str | N
         else:
             from rosbags.rosbag2 import StoragePlugin, Writer
 
-            staged = tmp / "bag"
-            with Writer(staged, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+            folder = st.dir / "bag"
+            with Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as w:
                 conns = {}
                 for topic, typ, tns, msg in msgs:
                     c = conns.get(topic)
                     if c is None:
                         c = conns[topic] = w.add_connection(topic, typ, typestore=ts)
                     w.write(c, tns, ts.serialize_cdr(msg, typ))
-            if path.suffix == ".mcap":
-                staged = staged / "bag.mcap"
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path)
-        os.replace(staged, path)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+            st.path = folder / "bag.mcap" if path.suffix == ".mcap" else folder
     return path
 
 

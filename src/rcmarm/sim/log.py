@@ -16,7 +16,6 @@ import json
 import math
 import os
 import shutil
-import tempfile
 import zipfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -28,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import RcmarmError
+from ..outdir import atomic_file, atomic_write, set_default_mode
 from .spec import versions
 
 __all__ = ["SimResult", "MAX_STEPS", "plant_summary", "atomic_file", "atomic_write",
@@ -227,46 +227,6 @@ def plant_summary(r: SimResult) -> dict:
         if key in ps and ps[key].size:
             out[name] = float(np.max(ps[key]))
     return out
-
-
-def set_default_mode(path: str | os.PathLike, mode: int = 0o666) -> None:
-    """Give a file (or folder: ``mode=0o777``) made by mkstemp/mkdtemp (private) the mode a
-    plain ``open``/``mkdir`` would (umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, mode & ~umask)
-
-
-@contextmanager
-def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
-    """A file written whole or not at all: the block writes a temporary file in the same
-    folder, which replaces ``path`` (``os.replace``) once it is complete and on disk; if the
-    block raises (SIGTERM too, under the CLI), the temporary file is removed and ``path`` is
-    left as it was."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        set_default_mode(tmp)
-        with (os.fdopen(fd, mode) if "b" in mode
-              else os.fdopen(fd, mode, newline="", encoding="utf-8")) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
-    """Write a file whole or not at all (a temporary file in the same folder, then rename)."""
-    raw = data.encode() if isinstance(data, str) else data
-    with atomic_file(path, "wb") as f:
-        f.write(raw)
-    return Path(path)
 
 
 # ---------------------------------------------------------------- the run folder as a unit
