@@ -172,10 +172,79 @@ static PyObject *py_svd_full(PyObject *mod, PyObject *arg)
     return Py_BuildValue("(NNN)", sig, U, W); /* U returned as (p, m): its columns as rows */
 }
 
+/* _ineq(A, lo, N, qd_prev, qd_des, lb, ub) -> (qd, bind): the rows of a prioritized inequality
+ * solved together, tp_ineq (tests): A (m, n), lo (m,), N (n, c) orthonormal columns. */
+static PyObject *py_ineq(PyObject *mod, PyObject *args)
+{
+    PyObject *o[7];
+    if (!PyArg_ParseTuple(args, "OOOOOOO:_ineq", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6]))
+        return NULL;
+    npy_intp dA[2] = {-1, -1}, dl[1] = {-1}, dN[2] = {-1, -1}, dn[1] = {-1};
+    PyArrayObject *a[7] = {NULL};
+    int ok = (a[0] = as_array(o[0], NPY_DOUBLE, 2, dA, "A")) != NULL;
+    if (ok) {
+        dl[0] = PyArray_DIM(a[0], 0), dN[0] = dn[0] = PyArray_DIM(a[0], 1);
+        ok = (a[1] = as_array(o[1], NPY_DOUBLE, 1, dl, "lo")) != NULL &&
+             (a[2] = as_array(o[2], NPY_DOUBLE, 2, dN, "N")) != NULL;
+    }
+    for (int i = 3; ok && i < 7; ++i)
+        ok = (a[i] = as_array(o[i], NPY_DOUBLE, 1, dn, "rates")) != NULL;
+    const int m = ok ? (int)dl[0] : 0, n = ok ? (int)dn[0] : 0,
+              c = ok ? (int)PyArray_DIM(a[2], 1) : 0;
+    if (ok && (c > n || m > 4096 || n > 64)) {
+        PyErr_SetString(PyExc_ValueError, "_ineq: N must be n x c with c <= n <= 64, m <= 4096");
+        ok = 0;
+    }
+    PyObject *qd = NULL, *bind = NULL;
+    double *w = NULL, *N = NULL;
+    int *wi = NULL, *bi = NULL;
+    if (ok) {
+        npy_intp dq[1] = {n}, db[1] = {m};
+        qd = PyArray_SimpleNew(1, dq, NPY_DOUBLE);
+        bind = PyArray_SimpleNew(1, db, NPY_BOOL);
+        w = (double *)malloc(sizeof(double) * tp_ineq_size(n, m));
+        wi = (int *)malloc(sizeof(int) * tp_ineq_isize(n, m));
+        bi = (int *)malloc(sizeof(int) * (size_t)(m + 1));
+        N = (double *)malloc(sizeof(double) * (size_t)(n * n + 1));
+        ok = qd && bind && w && wi && bi && N;
+        if (!ok && !PyErr_Occurred())
+            PyErr_NoMemory();
+    }
+    if (ok) {
+        const double *Nc = (const double *)PyArray_DATA(a[2]);
+        for (int x = 0; x < n; ++x) /* leading dimension n */
+            for (int j = 0; j < c; ++j)
+                N[x * n + j] = Nc[x * c + j];
+        double *q = (double *)PyArray_DATA((PyArrayObject *)qd);
+        memcpy(q, PyArray_DATA(a[3]), sizeof(double) * (size_t)n);
+        tp_ineq(n, (const double *)PyArray_DATA(a[0]), (const double *)PyArray_DATA(a[1]), m, N,
+                c, (const double *)PyArray_DATA(a[4]), (const double *)PyArray_DATA(a[5]),
+                (const double *)PyArray_DATA(a[6]), q, bi, w, wi);
+        npy_bool *b = (npy_bool *)PyArray_DATA((PyArrayObject *)bind);
+        for (int i = 0; i < m; ++i)
+            b[i] = (npy_bool)(bi[i] != 0);
+    }
+    free(w);
+    free(wi);
+    free(bi);
+    free(N);
+    for (int i = 0; i < 7; ++i)
+        Py_XDECREF(a[i]);
+    if (!ok) {
+        Py_XDECREF(qd);
+        Py_XDECREF(bind);
+        return NULL;
+    }
+    return Py_BuildValue("(NN)", qd, bind);
+}
+
 static PyMethodDef module_methods[] = {
     {"_svd_full", py_svd_full, METH_O,
      "_svd_full(B) -> (sig, Ut, W): the task-priority step's SVD, B = Ut.T diag(sig) "
      "W[:, :p].T (tests)."},
+    {"_ineq", py_ineq, METH_VARARGS,
+     "_ineq(A, lo, N, qd_prev, qd_des, lb, ub) -> (qd, bind): a level of prioritized "
+     "inequalities solved together (tests)."},
     {"_dls", py_dls, METH_VARARGS,
      "_dls(J, t, sigma0, lambda_max) -> (qd, sigma_min, lambda): the step's DLS (tests)."},
     {"set_errors", set_errors, METH_VARARGS,

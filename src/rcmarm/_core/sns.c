@@ -319,3 +319,234 @@ void tp_level(const TpSolver *s, TpWork *w, const double *J, int m, const double
     res->scale = best_s, res->smin = best_smin, res->lam = best_lam, res->rank = best_rank;
 }
 
+
+/* ---------------------------------------------------------------- rows solved together */
+
+static inline double dot_n(const double *a, const double *b, int n)
+{
+    double v = 0.0;
+    for (int i = 0; i < n; ++i)
+        v += a[i] * b[i];
+    return v;
+}
+
+/* priority/inequality.py: DEP_TOL, DEP_R, SLACK_SIGMA, STEPS_PER_CONSTRAINT (ACTIVE_TOL: RATE_TOL). */
+#define INEQ_DEP_TOL 1e-12
+#define INEQ_DEP_R 1e-9
+#define INEQ_SLACK_SIGMA 1e-2
+#define INEQ_STEPS 4
+
+size_t tp_ineq_size(int n, int m)
+{
+    const size_t M = (size_t)m + 2 * (size_t)n;
+    return M * (size_t)n + 4 * M + M * M + 3 * M + 4 * (size_t)n + (size_t)m * (size_t)n + 8;
+}
+
+size_t tp_ineq_isize(int n, int m)
+{
+    return 3 * ((size_t)m + 2 * (size_t)n) + 4;
+}
+
+/* inequality.py reach2 */
+static inline double reach2_of(double f)
+{
+    return f * (1.0 + 1e-6) + 1e-12;
+}
+
+/* K x = b by Cholesky in place (K: na x na, PD; a pivot that is not is taken as tiny). */
+static void chol_solve(double *K, int na, const double *b, double *x)
+{
+    for (int j = 0; j < na; ++j) {
+        double d = K[j * na + j];
+        for (int k = 0; k < j; ++k)
+            d -= K[j * na + k] * K[j * na + k];
+        d = d > 1e-300 ? sqrt(d) : 1e-150;
+        K[j * na + j] = d;
+        for (int i = j + 1; i < na; ++i) {
+            double v = K[i * na + j];
+            for (int k = 0; k < j; ++k)
+                v -= K[i * na + k] * K[j * na + k];
+            K[i * na + j] = v / d;
+        }
+    }
+    for (int i = 0; i < na; ++i) {
+        double v = b[i];
+        for (int k = 0; k < i; ++k)
+            v -= K[i * na + k] * x[k];
+        x[i] = v / K[i * na + i];
+    }
+    for (int i = na - 1; i >= 0; --i) {
+        double v = x[i];
+        for (int k = i + 1; k < na; ++k)
+            v -= K[k * na + i] * x[k];
+        x[i] = v / K[i * na + i];
+    }
+}
+
+/* inequality.py project: min 1/2 |z - z0|^2 (+ the soft rows' slacks) s.t. G z >= h (M x c) by
+ * Goldfarb-Idnani's dual method; 0 when the hard constraints have no common point. */
+static int tp_project(int M, int c, const double *G, const double *h, const double *z0,
+                      const double *sig2, double reach2, double *z, double *u, int *act, int *on,
+                      double *K, double *r, double *kv, double *dz)
+{
+    int na = 0;
+    for (int i = 0; i < M; ++i)
+        u[i] = 0.0, on[i] = 0;
+    memcpy(z, z0, sizeof(double) * (size_t)c);
+    const int steps = INEQ_STEPS * (M + c) + 8;
+    for (int it = 0; it < steps; ++it) {
+        int p = -1;
+        double best = INFINITY;
+        for (int i = 0; i < M; ++i) {
+            if (on[i])
+                continue;
+            const double si = dot_n(G + (size_t)i * c, z, c) + sig2[i] * u[i] - h[i];
+            if (si < best)
+                best = si, p = i;
+        }
+        if (p < 0 || best >= -RATE_TOL)
+            return 1;
+        const double *gp = G + (size_t)p * c;
+        for (;;) { /* add p: partial steps drop constraints until it is active */
+            for (int a = 0; a < na; ++a) {
+                const double *ga = G + (size_t)act[a] * c;
+                for (int b = 0; b <= a; ++b)
+                    K[a * na + b] = dot_n(ga, G + (size_t)act[b] * c, c) +
+                                    (a == b ? sig2[act[a]] : 0.0);
+                kv[a] = dot_n(ga, gp, c);
+            }
+            for (int a = 0; a < na; ++a) /* the upper triangle, as numpy's K */
+                for (int b = a + 1; b < na; ++b)
+                    K[a * na + b] = K[b * na + a];
+            if (na)
+                chol_solve(K, na, kv, r);
+            memcpy(dz, gp, sizeof(double) * (size_t)c);
+            double q = sig2[p];
+            for (int a = 0; a < na; ++a) {
+                const double *ga = G + (size_t)act[a] * c;
+                for (int j = 0; j < c; ++j)
+                    dz[j] -= r[a] * ga[j];
+                q += sig2[act[a]] * r[a] * r[a];
+            }
+            q += dot_n(dz, dz, c);
+            const double sp = dot_n(gp, z, c) + sig2[p] * u[p] - h[p];
+            const double t2 = q > INEQ_DEP_TOL * (dot_n(gp, gp, c) + sig2[p]) ? -sp / q : INFINITY;
+            double t1 = INFINITY;
+            int k = -1;
+            const double gn = INEQ_DEP_R * sqrt(dot_n(gp, gp, c) + sig2[p]);
+            for (int a = 0; a < na; ++a) { /* a coefficient of rounding noise does not block */
+                const double *ga = G + (size_t)act[a] * c;
+                if (r[a] * sqrt(dot_n(ga, ga, c) + sig2[act[a]]) > gn && u[act[a]] / r[a] < t1)
+                    t1 = u[act[a]] / r[a], k = a;
+            }
+            if (isinf(t1) && isinf(t2))
+                return 0; /* p cannot be met with the active ones */
+            const double t = t1 < t2 ? t1 : t2;
+            for (int a = 0; a < na; ++a)
+                u[act[a]] -= t * r[a];
+            u[p] += t;
+            memcpy(z, z0, sizeof(double) * (size_t)c);
+            for (int i = 0; i < M; ++i)
+                if (u[i] != 0.0)
+                    for (int j = 0; j < c; ++j)
+                        z[j] += u[i] * G[(size_t)i * c + j];
+            double f = 0.0; /* the objective only grows: beyond a feasible point's, none */
+            for (int j = 0; j < c; ++j)
+                f += (z[j] - z0[j]) * (z[j] - z0[j]);
+            for (int i = 0; i < M; ++i)
+                f += sig2[i] * (u[i] * u[i]);
+            if (f > reach2)
+                return 0;
+            if (t2 <= t1) {
+                act[na++] = p, on[p] = 1;
+                break;
+            }
+            u[act[k]] = 0.0, on[act[k]] = 0;
+            for (int a = k; a + 1 < na; ++a)
+                act[a] = act[a + 1];
+            --na;
+        }
+    }
+    return 1;
+}
+
+/* inequality.py inequality_level: the rows A qd >= lo (m x n, row stride n; -inf: free) of one
+ * level below levels with rates qd and null-space basis N (n x c, leading dimension n; NULL:
+ * the identity, c = n), within lb <= qd <= ub: qd becomes the rates closest to qd_des that meet
+ * them, bind[i] = 1 for the rows that bind there. work, iwork: tp_ineq_size, tp_ineq_isize. */
+void tp_ineq(int n, const double *A, const double *lo, int m, const double *N, int c,
+             const double *qd_des, const double *lb, const double *ub, double *qd, int *bind,
+             double *work, int *iwork)
+{
+    const int Mx = m + 2 * n;
+    double *G = work, *h = G + (size_t)Mx * n, *sig2 = h + Mx, *u = sig2 + Mx, *z0 = u + Mx,
+           *z = z0 + n, *dz = z + n, *K = dz + n, *r = K + (size_t)Mx * Mx, *kv = r + Mx,
+           *an = kv + Mx;
+    int *row = iwork, *act = row + Mx, *on = act + Mx;
+    int M = 0;
+    for (int i = 0; i < m; ++i) { /* the rows' lower bounds, then the joint-rate bounds */
+        if (!isfinite(lo[i]))
+            continue;
+        const double *ai = A + (size_t)i * n;
+        for (int j = 0; j < c; ++j) {
+            double v = 0.0;
+            for (int x = 0; x < n; ++x)
+                v += ai[x] * (N ? N[x * n + j] : (x == j ? 1.0 : 0.0));
+            G[(size_t)M * c + j] = v;
+        }
+        h[M] = lo[i] - dot_n(ai, qd, n);
+        row[M++] = i;
+    }
+    const int nr = M;
+    for (int x = 0; x < n; ++x)
+        for (int s = 0; s < 2; ++s) {
+            const double b = s ? ub[x] : lb[x], sg = s ? -1.0 : 1.0;
+            if (!isfinite(b))
+                continue;
+            for (int j = 0; j < c; ++j)
+                G[(size_t)M * c + j] = sg * (N ? N[x * n + j] : (x == j ? 1.0 : 0.0));
+            h[M] = s ? qd[x] - b : b - qd[x];
+            row[M++] = -1;
+        }
+    for (int x = 0; x < n; ++x)
+        an[x] = qd_des[x] - qd[x];
+    for (int j = 0; j < c; ++j) {
+        double v = 0.0;
+        for (int x = 0; x < n; ++x)
+            v += (N ? N[x * n + j] : (x == j ? 1.0 : 0.0)) * an[x];
+        z0[j] = v;
+    }
+    for (int i = 0; i < M; ++i)
+        sig2[i] = 0.0;
+    /* a feasible point is within the rate bounds: its distance from qd_des bounds the optimum's */
+    double far = 0.0;
+    for (int x = 0; x < n; ++x) {
+        const double a = ub[x] - qd_des[x], b = qd_des[x] - lb[x], e = a > b ? a : b;
+        far += e * e;
+    }
+    if (!tp_project(M, c, G, h, z0, sig2, reach2_of(far), z, u, act, on, K, r, kv, dz)) {
+        const double s2 = INEQ_SLACK_SIGMA * INEQ_SLACK_SIGMA;
+        double f = 0.0; /* qd (z = 0) with each row's slack is a feasible point of this one */
+        for (int j = 0; j < c; ++j)
+            f += z0[j] * z0[j];
+        for (int i = 0; i < nr; ++i) { /* the rows conflict: the least violation */
+            sig2[i] = s2;
+            f += h[i] > 0.0 ? h[i] * h[i] / s2 : 0.0;
+        }
+        if (!tp_project(M, c, G, h, z0, sig2, reach2_of(f), z, u, act, on, K, r, kv, dz))
+            for (int j = 0; j < c; ++j) /* (rounding): stay with the levels above */
+                z[j] = 0.0;
+    }
+    for (int x = 0; x < n; ++x) {
+        double v = 0.0;
+        for (int j = 0; j < c; ++j)
+            v += (N ? N[x * n + j] : (x == j ? 1.0 : 0.0)) * z[j];
+        qd[x] = clip(qd[x] + v, lb[x], ub[x]); /* on the bounds it reached, to rounding */
+    }
+    for (int i = 0; i < m; ++i)
+        bind[i] = 0;
+    for (int k = 0; k < nr; ++k) {
+        const int i = row[k];
+        bind[i] = dot_n(A + (size_t)i * n, qd, n) - lo[i] <= RATE_TOL;
+    }
+}

@@ -57,4 +57,15 @@ RCM_API void tp_level(const TpSolver *s, TpWork *w, const double *J, int m, cons
                       const double *N, int c, const TpDec *d0, double *qd, const double *lb,
                       const double *ub, TpLevel *res);
 
+/* The rows of a prioritized inequality solved together (priority/inequality.py
+ * inequality_level): A qd >= lo (m x n; -inf: a free row) below levels with rates qd (replaced
+ * by the level's) and null-space basis N (n x c, leading dimension n; NULL: the identity), the
+ * joint-rate bounds lb, ub; bind[i] = 1 for the rows that bind. Scratch: tp_ineq_size doubles,
+ * tp_ineq_isize ints. */
+RCM_API size_t tp_ineq_size(int n, int m);
+RCM_API size_t tp_ineq_isize(int n, int m);
+RCM_API void tp_ineq(int n, const double *A, const double *lo, int m, const double *N, int c,
+                     const double *qd_des, const double *lb, const double *ub, double *qd,
+                     int *bind, double *work, int *iwork);
+
 #endif /* RCM_SNS_H */

@@ -120,6 +120,64 @@ static double task_residual(const TsTask *k, int n, const double *qd)
     return sqrt(a);
 }
 
+static inline double dot_qd(const double *a, const double *b, int n)
+{
+    double v = 0.0;
+    for (int i = 0; i < n; ++i)
+        v += a[i] * b[i];
+    return v;
+}
+
+/* The decomposition of a prioritized inequality's kept rows (x->Ja, x->nact) in the null space
+ * N (n x c; NULL: the identity): tp_dec's, or with more rows than the level buffers hold, that
+ * of R from a Householder QR of Ja N (the same singular values and right vectors): tp_dec of
+ * R N^T, whose product with N is R. */
+static void keep_dec(const StackObject *s, TpWork *w, Fx *x, const double *N, int c, double *V,
+                     TpDec *d)
+{
+    const int n = s->n, m = x->nact;
+    if (m <= s->M) {
+        tp_dec(&s->sol, w, x->Ja, m, N, c, s->sol.rcond, w->sigl, w->Ul, V, d);
+        return;
+    }
+    double *B = x->qpw, *Jr = B + (size_t)m * c; /* m x c, then c x n */
+    for (int i = 0; i < m; ++i)
+        for (int j = 0; j < c; ++j) {
+            double v = 0.0;
+            for (int y = 0; y < n; ++y)
+                v += x->Ja[(size_t)i * n + y] * (N ? N[y * n + j] : (y == j ? 1.0 : 0.0));
+            B[(size_t)i * c + j] = v;
+        }
+    for (int j = 0; j < c; ++j) { /* Householder: column j below the diagonal to 0 */
+        double nrm = 0.0;
+        for (int i = j; i < m; ++i)
+            nrm += B[(size_t)i * c + j] * B[(size_t)i * c + j];
+        nrm = sqrt(nrm);
+        if (nrm == 0.0)
+            continue;
+        const double a = B[(size_t)j * c + j], alpha = a > 0.0 ? -nrm : nrm;
+        B[(size_t)j * c + j] = a - alpha; /* v = x - alpha e_1, in place */
+        const double vv = nrm * nrm - a * a + (a - alpha) * (a - alpha);
+        for (int k = j + 1; k < c; ++k) {
+            double dv = 0.0;
+            for (int i = j; i < m; ++i)
+                dv += B[(size_t)i * c + j] * B[(size_t)i * c + k];
+            const double f = 2.0 * dv / vv;
+            for (int i = j; i < m; ++i)
+                B[(size_t)i * c + k] -= f * B[(size_t)i * c + j];
+        }
+        B[(size_t)j * c + j] = alpha;
+    }
+    for (int i = 0; i < c; ++i) /* J' = R N^T (c x n) */
+        for (int y = 0; y < n; ++y) {
+            double v = 0.0;
+            for (int k = i; k < c; ++k)
+                v += B[(size_t)i * c + k] * (N ? N[y * n + k] : (y == k ? 1.0 : 0.0));
+            Jr[(size_t)i * n + y] = v;
+        }
+    tp_dec(&s->sol, w, Jr, c, N, c, s->sol.rcond, w->sigl, w->Ul, V, d);
+}
+
 /*
  * step(q, X_ref[, feedforward]) -> (q_next, qd, twist, status, position_error,
  * orientation_error, sigma_min, damping, scale, blocked, reports): plain values (control/
@@ -344,16 +402,19 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             PyTuple_SET_ITEM(reps, l, ss_report(k, res, 1.0, 0, 0.0, 0.0));
         }
     } else {
-        /* The prioritized inequalities (TaskPriority._solve_active): the levels are solved,
-         * then the most violated inactive row of each such task enters its level as the
-         * equality J_i qd = its bound, and the levels are solved again, until no row is
-         * violated (at most one pass per row). */
+        /* The prioritized inequalities (TaskPriority._solve_active): the levels are solved
+         * without them; if that leaves a bound, again with each such level's rows solved
+         * together (tp_ineq: the rates closest to the first solution, qd_des, that meet every
+         * row, the rate bounds and the levels above) and the rows that bind there, and those
+         * held, kept by the levels below; a row the levels below still move past its bound is
+         * held, and the levels solved again (at most one pass per row). */
         int rows = 0;
         for (int l = 0; l < self->nlev; ++l) {
             const TsTask *k = &self->tasks[self->lev[l]];
             rows += k->kind == TK_LEVEL ? k->fx->m : 0;
         }
-        for (int pass = 0; pass <= rows; ++pass) {
+        double *qd_des = ub + n; /* the sns row's: the rates row's buffers are not used */
+        for (int pass = 0; pass <= rows + 1; ++pass) {
             /* The levels, each in the null space N of those above (N = I, then V[:, rank:]). */
             const double *N = NULL;
             int c = n, vb = 0;
@@ -363,13 +424,33 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
                 TsTask *k = &self->tasks[self->lev[l]];
                 const double *J = k->J, *t = k->t;
                 int mk = k->m;
-                if (k->kind == TK_LEVEL) { /* its active rows, if any */
-                    k->fx->used = k->fx->nact > 0;
-                    if (!k->fx->used)
-                        continue;
-                    J = k->fx->Ja, t = k->fx->ta, mk = k->fx->nact;
-                }
                 TpDec d;
+                if (k->kind == TK_LEVEL) { /* its rows together, after the first pass */
+                    Fx *x = k->fx;
+                    x->used = 0;
+                    if (pass == 0)
+                        continue;
+                    tp_ineq(n, x->J, x->lo, x->m, N, c, qd_des, lb, ub, qd, x->bind, x->qpw,
+                            x->qpi);
+                    x->nact = 0; /* the rows kept below, in row order, at their rates */
+                    for (int i = 0; i < x->m; ++i)
+                        if (x->bind[i] || x->act[i]) {
+                            double *row = x->Ja + (size_t)x->nact * n;
+                            memcpy(row, x->J + (size_t)i * n, sizeof(double) * (size_t)n);
+                            x->ta[x->nact++] = dot_qd(row, qd, n);
+                        }
+                    self->lres[l] = (TpLevel){1.0, 0.0, 0.0, 0};
+                    x->used = 1;
+                    if (!x->nact)
+                        continue;
+                    keep_dec(self, &w, x, N, c, w.Vl[vb], &d);
+                    self->lres[l].rank = d.rank;
+                    self->lres[l].smin = d.rank ? d.sig[d.rank - 1] : 0.0;
+                    N = d.V + d.rank;
+                    c -= d.rank;
+                    vb ^= 1;
+                    continue;
+                }
                 if (l == 0 && self->rcm_level0 && pass == 0)
                     d = dr; /* computed above, in the level buffers */
                 else
@@ -393,11 +474,17 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
             int more = 0;
             for (int l = 0; l < self->nlev; ++l) {
                 TsTask *k = &self->tasks[self->lev[l]];
-                if (k->kind == TK_LEVEL)
-                    more |= fx_activate(k->fx, n, qd, ACTIVE_TOL);
+                if (k->kind != TK_LEVEL)
+                    continue;
+                if (pass == 0)
+                    more |= fx_violation(k->fx, n, qd) > ACTIVE_TOL;
+                else
+                    more |= fx_hold(k->fx, n, qd, ACTIVE_TOL) > 0;
             }
             if (!more)
                 break;
+            if (pass == 0)
+                memcpy(qd_des, qd, sizeof(double) * (size_t)n);
         }
         for (int l = 0; l < self->nlev; ++l) { /* the reports, with the final q̇ */
             const TsTask *k = &self->tasks[self->lev[l]];

@@ -128,8 +128,11 @@ struct Fx {
     int pjac, has_off;   /* a point body: its frame's Jacobian request, the offset */
     const double *off;
     int m, mpt, cap;     /* rows this step; a point body's rows; the row capacity */
-    double *d, *lo, *J, *tg, *ta, *Ja; /* d, lower bounds, J (m x n); targets, active J and t */
-    int *act, nact, actcap, used;
+    double *d, *lo, *J, *tg, *ta, *Ja; /* d, lower bounds, J (m x n); the kept rows' J and t */
+    int *act, nact, used; /* act: rows held (the levels below moved them past their bound) */
+    int *bind;           /* rows that bind at the level's rates (tp_ineq) */
+    double *qpw;         /* tp_ineq's scratch */
+    int *qpi;
     double *obs;         /* arm avoidance: the other arms' capsules, 7 each (A, B, radius) */
     int nobs, obscap;
     int nfacet, ntri;    /* forbidden_convex: the hull's facets and boundary triangles */
@@ -165,10 +168,10 @@ RCM_TASK(fixture)
 RCM_API void fx_free(Fx *x);
 /* Room for m rows of n joints (0, or -1 with MemoryError). */
 RCM_API int fx_reserve(Fx *x, int m, int n);
-/* The largest violation of a safety task's rows by the rates qd, and the activation of its
- * most violated row (1 when a row was activated). */
+/* The largest violation of a safety task's rows by the rates qd; the rows the rates leave by
+ * more than tol that the level does not keep are held (their count). */
 RCM_API double fx_violation(const Fx *x, int n, const double *qd);
-RCM_API int fx_activate(Fx *x, int n, const double *qd, double tol);
+RCM_API int fx_hold(Fx *x, int n, const double *qd, double tol);
 
 /* ---------------------------------------------------------------- tasks_rates.c */
 

@@ -35,6 +35,8 @@ void fx_free(Fx *x)
     free(x->bjac);
     free(x->d);
     free(x->act);
+    free(x->qpw);
+    free(x->qpi);
     free(x->obs);
     free(x->scr);
     free(x);
@@ -47,18 +49,25 @@ int fx_reserve(Fx *x, int m, int n)
         return 0;
     const size_t r = (size_t)m;
     double *b = (double *)calloc(r * (4 + 2 * (size_t)n) + 1, sizeof(double));
-    int *a = (int *)calloc(r + 1, sizeof(int));
-    if (!b || !a) {
+    int *a = (int *)calloc(2 * r + 1, sizeof(int));
+    double *w = (double *)calloc(tp_ineq_size(n, m), sizeof(double));
+    int *wi = (int *)calloc(tp_ineq_isize(n, m), sizeof(int));
+    if (!b || !a || !w || !wi) {
         free(b);
         free(a);
+        free(w);
+        free(wi);
         PyErr_NoMemory();
         return -1;
     }
     free(x->d);
     free(x->act);
+    free(x->qpw);
+    free(x->qpi);
     x->d = b, x->lo = b + r, x->tg = x->lo + r, x->ta = x->tg + r, x->J = x->ta + r;
     x->Ja = x->J + r * (size_t)n;
-    x->act = a;
+    x->act = a, x->bind = a + r;
+    x->qpw = w, x->qpi = wi;
     x->cap = m;
     return 0;
 }
@@ -306,7 +315,6 @@ int setup_fixture(StackObject *s, TsTask *k)
     x->prim = prim;
     x->gain = k->f[0], x->d_safe = k->f[1], x->infl = k->f[2], x->share = k->f[3];
     x->P = k->f + FX_HEAD;
-    x->actcap = s->n; /* at most n rows active at once (rank n) */
     if (prim == FX_CONVEX) {
         x->nfacet = (int)x->P[0], x->ntri = (int)x->P[1];
         x->facets = x->P + 2, x->tris = x->facets + 4 * x->nfacet;
@@ -509,7 +517,7 @@ void run_fixture(const StackObject *s, TsTask *k, const StepCtx *c)
     for (int i = 0; i < x->m; ++i) { /* the velocity damper (DistanceTask.bounds) */
         const double e = x->d[i] - x->d_safe;
         x->lo[i] = e < x->infl ? x->share * ((-x->gain) * e) : -INFINITY;
-        x->act[i] = 0;
+        x->act[i] = 0, x->bind[i] = 0;
     }
     x->nact = 0;
 }
@@ -530,36 +538,19 @@ double fx_violation(const Fx *x, int n, const double *qd)
     return viol;
 }
 
-/* Activate the most violated inactive row (TaskPriority._solve_active): 1 if one was. */
-int fx_activate(Fx *x, int n, const double *qd, double tol)
+/* Hold the rows qd leaves by more than tol that the level does not keep (bind, act): the
+ * levels below moved them past their bound (TaskPriority._solve_active). Their count. */
+int fx_hold(Fx *x, int n, const double *qd, double tol)
 {
-    int best = -1;
-    double worst = -INFINITY;
-    if (x->nact >= x->actcap)
-        return 0;
+    int cnt = 0;
     for (int i = 0; i < x->m; ++i) {
-        if (x->act[i] || !isfinite(x->lo[i]))
+        if (x->act[i] || x->bind[i] || !isfinite(x->lo[i]))
             continue;
         double v = 0.0;
         for (int j = 0; j < n; ++j)
             v += x->J[(size_t)i * n + j] * qd[j];
-        const double viol = x->lo[i] - v;
-        if (viol > worst) {
-            worst = viol;
-            best = i;
-        }
+        if (x->lo[i] - v > tol)
+            x->act[i] = 1, ++cnt;
     }
-    if (best < 0 || !(worst > tol))
-        return 0;
-    x->act[best] = 1;
-    x->tg[best] = x->lo[best];
-    x->nact = 0; /* the level: the active rows in row order */
-    for (int i = 0; i < x->m; ++i)
-        if (x->act[i]) {
-            memcpy(x->Ja + (size_t)x->nact * n, x->J + (size_t)i * n, sizeof(double) * (size_t)n);
-            x->ta[x->nact++] = x->tg[i];
-        }
-    return 1;
+    return cnt;
 }
-
-

@@ -35,6 +35,7 @@ from .controller import (
 from .params import ResolvedRatesParams
 from .priority import PRIORITY_SOLVERS, Level, LevelResult, PrioritySolver
 from .priority.base import decompose, max_feasible_scale
+from .priority.inequality import inequality_level
 from .stack import DEFAULT_ALGORITHM, DEFAULT_STACK, build_stack
 from .task_report import REPORT_FIELDS as REPORT_FIELDS
 from .task_report import SCALE_TOL as SCALE_TOL
@@ -416,56 +417,53 @@ class TaskPriority(Controller):
 
     def _solve_active(self, terms: list[TaskTerms], lb: NDArray[np.float64],
                       ub: NDArray[np.float64]) -> tuple[Any, list[int | None]]:
-        """Solve the levels, with the prioritized inequalities (``LEVEL_INEQUALITY``) by
-        activation: the most violated row of each enters its level as the equality
-        ``J_i q̇ = bound_i`` when the solution leaves that bound, and the levels are solved
-        again, until no row is violated (at most one pass per row and n active rows per task:
-        an active row stays active for the step).
+        """Solve the levels, with the prioritized inequalities (``LEVEL_INEQUALITY``): first
+        without them; if that leaves a bound, again with each such level's rows solved
+        together (:func:`~rcmarm.control.priority.inequality.inequality_level`: the rates
+        closest to the first solution that meet every row, the joint-rate bounds and the
+        levels above) and the rows that bind there kept by the levels below (their rates
+        fixed). A row the levels below still move past its bound is kept too (at the rate
+        the level gave it) and the levels are solved again: at most one pass per row.
         Returns the solution and, per task of ``_levels``, its index among the solved
-        levels (None: an inequality with no active row)."""
-        active: list[NDArray[np.bool_] | None] = []
-        target: list[NDArray[np.float64] | None] = []
-        for t, tm in zip(self._levels, terms, strict=True):
-            ineq = t.kind == LEVEL_INEQUALITY
-            active.append(np.zeros(tm.J.shape[0], dtype=bool) if ineq else None)
-            target.append(np.zeros(tm.J.shape[0]) if ineq else None)
-        rows = sum(0 if a is None else a.size for a in active)
-        for _ in range(rows + 1):
-            levels: list[Level] = []
-            used: list[int | None] = []
-            for t, tm, a, tg in zip(self._levels, terms, active, target, strict=True):
-                if a is None:
+        levels (None: an inequality out of the solve)."""
+        ineq = [t.kind == LEVEL_INEQUALITY for t in self._levels]
+        levels: list[Level] = []
+        used: list[int | None] = []
+        for t, tm, q in zip(self._levels, terms, ineq, strict=True):
+            used.append(None if q else len(levels))
+            if not q:
+                levels.append(Level(t.name, tm.J, tm.t, t.is_objective))
+        sol = self.solver.solve(levels, lb, ub)
+        held = [np.zeros(tm.J.shape[0], dtype=bool) for tm in terms]
+        if not any(_violated(tm, sol.qd).any() for tm, q in zip(terms, ineq) if q):
+            return sol, used
+        qd_des = sol.qd  # what the stack asks for without the inequalities
+        keep = list(held)
+        for _ in range(sum(h.size for h in held) + 1):
+            levels, used = [], []
+            for k, (t, tm, q) in enumerate(zip(self._levels, terms, ineq, strict=True)):
+                if not q:
                     used.append(len(levels))
                     levels.append(Level(t.name, tm.J, tm.t, t.is_objective))
-                elif a.any():
-                    assert tg is not None
-                    used.append(len(levels))
-                    levels.append(Level(t.name, tm.J[a], tg[a], False))
-                else:
-                    used.append(None)
-            sol = self.solver.solve(levels, lb, ub)
-            # the most violated inactive row of each prioritized inequality enters its level,
-            # one at a time: rows that move together (two capsules of one shaft) are often met
-            # by the first, and pinning nearly dependent rows to different values would ask
-            # for large rates along their difference, which the damped inverse then refuses,
-            # so that no row would be met (measured: 8.4 mm for d_safe = 10 mm with all the
-            # violated rows at once, 9.2 mm with those not parallel, 10 mm one at a time)
-            more = False
-            for tm, a, tg in zip(terms, active, target, strict=True):
-                if a is None:
                     continue
-                assert tm.lower is not None and tm.upper is not None and tg is not None
-                v = tm.J @ sol.qd
-                with np.errstate(invalid="ignore"):
-                    viol = np.maximum(tm.lower - v, v - tm.upper)
-                viol = np.where(a | ~np.isfinite(viol), -np.inf, viol)
-                i = int(np.argmax(viol)) if viol.size else 0
-                # at most n rows of a task active (n joints: more cannot add rank; a row the
-                # damped solve could not meet would otherwise draw in the rest one by one)
-                if viol.size and viol[i] > ACTIVE_TOL and a.sum() < tm.J.shape[1]:
-                    tg[i] = tm.lower[i] if v[i] < tm.lower[i] else tm.upper[i]
-                    a[i] = True
-                    more = True
+                assert tm.lower is not None and tm.upper is not None
+                qd_prev, N = self.solver.prefix(levels, lb, ub)
+                qd_k, bind = inequality_level(tm.J, tm.lower, tm.upper, qd_prev, N, qd_des,
+                                              lb, ub)
+                keep[k] = bind | held[k]
+                if not keep[k].any() and not self.solver.takes_rates:
+                    used.append(None)
+                    continue
+                used.append(len(levels))
+                J = tm.J[keep[k]]
+                levels.append(Level(t.name, J, J @ qd_k, False, qd_k))
+            sol = self.solver.solve(levels, lb, ub)
+            more = False
+            for k, (tm, q) in enumerate(zip(terms, ineq, strict=True)):
+                if q:
+                    new = _violated(tm, sol.qd) & ~keep[k]
+                    held[k] = held[k] | new
+                    more |= bool(new.any())
             if not more:
                 break
         return sol, used
@@ -516,6 +514,16 @@ class TaskPriority(Controller):
             J = J - (J @ V.T) @ V
         ev = np.linalg.eigvalsh(J @ J.T)  # σ² ascending
         return float(np.sqrt(max(ev[0], 0.0)))
+
+
+def _violated(tm: TaskTerms, qd: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """The rows of a prioritized inequality that the rates qd leave by more than
+    :data:`ACTIVE_TOL`."""
+    assert tm.lower is not None and tm.upper is not None
+    v = tm.J @ qd
+    with np.errstate(invalid="ignore"):
+        viol = np.maximum(tm.lower - v, v - tm.upper)
+    return np.isfinite(viol) & (viol > ACTIVE_TOL)
 
 
 def _without(J: NDArray[np.float64], idle: tuple[int, ...]) -> NDArray[np.float64]:

@@ -38,12 +38,17 @@ class Level(NamedTuple):
 
     ``J`` (m, n) over all actuated joints, ``t`` (m,) desired task velocity, ``name`` its
     label, ``objective`` True for a gradient objective (``J`` rows of the identity).
+    ``rates`` (n,): the level's rates are given (the rows of a prioritized inequality solved
+    together, :mod:`.inequality`: they meet the levels above, the bounds and ``J q̇ = t``);
+    the level only keeps its rows ``J`` for the levels below. ``sns`` takes them as they are;
+    the other algorithms solve ``J q̇ = t`` as an equality level.
     """
 
     name: str
     J: NDArray[np.float64]
     t: NDArray[np.float64]
     objective: bool = False
+    rates: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)
@@ -83,11 +88,26 @@ class PrioritySolver(Immutable, ABC):
 
     name: ClassVar[str] = ""
     handles_bounds: ClassVar[bool] = False
+    #: True if the solver takes a level's given ``rates`` (:class:`Level`) as they are.
+    takes_rates: ClassVar[bool] = False
 
     @abstractmethod
     def solve(self, levels: Sequence[Level], lower: NDArray[np.float64] | None = None,
               upper: NDArray[np.float64] | None = None) -> PrioritySolution:
         """q̇ for the stack ``levels`` (highest priority first) within the bounds."""
+
+    def prefix(self, levels: Sequence[Level], lower: NDArray[np.float64],
+               upper: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """What the levels below ``levels`` start from: ``(q̇ (n,), N (n, c))``, the rates of
+        ``levels`` and an orthonormal basis of their null space (each level's rows projected
+        into the null space of those above, rank by :data:`RCOND`)."""
+        n = lower.size
+        N = np.eye(n)
+        for lv in levels:
+            d = decompose(lv.J @ N, full=True)
+            N = N @ d.Vt[d.rank:].T
+        qd = self.solve(levels, lower, upper).qd if levels else np.zeros(n)
+        return qd, N
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"

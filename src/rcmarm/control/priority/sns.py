@@ -154,6 +154,7 @@ class SaturationInNullSpace(PrioritySolver):
 
     name: ClassVar[str] = "sns"
     handles_bounds: ClassVar[bool] = True
+    takes_rates: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         for f in ("sigma0", "lambda_max", "rcond"):
@@ -194,16 +195,32 @@ class SaturationInNullSpace(PrioritySolver):
               upper: NDArray[np.float64] | None = None) -> PrioritySolution:
         n = levels[0].J.shape[1] if levels else 0
         lb, ub = rate_bounds(n, lower, upper)
+        qd, _, out = self._levels(levels, n, lb, ub)
+        qd = np.where(np.abs(qd) <= BOUND_TOL, 0.0, qd)
+        return PrioritySolution(qd, tuple(out))
+
+    def prefix(self, levels: Sequence[Level], lower: NDArray[np.float64],
+               upper: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The rates and null-space basis after ``levels``, as :meth:`solve` carries them to
+        the next level (before the rounding of its result)."""
+        qd, N, _ = self._levels(levels, lower.size, lower, upper)
+        return qd, N
+
+    def _levels(self, levels: Sequence[Level], n: int, lb: NDArray[np.float64],
+                ub: NDArray[np.float64]
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], list[LevelResult]]:
         qd = np.zeros(n)
         N = np.eye(n)
         out = []
         for lv in levels:
             d0 = _in_basis(lv.J @ N, N, self.rcond)
-            qd, res = self._level(lv, qd, N, d0, lb, ub)
+            if lv.rates is not None:  # rows solved together (inequality.py): kept below
+                qd, res = lv.rates, LevelResult(lv.name, 1.0, d0.rank, d0.sigma_min, 0.0)
+            else:
+                qd, res = self._level(lv, qd, N, d0, lb, ub)
             out.append(res)
             N = d0.null_basis()
-        qd = np.where(np.abs(qd) <= BOUND_TOL, 0.0, qd)
-        return PrioritySolution(qd, tuple(out))
+        return qd, N, out
 
     def _level(self, lv: Level, qd_prev: NDArray[np.float64], N: NDArray[np.float64],
                d0: Decomposition, lb: NDArray[np.float64], ub: NDArray[np.float64]
