@@ -454,6 +454,9 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
         "test_parameters_equal_reference",
         "test_simulations_are_the_same",
     ),
+    "tests/control/test_joint_inequalities.py": (
+        "test_crossing_scenes_never_below_d_safe",
+    ),
     "tests/control/test_limit_decisions.py": (
         "test_decisions_at_every_limit",
     ),
@@ -562,3 +565,38 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     ),
 }
 
+
+
+# ---------------------------------------------------------------- crossing scenes
+def crossing_scene(models, rng: np.random.Generator, d_safe: float = 0.01,
+                   radius: tuple[float, float] = (0.022, 0.035), dz: float = 0.004,
+                   backend: str = "auto"):
+    """A scene of ``models`` (bundled names) whose tips sit on a circle of a random radius
+    (in ``radius`` [m]) about the world origin, each arm turned about the vertical so that
+    its body points away from the middle (±0.4 rad), heights within ±``dz``; each target is
+    the tip's mirror through the vertical axis (plus 3 mm noise): the instruments cross.
+    Returns ``(scene, targets)`` (world-frame end-effector poses by arm name)."""
+    from rcmarm.scene import Scene
+
+    robots = [rcmarm.load_robot(m) for m in models]
+    rad = rng.uniform(*radius)
+    phi0 = rng.uniform(0.0, 2.0 * np.pi)
+    arms = []
+    for i, r in enumerate(robots):
+        tip = r.pose(r.home, r.arm.tip_frame)[:3, 3]
+        phi = phi0 + 2.0 * np.pi * i / len(robots) + rng.uniform(-0.3, 0.3)
+        th = phi + rng.uniform(-0.4, 0.4)
+        T = np.eye(4)
+        T[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
+                     [0.0, 0.0, 1.0]]
+        want = rad * np.array([np.cos(phi), np.sin(phi), 0.0]) + [0.0, 0.0,
+                                                                   rng.uniform(-dz, dz)]
+        T[:3, 3] = want - T[:3, :3] @ tip
+        arms.append((f"a{i}", r, T))
+    targets = {}
+    for name, r, T in arms:
+        X = T @ r.pose(r.home, r.arm.eef_frame)
+        tip_w = T[:3, :3] @ r.pose(r.home, r.arm.tip_frame)[:3, 3] + T[:3, 3]
+        X[:3, 3] += -2.0 * tip_w * np.array([1.0, 1.0, 0.0]) + rng.normal(size=3) * 0.003
+        targets[name] = X
+    return Scene.from_arms(arms, d_safe=d_safe, backend=backend), targets

@@ -178,6 +178,14 @@ def _dls(
 ) -> tuple[NDArray[np.float64], float, float]:
     """(qd, sigma_min, lambda): the step's DLS solve (tests)."""
 
+def _ineq(
+    A: ArrayLike, lo: ArrayLike, N: ArrayLike, qd_prev: ArrayLike, qd_des: ArrayLike,
+    lb: ArrayLike, ub: ArrayLike, /
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """(qd, bind): a level of prioritized inequalities A qd >= lo solved together below levels
+    with rates qd_prev and null-space basis N (n, c), within lb <= qd <= ub: the rates closest
+    to qd_des, and the rows that bind (priority/inequality.py inequality_level; tests)."""
+
 def _svd_full(
     B: ArrayLike, /
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:

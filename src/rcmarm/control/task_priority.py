@@ -435,7 +435,7 @@ class TaskPriority(Controller):
                 levels.append(Level(t.name, tm.J, tm.t, t.is_objective))
         sol = self.solver.solve(levels, lb, ub)
         held = [np.zeros(tm.J.shape[0], dtype=bool) for tm in terms]
-        if not any(_violated(tm, sol.qd).any() for tm, q in zip(terms, ineq) if q):
+        if not any(_violated(tm, sol.qd).any() for tm, q in zip(terms, ineq, strict=True) if q):
             return sol, used
         qd_des = sol.qd  # what the stack asks for without the inequalities
         keep = list(held)

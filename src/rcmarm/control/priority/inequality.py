@@ -116,7 +116,7 @@ def inequality_level(A: F, lo: F, up: F, qd_prev: F, N: F, qd_des: F, lb: F, ub:
     bounds ``lb ≤ q̇ ≤ ub``: the rates closest to ``qd_des`` that meet them (the module's
     QP) and the rows that bind there (within :data:`ACTIVE_TOL` of a bound, or violated: the
     levels below keep their rates)."""
-    rows, signs = [], []
+    rows: list[tuple[int, float, float]] = []
     for i in range(A.shape[0]):  # a row's lower bound, then its upper (none in the core)
         if np.isfinite(lo[i]):
             rows.append((i, 1.0, lo[i]))
