@@ -8,12 +8,16 @@
    (the median of interleaved blocks): the default stack compiled (the anchor) and in numpy,
    and the default stack with a forbidden sphere whose damper row is active, and with arm–arm
    avoidance against 50 capsules of another arm (2 × 50 = 100 capsule pairs, 10 within the
-   influence distance; or none, the other arm 30 cm farther), in numpy and compiled. Each
-   activated row costs one more solve of the levels (TaskPriority._solve_active): the table
-   gives the rows activated.
+   influence distance; or none, the other arm 30 cm farther), in numpy and compiled. A step
+   whose first solve leaves a bound solves the levels again with each safety level's rows
+   together (TaskPriority._solve_active, the level's QP): the table gives the rank of the rows
+   the levels below keep.
 2. A two-arm scene: two PSM Classic arms with capsules fitted to their meshes (100 pairs per
    arm) crossing over a forbidden sphere, every control step of the run timed.
-3. Random reaches whose straight tip path crosses a forbidden sphere or half-space (as
+3. ``--crossings K``: the crossing scenes of tests/control/test_joint_inequalities.py (two
+   PSMs, Arm V1.0 + PSM, three PSMs; ``tests/helpers.py crossing_scene``), K of each (30, 20,
+   12 there): how many came closer than d_safe and the closest.
+4. Random reaches whose straight tip path crosses a forbidden sphere or half-space (as
    ``tests/control/test_safety_reaches.py``): the tip capsule's smallest distance over every
    logged step (recomputed from q), the worst RCM drift, and how many converged, with and
    without the fixture (same targets).
@@ -182,6 +186,34 @@ def scene_costs(max_time: float) -> list[tuple[str, str, float, float, float, fl
     return out
 
 
+def crossings(count: int) -> list[tuple[str, int, int, float]]:
+    """The crossing scenes (tests/control/test_joint_inequalities.py CROSSINGS' sets): per set,
+    (models, scenes, scenes closer than d_safe − 1 µm, the closest distance [m])."""
+    import pathlib
+    import sys
+
+    from rcmarm.scene import arm_distances, simulate_scene
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+    from helpers import crossing_scene
+
+    sets = [(("dvrk_psm_classic",) * 2, 0, {}), (("arm_v1", "dvrk_psm_classic"), 0, {}),
+            (("dvrk_psm_classic",) * 3, 7, {"radius": (0.018, 0.03), "dz": 0.02})]
+    out = []
+    for models, seed, kw in sets:
+        dips, worst = 0, np.inf
+        for k in range(count):
+            scene, targets = crossing_scene(models, np.random.default_rng([seed, k]), **kw)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                res = simulate_scene(scene, targets, max_time=1.5)
+            d = min(float(v.min()) for v in arm_distances(scene, res).values())
+            dips += d < 0.01 - 1e-6  # crossing_scene's d_safe
+            worst = min(worst, d)
+        out.append((" + ".join(models), count, dips, worst))
+    return out
+
+
 def _reach(robot, rng):
     arm = robot.arm
     sp = list(arm.spherical)
@@ -260,6 +292,8 @@ def main() -> None:
     ap.add_argument("--skip-costs", action="store_true")
     ap.add_argument("--scene-time", type=float, default=2.0,
                     help="simulated seconds of the two-PSM scene (0: skip)")
+    ap.add_argument("--crossings", type=int, default=0,
+                    help="crossing scenes per set (0: skip; the tests run 30, 20, 12)")
     ap.add_argument("--rcm-gain", type=float, default=10.0,
                     help="gain of the RCM task [1/s] (default 10, the default stack's)")
     a = ap.parse_args()
@@ -280,6 +314,12 @@ def main() -> None:
         print("|---|---|---|---|---|---|")
         for backend, what, med, p99, mx, act in scene_costs(a.scene_time):
             print(f"| {what} | {backend} | {med:.1f} | {p99:.1f} | {mx:.1f} | {act:.1f} |")
+        print()
+    if a.crossings:
+        print("| crossing scenes | scenes | below d_safe | closest [mm] (d_safe 10 mm) |")
+        print("|---|---|---|---|")
+        for models, cnt, dips, worst in crossings(a.crossings):
+            print(f"| {models} | {cnt} | {dips} | {1e3 * worst:.4f} |", flush=True)
         print()
     if a.reaches:
         print("| region | reaches | tip entered | smallest d − 0 [mm] (d_safe 2 mm) | worst RCM "
