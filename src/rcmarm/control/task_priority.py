@@ -86,8 +86,8 @@ class TaskPriority(Controller):
     Args:
         tasks: the stack, highest priority first (equality tasks in order; inequality tasks
             are hard constraints at every level; prioritized inequalities, the safety tasks of
-            docs/safety.md, hold at their place in the order, activated row by row). None for
-            the default stack (:data:`rcmarm.control.stack.DEFAULT_STACK`). A
+            docs/safety.md, hold at their place in the order, their rows solved together).
+            None for the default stack (:data:`rcmarm.control.stack.DEFAULT_STACK`). A
             :class:`JointLimits` is added if the stack has no inequality task: the joint limits
             always hold.
         algorithm: ``sns`` (default), ``hqp``, ``nullspace``, ``robust``, ``gradient`` or a
