@@ -427,6 +427,151 @@ def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
     return rcmarm.load_robot(p)
 
 
+# ---------------------------------------------------------------- meshes (brute force)
+def voxel_mesh(mask, pitch: float, origin=(0.0, 0.0, 0.0)):
+    """The closed, outward-oriented surface of a voxel set (a boolean (I, J, K) grid, no two
+    voxels touching only along an edge or a corner): ``(vertices (V, 3), triangles (T, 3))``,
+    voxel (i, j, k) the cube ``origin + pitch [i, i+1] x [j, j+1] x [k, k+1]``. An L or a U of
+    voxels is a concave closed mesh."""
+    m = np.pad(np.asarray(mask, dtype=bool), 1)
+    verts: dict[tuple[int, int, int], int] = {}
+    tris = []
+
+    def vid(c):
+        return verts.setdefault(c, len(verts))
+
+    # a face of voxel c toward axis a, side s: its corners counter-clockwise seen from outside
+    for idx in zip(*np.nonzero(m), strict=True):
+        for a in range(3):
+            for s in (-1, 1):
+                nb = list(idx)
+                nb[a] += s
+                if m[tuple(nb)]:
+                    continue
+                b, c = (a + 1) % 3, (a + 2) % 3
+                base = list(idx)
+                if s > 0:
+                    base[a] += 1
+                corners = []
+                for db, dc in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                    p = list(base)
+                    p[b] += db
+                    p[c] += dc
+                    corners.append(vid(tuple(p)))
+                if s < 0:
+                    corners = corners[::-1]
+                tris += [[corners[0], corners[1], corners[2]], [corners[0], corners[2], corners[3]]]
+    V = np.array(sorted(verts, key=verts.get), dtype=float) - 1.0
+    return np.asarray(origin, dtype=float) + pitch * V, np.array(tris)
+
+
+def torus_mesh(R: float, r: float, nu: int, nv: int, center=(0.0, 0.0, 0.0), axis_R=None):
+    """A closed torus (major radius R, tube radius r; 2 nu nv triangles, outward), axis z
+    (or rotated by ``axis_R`` (3, 3)), centred at ``center``."""
+    u = 2 * np.pi * np.arange(nu) / nu
+    v = 2 * np.pi * np.arange(nv) / nv
+    U, W = np.meshgrid(u, v, indexing="ij")
+    P = np.stack([(R + r * np.cos(W)) * np.cos(U), (R + r * np.cos(W)) * np.sin(U),
+                  r * np.sin(W)], axis=-1).reshape(-1, 3)
+    i = np.arange(nu)[:, None]
+    j = np.arange(nv)[None, :]
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    T = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    if axis_R is not None:
+        P = P @ np.asarray(axis_R).T
+    return P + np.asarray(center, dtype=float), T
+
+
+def winding_number(vertices, triangles, x) -> NDArray[np.float64]:
+    """The generalized winding number (Jacobson et al. 2013) of points ``x`` (k, 3): 1 inside
+    an outward closed mesh, 0 outside; van Oosterom & Strackee's solid angle per triangle."""
+    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)]
+    out = []
+    for xi in np.atleast_2d(np.asarray(x, dtype=float)):
+        A, B, C = P[:, 0] - xi, P[:, 1] - xi, P[:, 2] - xi
+        la, lb, lc = (np.linalg.norm(A, axis=1), np.linalg.norm(B, axis=1),
+                      np.linalg.norm(C, axis=1))
+        num = np.einsum("ij,ij->i", A, np.cross(B, C))
+        den = (la * lb * lc + np.einsum("ij,ij->i", A, B) * lc
+               + np.einsum("ij,ij->i", B, C) * la + np.einsum("ij,ij->i", C, A) * lb)
+        out.append(2.0 * np.arctan2(num, den).sum() / (4.0 * np.pi))
+    return np.array(out)
+
+
+def _point_triangles(p, P):
+    """Closest points of triangles P (T, 3, 3) to the points p (T, 3) (Ericson 5.1.5, here
+    written again so the brute force shares no code with rcmarm)."""
+    a, b, c = P[:, 0], P[:, 1], P[:, 2]
+    ab, ac = b - a, c - a
+    n = np.cross(ab, ac)
+    nn = np.einsum("ij,ij->i", n, n)
+    # the projection on the plane; inside the triangle: it; else the closest of the 3 edges
+    t = np.einsum("ij,ij->i", p - a, n) / nn
+    q = p - t[:, None] * n
+    wa = np.einsum("ij,ij->i", np.cross(b - q, c - q), n)
+    wb = np.einsum("ij,ij->i", np.cross(c - q, a - q), n)
+    wc = np.einsum("ij,ij->i", np.cross(a - q, b - q), n)
+    inside = (wa >= 0) & (wb >= 0) & (wc >= 0)
+    best = q.copy()
+    bd = np.where(inside, np.einsum("ij,ij->i", p - q, p - q), np.inf)
+    for u, v in ((a, b), (b, c), (c, a)):
+        e = v - u
+        s = np.clip(np.einsum("ij,ij->i", p - u, e) / np.einsum("ij,ij->i", e, e), 0, 1)
+        y = u + s[:, None] * e
+        dy = np.einsum("ij,ij->i", p - y, p - y)
+        better = ~inside & (dy < bd)
+        best[better], bd[better] = y[better], dy[better]
+    return best, np.sqrt(bd)
+
+
+def brute_segment_mesh(vertices, triangles, a, b, samples: int = 0) -> float:
+    """Unsigned distance of the segment [a, b] from the mesh surface, by brute force: the
+    segment's end points against every triangle, the segment against every triangle edge
+    (closed-form segment–segment), and an interior crossing of a triangle (distance 0)."""
+    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)]
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    T = len(P)
+    best = min(_point_triangles(np.broadcast_to(a, (T, 3)), P)[1].min(),
+               _point_triangles(np.broadcast_to(b, (T, 3)), P)[1].min())
+    d1 = b - a
+    for k in range(3):  # segment vs edges: the closest points of two segments (clamped)
+        u, v = P[:, k], P[:, (k + 1) % 3]
+        d2 = v - u
+        r = a - u
+        A11, A22, A12 = d1 @ d1, np.einsum("ij,ij->i", d2, d2), d2 @ d1
+        f, c = np.einsum("ij,ij->i", d2, r), r @ d1
+        den = A11 * A22 - A12 * A12
+        s = np.where(den > 1e-30, np.clip((A12 * f - c * A22) / np.where(den > 1e-30, den, 1),
+                                          0, 1), 0.0)
+        t = np.clip((A12 * s + f) / A22, 0, 1)
+        s = np.clip((A12 * t - c) / A11, 0, 1) if A11 > 0 else np.zeros(T)
+        dd = np.linalg.norm(a + s[:, None] * d1 - (u + t[:, None] * d2), axis=1)
+        best = min(best, float(dd.min()))
+    # a crossing: the segment passes through a triangle's interior
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    ha, hb = np.einsum("ij,ij->i", a - P[:, 0], n), np.einsum("ij,ij->i", b - P[:, 0], n)
+    cross = (ha * hb < 0)
+    if cross.any():
+        s = ha[cross] / (ha[cross] - hb[cross])
+        x = a + s[:, None] * d1
+        _, dx = _point_triangles(x, P[cross])
+        if (dx <= 1e-12).any():
+            return 0.0
+    return float(best)
+
+
+def brute_signed_segment_mesh(vertices, triangles, a, b) -> float:
+    """The signed distance of [a, b] from a closed outward mesh: brute-force distance, the
+    sign by the generalized winding number of the segment's midpoint (0 when it crosses)."""
+    d = brute_segment_mesh(vertices, triangles, a, b)
+    if d == 0.0:
+        return 0.0
+    w = winding_number(vertices, triangles, 0.5 * (np.asarray(a) + np.asarray(b)))[0]
+    return -d if w > 0.5 else d
+
+
 # ---------------------------------------------------------------- the quick tier
 #: The slow tier: test functions (all their parametrizations) that took 2.5 s or more on two
 #: loaded cores (``pytest --durations=0``). The quick command, ``pytest -m "not slow"``, leaves

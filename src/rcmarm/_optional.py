@@ -30,6 +30,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "data": ("pyarrow",),
     "study": ("dask[distributed]", "zarr", "pyarrow"),
     "ros": ("rosbags",),
+    "mesh": ("coal",),
 }
 
 # Top-level import names whose distribution (pip) name differs.

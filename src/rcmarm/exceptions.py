@@ -112,7 +112,8 @@ class ModelMismatchError(RcmarmError, ValueError):
 
 class MeshError(RcmarmError, ValueError):
     """A mesh file is missing, truncated, not an STL file, not a regular file, or larger than
-    :data:`rcmarm.arm_io.MAX_MESH_BYTES`."""
+    :data:`rcmarm.arm_io.MAX_MESH_BYTES`; or a mesh region's triangles are unusable (NaN,
+    out of bounds, degenerate, not manifold, not closed where a volume is needed)."""
 
 
 class ControlError(RcmarmError, ValueError):

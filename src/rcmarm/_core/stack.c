@@ -151,6 +151,15 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     if (has_ff < 0)
         return NULL;
     const int ff_on = has_ff && ff_moves(ff);
+    for (int i = 0; i < self->ntask; ++i) { /* given rows: for this q, or no step */
+        const Fx *x = self->tasks[i].fx;
+        if (x && x->prim == FX_MESH &&
+            (!x->rows_set || memcmp(x->obs + 7 * x->nbody, q, sizeof(double) * (size_t)n))) {
+            PyErr_Format(PyExc_ValueError, "step: task %U: set_rows was not given this q",
+                         self->tasks[i].name);
+            return NULL;
+        }
+    }
     npy_intp dn[1] = {n}, d6[1] = {self->rates ? self->tasks[0].m : 6};
     PyArrayObject *o_qn = (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE);
     PyArrayObject *o_qd = o_qn ? (PyArrayObject *)PyArray_SimpleNew(1, dn, NPY_DOUBLE) : NULL;
@@ -472,6 +481,61 @@ done:;
     return tuple_steal(v, 11);
 }
 
+/* set_rows(k, q, d, W, G): the rows of mesh_rows task k at q (n): d (m,) [m], the witness
+ * points W (m, 3) and directions G (m, 3) (base frame), one per body capsule; computed in
+ * Python (tasks/forbidden_mesh.py, coal). The step refuses a q other than the last one given. */
+static PyObject *SS_set_rows(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "set_rows(k, q, d, W, G) takes 5 arguments");
+        return NULL;
+    }
+    const long k = PyLong_AsLong(args[0]);
+    if (k == -1 && PyErr_Occurred())
+        return NULL;
+    if (!self->model || !self->tasks || k < 0 || k >= self->ntask) {
+        PyErr_Format(PyExc_IndexError, "set_rows: no task %ld in the stack", k);
+        return NULL;
+    }
+    TsTask *t = &self->tasks[k];
+    if (!t->fx || t->fx->prim != FX_MESH) {
+        PyErr_Format(PyExc_ValueError, "set_rows: task %U (%s) takes no given rows", t->name,
+                     TASK_TABLE[t->type].name);
+        return NULL;
+    }
+    Fx *x = t->fx;
+    double *q = x->obs + 7 * x->nbody;
+    if (read_q(self->model, args[1], q) < 0)
+        return NULL;
+    const npy_intp m = x->nbody, d1[1] = {m}, d2[2] = {m, 3};
+    PyArrayObject *D = as_array(args[2], NPY_DOUBLE, 1, d1, "row distances");
+    PyArrayObject *W = D ? as_array(args[3], NPY_DOUBLE, 2, d2, "witness points") : NULL;
+    PyArrayObject *G = W ? as_array(args[4], NPY_DOUBLE, 2, d2, "row directions") : NULL;
+    int ok = G != NULL;
+    x->rows_set = 0;
+    if (ok) {
+        const double *d = (const double *)PyArray_DATA(D), *w = (const double *)PyArray_DATA(W),
+                     *g = (const double *)PyArray_DATA(G);
+        for (npy_intp j = 0; j < m && ok; ++j) {
+            double *ro = x->obs + 7 * j;
+            for (int i = 0; i < 3; ++i)
+                ro[i] = w[3 * j + i], ro[3 + i] = g[3 * j + i];
+            ro[6] = d[j];
+            for (int i = 0; i < 7; ++i)
+                ok &= isfinite(ro[i]) != 0;
+        }
+        if (!ok)
+            PyErr_SetString(PyExc_ValueError, "set_rows: the rows hold NaN or inf");
+        x->rows_set = ok;
+    }
+    Py_XDECREF(D);
+    Py_XDECREF(W);
+    Py_XDECREF(G);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 /* set_obstacles(k, A, B, radii): what arm_avoidance task k avoids from the next step on: the
  * other arms' capsules now, in this arm's base frame (A, B (p, 3) [m], radii (p,) [m]). */
 static PyObject *SS_set_obstacles(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -672,6 +736,9 @@ static PyMethodDef SS_methods[] = {
     {"step", (PyCFunction)(void (*)(void))SS_step, METH_FASTCALL,
      "step(q, X_ref[, feedforward]) -> StepResult: one task-priority control step (sns), "
      "reports included."},
+    {"set_rows", (PyCFunction)(void (*)(void))SS_set_rows, METH_FASTCALL,
+     "set_rows(k, q, d, W, G): the rows of mesh_rows task k at q: distances (m,) [m], witness "
+     "points and directions (m, 3) (base frame); the next step must be at this q."},
     {"set_obstacles", (PyCFunction)(void (*)(void))SS_set_obstacles, METH_FASTCALL,
      "set_obstacles(k, A, B, radii): the other arms' capsules arm_avoidance task k avoids "
      "from the next step on ((p, 3), (p, 3), (p,) [m], this arm's base frame)."},

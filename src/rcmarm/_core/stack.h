@@ -30,7 +30,7 @@ enum { TK_EQUALITY = 0, TK_BOUNDS = 1, TK_LEVEL = 2 }; /* TK_LEVEL: a prioritize
 enum { TT_RCM = 0, TT_POSE, TT_POSITION, TT_ORIENTATION, TT_POSTURE, TT_LIMIT_AVOIDANCE,
        TT_MANIPULABILITY, TT_JOINT_LIMITS, TT_FX_HALFSPACE, TT_FX_SPHERE, TT_FX_CAPSULE,
        TT_FX_AVOID, TT_FX_LINE, TT_FX_PLANE, TT_FX_CONE, TT_FX_BOX, TT_FX_ELLIPSOID, TT_FX_CONVEX,
-       TT_RATES, N_TASK_TYPES };
+       TT_FX_MESH, TT_RATES, N_TASK_TYPES };
 typedef struct Fx Fx; /* a safety task's rows (struct Fx below) */
 
 typedef struct {
@@ -116,7 +116,7 @@ RCM_API extern const TaskType TASK_TABLE[N_TASK_TYPES];
 /* ---------------------------------------------------------------- the safety tasks' rows */
 
 enum { FX_HALFSPACE = 0, FX_SPHERE, FX_CAPSULE, FX_AVOID, FX_LINE, FX_PLANE, FX_CONE, FX_BOX,
-       FX_ELLIPSOID, FX_CONVEX };
+       FX_ELLIPSOID, FX_CONVEX, FX_MESH };
 
 struct Fx {
     int prim;
@@ -130,7 +130,9 @@ struct Fx {
     int m, mpt, cap;     /* rows this step; a point body's rows; the row capacity */
     double *d, *lo, *J, *tg, *ta, *Ja; /* d, lower bounds, J (m x n); targets, active J and t */
     int *act, nact, actcap, used;
-    double *obs;         /* arm avoidance: the other arms' capsules, 7 each (A, B, radius) */
+    double *obs;         /* arm avoidance: the other arms' capsules, 7 each (A, B, radius);
+                            mesh_rows: per body capsule (w, g, d), then the q they are for */
+    int rows_set;        /* mesh_rows: set_rows gave the rows (for obs' q) */
     int nobs, obscap;
     int nfacet, ntri;    /* forbidden_convex: the hull's facets and boundary triangles */
     const double *facets, *tris;

@@ -27,6 +27,7 @@ const TaskType TASK_TABLE[N_TASK_TYPES] = {
     [TT_FX_BOX] = {"workspace_box", TK_LEVEL, setup_fixture, run_fixture},
     [TT_FX_ELLIPSOID] = {"workspace_ellipsoid", TK_LEVEL, setup_fixture, run_fixture},
     [TT_FX_CONVEX] = {"forbidden_convex", TK_LEVEL, setup_fixture, run_fixture},
+    [TT_FX_MESH] = {"mesh_rows", TK_LEVEL, setup_fixture, run_fixture},
     [TT_RATES] = {"rates", TK_EQUALITY, setup_rates, run_rates},
 };
 

@@ -18,10 +18,11 @@
  * (a, b in its frame, radius) or the point body's offset (3)); ints: (number of capsules,
  * their frames) or (frame, has an offset). Reference: the numpy tasks, geometry/distance.py. */
 /* primitive floats; the convex hull's: (m, T, m facets (normal, offset), T triangles (9)) */
-static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2};
+static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2, 0};
 /* the safety tasks' rows of TASK_TABLE are TT_FX_HALFSPACE + FX_* */
 _Static_assert(TT_FX_CONVEX - TT_FX_HALFSPACE == FX_CONVEX && TT_FX_ELLIPSOID - TT_FX_HALFSPACE ==
-               FX_ELLIPSOID && TT_FX_AVOID - TT_FX_HALFSPACE == FX_AVOID,
+               FX_ELLIPSOID && TT_FX_AVOID - TT_FX_HALFSPACE == FX_AVOID &&
+               TT_FX_MESH - TT_FX_HALFSPACE == FX_MESH,
                "the FX_* primitives follow the TT_FX_* task types");
 #define FX_EPS 1e-18 /* geometry/distance.py EPS: a segment shorter than this is a point [m^2] */
 #define FX_HEAD 4
@@ -313,7 +314,7 @@ int setup_fixture(StackObject *s, TsTask *k)
         if (!(x->scr = (double *)malloc(sizeof(double) * (size_t)(2 * x->nfacet + 1))))
             return (PyErr_NoMemory(), -1);
     }
-    const int capsules = prim <= FX_AVOID || prim == FX_CONVEX;
+    const int capsules = prim <= FX_AVOID || prim >= FX_CONVEX;
     if (capsules) {
         const int nb = k->ip[0];
         if (nb < 0 || k->ni != 1 + nb || k->nf != FX_HEAD + np + 7 * nb || (nb == 0 && prim != FX_AVOID)) {
@@ -328,6 +329,9 @@ int setup_fixture(StackObject *s, TsTask *k)
             if ((x->bjac[b] = ts_jac(s, k->ip[1 + b], NULL)) < 0)
                 return -1;
         x->mpt = prim == FX_AVOID ? 0 : nb;
+        if (prim == FX_MESH && !(x->obs = (double *)calloc((size_t)(7 * nb + s->n + 1),
+                                                           sizeof(double))))
+            return (PyErr_NoMemory(), -1);
     } else {
         if (k->ni != 2 || k->nf != FX_HEAD + np + 3) {
             PyErr_Format(PyExc_ValueError, "StackStep: %s: unexpected parameters (%d floats, "
@@ -372,6 +376,12 @@ static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
                 else
                     memset(x->J + (size_t)i * n, 0, sizeof(double) * (size_t)n);
             }
+            continue;
+        }
+        if (x->prim == FX_MESH) { /* the rows set_rows gave (computed with coal in Python) */
+            const double *ro = x->obs + 7 * b;
+            x->d[b] = ro[6];
+            fx_row(r->J, n, o, ro, ro + 3, x->J + (size_t)b * n);
             continue;
         }
         if (x->prim == FX_HALFSPACE) { /* the lower end point along the normal */

@@ -14,9 +14,11 @@ from .end_effector_position import EndEffectorPosition as EndEffectorPosition
 from .forbidden_capsule import ForbiddenCapsule as ForbiddenCapsule
 from .forbidden_convex import ForbiddenConvex as ForbiddenConvex
 from .forbidden_halfspace import ForbiddenHalfspace as ForbiddenHalfspace
+from .forbidden_mesh import ForbiddenMesh as ForbiddenMesh
 from .forbidden_sphere import ForbiddenSphere as ForbiddenSphere
 from .guidance_cone import GuidanceCone as GuidanceCone
 from .guidance_line import GuidanceLine as GuidanceLine
+from .guidance_mesh import GuidanceMesh as GuidanceMesh
 from .guidance_plane import GuidancePlane as GuidancePlane
 from .joint_limit_avoidance import JointLimitAvoidance as JointLimitAvoidance
 from .joint_limits import JointLimits as JointLimits
@@ -33,5 +35,6 @@ TASKS: dict[str, type[Task]] = {c.type_name: c for c in (
     EndEffectorPose, EndEffectorPosition, EndEffectorOrientation, RcmStationary, RcmPose,
     JointLimits, Posture, Manipulability, JointLimitAvoidance,
     # the safety tasks (docs/safety.md)
-    ForbiddenHalfspace, ForbiddenSphere, ForbiddenCapsule, ForbiddenConvex, GuidanceLine,
-    GuidancePlane, GuidanceCone, WorkspaceBox, WorkspaceEllipsoid, ArmAvoidance)}
+    ForbiddenHalfspace, ForbiddenSphere, ForbiddenCapsule, ForbiddenConvex, ForbiddenMesh,
+    GuidanceLine, GuidancePlane, GuidanceCone, GuidanceMesh, WorkspaceBox, WorkspaceEllipsoid,
+    ArmAvoidance)}

@@ -12,9 +12,9 @@ so ``d`` may shrink at most at rate ``k (d − d_safe)``. In discrete time, with
 speed the levels below ask for: the distance approaches ``d_safe`` exponentially and never
 crosses it; a row already below ``d_safe`` is pushed back out at rate ``k (d_safe − d)``.
 
-The body of a task is a set of the arm's capsules (:func:`rcmarm.geometry.arm_capsules`,
-``body = ["tip"]`` by default) or one point of a frame (``frame``/``point``, the guidance
-and workspace tasks).
+The body of a task is a set of the arm's capsules (:func:`rcmarm.geometry.arm_capsules`;
+by default the whole instrument beyond the RCM, its ``tip`` and ``shaft`` capsules, those the
+arm has) or one point of a frame (``frame``/``point``, the guidance and workspace tasks).
 """
 
 from __future__ import annotations
@@ -35,7 +35,8 @@ if TYPE_CHECKING:
     from .context import TaskContext
 
 __all__ = ["point_jacobian", "DistanceTask", "CapsuleBodyTask", "PointBodyTask",
-           "DEFAULT_DAMPER_GAIN", "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE", "compiled_capsules"]
+           "INSTRUMENT", "DEFAULT_DAMPER_GAIN", "DEFAULT_D_SAFE", "DEFAULT_INFLUENCE",
+           "compiled_capsules"]
 
 #: k of the velocity damper [1/s]: with k = 10/s the arm approaches d_safe with a time
 #: constant of 0.1 s (the distance may shrink at 5 cm/s = v_max at 5 mm from d_safe).
@@ -44,6 +45,8 @@ DEFAULT_DAMPER_GAIN = 10.0
 DEFAULT_D_SAFE = 0.002
 #: rows farther than d_safe + influence [m] are not bounded.
 DEFAULT_INFLUENCE = 0.05
+#: The default body of a fixture: the instrument beyond the RCM (the capsules the arm has).
+INSTRUMENT = ("tip", "shaft")
 
 F = NDArray[np.float64]
 
@@ -125,14 +128,17 @@ class DistanceTask(Task):
 
 class CapsuleBodyTask(DistanceTask):
     """A :class:`DistanceTask` on some of the arm's capsules (``body``, names of
-    :func:`rcmarm.geometry.arm_capsules`; default the ``tip``): one row per capsule, the
-    capsule's signed distance from a static obstacle. Subclasses implement
-    :meth:`segment_distance`."""
+    :func:`rcmarm.geometry.arm_capsules`; default None: the whole instrument beyond the RCM,
+    :data:`INSTRUMENT`, the ones the arm has): one row per capsule, the capsule's signed
+    distance from a static obstacle. Subclasses implement :meth:`segment_distance`."""
 
-    def __init__(self, body: Sequence[str] | str = ("tip",), gain: float = DEFAULT_DAMPER_GAIN,
-                 d_safe: float = DEFAULT_D_SAFE, influence: float = DEFAULT_INFLUENCE,
-                 name: str | None = None):
+    def __init__(self, body: Sequence[str] | str | None = None,
+                 gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = DEFAULT_D_SAFE,
+                 influence: float = DEFAULT_INFLUENCE, name: str | None = None):
         super().__init__(gain, d_safe, influence, name)
+        if body is None:
+            self.body: tuple[str, ...] | None = None
+            return
         names = (body,) if isinstance(body, str) else tuple(body)
         if not names or not all(isinstance(b, str) and b for b in names):
             raise ControlError(f"{self.type_name}: body must be capsule names, got {body!r}")
@@ -141,6 +147,12 @@ class CapsuleBodyTask(DistanceTask):
     def prepare(self, robot: Robot, q: NDArray[np.float64]) -> tuple[Capsule, ...]:
         """The body's capsules (the run's state: resolved once per robot)."""
         caps = {c.name: c for c in arm_capsules(robot)}
+        if self.body is None:
+            mine = tuple(caps[b] for b in INSTRUMENT if b in caps)
+            if not mine:
+                raise ControlError(f"{self.name}: the arm has no instrument capsule (tip or "
+                                   f"shaft; it has {', '.join(caps) or 'none'}): name a body")
+            return mine
         missing = [b for b in self.body if b not in caps]
         if missing:
             raise ControlError(f"{self.name}: the arm has no capsule {missing} (it has "
@@ -168,7 +180,8 @@ class CapsuleBodyTask(DistanceTask):
 
     def _repr_args(self) -> dict[str, object]:
         out = super()._repr_args()
-        out["body"] = list(self.body)
+        if self.body is not None:
+            out["body"] = list(self.body)
         return out
 
 

@@ -31,7 +31,7 @@ class ForbiddenCapsule(CapsuleBodyTask):
     type_name = "forbidden_capsule"
 
     def __init__(self, a: ArrayLike, b: ArrayLike, radius: float,
-                 body: Sequence[str] | str = ("tip",), gain: float = DEFAULT_DAMPER_GAIN,
+                 body: Sequence[str] | str | None = None, gain: float = DEFAULT_DAMPER_GAIN,
                  d_safe: float = DEFAULT_D_SAFE, influence: float = DEFAULT_INFLUENCE,
                  name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)

@@ -31,7 +31,7 @@ class ForbiddenConvex(CapsuleBodyTask):
 
     type_name = "forbidden_convex"
 
-    def __init__(self, vertices: ArrayLike, body: Sequence[str] | str = ("tip",),
+    def __init__(self, vertices: ArrayLike, body: Sequence[str] | str | None = None,
                  gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = DEFAULT_D_SAFE,
                  influence: float = DEFAULT_INFLUENCE, name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)

@@ -37,7 +37,7 @@ class ForbiddenHalfspace(CapsuleBodyTask):
 
     type_name = "forbidden_halfspace"
 
-    def __init__(self, point: ArrayLike, normal: ArrayLike, body: Sequence[str] | str = ("tip",),
+    def __init__(self, point: ArrayLike, normal: ArrayLike, body: Sequence[str] | str | None = None,
                  gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = DEFAULT_D_SAFE,
                  influence: float = DEFAULT_INFLUENCE, name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)

@@ -30,7 +30,7 @@ class ForbiddenSphere(CapsuleBodyTask):
 
     type_name = "forbidden_sphere"
 
-    def __init__(self, center: ArrayLike, radius: float, body: Sequence[str] | str = ("tip",),
+    def __init__(self, center: ArrayLike, radius: float, body: Sequence[str] | str | None = None,
                  gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = DEFAULT_D_SAFE,
                  influence: float = DEFAULT_INFLUENCE, name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)
