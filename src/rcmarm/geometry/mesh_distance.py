@@ -54,6 +54,8 @@ FEATURE_TOL = 1e-9
 MAX_COORD = 1e3
 #: The most triangles a mesh region may have.
 MAX_TRIANGLES = 5_000_000
+#: coal's GJK tolerance for the segment–triangle closest points.
+GJK_TOL = 1e-12
 #: A segment's distance below this [m] touches the surface (its sign is the triangle's).
 TOUCH = 1e-12
 
@@ -150,6 +152,9 @@ class TriangleMesh:
         self._bvh = bvh
         self._I = coal.Transform3s()
         self._req = coal.DistanceRequest()
+        # GJK's default tolerance (1e-6, relative) leaves ~1e-11 m on a segment nearly
+        # parallel to a face; 1e-12 gives the closest points to rounding
+        self._req.gjk_tolerance = GJK_TOL
         self._res = coal.DistanceResult()
         self._tf = coal.Transform3s()
         self._distance = coal.distance
@@ -253,8 +258,12 @@ class TriangleMesh:
         p, x, t = res.getNearestPoint1(), res.getNearestPoint2(), res.b1
         N = self.pseudo_normal(t, p.tolist())
         v = x - p
-        if not ds > TOUCH:  # on the surface (or crossing it): the outward pseudo-normal
-            return 0.0, x, N / math.sqrt(N @ N)
+        if not ds > TOUCH:  # on the surface (or crossing it): the outward pseudo-normal,
+            # at coal's penetration witness brought onto the segment
+            h = shape.halfLength
+            z = R[:, 2]
+            s = min(max(float((x - center) @ z), -h), h)
+            return 0.0, center + s * z, N / math.sqrt(N @ N)
         g = v / ds
         return (ds, x, g) if v @ N >= 0.0 else (-ds, x, -g)
 
