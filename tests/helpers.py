@@ -487,89 +487,101 @@ def torus_mesh(R: float, r: float, nu: int, nv: int, center=(0.0, 0.0, 0.0), axi
 def winding_number(vertices, triangles, x) -> NDArray[np.float64]:
     """The generalized winding number (Jacobson et al. 2013) of points ``x`` (k, 3): 1 inside
     an outward closed mesh, 0 outside; van Oosterom & Strackee's solid angle per triangle."""
-    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)]
-    out = []
-    for xi in np.atleast_2d(np.asarray(x, dtype=float)):
-        A, B, C = P[:, 0] - xi, P[:, 1] - xi, P[:, 2] - xi
-        la, lb, lc = (np.linalg.norm(A, axis=1), np.linalg.norm(B, axis=1),
-                      np.linalg.norm(C, axis=1))
-        num = np.einsum("ij,ij->i", A, np.cross(B, C))
-        den = (la * lb * lc + np.einsum("ij,ij->i", A, B) * lc
-               + np.einsum("ij,ij->i", B, C) * la + np.einsum("ij,ij->i", C, A) * lb)
-        out.append(2.0 * np.arctan2(num, den).sum() / (4.0 * np.pi))
-    return np.array(out)
+    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)][None]
+    X = np.atleast_2d(np.asarray(x, dtype=float))[:, None]
+    A, B, C = P[..., 0, :] - X, P[..., 1, :] - X, P[..., 2, :] - X
+    la, lb, lc = (np.linalg.norm(A, axis=-1), np.linalg.norm(B, axis=-1),
+                  np.linalg.norm(C, axis=-1))
+    num = (A * np.cross(B, C)).sum(axis=-1)
+    den = (la * lb * lc + (A * B).sum(axis=-1) * lc + (B * C).sum(axis=-1) * la
+           + (C * A).sum(axis=-1) * lb)
+    return 2.0 * np.arctan2(num, den).sum(axis=1) / (4.0 * np.pi)
 
 
 def _point_triangles(p, P):
-    """Closest points of triangles P (T, 3, 3) to the points p (T, 3) (Ericson 5.1.5, here
-    written again so the brute force shares no code with rcmarm)."""
-    a, b, c = P[:, 0], P[:, 1], P[:, 2]
-    ab, ac = b - a, c - a
-    n = np.cross(ab, ac)
-    nn = np.einsum("ij,ij->i", n, n)
-    # the projection on the plane; inside the triangle: it; else the closest of the 3 edges
-    t = np.einsum("ij,ij->i", p - a, n) / nn
-    q = p - t[:, None] * n
-    wa = np.einsum("ij,ij->i", np.cross(b - q, c - q), n)
-    wb = np.einsum("ij,ij->i", np.cross(c - q, a - q), n)
-    wc = np.einsum("ij,ij->i", np.cross(a - q, b - q), n)
-    inside = (wa >= 0) & (wb >= 0) & (wc >= 0)
-    best = q.copy()
-    bd = np.where(inside, np.einsum("ij,ij->i", p - q, p - q), np.inf)
+    """Distances of the points p (..., 3) from the triangles P (..., 3, 3) (Ericson 5.1.5,
+    written again here so the brute force shares no code with rcmarm): the projection on
+    the plane if it is inside, else the closest point of the three edges."""
+    a, b, c = P[..., 0, :], P[..., 1, :], P[..., 2, :]
+    n = np.cross(b - a, c - a)
+
+    def dot(x, y):
+        return (x * y).sum(axis=-1)
+
+    t = dot(p - a, n) / dot(n, n)
+    q = p - t[..., None] * n
+    inside = ((dot(np.cross(b - q, c - q), n) >= 0) & (dot(np.cross(c - q, a - q), n) >= 0)
+              & (dot(np.cross(a - q, b - q), n) >= 0))
+    bd = np.where(inside, dot(p - q, p - q), np.inf)
     for u, v in ((a, b), (b, c), (c, a)):
         e = v - u
-        s = np.clip(np.einsum("ij,ij->i", p - u, e) / np.einsum("ij,ij->i", e, e), 0, 1)
-        y = u + s[:, None] * e
-        dy = np.einsum("ij,ij->i", p - y, p - y)
-        better = ~inside & (dy < bd)
-        best[better], bd[better] = y[better], dy[better]
-    return best, np.sqrt(bd)
+        s = np.clip(dot(p - u, e) / dot(e, e), 0, 1)
+        y = u + s[..., None] * e
+        bd = np.where(inside, bd, np.minimum(bd, dot(p - y, p - y)))
+    return np.sqrt(bd)
 
 
-def brute_segment_mesh(vertices, triangles, a, b, samples: int = 0) -> float:
-    """Unsigned distance of the segment [a, b] from the mesh surface, by brute force: the
-    segment's end points against every triangle, the segment against every triangle edge
-    (closed-form segment–segment), and an interior crossing of a triangle (distance 0)."""
-    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)]
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    T = len(P)
-    best = min(_point_triangles(np.broadcast_to(a, (T, 3)), P)[1].min(),
-               _point_triangles(np.broadcast_to(b, (T, 3)), P)[1].min())
-    d1 = b - a
-    for k in range(3):  # segment vs edges: the closest points of two segments (clamped)
-        u, v = P[:, k], P[:, (k + 1) % 3]
+def brute_segments_mesh(vertices, triangles, A, B) -> NDArray[np.float64]:
+    """Unsigned distances (S,) of the segments [A_s, B_s] ((S, 3) each) from the mesh surface,
+    by brute force over every triangle: the end points against each triangle, the segment
+    against each triangle edge (closed-form segment–segment, clamped), 0 where it passes
+    through a triangle."""
+    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)][None]  # (1, T, 3, 3)
+    A = np.asarray(A, dtype=float).reshape(-1, 1, 3)
+    B = np.asarray(B, dtype=float).reshape(-1, 1, 3)
+    shape = (A.shape[0], P.shape[1])
+    best = np.minimum(_point_triangles(np.broadcast_to(A, (*shape, 3)), np.broadcast_to(
+        P, (*shape, 3, 3))), _point_triangles(np.broadcast_to(B, (*shape, 3)),
+                                              np.broadcast_to(P, (*shape, 3, 3))))
+    d1 = B - A
+
+    def dot(x, y):
+        return (x * y).sum(axis=-1)
+
+    for k in range(3):
+        u, v = P[..., k, :], P[..., (k + 1) % 3, :]
         d2 = v - u
-        r = a - u
-        A11, A22, A12 = d1 @ d1, np.einsum("ij,ij->i", d2, d2), d2 @ d1
-        f, c = np.einsum("ij,ij->i", d2, r), r @ d1
-        den = A11 * A22 - A12 * A12
-        s = np.where(den > 1e-30, np.clip((A12 * f - c * A22) / np.where(den > 1e-30, den, 1),
-                                          0, 1), 0.0)
-        t = np.clip((A12 * s + f) / A22, 0, 1)
-        s = np.clip((A12 * t - c) / A11, 0, 1) if A11 > 0 else np.zeros(T)
-        dd = np.linalg.norm(a + s[:, None] * d1 - (u + t[:, None] * d2), axis=1)
-        best = min(best, float(dd.min()))
-    # a crossing: the segment passes through a triangle's interior
-    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    ha, hb = np.einsum("ij,ij->i", a - P[:, 0], n), np.einsum("ij,ij->i", b - P[:, 0], n)
-    cross = (ha * hb < 0)
+        r = A - u
+        a11, a22, a12 = dot(d1, d1), dot(d2, d2), dot(d2, d1)
+        f, c = dot(d2, r), dot(r, d1)
+        den = a11 * a22 - a12 * a12
+        ok = den > 1e-30
+        s = np.where(ok, np.clip((a12 * f - c * a22) / np.where(ok, den, 1.0), 0, 1), 0.0)
+        t = np.clip((a12 * s + f) / a22, 0, 1)
+        s = np.where(a11 > 0, np.clip((a12 * t - c) / np.where(a11 > 0, a11, 1.0), 0, 1), 0.0)
+        w = A + s[..., None] * d1 - (u + t[..., None] * d2)
+        best = np.minimum(best, np.sqrt(dot(w, w)))
+    n = np.cross(P[..., 1, :] - P[..., 0, :], P[..., 2, :] - P[..., 0, :])
+    ha, hb = dot(A - P[..., 0, :], n), dot(B - P[..., 0, :], n)
+    cross = ha * hb < 0
     if cross.any():
-        s = ha[cross] / (ha[cross] - hb[cross])
-        x = a + s[:, None] * d1
-        _, dx = _point_triangles(x, P[cross])
-        if (dx <= 1e-12).any():
-            return 0.0
-    return float(best)
+        si, ti = np.nonzero(cross)
+        sc = ha[si, ti] / (ha[si, ti] - hb[si, ti])
+        x = A[si, 0] + sc[:, None] * d1[si, 0]
+        hit = _point_triangles(x, P[0, ti]) <= 1e-12
+        best[si[hit], ti[hit]] = 0.0
+    return best.min(axis=1)
+
+
+def brute_segment_mesh(vertices, triangles, a, b) -> float:
+    """:func:`brute_segments_mesh` of one segment [a, b]."""
+    return float(brute_segments_mesh(vertices, triangles, np.asarray(a)[None],
+                                     np.asarray(b)[None])[0])
+
+
+def brute_signed_segments_mesh(vertices, triangles, A, B) -> NDArray[np.float64]:
+    """Signed distances (S,) of segments from a closed outward mesh: the brute-force distance,
+    negative where the generalized winding number of the segment's midpoint is 1 (0 where the
+    segment touches or crosses the surface)."""
+    d = brute_segments_mesh(vertices, triangles, A, B)
+    w = winding_number(vertices, triangles, 0.5 * (np.asarray(A) + np.asarray(B)))
+    return np.where(w > 0.5, -d, d)
 
 
 def brute_signed_segment_mesh(vertices, triangles, a, b) -> float:
-    """The signed distance of [a, b] from a closed outward mesh: brute-force distance, the
-    sign by the generalized winding number of the segment's midpoint (0 when it crosses)."""
-    d = brute_segment_mesh(vertices, triangles, a, b)
-    if d == 0.0:
-        return 0.0
-    w = winding_number(vertices, triangles, 0.5 * (np.asarray(a) + np.asarray(b)))[0]
-    return -d if w > 0.5 else d
+    """:func:`brute_signed_segments_mesh` of one segment [a, b]."""
+    return float(brute_signed_segments_mesh(vertices, triangles, np.asarray(a)[None],
+                                            np.asarray(b)[None])[0])
 
 
 # ---------------------------------------------------------------- the quick tier

@@ -28,9 +28,11 @@ from rcmarm.control.tasks import (
     ForbiddenCapsule,
     ForbiddenConvex,
     ForbiddenHalfspace,
+    ForbiddenMesh,
     ForbiddenSphere,
     GuidanceCone,
     GuidanceLine,
+    GuidanceMesh,
     GuidancePlane,
     WorkspaceBox,
     WorkspaceEllipsoid,
@@ -38,9 +40,10 @@ from rcmarm.control.tasks import (
 from rcmarm.exceptions import ControlError, NotCompilable
 from rcmarm.kinematics.so3 import exp_so3
 from rcmarm.sim import simulate
+from tests.helpers import torus_mesh, voxel_mesh
 
 KINDS = ("sphere", "halfspace", "capsule", "convex", "line", "line_tol", "plane", "plane_tol", "cone",
-         "box", "ellipsoid", "avoid", "two")
+         "box", "ellipsoid", "avoid", "two", "mesh", "guidance_mesh")
 
 
 class Fixed:
@@ -108,6 +111,32 @@ def _fixture(kind: str, robot, q, X, rng):
         C[:3, :3] = exp_so3(rng.normal(size=3))  # the tip near the surface, moving out
         C[:3, 3] = p - (0.9 * s.min() + rng.uniform(-0.002, 0.002)) * u
         return WorkspaceEllipsoid(C, s)
+    if kind == "mesh":  # a concave closed mesh (an L of voxels, or a torus) in the way
+        c = p + (0.006 + gap) * u
+        R = exp_so3(rng.normal(size=3))
+        if rng.random() < 0.5:
+            m = np.zeros((3, 3, 1), bool)
+            m[0, :, 0] = m[:, 0, 0] = True
+            V, T = voxel_mesh(m, rng.uniform(0.002, 0.004))
+            V = (V - V.mean(axis=0)) @ R.T + c
+        else:
+            V, T = torus_mesh(rng.uniform(0.004, 0.008), rng.uniform(0.001, 0.003), 24, 12,
+                              center=c, axis_R=R)
+        return ForbiddenMesh(V, T, body=body)
+    if kind == "guidance_mesh":  # a bumpy sheet across the way, the tip on its allowed side
+        n = 8
+        e1 = _unit(np.cross(u, rng.normal(size=3)))
+        e2 = np.cross(u, e1)
+        g = np.linspace(-0.03, 0.03, n)
+        G1, G2 = np.meshgrid(g, g, indexing="ij")
+        H = (0.004 + gap) + 0.002 * rng.normal(size=G1.shape)
+        V = (p + G1[..., None] * e1 + G2[..., None] * e2 + H[..., None] * u).reshape(-1, 3)
+        i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+        a, b, cc, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
+        T = np.concatenate([np.stack([a, b, cc], -1).reshape(-1, 3),
+                            np.stack([a, cc, d], -1).reshape(-1, 3)])
+        # normals (e1 x e2 = u) point away from the tip: flip them toward it
+        return GuidanceMesh(V, T[:, ::-1], body=body)
     if kind == "avoid":  # 30 capsules, a third of them near the instrument
         k = 30
         A = p + rng.normal(size=(k, 3)) * 0.05
@@ -137,11 +166,15 @@ def _kern(robot, tasks, params=None):
     return ref, kern
 
 
-def _push(ref, kern):
-    """The avoidance tasks' obstacles, as TaskPriority.step hands them over."""
+def _push(ref, kern, robot, q):
+    """The avoidance tasks' obstacles and the mesh tasks' rows at q, as TaskPriority.step
+    hands them over."""
     for i, t in enumerate(ref.tasks):
         if isinstance(t, ArmAvoidance):
             kern.set_obstacles(i, *t.obstacles.segments())
+        if isinstance(t, (ForbiddenMesh, GuidanceMesh)):
+            body = t.prepare(robot, robot.home)
+            kern.set_rows(i, q, *t.mesh_rows(body, robot.fk(q)[[c.frame for c, _, _ in body]]))
 
 
 def _run(robot, kind: str, n: int, params=None) -> Counter:
@@ -153,7 +186,7 @@ def _run(robot, kind: str, n: int, params=None) -> Counter:
         ref.reset(robot, q0)
         for k, s in enumerate(_states(robot, ref)):
             kern.set_state(k, s)
-        _push(ref, kern)
+        _push(ref, kern, robot, q)
         b = ref._step_reference(robot, q, X)
         a = kern.step(q, X)
         _same(robot, a, b, (kind, i), ref, q, X, seen)

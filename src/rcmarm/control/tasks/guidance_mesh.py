@@ -22,3 +22,5 @@ class GuidanceMesh(MeshBodyTask):
 
     type_name = "guidance_mesh"
     closed = False
+    # the same compiled form (its rows come from mesh_rows, which reads the mesh as checked)
+    compile = MeshBodyTask.compile
