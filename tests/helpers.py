@@ -620,6 +620,9 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     "tests/control/test_safety_reaches.py": (
         "test_crossing_reaches_never_enter",
     ),
+    "tests/control/test_mesh_reaches.py": (
+        "test_crossing_reaches_past_concave_meshes_never_enter",
+    ),
     "tests/control/test_task_priority.py": (
         "test_default_stack_reaches_targets_and_holds_the_rcm",
         "test_every_algorithm_reaches",

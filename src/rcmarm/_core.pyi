@@ -147,10 +147,11 @@ class StackStep:
     def set_obstacles(self, k: int, A: ArrayLike, B: ArrayLike, radii: ArrayLike, /) -> None:
         """The other arms' capsules arm_avoidance task k avoids from the next step on: their
         segments A, B (p, 3) and radii (p,) [m], in this arm's base frame."""
-    def set_rows(self, k: int, q: ArrayLike, d: ArrayLike, W: ArrayLike, G: ArrayLike, /
-                 ) -> None:
+    def set_rows(self, k: int, q: ArrayLike, d: ArrayLike, W: ArrayLike, G: ArrayLike,
+                 idx: ArrayLike, /) -> None:
         """The rows of mesh_rows task k at q (n,): distances d (m,) [m], witness points W and
-        directions G (m, 3) (base frame), one per body capsule; the next step must be at q."""
+        directions G (m, 3) (base frame), each row's body capsule idx (m,); the next step
+        must be at q."""
     def watch(self, periods: float, slack: float, tasks: Sequence[int], /) -> None:
         """The external-change watch: a joint that moved more than periods * dt * its velocity
         limit + slack since the last step starts a new run (tasks take their state again)."""

@@ -18,6 +18,7 @@ from collections import Counter
 import numpy as np
 import pytest
 from tests.control.test_compiled_stack import _same, _sample, _states
+from tests.helpers import torus_mesh, voxel_mesh
 
 import rcmarm
 from rcmarm.control import ResolvedRatesParams, SlowPathWarning, TaskPriority
@@ -40,7 +41,6 @@ from rcmarm.control.tasks import (
 from rcmarm.exceptions import ControlError, NotCompilable
 from rcmarm.kinematics.so3 import exp_so3
 from rcmarm.sim import simulate
-from tests.helpers import torus_mesh, voxel_mesh
 
 KINDS = ("sphere", "halfspace", "capsule", "convex", "line", "line_tol", "plane", "plane_tol", "cone",
          "box", "ellipsoid", "avoid", "two", "mesh", "guidance_mesh")

@@ -8,6 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.helpers import (
+    PinRef,
+    brute_segments_mesh,
+    brute_signed_segments_mesh,
+    reference_q_urdf,
+    torus_mesh,
+    voxel_mesh,
+)
 
 import rcmarm
 from rcmarm.control import TaskPriority
@@ -16,14 +24,15 @@ from rcmarm.control.tasks import ForbiddenMesh
 from rcmarm.geometry import arm_capsules
 from rcmarm.kinematics.so3 import exp_so3
 from rcmarm.sim import simulate
-from tests.helpers import (PinRef, brute_segments_mesh, brute_signed_segments_mesh,
-                           reference_q_urdf, torus_mesh, voxel_mesh)
 
 pytest.importorskip("coal")
 pytest.importorskip("pinocchio")
 
 COUNT = int(__import__("os").environ.get("MESH_REACHES", 200))
 STACK = "rcm:gain=100,pose,limit_avoidance,joint_limits"
+#: the most below d_safe [m]: a few control periods' motion where the nearest part of the
+#: mesh changes (a concave corner), the rows being activated one at a time
+DIP = 1e-4
 EVERY = 10  # brute force at every 10th logged q, the motion bound in between
 
 
@@ -74,6 +83,7 @@ def test_crossing_reaches_past_concave_meshes_never_enter():
     rng = np.random.default_rng(26)
     done = converged = 0
     closest = np.inf
+    statuses: dict[str, int] = {}
     while done < COUNT:
         kind = ("L", "torus")[done % 2]
         q1, p0, p1 = _reach(robot, rng)
@@ -95,7 +105,9 @@ def test_crossing_reaches_past_concave_meshes_never_enter():
         S = len(r)
         d = (brute_signed_segments_mesh(V, T, A[idx].reshape(-1, 3), B[idx].reshape(-1, 3))
              .reshape(len(idx), S) - r)
-        assert d.min() >= task.d_safe - 1e-5, (done, kind, d.min())
+        assert d.min() > 0.0, (done, kind, d.min())  # never inside
+        # and below d_safe by at most what a step's change of the nearest part allows
+        assert d.min() >= task.d_safe - DIP, (done, kind, d.min())
         # between two checked q: a point of a rigid segment moves at most as far as its end
         # points, so d(q_j) >= d(q_i) - (the end points' path length from i to j)
         step = np.maximum(np.linalg.norm(np.diff(A, axis=0), axis=-1),
@@ -106,6 +118,8 @@ def test_crossing_reaches_past_concave_meshes_never_enter():
         assert lower.min() > 0.0, (done, kind, lower.min())
         closest = min(closest, float(d.min()))
         converged += res.status == "converged"
+        statuses[res.status] = statuses.get(res.status, 0) + 1
     assert closest < task.d_safe + 1e-3  # the regions were met, not avoided by luck
     # (how many reach their target, and the rest's status: docs/safety.md)
+    print(f"closest {closest:.6f} m, statuses {statuses}")
     assert converged >= 0.3 * COUNT, converged

@@ -6,10 +6,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.helpers import (
+    brute_segment_mesh,
+    brute_signed_segment_mesh,
+    torus_mesh,
+    voxel_mesh,
+    winding_number,
+)
 
 from rcmarm.exceptions import MeshError
-from tests.helpers import (brute_segment_mesh, brute_signed_segment_mesh, torus_mesh,
-                           voxel_mesh, winding_number)
 
 pytest.importorskip("coal")
 from rcmarm.geometry.mesh_distance import TriangleMesh  # noqa: E402

@@ -154,7 +154,7 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     for (int i = 0; i < self->ntask; ++i) { /* given rows: for this q, or no step */
         const Fx *x = self->tasks[i].fx;
         if (x && x->prim == FX_MESH &&
-            (!x->rows_set || memcmp(x->obs + 7 * x->nbody, q, sizeof(double) * (size_t)n))) {
+            (!x->rows_set || memcmp(x->obs + 8 * x->obscap, q, sizeof(double) * (size_t)n))) {
             PyErr_Format(PyExc_ValueError, "step: task %U: set_rows was not given this q",
                          self->tasks[i].name);
             return NULL;
@@ -481,13 +481,14 @@ done:;
     return tuple_steal(v, 11);
 }
 
-/* set_rows(k, q, d, W, G): the rows of mesh_rows task k at q (n): d (m,) [m], the witness
- * points W (m, 3) and directions G (m, 3) (base frame), one per body capsule; computed in
- * Python (tasks/forbidden_mesh.py, coal). The step refuses a q other than the last one given. */
+/* set_rows(k, q, d, W, G, idx): the rows of mesh_rows task k at q (n): d (m,) [m], the
+ * witness points W (m, 3) and directions G (m, 3) (base frame), idx (m,) the body capsule of
+ * each row; computed in Python (tasks/forbidden_mesh.py, coal). The step refuses a q other
+ * than the last one given. */
 static PyObject *SS_set_rows(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "set_rows(k, q, d, W, G) takes 5 arguments");
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "set_rows(k, q, d, W, G, idx) takes 6 arguments");
         return NULL;
     }
     const long k = PyLong_AsLong(args[0]);
@@ -504,33 +505,47 @@ static PyObject *SS_set_rows(StackObject *self, PyObject *const *args, Py_ssize_
         return NULL;
     }
     Fx *x = t->fx;
-    double *q = x->obs + 7 * x->nbody;
+    x->rows_set = 0;
+    double *q = x->obs + 8 * x->obscap;
     if (read_q(self->model, args[1], q) < 0)
         return NULL;
-    const npy_intp m = x->nbody, d1[1] = {m}, d2[2] = {m, 3};
-    PyArrayObject *D = as_array(args[2], NPY_DOUBLE, 1, d1, "row distances");
-    PyArrayObject *W = D ? as_array(args[3], NPY_DOUBLE, 2, d2, "witness points") : NULL;
+    PyArrayObject *D = (PyArrayObject *)PyArray_FROMANY(args[2], NPY_DOUBLE, 1, 1,
+                                                        NPY_ARRAY_IN_ARRAY);
+    if (!D)
+        return NULL;
+    const npy_intp m = PyArray_DIM(D, 0), d1[1] = {m}, d2[2] = {m, 3};
+    PyArrayObject *W = as_array(args[3], NPY_DOUBLE, 2, d2, "witness points");
     PyArrayObject *G = W ? as_array(args[4], NPY_DOUBLE, 2, d2, "row directions") : NULL;
-    int ok = G != NULL;
-    x->rows_set = 0;
+    PyArrayObject *Ix = G ? as_array(args[5], NPY_DOUBLE, 1, d1, "row capsules") : NULL;
+    int ok = Ix != NULL;
+    if (ok && m > x->obscap) {
+        PyErr_Format(PyExc_ValueError, "set_rows: %ld rows, more than the task's %d",
+                     (long)m, x->obscap);
+        ok = 0;
+    }
     if (ok) {
         const double *d = (const double *)PyArray_DATA(D), *w = (const double *)PyArray_DATA(W),
-                     *g = (const double *)PyArray_DATA(G);
+                     *g = (const double *)PyArray_DATA(G), *ix = (const double *)PyArray_DATA(Ix);
         for (npy_intp j = 0; j < m && ok; ++j) {
-            double *ro = x->obs + 7 * j;
+            double *ro = x->obs + 8 * j;
             for (int i = 0; i < 3; ++i)
                 ro[i] = w[3 * j + i], ro[3 + i] = g[3 * j + i];
             ro[6] = d[j];
+            ro[7] = ix[j];
             for (int i = 0; i < 7; ++i)
                 ok &= isfinite(ro[i]) != 0;
+            ok &= ix[j] >= 0 && ix[j] < x->nbody && ix[j] == floor(ix[j]);
         }
         if (!ok)
-            PyErr_SetString(PyExc_ValueError, "set_rows: the rows hold NaN or inf");
+            PyErr_SetString(PyExc_ValueError, "set_rows: the rows hold NaN or inf, or a row's "
+                                              "capsule is not one of the body's");
+        x->nobs = ok ? (int)m : 0;
         x->rows_set = ok;
     }
-    Py_XDECREF(D);
+    Py_DECREF(D);
     Py_XDECREF(W);
     Py_XDECREF(G);
+    Py_XDECREF(Ix);
     if (!ok)
         return NULL;
     Py_RETURN_NONE;
@@ -737,8 +752,9 @@ static PyMethodDef SS_methods[] = {
      "step(q, X_ref[, feedforward]) -> StepResult: one task-priority control step (sns), "
      "reports included."},
     {"set_rows", (PyCFunction)(void (*)(void))SS_set_rows, METH_FASTCALL,
-     "set_rows(k, q, d, W, G): the rows of mesh_rows task k at q: distances (m,) [m], witness "
-     "points and directions (m, 3) (base frame); the next step must be at this q."},
+     "set_rows(k, q, d, W, G, idx): the rows of mesh_rows task k at q: distances (m,) [m], "
+     "witness points and directions (m, 3) (base frame), each row's body capsule (m,); the "
+     "next step must be at this q."},
     {"set_obstacles", (PyCFunction)(void (*)(void))SS_set_obstacles, METH_FASTCALL,
      "set_obstacles(k, A, B, radii): the other arms' capsules arm_avoidance task k avoids "
      "from the next step on ((p, 3), (p, 3), (p,) [m], this arm's base frame)."},

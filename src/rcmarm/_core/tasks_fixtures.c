@@ -18,7 +18,7 @@
  * (a, b in its frame, radius) or the point body's offset (3)); ints: (number of capsules,
  * their frames) or (frame, has an offset). Reference: the numpy tasks, geometry/distance.py. */
 /* primitive floats; the convex hull's: (m, T, m facets (normal, offset), T triangles (9)) */
-static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2, 0};
+static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2, 1};
 /* the safety tasks' rows of TASK_TABLE are TT_FX_HALFSPACE + FX_* */
 _Static_assert(TT_FX_CONVEX - TT_FX_HALFSPACE == FX_CONVEX && TT_FX_ELLIPSOID - TT_FX_HALFSPACE ==
                FX_ELLIPSOID && TT_FX_AVOID - TT_FX_HALFSPACE == FX_AVOID &&
@@ -329,9 +329,17 @@ int setup_fixture(StackObject *s, TsTask *k)
             if ((x->bjac[b] = ts_jac(s, k->ip[1 + b], NULL)) < 0)
                 return -1;
         x->mpt = prim == FX_AVOID ? 0 : nb;
-        if (prim == FX_MESH && !(x->obs = (double *)calloc((size_t)(7 * nb + s->n + 1),
-                                                           sizeof(double))))
-            return (PyErr_NoMemory(), -1);
+        if (prim == FX_MESH) { /* up to P[0] rows per capsule, 8 each (w, g, d, capsule) */
+            const double mr = x->P[0];
+            if (!(mr >= 1 && mr <= 32 && mr == floor(mr))) {
+                PyErr_SetString(PyExc_ValueError, "StackStep: mesh_rows: bad row count");
+                return -1;
+            }
+            x->obscap = (int)mr * nb;
+            x->mpt = x->obscap;
+            if (!(x->obs = (double *)calloc((size_t)(8 * x->obscap + s->n + 1), sizeof(double))))
+                return (PyErr_NoMemory(), -1);
+        }
     } else {
         if (k->ni != 2 || k->nf != FX_HEAD + np + 3) {
             PyErr_Format(PyExc_ValueError, "StackStep: %s: unexpected parameters (%d floats, "
@@ -379,9 +387,13 @@ static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
             continue;
         }
         if (x->prim == FX_MESH) { /* the rows set_rows gave (computed with coal in Python) */
-            const double *ro = x->obs + 7 * b;
-            x->d[b] = ro[6];
-            fx_row(r->J, n, o, ro, ro + 3, x->J + (size_t)b * n);
+            for (int i = 0; i < x->nobs; ++i) {
+                const double *ro = x->obs + 8 * i;
+                if ((int)ro[7] != b)
+                    continue;
+                x->d[i] = ro[6];
+                fx_row(r->J, n, o, ro, ro + 3, x->J + (size_t)i * n);
+            }
             continue;
         }
         if (x->prim == FX_HALFSPACE) { /* the lower end point along the normal */
@@ -505,7 +517,7 @@ static void fx_point_rows(const StackObject *s, Fx *x, const StepCtx *c)
 void run_fixture(const StackObject *s, TsTask *k, const StepCtx *c)
 {
     Fx *x = k->fx;
-    x->m = x->prim == FX_AVOID ? x->nbody * x->nobs : x->mpt;
+    x->m = x->prim == FX_AVOID ? x->nbody * x->nobs : x->prim == FX_MESH ? x->nobs : x->mpt;
     if (x->nbody)
         fx_capsule_rows(s, x, c);
     else

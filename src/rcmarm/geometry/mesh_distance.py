@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .._optional import require
 from ..exceptions import MeshError
+from .distance import closest_point_triangle, closest_segment_segment
 
 __all__ = ["TriangleMesh", "rotation_to", "FEATURE_TOL", "MAX_COORD", "MAX_TRIANGLES"]
 
@@ -54,6 +55,8 @@ FEATURE_TOL = 1e-9
 MAX_COORD = 1e3
 #: The most triangles a mesh region may have.
 MAX_TRIANGLES = 5_000_000
+#: Rows of one segment whose directions are this close (cosine) at nearby witnesses are one.
+SAME_DIRECTION = 0.995
 #: coal's GJK tolerance for the segment–triangle closest points.
 GJK_TOL = 1e-12
 #: A segment's distance below this [m] touches the surface (its sign is the triangle's).
@@ -159,7 +162,18 @@ class TriangleMesh:
         self._tf = coal.Transform3s()
         self._distance = coal.distance
         self._Pl = P.tolist()
+        from scipy.spatial import cKDTree
+
+        self._centroids = P.mean(axis=1)
+        self._radii = np.linalg.norm(P - self._centroids[:, None], axis=2).max(axis=1)
+        self._circ = float(self._radii.max())
+        self._tree = cKDTree(self._centroids)
+        self._lo, self._hi = V.min(axis=0), V.max(axis=0)
         self._segments: dict[float, Any] = {}
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        # coal's objects do not pickle: a copy is built again from the checked triangles
+        return (_rebuild, (self.vertices, self.triangles, self.closed, self.what))
 
     def _check_coords(self, X: F) -> None:
         if not np.all(np.isfinite(X)):
@@ -267,6 +281,79 @@ class TriangleMesh:
         g = v / ds
         return (ds, x, g) if v @ N >= 0.0 else (-ds, x, -g)
 
+    def rows(self, shape: Any, R: F, center: F, band: float, max_rows: int
+             ) -> list[tuple[float, F, F]]:
+        """The rows of one segment (:meth:`distance`'s arguments): ``[(d, w, g), ...]``, the
+        nearest first. Outside the mesh, also the closest points of every other triangle
+        within ``band`` [m] of the nearest distance (at most ``max_rows`` in all; one per
+        direction at one place, :data:`SAME_DIRECTION`): where two parts of the surface are
+        about as near (a concave corner, the two prongs of a U under a shaft), a motion that
+        approaches both is bounded by both rows, not only by the nearer one's (with one row,
+        the nearest part changes from step to step and the other part approaches unbounded).
+        Each row is the true distance of the segment from that triangle, so every row is a
+        condition the region's distance itself implies."""
+        d0, w0, g0 = self.distance(shape, R, center)
+        out = [(d0, w0, g0)]
+        if not d0 > TOUCH or max_rows <= 1:
+            return out
+        h = shape.halfLength
+        z = R[:, 2]
+        a, b = center - h * z, center + h * z
+        reach = d0 + band
+        # the part of the segment within reach of the mesh's box (slab clipping)
+        lo, hi = self._lo - reach, self._hi + reach
+        u = b - a
+        t0, t1 = 0.0, 1.0
+        for k in range(3):
+            if abs(u[k]) < 1e-300:
+                if not lo[k] <= a[k] <= hi[k]:
+                    return out
+                continue
+            ta, tb = (lo[k] - a[k]) / u[k], (hi[k] - a[k]) / u[k]
+            t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
+        if t0 > t1:
+            return out
+        ca, cb = a + t0 * u, a + t1 * u
+        length = float(np.linalg.norm(cb - ca))
+        step = max(reach, 1e-4)
+        m = int(min(length / step, 1000)) + 1
+        pts = ca + np.linspace(0.0, 1.0, m + 1)[:, None] * (cb - ca)
+        found = self._tree.query_ball_point(pts, reach + self._circ + 0.5 * length / m)
+        cand = np.unique(np.concatenate([np.asarray(f, dtype=np.int64) for f in found]))
+        # a lower bound of each triangle's distance: its centroid's minus its circumradius
+        ce = self._centroids[cand]
+        uu = float(u @ u)
+        s_ = np.clip((ce - a) @ u / uu, 0.0, 1.0) if uu > 0 else np.zeros(len(cand))
+        lb = np.linalg.norm(ce - (a + s_[:, None] * u), axis=1) - self._radii[cand]
+        cand = cand[lb <= reach]
+        if cand.size <= 1:
+            return out
+        P = self._P[cand]
+        Q = np.roll(P, -1, axis=1)
+        c1, c2, _, _ = closest_segment_segment(np.broadcast_to(a, P.shape),
+                                               np.broadcast_to(b, P.shape), P, Q)
+        ya, yb = closest_point_triangle(a, P), closest_point_triangle(b, P)
+        W = np.concatenate([c1, np.broadcast_to(a, (len(P), 1, 3)),
+                            np.broadcast_to(b, (len(P), 1, 3))], axis=1)
+        Y = np.concatenate([c2, ya[:, None], yb[:, None]], axis=1)
+        dd = ((W - Y) ** 2).sum(axis=-1)
+        j = dd.argmin(axis=1)
+        r = np.arange(len(P))
+        dist = np.sqrt(dd[r, j])
+        Wk, Yk = W[r, j], Y[r, j]
+        near = np.flatnonzero((dist <= reach) & (dist > TOUCH))
+        near = near[np.argsort(dist[near], kind="stable")]
+        G = (Wk[near] - Yk[near]) / dist[near, None]
+        Wn = Wk[near]
+        w, g = w0, g0
+        while True:  # greedy, nearest first: drop the rows like the last kept one
+            keep = ~((G @ g > SAME_DIRECTION) & (np.linalg.norm(Wn - w, axis=1) <= band))
+            near, G, Wn = near[keep], G[keep], Wn[keep]
+            if not near.size or len(out) >= max_rows:
+                return out
+            w, g = Wn[0].copy(), G[0].copy()
+            out.append((float(dist[near[0]]), w, g))
+
     def segment_distance(self, a: ArrayLike, b: ArrayLike) -> tuple[float, F, F]:
         """Signed distance of the segment ``[a, b]`` ((3,) each, mesh frame) [m]:
         ``(d, witness (3,), g (3,))``."""
@@ -279,6 +366,10 @@ class TriangleMesh:
     def signed_point(self, x: ArrayLike) -> float:
         """Signed distance of a point (3,) [m] (> 0 outside / on the allowed side)."""
         return self.segment_distance(x, x)[0]
+
+
+def _rebuild(V: F, T: NDArray[np.int64], closed: bool, what: str) -> TriangleMesh:
+    return TriangleMesh(V, T, closed=closed, what=what)
 
 
 def rotation_to(u: F | None) -> F:

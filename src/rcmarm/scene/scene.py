@@ -25,6 +25,10 @@ A scene file (TOML)::
     radius = 0.01
     arms = ["left"]              # optional: the arms it applies to (default: all)
 
+    [[fixture]]                  # a mesh region: a file relative to the scene file, in metres
+    type = "forbidden_mesh"      # in the world frame (or vertices = [...], triangles = [...])
+    mesh = "vessel.stl"
+
 Fixtures and targets are given in the world frame; each arm's tasks get them in its base
 frame (the controllers work there).
 """
@@ -45,8 +49,10 @@ from ..arm_io import read_toml_table
 from ..control.stack import below_rcm, build_stack, make_task
 from ..control.task_priority import TaskPriority
 from ..control.tasks import ArmAvoidance, Task
-from ..exceptions import RcmarmError, SceneError
+from ..exceptions import MeshError, RcmarmError, SceneError
 from ..geometry.capsules import Capsule, arm_capsules
+from ..geometry.mesh_distance import TriangleMesh
+from ..geometry.meshes import load_mesh
 from ..kinematics.se3 import inverse, transform_from_xyz_rpy
 from ..kinematics.so3 import is_rotation
 from ..robot import Robot, load_robot
@@ -170,6 +176,32 @@ class SceneFixture:
         return SceneFixture(spec, self.tasks)
 
 
+def _read_meshes(fixtures: list[Mapping[str, Any]], root: Path) -> list[Mapping[str, Any]]:
+    """The fixtures with each ``mesh = "file"`` read (relative to ``root``) into its
+    ``vertices`` and ``triangles`` (world frame), so they move to each arm's base frame as a
+    convex region's vertices do."""
+    out: list[Mapping[str, Any]] = []
+    for k, fx in enumerate(fixtures):
+        if "mesh" not in fx:
+            out.append(fx)
+            continue
+        what = f"fixture {k} ({fx.get('type')})"
+        if "vertices" in fx or "triangles" in fx:
+            raise SceneError(f"{what}: give mesh or vertices and triangles, not both")
+        f = fx["mesh"]
+        if not isinstance(f, str) or not f:
+            raise SceneError(f"{what}: mesh must be a file name, got {f!r}")
+        try:
+            mesh = TriangleMesh(None, load_mesh(root / f), closed=fx.get("type") !=
+                                "guidance_mesh", what=f"{what}: {f}")
+        except MeshError as e:
+            raise SceneError(str(e)) from None
+        spec = {k2: v for k2, v in fx.items() if k2 != "mesh"}
+        spec["vertices"], spec["triangles"] = mesh.vertices.tolist(), mesh.triangles.tolist()
+        out.append(spec)
+    return out
+
+
 def _fixture_in_base(spec: Mapping[str, Any], base: F, what: str) -> Task:
     """A fixture task from its world-frame table, moved to an arm's base frame."""
     if "type" not in spec:
@@ -250,7 +282,7 @@ class Scene:
                for n, r, b in arms]
         avoid = {"d_safe": d_safe, "gain": gain, "influence": influence, "level": level,
                  "share": share, "enabled": avoidance}
-        return cls._build(raw, list(fixtures), avoid, stack, backend)
+        return cls._build(raw, _read_meshes(list(fixtures), Path.cwd()), avoid, stack, backend)
 
     @classmethod
     def _build(cls, raw: list[dict[str, Any]], fixtures: list[Mapping[str, Any]],
@@ -391,6 +423,6 @@ def load_scene(path: str | os.PathLike, backend: str = "auto") -> Scene:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise SceneError(f"{p}: [avoidance] {key} must be a finite number, got {v!r}")
     try:
-        return Scene._build(raw, fixtures, avoid, None, backend)
+        return Scene._build(raw, _read_meshes(fixtures, p.parent), avoid, None, backend)
     except SceneError as e:
         raise SceneError(f"{p}: {e}") from None

@@ -80,6 +80,13 @@ def draw_fixtures(scene: Any, tasks: Iterable[Any], base: ArrayLike | None = Non
             h.append(scene.add_mesh_simple(node, hull.points.astype(np.float32),
                                            hull.simplices.astype(np.int32), color=FIXTURE_COLOR,
                                            opacity=0.5, flat_shading=True))
+        elif kind in ("forbidden_mesh", "guidance_mesh"):  # the triangles as given
+            V = (t.vertices @ R0.T + p0).astype(np.float32)
+            forbidden = kind == "forbidden_mesh"
+            h.append(scene.add_mesh_simple(node, V, t.triangles.astype(np.int32),
+                                           color=FIXTURE_COLOR if forbidden else GUIDE_COLOR,
+                                           opacity=0.5 if forbidden else 0.35,
+                                           flat_shading=True, side="double"))
         elif kind in ("forbidden_halfspace", "guidance_plane"):
             n = D(t.normal)
             c = P(t.point if kind == "forbidden_halfspace" else t.origin)
@@ -140,6 +147,7 @@ def show_active(handles: Mapping[str, list[Any]], active: Mapping[str, bool]) ->
 # pose's translation for the workspaces; every vertex of a convex region).
 _PLACE = {"forbidden_sphere": ("center",), "forbidden_halfspace": ("point",),
           "forbidden_capsule": ("a", "b"), "forbidden_convex": ("vertices",),
+          "forbidden_mesh": ("vertices",), "guidance_mesh": ("vertices",),
           "guidance_line": ("origin",), "guidance_plane": ("origin",), "guidance_cone": ("apex",),
           "workspace_box": ("center",), "workspace_ellipsoid": ("center",)}
 
@@ -173,4 +181,6 @@ def translate_fixture(task: Any, delta: ArrayLike) -> Any:
         else:
             v = v + d
         changes[a] = v
+    if getattr(task, "source", None) is not None:  # a mesh read from a file: now its vertices
+        changes.update(mesh=None, triangles=task.triangles)
     return task.replace(**changes)

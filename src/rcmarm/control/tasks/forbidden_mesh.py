@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import ControlError, MeshError
 from ...geometry.capsules import Capsule
@@ -23,6 +23,7 @@ from .fixture import (
     compiled_capsules,
     point_jacobian,
 )
+from .task import _number
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -30,6 +31,15 @@ if TYPE_CHECKING:
 
 __all__ = ["ForbiddenMesh", "MeshBodyTask", "MeshBody"]
 
+#: Rows of the other parts of the mesh within this of the nearest distance [m] (1 mm: 20
+#: control periods at 5 cm/s, so no part comes from beyond it to below d_safe unbounded).
+DEFAULT_BAND = 0.001
+#: Those rows are added when the nearest is within this of d_safe [m]: a damper row limits a
+#: motion only where k (d − d_safe) is below its speed (1 cm at k = 10/s: 10 cm/s).
+DEFAULT_NEAR = 0.01
+#: The most rows per body capsule (the nearest and up to 3 other parts).
+DEFAULT_MAX_ROWS = 4
+MAX_ROWS_LIMIT = 32
 #: One body capsule of a mesh task: the capsule, its segment's pose in its frame (4, 4: centred,
 #: z along a → b), coal's segment shape.
 MeshBody = tuple[Capsule, F, object]
@@ -48,6 +58,9 @@ class MeshBodyTask(CapsuleBodyTask):
             ``mesh``: a mesh file (STL, or what :func:`rcmarm.geometry.meshes.load_mesh`
             reads), its coordinates in metres in the base frame.
         body, gain, d_safe, influence, name: see :class:`CapsuleBodyTask`.
+        band, near, max_rows: a capsule within ``near`` [m] of d_safe also gets the rows of
+            the other parts of the mesh within ``band`` [m] of its nearest distance, at most
+            ``max_rows`` rows in all (:meth:`mesh_rows`).
     """
 
     closed: ClassVar[bool] = True
@@ -55,9 +68,21 @@ class MeshBodyTask(CapsuleBodyTask):
     def __init__(self, vertices: ArrayLike | None = None, triangles: ArrayLike | None = None,
                  mesh: str | os.PathLike | None = None, body: Sequence[str] | str | None = None,
                  gain: float = DEFAULT_DAMPER_GAIN, d_safe: float = DEFAULT_D_SAFE,
-                 influence: float = DEFAULT_INFLUENCE, name: str | None = None):
+                 influence: float = DEFAULT_INFLUENCE, band: float = DEFAULT_BAND,
+                 near: float = DEFAULT_NEAR, max_rows: int = DEFAULT_MAX_ROWS,
+                 name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)
         what = self.type_name
+        self.band = _number(f"{what}: band", band)
+        self.near = _number(f"{what}: near", near)
+        if not (0 < self.band <= 0.1 and 0 <= self.near <= 1.0):
+            raise ControlError(f"{what}: band must be in (0, 0.1] m and near in [0, 1] m, got "
+                               f"{self.band}, {self.near}")
+        if isinstance(max_rows, bool) or not isinstance(max_rows, (int, np.integer)) \
+                or not 1 <= max_rows <= MAX_ROWS_LIMIT:
+            raise ControlError(f"{what}: max_rows must be an integer in 1..{MAX_ROWS_LIMIT}, "
+                               f"got {max_rows!r}")
+        self.max_rows = int(max_rows)
         try:
             if mesh is not None:
                 if vertices is not None or triangles is not None:
@@ -72,6 +97,16 @@ class MeshBodyTask(CapsuleBodyTask):
             raise ControlError(str(e)) from None
         self.source = None if mesh is None else os.fspath(mesh)
 
+    @property
+    def vertices(self) -> F:
+        """The mesh's vertices (V, 3) [m, base frame]."""
+        return self.mesh.vertices
+
+    @property
+    def triangles(self) -> NDArray[np.int64]:
+        """Its triangles (T, 3) (vertex indices; a closed mesh's turned outward)."""
+        return self.mesh.triangles
+
     def prepare(self, robot: Robot, q: F) -> tuple[MeshBody, ...]:
         out = []
         for c in super().prepare(robot, q):
@@ -84,23 +119,33 @@ class MeshBodyTask(CapsuleBodyTask):
             out.append((c, P, self.mesh.segment_shape(L)))
         return tuple(out)
 
-    def mesh_rows(self, body: Sequence[MeshBody], poses: F) -> tuple[F, F, F]:
+    def mesh_rows(self, body: Sequence[MeshBody], poses: F) -> tuple[F, F, F, NDArray[np.intp]]:
         """The rows at the body frames' poses ``poses`` (k, 4, 4) (one per body capsule,
-        base frame): ``(d (k,) [m] minus the radii, witness points W (k, 3), directions G
-        (k, 3))``; the row of capsule i is ``G_i · J_v(W_i)``."""
-        k = len(body)
-        d, W, G = np.empty(k), np.empty((k, 3)), np.empty((k, 3))
+        base frame): ``(d (m,) [m] minus the radii, witness points W (m, 3), directions G
+        (m, 3), the capsule of each row (m,))``; the row is ``G_i · J_v(W_i)``. Each capsule
+        has its nearest row and, within ``near`` of d_safe, the rows of the other parts of
+        the mesh within ``band`` of it (:meth:`TriangleMesh.rows`)."""
+        d: list[float] = []
+        W: list[F] = []
+        G: list[F] = []
+        idx: list[int] = []
         for i, (c, P, shape) in enumerate(body):
             S = poses[i] @ P
-            d[i], W[i], G[i] = self.mesh.distance(shape, S[:3, :3], S[:3, 3])
-            d[i] -= c.radius
-        return d, W, G
+            d0, w0, g0 = self.mesh.distance(shape, S[:3, :3], S[:3, 3])
+            rows = ([(d0, w0, g0)] if d0 - c.radius - self.d_safe >= self.near else
+                    self.mesh.rows(shape, S[:3, :3], S[:3, 3], self.band, self.max_rows))
+            for dr, wr, gr in rows:
+                d.append(dr - c.radius)
+                W.append(wr)
+                G.append(gr)
+                idx.append(i)
+        return np.array(d), np.array(W), np.array(G), np.array(idx, dtype=np.intp)
 
     def distances(self, ctx: TaskContext) -> tuple[F, F]:
         body: tuple[MeshBody, ...] = ctx.state(self)
-        d, W, G = self.mesh_rows(body, ctx.X[[c.frame for c, _, _ in body]])
-        J = np.array([G[i] @ point_jacobian(ctx, c.frame, W[i]) for i, (c, _, _) in
-                      enumerate(body)])
+        d, W, G, idx = self.mesh_rows(body, ctx.X[[c.frame for c, _, _ in body]])
+        J = np.array([G[r] @ point_jacobian(ctx, body[i][0].frame, W[r])
+                      for r, i in enumerate(idx)])
         return d, J
 
     def segment_distance(self, a: F, b: F) -> tuple[F, F, F]:
@@ -109,17 +154,22 @@ class MeshBodyTask(CapsuleBodyTask):
                 np.array([o[2] for o in out]))
 
     def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
-        """The compiled core's form: the body only (``mesh_rows``: the rows, given by
-        :meth:`mesh_rows` before every step)."""
+        """The compiled core's form: the most rows, then the body (``mesh_rows``: the rows
+        given by :meth:`mesh_rows` before every step)."""
         caps = tuple(c for c, _, _ in self.prepare(robot, robot.home))
-        _, floats, ints = compiled_capsules(self, caps, ())
+        _, floats, ints = compiled_capsules(self, caps, (self.max_rows,))
         return "mesh_rows", floats, ints
 
     def _repr_args(self) -> dict[str, object]:
         head: dict[str, object] = ({"mesh": self.source} if self.source is not None else
                                    {"vertices": self.mesh.vertices.tolist(),
                                     "triangles": self.mesh.triangles.tolist()})
-        return {**head, **super()._repr_args()}
+        out = {**head, **super()._repr_args()}
+        for k, default in (("band", DEFAULT_BAND), ("near", DEFAULT_NEAR),
+                           ("max_rows", DEFAULT_MAX_ROWS)):
+            if getattr(self, k) != default:
+                out[k] = getattr(self, k)
+        return out
 
 
 class ForbiddenMesh(MeshBodyTask):
