@@ -125,7 +125,8 @@ def _psm_with_fitted_capsules(folder: str):
 
 
 def scene_costs(max_time: float) -> list[tuple[str, str, float, float, float, float]]:
-    """Two PSM Classic arms with fitted capsules (10 each: 100 pairs per arm), tips 5 cm apart,
+    """Two PSM Classic arms with fitted capsules (10 each: 100 pairs per arm), tips 7.7 cm apart
+    (the scene starts clear: simulate_scene refuses one in collision),
     driven to each other's place, a forbidden sphere above the middle; every control step of
     the run timed (each arm's ``TaskPriority.step``, compiled and numpy) with the rows its safety
     tasks activated."""
@@ -137,9 +138,10 @@ def scene_costs(max_time: float) -> list[tuple[str, str, float, float, float, fl
     with tempfile.TemporaryDirectory() as tmp:
         robot = _psm_with_fitted_capsules(tmp)
         tip = robot.pose(robot.home, robot.arm.tip_frame)[:3, 3]
-        # the second arm turned 150° about a vertical axis 2.5 cm beside the first one's tip:
-        # the tips 5 cm apart, the arms' bodies on opposite sides (as on a patient cart)
-        c = tip + [0.0, 0.025, 0.0]
+        # the second arm turned 150° about a vertical axis 4 cm beside the first one's tip:
+        # the tips 7.7 cm apart, the arms' bodies on opposite sides (as on a patient cart); at
+        # 2.5 cm (tips 4.8 cm apart) the instrument housings started 8.6 mm inside each other
+        c = tip + [0.0, 0.04, 0.0]
         th = np.radians(150.0)
         TB = np.eye(4)
         TB[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],

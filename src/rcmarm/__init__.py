@@ -44,6 +44,7 @@ from .exceptions import RemoteError as RemoteError
 from .exceptions import RerunError as RerunError
 from .exceptions import SceneError as SceneError
 from .exceptions import SlowPathWarning as SlowPathWarning
+from .exceptions import StartInCollisionError as StartInCollisionError
 from .exceptions import StoreIntegrityError as StoreIntegrityError
 from .exceptions import StudyError as StudyError
 from .exceptions import TargetRefused as TargetRefused

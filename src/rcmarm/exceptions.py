@@ -59,6 +59,13 @@ class SceneError(RcmarmError, ValueError):
     model or pose, a fixture."""
 
 
+class StartInCollisionError(SceneError):
+    """A scene run would start in collision: two arms' capsules closer than the avoidance's
+    d_safe, or an arm's body inside a region (or outside its guidance or workspace set). The
+    message names the pairs; ``allow_start_in_collision=True`` (``--allow-start-in-collision``)
+    runs it anyway."""
+
+
 class ConfigurationError(RcmarmError, ValueError):
     """A joint vector q has the wrong shape or holds NaN/inf."""
 

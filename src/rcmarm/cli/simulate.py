@@ -95,7 +95,8 @@ def _simulate_scene(args: argparse.Namespace) -> int:
     if args.model is not None:
         raise UsageError("rcmarm simulate: --scene names its arms' models; give no MODEL")
     scene = load_scene(args.scene, backend=args.backend)
-    result = simulate_scene(scene, max_time=args.max_time)
+    result = simulate_scene(scene, max_time=args.max_time,
+                            allow_start_in_collision=args.allow_start_in_collision)
     from ..viz.safety import plot_safety  # matplotlib is imported when it draws
 
     summary = save_scene_run(scene, result, args.out,
@@ -251,6 +252,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--q0", nargs="+", type=float, metavar="Q",
                    help="start configuration (default: the arm's home)")
     p.add_argument("--max-time", type=float, default=10.0, help="simulated time limit [s]")
+    p.add_argument("--allow-start-in-collision", action="store_true",
+                   help="with --scene: run a scene whose arms start closer than d_safe or "
+                        "inside a region (refused otherwise, naming the pairs)")
     p.add_argument("--log-every", type=int, default=1, metavar="K",
                    help="log every K-th step only (plus the waypoints and the last step; "
                         "default: every step)")

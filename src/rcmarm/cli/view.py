@@ -53,6 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--max-time", type=float, default=5.0,
                    help="with --scene: simulated time of --run and of the Simulate button [s] "
                         "(default 5)")
+    g.add_argument("--allow-start-in-collision", action="store_true",
+                   help="with --scene --run: run a scene that starts in collision")
     g.add_argument("--capsules", action="store_true",
                    help="with --scene: draw each arm's collision capsules")
     p.set_defaults(func=run_view)
@@ -152,7 +154,8 @@ def run_scene_view(args: argparse.Namespace) -> int:
     if args.run:
         print(f"rcmarm view: simulating {p.name} ({args.max_time:g} s)...", file=sys.stderr,
               flush=True)
-        result = simulate_scene(scene, max_time=args.max_time)
+        result = simulate_scene(scene, max_time=args.max_time,
+                                allow_start_in_collision=args.allow_start_in_collision)
     viewer = SceneViewer(scene, host=args.host, port=args.port, result=result,
                          max_time=args.max_time, capsules=args.capsules)
     arms = ", ".join(a.name for a in scene.arms)

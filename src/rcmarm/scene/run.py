@@ -16,12 +16,14 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.params import ResolvedRatesParams
 from ..control.tasks import TaskContext
 from ..control.tasks.task import EQUALITY, LEVEL_INEQUALITY
-from ..exceptions import SceneError
+from ..exceptions import SceneError, StartInCollisionError
 from ..geometry.distance import closest_segment_segment
+from ..sim.simulate import MAX_LOG_ROWS
 from .scene import Scene
 
 __all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances",
-           "scene_margins", "save_scene_run", "load_scene_run", "PlotMargins"]
+           "scene_margins", "save_scene_run", "load_scene_run", "PlotMargins",
+           "start_collisions"]
 
 F = NDArray[np.float64]
 
@@ -44,12 +46,63 @@ class SceneResult:
     steps: int = 0
 
 
+def start_collisions(scene: Scene) -> list[str]:
+    """What is in collision at the arms' start configurations, one line each: every two arms'
+    capsules closer than the avoidance's d_safe (``arms a-b: a.shaft and b.tip 3.1 mm apart
+    (d_safe 10 mm)``) and every arm's safety task with a row below 0 (its body inside the
+    region, or out of its guidance or workspace set). Empty: the scene starts clear."""
+    from ..control.tasks.fixture import DistanceTask
+
+    out = []
+    arms = scene.arms
+    if scene.avoidance is not None:
+        d_safe = float(scene.avoidance["d_safe"])
+        for i in range(len(arms)):
+            for j in range(i + 1, len(arms)):
+                a, b = arms[i], arms[j]
+                A1, B1, R1 = a.world_segments(a.q0)
+                A2, B2, R2 = b.world_segments(b.q0)
+                if not len(R1) or not len(R2):
+                    continue
+                p, m = len(R1), len(R2)
+                c1, c2, _, _ = closest_segment_segment(
+                    np.repeat(A1, m, axis=0), np.repeat(B1, m, axis=0), np.tile(A2, (p, 1)),
+                    np.tile(B2, (p, 1)))
+                dd = np.linalg.norm(c1 - c2, axis=1) - np.repeat(R1, m) - np.tile(R2, p)
+                for k in np.flatnonzero(dd < d_safe):
+                    ca, cb = a.capsules[k // m], b.capsules[k % m]
+                    out.append(f"arms {a.name}-{b.name}: {a.name}.{ca.name} and {b.name}."
+                               f"{cb.name} {'overlap' if dd[k] < 0 else 'are'} "
+                               f"{1e3 * abs(dd[k]):.1f} mm{' deep' if dd[k] < 0 else ' apart'}"
+                               f" (d_safe {1e3 * d_safe:g} mm)")
+    for a in arms:
+        ctrl = a.controller
+        tasks = [t for t in ctrl.tasks if isinstance(t, DistanceTask)
+                 and t.kind == LEVEL_INEQUALITY and t.type_name != "arm_avoidance"]
+        if not tasks:
+            continue
+        ctx = TaskContext(a.robot, a.q0, a.robot.fk(a.q0), ctrl.params,
+                          states={t.name: t.prepare(a.robot, a.q0) for t in tasks})
+        for t in tasks:
+            d = t.error(ctx) + t.d_safe
+            if d.size and float(d.min()) < 0.0:
+                out.append(f"arm {a.name}: {t.name} ({t.type_name}): its body is "
+                           f"{1e3 * -float(d.min()):.1f} mm inside")
+    return out
+
+
 def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
-                   max_time: float = 5.0, dt: float | None = None) -> SceneResult:
+                   max_time: float = 5.0, dt: float | None = None, *,
+                   allow_start_in_collision: bool = False) -> SceneResult:
     """Run all arms of ``scene`` toward their targets (world frame, 4×4 end-effector poses:
     ``targets[name]``, else the arm's ``target``, else its start pose) until every arm has
     converged or ``max_time`` [s] passed. At each step every arm's view of the others is
-    refreshed at the current q's, then every arm steps (kinematic: q follows q_des)."""
+    refreshed at the current q's, then every arm steps (kinematic: q follows q_des).
+
+    A scene that starts in collision (:func:`start_collisions`) raises
+    :class:`~rcmarm.exceptions.StartInCollisionError` naming what collides, unless
+    ``allow_start_in_collision``. ``max_time`` is at most :data:`~rcmarm.sim.simulate.
+    MAX_LOG_ROWS` control steps (as a single arm's logged rows)."""
     arms = scene.arms
     targets = dict(targets or {})
     bad = sorted(set(targets) - {a.name for a in arms})
@@ -64,8 +117,24 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
             X = a.to_base(np.asarray(T, dtype=float))
         X_ref.append(a.controller.check_target(a.robot, a.q0, X))
     step_dt = dt or arms[0].controller.params.dt
+    try:
+        max_time = float(max_time)
+    except (TypeError, ValueError):
+        raise SceneError(f"max_time must be a number of seconds, got {max_time!r}") from None
     if not (np.isfinite(max_time) and max_time > 0):
         raise SceneError(f"max_time must be a positive number of seconds, got {max_time}")
+    if not max_time / step_dt < MAX_LOG_ROWS:
+        raise SceneError(f"max_time {max_time:g} s is {max_time / step_dt:.3g} control steps of "
+                         f"{step_dt:g} s, above the limit of {MAX_LOG_ROWS:.0e} per run (every "
+                         "step's q is logged); shorten max_time")
+    if not allow_start_in_collision:
+        hits = start_collisions(scene)
+        if hits:
+            raise StartInCollisionError(
+                "the scene starts in collision: " + "; ".join(hits[:4])
+                + (f"; and {len(hits) - 4} more" if len(hits) > 4 else "")
+                + " (move the arms or the fixtures apart, or allow_start_in_collision=True / "
+                "--allow-start-in-collision)")
     n_steps = int(round(max_time / step_dt))
     Q = [a.q0.copy() for a in arms]
     for a, q in zip(arms, Q, strict=True):

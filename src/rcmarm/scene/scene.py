@@ -49,6 +49,7 @@ from ..arm_io import read_toml_table
 from ..control.stack import below_rcm, build_stack, make_task
 from ..control.task_priority import TaskPriority
 from ..control.tasks import ArmAvoidance, Task
+from ..control.tasks.task import MAX_MAGNITUDE
 from ..exceptions import MeshError, RcmarmError, SceneError
 from ..geometry.capsules import Capsule, arm_capsules
 from ..geometry.mesh_distance import TriangleMesh
@@ -85,15 +86,20 @@ def pose_from_spec(spec: object, what: str) -> F:
         if xyz.shape != (3,) or rpy.shape != (3,) or not (np.all(np.isfinite(xyz))
                                                           and np.all(np.isfinite(rpy))):
             raise SceneError(f"{what}: xyz and rpy must be 3 finite numbers each")
-        return transform_from_xyz_rpy(xyz, rpy)
-    try:
-        X = np.array(spec, dtype=float)
-    except (TypeError, ValueError):
-        raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list") from None
-    if X.shape != (4, 4) or not np.all(np.isfinite(X)):
-        raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list")
-    if not is_rotation(X[:3, :3]) or np.any(X[3] != [0, 0, 0, 1]):
-        raise SceneError(f"{what}: not a rigid transform")
+        X = transform_from_xyz_rpy(xyz, rpy)
+    else:
+        try:
+            X = np.array(spec, dtype=float)
+        except (TypeError, ValueError):
+            raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 "
+                             "list") from None
+        if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+            raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list")
+        if not is_rotation(X[:3, :3]) or np.any(X[3] != [0, 0, 0, 1]):
+            raise SceneError(f"{what}: not a rigid transform")
+    if np.abs(X[:3, 3]).max() > MAX_MAGNITUDE:
+        raise SceneError(f"{what}: its position must be within ±{MAX_MAGNITUDE:g} m, got "
+                         f"{X[:3, 3].tolist()}")
     return X
 
 

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import ControlError
 from ...geometry.capsules import Capsule, arm_capsules
-from .task import LEVEL_INEQUALITY, Task, _number, _vector
+from .task import LEVEL_INEQUALITY, Task, _length, _vector
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -83,8 +83,8 @@ class DistanceTask(Task):
         super().__init__(gain, name)
         if self.gain <= 0:
             raise ControlError(f"{self.type_name}: the damper gain must be > 0, got {self.gain}")
-        self.d_safe = _number(f"{self.type_name}: d_safe", d_safe)
-        self.influence = _number(f"{self.type_name}: influence", influence)
+        self.d_safe = _length(f"{self.type_name}: d_safe", d_safe)
+        self.influence = _length(f"{self.type_name}: influence", influence)
         if self.influence <= 0:
             raise ControlError(f"{self.type_name}: influence must be > 0, got {self.influence}")
 

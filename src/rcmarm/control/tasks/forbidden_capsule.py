@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from ...exceptions import ControlError
 from ...geometry.distance import segment_capsule
 from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
-from .task import _number, _vector
+from .task import _length, _vector
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -37,7 +37,7 @@ class ForbiddenCapsule(CapsuleBodyTask):
         super().__init__(body, gain, d_safe, influence, name)
         self.a = _vector(f"{self.type_name}: a", a, 3)
         self.b = _vector(f"{self.type_name}: b", b, 3)
-        self.radius = _number(f"{self.type_name}: radius", radius)
+        self.radius = _length(f"{self.type_name}: radius", radius)
         if self.radius < 0:
             raise ControlError(f"{self.type_name}: radius must be >= 0, got {self.radius}")
 

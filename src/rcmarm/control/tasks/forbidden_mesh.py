@@ -23,7 +23,7 @@ from .fixture import (
     compiled_capsules,
     point_jacobian,
 )
-from .task import _number
+from .task import _length
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -73,8 +73,8 @@ class MeshBodyTask(CapsuleBodyTask):
                  name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)
         what = self.type_name
-        self.band = _number(f"{what}: band", band)
-        self.near = _number(f"{what}: near", near)
+        self.band = _length(f"{what}: band", band)
+        self.near = _length(f"{what}: near", near)
         if not (0 < self.band <= 0.1 and 0 <= self.near <= 1.0):
             raise ControlError(f"{what}: band must be in (0, 0.1] m and near in [0, 1] m, got "
                                f"{self.band}, {self.near}")

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from ...exceptions import ControlError
 from ...geometry.distance import segment_sphere
 from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
-from .task import _number, _vector
+from .task import _length, _vector
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -35,7 +35,7 @@ class ForbiddenSphere(CapsuleBodyTask):
                  influence: float = DEFAULT_INFLUENCE, name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)
         self.center = _vector(f"{self.type_name}: center", center, 3)
-        self.radius = _number(f"{self.type_name}: radius", radius)
+        self.radius = _length(f"{self.type_name}: radius", radius)
         if self.radius <= 0:
             raise ControlError(f"{self.type_name}: radius must be > 0, got {self.radius}")
 

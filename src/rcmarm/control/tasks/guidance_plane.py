@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike
 
 from ...exceptions import ControlError
 from .fixture import DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, F, PointBodyTask, unit
-from .task import EQUALITY, LEVEL_INEQUALITY, _number, _vector
+from .task import EQUALITY, LEVEL_INEQUALITY, _length, _vector
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -40,7 +40,7 @@ class GuidancePlane(PointBodyTask):
         super().__init__(frame, offset, gain, 0.0, influence, name)
         self.origin = _vector(f"{self.type_name}: origin", origin, 3)
         self.normal = unit(f"{self.type_name}: normal", normal)
-        self.tolerance = _number(f"{self.type_name}: tolerance", tolerance)
+        self.tolerance = _length(f"{self.type_name}: tolerance", tolerance)
         if self.tolerance < 0:
             raise ControlError(f"{self.type_name}: tolerance must be >= 0")
         self.kind = LEVEL_INEQUALITY if self.tolerance > 0 else EQUALITY

@@ -172,9 +172,15 @@ def _norm(v: NDArray[np.float64]) -> float:
     return math.hypot(*(float(x) for x in v))
 
 
-def _number(what: str, v: object) -> float:
+#: The largest magnitude of a task's lengths, coordinates and joint values [m, rad]: an
+#: anatomy, a workspace and a robot's base frame are metres across; a 1e308 radius or point
+#: (a typo) would overflow the distances and leave the task violated but never active.
+MAX_MAGNITUDE = 1e3
+
+
+def _number(what: str, v: object, bound: float | None = None) -> float:
     """A finite float, or ControlError naming the parameter (a bool is no number: a TOML
-    ``radius = true`` would otherwise be 1 m)."""
+    ``radius = true`` would otherwise be 1 m); with ``bound``, ``|v| ≤ bound``."""
     if isinstance(v, (bool, np.bool_)):
         raise ControlError(f"{what} must be a number, got {v!r}")
     try:
@@ -183,11 +189,19 @@ def _number(what: str, v: object) -> float:
         raise ControlError(f"{what} must be a number, got {v!r}") from None
     if not math.isfinite(f):
         raise ControlError(f"{what} must be finite, got {v!r}")
+    if bound is not None and abs(f) > bound:
+        raise ControlError(f"{what} must be within ±{bound:g}, got {v!r}")
     return f
 
 
+def _length(what: str, v: object) -> float:
+    """A length or distance [m]: :func:`_number` within ±:data:`MAX_MAGNITUDE`."""
+    return _number(what, v, MAX_MAGNITUDE)
+
+
 def _vector(what: str, v: object, size: int | None = None) -> NDArray[np.float64]:
-    """A finite float vector (of ``size`` if given), or ControlError."""
+    """A finite float vector (of ``size`` if given) within ±:data:`MAX_MAGNITUDE` (points
+    [m], joint values), or ControlError."""
     try:
         a = np.array(v, dtype=float)
     except (TypeError, ValueError):
@@ -197,6 +211,9 @@ def _vector(what: str, v: object, size: int | None = None) -> NDArray[np.float64
         raise ControlError(f"{what}: expected {want}, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ControlError(f"{what} holds NaN or inf")
+    if a.size and np.abs(a).max() > MAX_MAGNITUDE:
+        raise ControlError(f"{what} must be within ±{MAX_MAGNITUDE:g} (metres or radians), got "
+                           f"{a.tolist()}")
     a.setflags(write=False)  # a task's parameters are fixed
     return a
 
@@ -211,6 +228,8 @@ def _pose_or_none(what: str, v: object) -> NDArray[np.float64] | None:
         raise ControlError(f"{what} must be a 4x4 pose, got {v!r}") from None
     if X.shape != (4, 4) or not np.all(np.isfinite(X)):
         raise ControlError(f"{what} must be a finite 4x4 pose, got shape {X.shape}")
+    if np.abs(X[:3, 3]).max() > MAX_MAGNITUDE:
+        raise ControlError(f"{what}: its position must be within ±{MAX_MAGNITUDE:g} m")
     if not is_rotation(X[:3, :3]):
         raise ControlError(f"{what}: the rotation is not a proper rotation matrix")
     X.setflags(write=False)
