@@ -124,41 +124,50 @@ def _psm_with_fitted_capsules(folder: str):
     return robot
 
 
+def two_psm_scene(robot, backend: str):
+    """The two-PSM scene of :func:`scene_costs` and its targets: the second arm turned 150°
+    about a vertical axis 4 cm beside the first one's tip, the tips 7.7 cm apart, the arms'
+    bodies on opposite sides (as on a patient cart), each tip driven to where the other one
+    starts (orientations kept), a forbidden sphere above the middle. (At 2.5 cm, tips 4.8 cm
+    apart, the instrument housings started 8.6 mm inside each other.)"""
+    from rcmarm.scene import Scene
+
+    tip = robot.pose(robot.home, robot.arm.tip_frame)[:3, 3]
+    c = tip + [0.0, 0.04, 0.0]
+    th = np.radians(150.0)
+    TB = np.eye(4)
+    TB[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
+                  [0.0, 0.0, 1.0]]
+    TB[:3, 3] = c - TB[:3, :3] @ c
+    tip_b = TB[:3, :3] @ tip + TB[:3, 3]
+    fx = [{"type": "forbidden_sphere", "center": (0.5 * (tip + tip_b) + [0.0, 0.0, 0.012]
+                                                  ).tolist(), "radius": 0.006}]
+    scene = Scene.from_arms([("a", robot, np.eye(4)), ("b", robot, TB)], fixtures=fx,
+                            backend=backend)
+    targets = {}
+    for arm, move in zip(scene.arms, (tip_b - tip, tip - tip_b), strict=True):
+        T = arm.base @ robot.pose(robot.home, robot.arm.eef_frame)
+        T[:3, 3] += move
+        targets[arm.name] = T
+    return scene, targets
+
+
 def scene_costs(max_time: float) -> list[tuple[str, str, float, float, float, float]]:
-    """Two PSM Classic arms with fitted capsules (10 each: 100 pairs per arm), tips 7.7 cm apart
-    (the scene starts clear: simulate_scene refuses one in collision),
-    driven to each other's place, a forbidden sphere above the middle; every control step of
-    the run timed (each arm's ``TaskPriority.step``, compiled and numpy) with the rows its safety
-    tasks activated."""
+    """Two PSM Classic arms with fitted capsules (10 each: 100 pairs per arm), tips 7.7 cm
+    apart (:func:`two_psm_scene`: it starts clear, as simulate_scene requires), driven to each
+    other's place, a forbidden sphere above the middle; every control step of the run timed
+    (each arm's ``TaskPriority.step``, compiled and numpy) with the rows its safety tasks
+    activated."""
     import tempfile
 
-    from rcmarm.scene import Scene, simulate_scene
+    from rcmarm.scene import simulate_scene
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         robot = _psm_with_fitted_capsules(tmp)
-        tip = robot.pose(robot.home, robot.arm.tip_frame)[:3, 3]
-        # the second arm turned 150° about a vertical axis 4 cm beside the first one's tip:
-        # the tips 7.7 cm apart, the arms' bodies on opposite sides (as on a patient cart); at
-        # 2.5 cm (tips 4.8 cm apart) the instrument housings started 8.6 mm inside each other
-        c = tip + [0.0, 0.04, 0.0]
-        th = np.radians(150.0)
-        TB = np.eye(4)
-        TB[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
-                      [0.0, 0.0, 1.0]]
-        TB[:3, 3] = c - TB[:3, :3] @ c
-        tip_b = TB[:3, :3] @ tip + TB[:3, 3]
         for backend in ("fast", "reference"):
-            fx = [{"type": "forbidden_sphere", "center": (0.5 * (tip + tip_b) + [0.0, 0.0, 0.012]
-                                                          ).tolist(), "radius": 0.006}]
-            scene = Scene.from_arms([("a", robot, np.eye(4)), ("b", robot, TB)], fixtures=fx,
-                                    backend=backend)
+            scene, targets = two_psm_scene(robot, backend)
             pairs = len(scene.arms[0].capsules) * len(scene.arms[1].capsules)
-            targets = {}  # each tip to where the other one starts (orientations kept)
-            for arm, move in zip(scene.arms, (tip_b - tip, tip - tip_b), strict=True):
-                T = arm.base @ robot.pose(robot.home, robot.arm.eef_frame)
-                T[:3, 3] += move
-                targets[arm.name] = T
             times: list[float] = []
             rows: list[int] = []
             for arm in scene.arms:
