@@ -131,3 +131,28 @@ def test_guidance_line_holds_the_tip_while_the_pose_moves_along_it():
     assert off.max() <= 1e-4
     assert (P[-1] - tip) @ u == pytest.approx(0.03, abs=2e-4)
     assert res.rcm_drift <= 1e-6
+
+
+@pytest.mark.parametrize("kind", ["halfspace", "sphere"])
+def test_a_target_behind_a_region_ends_blocked_by_it(kind):
+    """A reach whose target lies behind a region (beyond a plane; on the far side of a sphere,
+    straight behind it) stops against it: the run ends ``blocked_by_region`` naming the
+    region, not a generic ``no_progress`` (issue #26, point 6)."""
+    robot = rcmarm.load_robot()
+    arm = robot.arm
+    q0 = robot.home.copy()
+    X = robot.pose(q0, arm.eef_frame).copy()
+    tip = robot.pose(q0, arm.tip_frame)[:3, 3]
+    u = np.array([1.0, 0.2, -0.3])
+    u /= np.linalg.norm(u)
+    X[:3, 3] += 0.03 * u
+    if kind == "halfspace":
+        task = ForbiddenHalfspace(tip + 0.012 * u, -u, name="wall")
+    else:
+        task = ForbiddenSphere(tip + 0.015 * u, 0.006, name="vessel")
+    ctrl = TaskPriority(below_rcm(build_stack().tasks, [task]))
+    res = simulate(robot, q0, X, controller=ctrl, max_time=8.0)
+    if kind == "sphere" and res.status == "converged":
+        pytest.skip("reached around the sphere")  # (sliding off its side: not blocked)
+    assert res.status == "blocked_by_region", (res.status, res.reason)
+    assert task.name in res.reason

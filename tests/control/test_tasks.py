@@ -231,7 +231,8 @@ def test_registry_has_one_class_per_name():
                           "posture", "manipulability", "limit_avoidance",
                           # the safety tasks (docs/safety.md)
                           "forbidden_halfspace", "forbidden_sphere", "forbidden_capsule",
-                          "forbidden_convex", "guidance_line", "guidance_plane", "guidance_cone",
+                          "forbidden_convex", "forbidden_mesh", "guidance_line", "guidance_plane",
+                          "guidance_cone", "guidance_mesh",
                           "workspace_box", "workspace_ellipsoid", "arm_avoidance"}
     for name, cls in TASKS.items():
         assert cls.type_name == name

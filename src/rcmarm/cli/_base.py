@@ -18,7 +18,7 @@ EXIT_CODES = {
     EXIT_DIFFERS: "rerun: the run's log came out different",
     EXIT_USAGE: "bad input or usage (one line on stderr)",
     EXIT_NOT_REACHED: "simulate: the target was not reached (stalled, singular, no_progress, "
-                      "max_time); --exit-zero keeps 0",
+                      "blocked_by_region, max_time); --exit-zero keeps 0",
     EXIT_REFUSED: "simulate: the target was refused (nothing moved); --exit-zero keeps 0",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C, SIGINT)",
     EXIT_BROKEN_PIPE: "stdout was closed (e.g. piped into head)",

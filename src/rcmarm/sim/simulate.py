@@ -33,9 +33,13 @@ __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS",
 #: tracked for the whole time), ``stalled`` (joints at their position limits block the way),
 #: ``singular`` (no progress near a singularity), ``no_progress``, ``max_time``, ``refused``
 #: (the target is unsafe, e.g. at the RCM point; nothing moved), ``plant_error`` (the plant
-#: failed: a physics simulation diverged; the reason says why).
+#: failed: a physics simulation diverged; the reason says why), ``blocked_by_region`` (no
+#: progress while a forbidden region, guidance or workspace set held the body back; the
+#: reason names it).
 SIM_STATUSES = ("converged", "completed", "stalled", "singular", "no_progress", "max_time",
-                "refused", "plant_error")
+                "refused", "plant_error", "blocked_by_region")
+#: The task types whose active rows make a stalled run ``blocked_by_region``.
+REGION_PREFIXES = ("forbidden_", "guidance_", "workspace_")
 
 #: The most rows one run may log (``max_time / dt / log_every``): 4e6 rows (1 h 7 min at 1 kHz,
 #: every step logged) are at most 4 GB (about 0.7 KB per row for the bundled arm). A run that
@@ -164,7 +168,9 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
       joints are blocked and the reach's smallest ``sigma_min`` was below it; else
       ``stalled`` if some step in that window had joints at a position limit blocking the
       commanded direction (``StepResult.blocked`` non-empty, or a step status ``stalled``),
-      naming those joints; else ``no_progress``. Steps
+      naming those joints; before that, ``blocked_by_region`` if the rows of a safety region
+      (a ``forbidden_*``, ``guidance_*`` or ``workspace_*`` task) were active in that window,
+      naming it (the target is behind the region); else ``no_progress``. Steps
       only slowed by the velocity limits (status ``limited``, nothing blocked) never make a
       run ``stalled``.
     - ``refused``: a target the controller refuses (:class:`TargetRefused`); nothing moved.
@@ -246,6 +252,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     win_blocked: dict[str, None] = {}
     win_stalled = False
     win_sigma = math.inf
+    win_regions: dict[str, None] = {}  # the safety regions whose rows were active
     reach_sigma = math.inf  # the smallest σ_min since this waypoint's reach began
     q_des = q.copy()
     last_pct = -1
@@ -286,14 +293,19 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                 if err < 0.999 * best:
                     best, best_step = err, k
                     win_blocked, win_stalled, win_sigma = {}, False, math.inf
+                    win_regions = {}
                 else:
                     if st.blocked:
                         win_blocked.update(dict.fromkeys(st.blocked))
+                    win_regions.update(dict.fromkeys(
+                        r.name for r in st.tasks if r.rank > 0 and r.type.startswith(
+                            REGION_PREFIXES)))
                     win_stalled = win_stalled or st.status == "stalled"
                     win_sigma = min(win_sigma, st.sigma_min)
                 if k - best_step >= window:
                     status, reason = _no_progress(st, prm, stall_window, win_blocked,
-                                                  win_stalled, win_sigma, reach_sigma)
+                                                  win_stalled, win_sigma, reach_sigma,
+                                                  win_regions)
                     end = True
         if end or reached or k % every == 0:
             log.add(t, q, st, wp, X_ref)
@@ -306,6 +318,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             X_ref = poses[wp]
             best, best_step = math.inf, k
             win_blocked, win_stalled, win_sigma = {}, False, math.inf
+            win_regions = {}
             reach_sigma = math.inf
             continue
         if jaw is not None:  # the gripper's own command, beside the arm's
@@ -412,9 +425,11 @@ def _tolerances(c: Controls) -> str:
 
 
 def _no_progress(st, prm, stall_window: float, blocked: dict[str, None], stalled: bool,
-                 sigma: float, reach_sigma: float = math.inf) -> tuple[str, str]:
+                 sigma: float, reach_sigma: float = math.inf,
+                 regions: dict[str, None] | None = None) -> tuple[str, str]:
     """The status and reason of a run that made no progress for ``stall_window``: ``sigma``
-    the smallest σ_min in that window, ``reach_sigma`` since the reach began."""
+    the smallest σ_min in that window, ``reach_sigma`` since the reach began, ``regions``
+    the safety regions whose rows were active in it."""
     head = f"no progress for {stall_window:g} s"
     if st.status == "converged":  # the controller stopped outside the tolerances
         head += (f" (the controller stopped {st.position_error:.3g} m / "
@@ -432,6 +447,10 @@ def _no_progress(st, prm, stall_window: float, blocked: dict[str, None], stalled
         return "singular", (f"{head}: the reach passed near a singularity (sigma_min "
                             f"{reach_sigma:.3g} < sigma_singular {prm.sigma_singular:g}), and "
                             f"the rates it called for drove {names} into their position limits")
+    if regions:  # held back at a region: the target is behind it (docs/safety.md)
+        also = f"; at a position limit meanwhile: {', '.join(blocked)}" if blocked else ""
+        return "blocked_by_region", (f"{head}: blocked by the region {', '.join(regions)} "
+                                     f"(its rows held the body back){also}")
     if blocked or stalled:
         names = ", ".join(blocked) or "joints at their position limits"
         return "stalled", f"{head}: blocked by {names}"
