@@ -34,7 +34,7 @@ import numpy as np
 import rcmarm
 from rcmarm.control import TaskPriority
 from rcmarm.control.stack import below_rcm, build_stack
-from rcmarm.control.tasks import ArmAvoidance, ForbiddenHalfspace, ForbiddenSphere
+from rcmarm.control.tasks import ArmAvoidance, ForbiddenHalfspace, ForbiddenMesh, ForbiddenSphere
 from rcmarm.geometry import arm_capsules
 from rcmarm.geometry.distance import segment_halfspace, segment_sphere
 from rcmarm.kinematics.so3 import exp_so3
@@ -49,6 +49,21 @@ class Fixed:
 
     def segments(self):
         return self.seg
+
+
+def torus(R: float, r: float, nu: int, nv: int, center, axis_R) -> tuple:
+    """A closed torus mesh (2 nu nv triangles): vertices (V, 3), triangles (T, 3)."""
+    u = 2 * np.pi * np.arange(nu) / nu
+    v = 2 * np.pi * np.arange(nv) / nv
+    U, W = np.meshgrid(u, v, indexing="ij")
+    P = np.stack([(R + r * np.cos(W)) * np.cos(U), (R + r * np.cos(W)) * np.sin(U),
+                  r * np.sin(W)], axis=-1).reshape(-1, 3)
+    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    T = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return P @ np.asarray(axis_R).T + center, T
 
 
 def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
@@ -70,8 +85,21 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
     base = build_stack().tasks
     far = ArmAvoidance(Fixed(A + [0.0, 0.3, 0.0], B + [0.0, 0.3, 0.0], np.full(50, 0.01)),
                        d_safe=0.01)  # the other arm 30 cm farther: no pair within influence
+    # a 10,000-triangle torus (a concave region) 3 mm ahead of the tip, the tip and the shaft
+    # protected (the default body): rows active, the mesh rows computed with coal each step
+    V, T = torus(0.02, 0.006, 100, 50, tip + (0.006 + 0.003 + 0.004) * u
+                 + 0.02 * np.cross(u, [0.0, 0.0, 1.0]) / np.linalg.norm(np.cross(u, [0, 0, 1])),
+                 exp_so3(0.7 * np.cross(u, [0.0, 0.0, 1.0])))
+    mesh = ForbiddenMesh(V, T)
+    far_mesh = ForbiddenMesh(V + [0.0, 0.3, 0.0], T)
     ctrls = {
         "default stack, compiled (anchor)": TaskPriority(),
+        "default + forbidden_mesh (10k triangles, tip + shaft, active), compiled":
+            TaskPriority(below_rcm(base, [mesh]), backend="fast"),
+        "default + forbidden_mesh (10k triangles, tip + shaft, 30 cm away), compiled":
+            TaskPriority(below_rcm(base, [far_mesh]), backend="fast"),
+        "default + forbidden_mesh (10k triangles, tip + shaft, active), numpy":
+            TaskPriority(below_rcm(base, [mesh]), backend="reference"),
         "default stack, numpy": TaskPriority(backend="reference"),
         "default + forbidden sphere (active), numpy":
             TaskPriority(below_rcm(base, [sphere]), backend="reference"),

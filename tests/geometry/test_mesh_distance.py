@@ -168,3 +168,30 @@ def test_bad_meshes_are_refused(change, match):
     V, T = _l_mesh()
     with pytest.raises(MeshError, match=match):
         TriangleMesh(*change(V, T), closed=True)
+
+
+def test_rows_near_a_concave_corner():
+    """Near the L's inner corner a segment gets a row for each wall (both within band of the
+    nearest): each row is the segment's true distance from a point of the surface, and the
+    nearest row is the mesh distance."""
+    V, T = _l_mesh()
+    mesh = TriangleMesh(V, T, closed=True)
+    # the L's notch is x, y in [0.01, 0.03]; its inner corner edge at x = y = 0.01
+    a = np.array([0.013, 0.0135, 0.01])
+    b = a + [0.0, 0.0, 0.002]
+    shape = mesh.segment_shape(0.002)
+    center = 0.5 * (a + b)
+    rows = mesh.rows(shape, np.eye(3), center, band=0.001, max_rows=4)
+    assert len(rows) >= 2
+    d0 = brute_signed_segment_mesh(V, T, a, b)
+    assert rows[0][0] == pytest.approx(d0, abs=1e-12)
+    normals = []
+    for d, w, g in rows:
+        assert d0 - 1e-12 <= d <= d0 + 0.001 + 1e-12
+        p = w - d * g  # the row's surface point
+        assert brute_segment_mesh(V, T, p, p) == pytest.approx(0.0, abs=1e-12)
+        s = (w - a) @ (b - a) / ((b - a) @ (b - a))
+        np.testing.assert_allclose(w, a + s * (b - a), atol=1e-12)
+        normals.append(g)
+    # the two walls' directions: +x and +y (the free side of each)
+    assert max(g[0] for g in normals) > 0.99 and max(g[1] for g in normals) > 0.99

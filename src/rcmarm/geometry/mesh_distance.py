@@ -162,12 +162,8 @@ class TriangleMesh:
         self._tf = coal.Transform3s()
         self._distance = coal.distance
         self._Pl = P.tolist()
-        from scipy.spatial import cKDTree
-
         self._centroids = P.mean(axis=1)
         self._radii = np.linalg.norm(P - self._centroids[:, None], axis=2).max(axis=1)
-        self._circ = float(self._radii.max())
-        self._tree = cKDTree(self._centroids)
         self._lo, self._hi = V.min(axis=0), V.max(axis=0)
         self._segments: dict[float, Any] = {}
 
@@ -314,18 +310,15 @@ class TriangleMesh:
         if t0 > t1:
             return out
         ca, cb = a + t0 * u, a + t1 * u
-        length = float(np.linalg.norm(cb - ca))
-        step = max(reach, 1e-4)
-        m = int(min(length / step, 1000)) + 1
-        pts = ca + np.linspace(0.0, 1.0, m + 1)[:, None] * (cb - ca)
-        found = self._tree.query_ball_point(pts, reach + self._circ + 0.5 * length / m)
-        cand = np.unique(np.concatenate([np.asarray(f, dtype=np.int64) for f in found]))
-        # a lower bound of each triangle's distance: its centroid's minus its circumradius
-        ce = self._centroids[cand]
-        uu = float(u @ u)
-        s_ = np.clip((ce - a) @ u / uu, 0.0, 1.0) if uu > 0 else np.zeros(len(cand))
-        lb = np.linalg.norm(ce - (a + s_[:, None] * u), axis=1) - self._radii[cand]
-        cand = cand[lb <= reach]
+        # a lower bound of every triangle's distance from the clipped segment: its centroid's
+        # minus its circumradius (one vectorized pass; the exact distances for the few left)
+        v = cb - ca
+        vv = float(v @ v)
+        C = self._centroids
+        s_ = np.clip((C - ca) @ v / vv, 0.0, 1.0) if vv > 0 else np.zeros(len(C))
+        D = C - ca - s_[:, None] * v
+        lb = np.sqrt(np.einsum("ij,ij->i", D, D)) - self._radii
+        cand = np.flatnonzero(lb <= reach)
         if cand.size <= 1:
             return out
         P = self._P[cand]
