@@ -186,6 +186,22 @@ def test_hqp_without_qp(blocked):
     assert proc.stdout.strip() == f"MissingDependencyError True {HQP_MSG}"
 
 
+def test_mesh_regions_without_coal(blocked):
+    proc = blocked(("coal",), _python("""
+        import rcmarm
+        from rcmarm.control.tasks import ForbiddenMesh
+        from rcmarm.exceptions import MissingDependencyError
+        try:
+            ForbiddenMesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                          [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+        except MissingDependencyError as e:
+            print(type(e).__name__, e)
+    """))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().startswith("MissingDependencyError mesh regions")
+    assert "pip install 'rcmarm[mesh]'" in proc.stdout
+
+
 def test_hqp_without_a_qp_backend(blocked):
     """qpsolvers is there but no solver it can use (quadprog missing)."""
     proc = blocked(("quadprog",), _python("""
