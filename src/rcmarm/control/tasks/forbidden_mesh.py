@@ -107,7 +107,9 @@ class MeshBodyTask(CapsuleBodyTask):
         """Its triangles (T, 3) (vertex indices; a closed mesh's turned outward)."""
         return self.mesh.triangles
 
-    def prepare(self, robot: Robot, q: F) -> tuple[MeshBody, ...]:
+    # the run's state: per capsule also its segment's pose and coal shape (not Capsules alone)
+    def prepare(self, robot: Robot, q: F) -> tuple[MeshBody, ...]:  # type: ignore[override]
+        """The body's capsules, each with its segment's pose in its frame and coal shape."""
         out = []
         for c in super().prepare(robot, q):
             a, b = np.asarray(c.a, dtype=float), np.asarray(c.b, dtype=float)
