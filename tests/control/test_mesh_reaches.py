@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests.control.test_safety_reaches import _reach
 from tests.helpers import (
     PinRef,
     brute_segments_mesh,
@@ -62,21 +63,6 @@ def _mesh(kind, center, size, rng):
     return torus_mesh(0.35 * size, 0.15 * size, 24, 12, center=center, axis_R=R)
 
 
-def _reach(robot, rng):
-    arm = robot.arm
-    sp = list(arm.spherical)
-    span = np.minimum(np.where(np.isfinite(robot.upper - robot.lower), robot.upper - robot.lower,
-                               2 * np.pi), 2 * np.pi)
-    while True:
-        q1 = robot.home.copy()
-        q1[sp] += rng.uniform(-0.1, 0.1, len(sp)) * span[sp]
-        q1 = np.clip(q1, robot.lower, robot.upper)
-        p0 = robot.pose(robot.home, arm.tip_frame)[:3, 3]
-        p1 = robot.pose(q1, arm.tip_frame)[:3, 3]
-        if np.linalg.norm(p1 - p0) >= 0.02:
-            return q1, p0, p1
-
-
 def test_crossing_reaches_past_concave_meshes_never_enter():
     robot = rcmarm.load_robot()
     ref = PinRef(robot)
@@ -86,7 +72,7 @@ def test_crossing_reaches_past_concave_meshes_never_enter():
     statuses: dict[str, int] = {}
     while done < COUNT:
         kind = ("L", "torus")[done % 2]
-        q1, p0, p1 = _reach(robot, rng)
+        _, q1, _, p0, p1 = _reach(robot, rng)  # the tip path's ends, as for spheres
         size = 0.5 * np.linalg.norm(p1 - p0)
         V, T = _mesh(kind, 0.5 * (p0 + p1) + rng.normal(size=3) * 1e-3, size, rng)
         if brute_segments_mesh(V, T, p0[None], p1[None])[0] > 0.0:
