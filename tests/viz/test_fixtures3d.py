@@ -129,3 +129,29 @@ def test_a_translated_fixture_moves_every_placing_point_and_keeps_its_shape():
     np.testing.assert_allclose(translate_fixture(tasks[2], d).vertices, verts + d)
     np.testing.assert_allclose(translate_fixture(tasks[7], d).center[:3, :3], np.eye(3))
     assert fixture_anchor(Posture()) is None
+
+
+def test_mesh_regions_are_drawn_in_the_world_and_move():
+    """forbidden_mesh and guidance_mesh: their triangles in the world frame; a moved mesh
+    fixture keeps its triangles."""
+    from rcmarm.control.tasks import ForbiddenMesh, GuidanceMesh
+    from tests.helpers import torus_mesh
+
+    V, T = torus_mesh(0.02, 0.005, 12, 6)
+    sheet = GuidanceMesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], [[0, 1, 2]])
+    tasks = [ForbiddenMesh(V, T), sheet]
+    server = viser.ViserServer(host="127.0.0.1", port=_port(), verbose=False)
+    try:
+        base = np.eye(4)
+        base[:3, 3] = [1.0, 2.0, 3.0]
+        h = draw_fixtures(server.scene, tasks, base=base)
+        assert set(h) == {"forbidden_mesh", "guidance_mesh"}
+        m = h["forbidden_mesh"][0]
+        np.testing.assert_allclose(np.asarray(m.vertices), V + [1.0, 2.0, 3.0], atol=1e-6)
+        assert len(np.asarray(m.faces)) == len(T)
+    finally:
+        server.stop()
+    moved = translate_fixture(tasks[0], [0.0, 0.0, 0.01])
+    np.testing.assert_allclose(moved.vertices, V + [0.0, 0.0, 0.01])
+    np.testing.assert_array_equal(moved.triangles, tasks[0].triangles)
+    np.testing.assert_allclose(fixture_anchor(moved), V.mean(axis=0) + [0, 0, 0.01])
