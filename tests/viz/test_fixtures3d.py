@@ -134,8 +134,9 @@ def test_a_translated_fixture_moves_every_placing_point_and_keeps_its_shape():
 def test_mesh_regions_are_drawn_in_the_world_and_move():
     """forbidden_mesh and guidance_mesh: their triangles in the world frame; a moved mesh
     fixture keeps its triangles."""
-    from rcmarm.control.tasks import ForbiddenMesh, GuidanceMesh
     from tests.helpers import torus_mesh
+
+    from rcmarm.control.tasks import ForbiddenMesh, GuidanceMesh
 
     V, T = torus_mesh(0.02, 0.005, 12, 6)
     sheet = GuidanceMesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0]], [[0, 1, 2]])
