@@ -262,10 +262,12 @@ def reaches(kind: str, count: int, seed: int, rcm_gain: float = 10.0) -> dict:
             R = 0.25 * np.linalg.norm(p1 - p0) - 0.008
             if R < 0.002:
                 continue
-            task = ForbiddenSphere(0.5 * (p0 + p1) + rng.normal(size=3) * 1e-3, R)
+            # the tip alone (the table's figures; the default body is the tip and the shaft,
+            # whose start the sampling below does not check)
+            task = ForbiddenSphere(0.5 * (p0 + p1) + rng.normal(size=3) * 1e-3, R, body="tip")
         else:
             n = -u + 0.3 * rng.normal(size=3)
-            task = ForbiddenHalfspace(p0 + 0.3 * (p1 - p0), n / np.linalg.norm(n))
+            task = ForbiddenHalfspace(p0 + 0.3 * (p1 - p0), n / np.linalg.norm(n), body="tip")
         d01 = dist([q0, q1], task)
         if d01[0] < 0.004 or (kind == "sphere" and d01[1] < 0.004):
             continue

@@ -56,6 +56,16 @@ def _tip_distances(robot, Q, shape, T):
     return np.array(out)
 
 
+def _body_distance(robot, task, q):
+    """The task's smallest row at q [m] (every capsule of its body: the tip and the shaft)."""
+    from rcmarm.control import ResolvedRatesParams
+    from rcmarm.control.tasks import TaskContext
+
+    ctx = TaskContext(robot, q, robot.fk(q), ResolvedRatesParams(),
+                      states={task.name: task.prepare(robot, q)})
+    return float((task.error(ctx) + task.d_safe).min())
+
+
 @pytest.mark.parametrize("kind, model, count", [
     ("sphere", None, COUNT), ("halfspace", None, COUNT),
     ("sphere", "dvrk_psm_si", 2), ("halfspace", "dvrk_ecm_classic", 2)])
@@ -84,6 +94,9 @@ def test_crossing_reaches_never_enter(kind, model, count):
             continue  # start and target must be outside the region
         if kind == "halfspace" and d0[0] < 0.004:
             continue
+        if _body_distance(robot, task, q0) < 0.004:
+            continue  # the whole protected body (tip and shaft) starts outside it too
+
         done += 1
         # the RCM pull-back at 100/s (k dt = 0.1) instead of 10/s: the second-order drift of
         # the integration is then 0.3 µm, not 3 µm (docs/safety.md)
