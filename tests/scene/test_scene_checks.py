@@ -181,3 +181,16 @@ def test_a_mesh_fixture_from_an_stl_file(tmp_path):
                    "mesh = \"nope.stl\"\n")
     with pytest.raises(SceneError):
         load_scene(bad)
+
+
+def test_a_capsule_coordinate_out_of_bounds_is_refused(tmp_path):
+    """An arm's [collision] capsule at 1e308 m: an error naming it, not a NaN margin that
+    hides the other pairs in a scene's summary."""
+    src = rcmarm.model.bundled_model_path()
+    text = src.read_text().replace('urdf = "', f'urdf = "{src.parent}/')
+    p = tmp_path / "arm.toml"
+    p.write_text(text + '\n[collision]\nLink9 = { a = [0, 0, 1e308], b = [0, 0, 0], '
+                 'radius = 0.01 }\n')
+    robot = rcmarm.load_robot(p)
+    with pytest.raises(rcmarm.ConfigurationError, match="Link9.*within"):
+        arm_capsules(robot)

@@ -14,6 +14,10 @@ from ..exceptions import ConfigurationError
 __all__ = ["Capsule"]
 
 
+#: The largest coordinate or radius of a capsule [m] (its frame's coordinates).
+MAX_CAPSULE_SIZE = 1e3
+
+
 @dataclass(frozen=True)
 class Capsule:
     """A capsule fixed to frame ``frame`` (index into ``robot.frame_names``): the points
@@ -30,6 +34,9 @@ class Capsule:
         for v in (*self.a, *self.b, self.radius):
             if not np.isfinite(v):
                 raise ConfigurationError(f"capsule {self.name!r}: NaN or inf")
+            if abs(v) > MAX_CAPSULE_SIZE:  # a typo (1e308) would make every distance NaN
+                raise ConfigurationError(f"capsule {self.name!r}: its end points and radius "
+                                         f"must be within ±{MAX_CAPSULE_SIZE:g} m, got {v!r}")
         if self.radius < 0:
             raise ConfigurationError(f"capsule {self.name!r}: radius must be >= 0")
 
