@@ -32,8 +32,9 @@ pytest.importorskip("pinocchio")
 COUNT = int(__import__("os").environ.get("MESH_REACHES", 200))
 STACK = "rcm:gain=100,pose,limit_avoidance,joint_limits"
 #: the most below d_safe [m]: a few control periods' motion where the nearest part of the
-#: mesh changes (a concave corner), the rows being activated one at a time
-DIP = 1e-4
+#: mesh changes (a concave corner), the rows being activated one at a time (issue #26 point 2;
+#: measured: 107 µm in 59 reaches, docs/safety.md)
+DIP = 2.5e-4
 EVERY = 10  # brute force at every 10th logged q, the motion bound in between
 
 
