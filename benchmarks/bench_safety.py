@@ -38,7 +38,7 @@ import numpy as np
 import rcmarm
 from rcmarm.control import TaskPriority
 from rcmarm.control.stack import below_rcm, build_stack
-from rcmarm.control.tasks import ArmAvoidance, ForbiddenHalfspace, ForbiddenSphere
+from rcmarm.control.tasks import ArmAvoidance, ForbiddenHalfspace, ForbiddenMesh, ForbiddenSphere
 from rcmarm.geometry import arm_capsules
 from rcmarm.geometry.distance import segment_halfspace, segment_sphere
 from rcmarm.kinematics.so3 import exp_so3
@@ -53,6 +53,21 @@ class Fixed:
 
     def segments(self):
         return self.seg
+
+
+def torus(R: float, r: float, nu: int, nv: int, center, axis_R) -> tuple:
+    """A closed torus mesh (2 nu nv triangles): vertices (V, 3), triangles (T, 3)."""
+    u = 2 * np.pi * np.arange(nu) / nu
+    v = 2 * np.pi * np.arange(nv) / nv
+    U, W = np.meshgrid(u, v, indexing="ij")
+    P = np.stack([(R + r * np.cos(W)) * np.cos(U), (R + r * np.cos(W)) * np.sin(U),
+                  r * np.sin(W)], axis=-1).reshape(-1, 3)
+    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    T = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    return P @ np.asarray(axis_R).T + center, T
 
 
 def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
@@ -74,8 +89,21 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
     base = build_stack().tasks
     far = ArmAvoidance(Fixed(A + [0.0, 0.3, 0.0], B + [0.0, 0.3, 0.0], np.full(50, 0.01)),
                        d_safe=0.01)  # the other arm 30 cm farther: no pair within influence
+    # a 10,000-triangle torus (a concave region) 3 mm ahead of the tip, the tip and the shaft
+    # protected (the default body): rows active, the mesh rows computed with coal each step
+    V, T = torus(0.02, 0.006, 100, 50, tip + (0.006 + 0.003 + 0.004) * u
+                 + 0.02 * np.cross(u, [0.0, 0.0, 1.0]) / np.linalg.norm(np.cross(u, [0, 0, 1])),
+                 exp_so3(0.7 * np.cross(u, [0.0, 0.0, 1.0])))
+    mesh = ForbiddenMesh(V, T)
+    far_mesh = ForbiddenMesh(V + [0.0, 0.3, 0.0], T)
     ctrls = {
         "default stack, compiled (anchor)": TaskPriority(),
+        "default + forbidden_mesh (10k triangles, tip + shaft, active), compiled":
+            TaskPriority(below_rcm(base, [mesh]), backend="fast"),
+        "default + forbidden_mesh (10k triangles, tip + shaft, 30 cm away), compiled":
+            TaskPriority(below_rcm(base, [far_mesh]), backend="fast"),
+        "default + forbidden_mesh (10k triangles, tip + shaft, active), numpy":
+            TaskPriority(below_rcm(base, [mesh]), backend="reference"),
         "default stack, numpy": TaskPriority(backend="reference"),
         "default + forbidden sphere (active), numpy":
             TaskPriority(below_rcm(base, [sphere]), backend="reference"),
@@ -128,39 +156,50 @@ def _psm_with_fitted_capsules(folder: str):
     return robot
 
 
+def two_psm_scene(robot, backend: str):
+    """The two-PSM scene of :func:`scene_costs` and its targets: the second arm turned 150°
+    about a vertical axis 4 cm beside the first one's tip, the tips 7.7 cm apart, the arms'
+    bodies on opposite sides (as on a patient cart), each tip driven to where the other one
+    starts (orientations kept), a forbidden sphere above the middle. (At 2.5 cm, tips 4.8 cm
+    apart, the instrument housings started 8.6 mm inside each other.)"""
+    from rcmarm.scene import Scene
+
+    tip = robot.pose(robot.home, robot.arm.tip_frame)[:3, 3]
+    c = tip + [0.0, 0.04, 0.0]
+    th = np.radians(150.0)
+    TB = np.eye(4)
+    TB[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
+                  [0.0, 0.0, 1.0]]
+    TB[:3, 3] = c - TB[:3, :3] @ c
+    tip_b = TB[:3, :3] @ tip + TB[:3, 3]
+    fx = [{"type": "forbidden_sphere", "center": (0.5 * (tip + tip_b) + [0.0, 0.0, 0.012]
+                                                  ).tolist(), "radius": 0.006}]
+    scene = Scene.from_arms([("a", robot, np.eye(4)), ("b", robot, TB)], fixtures=fx,
+                            backend=backend)
+    targets = {}
+    for arm, move in zip(scene.arms, (tip_b - tip, tip - tip_b), strict=True):
+        T = arm.base @ robot.pose(robot.home, robot.arm.eef_frame)
+        T[:3, 3] += move
+        targets[arm.name] = T
+    return scene, targets
+
+
 def scene_costs(max_time: float) -> list[tuple[str, str, float, float, float, float]]:
-    """Two PSM Classic arms with fitted capsules (10 each: 100 pairs per arm), tips 5 cm apart,
-    driven to each other's place, a forbidden sphere above the middle; every control step of
-    the run timed (each arm's ``TaskPriority.step``, compiled and numpy) with the rows its safety
-    tasks activated."""
+    """Two PSM Classic arms with fitted capsules (10 each: 100 pairs per arm), tips 7.7 cm
+    apart (:func:`two_psm_scene`: it starts clear, as simulate_scene requires), driven to each
+    other's place, a forbidden sphere above the middle; every control step of the run timed
+    (each arm's ``TaskPriority.step``, compiled and numpy) with the rows its safety tasks
+    activated."""
     import tempfile
 
-    from rcmarm.scene import Scene, simulate_scene
+    from rcmarm.scene import simulate_scene
 
     out = []
     with tempfile.TemporaryDirectory() as tmp:
         robot = _psm_with_fitted_capsules(tmp)
-        tip = robot.pose(robot.home, robot.arm.tip_frame)[:3, 3]
-        # the second arm turned 150° about a vertical axis 2.5 cm beside the first one's tip:
-        # the tips 5 cm apart, the arms' bodies on opposite sides (as on a patient cart)
-        c = tip + [0.0, 0.025, 0.0]
-        th = np.radians(150.0)
-        TB = np.eye(4)
-        TB[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
-                      [0.0, 0.0, 1.0]]
-        TB[:3, 3] = c - TB[:3, :3] @ c
-        tip_b = TB[:3, :3] @ tip + TB[:3, 3]
         for backend in ("fast", "reference"):
-            fx = [{"type": "forbidden_sphere", "center": (0.5 * (tip + tip_b) + [0.0, 0.0, 0.012]
-                                                          ).tolist(), "radius": 0.006}]
-            scene = Scene.from_arms([("a", robot, np.eye(4)), ("b", robot, TB)], fixtures=fx,
-                                    backend=backend)
+            scene, targets = two_psm_scene(robot, backend)
             pairs = len(scene.arms[0].capsules) * len(scene.arms[1].capsules)
-            targets = {}  # each tip to where the other one starts (orientations kept)
-            for arm, move in zip(scene.arms, (tip_b - tip, tip - tip_b), strict=True):
-                T = arm.base @ robot.pose(robot.home, robot.arm.eef_frame)
-                T[:3, 3] += move
-                targets[arm.name] = T
             times: list[float] = []
             rows: list[int] = []
             for arm in scene.arms:
@@ -255,10 +294,12 @@ def reaches(kind: str, count: int, seed: int, rcm_gain: float = 10.0) -> dict:
             R = 0.25 * np.linalg.norm(p1 - p0) - 0.008
             if R < 0.002:
                 continue
-            task = ForbiddenSphere(0.5 * (p0 + p1) + rng.normal(size=3) * 1e-3, R)
+            # the tip alone (the table's figures; the default body is the tip and the shaft,
+            # whose start the sampling below does not check)
+            task = ForbiddenSphere(0.5 * (p0 + p1) + rng.normal(size=3) * 1e-3, R, body="tip")
         else:
             n = -u + 0.3 * rng.normal(size=3)
-            task = ForbiddenHalfspace(p0 + 0.3 * (p1 - p0), n / np.linalg.norm(n))
+            task = ForbiddenHalfspace(p0 + 0.3 * (p1 - p0), n / np.linalg.norm(n), body="tip")
         d01 = dist([q0, q1], task)
         if d01[0] < 0.004 or (kind == "sphere" and d01[1] < 0.004):
             continue

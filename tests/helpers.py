@@ -491,6 +491,163 @@ def kernel_sigma_min(robot: rcmarm.Robot, spec, Q: NDArray[np.float64]) -> NDArr
     return np.array(out)
 
 
+# ---------------------------------------------------------------- meshes (brute force)
+def voxel_mesh(mask, pitch: float, origin=(0.0, 0.0, 0.0)):
+    """The closed, outward-oriented surface of a voxel set (a boolean (I, J, K) grid, no two
+    voxels touching only along an edge or a corner): ``(vertices (V, 3), triangles (T, 3))``,
+    voxel (i, j, k) the cube ``origin + pitch [i, i+1] x [j, j+1] x [k, k+1]``. An L or a U of
+    voxels is a concave closed mesh."""
+    m = np.pad(np.asarray(mask, dtype=bool), 1)
+    verts: dict[tuple[int, int, int], int] = {}
+    tris = []
+
+    def vid(c):
+        return verts.setdefault(c, len(verts))
+
+    # a face of voxel c toward axis a, side s: its corners counter-clockwise seen from outside
+    for idx in zip(*np.nonzero(m), strict=True):
+        for a in range(3):
+            for s in (-1, 1):
+                nb = list(idx)
+                nb[a] += s
+                if m[tuple(nb)]:
+                    continue
+                b, c = (a + 1) % 3, (a + 2) % 3
+                base = list(idx)
+                if s > 0:
+                    base[a] += 1
+                corners = []
+                for db, dc in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                    p = list(base)
+                    p[b] += db
+                    p[c] += dc
+                    corners.append(vid(tuple(p)))
+                if s < 0:
+                    corners = corners[::-1]
+                tris += [[corners[0], corners[1], corners[2]], [corners[0], corners[2], corners[3]]]
+    V = np.array(sorted(verts, key=verts.get), dtype=float) - 1.0
+    return np.asarray(origin, dtype=float) + pitch * V, np.array(tris)
+
+
+def torus_mesh(R: float, r: float, nu: int, nv: int, center=(0.0, 0.0, 0.0), axis_R=None):
+    """A closed torus (major radius R, tube radius r; 2 nu nv triangles, outward), axis z
+    (or rotated by ``axis_R`` (3, 3)), centred at ``center``."""
+    u = 2 * np.pi * np.arange(nu) / nu
+    v = 2 * np.pi * np.arange(nv) / nv
+    U, W = np.meshgrid(u, v, indexing="ij")
+    P = np.stack([(R + r * np.cos(W)) * np.cos(U), (R + r * np.cos(W)) * np.sin(U),
+                  r * np.sin(W)], axis=-1).reshape(-1, 3)
+    i = np.arange(nu)[:, None]
+    j = np.arange(nv)[None, :]
+    a, b = i * nv + j, ((i + 1) % nu) * nv + j
+    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+    T = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                        np.stack([a, c, d], -1).reshape(-1, 3)])
+    if axis_R is not None:
+        P = P @ np.asarray(axis_R).T
+    return P + np.asarray(center, dtype=float), T
+
+
+def winding_number(vertices, triangles, x) -> NDArray[np.float64]:
+    """The generalized winding number (Jacobson et al. 2013) of points ``x`` (k, 3): 1 inside
+    an outward closed mesh, 0 outside; van Oosterom & Strackee's solid angle per triangle."""
+    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)][None]
+    X = np.atleast_2d(np.asarray(x, dtype=float))[:, None]
+    A, B, C = P[..., 0, :] - X, P[..., 1, :] - X, P[..., 2, :] - X
+    la, lb, lc = (np.linalg.norm(A, axis=-1), np.linalg.norm(B, axis=-1),
+                  np.linalg.norm(C, axis=-1))
+    num = (A * np.cross(B, C)).sum(axis=-1)
+    den = (la * lb * lc + (A * B).sum(axis=-1) * lc + (B * C).sum(axis=-1) * la
+           + (C * A).sum(axis=-1) * lb)
+    return 2.0 * np.arctan2(num, den).sum(axis=1) / (4.0 * np.pi)
+
+
+def _point_triangles(p, P):
+    """Distances of the points p (..., 3) from the triangles P (..., 3, 3) (Ericson 5.1.5,
+    written again here so the brute force shares no code with rcmarm): the projection on
+    the plane if it is inside, else the closest point of the three edges."""
+    a, b, c = P[..., 0, :], P[..., 1, :], P[..., 2, :]
+    n = np.cross(b - a, c - a)
+
+    def dot(x, y):
+        return (x * y).sum(axis=-1)
+
+    t = dot(p - a, n) / dot(n, n)
+    q = p - t[..., None] * n
+    inside = ((dot(np.cross(b - q, c - q), n) >= 0) & (dot(np.cross(c - q, a - q), n) >= 0)
+              & (dot(np.cross(a - q, b - q), n) >= 0))
+    bd = np.where(inside, dot(p - q, p - q), np.inf)
+    for u, v in ((a, b), (b, c), (c, a)):
+        e = v - u
+        s = np.clip(dot(p - u, e) / dot(e, e), 0, 1)
+        y = u + s[..., None] * e
+        bd = np.where(inside, bd, np.minimum(bd, dot(p - y, p - y)))
+    return np.sqrt(bd)
+
+
+def brute_segments_mesh(vertices, triangles, A, B) -> NDArray[np.float64]:
+    """Unsigned distances (S,) of the segments [A_s, B_s] ((S, 3) each) from the mesh surface,
+    by brute force over every triangle: the end points against each triangle, the segment
+    against each triangle edge (closed-form segment–segment, clamped), 0 where it passes
+    through a triangle."""
+    P = np.asarray(vertices, dtype=float)[np.asarray(triangles)][None]  # (1, T, 3, 3)
+    A = np.asarray(A, dtype=float).reshape(-1, 1, 3)
+    B = np.asarray(B, dtype=float).reshape(-1, 1, 3)
+    shape = (A.shape[0], P.shape[1])
+    best = np.minimum(_point_triangles(np.broadcast_to(A, (*shape, 3)), np.broadcast_to(
+        P, (*shape, 3, 3))), _point_triangles(np.broadcast_to(B, (*shape, 3)),
+                                              np.broadcast_to(P, (*shape, 3, 3))))
+    d1 = B - A
+
+    def dot(x, y):
+        return (x * y).sum(axis=-1)
+
+    for k in range(3):
+        u, v = P[..., k, :], P[..., (k + 1) % 3, :]
+        d2 = v - u
+        r = A - u
+        a11, a22, a12 = dot(d1, d1), dot(d2, d2), dot(d2, d1)
+        f, c = dot(d2, r), dot(r, d1)
+        den = a11 * a22 - a12 * a12
+        ok = den > 1e-30
+        s = np.where(ok, np.clip((a12 * f - c * a22) / np.where(ok, den, 1.0), 0, 1), 0.0)
+        t = np.clip((a12 * s + f) / a22, 0, 1)
+        s = np.where(a11 > 0, np.clip((a12 * t - c) / np.where(a11 > 0, a11, 1.0), 0, 1), 0.0)
+        w = A + s[..., None] * d1 - (u + t[..., None] * d2)
+        best = np.minimum(best, np.sqrt(dot(w, w)))
+    n = np.cross(P[..., 1, :] - P[..., 0, :], P[..., 2, :] - P[..., 0, :])
+    ha, hb = dot(A - P[..., 0, :], n), dot(B - P[..., 0, :], n)
+    cross = ha * hb < 0
+    if cross.any():
+        si, ti = np.nonzero(cross)
+        sc = ha[si, ti] / (ha[si, ti] - hb[si, ti])
+        x = A[si, 0] + sc[:, None] * d1[si, 0]
+        hit = _point_triangles(x, P[0, ti]) <= 1e-12
+        best[si[hit], ti[hit]] = 0.0
+    return best.min(axis=1)
+
+
+def brute_segment_mesh(vertices, triangles, a, b) -> float:
+    """:func:`brute_segments_mesh` of one segment [a, b]."""
+    return float(brute_segments_mesh(vertices, triangles, np.asarray(a)[None],
+                                     np.asarray(b)[None])[0])
+
+
+def brute_signed_segments_mesh(vertices, triangles, A, B) -> NDArray[np.float64]:
+    """Signed distances (S,) of segments from a closed outward mesh: the brute-force distance,
+    negative where the generalized winding number of the segment's midpoint is 1 (0 where the
+    segment touches or crosses the surface)."""
+    d = brute_segments_mesh(vertices, triangles, A, B)
+    w = winding_number(vertices, triangles, 0.5 * (np.asarray(A) + np.asarray(B)))
+    return np.where(w > 0.5, -d, d)
+
+
+def brute_signed_segment_mesh(vertices, triangles, a, b) -> float:
+    """:func:`brute_signed_segments_mesh` of one segment [a, b]."""
+    return float(brute_signed_segments_mesh(vertices, triangles, np.asarray(a)[None],
+                                            np.asarray(b)[None])[0])
+
+
 # ---------------------------------------------------------------- the quick tier
 #: The slow tier: test functions (all their parametrizations) that took 2.5 s or more on two
 #: loaded cores (``pytest --durations=0``). The quick command, ``pytest -m "not slow"``, leaves
@@ -541,6 +698,9 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     ),
     "tests/control/test_safety_reaches.py": (
         "test_crossing_reaches_never_enter",
+    ),
+    "tests/control/test_mesh_reaches.py": (
+        "test_crossing_reaches_past_concave_meshes_never_enter",
     ),
     "tests/control/test_task_priority.py": (
         "test_default_stack_reaches_targets_and_holds_the_rcm",

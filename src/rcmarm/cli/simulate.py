@@ -102,7 +102,8 @@ def _simulate_scene(args: argparse.Namespace) -> int:
         raise UsageError("rcmarm simulate: --scene names its arms' models; give no MODEL")
     plant, options = scene_plant_from_args(args)
     scene = load_scene(args.scene, backend=args.backend)
-    result = simulate_scene(scene, max_time=args.max_time, plant=plant, plant_options=options)
+    result = simulate_scene(scene, max_time=args.max_time, plant=plant, plant_options=options,
+                            allow_start_in_collision=args.allow_start_in_collision)
     from ..viz.safety import plot_safety  # matplotlib is imported when it draws
 
     summary = save_scene_run(scene, result, args.out,
@@ -265,6 +266,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--q0", nargs="+", type=float, metavar="Q",
                    help="start configuration (default: the arm's home)")
     p.add_argument("--max-time", type=float, default=10.0, help="simulated time limit [s]")
+    p.add_argument("--allow-start-in-collision", action="store_true",
+                   help="with --scene: run a scene whose arms start closer than d_safe or "
+                        "inside a region (refused otherwise, naming the pairs)")
     p.add_argument("--log-every", type=int, default=1, metavar="K",
                    help="log every K-th step only (plus the waypoints and the last step; "
                         "default: every step)")

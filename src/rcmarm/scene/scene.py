@@ -25,6 +25,10 @@ A scene file (TOML)::
     radius = 0.01
     arms = ["left"]              # optional: the arms it applies to (default: all)
 
+    [[fixture]]                  # a mesh region: a file relative to the scene file, in metres
+    type = "forbidden_mesh"      # in the world frame (or vertices = [...], triangles = [...])
+    mesh = "vessel.stl"
+
     [[tissue]]                   # a soft body the instruments can touch (the MuJoCo plant)
     name = "liver"
     shape = "box"                # box (size = edge lengths [m]), sphere (radius), mesh (mesh =
@@ -55,9 +59,12 @@ from ..arm_io import read_toml_table
 from ..control.stack import below_rcm, build_stack, make_task
 from ..control.task_priority import TaskPriority
 from ..control.tasks import ArmAvoidance, Task
-from ..exceptions import ConfigurationError, RcmarmError, SceneError
+from ..control.tasks.task import MAX_MAGNITUDE
+from ..exceptions import ConfigurationError, MeshError, RcmarmError, SceneError
 from ..export.mjcf_scene import Tissue
 from ..geometry.capsules import Capsule, arm_capsules
+from ..geometry.mesh_distance import TriangleMesh
+from ..geometry.meshes import load_mesh
 from ..kinematics.se3 import inverse, transform_from_xyz_rpy
 from ..kinematics.so3 import is_rotation
 from ..robot import Robot, load_robot
@@ -90,15 +97,20 @@ def pose_from_spec(spec: object, what: str) -> F:
         if xyz.shape != (3,) or rpy.shape != (3,) or not (np.all(np.isfinite(xyz))
                                                           and np.all(np.isfinite(rpy))):
             raise SceneError(f"{what}: xyz and rpy must be 3 finite numbers each")
-        return transform_from_xyz_rpy(xyz, rpy)
-    try:
-        X = np.array(spec, dtype=float)
-    except (TypeError, ValueError):
-        raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list") from None
-    if X.shape != (4, 4) or not np.all(np.isfinite(X)):
-        raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list")
-    if not is_rotation(X[:3, :3]) or np.any(X[3] != [0, 0, 0, 1]):
-        raise SceneError(f"{what}: not a rigid transform")
+        X = transform_from_xyz_rpy(xyz, rpy)
+    else:
+        try:
+            X = np.array(spec, dtype=float)
+        except (TypeError, ValueError):
+            raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 "
+                             "list") from None
+        if X.shape != (4, 4) or not np.all(np.isfinite(X)):
+            raise SceneError(f"{what}: a pose is {{xyz = [...], rpy = [...]}} or a 4x4 list")
+        if not is_rotation(X[:3, :3]) or np.any(X[3] != [0, 0, 0, 1]):
+            raise SceneError(f"{what}: not a rigid transform")
+    if np.abs(X[:3, 3]).max() > MAX_MAGNITUDE:
+        raise SceneError(f"{what}: its position must be within ±{MAX_MAGNITUDE:g} m, got "
+                         f"{X[:3, 3].tolist()}")
     return X
 
 
@@ -179,6 +191,32 @@ class SceneFixture:
                     a = a + d
                 spec[k] = a.tolist()
         return SceneFixture(spec, self.tasks)
+
+
+def _read_meshes(fixtures: list[Mapping[str, Any]], root: Path) -> list[Mapping[str, Any]]:
+    """The fixtures with each ``mesh = "file"`` read (relative to ``root``) into its
+    ``vertices`` and ``triangles`` (world frame), so they move to each arm's base frame as a
+    convex region's vertices do."""
+    out: list[Mapping[str, Any]] = []
+    for k, fx in enumerate(fixtures):
+        if "mesh" not in fx:
+            out.append(fx)
+            continue
+        what = f"fixture {k} ({fx.get('type')})"
+        if "vertices" in fx or "triangles" in fx:
+            raise SceneError(f"{what}: give mesh or vertices and triangles, not both")
+        f = fx["mesh"]
+        if not isinstance(f, str) or not f:
+            raise SceneError(f"{what}: mesh must be a file name, got {f!r}")
+        try:
+            mesh = TriangleMesh(None, load_mesh(root / f), closed=fx.get("type") !=
+                                "guidance_mesh", what=f"{what}: {f}")
+        except MeshError as e:
+            raise SceneError(str(e)) from None
+        spec = {k2: v for k2, v in fx.items() if k2 != "mesh"}
+        spec["vertices"], spec["triangles"] = mesh.vertices.tolist(), mesh.triangles.tolist()
+        out.append(spec)
+    return out
 
 
 def _fixture_in_base(spec: Mapping[str, Any], base: F, what: str) -> Task:
@@ -265,7 +303,7 @@ class Scene:
                for n, r, b in arms]
         avoid = {"d_safe": d_safe, "gain": gain, "influence": influence, "level": level,
                  "share": share, "enabled": avoidance}
-        scene = cls._build(raw, list(fixtures), avoid, stack, backend)
+        scene = cls._build(raw, _read_meshes(list(fixtures), Path.cwd()), avoid, stack, backend)
         scene.tissues = list(tissues)
         return scene
 
@@ -409,7 +447,7 @@ def load_scene(path: str | os.PathLike, backend: str = "auto") -> Scene:
             raise SceneError(f"{p}: [avoidance] {key} must be a finite number, got {v!r}")
     tissues = _tissues(p, d.get("tissue", []))
     try:
-        scene = Scene._build(raw, fixtures, avoid, None, backend)
+        scene = Scene._build(raw, _read_meshes(fixtures, p.parent), avoid, None, backend)
     except SceneError as e:
         raise SceneError(f"{p}: {e}") from None
     scene.tissues = tissues

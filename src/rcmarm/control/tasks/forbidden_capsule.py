@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from ...exceptions import ControlError
 from ...geometry.distance import segment_capsule
 from .fixture import DEFAULT_D_SAFE, DEFAULT_DAMPER_GAIN, DEFAULT_INFLUENCE, CapsuleBodyTask, F
-from .task import _number, _vector
+from .task import _length, _vector
 
 if TYPE_CHECKING:
     from ...robot import Robot
@@ -31,13 +31,13 @@ class ForbiddenCapsule(CapsuleBodyTask):
     type_name = "forbidden_capsule"
 
     def __init__(self, a: ArrayLike, b: ArrayLike, radius: float,
-                 body: Sequence[str] | str = ("tip",), gain: float = DEFAULT_DAMPER_GAIN,
+                 body: Sequence[str] | str | None = None, gain: float = DEFAULT_DAMPER_GAIN,
                  d_safe: float = DEFAULT_D_SAFE, influence: float = DEFAULT_INFLUENCE,
                  name: str | None = None):
         super().__init__(body, gain, d_safe, influence, name)
         self.a = _vector(f"{self.type_name}: a", a, 3)
         self.b = _vector(f"{self.type_name}: b", b, 3)
-        self.radius = _number(f"{self.type_name}: radius", radius)
+        self.radius = _length(f"{self.type_name}: radius", radius)
         if self.radius < 0:
             raise ControlError(f"{self.type_name}: radius must be >= 0, got {self.radius}")
 
