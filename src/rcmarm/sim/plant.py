@@ -50,10 +50,15 @@ class Plant(ABC):
             not call :meth:`advance` to make time pass. False for simulations (the loop's
             clock, or a batch run, decides when time passes).
         name: a short label (``kinematic``, ``mujoco``...).
+        exact: True for a plant whose measured q is, after each period, exactly the
+            set-point written (the kinematic plant without a servo): the arm loop's
+            set-point is then the controller's next q itself (:meth:`ArmLoop.setpoint
+            <rcmarm.sim.loop.ArmLoop.setpoint>`).
     """
 
     paced: bool = False
     name: str = ""
+    exact: bool = False
 
     @abstractmethod
     def start(self, robot: Robot, q0: ArrayLike) -> None:
@@ -71,6 +76,18 @@ class Plant(ABC):
 
     def advance(self, dt: float) -> None:  # noqa: B027 - a paced plant does nothing here
         """Run ``dt`` [s] of simulated time under the last set-point (simulations)."""
+
+    def servo(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64],
+              dt: float) -> NDArray[np.float64]:
+        """One period of a plant that moves alone: :meth:`write`, :meth:`advance` by ``dt``
+        (not for a ``paced`` plant), and the measured q (n,) after it (the arm loop's fast
+        path, :class:`rcmarm.sim.loop.ArmLoop` with ``state=False``). The caller hands
+        ``q_des`` and ``qd_des`` over (a plant may keep them without a copy) and does not
+        write into the array returned. By default the three calls; a plant may fuse them."""
+        self.write(q_des, qd_des)
+        if not self.paced:
+            self.advance(dt)
+        return self.read().q
 
     def close(self) -> None:  # noqa: B027 - nothing to release by default
         """Release what :meth:`start` took (a connection, a physics model)."""
@@ -92,15 +109,41 @@ class KinematicPlant(Plant):
         self.servo_tau = servo_tau
         self._t = 0.0
         self._q = np.zeros(0)
-        self._qd = np.zeros(0)
+        self._qd: NDArray[np.float64] | None = np.zeros(0)
         self._q_des = np.zeros(0)
+        self._q_prev = np.zeros(0)  # q before the last servo() period (its q̇, when read)
+        self._dt = 0.0
+
+    @property
+    def exact(self) -> bool:  # type: ignore[override]
+        """True without a servo: q is the set-point after each period."""
+        return self.servo_tau is None
 
     def start(self, robot: Robot, q0: ArrayLike) -> None:
         q = np.array(robot.check_q(q0), dtype=float)
         self._t, self._q, self._qd, self._q_des = 0.0, q, np.zeros_like(q), q.copy()
 
     def read(self) -> PlantState:
+        if self._qd is None:  # after servo(): the rate of its period, computed when asked
+            self._qd = (self._q - self._q_prev) / self._dt if self._dt > 0 else \
+                np.zeros_like(self._q)
         return PlantState(self._t, self._q.copy(), self._qd.copy())
+
+    def servo(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64],
+              dt: float) -> NDArray[np.float64]:
+        """:meth:`write` + :meth:`advance` + :meth:`read`'s q, fused (the arm loop's every
+        simulated step): the set-point handed over is kept uncopied and unchecked (the arm
+        loop's set-point is the controller's output, finite, within the limits) and, without
+        a servo, becomes q itself; q̇ is computed when :meth:`read` asks for it."""
+        q0 = self._q
+        if self.servo_tau is None:
+            q1 = q_des
+        else:  # the same arithmetic as advance()
+            q1 = q0 + (q_des - q0) * (1.0 - math.exp(-dt / self.servo_tau))
+        self._q_prev, self._q_des, self._q = q0, q_des, q1
+        self._qd, self._dt = None, dt
+        self._t += dt
+        return q1
 
     def write(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64]) -> None:
         q_des = np.asarray(q_des, dtype=float)

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..control.controller import Controller, Controls
+from ..control.controller import Controller
 from ..control.factory import make_controller
 from ..control.gripper import gripper_step
 from ..control.params import _show
@@ -21,6 +21,7 @@ from ..robot import Robot
 from .log import MAX_STEPS as MAX_STEPS
 from .log import SimResult as SimResult
 from .log import plant_summary as plant_summary
+from .loop import ArmLoop, ReachRule
 from .plant import KinematicPlant, Plant, make_plant
 from .sensing import Sensed
 from .spec import RECIPE_VERSION, _jsonable, controller_spec, kernel_info, versions
@@ -196,11 +197,10 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                            f"{n_steps // every + 1:.3g} rows, above the limit of "
                            f"{MAX_LOG_ROWS:.0e} per run; log every {need}th step or fewer "
                            "(log_every, --log-every), or shorten max_time")
-    window = max(1, int(round(min(stall_window / prm.dt, 2.0 * MAX_STEPS))))
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
                              or seed < 0):
         raise ControlError(f"seed must be None or a whole number >= 0, got {seed!r}")
-    sim_plant = _sim_plant(plant, servo_tau, noise, latency, seed)
+    sim_plant, record = _sim_plant(plant, servo_tau, noise, latency, seed)
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
     ctrl.reset(robot, q)  # e.g. the RCM task takes its incision point at the start
@@ -233,26 +233,17 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         return res
 
     plog: list[dict] = []
-    if sim_plant is not None:
-        sim_plant.start(robot, q)
-        q = sim_plant.read().q
+    # The arm loop (rcmarm.sim.loop): the plant alone moves q; the set-point starts at the
+    # measured q (clipped into the limits).
+    loop = ArmLoop(robot, ctrl, sim_plant, state=False, jaw=jaw)
+    q = loop.start(q, reset=False)
     status, reason = "max_time", f"time limit {max_time:g} s reached"
-    p_eps, theta_eps = prm.p_eps, prm.theta_eps
-    controls = ctrl.controls(robot)  # what converges: the components the controller drives
-    best = math.inf
-    best_step = 0
-    # Over the steps since the last progress: joints blocked at a limit, a step that could
-    # not move at all, the smallest sigma_min.
-    win_blocked: dict[str, None] = {}
-    win_stalled = False
-    win_sigma = math.inf
-    reach_sigma = math.inf  # the smallest σ_min since this waypoint's reach began
-    q_des = q.copy()
+    # the done rule: one per reach (a waypoint), the time limit the run's
+    rule = ReachRule(prm, ctrl.controls(robot), stall_window, n_steps, max_time)
     last_pct = -1
-    lower, upper = robot.lower, robot.upper
-    step = ctrl.step
     use_ff = traj and bool(feedforward)
     X_next: NDArray[np.float64] | None = None  # the trajectory sampled one period ahead
+    control, apply, check = loop.control, loop.apply, rule.check
     k = 0
     for k in range(n_steps + 1):
         t = k * prm.dt
@@ -264,74 +255,39 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             else:
                 X_next = tgt.at((k + 1) * prm.dt, 0)
                 ff = Target.finite_difference(X_ref, X_next, prm.dt)
-            st = step(robot, q, X_ref, feedforward=ff)
+            st = control(X_ref, ff)
         else:
-            st = step(robot, q, X_ref)
+            st = control(X_ref)
         end = k == n_steps
         reached = False
         if not traj:
-            reached = (st.status == "converged"
-                       and (not controls.position or st.position_error <= p_eps)
-                       and (not controls.orientation or st.orientation_error <= theta_eps))
-            if reached:
-                if wp + 1 >= len(poses):
-                    status, reason = "converged", (f"target reached: {controls.text} within "
-                                                   f"{_tolerances(controls)}")
-                    end = True
-            else:
-                # Progress: the error (in units of the tolerances) must fall over each window.
-                err = (st.position_error / p_eps * controls.position
-                       + st.orientation_error / theta_eps * controls.orientation)
-                reach_sigma = min(reach_sigma, st.sigma_min)
-                if err < 0.999 * best:
-                    best, best_step = err, k
-                    win_blocked, win_stalled, win_sigma = {}, False, math.inf
-                else:
-                    if st.blocked:
-                        win_blocked.update(dict.fromkeys(st.blocked))
-                    win_stalled = win_stalled or st.status == "stalled"
-                    win_sigma = min(win_sigma, st.sigma_min)
-                if k - best_step >= window:
-                    status, reason = _no_progress(st, prm, stall_window, win_blocked,
-                                                  win_stalled, win_sigma, reach_sigma)
+            verdict = check(k, st)
+            if verdict is not None:
+                reached = verdict == "converged"
+                if not reached or wp + 1 >= len(poses):
+                    status, reason = verdict, rule.reason
                     end = True
         if end or reached or k % every == 0:
             log.add(t, q, st, wp, X_ref)
-            if sim_plant is not None:
-                plog.append(_plant_row(sim_plant, q_des))
+            if record:
+                plog.append(_plant_row(sim_plant, loop.q_des))
         if end:
             break
         if reached:  # the next waypoint (the converged step did not move)
             wp += 1
             X_ref = poses[wp]
-            best, best_step = math.inf, k
-            win_blocked, win_stalled, win_sigma = {}, False, math.inf
-            reach_sigma = math.inf
+            rule.begin(k)
             continue
-        if jaw is not None:  # the gripper's own command, beside the arm's
-            st.q = gripper_step(robot, st.q, jaw, prm.dt)
-        if sim_plant is not None:
-            # The servo set-point: the command stream integrated from the measured rates.
-            q_des = np.clip(q_des + (st.q - q), lower, upper)
-            try:
-                sim_plant.write(q_des, st.qd)
-                sim_plant.advance(prm.dt)
-            except ConfigurationError:
-                raise  # a bad setting (say a period that is no whole number of physics steps)
-            except RcmarmError as e:
-                status, reason = "plant_error", f"{sim_plant.name} plant: {e}"
-                if not k % every == 0:
-                    log.add(t, q, st, wp, X_ref)
-                    plog.append(_plant_row(sim_plant, q_des))
-                break
-            q = sim_plant.read().q
-        elif servo_tau is None:
-            q = st.q
-        else:
-            # A position-controlled drive: the controller integrates its command stream
-            # q_des (eq. 23) from rates computed at the measured q; the servo follows q_des.
-            q_des = np.clip(q_des + (st.q - q), lower, upper)
-            q = q + (q_des - q) * (1.0 - math.exp(-prm.dt / servo_tau))
+        try:
+            q = apply(st)
+        except ConfigurationError:
+            raise  # a bad setting (say a period that is no whole number of physics steps)
+        except RcmarmError as e:
+            status, reason = "plant_error", f"{sim_plant.name} plant: {e}"
+            if not k % every == 0:
+                log.add(t, q, st, wp, X_ref)
+                plog.append(_plant_row(sim_plant, loop.q_des))
+            break
         if progress is not None:
             pct = int(100 * k / n_steps)
             if pct != last_pct:
@@ -342,8 +298,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     if progress is not None:
         progress(1.0)
     result = log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
-    if sim_plant is not None:
-        sim_plant.close()
+    sim_plant.close()
+    if record:
         result.plant = sim_plant.name
         ps = result.plant_series = {key: np.array([row[key] for row in plog], dtype=float)
                                     for key in plog[0]} if plog else {}
@@ -355,15 +311,16 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     return result
 
 
-def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> Plant | None:
-    """The Plant a run goes through, or None for the inline kinematic integrator."""
+def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> tuple[Plant, bool]:
+    """The Plant a run goes through, and whether the run records its series (any but the
+    plain kinematic plant: a named or given plant, or sensors with noise or latency)."""
     try:
         quiet = bool(np.all(np.asarray(noise, dtype=float) == 0))
     except (TypeError, ValueError):
         quiet = False  # Sensed names the bad value
     sensed = not (quiet and isinstance(latency, numbers.Integral) and latency == 0)
     if (plant is None or plant == "kinematic") and not sensed:
-        return None
+        return KinematicPlant(servo_tau), False
     if plant is None or plant == "kinematic":
         base: Plant = KinematicPlant(servo_tau)
     else:
@@ -371,7 +328,7 @@ def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> Plant | 
             raise ControlError("servo_tau is the kinematic plant's servo; a plant brings its "
                                f"own (got plant={plant!r} and servo_tau={servo_tau:g})")
         base = make_plant(plant)
-    return Sensed(base, noise, latency=latency, seed=seed) if sensed else base
+    return (Sensed(base, noise, latency=latency, seed=seed) if sensed else base), True
 
 
 def _plant_row(plant: Plant, q_des: NDArray[np.float64]) -> dict:
@@ -404,38 +361,6 @@ def _recipe(robot: Robot, ctrl: Controller, q0: NDArray[np.float64], poses, max_
                 "versions": versions()}
     except (TypeError, ValueError):  # a value that is no data: the run is not recorded
         return None
-
-
-def _tolerances(c: Controls) -> str:
-    return ("p_eps and theta_eps" if c.position and c.orientation else
-            "p_eps" if c.position else "theta_eps")
-
-
-def _no_progress(st, prm, stall_window: float, blocked: dict[str, None], stalled: bool,
-                 sigma: float, reach_sigma: float = math.inf) -> tuple[str, str]:
-    """The status and reason of a run that made no progress for ``stall_window``: ``sigma``
-    the smallest σ_min in that window, ``reach_sigma`` since the reach began."""
-    head = f"no progress for {stall_window:g} s"
-    if st.status == "converged":  # the controller stopped outside the tolerances
-        head += (f" (the controller stopped {st.position_error:.3g} m / "
-                 f"{st.orientation_error:.3g} rad from the target, outside p_eps "
-                 f"{prm.p_eps:g} m / theta_eps {prm.theta_eps:g} rad)")
-    # Near a singularity first, whatever the solver: a pseudo-inverse that blows up there
-    # drives joints into their limits, and "blocked by" them would send the user to the
-    # limits instead of the singularity (the joints are still named).
-    if sigma < prm.sigma_singular:
-        also = f"; at a position limit meanwhile: {', '.join(blocked)}" if blocked else ""
-        return "singular", (f"{head} near a singularity (sigma_min {sigma:.3g} < "
-                            f"sigma_singular {prm.sigma_singular:g}){also}")
-    if (blocked or stalled) and reach_sigma < prm.sigma_singular:
-        names = ", ".join(blocked) or "joints"
-        return "singular", (f"{head}: the reach passed near a singularity (sigma_min "
-                            f"{reach_sigma:.3g} < sigma_singular {prm.sigma_singular:g}), and "
-                            f"the rates it called for drove {names} into their position limits")
-    if blocked or stalled:
-        names = ", ".join(blocked) or "joints at their position limits"
-        return "stalled", f"{head}: blocked by {names}"
-    return "no_progress", head
 
 
 class _Log:
