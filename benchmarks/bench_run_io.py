@@ -24,8 +24,9 @@ import numpy as np
 import rcmarm
 from rcmarm.control import ResolvedRatesParams, TaskPriority
 from rcmarm.sim import simulate
-from rcmarm.sim.log import _arrays, _npz_headers, load_result, save_run
+from rcmarm.sim.log import _arrays, _npz_headers, save_run
 from rcmarm.sim.recipe import compare_results, rerun
+from rcmarm.sim.result import load_result
 
 
 def main() -> None:

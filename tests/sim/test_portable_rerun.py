@@ -17,8 +17,8 @@ import pytest
 
 import rcmarm
 from rcmarm import RerunError, load_robot
-from rcmarm.sim.log import SimResult
 from rcmarm.sim.recipe import rerun
+from rcmarm.sim.result import SimResult
 
 SRC = Path(__file__).resolve().parents[2] / "src"
 BUNDLED = Path(rcmarm.__file__).parent / "models" / "arm_v1"

@@ -22,8 +22,9 @@ from helpers import load_model
 from rcmarm.cli import main
 from rcmarm.control import TaskPriority
 from rcmarm.sim import load_run, save_run, simulate
-from rcmarm.sim.log import load_result, run_folder
+from rcmarm.sim.log import run_folder
 from rcmarm.sim.recipe import compare_results
+from rcmarm.sim.result import load_result
 from rcmarm.sim.simulate import SimResult
 
 CLI = [sys.executable, "-m", "rcmarm.cli"]

@@ -202,8 +202,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------- rerun
 def cmd_rerun(args: argparse.Namespace) -> int:
-    from ..sim.log import load_result
     from ..sim.recipe import compare_results, rerun
+    from ..sim.result import load_result
     from ..sim.spec import kernel_changes
 
     saved = load_result(args.run_dir)

@@ -52,6 +52,7 @@ from ..exceptions import (
 from ..kinematics.so3 import exp_so3, rotation_angle
 from ..model.arm import line_distances
 from ..robot import Robot, load_robot
+from ..sim.loop import ArmLoop, ReachRule
 from ..sim.plant import Plant, PlantState, make_plant
 from .moves import CartesianMove, JointMove, MoveHandle, MoveLimits
 from .timing import LoopTiming, TimingStats
@@ -144,6 +145,8 @@ class _Command:
     twist: NDArray[np.float64] | None = None  # its velocity (feedforward) [v; w]
     instrument_out: bool = False  # the caller said the instrument is out: the RCM may move
     homes: bool = False  # home(): the arm is homed when it is done
+    rule: ReachRule | None = None  # a Cartesian move's done rule, once its trajectory ended
+    settle0: int = 0  # ... and the period it began settling in
 
 
 def _pair(x, what: str) -> tuple[float, float]:
@@ -180,6 +183,9 @@ class Arm:
         move_limits: :class:`~rcmarm.drive.moves.MoveLimits` of Cartesian moves.
         settle_time: after its trajectory a Cartesian move has this long [s] to come within
             p_eps / θ_eps of its goal, else it ends ``failed``.
+        stall_window: a Cartesian move that settles toward its goal fails early when its
+            error has not fallen for this long [s] (``stalled``, ``singular``,
+            ``no_progress``: the done rule of every arm loop, :class:`rcmarm.sim.loop.ReachRule`).
         realtime: run the loop thread under SCHED_FIFO where the process may (Linux, with
             the privilege; ``arm.realtime_active`` tells): fewer late wake-ups under load.
         servo_step: (m, rad): a ``servo_*`` set-point farther than this from the current
@@ -204,7 +210,8 @@ class Arm:
                  rate: float | None = None, controller: Controller | None = None, *,
                  mode: str = "spherical", q0: ArrayLike | None = None, name: str = "arm",
                  stream_timeout: float = 0.05, move_limits: MoveLimits | None = None,
-                 settle_time: float = 2.0, realtime: bool = False,
+                 settle_time: float = 2.0, stall_window: float = 0.5,
+                 realtime: bool = False,
                  servo_step: tuple[float, float] = (0.01, 0.1),
                  max_move_duration: float = 60.0,
                  tracking_tolerance: tuple[float, float] = (0.01, 0.1),
@@ -223,6 +230,7 @@ class Arm:
             raise ConfigurationError(f"the controller's dt ({controller.params.dt:g} s) is not "
                                      f"the loop's period (1 / {rate:g} Hz)")
         for v, what in ((stream_timeout, "stream_timeout"), (settle_time, "settle_time"),
+                        (stall_window, "stall_window"),
                         (max_move_duration, "max_move_duration"),
                         (rcm_tolerance, "rcm_tolerance")):
             if not (finite_float(v) or 0.0) > 0:
@@ -233,8 +241,11 @@ class Arm:
         self.dt = controller.params.dt
         self.rate = 1.0 / self.dt
         self.plant = make_plant(plant)
+        # the arm loop: it holds the measured state and the set-point (rcmarm.sim.loop)
+        self._loop = ArmLoop(robot, controller, self.plant)
         self.stream_timeout = float(stream_timeout)
         self.settle_time = float(settle_time)
+        self.stall_window = float(stall_window)
         self.max_move_duration = float(max_move_duration)
         self.rcm_tolerance = float(rcm_tolerance)
         self.realtime = bool(realtime)
@@ -287,12 +298,11 @@ class Arm:
         self._due = 0.0  # the loop's next period start (time.perf_counter)
         self._period_done = threading.Event()  # set after each period (see quiet())
         self._last_servo_tick = 0  # the period the newest streamed set-point arrived in
-        self._q_des = self._q0.copy()
+        self._loop.q_des = self._q0.copy()
         self._qd_des = np.zeros(robot.n)
         self._cv_X: NDArray[np.float64] | None = None  # servo_cv's integrated reference
         self._reset_controller = False  # the incision moved (instrument out): reset it
         self._jaw: NDArray[np.float64] | None = None  # the gripper's set-point
-        self._meas: PlantState | None = None  # the state after the last period
         self._effort: NDArray[np.float64] | None = None
         self._last: StepResult | None = None
         #: What put the arm in FAULT ("kind: what was measured"), "" otherwise; the last one
@@ -321,13 +331,10 @@ class Arm:
         with self._start_lock:
             if self._thread is not None or self._manual:
                 raise DriveError(f"arm {self.name!r} is already started")
-            self.plant.start(self.robot, self._q0)
-            st = self.plant.read()
-            self._meas = st
+            # the plant started and read; the set-point its measured q; the controller reset
+            self._loop.start(self._q0)
             self._effort = self._read_effort()
-            self._q_des = np.clip(np.array(st.q, dtype=float), self._lower, self._upper)
             self._qd_des = np.zeros(self.robot.n)
-            self.controller.reset(self.robot, self._q_des)
             self.incision_point = self._rcm(self._q_des)
             self._cmd = _Command("hold")
             self._state_name = "ENABLED" if enable else "DISABLED"
@@ -1039,8 +1046,8 @@ class Arm:
 
     def _period(self) -> None:
         """One control period: read, check, command, write, advance."""
-        plant, robot = self.plant, self.robot
-        st = self._meas = plant.read() if self.plant.paced or self._meas is None else self._meas
+        robot = self.robot
+        st = self._loop.measure()
         q = st.q
         if self._state_name != "FAULT":
             self._monitor(st, self._cmd)
@@ -1109,39 +1116,43 @@ class Arm:
             t = (self._tick - cmd.tick0) * self.dt
             X, twist = mv.at(t)
             r = self._cartesian(X, twist, q, qn)
-            if t >= mv.duration:
-                prm, c = self.controller.params, self._controls
-                if (r.status == "converged" and (not c.position or r.position_error <= prm.p_eps)
-                        and (not c.orientation or r.orientation_error <= prm.theta_eps)):
+            if t >= mv.duration:  # settling on the goal: the done rule of every arm loop
+                if cmd.rule is None:
+                    cmd.rule = ReachRule(self.controller.params, self._controls,
+                                         self.stall_window,
+                                         int(math.ceil(self.settle_time / self.dt - 1e-9)),
+                                         self.settle_time)
+                    cmd.settle0 = self._tick
+                verdict = cmd.rule.check(self._tick - cmd.settle0, r)
+                if verdict == "converged":
                     self._finish(cmd, "done")
-                elif t >= mv.duration + self.settle_time:
+                elif verdict == "max_time":
                     self._finish(cmd, "failed", f"not within p_eps / theta_eps of the goal "
                                  f"{self.settle_time:g} s after the trajectory "
                                  f"({r.position_error:.3g} m, {r.orientation_error:.3g} rad; "
                                  f"last step {r.status})")
+                elif verdict is not None:
+                    self._finish(cmd, "failed", f"{verdict}: {cmd.rule.reason} after the "
+                                 f"trajectory ({r.position_error:.3g} m, "
+                                 f"{r.orientation_error:.3g} rad from the goal)")
         if kind != "servo_cv":
             self._cv_X = None
         if self._gripper and self._jaw is not None:
             qn = gripper_step(robot, qn, self._jaw, self.dt)
         qd = (qn - q_des) / self.dt
-        plant.write(qn, qd)
-        if not plant.paced:
-            plant.advance(self.dt)
-            self._meas = plant.read()
+        self._loop.write(qn, qd)  # the set-point in force: qn
+        self._loop.advance()
         if self._effort is not None:
             self._effort = self._read_effort()
-        self._q_des = qn
         self._qd_des = qd
         self._tick += 1
 
     def _cartesian(self, X, twist, q, qn) -> StepResult:
         """The controller's step toward ``X`` from the measured ``q``, integrated into the
         set-point ``qn`` (in place): q_des + (q_next − q), within the limits."""
-        r = (self.controller.step(self.robot, q, X) if twist is None else
-             self.controller.step(self.robot, q, X, feedforward=twist))
+        r = self._loop.control(X, twist)  # at the measured q
         self._last = r
-        qn += r.q - q
-        np.clip(qn, self._lower, self._upper, out=qn)
+        qn[:] = self._loop.setpoint(r.q)
         return r
 
     def _finish(self, cmd: _Command, status: str, reason: str = "") -> None:
@@ -1152,6 +1163,20 @@ class Arm:
                 cmd.handle._finish(status, reason)
             if self._cmd is cmd:
                 self._cmd = _Command("hold", instrument_out=cmd.instrument_out)
+
+    @property
+    def _q_des(self) -> NDArray[np.float64]:
+        """The set-point in force (n,): the arm loop's."""
+        return self._loop.q_des
+
+    @_q_des.setter
+    def _q_des(self, q: NDArray[np.float64]) -> None:
+        self._loop.q_des = q
+
+    @property
+    def _meas(self) -> PlantState | None:
+        """The state measured last (None before the start): the arm loop's."""
+        return self._loop.state
 
     def __repr__(self) -> str:
         state = ("running" if self.running else "stopped") + f", {self._state_name}"

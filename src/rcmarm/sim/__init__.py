@@ -6,7 +6,7 @@ from .plant import KinematicPlant as KinematicPlant
 from .plant import Plant as Plant
 from .plant import PlantState as PlantState
 from .plant import make_plant as make_plant
-from .simulate import SimResult as SimResult
+from .result import SimResult as SimResult
 from .simulate import simulate as simulate
 from .sweep import SweepResult as SweepResult
 from .sweep import load_sweep as load_sweep

@@ -1,6 +1,8 @@
-"""A simulation run, :class:`SimResult`, and its files: writing and reading a folder of
-``log.csv`` (one row per logged step), ``run.npz`` (the arrays) and ``summary.json`` (the
-outcome and the run's recipe), written as a unit and read back as a :class:`SimResult`.
+"""A run's files: writing and reading a folder of ``log.csv`` (one row per logged step),
+``run.npz`` (the arrays) and ``summary.json`` (the outcome and the run's recipe), written as
+a unit (:func:`save_run`) and read back (:func:`load_run`; as a
+:class:`~rcmarm.sim.result.SimResult`: :func:`rcmarm.sim.result.load_result`). A scene run's
+folder is written and read by the same functions (:func:`save_folder`, :func:`load_run`).
 
 A run folder is replaced as a whole (:func:`run_folder`): the files are written into a new
 hidden folder beside it, which then takes the run folder's place by rename, so an interrupted
@@ -20,9 +22,8 @@ import tempfile
 import zipfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,8 +31,11 @@ from numpy.typing import NDArray
 from ..exceptions import RcmarmError
 from .spec import versions
 
-__all__ = ["SimResult", "MAX_STEPS", "plant_summary", "atomic_file", "atomic_write",
-           "set_default_mode", "save_run", "load_run", "load_result", "log_columns", "log_table",
+if TYPE_CHECKING:  # the run the files hold: rcmarm.sim.result, above this module
+    from .result import SimResult
+
+__all__ = ["MAX_STEPS", "atomic_file", "atomic_write",
+           "set_default_mode", "save_run", "load_run", "log_columns", "log_table",
            "run_folder", "write_run", "export_log", "log_units", "mat_names", "MAT_NAME_MAX",
            "EXPORT_FORMATS", "MAX_RUN_BYTES",
            "MAX_SUMMARY_BYTES"]
@@ -49,184 +53,6 @@ _RUN_FILES = ("summary.json", "run.npz", "log.csv")
 #: minutes of computing at a few µs per step and, every step logged, tens of GB of log (use
 #: ``log_every``). A longer run is refused before it starts (ControlError).
 MAX_STEPS = 100_000_000
-
-
-@dataclass(repr=False)
-class SimResult:
-    """Time series of a simulation (N samples: the initial state and one per step).
-
-    Arrays: ``t`` (N,) [s]; ``q``, ``qd`` (N, n); ``eef`` (N, 4, 4) end-effector poses and
-    ``frame_pose`` (N, 4, 4) poses of the driven frame (the RCM frame in the Cartesian
-    modes); ``target`` (N, 4, 4) the target in force; ``position_error`` [m] and
-    ``orientation_error`` [rad] (N,) of the driven frame; ``twist`` (N, m) commanded;
-    ``sigma_min`` (N,); ``rcm`` (N, 3) RCM point [m] (the ``rcm_frame`` origin);
-    ``incision_distance`` (N,) [m] distance of the instrument line (the instrument-roll axis)
-    from the incision point, the RCM point at the start; ``waypoint`` (N,) index of the target;
-    ``task_errors`` per task of a task-priority controller, its residual ``|J_k q̇ − t_k|``
-    (N,) (empty for resolved rates).
-    Row k > 0 holds the state after step k; the commanded values of step k sit in row k − 1
-    (the last row repeats them). With ``log_every = s > 1`` only every s-th step is a row
-    (plus the steps that reach a waypoint, and the last one): ``t`` tells which, and
-    ``steps`` is still the number of control steps run. ``step_count``: that number (None:
-    ``len(t) − 1``); ``log_every``: the decimation of the run.
-    """
-
-    robot_name: str
-    mode: str
-    joint_names: tuple[str, ...]
-    params: dict[str, float]
-    status: str
-    reason: str
-    t: NDArray[np.float64]
-    q: NDArray[np.float64]
-    qd: NDArray[np.float64]
-    eef: NDArray[np.float64]
-    frame_pose: NDArray[np.float64]
-    target: NDArray[np.float64]
-    position_error: NDArray[np.float64]
-    orientation_error: NDArray[np.float64]
-    twist: NDArray[np.float64]
-    sigma_min: NDArray[np.float64]
-    rcm: NDArray[np.float64]
-    waypoint: NDArray[np.intp]
-    step_status: tuple[str, ...] = field(default=())
-    target_kind: str = "pose"
-    task_errors: dict[str, NDArray[np.float64]] = field(default_factory=dict)
-    step_count: int | None = None
-    log_every: int = 1
-    incision_distance: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    #: the plant that ran (``kinematic``: the inline integrator, or a Plant's name) and, for a
-    #: Plant, its series per logged row: ``q_des`` (N, n) the set-point in force at row k
-    #: (commanded; ``q`` is measured), ``q_true`` (N, n) the true q when the measurement was
-    #: noisy or late with ``true_position_error`` (N,) [m] the driven frame's error there,
-    #: and the plant's own (:meth:`MujocoPlant.extras`: ``port_force`` [N],
-    #: ``shaft_distance`` [m], ``coupling_error``).
-    plant: str = "kinematic"
-    plant_series: dict[str, NDArray[np.float64]] = field(default_factory=dict)
-    recipe: dict | None = field(default=None, repr=False)
-
-    # ---------------------------------------------------------------- files
-    def save(self, out_dir: str | os.PathLike) -> dict:
-        """Write the run folder ``out_dir`` as a unit (``log.csv``, ``run.npz``,
-        ``summary.json`` with the recipe; :func:`rcmarm.sim.log.save_run`). Returns the
-        summary."""
-        return save_run(self, out_dir)
-
-    @classmethod
-    def load(cls, run_dir: str | os.PathLike) -> SimResult:
-        """Read a run folder written by :meth:`save` (or ``rcmarm simulate``)
-        (:func:`rcmarm.sim.log.load_result`)."""
-        return load_result(run_dir)
-
-    def export(self, path: str | os.PathLike, fmt: str | None = None,
-               joint_types: Sequence[str] | None = None) -> Path:
-        """Write the log as CSV, npz, Parquet or MATLAB ``.mat`` (by the suffix, or ``fmt``;
-        with units; :func:`rcmarm.sim.log.export_log`)."""
-        return export_log(self, path, fmt, joint_types)
-
-    # ---------------------------------------------------------------- display
-    def __repr__(self) -> str:
-        return (f"SimResult({self.robot_name!r}, mode={self.mode!r}, status={self.status!r}, "
-                f"steps={self.steps}, rows={len(self.t)}, time={float(self.t[-1]):.4g} s, "
-                f"position_error={self.final_position_error:.3g} m, "
-                f"orientation_error={self.final_orientation_error:.3g} rad, "
-                f"rcm_drift={self.rcm_drift:.3g} m)")
-
-    def _repr_html_(self) -> str:
-        from ..control.controller import _html_table
-
-        return _html_table("SimResult", [
-            ("robot", self.robot_name), ("mode", self.mode), ("status", self.status),
-            ("reason", self.reason), ("steps", f"{self.steps} ({len(self.t)} rows)"),
-            ("time", f"{float(self.t[-1]):.6g} s"),
-            ("final position error", f"{self.final_position_error:.4g} m"),
-            ("final orientation error", f"{self.final_orientation_error:.4g} rad"),
-            ("RCM drift", f"{self.rcm_drift:.4g} m"),
-            ("min σ_min", f"{float(np.min(self.sigma_min)):.4g}")])
-
-    @property
-    def steps(self) -> int:
-        """Control steps run (``len(t) − 1`` when every step is logged)."""
-        return len(self.t) - 1 if self.step_count is None else self.step_count
-
-    @property
-    def converged(self) -> bool:
-        return self.status == "converged"
-
-    @property
-    def final_position_error(self) -> float:
-        return float(self.position_error[-1])
-
-    @property
-    def final_orientation_error(self) -> float:
-        return float(self.orientation_error[-1])
-
-    @property
-    def rcm_drift(self) -> float:
-        """Largest distance [m] of the instrument line from the incision point (the RCM point
-        at the start): what the tissue at the port sees. A run loaded from an older log
-        without it: the largest motion of the RCM point."""
-        if self.incision_distance.size:
-            return float(self.incision_distance.max())
-        return float(np.linalg.norm(self.rcm - self.rcm[0], axis=1).max())
-
-    @property
-    def rcm_frame_drift(self) -> float:
-        """Largest distance [m] of the RCM point from its start."""
-        return float(np.linalg.norm(self.rcm - self.rcm[0], axis=1).max())
-
-    def summary(self) -> dict:
-        """JSON-ready summary (the CLI's ``--json`` object, without the log path)."""
-        out = {
-            "status": self.status,
-            "reason": self.reason,
-            "converged": self.converged,
-            "mode": self.mode,
-            "robot": self.robot_name,
-            "target_kind": self.target_kind,
-            "steps": self.steps,
-            "log_every": self.log_every,
-            "time": float(self.t[-1]),
-            "final_position_error": self.final_position_error,
-            "final_orientation_error": self.final_orientation_error,
-            "max_rcm_drift": self.rcm_drift,
-            "min_sigma": float(np.min(self.sigma_min)),
-            "q_final": [float(v) for v in self.q[-1]],
-            "joint_names": list(self.joint_names),
-            "params": {k: self.params.get(k) for k in ("dt", "v_max", "w_max", "p_eps",
-                                                       "theta_eps", "n_t", "n_r")},
-        }
-        if self.task_errors:
-            out["max_task_residual"] = {k: float(np.max(v)) for k, v in
-                                        self.task_errors.items()}
-        if self.plant_series:
-            out.update(plant_summary(self))
-        if self.target_kind == "trajectory":
-            out["max_tracking_position_error"] = float(np.max(self.position_error))
-            out["rms_tracking_position_error"] = float(np.sqrt(np.mean(
-                self.position_error ** 2)))
-            out["max_tracking_orientation_error"] = float(np.max(self.orientation_error))
-        return out
-
-
-def plant_summary(r: SimResult) -> dict:
-    """The plant figures of a run (``plant_series``): ``max_tracking_error`` (largest
-    |q_des − q| over the joints and rows, rad or m; against the true q when measured with
-    noise or latency; then also ``final_true_position_error`` [m], the driven frame's error at
-    the true q), ``max_port_force`` [N], ``max_shaft_distance`` [m] (the RCM drift at
-    the shaft line measured in the plant), ``max_coupling_error``."""
-    ps = r.plant_series
-    out: dict[str, float | str] = {"plant": r.plant}
-    if "q_des" in ps:
-        q = ps.get("q_true", r.q)
-        out["max_tracking_error"] = float(np.max(np.abs(ps["q_des"] - q)))
-    if "true_position_error" in ps:
-        out["final_true_position_error"] = float(ps["true_position_error"][-1])
-    for key, name in (("port_force", "max_port_force"), ("shaft_distance",
-                      "max_shaft_distance"), ("coupling_error", "max_coupling_error")):
-        if key in ps and ps[key].size:
-            out[name] = float(np.max(ps[key]))
-    return out
 
 
 def set_default_mode(path: str | os.PathLike, mode: int = 0o666) -> None:
@@ -516,58 +342,6 @@ def _load_npz(npz: Path, fz: IO[bytes], summary: dict) -> dict[str, np.ndarray]:
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as e:
         raise RcmarmError(f"{npz}: unreadable: {type(e).__name__}: {e}") from None
     return out
-
-
-def load_result(run_dir: str | os.PathLike) -> SimResult:
-    """A saved run as a :class:`SimResult` (what :meth:`SimResult.load` returns): the figures,
-    the viewer's replay and :func:`rcmarm.sim.recipe.rerun` read runs through it."""
-    d = Path(run_dir)
-    summary, a = load_run(d)
-    n = len(a["t"])
-    if n == 0:
-        raise RcmarmError(f"{d}: the run has no samples")
-    names = summary.get("joint_names")
-    try:
-        joint_names = tuple(str(x) for x in names) if isinstance(names, list) else \
-            tuple(f"q{i}" for i in range(a["q"].shape[1]))
-        params = summary.get("params_all") or summary.get("params") or {}
-        status_arr = a.get("step_status")
-        step_status = (tuple(str(x) for x in status_arr.tolist()) if status_arr is not None
-                       else ("",) * n)
-        tasks = {k[5:]: np.asarray(v, dtype=float) for k, v in a.items()
-                 if k.startswith("task_")}
-        plant_series = {k[6:]: np.asarray(v, dtype=float) for k, v in a.items()
-                        if k.startswith("plant_")}
-        zeros = np.zeros(n)
-        res = SimResult(
-            robot_name=str(summary.get("robot", "")), mode=str(summary.get("mode", "")),
-            joint_names=joint_names, params={k: float(v) for k, v in params.items()},
-            status=str(summary.get("status", "")), reason=str(summary.get("reason", "")),
-            t=np.asarray(a["t"], dtype=float), q=np.asarray(a["q"], dtype=float),
-            qd=np.asarray(a.get("qd", np.zeros_like(a["q"])), dtype=float),
-            eef=np.asarray(a["eef"], dtype=float),
-            frame_pose=np.asarray(a.get("frame_pose", a["eef"]), dtype=float),
-            target=np.asarray(a["target"], dtype=float),
-            position_error=np.asarray(a.get("position_error", zeros), dtype=float),
-            orientation_error=np.asarray(a.get("orientation_error", zeros), dtype=float),
-            twist=np.asarray(a.get("twist", np.zeros((n, 6))), dtype=float),
-            sigma_min=np.asarray(a.get("sigma_min", zeros), dtype=float),
-            rcm=np.asarray(a["rcm"], dtype=float),
-            waypoint=np.asarray(a.get("waypoint", np.zeros(n, dtype=np.intp)),
-                                dtype=np.intp),
-            step_status=step_status, target_kind=str(summary.get("target_kind", "pose")),
-            task_errors=tasks, step_count=int(summary.get("steps", n - 1)),
-            log_every=int(summary.get("log_every", 1)),
-            incision_distance=np.asarray(a.get("incision_distance", np.zeros(0)),
-                                         dtype=float),
-            recipe=summary.get("recipe"), plant=str(summary.get("plant", "kinematic")),
-            plant_series=plant_series)
-    except (TypeError, ValueError, AttributeError) as e:
-        raise RcmarmError(f"{d}: malformed run: {e}") from None
-    if res.q.ndim != 2 or res.eef.shape != (n, 4, 4) or res.target.shape != (n, 4, 4) \
-            or res.rcm.shape != (n, 3) or len(res.step_status) != n:
-        raise RcmarmError(f"{d / 'run.npz'}: arrays of the wrong shape for {n} samples")
-    return res
 
 
 # ---------------------------------------------------------------- exports

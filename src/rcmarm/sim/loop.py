@@ -287,12 +287,23 @@ class ArmLoop:
         self.plant.write(q_des, qd_des)
         self.q_des = q_des
 
+    def measure(self) -> PlantState:
+        """The measured state a period starts from: read now from a ``paced`` plant (it
+        moves by itself; and at the first period), else the state read after the last
+        advance."""
+        if self.plant.paced or self.state is None:
+            self.sense()
+        assert self.state is not None
+        return self.state
+
     def advance(self) -> NDArray[np.float64]:
-        """Let the period pass (a simulated plant runs dt; a paced one runs by itself) and
-        read the plant. Returns the measured q."""
-        if not self.plant.paced:
-            self.plant.advance(self.dt)
+        """Let the period pass: a simulated plant runs dt and is read; a ``paced`` one runs by
+        itself and is read when the next period starts (:meth:`measure`). Returns the
+        measured q."""
         self.k += 1
+        if self.plant.paced:
+            return self.q
+        self.plant.advance(self.dt)
         return self.sense()
 
     def servo(self, q_des: NDArray[np.float64], qd_des: NDArray[np.float64]

@@ -14,15 +14,14 @@ from ..control.factory import make_controller
 from ..control.gripper import gripper_step
 from ..control.params import _show
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
-from ..kinematics.fast import compiled_model, model_hash
-from ..kinematics.se3 import pose_error
-from ..model.arm import line_distances
+from ..kinematics.fast import model_hash
 from ..robot import Robot
 from .log import MAX_STEPS as MAX_STEPS
-from .log import SimResult as SimResult
-from .log import plant_summary as plant_summary
 from .loop import ArmLoop, ReachRule
 from .plant import KinematicPlant, Plant, make_plant
+from .result import RunRecorder
+from .result import SimResult as SimResult
+from .result import plant_summary as plant_summary
 from .sensing import Sensed
 from .spec import RECIPE_VERSION, _jsonable, controller_spec, kernel_info, versions
 from .targets import Target, as_target
@@ -47,10 +46,6 @@ MAX_LOG_ROWS = 4_000_000
 #: limit typed by hand or converted from degrees); further out it is refused.
 Q_LIMIT_TOL = 1e-9
 
-# Rows of the log allocated at first, and the growth factor when they are used up: the arrays
-# grow in place (ndarray.resize: realloc), so the log never holds more than 1.25x its rows.
-_LOG_ROWS0 = 4096
-_LOG_GROWTH = 1.25
 
 
 
@@ -222,7 +217,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     recipe = _recipe(robot, ctrl, q, None if traj else tgt.poses, max_time, servo_tau,
                      stall_window, every, jaw, feedforward=feedforward, plant=plant,
                      noise=noise, latency=latency, seed=seed)
-    log = _Log(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
+    log = RunRecorder(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
                             n_steps + 1), traj)
     wp = 0
     X_ref = poses[0]
@@ -361,141 +356,3 @@ def _recipe(robot: Robot, ctrl: Controller, q0: NDArray[np.float64], poses, max_
                 "versions": versions()}
     except (TypeError, ValueError):  # a value that is no data: the run is not recorded
         return None
-
-
-class _Log:
-    """The logged rows of a run, in arrays allocated once and grown in place.
-
-    A row costs 8 (t) + 2·8n (q, q̇) + 8m (twist) + 4·8 (errors, σ_min, waypoint) + 1
-    (status) bytes, 128 more for a trajectory's target, 8 per task residual: 0.3 KB for the
-    bundled arm; the poses (end effector, driven frame, RCM point: 280 bytes) are computed
-    from q when the run ends (batch FK), the target of a pose run from the waypoint index.
-    The arrays start at ``_LOG_ROWS0`` rows and grow by ``_LOG_GROWTH`` with
-    ``ndarray.resize`` (realloc: no second copy of the log) up to ``rows_max``.
-    """
-
-    def __init__(self, n: int, rows_max: int, traj: bool):
-        c = self.cap = max(1, min(rows_max, _LOG_ROWS0))
-        self.rows_max = max(1, rows_max)
-        self.i = 0
-        self.t = np.empty(c)
-        self.q = np.empty((c, n))
-        self.qd = np.empty((c, n))
-        self.twist: NDArray[np.float64] | None = None  # (c, m) at the first step
-        self.perr, self.oerr, self.smin = np.empty(c), np.empty(c), np.empty(c)
-        self.wp = np.empty(c, dtype=np.intp)
-        self.code = np.empty(c, dtype=np.uint8)
-        self.target = np.empty((c, 4, 4)) if traj else None
-        self.tasks: dict[str, NDArray[np.float64]] = {}
-        self.names: list[str] = []  # step statuses by code
-        self.codes: dict[str, int] = {}
-
-    def _arrays(self) -> list[NDArray]:
-        out: list[NDArray] = [self.t, self.q, self.qd, self.perr, self.oerr, self.smin,
-                              self.wp, self.code, *self.tasks.values()]
-        return out + [a for a in (self.twist, self.target) if a is not None]
-
-    def _resize(self, rows: int) -> None:
-        for a in self._arrays():  # in place: no views of these arrays exist
-            a.resize((rows, *a.shape[1:]), refcheck=False)
-        self.cap = rows
-
-    def _row(self) -> int:
-        i = self.i
-        if i == self.cap:
-            if self.cap >= self.rows_max:  # cannot happen: rows_max bounds the logged steps
-                raise RcmarmError("simulation log overflow")
-            self._resize(min(self.rows_max, max(self.cap + 1,
-                                                int(self.cap * _LOG_GROWTH))))
-        self.i = i + 1
-        return i
-
-    def _code(self, status: str) -> int:
-        c = self.codes.get(status)
-        if c is None:
-            if len(self.names) == 255:
-                raise ControlError("more than 255 distinct step statuses")
-            c = self.codes[status] = len(self.names)
-            self.names.append(status)
-        return c
-
-    def add(self, t: float, q, st, wp: int, X_ref) -> None:
-        i = self._row()
-        self.t[i] = t
-        self.q[i] = q
-        self.qd[i] = st.qd
-        if self.twist is None:
-            self.twist = np.zeros((self.cap, len(st.twist)))
-        self.twist[i] = st.twist
-        self.perr[i] = st.position_error
-        self.oerr[i] = st.orientation_error
-        self.smin[i] = st.sigma_min
-        self.wp[i] = wp
-        self.code[i] = self._code(st.status)
-        if self.target is not None:
-            self.target[i] = X_ref
-        for rep in st.tasks:  # per-task residuals of a task-priority controller
-            a = self.tasks.get(rep.name)
-            if a is None:
-                a = self.tasks[rep.name] = np.zeros(self.cap)
-            a[i] = rep.residual
-
-    def add_refused(self, q, X_ref) -> None:
-        """The one row of a refused run: the state, no command (errors filled in later)."""
-        i = self._row()
-        self.t[i] = 0.0
-        self.q[i] = q
-        self.qd[i] = 0.0
-        self.perr[i] = self.oerr[i] = self.smin[i] = math.nan
-        self.wp[i] = 0
-        self.code[i] = self._code("refused")
-        if self.target is not None:
-            self.target[i] = X_ref
-
-    def result(self, robot: Robot, ctrl: Controller, frame: int, poses, status: str,
-               reason: str, kind: str, step_count: int, every: int) -> SimResult:
-        N = self.i
-        if self.twist is None:
-            self.twist = np.zeros((self.cap, 6))
-        self._resize(N)  # trimmed in place
-        if N > 1:  # the last row's command did not run: show the state, zero rates
-            self.qd[-1] = 0.0
-        arm = robot.arm
-        assert arm is not None  # simulate refuses a robot without one
-        model = compiled_model(robot)
-        eef, frame_pose = np.empty((N, 4, 4)), np.empty((N, 4, 4))
-        model.fk_rows(self.q, (arm.eef_frame,), eef)
-        if frame == arm.eef_frame:
-            frame_pose[:] = eef
-        else:
-            model.fk_rows(self.q, (frame,), frame_pose)
-        rcm, incision = np.empty((N, 3)), np.empty(N)
-        buf = np.empty((min(N, 1024), 2, 4, 4))
-        for a in range(0, N, len(buf)):  # the RCM point and the instrument line, 1024 rows a time
-            b = min(N, a + len(buf))
-            model.fk_rows(self.q[a:b], (arm.rcm_frame, arm.instrument_frame), buf[:b - a])
-            rcm[a:b] = buf[:b - a, 0, :3, 3]
-            if a == 0:
-                p0 = rcm[0].copy()  # the incision point: the RCM point at the start
-            X_i = buf[:b - a, 1]
-            incision[a:b] = line_distances(p0, X_i[:, :3, 3], X_i[:, :3, :3] @ arm.instrument_axis)
-        del buf
-        if self.target is None:
-            target = np.asarray(poses, dtype=float)[self.wp]
-        else:
-            target = self.target
-        if status == "refused":  # the error to the target; nothing was commanded
-            e = pose_error(target[0], frame_pose[0])
-            self.perr[0], self.oerr[0] = np.linalg.norm(e[:3]), np.linalg.norm(e[3:])
-            self.smin[0] = 0.0
-        names = self.names
-        step_status = tuple(names[c] for c in self.code.tolist())
-        return SimResult(
-            robot_name=robot.name, mode=ctrl.name, joint_names=robot.actuated_joint_names,
-            params=ctrl.params.as_dict(), status=status, reason=reason, t=self.t, q=self.q,
-            qd=self.qd, eef=eef, frame_pose=frame_pose, target=target,
-            position_error=self.perr, orientation_error=self.oerr, twist=self.twist,
-            sigma_min=self.smin, rcm=rcm, waypoint=self.wp, step_status=step_status,
-            incision_distance=incision,
-            target_kind=kind, task_errors=self.tasks, step_count=step_count,
-            log_every=every)

@@ -28,7 +28,7 @@ from ..model.loader import model_source
 if TYPE_CHECKING:
     from ..control.controller import Controller
     from ..robot import Robot
-    from .simulate import SimResult
+    from .result import SimResult
 
 __all__ = ["RECIPE_VERSION", "controller_spec", "build_controller", "model_source",
            "versions", "compare_results", "check_model", "check_recipe", "check_robot",
