@@ -242,7 +242,7 @@ class Arm:
         self.rate = 1.0 / self.dt
         self.plant = make_plant(plant)
         # the arm loop: it holds the measured state and the set-point (rcmarm.sim.loop)
-        self._loop = ArmLoop(robot, controller, self.plant)
+        self._armloop = ArmLoop(robot, controller, self.plant)
         self.stream_timeout = float(stream_timeout)
         self.settle_time = float(settle_time)
         self.stall_window = float(stall_window)
@@ -298,7 +298,7 @@ class Arm:
         self._due = 0.0  # the loop's next period start (time.perf_counter)
         self._period_done = threading.Event()  # set after each period (see quiet())
         self._last_servo_tick = 0  # the period the newest streamed set-point arrived in
-        self._loop.q_des = self._q0.copy()
+        self._armloop.q_des = self._q0.copy()
         self._qd_des = np.zeros(robot.n)
         self._cv_X: NDArray[np.float64] | None = None  # servo_cv's integrated reference
         self._reset_controller = False  # the incision moved (instrument out): reset it
@@ -332,7 +332,7 @@ class Arm:
             if self._thread is not None or self._manual:
                 raise DriveError(f"arm {self.name!r} is already started")
             # the plant started and read; the set-point its measured q; the controller reset
-            self._loop.start(self._q0)
+            self._armloop.start(self._q0)
             self._effort = self._read_effort()
             self._qd_des = np.zeros(self.robot.n)
             self.incision_point = self._rcm(self._q_des)
@@ -1047,7 +1047,7 @@ class Arm:
     def _period(self) -> None:
         """One control period: read, check, command, write, advance."""
         robot = self.robot
-        st = self._loop.measure()
+        st = self._armloop.measure()
         q = st.q
         if self._state_name != "FAULT":
             self._monitor(st, self._cmd)
@@ -1140,8 +1140,8 @@ class Arm:
         if self._gripper and self._jaw is not None:
             qn = gripper_step(robot, qn, self._jaw, self.dt)
         qd = (qn - q_des) / self.dt
-        self._loop.write(qn, qd)  # the set-point in force: qn
-        self._loop.advance()
+        self._armloop.write(qn, qd)  # the set-point in force: qn
+        self._armloop.advance()
         if self._effort is not None:
             self._effort = self._read_effort()
         self._qd_des = qd
@@ -1150,9 +1150,9 @@ class Arm:
     def _cartesian(self, X, twist, q, qn) -> StepResult:
         """The controller's step toward ``X`` from the measured ``q``, integrated into the
         set-point ``qn`` (in place): q_des + (q_next − q), within the limits."""
-        r = self._loop.control(X, twist)  # at the measured q
+        r = self._armloop.control(X, twist)  # at the measured q
         self._last = r
-        qn[:] = self._loop.setpoint(r.q)
+        qn[:] = self._armloop.setpoint(r.q)
         return r
 
     def _finish(self, cmd: _Command, status: str, reason: str = "") -> None:
@@ -1167,16 +1167,16 @@ class Arm:
     @property
     def _q_des(self) -> NDArray[np.float64]:
         """The set-point in force (n,): the arm loop's."""
-        return self._loop.q_des
+        return self._armloop.q_des
 
     @_q_des.setter
     def _q_des(self, q: NDArray[np.float64]) -> None:
-        self._loop.q_des = q
+        self._armloop.q_des = q
 
     @property
     def _meas(self) -> PlantState | None:
         """The state measured last (None before the start): the arm loop's."""
-        return self._loop.state
+        return self._armloop.state
 
     def __repr__(self) -> str:
         state = ("running" if self.running else "stopped") + f", {self._state_name}"

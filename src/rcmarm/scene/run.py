@@ -18,6 +18,8 @@ from ..control.tasks import TaskContext
 from ..control.tasks.task import EQUALITY, LEVEL_INEQUALITY
 from ..exceptions import SceneError
 from ..geometry.distance import closest_segment_segment
+from ..sim.loop import ArmLoop, ReachRule, advance_all
+from ..sim.plant import KinematicPlant, Plant
 from .scene import Scene
 
 __all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances",
@@ -45,16 +47,35 @@ class SceneResult:
 
 
 def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
-                   max_time: float = 5.0, dt: float | None = None) -> SceneResult:
+                   max_time: float = 5.0, dt: float | None = None,
+                   stall_window: float = 0.5,
+                   plants: Mapping[str, Plant] | None = None) -> SceneResult:
     """Run all arms of ``scene`` toward their targets (world frame, 4×4 end-effector poses:
-    ``targets[name]``, else the arm's ``target``, else its start pose) until every arm has
-    converged or ``max_time`` [s] passed. At each step every arm's view of the others is
-    refreshed at the current q's, then every arm steps (kinematic: q follows q_des)."""
+    ``targets[name]``, else the arm's ``target``, else its start pose) until every arm's
+    reach is done or ``max_time`` [s] passed.
+
+    Each arm runs on its arm loop (:class:`rcmarm.sim.loop.ArmLoop`) and its plant
+    (``plants[name]``, default a :class:`~rcmarm.sim.plant.KinematicPlant`: q follows the
+    set-point). At each step every arm's view of the others is refreshed at the measured q's,
+    every controller steps, every set-point is written, then each plant (once for a plant
+    shared by several arms, :func:`~rcmarm.sim.loop.advance_all`) advances.
+
+    When a reach is done is the done rule of every arm loop (:class:`~rcmarm.sim.loop.
+    ReachRule`, ``stall_window`` [s]): the run ends at the first step at which every arm's
+    rule has a verdict (``converged``, or ``stalled`` / ``singular`` / ``no_progress``:
+    an arm blocked by another may move again, so the run goes on while one arm is still
+    under way); each arm's status is its verdict then, ``max_time`` if it has none when
+    the time is up.
+    """
     arms = scene.arms
     targets = dict(targets or {})
     bad = sorted(set(targets) - {a.name for a in arms})
     if bad:
         raise SceneError(f"targets for unknown arms {bad}")
+    plants = dict(plants or {})
+    bad = sorted(set(plants) - {a.name for a in arms})
+    if bad:
+        raise SceneError(f"plants for unknown arms {bad}")
     X_ref = []
     for a in arms:
         T = targets.get(a.name, a.target)
@@ -66,28 +87,37 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
     step_dt = dt or arms[0].controller.params.dt
     if not (np.isfinite(max_time) and max_time > 0):
         raise SceneError(f"max_time must be a positive number of seconds, got {max_time}")
+    if not (np.isfinite(stall_window) and stall_window > 0):
+        raise SceneError(f"stall_window must be a positive number of seconds, got "
+                         f"{stall_window}")
     n_steps = int(round(max_time / step_dt))
-    Q = [a.q0.copy() for a in arms]
-    for a, q in zip(arms, Q, strict=True):
-        a.controller.reset(a.robot, q)
-    logs = [[q.copy()] for q in Q]
+    loops = [ArmLoop(a.robot, a.controller, plants.get(a.name) or KinematicPlant(),
+                     state=False) for a in arms]
+    for a, lp in zip(arms, loops, strict=True):
+        lp.start(a.q0)  # the plant at q0; the controller reset there
+    rules = [ReachRule(a.controller.params, a.controller.controls(a.robot), stall_window,
+                       n_steps, max_time) for a in arms]
+    logs = [[lp.q.copy()] for lp in loops]
     ineq = [[t.name for t in a.controller.tasks if t.kind == LEVEL_INEQUALITY] for a in arms]
     act: list[dict[str, list[bool]]] = [{n: [False] for n in names} for names in ineq]
     status = {a.name: "max_time" for a in arms}
     k = 0
     while k < n_steps:
         k += 1
-        scene.refresh(Q)
-        steps = [a.controller.step(a.robot, q, X) for a, q, X in zip(arms, Q, X_ref, strict=True)]
+        scene.refresh([lp.q for lp in loops])
+        steps = [lp.control(X) for lp, X in zip(loops, X_ref, strict=True)]
+        for lp, st in zip(loops, steps, strict=True):
+            lp.write(lp.setpoint(st.q), st.qd)
+        advance_all(loops)
         for i, st in enumerate(steps):
-            Q[i] = st.q
-            logs[i].append(st.q.copy())
+            logs[i].append(loops[i].q.copy())
             rep = {r.name: r for r in st.tasks}
             for n in ineq[i]:
                 act[i][n].append(rep[n].rank > 0)
-        if all(st.status == "converged" for st in steps):
-            for a in arms:
-                status[a.name] = "converged"
+        verdicts = [rule.check(k, st) for rule, st in zip(rules, steps, strict=True)]
+        if all(v is not None for v in verdicts):
+            for a, v in zip(arms, verdicts, strict=True):
+                status[a.name] = str(v)
             break
     t = np.arange(k + 1, dtype=float) * step_dt
     return SceneResult(t, {a.name: np.array(lg) for a, lg in zip(arms, logs, strict=True)},
@@ -165,22 +195,18 @@ PlotMargins = Callable[..., Path]
 
 def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike,
                    plots: PlotMargins | None | bool = None) -> dict:
-    """Write a scene run to ``out_dir``: ``scene_run.npz`` (``t``, ``q_<arm>``, the margins
-    ``margin_<k>``), ``summary.json`` (per arm its status, per constraint its smallest margin
-    [m] and the share of steps it was active) and, with ``plots`` (a :data:`PlotMargins`, e.g.
-    ``rcmarm.viz.safety.plot_safety``), ``safety.png``. Each file is written whole or not at
-    all. Returns the summary. ``plots`` None or False: no figure."""
-    import io
-    import json
-
-    from ..sim.log import atomic_write
+    """Write a scene run to ``out_dir`` with the run writer of single-arm runs
+    (:mod:`rcmarm.sim.log`: the folder written as a unit, a ``scene-run`` marker, replaced
+    whole or not at all): ``scene_run.npz`` (``t``, ``q_<arm>``, the margins ``margin_<k>``,
+    the activity ``active_<k>``), ``summary.json`` (per arm its status, per constraint its
+    smallest margin [m] and the share of steps it was active) and, with ``plots`` (a
+    :data:`PlotMargins`, e.g. ``rcmarm.viz.safety.plot_safety``), ``safety.png``. Returns
+    the summary. ``plots`` None or False: no figure."""
+    from ..sim.log import run_folder, write_arrays, write_summary
 
     if plots is True:
         raise SceneError("save_scene_run: plots= takes the function that draws the figure "
                          "(rcmarm.viz.safety.plot_safety), or None for none")
-    from ..outdir import claim_folder
-
-    out = claim_folder(out_dir, "scene-run")  # refuses a folder of another kind
     margins = scene_margins(scene, result)
     active: dict[str, NDArray[np.bool_]] = {}
     for arm in scene.arms:
@@ -197,86 +223,58 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
     # which safety task was active at each step, per arm (the viewer's playback colours them)
     acts = [(arm, task, a) for arm, tasks in result.active.items() for task, a in tasks.items()]
     summary["active_tasks"] = [[arm, task] for arm, task, _ in acts]
-    buf = io.BytesIO()
     arrays: dict[str, Any] = {"t": result.t} | {f"q_{k}": v for k, v in result.q.items()} | {
         f"margin_{i}": v for i, v in enumerate(margins.values())} | {
         f"active_{i}": a for i, (_, _, a) in enumerate(acts)}
-    np.savez(buf, **arrays)
-    atomic_write(out / "scene_run.npz", buf.getvalue())
-    files = [str((out / "scene_run.npz").resolve())]
-    if plots:
-        # an arm pair's activity: either arm's avoidance task active
-        pair_active = {}
-        for k in margins:
-            if k.startswith("arms "):
-                x, y = k[5:].split("-", 1)
-                pair_active[k] = active.get(f"arms {x}", False) | active.get(f"arms {y}", False)
-            elif k in active:
-                pair_active[k] = active[k]
-        files.append(str(plots(result.t, margins, out / "safety.png", pair_active,
-                               title="scene: margins to d_safe").resolve()))
-    summary["files"] = files + [str((out / "summary.json").resolve())]
-    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
+    out = Path(os.path.abspath(out_dir))
+    with run_folder(out, "scene-run") as stage:  # refuses a folder of another kind
+        write_arrays(stage / "scene_run.npz", arrays)
+        files = [str(out / "scene_run.npz")]
+        if plots:
+            # an arm pair's activity: either arm's avoidance task active
+            pair_active = {}
+            for k in margins:
+                if k.startswith("arms "):
+                    x, y = k[5:].split("-", 1)
+                    pair_active[k] = (active.get(f"arms {x}", False)
+                                      | active.get(f"arms {y}", False))
+                elif k in active:
+                    pair_active[k] = active[k]
+            png = plots(result.t, margins, stage / "safety.png", pair_active,
+                        title="scene: margins to d_safe")
+            files.append(str(out / Path(png).name))
+        summary["files"] = files + [str(out / "summary.json")]
+        write_summary(stage, summary)
     return summary
 
 
 def load_scene_run(run_dir: str | os.PathLike) -> SceneResult:
     """A scene run saved by :func:`save_scene_run` (``rcmarm simulate --scene --out DIR``) as
-    a :class:`SceneResult` (``active`` is empty for a run saved before it was recorded).
-    SceneError naming what is missing or malformed; the arrays' declared sizes are checked
-    before anything is decompressed (as :func:`rcmarm.sim.load_run` does)."""
-
+    a :class:`SceneResult` (``active`` is empty for a run saved before it was recorded),
+    read by the reader of single-arm runs (:func:`rcmarm.sim.log.load_run`, ``kind=
+    "scene-run"``: the sizes the arrays declare are checked before anything is
+    decompressed). SceneError naming what is missing or malformed."""
     from ..exceptions import RcmarmError
-    from ..sim.log import _read_summary  # the run reader's size checks
+    from ..sim.log import load_run
 
     d = Path(run_dir)
     if not d.is_dir():
         raise SceneError(f"scene run folder not found: {d}")
     try:
-        summary = _read_summary(d)
+        summary, _ = load_run(d, arrays=False, kind="scene-run")
+        status = summary.get("status")
+        if not isinstance(status, dict) or not status:
+            raise SceneError(f"{d / 'summary.json'}: not a scene run (no per-arm 'status')")
+        _, arrays = load_run(d, kind="scene-run")
+    except SceneError:
+        raise
     except RcmarmError as e:
         raise SceneError(str(e)) from None
-    status = summary.get("status")
-    if not isinstance(status, dict) or not status:
-        raise SceneError(f"{d / 'summary.json'}: not a scene run (no per-arm 'status')")
-    from ..arm_io import open_regular
-    from ..sim.log import MAX_RUN_BYTES
-
     npz = d / "scene_run.npz"
-    if not os.path.lexists(npz):
-        raise SceneError(f"{d} is not a complete scene run: scene_run.npz missing")
-    with open_regular(npz, "scene run arrays", MAX_RUN_BYTES, SceneError) as fz:
-        return _load_scene_npz(d, npz, fz, summary, status)
-
-
-def _load_scene_npz(d: Path, npz: Path, fz, summary: dict, status: dict) -> SceneResult:
-    import zipfile
-
-    from ..exceptions import RcmarmError
-    from ..sim.log import _npz_headers
-
-    try:
-        heads = _npz_headers(fz, npz)
-    except RcmarmError as e:
-        raise SceneError(str(e)) from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise SceneError(f"{npz}: unreadable: {e}") from None
     names = [str(k) for k in status]
-    need = ["t"] + [f"q_{k}" for k in names]
-    missing = [k for k in need if k not in heads]
+    missing = [f"q_{k}" for k in names if f"q_{k}" not in arrays]
     if missing:
         raise SceneError(f"{npz}: arrays {', '.join(missing)} missing")
-    rows = heads["t"][0][0] if heads["t"][0] else -1
-    bad = [k for k, (shape, _) in heads.items() if not shape or shape[0] != rows]
-    if rows < 1 or bad:
-        raise SceneError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
-                         f"sample of t")
-    try:
-        fz.seek(0)
-        with np.load(fz, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as e:
-        raise SceneError(f"{npz}: unreadable: {e}") from None
     active: dict[str, dict[str, NDArray[np.bool_]]] = {}
     keys = summary.get("active_tasks", [])
     if not isinstance(keys, list):
@@ -287,6 +285,7 @@ def _load_scene_npz(d: Path, npz: Path, fz, summary: dict, status: dict) -> Scen
             raise SceneError(f"{d}: active task {i} ({key!r}) malformed or its array missing")
         active.setdefault(key[0], {})[key[1]] = np.asarray(arrays[f"active_{i}"], dtype=bool)
     steps = summary.get("steps")
+    rows = len(arrays["t"])
     return SceneResult(np.asarray(arrays["t"], dtype=float),
                        {k: np.asarray(arrays[f"q_{k}"], dtype=float) for k in names},
                        {k: str(v) for k, v in status.items()}, active,

@@ -2,7 +2,8 @@
 ``run.npz`` (the arrays) and ``summary.json`` (the outcome and the run's recipe), written as
 a unit (:func:`save_run`) and read back (:func:`load_run`; as a
 :class:`~rcmarm.sim.result.SimResult`: :func:`rcmarm.sim.result.load_result`). A scene run's
-folder is written and read by the same functions (:func:`save_folder`, :func:`load_run`).
+folder is written and read by the same functions (:func:`run_folder`, :func:`write_arrays`,
+:func:`write_summary`, :func:`load_run`).
 
 A run folder is replaced as a whole (:func:`run_folder`): the files are written into a new
 hidden folder beside it, which then takes the run folder's place by rename, so an interrupted
@@ -34,7 +35,8 @@ from .spec import versions
 if TYPE_CHECKING:  # the run the files hold: rcmarm.sim.result, above this module
     from .result import SimResult
 
-__all__ = ["MAX_STEPS", "atomic_file", "atomic_write",
+__all__ = ["MAX_STEPS", "RUN_ARRAYS", "atomic_file", "atomic_write", "write_arrays",
+           "write_summary",
            "set_default_mode", "save_run", "load_run", "log_columns", "log_table",
            "run_folder", "write_run", "export_log", "log_units", "mat_names", "MAT_NAME_MAX",
            "EXPORT_FORMATS", "MAX_RUN_BYTES",
@@ -48,6 +50,13 @@ MAX_RUN_BYTES = 4 << 30
 MAX_SUMMARY_BYTES = 16 << 20
 
 _RUN_FILES = ("summary.json", "run.npz", "log.csv")
+
+#: Per kind of run folder (:data:`rcmarm.outdir.KINDS`): the file of its arrays and the arrays
+#: the reader requires (a single-arm run; a scene run, :func:`rcmarm.scene.save_scene_run`).
+RUN_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "run": ("run.npz", ("t", "q", "eef", "target", "rcm")),
+    "scene-run": ("scene_run.npz", ("t",)),
+}
 
 #: The most control steps one run may take (``max_time / dt``): 1e8 steps are 28 h at 1 kHz,
 #: minutes of computing at a few µs per step and, every step logged, tens of GB of log (use
@@ -215,11 +224,22 @@ def write_run(result: SimResult, d: str | os.PathLike,
     log = d / "log.csv"
     with atomic_file(log, "w") as f:
         _write_csv(result, f)
-    with atomic_file(d / "run.npz", "wb") as f:
-        np.savez_compressed(f, **_arrays(result))
+    write_arrays(d / "run.npz", _arrays(result))
     final = Path(os.path.abspath(final_dir if final_dir is not None else d))
-    summary = _summary(result, final / "log.csv")
-    atomic_write(d / "summary.json", json.dumps(summary, indent=2))
+    return write_summary(d, _summary(result, final / "log.csv"))
+
+
+def write_arrays(path: str | os.PathLike, arrays: dict[str, Any]) -> Path:
+    """The arrays of a run folder (:data:`RUN_ARRAYS`: ``run.npz``, ``scene_run.npz``),
+    compressed, written whole or not at all. Every array has one row per sample."""
+    with atomic_file(path, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    return Path(path)
+
+
+def write_summary(d: str | os.PathLike, summary: dict) -> dict:
+    """A run folder's ``summary.json`` (JSON, written whole or not at all); returns it."""
+    atomic_write(Path(d) / "summary.json", json.dumps(summary, indent=2))
     return summary
 
 
@@ -293,10 +313,12 @@ def _read_summary(d: Path) -> dict:
     return summary
 
 
-def load_run(run_dir: str | os.PathLike, arrays: bool = True
+def load_run(run_dir: str | os.PathLike, arrays: bool = True, kind: str = "run"
              ) -> tuple[dict, dict[str, np.ndarray]]:
     """Read a saved run: its summary and its arrays (``arrays=False``: the summary only, and
-    an empty dict). Raises RcmarmError naming what is missing or malformed.
+    an empty dict). Raises RcmarmError naming what is missing or malformed. ``kind``: the
+    run folder's kind (:data:`RUN_ARRAYS`: ``run``, or ``scene-run`` for a scene run), which
+    names its arrays' file and the arrays it must hold.
 
     Before anything is decompressed, the sizes ``run.npz`` declares are checked: each array's
     against its header, every array's rows against ``t``'s, the rows against the steps the
@@ -305,24 +327,30 @@ def load_run(run_dir: str | os.PathLike, arrays: bool = True
     d = Path(run_dir)
     if not d.is_dir():
         raise RcmarmError(f"run folder not found: {d}")
+    if kind not in RUN_ARRAYS:
+        raise RcmarmError(f"load_run: unknown run kind {kind!r}; one of "
+                          f"{', '.join(RUN_ARRAYS)}")
     summary = _read_summary(d)
     if not arrays:
         return summary, {}
     from ..arm_io import open_regular
 
-    npz = d / "run.npz"
+    name, need = RUN_ARRAYS[kind]
+    npz = d / name
     if not os.path.lexists(npz):
-        raise RcmarmError(f"{d} is not a complete rcmarm run: run.npz missing")
+        what = "scene run" if kind == "scene-run" else "rcmarm run"
+        raise RcmarmError(f"{d} is not a complete {what}: {name} missing")
     with open_regular(npz, "run arrays", MAX_RUN_BYTES) as fz:
-        return summary, _load_npz(npz, fz, summary)
+        return summary, _load_npz(npz, fz, summary, need)
 
 
-def _load_npz(npz: Path, fz: IO[bytes], summary: dict) -> dict[str, np.ndarray]:
+def _load_npz(npz: Path, fz: IO[bytes], summary: dict, need: tuple[str, ...]
+              ) -> dict[str, np.ndarray]:
     try:
         heads = _npz_headers(fz, npz)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
         raise RcmarmError(f"{npz}: unreadable: {e}") from None
-    for k in ("t", "q", "eef", "target", "rcm"):
+    for k in need:
         if k not in heads:
             raise RcmarmError(f"{npz}: array {k!r} missing")
     rows = heads["t"][0][0] if heads["t"][0] else -1
