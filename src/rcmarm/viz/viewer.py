@@ -41,6 +41,8 @@ from ..exceptions import ViewerError as ViewerError  # its older import path
 from ..hosts import is_loopback
 from ..kinematics.se3 import pose_error
 from ..robot import Robot
+from ..sim.loop import ArmLoop, ReachRule
+from ..sim.plant import KinematicPlant
 from .arm3d import (
     add_link_meshes,
     add_stage,
@@ -84,8 +86,10 @@ class Readout:
         rcm_drift: [m] distance of the RCM point from where it was when the user last placed
             the arm (slider, Home, mode change); in a replay, from the run's first sample.
         near_limits: names of the joints within ``NEAR_LIMIT_FRACTION`` of a limit.
-        status: ``idle``, ``refused`` or the last controller step's status (``moving``,
-            ``limited``, ``converged``, ``stalled``); ``replay`` in a replay.
+        status: ``idle``, ``refused``, the last controller step's status while a reach runs
+            (``moving``, ``limited``, ``stalled``...), the done rule's once it is over
+            (``converged``, ``stalled``, ``singular``, ``no_progress``: the rule of every arm
+            loop, :class:`rcmarm.sim.loop.ReachRule`); ``replay`` in a replay.
         message: a line for the user (e.g. why a target was refused), or "".
     """
 
@@ -154,6 +158,10 @@ class Viewer:
             mode is unknown (:class:`ControlError`).
     """
 
+    #: A reach whose error has not fallen for this long [s] is over (stalled, singular,
+    #: no_progress): the done rule's window (:class:`rcmarm.sim.loop.ReachRule`).
+    stall_window: float = 0.5
+
     def __init__(self, robot: Robot | str | os.PathLike | None = None, host: str = "127.0.0.1",
                  port: int = 8080, mode: str = "spherical", *,
                  run: str | os.PathLike | None = None,
@@ -195,6 +203,12 @@ class Viewer:
         self._target: NDArray[np.float64] | None = None
         self._tracking = False
         self._last_step: StepResult | None = None
+        # the arm loop of live control (its kinematic plant moves q), started where q was
+        # set; the done rule; the reach (target) it judges
+        self._armloop: ArmLoop | None = None
+        self._rule: ReachRule | None = None
+        self._reach = 0  # bumped for each new target
+        self._rule_reach = -1
         self._status = "idle"
         self._message = ""
         self._rcm_anchor = self._rcm_point(self._q)
@@ -410,7 +424,8 @@ class Viewer:
         return Readout(pe, oe, sig, drift, near, status, message)
 
     def wait_idle(self, timeout: float = 10.0) -> bool:
-        """Wait until the controller stops tracking (converged or stalled); True if it did."""
+        """Wait until the reach is done (the done rule: converged, stalled, singular,
+        no_progress); True if it is."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if not self.tracking:
@@ -514,6 +529,7 @@ class Viewer:
     def _apply_target(self, X: NDArray[np.float64]) -> None:
         with self._lock:
             self._target = X
+            self._reach += 1
             self._tracking = True
             self._status, self._message = "moving", ""
         self._wake.set()
@@ -571,26 +587,49 @@ class Viewer:
                 with self._lock:
                     if not self._tracking or self._target is None:
                         break
-                    assert self._ctrl is not None  # tracking needs live control
                     try:
-                        step = self._ctrl.step(self.robot, self._q, self._target)
+                        self._control_period()
                     except RcmarmError as e:  # pragma: no cover - defensive
                         self._tracking = False
                         self._status, self._message = "refused", str(e)
                         break
-                    self._last_step = step
-                    self._status = step.status
-                    if not np.array_equal(step.q, self._q):
-                        self._q = step.q
-                        self._version += 1
-                    if step.status in ("converged", "stalled"):
-                        self._tracking = False
             next_t += period
             delay = next_t - time.perf_counter()
             if delay > 0:
                 self._stop.wait(delay)
             elif delay < -0.1:  # fell behind (slow machine): drop the debt, keep the step size
                 next_t = time.perf_counter()
+
+    def _control_period(self) -> None:
+        """One period of the arm loop toward the target (under ``_lock``): the kinematic plant
+        moves q (:class:`rcmarm.sim.loop.ArmLoop`); the done rule of every arm loop
+        (:class:`~rcmarm.sim.loop.ReachRule`) ends the reach."""
+        ctrl = self._ctrl
+        assert ctrl is not None and self._target is not None  # tracking needs live control
+        lp = self._armloop
+        if lp is None or lp.controller is not ctrl or self._q is not lp.q:
+            # q placed by the user (or a new controller): the plant starts there
+            lp = self._armloop = ArmLoop(self.robot, ctrl, KinematicPlant(), state=False)
+            lp.start(self._q, reset=False)  # (the controller was reset where q was set)
+            self._rule = ReachRule(ctrl.params, ctrl.controls(self.robot), self.stall_window)
+        rule = self._rule
+        assert rule is not None
+        if self._reach != self._rule_reach:  # a new target: a new reach
+            self._rule_reach = self._reach
+            rule.begin(lp.k)
+        step = lp.control(self._target)
+        lp.apply(step)
+        self._last_step = step
+        self._status = step.status
+        if not np.array_equal(lp.q, self._q):
+            self._version += 1
+        self._q = lp.q  # the plant's (the loop keeps q while the user does not set it)
+        verdict = rule.check(lp.k, step)
+        if verdict is not None:
+            self._tracking = False
+            self._status = verdict
+            if verdict != "converged":
+                self._message = rule.reason
 
     def _scene_loop(self) -> None:
         period = 1.0 / self.scene_rate
