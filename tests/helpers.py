@@ -355,6 +355,33 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
                  "--disable-component-update", "--disable-sync"]
 
 
+class ScriptedController(rcmarm.control.Controller):
+    """A controller that never moves (tests of the done rule): each step has the given
+    status, σ_min (sigma), a position error of 1 cm and, at step ``blocked_at`` (-2: every
+    step), the joints ``blocked``."""
+
+    name = "spherical"
+    tasks: tuple = ()  # (a scene arm lists its controller's tasks)
+
+    def __init__(self, status="limited", sigma=5e-4, blocked=(), blocked_at=-1, dt=1e-3):
+        self.params = rcmarm.control.ResolvedRatesParams(dt=dt)
+        self.status, self.sigma, self.blocked, self.blocked_at = status, sigma, blocked, blocked_at
+        self.k = 0
+
+    def frame(self, robot):
+        return robot.arm.eef_frame
+
+    def reset(self, robot, q=None):
+        self.k = 0
+
+    def step(self, robot, q, X_ref, *, feedforward=None):
+        k, self.k = self.k, self.k + 1
+        blocked = self.blocked if self.blocked_at in (k, -2) else ()
+        return rcmarm.control.StepResult(np.array(q, dtype=float), np.zeros(robot.n),
+                                         np.full(6, 1e-3), self.status, 0.01, 0.0, self.sigma,
+                                         scale=0.5, blocked=blocked)
+
+
 def manual_arm(model, **kw) -> rcmarm.Arm:
     """An :class:`rcmarm.Arm` started without its thread: the test steps it (``arm.step()``)."""
     return rcmarm.Arm(model, **kw).start(thread=False)

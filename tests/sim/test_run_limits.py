@@ -19,6 +19,8 @@ from rcmarm.control import Controller, ResolvedRates, ResolvedRatesParams, StepR
 from rcmarm.sim import load_run, save_run, simulate
 from rcmarm.sim.simulate import MAX_LOG_ROWS, MAX_STEPS
 
+from helpers import ScriptedController
+
 sim_mod = sys.modules["rcmarm.sim.simulate"]  # the module (rcmarm.sim.simulate is the function)
 
 #: The bound of issue #9 on the memory of a run: bytes per logged step, bundled 11-joint arm.
@@ -338,46 +340,22 @@ def test_a_refused_trajectory_moves_nothing(arm_v1):
 
 
 # ---------------------------------------------------------------- how a run without progress ends
-class _Scripted(Controller):
-    """A controller that never moves: each step has the given status, σ_min and, at step
-    ``blocked_at``, the joints ``blocked``."""
-
-    name = "spherical"
-
-    def __init__(self, status="limited", sigma=5e-4, blocked=(), blocked_at=-1):
-        self.params = ResolvedRatesParams()
-        self.status, self.sigma, self.blocked, self.blocked_at = status, sigma, blocked, blocked_at
-        self.k = 0
-
-    def frame(self, robot):
-        return robot.arm.eef_frame
-
-    def reset(self, robot, q=None):
-        self.k = 0
-
-    def step(self, robot, q, X_ref):
-        k, self.k = self.k, self.k + 1
-        blocked = self.blocked if self.blocked_at in (k, -2) else ()
-        return StepResult(np.array(q, dtype=float), np.zeros(robot.n), np.full(6, 1e-3),
-                          self.status, 0.01, 0.0, self.sigma, scale=0.5, blocked=blocked)
-
-
 @pytest.mark.parametrize("ctrl, status, words", [
     # velocity-scaled steps near a singularity: singular, not stalled (it said 'blocked by')
-    (_Scripted("limited", 5e-4), "singular", ["sigma_min 0.0005", "sigma_singular 0.001"]),
+    (ScriptedController("limited", 5e-4), "singular", ["sigma_min 0.0005", "sigma_singular 0.001"]),
     # sigma_min between sigma_singular (1e-3) and sigma_damping (0.02): not singular
-    (_Scripted("limited", 5e-3), "no_progress", []),
-    (_Scripted("moving", 0.1), "no_progress", []),
+    (ScriptedController("limited", 5e-3), "no_progress", []),
+    (ScriptedController("moving", 0.1), "no_progress", []),
     # a joint blocked at a limit in one step of the window, near a singularity: singular
     # first (a pseudo-inverse that blows up drives joints into their limits), the joint named
-    (_Scripted("limited", 5e-4, ("Joint7",), 300), "singular",
+    (ScriptedController("limited", 5e-4, ("Joint7",), 300), "singular",
      ["sigma_min 0.0005", "at a position limit meanwhile: Joint7"]),
     # the same away from a singularity: stalled, named
-    (_Scripted("limited", 5e-3, ("Joint7",), 300), "stalled", ["blocked by Joint7"]),
-    (_Scripted("limited", 0.1, ("Joint7", "Joint10"), -2), "stalled",
+    (ScriptedController("limited", 5e-3, ("Joint7",), 300), "stalled", ["blocked by Joint7"]),
+    (ScriptedController("limited", 0.1, ("Joint7", "Joint10"), -2), "stalled",
      ["blocked by Joint7, Joint10"]),
     # nothing could move at all
-    (_Scripted("stalled", 0.1), "stalled", ["blocked by joints at their position limits"]),
+    (ScriptedController("stalled", 0.1), "stalled", ["blocked by joints at their position limits"]),
 ])
 def test_no_progress_statuses(arm_v1, ctrl, status, words):
     X = _offset(arm_v1, arm_v1.home, [0.01, 0.0, 0.0])
@@ -389,7 +367,7 @@ def test_no_progress_statuses(arm_v1, ctrl, status, words):
 
 
 def test_blocked_before_the_last_progress_does_not_count(arm_v1):
-    class Progress(_Scripted):  # blocked while it still makes progress, then stuck
+    class Progress(ScriptedController):  # blocked while it still makes progress, then stuck
         def step(self, robot, q, X_ref):
             st = super().step(robot, q, X_ref)
             return dataclasses.replace(st, position_error=max(0.002, 0.01 - 1e-4 * (self.k - 1)),
