@@ -14,12 +14,11 @@ import numpy as np
 import pytest
 
 import rcmarm
+from helpers import ScriptedController
 from rcmarm.cli import main
 from rcmarm.control import Controller, ResolvedRates, ResolvedRatesParams, StepResult, TaskPriority
 from rcmarm.sim import load_run, save_run, simulate
 from rcmarm.sim.simulate import MAX_LOG_ROWS, MAX_STEPS
-
-from helpers import ScriptedController
 
 sim_mod = sys.modules["rcmarm.sim.simulate"]  # the module (rcmarm.sim.simulate is the function)
 

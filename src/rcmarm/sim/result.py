@@ -77,9 +77,9 @@ class SimResult:
     step_count: int | None = None
     log_every: int = 1
     incision_distance: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    #: the plant that ran (``kinematic``: the inline integrator, or a Plant's name) and, for a
-    #: Plant, its series per logged row: ``q_des`` (N, n) the set-point in force at row k
-    #: (commanded; ``q`` is measured), ``q_true`` (N, n) the true q when the measurement was
+    #: the plant that ran (``kinematic``, or a Plant's name) and, for any but the plain
+    #: kinematic plant, its series per logged row: ``q_des`` (N, n) the set-point in force at
+    #: row k (commanded; ``q`` is measured), ``q_true`` (N, n) the true q when the measurement was
     #: noisy or late with ``true_position_error`` (N,) [m] the driven frame's error there,
     #: and the plant's own (:meth:`MujocoPlant.extras`: ``port_force`` [N],
     #: ``shaft_distance`` [m], ``coupling_error``).

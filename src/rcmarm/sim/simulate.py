@@ -34,6 +34,7 @@ __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS",
 #: ``singular`` (no progress near a singularity), ``no_progress``, ``max_time``, ``refused``
 #: (the target is unsafe, e.g. at the RCM point; nothing moved), ``plant_error`` (the plant
 #: failed: a physics simulation diverged; the reason says why).
+#: The first five are the done rule's (:data:`rcmarm.sim.loop.REACH_STATUSES`).
 SIM_STATUSES = ("converged", "completed", "stalled", "singular", "no_progress", "max_time",
                 "refused", "plant_error")
 
@@ -115,7 +116,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             ``max_time / dt / log_every``. A run that could exceed either is refused before
             it starts (ControlError naming the numbers).
         servo_tau: None for a kinematic simulation (q follows q_des); else the time constant
-            [s] of a first-order joint servo, ``q̇ = (q_des − q)/τ``.
+            [s] of the kinematic plant's first-order joint servo, ``q̇ = (q_des − q)/τ``.
         stall_window: a run whose error (in units of the tolerances, ``|p_e|/p_eps +
             θ/θ_eps``) has not fallen by 0.1 % for this time [s] stops (see below).
         progress: called with the fraction done (0..1) about every 1 % of ``max_time``.
@@ -134,19 +135,23 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             target, so it costs no extra call). It removes the proportional term's lag
             ``n_t Δt v``. False: the proportional term alone (the controller's ``step`` is
             then called without the keyword).
-        plant: None or ``"kinematic"``: the inline integrator above (q follows q_des, or the
-            ``servo_tau`` servo). A :class:`~rcmarm.sim.plant.Plant` or its name
-            (``"mujoco"``: :class:`~rcmarm.sim.mujoco_plant.MujocoPlant`): every period the
-            loop reads the measured q from it, runs the controller there, writes the
-            set-point q_des (the command stream integrated, within the limits) with the
-            rates as feed-forward, and advances it by dt. The run's ``plant_series`` log
-            q_des and what the plant measures (port force, RCM drift at the shaft line).
+        plant: the plant the arm loop (:class:`rcmarm.sim.loop.ArmLoop`) drives; it alone
+            moves q. None or ``"kinematic"``: :class:`~rcmarm.sim.plant.KinematicPlant`
+            (q follows q_des, or the ``servo_tau`` servo). A
+            :class:`~rcmarm.sim.plant.Plant` or its name (``"mujoco"``:
+            :class:`~rcmarm.sim.mujoco_plant.MujocoPlant`): every period the loop reads the
+            measured q from it, runs the controller there, writes the set-point q_des (the
+            command stream integrated, within the limits) with the rates as feed-forward,
+            and advances it by dt. The run's ``plant_series`` (any plant but the plain
+            kinematic one) log q_des and what the plant measures (port force, RCM drift at
+            the shaft line).
         noise, latency, seed: the joint sensors (:class:`~rcmarm.sim.sensing.Sensed`):
             Gaussian noise of this standard deviation [rad, m] on the measured q, which is
             ``latency`` control periods old; with either, the run goes through a plant
             (the kinematic one if ``plant`` is None).
 
-    End of a run (``SimResult.status``):
+    End of a run (``SimResult.status``): the done rule of every arm loop
+    (:class:`rcmarm.sim.loop.ReachRule`), per waypoint:
 
     - ``converged``: the controller reports ``converged`` **and** the errors are within the
       tolerances, ``position_error <= p_eps`` and ``orientation_error <= theta_eps``, for
