@@ -1090,7 +1090,7 @@ class Arm:
             qn[idx] = np.clip(q_des[idx] + cmd.target * self.dt, self._lower[idx],
                               self._upper[idx])
         elif kind == "servo_cp":
-            self._cartesian(cmd.target, twist, q, qn)
+            self._cartesian(cmd.target, twist, qn)
         elif kind == "servo_cv":
             assert twist is not None
             Xr = self._cv_X if self._cv_X is not None else robot.pose(q_des, self._frame)
@@ -1102,7 +1102,7 @@ class Arm:
             if math.dist(X[:3, 3].tolist(), Xq[:3, 3].tolist()) <= self.servo_step[0]:
                 Xr = X
             self._cv_X = Xr
-            self._cartesian(Xr, twist, q, qn)
+            self._cartesian(Xr, twist, qn)
         elif kind == "move_jp":
             mv = cmd.move
             assert isinstance(mv, JointMove)
@@ -1115,7 +1115,7 @@ class Arm:
             assert isinstance(mv, CartesianMove)
             t = (self._tick - cmd.tick0) * self.dt
             X, twist = mv.at(t)
-            r = self._cartesian(X, twist, q, qn)
+            r = self._cartesian(X, twist, qn)
             if t >= mv.duration:  # settling on the goal: the done rule of every arm loop
                 if cmd.rule is None:
                     cmd.rule = ReachRule(self.controller.params, self._controls,
@@ -1147,7 +1147,7 @@ class Arm:
         self._qd_des = qd
         self._tick += 1
 
-    def _cartesian(self, X, twist, q, qn) -> StepResult:
+    def _cartesian(self, X, twist, qn) -> StepResult:
         """The controller's step toward ``X`` from the measured ``q``, integrated into the
         set-point ``qn`` (in place): q_des + (q_next − q), within the limits."""
         r = self._armloop.control(X, twist)  # at the measured q
