@@ -16,14 +16,15 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.params import ResolvedRatesParams
 from ..control.tasks import TaskContext
 from ..control.tasks.task import EQUALITY, LEVEL_INEQUALITY
-from ..exceptions import SceneError
+from ..exceptions import ArmDescriptionError, ConfigurationError, RcmarmError, SceneError
 from ..geometry.distance import closest_segment_segment
 from ..sim.loop import ArmLoop, ReachRule, advance_all
 from ..sim.plant import KinematicPlant, Plant
 from .scene import Scene
 
-__all__ = ["SceneResult", "simulate_scene", "arm_distances", "fixture_distances",
-           "scene_margins", "save_scene_run", "load_scene_run", "PlotMargins"]
+__all__ = ["SceneResult", "simulate_scene", "scene_plant", "CONTACT_KEYS", "contact_summary",
+           "arm_distances", "fixture_distances", "scene_margins", "save_scene_run",
+           "load_scene_run", "PlotMargins"]
 
 F = NDArray[np.float64]
 
@@ -33,10 +34,21 @@ class SceneResult:
     """A scene run, N samples (the start and one per step).
 
     Attributes:
-        t: (N,) [s]. q: per arm name, (N, n) configurations. status: per arm, ``converged``
-        (its target reached) or ``max_time``. active: per arm, per safety task (prioritized
-        inequality) name, (N,) bool: its rows entered the solve at that step (the
-        constraint was active; False at the start sample). steps: control steps run.
+        t: (N,) [s].
+        q: per arm name, (N, n) configurations (the plant's measured q on the MuJoCo plant).
+        status: per arm, ``converged`` (its target reached), ``max_time`` or ``plant_error``
+            (the physics diverged; ``reason`` says how).
+        active: per arm, per safety task (prioritized inequality) name, (N,) bool: its rows
+            entered the solve at that step (the constraint was active; False at the start
+            sample).
+        steps: control steps run.
+        plant: ``kinematic`` or ``mujoco``.
+        contacts: the MuJoCo plant's contacts, K rows over the run (:data:`CONTACT_KEYS`):
+            ``step`` (K,) the sample (≥ 1) whose state has it, ``kind`` (K,) ``arm-arm`` or
+            ``arm-tissue``, ``body1``, ``body2`` (K,), ``pos``, ``normal`` (K, 3) [m] world
+            frame, ``force`` (K,) [N] normal force, ``depth`` (K,) [m] penetration; empty on
+            the kinematic plant.
+        reason: why the run ended early (``plant_error``), else "".
     """
 
     t: F
@@ -44,28 +56,81 @@ class SceneResult:
     status: dict[str, str]
     active: dict[str, dict[str, NDArray[np.bool_]]] = field(default_factory=dict)
     steps: int = 0
+    plant: str = "kinematic"
+    contacts: dict[str, NDArray[Any]] = field(default_factory=dict)
+    reason: str = ""
+
+
+#: The arrays of :attr:`SceneResult.contacts`.
+CONTACT_KEYS = ("step", "kind", "body1", "body2", "pos", "normal", "force", "depth")
+
+
+def _contact_arrays(rows: list[tuple[int, Any]]) -> dict[str, NDArray[Any]]:
+    """:attr:`SceneResult.contacts` from ``(step, Contact)`` rows."""
+    def strings(i: int) -> NDArray[Any]:
+        return np.array([c[i] for _, c in rows], dtype=str) if rows else np.zeros(0, dtype="<U1")
+
+    return {"step": np.array([k for k, _ in rows], dtype=np.int64),
+            "kind": strings(0), "body1": strings(1), "body2": strings(2),
+            "pos": np.array([c.pos for _, c in rows], dtype=float).reshape(-1, 3),
+            "normal": np.array([c.normal for _, c in rows], dtype=float).reshape(-1, 3),
+            "force": np.array([c.force for _, c in rows], dtype=float),
+            "depth": np.array([c.depth for _, c in rows], dtype=float)}
+
+
+def scene_plant(scene: Scene, plant: Any = None, options: Mapping[str, Any] | None = None
+                ) -> Any:
+    """The plant a scene runs on: None for the kinematic one (q follows q_des), a
+    :class:`rcmarm.sim.mujoco_scene.MujocoScene` of the scene's arms (their capsules as
+    collision geometry) and tissues for ``"mujoco"`` (built with ``options``: keys of
+    :class:`~rcmarm.model.dynamics.DynamicsSpec`), or the MujocoScene given."""
+    options = dict(options or {})
+    if plant is None or plant == "kinematic":
+        if options:
+            raise SceneError(f"plant options {sorted(options)} need plant='mujoco'")
+        return None
+    if plant == "mujoco":
+        from ..sim.mujoco_scene import MujocoScene
+
+        try:
+            return MujocoScene([(a.name, a.robot, a.base, a.capsules) for a in scene.arms],
+                               scene.tissues, **options)
+        except (ConfigurationError, ArmDescriptionError) as e:  # a bad option, an arm's table
+            raise SceneError(f"the MuJoCo scene plant: {e}") from None
+    if hasattr(plant, "arm") and hasattr(plant, "contacts") and not options:
+        missing = [a.name for a in scene.arms if a.name not in getattr(plant, "views", {})]
+        if missing:
+            raise SceneError(f"the scene plant has no arms {missing}")
+        return plant
+    raise SceneError(f"a scene runs on plant 'kinematic' or 'mujoco' (or a MujocoScene), got "
+                     f"{plant!r}")
 
 
 def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
-                   max_time: float = 5.0, dt: float | None = None,
+                   max_time: float = 5.0, dt: float | None = None, plant: Any = None,
+                   plant_options: Mapping[str, Any] | None = None,
                    stall_window: float = 0.5,
                    plants: Mapping[str, Plant] | None = None) -> SceneResult:
     """Run all arms of ``scene`` toward their targets (world frame, 4×4 end-effector poses:
     ``targets[name]``, else the arm's ``target``, else its start pose) until every arm's
     reach is done or ``max_time`` [s] passed.
 
-    Each arm runs on its arm loop (:class:`rcmarm.sim.loop.ArmLoop`) and its plant
-    (``plants[name]``, default a :class:`~rcmarm.sim.plant.KinematicPlant`: q follows the
-    set-point). At each step every arm's view of the others is refreshed at the measured q's,
-    every controller steps, every set-point is written, then each plant (once for a plant
-    shared by several arms, :func:`~rcmarm.sim.loop.advance_all`) advances.
+    Each arm runs on its arm loop (:class:`rcmarm.sim.loop.ArmLoop`) and its plant: the
+    kinematic one (q follows q_des), ``plant="mujoco"`` (:func:`scene_plant`: all arms in one
+    MuJoCo model, each arm a view of it; its contacts logged, :attr:`SceneResult.contacts`),
+    or ``plants[name]`` (any :class:`~rcmarm.sim.plant.Plant` per arm). At each step every
+    arm's view of the others is refreshed at the measured q's, every controller steps at its
+    arm's measured q, every set-point (the command stream integrated within the limits, the
+    rates as feed-forward) is written, then each plant advances dt (a plant shared by the
+    arms once: :func:`~rcmarm.sim.loop.advance_all`).
 
     When a reach is done is the done rule of every arm loop (:class:`~rcmarm.sim.loop.
     ReachRule`, ``stall_window`` [s]): the run ends at the first step at which every arm's
-    rule has a verdict (``converged``, or ``stalled`` / ``singular`` / ``no_progress``:
-    an arm blocked by another may move again, so the run goes on while one arm is still
-    under way); each arm's status is its verdict then, ``max_time`` if it has none when
-    the time is up.
+    rule has a verdict (``converged`` within p_eps/θ_eps, or ``stalled`` / ``singular`` /
+    ``no_progress``: an arm blocked by another may move again, so the run goes on while one
+    arm is under way); that step's command is not applied (as in :func:`rcmarm.sim.simulate`:
+    its sample repeats the state). Each arm's status is its verdict then; ``max_time`` if it
+    has none when the time is up; ``plant_error`` for all when the physics diverged.
     """
     arms = scene.arms
     targets = dict(targets or {})
@@ -76,6 +141,8 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
     bad = sorted(set(plants) - {a.name for a in arms})
     if bad:
         raise SceneError(f"plants for unknown arms {bad}")
+    if plants and plant is not None:
+        raise SceneError("give the scene's plant (plant=) or one per arm (plants=), not both")
     X_ref = []
     for a in arms:
         T = targets.get(a.name, a.target)
@@ -91,38 +158,90 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
         raise SceneError(f"stall_window must be a positive number of seconds, got "
                          f"{stall_window}")
     n_steps = int(round(max_time / step_dt))
+    sp = scene_plant(scene, plant, plant_options)
+    if sp is not None:  # one physics model: every arm a view of it
+        sp.start({a.name: a.q0 for a in arms})
+        plants = {a.name: sp.arm(a.name) for a in arms}
     loops = [ArmLoop(a.robot, a.controller, plants.get(a.name) or KinematicPlant(),
                      state=False) for a in arms]
     for a, lp in zip(arms, loops, strict=True):
-        lp.start(a.q0)  # the plant at q0; the controller reset there
-    rules = [ReachRule(a.controller.params, a.controller.controls(a.robot), stall_window,
-                       n_steps, max_time) for a in arms]
+        lp.start(a.q0)  # the plant at q0 and read; the controller reset there
+    # the done rule per arm (the time limit is the run's: the loop below)
+    rules = [ReachRule(a.controller.params, a.controller.controls(a.robot), stall_window)
+             for a in arms]
+    verdicts: list[str | None] = [None] * len(arms)
     logs = [[lp.q.copy()] for lp in loops]
     ineq = [[t.name for t in a.controller.tasks if t.kind == LEVEL_INEQUALITY] for a in arms]
     act: list[dict[str, list[bool]]] = [{n: [False] for n in names} for names in ineq]
     status = {a.name: "max_time" for a in arms}
+    contacts: list[tuple[int, Any]] = []
+    reason = ""
     k = 0
     while k < n_steps:
         k += 1
         scene.refresh([lp.q for lp in loops])
         steps = [lp.control(X) for lp, X in zip(loops, X_ref, strict=True)]
-        for lp, st in zip(loops, steps, strict=True):
-            lp.write(lp.setpoint(st.q), st.qd)
-        advance_all(loops)
         for i, st in enumerate(steps):
-            logs[i].append(loops[i].q.copy())
             rep = {r.name: r for r in st.tasks}
             for n in ineq[i]:
                 act[i][n].append(rep[n].rank > 0)
-        verdicts = [rule.check(k, st) for rule, st in zip(rules, steps, strict=True)]
-        if all(v is not None for v in verdicts):
-            for a, v in zip(arms, verdicts, strict=True):
-                status[a.name] = str(v)
+        verdicts = [rule.check(k - 1, st) for rule, st in zip(rules, steps, strict=True)]
+        done = all(v is not None for v in verdicts)
+        if not done:  # the step that ends the run is not applied (as in simulate)
+            try:
+                for lp, st in zip(loops, steps, strict=True):
+                    lp.write(lp.setpoint(st.q), st.qd)
+                advance_all(loops)
+            except ConfigurationError:
+                raise  # a bad setting (a period that is no whole number of physics steps)
+            except RcmarmError as e:  # the physics diverged
+                status = {a.name: "plant_error" for a in arms}
+                reason = str(e)
+                k -= 1
+                for ac in act:
+                    for rows in ac.values():
+                        rows.pop()
+                break
+        if sp is not None:  # the contacts of the state of sample k
+            contacts += [(k, c) for c in sp.contacts()]
+        for lg, lp in zip(logs, loops, strict=True):
+            lg.append(lp.q.copy())
+        if done:
+            status = {a.name: str(v) for a, v in zip(arms, verdicts, strict=True)}
             break
+    else:  # the time is up: each arm's verdict at the last step, or max_time
+        status = {a.name: v or "max_time" for a, v in zip(arms, verdicts, strict=True)}
+    if sp is not None and sp is not plant:  # built here: released here
+        sp.close()
     t = np.arange(k + 1, dtype=float) * step_dt
     return SceneResult(t, {a.name: np.array(lg) for a, lg in zip(arms, logs, strict=True)},
                        status, {a.name: {n: np.array(v) for n, v in ac.items()}
-                                for a, ac in zip(arms, act, strict=True)}, k)
+                                for a, ac in zip(arms, act, strict=True)}, k,
+                       "kinematic" if sp is None and not plants else
+                       "mujoco" if sp is not None else
+                       ",".join(sorted({lp.plant.name or "plant" for lp in loops})),
+                       _contact_arrays(contacts) if sp is not None else {}, reason)
+
+
+def contact_summary(result: SceneResult) -> dict[str, Any]:
+    """The contacts of a MuJoCo scene run in numbers: ``count`` (contact rows), ``steps``
+    (control steps that ended with a contact) and per pair (``A-B`` for two arms, ``A-tissue/
+    liver`` for an arm and a tissue) its ``max_force`` [N], ``max_depth`` [m] and ``steps``."""
+    c = result.contacts
+    if not c or not len(c["step"]):
+        return {"count": 0, "steps": 0, "pairs": {}}
+    pairs: dict[str, dict[str, Any]] = {}
+    for i in range(len(c["step"])):
+        a1 = str(c["body1"][i]).split("/", 1)[0]
+        b2 = str(c["body2"][i])
+        other = b2 if b2.startswith("tissue/") else b2.split("/", 1)[0]
+        key = "-".join(sorted((a1, other))) if not other.startswith("tissue/") else f"{a1}-{other}"
+        e = pairs.setdefault(key, {"max_force": 0.0, "max_depth": 0.0, "steps": set()})
+        e["max_force"] = max(e["max_force"], float(c["force"][i]))
+        e["max_depth"] = max(e["max_depth"], float(c["depth"][i]))
+        e["steps"].add(int(c["step"][i]))
+    return {"count": int(len(c["step"])), "steps": int(len(set(c["step"].tolist()))),
+            "pairs": {k: v | {"steps": len(v["steps"])} for k, v in sorted(pairs.items())}}
 
 
 def arm_distances(scene: Scene, result: SceneResult) -> dict[tuple[str, str], F]:
@@ -198,8 +317,9 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
     """Write a scene run to ``out_dir`` with the run writer of single-arm runs
     (:mod:`rcmarm.sim.log`: the folder written as a unit, a ``scene-run`` marker, replaced
     whole or not at all): ``scene_run.npz`` (``t``, ``q_<arm>``, the margins ``margin_<k>``,
-    the activity ``active_<k>``), ``summary.json`` (per arm its status, per constraint its
-    smallest margin [m] and the share of steps it was active) and, with ``plots`` (a
+    the activity ``active_<k>``, a MuJoCo run's contacts ``contact_<key>``), ``summary.json``
+    (per arm its status, per constraint its smallest margin [m] and the share of steps it was
+    active; the plant, a MuJoCo run's contacts in numbers) and, with ``plots`` (a
     :data:`PlotMargins`, e.g. ``rcmarm.viz.safety.plot_safety``), ``safety.png``. Returns
     the summary. ``plots`` None or False: no figure."""
     from ..sim.log import run_folder, write_arrays, write_summary
@@ -219,13 +339,19 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
         "min_margin": {k: float(v.min()) for k, v in margins.items()},
         "active_share": {k: float(np.mean(v)) for k, v in active.items()},
         "avoidance": scene.avoidance,
+        "plant": result.plant,
     }
+    if result.plant != "kinematic":
+        summary["contacts"] = contact_summary(result)
+        if result.reason:
+            summary["reason"] = result.reason
     # which safety task was active at each step, per arm (the viewer's playback colours them)
     acts = [(arm, task, a) for arm, tasks in result.active.items() for task, a in tasks.items()]
     summary["active_tasks"] = [[arm, task] for arm, task, _ in acts]
     arrays: dict[str, Any] = {"t": result.t} | {f"q_{k}": v for k, v in result.q.items()} | {
         f"margin_{i}": v for i, v in enumerate(margins.values())} | {
-        f"active_{i}": a for i, (_, _, a) in enumerate(acts)}
+        f"active_{i}": a for i, (_, _, a) in enumerate(acts)} | {
+        f"contact_{k}": v for k, v in result.contacts.items()}
     out = Path(os.path.abspath(out_dir))
     with run_folder(out, "scene-run") as stage:  # refuses a folder of another kind
         write_arrays(stage / "scene_run.npz", arrays)
@@ -286,7 +412,14 @@ def load_scene_run(run_dir: str | os.PathLike) -> SceneResult:
         active.setdefault(key[0], {})[key[1]] = np.asarray(arrays[f"active_{i}"], dtype=bool)
     steps = summary.get("steps")
     rows = len(arrays["t"])
+    contacts = {k: arrays[f"contact_{k}"] for k in CONTACT_KEYS if f"contact_{k}" in arrays}
+    if contacts and (len(contacts) != len(CONTACT_KEYS)
+                     or len({len(v) for v in contacts.values()}) != 1):
+        raise SceneError(f"{npz}: the contact arrays are incomplete or of different lengths")
+    plant = summary.get("plant", "kinematic")
     return SceneResult(np.asarray(arrays["t"], dtype=float),
                        {k: np.asarray(arrays[f"q_{k}"], dtype=float) for k in names},
                        {k: str(v) for k, v in status.items()}, active,
-                       steps if isinstance(steps, int) else rows - 1)
+                       steps if isinstance(steps, int) else rows - 1,
+                       plant if isinstance(plant, str) else "kinematic", contacts,
+                       str(summary.get("reason", "")))

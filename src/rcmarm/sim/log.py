@@ -51,11 +51,13 @@ MAX_SUMMARY_BYTES = 16 << 20
 
 _RUN_FILES = ("summary.json", "run.npz", "log.csv")
 
-#: Per kind of run folder (:data:`rcmarm.outdir.KINDS`): the file of its arrays and the arrays
-#: the reader requires (a single-arm run; a scene run, :func:`rcmarm.scene.save_scene_run`).
-RUN_ARRAYS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "run": ("run.npz", ("t", "q", "eef", "target", "rcm")),
-    "scene-run": ("scene_run.npz", ("t",)),
+#: Per kind of run folder (:data:`rcmarm.outdir.KINDS`): the file of its arrays, the arrays
+#: the reader requires and the prefixes of arrays that are not one row per sample (a scene
+#: run's contacts: one per contact) (a single-arm run; a scene run,
+#: :func:`rcmarm.scene.save_scene_run`).
+RUN_ARRAYS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
+    "run": ("run.npz", ("t", "q", "eef", "target", "rcm"), ()),
+    "scene-run": ("scene_run.npz", ("t",), ("contact_",)),
 }
 
 #: The most control steps one run may take (``max_time / dt``): 1e8 steps are 28 h at 1 kHz,
@@ -335,17 +337,17 @@ def load_run(run_dir: str | os.PathLike, arrays: bool = True, kind: str = "run"
         return summary, {}
     from ..arm_io import open_regular
 
-    name, need = RUN_ARRAYS[kind]
+    name, need, free = RUN_ARRAYS[kind]
     npz = d / name
     if not os.path.lexists(npz):
         what = "scene run" if kind == "scene-run" else "rcmarm run"
         raise RcmarmError(f"{d} is not a complete {what}: {name} missing")
     with open_regular(npz, "run arrays", MAX_RUN_BYTES) as fz:
-        return summary, _load_npz(npz, fz, summary, need)
+        return summary, _load_npz(npz, fz, summary, need, free)
 
 
-def _load_npz(npz: Path, fz: IO[bytes], summary: dict, need: tuple[str, ...]
-              ) -> dict[str, np.ndarray]:
+def _load_npz(npz: Path, fz: IO[bytes], summary: dict, need: tuple[str, ...],
+              free: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
     try:
         heads = _npz_headers(fz, npz)
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
@@ -359,7 +361,8 @@ def _load_npz(npz: Path, fz: IO[bytes], summary: dict, need: tuple[str, ...]
     if rows > limit + 1:
         raise RcmarmError(f"{npz}: {rows} rows for a run of {limit} steps (at most one row "
                           "per step): not loaded")
-    bad = [k for k, (shape, _) in heads.items() if not shape or shape[0] != rows]
+    bad = [k for k, (shape, _) in heads.items()
+           if not k.startswith(free) and (not shape or shape[0] != rows)]
     if rows < 0 or bad:
         raise RcmarmError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
                           f"sample of t ({rows})")
