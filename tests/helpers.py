@@ -454,12 +454,88 @@ def held_joint1_arm(tmp_path: Path) -> rcmarm.Robot:
     return rcmarm.load_robot(p)
 
 
+def offset_pose(robot: rcmarm.Robot, dp, mode: str = "spherical") -> NDArray[np.float64]:
+    """The home pose (4, 4) of the frame a control ``mode`` drives, moved by ``dp`` (3,) [m]
+    (base frame): a reach target."""
+    from rcmarm.control import make_controller
+
+    X = robot.pose(robot.home, make_controller(mode).frame(robot)).copy()
+    X[:3, 3] += dp
+    return X
+
+
+def scaled_model(name: str | None, k: float) -> rcmarm.Robot:
+    """A bundled arm with every length times ``k`` (``k = 1000``: the model in mm): the URDF
+    joints' origins, a prismatic joint's limits and speed, a mimic's offset of one, the arm
+    description's home (prismatic entries), limits and RCM tolerance. Angles unchanged."""
+    import dataclasses
+
+    from rcmarm.model.loader import read_model
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        urdf, desc = read_model(name)
+    assert desc is not None
+    pris = {j.name for j in urdf.joints if j.type == "prismatic"}
+    joints = []
+    for j in urdf.joints:
+        X = j.origin.copy()
+        X[:3, 3] *= k
+        ch: dict = {"origin": X}
+        if j.name in pris:
+            ch.update(lower=j.lower * k, upper=j.upper * k, velocity=j.velocity * k)
+            if j.mimic is not None:
+                ch["mimic"] = dataclasses.replace(j.mimic, offset=j.mimic.offset * k)
+        joints.append(dataclasses.replace(j, **ch))
+    limits = {n: {f: (v * k if n in pris else v) for f, v in lim.items()}
+              for n, lim in desc.limits.items()}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r1 = rcmarm.Robot(urdf, arm=desc)  # the joint order of the home vector
+        home = desc.home if desc.home is None else tuple(
+            v * k if t == "prismatic" else v for v, t in zip(desc.home, r1.joint_types,
+                                                             strict=True))
+        desc = dataclasses.replace(desc, home=home, limits=limits,
+                                   rcm_tolerance=desc.rcm_tolerance * k)
+        return rcmarm.Robot(dataclasses.replace(urdf, joints=tuple(joints)), arm=desc)
+
+
+def kernel_sigma_min(robot: rcmarm.Robot, spec, Q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """σ_min of each row of Q through the compiled workspace fold: a grid of one voxel that
+    holds every tip, one row at a time (the voxel keeps the max). ``spec``: a study's
+    ``rcmarm.study.workspace._Spec`` (its frame, joints and length scale)."""
+    import dataclasses
+
+    from rcmarm.study.workspace import _fold_compiled, _grids
+
+    big = dataclasses.replace(spec, origin=(-1e9, -1e9, -1e9), resolution=2e9, shape=(1, 1, 1),
+                              sigma=True)
+    out = []
+    for q in Q:
+        g = _grids(big)
+        _fold_compiled(robot, big, q[None, :], np.full((1, len(spec.idx)), 0.5), g)
+        out.append(float(g.sigma[0]))
+    return np.array(out)
+
+
 # ---------------------------------------------------------------- the quick tier
 #: The slow tier: test functions (all their parametrizations) that took 2.5 s or more on two
 #: loaded cores (``pytest --durations=0``). The quick command, ``pytest -m "not slow"``, leaves
 #: them out; the full command (CI's) runs everything. One list; tests/test_tiers.py checks that
 #: every entry names a test that exists.
 SLOW_TESTS: dict[str, tuple[str, ...]] = {
+    "tests/plan/test_planning.py": (
+        "test_a_larger_clearance_rejects_the_plans_that_come_closer",
+        "test_a_plan_on_set_up_joints_puts_each_rcm_on_its_port",
+        "test_moving_the_target_moves_the_plan",
+        "test_the_first_plan_is_the_known_answer",
+        "test_the_result_is_the_same_on_two_workers_and_resumes",
+    ),
+    "tests/plan/test_plan_output.py": (
+        "test_the_cli_writes_the_plan",
+        "test_the_figure_and_the_viewer_drawing",
+        "test_the_scene_puts_each_rcm_on_its_port_and_runs",
+    ),
     "tests/control/test_compiled_safety.py": (
         "test_fast_speeds_and_the_insertion_depth_bound",
         "test_on_the_endoscope_and_the_si_psm",
@@ -480,6 +556,9 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     "tests/control/test_fast_task_priority.py": (
         "test_parameters_equal_reference",
         "test_simulations_are_the_same",
+    ),
+    "tests/control/test_joint_inequalities.py": (
+        "test_crossing_scenes_never_below_d_safe",
     ),
     "tests/control/test_limit_decisions.py": (
         "test_decisions_at_every_limit",
@@ -549,6 +628,10 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     "tests/study/test_design.py": (
         "test_zero_design_is_the_port_study_and_workers_agree",
     ),
+    "tests/study/test_dexterity_units.py": (
+        "test_a_port_ranking_is_the_same_in_mm",
+        "test_the_cli_prints_the_estimate_and_records_l",
+    ),
     "tests/study/test_study_cli.py": (
         "test_study_through_an_existing_scheduler",
         "test_workspace_and_ports_on_two_workers_equal_one_process",
@@ -593,3 +676,38 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     ),
 }
 
+
+
+# ---------------------------------------------------------------- crossing scenes
+def crossing_scene(models, rng: np.random.Generator, d_safe: float = 0.01,
+                   radius: tuple[float, float] = (0.022, 0.035), dz: float = 0.004,
+                   backend: str = "auto"):
+    """A scene of ``models`` (bundled names) whose tips sit on a circle of a random radius
+    (in ``radius`` [m]) about the world origin, each arm turned about the vertical so that
+    its body points away from the middle (±0.4 rad), heights within ±``dz``; each target is
+    the tip's mirror through the vertical axis (plus 3 mm noise): the instruments cross.
+    Returns ``(scene, targets)`` (world-frame end-effector poses by arm name)."""
+    from rcmarm.scene import Scene
+
+    robots = [rcmarm.load_robot(m) for m in models]
+    rad = rng.uniform(*radius)
+    phi0 = rng.uniform(0.0, 2.0 * np.pi)
+    arms = []
+    for i, r in enumerate(robots):
+        tip = r.pose(r.home, r.arm.tip_frame)[:3, 3]
+        phi = phi0 + 2.0 * np.pi * i / len(robots) + rng.uniform(-0.3, 0.3)
+        th = phi + rng.uniform(-0.4, 0.4)
+        T = np.eye(4)
+        T[:3, :3] = [[np.cos(th), -np.sin(th), 0.0], [np.sin(th), np.cos(th), 0.0],
+                     [0.0, 0.0, 1.0]]
+        want = rad * np.array([np.cos(phi), np.sin(phi), 0.0]) + [0.0, 0.0,
+                                                                   rng.uniform(-dz, dz)]
+        T[:3, 3] = want - T[:3, :3] @ tip
+        arms.append((f"a{i}", r, T))
+    targets = {}
+    for name, r, T in arms:
+        X = T @ r.pose(r.home, r.arm.eef_frame)
+        tip_w = T[:3, :3] @ r.pose(r.home, r.arm.tip_frame)[:3, 3] + T[:3, 3]
+        X[:3, 3] += -2.0 * tip_w * np.array([1.0, 1.0, 0.0]) + rng.normal(size=3) * 0.003
+        targets[name] = X
+    return Scene.from_arms(arms, d_safe=d_safe, backend=backend), targets

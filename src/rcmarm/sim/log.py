@@ -19,7 +19,6 @@ import json
 import math
 import os
 import shutil
-import tempfile
 import zipfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -30,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..exceptions import RcmarmError
+from ..outdir import atomic_file, atomic_write, set_default_mode
 from .spec import versions
 
 if TYPE_CHECKING:  # the run the files hold: rcmarm.sim.result, above this module
@@ -64,46 +64,6 @@ RUN_ARRAYS: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
 #: minutes of computing at a few µs per step and, every step logged, tens of GB of log (use
 #: ``log_every``). A longer run is refused before it starts (ControlError).
 MAX_STEPS = 100_000_000
-
-
-def set_default_mode(path: str | os.PathLike, mode: int = 0o666) -> None:
-    """Give a file (or folder: ``mode=0o777``) made by mkstemp/mkdtemp (private) the mode a
-    plain ``open``/``mkdir`` would (umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, mode & ~umask)
-
-
-@contextmanager
-def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
-    """A file written whole or not at all: the block writes a temporary file in the same
-    folder, which replaces ``path`` (``os.replace``) once it is complete and on disk; if the
-    block raises (SIGTERM too, under the CLI), the temporary file is removed and ``path`` is
-    left as it was."""
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        set_default_mode(tmp)
-        with (os.fdopen(fd, mode) if "b" in mode
-              else os.fdopen(fd, mode, newline="", encoding="utf-8")) as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
-    """Write a file whole or not at all (a temporary file in the same folder, then rename)."""
-    raw = data.encode() if isinstance(data, str) else data
-    with atomic_file(path, "wb") as f:
-        f.write(raw)
-    return Path(path)
 
 
 # ---------------------------------------------------------------- the run folder as a unit
