@@ -24,6 +24,8 @@ from ..exceptions import (
     StartInCollisionError,
 )
 from ..geometry.distance import closest_segment_segment
+from ..sim.loop import ArmLoop, ReachRule, advance_all
+from ..sim.plant import KinematicPlant, Plant
 from ..sim.simulate import MAX_LOG_ROWS
 from .scene import Scene
 
@@ -158,26 +160,47 @@ def start_collisions(scene: Scene) -> list[str]:
 
 def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
                    max_time: float = 5.0, dt: float | None = None, plant: Any = None,
-                   plant_options: Mapping[str, Any] | None = None, *,
+                   plant_options: Mapping[str, Any] | None = None,
+                   stall_window: float = 0.5,
+                   plants: Mapping[str, Plant] | None = None, *,
                    allow_start_in_collision: bool = False) -> SceneResult:
     """Run all arms of ``scene`` toward their targets (world frame, 4×4 end-effector poses:
-    ``targets[name]``, else the arm's ``target``, else its start pose) until every arm has
-    converged or ``max_time`` [s] passed. At each step every arm's view of the others is
-    refreshed at the current q's, then every arm steps. ``plant`` (:func:`scene_plant`):
-    kinematic (q follows q_des), or ``"mujoco"``: all arms in one MuJoCo model, each
-    controller run at its arm's measured q, its set-point (the command stream integrated
-    within the limits, the rates as feed-forward) written to its servos, then one physics
-    advance of dt for all; the contacts are logged (:attr:`SceneResult.contacts`).
+    ``targets[name]``, else the arm's ``target``, else its start pose) until every arm's
+    reach is done or ``max_time`` [s] passed.
+
+    Each arm runs on its arm loop (:class:`rcmarm.sim.loop.ArmLoop`) and its plant: the
+    kinematic one (q follows q_des), ``plant="mujoco"`` (:func:`scene_plant`: all arms in one
+    MuJoCo model, each arm a view of it; its contacts logged, :attr:`SceneResult.contacts`),
+    or ``plants[name]`` (any :class:`~rcmarm.sim.plant.Plant` per arm). At each step every
+    arm's view of the others is refreshed at the measured q's, every controller steps at its
+    arm's measured q, every set-point (the command stream integrated within the limits, the
+    rates as feed-forward) is written, then each plant advances dt (a plant shared by the
+    arms once: :func:`~rcmarm.sim.loop.advance_all`).
+
+    When a reach is done is the done rule of every arm loop (:class:`~rcmarm.sim.loop.
+    ReachRule`, ``stall_window`` [s]): the run ends at the first step at which every arm's
+    rule has a verdict (``converged`` within p_eps/θ_eps, or ``stalled`` / ``singular`` /
+    ``no_progress``: an arm blocked by another may move again, so the run goes on while one
+    arm is under way); that step's command is not applied (as in :func:`rcmarm.sim.simulate`:
+    its sample repeats the state). Each arm's status is its verdict then; ``max_time`` if it
+    has none when the time is up; ``plant_error`` for all when the physics diverged.
 
     A scene that starts in collision (:func:`start_collisions`) raises
     :class:`~rcmarm.exceptions.StartInCollisionError` naming what collides, unless
     ``allow_start_in_collision``. ``max_time`` is at most :data:`~rcmarm.sim.simulate.
-    MAX_LOG_ROWS` control steps (as a single arm's logged rows)."""
+    MAX_LOG_ROWS` control steps (as a single arm's logged rows).
+    """
     arms = scene.arms
     targets = dict(targets or {})
     bad = sorted(set(targets) - {a.name for a in arms})
     if bad:
         raise SceneError(f"targets for unknown arms {bad}")
+    plants = dict(plants or {})
+    bad = sorted(set(plants) - {a.name for a in arms})
+    if bad:
+        raise SceneError(f"plants for unknown arms {bad}")
+    if plants and plant is not None:
+        raise SceneError("give the scene's plant (plant=) or one per arm (plants=), not both")
     X_ref = []
     for a in arms:
         T = targets.get(a.name, a.target)
@@ -205,18 +228,23 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
                 + (f"; and {len(hits) - 4} more" if len(hits) > 4 else "")
                 + " (move the arms or the fixtures apart, or allow_start_in_collision=True / "
                 "--allow-start-in-collision)")
+    if not (np.isfinite(stall_window) and stall_window > 0):
+        raise SceneError(f"stall_window must be a positive number of seconds, got "
+                         f"{stall_window}")
     n_steps = int(round(max_time / step_dt))
     sp = scene_plant(scene, plant, plant_options)
-    Q = [a.q0.copy() for a in arms]
-    views: list[Any] = []
-    if sp is not None:
-        sp.start({a.name: q for a, q in zip(arms, Q, strict=True)})
-        views = [sp.arm(a.name) for a in arms]
-        Q = [v.read().q for v in views]
-    q_des = [q.copy() for q in Q]
-    for a, q in zip(arms, Q, strict=True):
-        a.controller.reset(a.robot, q)
-    logs = [[q.copy()] for q in Q]
+    if sp is not None:  # one physics model: every arm a view of it
+        sp.start({a.name: a.q0 for a in arms})
+        plants = {a.name: sp.arm(a.name) for a in arms}
+    loops = [ArmLoop(a.robot, a.controller, plants.get(a.name) or KinematicPlant(),
+                     state=False) for a in arms]
+    for a, lp in zip(arms, loops, strict=True):
+        lp.start(a.q0)  # the plant at q0 and read; the controller reset there
+    # the done rule per arm (the time limit is the run's: the loop below)
+    rules = [ReachRule(a.controller.params, a.controller.controls(a.robot), stall_window)
+             for a in arms]
+    verdicts: list[str | None] = [None] * len(arms)
+    logs = [[lp.q.copy()] for lp in loops]
     ineq = [[t.name for t in a.controller.tasks if t.kind == LEVEL_INEQUALITY] for a in arms]
     act: list[dict[str, list[bool]]] = [{n: [False] for n in names} for names in ineq]
     status = {a.name: "max_time" for a in arms}
@@ -225,18 +253,19 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
     k = 0
     while k < n_steps:
         k += 1
-        scene.refresh(Q)
-        steps = [a.controller.step(a.robot, q, X) for a, q, X in zip(arms, Q, X_ref, strict=True)]
+        scene.refresh([lp.q for lp in loops])
+        steps = [lp.control(X) for lp, X in zip(loops, X_ref, strict=True)]
         for i, st in enumerate(steps):
             rep = {r.name: r for r in st.tasks}
             for n in ineq[i]:
                 act[i][n].append(rep[n].rank > 0)
-        done = all(st.status == "converged" for st in steps)
-        if sp is None:
-            Q = [st.q for st in steps]
-        elif not done:
+        verdicts = [rule.check(k - 1, st) for rule, st in zip(rules, steps, strict=True)]
+        done = all(v is not None for v in verdicts)
+        if not done:  # the step that ends the run is not applied (as in simulate)
             try:
-                Q = _plant_step(sp, views, arms, steps, Q, q_des, step_dt)
+                for lp, st in zip(loops, steps, strict=True):
+                    lp.write(lp.setpoint(st.q), st.qd)
+                advance_all(loops)
             except ConfigurationError:
                 raise  # a bad setting (a period that is no whole number of physics steps)
             except RcmarmError as e:  # the physics diverged
@@ -244,24 +273,27 @@ def simulate_scene(scene: Scene, targets: Mapping[str, ArrayLike] | None = None,
                 reason = str(e)
                 k -= 1
                 for ac in act:
-                    for v in ac.values():
-                        v.pop()
+                    for rows in ac.values():
+                        rows.pop()
                 break
         if sp is not None:  # the contacts of the state of sample k
             contacts += [(k, c) for c in sp.contacts()]
-        for i, q in enumerate(Q):
-            logs[i].append(q.copy())
+        for lg, lp in zip(logs, loops, strict=True):
+            lg.append(lp.q.copy())
         if done:
-            for a in arms:
-                status[a.name] = "converged"
+            status = {a.name: str(v) for a, v in zip(arms, verdicts, strict=True)}
             break
+    else:  # the time is up: each arm's verdict at the last step, or max_time
+        status = {a.name: v or "max_time" for a, v in zip(arms, verdicts, strict=True)}
     if sp is not None and sp is not plant:  # built here: released here
         sp.close()
     t = np.arange(k + 1, dtype=float) * step_dt
     return SceneResult(t, {a.name: np.array(lg) for a, lg in zip(arms, logs, strict=True)},
                        status, {a.name: {n: np.array(v) for n, v in ac.items()}
                                 for a, ac in zip(arms, act, strict=True)}, k,
-                       "kinematic" if sp is None else "mujoco",
+                       "kinematic" if sp is None and not plants else
+                       "mujoco" if sp is not None else
+                       ",".join(sorted({lp.plant.name or "plant" for lp in loops})),
                        _contact_arrays(contacts) if sp is not None else {}, reason)
 
 
@@ -284,16 +316,6 @@ def contact_summary(result: SceneResult) -> dict[str, Any]:
         e["steps"].add(int(c["step"][i]))
     return {"count": int(len(c["step"])), "steps": int(len(set(c["step"].tolist()))),
             "pairs": {k: v | {"steps": len(v["steps"])} for k, v in sorted(pairs.items())}}
-
-
-def _plant_step(sp, views, arms, steps, Q, q_des, dt: float) -> list[F]:
-    """One period on the plant: every arm's set-point written, one physics advance, the
-    measured q's."""
-    for i, (a, st, v) in enumerate(zip(arms, steps, views, strict=True)):
-        q_des[i] = np.clip(q_des[i] + (st.q - Q[i]), a.robot.lower, a.robot.upper)
-        v.write(q_des[i], st.qd)
-    sp.advance(dt)
-    return [v.read().q for v in views]
 
 
 def arm_distances(scene: Scene, result: SceneResult) -> dict[tuple[str, str], F]:
@@ -366,22 +388,19 @@ PlotMargins = Callable[..., Path]
 
 def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike,
                    plots: PlotMargins | None | bool = None) -> dict:
-    """Write a scene run to ``out_dir``: ``scene_run.npz`` (``t``, ``q_<arm>``, the margins
-    ``margin_<k>``), ``summary.json`` (per arm its status, per constraint its smallest margin
-    [m] and the share of steps it was active) and, with ``plots`` (a :data:`PlotMargins`, e.g.
-    ``rcmarm.viz.safety.plot_safety``), ``safety.png``. Each file is written whole or not at
-    all. Returns the summary. ``plots`` None or False: no figure."""
-    import io
-    import json
-
-    from ..sim.log import atomic_write
+    """Write a scene run to ``out_dir`` with the run writer of single-arm runs
+    (:mod:`rcmarm.sim.log`: the folder written as a unit, a ``scene-run`` marker, replaced
+    whole or not at all): ``scene_run.npz`` (``t``, ``q_<arm>``, the margins ``margin_<k>``,
+    the activity ``active_<k>``, a MuJoCo run's contacts ``contact_<key>``), ``summary.json``
+    (per arm its status, per constraint its smallest margin [m] and the share of steps it was
+    active; the plant, a MuJoCo run's contacts in numbers) and, with ``plots`` (a
+    :data:`PlotMargins`, e.g. ``rcmarm.viz.safety.plot_safety``), ``safety.png``. Returns
+    the summary. ``plots`` None or False: no figure."""
+    from ..sim.log import run_folder, write_arrays, write_summary
 
     if plots is True:
         raise SceneError("save_scene_run: plots= takes the function that draws the figure "
                          "(rcmarm.viz.safety.plot_safety), or None for none")
-    from ..outdir import claim_folder
-
-    out = claim_folder(out_dir, "scene-run")  # refuses a folder of another kind
     margins = scene_margins(scene, result)
     active: dict[str, NDArray[np.bool_]] = {}
     for arm in scene.arms:
@@ -403,89 +422,59 @@ def save_scene_run(scene: Scene, result: SceneResult, out_dir: str | os.PathLike
     # which safety task was active at each step, per arm (the viewer's playback colours them)
     acts = [(arm, task, a) for arm, tasks in result.active.items() for task, a in tasks.items()]
     summary["active_tasks"] = [[arm, task] for arm, task, _ in acts]
-    buf = io.BytesIO()
     arrays: dict[str, Any] = {"t": result.t} | {f"q_{k}": v for k, v in result.q.items()} | {
         f"margin_{i}": v for i, v in enumerate(margins.values())} | {
         f"active_{i}": a for i, (_, _, a) in enumerate(acts)} | {
         f"contact_{k}": v for k, v in result.contacts.items()}
-    np.savez(buf, **arrays)
-    atomic_write(out / "scene_run.npz", buf.getvalue())
-    files = [str((out / "scene_run.npz").resolve())]
-    if plots:
-        # an arm pair's activity: either arm's avoidance task active
-        pair_active = {}
-        for k in margins:
-            if k.startswith("arms "):
-                x, y = k[5:].split("-", 1)
-                pair_active[k] = active.get(f"arms {x}", False) | active.get(f"arms {y}", False)
-            elif k in active:
-                pair_active[k] = active[k]
-        files.append(str(plots(result.t, margins, out / "safety.png", pair_active,
-                               title="scene: margins to d_safe").resolve()))
-    summary["files"] = files + [str((out / "summary.json").resolve())]
-    atomic_write(out / "summary.json", json.dumps(summary, indent=2))
+    out = Path(os.path.abspath(out_dir))
+    with run_folder(out, "scene-run") as stage:  # refuses a folder of another kind
+        write_arrays(stage / "scene_run.npz", arrays)
+        files = [str(out / "scene_run.npz")]
+        if plots:
+            # an arm pair's activity: either arm's avoidance task active
+            pair_active = {}
+            for k in margins:
+                if k.startswith("arms "):
+                    x, y = k[5:].split("-", 1)
+                    pair_active[k] = (active.get(f"arms {x}", False)
+                                      | active.get(f"arms {y}", False))
+                elif k in active:
+                    pair_active[k] = active[k]
+            png = plots(result.t, margins, stage / "safety.png", pair_active,
+                        title="scene: margins to d_safe")
+            files.append(str(out / Path(png).name))
+        summary["files"] = files + [str(out / "summary.json")]
+        write_summary(stage, summary)
     return summary
 
 
 def load_scene_run(run_dir: str | os.PathLike) -> SceneResult:
     """A scene run saved by :func:`save_scene_run` (``rcmarm simulate --scene --out DIR``) as
-    a :class:`SceneResult` (``active`` is empty for a run saved before it was recorded).
-    SceneError naming what is missing or malformed; the arrays' declared sizes are checked
-    before anything is decompressed (as :func:`rcmarm.sim.load_run` does)."""
-
+    a :class:`SceneResult` (``active`` is empty for a run saved before it was recorded),
+    read by the reader of single-arm runs (:func:`rcmarm.sim.log.load_run`, ``kind=
+    "scene-run"``: the sizes the arrays declare are checked before anything is
+    decompressed). SceneError naming what is missing or malformed."""
     from ..exceptions import RcmarmError
-    from ..sim.log import _read_summary  # the run reader's size checks
+    from ..sim.log import load_run
 
     d = Path(run_dir)
     if not d.is_dir():
         raise SceneError(f"scene run folder not found: {d}")
     try:
-        summary = _read_summary(d)
+        summary, _ = load_run(d, arrays=False, kind="scene-run")
+        status = summary.get("status")
+        if not isinstance(status, dict) or not status:
+            raise SceneError(f"{d / 'summary.json'}: not a scene run (no per-arm 'status')")
+        _, arrays = load_run(d, kind="scene-run")
+    except SceneError:
+        raise
     except RcmarmError as e:
         raise SceneError(str(e)) from None
-    status = summary.get("status")
-    if not isinstance(status, dict) or not status:
-        raise SceneError(f"{d / 'summary.json'}: not a scene run (no per-arm 'status')")
-    from ..arm_io import open_regular
-    from ..sim.log import MAX_RUN_BYTES
-
     npz = d / "scene_run.npz"
-    if not os.path.lexists(npz):
-        raise SceneError(f"{d} is not a complete scene run: scene_run.npz missing")
-    with open_regular(npz, "scene run arrays", MAX_RUN_BYTES, SceneError) as fz:
-        return _load_scene_npz(d, npz, fz, summary, status)
-
-
-def _load_scene_npz(d: Path, npz: Path, fz, summary: dict, status: dict) -> SceneResult:
-    import zipfile
-
-    from ..exceptions import RcmarmError
-    from ..sim.log import _npz_headers
-
-    try:
-        heads = _npz_headers(fz, npz)
-    except RcmarmError as e:
-        raise SceneError(str(e)) from None
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise SceneError(f"{npz}: unreadable: {e}") from None
     names = [str(k) for k in status]
-    need = ["t"] + [f"q_{k}" for k in names]
-    missing = [k for k in need if k not in heads]
+    missing = [f"q_{k}" for k in names if f"q_{k}" not in arrays]
     if missing:
         raise SceneError(f"{npz}: arrays {', '.join(missing)} missing")
-    rows = heads["t"][0][0] if heads["t"][0] else -1
-    # (the contact rows are per contact, not per sample)
-    bad = [k for k, (shape, _) in heads.items()
-           if not k.startswith("contact_") and (not shape or shape[0] != rows)]
-    if rows < 1 or bad:
-        raise SceneError(f"{npz}: arrays {', '.join(bad) or 't'} do not have one row per "
-                         f"sample of t")
-    try:
-        fz.seek(0)
-        with np.load(fz, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, MemoryError) as e:
-        raise SceneError(f"{npz}: unreadable: {e}") from None
     active: dict[str, dict[str, NDArray[np.bool_]]] = {}
     keys = summary.get("active_tasks", [])
     if not isinstance(keys, list):
@@ -496,6 +485,7 @@ def _load_scene_npz(d: Path, npz: Path, fz, summary: dict, status: dict) -> Scen
             raise SceneError(f"{d}: active task {i} ({key!r}) malformed or its array missing")
         active.setdefault(key[0], {})[key[1]] = np.asarray(arrays[f"active_{i}"], dtype=bool)
     steps = summary.get("steps")
+    rows = len(arrays["t"])
     contacts = {k: arrays[f"contact_{k}"] for k in CONTACT_KEYS if f"contact_{k}" in arrays}
     if contacts and (len(contacts) != len(CONTACT_KEYS)
                      or len({len(v) for v in contacts.values()}) != 1):

@@ -9,19 +9,19 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..control.controller import Controller, Controls
+from ..control.controller import Controller
 from ..control.factory import make_controller
 from ..control.gripper import gripper_step
 from ..control.params import _show
 from ..exceptions import ConfigurationError, ControlError, RcmarmError, TargetRefused
-from ..kinematics.fast import compiled_model, model_hash
-from ..kinematics.se3 import pose_error
-from ..model.arm import line_distances
+from ..kinematics.fast import model_hash
 from ..robot import Robot
 from .log import MAX_STEPS as MAX_STEPS
-from .log import SimResult as SimResult
-from .log import plant_summary as plant_summary
+from .loop import ArmLoop, ReachRule
 from .plant import KinematicPlant, Plant, make_plant
+from .result import RunRecorder
+from .result import SimResult as SimResult
+from .result import plant_summary as plant_summary
 from .sensing import Sensed
 from .spec import RECIPE_VERSION, _jsonable, controller_spec, kernel_info, versions
 from .targets import Target, as_target
@@ -35,11 +35,9 @@ __all__ = ["simulate", "SimResult", "SIM_STATUSES", "MAX_STEPS", "MAX_LOG_ROWS",
 #: (the target is unsafe, e.g. at the RCM point; nothing moved), ``plant_error`` (the plant
 #: failed: a physics simulation diverged; the reason says why), ``blocked_by_region`` (no
 #: progress while a forbidden region, guidance or workspace set held the body back; the
-#: reason names it).
+#: reason names it). The done rule's are :data:`rcmarm.sim.loop.REACH_STATUSES`.
 SIM_STATUSES = ("converged", "completed", "stalled", "singular", "no_progress", "max_time",
                 "refused", "plant_error", "blocked_by_region")
-#: The task types whose active rows make a stalled run ``blocked_by_region``.
-REGION_PREFIXES = ("forbidden_", "guidance_", "workspace_")
 
 #: The most rows one run may log (``max_time / dt / log_every``): 4e6 rows (1 h 7 min at 1 kHz,
 #: every step logged) are at most 4 GB (about 0.7 KB per row for the bundled arm). A run that
@@ -50,10 +48,6 @@ MAX_LOG_ROWS = 4_000_000
 #: limit typed by hand or converted from degrees); further out it is refused.
 Q_LIMIT_TOL = 1e-9
 
-# Rows of the log allocated at first, and the growth factor when they are used up: the arrays
-# grow in place (ndarray.resize: realloc), so the log never holds more than 1.25x its rows.
-_LOG_ROWS0 = 4096
-_LOG_GROWTH = 1.25
 
 
 
@@ -123,7 +117,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             ``max_time / dt / log_every``. A run that could exceed either is refused before
             it starts (ControlError naming the numbers).
         servo_tau: None for a kinematic simulation (q follows q_des); else the time constant
-            [s] of a first-order joint servo, ``q̇ = (q_des − q)/τ``.
+            [s] of the kinematic plant's first-order joint servo, ``q̇ = (q_des − q)/τ``.
         stall_window: a run whose error (in units of the tolerances, ``|p_e|/p_eps +
             θ/θ_eps``) has not fallen by 0.1 % for this time [s] stops (see below).
         progress: called with the fraction done (0..1) about every 1 % of ``max_time``.
@@ -142,19 +136,23 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             target, so it costs no extra call). It removes the proportional term's lag
             ``n_t Δt v``. False: the proportional term alone (the controller's ``step`` is
             then called without the keyword).
-        plant: None or ``"kinematic"``: the inline integrator above (q follows q_des, or the
-            ``servo_tau`` servo). A :class:`~rcmarm.sim.plant.Plant` or its name
-            (``"mujoco"``: :class:`~rcmarm.sim.mujoco_plant.MujocoPlant`): every period the
-            loop reads the measured q from it, runs the controller there, writes the
-            set-point q_des (the command stream integrated, within the limits) with the
-            rates as feed-forward, and advances it by dt. The run's ``plant_series`` log
-            q_des and what the plant measures (port force, RCM drift at the shaft line).
+        plant: the plant the arm loop (:class:`rcmarm.sim.loop.ArmLoop`) drives; it alone
+            moves q. None or ``"kinematic"``: :class:`~rcmarm.sim.plant.KinematicPlant`
+            (q follows q_des, or the ``servo_tau`` servo). A
+            :class:`~rcmarm.sim.plant.Plant` or its name (``"mujoco"``:
+            :class:`~rcmarm.sim.mujoco_plant.MujocoPlant`): every period the loop reads the
+            measured q from it, runs the controller there, writes the set-point q_des (the
+            command stream integrated, within the limits) with the rates as feed-forward,
+            and advances it by dt. The run's ``plant_series`` (any plant but the plain
+            kinematic one) log q_des and what the plant measures (port force, RCM drift at
+            the shaft line).
         noise, latency, seed: the joint sensors (:class:`~rcmarm.sim.sensing.Sensed`):
             Gaussian noise of this standard deviation [rad, m] on the measured q, which is
             ``latency`` control periods old; with either, the run goes through a plant
             (the kinematic one if ``plant`` is None).
 
-    End of a run (``SimResult.status``):
+    End of a run (``SimResult.status``): the done rule of every arm loop
+    (:class:`rcmarm.sim.loop.ReachRule`), per waypoint:
 
     - ``converged``: the controller reports ``converged`` **and** the errors are within the
       tolerances, ``position_error <= p_eps`` and ``orientation_error <= theta_eps``, for
@@ -202,11 +200,10 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
                            f"{n_steps // every + 1:.3g} rows, above the limit of "
                            f"{MAX_LOG_ROWS:.0e} per run; log every {need}th step or fewer "
                            "(log_every, --log-every), or shorten max_time")
-    window = max(1, int(round(min(stall_window / prm.dt, 2.0 * MAX_STEPS))))
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
                              or seed < 0):
         raise ControlError(f"seed must be None or a whole number >= 0, got {seed!r}")
-    sim_plant = _sim_plant(plant, servo_tau, noise, latency, seed)
+    sim_plant, record = _sim_plant(plant, servo_tau, noise, latency, seed)
     tgt: Target = as_target(target)
     q = robot.home if q0 is None else check_within_limits(robot, q0).copy()
     ctrl.reset(robot, q)  # e.g. the RCM task takes its incision point at the start
@@ -228,7 +225,7 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     recipe = _recipe(robot, ctrl, q, None if traj else tgt.poses, max_time, servo_tau,
                      stall_window, every, jaw, feedforward=feedforward, plant=plant,
                      noise=noise, latency=latency, seed=seed)
-    log = _Log(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
+    log = RunRecorder(robot.n, min(n_steps // every + 2 + (len(poses) if not traj else 0),
                             n_steps + 1), traj)
     wp = 0
     X_ref = poses[0]
@@ -239,27 +236,17 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
         return res
 
     plog: list[dict] = []
-    if sim_plant is not None:
-        sim_plant.start(robot, q)
-        q = sim_plant.read().q
+    # The arm loop (rcmarm.sim.loop): the plant alone moves q; the set-point starts at the
+    # measured q (clipped into the limits).
+    loop = ArmLoop(robot, ctrl, sim_plant, state=False, jaw=jaw)
+    q = loop.start(q, reset=False)
     status, reason = "max_time", f"time limit {max_time:g} s reached"
-    p_eps, theta_eps = prm.p_eps, prm.theta_eps
-    controls = ctrl.controls(robot)  # what converges: the components the controller drives
-    best = math.inf
-    best_step = 0
-    # Over the steps since the last progress: joints blocked at a limit, a step that could
-    # not move at all, the smallest sigma_min.
-    win_blocked: dict[str, None] = {}
-    win_stalled = False
-    win_sigma = math.inf
-    win_regions: dict[str, None] = {}  # the safety regions whose rows were active
-    reach_sigma = math.inf  # the smallest σ_min since this waypoint's reach began
-    q_des = q.copy()
+    # the done rule: one per reach (a waypoint), the time limit the run's
+    rule = ReachRule(prm, ctrl.controls(robot), stall_window, n_steps, max_time)
     last_pct = -1
-    lower, upper = robot.lower, robot.upper
-    step = ctrl.step
     use_ff = traj and bool(feedforward)
     X_next: NDArray[np.float64] | None = None  # the trajectory sampled one period ahead
+    control, apply, check = loop.control, loop.apply, rule.check
     k = 0
     for k in range(n_steps + 1):
         t = k * prm.dt
@@ -271,80 +258,39 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
             else:
                 X_next = tgt.at((k + 1) * prm.dt, 0)
                 ff = Target.finite_difference(X_ref, X_next, prm.dt)
-            st = step(robot, q, X_ref, feedforward=ff)
+            st = control(X_ref, ff)
         else:
-            st = step(robot, q, X_ref)
+            st = control(X_ref)
         end = k == n_steps
         reached = False
         if not traj:
-            reached = (st.status == "converged"
-                       and (not controls.position or st.position_error <= p_eps)
-                       and (not controls.orientation or st.orientation_error <= theta_eps))
-            if reached:
-                if wp + 1 >= len(poses):
-                    status, reason = "converged", (f"target reached: {controls.text} within "
-                                                   f"{_tolerances(controls)}")
-                    end = True
-            else:
-                # Progress: the error (in units of the tolerances) must fall over each window.
-                err = (st.position_error / p_eps * controls.position
-                       + st.orientation_error / theta_eps * controls.orientation)
-                reach_sigma = min(reach_sigma, st.sigma_min)
-                if err < 0.999 * best:
-                    best, best_step = err, k
-                    win_blocked, win_stalled, win_sigma = {}, False, math.inf
-                    win_regions = {}
-                else:
-                    if st.blocked:
-                        win_blocked.update(dict.fromkeys(st.blocked))
-                    win_regions.update(dict.fromkeys(
-                        r.name for r in st.tasks if r.rank > 0 and r.type.startswith(
-                            REGION_PREFIXES)))
-                    win_stalled = win_stalled or st.status == "stalled"
-                    win_sigma = min(win_sigma, st.sigma_min)
-                if k - best_step >= window:
-                    status, reason = _no_progress(st, prm, stall_window, win_blocked,
-                                                  win_stalled, win_sigma, reach_sigma,
-                                                  win_regions)
+            verdict = check(k, st)
+            if verdict is not None:
+                reached = verdict == "converged"
+                if not reached or wp + 1 >= len(poses):
+                    status, reason = verdict, rule.reason
                     end = True
         if end or reached or k % every == 0:
             log.add(t, q, st, wp, X_ref)
-            if sim_plant is not None:
-                plog.append(_plant_row(sim_plant, q_des))
+            if record:
+                plog.append(_plant_row(sim_plant, loop.q_des))
         if end:
             break
         if reached:  # the next waypoint (the converged step did not move)
             wp += 1
             X_ref = poses[wp]
-            best, best_step = math.inf, k
-            win_blocked, win_stalled, win_sigma = {}, False, math.inf
-            win_regions = {}
-            reach_sigma = math.inf
+            rule.begin(k)
             continue
-        if jaw is not None:  # the gripper's own command, beside the arm's
-            st.q = gripper_step(robot, st.q, jaw, prm.dt)
-        if sim_plant is not None:
-            # The servo set-point: the command stream integrated from the measured rates.
-            q_des = np.clip(q_des + (st.q - q), lower, upper)
-            try:
-                sim_plant.write(q_des, st.qd)
-                sim_plant.advance(prm.dt)
-            except ConfigurationError:
-                raise  # a bad setting (say a period that is no whole number of physics steps)
-            except RcmarmError as e:
-                status, reason = "plant_error", f"{sim_plant.name} plant: {e}"
-                if not k % every == 0:
-                    log.add(t, q, st, wp, X_ref)
-                    plog.append(_plant_row(sim_plant, q_des))
-                break
-            q = sim_plant.read().q
-        elif servo_tau is None:
-            q = st.q
-        else:
-            # A position-controlled drive: the controller integrates its command stream
-            # q_des (eq. 23) from rates computed at the measured q; the servo follows q_des.
-            q_des = np.clip(q_des + (st.q - q), lower, upper)
-            q = q + (q_des - q) * (1.0 - math.exp(-prm.dt / servo_tau))
+        try:
+            q = apply(st)
+        except ConfigurationError:
+            raise  # a bad setting (say a period that is no whole number of physics steps)
+        except RcmarmError as e:
+            status, reason = "plant_error", f"{sim_plant.name} plant: {e}"
+            if not k % every == 0:
+                log.add(t, q, st, wp, X_ref)
+                plog.append(_plant_row(sim_plant, loop.q_des))
+            break
         if progress is not None:
             pct = int(100 * k / n_steps)
             if pct != last_pct:
@@ -355,8 +301,8 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     if progress is not None:
         progress(1.0)
     result = log.result(robot, ctrl, frame, poses, status, reason, tgt.kind, k, every)
-    if sim_plant is not None:
-        sim_plant.close()
+    sim_plant.close()
+    if record:
         result.plant = sim_plant.name
         ps = result.plant_series = {key: np.array([row[key] for row in plog], dtype=float)
                                     for key in plog[0]} if plog else {}
@@ -368,15 +314,16 @@ def simulate(robot: Robot, q0: ArrayLike | None, target, mode: str = "spherical"
     return result
 
 
-def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> Plant | None:
-    """The Plant a run goes through, or None for the inline kinematic integrator."""
+def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> tuple[Plant, bool]:
+    """The Plant a run goes through, and whether the run records its series (any but the
+    plain kinematic plant: a named or given plant, or sensors with noise or latency)."""
     try:
         quiet = bool(np.all(np.asarray(noise, dtype=float) == 0))
     except (TypeError, ValueError):
         quiet = False  # Sensed names the bad value
     sensed = not (quiet and isinstance(latency, numbers.Integral) and latency == 0)
     if (plant is None or plant == "kinematic") and not sensed:
-        return None
+        return KinematicPlant(servo_tau), False
     if plant is None or plant == "kinematic":
         base: Plant = KinematicPlant(servo_tau)
     else:
@@ -384,7 +331,7 @@ def _sim_plant(plant, servo_tau: float | None, noise, latency, seed) -> Plant | 
             raise ControlError("servo_tau is the kinematic plant's servo; a plant brings its "
                                f"own (got plant={plant!r} and servo_tau={servo_tau:g})")
         base = make_plant(plant)
-    return Sensed(base, noise, latency=latency, seed=seed) if sensed else base
+    return (Sensed(base, noise, latency=latency, seed=seed) if sensed else base), True
 
 
 def _plant_row(plant: Plant, q_des: NDArray[np.float64]) -> dict:
@@ -417,179 +364,3 @@ def _recipe(robot: Robot, ctrl: Controller, q0: NDArray[np.float64], poses, max_
                 "versions": versions()}
     except (TypeError, ValueError):  # a value that is no data: the run is not recorded
         return None
-
-
-def _tolerances(c: Controls) -> str:
-    return ("p_eps and theta_eps" if c.position and c.orientation else
-            "p_eps" if c.position else "theta_eps")
-
-
-def _no_progress(st, prm, stall_window: float, blocked: dict[str, None], stalled: bool,
-                 sigma: float, reach_sigma: float = math.inf,
-                 regions: dict[str, None] | None = None) -> tuple[str, str]:
-    """The status and reason of a run that made no progress for ``stall_window``: ``sigma``
-    the smallest σ_min in that window, ``reach_sigma`` since the reach began, ``regions``
-    the safety regions whose rows were active in it."""
-    head = f"no progress for {stall_window:g} s"
-    if st.status == "converged":  # the controller stopped outside the tolerances
-        head += (f" (the controller stopped {st.position_error:.3g} m / "
-                 f"{st.orientation_error:.3g} rad from the target, outside p_eps "
-                 f"{prm.p_eps:g} m / theta_eps {prm.theta_eps:g} rad)")
-    # Near a singularity first, whatever the solver: a pseudo-inverse that blows up there
-    # drives joints into their limits, and "blocked by" them would send the user to the
-    # limits instead of the singularity (the joints are still named).
-    if sigma < prm.sigma_singular:
-        also = f"; at a position limit meanwhile: {', '.join(blocked)}" if blocked else ""
-        return "singular", (f"{head} near a singularity (sigma_min {sigma:.3g} < "
-                            f"sigma_singular {prm.sigma_singular:g}){also}")
-    if (blocked or stalled) and reach_sigma < prm.sigma_singular:
-        names = ", ".join(blocked) or "joints"
-        return "singular", (f"{head}: the reach passed near a singularity (sigma_min "
-                            f"{reach_sigma:.3g} < sigma_singular {prm.sigma_singular:g}), and "
-                            f"the rates it called for drove {names} into their position limits")
-    if regions:  # held back at a region: the target is behind it (docs/safety.md)
-        also = f"; at a position limit meanwhile: {', '.join(blocked)}" if blocked else ""
-        return "blocked_by_region", (f"{head}: blocked by the region {', '.join(regions)} "
-                                     f"(its rows held the body back){also}")
-    if blocked or stalled:
-        names = ", ".join(blocked) or "joints at their position limits"
-        return "stalled", f"{head}: blocked by {names}"
-    return "no_progress", head
-
-
-class _Log:
-    """The logged rows of a run, in arrays allocated once and grown in place.
-
-    A row costs 8 (t) + 2·8n (q, q̇) + 8m (twist) + 4·8 (errors, σ_min, waypoint) + 1
-    (status) bytes, 128 more for a trajectory's target, 8 per task residual: 0.3 KB for the
-    bundled arm; the poses (end effector, driven frame, RCM point: 280 bytes) are computed
-    from q when the run ends (batch FK), the target of a pose run from the waypoint index.
-    The arrays start at ``_LOG_ROWS0`` rows and grow by ``_LOG_GROWTH`` with
-    ``ndarray.resize`` (realloc: no second copy of the log) up to ``rows_max``.
-    """
-
-    def __init__(self, n: int, rows_max: int, traj: bool):
-        c = self.cap = max(1, min(rows_max, _LOG_ROWS0))
-        self.rows_max = max(1, rows_max)
-        self.i = 0
-        self.t = np.empty(c)
-        self.q = np.empty((c, n))
-        self.qd = np.empty((c, n))
-        self.twist: NDArray[np.float64] | None = None  # (c, m) at the first step
-        self.perr, self.oerr, self.smin = np.empty(c), np.empty(c), np.empty(c)
-        self.wp = np.empty(c, dtype=np.intp)
-        self.code = np.empty(c, dtype=np.uint8)
-        self.target = np.empty((c, 4, 4)) if traj else None
-        self.tasks: dict[str, NDArray[np.float64]] = {}
-        self.names: list[str] = []  # step statuses by code
-        self.codes: dict[str, int] = {}
-
-    def _arrays(self) -> list[NDArray]:
-        out: list[NDArray] = [self.t, self.q, self.qd, self.perr, self.oerr, self.smin,
-                              self.wp, self.code, *self.tasks.values()]
-        return out + [a for a in (self.twist, self.target) if a is not None]
-
-    def _resize(self, rows: int) -> None:
-        for a in self._arrays():  # in place: no views of these arrays exist
-            a.resize((rows, *a.shape[1:]), refcheck=False)
-        self.cap = rows
-
-    def _row(self) -> int:
-        i = self.i
-        if i == self.cap:
-            if self.cap >= self.rows_max:  # cannot happen: rows_max bounds the logged steps
-                raise RcmarmError("simulation log overflow")
-            self._resize(min(self.rows_max, max(self.cap + 1,
-                                                int(self.cap * _LOG_GROWTH))))
-        self.i = i + 1
-        return i
-
-    def _code(self, status: str) -> int:
-        c = self.codes.get(status)
-        if c is None:
-            if len(self.names) == 255:
-                raise ControlError("more than 255 distinct step statuses")
-            c = self.codes[status] = len(self.names)
-            self.names.append(status)
-        return c
-
-    def add(self, t: float, q, st, wp: int, X_ref) -> None:
-        i = self._row()
-        self.t[i] = t
-        self.q[i] = q
-        self.qd[i] = st.qd
-        if self.twist is None:
-            self.twist = np.zeros((self.cap, len(st.twist)))
-        self.twist[i] = st.twist
-        self.perr[i] = st.position_error
-        self.oerr[i] = st.orientation_error
-        self.smin[i] = st.sigma_min
-        self.wp[i] = wp
-        self.code[i] = self._code(st.status)
-        if self.target is not None:
-            self.target[i] = X_ref
-        for rep in st.tasks:  # per-task residuals of a task-priority controller
-            a = self.tasks.get(rep.name)
-            if a is None:
-                a = self.tasks[rep.name] = np.zeros(self.cap)
-            a[i] = rep.residual
-
-    def add_refused(self, q, X_ref) -> None:
-        """The one row of a refused run: the state, no command (errors filled in later)."""
-        i = self._row()
-        self.t[i] = 0.0
-        self.q[i] = q
-        self.qd[i] = 0.0
-        self.perr[i] = self.oerr[i] = self.smin[i] = math.nan
-        self.wp[i] = 0
-        self.code[i] = self._code("refused")
-        if self.target is not None:
-            self.target[i] = X_ref
-
-    def result(self, robot: Robot, ctrl: Controller, frame: int, poses, status: str,
-               reason: str, kind: str, step_count: int, every: int) -> SimResult:
-        N = self.i
-        if self.twist is None:
-            self.twist = np.zeros((self.cap, 6))
-        self._resize(N)  # trimmed in place
-        if N > 1:  # the last row's command did not run: show the state, zero rates
-            self.qd[-1] = 0.0
-        arm = robot.arm
-        assert arm is not None  # simulate refuses a robot without one
-        model = compiled_model(robot)
-        eef, frame_pose = np.empty((N, 4, 4)), np.empty((N, 4, 4))
-        model.fk_rows(self.q, (arm.eef_frame,), eef)
-        if frame == arm.eef_frame:
-            frame_pose[:] = eef
-        else:
-            model.fk_rows(self.q, (frame,), frame_pose)
-        rcm, incision = np.empty((N, 3)), np.empty(N)
-        buf = np.empty((min(N, 1024), 2, 4, 4))
-        for a in range(0, N, len(buf)):  # the RCM point and the instrument line, 1024 rows a time
-            b = min(N, a + len(buf))
-            model.fk_rows(self.q[a:b], (arm.rcm_frame, arm.instrument_frame), buf[:b - a])
-            rcm[a:b] = buf[:b - a, 0, :3, 3]
-            if a == 0:
-                p0 = rcm[0].copy()  # the incision point: the RCM point at the start
-            X_i = buf[:b - a, 1]
-            incision[a:b] = line_distances(p0, X_i[:, :3, 3], X_i[:, :3, :3] @ arm.instrument_axis)
-        del buf
-        if self.target is None:
-            target = np.asarray(poses, dtype=float)[self.wp]
-        else:
-            target = self.target
-        if status == "refused":  # the error to the target; nothing was commanded
-            e = pose_error(target[0], frame_pose[0])
-            self.perr[0], self.oerr[0] = np.linalg.norm(e[:3]), np.linalg.norm(e[3:])
-            self.smin[0] = 0.0
-        names = self.names
-        step_status = tuple(names[c] for c in self.code.tolist())
-        return SimResult(
-            robot_name=robot.name, mode=ctrl.name, joint_names=robot.actuated_joint_names,
-            params=ctrl.params.as_dict(), status=status, reason=reason, t=self.t, q=self.q,
-            qd=self.qd, eef=eef, frame_pose=frame_pose, target=target,
-            position_error=self.perr, orientation_error=self.oerr, twist=self.twist,
-            sigma_min=self.smin, rcm=rcm, waypoint=self.wp, step_status=step_status,
-            incision_distance=incision,
-            target_kind=kind, task_errors=self.tasks, step_count=step_count,
-            log_every=every)
