@@ -129,8 +129,8 @@ def test_measured_jf_of_mujoco_balances_gravity():
     # static balance (the equation of motion at rest): the actuators hold what gravity
     # pulls (the bias force) less what the passive and constraint forces take
     d, pl = arm.plant.data, arm.plant
-    bias = d.qfrc_bias[pl._va][arm._idx]
-    rest = (d.qfrc_bias - d.qfrc_passive - d.qfrc_constraint - d.qfrc_applied)[pl._va][arm._idx]
+    bias = d.qfrc_bias[pl._io.va][arm._idx]
+    rest = (d.qfrc_bias - d.qfrc_passive - d.qfrc_constraint - d.qfrc_applied)[pl._io.va][arm._idx]
     assert np.abs(bias).max() > 1.0  # there is a load to hold
     np.testing.assert_allclose(f, rest, atol=1e-3 * np.abs(bias).max())
     assert math.isfinite(float(f.sum()))

@@ -87,6 +87,8 @@ OTHER_DOCS_IMG = {
     "study_workspace.png": "the studies of docs/studies.md (the study extra, Dask)",
     "study_ports.png": "the studies of docs/studies.md (the study extra, Dask)",
     "viewer.png": "python tools/viewer_screenshot.py docs/img/viewer.png (Chromium)",
+    "viewer_instrument.png": "python tools/viewer_screenshot.py docs/img/viewer_instrument.png "
+                             "--focus instrument",
     "viewer_psm_capsules.png": "python tools/viewer_screenshot.py "
                                "docs/img/viewer_psm_capsules.png tests/data/dvrk_psm/psm.toml",
     "viewer_psm_meshes.png": "python tools/viewer_screenshot.py "
