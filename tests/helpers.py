@@ -829,7 +829,6 @@ SLOW_TESTS: dict[str, tuple[str, ...]] = {
     ),
     "tests/viz/test_viewer.py": (
         "test_browser_draws_the_arm",
-        "test_focus_moves_the_camera_of_a_connected_browser",
     ),
     "tests/viz/test_viz_figures.py": (
         "test_plot_run_writes_pngs",

@@ -441,37 +441,12 @@ def _arm_dark(img: np.ndarray) -> int:
     return int(np.count_nonzero(img.max(axis=-1) < 70))
 
 
-def test_focus_moves_the_camera_of_a_connected_browser(robot):
-    """"Whole arm" then "Focus on instrument" with a browser open: the browser's own camera
-    (what it reports back) ends where focus() put it, and the whole arm's view shows the arm
-    (setting look_at before position left it looking past the arm)."""
-    sync_playwright = _browser()
-    with Viewer(robot, port=free_port()) as v, sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1100, "height": 800})
-            page.goto(v.url)
-            page.wait_for_selector("canvas", timeout=60_000)
-            assert wait_for(lambda: len(v.server.get_clients()) == 1, 10.0)
-            (client,) = v.server.get_clients().values()
-            time.sleep(1.0)  # the page has drawn with its initial (instrument) camera
-            for what in ("arm", "instrument", "arm"):
-                look, pos = v.focus(what)
-                def there(look=look, pos=pos) -> bool:
-                    return bool(np.allclose(client.camera.look_at, look, atol=1e-4)
-                                and np.allclose(client.camera.position, pos, atol=1e-4))
-
-                assert wait_for(there, 10.0, 0.1), (what, client.camera.look_at, look)
-            assert wait_for(lambda: _arm_dark(_pixels(page.screenshot())[:, :700]) > 2000,
-                            20.0, 0.5), "the whole arm's view does not show the arm's base"
-        finally:
-            browser.close()
-
-
 def test_browser_draws_the_arm(robot):
     """Headless Chromium opens the page: the canvas shows the arm (its blue and dark links);
     hiding the meshes from Python removes them; a second tab shares the state and closing it
-    loses nothing."""
+    loses nothing; "Focus on instrument" and "Whole arm" with the browser open move the
+    browser's own camera (what it reports back) where focus() put it (setting look_at before
+    position left it looking past the arm)."""
     sync_playwright = _browser()
     with Viewer(robot, port=free_port()) as v, sync_playwright() as p:
         v.focus("arm")  # the whole arm (the default camera frames the instrument)
@@ -516,6 +491,18 @@ def test_browser_draws_the_arm(robot):
             # the remaining tab redraws the arm in its new pose
             assert wait_for(lambda: np.abs(scene() - shot).max(axis=-1).mean() > 1.0, 10.0,
                             0.3)
+
+            (client,) = v.server.get_clients().values()
+            for what in ("instrument", "arm", "instrument", "arm"):
+                look, pos = v.focus(what)
+
+                def there(look=look, pos=pos) -> bool:
+                    return bool(np.allclose(client.camera.look_at, look, atol=1e-4)
+                                and np.allclose(client.camera.position, pos, atol=1e-4))
+
+                assert wait_for(there, 10.0, 0.1), (what, client.camera.look_at, look)
+            assert wait_for(lambda: _arm_dark(scene()) > dark / 2, 20.0, 0.5), \
+                "the whole arm's view does not show the arm's base"
         finally:
             browser.close()
 
