@@ -31,10 +31,10 @@ pytest.importorskip("pinocchio")
 
 COUNT = int(__import__("os").environ.get("MESH_REACHES", 200))
 STACK = "rcm:gain=100,pose,limit_avoidance,joint_limits"
-#: the most below d_safe [m]: a few control periods' motion where the nearest part of the
-#: mesh changes (a concave corner), the rows being activated one at a time (issue #26 point 2;
-#: measured: 107 µm in 59 reaches, docs/safety.md)
-DIP = 2.5e-4
+#: the most below d_safe [m]: the damper's discrete steps where the nearest part of the mesh
+#: changes (a concave corner). Measured: 3 µm in 200 reaches with a level's rows solved
+#: together (107 µm in 59 reaches when they were activated one at a time; docs/safety.md)
+DIP = 5e-5
 EVERY = 10  # brute force at every 10th logged q, the motion bound in between
 
 

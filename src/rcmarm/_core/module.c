@@ -276,6 +276,10 @@ PyMODINIT_FUNC PyInit__core(void)
         Py_INCREF(PyExc_ValueError);
         ControlError = PyExc_ValueError;
     }
+    if (PyModule_AddFunctions(m, mesh_methods) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
     Py_INCREF(&ModelType);
     Py_INCREF(&SSType);
     if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0 ||

@@ -170,6 +170,21 @@ RCM_TASK(fixture)
 RCM_API void fx_free(Fx *x);
 /* Room for m rows of n joints (0, or -1 with MemoryError). */
 RCM_API int fx_reserve(Fx *x, int m, int n);
+/* The closest points c1, c2 of segments [p1, q1] and [p2, q2]; the point of triangle (a, b, c)
+ * closest to p (Ericson); shared with mesh.c. */
+RCM_API void fx_segseg(const double *p1, const double *q1, const double *p2, const double *q2,
+                       double *c1, double *c2);
+RCM_API void fx_point_triangle(const double *p, const double *a, const double *b,
+                               const double *c, double *out);
+
+/* ---------------------------------------------------------------- mesh.c */
+
+/* mesh_tree, mesh_rows: the segment queries of the mesh regions (module functions). */
+/* The squared distance of segment [a, b] from triangle tri (9 floats), its closest points w
+ * (segment) and y (triangle); cross: a segment through the triangle is at 0. */
+RCM_API double seg_tri(const double *a, const double *b, const double *tri, int cross, double *w,
+                       double *y);
+RCM_API extern PyMethodDef mesh_methods[];
 /* The largest violation of a safety task's rows by the rates qd; the rows the rates leave by
  * more than tol that the level does not keep are held (their count). */
 RCM_API double fx_violation(const Fx *x, int n, const double *qd);

@@ -94,8 +94,8 @@ static double fx_normal(const double *w, const double *o, double *u)
 
 /* The closest points of segments [p1, q1] and [p2, q2]: Ericson, Real-Time Collision Detection
  * (2005) 5.1.9, as distance.py closest_segment_segment (degenerate and parallel segments). */
-static void fx_segseg(const double *p1, const double *q1, const double *p2, const double *q2,
-                      double *c1, double *c2)
+void fx_segseg(const double *p1, const double *q1, const double *p2, const double *q2,
+               double *c1, double *c2)
 {
     double d1[3], d2[3], r[3];
     for (int i = 0; i < 3; ++i)
@@ -139,8 +139,8 @@ static void fx_row(const double *Jf, int n, const double *o, const double *w, co
 
 /* The point of triangle (a, b, c) closest to p: Ericson, Real-Time Collision Detection (2005)
  * 5.1.5 (Voronoi regions of the vertices, edges and face). */
-static void fx_point_triangle(const double *p, const double *a, const double *b,
-                              const double *c, double *out)
+void fx_point_triangle(const double *p, const double *a, const double *b, const double *c,
+                       double *out)
 {
     double ab[3], ac[3], ap[3], bp[3], cp[3];
     for (int i = 0; i < 3; ++i)
@@ -252,30 +252,13 @@ static double fx_convex(const double *A, const double *B, const double *F, int m
         return depth;
     }
     double dmin = INFINITY, y[3] = {0.0, 0.0, 0.0};
-    for (int t = 0; t < T; ++t) {
-        const double *v0 = tri + 9 * t, *v1 = v0 + 3, *v2 = v0 + 6;
-        const double *ea[3] = {v0, v1, v2}, *eb[3] = {v1, v2, v0}, *ends[2] = {A, B};
+    for (int t = 0; t < T; ++t) { /* the first nearest, as distance.py (mesh.c's seg_tri) */
         double c1[3], c2[3];
-        for (int e = 0; e < 3; ++e) {
-            fx_segseg(A, B, ea[e], eb[e], c1, c2);
-            const double dd = (c1[0] - c2[0]) * (c1[0] - c2[0]) + (c1[1] - c2[1]) * (c1[1] - c2[1]) +
-                              (c1[2] - c2[2]) * (c1[2] - c2[2]);
-            if (dd < dmin) {
-                dmin = dd;
-                memcpy(w, c1, sizeof(c1));
-                memcpy(y, c2, sizeof(c2));
-            }
-        }
-        for (int e = 0; e < 2; ++e) {
-            fx_point_triangle(ends[e], v0, v1, v2, c2);
-            const double *p = ends[e];
-            const double dd = (p[0] - c2[0]) * (p[0] - c2[0]) + (p[1] - c2[1]) * (p[1] - c2[1]) +
-                              (p[2] - c2[2]) * (p[2] - c2[2]);
-            if (dd < dmin) {
-                dmin = dd;
-                memcpy(w, p, 3 * sizeof(double));
-                memcpy(y, c2, sizeof(c2));
-            }
+        const double dd = seg_tri(A, B, tri + 9 * t, 0, c1, c2);
+        if (dd < dmin) {
+            dmin = dd;
+            memcpy(w, c1, sizeof(c1));
+            memcpy(y, c2, sizeof(c2));
         }
     }
     return fx_normal(w, y, g);

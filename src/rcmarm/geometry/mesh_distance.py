@@ -9,9 +9,12 @@ of the vertices as given, counter-clockwise seen from the allowed side).
 
 The distance is coal's (``coal.distance`` of a zero-radius capsule, the segment, against the
 mesh's ``BVHModelOBBRSS``): the exact closest points of the segment and the nearest triangle
-(checked against every triangle in tests/geometry/test_mesh_distance.py). The *sign* is the
-angle-weighted pseudo-normal test of Bærentzen & Aanæs (IEEE TVCG 11(3), 2005): for ``x`` off a
-closed, oriented, manifold mesh with closest point ``p``, ``x`` is outside iff
+(checked against every triangle in tests/geometry/test_mesh_distance.py). The tasks' rows come
+from the compiled core's own query (:meth:`TriangleMesh.segment_rows`, ``_core.mesh_rows``):
+the same closest points, sign and rows, tens of times faster; coal's path is its reference.
+The *sign* is the angle-weighted pseudo-normal test of Bærentzen & Aanæs (IEEE TVCG 11(3),
+2005): for ``x`` off a closed, oriented, manifold mesh with closest point ``p``, ``x`` is
+outside iff
 ``(x − p) · N ≥ 0`` where ``N`` is the pseudo-normal of the feature ``p`` lies on (the face
 normal inside a triangle; the sum of the two face normals on an edge; the angle-weighted sum
 of the incident face normals at a vertex). It costs O(1) after the BVH query (a generalized
@@ -166,6 +169,16 @@ class TriangleMesh:
         self._radii = np.linalg.norm(P - self._centroids[:, None], axis=2).max(axis=1)
         self._lo, self._hi = V.min(axis=0), V.max(axis=0)
         self._segments: dict[float, Any] = {}
+        # the compiled queries' tree and triangles (corners, face normal, the edges' and the
+        # corners' pseudo-normals) in its order (:meth:`segment_rows`)
+        from .. import _core
+
+        self._nodes, self._kids, order = _core.mesh_tree(P)
+        self._tri = np.ascontiguousarray(np.concatenate(
+            [P.reshape(-1, 9), self._Nf, self._Ne.reshape(-1, 9), self._Nv[T].reshape(-1, 9)],
+            axis=1)[order])
+        self._ids = order
+        self._rows = _core.mesh_rows
 
     def __reduce__(self) -> tuple[Any, ...]:
         # coal's objects do not pickle: a copy is built again from the checked triangles
@@ -346,6 +359,18 @@ class TriangleMesh:
                 return out
             w, g = Wn[0].copy(), G[0].copy()
             out.append((float(dist[near[0]]), w, g))
+
+    def segment_rows(self, a: F, b: F, cutoff: float, band: float, max_rows: int) -> F:
+        """The rows of segment [``a``, ``b``] (3,) [mesh frame] in the compiled core: (m, 7),
+        each (d [m], witness w (3,), direction g (3,)). The first is :meth:`distance`'s (the
+        signed nearest); when it is outside and below ``cutoff`` [m], those of :meth:`rows`
+        within ``band`` follow (at most ``max_rows`` in all). The same closest points, sign
+        and choice of rows as those two (coal's; checked against them and against every
+        triangle in tests/geometry/test_mesh_rows_compiled.py), with a bounding-sphere tree
+        over the triangles: microseconds where the coal and numpy path takes milliseconds
+        near a 10k-triangle mesh."""
+        return self._rows(self._nodes, self._kids, self._tri, self._ids, a, b, cutoff, band,
+                          max_rows)
 
     def segment_distance(self, a: ArrayLike, b: ArrayLike) -> tuple[float, F, F]:
         """Signed distance of the segment ``[a, b]`` ((3,) each, mesh frame) [m]:

@@ -127,21 +127,20 @@ class MeshBodyTask(CapsuleBodyTask):
         (m, 3), the capsule of each row (m,))``; the row is ``G_i · J_v(W_i)``. Each capsule
         has its nearest row and, within ``near`` of d_safe, the rows of the other parts of
         the mesh within ``band`` of it (:meth:`TriangleMesh.rows`)."""
-        d: list[float] = []
-        W: list[F] = []
-        G: list[F] = []
-        idx: list[int] = []
-        for i, (c, P, shape) in enumerate(body):
-            S = poses[i] @ P
-            d0, w0, g0 = self.mesh.distance(shape, S[:3, :3], S[:3, 3])
-            rows = ([(d0, w0, g0)] if d0 - c.radius - self.d_safe >= self.near else
-                    self.mesh.rows(shape, S[:3, :3], S[:3, 3], self.band, self.max_rows))
-            for dr, wr, gr in rows:
-                d.append(dr - c.radius)
-                W.append(wr)
-                G.append(gr)
-                idx.append(i)
-        return np.array(d), np.array(W), np.array(G), np.array(idx, dtype=np.intp)
+        # (the compiled core's segment queries: TriangleMesh.segment_rows; its coal path,
+        # TriangleMesh.distance and .rows, is their reference in the tests)
+        out = []
+        for i, (c, _, _) in enumerate(body):
+            X = poses[i]
+            R, o = X[:3, :3], X[:3, 3]
+            rows = self.mesh.segment_rows(R @ c.a + o, R @ c.b + o,
+                                          c.radius + self.d_safe + self.near, self.band,
+                                          self.max_rows)
+            rows[:, 0] -= c.radius
+            out.append((rows, i))
+        R7 = np.concatenate([r for r, _ in out])
+        idx = np.concatenate([np.full(len(r), i, dtype=np.intp) for r, i in out])
+        return R7[:, 0].copy(), R7[:, 1:4].copy(), R7[:, 4:7].copy(), idx
 
     def distances(self, ctx: TaskContext) -> tuple[F, F]:
         body: tuple[MeshBody, ...] = ctx.state(self)
