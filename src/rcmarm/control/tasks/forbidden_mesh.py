@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ...exceptions import ControlError, MeshError
 from ...geometry.capsules import Capsule
-from ...geometry.mesh_distance import TriangleMesh, rotation_to
+from ...geometry.mesh_distance import TriangleMesh
 from ...geometry.meshes import load_mesh
 from .fixture import (
     DEFAULT_D_SAFE,
@@ -40,9 +40,9 @@ DEFAULT_NEAR = 0.01
 #: The most rows per body capsule (the nearest and up to 3 other parts).
 DEFAULT_MAX_ROWS = 4
 MAX_ROWS_LIMIT = 32
-#: One body capsule of a mesh task: the capsule, its segment's pose in its frame (4, 4: centred,
-#: z along a → b), coal's segment shape.
-MeshBody = tuple[Capsule, F, object]
+#: One body capsule of a mesh task: the capsule and its segment's end points a, b (3,) [m, its
+#: frame] as arrays.
+MeshBody = tuple[Capsule, F, F]
 
 
 class MeshBodyTask(CapsuleBodyTask):
@@ -107,19 +107,11 @@ class MeshBodyTask(CapsuleBodyTask):
         """Its triangles (T, 3) (vertex indices; a closed mesh's turned outward)."""
         return self.mesh.triangles
 
-    # the run's state: per capsule also its segment's pose and coal shape (not Capsules alone)
+    # the run's state: per capsule also its end points as arrays (not Capsules alone)
     def prepare(self, robot: Robot, q: F) -> tuple[MeshBody, ...]:  # type: ignore[override]
-        """The body's capsules, each with its segment's pose in its frame and coal shape."""
-        out = []
-        for c in super().prepare(robot, q):
-            a, b = np.asarray(c.a, dtype=float), np.asarray(c.b, dtype=float)
-            u = b - a
-            L = float(np.linalg.norm(u))
-            P = np.eye(4)
-            P[:3, :3] = rotation_to(u / L if L > 0 else None)
-            P[:3, 3] = (a + b) / 2
-            out.append((c, P, self.mesh.segment_shape(L)))
-        return tuple(out)
+        """The body's capsules, each with its segment's end points (3,) in its frame."""
+        return tuple((c, np.asarray(c.a, dtype=float), np.asarray(c.b, dtype=float))
+                     for c in super().prepare(robot, q))
 
     def mesh_rows(self, body: Sequence[MeshBody], poses: F) -> tuple[F, F, F, NDArray[np.intp]]:
         """The rows at the body frames' poses ``poses`` (k, 4, 4) (one per body capsule,
@@ -130,10 +122,10 @@ class MeshBodyTask(CapsuleBodyTask):
         # (the compiled core's segment queries: TriangleMesh.segment_rows; its coal path,
         # TriangleMesh.distance and .rows, is their reference in the tests)
         out = []
-        for i, (c, _, _) in enumerate(body):
+        for i, (c, a, b) in enumerate(body):
             X = poses[i]
             R, o = X[:3, :3], X[:3, 3]
-            rows = self.mesh.segment_rows(R @ c.a + o, R @ c.b + o,
+            rows = self.mesh.segment_rows(R @ a + o, R @ b + o,
                                           c.radius + self.d_safe + self.near, self.band,
                                           self.max_rows)
             rows[:, 0] -= c.radius
