@@ -11,7 +11,9 @@
    influence distance; or none, the other arm 30 cm farther), in numpy and compiled. A step
    whose first solve leaves a bound solves the levels again with each safety level's rows
    together (TaskPriority._solve_active, the level's QP): the table gives the rank of the rows
-   the levels below keep.
+   the levels below keep. Then the compiled default stack and the mesh stacks in a loop, as
+   a run steps them (``--loop-steps`` consecutive steps, each from the last one's q; every
+   step timed): the mesh searches start at each capsule's nearest triangle of the last step.
 2. A two-arm scene: two PSM Classic arms with capsules fitted to their meshes (100 pairs per
    arm) crossing over a forbidden sphere, every control step of the run timed.
 3. ``--crossings K``: the crossing scenes of tests/control/test_joint_inequalities.py (two
@@ -70,7 +72,62 @@ def torus(R: float, r: float, nu: int, nv: int, center, axis_R) -> tuple:
     return P @ np.asarray(axis_R).T + center, T
 
 
-def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
+def step_costs(blocks: int, calls: int) -> list[tuple[str, float, int]]:
+    """Each controller's step at one moving state, the first after a reset (median of
+    interleaved blocks), with the rows its safety levels kept."""
+    robot, q, X, ctrls = _cost_setup()
+    times: dict[str, list[float]] = {k: [] for k in ctrls}
+    active: dict[str, int] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k, c in ctrls.items():
+            c.reset(robot, q)
+            st = c.step(robot, q, X)
+            active[k] = sum(r.rank for r, t in zip(st.tasks, c.tasks, strict=False)
+                            if t.kind == "level_inequality")
+        for _ in range(blocks):
+            for name, c in ctrls.items():
+                one = []
+                for _ in range(calls):
+                    c.reset(robot, q)
+                    t0 = time.perf_counter()
+                    c.step(robot, q, X)
+                    one.append(time.perf_counter() - t0)
+                times[name].append(statistics.median(one))
+    return [(k, 1e6 * statistics.median(v), active[k]) for k, v in times.items()]
+
+
+def loop_costs(blocks: int, steps: int) -> list[tuple[str, float, float, float]]:
+    """The compiled controllers' steps in a loop, as a run makes them: from the same state,
+    ``steps`` consecutive steps toward the target (each from the last one's q), every step
+    timed, blocks interleaved: (name, median µs, p99 µs, the share of steps with rows
+    kept)."""
+    robot, q0, X, ctrls = _cost_setup()
+    names = [k for k in ctrls if k.endswith("compiled") or k.endswith("(anchor)")]
+    names = [k for k in names if "mesh" in k or "anchor" in k]
+    times: dict[str, list[float]] = {k: [] for k in names}
+    active: dict[str, int] = dict.fromkeys(names, 0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for _ in range(blocks):
+            for name in names:
+                c = ctrls[name]
+                c.reset(robot, q0)
+                q = q0
+                for _ in range(steps):
+                    t0 = time.perf_counter()
+                    st = c.step(robot, q, X)
+                    times[name].append(time.perf_counter() - t0)
+                    active[name] += any(r.rank for r, t in zip(st.tasks, c.tasks, strict=False)
+                                        if t.kind == "level_inequality")
+                    q = st.q
+    return [(k, 1e6 * statistics.median(times[k]), 1e6 * float(np.percentile(times[k], 99)),
+             active[k] / len(times[k])) for k in names]
+
+
+def _cost_setup():
+    """The bundled Arm V1.0 at a moving state, its target, and the controllers whose steps
+    :func:`step_costs` and :func:`loop_costs` time."""
     robot = rcmarm.load_robot()
     arm = robot.arm
     q = robot.home + 0.05
@@ -90,7 +147,7 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
     far = ArmAvoidance(Fixed(A + [0.0, 0.3, 0.0], B + [0.0, 0.3, 0.0], np.full(50, 0.01)),
                        d_safe=0.01)  # the other arm 30 cm farther: no pair within influence
     # a 10,000-triangle torus (a concave region) 3 mm ahead of the tip, the tip and the shaft
-    # protected (the default body): rows active, the mesh rows computed with coal each step
+    # protected (the default body): rows active, the mesh queried by the step each period
     V, T = torus(0.02, 0.006, 100, 50, tip + (0.006 + 0.003 + 0.004) * u
                  + 0.02 * np.cross(u, [0.0, 0.0, 1.0]) / np.linalg.norm(np.cross(u, [0, 0, 1])),
                  exp_so3(0.7 * np.cross(u, [0.0, 0.0, 1.0])))
@@ -116,25 +173,7 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float]]:
         "default + sphere + arm avoidance (100 pairs), compiled":
             TaskPriority(below_rcm(base, [avoid, sphere]), backend="fast"),
     }
-    times: dict[str, list[float]] = {k: [] for k in ctrls}
-    active: dict[str, int] = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for k, c in ctrls.items():
-            c.reset(robot, q)
-            st = c.step(robot, q, X)
-            active[k] = sum(r.rank for r, t in zip(st.tasks, c.tasks, strict=False)
-                            if t.kind == "level_inequality")
-        for _ in range(blocks):
-            for name, c in ctrls.items():
-                one = []
-                for _ in range(calls):
-                    c.reset(robot, q)
-                    t0 = time.perf_counter()
-                    c.step(robot, q, X)
-                    one.append(time.perf_counter() - t0)
-                times[name].append(statistics.median(one))
-    return [(k, 1e6 * statistics.median(v), active[k]) for k, v in times.items()]
+    return robot, q, X, ctrls
 
 
 def _psm_with_fitted_capsules(folder: str):
@@ -331,6 +370,8 @@ def main() -> None:
     ap.add_argument("--calls", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-costs", action="store_true")
+    ap.add_argument("--loop-steps", type=int, default=300,
+                    help="consecutive steps of each loop run (the costs' second table)")
     ap.add_argument("--scene-time", type=float, default=2.0,
                     help="simulated seconds of the two-PSM scene (0: skip)")
     ap.add_argument("--crossings", type=int, default=0,
@@ -348,6 +389,15 @@ def main() -> None:
         print("|---|---|---|---|")
         for name, us, act in rows:
             print(f"| {name} | {act} | {us:.1f} | {us / anchor:.1f} |")
+        print()
+        rows = loop_costs(max(1, a.blocks // 3), a.loop_steps)
+        anchor = rows[0][1]
+        print(f"| {a.loop_steps} steps in a loop (compiled) | µs median | p99 | × default "
+              "median | steps with rows kept |")
+        print("|---|---|---|---|---|")
+        for name, med, p99, share in rows:
+            print(f"| {name} | {med:.1f} | {p99:.1f} | {med / anchor:.1f} | "
+                  f"{100 * share:.0f} % |")
         print()
     if a.scene_time > 0:
         print("| two PSM Classic, fitted capsules (scene step of one arm) | backend | µs median | "

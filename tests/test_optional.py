@@ -187,19 +187,26 @@ def test_hqp_without_qp(blocked):
 
 
 def test_mesh_regions_without_coal(blocked):
+    """The mesh tasks run on the compiled queries: without coal a forbidden mesh is built and
+    holds the same distances; only the reference queries (coal's) name the extra."""
     proc = blocked(("coal",), _python("""
-        import rcmarm
+        import numpy as np
         from rcmarm.control.tasks import ForbiddenMesh
         from rcmarm.exceptions import MissingDependencyError
-        try:
-            ForbiddenMesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
+        t = ForbiddenMesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]],
                           [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+        print(round(t.mesh.signed_point([0.1, 0.1, 0.1]), 12),
+              round(t.mesh.signed_point([0.0, 0.0, -0.5]), 12))
+        try:
+            t.mesh.segment_shape(0.1)
         except MissingDependencyError as e:
             print(type(e).__name__, e)
     """))
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().startswith("MissingDependencyError mesh regions")
-    assert "pip install 'rcmarm[mesh]'" in proc.stdout
+    dists, err = proc.stdout.strip().split("\n")
+    assert [float(x) for x in dists.split()] == [-0.1, 0.5]  # the nearest faces: x = 0, z = 0
+    assert err.startswith("MissingDependencyError the reference mesh queries")
+    assert "pip install 'rcmarm[mesh]'" in err
 
 
 def test_hqp_without_a_qp_backend(blocked):

@@ -151,11 +151,9 @@ class StackStep:
     def set_obstacles(self, k: int, A: ArrayLike, B: ArrayLike, radii: ArrayLike, /) -> None:
         """The other arms' capsules arm_avoidance task k avoids from the next step on: their
         segments A, B (p, 3) and radii (p,) [m], in this arm's base frame."""
-    def set_rows(self, k: int, q: ArrayLike, d: ArrayLike, W: ArrayLike, G: ArrayLike,
-                 idx: ArrayLike, /) -> None:
-        """The rows of mesh_rows task k at q (n,): distances d (m,) [m], witness points W and
-        directions G (m, 3) (base frame), each row's body capsule idx (m,); the next step
-        must be at q."""
+    def set_mesh(self, k: int, tree: MeshTree, /) -> None:
+        """The mesh (base frame) of mesh_rows task k: the step computes its rows for each body
+        capsule (as MeshTree.rows)."""
     def watch(self, periods: float, slack: float, tasks: Sequence[int], /) -> None:
         """The external-change watch: a joint that moved more than periods * dt * its velocity
         limit + slack since the last step starts a new run (tasks take their state again)."""
@@ -163,6 +161,32 @@ class StackStep:
         """A run starts at q0."""
     def hold(self, joints: Sequence[int], /) -> None:
         """Actuated joints never driven (rate exactly 0)."""
+
+class MeshTree:
+    """A bounding-sphere and box tree over triangles, for the signed rows of segments
+    (rcmarm.geometry.mesh_distance.TriangleMesh.segment_rows)."""
+
+    def __init__(self, P: ArrayLike, normals: ArrayLike) -> None:
+        """P (T, 3, 3) the triangles [m]; normals (T, 21): each one's face normal, its edges'
+        pseudo-normals (edge k opposite corner k) and its corners' pseudo-normals."""
+    def rows(self, a: ArrayLike, b: ArrayLike, cutoff: float, band: float, max_rows: int,
+             hint: int = -1, /) -> NDArray[np.float64]:
+        """(m, 7): the rows (d [m], witness (3,), direction (3,)) of segment [a, b]: the signed
+        nearest first; outside and below cutoff [m], the other parts within band [m] of it,
+        at most max_rows (1..32) in all. hint: a position in the tree's order where the
+        search starts (the compiled step's: the last nearest); the rows do not depend on it."""
+    @property
+    def nodes(self) -> NDArray[np.float64]:
+        """(N, 10): each node's sphere (centre, radius) and box (lo, hi); a copy."""
+    @property
+    def kids(self) -> NDArray[np.int32]:
+        """(N, 4): left, right, start, count (a leaf: count > 0); a copy."""
+    @property
+    def order(self) -> NDArray[np.int32]:
+        """(T,): the triangles' indices in the tree's order."""
+    @property
+    def height(self) -> int:
+        """The tree's height (the root: 0)."""
 
 def set_errors(
     configuration_error: type[BaseException],

@@ -167,14 +167,11 @@ def _kern(robot, tasks, params=None):
 
 
 def _push(ref, kern, robot, q):
-    """The avoidance tasks' obstacles and the mesh tasks' rows at q, as TaskPriority.step
-    hands them over."""
+    """The avoidance tasks' obstacles, as TaskPriority.step hands them over (the mesh tasks'
+    meshes are handed over by compile_stack: the step computes their rows itself)."""
     for i, t in enumerate(ref.tasks):
         if isinstance(t, ArmAvoidance):
             kern.set_obstacles(i, *t.obstacles.segments())
-        if isinstance(t, (ForbiddenMesh, GuidanceMesh)):
-            body = t.prepare(robot, robot.home)
-            kern.set_rows(i, q, *t.mesh_rows(body, robot.fk(q)[[c.frame for c, _, _ in body]]))
 
 
 def _run(robot, kind: str, n: int, params=None) -> Counter:
@@ -284,6 +281,39 @@ def test_the_crossing_reach_is_the_same_compiled(arm_v1):
     assert a.q.shape == b.q.shape
     assert np.abs(a.q - b.q).max() <= 1e-8
     assert a.status == b.status
+
+
+def test_a_reach_across_a_mesh_is_the_same_compiled(arm_v1):
+    """simulate() past a 2,400-triangle torus, tip and shaft protected: the compiled step,
+    whose searches start at each capsule's nearest triangle of the last period, logs the
+    numpy step's q (which searches from the root every time)."""
+    robot = arm_v1
+    q0 = robot.home.copy()
+    X = robot.pose(q0, robot.arm.eef_frame).copy()
+    X[:3, 3] += [0.03, 0.0, -0.01]
+    p = _tip(robot, q0)
+    V, T = torus_mesh(0.01, 0.003, 60, 20, center=p + [0.016, 0.0, -0.004] + [0.0, 0.008, 0.0],
+                      axis_R=np.array([[1.0, 0, 0], [0, 0.6, -0.8], [0, 0.8, 0.6]]))
+    mesh = ForbiddenMesh(V, T)
+    res = {b: simulate(robot, q0, X, max_time=1.0, controller=TaskPriority(
+        below_rcm(build_stack().tasks, [mesh]), backend=b)) for b in ("fast", "reference")}
+    a, b = res["fast"], res["reference"]
+    assert a.q.shape == b.q.shape
+    assert np.abs(a.q - b.q).max() <= 1e-8
+    assert a.status == b.status
+    # the mesh's rows were active (the torus is in the way)
+    ctrl = TaskPriority(below_rcm(build_stack().tasks, [mesh]), backend="fast")
+    ranks = [ctrl.step(robot, q, X).tasks[1].rank for q in a.q[::20]]
+    assert max(ranks) > 0, ranks
+    # the step needs its mesh: set_mesh takes a MeshTree for a mesh task only
+    ref, kern = _kern(robot, below_rcm(build_stack().tasks, [mesh]))
+    assert ref.tasks[1] is mesh
+    with pytest.raises(TypeError, match="MeshTree"):
+        kern.set_mesh(1, object())
+    with pytest.raises(ValueError, match="takes no mesh"):
+        kern.set_mesh(0, mesh.mesh.triangle_tree)
+    with pytest.raises(IndexError):
+        kern.set_mesh(99, mesh.mesh.triangle_tree)
 
 
 def test_what_does_not_compile_and_bad_input(arm_v1):

@@ -1,4 +1,4 @@
-"""The compiled segment queries of the mesh regions (``_core.mesh_tree`` / ``mesh_rows``,
+"""The compiled segment queries of the mesh regions (``_core.MeshTree``,
 :meth:`TriangleMesh.segment_rows`) against their reference, coal's closest points with numpy's
 band rows (:meth:`TriangleMesh.distance` and :meth:`TriangleMesh.rows`), and against brute
 force over every triangle with the winding number's sign: the same signed distances, the same
@@ -100,15 +100,19 @@ def test_an_open_surface_keeps_its_side():
 
 
 def test_the_tree_bounds_every_triangle():
-    """Every triangle's corners lie in the sphere of each node above its leaf; every triangle
-    is in one leaf."""
+    """Every triangle's corners lie in the sphere and the box of each node above its leaf;
+    every triangle is in one leaf."""
     V, T = MESHES["torus 10k"]()
-    P = V[T]
-    nodes, kids, order = _core.mesh_tree(P)
+    mesh = TriangleMesh(V, T, closed=True)
+    P = V[mesh.triangles]
+    tree = mesh.triangle_tree
+    nodes, kids, order = tree.nodes, tree.kids, tree.order
     assert sorted(order.tolist()) == list(range(len(T)))
     seen = np.zeros(len(T), int)
+    depth = [0]
 
     def walk(k, path):
+        depth[0] = max(depth[0], len(path))
         left, right, start, count = kids[k]
         if count:
             for t in order[start:start + count]:
@@ -116,24 +120,58 @@ def test_the_tree_bounds_every_triangle():
                 for n in (*path, k):
                     dist = np.linalg.norm(P[t] - nodes[n, :3], axis=1)
                     assert (dist <= nodes[n, 3]).all()
+                    assert (P[t] >= nodes[n, 4:7]).all() and (P[t] <= nodes[n, 7:10]).all()
             return
         walk(left, (*path, k))
         walk(right, (*path, k))
 
     walk(0, ())
     assert (seen == 1).all()
+    assert tree.height == depth[0] <= 14  # 10k triangles, 4 a leaf: a median split's log2
+
+
+@pytest.mark.parametrize("name", MESHES)
+def test_the_rows_do_not_depend_on_where_the_search_starts(name):
+    """The compiled step starts each capsule's search at its last nearest triangle (a hint):
+    from any triangle, the rows are those of a search from the root, bit for bit."""
+    V, T = MESHES[name]()
+    mesh = TriangleMesh(V, T, closed=True)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    size = float(np.max(hi - lo))
+    rng = np.random.default_rng(5)
+    several = 0
+    for k in range(150):
+        a = rng.uniform(lo - 0.2 * size, hi + 0.2 * size)
+        b = a + rng.normal(size=3) * size * (0.05 if k % 2 else 0.5)
+        fresh = mesh.segment_rows(a, b, np.inf, 0.001, 4)
+        several += len(fresh) > 1
+        for hint in (*rng.integers(len(T), size=4), 0, len(T) - 1):
+            got = mesh.triangle_tree.rows(a, b, np.inf, 0.001, 4, int(hint))
+            np.testing.assert_array_equal(got, fresh)
+    assert several >= 10
 
 
 def test_bad_input_is_refused():
     V, T = MESHES["L"]()
     mesh = TriangleMesh(V, T, closed=True)
     z = np.zeros(3)
-    with pytest.raises(ValueError, match="mesh_rows"):
-        _core.mesh_rows(mesh._nodes, mesh._kids, mesh._tri[:, :9], mesh._ids, z, z, 1.0,
-                        0.001, 4)
-    bad = mesh._kids.copy()
-    bad[0, :2] = 0  # a node its own child: not a tree from mesh_tree
-    with pytest.raises(ValueError, match="not mesh_tree's"):
-        _core.mesh_rows(mesh._nodes, bad, mesh._tri, mesh._ids, z, z, 1.0, 0.001, 4)
-    with pytest.raises(ValueError, match="mesh_tree"):
-        _core.mesh_tree(np.zeros((0, 3, 3)))
+    P = V[mesh.triangles]
+    normals = np.zeros((len(P), 21))
+    with pytest.raises(ValueError, match="MeshTree"):
+        _core.MeshTree(P, normals[:, :9])
+    with pytest.raises(ValueError, match="MeshTree"):
+        _core.MeshTree(np.zeros((0, 3, 3)), np.zeros((0, 21)))
+    bad = P.copy()
+    bad[0, 0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        _core.MeshTree(bad, normals)
+    for a, why in ((np.array([np.nan, 0, 0]), "finite"), (np.zeros(2), "3 finite")):
+        with pytest.raises(ValueError, match=why):
+            mesh.triangle_tree.rows(a, z, 1.0, 0.001, 4)
+    for rows, band in ((0, 0.001), (33, 0.001), (4, -1.0), (4, np.nan)):
+        with pytest.raises(ValueError, match="max_rows"):
+            mesh.triangle_tree.rows(z, z, 1.0, band, rows)
+    with pytest.raises(ValueError, match="hint"):
+        mesh.triangle_tree.rows(z, z, 1.0, 0.001, 4, len(P))
+    with pytest.raises(ValueError, match="not built"):
+        _core.MeshTree.__new__(_core.MeshTree).rows(z, z, 1.0, 0.001, 4)

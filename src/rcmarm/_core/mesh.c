@@ -1,6 +1,7 @@
 /* Segment queries on triangle meshes (the mesh regions, control/tasks/forbidden_mesh.py): a
- * bounding-sphere tree over the triangles (mesh_tree) and, for one segment, the signed
- * nearest row and the rows of the other parts of the mesh within a band (mesh_rows), as
+ * bounding-sphere tree over the triangles (MeshTree) and, for one segment, the signed nearest
+ * row and the rows of the other parts of the mesh within a band (mesh_query: MeshTree.rows, and
+ * the compiled step's mesh_rows task calls it for each body capsule), as
  * geometry/mesh_distance.py TriangleMesh.distance and .rows compute them with coal (their
  * reference: the same closest points, the same pseudo-normal sign, the same greedy choice of
  * the band's rows). Written here because the step needs it at 1 kHz: the Python path with
@@ -16,7 +17,13 @@
 #define MESH_FEATURE_TOL 1e-9 /* mesh_distance.py FEATURE_TOL */
 #define MESH_TOUCH 1e-12      /* mesh_distance.py TOUCH */
 #define MESH_SAME 0.995       /* mesh_distance.py SAME_DIRECTION */
-#define TD 30                 /* floats per triangle: corners 9, face normal 3, edges 9, corners' 9 */
+#define TD 34 /* floats per triangle: corners 9, face normal 3, edges' 9, corners' 9, sphere 4 */
+#define TN 21 /* of them given (MeshTree's normals): face 3, edges' 9, corners' 9 */
+#define MESH_DEPTH 64 /* the deepest tree (a median split: ~log2(T) + 1; 50M triangles: 25) */
+/* A node or triangle is skipped when its lower bound exceeds the best distance by more than
+ * this [m]: far above the bounds' rounding, so the nearest found never depends on the order
+ * of the search (a hint) beyond an exact tie, which goes to the lower index. */
+#define MESH_SLACK 1e-12
 #define NODE 10               /* floats per node: its sphere (centre 3, radius), its box (lo, hi) */
 
 /* ---------------------------------------------------------------- the tree */
@@ -39,8 +46,10 @@ static int by_axis(const void *x, const void *y)
  * diagonal), then children by a median split along the box's longest axis; returns the next
  * free node. */
 static int build(const double *P, const double *C, int *order, int s, int n, double *nodes,
-                 int *kids, int k)
+                 int *kids, int k, int depth, int *height)
 {
+    if (depth > *height)
+        *height = depth;
     double lo[3] = {INFINITY, INFINITY, INFINITY}, hi[3] = {-INFINITY, -INFINITY, -INFINITY};
     for (int i = s; i < s + n; ++i)
         for (int v = 0; v < 3; ++v)
@@ -69,58 +78,9 @@ static int build(const double *P, const double *C, int *order, int s, int n, dou
     const int h = n / 2;
     kd[2] = s, kd[3] = 0;
     kd[0] = k + 1;
-    const int next = build(P, C, order, s, h, nodes, kids, k + 1);
+    const int next = build(P, C, order, s, h, nodes, kids, k + 1, depth + 1, height);
     kd[1] = next;
-    return build(P, C, order, s + h, n - h, nodes, kids, next);
-}
-
-/* mesh_tree(P) -> (nodes (N, 10), kids (N, 4), order (T,)): P (T, 3, 3) the triangles; a node
- * is its sphere (centre, radius), its box (lo, hi) and (left, right, start, count): a leaf has
- * count > 0, its triangles order[start:start + count]. */
-static PyObject *py_mesh_tree(PyObject *mod, PyObject *arg)
-{
-    (void)mod;
-    PyArrayObject *p = (PyArrayObject *)PyArray_FROMANY(arg, NPY_DOUBLE, 3, 3,
-                                                         NPY_ARRAY_IN_ARRAY);
-    if (!p)
-        return NULL;
-    const npy_intp T = PyArray_DIM(p, 0);
-    if (T < 1 || T > 50000000 || PyArray_DIM(p, 1) != 3 || PyArray_DIM(p, 2) != 3) {
-        Py_DECREF(p);
-        PyErr_SetString(PyExc_ValueError, "mesh_tree: P must be (T >= 1, 3, 3)");
-        return NULL;
-    }
-    const double *P = (const double *)PyArray_DATA(p);
-    /* a split leaves at least 2 triangles a side: at most ceil(T / 2) leaves, 2 leaves - 1
-     * nodes */
-    const npy_intp N = T + 2;
-    npy_intp dn[2] = {N, NODE}, dk[2] = {N, 4}, dt[1] = {T};
-    PyArrayObject *nodes = (PyArrayObject *)PyArray_ZEROS(2, dn, NPY_DOUBLE, 0);
-    PyArrayObject *kids = (PyArrayObject *)PyArray_ZEROS(2, dk, NPY_INT32, 0);
-    PyArrayObject *order = (PyArrayObject *)PyArray_SimpleNew(1, dt, NPY_INT32);
-    double *C = (double *)malloc(sizeof(double) * 3 * (size_t)T);
-    if (!nodes || !kids || !order || !C) {
-        Py_XDECREF(nodes), Py_XDECREF(kids), Py_XDECREF(order), Py_DECREF(p), free(C);
-        return PyErr_NoMemory();
-    }
-    int *o = (int *)PyArray_DATA(order);
-    for (npy_intp t = 0; t < T; ++t) {
-        o[t] = (int)t;
-        for (int a = 0; a < 3; ++a)
-            C[3 * t + a] = (P[9 * t + a] + P[9 * t + 3 + a] + P[9 * t + 6 + a]) / 3.0;
-    }
-    const int used = build(P, C, o, 0, (int)T, (double *)PyArray_DATA(nodes),
-                           (int *)PyArray_DATA(kids), 0);
-    free(C);
-    Py_DECREF(p);
-    PyObject *nd = PySequence_GetSlice((PyObject *)nodes, 0, used);
-    PyObject *kd = PySequence_GetSlice((PyObject *)kids, 0, used);
-    Py_DECREF(nodes), Py_DECREF(kids);
-    if (!nd || !kd) {
-        Py_XDECREF(nd), Py_XDECREF(kd), Py_DECREF(order);
-        return NULL;
-    }
-    return Py_BuildValue("(NNN)", nd, kd, order);
+    return build(P, C, order, s + h, n - h, nodes, kids, next, depth + 1, height);
 }
 
 /* ---------------------------------------------------------------- the queries */
@@ -237,84 +197,70 @@ static const double *pseudo_normal(const double *td, const double *p)
     return td + 21 + 3 * k;
 }
 
-typedef struct {
-    double d;
-    int t; /* the triangle's index in the mesh */
-    double w[3], g[3];
-} Cand;
+
+/* ---------------------------------------------------------------- the segment query */
+
+struct MeshTreeObject {
+    PyObject_HEAD
+    int N, T, height;
+    double *nodes; /* N x NODE */
+    int *kids;     /* N x 4: left, right, start, count (a leaf: count > 0) */
+    int *ids;      /* T: the triangles' indices in the mesh, in the tree's order */
+    double *tri;   /* T x TD, in the tree's order */
+};
+
+/* The lower bound of the distance of the segment from triangle td: its sphere's. */
+static inline double tri_bound(const double *td, const double *a, const double *u, double uu)
+{
+    return point_segment(td + 30, a, u, uu) - td[33];
+}
 
 static int by_distance(const void *x, const void *y)
 {
-    const Cand *a = (const Cand *)x, *b = (const Cand *)y;
+    const MeshCand *a = (const MeshCand *)x, *b = (const MeshCand *)y;
     return a->d < b->d ? -1 : a->d > b->d ? 1 : (a->t > b->t) - (a->t < b->t);
 }
 
-/* mesh_rows(nodes, kids, tri, ids, a, b, cutoff, band, max_rows) -> rows (m, 7): of segment
- * [a, b] (3,) against the tree (mesh_tree) of the triangles tri (T, 30) in the tree's order
- * (corners 9, face normal 3, the edges' pseudo-normals 9 (edge k opposite corner k), the
- * corners' 9), ids (T,) their indices in the mesh: each row (d, w (3), g (3)). The first is
- * the signed nearest (TriangleMesh.distance); when it is outside, below cutoff [m] and
- * max_rows > 1, the rows of the other triangles within band of it follow (TriangleMesh.rows:
- * the nearest first, one per direction at one place). */
-static PyObject *py_mesh_rows(PyObject *mod, PyObject *args)
+typedef struct {
+    int k;
+    double lb; /* the node's lower bound, computed when it was pushed */
+} Visit;
+
+int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double cutoff,
+               double band, int max_rows, double *r, int *hint, MeshScratch *sc)
 {
-    (void)mod;
-    PyObject *o[6];
-    double cutoff, band;
-    int max_rows;
-    if (!PyArg_ParseTuple(args, "OOOOOOddi:mesh_rows", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
-                          &cutoff, &band, &max_rows))
-        return NULL;
-    const int types[6] = {NPY_DOUBLE, NPY_INT32, NPY_DOUBLE, NPY_INT32, NPY_DOUBLE, NPY_DOUBLE};
-    PyArrayObject *x[6] = {NULL};
-    PyObject *out = NULL;
-    int *stack = NULL;
-    Cand *cand = NULL;
-    for (int i = 0; i < 6; ++i)
-        if (!(x[i] = (PyArrayObject *)PyArray_FROMANY(o[i], types[i], 1, 2, NPY_ARRAY_IN_ARRAY)))
-            goto done;
-    const npy_intp N = PyArray_DIM(x[0], 0), T = PyArray_DIM(x[2], 0);
-    if (PyArray_NDIM(x[0]) != 2 || PyArray_DIM(x[0], 1) != NODE || PyArray_NDIM(x[1]) != 2 ||
-        PyArray_DIM(x[1], 0) != N || PyArray_DIM(x[1], 1) != 4 || N < 1 ||
-        PyArray_NDIM(x[2]) != 2 || PyArray_DIM(x[2], 1) != TD || PyArray_SIZE(x[3]) != T ||
-        PyArray_SIZE(x[4]) != 3 || PyArray_SIZE(x[5]) != 3 || max_rows < 1 || !(band >= 0.0)) {
-        PyErr_SetString(PyExc_ValueError, "mesh_rows: bad tree, triangles, segment or counts");
-        goto done;
-    }
-    const double *nodes = (const double *)PyArray_DATA(x[0]), *tri = PyArray_DATA(x[2]),
-                 *a = PyArray_DATA(x[4]), *b = PyArray_DATA(x[5]);
-    const int *kids = (const int *)PyArray_DATA(x[1]), *ids = PyArray_DATA(x[3]);
-    for (npy_intp k = 0; k < N; ++k) { /* a tree from mesh_tree: indices in range */
-        const int *kd = kids + 4 * k;
-        if (kd[3] > 0 ? (kd[2] < 0 || kd[2] + kd[3] > T)
-                      : (kd[0] <= k || kd[0] >= N || kd[1] <= k || kd[1] >= N)) {
-            PyErr_SetString(PyExc_ValueError, "mesh_rows: the tree is not mesh_tree's");
-            goto done;
-        }
-    }
+    const double *nodes = M->nodes, *tri = M->tri;
+    const int *kids = M->kids, *ids = M->ids;
     const double u[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]};
     const double uu = dot3(u, u);
+    if (!isfinite(uu) || !isfinite(a[0] + a[1] + a[2]))
+        return -2;
     double slo[3], shi[3];
     for (int i = 0; i < 3; ++i)
         slo[i] = a[i] < b[i] ? a[i] : b[i], shi[i] = a[i] < b[i] ? b[i] : a[i];
-    stack = (int *)malloc(sizeof(int) * (size_t)(N + 1));
-    if (!stack) {
-        PyErr_NoMemory();
-        goto done;
-    }
-    /* the nearest triangle: branch and bound, the nearer child first; ties to the lower index */
+    Visit stack[MESH_DEPTH + 2];
+    /* the nearest triangle: branch and bound, the nearer child first; ties to the lower index.
+     * The hint (the last query's nearest, e.g. the previous control period's) only starts the
+     * bound: the same triangle is found without it. */
     double best = INFINITY, bw[3] = {0}, by[3] = {0};
     int bt = -1, top = 0;
-    stack[top++] = 0;
+    if (hint && *hint >= 0 && *hint < M->T) {
+        bt = *hint;
+        best = sqrt(seg_tri(a, b, tri + TD * bt, 1, bw, by));
+    }
+    stack[top++] = (Visit){0, node_bound(nodes, a, u, uu, slo, shi)};
     while (top) {
-        const int k = stack[--top];
-        if (node_bound(nodes + NODE * k, a, u, uu, slo, shi) > best)
+        const Visit v = stack[--top];
+        if (v.lb > best + MESH_SLACK)
             continue;
-        const int *kd = kids + 4 * k;
+        const int *kd = kids + 4 * v.k;
         if (kd[3] > 0) {
             for (int i = kd[2]; i < kd[2] + kd[3]; ++i) {
+                const double *td = tri + TD * i;
+                if (i == bt || tri_bound(td, a, u, uu) > best + MESH_SLACK)
+                    continue;
                 double w[3], y[3];
-                const double d = sqrt(seg_tri(a, b, tri + TD * i, 1, w, y));
+                const double d = sqrt(seg_tri(a, b, td, 1, w, y));
                 if (d < best || (d == best && ids[i] < ids[bt])) {
                     best = d, bt = i;
                     memcpy(bw, w, sizeof(w));
@@ -325,9 +271,13 @@ static PyObject *py_mesh_rows(PyObject *mod, PyObject *args)
         }
         const double l0 = node_bound(nodes + NODE * kd[0], a, u, uu, slo, shi),
                      l1 = node_bound(nodes + NODE * kd[1], a, u, uu, slo, shi);
-        stack[top++] = l0 <= l1 ? kd[1] : kd[0];
-        stack[top++] = l0 <= l1 ? kd[0] : kd[1];
+        stack[top++] = l0 <= l1 ? (Visit){kd[1], l1} : (Visit){kd[0], l0};
+        stack[top++] = l0 <= l1 ? (Visit){kd[0], l0} : (Visit){kd[1], l1};
     }
+    if (bt < 0 || !isfinite(best))
+        return -2;
+    if (hint)
+        *hint = bt;
     const double *Nn = pseudo_normal(tri + TD * bt, by);
     double d0, g0[3];
     const double v[3] = {bw[0] - by[0], bw[1] - by[1], bw[2] - by[2]};
@@ -342,51 +292,51 @@ static PyObject *py_mesh_rows(PyObject *mod, PyObject *args)
         for (int i = 0; i < 3; ++i)
             g0[i] = sgn * v[i] / best;
     }
-    int m = 1, nc = 0, cap = 0;
-    if (d0 > MESH_TOUCH && d0 < cutoff && max_rows > 1) { /* the band's other triangles */
-        const double reach = d0 + band;
-        top = 0;
-        stack[top++] = 0;
-        while (top) {
-            const int k = stack[--top];
-            if (node_bound(nodes + NODE * k, a, u, uu, slo, shi) > reach)
-                continue;
-            const int *kd = kids + 4 * k;
-            if (kd[3] == 0) {
-                stack[top++] = kd[1];
-                stack[top++] = kd[0];
-                continue;
-            }
-            for (int i = kd[2]; i < kd[2] + kd[3]; ++i) {
-                double w[3], y[3];
-                const double d = sqrt(seg_tri(a, b, tri + TD * i, 0, w, y));
-                if (!(d <= reach && d > MESH_TOUCH))
-                    continue;
-                if (nc == cap) {
-                    cap = cap ? 2 * cap : 64;
-                    Cand *c2 = (Cand *)realloc(cand, sizeof(Cand) * (size_t)cap);
-                    if (!c2) {
-                        PyErr_NoMemory();
-                        goto done;
-                    }
-                    cand = c2;
-                }
-                Cand *c = cand + nc++;
-                c->d = d, c->t = ids[i];
-                for (int j = 0; j < 3; ++j)
-                    c->w[j] = w[j], c->g[j] = (w[j] - y[j]) / d;
-            }
-        }
-        qsort(cand, (size_t)nc, sizeof(Cand), by_distance);
-    }
-    npy_intp dims[2] = {max_rows, 7};
-    out = PyArray_ZEROS(2, dims, NPY_DOUBLE, 0);
-    if (!out)
-        goto done;
-    double *r = (double *)PyArray_DATA((PyArrayObject *)out);
     r[0] = d0;
     for (int i = 0; i < 3; ++i)
         r[1 + i] = bw[i], r[4 + i] = g0[i];
+    int m = 1, nc = 0;
+    if (!(d0 > MESH_TOUCH && d0 < cutoff && max_rows > 1))
+        return m;
+    /* the band's other triangles */
+    const double reach = d0 + band;
+    top = 0;
+    stack[top++] = (Visit){0, node_bound(nodes, a, u, uu, slo, shi)};
+    while (top) {
+        const Visit vi = stack[--top];
+        if (vi.lb > reach + MESH_SLACK)
+            continue;
+        const int *kd = kids + 4 * vi.k;
+        if (kd[3] == 0) {
+            const double l0 = node_bound(nodes + NODE * kd[0], a, u, uu, slo, shi),
+                         l1 = node_bound(nodes + NODE * kd[1], a, u, uu, slo, shi);
+            stack[top++] = (Visit){kd[1], l1};
+            stack[top++] = (Visit){kd[0], l0};
+            continue;
+        }
+        for (int i = kd[2]; i < kd[2] + kd[3]; ++i) {
+            const double *td = tri + TD * i;
+            if (tri_bound(td, a, u, uu) > reach + MESH_SLACK)
+                continue;
+            double w[3], y[3];
+            const double d = sqrt(seg_tri(a, b, td, 0, w, y));
+            if (!(d <= reach && d > MESH_TOUCH))
+                continue;
+            if (nc == sc->cap) {
+                const int cap = sc->cap ? 2 * sc->cap : 64;
+                MeshCand *c2 = (MeshCand *)realloc(sc->c, sizeof(MeshCand) * (size_t)cap);
+                if (!c2)
+                    return -1;
+                sc->c = c2, sc->cap = cap;
+            }
+            MeshCand *c = sc->c + nc++;
+            c->d = d, c->t = ids[i];
+            for (int j = 0; j < 3; ++j)
+                c->w[j] = w[j], c->g[j] = (w[j] - y[j]) / d;
+        }
+    }
+    MeshCand *cand = sc->c;
+    qsort(cand, (size_t)nc, sizeof(MeshCand), by_distance);
     /* greedy, nearest first: drop the candidates like the last row kept (its direction at
      * its place), keep the nearest left */
     const double *w = r + 1, *g = r + 4;
@@ -394,7 +344,7 @@ static PyObject *py_mesh_rows(PyObject *mod, PyObject *args)
     while (m < max_rows) {
         int next = -1;
         for (int i = first; i < nc; ++i) {
-            Cand *c = cand + i;
+            MeshCand *c = cand + i;
             if (c->t < 0)
                 continue;
             const double dw[3] = {c->w[0] - w[0], c->w[1] - w[1], c->w[2] - w[2]};
@@ -412,22 +362,234 @@ static PyObject *py_mesh_rows(PyObject *mod, PyObject *args)
             ro[1 + i] = cand[next].w[i], ro[4 + i] = cand[next].g[i];
         w = ro + 1, g = ro + 4;
     }
-    if (m < max_rows) {
-        PyObject *cut = PySequence_GetSlice(out, 0, m);
-        Py_SETREF(out, cut);
+    return m;
+}
+
+/* ---------------------------------------------------------------- MeshTree */
+
+static void MT_dealloc(MeshTreeObject *self)
+{
+    free(self->nodes);
+    free(self->kids);
+    free(self->ids);
+    free(self->tri);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* MeshTree(P, normals): P (T, 3, 3) the triangles [m], normals (T, 21) each one's face normal,
+ * its edges' pseudo-normals (edge k opposite corner k) and its corners' (mesh_distance.py). */
+static int MT_init(MeshTreeObject *self, PyObject *args, PyObject *kw)
+{
+    static char *kwlist[] = {"P", "normals", NULL};
+    PyObject *op, *on;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO:MeshTree", kwlist, &op, &on))
+        return -1;
+    if (self->tri) {
+        PyErr_SetString(PyExc_TypeError, "MeshTree: already built");
+        return -1;
     }
+    PyArrayObject *p = (PyArrayObject *)PyArray_FROMANY(op, NPY_DOUBLE, 3, 3, NPY_ARRAY_IN_ARRAY);
+    PyArrayObject *nm = p ? (PyArrayObject *)PyArray_FROMANY(on, NPY_DOUBLE, 2, 2,
+                                                             NPY_ARRAY_IN_ARRAY) : NULL;
+    if (!nm) {
+        Py_XDECREF(p);
+        return -1;
+    }
+    int rc = -1;
+    double *C = NULL;
+    const npy_intp T = PyArray_DIM(p, 0);
+    if (T < 1 || T > 50000000 || PyArray_DIM(p, 1) != 3 || PyArray_DIM(p, 2) != 3 ||
+        PyArray_DIM(nm, 0) != T || PyArray_DIM(nm, 1) != TN) {
+        PyErr_SetString(PyExc_ValueError, "MeshTree: P must be (T >= 1, 3, 3) and normals "
+                                          "(T, 21)");
+        goto done;
+    }
+    const double *P = (const double *)PyArray_DATA(p), *Nm = (const double *)PyArray_DATA(nm);
+    for (npy_intp i = 0; i < 9 * T; ++i)
+        if (!isfinite(P[i])) {
+            PyErr_SetString(PyExc_ValueError, "MeshTree: the triangles hold NaN or inf");
+            goto done;
+        }
+    for (npy_intp i = 0; i < TN * T; ++i)
+        if (!isfinite(Nm[i])) {
+            PyErr_SetString(PyExc_ValueError, "MeshTree: the normals hold NaN or inf");
+            goto done;
+        }
+    /* a split leaves at least 2 triangles a side: at most ceil(T / 2) leaves, 2 leaves - 1
+     * nodes */
+    const size_t N = (size_t)T + 2;
+    self->nodes = (double *)calloc(N * NODE, sizeof(double));
+    self->kids = (int *)calloc(N * 4, sizeof(int));
+    self->ids = (int *)malloc(sizeof(int) * (size_t)T);
+    self->tri = (double *)malloc(sizeof(double) * TD * (size_t)T);
+    C = (double *)malloc(sizeof(double) * 3 * (size_t)T);
+    if (!self->nodes || !self->kids || !self->ids || !self->tri || !C) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    for (npy_intp t = 0; t < T; ++t) {
+        self->ids[t] = (int)t;
+        for (int a = 0; a < 3; ++a)
+            C[3 * t + a] = (P[9 * t + a] + P[9 * t + 3 + a] + P[9 * t + 6 + a]) / 3.0;
+    }
+    self->height = 0;
+    self->N = build(P, C, self->ids, 0, (int)T, self->nodes, self->kids, 0, 0, &self->height);
+    self->T = (int)T;
+    if (self->height > MESH_DEPTH) {
+        PyErr_SetString(PyExc_ValueError, "MeshTree: the tree is too deep");
+        goto done;
+    }
+    for (npy_intp i = 0; i < T; ++i) { /* the tree's order: corners, normals, sphere */
+        const int t = self->ids[i];
+        double *td = self->tri + TD * i;
+        memcpy(td, P + 9 * t, 9 * sizeof(double));
+        memcpy(td + 9, Nm + TN * t, TN * sizeof(double));
+        double r2 = 0.0;
+        for (int v = 0; v < 3; ++v) {
+            double e2 = 0.0;
+            for (int a = 0; a < 3; ++a) {
+                const double e = td[3 * v + a] - C[3 * t + a];
+                e2 += e * e;
+            }
+            r2 = e2 > r2 ? e2 : r2;
+        }
+        memcpy(td + 30, C + 3 * t, 3 * sizeof(double));
+        td[33] = sqrt(r2) * (1.0 + 1e-12) + 1e-15; /* rounding: every corner inside */
+    }
+    rc = 0;
 done:
-    for (int i = 0; i < 6; ++i)
-        Py_XDECREF(x[i]);
-    free(stack);
-    free(cand);
+    free(C);
+    Py_DECREF(p);
+    Py_DECREF(nm);
+    if (rc < 0) { /* not built */
+        free(self->nodes), free(self->kids), free(self->ids), free(self->tri);
+        self->nodes = NULL, self->kids = NULL, self->ids = NULL, self->tri = NULL;
+    }
+    return rc;
+}
+
+static int mt_ready(const MeshTreeObject *self)
+{
+    if (self->tri)
+        return 1;
+    PyErr_SetString(PyExc_ValueError, "MeshTree: not built");
+    return 0;
+}
+
+static int read3(PyObject *o, double *out, const char *what)
+{
+    PyArrayObject *x = (PyArrayObject *)PyArray_FROMANY(o, NPY_DOUBLE, 1, 1, NPY_ARRAY_IN_ARRAY);
+    if (!x)
+        return -1;
+    const int ok = PyArray_DIM(x, 0) == 3;
+    if (ok)
+        memcpy(out, PyArray_DATA(x), 3 * sizeof(double));
+    Py_DECREF(x);
+    if (!ok || !isfinite(out[0]) || !isfinite(out[1]) || !isfinite(out[2])) {
+        PyErr_Format(PyExc_ValueError, "MeshTree.rows: %s must be 3 finite numbers", what);
+        return -1;
+    }
+    return 0;
+}
+
+/* rows(a, b, cutoff, band, max_rows, hint=-1) -> (m, 7) */
+static PyObject *MT_rows(MeshTreeObject *self, PyObject *args)
+{
+    PyObject *oa, *ob;
+    double cutoff, band, a[3], b[3];
+    int max_rows, hint = -1;
+    if (!mt_ready(self) ||
+        !PyArg_ParseTuple(args, "OOddi|i:rows", &oa, &ob, &cutoff, &band, &max_rows, &hint) ||
+        read3(oa, a, "a") < 0 || read3(ob, b, "b") < 0)
+        return NULL;
+    if (hint < -1 || hint >= self->T) {
+        PyErr_Format(PyExc_ValueError, "MeshTree.rows: hint must be -1 or a position in "
+                     "0..%d of the tree's order", self->T - 1);
+        return NULL;
+    }
+    if (max_rows < 1 || max_rows > MESH_MAX_ROWS || !(band >= 0.0) || isnan(cutoff)) {
+        PyErr_SetString(PyExc_ValueError, "MeshTree.rows: max_rows must be in 1..32, band >= 0 "
+                                          "and cutoff a number");
+        return NULL;
+    }
+    double r[7 * MESH_MAX_ROWS];
+    MeshScratch sc = {NULL, 0};
+    const int m = mesh_query(self, a, b, cutoff, band, max_rows, r, hint >= 0 ? &hint : NULL, &sc);
+    free(sc.c);
+    if (m < 0) {
+        if (m == -1)
+            return PyErr_NoMemory();
+        PyErr_SetString(PyExc_ValueError, "MeshTree.rows: the segment is too far out");
+        return NULL;
+    }
+    npy_intp dims[2] = {m, 7};
+    PyObject *out = PyArray_SimpleNew(2, dims, NPY_DOUBLE);
+    if (out)
+        memcpy(PyArray_DATA((PyArrayObject *)out), r, sizeof(double) * 7 * (size_t)m);
     return out;
 }
 
-PyMethodDef mesh_methods[] = {
-    {"mesh_tree", py_mesh_tree, METH_O,
-     "mesh_tree(P) -> (nodes, kids, order): a bounding-sphere tree over triangles P (T, 3, 3)."},
-    {"mesh_rows", py_mesh_rows, METH_VARARGS,
-     "mesh_rows(nodes, kids, tri, ids, a, b, cutoff, band, max_rows) -> rows (m, 7): a "
-     "segment's rows on a triangle mesh (d, witness, direction)."},
+static PyObject *mt_array(const void *data, int nd, npy_intp d0, npy_intp d1, int type)
+{
+    npy_intp dims[2] = {d0, d1};
+    PyObject *o = PyArray_SimpleNew(nd, dims, type);
+    if (o)
+        memcpy(PyArray_DATA((PyArrayObject *)o), data, (size_t)PyArray_NBYTES((PyArrayObject *)o));
+    return o;
+}
+
+static PyObject *MT_nodes(MeshTreeObject *self, void *c)
+{
+    (void)c;
+    return mt_ready(self) ? mt_array(self->nodes, 2, self->N, NODE, NPY_DOUBLE) : NULL;
+}
+
+static PyObject *MT_kids(MeshTreeObject *self, void *c)
+{
+    (void)c;
+    return mt_ready(self) ? mt_array(self->kids, 2, self->N, 4, NPY_INT32) : NULL;
+}
+
+static PyObject *MT_order(MeshTreeObject *self, void *c)
+{
+    (void)c;
+    return mt_ready(self) ? mt_array(self->ids, 1, self->T, 0, NPY_INT32) : NULL;
+}
+
+static PyObject *MT_height(MeshTreeObject *self, void *c)
+{
+    (void)c;
+    return mt_ready(self) ? PyLong_FromLong(self->height) : NULL;
+}
+
+static PyMethodDef MT_methods[] = {
+    {"rows", (PyCFunction)MT_rows, METH_VARARGS,
+     "rows(a, b, cutoff, band, max_rows) -> (m, 7): the rows (d [m], witness w (3), direction "
+     "g (3)) of segment [a, b] (3,) [m, the mesh's frame]: the signed nearest first; when it "
+     "is outside and below cutoff [m], the other parts of the mesh within band [m] of it, at "
+     "most max_rows (1..32) in all. hint: a position in the tree's order to start the search "
+     "at (the compiled step's: the last nearest); the rows do not depend on it."},
     {NULL, NULL, 0, NULL}};
+
+static PyGetSetDef MT_getset[] = {
+    {"nodes", (getter)MT_nodes, NULL, "(N, 10): each node's sphere (centre, radius), its box (lo, "
+     "hi) (a copy)", NULL},
+    {"kids", (getter)MT_kids, NULL, "(N, 4): each node's left, right, start, count (a leaf: "
+     "count > 0, its triangles order[start:start + count]) (a copy)", NULL},
+    {"order", (getter)MT_order, NULL, "(T,): the triangles' indices in the tree's order", NULL},
+    {"height", (getter)MT_height, NULL, "the tree's height (the root: 0)", NULL},
+    {NULL, NULL, NULL, NULL, NULL}};
+
+PyTypeObject MeshTreeType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "rcmarm._core.MeshTree",
+    .tp_basicsize = sizeof(MeshTreeObject),
+    .tp_dealloc = (destructor)MT_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "MeshTree(P, normals): a bounding-sphere and box tree over triangles P (T, 3, 3) "
+              "[m] with their pseudo-normals (T, 21), for the signed rows of segments "
+              "(geometry/mesh_distance.py TriangleMesh.segment_rows).",
+    .tp_methods = MT_methods,
+    .tp_getset = MT_getset,
+    .tp_init = (initproc)MT_init,
+    .tp_new = PyType_GenericNew,
+};

@@ -262,7 +262,8 @@ static struct PyModuleDef core_module = {
 PyMODINIT_FUNC PyInit__core(void)
 {
     import_array();
-    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&SSType) < 0)
+    if (PyType_Ready(&ModelType) < 0 || PyType_Ready(&SSType) < 0 ||
+        PyType_Ready(&MeshTreeType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&core_module);
     if (!m)
@@ -276,14 +277,12 @@ PyMODINIT_FUNC PyInit__core(void)
         Py_INCREF(PyExc_ValueError);
         ControlError = PyExc_ValueError;
     }
-    if (PyModule_AddFunctions(m, mesh_methods) < 0) {
-        Py_DECREF(m);
-        return NULL;
-    }
     Py_INCREF(&ModelType);
     Py_INCREF(&SSType);
+    Py_INCREF(&MeshTreeType);
     if (PyModule_AddObject(m, "Model", (PyObject *)&ModelType) < 0 ||
-        PyModule_AddObject(m, "StackStep", (PyObject *)&SSType) < 0) {
+        PyModule_AddObject(m, "StackStep", (PyObject *)&SSType) < 0 ||
+        PyModule_AddObject(m, "MeshTree", (PyObject *)&MeshTreeType) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -209,11 +209,10 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
     if (has_ff < 0)
         return NULL;
     const int ff_on = has_ff && ff_moves(ff);
-    for (int i = 0; i < self->ntask; ++i) { /* given rows: for this q, or no step */
+    for (int i = 0; i < self->ntask; ++i) { /* a mesh task steps with its mesh */
         const Fx *x = self->tasks[i].fx;
-        if (x && x->prim == FX_MESH &&
-            (!x->rows_set || memcmp(x->obs + 8 * x->obscap, q, sizeof(double) * (size_t)n))) {
-            PyErr_Format(PyExc_ValueError, "step: task %U: set_rows was not given this q",
+        if (x && x->prim == FX_MESH && !x->mesh) {
+            PyErr_Format(PyExc_ValueError, "step: task %U: set_mesh was not given its mesh",
                          self->tasks[i].name);
             return NULL;
         }
@@ -295,6 +294,17 @@ static PyObject *SS_step(StackObject *self, PyObject *const *args, Py_ssize_t na
         nmet += k->tracks && k->met;
         for (int r = 0; r < k->m; ++r)
             moving_wanted |= k->t[r] != 0.0;
+        if (k->fx && k->fx->fail) { /* a mesh task's query */
+            if (k->fx->fail == -1)
+                PyErr_NoMemory();
+            else
+                PyErr_Format(ControlError, "step: task %U: a body capsule is not finite",
+                             k->name);
+            Py_DECREF(o_qn);
+            Py_DECREF(o_qd);
+            Py_DECREF(o_tw);
+            return NULL;
+        }
     }
     if (self->rates) { /* the dls row: resolved rates on the one rates task */
         const TsTask *k = &self->tasks[0];
@@ -568,73 +578,41 @@ done:;
     return tuple_steal(v, 11);
 }
 
-/* set_rows(k, q, d, W, G, idx): the rows of mesh_rows task k at q (n): d (m,) [m], the
- * witness points W (m, 3) and directions G (m, 3) (base frame), idx (m,) the body capsule of
- * each row; computed in Python (tasks/forbidden_mesh.py, coal). The step refuses a q other
- * than the last one given. */
-static PyObject *SS_set_rows(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
+/* set_mesh(k, tree): the mesh (a MeshTree, in the base frame) of mesh_rows task k; the step
+ * computes its rows for each body capsule (mesh.c mesh_query, as MeshTree.rows in the numpy
+ * task). */
+static PyObject *SS_set_mesh(StackObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 6) {
-        PyErr_SetString(PyExc_TypeError, "set_rows(k, q, d, W, G, idx) takes 6 arguments");
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "set_mesh(k, tree) takes 2 arguments");
         return NULL;
     }
     const long k = PyLong_AsLong(args[0]);
     if (k == -1 && PyErr_Occurred())
         return NULL;
     if (!self->model || !self->tasks || k < 0 || k >= self->ntask) {
-        PyErr_Format(PyExc_IndexError, "set_rows: no task %ld in the stack", k);
+        PyErr_Format(PyExc_IndexError, "set_mesh: no task %ld in the stack", k);
         return NULL;
     }
     TsTask *t = &self->tasks[k];
     if (!t->fx || t->fx->prim != FX_MESH) {
-        PyErr_Format(PyExc_ValueError, "set_rows: task %U (%s) takes no given rows", t->name,
+        PyErr_Format(PyExc_ValueError, "set_mesh: task %U (%s) takes no mesh", t->name,
                      TASK_TABLE[t->type].name);
         return NULL;
     }
+    if (!PyObject_TypeCheck(args[1], &MeshTreeType)) {
+        PyErr_SetString(PyExc_TypeError, "set_mesh: the mesh must be a rcmarm._core.MeshTree");
+        return NULL;
+    }
+    PyObject *probe = PyObject_GetAttrString(args[1], "height"); /* built */
+    if (!probe)
+        return NULL;
+    Py_DECREF(probe);
     Fx *x = t->fx;
-    x->rows_set = 0;
-    double *q = x->obs + 8 * x->obscap;
-    if (read_q(self->model, args[1], q) < 0)
-        return NULL;
-    PyArrayObject *D = (PyArrayObject *)PyArray_FROMANY(args[2], NPY_DOUBLE, 1, 1,
-                                                        NPY_ARRAY_IN_ARRAY);
-    if (!D)
-        return NULL;
-    const npy_intp m = PyArray_DIM(D, 0), d1[1] = {m}, d2[2] = {m, 3};
-    PyArrayObject *W = as_array(args[3], NPY_DOUBLE, 2, d2, "witness points");
-    PyArrayObject *G = W ? as_array(args[4], NPY_DOUBLE, 2, d2, "row directions") : NULL;
-    PyArrayObject *Ix = G ? as_array(args[5], NPY_DOUBLE, 1, d1, "row capsules") : NULL;
-    int ok = Ix != NULL;
-    if (ok && m > x->obscap) {
-        PyErr_Format(PyExc_ValueError, "set_rows: %ld rows, more than the task's %d",
-                     (long)m, x->obscap);
-        ok = 0;
-    }
-    if (ok) {
-        const double *d = (const double *)PyArray_DATA(D), *w = (const double *)PyArray_DATA(W),
-                     *g = (const double *)PyArray_DATA(G), *ix = (const double *)PyArray_DATA(Ix);
-        for (npy_intp j = 0; j < m && ok; ++j) {
-            double *ro = x->obs + 8 * j;
-            for (int i = 0; i < 3; ++i)
-                ro[i] = w[3 * j + i], ro[3 + i] = g[3 * j + i];
-            ro[6] = d[j];
-            ro[7] = ix[j];
-            for (int i = 0; i < 7; ++i)
-                ok &= isfinite(ro[i]) != 0;
-            ok &= ix[j] >= 0 && ix[j] < x->nbody && ix[j] == floor(ix[j]);
-        }
-        if (!ok)
-            PyErr_SetString(PyExc_ValueError, "set_rows: the rows hold NaN or inf, or a row's "
-                                              "capsule is not one of the body's");
-        x->nobs = ok ? (int)m : 0;
-        x->rows_set = ok;
-    }
-    Py_DECREF(D);
-    Py_XDECREF(W);
-    Py_XDECREF(G);
-    Py_XDECREF(Ix);
-    if (!ok)
-        return NULL;
+    Py_INCREF(args[1]);
+    Py_XSETREF(x->mesh, (MeshTreeObject *)args[1]);
+    for (int b = 0; b < x->nbody; ++b)
+        x->hint[b] = -1;
     Py_RETURN_NONE;
 }
 
@@ -838,10 +816,9 @@ static PyMethodDef SS_methods[] = {
     {"step", (PyCFunction)(void (*)(void))SS_step, METH_FASTCALL,
      "step(q, X_ref[, feedforward]) -> StepResult: one task-priority control step (sns), "
      "reports included."},
-    {"set_rows", (PyCFunction)(void (*)(void))SS_set_rows, METH_FASTCALL,
-     "set_rows(k, q, d, W, G, idx): the rows of mesh_rows task k at q: distances (m,) [m], "
-     "witness points and directions (m, 3) (base frame), each row's body capsule (m,); the "
-     "next step must be at this q."},
+    {"set_mesh", (PyCFunction)(void (*)(void))SS_set_mesh, METH_FASTCALL,
+     "set_mesh(k, tree): the mesh (a MeshTree, base frame) of mesh_rows task k; the step "
+     "computes its rows."},
     {"set_obstacles", (PyCFunction)(void (*)(void))SS_set_obstacles, METH_FASTCALL,
      "set_obstacles(k, A, B, radii): the other arms' capsules arm_avoidance task k avoids "
      "from the next step on ((p, 3), (p, 3), (p,) [m], this arm's base frame)."},

@@ -115,6 +115,21 @@ RCM_API extern const TaskType TASK_TABLE[N_TASK_TYPES];
 
 /* ---------------------------------------------------------------- the safety tasks' rows */
 
+/* A mesh region's triangles in a tree (the MeshTree type, mesh.c: geometry/mesh_distance.py
+ * builds one per mesh). */
+typedef struct MeshTreeObject MeshTreeObject;
+RCM_API extern PyTypeObject MeshTreeType;
+#define MESH_MAX_ROWS 32 /* forbidden_mesh.py MAX_ROWS_LIMIT */
+typedef struct {
+    double d;
+    int t; /* the triangle's index in the mesh */
+    double w[3], g[3];
+} MeshCand;
+typedef struct { /* a query's growing list of the band's candidates */
+    MeshCand *c;
+    int cap;
+} MeshScratch;
+
 enum { FX_HALFSPACE = 0, FX_SPHERE, FX_CAPSULE, FX_AVOID, FX_LINE, FX_PLANE, FX_CONE, FX_BOX,
        FX_ELLIPSOID, FX_CONVEX, FX_MESH };
 
@@ -133,10 +148,12 @@ struct Fx {
     int *bind;           /* rows that bind at the level's rates (tp_ineq) */
     double *qpw;         /* tp_ineq's scratch */
     int *qpi;
-    double *obs;         /* arm avoidance: the other arms' capsules, 7 each (A, B, radius);
-                            mesh_rows: per body capsule (w, g, d), then the q they are for */
-    int rows_set;        /* mesh_rows: set_rows gave the rows (for obs' q) */
+    double *obs;         /* arm avoidance: the other arms' capsules, 7 each (A, B, radius) */
     int nobs, obscap;
+    MeshTreeObject *mesh; /* mesh_rows: the mesh (set_mesh; a reference held) */
+    int *hint;           /* its nearest triangle per body capsule at the last step */
+    MeshScratch msc;
+    int fail;            /* the last step's rows failed: -1 no memory, -2 not finite */
     int nfacet, ntri;    /* forbidden_convex: the hull's facets and boundary triangles */
     const double *facets, *tris;
     double *scr;         /* its scratch (2 per facet) */
@@ -179,12 +196,18 @@ RCM_API void fx_point_triangle(const double *p, const double *a, const double *b
 
 /* ---------------------------------------------------------------- mesh.c */
 
-/* mesh_tree, mesh_rows: the segment queries of the mesh regions (module functions). */
 /* The squared distance of segment [a, b] from triangle tri (9 floats), its closest points w
  * (segment) and y (triangle); cross: a segment through the triangle is at 0. */
 RCM_API double seg_tri(const double *a, const double *b, const double *tri, int cross, double *w,
                        double *y);
-RCM_API extern PyMethodDef mesh_methods[];
+/* The rows of segment [a, b] (3) on mesh M: (d [m], witness w (3), direction g (3)) each, into
+ * r (7 x max_rows, max_rows <= MESH_MAX_ROWS); the signed nearest first, then, when it is
+ * outside and below cutoff [m], the other parts of the mesh within band [m] of it. hint (or
+ * NULL): the last nearest triangle, updated (it only starts the search: the rows do not depend
+ * on it). Returns the number of rows; -1: no memory, -2: a segment not finite (no exception
+ * set). */
+RCM_API int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double cutoff,
+                       double band, int max_rows, double *r, int *hint, MeshScratch *sc);
 /* The largest violation of a safety task's rows by the rates qd; the rows the rates leave by
  * more than tol that the level does not keep are held (their count). */
 RCM_API double fx_violation(const Fx *x, int n, const double *qd);

@@ -18,7 +18,7 @@
  * (a, b in its frame, radius) or the point body's offset (3)); ints: (number of capsules,
  * their frames) or (frame, has an offset). Reference: the numpy tasks, geometry/distance.py. */
 /* primitive floats; the convex hull's: (m, T, m facets (normal, offset), T triangles (9)) */
-static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2, 1};
+static const int FX_NPRIM[] = {6, 4, 7, 0, 10, 7, 8, 15, 15, 2, 3};
 /* the safety tasks' rows of TASK_TABLE are TT_FX_HALFSPACE + FX_* */
 _Static_assert(TT_FX_CONVEX - TT_FX_HALFSPACE == FX_CONVEX && TT_FX_ELLIPSOID - TT_FX_HALFSPACE ==
                FX_ELLIPSOID && TT_FX_AVOID - TT_FX_HALFSPACE == FX_AVOID &&
@@ -40,6 +40,9 @@ void fx_free(Fx *x)
     free(x->qpi);
     free(x->obs);
     free(x->scr);
+    free(x->hint);
+    free(x->msc.c);
+    Py_XDECREF((PyObject *)x->mesh);
     free(x);
 }
 
@@ -320,16 +323,19 @@ int setup_fixture(StackObject *s, TsTask *k)
             if ((x->bjac[b] = ts_jac(s, k->ip[1 + b], NULL)) < 0)
                 return -1;
         x->mpt = prim == FX_AVOID ? 0 : nb;
-        if (prim == FX_MESH) { /* up to P[0] rows per capsule, 8 each (w, g, d, capsule) */
+        if (prim == FX_MESH) { /* (max rows, band, near): up to P[0] rows per capsule */
             const double mr = x->P[0];
-            if (!(mr >= 1 && mr <= 32 && mr == floor(mr))) {
-                PyErr_SetString(PyExc_ValueError, "StackStep: mesh_rows: bad row count");
+            if (!(mr >= 1 && mr <= MESH_MAX_ROWS && mr == floor(mr)) || !(x->P[1] >= 0.0) ||
+                !(x->P[2] >= 0.0)) {
+                PyErr_SetString(PyExc_ValueError, "StackStep: mesh_rows: bad row count, band "
+                                                  "or near");
                 return -1;
             }
-            x->obscap = (int)mr * nb;
-            x->mpt = x->obscap;
-            if (!(x->obs = (double *)calloc((size_t)(8 * x->obscap + s->n + 1), sizeof(double))))
+            x->mpt = (int)mr * nb;
+            if (!(x->hint = (int *)malloc(sizeof(int) * (size_t)nb)))
                 return (PyErr_NoMemory(), -1);
+            for (int b = 0; b < nb; ++b)
+                x->hint[b] = -1;
         }
     } else {
         if (k->ni != 2 || k->nf != FX_HEAD + np + 3) {
@@ -377,13 +383,18 @@ static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
             }
             continue;
         }
-        if (x->prim == FX_MESH) { /* the rows set_rows gave (computed with coal in Python) */
-            for (int i = 0; i < x->nobs; ++i) {
-                const double *ro = x->obs + 8 * i;
-                if ((int)ro[7] != b)
-                    continue;
-                x->d[i] = ro[6];
-                fx_row(r->J, n, o, ro, ro + 3, x->J + (size_t)i * n);
+        if (x->prim == FX_MESH) { /* the mesh's rows (MeshTree.rows, as the numpy task) */
+            double ro[7 * MESH_MAX_ROWS];
+            const int m = mesh_query(x->mesh, A, B, rad + x->d_safe + P[2], P[1], (int)P[0], ro,
+                                     &x->hint[b], &x->msc);
+            if (m < 0) {
+                x->fail = m;
+                continue;
+            }
+            for (int j = 0; j < m; ++j) {
+                const int i = x->m++;
+                x->d[i] = ro[7 * j] - rad;
+                fx_row(r->J, n, o, ro + 7 * j + 1, ro + 7 * j + 4, x->J + (size_t)i * n);
             }
             continue;
         }
@@ -508,7 +519,8 @@ static void fx_point_rows(const StackObject *s, Fx *x, const StepCtx *c)
 void run_fixture(const StackObject *s, TsTask *k, const StepCtx *c)
 {
     Fx *x = k->fx;
-    x->m = x->prim == FX_AVOID ? x->nbody * x->nobs : x->prim == FX_MESH ? x->nobs : x->mpt;
+    x->m = x->prim == FX_AVOID ? x->nbody * x->nobs : x->prim == FX_MESH ? 0 : x->mpt;
+    x->fail = 0;
     if (x->nbody)
         fx_capsule_rows(s, x, c);
     else

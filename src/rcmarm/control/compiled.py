@@ -32,6 +32,7 @@ from .params import ResolvedRatesParams
 from .priority.base import RCOND, PrioritySolver
 from .task_report import SCALE_TOL, holds_default_limits, idle_joints
 from .tasks import JointLimits, RcmStationary, Task
+from .tasks.forbidden_mesh import MeshBodyTask
 from .tasks.task import EQUALITY, INEQUALITY, LEVEL_INEQUALITY
 
 if TYPE_CHECKING:
@@ -206,4 +207,7 @@ def compile_stack(robot: Robot, tasks: Sequence[Task], params: ResolvedRatesPara
     kern = CompiledStack(compiled_model(robot), step_spec(
         robot, params, sol, entries, hard, has_rcm=has_rcm, velocity_limit=velocity_limit))
     kern.hold(idle_joints(robot, tasks))  # joints with no arm role: never driven
+    for i, t in enumerate(tasks):  # the mesh tasks' meshes: the step queries them itself
+        if isinstance(t, MeshBodyTask):
+            kern.set_mesh(i, t.mesh.triangle_tree)
     return kern

@@ -42,7 +42,6 @@ from .task_report import SCALE_TOL as SCALE_TOL
 from .task_report import TaskReport as TaskReport
 from .task_report import _arm, holds_default_limits, idle_joints
 from .tasks import ArmAvoidance, JointLimits, RcmStationary, Task, TaskContext, TaskTerms
-from .tasks.forbidden_mesh import MeshBodyTask
 from .tasks.task import INEQUALITY, LEVEL_INEQUALITY
 
 if TYPE_CHECKING:
@@ -262,11 +261,6 @@ class TaskPriority(Controller):
         if kern is not None:  # the compiled step watches for an external change itself
             for i, obstacles in k[3]:  # the other arms, now (a Scene keeps them up to date)
                 kern.set_obstacles(i, *obstacles.segments())
-            if k[4]:  # the mesh tasks' rows at q, computed with coal as the numpy step does
-                q = robot.check_q(q)
-                if np.all(np.isfinite(q)):  # else the step refuses q itself
-                    for i, task, body, frames in k[4]:
-                        kern.set_rows(i, q, *task.mesh_rows(body, k[1].poses(q, frames)))
             st = kern.step(q, X_ref) if feedforward is None else kern.step(q, X_ref, feedforward)
             if kern.restarts != run.restarts:  # it started a new run: take its states
                 self._sync_states(kern)
@@ -297,8 +291,7 @@ class TaskPriority(Controller):
 
     def _build_kernel(self, robot: Robot) -> tuple:
         """(robot, its compiled model, the compiled step or None when the numpy step
-        applies, the (index, obstacles) of its arm_avoidance tasks, the (index, task, body,
-        frames) of its mesh tasks); the compiled step gets
+        applies, the (index, obstacles) of its arm_avoidance tasks); the compiled step gets
         the external-change watch and the run's states."""
         _arm(robot)
         kern = None
@@ -316,14 +309,7 @@ class TaskPriority(Controller):
         # the arm_avoidance tasks' obstacles, handed to the compiled step at every step
         avoid = tuple((i, t.obstacles) for i, t in enumerate(self.tasks)
                       if isinstance(t, ArmAvoidance) and t.obstacles is not None)
-        # the mesh tasks: their rows are handed to the compiled step at every step
-        meshes = []
-        for i, t in enumerate(self.tasks):
-            if kern is not None and isinstance(t, MeshBodyTask):
-                body = t.prepare(robot, robot.home)
-                meshes.append((i, t, body, [c.frame for c, _, _ in body]))
-        k = (robot, compiled_model(robot), kern, avoid if kern is not None else (),
-             tuple(meshes))
+        k = (robot, compiled_model(robot), kern, avoid if kern is not None else ())
         self._kernel = k
         if kern is not None and self._run is not None and self._run.robot is robot:
             self._load_states(kern)

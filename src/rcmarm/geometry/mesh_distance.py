@@ -1,5 +1,6 @@
 """Signed distances of segments from triangle meshes: closed meshes (a region) and open
-surfaces (a wall with an allowed side), with coal's BVH (the ``mesh`` extra).
+surfaces (a wall with an allowed side), in the compiled core, with coal's BVH (the ``mesh``
+extra) as their reference.
 
 :class:`TriangleMesh` holds the indexed triangles, checks them (finite, bounded coordinates,
 no degenerate triangle, every edge shared by at most two triangles with opposite directions;
@@ -7,11 +8,13 @@ a closed mesh: exactly two, so it bounds a volume) and orients them: a closed me
 point out of it (its signed volume > 0), an open surface's toward its allowed side (the order
 of the vertices as given, counter-clockwise seen from the allowed side).
 
-The distance is coal's (``coal.distance`` of a zero-radius capsule, the segment, against the
-mesh's ``BVHModelOBBRSS``): the exact closest points of the segment and the nearest triangle
-(checked against every triangle in tests/geometry/test_mesh_distance.py). The tasks' rows come
-from the compiled core's own query (:meth:`TriangleMesh.segment_rows`, ``_core.mesh_rows``):
-the same closest points, sign and rows, tens of times faster; coal's path is its reference.
+The reference distance is coal's (:meth:`TriangleMesh.distance`: ``coal.distance`` of a
+zero-radius capsule, the segment, against the mesh's ``BVHModelOBBRSS``): the exact closest
+points of the segment and the nearest triangle (checked against every triangle in
+tests/geometry/test_mesh_distance.py). The tasks' rows and :meth:`TriangleMesh.segment_distance`
+come from the compiled core's own query (:meth:`TriangleMesh.segment_rows`,
+``_core.MeshTree``, which the compiled step also queries itself): the same closest points,
+sign and rows, tens of times faster, and without coal.
 The *sign* is the angle-weighted pseudo-normal test of Bærentzen & Aanæs (IEEE TVCG 11(3),
 2005): for ``x`` off a closed, oriented, manifold mesh with closest point ``p``, ``x`` is
 outside iff
@@ -89,7 +92,14 @@ class TriangleMesh:
         MeshError: bad shapes, NaN/inf, coordinates out of bounds, a degenerate triangle, an
             edge shared by more than two triangles or by two with the same direction (an
             inconsistent orientation), a closed mesh with a boundary edge or no volume.
-        MissingDependencyError: coal is not installed (``pip install 'rcmarm[mesh]'``).
+
+    Attributes:
+        triangle_tree: the compiled core's tree over the triangles (``_core.MeshTree``),
+            which :meth:`segment_rows` and the compiled step's mesh tasks query.
+
+    The reference queries (:meth:`distance`, :meth:`rows`) need coal (``pip install
+    'rcmarm[mesh]'``; else :class:`~rcmarm.exceptions.MissingDependencyError`); the compiled
+    ones, and so the mesh tasks, do not.
     """
 
     def __init__(self, vertices: ArrayLike | None, triangles: ArrayLike, *, closed: bool,
@@ -147,38 +157,41 @@ class TriangleMesh:
         self.vertices, self.triangles = V, T
         self.scale = scale
         self._pseudo_normals(P, cr / area2[:, None])
-        with require("mesh", "mesh regions (forbidden_mesh, guidance_mesh)", needs="coal"):
-            import coal
-        bvh = coal.BVHModelOBBRSS()
-        bvh.beginModel(len(T), len(V))
-        bvh.addVertices(np.ascontiguousarray(V))
-        bvh.addTriangles(np.ascontiguousarray(T))
-        bvh.endModel()
-        self._coal: Any = coal
-        self._bvh = bvh
-        self._I = coal.Transform3s()
-        self._req = coal.DistanceRequest()
-        # GJK's default tolerance (1e-6, relative) leaves ~1e-11 m on a segment nearly
-        # parallel to a face; 1e-12 gives the closest points to rounding
-        self._req.gjk_tolerance = GJK_TOL
-        self._res = coal.DistanceResult()
-        self._tf = coal.Transform3s()
-        self._distance = coal.distance
         self._Pl = P.tolist()
         self._centroids = P.mean(axis=1)
         self._radii = np.linalg.norm(P - self._centroids[:, None], axis=2).max(axis=1)
         self._lo, self._hi = V.min(axis=0), V.max(axis=0)
         self._segments: dict[float, Any] = {}
-        # the compiled queries' tree and triangles (corners, face normal, the edges' and the
-        # corners' pseudo-normals) in its order (:meth:`segment_rows`)
+        self._bvh: Any = None  # coal's, built at the first reference query (:meth:`distance`)
+        # the compiled queries' tree over the triangles with their normals (:meth:`segment_rows`)
         from .. import _core
 
-        self._nodes, self._kids, order = _core.mesh_tree(P)
-        self._tri = np.ascontiguousarray(np.concatenate(
-            [P.reshape(-1, 9), self._Nf, self._Ne.reshape(-1, 9), self._Nv[T].reshape(-1, 9)],
-            axis=1)[order])
-        self._ids = order
-        self._rows = _core.mesh_rows
+        self.triangle_tree = _core.MeshTree(P, np.concatenate(
+            [self._Nf, self._Ne.reshape(-1, 9), self._Nv[T].reshape(-1, 9)], axis=1))
+
+    def _coal_bvh(self) -> Any:
+        """coal's BVH of the mesh (the reference queries' library, the ``mesh`` extra)."""
+        if self._bvh is None:
+            with require("mesh", "the reference mesh queries (TriangleMesh.distance, .rows)",
+                         needs="coal"):
+                import coal
+            V, T = self.vertices, self.triangles
+            bvh = coal.BVHModelOBBRSS()
+            bvh.beginModel(len(T), len(V))
+            bvh.addVertices(np.ascontiguousarray(V))
+            bvh.addTriangles(np.ascontiguousarray(T))
+            bvh.endModel()
+            self._coal: Any = coal
+            self._I = coal.Transform3s()
+            self._req = coal.DistanceRequest()
+            # GJK's default tolerance (1e-6, relative) leaves ~1e-11 m on a segment nearly
+            # parallel to a face; 1e-12 gives the closest points to rounding
+            self._req.gjk_tolerance = GJK_TOL
+            self._res = coal.DistanceResult()
+            self._tf = coal.Transform3s()
+            self._distance = coal.distance
+            self._bvh = bvh
+        return self._bvh
 
     def __reduce__(self) -> tuple[Any, ...]:
         # coal's objects do not pickle: a copy is built again from the checked triangles
@@ -237,6 +250,7 @@ class TriangleMesh:
     # ------------------------------------------------------------------ queries
     def segment_shape(self, length: float) -> Any:
         """The coal shape of a segment of ``length`` [m] along z, centred (cached)."""
+        self._coal_bvh()
         s = self._segments.get(length)
         if s is None:
             s = self._segments[length] = self._coal.Capsule(0.0, float(length))
@@ -272,12 +286,13 @@ class TriangleMesh:
         """Signed distance of the segment ``shape`` (:meth:`segment_shape`) with rotation
         ``R`` (3, 3) and centre (3,) [mesh frame]: ``(d [m], witness on the segment (3,),
         unit direction g (3,))`` (module docstring)."""
+        bvh = self._coal_bvh()
         tf = self._tf
         tf.setRotation(R)
         tf.setTranslation(center)
         res = self._res
         res.clear()
-        ds = self._distance(self._bvh, self._I, shape, tf, self._req, res)
+        ds = self._distance(bvh, self._I, shape, tf, self._req, res)
         p, x, t = res.getNearestPoint1(), res.getNearestPoint2(), res.b1
         N = self.pseudo_normal(t, p.tolist())
         v = x - p
@@ -366,20 +381,17 @@ class TriangleMesh:
         signed nearest); when it is outside and below ``cutoff`` [m], those of :meth:`rows`
         within ``band`` follow (at most ``max_rows`` in all). The same closest points, sign
         and choice of rows as those two (coal's; checked against them and against every
-        triangle in tests/geometry/test_mesh_rows_compiled.py), with a bounding-sphere tree
-        over the triangles: microseconds where the coal and numpy path takes milliseconds
+        triangle in tests/geometry/test_mesh_rows_compiled.py), with a bounding-sphere and
+        box tree over the triangles (``_core.MeshTree``, which the compiled step's mesh tasks
+        query themselves): microseconds where the coal and numpy path takes milliseconds
         near a 10k-triangle mesh."""
-        return self._rows(self._nodes, self._kids, self._tri, self._ids, a, b, cutoff, band,
-                          max_rows)
+        return self.triangle_tree.rows(a, b, cutoff, band, max_rows)
 
     def segment_distance(self, a: ArrayLike, b: ArrayLike) -> tuple[float, F, F]:
         """Signed distance of the segment ``[a, b]`` ((3,) each, mesh frame) [m]:
-        ``(d, witness (3,), g (3,))``."""
-        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        u = b - a
-        L = float(np.linalg.norm(u))
-        return self.distance(self.segment_shape(L), rotation_to(u / L if L > 0 else None),
-                             (a + b) / 2)
+        ``(d, witness (3,), g (3,))`` (the compiled query; :meth:`distance` is coal's)."""
+        r = self.triangle_tree.rows(a, b, 0.0, 0.0, 1)[0]
+        return float(r[0]), r[1:4], r[4:7]
 
     def signed_point(self, x: ArrayLike) -> float:
         """Signed distance of a point (3,) [m] (> 0 outside / on the allowed side)."""

@@ -50,8 +50,10 @@ class MeshBodyTask(CapsuleBodyTask):
     TriangleMesh`): one row per body capsule, its signed distance from the mesh minus its
     radius, the witness point's velocity along the direction that increases it.
 
-    The rows are computed in Python with coal at every step, for both backends: the compiled
-    step takes them with ``set_rows`` (:meth:`mesh_rows`), so both make the same decisions.
+    The rows come from the compiled core's segment queries (:meth:`TriangleMesh.segment_rows
+    <rcmarm.geometry.mesh_distance.TriangleMesh.segment_rows>`, ``_core.MeshTree``) for both
+    backends: the numpy step calls them from :meth:`mesh_rows`, the compiled step itself for
+    each body capsule (``set_mesh``), so both make the same decisions.
 
     Args:
         vertices: (V, 3) [m], base frame; with ``triangles`` (T, 3) vertex indices. Or
@@ -119,8 +121,8 @@ class MeshBodyTask(CapsuleBodyTask):
         (m, 3), the capsule of each row (m,))``; the row is ``G_i · J_v(W_i)``. Each capsule
         has its nearest row and, within ``near`` of d_safe, the rows of the other parts of
         the mesh within ``band`` of it (:meth:`TriangleMesh.rows`)."""
-        # (the compiled core's segment queries: TriangleMesh.segment_rows; its coal path,
-        # TriangleMesh.distance and .rows, is their reference in the tests)
+        # (the compiled core's segment queries, as the compiled step calls them; their coal
+        # path, TriangleMesh.distance and .rows, is their reference in the tests)
         out = []
         for i, (c, a, b) in enumerate(body):
             X = poses[i]
@@ -147,10 +149,12 @@ class MeshBodyTask(CapsuleBodyTask):
                 np.array([o[2] for o in out]))
 
     def compile(self, robot: Robot) -> tuple[str, tuple[float, ...], tuple[int, ...]]:
-        """The compiled core's form: the most rows, then the body (``mesh_rows``: the rows
-        given by :meth:`mesh_rows` before every step)."""
+        """The compiled core's form: the most rows per capsule, the band and ``near``, then
+        the body (``mesh_rows``: :func:`~rcmarm.control.compiled.compile_stack` hands the
+        step the mesh's tree, ``set_mesh``, and the step computes the rows as
+        :meth:`mesh_rows` does)."""
         caps = tuple(c for c, _, _ in self.prepare(robot, robot.home))
-        _, floats, ints = compiled_capsules(self, caps, (self.max_rows,))
+        _, floats, ints = compiled_capsules(self, caps, (self.max_rows, self.band, self.near))
         return "mesh_rows", floats, ints
 
     def _repr_args(self) -> dict[str, object]:
