@@ -163,21 +163,25 @@ class StackStep:
         """Actuated joints never driven (rate exactly 0)."""
 
 class MeshTree:
-    """A bounding-sphere and box tree over triangles, for the signed rows of segments
+    """A tree of bounding spheres, boxes and slabs over triangles, for the signed rows of segments
     (rcmarm.geometry.mesh_distance.TriangleMesh.segment_rows)."""
 
-    def __init__(self, P: ArrayLike, normals: ArrayLike) -> None:
+    def __init__(self, P: ArrayLike, normals: ArrayLike, closed: bool = False) -> None:
         """P (T, 3, 3) the triangles [m]; normals (T, 21): each one's face normal, its edges'
-        pseudo-normals (edge k opposite corner k) and its corners' pseudo-normals."""
+        pseudo-normals (edge k opposite corner k) and its corners' pseudo-normals; closed:
+        they bound a region."""
     def rows(self, a: ArrayLike, b: ArrayLike, cutoff: float, band: float, max_rows: int,
-             hint: int = -1, /) -> NDArray[np.float64]:
+             hint: int = -1, far: float = ..., /) -> NDArray[np.float64]:
         """(m, 7): the rows (d [m], witness (3,), direction (3,)) of segment [a, b]: the signed
         nearest first; outside and below cutoff [m], the other parts within band [m] of it,
         at most max_rows (1..32) in all. hint: a position in the tree's order where the
-        search starts (the compiled step's: the last nearest); the rows do not depend on it."""
+        search starts (the compiled step's: the last nearest); the rows do not depend on it.
+        far [m] (default inf): a closed mesh whose bounding box or sphere is farther gives
+        one row, that bound (outside), without a search."""
     @property
     def nodes(self) -> NDArray[np.float64]:
-        """(N, 10): each node's sphere (centre, radius) and box (lo, hi); a copy."""
+        """(N, 15): each node's sphere (centre, radius), box (lo, hi) and slab (unit normal,
+        half thickness along it, radius about the centre across it); a copy."""
     @property
     def kids(self) -> NDArray[np.int32]:
         """(N, 4): left, right, start, count (a leaf: count > 0); a copy."""
@@ -187,6 +191,9 @@ class MeshTree:
     @property
     def height(self) -> int:
         """The tree's height (the root: 0)."""
+    @property
+    def closed(self) -> bool:
+        """The triangles bound a region."""
 
 def set_errors(
     configuration_error: type[BaseException],

@@ -100,8 +100,9 @@ def test_an_open_surface_keeps_its_side():
 
 
 def test_the_tree_bounds_every_triangle():
-    """Every triangle's corners lie in the sphere and the box of each node above its leaf;
-    every triangle is in one leaf."""
+    """Every triangle's corners lie in the sphere, the box and the slab of each node above its
+    leaf; every triangle is in one leaf; a leaf's slab is thin (its triangles nearly one
+    plane on a smooth torus)."""
     V, T = MESHES["torus 10k"]()
     mesh = TriangleMesh(V, T, closed=True)
     P = V[mesh.triangles]
@@ -121,12 +122,22 @@ def test_the_tree_bounds_every_triangle():
                     dist = np.linalg.norm(P[t] - nodes[n, :3], axis=1)
                     assert (dist <= nodes[n, 3]).all()
                     assert (P[t] >= nodes[n, 4:7]).all() and (P[t] <= nodes[n, 7:10]).all()
+                    # the slab: within its half thickness along its unit normal, within its
+                    # radius of the axis through the centre
+                    nrm, e = nodes[n, 10:13], P[t] - nodes[n, :3]
+                    h = e @ nrm
+                    assert np.linalg.norm(nrm) == pytest.approx(1.0, abs=1e-12)
+                    assert (np.abs(h) <= nodes[n, 13]).all()
+                    lat = np.linalg.norm(e - h[:, None] * nrm, axis=1)
+                    assert (lat <= nodes[n, 14]).all()
             return
         walk(left, (*path, k))
         walk(right, (*path, k))
 
     walk(0, ())
     assert (seen == 1).all()
+    leaves = kids[:, 3] > 0
+    assert np.median(nodes[leaves, 13]) < 0.1 * np.median(nodes[leaves, 14])
     assert tree.height == depth[0] <= 14  # 10k triangles, 4 a leaf: a median split's log2
 
 
@@ -149,6 +160,48 @@ def test_the_rows_do_not_depend_on_where_the_search_starts(name):
             got = mesh.triangle_tree.rows(a, b, np.inf, 0.001, 4, int(hint))
             np.testing.assert_array_equal(got, fresh)
     assert several >= 10
+
+
+def test_far_from_a_closed_mesh_one_bound_is_enough():
+    """Beyond ``far`` (the step's: the damper's influence) a closed mesh's bounding box or
+    sphere gives the row, a lower bound of the distance, outside; a segment deep inside a
+    large closed mesh, or near an open surface, is searched as before."""
+    V, T = MESHES["torus 10k"]()
+    mesh = TriangleMesh(V, T, closed=True)
+    rng = np.random.default_rng(2)
+    seen = {"bound": 0, "searched": 0}
+    for _ in range(50):
+        a = rng.normal(size=3)
+        a *= rng.uniform(0.01, 0.3) / np.linalg.norm(a)
+        b = a + rng.normal(size=3) * 0.05
+        exact = mesh.segment_rows(a, b, np.inf, 0.001, 4)
+        got = mesh.segment_rows(a, b, np.inf, 0.001, 4, far=0.03)
+        if exact[0, 0] > 0.03 + 0.03 * np.sqrt(3):  # beyond the torus's box by far
+            assert len(got) == 1 and 0.03 < got[0, 0] <= exact[0, 0] + 1e-15
+            assert np.linalg.norm(got[0, 4:]) == pytest.approx(1.0)
+            seen["bound"] += got[0, 0] < exact[0, 0]
+        if got[0, 0] <= 0.03:
+            np.testing.assert_array_equal(got, exact)
+            seen["searched"] += 1
+    assert min(seen.values()) >= 5, seen
+    # a 1 m box: a segment 0.3 m inside is 0.2 m from its faces, inside
+    box = TriangleMesh(*_box(1.0), closed=True)
+    r = box.segment_rows(np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 0.1]), np.inf, 0.001, 4,
+                         far=0.03)
+    assert r[0, 0] == pytest.approx(-0.4) and len(r) == 1
+    sheet = TriangleMesh(*_box(1.0), closed=False)
+    assert not sheet.triangle_tree.closed and box.triangle_tree.closed
+    z = np.array([0.0, 0.0, 2.0])
+    np.testing.assert_array_equal(sheet.segment_rows(z, z, np.inf, 0.001, 4, far=0.03),
+                                  sheet.segment_rows(z, z, np.inf, 0.001, 4))
+
+
+def _box(size):
+    """A closed cube of edge ``size`` about the origin: vertices, outward triangles."""
+    V = (np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float) - 0.5) * size
+    T = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return V, T
 
 
 def test_bad_input_is_refused():

@@ -1,7 +1,8 @@
 /* Segment queries on triangle meshes (the mesh regions, control/tasks/forbidden_mesh.py): a
- * bounding-sphere tree over the triangles (MeshTree) and, for one segment, the signed nearest
- * row and the rows of the other parts of the mesh within a band (mesh_query: MeshTree.rows, and
- * the compiled step's mesh_rows task calls it for each body capsule), as
+ * tree of bounding spheres, boxes and slabs over the triangles (MeshTree) and, for one segment,
+ * the signed nearest row and the rows of the other parts of the mesh within a band
+ * (mesh_query: MeshTree.rows, and the compiled step's mesh_rows task calls it for each body
+ * capsule), as
  * geometry/mesh_distance.py TriangleMesh.distance and .rows compute them with coal (their
  * reference: the same closest points, the same pseudo-normal sign, the same greedy choice of
  * the band's rows). Written here because the step needs it at 1 kHz: the Python path with
@@ -24,7 +25,8 @@
  * this [m]: far above the bounds' rounding, so the nearest found never depends on the order
  * of the search (a hint) beyond an exact tie, which goes to the lower index. */
 #define MESH_SLACK 1e-12
-#define NODE 10               /* floats per node: its sphere (centre 3, radius), its box (lo, hi) */
+#define NODE 15 /* floats per node: its sphere (centre 3, radius), its box (lo, hi), its slab (unit
+                     normal 3, half thickness, radius about the centre: slab_bound) */
 
 /* ---------------------------------------------------------------- the tree */
 
@@ -42,8 +44,8 @@ static int by_axis(const void *x, const void *y)
     return a < b ? -1 : a > b ? 1 : (i > j) - (i < j);
 }
 
-/* Node k over order[s, s + n): its box and bounding sphere (the box's centre, half its
- * diagonal), then children by a median split along the box's longest axis; returns the next
+/* Node k over order[s, s + n): its box and bounding sphere (about the box's centre, to its
+ * farthest corner), then children by a median split along the box's longest axis; returns the next
  * free node. */
 static int build(const double *P, const double *C, int *order, int s, int n, double *nodes,
                  int *kids, int k, int depth, int *height)
@@ -60,10 +62,55 @@ static int build(const double *P, const double *C, int *order, int s, int n, dou
     double r2 = 0.0, *nd = nodes + NODE * k;
     for (int a = 0; a < 3; ++a) {
         nd[a] = 0.5 * (lo[a] + hi[a]);
-        r2 += 0.25 * (hi[a] - lo[a]) * (hi[a] - lo[a]);
         nd[4 + a] = lo[a], nd[7 + a] = hi[a];
     }
+    for (int i = s; i < s + n; ++i) /* the farthest corner from the box's centre */
+        for (int v = 0; v < 3; ++v) {
+            double e2 = 0.0;
+            for (int a = 0; a < 3; ++a) {
+                const double e = P[9 * order[i] + 3 * v + a] - nd[a];
+                e2 += e * e;
+            }
+            r2 = e2 > r2 ? e2 : r2;
+        }
     nd[3] = sqrt(r2) * (1.0 + 1e-12) + 1e-15; /* rounding: every corner inside */
+    /* the slab: along the area-weighted mean of the face normals (or the box's thinnest axis
+     * where they cancel), about the box's centre, to the farthest corner each way */
+    double *nn = nd + 10, an = 0.0;
+    nn[0] = nn[1] = nn[2] = 0.0;
+    for (int i = s; i < s + n; ++i) {
+        const double *p = P + 9 * order[i];
+        const double e1[3] = {p[3] - p[0], p[4] - p[1], p[5] - p[2]},
+                     e2[3] = {p[6] - p[0], p[7] - p[1], p[8] - p[2]};
+        double cr[3];
+        cross3(e1, e2, cr);
+        for (int a = 0; a < 3; ++a)
+            nn[a] += cr[a];
+        an += sqrt(dot3(cr, cr));
+    }
+    const double nl = sqrt(dot3(nn, nn));
+    if (nl > 1e-3 * an) {
+        for (int a = 0; a < 3; ++a)
+            nn[a] /= nl;
+    } else {
+        int th = 0;
+        for (int a = 1; a < 3; ++a)
+            if (hi[a] - lo[a] < hi[th] - lo[th])
+                th = a;
+        nn[0] = nn[1] = nn[2] = 0.0;
+        nn[th] = 1.0;
+    }
+    double t = 0.0, R2 = 0.0;
+    for (int i = s; i < s + n; ++i)
+        for (int v = 0; v < 3; ++v) {
+            const double *p = P + 9 * order[i] + 3 * v;
+            const double e[3] = {p[0] - nd[0], p[1] - nd[1], p[2] - nd[2]};
+            const double h = dot3(nn, e);
+            const double q[3] = {e[0] - h * nn[0], e[1] - h * nn[1], e[2] - h * nn[2]};
+            t = fabs(h) > t ? fabs(h) : t;
+            R2 = dot3(q, q) > R2 ? dot3(q, q) : R2;
+        }
+    nd[13] = t * (1.0 + 1e-12) + 1e-15, nd[14] = sqrt(R2) * (1.0 + 1e-12) + 1e-15;
     int *kd = kids + 4 * k;
     if (n <= MESH_LEAF) {
         kd[0] = kd[1] = -1, kd[2] = s, kd[3] = n;
@@ -96,11 +143,37 @@ static double point_segment(const double *p, const double *a, const double *u, d
     return sqrt(dot3(d, d));
 }
 
+/* A lower bound of the distance of the segment [a, a + u] from any set that lies in the slab
+ * |n . (x - c)| <= t (n a unit vector) and within R of the line through c along n: for s on
+ * the segment and x in the set, |s - x|^2 = (h(s) - h(x))^2 + |P(s) - P(x)|^2 (h along n, P
+ * onto the plane) >= dh^2 + (rho - R)+^2, dh the distance of the segment's range of h from
+ * [-t, t] (0 where it meets the slab), rho the distance of c from the projected segment. For a
+ * triangle (t = 0, R its sphere's radius about its centroid) or a nearly flat patch, it is
+ * far tighter than the sphere's |s - c| - R when the segment is farther than the set is wide. */
+static inline double slab_bound(const double *c, const double *n, double t, double R,
+                                const double *a, const double *u)
+{
+    const double ac[3] = {a[0] - c[0], a[1] - c[1], a[2] - c[2]};
+    const double ha = dot3(n, ac), nu = dot3(n, u), hb = ha + nu;
+    const double lo = ha < hb ? ha : hb, hi = ha < hb ? hb : ha;
+    const double dh = lo > t ? lo - t : hi < -t ? -t - hi : 0.0;
+    const double pa[3] = {ac[0] - ha * n[0], ac[1] - ha * n[1], ac[2] - ha * n[2]},
+                 pu[3] = {u[0] - nu * n[0], u[1] - nu * n[1], u[2] - nu * n[2]};
+    const double pp = dot3(pu, pu);
+    double s = 0.0;
+    if (pp > 0.0)
+        s = clip(-dot3(pa, pu) / pp, 0.0, 1.0);
+    const double e[3] = {pa[0] + s * pu[0], pa[1] + s * pu[1], pa[2] + s * pu[2]};
+    const double lat = sqrt(dot3(e, e)) - R;
+    return sqrt(dh * dh + (lat > 0.0 ? lat * lat : 0.0));
+}
+
 /* A lower bound of the distance of the segment [a, b] (u = b - a, uu = u . u; its box slo, shi)
- * from node nd's triangles: the larger of its sphere's and its box's (the gap between the
- * two boxes). */
+ * from node nd's triangles: the largest of its box's (the gap between the two boxes), its
+ * sphere's and its slab's, the cheaper first: one above thr is returned at once (the node is
+ * skipped: which bound skips it does not matter). */
 static double node_bound(const double *nd, const double *a, const double *u, double uu,
-                         const double *slo, const double *shi)
+                         const double *slo, const double *shi, double thr)
 {
     double g2 = 0.0;
     for (int i = 0; i < 3; ++i) {
@@ -109,39 +182,75 @@ static double node_bound(const double *nd, const double *a, const double *u, dou
         if (g > 0.0)
             g2 += g * g;
     }
-    const double sb = point_segment(nd, a, u, uu) - nd[3], bb = sqrt(g2);
-    return sb > bb ? sb : bb;
+    const double bb = sqrt(g2);
+    if (bb > thr)
+        return bb;
+    const double sb = point_segment(nd, a, u, uu) - nd[3];
+    if (sb > thr)
+        return sb;
+    const double pb = slab_bound(nd, nd + 10, nd[13], nd[14], a, u);
+    const double m = sb > bb ? sb : bb;
+    return m > pb ? m : pb;
+}
+
+/* Is x (relative to a triangle's corner v0, edges e1, e2 from it) inside the triangle, by its
+ * barycentric coordinates (d00 = e1.e1, d01 = e1.e2, d11 = e2.e2, den = d00 d11 - d01^2)? */
+static inline int inside(const double *x, const double *e1, const double *e2, double d00,
+                         double d01, double d11, double den)
+{
+    const double d20 = dot3(x, e1), d21 = dot3(x, e2);
+    const double lb = (d11 * d20 - d01 * d21) / den, lc = (d00 * d21 - d01 * d20) / den;
+    return lb >= 0.0 && lc >= 0.0 && lb + lc <= 1.0;
 }
 
 /* Squared distance of segment [a, b] from triangle tri (9), its closest points w (segment)
- * and y (triangle); cross: also where the segment passes through the triangle (distance 0). */
+ * and y (triangle); cross: also where the segment passes through the triangle (distance 0).
+ * The closest points are the segment's against an edge, or an end point's against the
+ * triangle's inside (its projection on the plane inside the triangle; one outside is nearest an
+ * edge, which the edges' pairs hold); when both end points are on one side and the nearer one's
+ * projection is inside, it is the pair (the plane distance is linear along the segment, and no
+ * pair is nearer than it). */
 double seg_tri(const double *a, const double *b, const double *tri, int cross, double *w,
                double *y)
 {
     const double *v0 = tri, *v1 = tri + 3, *v2 = tri + 6;
-    if (cross) {
-        double e1[3], e2[3], n[3], pa[3], pb[3];
+    double e1[3], e2[3], n[3], pa[3], pb[3];
+    for (int i = 0; i < 3; ++i)
+        e1[i] = v1[i] - v0[i], e2[i] = v2[i] - v0[i], pa[i] = a[i] - v0[i], pb[i] = b[i] - v0[i];
+    cross3(e1, e2, n);
+    const double nn = dot3(n, n), da = dot3(n, pa), db = dot3(n, pb);
+    const double d00 = dot3(e1, e1), d01 = dot3(e1, e2), d11 = dot3(e2, e2),
+                 den = d00 * d11 - d01 * d01;
+    if (cross && ((da <= 0.0 && db >= 0.0) || (da >= 0.0 && db <= 0.0)) && da != db) {
+        const double s = da / (da - db);
+        double x[3], px[3];
         for (int i = 0; i < 3; ++i)
-            e1[i] = v1[i] - v0[i], e2[i] = v2[i] - v0[i], pa[i] = a[i] - v0[i],
-            pb[i] = b[i] - v0[i];
-        cross3(e1, e2, n);
-        const double da = dot3(n, pa), db = dot3(n, pb);
-        if (((da <= 0.0 && db >= 0.0) || (da >= 0.0 && db <= 0.0)) && da != db) {
-            const double s = da / (da - db);
-            double x[3], px[3];
-            for (int i = 0; i < 3; ++i)
-                x[i] = a[i] + s * (b[i] - a[i]), px[i] = x[i] - v0[i];
-            const double d00 = dot3(e1, e1), d01 = dot3(e1, e2), d11 = dot3(e2, e2),
-                         d20 = dot3(px, e1), d21 = dot3(px, e2), den = d00 * d11 - d01 * d01;
-            const double lb = (d11 * d20 - d01 * d21) / den, lc = (d00 * d21 - d01 * d20) / den;
-            if (lb >= 0.0 && lc >= 0.0 && lb + lc <= 1.0) {
-                memcpy(w, x, sizeof(x));
-                memcpy(y, x, sizeof(x));
-                return 0.0;
-            }
+            x[i] = a[i] + s * (b[i] - a[i]), px[i] = x[i] - v0[i];
+        if (inside(px, e1, e2, d00, d01, d11, den)) {
+            memcpy(w, x, sizeof(x));
+            memcpy(y, x, sizeof(x));
+            return 0.0;
         }
     }
-    const double *ea[3] = {v0, v1, v2}, *eb[3] = {v1, v2, v0}, *ends[2] = {a, b};
+    /* the end points whose projection is inside: at their plane distance */
+    const double *ends[2] = {a, b}, *rel[2] = {pa, pb}, dd_[2] = {da, db};
+    int in[2];
+    double proj[2][3];
+    for (int e = 0; e < 2; ++e) {
+        const double f = nn > 0.0 ? dd_[e] / nn : 0.0;
+        for (int i = 0; i < 3; ++i)
+            proj[e][i] = rel[e][i] - f * n[i];
+        in[e] = nn > 0.0 && inside(proj[e], e1, e2, d00, d01, d11, den);
+    }
+    const int side = (da > 0.0 && db > 0.0) || (da < 0.0 && db < 0.0);
+    const int near = fabs(db) < fabs(da);
+    if (side && in[near]) { /* the nearer end point over the inside: no pair is nearer */
+        memcpy(w, ends[near], 3 * sizeof(double));
+        for (int i = 0; i < 3; ++i)
+            y[i] = proj[near][i] + v0[i];
+        return dd_[near] * dd_[near] / nn;
+    }
+    const double *ea[3] = {v0, v1, v2}, *eb[3] = {v1, v2, v0};
     double best = INFINITY, c1[3], c2[3];
     for (int e = 0; e < 3; ++e) {
         fx_segseg(a, b, ea[e], eb[e], c1, c2);
@@ -154,14 +263,14 @@ double seg_tri(const double *a, const double *b, const double *tri, int cross, d
         }
     }
     for (int e = 0; e < 2; ++e) {
-        const double *p = ends[e];
-        fx_point_triangle(p, v0, v1, v2, c2);
-        const double dd = (p[0] - c2[0]) * (p[0] - c2[0]) + (p[1] - c2[1]) * (p[1] - c2[1]) +
-                          (p[2] - c2[2]) * (p[2] - c2[2]);
+        if (!in[e])
+            continue;
+        const double dd = dd_[e] * dd_[e] / nn;
         if (dd < best) {
             best = dd;
-            memcpy(w, p, 3 * sizeof(double));
-            memcpy(y, c2, sizeof(c2));
+            memcpy(w, ends[e], 3 * sizeof(double));
+            for (int i = 0; i < 3; ++i)
+                y[i] = proj[e][i] + v0[i];
         }
     }
     return best;
@@ -202,23 +311,75 @@ static const double *pseudo_normal(const double *td, const double *p)
 
 struct MeshTreeObject {
     PyObject_HEAD
-    int N, T, height;
+    int N, T, height, closed;
     double *nodes; /* N x NODE */
     int *kids;     /* N x 4: left, right, start, count (a leaf: count > 0) */
     int *ids;      /* T: the triangles' indices in the mesh, in the tree's order */
     double *tri;   /* T x TD, in the tree's order */
 };
 
-/* The lower bound of the distance of the segment from triangle td: its sphere's. */
-static inline double tri_bound(const double *td, const double *a, const double *u, double uu)
+/* A lower bound of the distance of the segment [a, a + u] from triangle td: its plane's and
+ * its sphere's together (slab_bound, t = 0: the triangle's face normal, its centroid). */
+static inline double tri_bound(const double *td, const double *a, const double *u)
 {
-    return point_segment(td + 30, a, u, uu) - td[33];
+    return slab_bound(td + 30, td + 9, 0.0, td[33], a, u);
 }
 
-static int by_distance(const void *x, const void *y)
+enum { HV_NODE = 0, HV_TRI = 1, HV_CAND = 2 };
+
+/* The band search's queue order: by key; at one key a bound (node, triangle) before a row,
+ * rows by triangle index (the order of (distance, index) the rows come out in). */
+static inline int hv_less(const MeshScratch *sc, const MeshVisit *x, const MeshVisit *y)
 {
-    const MeshCand *a = (const MeshCand *)x, *b = (const MeshCand *)y;
-    return a->d < b->d ? -1 : a->d > b->d ? 1 : (a->t > b->t) - (a->t < b->t);
+    if (x->key != y->key)
+        return x->key < y->key;
+    if ((x->kind == HV_CAND) != (y->kind == HV_CAND))
+        return y->kind == HV_CAND;
+    return x->kind == HV_CAND && sc->c[x->id].t < sc->c[y->id].t;
+}
+
+static int heap_push(MeshScratch *sc, double key, int id, int kind)
+{
+    if (sc->nh == sc->hcap) {
+        const int cap = sc->hcap ? 2 * sc->hcap : 256;
+        MeshVisit *h = (MeshVisit *)realloc(sc->h, sizeof(MeshVisit) * (size_t)cap);
+        if (!h)
+            return -1;
+        sc->h = h, sc->hcap = cap;
+    }
+    MeshVisit *h = sc->h;
+    int i = sc->nh++;
+    const MeshVisit e = {key, id, kind};
+    while (i > 0) {
+        const int p = (i - 1) / 2;
+        if (!hv_less(sc, &e, &h[p]))
+            break;
+        h[i] = h[p];
+        i = p;
+    }
+    h[i] = e;
+    return 0;
+}
+
+static MeshVisit heap_pop(MeshScratch *sc)
+{
+    MeshVisit *h = sc->h;
+    const MeshVisit top = h[0], e = h[--sc->nh];
+    int i = 0;
+    for (;;) {
+        int c = 2 * i + 1;
+        if (c >= sc->nh)
+            break;
+        if (c + 1 < sc->nh && hv_less(sc, &h[c + 1], &h[c]))
+            ++c;
+        if (!hv_less(sc, &h[c], &e))
+            break;
+        h[i] = h[c];
+        i = c;
+    }
+    if (sc->nh)
+        h[i] = e;
+    return top;
 }
 
 typedef struct {
@@ -227,7 +388,7 @@ typedef struct {
 } Visit;
 
 int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double cutoff,
-               double band, int max_rows, double *r, int *hint, MeshScratch *sc)
+               double band, int max_rows, double far, double *r, int *hint, MeshScratch *sc)
 {
     const double *nodes = M->nodes, *tri = M->tri;
     const int *kids = M->kids, *ids = M->ids;
@@ -238,6 +399,22 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
     double slo[3], shi[3];
     for (int i = 0; i < 3; ++i)
         slo[i] = a[i] < b[i] ? a[i] : b[i], shi[i] = a[i] < b[i] ? b[i] : a[i];
+    const double root = node_bound(nodes, a, u, uu, slo, shi, INFINITY);
+    if (M->closed && root > far) {
+        /* outside the box or the sphere that holds a closed mesh, farther than far: outside,
+         * and the row is that bound, from the segment's point nearest the sphere's centre */
+        double s0 = 0.0, g[3];
+        if (uu > 0.0)
+            s0 = clip(((nodes[0] - a[0]) * u[0] + (nodes[1] - a[1]) * u[1] +
+                       (nodes[2] - a[2]) * u[2]) / uu, 0.0, 1.0);
+        for (int i = 0; i < 3; ++i)
+            r[1 + i] = a[i] + s0 * u[i], g[i] = r[1 + i] - nodes[i];
+        const double gn = sqrt(dot3(g, g));
+        r[0] = root;
+        for (int i = 0; i < 3; ++i)
+            r[4 + i] = gn > 0.0 ? g[i] / gn : (i == 2);
+        return 1;
+    }
     Visit stack[MESH_DEPTH + 2];
     /* the nearest triangle: branch and bound, the nearer child first; ties to the lower index.
      * The hint (the last query's nearest, e.g. the previous control period's) only starts the
@@ -248,7 +425,7 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
         bt = *hint;
         best = sqrt(seg_tri(a, b, tri + TD * bt, 1, bw, by));
     }
-    stack[top++] = (Visit){0, node_bound(nodes, a, u, uu, slo, shi)};
+    stack[top++] = (Visit){0, root};
     while (top) {
         const Visit v = stack[--top];
         if (v.lb > best + MESH_SLACK)
@@ -257,7 +434,7 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
         if (kd[3] > 0) {
             for (int i = kd[2]; i < kd[2] + kd[3]; ++i) {
                 const double *td = tri + TD * i;
-                if (i == bt || tri_bound(td, a, u, uu) > best + MESH_SLACK)
+                if (i == bt || tri_bound(td, a, u) > best + MESH_SLACK)
                     continue;
                 double w[3], y[3];
                 const double d = sqrt(seg_tri(a, b, td, 1, w, y));
@@ -269,10 +446,20 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
             }
             continue;
         }
-        const double l0 = node_bound(nodes + NODE * kd[0], a, u, uu, slo, shi),
-                     l1 = node_bound(nodes + NODE * kd[1], a, u, uu, slo, shi);
-        stack[top++] = l0 <= l1 ? (Visit){kd[1], l1} : (Visit){kd[0], l0};
-        stack[top++] = l0 <= l1 ? (Visit){kd[0], l0} : (Visit){kd[1], l1};
+        const double thr = best + MESH_SLACK,
+                     l0 = node_bound(nodes + NODE * kd[0], a, u, uu, slo, shi, thr),
+                     l1 = node_bound(nodes + NODE * kd[1], a, u, uu, slo, shi, thr);
+        if (l0 <= l1) { /* the nearer child on top; one beyond the best is not pushed */
+            if (l1 <= thr)
+                stack[top++] = (Visit){kd[1], l1};
+            if (l0 <= thr)
+                stack[top++] = (Visit){kd[0], l0};
+        } else {
+            if (l0 <= thr)
+                stack[top++] = (Visit){kd[0], l0};
+            if (l1 <= thr)
+                stack[top++] = (Visit){kd[1], l1};
+        }
     }
     if (bt < 0 || !isfinite(best))
         return -2;
@@ -295,73 +482,74 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
     r[0] = d0;
     for (int i = 0; i < 3; ++i)
         r[1 + i] = bw[i], r[4 + i] = g0[i];
-    int m = 1, nc = 0;
+    int m = 1;
     if (!(d0 > MESH_TOUCH && d0 < cutoff && max_rows > 1))
         return m;
-    /* the band's other triangles */
+    /* the band's other triangles, nearest first (best-first over the tree: the rows come out
+     * in the order of (distance, triangle index); a triangle's exact distance is computed only
+     * when its bound comes up), kept unless like a row kept before (its direction at its
+     * place); done at max_rows rows */
     const double reach = d0 + band;
-    top = 0;
-    stack[top++] = (Visit){0, node_bound(nodes, a, u, uu, slo, shi)};
-    while (top) {
-        const Visit vi = stack[--top];
-        if (vi.lb > reach + MESH_SLACK)
-            continue;
-        const int *kd = kids + 4 * vi.k;
-        if (kd[3] == 0) {
-            const double l0 = node_bound(nodes + NODE * kd[0], a, u, uu, slo, shi),
-                         l1 = node_bound(nodes + NODE * kd[1], a, u, uu, slo, shi);
-            stack[top++] = (Visit){kd[1], l1};
-            stack[top++] = (Visit){kd[0], l0};
+    sc->nh = 0;
+    if (heap_push(sc, root - MESH_SLACK, 0, HV_NODE) < 0)
+        return -1;
+    while (sc->nh && m < max_rows) {
+        const MeshVisit e = heap_pop(sc);
+        if (e.kind == HV_CAND) {
+            const MeshCand *c = sc->c + e.id;
+            int like = 0;
+            for (int k = 0; k < m && !like; ++k) {
+                const double *ro = r + 7 * k;
+                const double dw[3] = {c->w[0] - ro[1], c->w[1] - ro[2], c->w[2] - ro[3]};
+                like = dot3(c->g, ro + 4) > MESH_SAME && sqrt(dot3(dw, dw)) <= band;
+            }
+            if (!like) {
+                double *ro = r + 7 * m++;
+                ro[0] = c->d;
+                for (int i = 0; i < 3; ++i)
+                    ro[1 + i] = c->w[i], ro[4 + i] = c->g[i];
+            }
             continue;
         }
-        for (int i = kd[2]; i < kd[2] + kd[3]; ++i) {
-            const double *td = tri + TD * i;
-            if (tri_bound(td, a, u, uu) > reach + MESH_SLACK)
-                continue;
+        if (e.key > reach) /* every bound left is beyond the band */
+            break;
+        if (e.kind == HV_TRI) {
             double w[3], y[3];
-            const double d = sqrt(seg_tri(a, b, td, 0, w, y));
+            const double d = sqrt(seg_tri(a, b, tri + TD * e.id, 0, w, y));
             if (!(d <= reach && d > MESH_TOUCH))
                 continue;
-            if (nc == sc->cap) {
+            if (sc->nc == sc->cap) {
                 const int cap = sc->cap ? 2 * sc->cap : 64;
                 MeshCand *c2 = (MeshCand *)realloc(sc->c, sizeof(MeshCand) * (size_t)cap);
                 if (!c2)
                     return -1;
                 sc->c = c2, sc->cap = cap;
             }
-            MeshCand *c = sc->c + nc++;
-            c->d = d, c->t = ids[i];
+            MeshCand *c = sc->c + sc->nc;
+            c->d = d, c->t = ids[e.id];
             for (int j = 0; j < 3; ++j)
                 c->w[j] = w[j], c->g[j] = (w[j] - y[j]) / d;
+            if (heap_push(sc, d, sc->nc++, HV_CAND) < 0)
+                return -1;
+            continue;
+        }
+        const int *kd = kids + 4 * e.id;
+        if (kd[3] == 0) {
+            for (int h = 0; h < 2; ++h) {
+                const double lb = node_bound(nodes + NODE * kd[h], a, u, uu, slo, shi,
+                                             reach + MESH_SLACK);
+                if (lb <= reach + MESH_SLACK && heap_push(sc, lb - MESH_SLACK, kd[h], HV_NODE) < 0)
+                    return -1;
+            }
+            continue;
+        }
+        for (int i = kd[2]; i < kd[2] + kd[3]; ++i) {
+            const double lb = tri_bound(tri + TD * i, a, u);
+            if (lb <= reach + MESH_SLACK && heap_push(sc, lb - MESH_SLACK, i, HV_TRI) < 0)
+                return -1;
         }
     }
-    MeshCand *cand = sc->c;
-    qsort(cand, (size_t)nc, sizeof(MeshCand), by_distance);
-    /* greedy, nearest first: drop the candidates like the last row kept (its direction at
-     * its place), keep the nearest left */
-    const double *w = r + 1, *g = r + 4;
-    int first = 0;
-    while (m < max_rows) {
-        int next = -1;
-        for (int i = first; i < nc; ++i) {
-            MeshCand *c = cand + i;
-            if (c->t < 0)
-                continue;
-            const double dw[3] = {c->w[0] - w[0], c->w[1] - w[1], c->w[2] - w[2]};
-            if (dot3(c->g, g) > MESH_SAME && sqrt(dot3(dw, dw)) <= band)
-                c->t = -1;
-            else if (next < 0)
-                next = i;
-        }
-        if (next < 0)
-            break;
-        first = next;
-        double *ro = r + 7 * m++;
-        ro[0] = cand[next].d;
-        for (int i = 0; i < 3; ++i)
-            ro[1 + i] = cand[next].w[i], ro[4 + i] = cand[next].g[i];
-        w = ro + 1, g = ro + 4;
-    }
+    sc->nc = 0;
     return m;
 }
 
@@ -376,13 +564,15 @@ static void MT_dealloc(MeshTreeObject *self)
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
-/* MeshTree(P, normals): P (T, 3, 3) the triangles [m], normals (T, 21) each one's face normal,
- * its edges' pseudo-normals (edge k opposite corner k) and its corners' (mesh_distance.py). */
+/* MeshTree(P, normals, closed=False): P (T, 3, 3) the triangles [m], normals (T, 21) each
+ * one's face normal, its edges' pseudo-normals (edge k opposite corner k) and its corners'
+ * (mesh_distance.py); closed: they bound a region (checked by mesh_distance.py). */
 static int MT_init(MeshTreeObject *self, PyObject *args, PyObject *kw)
 {
-    static char *kwlist[] = {"P", "normals", NULL};
+    static char *kwlist[] = {"P", "normals", "closed", NULL};
     PyObject *op, *on;
-    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO:MeshTree", kwlist, &op, &on))
+    int closed = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "OO|p:MeshTree", kwlist, &op, &on, &closed))
         return -1;
     if (self->tri) {
         PyErr_SetString(PyExc_TypeError, "MeshTree: already built");
@@ -435,6 +625,7 @@ static int MT_init(MeshTreeObject *self, PyObject *args, PyObject *kw)
     self->height = 0;
     self->N = build(P, C, self->ids, 0, (int)T, self->nodes, self->kids, 0, 0, &self->height);
     self->T = (int)T;
+    self->closed = closed;
     if (self->height > MESH_DEPTH) {
         PyErr_SetString(PyExc_ValueError, "MeshTree: the tree is too deep");
         goto done;
@@ -492,14 +683,15 @@ static int read3(PyObject *o, double *out, const char *what)
     return 0;
 }
 
-/* rows(a, b, cutoff, band, max_rows, hint=-1) -> (m, 7) */
+/* rows(a, b, cutoff, band, max_rows, hint=-1, far=inf) -> (m, 7) */
 static PyObject *MT_rows(MeshTreeObject *self, PyObject *args)
 {
     PyObject *oa, *ob;
-    double cutoff, band, a[3], b[3];
+    double cutoff, band, a[3], b[3], far = INFINITY;
     int max_rows, hint = -1;
     if (!mt_ready(self) ||
-        !PyArg_ParseTuple(args, "OOddi|i:rows", &oa, &ob, &cutoff, &band, &max_rows, &hint) ||
+        !PyArg_ParseTuple(args, "OOddi|id:rows", &oa, &ob, &cutoff, &band, &max_rows, &hint,
+                          &far) ||
         read3(oa, a, "a") < 0 || read3(ob, b, "b") < 0)
         return NULL;
     if (hint < -1 || hint >= self->T) {
@@ -507,15 +699,18 @@ static PyObject *MT_rows(MeshTreeObject *self, PyObject *args)
                      "0..%d of the tree's order", self->T - 1);
         return NULL;
     }
-    if (max_rows < 1 || max_rows > MESH_MAX_ROWS || !(band >= 0.0) || isnan(cutoff)) {
+    if (max_rows < 1 || max_rows > MESH_MAX_ROWS || !(band >= 0.0) || isnan(cutoff) ||
+        isnan(far)) {
         PyErr_SetString(PyExc_ValueError, "MeshTree.rows: max_rows must be in 1..32, band >= 0 "
-                                          "and cutoff a number");
+                                          "and cutoff and far numbers");
         return NULL;
     }
     double r[7 * MESH_MAX_ROWS];
-    MeshScratch sc = {NULL, 0};
-    const int m = mesh_query(self, a, b, cutoff, band, max_rows, r, hint >= 0 ? &hint : NULL, &sc);
+    MeshScratch sc = {0};
+    const int m = mesh_query(self, a, b, cutoff, band, max_rows, far, r,
+                             hint >= 0 ? &hint : NULL, &sc);
     free(sc.c);
+    free(sc.h);
     if (m < 0) {
         if (m == -1)
             return PyErr_NoMemory();
@@ -562,22 +757,31 @@ static PyObject *MT_height(MeshTreeObject *self, void *c)
     return mt_ready(self) ? PyLong_FromLong(self->height) : NULL;
 }
 
+static PyObject *MT_closed(MeshTreeObject *self, void *c)
+{
+    (void)c;
+    return mt_ready(self) ? PyBool_FromLong(self->closed) : NULL;
+}
+
 static PyMethodDef MT_methods[] = {
     {"rows", (PyCFunction)MT_rows, METH_VARARGS,
      "rows(a, b, cutoff, band, max_rows) -> (m, 7): the rows (d [m], witness w (3), direction "
      "g (3)) of segment [a, b] (3,) [m, the mesh's frame]: the signed nearest first; when it "
      "is outside and below cutoff [m], the other parts of the mesh within band [m] of it, at "
      "most max_rows (1..32) in all. hint: a position in the tree's order to start the search "
-     "at (the compiled step's: the last nearest); the rows do not depend on it."},
+     "at (the compiled step's: the last nearest); the rows do not depend on it. far [m]: a "
+     "closed mesh whose bounding box or sphere is farther from the segment gives one row, "
+     "that bound (outside), without a search."},
     {NULL, NULL, 0, NULL}};
 
 static PyGetSetDef MT_getset[] = {
-    {"nodes", (getter)MT_nodes, NULL, "(N, 10): each node's sphere (centre, radius), its box (lo, "
-     "hi) (a copy)", NULL},
+    {"nodes", (getter)MT_nodes, NULL, "(N, 15): each node's sphere (centre, radius), its box (lo, "
+     "hi), its slab (unit normal, half thickness, radius across) (a copy)", NULL},
     {"kids", (getter)MT_kids, NULL, "(N, 4): each node's left, right, start, count (a leaf: "
      "count > 0, its triangles order[start:start + count]) (a copy)", NULL},
     {"order", (getter)MT_order, NULL, "(T,): the triangles' indices in the tree's order", NULL},
     {"height", (getter)MT_height, NULL, "the tree's height (the root: 0)", NULL},
+    {"closed", (getter)MT_closed, NULL, "the triangles bound a region", NULL},
     {NULL, NULL, NULL, NULL, NULL}};
 
 PyTypeObject MeshTreeType = {
@@ -585,8 +789,9 @@ PyTypeObject MeshTreeType = {
     .tp_basicsize = sizeof(MeshTreeObject),
     .tp_dealloc = (destructor)MT_dealloc,
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "MeshTree(P, normals): a bounding-sphere and box tree over triangles P (T, 3, 3) "
-              "[m] with their pseudo-normals (T, 21), for the signed rows of segments "
+    .tp_doc = "MeshTree(P, normals, closed=False): a tree of bounding spheres, boxes and slabs "
+              "over triangles P (T, 3, 3) [m] with their pseudo-normals (T, 21), for the signed "
+              "rows of segments "
               "(geometry/mesh_distance.py TriangleMesh.segment_rows).",
     .tp_methods = MT_methods,
     .tp_getset = MT_getset,

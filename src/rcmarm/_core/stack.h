@@ -125,9 +125,15 @@ typedef struct {
     int t; /* the triangle's index in the mesh */
     double w[3], g[3];
 } MeshCand;
-typedef struct { /* a query's growing list of the band's candidates */
+typedef struct {
+    double key;
+    int id, kind; /* a node, a triangle (its bound) or a row candidate */
+} MeshVisit;
+typedef struct { /* a query's band search: its row candidates and its queue (they grow) */
     MeshCand *c;
-    int cap;
+    int cap, nc;
+    MeshVisit *h;
+    int hcap, nh;
 } MeshScratch;
 
 enum { FX_HALFSPACE = 0, FX_SPHERE, FX_CAPSULE, FX_AVOID, FX_LINE, FX_PLANE, FX_CONE, FX_BOX,
@@ -202,12 +208,14 @@ RCM_API double seg_tri(const double *a, const double *b, const double *tri, int 
                        double *y);
 /* The rows of segment [a, b] (3) on mesh M: (d [m], witness w (3), direction g (3)) each, into
  * r (7 x max_rows, max_rows <= MESH_MAX_ROWS); the signed nearest first, then, when it is
- * outside and below cutoff [m], the other parts of the mesh within band [m] of it. hint (or
- * NULL): the last nearest triangle, updated (it only starts the search: the rows do not depend
- * on it). Returns the number of rows; -1: no memory, -2: a segment not finite (no exception
- * set). */
+ * outside and below cutoff [m], the other parts of the mesh within band [m] of it. A closed
+ * mesh whose bounding box or sphere is farther than far [m] gives one row, that bound (a row
+ * the step does not use: far is beyond the damper's influence). hint (or NULL): the last
+ * nearest triangle, updated (it only starts the search: the rows do not depend on it). Returns
+ * the number of rows; -1: no memory, -2: a segment not finite (no exception set). */
 RCM_API int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double cutoff,
-                       double band, int max_rows, double *r, int *hint, MeshScratch *sc);
+                       double band, int max_rows, double far, double *r, int *hint,
+                       MeshScratch *sc);
 /* The largest violation of a safety task's rows by the rates qd; the rows the rates leave by
  * more than tol that the level does not keep are held (their count). */
 RCM_API double fx_violation(const Fx *x, int n, const double *qd);

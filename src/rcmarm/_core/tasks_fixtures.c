@@ -42,6 +42,7 @@ void fx_free(Fx *x)
     free(x->scr);
     free(x->hint);
     free(x->msc.c);
+    free(x->msc.h);
     Py_XDECREF((PyObject *)x->mesh);
     free(x);
 }
@@ -385,8 +386,9 @@ static void fx_capsule_rows(const StackObject *s, Fx *x, const StepCtx *c)
         }
         if (x->prim == FX_MESH) { /* the mesh's rows (MeshTree.rows, as the numpy task) */
             double ro[7 * MESH_MAX_ROWS];
-            const int m = mesh_query(x->mesh, A, B, rad + x->d_safe + P[2], P[1], (int)P[0], ro,
-                                     &x->hint[b], &x->msc);
+            /* (a row farther than the influence has no bound: not searched for) */
+            const int m = mesh_query(x->mesh, A, B, rad + x->d_safe + P[2], P[1], (int)P[0],
+                                     rad + x->d_safe + x->infl, ro, &x->hint[b], &x->msc);
             if (m < 0) {
                 x->fail = m;
                 continue;

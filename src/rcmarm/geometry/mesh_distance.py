@@ -167,7 +167,8 @@ class TriangleMesh:
         from .. import _core
 
         self.triangle_tree = _core.MeshTree(P, np.concatenate(
-            [self._Nf, self._Ne.reshape(-1, 9), self._Nv[T].reshape(-1, 9)], axis=1))
+            [self._Nf, self._Ne.reshape(-1, 9), self._Nv[T].reshape(-1, 9)], axis=1),
+            closed=closed)
 
     def _coal_bvh(self) -> Any:
         """coal's BVH of the mesh (the reference queries' library, the ``mesh`` extra)."""
@@ -375,17 +376,20 @@ class TriangleMesh:
             w, g = Wn[0].copy(), G[0].copy()
             out.append((float(dist[near[0]]), w, g))
 
-    def segment_rows(self, a: F, b: F, cutoff: float, band: float, max_rows: int) -> F:
+    def segment_rows(self, a: F, b: F, cutoff: float, band: float, max_rows: int,
+                     far: float = math.inf) -> F:
         """The rows of segment [``a``, ``b``] (3,) [mesh frame] in the compiled core: (m, 7),
         each (d [m], witness w (3,), direction g (3,)). The first is :meth:`distance`'s (the
         signed nearest); when it is outside and below ``cutoff`` [m], those of :meth:`rows`
-        within ``band`` follow (at most ``max_rows`` in all). The same closest points, sign
-        and choice of rows as those two (coal's; checked against them and against every
-        triangle in tests/geometry/test_mesh_rows_compiled.py), with a bounding-sphere and
-        box tree over the triangles (``_core.MeshTree``, which the compiled step's mesh tasks
-        query themselves): microseconds where the coal and numpy path takes milliseconds
-        near a 10k-triangle mesh."""
-        return self.triangle_tree.rows(a, b, cutoff, band, max_rows)
+        within ``band`` follow (at most ``max_rows`` in all). A closed mesh whose bounding box
+        or sphere is farther than ``far`` [m] from the segment gives one row, that bound
+        (outside: a lower bound of the distance, for a row that only matters nearer). The
+        same closest points, sign and choice of rows as those two (coal's; checked against
+        them and against every triangle in tests/geometry/test_mesh_rows_compiled.py), with
+        a tree of bounding spheres, boxes and slabs over the triangles (``_core.MeshTree``,
+        which the compiled step's mesh tasks query themselves): microseconds where the coal
+        and numpy path takes milliseconds near a 10k-triangle mesh."""
+        return self.triangle_tree.rows(a, b, cutoff, band, max_rows, -1, far)
 
     def segment_distance(self, a: ArrayLike, b: ArrayLike) -> tuple[float, F, F]:
         """Signed distance of the segment ``[a, b]`` ((3,) each, mesh frame) [m]:

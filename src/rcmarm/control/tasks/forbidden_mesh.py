@@ -127,9 +127,11 @@ class MeshBodyTask(CapsuleBodyTask):
         for i, (c, a, b) in enumerate(body):
             X = poses[i]
             R, o = X[:3, :3], X[:3, 3]
+            # (a row farther than the damper's influence has no bound: its mesh is not
+            # searched when its bounding box or sphere is that far, as in the compiled step)
             rows = self.mesh.segment_rows(R @ a + o, R @ b + o,
                                           c.radius + self.d_safe + self.near, self.band,
-                                          self.max_rows)
+                                          self.max_rows, c.radius + self.d_safe + self.influence)
             rows[:, 0] -= c.radius
             out.append((rows, i))
         R7 = np.concatenate([r for r, _ in out])
