@@ -25,6 +25,10 @@
  * this [m]: far above the bounds' rounding, so the nearest found never depends on the order
  * of the search (a hint) beyond an exact tie, which goes to the lower index. */
 #define MESH_SLACK 1e-12
+/* A closed mesh is not searched when its box or sphere is this much farther than far [m]: the
+ * bound's row is then beyond the influence by far more than rounding (no decision hinges on
+ * whether the bound or the search answered). */
+#define MESH_FAR_MARGIN 1e-9
 #define NODE 15 /* floats per node: its sphere (centre 3, radius), its box (lo, hi), its slab (unit
                      normal 3, half thickness, radius about the centre: slab_bound) */
 
@@ -400,7 +404,7 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
     for (int i = 0; i < 3; ++i)
         slo[i] = a[i] < b[i] ? a[i] : b[i], shi[i] = a[i] < b[i] ? b[i] : a[i];
     const double root = node_bound(nodes, a, u, uu, slo, shi, INFINITY);
-    if (M->closed && root > far) {
+    if (M->closed && root > far + MESH_FAR_MARGIN) {
         /* outside the box or the sphere that holds a closed mesh, farther than far: outside,
          * and the row is that bound, from the segment's point nearest the sphere's centre */
         double s0 = 0.0, g[3];
