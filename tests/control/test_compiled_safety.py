@@ -275,12 +275,19 @@ def test_the_crossing_reach_is_the_same_compiled(arm_v1):
     X[:3, 3] += [0.03, 0.0, -0.01]
     p = _tip(robot, q0)
     sphere = ForbiddenSphere(p + [0.015, 0.0, -0.005] + [0, 0.001, 0], 0.005)
-    res = {b: simulate(robot, q0, X, max_time=1.5, controller=TaskPriority(
-        below_rcm(build_stack().tasks, [sphere]), backend=b)) for b in ("fast", "reference")}
+    _same_reach(robot, q0, X, sphere, 1.5)
+
+
+def _same_reach(robot, q0, X, fixture, max_time):
+    """simulate() with the fixture below the rcm task, compiled and numpy: the same log (q to
+    1e-8, the status); the compiled run."""
+    res = {b: simulate(robot, q0, X, max_time=max_time, controller=TaskPriority(
+        below_rcm(build_stack().tasks, [fixture]), backend=b)) for b in ("fast", "reference")}
     a, b = res["fast"], res["reference"]
     assert a.q.shape == b.q.shape
     assert np.abs(a.q - b.q).max() <= 1e-8
     assert a.status == b.status
+    return a
 
 
 def test_a_reach_across_a_mesh_is_the_same_compiled(arm_v1):
@@ -295,12 +302,7 @@ def test_a_reach_across_a_mesh_is_the_same_compiled(arm_v1):
     V, T = torus_mesh(0.01, 0.003, 60, 20, center=p + [0.016, 0.0, -0.004] + [0.0, 0.008, 0.0],
                       axis_R=np.array([[1.0, 0, 0], [0, 0.6, -0.8], [0, 0.8, 0.6]]))
     mesh = ForbiddenMesh(V, T)
-    res = {b: simulate(robot, q0, X, max_time=1.0, controller=TaskPriority(
-        below_rcm(build_stack().tasks, [mesh]), backend=b)) for b in ("fast", "reference")}
-    a, b = res["fast"], res["reference"]
-    assert a.q.shape == b.q.shape
-    assert np.abs(a.q - b.q).max() <= 1e-8
-    assert a.status == b.status
+    a = _same_reach(robot, q0, X, mesh, 1.0)
     # the mesh's rows were active (the torus is in the way)
     ctrl = TaskPriority(below_rcm(build_stack().tasks, [mesh]), backend="fast")
     ranks = [ctrl.step(robot, q, X).tasks[1].rank for q in a.q[::20]]

@@ -342,15 +342,24 @@ static inline int hv_less(const MeshScratch *sc, const MeshVisit *x, const MeshV
     return x->kind == HV_CAND && sc->c[x->id].t < sc->c[y->id].t;
 }
 
+/* Room for one more element in the growing array *p of *cap elements of size bytes (n in
+ * use): doubled when full; -1 without memory. */
+static int grow(void **p, int *cap, int n, size_t size, int first)
+{
+    if (n < *cap)
+        return 0;
+    const int c = *cap ? 2 * *cap : first;
+    void *q = realloc(*p, size * (size_t)c);
+    if (!q)
+        return -1;
+    *p = q, *cap = c;
+    return 0;
+}
+
 static int heap_push(MeshScratch *sc, double key, int id, int kind)
 {
-    if (sc->nh == sc->hcap) {
-        const int cap = sc->hcap ? 2 * sc->hcap : 256;
-        MeshVisit *h = (MeshVisit *)realloc(sc->h, sizeof(MeshVisit) * (size_t)cap);
-        if (!h)
-            return -1;
-        sc->h = h, sc->hcap = cap;
-    }
+    if (grow((void **)&sc->h, &sc->hcap, sc->nh, sizeof(MeshVisit), 256) < 0)
+        return -1;
     MeshVisit *h = sc->h;
     int i = sc->nh++;
     const MeshVisit e = {key, id, kind};
@@ -522,13 +531,8 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
             const double d = sqrt(seg_tri(a, b, tri + TD * e.id, 0, w, y));
             if (!(d <= reach && d > MESH_TOUCH))
                 continue;
-            if (sc->nc == sc->cap) {
-                const int cap = sc->cap ? 2 * sc->cap : 64;
-                MeshCand *c2 = (MeshCand *)realloc(sc->c, sizeof(MeshCand) * (size_t)cap);
-                if (!c2)
-                    return -1;
-                sc->c = c2, sc->cap = cap;
-            }
+            if (grow((void **)&sc->c, &sc->cap, sc->nc, sizeof(MeshCand), 64) < 0)
+                return -1;
             MeshCand *c = sc->c + sc->nc;
             c->d = d, c->t = ids[e.id];
             for (int j = 0; j < 3; ++j)
