@@ -155,6 +155,65 @@ def test_fixtures_are_drawn_once_at_their_world_places(family):
                                    np.array(fixtures[2]["center"])[:3, 3], atol=1e-9)
 
 
+def test_tissues_are_drawn_at_their_poses_in_their_shapes(tmp_path):
+    """The [[tissue]] bodies of a scene file (a box, a sphere, an STL mesh scaled), each a node
+    at its world pose with its size, radius or triangles (the mesh's corners times its scale,
+    in the tissue frame), in its colour."""
+    rng = np.random.default_rng(4)
+    poses = [_rigid(rng, [0.7, 0.0, -1.05], 0.05) for _ in range(3)]
+    tri = np.array([[[0, 0, 0], [0.01, 0, 0], [0, 0.01, 0]], [[0, 0, 0], [0, 0.01, 0],
+                                                             [0, 0, 0.01]]], dtype=np.float32)
+    stl = tmp_path / "organ.stl"
+    with open(stl, "wb") as f:  # binary STL: 80-byte header, count, 50 bytes a triangle
+        f.write(b"\0" * 80 + np.uint32(len(tri)).tobytes())
+        for t in tri:
+            f.write(np.zeros(3, np.float32).tobytes() + t.tobytes() + b"\0\0")
+
+    def pose(T):
+        xyz = T[:3, 3].tolist()
+        rpy = Rotation.from_matrix(T[:3, :3]).as_euler("xyz").tolist()
+        return f"{{ xyz = {xyz}, rpy = {rpy} }}"
+
+    (tmp_path / "scene.toml").write_text(f"""
+[[arm]]
+name = "v1"
+model = "arm_v1"
+
+[[tissue]]
+name = "liver"
+shape = "box"
+size = [0.1, 0.08, 0.04]
+stiffness = 500.0
+pose = {pose(poses[0])}
+
+[[tissue]]
+name = "ball"
+shape = "sphere"
+radius = 0.02
+stiffness = 500.0
+pose = {pose(poses[1])}
+
+[[tissue]]
+name = "organ"
+shape = "mesh"
+mesh = "organ.stl"
+scale = [2.0, 1.0, 3.0]
+stiffness = 500.0
+pose = {pose(poses[2])}
+""")
+    scene = load_scene(tmp_path / "scene.toml")
+    with SceneViewer(scene, port=free_port()) as v:
+        assert list(v.tissue_handles) == ["liver", "ball", "organ"]
+        for name, T in zip(v.tissue_handles, poses, strict=True):
+            h = v.tissue_handles[name]
+            np.testing.assert_allclose(_pose(h.wxyz, h.position), T, atol=1e-6)
+            assert tuple(h.color) == tuple(round(255 * c) for c in scene.tissues[0].rgba[:3])
+        assert v.tissue_handles["liver"].dimensions == pytest.approx((0.1, 0.08, 0.04))
+        assert v.tissue_handles["ball"].radius == pytest.approx(0.02)
+        m = v.tissue_handles["organ"]
+        np.testing.assert_allclose(m.vertices[m.faces], tri * [2.0, 1.0, 3.0], atol=1e-7)
+
+
 # --------------------------------------------------------------------------- moving a fixture
 @pytest.mark.parametrize("seed", [0, 1])
 def test_moving_a_fixture_moves_the_task_of_every_arm_in_its_base_frame(seed):

@@ -11,6 +11,7 @@ The scene graph (world frame, m)::
     /arms/<arm>/rcm_point          the RCM point
     /fixtures/<name>               each [[fixture]], drawn in the world frame
     /fixture_gizmos/<name>         its translation gizmo (at its anchor, world frame)
+    /tissues/<name>                each [[tissue]] (the MuJoCo plant's soft bodies), at its pose
 
 >>> from rcmarm.scene import load_scene, simulate_scene
 >>> scene = load_scene("examples/two_arms_scene.toml")              # doctest: +SKIP
@@ -33,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..control.controller import SlowPathWarning
 from ..control.task_priority import TaskPriority
 from ..exceptions import RcmarmError, ViewerError
-from ..geometry.meshes import capsule_triangles
+from ..geometry.meshes import capsule_triangles, load_mesh
 from ..model.urdf import RcmarmWarning
 from ..scene import Scene, SceneResult, load_scene, scene_margins, simulate_scene
 from .arm3d import (
@@ -132,6 +133,7 @@ class SceneViewer:
             self._build_arms(capsules)
             self._build_gui()
             self._draw_fixtures()
+            self._draw_tissues()
             if result is not None:
                 self._set_result(result)
             self._push(force=True)
@@ -403,6 +405,33 @@ class SceneViewer:
         arm_name, task_name = next(iter(fx.tasks.items()))
         arm = self.scene.arm(arm_name)
         return arm, next(t for t in arm.controller.tasks if t.name == task_name)
+
+    def _draw_tissues(self) -> None:
+        """The scene's tissues (the MuJoCo plant's soft bodies, ``[[tissue]]``) in the world
+        frame, in their colour: a box, a sphere or the mesh's triangles (in the tissue frame
+        times its scale), each a node at the tissue's pose (:attr:`tissue_handles`)."""
+        api = self._server.scene
+        #: each tissue's scene node, by name
+        self.tissue_handles: dict[str, Any] = {}
+        for t in self.scene.tissues:
+            node = f"/tissues/{node_name(t.name)}"
+            color = tuple(int(round(255 * c)) for c in t.rgba[:3])
+            pose = {"wxyz": tuple(wxyz(t.pose[:3, :3])), "position": tuple(t.pose[:3, 3])}
+            if t.shape == "box":
+                assert t.size is not None
+                h = api.add_box(node, dimensions=tuple(t.size), color=color,
+                                opacity=float(t.rgba[3]), **pose)
+            elif t.shape == "sphere":
+                assert t.radius is not None
+                h = api.add_icosphere(node, radius=float(t.radius), color=color,
+                                      opacity=float(t.rgba[3]), **pose)
+            else:
+                assert t.mesh is not None
+                soup = load_mesh(t.mesh) * np.asarray(t.scale)
+                h = api.add_mesh_simple(node, soup.reshape(-1, 3).astype(np.float32),
+                                        np.arange(3 * len(soup), dtype=np.int32).reshape(-1, 3),
+                                        color=color, opacity=float(t.rgba[3]), **pose)
+            self.tissue_handles[t.name] = h
 
     def _draw_fixtures(self) -> None:
         """Each fixture once, in the world frame (its task in the first arm that has it,
