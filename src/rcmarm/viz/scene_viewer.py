@@ -415,22 +415,26 @@ class SceneViewer:
         self.tissue_handles: dict[str, Any] = {}
         for t in self.scene.tissues:
             node = f"/tissues/{node_name(t.name)}"
-            color = tuple(int(round(255 * c)) for c in t.rgba[:3])
-            pose = {"wxyz": tuple(wxyz(t.pose[:3, :3])), "position": tuple(t.pose[:3, 3])}
+            r, g, b = (int(round(255 * c)) for c in t.rgba[:3])
+            q = wxyz(t.pose[:3, :3])
+            rot = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+            at = (float(t.pose[0, 3]), float(t.pose[1, 3]), float(t.pose[2, 3]))
+            alpha = float(t.rgba[3])
+            h: Any
             if t.shape == "box":
                 assert t.size is not None
-                h = api.add_box(node, dimensions=tuple(t.size), color=color,
-                                opacity=float(t.rgba[3]), **pose)
+                h = api.add_box(node, dimensions=t.size, color=(r, g, b), opacity=alpha,
+                                wxyz=rot, position=at)
             elif t.shape == "sphere":
                 assert t.radius is not None
-                h = api.add_icosphere(node, radius=float(t.radius), color=color,
-                                      opacity=float(t.rgba[3]), **pose)
+                h = api.add_icosphere(node, radius=float(t.radius), color=(r, g, b),
+                                      opacity=alpha, wxyz=rot, position=at)
             else:
                 assert t.mesh is not None
                 soup = load_mesh(t.mesh) * np.asarray(t.scale)
                 h = api.add_mesh_simple(node, soup.reshape(-1, 3).astype(np.float32),
                                         np.arange(3 * len(soup), dtype=np.int32).reshape(-1, 3),
-                                        color=color, opacity=float(t.rgba[3]), **pose)
+                                        color=(r, g, b), opacity=alpha, wxyz=rot, position=at)
             self.tissue_handles[t.name] = h
 
     def _draw_fixtures(self) -> None:
