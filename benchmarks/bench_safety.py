@@ -72,19 +72,23 @@ def torus(R: float, r: float, nu: int, nv: int, center, axis_R) -> tuple:
     return P @ np.asarray(axis_R).T + center, T
 
 
-def step_costs(blocks: int, calls: int) -> list[tuple[str, float, int]]:
-    """Each controller's step at one moving state, the first after a reset (median of
-    interleaved blocks), with the rows its safety levels kept."""
-    robot, q, X, ctrls = _cost_setup()
+def _kept(st, c) -> int:
+    """The rows the safety levels of controller ``c`` kept in its step ``st``."""
+    return sum(r.rank for r, t in zip(st.tasks, c.tasks, strict=False)
+               if t.kind == "level_inequality")
+
+
+def step_costs(setup, blocks: int, calls: int) -> list[tuple[str, float, int]]:
+    """Each controller of ``setup`` (:func:`cost_setup`) at its moving state, the first step
+    after a reset (median of interleaved blocks), with the rows its safety levels kept."""
+    robot, q, X, ctrls = setup
     times: dict[str, list[float]] = {k: [] for k in ctrls}
     active: dict[str, int] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for k, c in ctrls.items():
             c.reset(robot, q)
-            st = c.step(robot, q, X)
-            active[k] = sum(r.rank for r, t in zip(st.tasks, c.tasks, strict=False)
-                            if t.kind == "level_inequality")
+            active[k] = _kept(c.step(robot, q, X), c)
         for _ in range(blocks):
             for name, c in ctrls.items():
                 one = []
@@ -97,14 +101,13 @@ def step_costs(blocks: int, calls: int) -> list[tuple[str, float, int]]:
     return [(k, 1e6 * statistics.median(v), active[k]) for k, v in times.items()]
 
 
-def loop_costs(blocks: int, steps: int) -> list[tuple[str, float, float, float]]:
-    """The compiled controllers' steps in a loop, as a run makes them: from the same state,
-    ``steps`` consecutive steps toward the target (each from the last one's q), every step
-    timed, blocks interleaved: (name, median µs, p99 µs, the share of steps with rows
-    kept)."""
-    robot, q0, X, ctrls = _cost_setup()
-    names = [k for k in ctrls if k.endswith("compiled") or k.endswith("(anchor)")]
-    names = [k for k in names if "mesh" in k or "anchor" in k]
+def loop_costs(setup, blocks: int, steps: int) -> list[tuple[str, float, float, float]]:
+    """The compiled default and mesh controllers of ``setup`` in a loop, as a run steps them:
+    from the same state, ``steps`` consecutive steps toward the target (each from the last
+    one's q), every step timed, blocks interleaved: (name, median µs, p99 µs, the share of
+    steps with rows kept)."""
+    robot, q0, X, ctrls = setup
+    names = [k for k in ctrls if "anchor" in k or ("mesh" in k and k.endswith("compiled"))]
     times: dict[str, list[float]] = {k: [] for k in names}
     active: dict[str, int] = dict.fromkeys(names, 0)
     with warnings.catch_warnings():
@@ -118,16 +121,15 @@ def loop_costs(blocks: int, steps: int) -> list[tuple[str, float, float, float]]
                     t0 = time.perf_counter()
                     st = c.step(robot, q, X)
                     times[name].append(time.perf_counter() - t0)
-                    active[name] += any(r.rank for r, t in zip(st.tasks, c.tasks, strict=False)
-                                        if t.kind == "level_inequality")
+                    active[name] += _kept(st, c) > 0
                     q = st.q
     return [(k, 1e6 * statistics.median(times[k]), 1e6 * float(np.percentile(times[k], 99)),
              active[k] / len(times[k])) for k in names]
 
 
-def _cost_setup():
+def cost_setup():
     """The bundled Arm V1.0 at a moving state, its target, and the controllers whose steps
-    :func:`step_costs` and :func:`loop_costs` time."""
+    :func:`step_costs` and :func:`loop_costs` time: ``(robot, q, X, {name: controller})``."""
     robot = rcmarm.load_robot()
     arm = robot.arm
     q = robot.home + 0.05
@@ -382,7 +384,8 @@ def main() -> None:
     print(f"rcmarm {rcmarm.__version__}, numpy {np.__version__}, {platform.machine()}, "
           f"{platform.python_version()}\n")
     if not a.skip_costs:
-        rows = step_costs(a.blocks, a.calls)
+        setup = cost_setup()
+        rows = step_costs(setup, a.blocks, a.calls)
         anchor = rows[0][1]
         print("| step (TaskPriority.step, Arm V1.0) | rows activated | µs (median) | "
               "× compiled default |")
@@ -390,7 +393,7 @@ def main() -> None:
         for name, us, act in rows:
             print(f"| {name} | {act} | {us:.1f} | {us / anchor:.1f} |")
         print()
-        rows = loop_costs(max(1, a.blocks // 3), a.loop_steps)
+        rows = loop_costs(setup, max(1, a.blocks // 3), a.loop_steps)
         anchor = rows[0][1]
         print(f"| {a.loop_steps} steps in a loop (compiled) | µs median | p99 | × default "
               "median | steps with rows kept |")

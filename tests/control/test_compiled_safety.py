@@ -166,7 +166,7 @@ def _kern(robot, tasks, params=None):
     return ref, kern
 
 
-def _push(ref, kern, robot, q):
+def _push(ref, kern):
     """The avoidance tasks' obstacles, as TaskPriority.step hands them over (the mesh tasks'
     meshes are handed over by compile_stack: the step computes their rows itself)."""
     for i, t in enumerate(ref.tasks):
@@ -183,7 +183,7 @@ def _run(robot, kind: str, n: int, params=None) -> Counter:
         ref.reset(robot, q0)
         for k, s in enumerate(_states(robot, ref)):
             kern.set_state(k, s)
-        _push(ref, kern, robot, q)
+        _push(ref, kern)
         b = ref._step_reference(robot, q, X)
         a = kern.step(q, X)
         _same(robot, a, b, (kind, i), ref, q, X, seen)

@@ -2,10 +2,9 @@
  * tree of bounding spheres, boxes and slabs over the triangles (MeshTree) and, for one segment,
  * the signed nearest row and the rows of the other parts of the mesh within a band
  * (mesh_query: MeshTree.rows, and the compiled step's mesh_rows task calls it for each body
- * capsule), as
- * geometry/mesh_distance.py TriangleMesh.distance and .rows compute them with coal (their
- * reference: the same closest points, the same pseudo-normal sign, the same greedy choice of
- * the band's rows). Written here because the step needs it at 1 kHz: the Python path with
+ * capsule), as geometry/mesh_distance.py TriangleMesh.distance and .rows compute them with
+ * coal (their reference: the same closest points, the same pseudo-normal sign, the same greedy
+ * choice of the band's rows). Written here because the step needs it at 1 kHz: the Python path with
  * coal and numpy costs milliseconds a step near a 10k-triangle mesh (docs/safety.md). */
 
 #include "core.h"
@@ -34,6 +33,12 @@
 
 /* ---------------------------------------------------------------- the tree */
 
+/* A bound's radius or thickness made safe against rounding: every corner inside. */
+static inline double inflate(double x)
+{
+    return x * (1.0 + 1e-12) + 1e-15;
+}
+
 typedef struct {
     const double *C; /* centroids (T, 3) */
     int axis;
@@ -48,9 +53,9 @@ static int by_axis(const void *x, const void *y)
     return a < b ? -1 : a > b ? 1 : (i > j) - (i < j);
 }
 
-/* Node k over order[s, s + n): its box and bounding sphere (about the box's centre, to its
- * farthest corner), then children by a median split along the box's longest axis; returns the next
- * free node. */
+/* Node k over order[s, s + n): its box, bounding sphere (about the box's centre, to its
+ * farthest corner) and slab, then children by a median split along the box's longest axis;
+ * returns the next free node. */
 static int build(const double *P, const double *C, int *order, int s, int n, double *nodes,
                  int *kids, int k, int depth, int *height)
 {
@@ -63,21 +68,11 @@ static int build(const double *P, const double *C, int *order, int s, int n, dou
                 const double x = P[9 * order[i] + 3 * v + a];
                 lo[a] = x < lo[a] ? x : lo[a], hi[a] = x > hi[a] ? x : hi[a];
             }
-    double r2 = 0.0, *nd = nodes + NODE * k;
+    double *nd = nodes + NODE * k;
     for (int a = 0; a < 3; ++a) {
         nd[a] = 0.5 * (lo[a] + hi[a]);
         nd[4 + a] = lo[a], nd[7 + a] = hi[a];
     }
-    for (int i = s; i < s + n; ++i) /* the farthest corner from the box's centre */
-        for (int v = 0; v < 3; ++v) {
-            double e2 = 0.0;
-            for (int a = 0; a < 3; ++a) {
-                const double e = P[9 * order[i] + 3 * v + a] - nd[a];
-                e2 += e * e;
-            }
-            r2 = e2 > r2 ? e2 : r2;
-        }
-    nd[3] = sqrt(r2) * (1.0 + 1e-12) + 1e-15; /* rounding: every corner inside */
     /* the slab: along the area-weighted mean of the face normals (or the box's thinnest axis
      * where they cancel), about the box's centre, to the farthest corner each way */
     double *nn = nd + 10, an = 0.0;
@@ -104,17 +99,20 @@ static int build(const double *P, const double *C, int *order, int s, int n, dou
         nn[0] = nn[1] = nn[2] = 0.0;
         nn[th] = 1.0;
     }
-    double t = 0.0, R2 = 0.0;
+    /* the farthest corner from the box's centre (the sphere), along the normal and across it
+     * (the slab) */
+    double r2 = 0.0, t = 0.0, R2 = 0.0;
     for (int i = s; i < s + n; ++i)
         for (int v = 0; v < 3; ++v) {
             const double *p = P + 9 * order[i] + 3 * v;
             const double e[3] = {p[0] - nd[0], p[1] - nd[1], p[2] - nd[2]};
             const double h = dot3(nn, e);
             const double q[3] = {e[0] - h * nn[0], e[1] - h * nn[1], e[2] - h * nn[2]};
+            r2 = dot3(e, e) > r2 ? dot3(e, e) : r2;
             t = fabs(h) > t ? fabs(h) : t;
             R2 = dot3(q, q) > R2 ? dot3(q, q) : R2;
         }
-    nd[13] = t * (1.0 + 1e-12) + 1e-15, nd[14] = sqrt(R2) * (1.0 + 1e-12) + 1e-15;
+    nd[3] = inflate(sqrt(r2)), nd[13] = inflate(t), nd[14] = inflate(sqrt(R2));
     int *kd = kids + 4 * k;
     if (n <= MESH_LEAF) {
         kd[0] = kd[1] = -1, kd[2] = s, kd[3] = n;
@@ -136,12 +134,18 @@ static int build(const double *P, const double *C, int *order, int s, int n, dou
 
 /* ---------------------------------------------------------------- the queries */
 
+/* The parameter in [0, 1] of the point of segment [a, a + u] (uu = u . u) nearest p. */
+static inline double seg_param(const double *p, const double *a, const double *u, double uu)
+{
+    return uu > 0.0 ? clip(((p[0] - a[0]) * u[0] + (p[1] - a[1]) * u[1] + (p[2] - a[2]) * u[2]) /
+                               uu, 0.0, 1.0)
+                    : 0.0;
+}
+
 static double point_segment(const double *p, const double *a, const double *u, double uu)
 {
-    double s = 0.0, d[3];
-    if (uu > 0.0)
-        s = clip(((p[0] - a[0]) * u[0] + (p[1] - a[1]) * u[1] + (p[2] - a[2]) * u[2]) / uu,
-                 0.0, 1.0);
+    const double s = seg_param(p, a, u, uu);
+    double d[3];
     for (int i = 0; i < 3; ++i)
         d[i] = p[i] - (a[i] + s * u[i]);
     return sqrt(dot3(d, d));
@@ -197,13 +201,22 @@ static double node_bound(const double *nd, const double *a, const double *u, dou
     return m > pb ? m : pb;
 }
 
-/* Is x (relative to a triangle's corner v0, edges e1, e2 from it) inside the triangle, by its
- * barycentric coordinates (d00 = e1.e1, d01 = e1.e2, d11 = e2.e2, den = d00 d11 - d01^2)? */
+/* The barycentric coordinates (of the second and third corners) of x, relative to a
+ * triangle's corner v0 with edges e1, e2 from it (d00 = e1.e1, d01 = e1.e2, d11 = e2.e2,
+ * den = d00 d11 - d01^2). */
+static inline void barycentric(const double *x, const double *e1, const double *e2, double d00,
+                               double d01, double d11, double den, double *lb, double *lc)
+{
+    const double d20 = dot3(x, e1), d21 = dot3(x, e2);
+    *lb = (d11 * d20 - d01 * d21) / den, *lc = (d00 * d21 - d01 * d20) / den;
+}
+
+/* Is x (as barycentric's) inside the triangle? */
 static inline int inside(const double *x, const double *e1, const double *e2, double d00,
                          double d01, double d11, double den)
 {
-    const double d20 = dot3(x, e1), d21 = dot3(x, e2);
-    const double lb = (d11 * d20 - d01 * d21) / den, lc = (d00 * d21 - d01 * d20) / den;
+    double lb, lc;
+    barycentric(x, e1, e2, d00, d01, d11, den, &lb, &lc);
     return lb >= 0.0 && lc >= 0.0 && lb + lc <= 1.0;
 }
 
@@ -288,9 +301,9 @@ static const double *pseudo_normal(const double *td, const double *p)
     const double v0[3] = {b[0] - a[0], b[1] - a[1], b[2] - a[2]},
                  v1[3] = {c[0] - a[0], c[1] - a[1], c[2] - a[2]},
                  v2[3] = {p[0] - a[0], p[1] - a[1], p[2] - a[2]};
-    const double d00 = dot3(v0, v0), d01 = dot3(v0, v1), d11 = dot3(v1, v1), d20 = dot3(v2, v0),
-                 d21 = dot3(v2, v1), den = d00 * d11 - d01 * d01;
-    const double lb = (d11 * d20 - d01 * d21) / den, lc = (d00 * d21 - d01 * d20) / den;
+    const double d00 = dot3(v0, v0), d01 = dot3(v0, v1), d11 = dot3(v1, v1);
+    double lb, lc;
+    barycentric(v2, v0, v1, d00, d01, d11, d00 * d11 - d01 * d01, &lb, &lc);
     const double lam[3] = {1.0 - lb - lc, lb, lc};
     int nz = 0, zi = 0;
     for (int i = 0; i < 3; ++i)
@@ -416,10 +429,8 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
     if (M->closed && root > far + MESH_FAR_MARGIN) {
         /* outside the box or the sphere that holds a closed mesh, farther than far: outside,
          * and the row is that bound, from the segment's point nearest the sphere's centre */
-        double s0 = 0.0, g[3];
-        if (uu > 0.0)
-            s0 = clip(((nodes[0] - a[0]) * u[0] + (nodes[1] - a[1]) * u[1] +
-                       (nodes[2] - a[2]) * u[2]) / uu, 0.0, 1.0);
+        const double s0 = seg_param(nodes, a, u, uu);
+        double g[3];
         for (int i = 0; i < 3; ++i)
             r[1 + i] = a[i] + s0 * u[i], g[i] = r[1 + i] - nodes[i];
         const double gn = sqrt(dot3(g, g));
@@ -503,7 +514,7 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
      * when its bound comes up), kept unless like a row kept before (its direction at its
      * place); done at max_rows rows */
     const double reach = d0 + band;
-    sc->nh = 0;
+    sc->nh = 0, sc->nc = 0;
     if (heap_push(sc, root - MESH_SLACK, 0, HV_NODE) < 0)
         return -1;
     while (sc->nh && m < max_rows) {
@@ -557,7 +568,6 @@ int mesh_query(const MeshTreeObject *M, const double *a, const double *b, double
                 return -1;
         }
     }
-    sc->nc = 0;
     return m;
 }
 
@@ -653,7 +663,7 @@ static int MT_init(MeshTreeObject *self, PyObject *args, PyObject *kw)
             r2 = e2 > r2 ? e2 : r2;
         }
         memcpy(td + 30, C + 3 * t, 3 * sizeof(double));
-        td[33] = sqrt(r2) * (1.0 + 1e-12) + 1e-15; /* rounding: every corner inside */
+        td[33] = inflate(sqrt(r2));
     }
     rc = 0;
 done:
@@ -675,22 +685,6 @@ static int mt_ready(const MeshTreeObject *self)
     return 0;
 }
 
-static int read3(PyObject *o, double *out, const char *what)
-{
-    PyArrayObject *x = (PyArrayObject *)PyArray_FROMANY(o, NPY_DOUBLE, 1, 1, NPY_ARRAY_IN_ARRAY);
-    if (!x)
-        return -1;
-    const int ok = PyArray_DIM(x, 0) == 3;
-    if (ok)
-        memcpy(out, PyArray_DATA(x), 3 * sizeof(double));
-    Py_DECREF(x);
-    if (!ok || !isfinite(out[0]) || !isfinite(out[1]) || !isfinite(out[2])) {
-        PyErr_Format(PyExc_ValueError, "MeshTree.rows: %s must be 3 finite numbers", what);
-        return -1;
-    }
-    return 0;
-}
-
 /* rows(a, b, cutoff, band, max_rows, hint=-1, far=inf) -> (m, 7) */
 static PyObject *MT_rows(MeshTreeObject *self, PyObject *args)
 {
@@ -700,7 +694,7 @@ static PyObject *MT_rows(MeshTreeObject *self, PyObject *args)
     if (!mt_ready(self) ||
         !PyArg_ParseTuple(args, "OOddi|id:rows", &oa, &ob, &cutoff, &band, &max_rows, &hint,
                           &far) ||
-        read3(oa, a, "a") < 0 || read3(ob, b, "b") < 0)
+        read_point(oa, a) < 0 || read_point(ob, b) < 0)
         return NULL;
     if (hint < -1 || hint >= self->T) {
         PyErr_Format(PyExc_ValueError, "MeshTree.rows: hint must be -1 or a position in "
@@ -799,8 +793,7 @@ PyTypeObject MeshTreeType = {
     .tp_flags = Py_TPFLAGS_DEFAULT,
     .tp_doc = "MeshTree(P, normals, closed=False): a tree of bounding spheres, boxes and slabs "
               "over triangles P (T, 3, 3) [m] with their pseudo-normals (T, 21), for the signed "
-              "rows of segments "
-              "(geometry/mesh_distance.py TriangleMesh.segment_rows).",
+              "rows of segments (geometry/mesh_distance.py TriangleMesh.segment_rows).",
     .tp_methods = MT_methods,
     .tp_getset = MT_getset,
     .tp_init = (initproc)MT_init,

@@ -193,12 +193,9 @@ RCM_TASK(fixture)
 RCM_API void fx_free(Fx *x);
 /* Room for m rows of n joints (0, or -1 with MemoryError). */
 RCM_API int fx_reserve(Fx *x, int m, int n);
-/* The closest points c1, c2 of segments [p1, q1] and [p2, q2]; the point of triangle (a, b, c)
- * closest to p (Ericson); shared with mesh.c. */
+/* The closest points c1, c2 of segments [p1, q1] and [p2, q2] (Ericson); shared with mesh.c. */
 RCM_API void fx_segseg(const double *p1, const double *q1, const double *p2, const double *q2,
                        double *c1, double *c2);
-RCM_API void fx_point_triangle(const double *p, const double *a, const double *b,
-                               const double *c, double *out);
 
 /* ---------------------------------------------------------------- mesh.c */
 

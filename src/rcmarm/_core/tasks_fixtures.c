@@ -141,59 +141,6 @@ static void fx_row(const double *Jf, int n, const double *o, const double *w, co
 }
 
 
-/* The point of triangle (a, b, c) closest to p: Ericson, Real-Time Collision Detection (2005)
- * 5.1.5 (Voronoi regions of the vertices, edges and face). */
-void fx_point_triangle(const double *p, const double *a, const double *b, const double *c,
-                       double *out)
-{
-    double ab[3], ac[3], ap[3], bp[3], cp[3];
-    for (int i = 0; i < 3; ++i)
-        ab[i] = b[i] - a[i], ac[i] = c[i] - a[i], ap[i] = p[i] - a[i];
-    const double d1 = dot3(ab, ap), d2 = dot3(ac, ap);
-    if (d1 <= 0.0 && d2 <= 0.0) {
-        memcpy(out, a, 3 * sizeof(double));
-        return;
-    }
-    for (int i = 0; i < 3; ++i)
-        bp[i] = p[i] - b[i];
-    const double d3 = dot3(ab, bp), d4 = dot3(ac, bp);
-    if (d3 >= 0.0 && d4 <= d3) {
-        memcpy(out, b, 3 * sizeof(double));
-        return;
-    }
-    const double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0) {
-        const double v = d1 / (d1 - d3);
-        for (int i = 0; i < 3; ++i)
-            out[i] = a[i] + v * ab[i];
-        return;
-    }
-    for (int i = 0; i < 3; ++i)
-        cp[i] = p[i] - c[i];
-    const double d5 = dot3(ab, cp), d6 = dot3(ac, cp);
-    if (d6 >= 0.0 && d5 <= d6) {
-        memcpy(out, c, 3 * sizeof(double));
-        return;
-    }
-    const double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0) {
-        const double w = d2 / (d2 - d6);
-        for (int i = 0; i < 3; ++i)
-            out[i] = a[i] + w * ac[i];
-        return;
-    }
-    const double va = d3 * d6 - d5 * d4;
-    if (va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0) {
-        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        for (int i = 0; i < 3; ++i)
-            out[i] = b[i] + w * (c[i] - b[i]);
-        return;
-    }
-    const double den = 1.0 / (va + vb + vc), v = vb * den, w = vc * den;
-    for (int i = 0; i < 3; ++i)
-        out[i] = a[i] + ab[i] * v + ac[i] * w;
-}
-
 /* Signed distance of segment [A, B] from the polytope {y : F_i . y <= c_i} (m facets, unit
  * normals; 4 floats each) whose boundary is the T triangles tri (9 floats each), as
  * distance.py segment_convex: where the segment touches or enters it, min over the segment of

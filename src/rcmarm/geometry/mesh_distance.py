@@ -157,12 +157,8 @@ class TriangleMesh:
         self.vertices, self.triangles = V, T
         self.scale = scale
         self._pseudo_normals(P, cr / area2[:, None])
-        self._Pl = P.tolist()
-        self._centroids = P.mean(axis=1)
-        self._radii = np.linalg.norm(P - self._centroids[:, None], axis=2).max(axis=1)
-        self._lo, self._hi = V.min(axis=0), V.max(axis=0)
-        self._segments: dict[float, Any] = {}
-        self._bvh: Any = None  # coal's, built at the first reference query (:meth:`distance`)
+        # coal's BVH and the reference queries' tables, built at the first one (:meth:`distance`)
+        self._bvh: Any = None
         # the compiled queries' tree over the triangles with their normals (:meth:`segment_rows`)
         from .. import _core
 
@@ -171,12 +167,17 @@ class TriangleMesh:
             closed=closed)
 
     def _coal_bvh(self) -> Any:
-        """coal's BVH of the mesh (the reference queries' library, the ``mesh`` extra)."""
+        """coal's BVH of the mesh (the reference queries' library, the ``mesh`` extra), with
+        the tables :meth:`rows` reads."""
         if self._bvh is None:
             with require("mesh", "the reference mesh queries (TriangleMesh.distance, .rows)",
                          needs="coal"):
                 import coal
-            V, T = self.vertices, self.triangles
+            V, T, P = self.vertices, self.triangles, self._P
+            self._centroids = P.mean(axis=1)
+            self._radii = np.linalg.norm(P - self._centroids[:, None], axis=2).max(axis=1)
+            self._lo, self._hi = V.min(axis=0), V.max(axis=0)
+            self._segments: dict[float, Any] = {}
             bvh = coal.BVHModelOBBRSS()
             bvh.beginModel(len(T), len(V))
             bvh.addVertices(np.ascontiguousarray(V))
@@ -261,7 +262,7 @@ class TriangleMesh:
         """The pseudo-normal (3,) (not unit) at ``p`` on triangle ``t``: of its face, the edge
         or the vertex ``p`` lies on (:data:`FEATURE_TOL`)."""
         # plain floats: a few 3-vectors, where numpy's per-call cost would dominate
-        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = self._Pl[t]
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = self._P[t].tolist()
         v0 = (bx - ax, by - ay, bz - az)
         v1 = (cx - ax, cy - ay, cz - az)
         v2 = (p[0] - ax, p[1] - ay, p[2] - az)
